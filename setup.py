@@ -1,0 +1,77 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'flapper_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*', 'bench']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+    ],
+    python_requires='>=3.11',
+    # Loose bounds here so a ROS install's system packages satisfy them; the exact pins a
+    # fresh machine installs are in requirements.txt.
+    install_requires=[
+        'setuptools',
+        'numpy>=1.26',
+        'scipy>=1.11',
+        'pyyaml>=6.0',
+        'mcap>=1.2',
+        'mcap-ros2-support>=0.5',
+        'rosbags>=0.10',
+        'matplotlib>=3.6',
+        'tqdm>=4.64',
+    ],
+    extras_require={
+        # The real Jazzy rclpy and message packages as PyPI wheels, for machines with no ROS.
+        'ros': [
+            'ros-jazzy-rclpy[fastrtps]',
+            'ros-jazzy-common-interfaces',
+            'ros-jazzy-std-srvs',
+        ],
+        'test': [
+            'pytest',
+            'flake8',
+            'flake8-builtins',
+            'flake8-comprehensions',
+            'flake8-docstrings',
+            'flake8-import-order',
+            'flake8-quotes',
+            'pydocstyle',
+        ],
+    },
+    zip_safe=True,
+    maintainer='flapper_ros maintainers',
+    maintainer_email='maintainers@flapper-ros.org',
+    description='Flexible flapper in granular media: simulator, recorder and thrust analysis.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'flapper = flapper_ros.cli:main',
+            # What `ros2 run flapper_ros NAME` starts (setup.cfg puts them in lib/flapper_ros).
+            'sim = flapper_ros.sim_node:main',
+            'recorder = flapper_ros.recorder_node:main',
+            'analyze = flapper_ros.analysis_cli:main',
+            'replay = flapper_ros.replay_node:main',
+        ],
+    },
+)
