@@ -1,0 +1,118 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Shared fixtures: an isolated ROS domain per test, and node processes that are always reaped.
+
+Every process a test starts, and the test's own rclpy context, talk only on the loopback
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) and on a domain id that no other test run on
+this machine holds at the same time: ids are claimed with a lock file, so parallel runs of
+the suite cannot hear each other.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+from pathlib import Path
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+
+import pytest
+
+# The test process itself must stay on the loopback too; rclpy reads this at init.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.pop('ROS_STATIC_PEERS', None)
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture
+def ros_domain():
+    """Claim a ROS domain id that no other process on this machine holds; yield it."""
+    lock_dir = Path(tempfile.gettempdir()) / 'flapper_ros_domains'
+    lock_dir.mkdir(exist_ok=True)
+    # Ids 1..100 keep Fast DDS's ports below the ephemeral range on Linux.
+    for domain in random.sample(range(1, 101), 100):
+        handle = open(lock_dir / f'{domain}.lock', 'w')
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        try:
+            yield domain
+        finally:
+            handle.close()
+        return
+    pytest.fail('no free ROS domain id on this machine')
+
+
+@pytest.fixture
+def ros_env(ros_domain) -> dict[str, str]:
+    """Environment for a child process: this test's domain, discovery on localhost only."""
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(ros_domain)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+@pytest.fixture
+def rclpy_context(ros_domain):
+    """Yield an initialised rclpy context on this test's domain; shut it down afterwards."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def spawn(ros_env, tmp_path):
+    """
+    Start a command as a child process in this test's ROS domain; every one is reaped.
+
+    ``spawn('sim', '--ros-args', '-p', 'x:=1')`` runs the installed executable ``sim``
+    next to this Python; its stdout and stderr go to a log file in ``tmp_path``, named on
+    failure.
+    """
+    started: list[subprocess.Popen] = []
+
+    def start(executable: str, *args: str, env: dict | None = None,
+              **popen) -> subprocess.Popen:
+        log = open(tmp_path / f'{executable}-{len(started)}.log', 'w')
+        command = [str(BIN / executable), *args]
+        proc = subprocess.Popen(command, env=env or ros_env, stdout=log,
+                                stderr=subprocess.STDOUT, **popen)
+        proc.log_path = Path(log.name)
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
