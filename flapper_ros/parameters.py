@@ -60,6 +60,8 @@ class Parameter:
         """Say in words which values are allowed."""
         if self.choices:
             return 'one of ' + ', '.join(repr(c) for c in self.choices)
+        if self.kind is str:
+            return 'a non-empty string'
         low = '>' if self.min_exclusive else '>='
         parts = ['finite']
         if self.minimum is not None:
@@ -75,13 +77,19 @@ class Parameter:
         Integers are accepted for floating-point parameters (``ros2 param set ... 2``).
         """
         if self.kind is str:
-            if not isinstance(value, str) or value not in self.choices:
+            if not isinstance(value, str) or not value or (
+                    self.choices and value not in self.choices):
                 raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError(
                 f'{self.name} must be a number ({self.rule()}), got {type(value).__name__}')
-        value = float(value)
+        if self.kind is int:
+            if not isinstance(value, int):
+                raise ValueError(
+                    f'{self.name} must be an integer ({self.rule()}), got {value!r}')
+        else:
+            value = float(value)
         ok = math.isfinite(value)
         if ok and self.minimum is not None:
             ok = value > self.minimum if self.min_exclusive else value >= self.minimum
@@ -121,6 +129,11 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter('real_time_factor', 1.0, '',
               'Simulated seconds per wall second; 0 runs as fast as possible.',
               0.0, 1e4, physical=False),
+    Parameter('frame_id', 'flapper_base', '',
+              'Frame of the published messages: origin at the mean hinge position, '
+              'x along the rod rest direction, y along the actuation.', physical=False),
+    Parameter('step_count', 1, '', 'Integration steps that one call of ~/step advances.',
+              1, 1_000_000, physical=False),
 )
 
 BY_NAME: dict[str, Parameter] = {p.name: p for p in PARAMETERS}
