@@ -32,6 +32,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import tomllib
 import zipfile
 
 from catkin_pkg.package import parse_package
@@ -116,6 +117,18 @@ def test_wheel_installs_ament_resources_and_commands(wheel):
     }
     assert expected <= data
     assert 'flapper' in console_scripts(wheel)
+
+
+def test_pyproject_makes_pip_build_with_pep517():
+    """
+    Regression: a re-run of the README's setup lost the commands from .venv/bin.
+
+    Python 3.11's pip 23 installed the package with ``setup.py develop`` once ``wheel`` was
+    present, and that follows setup.cfg's ``[develop] script_dir`` into lib/flapper_ros.
+    """
+    with open(ROOT / 'pyproject.toml', 'rb') as f:
+        build_system = tomllib.load(f)['build-system']
+    assert build_system['build-backend'] == 'setuptools.build_meta'
 
 
 def test_colcon_builds_the_ros_layout(source, wheel, tmp_path):
