@@ -1,0 +1,331 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The flapper's equation of motion in dimensionless form, and one implicit step of it.
+
+Both media are written as a semi-explicit index-1 DAE in the actuation phase ``t``:
+
+    x' = rate(t) * w,        0 = residual(t, x, w),
+
+- granular (paper eq. 2.7): ``x = phi = sigma theta`` within a stroke of sign ``sigma``,
+  ``rate = |b cos t|`` and ``residual = J(phi, w) + K phi``; the granular force does not depend
+  on speed, so ``t`` enters only through ``rate`` (the dynamics are rate-independent);
+- viscous (paper eq. 3.1): ``x = theta``, ``rate = 1`` and
+  ``residual = w / 3 + K theta + (b / 2) cos(theta) cos(t)``.
+
+The granular problem is stiff: near the stationary angle ``dJ/dw`` is ``O(sin^2 theta)``, so for
+``K_g >> 1`` the relaxation rate grows like ``K_g^3``.  Explicit Runge-Kutta would need tens of
+thousands of steps per period there; the 2-stage Radau IIA method used here is L-stable and
+stiffly accurate, of order 3 in ``x`` and ``w`` (Hairer & Wanner, *Solving ODEs II*, VI.1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+from flapper_ros.granular import GranularMedium
+import numpy as np
+
+# Radau IIA, 2 stages: nodes c, matrix A; the weights are A's last row (stiffly accurate).
+C1, C2 = 1.0 / 3.0, 1.0
+A11, A12, A21, A22 = 5.0 / 12.0, -1.0 / 12.0, 3.0 / 4.0, 1.0 / 4.0
+NEWTON_MAX = 12
+
+
+class SolverError(RuntimeError):
+    """The torque balance could not be solved; the state is left as it was."""
+
+
+@dataclass(frozen=True)
+class GranularModel:
+    """Dimensionless granular flapper: amplitude ``b``, stiffness ``K`` (``K_g``)."""
+
+    medium: GranularMedium
+    b: float
+    K: float  # noqa: N815 (the paper's name)
+
+    strokes = True
+
+    def rate(self, t: float) -> float:
+        return abs(self.b * math.cos(t))
+
+    def residual(self, t: float, phi: float, w: float) -> tuple[float, float, float]:
+        """Return the torque balance ``J + K phi`` and its derivatives in ``phi`` and ``w``."""
+        j = self.medium.torque(phi, w)
+        return j.value + self.K * phi, j.d_phi + self.K, j.d_w
+
+    def admissible(self, phi: float) -> float:
+        """
+        Return ``phi`` limited to the angles the medium can hold against the spring.
+
+        The granular torque is bounded by ``J_max``; a spring torque beyond it turns the rod
+        instantly (friction has no rate) until the two balance, which is this projection.
+        """
+        limit = self.medium.max_torque / self.K * (1.0 - 1e-12)
+        return max(-limit, min(limit, phi))
+
+    def solve(self, t: float, phi: float, w: float = 0.0) -> tuple[float, int]:
+        """
+        Return the unique ``w`` with ``J(phi, w) = -K phi`` and the iterations used.
+
+        Newton's method kept inside a bracket that is widened until ``J`` changes sign, with
+        bisection whenever a Newton step leaves it.
+        """
+        target = -self.K * phi
+        if not abs(target) < self.medium.max_torque:
+            raise SolverError(
+                f'no torque balance: spring torque {abs(target):.6g} exceeds what the medium '
+                f'can hold, {self.medium.max_torque:.6g}')
+        torque = self.medium.torque
+        lo, hi = w - 1.0, w + 1.0
+        iterations = 0
+        while torque(phi, lo).value > target:
+            lo, iterations = w - 2.0 * (w - lo), iterations + 1
+        while torque(phi, hi).value < target:
+            hi, iterations = w + 2.0 * (hi - w), iterations + 1
+        for _ in range(200):
+            iterations += 1
+            j = torque(phi, w)
+            f = j.value - target
+            if f > 0.0:
+                hi = w
+            else:
+                lo = w
+            step = f / j.d_w if j.d_w > 0.0 else math.inf
+            new = w - step
+            if not lo < new < hi:
+                new = 0.5 * (lo + hi)
+            if abs(new - w) <= 1e-15 * (1.0 + abs(w)) or hi - lo <= 1e-15 * (1.0 + abs(w)):
+                return new, iterations
+            w = new
+        raise SolverError(f'torque balance did not converge at phi={phi!r}')
+
+    def forces(self, t: float, phi: float, w: float, sigma: float) -> tuple[float, float, float]:
+        """
+        Return the medium's force ``(F_x, F_y)`` on the rod and torque about the hinge.
+
+        Lab frame, dimensionless (force ``C_par L``, torque ``C_par L^2``); ``theta = sigma phi``.
+        """
+        f = self.medium.forces(phi, w)
+        c, s = math.cos(phi), math.sin(phi)
+        fx = -(f.tangential * c - f.normal * s)
+        fy = -sigma * (f.tangential * s + f.normal * c)
+        return fx, fy, -sigma * self.medium.torque(phi, w).value
+
+
+@dataclass(frozen=True)
+class ViscousModel:
+    """Dimensionless viscous flapper: amplitude ``b``, stiffness ``K`` (``K_v``), ratio gamma."""
+
+    b: float
+    K: float  # noqa: N815
+    drag_ratio: float = 2.0
+
+    strokes = False
+
+    def rate(self, t: float) -> float:
+        return 1.0
+
+    def residual(self, t: float, theta: float, w: float) -> tuple[float, float, float]:
+        half_bc = 0.5 * self.b * math.cos(t)
+        return (w / 3.0 + self.K * theta + half_bc * math.cos(theta),
+                self.K - half_bc * math.sin(theta), 1.0 / 3.0)
+
+    def admissible(self, theta: float) -> float:
+        return theta
+
+    def solve(self, t: float, theta: float, w: float = 0.0) -> tuple[float, int]:
+        return -3.0 * (self.K * theta + 0.5 * self.b * math.cos(t) * math.cos(theta)), 0
+
+    def forces(self, t: float, theta: float, w: float, sigma: float) -> tuple[float, float, float]:
+        """
+        Return the fluid's force ``(F_x, F_y)`` on the rod and torque about the hinge.
+
+        Force scale ``xi_perp L^2 omega``; from eq. 2.3 with ``u = b cos t e_y + s w n``.
+        """
+        c, s = math.cos(theta), math.sin(theta)
+        bc = self.b * math.cos(t)
+        tangential = bc * s / self.drag_ratio  # int xi_par u.t ds / xi_perp
+        normal = bc * c + 0.5 * w  # int u.n ds
+        return (-(tangential * c - normal * s), -(tangential * s + normal * c),
+                -(0.5 * bc * c + w / 3.0))
+
+
+Model = GranularModel | ViscousModel
+
+
+def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: float
+               ) -> tuple[float, float, float, int]:
+    """
+    Advance ``x`` from ``t0`` by ``h`` with one 2-stage Radau IIA step.
+
+    Newton's method on the stage rates ``w1, w2`` first; where that fails (a rate far from
+    its guess where ``J`` is flat, as when the spring nearly overcomes the medium), Newton's
+    method on the stage angles, each rate then solved exactly by :meth:`GranularModel.solve`.
+
+    :param w1: guess for the rate variable at the first stage (``t0 + h/3``).
+    :param w2: guess at the second stage (``t0 + h``).
+    :return: ``(w1, w2, x1, newton_iterations)``; the stage angles follow from the ``w``.
+    :raises SolverError: if neither iteration converges.
+    """
+    b1, b2 = h * model.rate(t0 + C1 * h), h * model.rate(t0 + C2 * h)
+    t1, t2 = t0 + C1 * h, t0 + C2 * h
+    tol = 1e-13 * (1.0 + abs(x0))
+    for iteration in range(1, NEWTON_MAX + 1):
+        x1 = x0 + A11 * b1 * w1 + A12 * b2 * w2
+        x2 = x0 + A21 * b1 * w1 + A22 * b2 * w2
+        r1, r1x, r1w = model.residual(t1, x1, w1)
+        r2, r2x, r2w = model.residual(t2, x2, w2)
+        m11, m12 = r1x * A11 * b1 + r1w, r1x * A12 * b2
+        m21, m22 = r2x * A21 * b1, r2x * A22 * b2 + r2w
+        det = m11 * m22 - m12 * m21
+        if not (det != 0.0 and math.isfinite(det)):
+            break
+        d1 = (r1 * m22 - r2 * m12) / det
+        d2 = (r2 * m11 - r1 * m21) / det
+        w1 -= d1
+        w2 -= d2
+        dx = max(abs(b1 * d1), abs(b2 * d2))
+        if not math.isfinite(dx):
+            break
+        if dx <= tol and max(abs(d1), abs(d2)) <= 1e-9 * (1.0 + abs(w1) + abs(w2)):
+            return w1, w2, x0 + A21 * b1 * w1 + A22 * b2 * w2, iteration
+    if not model.strokes:
+        raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r}, x={x0!r})')
+    return _radau_on_angles(model, t0, x0, h, b1, b2, NEWTON_MAX)
+
+
+def _radau_on_angles(model: GranularModel, t0: float, x0: float, h: float, b1: float,
+                     b2: float, used: int) -> tuple[float, float, float, int]:
+    """Take the Radau step by Newton's method on the stage angles (robust, slower)."""
+    x1 = x2 = model.admissible(x0)
+    w1 = w2 = 0.0
+    tol = 1e-13 * (1.0 + abs(x0))
+    for _ in range(60):
+        w1, n1 = model.solve(t0, x1, w1)
+        w2, n2 = model.solve(t0, x2, w2)
+        used += 1 + n1 + n2
+        # dw/dx along the torque balance: -(J_phi + K) / J_w.
+        _, r1x, r1w = model.residual(t0, x1, w1)
+        _, r2x, r2w = model.residual(t0, x2, w2)
+        g1, g2 = -r1x / r1w, -r2x / r2w
+        f1 = x1 - x0 - (A11 * b1 * w1 + A12 * b2 * w2)
+        f2 = x2 - x0 - (A21 * b1 * w1 + A22 * b2 * w2)
+        m11, m12 = 1.0 - A11 * b1 * g1, -A12 * b2 * g2
+        m21, m22 = -A21 * b1 * g1, 1.0 - A22 * b2 * g2
+        det = m11 * m22 - m12 * m21
+        if not (det != 0.0 and math.isfinite(det)):
+            break
+        d1 = (f1 * m22 - f2 * m12) / det
+        d2 = (f2 * m11 - f1 * m21) / det
+        x1, x2 = model.admissible(x1 - d1), model.admissible(x2 - d2)
+        if max(abs(d1), abs(d2)) <= tol:
+            w1, n1 = model.solve(t0, x1, w1)
+            w2, n2 = model.solve(t0, x2, w2)
+            return w1, w2, x2, used + n1 + n2
+    raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r}, x={x0!r})')
+
+
+def stroke_sign(t: float) -> float:
+    """Return the sign of ``cos t``, the driven end's velocity; at a turning point, the next's."""
+    return 1.0 if math.cos(t) > 0.0 or (math.cos(t) == 0.0 and math.sin(t) < 0.0) else -1.0
+
+
+# Halvings of a step whose Newton iteration fails before giving up.
+MAX_HALVINGS = 10
+# Gauss-Legendre rule on [0, 1] for the force integral across phi = 0 (see _crossing_forces).
+_CROSS_X = tuple(float(x) for x in (np.polynomial.legendre.leggauss(10)[0] + 1.0) / 2.0)
+_CROSS_W = tuple(float(x) for x in np.polynomial.legendre.leggauss(10)[1] / 2.0)
+
+Integrals = tuple[float, float, float]
+
+
+def _step(model: Model, t0: float, x0: float, w: float, h: float, sigma: float,
+          forces: bool, depth: int = 0) -> tuple[float, float, int, Integrals]:
+    """One Radau step, halved on failure; with ``forces``, the integrals of the wrench."""
+    try:
+        w1, w2, x2, used = radau_step(model, t0, x0, h, w, w)
+    except SolverError:
+        if depth >= MAX_HALVINGS:
+            raise
+        xa, wa, ia, fa = _step(model, t0, x0, w, h / 2, sigma, forces, depth + 1)
+        xb, wb, ib, fb = _step(model, t0 + h / 2, xa, wa, h / 2, sigma, forces, depth + 1)
+        return xb, wb, ia + ib, (fa[0] + fb[0], fa[1] + fb[1], fa[2] + fb[2])
+    if not forces:
+        return x2, w2, used, (0.0, 0.0, 0.0)
+    x1 = x0 + h * (A11 * model.rate(t0 + C1 * h) * w1 + A12 * model.rate(t0 + h) * w2)
+    if model.strokes and x0 * x2 < 0.0:
+        return x2, w2, used, _crossing_forces(model, t0, h, (x0, x1, x2), w1, sigma)
+    f1 = model.forces(t0 + C1 * h, x1, w1, sigma)
+    f2 = model.forces(t0 + h, x2, w2, sigma)
+    return x2, w2, used, tuple(h * (A21 * a + A22 * b) for a, b in zip(f1, f2))
+
+
+def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, float],
+                     w: float, sigma: float) -> Integrals:
+    """
+    Integrate the wrench over a step in which ``phi`` passes through 0.
+
+    There the tangential granular force behaves like ``phi log|phi|`` (the point of zero
+    velocity sweeps a rod parallel to the motion), which would cut the method's quadrature
+    to order 2.  Instead: locate the crossing on the step's collocation polynomial (order 3
+    accurate), and on each side substitute ``tau = tau* (1 - eta^2)``, which leaves a smooth
+    enough integrand for a 10-point Gauss rule.
+    """
+    x0, x1, x2 = xs
+
+    def u(tau: float) -> float:  # quadratic through (0, x0), (h/3, x1), (h, x2)
+        s = tau / h
+        return (x0 * (s - C1) * (s - 1.0) / C1 + x1 * s * (s - 1.0) / (C1 * (C1 - 1.0))
+                + x2 * s * (s - C1) / (1.0 - C1))
+
+    lo, hi = 0.0, h
+    for _ in range(100):  # bisection: u changes sign once on the step
+        mid = 0.5 * (lo + hi)
+        if (u(mid) > 0.0) == (x0 > 0.0):
+            lo = mid
+        else:
+            hi = mid
+    root = 0.5 * (lo + hi)
+    total = [0.0, 0.0, 0.0]
+    for start, length in ((root, -root), (root, h - root)):
+        for eta, weight in zip(_CROSS_X, _CROSS_W):
+            tau = start + length * eta * eta
+            t = t0 + tau
+            x = u(tau)
+            w, _ = model.solve(t, x, w)
+            scale = weight * 2.0 * abs(length) * eta
+            for k, f in enumerate(model.forces(t, x, w, sigma)):
+                total[k] += scale * f
+    return tuple(total)
+
+
+def integrate(model: Model, t: float, x: float, w: float, h: float, n: int, sigma: float,
+              forces: bool = True) -> tuple[float, float, int, Integrals]:
+    """
+    Take ``n`` Radau steps of size ``h`` from ``(t, x, w)`` within one stroke.
+
+    :return: ``(x, w, newton_iterations, (int F_x dt, int F_y dt, int torque dt))``; the
+        integrals by the method's own quadrature (weights 3/4, 1/4 at its stages, order 3),
+        or zeros without ``forces``.
+    """
+    fx = fy = tq = 0.0
+    iterations = 0
+    for k in range(n):
+        x, w, used, (a, b, c) = _step(model, t + k * h, x, w, h, sigma, forces)
+        fx, fy, tq = fx + a, fy + b, tq + c
+        iterations += used
+    return x, w, iterations, (fx, fy, tq)

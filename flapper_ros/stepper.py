@@ -1,0 +1,198 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+A fixed-step integrator of one flapper in SI units, for a timer-driven node.
+
+``Stepper.step(dt)`` advances the rod angle and the actuation phase by ``dt`` seconds with the
+L-stable Radau IIA method of :mod:`flapper_ros.dynamics` (global error ``O(dt^3)``).  A step is
+split at the turning points of the driven end, where the granular force changes direction
+and the rate variable jumps, and at the end of each actuation period, so that every period's
+mean wrench is integrated exactly over that period.  Parameters changed with
+:meth:`Stepper.reconfigure` take effect from the next step: the phase is carried over, so the
+actuation stays continuous in phase when amplitude or frequency change.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from flapper_ros.dynamics import integrate, SolverError, stroke_sign
+from flapper_ros.parameters import FlapperConfig
+from flapper_ros.thrust import config_model
+
+__all__ = ['SolverError', 'Stepper', 'Wrench']
+
+TWO_PI = 2.0 * math.pi
+# Phases at which a step is split: the turning points of the driven end, and the period end.
+_BOUNDARIES = (0.5 * math.pi, 1.5 * math.pi, TWO_PI)
+
+
+class Wrench(NamedTuple):
+    """
+    Force of the medium on the rod [N] and its torque about the hinge [N m].
+
+    Frame: ``x`` along the rod at rest, ``y`` along the actuation; ``torque`` about ``z``.
+    """
+
+    force_x: float
+    force_y: float
+    torque: float
+
+
+class Stepper:
+    """Integrate ``theta(t)`` of one flapper; all quantities SI unless named otherwise."""
+
+    def __init__(self, config: FlapperConfig) -> None:
+        self.steps = 0
+        self.solver_iterations = 0
+        self.failures = 0
+        self._config = config
+        self._model = config_model(config)
+        self.reset()
+
+    # --- state ---------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Return to time 0, phase 0 and ``theta = config.initial_angle``."""
+        self.time = 0.0
+        self.phase = 0.0
+        self.periods = 0
+        self.period_mean: Wrench | None = None
+        self._sums = [0.0, 0.0, 0.0]
+        self._period_time = 0.0
+        self._settle(self._config.initial_angle)
+
+    def _settle(self, theta: float) -> None:
+        """Put the rod at ``theta`` (limited to what the medium holds) and solve its rate."""
+        model = self._model
+        self._sigma = stroke_sign(self.phase) if model.strokes else 1.0
+        x = model.admissible(self._sigma * theta)
+        self._w, used = model.solve(self.phase, x, getattr(self, '_w', 0.0))
+        self.solver_iterations += used
+        self._x = x
+
+    @property
+    def config(self) -> FlapperConfig:
+        return self._config
+
+    def reconfigure(self, config: FlapperConfig) -> None:
+        """Use ``config`` from the next step on, keeping phase, angle and period sums."""
+        model = config_model(config)
+        theta = self.theta
+        previous = self._config, self._model
+        self._config, self._model = config, model
+        try:
+            self._settle(theta)
+        except SolverError:
+            self._config, self._model = previous
+            raise
+
+    @property
+    def b(self) -> float:
+        return self._model.b
+
+    @property
+    def K(self) -> float:  # noqa: N802 (the paper's name)
+        return self._model.K
+
+    @property
+    def theta(self) -> float:
+        """Rod angle from the rest direction [rad]."""
+        return self._sigma * self._x
+
+    @property
+    def theta_dot(self) -> float:
+        """Angular velocity of the rod [rad/s]."""
+        model = self._model
+        return self._config.omega * self._sigma * model.rate(self.phase) * self._w
+
+    @property
+    def hinge_position(self) -> float:
+        """Displacement of the driven end along ``y`` [m]."""
+        return self._config.amplitude * math.sin(self.phase)
+
+    @property
+    def hinge_velocity(self) -> float:
+        """Velocity of the driven end along ``y`` [m/s]."""
+        return self._config.amplitude * self._config.omega * math.cos(self.phase)
+
+    @property
+    def spring_torque(self) -> float:
+        """Torque of the spring on the rod [N m]."""
+        return -self._config.stiffness * self.theta
+
+    def wrench(self) -> Wrench:
+        """Return the medium's force on the rod and its torque about the hinge, now."""
+        fx, fy, tq = self._model.forces(self.phase, self._x, self._w, self._sigma)
+        scale = self._config.force_scale
+        return Wrench(fx * scale, fy * scale, tq * scale * self._config.length)
+
+    # --- stepping ------------------------------------------------------------------------
+
+    def step(self, dt: float) -> None:
+        """
+        Advance ``dt`` seconds.
+
+        :raises ValueError: if ``dt`` is not finite and > 0.
+        :raises SolverError: if the torque balance fails; the state is then left unchanged.
+        """
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
+        config, model = self._config, self._model
+        omega = config.omega
+        force_scale, torque_scale = config.force_scale, config.force_scale * config.length
+        phase, x, w, sigma = self.phase, self._x, self._w, self._sigma
+        sums, period_time = list(self._sums), self._period_time
+        periods, period_mean = self.periods, self.period_mean
+        remaining = omega * dt
+        iterations = 0
+        try:
+            while remaining > 0.0:
+                boundary = next(b for b in _BOUNDARIES if b > phase)
+                h = boundary - phase
+                reached = remaining >= h * (1.0 - 1e-12)
+                if not reached:
+                    h = remaining
+                x, w, used, (fx, fy, tq) = integrate(model, phase, x, w, h, 1, sigma)
+                iterations += used
+                remaining -= h
+                # Integrals over the phase; divide by omega for seconds.
+                sums[0] += fx * force_scale / omega
+                sums[1] += fy * force_scale / omega
+                sums[2] += tq * torque_scale / omega
+                period_time += h / omega
+                phase = boundary if reached else phase + h
+                if not reached:
+                    continue
+                if boundary == TWO_PI:
+                    phase = 0.0
+                    periods += 1
+                    period_mean = Wrench(*(s / period_time for s in sums))
+                    sums, period_time = [0.0, 0.0, 0.0], 0.0
+                if model.strokes and boundary != TWO_PI:
+                    # The driven end turns: mirror phi, solve the new stroke's rate afresh.
+                    sigma, x = -sigma, -x
+                    w, used = model.solve(phase, x, 0.0)
+                    iterations += used
+        except SolverError:
+            self.failures += 1
+            raise
+        self.phase, self._x, self._w, self._sigma = phase, x, w, sigma
+        self._sums, self._period_time = sums, period_time
+        self.periods, self.period_mean = periods, period_mean
+        self.time += dt
+        self.steps += 1
+        self.solver_iterations += iterations
