@@ -25,8 +25,9 @@ from __future__ import annotations
 import configparser
 from pathlib import Path
 import re
+import subprocess
+import sys
 
-from ament_flake8.main import main_with_errors as flake8_main
 from ament_pep257.main import main as pep257_main
 import pytest
 
@@ -81,8 +82,11 @@ def test_sources_are_found():
 
 @pytest.mark.flake8
 def test_flake8():
-    rc, errors = flake8_main(argv=source_paths())
-    assert rc == 0, f'{len(errors)} flake8 errors:\n' + '\n'.join(errors)
+    # In a process of its own: flake8 forks its workers, and this one may hold threads already
+    # (loading rclpy starts some), which a fork must not copy.
+    done = subprocess.run([sys.executable, '-m', 'ament_flake8.main', *source_paths()],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
 
 
 @pytest.mark.pep257
