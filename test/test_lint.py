@@ -67,12 +67,8 @@ def source_paths() -> list[str]:
 
 
 def python_files() -> list[Path]:
-    files = []
-    for path in map(Path, source_paths()):
-        found = [path] if path.is_file() else sorted(path.rglob('*.py'))
-        files += [f for f in found if not any(p.startswith(('.', '_')) for p in
-                                              f.relative_to(path).parts[:-1])]
-    return files
+    paths = map(Path, source_paths())
+    return [f for p in paths for f in ([p] if p.is_file() else sorted(p.rglob('*.py')))]
 
 
 def test_sources_are_found():
@@ -82,8 +78,8 @@ def test_sources_are_found():
 
 @pytest.mark.flake8
 def test_flake8():
-    # In a process of its own: flake8 forks its workers, and this one may hold threads already
-    # (loading rclpy starts some), which a fork must not copy.
+    # In a process of its own: flake8 forks its workers, and forking this one, which may run
+    # threads already (loading rclpy starts some), can deadlock (Python 3.12 warns of it).
     done = subprocess.run([sys.executable, '-m', 'ament_flake8.main', *source_paths()],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
