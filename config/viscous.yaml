@@ -1,0 +1,25 @@
+# Parameters of the `sim` node for a viscous fluid (viscous RFT, resistance ratio 2, the
+# slender-filament limit) at b = 1 and K_v = kappa / (xi_perp L^3 omega) = 1/3, the optimum
+# the paper gives for small amplitudes.  The other rows are the table's defaults.
+#
+#   ros2 run flapper_ros sim --ros-args --params-file \
+#     $(ros2 pkg prefix flapper_ros)/share/flapper_ros/config/viscous.yaml
+/**:
+  ros__parameters:
+    medium: viscous              # granular | viscous
+    amplitude: 0.1               # m, y0 of the driven end; b = y0 / L = 1
+    frequency: 1.0               # Hz
+    stiffness: 0.004188790204786391  # N*m/rad, kappa = xi_perp L^3 omega / 3
+    length: 0.1                  # m, rod length L
+    radius: 0.005                # m, rod radius r < L
+    C_S: 3640.0                  # N/m^2, granular RFT (unused in a viscous fluid)
+    C_F: 2000.0                  # N/m^2, granular RFT (unused here)
+    gamma0: 0.24085543677521748  # rad (13.8 deg), granular RFT (unused here)
+    xi_perp: 2.0                 # N*s/m^2, viscous normal resistance coefficient
+    drag_ratio: 2.0              # gamma = xi_perp / xi_par
+    initial_angle: 0.0           # rad, theta at start and on reset
+    time_step: 0.001             # s of simulated time per integration step
+    publish_rate: 100.0          # Hz, per second of simulated time
+    real_time_factor: 1.0        # simulated s per wall s; 0 runs as fast as possible
+    frame_id: flapper_base       # origin at the mean hinge position, x along the rod at rest
+    step_count: 1                # integration steps per call of ~/step (while paused)

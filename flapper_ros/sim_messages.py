@@ -1,0 +1,152 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The messages the ``sim`` node publishes, filled from the physics core's state.
+
+Each message object is built once and refilled before every publish: rclpy serialises a
+message when it is published, so reusing it is safe, and it saves most of the cost of
+publishing at 1 kHz from Python.  Nothing here computes physics; the rod's drawn tip is
+the geometry ``x0 + L t`` of the paper's rigid rod, for the marker only.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, WrenchStamped
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+if TYPE_CHECKING:
+    from flapper_ros.stepper import Stepper, Wrench
+
+JOINT_NAME = 'hinge'
+NS_PER_S = 1_000_000_000
+
+
+def stamp(ns: int) -> Time:
+    """Return the ``builtin_interfaces/Time`` for ``ns`` nanoseconds of simulated time."""
+    return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
+
+
+class SimMessages:
+    """
+    Preallocated messages for one ``sim`` node, refilled from a :class:`Stepper`.
+
+    :param frame_id: frame of every stamped message: origin at the mean hinge position,
+        x along the rod's rest direction, y along the actuation.
+    """
+
+    def __init__(self, frame_id: str) -> None:
+        self._joint_state = JointState(name=[JOINT_NAME], position=[0.0], velocity=[0.0],
+                                       effort=[0.0])
+        self._thrust = WrenchStamped()
+        self._mean_thrust = WrenchStamped()
+        self._clock = Clock()
+        self._rod = Marker(ns='flapper', id=0, type=Marker.LINE_STRIP, action=Marker.ADD,
+                           color=ColorRGBA(r=0.2, g=0.4, b=0.9, a=1.0),
+                           points=[Point(), Point()])
+        self._rod.pose.orientation.w = 1.0
+        self._arrow = Marker(ns='flapper', id=1, type=Marker.ARROW, action=Marker.ADD,
+                             color=ColorRGBA(r=0.9, g=0.3, b=0.1, a=1.0),
+                             points=[Point(), Point()])
+        self._arrow.pose.orientation.w = 1.0
+        self._markers = MarkerArray(markers=[self._rod, self._arrow])
+        self.frame_id = frame_id
+
+    @property
+    def frame_id(self) -> str:
+        return self._thrust.header.frame_id
+
+    @frame_id.setter
+    def frame_id(self, frame_id: str) -> None:
+        for header in (self._joint_state.header, self._thrust.header,
+                       self._mean_thrust.header, self._rod.header, self._arrow.header):
+            header.frame_id = frame_id
+
+    def clock(self, now: Time) -> Clock:
+        self._clock.clock = now
+        return self._clock
+
+    def joint_state(self, now: Time, stepper: Stepper) -> JointState:
+        """Fill the hinge angle theta [rad], its rate [rad/s] and the spring torque [N m]."""
+        msg = self._joint_state
+        msg.header.stamp = now
+        msg.position[0] = stepper.theta
+        msg.velocity[0] = stepper.theta_dot
+        msg.effort[0] = stepper.spring_torque
+        return msg
+
+    def thrust(self, now: Time, wrench: Wrench) -> WrenchStamped:
+        """Fill the instantaneous force [N] of the medium and its torque about the hinge."""
+        return _fill(self._thrust, now, wrench)
+
+    def mean_thrust(self, now: Time, wrench: Wrench) -> WrenchStamped:
+        """Fill the same wrench averaged over the period that ended at ``now``."""
+        return _fill(self._mean_thrust, now, wrench)
+
+    def markers(self, now: Time, stepper: Stepper, wrench: Wrench) -> MarkerArray:
+        """
+        Draw the rod from the driven end to its tip, and the medium's force as an arrow.
+
+        The arrow starts at the rod's midpoint; its length is ``L`` for a force of
+        ``config.force_scale`` (the paper's unit of force), so it keeps its size across media.
+        """
+        config = stepper.config
+        length = config.length
+        hinge_y = stepper.hinge_position
+        tip_x = length * math.cos(stepper.theta)
+        tip_y = hinge_y + length * math.sin(stepper.theta)
+        rod = self._rod
+        rod.header.stamp = now
+        rod.scale.x = 2.0 * config.radius
+        start, end = rod.points
+        start.x, start.y = 0.0, hinge_y
+        end.x, end.y = tip_x, tip_y
+
+        arrow = self._arrow
+        arrow.header.stamp = now
+        arrow.scale.x = config.radius
+        arrow.scale.y = 2.0 * config.radius
+        arrow.scale.z = 3.0 * config.radius
+        tail, head = arrow.points
+        tail.x, tail.y = 0.5 * tip_x, 0.5 * (hinge_y + tip_y)
+        scale = length / config.force_scale
+        head.x = tail.x + scale * wrench.force_x
+        head.y = tail.y + scale * wrench.force_y
+        return self._markers
+
+
+def _fill(msg: WrenchStamped, now: Time, wrench: Wrench) -> WrenchStamped:
+    msg.header.stamp = now
+    msg.wrench.force.x = wrench.force_x
+    msg.wrench.force.y = wrench.force_y
+    msg.wrench.torque.z = wrench.torque
+    return msg
+
+
+def diagnostics(now: Time, name: str, level: bytes, message: str,
+                values: dict[str, object]) -> DiagnosticArray:
+    """Return a one-status ``DiagnosticArray``; floats are written with 6 significant digits."""
+    pairs = [KeyValue(key=key, value=f'{value:.6g}' if isinstance(value, float) else str(value))
+             for key, value in values.items()]
+    status = DiagnosticStatus(level=level, name=name, message=message,
+                              hardware_id='flapper_sim', values=pairs)
+    return DiagnosticArray(status=[status])

@@ -1,0 +1,516 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``sim`` node ``flapper_sim``: the flapper integrated on a timer, published as ROS messages.
+
+Start it with ``ros2 run flapper_ros sim`` or ``flapper sim`` (same arguments, ``--ros-args``
+included; ``--paused`` starts it paused).  The physics is the core's
+:class:`~flapper_ros.stepper.Stepper`; this node only paces it and publishes its state.
+
+Parameters are the rows of :data:`flapper_ros.parameters.PARAMETERS`, each with its unit,
+range and rule in its descriptor, all changeable at runtime.  A change is validated as a
+whole (a :class:`~flapper_ros.parameters.FlapperConfig` is built, and
+``publish_rate * time_step <= 1``) and applied from the next step on, phase-continuously.
+An integer is accepted for a floating-point parameter.  The derived ``b`` and ``K`` are in
+the diagnostics and logged on every change.
+
+Frame ``frame_id`` (default ``flapper_base``): origin at the mean hinge position, x along the
+rod's rest direction, y along the actuation, z = x cross y (REP 103, SI units).
+
+Publications (every stamp is simulated time, the time on ``/clock``):
+
+- ``joint_states`` (``sensor_msgs/JointState``): joint ``hinge``, position theta [rad],
+  velocity theta dot [rad/s], effort = torque of the spring on the rod [N m].
+- ``~/thrust`` (``geometry_msgs/WrenchStamped``): force of the medium on the rod [N] and its
+  torque about the hinge [N m]; the paper's propulsive force is ``F = -<force.x>``.
+- ``~/mean_thrust``: the same wrench averaged over each completed actuation period, once per
+  period, stamped at the period's end (``force.x = -F``).
+- ``/clock`` (``rosgraph_msgs/Clock``): always, since the node always drives simulated time;
+  once per publication, and after ``~/step``.  It starts at 0 and never goes back: ``~/reset``
+  restarts the flapper (its own time, in the diagnostics, goes back to 0), not the clock.
+- ``~/markers`` (``visualization_msgs/MarkerArray``): the rod and an arrow for the medium's
+  force, at most 30 per wall second (they are for the eye, not for the record).
+- ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``), once per wall second: achieved
+  publishing rate and real-time factor, lag, solver counters, ``b`` and ``K``.
+
+The publications of ``joint_states`` and ``~/thrust`` happen every
+``round(1 / (publish_rate * time_step))`` steps, counted from the last reset.
+
+Command topics (``std_msgs/Float64``) ``~/amplitude_cmd`` and ``~/stiffness_cmd`` set the
+parameter of that name, through the same validation, and show on ``/parameter_events``.
+
+Services: ``~/reset`` (``std_srvs/Trigger``) puts the flapper back at time 0 and
+``initial_angle`` and clears a fault; ``~/pause`` (``std_srvs/SetBool``) pauses (true) or
+resumes (false); ``~/step`` (``std_srvs/Trigger``), while paused, advances ``step_count``
+integration steps (an integer parameter), publishing as running would.
+
+Time: simulated time advances only in whole steps of ``time_step``, so equal parameters give
+equal published sequences.  ``real_time_factor`` 1 follows the wall clock, >1 runs faster, 0
+as fast as possible.  The timer ticks at the wall publishing rate, at most 200 Hz; at a
+faster rate each tick publishes a burst of the messages that fell due.  A backlog is caught
+up in whole steps up to :data:`MAX_LAG` wall seconds; beyond that the node gives up the
+excess (``slipped`` in the diagnostics) instead of spiralling.  A solver failure or a
+non-finite state pauses the node with an error in the log and the diagnostics; ``~/reset``
+recovers.  SIGINT and SIGTERM stop it cleanly with exit code 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, fields
+import math
+import sys
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from flapper_ros.parameters import BY_NAME, FlapperConfig, Parameter as Row, PARAMETERS
+from flapper_ros.sim_messages import diagnostics, NS_PER_S, SimMessages, stamp
+from flapper_ros.stepper import SolverError, Stepper
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import MarkerArray
+
+NODE_NAME = 'flapper_sim'
+# Longest a timer tick integrates before it lets the executor serve services [wall s].
+TICK_BUDGET = 0.02
+# Timer period bounds [wall s]: no faster than 200 Hz (rclpy's own overhead per tick), and
+# no slower than 10 Hz so that pausing and parameter changes act promptly.
+MIN_TICK, MAX_TICK = 0.005, 0.1
+# Largest backlog caught up [wall s]; beyond it the excess is given up and reported.
+MAX_LAG = 0.25
+MARKER_PERIOD = 1.0 / 30.0
+DIAGNOSTICS_PERIOD = 1.0
+# Depth for the data topics: a 200 Hz tick at 1 kHz publishes bursts of 5 to 20.
+DATA_QOS = QoSProfile(depth=100)
+
+CONFIG_FIELDS = tuple(f.name for f in fields(FlapperConfig))
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Everything the node's parameters set: the physics, the clock and the presentation."""
+
+    config: FlapperConfig
+    time_step: float
+    publish_rate: float
+    real_time_factor: float
+    frame_id: str
+    step_count: int
+
+    @classmethod
+    def from_values(cls, values: dict[str, Any]) -> SimSettings:
+        """
+        Validate parameter values by name against the table and the cross-field rules.
+
+        :raises ValueError: naming the parameter and the rule it breaks.
+        """
+        checked = {name: BY_NAME[name].check(value) for name, value in values.items()}
+        config = FlapperConfig(**{name: checked[name] for name in CONFIG_FIELDS})
+        settings = cls(config, *(checked[f.name] for f in fields(cls) if f.name != 'config'))
+        if settings.publish_rate * settings.time_step > 1.0 + 1e-9:
+            raise ValueError(
+                'publish_rate must be <= 1 / time_step (at most one message per step), got '
+                f'publish_rate={settings.publish_rate!r} and time_step={settings.time_step!r}')
+        return settings
+
+    @property
+    def steps_per_message(self) -> int:
+        return max(1, round(1.0 / (self.publish_rate * self.time_step)))
+
+
+def descriptor(row: Row) -> ParameterDescriptor:
+    """Build the ``ParameterDescriptor`` of one row of the parameter table."""
+    unit = f' [{row.unit}]' if row.unit else ''
+    desc = ParameterDescriptor(description=row.description + unit,
+                               additional_constraints=row.rule())
+    if row.kind is float:
+        desc.floating_point_range = [FloatingPointRange(
+            from_value=row.minimum, to_value=row.maximum, step=0.0)]
+    elif row.kind is int:
+        desc.integer_range = [IntegerRange(
+            from_value=int(row.minimum), to_value=int(row.maximum), step=1)]
+    return desc
+
+
+class Pacer:
+    """
+    Fixed-step pacing: how many whole steps are due so simulated time keeps up with the wall.
+
+    The steps due at wall time ``wall`` bring simulated time to ``real_time_factor`` times
+    the wall time since :meth:`restart`.  A backlog beyond ``max_lag`` wall seconds is given
+    up (counted in :attr:`slipped`, simulated seconds) rather than caught up.
+    """
+
+    def __init__(self, max_lag: float) -> None:
+        self.max_lag = max_lag
+        self.slipped = 0.0
+        self.restart(0.0, 1.0, 1.0)
+
+    def restart(self, wall: float, time_step: float, real_time_factor: float) -> None:
+        self._wall0 = wall
+        self._done = 0
+        self._dt = time_step
+        self._rtf = real_time_factor
+
+    def _target(self, wall: float) -> int:
+        return math.floor((wall - self._wall0) * self._rtf / self._dt + 1e-9)
+
+    def due(self, wall: float) -> int:
+        """Return the number of steps due now; ``sys.maxsize`` when running flat out."""
+        if self._rtf == 0.0:
+            return sys.maxsize
+        behind = self._target(wall) - self._done
+        bound = max(1, math.ceil(self.max_lag * self._rtf / self._dt))
+        if behind > bound:
+            self._done += behind - bound
+            self.slipped += (behind - bound) * self._dt
+            behind = bound
+        return behind
+
+    def took(self, steps: int) -> None:
+        self._done += steps
+
+    def lag(self, wall: float) -> float:
+        """Return how far simulated time is behind its target [simulated s]."""
+        if self._rtf == 0.0:
+            return 0.0
+        return max(0, self._target(wall) - self._done) * self._dt
+
+
+class SimNode(Node):
+    """
+    The flapper simulator: steps the core's :class:`Stepper` on a timer and publishes it.
+
+    :param paused: start paused (``~/step`` and ``~/pause`` then drive it).
+    """
+
+    def __init__(self, *, paused: bool = False, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self._stepper: Stepper | None = None
+        self.add_pre_set_parameters_callback(self._coerce_integers)
+        self.add_on_set_parameters_callback(self._validate)
+        self.declare_parameters('', [(row.name, row.default, descriptor(row))
+                                     for row in PARAMETERS])
+        # Declaration checked each value on its own; now the rules between them.
+        self._settings = SimSettings.from_values(self._values())
+        self._stepper = Stepper(self._settings.config)
+        self.add_post_set_parameters_callback(self._apply)
+
+        self._messages = SimMessages(self._settings.frame_id)
+        self._joint_pub = self.create_publisher(JointState, 'joint_states', DATA_QOS)
+        self._thrust_pub = self.create_publisher(WrenchStamped, '~/thrust', DATA_QOS)
+        self._mean_pub = self.create_publisher(WrenchStamped, '~/mean_thrust', DATA_QOS)
+        self._clock_pub = self.create_publisher(ClockMsg, '/clock', 10)
+        self._marker_pub = self.create_publisher(MarkerArray, '~/markers', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        for name in ('amplitude', 'stiffness'):
+            self.create_subscription(Float64, f'~/{name}_cmd', self._command(name), 10)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(SetBool, '~/pause', self._on_pause)
+        self.create_service(Trigger, '~/step', self._on_step)
+
+        # Sim time: integer nanoseconds since start, so stamps are exact and never go back.
+        self._clock_ns = 0
+        self._index = 0               # steps since the last reset
+        self._periods = 0             # stepper.periods already published
+        self._published = 0           # joint_states messages, for the achieved rate
+        self._paused = paused
+        self._fault: str | None = None
+        self._pacer = Pacer(MAX_LAG)
+        self._last_marker = -math.inf
+        # Timers run on the steady clock: with use_sim_time they would wait on our own /clock.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timer = self.create_timer(MAX_TICK, self._tick, clock=steady)
+        self._diag_window = (time.monotonic(), 0, 0)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
+        self._retime()
+        self._publish_state()
+        self._log_config()
+
+    # Parameters: integers coerced (pre-set), validated (on-set), applied (post-set).
+
+    def _values(self) -> dict[str, Any]:
+        return {row.name: (self.get_parameter(row.name).value
+                           if self.has_parameter(row.name) else row.default)
+                for row in PARAMETERS}
+
+    def _coerce_integers(self, parameters: list[Parameter]) -> list[Parameter]:
+        # So that `ros2 param set /flapper_sim stiffness 2` sets 2.0.
+        return [Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+                if p.name in BY_NAME and BY_NAME[p.name].kind is float
+                and p.type_ == Parameter.Type.INTEGER else p
+                for p in parameters]
+
+    def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
+        ours = [p for p in parameters if p.name in BY_NAME]
+        try:
+            if self._stepper is None:
+                # Declaration: one parameter at a time, so only its own rule applies yet.
+                for p in ours:
+                    BY_NAME[p.name].check(p.value)
+            else:
+                SimSettings.from_values({**self._values(), **{p.name: p.value for p in ours}})
+        except ValueError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _apply(self, parameters: list[Parameter]) -> None:
+        old, new = self._settings, SimSettings.from_values(self._values())
+        self._settings = new
+        if new.config != old.config:
+            try:
+                self._stepper.reconfigure(new.config)
+            except SolverError as err:
+                # The new torque balance has no solution at the present angle; the stepper
+                # keeps the old parameters, and ~/reset starts afresh with the new ones.
+                self._set_fault(f'cannot apply the new parameters at theta = '
+                                f'{self._stepper.theta:.6g} rad: {err}')
+            else:
+                self._log_config()
+        if (new.time_step, new.publish_rate, new.real_time_factor) != (
+                old.time_step, old.publish_rate, old.real_time_factor):
+            self._retime()
+        self._messages.frame_id = new.frame_id
+
+    def _command(self, name: str):
+        def on_command(msg: Float64) -> None:
+            result = self.set_parameters([Parameter(name, Parameter.Type.DOUBLE, msg.data)])[0]
+            if not result.successful:
+                self.get_logger().warning(f'~/{name}_cmd {msg.data!r} rejected: {result.reason}',
+                                          throttle_duration_sec=1.0)
+        return on_command
+
+    def _log_config(self) -> None:
+        config = self._stepper.config
+        k_name = 'K_g' if config.medium == 'granular' else 'K_v'
+        self.get_logger().info(
+            f'{config.medium}: b = {self._stepper.b:.6g}, {k_name} = {self._stepper.K:.6g}')
+
+    # Stepping and publishing.
+
+    def _retime(self) -> None:
+        settings = self._settings
+        self._dt_ns = round(settings.time_step * NS_PER_S)
+        self._every = settings.steps_per_message
+        rtf = settings.real_time_factor
+        if rtf == 0.0:
+            period = 0.001
+        else:
+            wall_rate = rtf / (self._every * settings.time_step)
+            period = min(max(1.0 / wall_rate, MIN_TICK), MAX_TICK)
+        self._timer.timer_period_ns = round(period * NS_PER_S)
+        self._resume_timer()
+
+    def _running(self) -> bool:
+        return not self._paused and self._fault is None
+
+    def _resume_timer(self) -> None:
+        settings = self._settings
+        self._pacer.restart(time.monotonic(), settings.time_step, settings.real_time_factor)
+        if self._running():
+            self._timer.reset()
+        else:
+            self._timer.cancel()
+
+    def _tick(self) -> None:
+        start = time.monotonic()
+        due = self._pacer.due(start)
+        deadline = start + TICK_BUDGET
+        done = 0
+        # A signal shuts the context down from outside: stop at once rather than publish into it.
+        while done < due and self.context.ok() and self._advance():
+            done += 1
+            if time.monotonic() > deadline:
+                break
+        self._pacer.took(done)
+
+    def _advance(self) -> bool:
+        """Take one integration step and publish what falls due; False on a fault."""
+        stepper = self._stepper
+        try:
+            stepper.step(self._settings.time_step)
+        except SolverError as err:
+            self._set_fault(f'solver failed at t = {stepper.time:.9g} s: {err}')
+            return False
+        if not (math.isfinite(stepper.theta) and math.isfinite(stepper.theta_dot)):
+            self._set_fault(f'state is not finite at t = {stepper.time:.9g} s: '
+                            f'theta = {stepper.theta!r}, theta_dot = {stepper.theta_dot!r}')
+            return False
+        self._index += 1
+        self._clock_ns += self._dt_ns
+        if self._index % self._every == 0:
+            self._publish_state()
+        if stepper.periods != self._periods:
+            self._periods = stepper.periods
+            if stepper.period_mean is not None:
+                self._mean_pub.publish(
+                    self._messages.mean_thrust(stamp(self._clock_ns), stepper.period_mean))
+        return True
+
+    def _publish_state(self) -> None:
+        now = stamp(self._clock_ns)
+        stepper, messages = self._stepper, self._messages
+        wrench = stepper.wrench()
+        self._clock_pub.publish(messages.clock(now))
+        self._joint_pub.publish(messages.joint_state(now, stepper))
+        self._thrust_pub.publish(messages.thrust(now, wrench))
+        self._published += 1
+        wall = time.monotonic()
+        if wall - self._last_marker >= MARKER_PERIOD:
+            self._last_marker = wall
+            self._marker_pub.publish(messages.markers(now, stepper, wrench))
+
+    def _set_fault(self, reason: str) -> None:
+        self._fault = reason
+        self._timer.cancel()
+        self.get_logger().error(f'{reason}; paused, call ~/reset to recover')
+        self._publish_diagnostics()
+
+    # Services.
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
+        if self._stepper.config != self._settings.config:
+            # A change the stepper could not take at its old state (see _apply).
+            self._stepper = Stepper(self._settings.config)
+            self._log_config()
+        self._stepper.reset()
+        self._index = 0
+        self._periods = self._stepper.periods
+        self._fault = None
+        self._resume_timer()
+        self._publish_state()
+        response.success = True
+        response.message = f'reset to {self._when()}, theta = {self._stepper.theta:.9g} rad'
+        return response
+
+    def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
+        self._paused = request.data
+        self._resume_timer()
+        response.success = request.data or self._fault is None
+        if self._fault is not None and not request.data:
+            response.message = f'cannot resume: {self._fault}; call ~/reset'
+        else:
+            response.message = f"{'paused' if request.data else 'running'} at {self._when()}"
+        return response
+
+    def _on_step(self, request: Trigger.Request, response: Trigger.Response):
+        if self._running():
+            response.success = False
+            response.message = '~/step works only while paused: call ~/pause with true first'
+            return response
+        count = self._settings.step_count
+        done = 0
+        while done < count and self._fault is None and self._advance():
+            done += 1
+        self._clock_pub.publish(self._messages.clock(stamp(self._clock_ns)))
+        response.success = done == count
+        response.message = f'advanced {done} of {count} steps to {self._when()}'
+        if self._fault is not None:
+            response.message += f': {self._fault}'
+        return response
+
+    def _when(self) -> str:
+        # The flapper's own time, and the clock that stamps the messages (never reset).
+        return f't = {self._stepper.time:.9g} s, clock = {self._clock_ns / NS_PER_S:.9f} s'
+
+    # Diagnostics.
+
+    def _publish_diagnostics(self) -> None:
+        wall = time.monotonic()
+        wall0, published0, clock0 = self._diag_window
+        self._diag_window = (wall, self._published, self._clock_ns)
+        span = max(wall - wall0, 1e-9)
+        settings, stepper = self._settings, self._stepper
+        rtf = settings.real_time_factor
+        achieved_rtf = (self._clock_ns - clock0) / NS_PER_S / span
+        lag = self._pacer.lag(wall)
+        level, message = DiagnosticStatus.OK, 'running'
+        if self._fault is not None:
+            level, message = DiagnosticStatus.ERROR, self._fault
+        elif self._paused:
+            message = 'paused'
+        elif rtf > 0.0 and lag > 0.5 * MAX_LAG * rtf:
+            level, message = DiagnosticStatus.WARN, f'behind real time by {lag:.3g} s'
+        k_name = 'K_g' if stepper.config.medium == 'granular' else 'K_v'
+        mean = stepper.period_mean
+        values = {
+            'medium': stepper.config.medium,
+            'b': float(stepper.b),
+            k_name: float(stepper.K),
+            'time since reset [s]': float(stepper.time),
+            'clock [s]': self._clock_ns / NS_PER_S,
+            'periods': stepper.periods,
+            'mean thrust F [N]': float(-mean.force_x) if mean is not None else 'none yet',
+            'real-time factor requested': float(rtf),
+            'real-time factor achieved': float(achieved_rtf),
+            'publish rate requested [Hz of sim time]': float(settings.publish_rate),
+            'publish rate achieved [Hz of wall time]': (self._published - published0) / span,
+            'lag [s]': float(lag),
+            'slipped [s]': float(self._pacer.slipped),
+            'steps': stepper.steps,
+            'solver iterations': stepper.solver_iterations,
+            'solver failures': stepper.failures,
+        }
+        self._diag_pub.publish(diagnostics(stamp(self._clock_ns), f'{NODE_NAME}: simulation',
+                                           level, message, values))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the node until SIGINT or SIGTERM; ``argv`` excludes the program name."""
+    argv = sys.argv if argv is None else ['flapper sim', *argv]
+    parser = argparse.ArgumentParser(
+        prog='sim', description='Flexible flapper simulator node (parameters: --ros-args -p '
+        'NAME:=VALUE or --params-file FILE).')
+    parser.add_argument('--paused', action='store_true', help='start paused')
+    args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    rclpy.init(args=argv)
+    node = None
+    try:
+        try:
+            node = SimNode(paused=args.paused)
+        except (ValueError, ParameterException) as err:
+            rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid parameters: {err}')
+            return 1
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:
+        # A publish that raced with the signal handler's shutdown fails; that is a clean stop.
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,417 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``sim`` node as ``ros2 run`` starts it: the installed executable, in its own process.
+
+Every test talks to it as ``ros2 param``, ``ros2 service`` and ``ros2 topic`` would: the
+node's SetParameters / GetParameters / DescribeParameters services, its own services, and
+real subscriptions.  Tests run it with ``real_time_factor`` 0, so they take as long as the
+machine needs and never depend on wall-clock rates.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+import re
+import signal
+import time
+from typing import Any, Callable
+
+from diagnostic_msgs.msg import DiagnosticArray
+from flapper_ros.parameters import BY_NAME, FlapperConfig, PARAMETERS
+from flapper_ros.thrust import steady_mean_thrust
+from geometry_msgs.msg import WrenchStamped
+import pytest
+from rcl_interfaces.msg import ParameterEvent, ParameterType
+from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool, Trigger
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+NODE = '/flapper_sim'
+FAST = ('-p', 'real_time_factor:=0.0')
+DEADLINE = 30.0
+# The node steps the core's Radau IIA integrator by 1 ms (1000 steps a period) from rest; the
+# core's steady_mean_thrust solves the periodic state to 1e-8.  Once two successive periods
+# agree to 1e-4 the node's F is within 1e-6 of the core's at the defaults (measured 6e-7),
+# so 1e-3 leaves room for the transient of other configurations without hiding an error.
+RTOL = 1e-3
+
+
+def when(message: str) -> tuple[float, float]:
+    """Return (t, clock) from a service response of the node: '... t = 0.1 s, clock = 2 s'."""
+    found = re.search(r't = (\S+) s, clock = (\S+) s', message)
+    assert found, message
+    return float(found[1]), float(found[2])
+
+
+def seconds(stamp) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def nanoseconds(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class Probe:
+    """A client node in the test process: subscriptions that keep what arrives, and calls."""
+
+    def __init__(self, context) -> None:
+        self.node = rclpy.create_node('probe', context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.received: dict[str, list] = {}
+        qos = QoSProfile(depth=1000)
+        for topic, kind in (('/joint_states', JointState), (f'{NODE}/thrust', WrenchStamped),
+                            (f'{NODE}/mean_thrust', WrenchStamped), ('/clock', Clock),
+                            ('/diagnostics', DiagnosticArray),
+                            ('/parameter_events', ParameterEvent)):
+            self.received[topic] = []
+            self.node.create_subscription(kind, topic, self.received[topic].append, qos)
+        self._clients: dict[str, Any] = {}
+
+    def spin_until(self, done: Callable[[], Any], timeout: float = DEADLINE) -> Any:
+        deadline = time.monotonic() + timeout
+        while True:
+            result = done()
+            if result:
+                return result
+            if time.monotonic() > deadline:
+                raise AssertionError(f'timed out after {timeout} s: {done.__qualname__}')
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def call(self, kind, name: str, request) -> Any:
+        if name not in self._clients:
+            self._clients[name] = self.node.create_client(kind, name)
+        client = self._clients[name]
+        self.spin_until(lambda: client.service_is_ready())
+        future = client.call_async(request)
+        self.spin_until(future.done)
+        return future.result()
+
+    def set_parameter(self, name: str, value: Any):
+        """Set one parameter as ``ros2 param set`` does; return its SetParametersResult."""
+        parameter = Parameter(name, value=value).to_parameter_msg()
+        request = SetParameters.Request(parameters=[parameter])
+        return self.call(SetParameters, f'{NODE}/set_parameters', request).results[0]
+
+    def get(self, *names: str) -> dict[str, Any]:
+        response = self.call(GetParameters, f'{NODE}/get_parameters',
+                             GetParameters.Request(names=list(names)))
+        return {name: Parameter.from_parameter_msg(_msg(name, value)).value
+                for name, value in zip(names, response.values)}
+
+    def trigger(self, service: str) -> Trigger.Response:
+        return self.call(Trigger, f'{NODE}/{service}', Trigger.Request())
+
+    def pause(self, paused: bool) -> SetBool.Response:
+        return self.call(SetBool, f'{NODE}/pause', SetBool.Request(data=paused))
+
+    def means(self, after: float = -1.0) -> list[float]:
+        """Return the mean thrusts F = -force.x of the periods that ended after ``after``."""
+        return [-m.wrench.force.x for m in self.received[f'{NODE}/mean_thrust']
+                if seconds(m.header.stamp) > after]
+
+    def latest_stamp(self) -> float:
+        clocks = self.received['/clock']
+        return seconds(clocks[-1].clock) if clocks else 0.0
+
+    def resume(self) -> None:
+        """Wait until the node's publishers reach this probe, then un-pause it."""
+        for topic in self.received:
+            self.spin_until(lambda: self.node.count_publishers(topic) > 0)
+        assert self.pause(False).success
+
+    def change(self, name: str, value: Any) -> float:
+        """Set a parameter while paused; return the clock [s] from which it is in force."""
+        _, clock = when(self.pause(True).message)
+        result = self.set_parameter(name, value)
+        assert result.successful, result.reason
+        assert self.pause(False).success
+        return clock
+
+    def settled_mean(self, after: float, rtol: float = 1e-4) -> float:
+        """Wait for two successive periods after ``after`` whose F agree; return the last."""
+        def settled():
+            f = self.means(after)
+            return len(f) >= 2 and abs(f[-1] - f[-2]) <= rtol * abs(f[-1]) and f[-1]
+        return self.spin_until(settled)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def _msg(name, value):
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    return ParameterMsg(name=name, value=value)
+
+
+@pytest.fixture
+def probe(rclpy_context):
+    probe = Probe(rclpy_context)
+    yield probe
+    probe.close()
+
+
+def start(spawn, probe: Probe, *args: str):
+    """Start ``sim`` with ``args`` and wait until its parameter service answers."""
+    proc = spawn('sim', *args)
+    try:
+        probe.get('medium')
+    except AssertionError:
+        raise AssertionError(f'sim did not come up; log: {proc.log_path.read_text()}')
+    return proc
+
+
+def test_default_mean_thrust_is_the_cores_and_diagnostics_show_b_and_k(spawn, probe):
+    start(spawn, probe, '--ros-args', *FAST)
+    expected = steady_mean_thrust(FlapperConfig())
+    assert expected > 0
+    found = probe.settled_mean(after=5.0)
+    assert found == pytest.approx(expected, rel=RTOL)
+
+    def status():
+        for array in probe.received['/diagnostics']:
+            for s in array.status:
+                if s.name == 'flapper_sim: simulation':
+                    return {kv.key: kv.value for kv in s.values}
+    values = probe.spin_until(status)
+    assert float(values['b']) == pytest.approx(1.0)
+    assert float(values['K_g']) == pytest.approx(1.3)
+    for key in ('real-time factor achieved', 'publish rate achieved [Hz of wall time]',
+                'lag [s]', 'steps', 'solver iterations', 'solver failures'):
+        assert key in values, key
+
+
+def test_parameter_and_command_changes_give_the_cores_new_thrust(spawn, probe):
+    start(spawn, probe, '--ros-args', *FAST)
+    probe.settled_mean(after=2.0)
+
+    # An integer, as `ros2 param set /flapper_sim stiffness 2` sends it.
+    changed = probe.change('stiffness', 2)
+    assert probe.get('stiffness') == {'stiffness': 2.0}
+    config = FlapperConfig(stiffness=2.0)
+    assert probe.settled_mean(after=changed + 3.0) == pytest.approx(
+        steady_mean_thrust(config), rel=RTOL)
+
+    changed = probe.change('amplitude', 0.05)
+    config = config.replace(amplitude=0.05)
+    assert probe.settled_mean(after=changed + 3.0) == pytest.approx(
+        steady_mean_thrust(config), rel=RTOL)
+
+    # The command topic goes through the same parameter machinery, events included.
+    publisher = probe.node.create_publisher(Float64, f'{NODE}/stiffness_cmd', 10)
+    probe.spin_until(lambda: publisher.get_subscription_count() > 0)
+    publisher.publish(Float64(data=0.5))
+    probe.spin_until(lambda: probe.get('stiffness')['stiffness'] == 0.5)
+    publisher.publish(Float64(data=-1.0))   # rejected: stays 0.5
+    amplitude = probe.node.create_publisher(Float64, f'{NODE}/amplitude_cmd', 10)
+    probe.spin_until(lambda: amplitude.get_subscription_count() > 0)
+    amplitude.publish(Float64(data=0.08))
+    probe.spin_until(lambda: probe.get('amplitude')['amplitude'] == 0.08)
+    assert probe.get('stiffness')['stiffness'] == 0.5
+    changes = [(p.name, p.value.double_value) for e in probe.received['/parameter_events']
+               if e.node == NODE for p in e.changed_parameters]
+    assert changes == [('stiffness', 2.0), ('amplitude', 0.05), ('stiffness', 0.5),
+                       ('amplitude', 0.08)]
+
+
+REJECTED = [
+    ('stiffness', -1.0, 'stiffness'),
+    ('stiffness', 0.0, 'stiffness must be finite and > 0'),
+    ('stiffness', math.nan, 'stiffness'),
+    ('stiffness', math.inf, 'stiffness'),
+    ('stiffness', 1e12, 'stiffness'),
+    ('stiffness', 'stiff', 'type'),
+    ('amplitude', 0, 'amplitude must be finite and > 0'),
+    ('medium', 'water', "medium must be one of 'granular', 'viscous'"),
+    ('radius', 0.2, 'radius must be < length'),
+    ('publish_rate', 2000.0, 'publish_rate must be <= 1 / time_step'),
+    ('step_count', 0, 'step_count'),
+    ('frame_id', '', 'frame_id must be a non-empty string'),
+]
+
+
+def joint_sequence(probe: Probe, count: int) -> dict[int, tuple[float, float, float]]:
+    """Wait for ``count`` joint states from t = 0 on; return them by stamp [ns]."""
+    received = probe.received['/joint_states']
+    probe.spin_until(lambda: len(received) >= count)
+    return {nanoseconds(m.header.stamp): (m.position[0], m.velocity[0], m.effort[0])
+            for m in received}
+
+
+def test_rejected_values_leave_the_simulation_alone(spawn, probe):
+    # A reference run: the same parameters, no interference.
+    reference = start(spawn, probe, '--paused', '--ros-args', *FAST)
+    probe.resume()
+    expected = joint_sequence(probe, 300)
+    reference.send_signal(signal.SIGINT)
+    assert reference.wait(timeout=20) == 0
+    for received in probe.received.values():
+        received.clear()
+
+    start(spawn, probe, '--paused', '--ros-args', *FAST)
+    before = probe.get(*(p.name for p in PARAMETERS))
+    for name, value, reason in REJECTED:
+        result = probe.set_parameter(name, value)
+        assert not result.successful, (name, value)
+        assert reason in result.reason, (name, value, result.reason)
+    assert probe.get(*before) == before
+    assert not [e for e in probe.received['/parameter_events']
+                if e.node == NODE and e.changed_parameters]
+    # Rejected while running, too, and the run is the reference run to the last bit.
+    probe.resume()
+    for name, value, _ in REJECTED:
+        assert not probe.set_parameter(name, value).successful
+    found = joint_sequence(probe, 300)
+    common = sorted(set(expected) & set(found))
+    assert len(common) >= 250
+    assert common[0] == 0 or common[0] == 10_000_000
+    for stamp in common:
+        assert found[stamp] == expected[stamp], stamp
+
+
+def test_pause_step_and_reset(spawn, probe):
+    start(spawn, probe, '--paused', '--ros-args', *FAST, '-p', 'initial_angle:=0.25')
+    response = probe.trigger('step')
+    assert response.success, response.message
+    assert response.message.startswith('advanced 1 of 1 steps to t = 0.001 s, clock = 0.001')
+    assert probe.set_parameter('step_count', 99).successful
+    response = probe.trigger('step')
+    assert when(response.message) == (0.1, 0.1)
+    # Published as running would: every 10 steps, the last at t = 0.1 s, and the clock.
+    states = probe.spin_until(
+        lambda: [m for m in probe.received['/joint_states'] if seconds(m.header.stamp) >= 0.1])
+    assert nanoseconds(states[-1].header.stamp) == 100_000_000
+    probe.spin_until(lambda: probe.latest_stamp() == pytest.approx(0.1, abs=1e-12))
+    stamps = [nanoseconds(m.header.stamp) for m in probe.received['/joint_states']]
+    assert stamps[-10:] == list(range(10_000_000, 100_000_001, 10_000_000))
+
+    # Running: stepping is refused, pausing stops the clock at a whole step.
+    assert probe.pause(False).success
+    assert not probe.trigger('step').success
+    probe.spin_until(lambda: probe.latest_stamp() > 1.0)
+    response = probe.pause(True)
+    paused_at, paused_clock = when(response.message)
+    assert probe.set_parameter('step_count', 10).successful
+    response = probe.trigger('step')
+    stepped_to, stepped_clock = when(response.message)
+    assert stepped_to == pytest.approx(paused_at + 0.010, abs=1e-9)
+    assert stepped_clock == pytest.approx(paused_clock + 0.010, abs=1e-9)
+
+    # Reset: back to t = 0 and the initial angle; the clock goes on.
+    response = probe.trigger('reset')
+    assert response.success, response.message
+    assert when(response.message) == (0.0, stepped_clock)
+    clock = stepped_clock
+    state = probe.spin_until(lambda: [
+        m for m in probe.received['/joint_states']
+        if seconds(m.header.stamp) >= clock and m.position[0] == 0.25])[-1]
+    assert state.name == ['hinge']
+    response = probe.trigger('step')
+    assert when(response.message) == (pytest.approx(0.01), pytest.approx(clock + 0.01))
+
+
+def test_clock_and_stamps_run_ahead_of_the_wall_in_whole_steps(spawn, probe):
+    start(spawn, probe, '--paused', '--ros-args', *FAST, '-p', 'time_step:=0.002',
+          '-p', 'publish_rate:=50.0', '-p', 'frame_id:=rig')
+    probe.resume()
+    probe.spin_until(lambda: probe.latest_stamp() > 20.0)
+    clocks = [nanoseconds(m.clock) for m in probe.received['/clock']]
+    assert clocks == sorted(clocks)
+    states = probe.received['/joint_states']
+    thrusts = probe.received[f'{NODE}/thrust']
+    stamps = [nanoseconds(m.header.stamp) for m in states]
+    # One message every 10 steps of 2 ms, with the clock ticking along: all on the 20 ms
+    # grid.  (At full speed a slow reader may miss some /clock ticks: it keeps the last 10.)
+    assert all(s % 20_000_000 == 0 for s in stamps + clocks)
+    assert stamps == sorted(stamps)
+    assert {m.header.frame_id for m in states + thrusts} == {'rig'}
+    means = probe.received[f'{NODE}/mean_thrust']
+    # Once per actuation period of 1 s, at the step that completes it.
+    ends = [seconds(m.header.stamp) for m in means][:3]
+    assert ends == pytest.approx([1.0, 2.0, 3.0], abs=0.0021)
+    assert stamps[:3] == [20_000_000, 40_000_000, 60_000_000]
+
+
+@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT])
+def test_signal_stops_cleanly(spawn, probe, sig):
+    proc = start(spawn, probe, '--ros-args', *FAST)
+    probe.spin_until(lambda: probe.received['/joint_states'])
+    proc.send_signal(sig)
+    assert proc.wait(timeout=20) == 0
+    assert 'Traceback' not in proc.log_path.read_text()
+
+
+@pytest.mark.parametrize('name', ['flapper.yaml', 'viscous.yaml'])
+def test_yaml_files_load_with_params_file(spawn, probe, name):
+    path = CONFIG / name
+    start(spawn, probe, '--ros-args', '--params-file', str(path), *FAST)
+    expected = {n: Parameter.from_parameter_msg(m).value
+                for n, m in parameter_dict_from_yaml_file(str(path), use_wildcard=True).items()}
+    assert set(expected) == {p.name for p in PARAMETERS}
+    expected['real_time_factor'] = 0.0
+    assert probe.get(*expected) == expected
+    config = FlapperConfig(**{f: expected[f] for f in FlapperConfig.__dataclass_fields__})
+    assert config.b == pytest.approx(1.0)
+    if name == 'flapper.yaml':
+        assert config.K == pytest.approx(1.3)
+        assert {n: v for n, v in expected.items() if n != 'real_time_factor'} == {
+            p.name: p.default for p in PARAMETERS if p.name != 'real_time_factor'}
+    else:
+        assert config.medium == 'viscous' and config.K == pytest.approx(1 / 3)
+    found = probe.settled_mean(after=5.0)
+    assert found == pytest.approx(steady_mean_thrust(config), rel=RTOL)
+
+
+def test_descriptors_come_from_the_table(spawn, probe):
+    start(spawn, probe, '--ros-args', *FAST)
+    names = [p.name for p in PARAMETERS]
+    response = probe.call(DescribeParameters, f'{NODE}/describe_parameters',
+                          DescribeParameters.Request(names=names))
+    described = {d.name: d for d in response.descriptors}
+    stiffness = described['stiffness']
+    assert stiffness.type == ParameterType.PARAMETER_DOUBLE
+    assert '[N*m/rad]' in stiffness.description
+    assert stiffness.additional_constraints == BY_NAME['stiffness'].rule()
+    assert stiffness.floating_point_range[0].from_value == 0.0
+    assert stiffness.floating_point_range[0].to_value == 1e9
+    assert not stiffness.read_only
+    assert described['medium'].type == ParameterType.PARAMETER_STRING
+    assert described['medium'].additional_constraints == "one of 'granular', 'viscous'"
+    assert described['step_count'].type == ParameterType.PARAMETER_INTEGER
+    assert described['step_count'].integer_range[0].to_value == 1_000_000
+
+
+def test_flapper_sim_is_the_same_node(spawn, probe):
+    proc = spawn('flapper', 'sim', '--paused', '--ros-args', *FAST, '-p', 'stiffness:=0.5')
+    assert probe.get('stiffness') == {'stiffness': 0.5}
+    assert probe.trigger('step').success
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=20) == 0
+
+
+def test_invalid_start_parameters_exit_with_the_reason(spawn):
+    proc = spawn('sim', '--ros-args', '-p', 'length:=0.004', '-p', 'radius:=0.004')
+    assert proc.wait(timeout=30) == 1
+    assert 'radius must be < length' in proc.log_path.read_text()
