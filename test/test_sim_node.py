@@ -27,11 +27,14 @@ import math
 from pathlib import Path
 import re
 import signal
+import sys
 import time
 from typing import Any, Callable
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flapper_ros.parameters import BY_NAME, FlapperConfig, PARAMETERS
+from flapper_ros.sim_node import Pacer, SimNode
+from flapper_ros.stepper import SolverError
 from flapper_ros.thrust import steady_mean_thrust
 from geometry_msgs.msg import WrenchStamped
 import pytest
@@ -415,3 +418,86 @@ def test_invalid_start_parameters_exit_with_the_reason(spawn):
     proc = spawn('sim', '--ros-args', '-p', 'length:=0.004', '-p', 'radius:=0.004')
     assert proc.wait(timeout=30) == 1
     assert 'radius must be < length' in proc.log_path.read_text()
+
+
+# In the test process: the node's pacing, and its faults, which need a broken core to provoke.
+
+def test_pacer_takes_whole_steps_and_gives_up_a_backlog_beyond_its_bound():
+    pacer = Pacer(max_lag=0.25)
+    pacer.restart(100.0, 0.001, 2.0)
+    assert pacer.due(100.0) == 0
+    assert pacer.due(100.0104) == 20          # 20.8 ms of sim time due: 20 whole steps
+    pacer.took(15)
+    assert pacer.lag(100.0104) == pytest.approx(0.005)
+    assert pacer.due(100.0104) == 5
+    pacer.took(5)
+    # 10 s of wall time lost: 500 steps (0.25 s of wall at rtf 2) are caught up, no more.
+    assert pacer.due(110.0104) == 500
+    assert pacer.slipped == pytest.approx(20.0 - 0.5)
+    pacer.took(500)
+    assert pacer.due(110.0104) == 0
+    pacer.restart(0.0, 0.001, 0.0)
+    assert pacer.due(1e6) == sys.maxsize and pacer.lag(1e6) == 0.0
+
+
+class BrokenCore:
+    """The core's stepper, failing as told on one step (a fault no valid input provokes)."""
+
+    def __init__(self, stepper, fail_at: int, how: str) -> None:
+        self._stepper, self._fail_at, self._how = stepper, fail_at, how
+        self.broken = False
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stepper, name)
+
+    @property
+    def theta(self) -> float:
+        return math.nan if self.broken else self._stepper.theta
+
+    def step(self, dt: float) -> None:
+        if self._stepper.steps + 1 == self._fail_at and not self.broken:
+            if self._how == 'solver':
+                self._stepper.failures += 1
+                raise SolverError('Newton iteration diverged (injected)')
+            self._stepper.step(dt)
+            self.broken = True
+            return
+        self._stepper.step(dt)
+
+    def reset(self) -> None:
+        self.broken = False
+        self._fail_at = -1
+        self._stepper.reset()
+
+
+@pytest.mark.parametrize('how', ['solver', 'nan'])
+def test_a_fault_pauses_reports_and_reset_recovers(rclpy_context, how):
+    node = SimNode(context=rclpy_context, paused=True,
+                   parameter_overrides=[Parameter('real_time_factor', value=0.0)])
+    probe = Probe(rclpy_context)
+    probe.executor.add_node(node)
+    try:
+        node._stepper = BrokenCore(node._stepper, fail_at=50, how=how)
+        assert probe.set_parameter('step_count', 100).successful
+        response = probe.trigger('step')
+        assert not response.success
+        assert response.message.startswith('advanced 49 of 100 steps')
+        reason = 'injected' if how == 'solver' else 'not finite'
+        assert reason in response.message
+
+        def error():
+            return [s for a in probe.received['/diagnostics'] for s in a.status
+                    if s.level == DiagnosticStatus.ERROR]
+        status = probe.spin_until(error)[-1]
+        assert reason in status.message
+        assert not probe.pause(False).success     # a fault holds until reset
+        assert not probe.trigger('step').success
+
+        assert probe.trigger('reset').success
+        clock = probe.latest_stamp()
+        probe.spin_until(lambda: probe.latest_stamp() > clock + 1.0)
+        assert probe.pause(True).success
+        assert probe.trigger('step').success
+    finally:
+        probe.close()
+        node.destroy_node()
