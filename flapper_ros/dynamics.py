@@ -35,6 +35,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import Iterable
 
 from flapper_ros.granular import GranularMedium
 import numpy as np
@@ -81,8 +82,9 @@ class GranularModel:
         """
         Return the unique ``w`` with ``J(phi, w) = -K phi`` and the iterations used.
 
-        Newton's method kept inside a bracket that is widened until ``J`` changes sign, with
-        bisection whenever a Newton step leaves it.
+        Newton's method from ``w``, keeping the bracket that every evaluation narrows (``J``
+        increases with ``w``): a step that leaves it bisects, or, while the bracket is still
+        open on one side, doubles the distance towards that side.
         """
         target = -self.K * phi
         if not abs(target) < self.medium.max_torque:
@@ -90,24 +92,29 @@ class GranularModel:
                 f'no torque balance: spring torque {abs(target):.6g} exceeds what the medium '
                 f'can hold, {self.medium.max_torque:.6g}')
         torque = self.medium.torque
-        lo, hi = w - 1.0, w + 1.0
-        iterations = 0
-        while torque(phi, lo).value > target:
-            lo, iterations = w - 2.0 * (w - lo), iterations + 1
-        while torque(phi, hi).value < target:
-            hi, iterations = w + 2.0 * (hi - w), iterations + 1
-        for _ in range(200):
-            iterations += 1
+        lo, hi = -math.inf, math.inf
+        for iterations in range(1, 400):
             j = torque(phi, w)
             f = j.value - target
+            if f == 0.0:
+                return w, iterations
             if f > 0.0:
                 hi = w
             else:
                 lo = w
-            step = f / j.d_w if j.d_w > 0.0 else math.inf
-            new = w - step
+            new = w - f / j.d_w if j.d_w > 0.0 else math.nan
+            # J is flat where the rod turns about a point near its tip or the hinge: a
+            # Newton step there can be astronomically long. Go at most a few units at a time.
+            limit = 4.0 * (1.0 + abs(w))
+            if not abs(new - w) <= limit:
+                new = w - math.copysign(limit, f)
             if not lo < new < hi:
-                new = 0.5 * (lo + hi)
+                if math.isinf(lo):
+                    new = hi - 2.0 * (1.0 + abs(hi))
+                elif math.isinf(hi):
+                    new = lo + 2.0 * (1.0 + abs(lo))
+                else:
+                    new = 0.5 * (lo + hi)
             if abs(new - w) <= 1e-15 * (1.0 + abs(w)) or hi - lo <= 1e-15 * (1.0 + abs(w)):
                 return new, iterations
             w = new
@@ -123,7 +130,8 @@ class GranularModel:
         c, s = math.cos(phi), math.sin(phi)
         fx = -(f.tangential * c - f.normal * s)
         fy = -sigma * (f.tangential * s + f.normal * c)
-        return fx, fy, -sigma * self.medium.torque(phi, w).value
+        # The torque -sigma J balances the spring's: at a solved state it is K theta.
+        return fx, fy, sigma * self.K * phi
 
 
 @dataclass(frozen=True)
@@ -183,7 +191,8 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
     """
     b1, b2 = h * model.rate(t0 + C1 * h), h * model.rate(t0 + C2 * h)
     t1, t2 = t0 + C1 * h, t0 + C2 * h
-    tol = 1e-13 * (1.0 + abs(x0))
+    # Newton converges quadratically: after a correction of 1e-10 the error left is ~1e-20.
+    tol = 1e-10 * (1.0 + abs(x0))
     for iteration in range(1, NEWTON_MAX + 1):
         x1 = x0 + A11 * b1 * w1 + A12 * b2 * w2
         x2 = x0 + A21 * b1 * w1 + A22 * b2 * w2
@@ -201,7 +210,7 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
         dx = max(abs(b1 * d1), abs(b2 * d2))
         if not math.isfinite(dx):
             break
-        if dx <= tol and max(abs(d1), abs(d2)) <= 1e-9 * (1.0 + abs(w1) + abs(w2)):
+        if dx <= tol and max(abs(d1), abs(d2)) <= 1e-7 * (1.0 + abs(w1) + abs(w2)):
             return w1, w2, x0 + A21 * b1 * w1 + A22 * b2 * w2, iteration
     if not model.strokes:
         raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r}, x={x0!r})')
@@ -253,25 +262,34 @@ _CROSS_W = tuple(float(x) for x in np.polynomial.legendre.leggauss(10)[1] / 2.0)
 Integrals = tuple[float, float, float]
 
 
-def _step(model: Model, t0: float, x0: float, w: float, h: float, sigma: float,
-          forces: bool, depth: int = 0) -> tuple[float, float, int, Integrals]:
-    """One Radau step, halved on failure; with ``forces``, the integrals of the wrench."""
+def _step(model: Model, t0: float, x0: float, w: float, slope: float, h: float,
+          sigma: float, forces: bool, depth: int = 0
+          ) -> tuple[float, float, float, int, Integrals]:
+    """
+    One Radau step, halved on failure; with ``forces``, the integrals of the wrench.
+
+    The stage rates are predicted from ``w`` and its ``slope`` (dw/dt) at ``t0``; the slope
+    at the step's end is returned for the next prediction.
+    """
     try:
-        w1, w2, x2, used = radau_step(model, t0, x0, h, w, w)
+        w1, w2, x2, used = radau_step(model, t0, x0, h, w + C1 * h * slope, w + h * slope)
     except SolverError:
         if depth >= MAX_HALVINGS:
             raise
-        xa, wa, ia, fa = _step(model, t0, x0, w, h / 2, sigma, forces, depth + 1)
-        xb, wb, ib, fb = _step(model, t0 + h / 2, xa, wa, h / 2, sigma, forces, depth + 1)
-        return xb, wb, ia + ib, (fa[0] + fb[0], fa[1] + fb[1], fa[2] + fb[2])
+        xa, wa, sa, ia, fa = _step(model, t0, x0, w, 0.0, h / 2, sigma, forces, depth + 1)
+        xb, wb, sb, ib, fb = _step(model, t0 + h / 2, xa, wa, sa, h / 2, sigma, forces,
+                                   depth + 1)
+        return xb, wb, sb, ia + ib, (fa[0] + fb[0], fa[1] + fb[1], fa[2] + fb[2])
+    slope = (w2 - w1) / ((C2 - C1) * h)
     if not forces:
-        return x2, w2, used, (0.0, 0.0, 0.0)
+        return x2, w2, slope, used, (0.0, 0.0, 0.0)
     x1 = x0 + h * (A11 * model.rate(t0 + C1 * h) * w1 + A12 * model.rate(t0 + h) * w2)
     if model.strokes and x0 * x2 < 0.0:
-        return x2, w2, used, _crossing_forces(model, t0, h, (x0, x1, x2), w1, sigma)
+        return x2, w2, slope, used, _crossing_forces(model, t0, h, (x0, x1, x2), w1, sigma)
     f1 = model.forces(t0 + C1 * h, x1, w1, sigma)
     f2 = model.forces(t0 + h, x2, w2, sigma)
-    return x2, w2, used, tuple(h * (A21 * a + A22 * b) for a, b in zip(f1, f2))
+    return x2, w2, slope, used, (h * (A21 * f1[0] + A22 * f2[0]), h * (A21 * f1[1] + A22 * f2[1]),
+                                 h * (A21 * f1[2] + A22 * f2[2]))
 
 
 def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, float],
@@ -305,7 +323,8 @@ def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, 
         for eta, weight in zip(_CROSS_X, _CROSS_W):
             tau = start + length * eta * eta
             t = t0 + tau
-            x = u(tau)
+            # Where the rod swings across within one step the quadratic can overshoot.
+            x = model.admissible(u(tau))
             w, _ = model.solve(t, x, w)
             scale = weight * 2.0 * abs(length) * eta
             for k, f in enumerate(model.forces(t, x, w, sigma)):
@@ -313,19 +332,25 @@ def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, 
     return tuple(total)
 
 
-def integrate(model: Model, t: float, x: float, w: float, h: float, n: int, sigma: float,
-              forces: bool = True) -> tuple[float, float, int, Integrals]:
+def integrate(model: Model, t: float, x: float, w: float, steps: Iterable[float], sigma: float,
+              forces: bool = True, trace: list | None = None, slope: float = 0.0
+              ) -> tuple[float, float, int, Integrals]:
     """
-    Take ``n`` Radau steps of size ``h`` from ``(t, x, w)`` within one stroke.
+    Take Radau steps of the given sizes from ``(t, x, w)`` within one stroke.
 
+    :param trace: if given, ``(t, x)`` after each step is appended to it.
+    :param slope: dw/dt at the start, if known, to predict the first step's stage rates.
     :return: ``(x, w, newton_iterations, (int F_x dt, int F_y dt, int torque dt))``; the
         integrals by the method's own quadrature (weights 3/4, 1/4 at its stages, order 3),
         or zeros without ``forces``.
     """
     fx = fy = tq = 0.0
     iterations = 0
-    for k in range(n):
-        x, w, used, (a, b, c) = _step(model, t + k * h, x, w, h, sigma, forces)
+    for h in steps:
+        x, w, slope, used, (a, b, c) = _step(model, t, x, w, slope, h, sigma, forces)
+        t += h
         fx, fy, tq = fx + a, fy + b, tq + c
         iterations += used
+        if trace is not None:
+            trace.append((t, x))
     return x, w, iterations, (fx, fy, tq)

@@ -158,15 +158,18 @@ class Stepper:
         sums, period_time = list(self._sums), self._period_time
         periods, period_mean = self.periods, self.period_mean
         remaining = omega * dt
+        # A boundary closer than this counts as reached: the phase, a sum of many steps,
+        # carries rounding, and a period must not end one step late because of it.
+        slack = 1e-9 * remaining
         iterations = 0
         try:
-            while remaining > 0.0:
+            while remaining > slack:
                 boundary = next(b for b in _BOUNDARIES if b > phase)
                 h = boundary - phase
-                reached = remaining >= h * (1.0 - 1e-12)
+                reached = remaining >= h - slack
                 if not reached:
                     h = remaining
-                x, w, used, (fx, fy, tq) = integrate(model, phase, x, w, h, 1, sigma)
+                x, w, used, (fx, fy, tq) = integrate(model, phase, x, w, (h,), sigma)
                 iterations += used
                 remaining -= h
                 # Integrals over the phase; divide by omega for seconds.

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import Sequence
 
 from flapper_ros.dynamics import GranularModel, integrate, Model, SolverError, ViscousModel
 from flapper_ros.granular import GranularMedium
@@ -54,15 +55,14 @@ class SteadyState:
 def make_model(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa: N803
                gamma0: float = math.radians(13.8), drag_ratio: float = 2.0) -> Model:
     """Build the dimensionless model, validating every argument."""
-    for name, value in (('b', b), ('K', K), ('drag_ratio', drag_ratio)):
-        if not math.isfinite(value):
-            raise ValueError(f'{name} must be finite, got {value!r}')
-    if not K > 0.0:
+    if not math.isfinite(b):
+        raise ValueError(f'b must be finite, got {b!r}')
+    if not (math.isfinite(K) and K > 0.0):
         raise ValueError(f'K must be finite and > 0, got {K!r}')
     if medium == 'granular':
         return GranularModel(GranularMedium(ratio, gamma0), b, K)
     if medium == 'viscous':
-        if not drag_ratio > 0.0:
+        if not (math.isfinite(drag_ratio) and drag_ratio > 0.0):
             raise ValueError(f'drag_ratio must be finite and > 0, got {drag_ratio!r}')
         return ViscousModel(b, K, drag_ratio)
     raise ValueError(f"medium must be 'granular' or 'viscous', got {medium!r}")
@@ -80,17 +80,72 @@ def _start(model: Model) -> float:
     return -math.pi / 2 if model.strokes else 0.0
 
 
-def half_period(model: Model, x0: float, n: int) -> tuple[float, float]:
+def half_period(model: Model, x0: float, steps: Sequence[float], forces: bool = True,
+                trace: list | None = None) -> tuple[float, float, float, float]:
     """
-    Integrate half a period in ``n`` steps from ``x0``; return ``(x_end, F)``.
+    Integrate half a period from ``x0`` with the given step sizes.
 
-    ``F = -(1/pi) int F_x dt`` over that half period, which at the periodic orbit is the
-    mean propulsive force.
+    :return: ``(x_end, F, w_start, w_end)``, where ``F = -(1/pi) int F_x dt`` over that half
+        period (0 without ``forces``), which at the periodic orbit is the mean thrust.
     """
     t0 = _start(model)
-    w, _ = model.solve(t0, x0)
-    x, _, _, (fx, _, _) = integrate(model, t0, x0, w, math.pi / n, n, 1.0)
-    return x, -fx / math.pi
+    w0, _ = model.solve(t0, x0)
+    x, w, _, (fx, _, _) = integrate(model, t0, x0, w0, steps, 1.0, forces, trace)
+    return x, -fx / math.pi, w0, w
+
+
+def uniform_steps(n: int) -> list[float]:
+    """``n`` equal steps over half a period."""
+    return [math.pi / n] * n
+
+
+def graded_steps(n: int, crossing: float) -> list[float]:
+    """
+    Return steps over half a period, about ``pi/n`` apart, graded quadratically at ``crossing``.
+
+    The granular thrust density behaves like ``|t - t*| log|t - t*|`` where ``phi`` passes
+    through 0 at ``t*`` (offset ``crossing`` from the start); near such a point equal steps
+    leave an ``O(h^2)`` quadrature error.  Nodes at ``t* -+ A (1 - j/m)^2`` make the steps
+    shrink like ``sqrt|t - t*|`` within ``A`` of it, which restores the method's order 3.
+    """
+    h = math.pi / n
+    reach = min(math.pi / 8, crossing, math.pi - crossing)
+    if reach < h:
+        return uniform_steps(n)
+    m = math.ceil(2.0 * reach / h)
+    inner = [reach * ((1.0 - j / m) ** 2 - (1.0 - (j + 1) / m) ** 2) for j in range(m)]
+
+    def flat(length: float) -> list[float]:
+        k = math.ceil(length / h - 1e-9)
+        return [length / k] * k if k else []
+
+    return (flat(crossing - reach) + inner + inner[::-1]
+            + flat(math.pi - crossing - reach))
+
+
+def _crossing(trace: list[tuple[float, float]], t0: float) -> float | None:
+    """Offset from ``t0`` where the traced ``x`` changes sign (cubic interpolation)."""
+    for k in range(1, len(trace)):
+        if trace[k - 1][1] > 0.0 >= trace[k][1]:
+            window = trace[max(0, k - 2):k + 2]
+            ts, xs = zip(*window)
+            lo, hi = trace[k - 1][0], trace[k][0]
+            for _ in range(100):
+                mid = 0.5 * (lo + hi)
+                value = sum(x * math.prod((mid - u) / (t - u) for u in ts if u != t)
+                            for t, x in window)
+                lo, hi = (mid, hi) if value > 0.0 else (lo, mid)
+            del xs
+            return 0.5 * (lo + hi) - t0
+    return None
+
+
+def _floor(model: Model) -> float:
+    """Thrust below which ``rtol`` is taken as absolute: 1e-3 of the medium's capacity."""
+    if model.strokes:
+        return 1e-3 * model.medium.max_torque
+    # Viscous forces scale with the speed b and the thrust with b^2 (at most about b^2/8).
+    return 1e-3 * model.b * model.b / 8.0
 
 
 def _orbit_bracket(model: Model) -> tuple[float, float]:
@@ -106,15 +161,60 @@ def _orbit_bracket(model: Model) -> tuple[float, float]:
     return 0.0, min(1.01 * theta, 0.5 * (theta + medium.max_torque / model.K))
 
 
+def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
+           guess: float | None, trace: list) -> float:
+    """
+    Return the fixed point of ``x0 -> -x_end``; ``trace`` gets the last pass's path.
+
+    The residual ``x0 + x_end`` increases with slope between 1 and 2.  Newton's method, kept
+    inside ``bracket``: in granular media the slope of the map is known in closed form (the
+    stroke is autonomous in the driven end's displacement ``y``, so ``dx_end/dx0 =
+    G(x_end)/G(x0)``, the ratio of the rates at the two ends); in viscous fluids it starts
+    from the linearised map's ``exp(-3 pi K)`` and continues as the secant.  Brent's method
+    is the fallback.
+    """
+    lo, hi = bracket
+
+    def residual(x: float) -> float:
+        trace.clear()
+        return x + half_period(model, x, steps, forces=False, trace=trace)[0]
+
+    x = 0.5 * (lo + hi) if guess is None else guess
+    slope = 1.0 + math.exp(-3.0 * math.pi * model.K)
+    last = None
+    for _ in range(30):
+        trace.clear()
+        x_end, _, w0, w1 = half_period(model, x, steps, forces=False, trace=trace)
+        f = x + x_end
+        if abs(f) <= 1e-13:
+            return x
+        if f > 0.0:
+            hi = x
+        else:
+            lo = x
+        if model.strokes:
+            slope = 1.0 + w1 / w0 if w0 != 0.0 else 1.0
+        elif last is not None and last[0] != x:
+            slope = (f - last[1]) / (x - last[0])
+        last = (x, f)
+        new = x - f / slope if slope > 0.0 else math.nan
+        x = new if lo < new < hi else 0.5 * (lo + hi)
+        if hi - lo <= 1e-14:
+            break
+    x = brentq(residual, lo, hi, xtol=1e-14, rtol=1e-15)
+    residual(x)
+    return x
+
+
 def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa: N803
                 gamma0: float = math.radians(13.8), drag_ratio: float = 2.0,
                 rtol: float = 1e-6, max_steps: int = 1 << 14) -> SteadyState:
     """
     Return the periodic steady state and its mean propulsive force ``F``.
 
-    :param rtol: accuracy wanted on ``F``, relative to ``max(|F|, 1e-3 J_max)`` for granular
-        media (so that ``F`` near 0 at large ``K_g`` needs no absurd resolution) and to ``|F|``
-        for viscous fluids.
+    :param rtol: accuracy wanted on ``F``, relative to ``|F|`` but at least to
+        ``1e-3 J_max`` in granular media and ``1e-9 b^2`` in viscous fluids, so that a
+        thrust near 0 (very stiff springs, no drag anisotropy) needs no absurd resolution.
     :raises ValueError: for a non-finite or out-of-domain argument.
     :raises SolverError: if the requested accuracy is not reached within ``max_steps``.
     """
@@ -123,18 +223,24 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa
     model = make_model(medium, b, K, ratio=ratio, gamma0=gamma0, drag_ratio=drag_ratio)
     if b == 0.0:
         return SteadyState(medium, b, K, 0.0, 0.0, 0.0, 0)
-    lo, hi = _orbit_bracket(model)
-    previous = None
+    bracket = _orbit_bracket(model)
+    floor = _floor(model)
+    previous = x0 = None
+    trace: list = []
     n = 16
     while n <= max_steps:
-        x0 = brentq(lambda x: x + half_period(model, x, n)[0], lo, hi, xtol=1e-14, rtol=1e-15)
-        _, thrust = half_period(model, x0, n)
+        steps = uniform_steps(n)
+        x0 = _orbit(model, steps, bracket, x0, trace)
+        if model.strokes:
+            crossing = _crossing(trace, _start(model))
+            if crossing is not None:
+                steps = graded_steps(n, crossing)
+        thrust = half_period(model, x0, steps)[1]
         if previous is not None:
             error = abs(thrust - previous) / 7.0  # Richardson: error(h) ~ 8 error(h/2)
-            if error <= rtol * max(abs(thrust), 1e-3 * model.medium.max_torque
-                                   if model.strokes else abs(thrust)) or error == 0.0:
+            if error <= rtol * max(abs(thrust), floor):
                 return SteadyState(medium, b, K, thrust, _amplitude(model, x0, n), error,
-                                   2 * n)
+                                   2 * len(steps))
         previous = thrust
         n *= 2
     raise SolverError(f'mean thrust did not reach rtol={rtol:g} within {max_steps} steps')
@@ -143,13 +249,45 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa
 def _amplitude(model: Model, x0: float, n: int) -> float:
     if model.strokes:
         return abs(x0)  # phi falls monotonically from phi_s to -phi_s over the stroke
-    t0 = _start(model)
-    w, _ = model.solve(t0, x0)
-    peak, x = abs(x0), x0
-    for k in range(n):
-        x, w, _, _ = integrate(model, t0 + k * math.pi / n, x, w, math.pi / n, 1, 1.0)
-        peak = max(peak, abs(x))
-    return peak
+    trace: list = []
+    half_period(model, x0, uniform_steps(n), forces=False, trace=trace)
+    return max(abs(x0), *(abs(x) for _, x in trace))
+
+
+def march(model: Model, steps_per_period: int = 256, rtol: float = 1e-9,
+          max_periods: int = 10_000) -> tuple[float, int]:
+    """
+    Reach the periodic steady state the long way: period after period from ``theta = 0``.
+
+    Stops when two successive periods' mean thrust agree to ``rtol`` (relative, with the
+    floor of :func:`mean_thrust`); works for either sign of ``b``.  An independent check of
+    the fixed-point shortcut.
+
+    :return: ``(F, periods)``, the last period's mean thrust and the periods it took.
+    :raises SolverError: if it has not settled after ``max_periods``.
+    """
+    if steps_per_period % 4:
+        raise ValueError(f'steps_per_period must be a multiple of 4, got {steps_per_period}')
+    quarter = [math.pi / 2 / (steps_per_period // 4)] * (steps_per_period // 4)
+    floor = _floor(model)
+    sign_b = 1.0 if model.b >= 0.0 else -1.0
+    t, sigma = 0.0, sign_b if model.strokes else 1.0
+    x, previous = 0.0, None
+    w, _ = model.solve(t, x)
+    for period in range(1, max_periods + 1):
+        fx = 0.0
+        for k in range(4):
+            x, w, _, (dfx, _, _) = integrate(model, t, x, w, quarter, sigma)
+            fx += dfx
+            t = (period - 1) * 2.0 * math.pi + (k + 1) * math.pi / 2
+            if model.strokes and k in (0, 2):  # t = pi/2 or 3 pi/2: the driven end turns
+                sigma, x = -sigma, -x
+                w, _ = model.solve(t, x, 0.0)
+        thrust = -fx / (2.0 * math.pi)
+        if previous is not None and abs(thrust - previous) <= rtol * max(abs(thrust), floor):
+            return thrust, period
+        previous = thrust
+    raise SolverError(f'no periodic steady state after {max_periods} periods')
 
 
 def steady_mean_thrust(config: FlapperConfig, rtol: float = 1e-8) -> float:

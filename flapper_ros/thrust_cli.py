@@ -1,0 +1,143 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``flapper thrust``: the periodic-steady mean thrust ``F`` for given ``b`` and ``K``.
+
+Dimensionless by default (``-b``, ``-K``, and for granular media ``--ratio`` = C_S/C_F and
+``--gamma0``).  Any SI option (length, radius, stiffness, amplitude, frequency, medium
+coefficients) switches to a :class:`~flapper_ros.parameters.FlapperConfig` built from the
+parameter table's defaults and those options; ``b`` and ``K`` then follow from it unless
+given, and each row also carries the thrust in newtons.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from flapper_ros.parameters import BY_NAME, FlapperConfig
+from flapper_ros.thrust import mean_thrust, SolverError
+
+# option -> FlapperConfig field, for the SI options.
+SI_OPTIONS = {
+    'length': 'length', 'radius': 'radius', 'amplitude': 'amplitude',
+    'frequency': 'frequency', 'C_S': 'C_S', 'C_F': 'C_F', 'xi_perp': 'xi_perp',
+}
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='flapper thrust',
+        description='Mean propulsive force F at periodic steady state (Peng et al., eq. 2.2).')
+    parser.add_argument('--medium', choices=('granular', 'viscous'), default='granular')
+    parser.add_argument('-b', type=float, help='dimensionless amplitude b = y0/L')
+    parser.add_argument('-K', type=float, nargs='+',
+                        help='dimensionless stiffness K_g (granular) or K_v (viscous)')
+    parser.add_argument('--ratio', type=float, default=None,
+                        help='granular C_S/C_F (default 1.82, loosely packed)')
+    parser.add_argument('--gamma0', type=float, default=None,
+                        help='granular gamma0 [rad] (default 13.8 deg)')
+    parser.add_argument('--drag-ratio', type=float, default=None,
+                        help='viscous resistance ratio xi_perp/xi_par (default 2)')
+    parser.add_argument('--rtol', type=float, default=1e-6, help='accuracy of F (default 1e-6)')
+    parser.add_argument('--json', action='store_true', help='print a JSON list, one object per K')
+    si = parser.add_argument_group('SI options (thrust in newtons as well)')
+    for option, field in SI_OPTIONS.items():
+        p = BY_NAME[field]
+        si.add_argument('--' + option.replace('_', '-'), dest=option, type=float,
+                        help=f'{p.description} [{p.unit}] (default {p.default:g})')
+    si.add_argument('--stiffness', type=float, nargs='+',
+                    help='torsional spring constant(s) kappa [N*m/rad], one row each')
+    return parser
+
+
+def _rows(args: argparse.Namespace) -> list[dict]:
+    si_given = {k: getattr(args, k) for k in SI_OPTIONS if getattr(args, k) is not None}
+    if args.stiffness is not None and args.K is not None:
+        raise ValueError('give either -K or --stiffness, not both')
+    si_mode = bool(si_given) or args.stiffness is not None
+    medium_kw = {}
+    if args.ratio is not None:
+        medium_kw['ratio'] = args.ratio
+    if args.gamma0 is not None:
+        medium_kw['gamma0'] = args.gamma0
+    if args.drag_ratio is not None:
+        medium_kw['drag_ratio'] = args.drag_ratio
+    configs: list[FlapperConfig | None]
+    if si_mode:
+        fields = dict(si_given, medium=args.medium)
+        if 'ratio' in medium_kw:
+            fields['C_S'] = medium_kw['ratio'] * fields.get('C_F', BY_NAME['C_F'].default)
+        for name in ('gamma0', 'drag_ratio'):
+            if name in medium_kw:
+                fields[name] = medium_kw[name]
+        base = FlapperConfig(**fields)
+        if args.b is not None:
+            base = base.with_dimensionless(args.b, base.K)
+        if args.stiffness is not None:
+            configs = [base.replace(stiffness=k) for k in args.stiffness]
+        elif args.K is not None:
+            configs = [base.with_dimensionless(base.b, k) for k in args.K]
+        else:
+            configs = [base]
+        pairs = [(c.b, c.K) for c in configs]
+        medium_kw = {'ratio': base.C_S / base.C_F, 'gamma0': base.gamma0,
+                     'drag_ratio': base.drag_ratio}
+    else:
+        if args.b is None or args.K is None:
+            raise ValueError('give -b and -K (or SI options such as --amplitude, --stiffness)')
+        pairs = [(args.b, k) for k in args.K]
+        configs = [None] * len(pairs)
+    if args.medium == 'granular':
+        medium_kw.pop('drag_ratio', None)
+    else:
+        medium_kw.pop('ratio', None)
+        medium_kw.pop('gamma0', None)
+    rows = []
+    for (b, k), config in zip(pairs, configs):
+        state = mean_thrust(args.medium, b, k, rtol=args.rtol, **medium_kw)
+        row = {'medium': args.medium, 'b': b, 'K': k, 'mean_thrust': state.mean_thrust,
+               'theta_amplitude': state.theta_amplitude, 'error_estimate': state.error}
+        if config is not None:
+            row.update(amplitude=config.amplitude, stiffness=config.stiffness,
+                       length=config.length, force_scale=config.force_scale,
+                       mean_thrust_newtons=state.mean_thrust * config.force_scale)
+        rows.append(row)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        rows = _rows(args)
+    except (ValueError, SolverError) as err:
+        sys.stderr.write(f'flapper thrust: error: {err}\n')
+        return 2
+    if args.json:
+        sys.stdout.write(json.dumps(rows, indent=2) + '\n')
+        return 0
+    si = 'mean_thrust_newtons' in rows[0]
+    header = f"{'medium':<9} {'b':>10} {'K':>10} {'F':>13} {'theta_amp[rad]':>15}"
+    print(header + (f" {'F [N]':>13}" if si else ''))
+    for r in rows:
+        line = (f"{r['medium']:<9} {r['b']:>10.6g} {r['K']:>10.6g} {r['mean_thrust']:>13.8f} "
+                f"{r['theta_amplitude']:>15.6f}")
+        print(line + (f" {r['mean_thrust_newtons']:>13.6g}" if si else ''))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

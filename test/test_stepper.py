@@ -1,0 +1,143 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The SI stepper a node calls: convergence order, turning points, reconfiguration, errors."""
+
+import math
+
+from flapper_ros.parameters import FlapperConfig
+from flapper_ros.stepper import SolverError, Stepper
+from flapper_ros.thrust import steady_mean_thrust
+import numpy as np
+import pytest
+
+GRANULAR = FlapperConfig()  # b = 1, K_g = 1.3, 1 Hz
+VISCOUS = FlapperConfig(medium='viscous', stiffness=0.005)  # K_v ~ 0.4
+
+
+def run(config, steps_per_period, periods=1.0, theta=None):
+    stepper = Stepper(config if theta is None else config.replace(initial_angle=theta))
+    dt = 1.0 / (config.frequency * steps_per_period)
+    for _ in range(round(periods * steps_per_period)):
+        stepper.step(dt)
+    return stepper
+
+
+@pytest.mark.parametrize('config', [GRANULAR, VISCOUS, GRANULAR.with_dimensionless(1.0, 0.1)],
+                         ids=['granular', 'viscous', 'granular-soft'])
+def test_error_falls_at_third_order_across_turning_points(config):
+    # 1.3 periods from rest: through three turning points of the driven end and the jump of
+    # the granular rate there. Radau IIA with 2 stages is of order 3; observed per halving
+    # of dt, 2.9 to 3.0 for the default, and about 3 on average, unevenly, for a soft spring.
+    reference = run(config, 12800, 1.3).theta
+    errors = [abs(run(config, n, 1.3).theta - reference) for n in (100, 200, 400, 800)]
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.mean(orders) > 2.8 and np.all(orders > 2.0), orders
+
+
+def test_error_falls_for_a_stiff_spring_too():
+    # K_g = 10: after each turning point the rod swings across within dy ~ 1/K_g, and the
+    # equilibrium it then holds is stiff like K_g^3. The L-stable method stays stable and
+    # exact on the plateau; inside the swing its order drops (Radau IIA's stage order is
+    # 2), observed about 2 on average from 100 to 3200 steps per period.
+    config = GRANULAR.with_dimensionless(1.0, 10.0)
+    reference = run(config, 25600, 1.3).theta
+    errors = [abs(run(config, n, 1.3).theta - reference) for n in (100, 400, 1600)]
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[0] / errors[2] > 16 ** 1.8
+    # On the plateau the error is gone: the state is the stationary angle.
+    assert run(config, 100, 1.0).theta == pytest.approx(
+        run(config, 3200, 1.0).theta, abs=1e-12)
+
+
+def test_period_mean_thrust_converges_to_the_steady_state():
+    stepper = run(GRANULAR, 1000, 6)
+    assert stepper.periods == 6
+    # The mean over one period of 1000 steps: O(h^2) from the phi = 0 crossings, ~1e-5.
+    assert -stepper.period_mean.force_x == pytest.approx(steady_mean_thrust(GRANULAR),
+                                                         rel=1e-4)
+    # The mirror symmetry leaves no mean lateral force and no mean torque.
+    assert abs(stepper.period_mean.force_y) < 1e-9
+    assert abs(stepper.period_mean.torque) < 1e-9
+
+
+def test_medium_torque_balances_the_spring():
+    stepper = run(GRANULAR, 1000, 0.37)
+    assert stepper.wrench().torque == pytest.approx(-stepper.spring_torque, rel=1e-12)
+    stepper = run(VISCOUS, 1000, 0.37)
+    assert stepper.wrench().torque == pytest.approx(-stepper.spring_torque, rel=1e-9)
+
+
+def test_theta_dot_is_the_derivative_of_theta():
+    stepper = run(GRANULAR, 2000, 0.3)
+    theta, rate, dt = stepper.theta, stepper.theta_dot, 1e-6
+    stepper.step(dt)
+    assert (stepper.theta - theta) / dt == pytest.approx(rate, rel=1e-4)
+
+
+def test_rod_is_still_at_the_turning_points():
+    stepper = Stepper(GRANULAR)
+    stepper.step(0.25)  # phase pi/2 exactly: the driven end stops
+    assert stepper.phase == pytest.approx(math.pi / 2)
+    assert stepper.theta_dot == pytest.approx(0.0, abs=1e-14)
+    assert stepper.hinge_velocity == pytest.approx(0.0, abs=1e-15)
+
+
+def test_reconfigure_keeps_phase_and_angle():
+    stepper = run(GRANULAR, 1000, 0.3)
+    phase, theta = stepper.phase, stepper.theta
+    stepper.reconfigure(GRANULAR.replace(frequency=2.0, amplitude=0.2))
+    assert (stepper.phase, stepper.theta) == (phase, theta)
+    stepper.step(1e-3)
+    assert stepper.phase == pytest.approx(phase + 2 * math.pi * 2.0 * 1e-3)
+    assert stepper.b == pytest.approx(2.0)
+
+
+def test_stiffer_spring_than_the_medium_holds_snaps_back():
+    # A spring torque beyond the medium's capacity turns the rod at once (friction has no
+    # rate); the stepper puts it where the two balance, and carries on.
+    stepper = run(GRANULAR, 1000, 0.1)
+    stepper.reconfigure(GRANULAR.replace(stiffness=100.0))
+    capacity = 0.5 * (1 + 1.82 * math.cos(math.radians(13.8))) * GRANULAR.torque_scale
+    assert abs(stepper.spring_torque) <= capacity
+    stepper.step(1e-3)
+    assert math.isfinite(stepper.theta)
+
+
+def test_reset_returns_to_the_initial_angle():
+    stepper = run(GRANULAR.replace(initial_angle=0.2), 1000, 1.5)
+    stepper.reset()
+    assert (stepper.time, stepper.phase, stepper.periods) == (0.0, 0.0, 0)
+    assert stepper.theta == pytest.approx(0.2)
+    assert stepper.period_mean is None
+
+
+def test_counters_count():
+    stepper = run(GRANULAR, 100, 1)
+    assert stepper.steps == 100
+    assert stepper.solver_iterations >= 200
+    assert stepper.failures == 0
+
+
+@pytest.mark.parametrize('dt', [0.0, -1e-3, math.nan, math.inf])
+def test_bad_step_is_rejected_and_changes_nothing(dt):
+    stepper = run(GRANULAR, 100, 0.5)
+    before = (stepper.time, stepper.phase, stepper.theta, stepper.steps)
+    with pytest.raises(ValueError, match='dt must be finite and > 0'):
+        stepper.step(dt)
+    assert (stepper.time, stepper.phase, stepper.theta, stepper.steps) == before
+
+
+def test_solver_error_is_a_runtime_error():
+    assert issubclass(SolverError, RuntimeError)

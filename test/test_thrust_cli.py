@@ -1,0 +1,79 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""``flapper thrust`` as a user runs it: the installed command, its output and its errors."""
+
+import json
+from pathlib import Path
+import subprocess
+import sys
+
+from flapper_ros.thrust import mean_thrust
+import pytest
+
+FLAPPER = str(Path(sys.executable).parent / 'flapper')
+
+
+def flapper(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([FLAPPER, 'thrust', *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_json_has_one_object_per_k_with_the_core_numbers():
+    result = flapper('--medium', 'granular', '-b', '1', '-K', '0.5', '1.3', '--json')
+    assert result.returncode == 0, result.stderr
+    rows = json.loads(result.stdout)
+    assert [row['K'] for row in rows] == [0.5, 1.3]
+    for row in rows:
+        state = mean_thrust('granular', 1.0, row['K'])
+        assert row['b'] == 1.0
+        assert row['mean_thrust'] == pytest.approx(state.mean_thrust, rel=1e-12)
+        assert row['theta_amplitude'] == pytest.approx(state.theta_amplitude, rel=1e-12)
+    assert rows[1]['mean_thrust'] == pytest.approx(0.854, abs=1e-3)
+
+
+def test_table_has_a_row_per_k():
+    result = flapper('--medium', 'viscous', '-b', '1', '-K', '0.1', '1', '10')
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.strip().splitlines()
+    assert len(lines) == 4 and lines[0].split()[:3] == ['medium', 'b', 'K']
+    assert float(lines[3].split()[3]) == pytest.approx(
+        mean_thrust('viscous', 1.0, 10.0).mean_thrust, rel=1e-6)
+
+
+def test_si_options_give_newtons():
+    # 0.1 m rod, r = 5 mm, C_F = 2000 N/m^2: force scale 2 r C_F L = 2 N; kappa = 0.26 N m
+    # is K_g = 1.3 and y0 = 0.1 m is b = 1.
+    result = flapper('--length', '0.1', '--radius', '0.005', '--C-F', '2000', '--C-S', '3640',
+                     '--amplitude', '0.1', '--stiffness', '0.26', '--json')
+    assert result.returncode == 0, result.stderr
+    (row,) = json.loads(result.stdout)
+    assert row['b'] == pytest.approx(1.0) and row['K'] == pytest.approx(1.3)
+    assert row['mean_thrust_newtons'] == pytest.approx(2.0 * row['mean_thrust'], rel=1e-12)
+
+
+@pytest.mark.parametrize('args,message', [
+    (['-b', '1', '-K', 'nan'], 'K must be finite and > 0, got nan'),
+    (['-b', '1', '-K', '-3'], 'K must be finite and > 0'),
+    (['-b', 'inf', '-K', '1'], 'b must be finite'),
+    (['-K', '1'], 'give -b and -K'),
+    (['--stiffness', '-1'], 'stiffness must be finite and > 0'),
+    (['--radius', '0.2', '--stiffness', '1'], 'radius must be < length'),
+])
+def test_bad_input_is_one_line_and_nonzero(args, message):
+    result = flapper(*args)
+    assert result.returncode != 0
+    assert message in result.stderr
+    assert 'Traceback' not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
