@@ -63,9 +63,10 @@ class GranularModel:
     def rate(self, t: float) -> float:
         return abs(self.b * math.cos(t))
 
-    def residual(self, t: float, phi: float, w: float) -> tuple[float, float, float]:
+    def residual(self, t: float, phi: float, w: float, derivatives: bool = True
+                 ) -> tuple[float, float, float]:
         """Return the torque balance ``J + K phi`` and its derivatives in ``phi`` and ``w``."""
-        j = self.medium.torque(phi, w)
+        j = self.medium.torque(phi, w, derivatives)
         return j.value + self.K * phi, j.d_phi + self.K, j.d_w
 
     def admissible(self, phi: float) -> float:
@@ -147,7 +148,8 @@ class ViscousModel:
     def rate(self, t: float) -> float:
         return 1.0
 
-    def residual(self, t: float, theta: float, w: float) -> tuple[float, float, float]:
+    def residual(self, t: float, theta: float, w: float, derivatives: bool = True
+                 ) -> tuple[float, float, float]:
         half_bc = 0.5 * self.b * math.cos(t)
         return (w / 3.0 + self.K * theta + half_bc * math.cos(theta),
                 self.K - half_bc * math.sin(theta), 1.0 / 3.0)
@@ -176,7 +178,7 @@ Model = GranularModel | ViscousModel
 
 
 def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: float
-               ) -> tuple[float, float, float, int]:
+               ) -> tuple[float, float, float, float, float, int]:
     """
     Advance ``x`` from ``t0`` by ``h`` with one 2-stage Radau IIA step.
 
@@ -186,21 +188,29 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
 
     :param w1: guess for the rate variable at the first stage (``t0 + h/3``).
     :param w2: guess at the second stage (``t0 + h``).
-    :return: ``(w1, w2, x1, newton_iterations)``; the stage angles follow from the ``w``.
+    :return: ``(w1, w2, x1, x2, g2, newton_iterations)``: the stage rates and angles, the
+        second stage being the step's end, and ``g2 = dw/dx`` along the balance there.
     :raises SolverError: if neither iteration converges.
     """
     b1, b2 = h * model.rate(t0 + C1 * h), h * model.rate(t0 + C2 * h)
     t1, t2 = t0 + C1 * h, t0 + C2 * h
-    # Newton converges quadratically: after a correction of 1e-10 the error left is ~1e-20.
+    # Newton converges fast: after a correction of 1e-10 the error left is far below it.
+    # The Jacobian is evaluated at the first iterate only (simplified Newton, as in Hairer's
+    # RADAU5): from the predicted rates the later corrections are tiny, and skipping the
+    # derivatives halves the work of every further iteration.
     tol = 1e-10 * (1.0 + abs(x0))
+    m11 = m12 = m21 = m22 = det = g2 = 0.0
     for iteration in range(1, NEWTON_MAX + 1):
         x1 = x0 + A11 * b1 * w1 + A12 * b2 * w2
         x2 = x0 + A21 * b1 * w1 + A22 * b2 * w2
-        r1, r1x, r1w = model.residual(t1, x1, w1)
-        r2, r2x, r2w = model.residual(t2, x2, w2)
-        m11, m12 = r1x * A11 * b1 + r1w, r1x * A12 * b2
-        m21, m22 = r2x * A21 * b1, r2x * A22 * b2 + r2w
-        det = m11 * m22 - m12 * m21
+        fresh = iteration == 1
+        r1, r1x, r1w = model.residual(t1, x1, w1, fresh)
+        r2, r2x, r2w = model.residual(t2, x2, w2, fresh)
+        if fresh:
+            m11, m12 = r1x * A11 * b1 + r1w, r1x * A12 * b2
+            m21, m22 = r2x * A21 * b1, r2x * A22 * b2 + r2w
+            det = m11 * m22 - m12 * m21
+            g2 = -r2x / r2w if r2w != 0.0 else 0.0
         if not (det != 0.0 and math.isfinite(det)):
             break
         d1 = (r1 * m22 - r2 * m12) / det
@@ -211,7 +221,8 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
         if not math.isfinite(dx):
             break
         if dx <= tol and max(abs(d1), abs(d2)) <= 1e-7 * (1.0 + abs(w1) + abs(w2)):
-            return w1, w2, x0 + A21 * b1 * w1 + A22 * b2 * w2, iteration
+            return (w1, w2, x0 + A11 * b1 * w1 + A12 * b2 * w2,
+                    x0 + A21 * b1 * w1 + A22 * b2 * w2, g2, iteration)
     if not model.strokes:
         raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r}, x={x0!r})')
     return _radau_on_angles(model, t0, x0, h, b1, b2, NEWTON_MAX)
@@ -244,7 +255,7 @@ def _radau_on_angles(model: GranularModel, t0: float, x0: float, h: float, b1: f
         if max(abs(d1), abs(d2)) <= tol:
             w1, n1 = model.solve(t0, x1, w1)
             w2, n2 = model.solve(t0, x2, w2)
-            return w1, w2, x2, used + n1 + n2
+            return w1, w2, x1, x2, g2, used + n1 + n2
     raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r}, x={x0!r})')
 
 
@@ -262,34 +273,57 @@ _CROSS_W = tuple(float(x) for x in np.polynomial.legendre.leggauss(10)[1] / 2.0)
 Integrals = tuple[float, float, float]
 
 
-def _step(model: Model, t0: float, x0: float, w: float, slope: float, h: float,
-          sigma: float, forces: bool, depth: int = 0
-          ) -> tuple[float, float, float, int, Integrals]:
-    """
-    One Radau step, halved on failure; with ``forces``, the integrals of the wrench.
+# What a step leaves for predicting the next: its size, start, stage-1 and end angles, and
+# dw/dx at its end.
+History = tuple[float, float, float, float, float]
 
-    The stage rates are predicted from ``w`` and its ``slope`` (dw/dt) at ``t0``; the slope
-    at the step's end is returned for the next prediction.
+
+def _predict(model: Model, t0: float, x0: float, w: float, h: float,
+             history: History | None) -> tuple[float, float]:
     """
+    Predict the stage rates of a step of ``h`` from ``(t0, x0, w)``.
+
+    The last step's collocation quadratic, extrapolated, gives the stage angles to O(h^3);
+    the rates follow from the torque balance linearised at the start (granular: ``w`` is a
+    function of the angle alone) or exactly (viscous: explicit).  A rate-only extrapolation
+    would miss by ``h^2 w''``, large where the balance is stiff.
+    """
+    if history is None:
+        return w, w
+    hp, xa, xb, xc, g = history
+    guesses = []
+    for c in (C1, C2):
+        s = c * h  # time after the last step's end, whose nodes are -hp, -2hp/3, 0
+        x = (3.0 * s * (s + 2.0 * hp / 3.0) * xa - 4.5 * s * (s + hp) * xb
+             + 1.5 * (s + hp) * (s + 2.0 * hp / 3.0) * xc) / (hp * hp)
+        guesses.append(w + g * (x - x0) if model.strokes else model.solve(t0 + s, x)[0])
+    return guesses[0], guesses[1]
+
+
+def _step(model: Model, t0: float, x0: float, w: float, history: History | None, h: float,
+          sigma: float, forces: bool, depth: int = 0
+          ) -> tuple[float, float, History, int, Integrals]:
+    """One Radau step, halved on failure; with ``forces``, the integrals of the wrench."""
     try:
-        w1, w2, x2, used = radau_step(model, t0, x0, h, w + C1 * h * slope, w + h * slope)
+        guess1, guess2 = _predict(model, t0, x0, w, h, history)
+        w1, w2, x1, x2, g2, used = radau_step(model, t0, x0, h, guess1, guess2)
     except SolverError:
         if depth >= MAX_HALVINGS:
             raise
-        xa, wa, sa, ia, fa = _step(model, t0, x0, w, 0.0, h / 2, sigma, forces, depth + 1)
-        xb, wb, sb, ib, fb = _step(model, t0 + h / 2, xa, wa, sa, h / 2, sigma, forces,
+        xa, wa, ha, ia, fa = _step(model, t0, x0, w, None, h / 2, sigma, forces, depth + 1)
+        xb, wb, hb, ib, fb = _step(model, t0 + h / 2, xa, wa, ha, h / 2, sigma, forces,
                                    depth + 1)
-        return xb, wb, sb, ia + ib, (fa[0] + fb[0], fa[1] + fb[1], fa[2] + fb[2])
-    slope = (w2 - w1) / ((C2 - C1) * h)
+        return xb, wb, hb, ia + ib, (fa[0] + fb[0], fa[1] + fb[1], fa[2] + fb[2])
+    history = (h, x0, x1, x2, g2)
     if not forces:
-        return x2, w2, slope, used, (0.0, 0.0, 0.0)
-    x1 = x0 + h * (A11 * model.rate(t0 + C1 * h) * w1 + A12 * model.rate(t0 + h) * w2)
+        return x2, w2, history, used, (0.0, 0.0, 0.0)
     if model.strokes and x0 * x2 < 0.0:
-        return x2, w2, slope, used, _crossing_forces(model, t0, h, (x0, x1, x2), w1, sigma)
+        return x2, w2, history, used, _crossing_forces(model, t0, h, (x0, x1, x2), w1, sigma)
     f1 = model.forces(t0 + C1 * h, x1, w1, sigma)
     f2 = model.forces(t0 + h, x2, w2, sigma)
-    return x2, w2, slope, used, (h * (A21 * f1[0] + A22 * f2[0]), h * (A21 * f1[1] + A22 * f2[1]),
-                                 h * (A21 * f1[2] + A22 * f2[2]))
+    return x2, w2, history, used, (h * (A21 * f1[0] + A22 * f2[0]),
+                                   h * (A21 * f1[1] + A22 * f2[1]),
+                                   h * (A21 * f1[2] + A22 * f2[2]))
 
 
 def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, float],
@@ -333,24 +367,24 @@ def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, 
 
 
 def integrate(model: Model, t: float, x: float, w: float, steps: Iterable[float], sigma: float,
-              forces: bool = True, trace: list | None = None, slope: float = 0.0
-              ) -> tuple[float, float, int, Integrals]:
+              forces: bool = True, trace: list | None = None, history: History | None = None
+              ) -> tuple[float, float, int, Integrals, History | None]:
     """
     Take Radau steps of the given sizes from ``(t, x, w)`` within one stroke.
 
     :param trace: if given, ``(t, x)`` after each step is appended to it.
-    :param slope: dw/dt at the start, if known, to predict the first step's stage rates.
-    :return: ``(x, w, newton_iterations, (int F_x dt, int F_y dt, int torque dt))``; the
-        integrals by the method's own quadrature (weights 3/4, 1/4 at its stages, order 3),
-        or zeros without ``forces``.
+    :param history: what the step before left (see ``History``), to predict the first one.
+    :return: ``(x, w, newton_iterations, (int F_x dt, int F_y dt, int torque dt),
+        history)``; the integrals by the method's own quadrature (weights 3/4, 1/4 at its
+        stages, order 3), or zeros without ``forces``; ``history`` for the next call.
     """
     fx = fy = tq = 0.0
     iterations = 0
     for h in steps:
-        x, w, slope, used, (a, b, c) = _step(model, t, x, w, slope, h, sigma, forces)
+        x, w, history, used, (a, b, c) = _step(model, t, x, w, history, h, sigma, forces)
         t += h
         fx, fy, tq = fx + a, fy + b, tq + c
         iterations += used
         if trace is not None:
             trace.append((t, x))
-    return x, w, iterations, (fx, fy, tq)
+    return x, w, iterations, (fx, fy, tq), history

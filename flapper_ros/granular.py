@@ -55,7 +55,7 @@ _GL = tuple(zip(*(tuple(float(v) for v in arr) for arr in (
 # lengths from [0, 1] in s, so a 3-point Gauss rule is exact to about 1e-14; above it the
 # closed forms' rounding error, about 1e-16 / |w|, is below 1e-13 since sqrt(p^2 + m^2) is at
 # least sin(gamma0).
-_SMALL_W = 0.02
+_SMALL_W2 = 0.02 ** 2
 # Stands in for m = 0 (phi = 0): every expression has a finite limit as m -> 0, and m^2
 # stays a normal float.
 _TINY_M2 = 1e-300
@@ -76,14 +76,16 @@ class Forces(NamedTuple):
     normal: float
 
 
-def _moments(p: float, m2: float, w: float) -> tuple[float, float, float, float]:
+def _moments(p: float, m2: float, w: float, derivatives: bool = True
+             ) -> tuple[float, float, float, float]:
     """
     Return four s-integrals of one term, with ``c = p + s w`` and ``R = sqrt(c^2 + m^2)``.
 
     ``(int s c/R, int s^2 m^2/R^3, int s m^2/R^3, int s c/R^3)`` over ``s`` in [0, 1]: the
-    torque, its ``w``-derivative, and the two pieces of its ``phi``-derivative.
+    torque, its ``w``-derivative, and the two pieces of its ``phi``-derivative (zeros
+    without ``derivatives``).
     """
-    if abs(w) < _SMALL_W * math.sqrt(p * p + m2):
+    if w * w < _SMALL_W2 * (p * p + m2):
         a0 = a1 = a2 = a3 = 0.0
         for s, weight in _GL:
             c = p + s * w
@@ -91,10 +93,11 @@ def _moments(p: float, m2: float, w: float) -> tuple[float, float, float, float]
             r = math.sqrt(r2)
             ws = weight * s
             a0 += ws * c / r
-            r3 = ws / (r2 * r)
-            a1 += s * m2 * r3
-            a2 += m2 * r3
-            a3 += c * r3
+            if derivatives:
+                r3 = ws / (r2 * r)
+                a1 += s * m2 * r3
+                a2 += m2 * r3
+                a3 += c * r3
         return a0, a1, a2, a3
     c0, c1 = p, p + w
     r0, r1 = math.sqrt(c0 * c0 + m2), math.sqrt(c1 * c1 + m2)
@@ -104,10 +107,12 @@ def _moments(p: float, m2: float, w: float) -> tuple[float, float, float, float]
     else:
         m = math.sqrt(m2)
         das = math.asinh(c1 / m) - math.asinh(c0 / m)
-    dh = c1 / r1 - c0 / r0
     w2 = w * w
     # int_c0^c1 (c - p) c / R dc = [c R / 2 - m^2 asinh(c/m) / 2 - p R]
     a0 = (w * r1 - c0 * dr - m2 * das) / (2.0 * w2)
+    if not derivatives:
+        return a0, 0.0, 0.0, 0.0
+    dh = c1 / r1 - c0 / r0
     # int (c - p)^2 m^2 / R^3 dc = [m^2 asinh - m^2 c/R + 2 p m^2/R + p^2 c/R]
     a1 = (m2 * das - m2 * dh - 2.0 * p * m2 * dr / (r0 * r1) + p * p * dh) / (w2 * w)
     # int (c - p) m^2 / R^3 dc = -[(m^2 + p c) / R]
@@ -148,17 +153,21 @@ class GranularMedium:
         """``J_max``: the largest torque the medium can exert on the rod about the hinge."""
         return 0.5 * (1.0 + self.weight)
 
-    def torque(self, phi: float, w: float) -> Torque:
+    def torque(self, phi: float, w: float, derivatives: bool = True) -> Torque:
         """
         Return ``J(phi, w) = int_0^1 s g(s) ds`` and its partial derivatives.
 
-        The medium's torque about the hinge is ``-sigma J``.
+        The medium's torque about the hinge is ``-sigma J``.  Without ``derivatives`` (about
+        half the work) those come back as 0.
         """
         p, sin_phi = math.cos(phi), math.sin(phi)
-        q2 = max(sin_phi * sin_phi, _TINY_M2)
+        q2 = sin_phi * sin_phi
+        if q2 < _TINY_M2:
+            q2 = _TINY_M2
         mu2 = self._mu2
-        b0, b1, b2, b3 = _moments(p, q2, w)
-        c0, c1, c2, c3 = _moments(p, max(mu2 * q2, _TINY_M2), w)
+        b0, b1, b2, b3 = _moments(p, q2, w, derivatives)
+        c0, c1, c2, c3 = _moments(p, mu2 * q2 if mu2 * q2 > _TINY_M2 else _TINY_M2, w,
+                                  derivatives)
         weight = self._weight
         # d/dphi through p = cos phi and m^2 = scale^2 sin^2 phi.
         d_phi = -sin_phi * (b2 + p * b3 + weight * (c2 + mu2 * p * c3))

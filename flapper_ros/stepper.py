@@ -83,6 +83,7 @@ class Stepper:
         self._w, used = model.solve(self.phase, x, getattr(self, '_w', 0.0))
         self.solver_iterations += used
         self._x = x
+        self._history = None
 
     @property
     def config(self) -> FlapperConfig:
@@ -155,6 +156,7 @@ class Stepper:
         omega = config.omega
         force_scale, torque_scale = config.force_scale, config.force_scale * config.length
         phase, x, w, sigma = self.phase, self._x, self._w, self._sigma
+        history = self._history
         sums, period_time = list(self._sums), self._period_time
         periods, period_mean = self.periods, self.period_mean
         remaining = omega * dt
@@ -169,7 +171,8 @@ class Stepper:
                 reached = remaining >= h - slack
                 if not reached:
                     h = remaining
-                x, w, used, (fx, fy, tq) = integrate(model, phase, x, w, (h,), sigma)
+                x, w, used, (fx, fy, tq), history = integrate(model, phase, x, w, (h,), sigma,
+                                                              history=history)
                 iterations += used
                 remaining -= h
                 # Integrals over the phase; divide by omega for seconds.
@@ -190,10 +193,12 @@ class Stepper:
                     sigma, x = -sigma, -x
                     w, used = model.solve(phase, x, 0.0)
                     iterations += used
+                    history = None  # the rate jumps: nothing to extrapolate from
         except SolverError:
             self.failures += 1
             raise
         self.phase, self._x, self._w, self._sigma = phase, x, w, sigma
+        self._history = history
         self._sums, self._period_time = sums, period_time
         self.periods, self.period_mean = periods, period_mean
         self.time += dt

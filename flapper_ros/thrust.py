@@ -55,6 +55,8 @@ class SteadyState:
 def make_model(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa: N803
                gamma0: float = math.radians(13.8), drag_ratio: float = 2.0) -> Model:
     """Build the dimensionless model, validating every argument."""
+    # Plain floats: numpy scalars would be slower in the kernels and warn on overflow there.
+    b, K, ratio, gamma0, drag_ratio = map(float, (b, K, ratio, gamma0, drag_ratio))  # noqa: N806
     if not math.isfinite(b):
         raise ValueError(f'b must be finite, got {b!r}')
     if not (math.isfinite(K) and K > 0.0):
@@ -90,7 +92,7 @@ def half_period(model: Model, x0: float, steps: Sequence[float], forces: bool = 
     """
     t0 = _start(model)
     w0, _ = model.solve(t0, x0)
-    x, w, _, (fx, _, _) = integrate(model, t0, x0, w0, steps, 1.0, forces, trace)
+    x, w, _, (fx, _, _), _ = integrate(model, t0, x0, w0, steps, 1.0, forces, trace)
     return x, -fx / math.pi, w0, w
 
 
@@ -277,7 +279,7 @@ def march(model: Model, steps_per_period: int = 256, rtol: float = 1e-9,
     for period in range(1, max_periods + 1):
         fx = 0.0
         for k in range(4):
-            x, w, _, (dfx, _, _) = integrate(model, t, x, w, quarter, sigma)
+            x, w, _, (dfx, _, _), _ = integrate(model, t, x, w, quarter, sigma)
             fx += dfx
             t = (period - 1) * 2.0 * math.pi + (k + 1) * math.pi / 2
             if model.strokes and k in (0, 2):  # t = pi/2 or 3 pi/2: the driven end turns
