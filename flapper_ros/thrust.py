@@ -126,18 +126,17 @@ def graded_steps(n: int, crossing: float) -> list[float]:
 
 
 def _crossing(trace: list[tuple[float, float]], t0: float) -> float | None:
-    """Offset from ``t0`` where the traced ``x`` changes sign (cubic interpolation)."""
+    """Return the offset from ``t0`` where the traced ``x`` turns negative (cubic fit)."""
     for k in range(1, len(trace)):
         if trace[k - 1][1] > 0.0 >= trace[k][1]:
             window = trace[max(0, k - 2):k + 2]
-            ts, xs = zip(*window)
+            times = [t for t, _ in window]
             lo, hi = trace[k - 1][0], trace[k][0]
-            for _ in range(100):
+            for _ in range(100):  # bisection on the interpolating polynomial
                 mid = 0.5 * (lo + hi)
-                value = sum(x * math.prod((mid - u) / (t - u) for u in ts if u != t)
+                value = sum(x * math.prod((mid - u) / (t - u) for u in times if u != t)
                             for t, x in window)
                 lo, hi = (mid, hi) if value > 0.0 else (lo, mid)
-            del xs
             return 0.5 * (lo + hi) - t0
     return None
 

@@ -141,3 +141,61 @@ def test_bad_step_is_rejected_and_changes_nothing(dt):
 
 def test_solver_error_is_a_runtime_error():
     assert issubclass(SolverError, RuntimeError)
+
+
+def _rft_wrench(config, theta, theta_dot, hinge_velocity):
+    """Integrate the paper's force densities (eqs. 2.3-2.6) along the rod, by quadrature."""
+    from scipy.integrate import quad
+
+    t = np.array([math.cos(theta), math.sin(theta)])
+    n = np.array([-math.sin(theta), math.cos(theta)])
+    L = config.length  # noqa: N806
+
+    def density(s):
+        u = np.array([0.0, hinge_velocity]) + s * theta_dot * n
+        if config.medium == 'viscous':
+            xi_par = config.xi_perp / config.drag_ratio
+            return -(xi_par * (u @ t) * t + config.xi_perp * (u @ n) * n)
+        u_hat = u / np.linalg.norm(u)
+        c_par = 2 * config.radius * config.C_F
+        c_perp = c_par * (1 + config.C_S / (config.C_F * math.sqrt(
+            math.tan(config.gamma0) ** 2 + (u_hat @ n) ** 2)))
+        return -(c_par * (u_hat @ t) * t + c_perp * (u_hat @ n) * n)
+
+    s_zero = -hinge_velocity * math.cos(theta) / theta_dot if theta_dot else -1.0
+    points = [s_zero] if 0.0 < s_zero < L else None
+
+    def integral(f):
+        return quad(f, 0.0, L, points=points, epsabs=1e-13, epsrel=1e-12, limit=400)[0]
+
+    fx = integral(lambda s: density(s)[0])
+    fy = integral(lambda s: density(s)[1])
+    # Torque about the hinge: e_z . (s t) x f = s (t_x f_y - t_y f_x).
+    tq = integral(lambda s: s * (t[0] * density(s)[1] - t[1] * density(s)[0]))
+    return fx, fy, tq
+
+
+@pytest.mark.parametrize('config', [GRANULAR, VISCOUS, GRANULAR.replace(C_S=1000.0, radius=0.01)],
+                         ids=['granular', 'viscous', 'granular-other'])
+@pytest.mark.parametrize('periods', [0.1, 0.35, 0.8])
+def test_wrench_is_the_paper_force_density_integrated_along_the_rod(config, periods):
+    # The closed forms against the force densities as printed, with the stepper's state.
+    stepper = run(config, 1000, periods)
+    expected = _rft_wrench(config, stepper.theta, stepper.theta_dot, stepper.hinge_velocity)
+    assert stepper.wrench() == pytest.approx(expected, rel=1e-8, abs=1e-12)
+
+
+def test_dimensionless_numbers_convert_exactly_both_ways():
+    config = FlapperConfig(length=0.2, radius=0.004, C_F=1500.0, amplitude=0.05,
+                           stiffness=0.3)
+    # K_g = kappa / (C_par L^2), C_par = 2 r C_F; b = y0 / L.
+    assert config.b == pytest.approx(0.05 / 0.2, rel=1e-15)
+    assert config.K == pytest.approx(0.3 / (2 * 0.004 * 1500.0 * 0.2 ** 2), rel=1e-15)
+    back = config.with_dimensionless(config.b, config.K)
+    assert back.amplitude == pytest.approx(config.amplitude, rel=1e-15)
+    assert back.stiffness == pytest.approx(config.stiffness, rel=1e-15)
+    fluid = FlapperConfig(medium='viscous', length=0.2, xi_perp=3.0, frequency=2.0,
+                          stiffness=0.01)
+    # K_v = kappa / (xi_perp L^3 omega).
+    assert fluid.K == pytest.approx(0.01 / (3.0 * 0.2 ** 3 * 4 * math.pi), rel=1e-15)
+    assert fluid.with_dimensionless(2.0, 0.5).K == pytest.approx(0.5, rel=1e-15)
