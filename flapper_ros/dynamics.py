@@ -43,7 +43,7 @@ import numpy as np
 # Radau IIA, 2 stages: nodes c, matrix A; the weights are A's last row (stiffly accurate).
 C1, C2 = 1.0 / 3.0, 1.0
 A11, A12, A21, A22 = 5.0 / 12.0, -1.0 / 12.0, 3.0 / 4.0, 1.0 / 4.0
-NEWTON_MAX = 12
+NEWTON_MAX = 20
 
 
 class SolverError(RuntimeError):
@@ -200,10 +200,10 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
     # derivatives halves the work of every further iteration.
     tol = 1e-10 * (1.0 + abs(x0))
     m11 = m12 = m21 = m22 = det = g2 = 0.0
+    fresh = True
     for iteration in range(1, NEWTON_MAX + 1):
         x1 = x0 + A11 * b1 * w1 + A12 * b2 * w2
         x2 = x0 + A21 * b1 * w1 + A22 * b2 * w2
-        fresh = iteration == 1
         r1, r1x, r1w = model.residual(t1, x1, w1, fresh)
         r2, r2x, r2w = model.residual(t2, x2, w2, fresh)
         if fresh:
@@ -215,8 +215,13 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
             break
         d1 = (r1 * m22 - r2 * m12) / det
         d2 = (r2 * m11 - r1 * m21) / det
-        w1 -= d1
-        w2 -= d2
+        # Where J is flat in w (the rod turning about a point near an end) a Newton step
+        # can overshoot by orders of magnitude: damp it, and refresh the Jacobian.
+        limit = 4.0 * (1.0 + abs(w1) + abs(w2))
+        scale = limit / max(abs(d1), abs(d2), limit)
+        fresh = scale < 1.0 or iteration >= 3
+        w1 -= scale * d1
+        w2 -= scale * d2
         dx = max(abs(b1 * d1), abs(b2 * d2))
         if not math.isfinite(dx):
             break
