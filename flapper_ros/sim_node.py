@@ -339,7 +339,13 @@ class SimNode(Node):
 
     def _tick(self) -> None:
         start = time.monotonic()
+        slipped = self._pacer.slipped
         due = self._pacer.due(start)
+        if self._pacer.slipped > slipped:
+            self.get_logger().warning(
+                f'cannot keep up with real_time_factor {self._settings.real_time_factor:g}: '
+                f'{self._pacer.slipped:.3g} s of simulated time given up so far',
+                throttle_duration_sec=5.0)
         deadline = start + TICK_BUDGET
         done = 0
         # A signal may shut the context down meanwhile; main() takes the failed publish for

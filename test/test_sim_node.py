@@ -48,6 +48,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import Marker, MarkerArray
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 NODE = '/flapper_sim'
@@ -87,6 +88,7 @@ class Probe:
         for topic, kind in (('/joint_states', JointState), (f'{NODE}/thrust', WrenchStamped),
                             (f'{NODE}/mean_thrust', WrenchStamped), ('/clock', Clock),
                             ('/diagnostics', DiagnosticArray),
+                            (f'{NODE}/markers', MarkerArray),
                             ('/parameter_events', ParameterEvent)):
             self.received[topic] = []
             self.node.create_subscription(kind, topic, self.received[topic].append, qos)
@@ -350,6 +352,12 @@ def test_clock_and_stamps_run_ahead_of_the_wall_in_whole_steps(spawn, probe):
     assert all(s % 20_000_000 == 0 for s in stamps + clocks)
     assert stamps == sorted(stamps)
     assert {m.header.frame_id for m in states + thrusts} == {'rig'}
+    # The rod from the driven end, L long, and the medium's force as an arrow.
+    markers = probe.spin_until(lambda: probe.received[f'{NODE}/markers'])[-1].markers
+    assert [(m.type, m.header.frame_id) for m in markers] == [
+        (Marker.LINE_STRIP, 'rig'), (Marker.ARROW, 'rig')]
+    hinge, tip = markers[0].points
+    assert math.hypot(tip.x - hinge.x, tip.y - hinge.y) == pytest.approx(0.1)
     means = probe.received[f'{NODE}/mean_thrust']
     # Once per actuation period of 1 s, at the step that completes it.
     ends = [seconds(m.header.stamp) for m in means][:3]
