@@ -1,0 +1,500 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Read what an MCAP file holds, and finish files whose writer died.
+
+A writer killed with SIGKILL, or stopped by a full disk, leaves an ``.mcap`` without its
+summary and footer.  :func:`repair_file` keeps every complete record of the data section,
+cuts the file after the last one and appends what ``Writer.finish`` would have written: a
+DataEnd, the summary (schemas, channels, statistics, chunk, attachment and metadata indexes,
+summary offsets) and the footer.  This is done in place on purpose: rewriting the messages into
+a new file with ``mcap.writer.Writer`` would need as much free space again, and a full disk is
+one of the cases to repair.  If even the summary does not fit, the newest chunk is given up,
+and the next one, until it does.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+import contextlib
+from dataclasses import dataclass, field
+import errno
+import io
+from pathlib import Path
+import struct
+from typing import Iterator
+import zlib
+
+from flapper_ros.bag.format import (BagError, BagMetadata, FileInfo, load_qos_profiles,
+                                    METADATA_FILE, NEVER, PROFILE, read_metadata_yaml,
+                                    ROSBAG2_RECORD, ROSBAG2_RECORD_KEY, storage_files, TopicInfo,
+                                    write_metadata_yaml)
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.reader import make_reader
+from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd,
+                          Footer, Header, Message, MessageIndex, Metadata, MetadataIndex, Schema,
+                          Statistics, SummaryOffset)
+from mcap.stream_reader import get_chunk_data_stream, StreamReader
+from mcap.writer import MCAP0_MAGIC, Writer
+import yaml
+
+# Errors that mean "no room": the summary is retried with the newest chunk given up.
+_NO_SPACE = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT})
+_DATA_OPCODES = frozenset({Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.CHUNK,
+                           Opcode.MESSAGE_INDEX, Opcode.ATTACHMENT, Opcode.METADATA,
+                           Opcode.DATA_END})
+_RECORD_HEAD = struct.Struct('<BQ')
+
+
+@dataclass
+class McapScan:
+    """What one ``.mcap`` file holds, from its summary or, if it has none, from its records."""
+
+    path: Path
+    complete: bool
+    profile: str = ''
+    library: str = ''
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    statistics: Statistics | None = None
+    metadata: list[Metadata] = field(default_factory=list)
+
+    def topic_counts(self) -> dict[str, int]:
+        """Messages per topic; topics of channels without messages count 0."""
+        counts = dict.fromkeys((c.topic for c in self.channels.values()), 0)
+        stats = self.statistics
+        for channel_id, count in (stats.channel_message_counts if stats else {}).items():
+            topic = self.channels[channel_id].topic if channel_id in self.channels else '?'
+            counts[topic] = counts.get(topic, 0) + count
+        return counts
+
+    @property
+    def message_count(self) -> int:
+        return self.statistics.message_count if self.statistics else 0
+
+    def last_metadata(self, name: str) -> Metadata | None:
+        """Return the last Metadata record called ``name`` (rosbag2 also takes the last)."""
+        return next((m for m in reversed(self.metadata) if m.name == name), None)
+
+
+def repair_bag(bag_dir: Path) -> BagMetadata:
+    """
+    Finish every unfinished ``.mcap`` of a bag and rebuild its metadata.yaml from the files.
+
+    Counts, times, topics, QoS and type hashes come from the files themselves; custom data
+    from the old metadata.yaml if there is one, else from the last ``rosbag2`` record.
+
+    :param bag_dir: the bag directory (``NAME/`` holding ``NAME_0.mcap`` ...).
+    :return: the metadata written to metadata.yaml.
+    :raises BagError: if there is no ``.mcap`` file, or one cannot be read or repaired.
+    """
+    bag_dir = Path(bag_dir)
+    files = storage_files(bag_dir) if bag_dir.is_dir() else []
+    if not files:
+        raise BagError(f'{bag_dir} is not a bag directory: it holds no .mcap file')
+    scans = [scan_file(path) for path in files]
+    previous = _previous_metadata(bag_dir, scans)
+    metadata = metadata_from_scans(scans, previous)
+    if any(not scan.complete for scan in scans):
+        record = Metadata(name=ROSBAG2_RECORD,
+                          metadata={ROSBAG2_RECORD_KEY: metadata.to_record_yaml()})
+        scans = [scan if scan.complete else repair_file(scan.path, [record]) for scan in scans]
+        metadata = metadata_from_scans(scans, previous)
+    try:
+        write_metadata_yaml(bag_dir, metadata)
+    except OSError as err:
+        raise BagError(f'cannot write {bag_dir / METADATA_FILE}: {err.strerror or err}') from err
+    return metadata
+
+
+def _previous_metadata(bag_dir: Path | None, scans: list[McapScan]) -> BagMetadata | None:
+    """Return what the bag said of itself: its metadata.yaml, or the last rosbag2 record."""
+    if bag_dir is not None:
+        with contextlib.suppress(BagError):
+            return read_metadata_yaml(bag_dir)
+    for scan in reversed(scans):
+        record = scan.last_metadata(ROSBAG2_RECORD)
+        if record is None or ROSBAG2_RECORD_KEY not in record.metadata:
+            continue
+        with contextlib.suppress(yaml.YAMLError, KeyError, TypeError, ValueError, BagError):
+            return BagMetadata.from_dict(yaml.safe_load(record.metadata[ROSBAG2_RECORD_KEY]))
+    return None
+
+
+def metadata_from_scans(scans: list[McapScan],
+                        previous: BagMetadata | None = None) -> BagMetadata:
+    """
+    Build bag metadata from what the files hold.
+
+    :param scans: the bag's files, in order.
+    :param previous: what the bag said before (custom data, topics without messages); by
+        default the last ``rosbag2`` record in the files.
+    """
+    if previous is None:
+        previous = _previous_metadata(None, scans)
+    topics: dict[str, TopicInfo] = {}
+    counts: dict[str, int] = {}
+    files = []
+    for scan in scans:
+        for channel in scan.channels.values():
+            schema = scan.schemas.get(channel.schema_id)
+            topics.setdefault(channel.topic, TopicInfo(
+                name=channel.topic, msgtype=schema.name if schema else '',
+                offered_qos_profiles=load_qos_profiles(
+                    channel.metadata.get('offered_qos_profiles', '')),
+                type_description_hash=channel.metadata.get('topic_type_hash', ''),
+                serialization_format=channel.message_encoding))
+        for topic, count in scan.topic_counts().items():
+            counts[topic] = counts.get(topic, 0) + count
+        info = FileInfo(path=scan.path.name, message_count=scan.message_count)
+        if scan.message_count:
+            info.starting_time = scan.statistics.message_start_time
+            info.duration = scan.statistics.message_end_time - info.starting_time
+        files.append(info)
+    if previous is not None:
+        # Topics whose channel was lost with the last chunk still belong to the bag.
+        for topic in previous.topics:
+            topics.setdefault(topic.name, topic)
+            counts.setdefault(topic.name, 0)
+    metadata = BagMetadata(topics=list(topics.values()), message_counts=counts, files=files)
+    if previous is not None:
+        metadata.custom_data = dict(previous.custom_data)
+        metadata.ros_distro = previous.ros_distro or metadata.ros_distro
+    return metadata
+
+
+def scan_file(path: Path) -> McapScan:
+    """
+    Describe an ``.mcap`` file without changing it.
+
+    :raises BagError: if the file cannot be read or does not start like an MCAP file.
+    """
+    path = Path(path)
+    try:
+        with open(path, 'rb') as handle:
+            scan = _scan_summary(path, handle)
+            if scan is None:
+                scan = _scan_records(path, handle).to_scan()
+    except _NoHeader:
+        # The writer died before its header reached the disk: an empty, unfinished file.
+        return McapScan(path=path, complete=False)
+    except OSError as err:
+        raise BagError(f'cannot read {path}: {err.strerror or err}') from err
+    return scan
+
+
+def repair_file(path: Path, extra_metadata: list[Metadata] = ()) -> McapScan:
+    """
+    Finish an ``.mcap`` whose writer died: keep its complete records, append the summary.
+
+    A complete file is left as it is.  A file too short to hold an MCAP header is rewritten as
+    an empty ``ros2`` MCAP file.
+
+    :param path: the file.
+    :param extra_metadata: Metadata records to append before the summary (rosbag2 appends its
+        bag metadata on close); only appended if the file needs finishing.
+    :return: what the file holds afterwards.
+    :raises BagError: if the file cannot be read or written, or is not an MCAP file.
+    """
+    path = Path(path)
+    try:
+        with open(path, 'r+b') as handle:
+            if _scan_summary(path, handle) is not None:
+                return scan_file(path)
+            records = _scan_records(path, handle)
+            while True:
+                try:
+                    _write_tail(handle, records, list(extra_metadata))
+                    break
+                except OSError as err:
+                    if err.errno not in _NO_SPACE or not records.drop_last_chunk():
+                        raise
+    except _NoHeader:
+        _write_empty(path)
+    except OSError as err:
+        raise BagError(f'cannot repair {path}: {err.strerror or err}') from err
+    return scan_file(path)
+
+
+class _NoHeader(Exception):
+    """The file ends before its Header record does."""
+
+
+@dataclass
+class _Part:
+    """A complete record of the data section, reduced to what the summary needs."""
+
+    offset: int
+    end: int
+    schemas: list[Schema] = field(default_factory=list)
+    channels: list[Channel] = field(default_factory=list)
+    counts: Counter = field(default_factory=Counter)
+    start_time: int = NEVER
+    end_time: int = 0
+    chunk: ChunkIndex | None = None
+    metadata: Metadata | None = None
+    attachment: AttachmentIndex | None = None
+    # A chunk's MessageIndex records, if those on disk are missing or torn.
+    missing_indexes: list[MessageIndex] = field(default_factory=list)
+
+
+@dataclass
+class _Records:
+    """The complete data-section records of a file that has no usable summary."""
+
+    path: Path
+    header: Header
+    header_end: int
+    parts: list[_Part]
+
+    @property
+    def data_end(self) -> int:
+        return self.parts[-1].end if self.parts else self.header_end
+
+    def drop_last_chunk(self) -> bool:
+        """Forget the newest chunk and everything after it; False if there is none."""
+        chunks = [i for i, part in enumerate(self.parts) if part.chunk is not None]
+        if not chunks:
+            return False
+        del self.parts[chunks[-1]:]
+        return True
+
+    def schemas(self) -> dict[int, Schema]:
+        return {s.id: s for part in self.parts for s in part.schemas}
+
+    def channels(self) -> dict[int, Channel]:
+        return {c.id: c for part in self.parts for c in part.channels}
+
+    def statistics(self, extra_metadata: int = 0) -> Statistics:
+        counts = Counter()
+        for part in self.parts:
+            counts.update(part.counts)
+        timed = [p for p in self.parts if p.counts]
+        return Statistics(
+            message_count=sum(counts.values()),
+            schema_count=len(self.schemas()),
+            channel_count=len(self.channels()),
+            attachment_count=sum(1 for p in self.parts if p.attachment),
+            metadata_count=sum(1 for p in self.parts if p.metadata) + extra_metadata,
+            chunk_count=sum(1 for p in self.parts if p.chunk),
+            message_start_time=min((p.start_time for p in timed), default=0),
+            message_end_time=max((p.end_time for p in timed), default=0),
+            channel_message_counts=dict(sorted(counts.items())))
+
+    def to_scan(self) -> McapScan:
+        return McapScan(path=self.path, complete=False, profile=self.header.profile,
+                        library=self.header.library, schemas=self.schemas(),
+                        channels=self.channels(), statistics=self.statistics(),
+                        metadata=[p.metadata for p in self.parts if p.metadata])
+
+
+def _scan_summary(path: Path, handle: io.BufferedIOBase) -> McapScan | None:
+    """Read the file's summary; None if it has no valid footer (its writer did not finish)."""
+    try:
+        reader = make_reader(handle)
+        summary = reader.get_summary()
+        if summary is None or summary.statistics is None:
+            return None
+        header = reader.get_header()
+        metadata = list(reader.iter_metadata())
+    except Exception:
+        # No footer, a torn summary, garbage where the footer should be: treat as unfinished.
+        return None
+    return McapScan(path=path, complete=True, profile=header.profile, library=header.library,
+                    schemas=dict(summary.schemas), channels=dict(summary.channels),
+                    statistics=summary.statistics, metadata=metadata)
+
+
+def _read_records(handle: io.BufferedIOBase) -> Iterator[tuple[int, int, object]]:
+    """Yield (offset, end, record) for each complete, valid record after the magic."""
+    size = handle.seek(0, io.SEEK_END)
+    offset = len(MCAP0_MAGIC)
+    while offset + _RECORD_HEAD.size <= size:
+        handle.seek(offset)
+        head = handle.read(_RECORD_HEAD.size)
+        opcode, length = _RECORD_HEAD.unpack(head)
+        end = offset + _RECORD_HEAD.size + length
+        if end > size or (offset > len(MCAP0_MAGIC) and opcode not in _DATA_OPCODES):
+            return
+        raw = head + handle.read(length)
+        try:
+            record = next(StreamReader(io.BytesIO(raw), skip_magic=True, emit_chunks=True,
+                                       record_size_limit=None).records, None)
+            if isinstance(record, Chunk):
+                # A torn or corrupt chunk ends the usable data; the CRC catches the latter.
+                record = (record, _chunk_records(record))
+        except Exception:
+            # Whatever fails to decode (torn, corrupt, unknown) is where the usable data ends.
+            return
+        if record is None:
+            return
+        yield offset, end, record
+        offset = end
+
+
+def _scan_records(path: Path, handle: io.BufferedIOBase) -> _Records:
+    handle.seek(0)
+    if handle.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
+        if handle.seek(0, io.SEEK_END) < len(MCAP0_MAGIC):
+            raise _NoHeader()
+        raise BagError(f'{path} is not an MCAP file (it does not start with the MCAP magic)')
+    records = _read_records(handle)
+    first = next(records, None)
+    if first is None or not isinstance(first[2], Header):
+        raise _NoHeader()
+    result = _Records(path=path, header=first[2], header_end=first[1], parts=[])
+    for offset, end, record in records:
+        if isinstance(record, DataEnd):
+            break
+        if isinstance(record, MessageIndex):
+            last = result.parts[-1] if result.parts else None
+            if last is None or last.chunk is None:
+                continue
+            last.chunk.message_index_offsets[record.channel_id] = offset
+            last.chunk.message_index_length += end - offset
+            last.end = end
+            continue
+        part = _Part(offset=offset, end=end)
+        indexes: dict[int, MessageIndex] = {}
+        if isinstance(record, tuple):
+            chunk, contents = record
+            part.chunk = ChunkIndex(
+                message_start_time=chunk.message_start_time,
+                message_end_time=chunk.message_end_time, chunk_start_offset=offset,
+                chunk_length=end - offset, message_index_offsets={}, message_index_length=0,
+                compression=chunk.compression, compressed_size=len(chunk.data),
+                uncompressed_size=chunk.uncompressed_size)
+            for position, item in contents:
+                if isinstance(item, Message):
+                    indexes.setdefault(item.channel_id, MessageIndex(item.channel_id, []))
+                    indexes[item.channel_id].records.append((item.log_time, position))
+            contents = [item for _, item in contents]
+            part.missing_indexes = list(indexes.values())
+        else:
+            contents = [record]
+        for item in contents:
+            if isinstance(item, Schema):
+                part.schemas.append(item)
+            elif isinstance(item, Channel):
+                part.channels.append(item)
+            elif isinstance(item, Message):
+                part.counts[item.channel_id] += 1
+                part.start_time = min(part.start_time, item.log_time)
+                part.end_time = max(part.end_time, item.log_time)
+            elif isinstance(item, Metadata):
+                part.metadata = item
+            elif isinstance(item, Attachment):
+                part.attachment = AttachmentIndex(
+                    offset=offset, length=end - offset, log_time=item.log_time,
+                    create_time=item.create_time, data_size=len(item.data), name=item.name,
+                    media_type=item.media_type)
+        result.parts.append(part)
+    for part in result.parts[:-1]:
+        part.missing_indexes = []
+    last = result.parts[-1] if result.parts else None
+    if last is not None and last.chunk is not None:
+        if set(last.chunk.message_index_offsets) == {i.channel_id for i in last.missing_indexes}:
+            last.missing_indexes = []
+        else:
+            # The writer died before all of the last chunk's message indexes were on disk.
+            # Readers such as rosbags find a chunk's channels only through them: write anew.
+            last.end = last.offset + last.chunk.chunk_length
+    return result
+
+
+def _chunk_records(chunk: Chunk) -> list[tuple[int, object]]:
+    """Return the records in a chunk with their offsets in its uncompressed data."""
+    stream, length = get_chunk_data_stream(chunk, validate_crc=True)
+    records: list[tuple[int, object]] = []
+    while stream.count < length:
+        position = stream.count
+        opcode, size = stream.read1(), stream.read8()
+        if opcode == Opcode.MESSAGE:
+            records.append((position, Message.read(stream, size)))
+        elif opcode == Opcode.SCHEMA:
+            records.append((position, Schema.read(stream)))
+        elif opcode == Opcode.CHANNEL:
+            records.append((position, Channel.read(stream)))
+        else:
+            stream.read(size)
+    return records
+
+
+def _write_tail(handle: io.BufferedIOBase, records: _Records,
+                extra_metadata: list[Metadata]) -> None:
+    """Cut the file after its last complete record; append metadata, summary and footer."""
+    data_end = records.data_end
+    handle.truncate(data_end)
+    handle.seek(data_end)
+    data = RecordBuilder()
+    for part in records.parts:
+        if part.chunk is None or not part.missing_indexes:
+            continue
+        start = data.count
+        part.chunk.message_index_offsets = {}
+        for index in part.missing_indexes:
+            part.chunk.message_index_offsets[index.channel_id] = data_end + data.count
+            index.write(data)
+        part.chunk.message_index_length = data.count - start
+    metadata_indexes = [MetadataIndex(offset=p.offset, length=p.end - p.offset,
+                                      name=p.metadata.name)
+                        for p in records.parts if p.metadata]
+    for record in extra_metadata:
+        start = data.count
+        record.write(data)
+        metadata_indexes.append(MetadataIndex(offset=data_end + start,
+                                              length=data.count - start, name=record.name))
+    DataEnd(data_section_crc=0).write(data)
+    summary_start = data_end + data.count
+
+    summary = RecordBuilder()
+    offsets: list[SummaryOffset] = []
+    groups = [
+        (Opcode.SCHEMA, list(records.schemas().values())),
+        (Opcode.CHANNEL, list(records.channels().values())),
+        (Opcode.STATISTICS, [records.statistics(extra_metadata=len(extra_metadata))]),
+        (Opcode.CHUNK_INDEX, [p.chunk for p in records.parts if p.chunk]),
+        (Opcode.ATTACHMENT_INDEX, [p.attachment for p in records.parts if p.attachment]),
+        (Opcode.METADATA_INDEX, metadata_indexes),
+    ]
+    for opcode, group in groups:
+        if not group:
+            continue
+        start = summary.count
+        for record in group:
+            record.write(summary)
+        offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
+                                     group_length=summary.count - start))
+    summary_offset_start = summary_start + summary.count
+    for offset in offsets:
+        offset.write(summary)
+    summary_data = summary.end()
+    # The footer's CRC covers the summary and the footer up to the CRC itself (MCAP spec).
+    crc = zlib.crc32(summary_data)
+    crc = zlib.crc32(struct.pack('<BQQQ', Opcode.FOOTER, 20, summary_start,
+                                 summary_offset_start), crc)
+    footer = RecordBuilder()
+    Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
+           summary_crc=crc).write(footer)
+    handle.write(data.end() + summary_data + footer.end() + MCAP0_MAGIC)
+    handle.flush()
+
+
+def _write_empty(path: Path) -> None:
+    with open(path, 'wb') as handle:
+        writer = Writer(handle)
+        writer.start(profile=PROFILE)
+        writer.finish()

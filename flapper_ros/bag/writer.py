@@ -1,0 +1,386 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Write a bag the way ``ros2 bag record -s mcap`` on Jazzy does, through ``mcap.writer.Writer``.
+
+A bag is a directory ``NAME/`` holding ``NAME_0.mcap`` (``NAME_1.mcap`` ... after a split by
+size or duration) and ``metadata.yaml``.  Messages are stored as given: the serialized CDR
+bytes exactly as they came off the wire.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+from pathlib import Path
+import shutil
+from typing import Mapping
+
+from flapper_ros.bag.definitions import message_definition
+from flapper_ros.bag.format import (BagError, BagMetadata, FileInfo, MESSAGE_ENCODING, PROFILE,
+                                    ROSBAG2_RECORD, ROSBAG2_RECORD_KEY, storage_file_name,
+                                    TopicInfo, write_metadata_yaml)
+from flapper_ros.bag.repair import repair_file, scan_file
+from mcap.records import Metadata
+from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
+
+# libmcap's default, which rosbag2 keeps (ROSBAG2_MCAP.md section 2).
+CHUNK_SIZE = 768 * 1024
+COMPRESSIONS = {'': CompressionType.NONE, 'none': CompressionType.NONE,
+                'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4}
+LIBRARY = f'{LIBRARY_IDENTIFIER} (flapper_ros)'
+# A Message record is 31 bytes plus its payload, and its MessageIndex entry 16: used to
+# estimate what the open chunk will take on disk.
+_MESSAGE_OVERHEAD = 31 + 16
+# The summary's fixed part and the rosbag2 record written on close, roughly.
+_TAIL_SIZE = 4096
+
+
+class BagWriter:
+    """
+    A rosbag2 MCAP bag being written; use as a context manager, or call create() and close().
+
+    :param path: the bag directory to create; it must not exist.
+    :param compression: MCAP chunk compression, ``''`` (none, the rosbag2 default), ``'zstd'``
+        or ``'lz4'``.
+    :param max_bag_size: start a new file before one would exceed this many bytes (0: never).
+        The open chunk counts uncompressed, so compressed files come out smaller.
+    :param max_bag_duration: start a new file once a message arrives more than this many
+        seconds after the file's first one (0: never).
+    :param chunk_size: uncompressed bytes per MCAP chunk.
+    :param custom_data: string pairs for metadata.yaml ``custom_data``; :attr:`custom_data`
+        can be changed until close().
+    """
+
+    def __init__(self, path: str | os.PathLike, *, compression: str = '',
+                 max_bag_size: int = 0, max_bag_duration: float = 0.0,
+                 chunk_size: int = CHUNK_SIZE,
+                 custom_data: Mapping[str, str] | None = None) -> None:
+        if compression not in COMPRESSIONS:
+            raise ValueError(f'compression must be one of {sorted(COMPRESSIONS)}, '
+                             f'got {compression!r}')
+        if max_bag_size < 0:
+            raise ValueError(f'max_bag_size must be >= 0 bytes, got {max_bag_size}')
+        if not max_bag_duration >= 0.0:
+            raise ValueError(f'max_bag_duration must be >= 0 s, got {max_bag_duration}')
+        if chunk_size <= 0:
+            raise ValueError(f'chunk_size must be > 0 bytes, got {chunk_size}')
+        self.path = Path(path)
+        self.custom_data: dict[str, str] = dict(custom_data or {})
+        self._compression = COMPRESSIONS[compression]
+        self._max_size = int(max_bag_size)
+        self._max_duration_ns = int(max_bag_duration * 1e9)
+        self._chunk_size = int(chunk_size)
+        self._topics: dict[str, TopicInfo] = {}
+        self._counts: dict[str, int] = {}
+        self._files: list[FileInfo] = []
+        self._records: list[tuple[str, dict[str, str]]] = []
+        self._stream: _BagFile | None = None
+        self._writer: Writer | None = None
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._flushed_size = 0
+        self._pending = 0
+        # Bytes on disk per byte of message records, from the last chunk written.
+        self._ratio = 1.0
+        # What close() will add: the summary repeats schemas and channels, plus the final
+        # rosbag2 record and the indexes.
+        self._tail_size = 0
+        self._error: OSError | None = None
+        self._closed = False
+
+    def __enter__(self) -> BagWriter:
+        self.create()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    @property
+    def error(self) -> OSError | None:
+        """The write error that stopped the bag, if one did."""
+        return self._error
+
+    @property
+    def files(self) -> list[Path]:
+        return [self.path / f.path for f in self._files]
+
+    @property
+    def metadata(self) -> BagMetadata:
+        """The bag metadata as it stands: topics, counts, files."""
+        return BagMetadata(topics=list(self._topics.values()), message_counts=dict(self._counts),
+                           files=[FileInfo(**vars(f)) for f in self._files],
+                           custom_data=dict(self.custom_data))
+
+    def create(self) -> None:
+        """
+        Create the bag directory and its first file.
+
+        :raises BagError: if the directory exists (a bag is never overwritten) or cannot be
+            created or written.
+        """
+        if self._files:
+            raise BagError(f'bag {self.path} is already open')
+        parent = self.path.parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except FileExistsError as err:
+            raise BagError(f'cannot create bag directory {self.path}: {parent} is not a '
+                           'directory') from err
+        except OSError as err:
+            raise BagError(f'cannot create bag directory {self.path}: '
+                           f'{err.strerror or err}') from err
+        try:
+            self.path.mkdir()
+        except FileExistsError as err:
+            raise BagError(f'bag directory {self.path} already exists; refusing to overwrite '
+                           'it (choose another output name, or remove it)') from err
+        except OSError as err:
+            raise BagError(f'cannot create bag directory {self.path}: '
+                           f'{err.strerror or err}') from err
+        try:
+            self._open_file()
+        except OSError as err:
+            # Nothing was recorded: leave no half-made bag behind (the directory is ours, it
+            # did not exist a moment ago).
+            shutil.rmtree(self.path, ignore_errors=True)
+            self._files.clear()
+            raise BagError(f'cannot write bag file in {self.path}: '
+                           f'{err.strerror or err}') from err
+
+    def add_topic(self, topic: TopicInfo) -> None:
+        """Register a topic (schema and channel); a topic already added is left as it is."""
+        self._check_writable()
+        if topic.name in self._topics:
+            return
+        if topic.serialization_format != MESSAGE_ENCODING:
+            raise ValueError(f'topic {topic.name}: serialization_format must be '
+                             f'{MESSAGE_ENCODING!r}, got {topic.serialization_format!r}')
+        self._topics[topic.name] = topic
+        self._counts[topic.name] = 0
+        self._guard(self._register, topic)
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Add an MCAP Metadata record; every later split file repeats it."""
+        self._check_writable()
+        record = (name, dict(data))
+        self._records.append(record)
+        self._guard(self._writer.add_metadata, *record)
+        self._flushed_size = self._stream.tell()
+
+    def write(self, topic: str, data: bytes, log_time: int, publish_time: int = 0) -> None:
+        """
+        Store one serialized message.
+
+        :param topic: a topic given to add_topic().
+        :param data: the CDR bytes including the 4-byte encapsulation header.
+        :param log_time: receive time, ns since the epoch (rosbag2's recv_timestamp).
+        :param publish_time: send time, ns since the epoch (rosbag2's send_timestamp).
+        :raises BagError: if the topic is unknown, or the bag cannot be written (the message
+            and the open chunk are then lost; close() still leaves a valid bag).
+        """
+        self._check_writable()
+        channel = self._channels.get(topic)
+        if channel is None:
+            raise BagError(f'topic {topic} was not added to bag {self.path}')
+        if self._should_split(log_time, len(data)):
+            self._guard(self._split)
+        self._guard(self._writer.add_message, channel, log_time, data, publish_time)
+        self._pending += _MESSAGE_OVERHEAD + len(data)
+        self._files[-1].add(log_time)
+        self._counts[topic] += 1
+
+    def close(self) -> BagMetadata:
+        """
+        Finish the open file and write metadata.yaml; after a write error, repair instead.
+
+        :return: the metadata written.
+        :raises BagError: if metadata.yaml cannot be written, or the bag had a write error
+            (raised after the bag has been made valid, naming what was kept).
+        """
+        if self._closed or not self._files:
+            return self.metadata
+        self._closed = True
+        if self._error is None:
+            try:
+                self._close_file()
+            except OSError as err:
+                self._error = err
+        if self._error is not None:
+            self._recover()
+        metadata = self.metadata
+        try:
+            write_metadata_yaml(self.path, metadata)
+        except OSError as err:
+            raise BagError(f'cannot write {self.path / "metadata.yaml"}: {err.strerror or err};'
+                           f' the .mcap files are complete, `flapper bag repair {self.path}` '
+                           'writes it once there is room') from err
+        if self._error is not None:
+            raise BagError(f'writing bag {self.path} failed: {self._error.strerror or self._error}'
+                           f'; kept {metadata.message_count} messages in a valid bag')
+        return metadata
+
+    def _check_writable(self) -> None:
+        if self._closed or not self._files:
+            raise BagError(f'bag {self.path} is not open')
+        if self._error is not None:
+            raise BagError(f'bag {self.path} stopped after a write error: '
+                           f'{self._error.strerror or self._error}')
+
+    def _guard(self, action, *args) -> object:
+        """Run a write; turn an OSError into a BagError and remember it."""
+        try:
+            return action(*args)
+        except OSError as err:
+            self._error = err
+            raise BagError(f'cannot write bag file {self.path / self._files[-1].path}: '
+                           f'{err.strerror or err}') from err
+
+    def _should_split(self, log_time: int, size: int) -> bool:
+        current = self._files[-1]
+        if current.message_count == 0:
+            return False
+        if self._max_duration_ns and log_time - current.starting_time > self._max_duration_ns:
+            return True
+        if self._max_size:
+            on_disk = self._stream.tell()
+            if on_disk != self._flushed_size:
+                # A chunk went to disk: learn how much its messages shrank (compression), and
+                # count as pending only what came after it.
+                if self._pending:
+                    self._ratio = (on_disk - self._flushed_size) / self._pending
+                self._flushed_size, self._pending = on_disk, 0
+            estimate = (on_disk + (self._pending + _MESSAGE_OVERHEAD + size) * self._ratio
+                        + self._tail_size)
+            return estimate > self._max_size
+        return False
+
+    def _open_file(self) -> None:
+        self._files.append(FileInfo(path=storage_file_name(self.path.name, len(self._files))))
+        self._stream = _BagFile(self.path / self._files[-1].path)
+        self._writer = Writer(self._stream, chunk_size=self._chunk_size,
+                              compression=self._compression)
+        self._channels.clear()
+        self._schemas.clear()
+        self._tail_size = _TAIL_SIZE
+        self._writer.start(profile=PROFILE, library=LIBRARY)
+        # rosbag2 writes its metadata when a file opens and again when it closes (section 6).
+        self._writer.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
+        for name, data in self._records:
+            self._writer.add_metadata(name, data)
+        for topic in self._topics.values():
+            self._register(topic)
+        # Only chunks go to disk from here until close, which is what _should_split measures.
+        self._flushed_size, self._pending = self._stream.tell(), 0
+
+    def _close_file(self) -> None:
+        self._writer.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
+        before = self._stream.tell()
+        self._writer.finish()
+        if self._pending:
+            # The last chunk and the summary, per byte of messages: a cautious ratio for the
+            # next file, which may never fill a chunk before it is split again.
+            self._ratio = (self._stream.tell() - before) / self._pending
+        self._stream.close()
+
+    def _split(self) -> None:
+        self._close_file()
+        self._open_file()
+
+    def _register(self, topic: TopicInfo) -> None:
+        schema = self._schemas.get(topic.msgtype)
+        if schema is None:
+            encoding, text = message_definition(topic.msgtype)
+            schema = self._writer.register_schema(topic.msgtype, encoding, text.encode())
+            self._schemas[topic.msgtype] = schema
+            self._tail_size += len(text) + len(topic.msgtype)
+        self._tail_size += sum(map(len, topic.channel_metadata().values())) + len(topic.name)
+        self._channels[topic.name] = self._writer.register_channel(
+            topic.name, MESSAGE_ENCODING, schema, topic.channel_metadata())
+
+    def _rosbag2_record(self) -> dict[str, str]:
+        return {ROSBAG2_RECORD_KEY: self.metadata.to_record_yaml()}
+
+    def _recover(self) -> None:
+        """After a write error: make the open file valid and count what the files hold."""
+        self._stream.close(sync=False)
+        current = self.path / self._files[-1].path
+        if not current.exists():
+            # The error came from creating the next split file: the bag ends with the last.
+            self._files.pop()
+        else:
+            repair_file(current, [Metadata(name=ROSBAG2_RECORD,
+                                           metadata=self._rosbag2_record())])
+        # The open chunk was lost with the error, so count from the files themselves.
+        self._counts = dict.fromkeys(self._topics, 0)
+        for info in self._files:
+            scan = scan_file(self.path / info.path)
+            for topic, count in scan.topic_counts().items():
+                self._counts[topic] = self._counts.get(topic, 0) + count
+            stats = scan.statistics
+            info.message_count = scan.message_count
+            if scan.message_count:
+                info.starting_time = stats.message_start_time
+                info.duration = stats.message_end_time - stats.message_start_time
+
+
+class _BagFile:
+    """
+    The byte stream one ``.mcap`` is written into: unbuffered, and never left with half a record.
+
+    ``Writer`` hands over whole records in each write() call, so when a write fails (disk
+    full) cutting the file back to where that call started leaves only complete records.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        # O_EXCL: a storage file is never overwritten either.
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
+        self._size = 0
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        start = self._size
+        try:
+            while view:
+                written = os.write(self._fd, view)
+                if written == 0:
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                view = view[written:]
+                self._size += written
+        except OSError:
+            self._size = start
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, start)
+                os.lseek(self._fd, start, os.SEEK_SET)
+            raise
+        return len(data)
+
+    def tell(self) -> int:
+        return self._size
+
+    def flush(self) -> None:
+        """Nothing is buffered here."""
+
+    def close(self, sync: bool = True) -> None:
+        if self._fd < 0:
+            return
+        fd, self._fd = self._fd, -1
+        try:
+            if sync:
+                os.fsync(fd)
+        finally:
+            os.close(fd)

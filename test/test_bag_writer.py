@@ -1,0 +1,322 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The bag layer on its own (no ROS processes): schemas, metadata, splits, repair, full disk.
+
+Payloads are CDR made by rosbags' serializer, so these tests need no rclpy; the recorder
+tests check the same things on bytes taken off the wire.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import resource
+import shutil
+import subprocess
+import sys
+import textwrap
+
+from flapper_ros.bag import BagError, BagWriter, TopicInfo
+from flapper_ros.bag.definitions import message_definition
+from flapper_ros.bag.format import (dump_qos_profiles, load_qos_profiles, qos_profile,
+                                    read_metadata_yaml)
+from flapper_ros.bag.reader import read_messages, topic_counts
+from flapper_ros.bag.repair import repair_bag, scan_file
+from flapper_ros.bag_cli import main as bag_main
+from mcap.reader import make_reader
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import Reader
+from rosbags.rosbag2.metadata import parse_qos
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
+import yaml
+
+JAZZY = get_typestore(Stores.ROS2_JAZZY)
+JOINT = 'sensor_msgs/msg/JointState'
+WRENCH = 'geometry_msgs/msg/WrenchStamped'
+TYPES = (JOINT, WRENCH, 'rosgraph_msgs/msg/Clock', 'diagnostic_msgs/msg/DiagnosticArray',
+         'rcl_interfaces/msg/ParameterEvent', 'rcl_interfaces/msg/Log')
+SHARE = Path(sys.prefix) / 'share'
+
+
+def joint_state(i: int, joints: int = 1) -> bytes:
+    cls = JAZZY.types[JOINT]
+    header = JAZZY.types['std_msgs/msg/Header'](
+        stamp=JAZZY.types['builtin_interfaces/msg/Time'](sec=i, nanosec=0), frame_id='')
+    msg = cls(header=header, name=[f'j{k}' for k in range(joints)],
+              position=np.full(joints, 0.1 * i), velocity=np.ones(joints),
+              effort=np.zeros(0))
+    return bytes(JAZZY.serialize_cdr(msg, JOINT))
+
+
+def topic(name: str = '/joint_states', msgtype: str = JOINT) -> TopicInfo:
+    return TopicInfo(name=name, msgtype=msgtype, offered_qos_profiles=[qos_profile()],
+                     type_description_hash=JAZZY.hash_rihs01(msgtype))
+
+
+def write_bag(path: Path, count: int, *, joints: int = 1, step_ns: int = 1_000_000,
+              **options) -> list[bytes]:
+    payloads = [joint_state(i, joints) for i in range(count)]
+    with BagWriter(path, **options) as bag:
+        bag.add_topic(topic())
+        bag.add_topic(topic('/unused', WRENCH))
+        for i, data in enumerate(payloads):
+            bag.write('/joint_states', data, 1_000_000_000 + i * step_ns, 999_000_000 + i)
+    return payloads
+
+
+def readers_agree(path: Path) -> dict[str, int]:
+    """Count with mcap, rosbags Reader, AnyReader (decoding) and our reader; all must agree."""
+    metadata = read_metadata_yaml(path)
+    mcap_counts: dict[str, int] = {}
+    for file in metadata.files:
+        with open(path / file.path, 'rb') as handle:
+            for _, channel, _ in make_reader(handle).iter_messages():
+                mcap_counts[channel.topic] = mcap_counts.get(channel.topic, 0) + 1
+    with Reader(path) as reader:
+        rosbags_counts = {c.topic: c.msgcount for c in reader.connections if c.msgcount}
+        assert sum(1 for _ in reader.messages()) == sum(rosbags_counts.values())
+    any_counts: dict[str, int] = {}
+    with AnyReader([path]) as reader:  # types only from the bag's schemas
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            any_counts[connection.topic] = any_counts.get(connection.topic, 0) + 1
+    ours = topic_counts(path)
+    listed = {t: n for t, n in metadata.message_counts.items() if n}
+    assert mcap_counts == rosbags_counts == any_counts == ours == listed
+    return ours
+
+
+@pytest.mark.parametrize('msgtype', TYPES)
+def test_schema_is_the_installed_msg_with_every_dependency(msgtype):
+    encoding, text = message_definition(msgtype)
+    package, _, name = msgtype.split('/')
+    assert encoding == 'ros2msg'
+    assert text.startswith((SHARE / package / 'msg' / f'{name}.msg').read_text())
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(text, msgtype))
+    # The text alone gives the type whose hash rosbags' own Jazzy store has.
+    assert store.hash_rihs01(msgtype) == JAZZY.hash_rihs01(msgtype)
+
+
+def test_schema_sections_are_rosbag2s():
+    _, text = message_definition(WRENCH)
+    sections = text.split('\n' + '=' * 80 + '\n')
+    # Depth first, children in sorted order, spelled as written, Time included.
+    assert [s.split('\n', 1)[0] for s in sections[1:]] == [
+        'MSG: geometry_msgs/Wrench', 'MSG: geometry_msgs/Vector3', 'MSG: std_msgs/Header',
+        'MSG: builtin_interfaces/Time']
+    assert sections[3].split('\n', 1)[1] == (SHARE / 'std_msgs/msg/Header.msg').read_text()
+
+
+def test_unknown_types_get_rosbag2s_empty_definitions():
+    assert message_definition('no_such_pkg/msg/Thing') == ('', '')
+    assert message_definition('not a type') == ('unknown', '')
+
+
+def test_qos_yaml_is_v9_and_rosbags_reads_it():
+    profiles = [qos_profile(), qos_profile(history='keep_last', depth=10,
+                                           durability='transient_local',
+                                           lifespan_ns=10_000_000_000)]
+    text = dump_qos_profiles(profiles)
+    assert text.startswith('- history: unknown\n  depth: 0\n  reliability: reliable\n')
+    assert not text.endswith('\n')
+    assert load_qos_profiles(text) == profiles
+    parsed = parse_qos(text)
+    assert parsed[1].durability.name == 'TRANSIENT_LOCAL'
+    assert (parsed[1].lifespan.sec, parsed[1].lifespan.nsec) == (10, 0)
+    assert (parsed[0].deadline.sec, parsed[0].deadline.nsec) == (9223372036, 854775807)
+    assert dump_qos_profiles([]) == '[]'
+
+
+def test_a_bag_every_reader_opens(tmp_path):
+    bag = tmp_path / 'run'
+    payloads = write_bag(bag, 500)
+    assert sorted(p.name for p in bag.iterdir()) == ['metadata.yaml', 'run_0.mcap']
+    assert readers_agree(bag) == {'/joint_states': 500}
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert list(info) == ['version', 'storage_identifier', 'duration', 'starting_time',
+                          'message_count', 'topics_with_message_count', 'compression_format',
+                          'compression_mode', 'relative_file_paths', 'files', 'custom_data',
+                          'ros_distro']
+    assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
+    assert info['starting_time'] == {'nanoseconds_since_epoch': 1_000_000_000}
+    assert info['duration'] == {'nanoseconds': 499 * 1_000_000}
+    unused = info['topics_with_message_count'][1]
+    assert unused['message_count'] == 0 and unused['topic_metadata']['name'] == '/unused'
+    with open(bag / 'run_0.mcap', 'rb') as handle:
+        reader = make_reader(handle)
+        assert reader.get_header().profile == 'ros2'
+        summary = reader.get_summary()
+        records = [m for m in reader.iter_metadata() if m.name == 'rosbag2']
+        messages = list(reader.iter_messages())
+    assert {s.name: s.encoding for s in summary.schemas.values()} == {JOINT: 'ros2msg',
+                                                                      WRENCH: 'ros2msg'}
+    channel = next(c for c in summary.channels.values() if c.topic == '/joint_states')
+    assert channel.message_encoding == 'cdr'
+    assert channel.metadata['topic_type_hash'] == JAZZY.hash_rihs01(JOINT)
+    assert load_qos_profiles(channel.metadata['offered_qos_profiles']) == [qos_profile()]
+    # rosbag2 writes its metadata on open and on close; the last one has the counts.
+    assert len(records) == 2
+    last = yaml.safe_load(records[-1].metadata['serialized_metadata'])
+    assert last['message_count'] == 500 and last['version'] == 9
+    assert [m.data for _, _, m in messages] == payloads
+    assert [(m.log_time, m.publish_time, m.sequence) for _, _, m in messages][:2] == [
+        (1_000_000_000, 999_000_000, 0), (1_001_000_000, 999_000_001, 0)]
+    decoded = [m.message for m in read_messages(bag)]
+    assert [m.header.stamp.sec for m in decoded] == list(range(500))
+
+
+def test_split_by_size_with_zstd(tmp_path):
+    bag = tmp_path / 'split'
+    limit = 120_000
+    payloads = write_bag(bag, 6000, joints=8, compression='zstd', max_bag_size=limit)
+    metadata = read_metadata_yaml(bag)
+    files = [bag / f.path for f in metadata.files]
+    assert [f.name for f in files] == [f'split_{i}.mcap' for i in range(len(files))]
+    assert len(files) >= 3
+    # A file ends before it would exceed the limit (its open chunk is estimated from the
+    # last compression ratio, so allow 5 % for a chunk that compressed worse).
+    assert all(f.stat().st_size <= 1.05 * limit for f in files)
+    assert sum(f.message_count for f in metadata.files) == 6000
+    assert readers_agree(bag) == {'/joint_states': 6000}
+    chunks = []
+    for file in files:
+        with open(file, 'rb') as handle:
+            chunks += make_reader(handle).get_summary().chunk_indexes
+    assert {c.compression for c in chunks} == {'zstd'}
+    assert [m.data for m in read_messages(bag, decode=False)] == payloads
+
+
+def test_split_by_duration(tmp_path):
+    bag = tmp_path / 'timed'
+    write_bag(bag, 1000, step_ns=10_000_000, max_bag_duration=2.0)
+    metadata = read_metadata_yaml(bag)
+    # 10 s of messages, a new file after 2 s: files of 201, 201, ... messages.
+    assert [f.message_count for f in metadata.files] == [201, 201, 201, 201, 196]
+    assert all(f.duration <= 2_000_000_000 for f in metadata.files)
+    assert readers_agree(bag) == {'/joint_states': 1000}
+
+
+def test_refuses_to_overwrite(tmp_path):
+    bag = tmp_path / 'taken'
+    bag.mkdir()
+    (bag / 'precious.txt').write_text('keep me')
+    with pytest.raises(BagError, match='already exists; refusing to overwrite'):
+        BagWriter(bag).create()
+    assert [p.name for p in bag.iterdir()] == ['precious.txt']
+
+
+def test_unwritable_directory_is_a_clear_error(tmp_path):
+    (tmp_path / 'file').write_text('')
+    with pytest.raises(BagError, match=r'cannot create bag directory .*file/bag: .*file is '
+                                       'not a directory'):
+        BagWriter(tmp_path / 'file' / 'bag').create()
+    with pytest.raises(BagError, match=r'cannot create bag directory .*file/sub/bag: Not a '
+                                       'directory'):
+        BagWriter(tmp_path / 'file' / 'sub' / 'bag').create()
+
+
+def test_options_are_checked():
+    with pytest.raises(ValueError, match='compression must be one of'):
+        BagWriter('x', compression='gzip')
+    with pytest.raises(ValueError, match='max_bag_size must be >= 0'):
+        BagWriter('x', max_bag_size=-1)
+
+
+def test_repair_after_the_writer_died_anywhere(tmp_path):
+    source = tmp_path / 'whole'
+    payloads = write_bag(source, 4000, chunk_size=16 * 1024)
+    data = (source / 'whole_0.mcap').read_bytes()
+    with open(source / 'whole_0.mcap', 'rb') as handle:
+        chunk = make_reader(handle).get_summary().chunk_indexes[5]
+    chunk_end = chunk.chunk_start_offset + chunk.chunk_length
+    kept_before = 0
+    # Nothing, a torn header, a torn chunk, a chunk without (or with half) its message
+    # indexes, a torn summary, a torn footer, the whole file.
+    for cut in sorted([0, 7, 30, 2000, len(data) // 4, chunk_end, chunk_end + 20,
+                       chunk_end + chunk.message_index_length, len(data) // 2,
+                       len(data) - 1000, len(data) - 40, len(data)]):
+        bag = tmp_path / f'cut{cut}'
+        bag.mkdir()
+        (bag / f'cut{cut}_0.mcap').write_bytes(data[:cut])
+        metadata = repair_bag(bag)
+        assert scan_file(bag / f'cut{cut}_0.mcap').complete
+        kept = [m.data for m in read_messages(bag, decode=False)]
+        # What survives is a prefix of what was written, growing with the cut.
+        assert kept == payloads[:len(kept)] and len(kept) >= kept_before
+        kept_before = len(kept)
+        assert metadata.message_count == len(kept)
+        if kept:
+            assert readers_agree(bag) == {'/joint_states': len(kept)}
+    assert kept_before == 4000
+
+
+def test_bag_cli_info_and_repair(tmp_path, capsys):
+    bag = tmp_path / 'cli'
+    write_bag(bag, 100)
+    (bag / 'metadata.yaml').unlink()
+    with open(bag / 'cli_0.mcap', 'r+b') as handle:
+        handle.truncate(handle.seek(0, 2) - 100)
+    assert bag_main(['info', str(bag)]) == 1
+    assert 'metadata.yaml does not exist' in capsys.readouterr().err
+    assert bag_main(['repair', str(bag)]) == 0
+    assert 'repaired' in capsys.readouterr().out
+    assert bag_main(['info', str(bag)]) == 0
+    out = capsys.readouterr().out
+    assert 'Messages:          100' in out
+    assert 'Topic: /joint_states | Type: sensor_msgs/msg/JointState | Count: 100' in out
+    assert bag_main(['info', str(bag / 'cli_0.mcap')]) == 0
+    assert 'Messages:          100' in capsys.readouterr().out
+
+
+def test_full_disk_leaves_a_valid_bag(tmp_path):
+    """A file size limit (what a full disk looks like to write()) mid-recording."""
+    limit = 300_000
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(Path(__file__).parent)!r})
+        from test_bag_writer import joint_state, topic
+        from flapper_ros.bag import BagError, BagWriter
+        bag = BagWriter({str(tmp_path / 'full')!r}, chunk_size=32 * 1024)
+        bag.create()
+        bag.add_topic(topic())
+        data = joint_state(1, joints=8)
+        try:
+            for i in range(100000):
+                bag.write('/joint_states', data, 10**9 + i, 0)
+        except BagError as err:
+            print('write:', err)
+        try:
+            bag.close()
+        except BagError as err:
+            print('close:', err)
+    """)
+
+    def limit_file_size():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    result = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
+                            preexec_fn=limit_file_size, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert 'write: cannot write bag file' in result.stdout
+    assert 'File too large' in result.stdout
+    assert 'close: writing bag' in result.stdout and 'in a valid bag' in result.stdout
+    bag = tmp_path / 'full'
+    assert (bag / 'full_0.mcap').stat().st_size <= limit
+    counts = readers_agree(bag)
+    assert 500 < counts['/joint_states'] < 100000
+    shutil.rmtree(bag)
