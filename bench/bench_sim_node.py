@@ -25,7 +25,8 @@ and measures it from this one, with real subscriptions: the rate at which messag
 3. the core alone: ``Stepper.step(1 ms)`` in a loop, the most ``sim`` can do at full speed
    (steps per CPU second, so that the comparison with 4. holds on a loaded machine);
 4. ``sim`` with ``real_time_factor`` 0, 1 ms step, 100 Hz of simulated time (goal: >= 20x
-   real time; also whether this subscriber received every message).
+   real time; also whether this subscriber received every message);
+5., 6. the same two for the viscous fluid (``config/viscous.yaml``), whose core is cheaper.
 
 The machine may be shared: the CPU figures are per process, and each case's ratio is to a
 baseline measured minutes apart, so run it on a quiet machine for absolute numbers.
@@ -45,6 +46,7 @@ import textwrap
 import time
 
 BIN = Path(sys.executable).parent
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
 TICK = os.sysconf('SC_CLK_TCK')
 
 BASELINE = textwrap.dedent("""
@@ -147,11 +149,11 @@ def measure(context, command, topics, seconds, env, stamp_of=None):
     return rates, cpu, sim
 
 
-def core_rate(seconds: float) -> tuple[float, float]:
+def core_rate(seconds: float, medium: str) -> tuple[float, float]:
     """Return steps per wall second and per CPU second of the core's stepper alone."""
     from flapper_ros.parameters import FlapperConfig
     from flapper_ros.stepper import Stepper
-    stepper = Stepper(FlapperConfig())
+    stepper = Stepper(FlapperConfig(medium=medium))
     start, cpu, steps = time.perf_counter(), time.process_time(), 0
     while time.perf_counter() - start < seconds:
         for _ in range(100):
@@ -194,26 +196,28 @@ def main() -> int:
               f'({rates[thrust[0]] / 1000:.1%}); {cpu:.3f} core '
               f'({cpu / base_cpu:.2f}x baseline)')
 
-        steps, steps_per_cpu = core_rate(min(args.seconds, 5.0))
-        print(f'3. core alone: {steps:8.0f} steps/s of 1 ms = {steps / 1000:.1f}x real time '
-              f'({steps_per_cpu:.0f} steps per CPU second)')
-
         clock = ('/clock', Clock)
 
         def sim_time(meter):
             msg = meter.last['/clock']
             return msg.clock.sec + 1e-9 * msg.clock.nanosec
 
-        rates, cpu, rtf = measure(
-            context, [sim, '--ros-args', '-p', 'real_time_factor:=0.0'],
-            [joint, thrust, clock], args.seconds, env, stamp_of=sim_time)
-        expected = 100 * rtf
-        # Per CPU second, so that other load on the machine cancels out of the ratio.
-        print(f'4. sim, real_time_factor 0, 1 ms step, 100 Hz: {rtf:.1f}x real time '
-              f'on {cpu:.3f} core = {rtf * 1000 / cpu:.0f} steps per CPU second '
-              f'({rtf * 1000 / cpu / steps_per_cpu:.0%} of the core alone); received '
-              f'joint_states {rates[joint[0]] / expected:.1%}, thrust '
-              f'{rates[thrust[0]] / expected:.1%} of those published')
+        media = (('granular', 'flapper.yaml'), ('viscous', 'viscous.yaml'))
+        for case, (medium, yaml) in enumerate(media):
+            steps, steps_per_cpu = core_rate(min(args.seconds, 5.0), medium)
+            print(f'{3 + 2 * case}. {medium} core alone: {steps:8.0f} steps/s of 1 ms = '
+                  f'{steps / 1000:.1f}x real time ({steps_per_cpu:.0f} steps per CPU second)')
+            rates, cpu, rtf = measure(
+                context, [sim, '--ros-args', '--params-file', str(CONFIG / yaml),
+                          '-p', 'real_time_factor:=0.0'],
+                [joint, thrust, clock], args.seconds, env, stamp_of=sim_time)
+            expected = 100 * rtf
+            # Per CPU second too, so that other load on the machine cancels out of the ratio.
+            print(f'{4 + 2 * case}. {medium} sim, real_time_factor 0, 1 ms step, 100 Hz: '
+                  f'{rtf:.1f}x real time on {cpu:.3f} core = {rtf * 1000 / cpu:.0f} steps per '
+                  f'CPU second ({rtf * 1000 / cpu / steps_per_cpu:.0%} of the core alone); '
+                  f'received joint_states {rates[joint[0]] / expected:.1%}, thrust '
+                  f'{rates[thrust[0]] / expected:.1%} of those published')
     finally:
         rclpy.try_shutdown(context=context)
         lock.close()
