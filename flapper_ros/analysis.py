@@ -1,0 +1,873 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Period-averaged thrust from a recorded run, compared with the model; no rclpy.
+
+:func:`analyze` reads a bag (a directory or an ``.mcap`` file, from our recorder or from
+``ros2 bag record -s mcap``) in one streaming pass and returns an :class:`Analysis`.
+
+- Time is the messages' ``header.stamp`` (the simulation clock), never the receive time.
+- Periods: by default (``periods='auto'``) the actuation periods end where the simulator
+  stamped its ``~/mean_thrust`` messages, i.e. where the actuation phase wraps to 0; without
+  that topic, at the upward zero crossings of the hinge angle theta in ``joint_states``
+  (linear interpolation between samples, armed only once theta went below -10 % of the last
+  period's amplitude, so noise cannot double-count).  Neither assumes a frequency, so a bag
+  whose frequency changed mid-run is cut right.
+- Mean thrust per period, with the paper's sign (``F = -<force.x>``): the simulator's own
+  period mean from ``~/mean_thrust`` when the bag has it (integrated over every step), else
+  the time average of the ``~/thrust`` samples over the period (trapezoid rule; at 100
+  samples a period it is about 0.3 % off, because the granular force jumps at the turning
+  points).  Both are kept per period when both topics are there.
+- Segments: the run is split wherever a physical parameter of the simulator node (a row of
+  :data:`~flapper_ros.parameters.PARAMETERS` with ``physical=True``) changed value on
+  ``/parameter_events``.  An event is placed in simulated time at the first ``joint_states``
+  or ``~/thrust`` message sent after it (send time, or receive time if the bag has none).
+  The parameters in force at the start come from the recorder's snapshot in the bag, else from
+  the node's ``new_parameters`` events, else from the table's defaults (and the output says so).
+  A segment's ``parameters`` are those in force at its start.
+- Transient criterion, per segment: periods that begin before the segment does (they hold the
+  change) are dropped; of the rest, the transient ends at the first period from which every
+  later period's mean lies within ``settle_tol`` (default 1 %) of the median of the last half
+  of the segment's periods (relative to that median, or to a tenth of the largest
+  instantaneous thrust if that is larger, so a segment with no net thrust is judged too).  A
+  segment with fewer than ``min_periods`` steady periods is reported as not settled.
+- Model: :func:`flapper_ros.thrust.steady_mean_thrust` for the parameters in force.
+
+Memory does not grow with the number of messages: what is kept is one small record per
+period, a reordering window of :data:`REORDER_WINDOW` messages, and the samples of the last
+:data:`DETAIL_PERIODS` periods for the figures.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+import csv
+from dataclasses import dataclass, field, fields
+import heapq
+import io
+import json
+import math
+from pathlib import Path
+import statistics
+from typing import Any, Callable, Iterable
+
+from flapper_ros.bag.format import BagError
+from flapper_ros.bag.reader import bag_files, read_messages, recorded_parameters
+from flapper_ros.parameters import BY_NAME, FlapperConfig, PARAMETERS
+from flapper_ros.thrust import steady_mean_thrust
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+import numpy as np
+
+NODE = 'flapper_sim'
+JOINT = 'hinge'
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
+PARAMETER_EVENT = 'rcl_interfaces/msg/ParameterEvent'
+PERIOD_SOURCES = ('auto', 'mean_thrust', 'joint')
+SETTLE_TOL = 0.01
+MIN_PERIODS = 3
+# Periods of raw samples kept per segment for the figures, and a cap on the samples.
+DETAIL_PERIODS = 3
+DETAIL_SAMPLES = 50_000
+# Messages held back to put the topics in stamp order: enough for the receive order of one
+# recorder to differ from the stamp order by this many messages.
+REORDER_WINDOW = 4096
+# Theta must go below -ARM times the last period's amplitude before a crossing counts.
+ARM = 0.1
+CONFIG_FIELDS = tuple(f.name for f in fields(FlapperConfig))
+MAGIC = b'\x89MCAP0\r\n'  # begins and ends every MCAP file
+SPLITTING = tuple(row.name for row in PARAMETERS if row.physical)
+CRITERION = ('periods that begin before their segment are dropped; the transient then ends '
+             'at the first period from which every later period mean lies within {tol:g} of '
+             'the median of the last half of the segment (relative); a segment needs '
+             '{min_periods} steady periods to count as settled')
+
+
+class AnalysisError(Exception):
+    """A bag cannot be analysed; the message names the bag and what is missing or wrong."""
+
+
+@dataclass(frozen=True)
+class Topics:
+    """The bag's topics the analysis reads; ``None`` where the bag has none."""
+
+    joint_states: str | None
+    thrust: str | None
+    mean_thrust: str | None
+    parameter_events: str | None
+
+    def wanted(self) -> list[str]:
+        return [t for t in (self.joint_states, self.thrust, self.mean_thrust,
+                            self.parameter_events) if t is not None]
+
+
+@dataclass(slots=True)
+class Period:
+    """
+    One actuation period: ``[start, end]`` in s, its mean thrust [N] and extremes.
+
+    ``mean_thrust`` is the one the analysis uses: ``reported`` (the simulator's own period
+    mean) or ``sampled`` (from the instantaneous thrust), NaN where a source is missing.
+    """
+
+    start: float
+    end: float
+    mean_thrust: float
+    sampled: float
+    reported: float
+    theta_min: float
+    theta_max: float
+    thrust_min: float
+    thrust_max: float
+
+
+@dataclass
+class Trace:
+    """Raw samples ``(t [s], value)`` of one signal, for the figures."""
+
+    t: np.ndarray
+    value: np.ndarray
+
+    @classmethod
+    def of(cls, samples: Iterable[tuple[float, float]], start: float, end: float) -> Trace:
+        kept = [(t, v) for t, v in samples if start <= t <= end]
+        array = np.array(kept, dtype=float).reshape(-1, 2)
+        return cls(array[:, 0], array[:, 1])
+
+
+@dataclass
+class Segment:
+    """
+    A stretch of the run with constant physical parameters.
+
+    :ivar periods: every period that ends in the segment; the first ``transient`` of them
+        are not steady.
+    :ivar model_mean_thrust: the core's ``F`` [N] for ``parameters``, or None (see
+        ``model_error``).
+    """
+
+    index: int
+    t_start: float
+    t_end: float
+    parameters: dict[str, Any]
+    changed: dict[str, Any]
+    periods: list[Period] = field(default_factory=list)
+    transient: int = 0
+    min_periods: int = MIN_PERIODS
+    config: FlapperConfig | None = None
+    model_mean_thrust: float | None = None
+    model_error: str | None = None
+    theta: Trace | None = None
+    thrust: Trace | None = None
+
+    @property
+    def steady(self) -> list[Period]:
+        return self.periods[self.transient:]
+
+    @property
+    def settled(self) -> bool:
+        return len(self.steady) >= self.min_periods
+
+    @property
+    def mean_thrust(self) -> float | None:
+        """Mean over the steady periods of the period-mean thrust [N]."""
+        steady = self.steady
+        return statistics.fmean(p.mean_thrust for p in steady) if steady else None
+
+    @property
+    def mean_thrust_std(self) -> float | None:
+        """Sample standard deviation of the steady periods' means [N]."""
+        steady = self.steady
+        return statistics.stdev(p.mean_thrust for p in steady) if len(steady) > 1 else None
+
+    @property
+    def difference(self) -> float | None:
+        if self.mean_thrust is None or self.model_mean_thrust is None:
+            return None
+        return self.mean_thrust - self.model_mean_thrust
+
+    @property
+    def relative_difference(self) -> float | None:
+        if self.difference is None or self.model_mean_thrust == 0.0:
+            return None
+        return self.difference / abs(self.model_mean_thrust)
+
+    @property
+    def k_name(self) -> str:
+        return 'K_v' if self.parameters.get('medium') == 'viscous' else 'K_g'
+
+    def dimensionless(self, force: float | None) -> float | None:
+        """Return ``force`` [N] in the paper's unit of force, if the parameters are known."""
+        if force is None or self.config is None:
+            return None
+        return force / self.config.force_scale
+
+    def to_dict(self, time_origin: float = 0.0) -> dict[str, Any]:
+        """Return the segment as JSON-ready values; times [s] plus ``time_origin``."""
+        config = self.config
+        return {
+            'index': self.index,
+            't_start': self.t_start + time_origin,
+            't_end': self.t_end + time_origin,
+            'periods': len(self.steady),
+            'transient_periods': self.transient,
+            'settled': self.settled,
+            'mean_thrust': _finite(self.mean_thrust),
+            'mean_thrust_std': _finite(self.mean_thrust_std),
+            'model_mean_thrust': _finite(self.model_mean_thrust),
+            'difference': _finite(self.difference),
+            'relative_difference': _finite(self.relative_difference),
+            'model_error': self.model_error,
+            'b': config.b if config else None,
+            'K': config.K if config else None,
+            'K_name': self.k_name,
+            'force_scale': config.force_scale if config else None,
+            'changed': dict(self.changed),
+            'parameters': dict(self.parameters),
+        }
+
+
+@dataclass
+class Analysis:
+    """Everything :func:`analyze` found in a bag."""
+
+    bag: str
+    topics: Topics
+    segments: list[Segment]
+    period_source: str
+    thrust_source: str
+    parameters_source: str
+    settle_tol: float
+    min_periods: int
+    time_origin: float
+    messages: dict[str, int]
+
+    @property
+    def criterion(self) -> str:
+        return CRITERION.format(tol=self.settle_tol, min_periods=self.min_periods)
+
+    @property
+    def periods(self) -> list[Period]:
+        return [p for segment in self.segments for p in segment.periods]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            'bag': self.bag,
+            'units': {'time': 's', 'thrust': 'N'},
+            'sign': 'propulsive: mean_thrust = -<force.x>',
+            'period_source': self.period_source,
+            'thrust_source': self.thrust_source,
+            'parameters_source': self.parameters_source,
+            'transient_criterion': self.criterion,
+            'messages': dict(self.messages),
+            'segments': [s.to_dict(self.time_origin) for s in self.segments],
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False) + '\n'
+
+    def to_csv(self) -> str:
+        """Return one CSV row per segment; the parameters in force as the last columns."""
+        columns = ['index', 't_start', 't_end', 'periods', 'transient_periods', 'settled',
+                   'mean_thrust', 'mean_thrust_std', 'model_mean_thrust', 'difference',
+                   'relative_difference', 'b', 'K', 'K_name', 'force_scale']
+        names = [row.name for row in PARAMETERS]
+        out = io.StringIO()
+        writer = csv.writer(out, lineterminator='\n')
+        writer.writerow(columns + names)
+        for segment in self.segments:
+            row = segment.to_dict(self.time_origin)
+            writer.writerow([_cell(row[c]) for c in columns]
+                            + [_cell(segment.parameters.get(n)) for n in names])
+        return out.getvalue()
+
+    def table(self) -> str:
+        """Return the human-readable summary: sources, one line per segment, notes."""
+        lines = [
+            f'bag: {self.bag}',
+            f'periods from {self.period_source}; mean thrust from {self.thrust_source}',
+            f'parameters: {self.parameters_source}',
+            '',
+            f'{"seg":>3}  {"t [s]":>17}  {"periods":>7}  {"b":>6}  {"K":>10}  '
+            f'{"F bag [N]":>20}  {"F model [N]":>11}  {"diff":>9}  {"F bag / F_scale":>15}',
+        ]
+        for s in self.segments:
+            config = s.config
+            span = f'{s.t_start + self.time_origin:.3f}-{s.t_end + self.time_origin:.3f}'
+            bag = '-' if s.mean_thrust is None else (
+                f'{s.mean_thrust:.6g} ± {s.mean_thrust_std or 0.0:.1e}'
+                + ('' if s.settled else '*'))
+            diff = _fmt(_percent(s.relative_difference), '+.3f')
+            lines.append(
+                f'{s.index:>3}  {span:>17}  {len(s.steady):>3}/{len(s.periods):<3}  '
+                f'{_fmt(config and config.b, ".4g"):>6}  '
+                f'{s.k_name + "=" + _fmt(config and config.K, ".4g"):>10}  {bag:>20}  '
+                f'{_fmt(s.model_mean_thrust, ".6g"):>11}  '
+                f'{diff + (" %" if s.relative_difference is not None else ""):>9}  '
+                f'{_fmt(s.dimensionless(s.mean_thrust), ".4f"):>15}')
+        lines.append('')
+        for s in self.segments:
+            if s.changed:
+                changes = ', '.join(f'{k} = {v!r}' for k, v in s.changed.items())
+                lines.append(f'segment {s.index} starts with {changes}')
+            if s.model_error:
+                lines.append(f'segment {s.index}: no model prediction: {s.model_error}')
+            if s.mean_thrust is None:
+                lines.append(f'segment {s.index}: no steady period')
+        if any(s.mean_thrust is not None and not s.settled for s in self.segments):
+            lines.append(f'* fewer than {self.min_periods} steady periods: not settled')
+        lines.append(f'periods: steady/all; transient criterion: {self.criterion}')
+        lines.append("F_scale: the paper's unit of force (C_par L granular, "
+                     'xi_perp L^2 omega viscous)')
+        return '\n'.join(lines) + '\n'
+
+
+def _finite(value: float | None) -> float | None:
+    return value if value is not None and math.isfinite(value) else None
+
+
+def _cell(value: Any) -> Any:
+    return '' if value is None else value
+
+
+def _percent(value: float | None) -> float | None:
+    return None if value is None else 100.0 * value
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return '-' if value is None else format(value, spec)
+
+
+# --- reading -------------------------------------------------------------------------------
+
+def bag_topics(path: str | Path) -> dict[str, tuple[str, int]]:
+    """
+    Return ``{topic: (type, message count)}`` from the summaries of a bag's files.
+
+    :raises AnalysisError: if the bag does not exist or a file has no summary (truncated, or
+        its recorder is still writing or was killed).
+    """
+    topics: dict[str, tuple[str, int]] = {}
+    try:
+        files = bag_files(path)
+    except BagError as err:
+        raise AnalysisError(str(err)) from err
+    unfinished = (f'is truncated or was not closed (its recorder was killed?); '
+                  f'`flapper bag repair {path}` recovers what it holds')
+    for file in files:
+        try:
+            with open(file, 'rb') as handle:
+                # A finished MCAP file ends with the magic; without it the footer is garbage.
+                handle.seek(0, 2)
+                if handle.tell() < 2 * len(MAGIC):
+                    raise AnalysisError(f'{file} is empty or not an MCAP file')
+                handle.seek(-len(MAGIC), 2)
+                if handle.read() != MAGIC:
+                    raise AnalysisError(f'{file} {unfinished}')
+                handle.seek(0)
+                summary = make_reader(handle).get_summary()
+        except (OSError, McapError) as err:
+            raise AnalysisError(f'{file} cannot be read as MCAP: {err}') from err
+        if summary is None:
+            raise AnalysisError(f'{file} has no summary: it {unfinished}')
+        counts = summary.statistics.channel_message_counts if summary.statistics else {}
+        for channel_id, channel in summary.channels.items():
+            schema = summary.schemas.get(channel.schema_id)
+            old = topics.get(channel.topic, ('', 0))[1]
+            topics[channel.topic] = (schema.name if schema else '',
+                                     old + counts.get(channel_id, 0))
+    return topics
+
+
+def find_topics(types: dict[str, str], node: str = NODE, *,
+                periods: str = 'auto') -> Topics:
+    """
+    Pick the topics to read from ``{topic: type}``; the node's own names come first.
+
+    :param node: the simulator node's name: topics ``/NODE/thrust``, ``/NODE/mean_thrust``.
+    :param periods: ``auto``, ``mean_thrust`` or ``joint`` (see the module docstring).
+    :raises AnalysisError: naming the topics that are missing.
+    """
+    node = node.strip('/')
+
+    def pick(kind: str, preferred: str, suffix: str) -> str | None:
+        if types.get(preferred) == kind:
+            return preferred
+        found = sorted(t for t, k in types.items() if k == kind and t.endswith(suffix))
+        return found[0] if len(found) == 1 else None
+
+    joint = pick(JOINT_STATE, '/joint_states', 'joint_states')
+    thrust = pick(WRENCH_STAMPED, f'/{node}/thrust', '/thrust')
+    mean = pick(WRENCH_STAMPED, f'/{node}/mean_thrust', '/mean_thrust')
+    events = '/parameter_events' if types.get('/parameter_events') == PARAMETER_EVENT else None
+    if periods == 'joint':
+        mean = None
+    want_joint = f'/joint_states ({JOINT_STATE})'
+    want_thrust = f'/{node}/thrust ({WRENCH_STAMPED})'
+    want_mean = f'/{node}/mean_thrust ({WRENCH_STAMPED})'
+    missing = []
+    if periods == 'mean_thrust' and mean is None:
+        missing = [want_mean]
+    elif mean is None and (joint is None or thrust is None):
+        missing = [t for t, have in ((want_joint, joint), (want_thrust, thrust)) if not have]
+        if periods == 'auto':
+            missing = [f'{want_mean}, or {" and ".join(missing)}']
+    if missing:
+        has = ', '.join(f'{t} ({k})' for t, k in sorted(types.items())) or 'no topics'
+        raise AnalysisError(f'the bag lacks {"; ".join(missing)}; it has {has}')
+    return Topics(joint, thrust, mean, events)
+
+
+def _stamp(message: Any) -> int:
+    stamp = message.header.stamp
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def _parameter_value(value: Any) -> Any:
+    """Return the Python value of an ``rcl_interfaces/ParameterValue`` (None if unset)."""
+    kind = value.type
+    if kind == 1:
+        return bool(value.bool_value)
+    if kind == 2:
+        return int(value.integer_value)
+    if kind == 3:
+        return float(value.double_value)
+    if kind == 4:
+        return str(value.string_value)
+    arrays = {5: 'byte_array_value', 6: 'bool_array_value', 7: 'integer_array_value',
+              8: 'double_array_value', 9: 'string_array_value'}
+    if kind in arrays:
+        return list(getattr(value, arrays[kind]))
+    return None
+
+
+def _node_parameters(snapshot: dict[str, dict[str, Any]], node: str) -> dict[str, Any] | None:
+    for name, values in snapshot.items():
+        if name.strip('/') == node or name.strip('/').split('/')[-1] == node:
+            return values
+    return None
+
+
+# --- the streaming pass --------------------------------------------------------------------
+
+class _ReorderWindow:
+    """Release items in stamp order, holding back :data:`REORDER_WINDOW` of them."""
+
+    def __init__(self, size: int, sink: Callable[[float, int, Any], None]) -> None:
+        self._heap: list = []
+        self._size = size
+        self._count = 0
+        self._sink = sink
+        self.released = -math.inf
+
+    def push(self, t: float, priority: int, item: Any) -> None:
+        self._count += 1
+        heapq.heappush(self._heap, (t, priority, self._count, item))
+        if len(self._heap) > self._size:
+            self._release()
+
+    def drain(self) -> None:
+        while self._heap:
+            self._release()
+
+    def _release(self) -> None:
+        t, priority, _, item = heapq.heappop(self._heap)
+        # An item older than one already released (beyond the window) is taken as late.
+        self.released = max(self.released, t)
+        self._sink(self.released, priority, item)
+
+
+class _ChangeLocator:
+    """
+    Place parameter events in simulated time: at the first data message sent after them.
+
+    Messages are compared by send time (MCAP ``publish_time``) when the bag has it, else by
+    receive time; the last :data:`REORDER_WINDOW` data messages are kept to look back.
+    """
+
+    def __init__(self) -> None:
+        self._recent: deque[tuple[int, float]] = deque(maxlen=REORDER_WINDOW)
+        self._pending: list[tuple[int, Any]] = []
+
+    def data(self, sent: int, t: float) -> list[tuple[float, Any]]:
+        self._recent.append((sent, t))
+        placed = [(t, item) for when, item in self._pending if sent > when]
+        self._pending = [(when, item) for when, item in self._pending if sent <= when]
+        return placed
+
+    def event(self, sent: int, item: Any) -> list[tuple[float, Any]]:
+        later = [t for when, t in self._recent if when > sent]
+        if later:
+            return [(min(later), item)]
+        self._pending.append((sent, item))
+        return []
+
+
+class _Run:
+    """
+    The stamp-ordered stream of one run, cut into periods as it goes.
+
+    Fed by :class:`_ReorderWindow` with ``theta``, ``thrust`` (propulsive, ``-force.x``),
+    ``reported`` (the simulator's period mean) and ``change`` items.
+    """
+
+    def __init__(self, *, boundaries_from_reported: bool, has_thrust: bool) -> None:
+        self.from_reported = boundaries_from_reported
+        self.has_thrust = has_thrust
+        self.periods: list[Period] = []
+        self.initial: dict[str, Any] = {}
+        self.changes: list[tuple[float, dict[str, Any]]] = []
+        self.details: list[tuple[list, list]] = []
+        self.first: float | None = None
+        self.last: float | None = None
+        # Period being filled: its start, the thrust integral there, and the extremes.
+        self._start: float | None = None
+        self._start_integral = math.nan
+        self._extremes = [math.inf, -math.inf, math.inf, -math.inf]
+        self._pending: list[tuple[Period, float]] = []  # (period, integral at its start)
+        # Thrust: recent (t, f, integral up to t), to integrate up to a boundary found late.
+        self._history: deque[tuple[float, float, float]] = deque(maxlen=64)
+        # Theta crossing detector.
+        self._previous: tuple[float, float] | None = None
+        self._armed = False
+        self._amplitude = 0.0
+        self._period_amplitude = 0.0
+        # Raw samples of the last DETAIL_PERIODS periods.
+        self._theta: deque[tuple[float, float]] = deque(maxlen=DETAIL_SAMPLES)
+        self._thrust: deque[tuple[float, float]] = deque(maxlen=DETAIL_SAMPLES)
+        self._ends: deque[float] = deque(maxlen=DETAIL_PERIODS + 1)
+
+    def __call__(self, t: float, priority: int, item: Any) -> None:
+        kind, value = item
+        if kind == 'change':
+            self._change(t, *value)
+            return
+        if self.first is None:
+            self.first = t
+        self.last = t if self.last is None else max(self.last, t)
+        if kind == 'theta':
+            self._on_theta(t, value)
+        elif kind == 'thrust':
+            self._on_thrust(t, value)
+        elif self.from_reported:
+            self._boundary(t, value)
+
+    def _change(self, t: float, parameters: dict[str, Any], changed: dict[str, Any]) -> None:
+        if self.changes and t <= self.changes[-1][0]:
+            # Two changes between the same two messages: one change.
+            t0, (_, earlier) = self.changes[-1]
+            self.changes[-1] = (t0, (parameters, {**earlier, **changed}))
+        elif self.first is None or t <= self.first:
+            self.initial = parameters
+        else:
+            self._snapshot(t)
+            self.changes.append((t, (parameters, changed)))
+
+    def finish(self) -> None:
+        for period, _ in self._pending:
+            period.sampled = math.nan
+            self._choose(period)
+        self._pending.clear()
+        self._snapshot(math.inf)
+
+    def _on_theta(self, t: float, theta: float) -> None:
+        ext = self._extremes
+        ext[0], ext[1] = min(ext[0], theta), max(ext[1], theta)
+        self._theta.append((t, theta))
+        self._period_amplitude = max(self._period_amplitude, abs(theta))
+        reference = self._amplitude or self._period_amplitude
+        if theta < -ARM * reference:
+            self._armed = True
+        previous, self._previous = self._previous, (t, theta)
+        if self.from_reported or previous is None or not self._armed:
+            return
+        t0, theta0 = previous
+        if theta0 < 0.0 <= theta and t > t0:
+            self._armed = False
+            self._amplitude, self._period_amplitude = self._period_amplitude, abs(theta)
+            self._boundary(t0 + (t - t0) * -theta0 / (theta - theta0), math.nan,
+                           extreme=theta)
+
+    def _on_thrust(self, t: float, thrust: float) -> None:
+        history = self._history
+        if history:
+            t0, f0, integral0 = history[-1]
+            if t <= t0:
+                return  # a repeated stamp adds no time
+            history.append((t, thrust, integral0 + 0.5 * (f0 + thrust) * (t - t0)))
+        else:
+            history.append((t, thrust, 0.0))
+        self._thrust.append((t, thrust))
+        self._resolve_known()
+        ext = self._extremes
+        ext[2], ext[3] = min(ext[2], thrust), max(ext[3], thrust)
+
+    def _integral(self, t: float) -> float:
+        """Return the thrust integral from the first sample to ``t``; NaN before it."""
+        history = self._history
+        if not history or t < history[0][0]:
+            return math.nan
+        for (t0, f0, i0), (t1, f1, _) in zip(reversed(list(history)[:-1]),
+                                             reversed(history)):
+            if t0 <= t <= t1:
+                f = f0 + (f1 - f0) * (t - t0) / (t1 - t0)
+                return i0 + 0.5 * (f0 + f) * (t - t0)
+        return history[-1][2] if t == history[-1][0] else math.nan
+
+    def _boundary(self, t: float, reported: float, extreme: float | None = None) -> None:
+        """End the open period, if any, at ``t`` and start the next one there."""
+        if self._start is not None and t > self._start:
+            ext = self._extremes
+            period = Period(self._start, t, math.nan, math.nan, reported, *ext)
+            self.periods.append(period)
+            if self.has_thrust:
+                self._pending.append((period, self._start_integral))
+                self._resolve_known()
+            else:
+                self._choose(period)
+        self._start = t
+        self._start_integral = self._integral(t) if self.has_thrust else math.nan
+        self._extremes = [math.inf, -math.inf, math.inf, -math.inf]
+        if extreme is not None:
+            self._extremes[0:2] = [extreme, extreme]
+        self._ends.append(t)
+        self._trim()
+
+    def _resolve_known(self) -> None:
+        history = self._history
+        while self._pending and history and self._pending[0][0].end <= history[-1][0]:
+            period, start_integral = self._pending.pop(0)
+            end = self._integral(period.end)
+            period.sampled = (end - start_integral) / (period.end - period.start)
+            self._choose(period)
+
+    def _choose(self, period: Period) -> None:
+        period.mean_thrust = period.reported if self.from_reported else period.sampled
+
+    def _trim(self) -> None:
+        if len(self._ends) == self._ends.maxlen:
+            oldest = self._ends[0]
+            for samples in (self._theta, self._thrust):
+                while samples and samples[0][0] < oldest:
+                    samples.popleft()
+
+    def _snapshot(self, end: float) -> None:
+        """Keep the last periods' raw samples before ``end`` for the segment that ends there."""
+        self.details.append(([s for s in self._theta if s[0] < end],
+                             [s for s in self._thrust if s[0] < end]))
+
+
+def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
+            periods: str = 'auto', settle_tol: float = SETTLE_TOL,
+            min_periods: int = MIN_PERIODS,
+            progress: Callable[[int], None] | None = None) -> Analysis:
+    """
+    Analyse a bag: per-segment steady mean thrust and its spread, against the model.
+
+    :param path: a bag directory or an ``.mcap`` file.
+    :param node: the simulator node's name (its topics and parameter events).
+    :param joint: the joint in ``joint_states`` whose position is theta.
+    :param periods: ``auto``, ``mean_thrust`` or ``joint``: where periods come from.
+    :param settle_tol: the transient criterion's relative tolerance.
+    :param min_periods: steady periods a segment needs to count as settled.
+    :param progress: called with the number of messages read, now and then.
+    :raises AnalysisError: if the bag is missing, truncated, empty or lacks a topic needed.
+    """
+    if periods not in PERIOD_SOURCES:
+        raise ValueError(f'periods must be one of {", ".join(PERIOD_SOURCES)}, got {periods!r}')
+    if not (math.isfinite(settle_tol) and settle_tol > 0.0):
+        raise ValueError(f'settle_tol must be finite and > 0, got {settle_tol!r}')
+    if min_periods < 1:
+        raise ValueError(f'min_periods must be >= 1, got {min_periods!r}')
+    node = node.strip('/')
+    summary = bag_topics(path)
+    topics = find_topics({t: k for t, (k, _) in summary.items()}, node, periods=periods)
+    try:
+        snapshot = _node_parameters(recorded_parameters(path), node)
+    except (BagError, McapError, OSError) as err:
+        raise AnalysisError(f'{path}: cannot read the recorded parameters: {err}') from err
+    parameters = {row.name: row.default for row in PARAMETERS}
+    source = 'defaults of the parameter table (the bag records none: the model assumes them)'
+    if snapshot is not None:
+        parameters.update({k: v for k, v in snapshot.items() if k in BY_NAME})
+        source = 'recorded in the bag by the recorder'
+
+    run = _Run(boundaries_from_reported=topics.mean_thrust is not None,
+               has_thrust=topics.thrust is not None)
+    window = _ReorderWindow(REORDER_WINDOW, run)
+    locator = _ChangeLocator()
+    counts = dict.fromkeys(topics.wanted(), 0)
+    origin: int | None = None
+    joint_index: dict[tuple, int] = {}
+    seen_data = False
+    from_events = False
+    read = 0
+    event_node = '/' + node
+    try:
+        for message in read_messages(path, topics.wanted()):
+            read += 1
+            if progress is not None and read % 10_000 == 0:
+                progress(read)
+            topic, msg = message.topic, message.message
+            counts[topic] += 1
+            sent = message.publish_time or message.log_time
+            if topic == topics.parameter_events:
+                if msg.node.rstrip('/') != event_node:
+                    continue
+                changed = {}
+                for p in (*msg.new_parameters, *msg.changed_parameters):
+                    value = _parameter_value(p.value)
+                    if p.name in BY_NAME and value is not None and value != parameters[p.name]:
+                        changed[p.name] = value
+                if not seen_data and msg.new_parameters:
+                    from_events = True
+                if not changed:
+                    continue
+                if not seen_data:
+                    # The node declaring its parameters, or set before any data: no split.
+                    parameters.update(changed)
+                    continue
+                parameters.update(changed)
+                if any(name in SPLITTING for name in changed):
+                    for t, item in locator.event(sent, (dict(parameters), changed)):
+                        window.push(t, 0, ('change', item))
+                continue
+            stamp = _stamp(msg)
+            if origin is None:
+                # Simulated time starts near 0 and is kept as it is; wall-clock stamps are
+                # counted from their first whole second so that float seconds stay exact.
+                origin = 0 if stamp < 10**18 else stamp - stamp % 1_000_000_000
+            t = (stamp - origin) * 1e-9
+            if not seen_data:
+                seen_data = True
+                run.initial = dict(parameters)
+            for placed, item in locator.data(sent, t):
+                window.push(placed, 0, ('change', item))
+            if topic == topics.mean_thrust:
+                window.push(t, 1, ('reported', -float(msg.wrench.force.x)))
+            elif topic == topics.thrust:
+                window.push(t, 1, ('thrust', -float(msg.wrench.force.x)))
+            else:
+                names = tuple(msg.name)
+                if names not in joint_index:
+                    if joint in names:
+                        joint_index[names] = names.index(joint)
+                    elif len(names) == 1:
+                        joint_index[names] = 0
+                    else:
+                        raise AnalysisError(
+                            f'{path}: {topics.joint_states} has no joint {joint!r} '
+                            f'(it has {", ".join(names) or "none"})')
+                index = joint_index[names]
+                if index < len(msg.position):
+                    window.push(t, 1, ('theta', float(msg.position[index])))
+    except BagError as err:
+        raise AnalysisError(str(err)) from err
+    except McapError as err:
+        raise AnalysisError(f'{path} cannot be read to the end: {err}') from err
+    window.drain()
+    run.finish()
+    if snapshot is None and from_events:
+        source = "the node's parameter events in the bag"
+    data = {t: n for t, n in counts.items() if t != topics.parameter_events}
+    if run.first is None:
+        raise AnalysisError(f'{path} holds no messages on {", ".join(data)}')
+    if not run.periods:
+        raise AnalysisError(
+            f'{path}: no complete actuation period found in {run.last - run.first:.6g} s of '
+            f'{topics.mean_thrust or topics.joint_states}')
+    segments = _segments(run, settle_tol, min_periods)
+    return Analysis(str(path), topics, segments,
+                    period_source=(f'{topics.mean_thrust} stamps (where the actuation phase '
+                                   'wraps)' if run.from_reported else
+                                   f'upward zero crossings of theta in {topics.joint_states}'),
+                    thrust_source=(f"{topics.mean_thrust} (the simulator's period means)"
+                                   if run.from_reported else
+                                   f'{topics.thrust} samples, averaged over each period'),
+                    parameters_source=source, settle_tol=settle_tol, min_periods=min_periods,
+                    time_origin=(origin or 0) * 1e-9, messages=counts)
+
+
+def _segments(run: _Run, settle_tol: float, min_periods: int) -> list[Segment]:
+    """Cut the run's periods at the parameter changes and find each segment's transient."""
+    bounds = [(run.first, run.initial, {})] + [
+        (t, parameters, changed) for t, (parameters, changed) in run.changes]
+    segments = []
+    for index, (t_start, parameters, changed) in enumerate(bounds):
+        t_end = bounds[index + 1][0] if index + 1 < len(bounds) else run.last
+        segments.append(Segment(index, t_start, t_end, parameters, changed,
+                                min_periods=min_periods))
+    starts = [s.t_start for s in segments[1:]]
+    for period in run.periods:
+        segments[sum(1 for t in starts if period.end >= t)].periods.append(period)
+    for segment, (theta, thrust) in zip(segments, run.details):
+        segment.theta = Trace.of(theta, segment.t_start, segment.t_end) if theta else None
+        segment.thrust = Trace.of(thrust, segment.t_start, segment.t_end) if thrust else None
+        _steady(segment, settle_tol)
+        _model(segment)
+    return segments
+
+
+def _steady(segment: Segment, settle_tol: float) -> None:
+    """Apply the transient criterion: set ``segment.transient``."""
+    periods = [p for p in segment.periods if math.isfinite(p.mean_thrust)]
+    straddling = [p for p in periods if p.start < segment.t_start]
+    periods = [p for p in periods if p.start >= segment.t_start]
+    segment.periods = straddling + periods
+    segment.transient = len(straddling) + settling_periods(
+        [p.mean_thrust for p in periods], settle_tol,
+        0.1 * max((max(abs(p.thrust_min), abs(p.thrust_max)) for p in periods
+                   if math.isfinite(p.thrust_min)), default=0.0))
+
+
+def settling_periods(means: list[float], settle_tol: float, floor: float = 0.0) -> int:
+    """
+    Return how many leading periods are transient (the module docstring's criterion).
+
+    :param means: the period means, in order.
+    :param settle_tol: relative tolerance.
+    :param floor: the smallest force the tolerance is relative to (same unit as ``means``).
+    """
+    if not means:
+        return 0
+    reference = statistics.median(means[len(means) // 2:])
+    tolerance = settle_tol * max(abs(reference), floor)
+    start = len(means)
+    while start > 0 and abs(means[start - 1] - reference) <= tolerance:
+        start -= 1
+    return start
+
+
+_MODEL_CACHE: dict[FlapperConfig, float] = {}
+
+
+def _model(segment: Segment) -> None:
+    """Set the segment's configuration and the core's prediction for it."""
+    try:
+        values = {name: BY_NAME[name].check(segment.parameters[name])
+                  for name in CONFIG_FIELDS}
+        config = FlapperConfig(**values)
+    except (KeyError, ValueError) as err:
+        segment.model_error = f'the parameters do not make a flapper: {err}'
+        return
+    segment.config = config
+    if config not in _MODEL_CACHE:
+        try:
+            _MODEL_CACHE[config] = steady_mean_thrust(config)
+        except (ValueError, RuntimeError) as err:
+            segment.model_error = f'the model has no periodic steady state: {err}'
+            return
+    segment.model_mean_thrust = _MODEL_CACHE[config]

@@ -1,0 +1,129 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``flapper analyze BAG`` (and ``ros2 run flapper_ros analyze BAG``): the thrust of a recorded run.
+
+Prints a table of the segments on stdout; ``--csv`` and ``--json`` write those segments as
+CSV or JSON (to stdout with no file name, instead of the table), ``--plot DIR`` the figures as
+PNG and ``--report FILE`` an HTML page.  Every output is made in memory first and each file
+is written to a temporary name and renamed, so a bad bag writes nothing and no file is ever
+left half written.  Exit status: 0, or 1 if the bag cannot be analysed (the reason on
+stderr), 2 for bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+import sys
+import tempfile
+
+from flapper_ros.analysis import (AnalysisError, analyze, bag_topics, JOINT, MIN_PERIODS, NODE,
+                                  PERIOD_SOURCES, SETTLE_TOL)
+from tqdm import tqdm
+
+STDOUT = '-'
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog='flapper analyze',
+        description='Period-averaged thrust of a recorded run, per segment of constant '
+                    'parameters, against the model.')
+    p.add_argument('bag', help='bag directory or .mcap file')
+    p.add_argument('--csv', nargs='?', const=STDOUT, metavar='FILE',
+                   help='write the segments as CSV (stdout if no FILE)')
+    p.add_argument('--json', nargs='?', const=STDOUT, metavar='FILE',
+                   help='write the segments as JSON (stdout if no FILE)')
+    p.add_argument('--plot', metavar='DIR', help='write PNG figures into DIR')
+    p.add_argument('--report', metavar='FILE', help='write an HTML report')
+    p.add_argument('--node', default=NODE, help=f'simulator node name (default {NODE})')
+    p.add_argument('--joint', default=JOINT, help=f'joint whose position is theta '
+                   f'(default {JOINT})')
+    p.add_argument('--periods', choices=PERIOD_SOURCES, default='auto',
+                   help="where periods come from: the simulator's mean_thrust stamps, theta's "
+                   'zero crossings (joint), or the first available (auto, default)')
+    p.add_argument('--settle-tol', type=float, default=SETTLE_TOL, metavar='REL',
+                   help=f'transient criterion: relative tolerance (default {SETTLE_TOL:g})')
+    p.add_argument('--min-periods', type=int, default=MIN_PERIODS, metavar='N',
+                   help=f'steady periods a segment needs (default {MIN_PERIODS})')
+    return p
+
+
+def write_atomically(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same directory."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f'.{path.name}.')
+    try:
+        with os.fdopen(handle, 'wb') as out:
+            out.write(data)
+        # mkstemp makes the file private; give it the mode a plain open() would.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)
+        os.replace(temporary, path)
+    except BaseException:
+        os.unlink(temporary)
+        raise
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    if args.csv == STDOUT and args.json == STDOUT:
+        parser().error('--csv and --json cannot both go to stdout; give one a FILE')
+    try:
+        total = sum(n for _, n in bag_topics(args.bag).values())
+        with tqdm(total=total, unit='msg', desc='reading', file=sys.stderr, disable=None,
+                  leave=False) as bar:
+            def progress(read: int) -> None:
+                bar.update(read - bar.n)
+
+            analysis = analyze(args.bag, node=args.node, joint=args.joint,
+                               periods=args.periods, settle_tol=args.settle_tol,
+                               min_periods=args.min_periods, progress=progress)
+    except (AnalysisError, ValueError) as err:
+        sys.stderr.write(f'flapper analyze: error: {err}\n')
+        return 1
+    files: dict[Path, bytes] = {}
+    stdout = analysis.table()
+    for option, text in ((args.csv, analysis.to_csv), (args.json, analysis.to_json)):
+        if option == STDOUT:
+            stdout = text()
+        elif option:
+            files[Path(option)] = text().encode()
+    if args.plot or args.report:
+        from flapper_ros import report  # matplotlib only when figures are asked for
+
+        pngs = report.figures(analysis)
+        if args.plot:
+            files.update({Path(args.plot) / name: data for name, data in pngs.items()})
+        if args.report:
+            files[Path(args.report)] = report.html_report(analysis, pngs).encode()
+    try:
+        for path, data in files.items():
+            write_atomically(path, data)
+    except OSError as err:
+        sys.stderr.write(f'flapper analyze: error: cannot write {err.filename}: '
+                         f'{err.strerror}\n')
+        return 1
+    sys.stdout.write(stdout)
+    for path in files:
+        sys.stderr.write(f'wrote {path}\n')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,245 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Figures and an HTML page of an :class:`~flapper_ros.analysis.Analysis`; matplotlib Agg only.
+
+:func:`figures` renders, as PNG bytes, an overview of the whole run (theta's range, the
+instantaneous thrust's range and the mean thrust per period against the model) and one figure
+per segment (theta and the thrust over its last periods, and its period means against the
+model).  :func:`html_report` puts the table and those figures in one self-contained page.
+Figures are made as ``Figure`` objects, never through pyplot, so no GUI backend is loaded
+(PNGs go through Agg); nothing here writes files.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import math
+
+from flapper_ros.analysis import Analysis, DETAIL_PERIODS, Segment
+from matplotlib.figure import Figure
+import numpy as np
+
+DPI = 110
+STEADY, TRANSIENT, MODEL, THETA, BAND = '#1f5fa8', '#909090', '#d62728', '#2a7f3f', '#7fb2d9'
+THRUST_LABEL = 'thrust $-F_x$ [N]'
+TIME_LABEL = 'time $t$ [s] (message stamps)'
+
+
+def _legend(ax) -> None:
+    # Outside the axes, on the right: a legend inside would hide the data it explains.
+    ax.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+              fontsize='small')
+
+
+def figures(analysis: Analysis) -> dict[str, bytes]:
+    """Return ``{file name: PNG bytes}``: ``overview.png`` and ``segment_N.png`` per segment."""
+    pngs = {'overview.png': _png(_overview(analysis))}
+    for segment in analysis.segments:
+        pngs[f'segment_{segment.index}.png'] = _png(_segment_figure(analysis, segment))
+    return pngs
+
+
+def _png(figure: Figure) -> bytes:
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format='png', dpi=DPI)
+    return buffer.getvalue()
+
+
+def _describe(segment: Segment) -> str:
+    config = segment.config
+    if config is None:
+        return f'segment {segment.index}: parameters unknown'
+    return (f'segment {segment.index}: b = {config.b:.3g}, {segment.k_name} = {config.K:.3g} '
+            f'({config.medium}, {config.frequency:g} Hz)')
+
+
+def _times(analysis: Analysis, values: list[float]) -> np.ndarray:
+    return np.asarray(values, dtype=float) + analysis.time_origin
+
+
+def _overview(analysis: Analysis) -> Figure:
+    periods = analysis.periods
+    has_thrust = any(math.isfinite(p.thrust_min) for p in periods)
+    has_theta = any(math.isfinite(p.theta_min) for p in periods)
+    rows = 1 + has_thrust + has_theta
+    figure = Figure(figsize=(10.0, 2.6 * rows + 0.8), layout='constrained')
+    axes = list(figure.subplots(rows, 1, sharex=True, squeeze=False)[:, 0])
+    figure.suptitle(f'Whole run: {len(analysis.segments)} segment(s), {len(periods)} periods')
+    edges = _times(analysis, [p.start for p in periods] + [periods[-1].end])
+
+    def stairs(ax, values, color, label, **style):
+        values = np.asarray(values, dtype=float)
+        values[~np.isfinite(values)] = np.nan  # a period with no sample of this signal
+        ax.stairs(values, edges, baseline=None, color=color, label=label, **style)
+
+    ax_iter = iter(axes)
+    if has_theta:
+        ax = next(ax_iter)
+        stairs(ax, [p.theta_max for p in periods], THETA, r'largest $\theta$ in the period')
+        stairs(ax, [p.theta_min for p in periods], THETA, r'smallest $\theta$ in the period',
+               linestyle='--')
+        ax.axhline(0.0, color='k', linewidth=0.5)
+        ax.set_ylabel(r'hinge angle $\theta$ [rad]')
+        _legend(ax)
+    if has_thrust:
+        ax = next(ax_iter)
+        stairs(ax, [p.thrust_max for p in periods], BAND, 'largest thrust in the period')
+        stairs(ax, [p.mean_thrust for p in periods], STEADY, 'mean thrust of the period',
+               linewidth=1.5)
+        stairs(ax, [p.thrust_min for p in periods], BAND, 'smallest thrust in the period',
+               linestyle='--')
+        ax.axhline(0.0, color='k', linewidth=0.5)
+        ax.set_ylabel(THRUST_LABEL)
+        _legend(ax)
+    ax = next(ax_iter)
+    for segment in analysis.segments:
+        _period_means(analysis, ax, segment, label=segment.index == 0)
+    for segment in analysis.segments[1:]:
+        for a in axes:
+            a.axvline(segment.t_start + analysis.time_origin, color='k', linestyle=':',
+                      linewidth=0.8)
+        change = ', '.join(f'{k} = {v:g}' if isinstance(v, float) else f'{k} = {v}'
+                           for k, v in segment.changed.items())
+        ax.annotate(change, (segment.t_start + analysis.time_origin, 1.0),
+                    xycoords=('data', 'axes fraction'), xytext=(3, -3),
+                    textcoords='offset points', va='top', fontsize='small')
+    ax.set_ylabel('mean thrust per period [N]')
+    ax.set_xlabel(TIME_LABEL)
+    _legend(ax)
+    return figure
+
+
+def _period_means(analysis: Analysis, ax, segment: Segment, *, label: bool = True) -> None:
+    """Plot a segment's period means (steady and transient) and the model's ``F``."""
+    steady, transient = segment.steady, segment.periods[:segment.transient]
+    ax.plot(_times(analysis, [p.end for p in transient]), [p.mean_thrust for p in transient],
+            'o', markerfacecolor='none', color=TRANSIENT, markersize=4,
+            label='transient period (dropped)' if label else None)
+    ax.plot(_times(analysis, [p.end for p in steady]), [p.mean_thrust for p in steady], 'o',
+            color=STEADY, markersize=3.5, label='steady period' if label else None)
+    span = _times(analysis, [segment.t_start, segment.t_end])
+    if segment.mean_thrust is not None and segment.mean_thrust_std is not None:
+        ax.fill_between(span, segment.mean_thrust - segment.mean_thrust_std,
+                        segment.mean_thrust + segment.mean_thrust_std, color=STEADY,
+                        alpha=0.15, linewidth=0,
+                        label='steady mean ± 1 std' if label else None)
+    if segment.model_mean_thrust is not None:
+        ax.plot(span, [segment.model_mean_thrust] * 2, '--', color=MODEL, linewidth=1.5,
+                label='model (periodic steady state)' if label else None)
+
+
+def _segment_figure(analysis: Analysis, segment: Segment) -> Figure:
+    has_theta = segment.theta is not None and len(segment.theta.t) > 1
+    has_thrust = segment.thrust is not None and len(segment.thrust.t) > 1
+    rows = 1 + has_theta + has_thrust
+    figure = Figure(figsize=(10.0, 2.6 * rows + 0.8), layout='constrained')
+    axes = list(figure.subplots(rows, 1, squeeze=False)[:, 0])
+    if has_theta and has_thrust:
+        axes[1].sharex(axes[0])
+    mean, model = segment.mean_thrust, segment.model_mean_thrust
+    summary = _describe(segment)
+    if mean is not None:
+        summary += f'\nmean thrust {mean:.5g} N from the bag'
+        if model is not None:
+            summary += f', {model:.5g} N from the model ({100 * (mean / model - 1):+.3f} %)'
+    figure.suptitle(summary)
+    ax_iter = iter(axes)
+    if has_theta:
+        ax = next(ax_iter)
+        ax.plot(segment.theta.t + analysis.time_origin, segment.theta.value, color=THETA,
+                linewidth=1.2, label=r'$\theta(t)$')
+        ax.axhline(0.0, color='k', linewidth=0.5)
+        ax.set_ylabel(r'hinge angle $\theta$ [rad]')
+        ax.set_xlabel(TIME_LABEL)
+        ax.set_title(f'the last {DETAIL_PERIODS} periods of the segment', fontsize='medium')
+        _legend(ax)
+    if has_thrust:
+        ax = next(ax_iter)
+        ax.plot(segment.thrust.t + analysis.time_origin, segment.thrust.value, color=STEADY,
+                linewidth=1.0, label='instantaneous thrust')
+        if mean is not None:
+            ax.axhline(mean, color=STEADY, linestyle='-', linewidth=0.8, alpha=0.6,
+                       label='steady mean (bag)')
+        if model is not None:
+            ax.axhline(model, color=MODEL, linestyle='--', linewidth=1.2,
+                       label='model mean')
+        ax.axhline(0.0, color='k', linewidth=0.5)
+        ax.set_ylabel(THRUST_LABEL)
+        ax.set_xlabel(TIME_LABEL)
+        _legend(ax)
+    ax = next(ax_iter)
+    _period_means(analysis, ax, segment)
+    ax.set_title(f'mean thrust per period ({len(segment.steady)} steady, '
+                 f'{segment.transient} dropped)', fontsize='medium')
+    ax.set_ylabel('mean thrust per period [N]')
+    ax.set_xlabel('end of the period, ' + TIME_LABEL)
+    _legend(ax)
+    return figure
+
+
+def html_report(analysis: Analysis, pngs: dict[str, bytes]) -> str:
+    """Return a self-contained HTML page: the sources, the segment table and the figures."""
+    esc = html.escape
+    rows = []
+    for s in analysis.segments:
+        d = s.to_dict(analysis.time_origin)
+
+        def num(value, spec='.6g'):
+            return '&ndash;' if value is None else format(value, spec)
+
+        rows.append(
+            '<tr>' + ''.join(f'<td>{cell}</td>' for cell in (
+                s.index, f'{num(d["t_start"], ".3f")} &ndash; {num(d["t_end"], ".3f")}',
+                f'{d["periods"]} / {len(s.periods)}', num(d['b'], '.4g'),
+                f'{esc(s.k_name)} = {num(d["K"], ".4g")}', num(d['mean_thrust']),
+                num(d['mean_thrust_std'], '.2e'), num(d['model_mean_thrust']),
+                num(None if d['relative_difference'] is None
+                    else 100 * d['relative_difference'], '+.3f'),
+                'yes' if d['settled'] else 'no',
+                esc(', '.join(f'{k} = {v}' for k, v in s.changed.items())))) + '</tr>')
+    images = ''.join(
+        f'<figure><img alt="{esc(name)}" src="data:image/png;base64,'
+        f'{base64.b64encode(data).decode()}"><figcaption>{esc(name)}</figcaption></figure>'
+        for name, data in pngs.items())
+    header = ''.join(f'<th>{h}</th>' for h in (
+        'segment', 't [s]', 'periods (steady / all)', 'b', 'K', 'mean thrust [N]',
+        'std [N]', 'model [N]', 'difference [%]', 'settled', 'change at start'))
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<title>Thrust analysis of {esc(analysis.bag)}</title>
+<style>
+body {{ font-family: sans-serif; max-width: 1100px; margin: 2em auto; }}
+table {{ border-collapse: collapse; }}
+td, th {{ border: 1px solid #ccc; padding: 0.2em 0.5em; text-align: right; }}
+img {{ max-width: 100%; }}
+</style></head><body>
+<h1>Thrust analysis</h1>
+<p>Bag: <code>{esc(analysis.bag)}</code></p>
+<ul>
+<li>Periods from {esc(analysis.period_source)}.</li>
+<li>Mean thrust from {esc(analysis.thrust_source)}; thrust is the propulsive force
+<i>F</i> = &minus;&lang;force.x&rang; in newtons.</li>
+<li>Parameters: {esc(analysis.parameters_source)}.</li>
+<li>Transient criterion: {esc(analysis.criterion)}.</li>
+</ul>
+<table><tr>{header}</tr>
+{''.join(rows)}
+</table>
+{images}
+</body></html>
+"""
