@@ -257,10 +257,10 @@ REJECTED = [
 ]
 
 
-def joint_sequence(probe: Probe, count: int) -> dict[int, tuple[float, float, float]]:
-    """Wait for ``count`` joint states from t = 0 on; return them by stamp [ns]."""
+def joint_sequence(probe: Probe, until: float) -> dict[int, tuple[float, float, float]]:
+    """Wait for the joint states up to ``until`` [s]; return them by stamp [ns]."""
     received = probe.received['/joint_states']
-    probe.spin_until(lambda: len(received) >= count)
+    probe.spin_until(lambda: received and seconds(received[-1].header.stamp) >= until)
     return {nanoseconds(m.header.stamp): (m.position[0], m.velocity[0], m.effort[0])
             for m in received}
 
@@ -269,7 +269,7 @@ def test_rejected_values_leave_the_simulation_alone(spawn, probe):
     # A reference run: the same parameters, no interference.
     reference = start(spawn, probe, '--paused', '--ros-args', *FAST)
     probe.resume()
-    expected = joint_sequence(probe, 300)
+    expected = joint_sequence(probe, until=3.5)
     reference.send_signal(signal.SIGINT)
     assert reference.wait(timeout=20) == 0
     for received in probe.received.values():
@@ -288,10 +288,10 @@ def test_rejected_values_leave_the_simulation_alone(spawn, probe):
     probe.resume()
     for name, value, _ in REJECTED:
         assert not probe.set_parameter(name, value).successful
-    found = joint_sequence(probe, 300)
+    found = joint_sequence(probe, until=3.5)
+    # 350 messages each; a reader matched late may miss the first few, a slow one a burst.
     common = sorted(set(expected) & set(found))
     assert len(common) >= 250
-    assert common[0] == 0 or common[0] == 10_000_000
     for stamp in common:
         assert found[stamp] == expected[stamp], stamp
 
