@@ -362,7 +362,8 @@ def test_clock_and_stamps_run_ahead_of_the_wall_in_whole_steps(spawn, probe):
     # Once per actuation period of 1 s, at the step that completes it.
     ends = [seconds(m.header.stamp) for m in means][:3]
     assert ends == pytest.approx([1.0, 2.0, 3.0], abs=0.0021)
-    assert stamps[:3] == [20_000_000, 40_000_000, 60_000_000]
+    # The state at t = 0 goes out as the node starts, before this reader may have matched.
+    assert [s for s in stamps if s > 0][:3] == [20_000_000, 40_000_000, 60_000_000]
 
 
 @pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT])
