@@ -28,18 +28,17 @@ import subprocess
 import sys
 import textwrap
 
+from bag_readers import readers_agree
 from flapper_ros.bag import BagError, BagWriter, TopicInfo
 from flapper_ros.bag.definitions import message_definition
 from flapper_ros.bag.format import (dump_qos_profiles, load_qos_profiles, qos_profile,
                                     read_metadata_yaml)
-from flapper_ros.bag.reader import read_messages, topic_counts
+from flapper_ros.bag.reader import read_messages
 from flapper_ros.bag.repair import repair_bag, scan_file
 from flapper_ros.bag_cli import main as bag_main
 from mcap.reader import make_reader
 import numpy as np
 import pytest
-from rosbags.highlevel import AnyReader
-from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 import yaml
@@ -76,28 +75,6 @@ def write_bag(path: Path, count: int, *, joints: int = 1, step_ns: int = 1_000_0
         for i, data in enumerate(payloads):
             bag.write('/joint_states', data, 1_000_000_000 + i * step_ns, 999_000_000 + i)
     return payloads
-
-
-def readers_agree(path: Path) -> dict[str, int]:
-    """Count with mcap, rosbags Reader, AnyReader (decoding) and our reader; all must agree."""
-    metadata = read_metadata_yaml(path)
-    mcap_counts: dict[str, int] = {}
-    for file in metadata.files:
-        with open(path / file.path, 'rb') as handle:
-            for _, channel, _ in make_reader(handle).iter_messages():
-                mcap_counts[channel.topic] = mcap_counts.get(channel.topic, 0) + 1
-    with Reader(path) as reader:
-        rosbags_counts = {c.topic: c.msgcount for c in reader.connections if c.msgcount}
-        assert sum(1 for _ in reader.messages()) == sum(rosbags_counts.values())
-    any_counts: dict[str, int] = {}
-    with AnyReader([path]) as reader:  # types only from the bag's schemas
-        for connection, _, raw in reader.messages():
-            reader.deserialize(raw, connection.msgtype)
-            any_counts[connection.topic] = any_counts.get(connection.topic, 0) + 1
-    ours = topic_counts(path)
-    listed = {t: n for t, n in metadata.message_counts.items() if n}
-    assert mcap_counts == rosbags_counts == any_counts == ours == listed
-    return ours
 
 
 @pytest.mark.parametrize('msgtype', TYPES)

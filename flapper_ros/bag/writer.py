@@ -100,6 +100,7 @@ class BagWriter:
         # rosbag2 record and the indexes.
         self._tail_size = 0
         self._error: OSError | None = None
+        self._finished = False
         self._closed = False
 
     def __enter__(self) -> BagWriter:
@@ -111,7 +112,7 @@ class BagWriter:
 
     @property
     def error(self) -> OSError | None:
-        """The write error that stopped the bag, if one did."""
+        """Return the write error that stopped the bag, if one did."""
         return self._error
 
     @property
@@ -120,7 +121,7 @@ class BagWriter:
 
     @property
     def metadata(self) -> BagMetadata:
-        """The bag metadata as it stands: topics, counts, files."""
+        """Return the bag metadata as it stands: topics, counts, files."""
         return BagMetadata(topics=list(self._topics.values()), message_counts=dict(self._counts),
                            files=[FileInfo(**vars(f)) for f in self._files],
                            custom_data=dict(self.custom_data))
@@ -203,9 +204,29 @@ class BagWriter:
         self._files[-1].add(log_time)
         self._counts[topic] += 1
 
+    def finish(self) -> BagMetadata:
+        """
+        Finish the ``.mcap`` files (after a write error: repair the last one); no more writes.
+
+        The counts are then final: what the files hold.  :attr:`custom_data` can still change
+        before close() writes metadata.yaml.
+
+        :return: the bag's metadata.
+        """
+        if not self._finished and self._files:
+            self._finished = True
+            if self._error is None:
+                try:
+                    self._close_file()
+                except OSError as err:
+                    self._error = err
+            if self._error is not None:
+                self._recover()
+        return self.metadata
+
     def close(self) -> BagMetadata:
         """
-        Finish the open file and write metadata.yaml; after a write error, repair instead.
+        Finish the files if not done yet, and write metadata.yaml.
 
         :return: the metadata written.
         :raises BagError: if metadata.yaml cannot be written, or the bag had a write error
@@ -213,15 +234,8 @@ class BagWriter:
         """
         if self._closed or not self._files:
             return self.metadata
+        metadata = self.finish()
         self._closed = True
-        if self._error is None:
-            try:
-                self._close_file()
-            except OSError as err:
-                self._error = err
-        if self._error is not None:
-            self._recover()
-        metadata = self.metadata
         try:
             write_metadata_yaml(self.path, metadata)
         except OSError as err:
@@ -234,7 +248,7 @@ class BagWriter:
         return metadata
 
     def _check_writable(self) -> None:
-        if self._closed or not self._files:
+        if self._finished or not self._files:
             raise BagError(f'bag {self.path} is not open')
         if self._error is not None:
             raise BagError(f'bag {self.path} stopped after a write error: '

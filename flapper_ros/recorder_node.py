@@ -1,0 +1,452 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``recorder`` node: topics into a rosbag2-compatible MCAP bag, nothing lost.
+
+``ros2 run flapper_ros recorder`` or ``flapper record`` records the simulator's topics (or the
+ones given, or all of them) into ``NAME/NAME_0.mcap`` plus ``metadata.yaml``, as
+``ros2 bag record -s mcap`` would.  Messages are taken serialized (``raw=True``) and stored
+byte for byte, stamped with their receive time.  The parameters of the recorded node are
+stored in the bag when the node shows up.  SIGINT or SIGTERM finalize the bag and exit 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import signal
+import sys
+import time
+from typing import Any, Callable
+
+from flapper_ros.bag import BagError, BagWriter, TopicInfo
+from flapper_ros.bag.format import PARAMETERS_RECORD, qos_profile
+from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.srv import GetParameters, ListParameters
+import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.logging import get_logger
+from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.topic_endpoint_info import TopicEndpointInfo
+from rclpy.utilities import remove_ros_args
+import yaml
+
+NODE_NAME = 'flapper_recorder'
+DEFAULT_TOPICS = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust', '/clock',
+                  '/diagnostics', '/parameter_events', '/rosout')
+DEFAULT_SNAPSHOT_NODE = '/flapper_sim'
+# 10 s of a 1 kHz topic: the executor may fall behind for a while without a loss.
+DEFAULT_QUEUE_DEPTH = 10000
+# How often the ROS graph is searched for the topics to record (rosbag2 uses 100 ms too).
+DISCOVERY_PERIOD = 0.1
+# Most messages taken from one topic's queue in one callback (bounds the reordering).
+TAKE_BATCH = 100
+# After a stop request, what was queued before it is taken for at most this long (a full
+# queue on every topic takes a few seconds).
+DRAIN_TIMEOUT = 30.0
+
+# (parameter, default, description); every one can also be given as a command-line option.
+PARAMETERS: tuple[tuple[str, Any, str], ...] = (
+    ('output_dir', '.', 'directory in which the bag directory is created'),
+    ('name', '', 'bag name (directory NAME/, files NAME_0.mcap ...); '
+                 'empty: flapper_YYYYmmdd_HHMMSS'),
+    ('topics', list(DEFAULT_TOPICS), 'topics to record'),
+    ('all_topics', False, 'record every topic, including those that appear later'),
+    ('compression', '', "MCAP chunk compression: '' or 'zstd'"),
+    ('max_bag_size', 0, 'split the bag before a file exceeds this many bytes; 0: never'),
+    ('max_bag_duration', 0.0, 'split the bag after this many seconds per file; 0: never'),
+    ('snapshot_node', DEFAULT_SNAPSHOT_NODE,
+     'node whose parameters are stored in the bag; empty: none'),
+    ('queue_depth', DEFAULT_QUEUE_DEPTH, 'subscription queue depth (KEEP_LAST) per topic'),
+)
+
+
+class Recorder(Node):
+    """
+    Records topics into a bag; counts what it received, wrote and lost per topic.
+
+    :param options: command-line options (``None`` or an unset option: the ROS parameter).
+    """
+
+    def __init__(self, options: argparse.Namespace | None = None, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        for name, default, description in PARAMETERS:
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, read_only=True))
+        setting = _Settings(self, options)
+        self.received: dict[str, int] = {}
+        self.lost: dict[str, int] = {}
+        self.failed: BagError | None = None
+        self._all = bool(setting('all_topics'))
+        self._wanted = {_absolute(t) for t in setting('topics')}
+        self._depth = int(setting('queue_depth'))
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._recording: dict[str, Any] = {}  # topic -> Subscription
+        self._ignored: set[str] = set()
+        self._sequences: dict[str, int] = {}
+        self._total = 0
+        self._stop_ns: int | None = None
+        name = setting('name') or time.strftime('flapper_%Y%m%d_%H%M%S')
+        self.bag = BagWriter(
+            f'{setting("output_dir")}/{name}', compression=setting('compression'),
+            max_bag_size=int(setting('max_bag_size')),
+            max_bag_duration=float(setting('max_bag_duration')))
+        self.bag.create()
+        self._snapshot = _ParameterSnapshot(self, _absolute(setting('snapshot_node'))
+                                            if setting('snapshot_node') else '')
+        self._discovery = self.create_timer(DISCOVERY_PERIOD, self._discover)
+        self.get_logger().info(
+            f'recording {"all topics" if self._all else ", ".join(sorted(self._wanted))} '
+            f'into {self.bag.path}')
+        self._discover()
+
+    @property
+    def total_received(self) -> int:
+        return self._total
+
+    def spin_until_stopped(self, executor: SingleThreadedExecutor,
+                           stop_time: Callable[[], int | None]) -> None:
+        """
+        Record until ``stop_time()`` returns a time, or writing fails.
+
+        Then keep taking what is still queued from before that time (system clock, ns), so
+        the bag holds every message that had arrived when the stop was asked for.
+        """
+        stop_ns = stop_time()
+        while stop_ns is None and self.failed is None and rclpy.ok(context=self.context):
+            executor.spin_once(timeout_sec=0.1)
+            stop_ns = stop_time()
+        if stop_ns is None:
+            return
+        self._stop_ns = stop_ns
+        deadline = time.monotonic() + DRAIN_TIMEOUT
+        idle = 0
+        # A spin may run a timer or only later messages: stop after a few that took nothing.
+        while idle < 3 and self.failed is None:
+            if time.monotonic() > deadline:
+                self.get_logger().warning(f'still taking queued messages after '
+                                          f'{DRAIN_TIMEOUT} s; stopping anyway')
+                break
+            before = self._total
+            executor.spin_once(timeout_sec=0.01)
+            idle = idle + 1 if self._total == before else 0
+
+    def close(self) -> int:
+        """
+        Finalize the bag and log what was recorded.
+
+        :return: 0 if every received message is in a valid bag, 1 after a write error.
+        """
+        written = self.bag.finish().message_counts
+        for topic, count in self.received.items():
+            # Messages that arrived after a write error, or were lost with it, are not there.
+            self.lost[topic] = self.lost.get(topic, 0) + max(0, count - written.get(topic, 0))
+        self.bag.custom_data['flapper_ros.received'] = json.dumps(self.received, sort_keys=True)
+        self.bag.custom_data['flapper_ros.lost'] = json.dumps(self.lost, sort_keys=True)
+        self._snapshot.report()
+        code = 0
+        try:
+            metadata = self.bag.close()
+        except BagError as err:
+            self.get_logger().error(str(err))
+            metadata, code = self.bag.metadata, 1
+        logger = self.get_logger()
+        logger.info(f'wrote {metadata.message_count} messages on {len(metadata.topics)} topics '
+                    f'to {self.bag.path}; lost {sum(self.lost.values())}')
+        logger.info('received: ' + json.dumps(self.received, sort_keys=True))
+        logger.info('written: ' + json.dumps(metadata.message_counts, sort_keys=True))
+        logger.info('lost: ' + json.dumps(self.lost, sort_keys=True))
+        return code
+
+    def _discover(self) -> None:
+        """Subscribe to wanted topics that have publishers; ask for the snapshot when due."""
+        self._snapshot.poll()
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._recording or topic in self._ignored:
+                continue
+            if not (topic in self._wanted or (self._all and _recordable(topic))):
+                continue
+            if len(types) != 1:
+                self._ignore(topic, f'it has {len(types)} types ({", ".join(types)})')
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if publishers:
+                # Wait for a publisher: its QoS and type hash go into the bag.
+                self._subscribe(topic, types[0], publishers)
+        if (not self._all and self._wanted <= set(self._recording) | self._ignored
+                and self._snapshot.done):
+            self._discovery.cancel()
+
+    def _ignore(self, topic: str, reason: str) -> None:
+        self._ignored.add(topic)
+        self.get_logger().warning(f'not recording {topic}: {reason}')
+
+    def _subscribe(self, topic: str, type_name: str,
+                   publishers: list[TopicEndpointInfo]) -> None:
+        try:
+            package, namespace, name = type_name.split('/')
+            message_type = getattr(importlib.import_module(f'{package}.{namespace}'), name)
+        except (ValueError, ImportError, AttributeError):
+            self._ignore(topic, f'its type {type_name} is not installed here')
+            return
+        hashes = [str(p.topic_type_hash) for p in publishers if p.topic_type_hash.version > 0]
+        info = TopicInfo(name=topic, msgtype=type_name,
+                         offered_qos_profiles=[_offered_qos(p) for p in publishers],
+                         type_description_hash=hashes[0] if hashes else '')
+        try:
+            self.bag.add_topic(info)
+        except BagError as err:
+            self._fail(err)
+            return
+        offered = [p.qos_profile for p in publishers]
+        # Reliable unless a publisher is best effort (a reliable reader would not match it);
+        # transient local only if every publisher keeps a history (as rosbag2 adapts).
+        reliability = (ReliabilityPolicy.BEST_EFFORT
+                       if any(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
+                       else ReliabilityPolicy.RELIABLE)
+        durability = (DurabilityPolicy.TRANSIENT_LOCAL
+                      if all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+                      else DurabilityPolicy.VOLATILE)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self._depth,
+                         reliability=reliability, durability=durability)
+        self.received[topic] = 0
+        self.lost[topic] = 0
+        self._recording[topic] = self.create_subscription(
+            message_type, topic, self._on_message(topic, message_type), qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost(topic)))
+        if reliability == ReliabilityPolicy.BEST_EFFORT:
+            self.get_logger().warning(f'{topic} has a best-effort publisher: losses there '
+                                      'are not retransmitted')
+        self.get_logger().info(f'recording {topic} ({type_name})')
+
+    def _on_message(self, topic: str, message_type: type) -> Callable[[bytes, dict], None]:
+        write = self.bag.write
+        clock = self.get_clock()
+
+        def record(data: bytes, info: dict[str, Any]) -> None:
+            arrived = info.get('received_timestamp') or time.time_ns()
+            if self._stop_ns is not None and arrived > self._stop_ns:
+                return  # it came after the stop request: not part of this recording
+            self.received[topic] += 1
+            self._total += 1
+            self._check_sequence(topic, info.get('publication_sequence_number'))
+            if self.failed is not None:
+                return
+            log_time = clock.now().nanoseconds if self._sim_time else arrived
+            try:
+                write(topic, data, log_time, info.get('source_timestamp') or 0)
+            except BagError as err:
+                self._fail(err)
+
+        def on_message(data: bytes, info: dict[str, Any]) -> None:
+            record(data, info)
+            # Take what else is queued on this topic right away: a round of the executor per
+            # message costs several times what recording it does.  This is the executor's own
+            # take, on the same handle.
+            handle = self._recording[topic].handle
+            with handle:
+                for _ in range(TAKE_BATCH):
+                    taken = handle.take_message(message_type, True)
+                    if taken is None:
+                        break
+                    record(*taken)
+
+        return on_message
+
+    def _on_lost(self, topic: str) -> Callable[[Any], None]:
+        def on_lost(status: Any) -> None:
+            self.lost[topic] += status.total_count_change
+            self.get_logger().error(f'{status.total_count_change} messages lost on {topic}')
+
+        return on_lost
+
+    def _check_sequence(self, topic: str, sequence: int | None) -> None:
+        """Count a gap in one publisher's sequence numbers as lost messages."""
+        if sequence is None:
+            return
+        last = self._sequences.get(topic)
+        self._sequences[topic] = sequence
+        # With several publishers the numbers interleave, so only a lone one is checked.
+        if (last is not None and sequence > last + 1
+                and self._recording[topic].get_publisher_count() == 1):
+            self.lost[topic] += sequence - last - 1
+            self.get_logger().error(f'{sequence - last - 1} messages lost on {topic} '
+                                    f'(sequence {last} then {sequence})')
+
+    def _fail(self, err: BagError) -> None:
+        if self.failed is None:
+            self.failed = err
+            self.get_logger().error(f'{err}; stopping')
+
+
+class _ParameterSnapshot:
+    """Fetch a node's parameters once it is up, and store them in the bag."""
+
+    def __init__(self, node: Recorder, target: str) -> None:
+        self._node = node
+        self.target = target
+        self.done = not target
+        self._busy = False
+        if target:
+            self._list = node.create_client(ListParameters, f'{target}/list_parameters')
+            self._get = node.create_client(GetParameters, f'{target}/get_parameters')
+
+    def poll(self) -> None:
+        if self.done or self._busy or not self._list.service_is_ready():
+            return
+        self._busy = True
+        self._list.call_async(ListParameters.Request(depth=0)).add_done_callback(self._on_list)
+
+    def report(self) -> None:
+        if not self.done:
+            self._node.get_logger().warning(
+                f'no parameters of {self.target} in the bag: the node did not answer')
+
+    def _on_list(self, future: Any) -> None:
+        if future.result() is None:
+            self._busy = False
+            return
+        names = list(future.result().result.names)
+        request = GetParameters.Request(names=names)
+        self._get.call_async(request).add_done_callback(lambda f: self._on_get(names, f))
+
+    def _on_get(self, names: list[str], future: Any) -> None:
+        self._busy = False
+        if future.result() is None:
+            return
+        values = {name: parameter_value_to_python(value)
+                  for name, value in zip(names, future.result().values)}
+        params_file = yaml.safe_dump({self.target: {'ros__parameters': values}},
+                                     sort_keys=True, default_flow_style=False)
+        bag = self._node.bag
+        try:
+            bag.add_metadata(PARAMETERS_RECORD, {
+                'node': self.target, 'params_file': params_file,
+                'time_ns': str(time.time_ns())})
+        except BagError as err:
+            self._node._fail(err)
+            return
+        bag.custom_data[PARAMETERS_RECORD] = params_file
+        self.done = True
+        self._node.get_logger().info(f'stored {len(values)} parameters of {self.target}')
+
+
+class _Settings:
+    """An option's value: from the command line if given there, else the ROS parameter."""
+
+    def __init__(self, node: Node, options: argparse.Namespace | None) -> None:
+        self._node = node
+        self._options = vars(options) if options is not None else {}
+
+    def __call__(self, name: str) -> Any:
+        value = self._options.get(name)
+        return value if value is not None else self._node.get_parameter(name).value
+
+
+def _absolute(topic: str) -> str:
+    return topic if topic.startswith('/') else '/' + topic
+
+
+def _recordable(topic: str) -> bool:
+    """Tell whether ``--all`` takes a topic: not hidden ones (a part starting with _)."""
+    return not any(part.startswith('_') for part in topic.split('/'))
+
+
+def _offered_qos(endpoint: TopicEndpointInfo) -> dict[str, Any]:
+    """Convert a publisher's QoS to rosbag2's v9 YAML form."""
+    q = endpoint.qos_profile
+    return qos_profile(
+        history=q.history.name.lower(), depth=q.depth,
+        reliability=q.reliability.name.lower(), durability=q.durability.name.lower(),
+        deadline_ns=q.deadline.nanoseconds, lifespan_ns=q.lifespan.nanoseconds,
+        liveliness=q.liveliness.name.lower(),
+        liveliness_lease_duration_ns=q.liveliness_lease_duration.nanoseconds,
+        avoid_ros_namespace_conventions=q.avoid_ros_namespace_conventions)
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    """Command-line options; those not given stay None, so the ROS parameter applies."""
+    parser = argparse.ArgumentParser(
+        prog='recorder', description='Record topics into a rosbag2-compatible MCAP bag.',
+        epilog='Every option is also a ROS parameter (--ros-args -p name:=value).')
+    parser.add_argument('topics', nargs='*', default=None,
+                        help=f'topics to record (default: {" ".join(DEFAULT_TOPICS)})')
+    parser.add_argument('-a', '--all', dest='all_topics', action='store_true', default=None,
+                        help='record all topics, also those that appear later')
+    parser.add_argument('-o', '--output', help='bag directory to create (sets --output-dir '
+                                               'and --name); it must not exist')
+    parser.add_argument('--output-dir', help='directory to create the bag in (default: .)')
+    parser.add_argument('--name', help='bag name (default: flapper_YYYYmmdd_HHMMSS)')
+    parser.add_argument('--compression', choices=['none', 'zstd'],
+                        help='MCAP chunk compression (default: none)')
+    parser.add_argument('-b', '--max-bag-size', type=int, metavar='BYTES',
+                        help='split before a file exceeds this size (default: 0, never)')
+    parser.add_argument('-d', '--max-bag-duration', type=float, metavar='SECONDS',
+                        help='split after this long per file (default: 0, never)')
+    parser.add_argument('--snapshot-node', metavar='NODE',
+                        help=f'node whose parameters to store (default: '
+                             f'{DEFAULT_SNAPSHOT_NODE}; "" for none)')
+    parser.add_argument('--queue-depth', type=int, metavar='N',
+                        help=f'subscription depth per topic (default: {DEFAULT_QUEUE_DEPTH})')
+    options = parser.parse_args(argv)
+    if not options.topics:
+        options.topics = None
+    if options.compression == 'none':
+        options.compression = ''
+    if options.output:
+        output = options.output.rstrip('/') or '/'
+        options.output_dir, _, options.name = output.rpartition('/')
+        options.output_dir = options.output_dir or ('/' if output.startswith('/') else '.')
+    return options
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the recorder until SIGINT or SIGTERM; 0 if the bag holds all it received."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    ros_argv = [sys.argv[0] or 'recorder', *argv]
+    options = parse_args(remove_ros_args(ros_argv)[1:])
+    # Our own handlers: a signal must stop the loop so the bag is finalized, not shut the
+    # context down under a callback that is writing.
+    rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop_requested: list[int] = []
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda number, frame: stop_requested.append(time.time_ns()))
+    node = None
+    code = 0
+    try:
+        node = Recorder(options)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        node.spin_until_stopped(executor, lambda: stop_requested[0] if stop_requested else None)
+    except BagError as err:
+        get_logger(NODE_NAME).error(str(err))
+        code = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            code = max(code, node.close(), 1 if node.failed else 0)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,355 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``recorder`` executable as ``ros2 run`` starts it, recording real DDS traffic.
+
+A publisher process (``topic_publisher.py``, or the ``sim`` node) sends a known number of
+messages; an independent subscriber in this process takes the same topics serialized.  The
+recorder's own counts (from its log), the bag as mcap, rosbags' ``Reader`` and ``AnyReader``
+and our reader see it, and the independent subscriber must all agree, payloads byte for byte.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+import re
+import resource
+import signal
+import subprocess
+import sys
+import time
+from typing import Any, Callable
+
+from bag_readers import readers_agree
+from diagnostic_msgs.msg import DiagnosticArray
+from flapper_ros.bag.format import load_qos_profiles, read_metadata_yaml
+from flapper_ros.bag.reader import read_messages, recorded_parameters
+from geometry_msgs.msg import WrenchStamped
+from mcap.reader import make_reader
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
+
+PUBLISHER = str(Path(__file__).with_name('topic_publisher.py'))
+DATA_TOPICS = {'/joint_states': JointState, '/flapper_sim/thrust': WrenchStamped,
+               '/flapper_sim/mean_thrust': WrenchStamped, '/clock': Clock,
+               '/diagnostics': DiagnosticArray}
+DEADLINE = 60.0
+
+
+class Probe:
+    """An independent subscriber: the wire bytes of every message on the given topics."""
+
+    def __init__(self, context, topics: dict[str, type]) -> None:
+        self.node = rclpy.create_node('probe', context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.payloads: dict[str, list[bytes]] = {topic: [] for topic in topics}
+        self.sequences: dict[str, list[int]] = {topic: [] for topic in topics}
+        for topic, message_type in topics.items():
+            self.node.create_subscription(message_type, topic, self._taker(topic),
+                                          QoSProfile(depth=10000), raw=True)
+
+    def _taker(self, topic: str) -> Callable[[bytes, dict], None]:
+        def take(data: bytes, info: dict) -> None:
+            self.payloads[topic].append(data)
+            self.sequences[topic].append(info['publication_sequence_number'])
+        return take
+
+    def gaps(self, topic: str) -> int:
+        """Messages of a lone publisher that this probe missed (by sequence number)."""
+        sequence = self.sequences[topic]
+        return sum(b - a - 1 for a, b in zip(sequence, sequence[1:]) if b > a + 1)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        return {topic: len(p) for topic, p in self.payloads.items()}
+
+    def spin_until(self, done: Callable[[], Any], what: str, timeout: float = DEADLINE) -> Any:
+        deadline = time.monotonic() + timeout
+        while not (result := done()):
+            assert time.monotonic() < deadline, f'timed out waiting for {what}'
+            self.executor.spin_once(timeout_sec=0.05)
+        return result
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def probe(rclpy_context):
+    probe = Probe(rclpy_context, DATA_TOPICS)
+    yield probe
+    probe.close()
+
+
+def log_match(proc, pattern: str) -> re.Match | None:
+    return re.search(pattern, proc.log_path.read_text())
+
+
+def wait_log(probe: Probe, proc, pattern: str) -> re.Match:
+    """Spin the probe until ``proc``'s log matches; fail if ``proc`` exits first."""
+    def seen():
+        match = log_match(proc, pattern)
+        assert match or proc.poll() is None, (
+            f'{proc.args[0]} exited with {proc.returncode} before logging {pattern!r}:\n'
+            f'{proc.log_path.read_text()}')
+        return match
+    return probe.spin_until(seen, f'{pattern!r} in {proc.log_path.name}')
+
+
+def logged_json(proc, label: str) -> dict[str, int]:
+    """Parse the last ``label: {json}`` line of a process's log."""
+    found = re.findall(rf'\b{label}: (\{{.*\}})', proc.log_path.read_text())
+    assert found, f'no {label!r} line in the log:\n{proc.log_path.read_text()}'
+    return json.loads(found[-1])
+
+
+def stop(proc, sig: int = signal.SIGINT) -> int:
+    proc.send_signal(sig)
+    return proc.wait(timeout=DEADLINE)
+
+
+def publish(spawn, probe: Probe, *args: str, subscribers: int = 2):
+    """Run the publisher to the end; return it and what it published (probe got all of it)."""
+    publisher = spawn('python', PUBLISHER, '--subscribers', str(subscribers), '--hold', *args)
+    published = json.loads(wait_log(probe, publisher, r'published: (\{.*\})').group(1))
+    if subscribers > 1:
+        probe.spin_until(lambda: probe.counts == published, 'the probe to get everything')
+    return publisher, published
+
+
+def bag_payloads(bag: Path) -> dict[str, list[bytes]]:
+    payloads: dict[str, list[bytes]] = {}
+    for message in read_messages(bag, decode=False):
+        payloads.setdefault(message.topic, []).append(message.data)
+    return payloads
+
+
+def check_complete(bag: Path, recorder, probe: Probe, published: dict[str, int]) -> None:
+    """Check recorder, readers, probe and publisher agree, and payloads are wire bytes."""
+    received = logged_json(recorder, 'received')
+    assert set(logged_json(recorder, 'lost').values()) == {0}
+    counts = readers_agree(bag)
+    assert counts == {t: n for t, n in received.items() if n}
+    assert {t: received[t] for t in published} == published == probe.counts
+    payloads = bag_payloads(bag)
+    for topic in published:
+        assert payloads[topic] == probe.payloads[topic], topic
+
+
+def test_records_every_message_byte_for_byte(spawn, probe, tmp_path):
+    bag = tmp_path / 'run'
+    before = time.time_ns()
+    recorder = spawn('recorder', '-o', str(bag))
+    publisher, published = publish(spawn, probe, '--rate', '500', '--count', '500')
+    wait_log(probe, recorder, r'stored \d+ parameters of /flapper_sim')
+    hashes = {t: str(probe.node.get_publishers_info_by_topic(t)[0].topic_type_hash)
+              for t in DATA_TOPICS}
+    assert stop(recorder) == 0
+    after = time.time_ns()
+    check_complete(bag, recorder, probe, published)
+
+    metadata = read_metadata_yaml(bag)
+    assert [f.path for f in metadata.files] == ['run_0.mcap']
+    for info in metadata.topics:
+        if info.name in DATA_TOPICS:
+            assert info.type_description_hash == hashes[info.name]
+            assert info.offered_qos_profiles[0]['reliability'] == 'reliable'
+            assert info.offered_qos_profiles[0]['history'] == 'unknown'
+    with open(bag / 'run_0.mcap', 'rb') as handle:
+        reader = make_reader(handle)
+        summary = reader.get_summary()
+        messages = [(c.topic, m) for _, c, m in reader.iter_messages()]
+    for channel in summary.channels.values():
+        assert load_qos_profiles(channel.metadata['offered_qos_profiles']) == next(
+            t.offered_qos_profiles for t in metadata.topics if t.name == channel.topic)
+    # Log time is the receive time: after the send time, inside the test's window.
+    for _, message in messages:
+        assert before <= message.publish_time <= message.log_time <= after
+    # Decoded with the bag's own schemas: the publisher's values come back.
+    thrust = [m.message.wrench.force.x for m in read_messages(bag, ['/flapper_sim/thrust'])]
+    assert thrust == [float(i) for i in range(500)]
+    joint = next(read_messages(bag, ['/joint_states'])).message
+    assert list(joint.name) == ['joint_0'] and len(joint.effort) == 0
+    assert recorded_parameters(bag)['/flapper_sim'] == {
+        'stiffness': 2.5, 'drive_frequency': 1.0, 'medium': 'granular',
+        'use_sim_time': False, 'start_type_description_service': True}
+    assert 'flapper_ros.parameters' in metadata.custom_data
+    assert json.loads(metadata.custom_data['flapper_ros.received']) == logged_json(
+        recorder, 'received')
+    stop(publisher)
+
+
+def test_split_zstd_bag_and_sigterm(spawn, probe, tmp_path):
+    bag = tmp_path / 'packed'
+    limit = 100_000
+    recorder = spawn('recorder', '-o', str(bag), '--compression', 'zstd', '-b', str(limit))
+    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '1500',
+                                   '--joints', '20')
+    assert stop(recorder, signal.SIGTERM) == 0
+    check_complete(bag, recorder, probe, published)
+    files = [bag / f.path for f in read_metadata_yaml(bag).files]
+    assert len(files) >= 3
+    assert all(f.stat().st_size <= 1.05 * limit for f in files)
+    for file in files:
+        with open(file, 'rb') as handle:
+            chunks = make_reader(handle).get_summary().chunk_indexes
+        assert {c.compression for c in chunks} <= {'zstd'}
+    stop(publisher)
+
+
+def test_all_topics_split_by_duration_set_by_parameters(spawn, probe, tmp_path):
+    # Options as ROS parameters; the publisher's topics appear after the recorder started.
+    recorder = spawn('recorder', '--ros-args', '-p', 'all_topics:=true',
+                     '-p', 'max_bag_duration:=0.3', '-p', f'output_dir:={tmp_path}',
+                     '-p', 'name:=timed')
+    wait_log(probe, recorder, r'recording /rosout')
+    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '1000')
+    assert stop(recorder) == 0
+    bag = tmp_path / 'timed'
+    check_complete(bag, recorder, probe, published)
+    metadata = read_metadata_yaml(bag)
+    # The publisher paces itself, so it takes at least 1 s: at least 3 files of <= 0.3 s.
+    assert len(metadata.files) >= 3
+    assert all(f.duration <= 300_000_000 for f in metadata.files)
+    assert {'/rosout', '/parameter_events', *DATA_TOPICS} <= {t.name for t in metadata.topics}
+    stop(publisher)
+
+
+def test_sigkill_then_repair(spawn, probe, tmp_path):
+    bag = tmp_path / 'killed'
+    recorder = spawn('recorder', '-o', str(bag))
+    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '2000',
+                                   '--joints', '20')
+    recorder.kill()
+    recorder.wait(timeout=DEADLINE)
+    assert not (bag / 'metadata.yaml').exists()
+    flapper = str(Path(sys.executable).with_name('flapper'))
+    repair = subprocess.run([flapper, 'bag', 'repair', str(bag)], capture_output=True,
+                            text=True, timeout=DEADLINE)
+    assert repair.returncode == 0, repair.stderr
+    counts = readers_agree(bag)
+    # The chunks completed before the kill survive (about 2.6 MB were sent in 768 KiB chunks).
+    assert counts['/joint_states'] > 0
+    for topic, payloads in bag_payloads(bag).items():
+        if topic in DATA_TOPICS:
+            assert payloads == probe.payloads[topic][:len(payloads)]
+    info = subprocess.run([flapper, 'bag', 'info', str(bag)], capture_output=True, text=True,
+                          timeout=DEADLINE)
+    assert f'Messages:          {sum(counts.values())}' in info.stdout
+    stop(publisher)
+
+
+def test_refuses_to_overwrite_a_bag(spawn, tmp_path):
+    bag = tmp_path / 'taken'
+    bag.mkdir()
+    (bag / 'taken_0.mcap').write_bytes(b'not yours')
+    recorder = spawn('recorder', '--ros-args', '-p', f'output_dir:={tmp_path}',
+                     '-p', 'name:=taken')
+    assert recorder.wait(timeout=DEADLINE) == 1
+    assert 'already exists; refusing to overwrite it' in recorder.log_path.read_text()
+    assert [p.name for p in bag.iterdir()] == ['taken_0.mcap']
+    assert (bag / 'taken_0.mcap').read_bytes() == b'not yours'
+
+
+def test_unwritable_directory_is_a_clear_error(spawn, tmp_path):
+    (tmp_path / 'file').write_text('')
+    recorder = spawn('recorder', '-o', str(tmp_path / 'file' / 'bag'))
+    assert recorder.wait(timeout=DEADLINE) == 1
+    assert re.search(r'cannot create bag directory .*/file/bag: .*/file is not a directory',
+                     recorder.log_path.read_text())
+
+
+def test_full_disk_gives_an_error_and_a_valid_bag(spawn, probe, tmp_path):
+    limit = 1_500_000
+
+    def limit_file_size():
+        # What a full disk looks like to write(): the recorder's files cannot grow past this.
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    bag = tmp_path / 'full'
+    recorder = spawn('recorder', '-o', str(bag), preexec_fn=limit_file_size)
+    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '3000',
+                                   '--joints', '20')
+    assert recorder.wait(timeout=DEADLINE) == 1
+    log = recorder.log_path.read_text()
+    assert re.search(r'cannot write bag file .*/full_0.mcap: File too large; stopping', log)
+    assert re.search(r'writing bag .* failed: File too large; kept \d+ messages in a valid bag',
+                     log)
+    counts = readers_agree(bag)
+    received, lost = logged_json(recorder, 'received'), logged_json(recorder, 'lost')
+    assert 0 < counts['/joint_states'] < published['/joint_states']
+    assert all(received[t] == counts.get(t, 0) + lost[t] for t in received)
+    assert sum(lost.values()) > 0
+    stop(publisher)
+
+
+def test_records_the_simulator(spawn, probe, tmp_path):
+    sim = spawn('sim', '--paused', '--ros-args', '-p', 'publish_rate:=1000.0')
+    bag = tmp_path / 'sim'
+    recorder = spawn('recorder', '-o', str(bag))
+    for topic in ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust'):
+        wait_log(probe, recorder, f'recording {topic} ')
+    wait_log(probe, recorder, r'stored \d+ parameters of /flapper_sim')
+    probe.spin_until(lambda: all(probe.node.count_publishers(t) for t in DATA_TOPICS),
+                     'the probe to see the simulator')
+    probe.spin_until(lambda: all(probe.node.count_subscribers(t) >= 2 for t in DATA_TOPICS),
+                     'the probe to see the recorder')
+    pause = probe.node.create_client(SetBool, '/flapper_sim/pause')
+
+    def call(paused: bool) -> None:
+        future = pause.call_async(SetBool.Request(data=paused))
+        probe.spin_until(future.done, 'the pause service')
+        assert future.result().success
+
+    call(False)
+    probe.spin_until(lambda: probe.counts['/joint_states'] >= 1500, '1500 joint states')
+    call(True)
+    # Paused: once the probe has had nothing new for a while, nothing is in flight.
+    last = [probe.counts, time.monotonic()]
+
+    def quiet():
+        if probe.counts != last[0]:
+            last[:] = [probe.counts, time.monotonic()]
+        return time.monotonic() - last[1] > 0.5
+    probe.spin_until(quiet, 'the data topics to fall quiet')
+    assert stop(recorder) == 0
+    received = logged_json(recorder, 'received')
+    assert set(logged_json(recorder, 'lost').values()) == {0}
+    assert readers_agree(bag) == {t: n for t, n in received.items() if n}
+    payloads = bag_payloads(bag)
+    for topic in ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust'):
+        recorded, seen = payloads[topic], probe.payloads[topic]
+        # The sim may match the recorder's reader a moment after the probe's: the bag then
+        # starts a few messages later, and from there on has every one.
+        start = seen.index(recorded[0])
+        assert start < 100, topic
+        if not probe.gaps(topic):
+            assert recorded == seen[start:], topic
+        else:
+            # The sim keeps 100 messages for its readers; a starved test process can miss
+            # some.  The recorder did not (lost is 0): it has what the probe has, and more.
+            rest = iter(recorded)
+            assert all(any(p == q for q in rest) for p in seen[start:]), topic
+    parameters = recorded_parameters(bag)['/flapper_sim']
+    assert parameters['publish_rate'] == 1000.0 and parameters['medium'] == 'granular'
+    stop(sim)
