@@ -116,7 +116,8 @@ class GranularModel:
                     new = lo + 2.0 * (1.0 + abs(lo))
                 else:
                     new = 0.5 * (lo + hi)
-            if abs(new - w) <= 1e-15 * (1.0 + abs(w)) or hi - lo <= 1e-15 * (1.0 + abs(w)):
+            # Newton's error after a 1e-12 correction is ~1e-24: done.
+            if abs(new - w) <= 1e-12 * (1.0 + abs(w)) or hi - lo <= 1e-15 * (1.0 + abs(w)):
                 return new, iterations
             w = new
         raise SolverError(f'torque balance did not converge at phi={phi!r}')
@@ -278,9 +279,9 @@ _CROSS_W = tuple(float(x) for x in np.polynomial.legendre.leggauss(10)[1] / 2.0)
 Integrals = tuple[float, float, float]
 
 
-# What a step leaves for predicting the next: its size, start, stage-1 and end angles, and
-# dw/dx at its end.
-History = tuple[float, float, float, float, float]
+# What a step leaves for predicting the next: its size, start, stage-1 and end angles,
+# dw/dx at its end, and its stage-1 rate.
+History = tuple[float, float, float, float, float, float]
 
 
 def _predict(model: Model, t0: float, x0: float, w: float, h: float,
@@ -295,7 +296,7 @@ def _predict(model: Model, t0: float, x0: float, w: float, h: float,
     """
     if history is None:
         return w, w
-    hp, xa, xb, xc, g = history
+    hp, xa, xb, xc, g, _ = history
     guesses = []
     for c in (C1, C2):
         s = c * h  # time after the last step's end, whose nodes are -hp, -2hp/3, 0
@@ -306,11 +307,15 @@ def _predict(model: Model, t0: float, x0: float, w: float, h: float,
 
 
 def _step(model: Model, t0: float, x0: float, w: float, history: History | None, h: float,
-          sigma: float, forces: bool, depth: int = 0
+          sigma: float, forces: bool, depth: int = 0, warm: tuple[float, float] | None = None
           ) -> tuple[float, float, History, int, Integrals]:
-    """One Radau step, halved on failure; with ``forces``, the integrals of the wrench."""
+    """
+    One Radau step, halved on failure; with ``forces``, the integrals of the wrench.
+
+    ``warm``: stage rates to start Newton's method from instead of the prediction.
+    """
     try:
-        guess1, guess2 = _predict(model, t0, x0, w, h, history)
+        guess1, guess2 = warm or _predict(model, t0, x0, w, h, history)
         w1, w2, x1, x2, g2, used = radau_step(model, t0, x0, h, guess1, guess2)
     except SolverError:
         if depth >= MAX_HALVINGS:
@@ -319,7 +324,7 @@ def _step(model: Model, t0: float, x0: float, w: float, history: History | None,
         xb, wb, hb, ib, fb = _step(model, t0 + h / 2, xa, wa, ha, h / 2, sigma, forces,
                                    depth + 1)
         return xb, wb, hb, ia + ib, (fa[0] + fb[0], fa[1] + fb[1], fa[2] + fb[2])
-    history = (h, x0, x1, x2, g2)
+    history = (h, x0, x1, x2, g2, w1)
     if not forces:
         return x2, w2, history, used, (0.0, 0.0, 0.0)
     if model.strokes and x0 * x2 < 0.0:
@@ -372,21 +377,27 @@ def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, 
 
 
 def integrate(model: Model, t: float, x: float, w: float, steps: Iterable[float], sigma: float,
-              forces: bool = True, trace: list | None = None, history: History | None = None
-              ) -> tuple[float, float, int, Integrals, History | None]:
+              forces: bool = True, trace: list | None = None, history: History | None = None,
+              warm: dict | None = None) -> tuple[float, float, int, Integrals, History | None]:
     """
     Take Radau steps of the given sizes from ``(t, x, w)`` within one stroke.
 
     :param trace: if given, ``(t, x)`` after each step is appended to it.
     :param history: what the step before left (see ``History``), to predict the first one.
+    :param warm: stage rates by step number, from a pass over the same steps from a nearby
+        start; used as Newton's starting point and updated (repeated passes converge in
+        one or two iterations instead of three or four).
     :return: ``(x, w, newton_iterations, (int F_x dt, int F_y dt, int torque dt),
         history)``; the integrals by the method's own quadrature (weights 3/4, 1/4 at its
         stages, order 3), or zeros without ``forces``; ``history`` for the next call.
     """
     fx = fy = tq = 0.0
     iterations = 0
-    for h in steps:
-        x, w, history, used, (a, b, c) = _step(model, t, x, w, history, h, sigma, forces)
+    for k, h in enumerate(steps):
+        x, w, history, used, (a, b, c) = _step(model, t, x, w, history, h, sigma, forces,
+                                               warm=None if warm is None else warm.get(k))
+        if warm is not None:
+            warm[k] = (history[5], w)
         t += h
         fx, fy, tq = fx + a, fy + b, tq + c
         iterations += used

@@ -83,16 +83,22 @@ def _start(model: Model) -> float:
 
 
 def half_period(model: Model, x0: float, steps: Sequence[float], forces: bool = True,
-                trace: list | None = None) -> tuple[float, float, float, float]:
+                trace: list | None = None, warm: dict | None = None
+                ) -> tuple[float, float, float, float]:
     """
     Integrate half a period from ``x0`` with the given step sizes.
+
+    ``warm``: see :func:`~flapper_ros.dynamics.integrate`; for repeated passes on one grid.
 
     :return: ``(x_end, F, w_start, w_end)``, where ``F = -(1/pi) int F_x dt`` over that half
         period (0 without ``forces``), which at the periodic orbit is the mean thrust.
     """
     t0 = _start(model)
     w0, _ = model.solve(t0, x0)
-    x, w, _, (fx, _, _), _ = integrate(model, t0, x0, w0, steps, 1.0, forces, trace)
+    if trace is not None:
+        trace.append((t0, x0))
+    x, w, _, (fx, _, _), _ = integrate(model, t0, x0, w0, steps, 1.0, forces, trace,
+                                       warm=warm)
     return x, -fx / math.pi, w0, w
 
 
@@ -103,26 +109,26 @@ def uniform_steps(n: int) -> list[float]:
 
 def graded_steps(n: int, crossing: float) -> list[float]:
     """
-    Return steps over half a period, about ``pi/n`` apart, graded quadratically at ``crossing``.
+    Return steps over a stroke, about ``pi/n`` apart, graded quadratically at two points.
 
-    The granular thrust density behaves like ``|t - t*| log|t - t*|`` where ``phi`` passes
-    through 0 at ``t*`` (offset ``crossing`` from the start); near such a point equal steps
-    leave an ``O(h^2)`` quadrature error.  Nodes at ``t* -+ A (1 - j/m)^2`` make the steps
-    shrink like ``sqrt|t - t*|`` within ``A`` of it, which restores the method's order 3.
+    - At ``crossing`` (offset from the stroke's start), where ``phi`` passes through 0: the
+      granular thrust density behaves like ``|t - t*| log|t - t*|`` there, and equal steps
+      would leave an ``O(h^2)`` quadrature error.
+    - At the stroke's start, the turning point: a stiff spring swings the rod across within
+      ``dy ~ 1/K_g`` of it, i.e. within ``dt ~ (K_g b)^(-1/2)``, a few steps or none.
+
+    Steps shrink like the square root of the distance to those points, which keeps the
+    method's order 3 and resolves the swing: smoothstep nodes ``3 eta^2 - 2 eta^3`` on
+    ``[0, t*]``, nodes ``eta^2`` on ``[t*, pi]`` from ``t*``.
     """
     h = math.pi / n
-    reach = min(math.pi / 8, crossing, math.pi - crossing)
-    if reach < h:
+    if not 0.0 < crossing < math.pi:
         return uniform_steps(n)
-    m = math.ceil(2.0 * reach / h)
-    inner = [reach * ((1.0 - j / m) ** 2 - (1.0 - (j + 1) / m) ** 2) for j in range(m)]
-
-    def flat(length: float) -> list[float]:
-        k = math.ceil(length / h - 1e-9)
-        return [length / k] * k if k else []
-
-    return (flat(crossing - reach) + inner + inner[::-1]
-            + flat(math.pi - crossing - reach))
+    first = math.ceil(1.5 * crossing / h)
+    second = math.ceil(2.0 * (math.pi - crossing) / h)
+    nodes = [crossing * (3.0 * e * e - 2.0 * e ** 3) for e in (j / first for j in range(first))]
+    nodes += [crossing + (math.pi - crossing) * (j / second) ** 2 for j in range(second + 1)]
+    return [b - a for a, b in zip(nodes, nodes[1:])]
 
 
 def _crossing(trace: list[tuple[float, float]], t0: float) -> float | None:
@@ -163,7 +169,7 @@ def _orbit_bracket(model: Model) -> tuple[float, float]:
 
 
 def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
-           guess: float | None, trace: list) -> float:
+           guess: float | None, trace: list, warm: dict) -> float:
     """
     Return the fixed point of ``x0 -> -x_end``; ``trace`` gets the last pass's path.
 
@@ -178,14 +184,14 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
 
     def residual(x: float) -> float:
         trace.clear()
-        return x + half_period(model, x, steps, forces=False, trace=trace)[0]
+        return x + half_period(model, x, steps, forces=False, trace=trace, warm=warm)[0]
 
     x = 0.5 * (lo + hi) if guess is None else guess
     slope = 1.0 + math.exp(-3.0 * math.pi * model.K)
     last = None
     for _ in range(30):
         trace.clear()
-        x_end, _, w0, w1 = half_period(model, x, steps, forces=False, trace=trace)
+        x_end, _, w0, w1 = half_period(model, x, steps, forces=False, trace=trace, warm=warm)
         f = x + x_end
         if abs(f) <= 1e-13:
             return x
@@ -199,6 +205,10 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
             slope = (f - last[1]) / (x - last[0])
         last = (x, f)
         new = x - f / slope if slope > 0.0 else math.nan
+        if model.strokes and abs(f) <= 1e-7 and lo < new < hi:
+            # The slope is exact up to the discretisation's O(h^3): from a residual this
+            # small one update leaves ~1e-10, below any rtol asked of F; no pass to check it.
+            return new
         x = new if lo < new < hi else 0.5 * (lo + hi)
         if hi - lo <= 1e-14:
             break
@@ -226,19 +236,32 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa
         return SteadyState(medium, b, K, 0.0, 0.0, 0.0, 0)
     bracket = _orbit_bracket(model)
     floor = _floor(model)
-    previous = x0 = None
+    previous = change = x0 = crossing = None
     trace: list = []
-    n = 16
+    n = 8
     while n <= max_steps:
-        steps = uniform_steps(n)
-        x0 = _orbit(model, steps, bracket, x0, trace)
+        # The orbit and its thrust on one grid, graded where the last level found phi = 0.
+        steps = uniform_steps(n) if crossing is None else graded_steps(n, crossing)
+        warm: dict = {}
+        x0 = _orbit(model, steps, bracket, x0, trace, warm)
         if model.strokes:
             crossing = _crossing(trace, _start(model))
-            if crossing is not None:
-                steps = graded_steps(n, crossing)
-        thrust = half_period(model, x0, steps)[1]
+        thrust = half_period(model, x0, steps, warm=warm)[1]
         if previous is not None:
-            error = abs(thrust - previous) / 7.0  # Richardson: error(h) ~ 8 error(h/2)
+            # Once the error behaves like C h^p the change falls at least fourfold per level
+            # and keeps its sign; then Richardson gives the error left, |change| / (2^p - 1),
+            # with the observed order p (3 in the asymptotic regime, nearer 2 in stiff
+            # swings). Until then (coarse levels can agree by chance, and at large K_g the
+            # error oscillates) take the whole change as the error.
+            last, change = change, thrust - previous
+            settled = (last is not None and abs(change) <= abs(last) / 4.0
+                       and change * last >= 0.0)
+            if crossing is not None:
+                # Nor trust a level that crosses the swing from the turning point to phi = 0
+                # in fewer than 16 steps (K_g = 20: 8 steps there misjudge F by 4e-4).
+                settled = settled and 1.5 * crossing * n / math.pi >= 16.0
+            order = min(3.0, math.log2(abs(last / change))) if settled and change else 0.0
+            error = abs(change) / (2.0 ** order - 1.0) if order else abs(change)
             if error <= rtol * max(abs(thrust), floor):
                 return SteadyState(medium, b, K, thrust, _amplitude(model, x0, n), error,
                                    2 * len(steps))
