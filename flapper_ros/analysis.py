@@ -535,9 +535,9 @@ class _Run:
         self.last: float | None = None
         # Period being filled: its start, the thrust integral there, and the extremes.
         self._start: float | None = None
-        self._start_integral = math.nan
+        self._boundary_integral = math.nan  # at the last boundary whose integral is known
         self._extremes = [math.inf, -math.inf, math.inf, -math.inf]
-        self._pending: list[tuple[Period, float]] = []  # (period, integral at its start)
+        self._pending: list[tuple[float, Period | None]] = []  # boundaries, integral unknown
         # Thrust: recent (t, f, integral up to t), to integrate up to a boundary found late.
         self._history: deque[tuple[float, float, float]] = deque(maxlen=64)
         # Theta crossing detector.
@@ -577,9 +577,9 @@ class _Run:
             self.changes.append((t, (parameters, changed)))
 
     def finish(self) -> None:
-        for period, _ in self._pending:
-            period.sampled = math.nan
-            self._choose(period)
+        for _, period in self._pending:
+            if period is not None:
+                self._choose(period)  # sampled stays NaN: no thrust sample after its end
         self._pending.clear()
         self._snapshot(math.inf)
 
@@ -629,17 +629,18 @@ class _Run:
 
     def _boundary(self, t: float, reported: float, extreme: float | None = None) -> None:
         """End the open period, if any, at ``t`` and start the next one there."""
+        period = None
         if self._start is not None and t > self._start:
-            ext = self._extremes
-            period = Period(self._start, t, math.nan, math.nan, reported, *ext)
+            period = Period(self._start, t, math.nan, math.nan, reported, *self._extremes)
             self.periods.append(period)
-            if self.has_thrust:
-                self._pending.append((period, self._start_integral))
-                self._resolve_known()
-            else:
-                self._choose(period)
+        if self.has_thrust:
+            # The thrust integral up to t may not be known yet: the thrust samples around t
+            # can come after the sample of theta that showed the crossing.
+            self._pending.append((t, period))
+            self._resolve_known()
+        elif period is not None:
+            self._choose(period)
         self._start = t
-        self._start_integral = self._integral(t) if self.has_thrust else math.nan
         self._extremes = [math.inf, -math.inf, math.inf, -math.inf]
         if extreme is not None:
             self._extremes[0:2] = [extreme, extreme]
@@ -647,12 +648,15 @@ class _Run:
         self._trim()
 
     def _resolve_known(self) -> None:
+        """Take the thrust integral at each boundary the thrust samples have passed."""
         history = self._history
-        while self._pending and history and self._pending[0][0].end <= history[-1][0]:
-            period, start_integral = self._pending.pop(0)
-            end = self._integral(period.end)
-            period.sampled = (end - start_integral) / (period.end - period.start)
-            self._choose(period)
+        while self._pending and history and self._pending[0][0] <= history[-1][0]:
+            t, period = self._pending.pop(0)
+            integral = self._integral(t)
+            if period is not None:
+                period.sampled = (integral - self._boundary_integral) / (t - period.start)
+                self._choose(period)
+            self._boundary_integral = integral
 
     def _choose(self, period: Period) -> None:
         period.mean_thrust = period.reported if self.from_reported else period.sampled

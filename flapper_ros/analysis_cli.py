@@ -31,8 +31,8 @@ from pathlib import Path
 import sys
 import tempfile
 
-from flapper_ros.analysis import (AnalysisError, analyze, bag_topics, JOINT, MIN_PERIODS, NODE,
-                                  PERIOD_SOURCES, SETTLE_TOL)
+from flapper_ros.analysis import (Analysis, AnalysisError, analyze, bag_topics, JOINT,
+                                  MIN_PERIODS, NODE, PERIOD_SOURCES, SETTLE_TOL)
 from tqdm import tqdm
 
 STDOUT = '-'
@@ -80,6 +80,44 @@ def write_atomically(path: Path, data: bytes) -> None:
         raise
 
 
+def outputs(analysis: Analysis, *, csv: str | None = None, json: str | None = None,
+            plot: str | None = None, report: str | None = None) -> dict[Path, bytes]:
+    """
+    Render the files asked for, in memory: ``{path: content}``.
+
+    :param csv: CSV file name (:data:`STDOUT` or None: no file).
+    :param json: JSON file name (likewise).
+    :param plot: directory for the PNG figures.
+    :param report: HTML report file name.
+    """
+    files: dict[Path, bytes] = {}
+    for name, render in ((csv, analysis.to_csv), (json, analysis.to_json)):
+        if name and name != STDOUT:
+            files[Path(name)] = render().encode()
+    if plot or report:
+        from flapper_ros import report as figures  # matplotlib only when figures are asked for
+
+        pngs = figures.figures(analysis)
+        if plot:
+            files.update({Path(plot) / name: data for name, data in pngs.items()})
+        if report:
+            files[Path(report)] = figures.html_report(analysis, pngs).encode()
+    return files
+
+
+def write_files(files: dict[Path, bytes], prog: str) -> bool:
+    """Write every file atomically; False (with the reason on stderr) if one cannot be."""
+    try:
+        for path, data in files.items():
+            write_atomically(path, data)
+    except OSError as err:
+        sys.stderr.write(f'{prog}: error: cannot write {err.filename}: {err.strerror}\n')
+        return False
+    for path in files:
+        sys.stderr.write(f'wrote {path}\n')
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if args.csv == STDOUT and args.json == STDOUT:
@@ -97,31 +135,15 @@ def main(argv: list[str] | None = None) -> int:
     except (AnalysisError, ValueError) as err:
         sys.stderr.write(f'flapper analyze: error: {err}\n')
         return 1
-    files: dict[Path, bytes] = {}
     stdout = analysis.table()
-    for option, text in ((args.csv, analysis.to_csv), (args.json, analysis.to_json)):
-        if option == STDOUT:
-            stdout = text()
-        elif option:
-            files[Path(option)] = text().encode()
-    if args.plot or args.report:
-        from flapper_ros import report  # matplotlib only when figures are asked for
-
-        pngs = report.figures(analysis)
-        if args.plot:
-            files.update({Path(args.plot) / name: data for name, data in pngs.items()})
-        if args.report:
-            files[Path(args.report)] = report.html_report(analysis, pngs).encode()
-    try:
-        for path, data in files.items():
-            write_atomically(path, data)
-    except OSError as err:
-        sys.stderr.write(f'flapper analyze: error: cannot write {err.filename}: '
-                         f'{err.strerror}\n')
+    if args.csv == STDOUT:
+        stdout = analysis.to_csv()
+    elif args.json == STDOUT:
+        stdout = analysis.to_json()
+    files = outputs(analysis, csv=args.csv, json=args.json, plot=args.plot, report=args.report)
+    if not write_files(files, 'flapper analyze'):
         return 1
     sys.stdout.write(stdout)
-    for path in files:
-        sys.stderr.write(f'wrote {path}\n')
     return 0
 
 

@@ -120,6 +120,7 @@ def _overview(analysis: Analysis) -> Figure:
                     textcoords='offset points', va='top', fontsize='small')
     ax.set_ylabel('mean thrust per period [N]')
     ax.set_xlabel(TIME_LABEL)
+    ax.ticklabel_format(axis='y', useOffset=False)
     _legend(ax)
     return figure
 
@@ -156,7 +157,7 @@ def _segment_figure(analysis: Analysis, segment: Segment) -> Figure:
     if mean is not None:
         summary += f'\nmean thrust {mean:.5g} N from the bag'
         if model is not None:
-            summary += f', {model:.5g} N from the model ({100 * (mean / model - 1):+.3f} %)'
+            summary += f', {model:.5g} N from the model ({100 * (mean / model - 1):+.2g} %)'
     figure.suptitle(summary)
     ax_iter = iter(axes)
     if has_theta:
@@ -173,7 +174,8 @@ def _segment_figure(analysis: Analysis, segment: Segment) -> Figure:
         ax.plot(segment.thrust.t + analysis.time_origin, segment.thrust.value, color=STEADY,
                 linewidth=1.0, label='instantaneous thrust')
         if mean is not None:
-            ax.axhline(mean, color=STEADY, linestyle='-', linewidth=0.8, alpha=0.6,
+            # Wide and pale, so that the model's dashed line stays visible on top of it.
+            ax.axhline(mean, color=STEADY, linestyle='-', linewidth=4.0, alpha=0.3,
                        label='steady mean (bag)')
         if model is not None:
             ax.axhline(model, color=MODEL, linestyle='--', linewidth=1.2,
@@ -188,6 +190,8 @@ def _segment_figure(analysis: Analysis, segment: Segment) -> Figure:
                  f'{segment.transient} dropped)', fontsize='medium')
     ax.set_ylabel('mean thrust per period [N]')
     ax.set_xlabel('end of the period, ' + TIME_LABEL)
+    # Plain tick labels: an offset ("1e-5 + 1.7076") is easy to misread.
+    ax.ticklabel_format(axis='y', useOffset=False)
     _legend(ax)
     return figure
 

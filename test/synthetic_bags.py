@@ -18,12 +18,14 @@ Bags of a made-up run, written with ``rosbags`` alone, whose mean thrust is know
 Each stretch of the run has its own frequency, a whole number of periods and exactly
 ``samples_per_period`` samples per period (so every period begins and ends on a sample), with
 
-    theta = amplitude sin(phi),    -force.x = F0 + A cos(phi) + B sin(2 phi) + T exp(-s / tau)
+    theta = a sin(phi - lag),    -force.x = F0 + A cos(phi) + B sin(2 phi) + T exp(-s / tau)
 
 in the actuation phase ``phi`` (continuous across stretches) and the time ``s`` since the
 stretch began.  With ``T = 0`` the trapezoid rule over a period is exact for the cosine terms,
-so each period's mean is ``F0`` to rounding; ``~/mean_thrust`` holds that same mean.  A
-stretch starts with a ``/parameter_events`` message of the node changing its parameters.
+so each period's mean is ``F0`` to rounding, also between theta's zero crossings (the
+linear interpolant of a periodic sequence has the same integral over any whole period);
+``~/mean_thrust`` holds that same mean.  A stretch starts with a ``/parameter_events``
+message of the node changing its parameters.
 """
 
 from __future__ import annotations
@@ -102,11 +104,16 @@ def joint_state(ns: int, theta: float) -> Any:
 
 
 def run_messages(stretches: list[Stretch], *, samples_per_period: int = 100,
-                 amplitude: float = 0.9, node: str = 'flapper_sim',
+                 amplitude: float = 0.9, theta_lag: float = 0.0, node: str = 'flapper_sim',
                  initial: dict[str, Any] | None = None, mean_thrust: bool = True,
                  thrust: bool = True, joint_states: bool = True
                  ) -> Iterator[tuple[str, int, Any]]:
-    """Yield ``(topic, stamp ns, message)`` of the run in time order."""
+    """
+    Yield ``(topic, stamp ns, message)`` of the run in time order.
+
+    :param theta_lag: phase lag [rad] of theta behind the actuation, which puts theta's zero
+        crossings between samples when it is not a multiple of the sampling step.
+    """
     if initial is not None:
         yield '/parameter_events', 0, parameter_event(EPOCH, f'/{node}', new=initial)
     stamp = 0
@@ -129,7 +136,8 @@ def run_messages(stretches: list[Stretch], *, samples_per_period: int = 100,
                         + stretch.transient * math.exp(-(ns - begin) / NS / stretch.decay))
                 values.append(last)
                 if joint_states:
-                    yield '/joint_states', ns, joint_state(ns, amplitude * math.sin(phi))
+                    theta = amplitude * math.sin(phi - theta_lag)
+                    yield '/joint_states', ns, joint_state(ns, theta)
                 if thrust:
                     yield f'/{node}/thrust', ns, wrench(ns, -last, 0.1 * math.cos(phi))
             stamp += period_ns

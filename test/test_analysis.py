@@ -46,8 +46,8 @@ def check_exact(analysis, rel: float) -> None:
     assert second.mean_thrust == pytest.approx(1.0, rel=rel)
     assert first.mean_thrust_std < rel and second.mean_thrust_std < rel
     # Periods of 1 s, then of 0.5 s: cut where theta or the actuation phase says.
-    assert all(p.end - p.start == pytest.approx(1.0, abs=1e-9) for p in first.periods)
-    assert all(p.end - p.start == pytest.approx(0.5, abs=1e-9) for p in second.periods)
+    assert all(p.end - p.start == pytest.approx(1.0, abs=1e-9) for p in first.steady)
+    assert all(p.end - p.start == pytest.approx(0.5, abs=1e-9) for p in second.steady)
 
 
 def test_mean_thrust_from_the_simulators_period_means(bag):
@@ -71,6 +71,16 @@ def test_mean_thrust_from_theta_crossings_and_thrust_samples(no_mean_bag, bag):
         assert 'zero crossings of theta' in analysis.period_source
         assert 'samples' in analysis.thrust_source
         check_exact(analysis, 1e-9)
+
+
+def test_theta_crossings_between_samples(tmp_path):
+    # Crossings between samples: the thrust sample after a crossing comes after the theta
+    # sample that shows it, so the thrust integral at the boundary is taken later.
+    bag = write_bag(tmp_path / 'run', run_messages(RUN, theta_lag=0.3, mean_thrust=False))
+    analysis = analyze(bag)
+    check_exact(analysis, 1e-9)
+    first = analysis.segments[0].periods[0].start
+    assert first == pytest.approx(0.3 / (2 * math.pi), abs=1e-3)  # theta = 0 going up
 
 
 def test_mcap_file_and_directory_agree(tmp_path):

@@ -1,0 +1,303 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``flapper demo``: simulate, record and analyse in one command; the paper's optimum from a bag.
+
+The simulator (as fast as it can go) and the recorder run as child processes on a ROS domain
+of their own, on the loopback only.  The simulator starts paused at ``b = 1`` and the first
+``K_g`` (1.3, the paper's optimum, by default); once the recorder has subscribed it runs
+``--periods`` actuation periods, then its stiffness is set to the next ``K_g`` (2.6 by default)
+through its parameter service, as ``ros2 param set`` would, and so on.  Then the simulator is
+paused, the recorder is stopped with SIGINT (which finalizes the bag), and the bag is analysed:
+the table shows each segment's mean thrust from the bag next to the model's.
+
+The bag goes to a temporary directory, removed at the end, unless ``--output`` names one to keep.
+Status 0 on success, 1 if a child process fails or the run does not complete.
+"""
+
+from __future__ import annotations
+
+import argparse
+import fcntl
+import os
+from pathlib import Path
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from typing import IO
+
+from flapper_ros import analysis_cli
+from flapper_ros.analysis import AnalysisError, analyze
+from flapper_ros.parameters import FlapperConfig
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from std_srvs.srv import SetBool
+
+SIM = '/flapper_sim'
+K_G = (1.3, 2.6)
+PERIODS = 8
+# Longest wait for the children to come up, and for one segment to run [wall s].
+STARTUP_TIMEOUT = 60.0
+SEGMENT_TIMEOUT = 300.0
+
+
+class DemoError(Exception):
+    """The demo run could not be completed; the message says which step failed."""
+
+
+def claim_domain() -> tuple[int, IO]:
+    """
+    Return a ROS domain id no other process on this machine holds, and the lock that holds it.
+
+    Ids 1..100 keep Fast DDS's ports below Linux's ephemeral range; the lock files are those
+    the test suite uses, so a demo and the tests never share a domain.
+    """
+    lock_dir = Path(tempfile.gettempdir()) / 'flapper_ros_domains'
+    lock_dir.mkdir(exist_ok=True)
+    for domain in random.sample(range(1, 101), 100):
+        handle = open(lock_dir / f'{domain}.lock', 'w')
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        return domain, handle
+    raise DemoError('no free ROS domain id (1..100) on this machine')
+
+
+class Children:
+    """The simulator and recorder processes; each is stopped with SIGINT and reaped."""
+
+    def __init__(self, domain: int, log_dir: Path) -> None:
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+        self.env.pop('ROS_STATIC_PEERS', None)
+        self.log_dir = log_dir
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, *args: str) -> None:
+        # `python -m flapper_ros.cli`, so it works wherever the scripts were installed.
+        with open(self.log_dir / f'{name}.log', 'w') as log:
+            self.procs[name] = subprocess.Popen(
+                [sys.executable, '-m', 'flapper_ros.cli', *args], env=self.env, stdout=log,
+                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+    def check(self) -> None:
+        for name, proc in self.procs.items():
+            if proc.poll() is not None:
+                raise DemoError(f'the {name} exited with status {proc.returncode}:\n'
+                                f'{self.log(name)}')
+
+    def stop(self, name: str, timeout: float = 60.0) -> int:
+        proc = self.procs[name]
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        try:
+            return proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            raise DemoError(f'the {name} did not stop on SIGINT:\n{self.log(name)}') from None
+
+    def stop_all(self) -> None:
+        for name, proc in self.procs.items():
+            if proc.poll() is None:
+                try:
+                    self.stop(name, timeout=10.0)
+                except DemoError:
+                    pass
+
+    def log(self, name: str) -> str:
+        lines = (self.log_dir / f'{name}.log').read_text(errors='replace').splitlines()
+        return '\n'.join(lines[-20:])
+
+
+class Driver:
+    """This process's ROS side: counts the sim's periods, pauses it, sets its stiffness."""
+
+    def __init__(self, domain: int, children: Children) -> None:
+        self.children = children
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node('flapper_demo', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.periods = 0
+        self.node.create_subscription(WrenchStamped, f'{SIM}/mean_thrust', self._count, 100)
+        self.set_parameters = self.node.create_client(SetParameters, f'{SIM}/set_parameters')
+        self.pause_client = self.node.create_client(SetBool, f'{SIM}/pause')
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def _count(self, msg: WrenchStamped) -> None:
+        self.periods += 1
+
+    def spin_until(self, done, timeout: float, what: str) -> None:
+        deadline = time.monotonic() + timeout
+        while not done():
+            self.children.check()
+            if time.monotonic() > deadline:
+                raise DemoError(f'timed out after {timeout:g} s waiting for {what}')
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def wait_ready(self) -> None:
+        """Wait for the sim's services and for the recorder's subscriptions to its topics."""
+        node = self.node
+        self.spin_until(lambda: self.set_parameters.service_is_ready()
+                        and self.pause_client.service_is_ready(), STARTUP_TIMEOUT,
+                        'the simulator')
+        self.spin_until(lambda: node.count_subscribers('/joint_states') >= 1
+                        and node.count_subscribers(f'{SIM}/thrust') >= 1
+                        and node.count_subscribers(f'{SIM}/mean_thrust') >= 2,
+                        STARTUP_TIMEOUT, 'the recorder to subscribe')
+
+    def call(self, client, request, what: str):
+        future = client.call_async(request)
+        self.spin_until(future.done, STARTUP_TIMEOUT, what)
+        return future.result()
+
+    def pause(self, paused: bool) -> None:
+        response = self.call(self.pause_client, SetBool.Request(data=paused), 'pause')
+        if not response.success:
+            raise DemoError(f'the simulator refused to {"pause" if paused else "run"}: '
+                            f'{response.message}')
+
+    def set_stiffness(self, stiffness: float) -> None:
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=stiffness)
+        request = SetParameters.Request(parameters=[Parameter(name='stiffness', value=value)])
+        result = self.call(self.set_parameters, request, 'set_parameters').results[0]
+        if not result.successful:
+            raise DemoError(f'the simulator rejected stiffness = {stiffness}: {result.reason}')
+
+    def run_periods(self, count: int) -> None:
+        target = self.periods + count
+        self.spin_until(lambda: self.periods >= target, SEGMENT_TIMEOUT,
+                        f'{count} periods of the simulator')
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog='flapper demo', description='Simulate (faster than real time), record, analyse: '
+        "the paper's optimum thrust, out of a bag.")
+    p.add_argument('--kg', type=float, nargs='+', default=list(K_G), metavar='K_G',
+                   help='dimensionless stiffnesses K_g to run in turn, at b = 1 '
+                   f'(default: {" ".join(map(str, K_G))})')
+    p.add_argument('--periods', type=int, default=PERIODS, metavar='N',
+                   help=f'actuation periods per stiffness (default {PERIODS})')
+    p.add_argument('--output', metavar='DIR', help='keep the bag in DIR (must not exist)')
+    p.add_argument('--json', metavar='FILE', help='also write the analysis as JSON')
+    p.add_argument('--plot', metavar='DIR', help='also write the figures into DIR')
+    p.add_argument('--report', metavar='FILE', help='also write an HTML report')
+    p.add_argument('--domain-id', type=int, metavar='N',
+                   help='ROS domain for the run (default: a free one, 1..100)')
+    return p
+
+
+def run(args: argparse.Namespace, work: Path) -> Path:
+    """Run the simulator and the recorder; return the bag."""
+    base = FlapperConfig()
+    stiffnesses = [base.with_dimensionless(1.0, k).stiffness for k in args.kg]
+    bag = Path(args.output) if args.output else work / 'demo_bag'
+    if bag.exists():
+        raise DemoError(f'{bag} exists; give --output a new directory')
+    lock = None
+    domain = args.domain_id
+    if domain is None:
+        domain, lock = claim_domain()
+    children = Children(domain, work)
+    driver = None
+    try:
+        say(f'ROS domain {domain}; recording into {bag}; logs in {work}')
+        children.start('recorder', 'record', '-o', str(bag))
+        children.start('sim', 'sim', '--paused', '--ros-args', '-p',
+                       'real_time_factor:=0.0', '-p', f'stiffness:={stiffnesses[0]!r}')
+        driver = Driver(domain, children)
+        driver.wait_ready()
+        for index, (k, stiffness) in enumerate(zip(args.kg, stiffnesses)):
+            say(f'segment {index}: b = 1, K_g = {k:g} (stiffness {stiffness:.6g} N m/rad), '
+                f'{args.periods} periods')
+            if index:
+                driver.set_stiffness(stiffness)
+            else:
+                driver.pause(False)
+            driver.run_periods(args.periods)
+        driver.pause(True)
+        if children.stop('recorder') != 0:
+            raise DemoError(f'the recorder failed:\n{children.log("recorder")}')
+        children.stop('sim')
+    finally:
+        if driver is not None:
+            driver.close()
+        children.stop_all()
+        if lock is not None:
+            lock.close()
+    return bag
+
+
+def say(text: str) -> None:
+    sys.stderr.write(f'demo: {text}\n')
+
+
+def optimum_line(analysis) -> str:
+    """Say what the bag gives at the paper's optimum (b = 1, K_g = 1.3), if it was run."""
+    for s in analysis.segments:
+        config = s.config
+        if (config is not None and s.mean_thrust is not None and config.medium == 'granular'
+                and abs(config.b - 1.0) < 1e-9 and abs(config.K - 1.3) < 1e-6):
+            model = s.model_mean_thrust
+            return (f"At the paper's optimum, b = 1 and K_g = 1.3, the bag gives F = "
+                    f'{s.dimensionless(s.mean_thrust):.4f} ({s.mean_thrust:.4f} N); '
+                    f'the model {s.dimensionless(model):.4f} ({model:.4f} N).\n')
+    return ''
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    if args.periods < 2:
+        parser().error(f'--periods must be >= 2, got {args.periods}')
+    if any(not k > 0.0 for k in args.kg):
+        parser().error('every K_g must be > 0')
+    with tempfile.TemporaryDirectory(prefix='flapper_demo_') as work:
+        try:
+            bag = run(args, Path(work))
+            say('analysing the bag')
+            analysis = analyze(bag)
+        except (DemoError, AnalysisError) as err:
+            sys.stderr.write(f'flapper demo: error: {err}\n')
+            return 1
+        sys.stdout.write(analysis.table())
+        sys.stdout.write(optimum_line(analysis))
+        files = analysis_cli.outputs(analysis, json=args.json, plot=args.plot,
+                                     report=args.report)
+        if not analysis_cli.write_files(files, 'flapper demo'):
+            return 1
+    if args.output:
+        say(f'the bag is kept in {args.output}; `flapper analyze {args.output}` analyses it '
+            'again, `flapper replay` plays it')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
