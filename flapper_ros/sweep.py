@@ -382,9 +382,11 @@ def core_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
         start = time.perf_counter()
         try:
             state = mean_thrust(point.medium, point.b, point.K, rtol=rtol, **point.coefficients)
-        except SolverError as err:
+        except (SolverError, ValueError, ArithmeticError) as err:
+            # The point was validated when made, so any of these is the solver failing on
+            # it: record it and go on, as one bad point must not cost a long sweep.
             rows.append(_row(point, rtol, None, 'core', time.perf_counter() - start,
-                             f'failed: {err}'))
+                             f'failed: {type(err).__name__}: {err}'))
             continue
         rows.append(_row(point, rtol, state, 'core', time.perf_counter() - start))
     return rows
@@ -397,9 +399,10 @@ def stroke_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
     try:
         states = stroke_thrust(first.K, [p.b for p in points], ratio=first.ratio,
                                gamma0=first.gamma0, rtol=rtol)
-    except SolverError as err:
+    except (SolverError, ValueError, ArithmeticError) as err:
         seconds = (time.perf_counter() - start) / len(points)
-        return [_row(p, rtol, None, 'stroke', seconds, f'failed: {err}') for p in points]
+        status = f'failed: {type(err).__name__}: {err}'
+        return [_row(p, rtol, None, 'stroke', seconds, status) for p in points]
     seconds = (time.perf_counter() - start) / len(points)
     return [_row(p, rtol, s, 'stroke', seconds) for p, s in zip(points, states)]
 
@@ -541,7 +544,8 @@ class _Output:
             self.journal.unlink(missing_ok=True)
 
 
-def _own_pool(workers: int) -> ProcessPoolExecutor:
+def process_pool(workers: int) -> ProcessPoolExecutor:
+    """Return a process pool of ``workers`` processes, started the safest fast way."""
     # fork is fastest, but forking a process that runs other threads (a progress bar's
     # monitor, a ROS executor) can deadlock a child; then start workers from a clean server.
     method = 'fork' if threading.active_count() == 1 and os.name == 'posix' else None
@@ -591,7 +595,7 @@ def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
     pool = None
     if executor is None and tasks and (workers or os.cpu_count() or 1) > 1:
         # Before the progress bar, whose monitor thread would rule out fork.
-        pool = executor = _own_pool(min(workers or os.cpu_count(), len(tasks)))
+        pool = executor = process_pool(min(workers or os.cpu_count(), len(tasks)))
     bar = tqdm(total=len(todo), unit='pt', desc='sweep', disable=not progress, leave=False,
                dynamic_ncols=True)
 

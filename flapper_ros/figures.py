@@ -1,0 +1,630 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``flapper figures``: every figure of Peng et al. from the core, as PNG plus the numbers as CSV.
+
+- ``fig2_viscous``: viscous ``F(K_v)`` at ``b = 1``, numerical and both asymptotes, with the
+  small-``K_v`` inset;
+- ``fig3_granular``: (a) granular ``F(K_g)`` at ``b = 1`` with ``theta(t)`` insets at ``K_g =
+  0.1, 1.3, 10``; (b) ``F(b)`` for several ``K_g``;
+- ``fig4_theta``: ``theta(t)`` from ``theta(0) = 0``, numerical against leading order, granular
+  ``K_g = 10`` and viscous ``K_v = 10``, ``b = 1``;
+- ``fig5_large_b``: ``F(K_g)`` at ``b = 10`` against the steady (large-``b``) limit and the
+  large-``K_g`` asymptote;
+- ``fig6_map`` (not in the paper): ``F`` over the ``(b, K_g)`` plane with the optimum ridge
+  ``K_g*(b)`` and the steady-limit optimum ``K_opt``.
+
+All thrust points go through one :func:`flapper_ros.sweep.sweep` on a process pool, which
+also runs the time series and the located maxima.  The key numbers, with the paper's values,
+are printed and written to ``key_numbers.csv``.  Dimensionless throughout: force per
+``C_par L`` (granular) or ``xi_perp L^2 omega`` (viscous), time per ``1/omega``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import Executor, Future
+import csv
+from dataclasses import dataclass
+import math
+import os
+from pathlib import Path
+import sys
+import time
+from typing import Any, Callable, Sequence
+
+from flapper_ros import asymptotics
+from flapper_ros.dynamics import SolverError
+from flapper_ros.parameters import FlapperConfig
+from flapper_ros.stepper import Stepper
+from flapper_ros.sweep import grid, process_pool, sweep
+from flapper_ros.thrust import half_period, make_model, mean_thrust, uniform_steps
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+B_PAPER = 1.0
+INSET_K = (0.1, 1.3, 10.0)
+FIG3B_K = (0.1, 0.5, 1.3, 5.0, 10.0)
+THETA_K = 10.0
+LARGE_B = 10.0
+# Colours of the paper: numerical red, asymptotic blue.
+NUMERICAL, ASYMPTOTIC = 'tab:red', 'tab:blue'
+GRANULAR_F = r'mean thrust $F$ [units of $C_\parallel L$]'
+VISCOUS_F = r'mean thrust $F$ [units of $\xi_\perp L^2\omega$]'
+
+
+@dataclass(frozen=True)
+class Sizes:
+    """Grid sizes and accuracy: the paper's figures, or a quick look for tests."""
+
+    rtol: float
+    map_rtol: float
+    k_points: int  # per decade, fig. 2, 3a, 5
+    b_points: int  # fig. 3b
+    map_points: int  # each axis of fig. 6
+    theta_steps: int  # steps per period, fig. 4
+    inset_steps: int  # steps per period, fig. 3a insets
+    xatol: float  # of log K, located maxima
+
+    @classmethod
+    def of(cls, quick: bool) -> Sizes:
+        if quick:
+            return cls(1e-3, 1e-3, 4, 12, 16, 400, 256, 1e-3)
+        return cls(1e-4, 1e-3, 16, 60, 100, 4000, 2048, 1e-4)
+
+
+def _log_grid(lo: float, hi: float, per_decade: int, anchors: Sequence[float] = ()
+              ) -> list[float]:
+    """Return ``10^(k / per_decade)`` from ``lo`` to ``hi``, with exact ``anchors`` added."""
+    k = np.arange(math.floor(math.log10(lo) * per_decade),
+                  math.ceil(math.log10(hi) * per_decade) + 1)
+    values = {float(v) for v in 10.0 ** (k / per_decade) if lo * (1 - 1e-9) <= v <= hi * 1.0001}
+    return sorted(values | {float(a) for a in anchors})
+
+
+# --- tasks that run on the pool ------------------------------------------------------------
+
+def periodic_theta(K: float, b: float, rtol: float, steps: int  # noqa: N803
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return ``theta(t)`` over one period ``t`` in ``[0, 2 pi]`` at the granular periodic orbit.
+
+    The orbit's angle at the turning point ``t = -pi/2`` from :func:`mean_thrust`, one stroke
+    traced from it with ``steps / 2`` steps, the other by the symmetry ``theta(t + pi) =
+    -theta(t)``.
+    """
+    state = mean_thrust('granular', b, K, rtol=rtol)
+    model = make_model('granular', b, K)
+    trace: list[tuple[float, float]] = [(-0.5 * math.pi, state.theta_amplitude)]
+    half_period(model, state.theta_amplitude, uniform_steps(steps // 2), forces=False,
+                trace=trace)
+    t, theta = np.array(trace).T
+    t = np.concatenate((t, t[1:] + math.pi))
+    theta = np.concatenate((theta, -theta[1:]))
+    t = np.mod(t, 2.0 * math.pi)
+    order = np.argsort(t, kind='stable')
+    return t[order], theta[order]
+
+
+def theta_from_rest(medium: str, b: float, K: float, periods: float,  # noqa: N803
+                    steps_per_period: int) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``theta(t)`` from ``theta(0) = 0`` by the node's :class:`Stepper` (``omega = 1``)."""
+    config = FlapperConfig(medium=medium, frequency=0.5 / math.pi).with_dimensionless(b, K)
+    stepper = Stepper(config)
+    dt = 2.0 * math.pi / steps_per_period
+    n = int(round(periods * steps_per_period))
+    t, theta = np.empty(n + 1), np.empty(n + 1)
+    t[0], theta[0] = 0.0, stepper.theta
+    for i in range(1, n + 1):
+        stepper.step(dt)
+        t[i], theta[i] = stepper.time, stepper.theta
+    return t, theta
+
+
+def locate_maximum(medium: str, b: float, bounds: tuple[float, float], rtol: float,
+                   xatol: float) -> tuple[float, float]:
+    """Return ``(K*, F*)``, the maximum of ``F(K)`` at fixed ``b`` within ``bounds``."""
+    result = minimize_scalar(
+        lambda x: -mean_thrust(medium, b, math.exp(x), rtol=rtol).mean_thrust,
+        bounds=(math.log(bounds[0]), math.log(bounds[1])), method='bounded',
+        options={'xatol': xatol})
+    return math.exp(result.x), -result.fun
+
+
+# --- output --------------------------------------------------------------------------------
+
+def write_csv(path: Path, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
+    with open(path, 'w', newline='') as f:
+        writer = csv.writer(f)
+        writer.writerow(columns)
+        writer.writerows(rows)
+
+
+def read_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """Read a CSV written here; numbers as floats, anything else as it is."""
+    def value(text: str) -> Any:
+        try:
+            return float(text)
+        except ValueError:
+            return text
+
+    with open(path, newline='') as f:
+        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+class KeyNumbers:
+    """The figures' key numbers with the paper's values, printed as they come."""
+
+    def __init__(self, echo: bool = True) -> None:
+        self.rows: list[tuple[str, float, str, str]] = []
+        self.echo = echo
+
+    def add(self, name: str, value: float, paper: str = '', note: str = '') -> None:
+        self.rows.append((name, float(value), paper, note))
+        if self.echo:
+            paper_text = f'   (paper: {paper})' if paper else ''
+            print(f'  {name:<34} {value:>12.6g}{paper_text}{"   " + note if note else ""}')
+
+    def write(self, path: Path) -> None:
+        write_csv(path, ('name', 'value', 'paper', 'note'), self.rows)
+
+    def __getitem__(self, name: str) -> float:
+        return next(v for n, v, _, _ in self.rows if n == name)
+
+
+# --- the figures ---------------------------------------------------------------------------
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use('Agg')  # files only, no display
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({'font.size': 10, 'axes.titlesize': 10, 'legend.fontsize': 9,
+                         'savefig.dpi': 150})
+    return plt
+
+
+def _thrusts(rows: list[dict[str, Any]], medium: str, b: float | None = None,
+             K: float | None = None) -> list[dict[str, Any]]:  # noqa: N803
+    picked = [r for r in rows if r['medium'] == medium and (b is None or r['b'] == b)
+              and (K is None or r['K'] == K)]
+    return sorted(picked, key=lambda r: (r['b'], r['K']))
+
+
+def figure_viscous(out: Path, rows: list[dict[str, Any]], k_main: list[float],
+                   k_inset: list[float], best: tuple[float, float], keys: KeyNumbers) -> None:
+    plt = _pyplot()
+    b = B_PAPER
+    slope = asymptotics.viscous_small_k_thrust(b, 1.0)  # F is linear in K_v to this order
+    table = []
+    for r in _thrusts(rows, 'viscous', b):
+        k = r['K']
+        table.append((k, r['mean_thrust'], asymptotics.viscous_large_k_thrust(b, k),
+                      slope * k, r['method']))
+    write_csv(out / 'fig2_viscous.csv',
+              ('K_v', 'F_numerical', 'F_large_K', 'F_small_K', 'method'), table)
+    by_k = {row[0]: row for row in table}
+    k_main = [x for x in k_main if x in by_k]  # a failed point is left out
+    k_inset = [x for x in k_inset if x in by_k]
+    k, f, large, small = (np.array([by_k[x][i] for x in k_main]) for i in range(4))
+    fig, ax = plt.subplots(figsize=(5.2, 3.9), constrained_layout=True)
+    ax.semilogx(k, f, '-', color=NUMERICAL, lw=2, label='numerical')
+    ax.semilogx(k, large, '--', color=ASYMPTOTIC, lw=1.5,
+                label=r'large $K_v$: $(\gamma-1)b^2/(4\gamma K_v)$')
+    ax.plot(*best, 'o', color='k', ms=4)
+    ax.annotate(f'max $F$ = {best[1]:.4f}\nat $K_v$ = {best[0]:.3f}', best,
+                xytext=(-10, 8), textcoords='offset points', fontsize=8, ha='right')
+    ax.set_ylim(0.0, 1.35 * f.max())
+    ax.set_xlim(k[0], k[-1])
+    ax.set_xlabel(r'dimensionless spring constant $K_v = \kappa/(\xi_\perp L^3\omega)$')
+    ax.set_ylabel(VISCOUS_F)
+    ax.set_title(rf'Fig. 2: viscous fluid, $b$ = {b:g}, $\gamma$ = 2')
+    ax.legend(loc='upper left', fontsize=8)
+    # Top right is free: the numerical curve has fallen there and the asymptote is steep.
+    inset = ax.inset_axes((0.66, 0.45, 0.31, 0.4))
+    ki = np.array(k_inset)
+    inset.plot(ki, [by_k[x][1] for x in k_inset], '-', color=NUMERICAL, lw=2,
+               label='numerical')
+    inset.plot(ki, slope * ki, '--', color=ASYMPTOTIC, lw=1.5,
+               label=r'small $K_v$: $O(K_v)$')
+    inset.set_xlim(0.0, ki[-1])
+    inset.set_ylim(0.0, None)
+    inset.set_title(r'inset: small $K_v$', fontsize=8, pad=2)
+    inset.set_xlabel('$K_v$', fontsize=8, labelpad=1)
+    inset.set_ylabel('$F$', fontsize=8, labelpad=1)
+    inset.tick_params(labelsize=7)
+    inset.legend(loc='upper left', fontsize=7, frameon=False)
+    fig.savefig(out / 'fig2_viscous.png')
+    plt.close(fig)
+    nan = (math.nan,) * 4
+    keys.add('viscous F(K_v=10) / large-K asym',
+             by_k.get(10.0, nan)[1] / by_k.get(10.0, nan)[2], '~1 (matches)')
+    keys.add('viscous F(K_v=0.01) / small-K asym',
+             by_k.get(0.01, nan)[1] / by_k.get(0.01, nan)[3], '~1 (matches)')
+    keys.add('viscous b=1 optimum K_v', best[0], '', 'small-b limit: 1/3')
+    keys.add('viscous b=1 max F', best[1])
+
+
+def _plateau_fraction(theta: np.ndarray) -> float:
+    """Fraction of a period (uniform samples) with ``|theta|`` within 5 % of its maximum."""
+    return float(np.mean(np.abs(theta) >= 0.95 * np.abs(theta).max()))
+
+
+def figure_granular(out: Path, rows: list[dict[str, Any]], k_grid: list[float],
+                    b_grid: list[float], insets: dict[float, tuple[np.ndarray, np.ndarray]],
+                    best: tuple[float, float], keys: KeyNumbers) -> None:
+    plt = _pyplot()
+    a_rows = [r for r in _thrusts(rows, 'granular', B_PAPER) if r['K'] in set(k_grid)]
+    write_csv(out / 'fig3a_granular_K.csv', ('K_g', 'F', 'theta_amplitude', 'method'),
+              [(r['K'], r['mean_thrust'], r['theta_amplitude'], r['method']) for r in a_rows])
+    b_table = []
+    for k in FIG3B_K:
+        for r in _thrusts(rows, 'granular', K=k):
+            if r['b'] in set(b_grid):
+                b_table.append((k, r['b'], r['mean_thrust'], r['theta_amplitude'],
+                                r['method']))
+    write_csv(out / 'fig3b_granular_b.csv', ('K_g', 'b', 'F', 'theta_amplitude', 'method'),
+              b_table)
+    write_csv(out / 'fig3a_insets_theta.csv', ('K_g', 't', 'theta'),
+              [(k, t, th) for k, (ts, ths) in insets.items() for t, th in zip(ts, ths)])
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10.5, 4.2), constrained_layout=True)
+    k = np.array([r['K'] for r in a_rows])
+    f = np.array([r['mean_thrust'] for r in a_rows])
+    ax.semilogx(k, f, '-', color=NUMERICAL, lw=2, label=f'numerical, $b$ = {B_PAPER:g}')
+    ax.plot(*best, 'o', color='k', ms=4)
+    ax.annotate(f'max $F$ = {best[1]:.3f}\nat $K_g$ = {best[0]:.2f}', best,
+                xytext=(14, 0), textcoords='offset points', fontsize=8, va='top')
+    ax.set_xlim(k[0], k[-1])
+    ax.set_ylim(0.0, 1.75)
+    ax.set_yticks(np.arange(0.0, 1.01, 0.2))  # the insets take the top
+    ax.set_xlabel(r'dimensionless spring constant $K_g = \kappa/(C_\parallel L^2)$')
+    ax.set_ylabel(GRANULAR_F)
+    ax.set_title(f'(a) granular, $b$ = {B_PAPER:g}: '
+                 r'$F(K_g)$; insets: $\theta(t)$ over a period')
+    for i, (kk, label) in enumerate(zip(INSET_K, ('i', 'ii', 'iii'))):
+        t, theta = insets[kk]
+        inset = ax.inset_axes((0.04 + 0.33 * i, 0.62, 0.27, 0.3))
+        inset.plot(t, theta, '-', color=NUMERICAL, lw=1.2)
+        inset.axhline(0.0, color='0.7', lw=0.5)
+        inset.set_xlim(0.0, 2.0 * math.pi)
+        inset.set_xticks((0.0, math.pi, 2.0 * math.pi), ('0', r'$\pi$', r'$2\pi$'))
+        inset.tick_params(labelsize=7, pad=1)
+        inset.set_title(f'({label}) $K_g$ = {kk:g}', fontsize=8, pad=2)
+        inset.set_xlabel(r'$\omega t$', fontsize=7, labelpad=0)
+        if i == 0:
+            inset.set_ylabel(r'$\theta$ [rad]', fontsize=7, labelpad=0)
+        ax.plot([kk], [np.interp(math.log(kk), np.log(k), f)], 's', color='0.3', ms=3)
+        ax.annotate(label, (kk, np.interp(math.log(kk), np.log(k), f)), xytext=(3, 3),
+                    textcoords='offset points', fontsize=7, color='0.3')
+        keys.add(f'theta plateau fraction K_g={kk:g}', _plateau_fraction(
+            np.interp(np.linspace(0, 2 * math.pi, 2000, endpoint=False), t, theta)),
+            'smooth at 0.1, square-like at 10')
+    ax.legend(loc='lower center')
+    colours = ('tab:purple', 'tab:blue', 'tab:red', 'tab:orange', 'tab:green')
+    for kk, colour in zip(FIG3B_K, colours):
+        pts = sorted((row[1], row[2]) for row in b_table if row[0] == kk)
+        bx.plot([0.0] + [p[0] for p in pts], [0.0] + [p[1] for p in pts], '-', color=colour,
+                lw=1.8, label=f'$K_g$ = {kk:g}')
+        bx.axhline(asymptotics.steady_thrust(kk), color=colour, lw=0.8, ls=':')
+    bx.plot([], [], ':', color='0.4', lw=0.8, label=r'$b\to\infty$ (steady limit)')
+    bx.set_xlim(0.0, max(b_grid))
+    bx.set_ylim(0.0, 1.5)
+    bx.set_xlabel('dimensionless actuation amplitude $b = y_0/L$')
+    bx.set_ylabel(GRANULAR_F)
+    bx.set_title(r'(b) granular: $F(b)$ for several $K_g$')
+    bx.legend(loc='center right', bbox_to_anchor=(1.0, 0.45), ncol=2, fontsize=8)
+    fig.suptitle('Fig. 3: propulsion in granular media')
+    fig.savefig(out / 'fig3_granular.png')
+    plt.close(fig)
+    keys.add('granular b=1 optimum K_g', best[0], '~1.3')
+    keys.add('granular b=1 max F', best[1], '~0.85')
+    for kk in FIG3B_K:
+        pts = sorted((row[1], row[2]) for row in b_table if row[0] == kk)
+        keys.add(f'granular F(b={pts[-1][0]:g}) K_g={kk:g}', pts[-1][1], '',
+                 f'steady limit {asymptotics.steady_thrust(kk):.4f}')
+
+
+def figure_theta(out: Path, series: dict[str, tuple[np.ndarray, np.ndarray]],
+                 keys: KeyNumbers) -> None:
+    plt = _pyplot()
+    b, k = B_PAPER, THETA_K
+    tg, thg = series['granular']
+    tv, thv = series['viscous']
+    asym_g = asymptotics.granular_large_k_theta1(tg) / k
+    asym_v = -0.5 * b * np.cos(tv) / k  # theta1 / K_v (eq. 3.3), the leading order
+    write_csv(out / 'fig4_theta.csv',
+              ('medium', 't', 'theta_numerical', 'theta_leading_order'),
+              [('granular', *v) for v in zip(tg, thg, asym_g)]
+              + [('viscous', *v) for v in zip(tv, thv, asym_v)])
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 3.8), constrained_layout=True)
+    for ax, t, th, asym, title in (
+            (axes[0], tg, thg, asym_g, f'(a) granular, $K_g$ = {k:g}'),
+            (axes[1], tv, thv, asym_v, f'(b) viscous, $K_v$ = {k:g}, $\\gamma$ = 2')):
+        ax.plot(t, th, '-', color=NUMERICAL, lw=1.8, label='numerical, $\\theta(0)$ = 0')
+        ax.plot(t, asym, '--', color=ASYMPTOTIC, lw=1.5,
+                label=r'leading order $\theta_1/K$')
+        ax.axhline(0.0, color='0.7', lw=0.5)
+        ax.set_xlim(0.0, t[-1])
+        ticks = np.arange(0, t[-1] / math.pi + 0.5) * math.pi
+        ax.set_xticks(ticks, ['0' if i == 0 else rf'${i:d}\pi$' if i > 1 else r'$\pi$'
+                              for i in range(len(ticks))])
+        ax.set_xlabel(r'dimensionless time $\omega t$')
+        ax.set_ylabel(r'rod angle $\theta$ [rad]')
+        ax.set_title(f'{title}, $b$ = {b:g}')
+        ax.legend(loc='upper right', fontsize=8)
+        ax.set_ylim(1.45 * min(th.min(), asym.min()), 1.45 * max(th.max(), asym.max()))
+    fig.suptitle(r'Fig. 4: $\theta(t)$, numerical against the large-$K$ asymptote')
+    fig.savefig(out / 'fig4_theta.png')
+    plt.close(fig)
+    # Second period only: the transient from theta(0) = 0 has died out.
+    late = tg >= 2.0 * math.pi
+    stroke_mid = late & (np.abs(np.cos(tg)) > 0.5)
+    keys.add('granular K=10 plateau theta / theta1', float(np.median(
+        thg[stroke_mid] / asym_g[stroke_mid])), '', 'away from the turning points')
+    late = tv >= 2.0 * math.pi
+    keys.add('viscous K=10 max|theta - theta1/K|', float(np.max(np.abs(thv - asym_v)[late])),
+             '', f'amplitude theta1/K = {b / (2 * k):g}')
+
+
+def figure_large_b(out: Path, rows: list[dict[str, Any]], k_grid: list[float],
+                   best: tuple[float, float], keys: KeyNumbers) -> None:
+    plt = _pyplot()
+    picked = [r for r in _thrusts(rows, 'granular', LARGE_B) if r['K'] in set(k_grid)]
+    k = np.array([r['K'] for r in picked])
+    f = np.array([r['mean_thrust'] for r in picked])
+    steady = np.array([asymptotics.steady_thrust(x) for x in k])
+    f1 = asymptotics.granular_large_k_f1()
+    write_csv(out / 'fig5_large_b.csv', ('K_g', 'F_numerical', 'F_steady', 'F_large_K',
+                                         'method'),
+              [(r['K'], r['mean_thrust'], s, f1 / r['K'], r['method'])
+               for r, s in zip(picked, steady)])
+    k_opt = asymptotics.steady_optimum_stiffness()
+    f_max = asymptotics.steady_max_thrust()
+    fine = np.geomspace(k[0], k[-1], 400)
+    fig, ax = plt.subplots(figsize=(5.4, 4.0), constrained_layout=True)
+    ax.semilogx(fine, [asymptotics.steady_thrust(x) for x in fine], '-', color=ASYMPTOTIC,
+                lw=1.8, label=r'steady limit $b\gg1$ (eqs. 4.4-4.5)')
+    ax.semilogx(fine, f1 / fine, '--', color='k', lw=1.2,
+                label=r'large $K_g$: $F_1/K_g$ (eq. 4.2)')
+    ax.semilogx(k, f, 'o', color=NUMERICAL, ms=4, label=f'numerical, $b$ = {LARGE_B:g}')
+    ax.plot([k_opt], [f_max], '*', color=ASYMPTOTIC, ms=11, mec='k', mew=0.5)
+    ax.annotate(f'$F_{{max}}$ = {f_max:.3f} at $K_{{opt}}$ = {k_opt:.3f},\n'
+                rf'$\Theta_{{opt}}$ = {math.degrees(asymptotics.steady_optimum_angle()):.1f}°',
+                (k_opt, f_max), xytext=(-8, 10), textcoords='offset points', fontsize=8,
+                ha='right')
+    ax.set_xlim(k[0], k[-1])
+    ax.set_ylim(0.0, 1.75)
+    ax.set_xlabel(r'dimensionless spring constant $K_g = \kappa/(C_\parallel L^2)$')
+    ax.set_ylabel(GRANULAR_F)
+    ax.set_title(f'Fig. 5: granular, $b$ = {LARGE_B:g} against the limits')
+    ax.legend(loc='lower center', fontsize=8)
+    fig.savefig(out / 'fig5_large_b.png')
+    plt.close(fig)
+    keys.add('steady limit F_max', f_max, '1.427')
+    keys.add('steady limit Theta_opt [deg]', math.degrees(asymptotics.steady_optimum_angle()),
+             '64')
+    keys.add('steady limit K_opt', k_opt, '0.91')
+    middle = (k >= 0.3) & (k <= 10.0)
+    keys.add('b=10 min F/F_steady, K_g in [0.3,10]', float(np.min(f[middle] / steady[middle])),
+             '< 1, close')
+    keys.add('b=10 max F/F_steady, K_g in [0.3,10]', float(np.max(f[middle] / steady[middle])),
+             '< 1 (below the limit)')
+    keys.add('granular b=10 optimum K_g', best[0])
+    keys.add('granular b=10 max F', best[1], '', 'close to F_max')
+
+
+def ridge(b_values: np.ndarray, k_values: np.ndarray, f: np.ndarray
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return ``K*(b)`` and ``F*(b)``: the maximum over ``K`` of each row ``f[i, :]``.
+
+    The grid's best point and a parabola in ``log K`` through it and its two neighbours.
+    """
+    x = np.log(k_values)
+    k_star, f_star = np.empty(len(b_values)), np.empty(len(b_values))
+    for i, row in enumerate(f):
+        if np.isnan(row).all():
+            k_star[i] = f_star[i] = math.nan
+            continue
+        j = int(np.clip(np.nanargmax(row), 1, len(x) - 2))
+        xs, ys = x[j - 1:j + 2], row[j - 1:j + 2]
+        a, bb, c = np.polyfit(xs - xs[1], ys, 2)
+        shift = -bb / (2.0 * a) if a < 0.0 else 0.0
+        shift = float(np.clip(shift, xs[0] - xs[1], xs[2] - xs[1]))
+        k_star[i] = math.exp(xs[1] + shift)
+        f_star[i] = a * shift * shift + bb * shift + c
+    return k_star, f_star
+
+
+def figure_map(out: Path, rows: list[dict[str, Any]], b_grid: list[float],
+               k_grid: list[float], keys: KeyNumbers) -> None:
+    plt = _pyplot()
+    lookup = {(r['b'], r['K']): r['mean_thrust'] for r in rows if r['medium'] == 'granular'}
+    b = np.array(b_grid)
+    k = np.array(k_grid)
+    f = np.array([[lookup.get((bb, kk), math.nan) for kk in k_grid] for bb in b_grid])
+    write_csv(out / 'fig6_map.csv', ('b', 'K_g', 'F'),
+              [(bb, kk, f[i, j]) for i, bb in enumerate(b) for j, kk in enumerate(k)])
+    k_star, f_star = ridge(b, k, f)
+    write_csv(out / 'fig6_ridge.csv', ('b', 'K_g_optimum', 'F_optimum'),
+              list(zip(b, k_star, f_star)))
+    k_opt, f_max = asymptotics.steady_optimum_stiffness(), asymptotics.steady_max_thrust()
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), constrained_layout=True)
+    mesh = ax.pcolormesh(b, k, f.T, shading='gouraud', cmap='viridis', vmin=0.0, vmax=f_max)
+    contours = ax.contour(b, k, f.T, levels=(0.2, 0.4, 0.6, 0.8, 1.0, 1.2, 1.4),
+                          colors='w', linewidths=0.6, alpha=0.7)
+    ax.clabel(contours, fontsize=7, fmt='%.1f')
+    ax.plot(b, k_star, '-', color='tab:red', lw=2, label=r'optimum ridge $K_g^*(b)$')
+    ax.axhline(k_opt, color='w', ls='--', lw=1.2,
+               label=f'steady-limit optimum $K_{{opt}}$ = {k_opt:.3f} ($F_{{max}}$ = '
+                     f'{f_max:.3f})')
+    ax.plot([b[-1]], [k_opt], '*', color='w', ms=12, mec='k', mew=0.6, clip_on=False,
+            zorder=5)
+    ax.plot([1.0], [1.3], 'o', color='w', ms=5, mec='k', mew=0.6, zorder=5,
+            label=r'paper, $b$ = 1: optimum $K_g\approx1.3$')
+    ax.set_xscale('log')
+    ax.set_yscale('log')
+    ax.set_xlim(b[0], b[-1])
+    ax.set_ylim(k[0], k[-1])
+    ax.set_xlabel('dimensionless actuation amplitude $b = y_0/L$')
+    ax.set_ylabel(r'dimensionless spring constant $K_g = \kappa/(C_\parallel L^2)$')
+    ax.set_title('Beyond the paper: granular mean thrust over $(b, K_g)$')
+    ax.legend(loc='upper left', fontsize=8, framealpha=0.85)
+    fig.colorbar(mesh, ax=ax, label=GRANULAR_F)
+    fig.savefig(out / 'fig6_map.png')
+    plt.close(fig)
+    for target in (1.0, 10.0, float(b[-1])):
+        i = int(np.argmin(np.abs(np.log(b / target))))
+        keys.add(f'map ridge K_g*(b={b[i]:.3g})', k_star[i], '~1.3' if target == 1.0 else '',
+                 f'F* = {f_star[i]:.4f}')
+    keys.add('map ridge F*(b) / F_max at largest b', f_star[-1] / f_max, '', '-> 1 as b grows')
+
+
+# --- driver --------------------------------------------------------------------------------
+
+def _now(fn: Callable, *args: Any) -> Future:
+    """Call ``fn`` here and now; return its result as a done future."""
+    future: Future = Future()
+    future.set_result(fn(*args))
+    return future
+
+
+def render(figure: Callable, *args: Any) -> list[tuple[str, float, str, str]]:
+    """Draw one figure (a task for the pool); return its key numbers."""
+    keys = KeyNumbers(echo=False)
+    figure(*args, keys)
+    return keys.rows
+
+
+def make_figures(out: str | os.PathLike, *, quick: bool = False, workers: int | None = None,
+                 executor: Executor | None = None, progress: bool = True,
+                 echo: bool = True) -> KeyNumbers:
+    """
+    Compute and write every figure into ``out``; return the key numbers.
+
+    :param executor: where to compute; default a process pool of ``workers`` processes.
+    """
+    sizes = Sizes.of(quick)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    pool = None
+    if executor is None:
+        pool = executor = process_pool(workers or os.cpu_count() or 1)
+    try:
+        # Longest first: the time series and the located maxima, then the sweep.
+        jobs: dict[str, Future] = {
+            'max_granular_1': executor.submit(locate_maximum, 'granular', B_PAPER, (0.6, 3.0),
+                                              1e-7, sizes.xatol),
+            'max_granular_10': executor.submit(locate_maximum, 'granular', LARGE_B,
+                                               (0.3, 3.0), 1e-7, sizes.xatol),
+            'max_viscous_1': executor.submit(locate_maximum, 'viscous', B_PAPER, (0.05, 2.0),
+                                             1e-8, sizes.xatol),
+            'theta_granular': executor.submit(theta_from_rest, 'granular', B_PAPER, THETA_K,
+                                              2.0, sizes.theta_steps),
+            'theta_viscous': executor.submit(theta_from_rest, 'viscous', B_PAPER, THETA_K,
+                                             2.0, sizes.theta_steps),
+        }
+        for k in INSET_K:
+            jobs[f'inset_{k:g}'] = executor.submit(periodic_theta, k, B_PAPER, 1e-6,
+                                                   sizes.inset_steps)
+        k_viscous = _log_grid(0.01, 100.0, sizes.k_points, (0.01, 10.0))
+        k_inset = [float(v) for v in np.linspace(0.0, 0.1, 11)[1:]] + [0.005, 0.0025]
+        k_granular = _log_grid(0.05, 20.0, sizes.k_points, INSET_K)
+        # Evenly spaced, and denser at small b where F(b) rises steeply for stiff springs.
+        b_fig3 = sorted({float(v) for v in np.linspace(0.0, 10.0, sizes.b_points + 1)[1:]}
+                        | {float(v) for v in np.geomspace(0.01, 1.0, sizes.b_points // 3)})
+        b_map = [float(v) for v in np.geomspace(0.1, 100.0, sizes.map_points)]
+        k_map = [float(v) for v in np.geomspace(0.05, 20.0, sizes.map_points)]
+        points = (grid('viscous', B_PAPER, sorted(set(k_viscous) | set(k_inset)))
+                  + grid('granular', (B_PAPER, LARGE_B), k_granular)
+                  + grid('granular', b_fig3, FIG3B_K))
+        rows = sweep(points, rtol=sizes.rtol, executor=executor, progress=progress)
+        # The map is for the eye and the ridge: a looser rtol serves it (the stroke method's
+        # actual error is still far below it, see stroke_thrust).
+        map_rows = sweep(grid('granular', b_map, k_map), rtol=sizes.map_rtol,
+                         executor=executor, progress=progress)
+        results = {name: job.result() for name, job in jobs.items()}
+        ok = [r for r in rows + map_rows if r['status'] == 'ok']
+        # Drawing takes seconds per figure: draw them side by side too, if the pool is
+        # ours (another executor's workers may not share this file system).
+        draw = executor.submit if pool is not None else _now
+        renders = [
+            ('fig2', draw(render, figure_viscous, out, ok, k_viscous, sorted(k_inset),
+                          results['max_viscous_1'])),
+            ('fig3', draw(render, figure_granular, out, ok, k_granular, b_fig3,
+                          {k: results[f'inset_{k:g}'] for k in INSET_K},
+                          results['max_granular_1'])),
+            ('fig4', draw(render, figure_theta, out,
+                          {'granular': results['theta_granular'],
+                           'viscous': results['theta_viscous']})),
+            ('fig5', draw(render, figure_large_b, out, ok, k_granular,
+                          results['max_granular_10'])),
+            ('fig6', draw(render, figure_map, out, ok, b_map, k_map)),
+        ]
+        for _, job in renders:
+            job.result()
+        rows = rows + map_rows
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+    computed = time.perf_counter() - start
+    failed = [r for r in rows if r['status'] != 'ok']
+    if failed:
+        first = failed[0]
+        where = f"{first['medium']} b={first['b']:g} K={first['K']:g}"
+        sys.stderr.write(f'flapper figures: warning: {len(failed)} of {len(rows)} points '
+                         f"failed and are left out (first: {where}: {first['status']})\n")
+        rows = [r for r in rows if r['status'] == 'ok']
+    keys = KeyNumbers(echo)
+    if echo:
+        print(f'flapper figures: {len(rows)} thrust points, computed and drawn in '
+              f'{computed:.1f} s; key numbers:')
+    for name, job in renders:
+        for row in job.result():
+            keys.add(*row)
+    keys.add('seconds, all figures', time.perf_counter() - start, '', 'goal < 30 s')
+    keys.write(out / 'key_numbers.csv')
+    return keys
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``flapper figures``; return the exit status."""
+    parser = argparse.ArgumentParser(
+        prog='flapper figures',
+        description="Regenerate the paper's figures (PNG) and their numbers (CSV).")
+    parser.add_argument('--out', default='figures', help='output folder (default: figures)')
+    parser.add_argument('--quick', action='store_true',
+                        help='small grids and looser accuracy, for a quick look')
+    parser.add_argument('--workers', type=int, help='processes (default: every core)')
+    parser.add_argument('--no-progress', action='store_true', help='no progress bar')
+    args = parser.parse_args(argv)
+    if args.workers is not None and args.workers < 1:
+        sys.stderr.write(f'flapper figures: error: --workers must be >= 1, got {args.workers}\n')
+        return 2
+    try:
+        make_figures(args.out, quick=args.quick, workers=args.workers,
+                     progress=not args.no_progress)
+    except (ValueError, SolverError, OSError) as err:
+        sys.stderr.write(f'flapper figures: error: {err}\n')
+        return 2
+    print(f'figures written to {args.out}/')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
