@@ -34,6 +34,7 @@ setup(
         'setuptools',
         'numpy>=1.26',
         'scipy>=1.11',
+        'numba>=0.58',
         'pyyaml>=6.0',
         'mcap>=1.2',
         'mcap-ros2-support>=0.5',

@@ -37,7 +37,8 @@ from dataclasses import dataclass
 import math
 from typing import Iterable
 
-from flapper_ros.granular import GranularMedium
+from flapper_ros.granular import GranularMedium, torque_kernel
+from flapper_ros.jit import kernel
 import numpy as np
 
 # Radau IIA, 2 stages: nodes c, matrix A; the weights are A's last row (stiffly accurate).
@@ -50,6 +51,25 @@ class SolverError(RuntimeError):
     """The torque balance could not be solved; the state is left as it was."""
 
 
+GRANULAR, VISCOUS = 0, 1
+
+
+@kernel
+def _rate(kind: int, b: float, t: float) -> float:
+    return abs(b * math.cos(t)) if kind == GRANULAR else 1.0
+
+
+@kernel
+def _residual(kind: int, b: float, K: float, mu2: float, weight: float,  # noqa: N803
+              t: float, x: float, w: float, derivatives: bool) -> tuple[float, float, float]:
+    """Return the DAE's algebraic residual and its derivatives in ``x`` and ``w``."""
+    if kind == GRANULAR:
+        value, d_phi, d_w = torque_kernel(x, w, mu2, weight, derivatives)
+        return value + K * x, d_phi + K, d_w
+    half_bc = 0.5 * b * math.cos(t)
+    return w / 3.0 + K * x + half_bc * math.cos(x), K - half_bc * math.sin(x), 1.0 / 3.0
+
+
 @dataclass(frozen=True)
 class GranularModel:
     """Dimensionless granular flapper: amplitude ``b``, stiffness ``K`` (``K_g``)."""
@@ -60,14 +80,18 @@ class GranularModel:
 
     strokes = True
 
+    @property
+    def kernel_args(self) -> tuple[int, float, float, float, float]:
+        """Return the model as the compiled kernels take it: kind, b, K, sin^2 g0, weight."""
+        return GRANULAR, self.b, self.K, self.medium._mu2, self.medium.weight
+
     def rate(self, t: float) -> float:
         return abs(self.b * math.cos(t))
 
     def residual(self, t: float, phi: float, w: float, derivatives: bool = True
                  ) -> tuple[float, float, float]:
         """Return the torque balance ``J + K phi`` and its derivatives in ``phi`` and ``w``."""
-        j = self.medium.torque(phi, w, derivatives)
-        return j.value + self.K * phi, j.d_phi + self.K, j.d_w
+        return _residual(*self.kernel_args, t, phi, w, derivatives)
 
     def admissible(self, phi: float) -> float:
         """
@@ -146,14 +170,16 @@ class ViscousModel:
 
     strokes = False
 
+    @property
+    def kernel_args(self) -> tuple[int, float, float, float, float]:
+        return VISCOUS, self.b, self.K, 0.0, 0.0
+
     def rate(self, t: float) -> float:
         return 1.0
 
     def residual(self, t: float, theta: float, w: float, derivatives: bool = True
                  ) -> tuple[float, float, float]:
-        half_bc = 0.5 * self.b * math.cos(t)
-        return (w / 3.0 + self.K * theta + half_bc * math.cos(theta),
-                self.K - half_bc * math.sin(theta), 1.0 / 3.0)
+        return _residual(*self.kernel_args, t, theta, w, derivatives)
 
     def admissible(self, theta: float) -> float:
         return theta
@@ -183,9 +209,10 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
     """
     Advance ``x`` from ``t0`` by ``h`` with one 2-stage Radau IIA step.
 
-    Newton's method on the stage rates ``w1, w2`` first; where that fails (a rate far from
-    its guess where ``J`` is flat, as when the spring nearly overcomes the medium), Newton's
-    method on the stage angles, each rate then solved exactly by :meth:`GranularModel.solve`.
+    Newton's method on the stage rates ``w1, w2`` first (compiled, :func:`_radau_newton`);
+    where that fails (a rate far from its guess where ``J`` is flat, as when the spring nearly
+    overcomes the medium), Newton's method on the stage angles, each rate then solved exactly
+    by :meth:`GranularModel.solve`.
 
     :param w1: guess for the rate variable at the first stage (``t0 + h/3``).
     :param w2: guess at the second stage (``t0 + h``).
@@ -193,7 +220,21 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
         second stage being the step's end, and ``g2 = dw/dx`` along the balance there.
     :raises SolverError: if neither iteration converges.
     """
+    ok, w1, w2, x1, x2, g2, used = _radau_newton(*model.kernel_args, t0, x0, h, w1, w2)
+    if ok:
+        return w1, w2, x1, x2, g2, used
+    if not model.strokes:
+        raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r}, x={x0!r})')
     b1, b2 = h * model.rate(t0 + C1 * h), h * model.rate(t0 + C2 * h)
+    return _radau_on_angles(model, t0, x0, h, b1, b2, used)
+
+
+@kernel
+def _radau_newton(kind: int, b: float, K: float, mu2: float, weight: float,  # noqa: N803
+                  t0: float, x0: float, h: float, w1: float, w2: float
+                  ) -> tuple[bool, float, float, float, float, float, int]:
+    """Newton's method for the Radau stage rates; ``(converged, w1, w2, x1, x2, g2, n)``."""
+    b1, b2 = h * _rate(kind, b, t0 + C1 * h), h * _rate(kind, b, t0 + C2 * h)
     t1, t2 = t0 + C1 * h, t0 + C2 * h
     # Newton converges fast: after a correction of 1e-10 the error left is far below it.
     # The Jacobian is evaluated at the first iterate only (simplified Newton, as in Hairer's
@@ -205,8 +246,8 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
     for iteration in range(1, NEWTON_MAX + 1):
         x1 = x0 + A11 * b1 * w1 + A12 * b2 * w2
         x2 = x0 + A21 * b1 * w1 + A22 * b2 * w2
-        r1, r1x, r1w = model.residual(t1, x1, w1, fresh)
-        r2, r2x, r2w = model.residual(t2, x2, w2, fresh)
+        r1, r1x, r1w = _residual(kind, b, K, mu2, weight, t1, x1, w1, fresh)
+        r2, r2x, r2w = _residual(kind, b, K, mu2, weight, t2, x2, w2, fresh)
         if fresh:
             m11, m12 = r1x * A11 * b1 + r1w, r1x * A12 * b2
             m21, m22 = r2x * A21 * b1, r2x * A22 * b2 + r2w
@@ -227,11 +268,9 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
         if not math.isfinite(dx):
             break
         if dx <= tol and max(abs(d1), abs(d2)) <= 1e-7 * (1.0 + abs(w1) + abs(w2)):
-            return (w1, w2, x0 + A11 * b1 * w1 + A12 * b2 * w2,
+            return (True, w1, w2, x0 + A11 * b1 * w1 + A12 * b2 * w2,
                     x0 + A21 * b1 * w1 + A22 * b2 * w2, g2, iteration)
-    if not model.strokes:
-        raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r}, x={x0!r})')
-    return _radau_on_angles(model, t0, x0, h, b1, b2, NEWTON_MAX)
+    return False, w1, w2, x0, x0, 0.0, NEWTON_MAX
 
 
 def _radau_on_angles(model: GranularModel, t0: float, x0: float, h: float, b1: float,

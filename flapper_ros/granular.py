@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import math
 from typing import NamedTuple
 
+from flapper_ros.jit import kernel
 import numpy as np
 
 # Gauss-Legendre rule on [0, 1], 3 points: enough below _SMALL_W (see _moments).
@@ -76,7 +77,8 @@ class Forces(NamedTuple):
     normal: float
 
 
-def _moments(p: float, m2: float, w: float, derivatives: bool = True
+@kernel
+def _moments(p: float, m2: float, w: float, derivatives: bool
              ) -> tuple[float, float, float, float]:
     """
     Return four s-integrals of one term, with ``c = p + s w`` and ``R = sqrt(c^2 + m^2)``.
@@ -122,6 +124,52 @@ def _moments(p: float, m2: float, w: float, derivatives: bool = True
     return a0, a1, a2, a3
 
 
+@kernel
+def torque_kernel(phi: float, w: float, mu2: float, weight: float, derivatives: bool
+                  ) -> tuple[float, float, float]:
+    """``(J, dJ/dphi, dJ/dw)`` for ``mu2 = sin^2 gamma0``, ``weight = (C_S/C_F) cos gamma0``."""
+    p, sin_phi = math.cos(phi), math.sin(phi)
+    q2 = sin_phi * sin_phi
+    if q2 < _TINY_M2:
+        q2 = _TINY_M2
+    m2 = mu2 * q2
+    if m2 < _TINY_M2:
+        m2 = _TINY_M2
+    b0, b1, b2, b3 = _moments(p, q2, w, derivatives)
+    c0, c1, c2, c3 = _moments(p, m2, w, derivatives)
+    # d/dphi through p = cos phi and m^2 = scale^2 sin^2 phi.
+    d_phi = -sin_phi * (b2 + p * b3 + weight * (c2 + mu2 * p * c3))
+    return b0 + weight * c0, d_phi, b1 + weight * c1
+
+
+@kernel
+def forces_kernel(phi: float, w: float, mu2: float, weight: float) -> tuple[float, float]:
+    """``(int u_hat.t ds, sigma int g ds)``: closed forms with no cancellation."""
+    p, sin_phi = math.cos(phi), math.sin(phi)
+    q2 = sin_phi * sin_phi
+    if q2 < _TINY_M2:
+        q2 = _TINY_M2
+    m2 = mu2 * q2
+    if m2 < _TINY_M2:
+        m2 = _TINY_M2
+    c0, c1 = p, p + w
+    r0, r1 = math.sqrt(c0 * c0 + q2), math.sqrt(c1 * c1 + q2)
+    s0, s1 = math.sqrt(c0 * c0 + m2), math.sqrt(c1 * c1 + m2)
+    # int c/R ds = (R1 - R0)/w = (c0 + c1)/(R0 + R1)
+    normal = (c0 + c1) / (r0 + r1) + weight * (c0 + c1) / (s0 + s1)
+    # int ds / R: asinh differences, rewritten without cancellation when c0, c1 agree in sign.
+    if c0 * c1 > 0.0:
+        x_over_w = (c0 + c1) / (c1 * r0 + c0 * r1)
+        x = w * x_over_w
+        inv_r = x_over_w * (math.asinh(x) / x if x != 0.0 else 1.0)
+    elif w != 0.0:
+        q = math.sqrt(q2)
+        inv_r = (math.asinh(c1 / q) - math.asinh(c0 / q)) / w
+    else:
+        inv_r = 1.0 / r0
+    return sin_phi * inv_r, normal
+
+
 @dataclass(frozen=True)
 class GranularMedium:
     """
@@ -160,43 +208,11 @@ class GranularMedium:
         The medium's torque about the hinge is ``-sigma J``.  Without ``derivatives`` (about
         half the work) those come back as 0.
         """
-        p, sin_phi = math.cos(phi), math.sin(phi)
-        q2 = sin_phi * sin_phi
-        if q2 < _TINY_M2:
-            q2 = _TINY_M2
-        mu2 = self._mu2
-        b0, b1, b2, b3 = _moments(p, q2, w, derivatives)
-        c0, c1, c2, c3 = _moments(p, mu2 * q2 if mu2 * q2 > _TINY_M2 else _TINY_M2, w,
-                                  derivatives)
-        weight = self._weight
-        # d/dphi through p = cos phi and m^2 = scale^2 sin^2 phi.
-        d_phi = -sin_phi * (b2 + p * b3 + weight * (c2 + mu2 * p * c3))
-        return Torque(b0 + weight * c0, d_phi, b1 + weight * c1)
+        return Torque(*torque_kernel(phi, w, self._mu2, self._weight, derivatives))
 
     def forces(self, phi: float, w: float) -> Forces:
-        """
-        Return ``(int u_hat.t ds, sigma int g ds)`` over the rod, in the stroke frame.
-
-        Both are closed forms with no cancellation: ``int c/R ds = (c0 + c1) / (R0 + R1)``.
-        """
-        p, sin_phi = math.cos(phi), math.sin(phi)
-        q2 = max(sin_phi * sin_phi, _TINY_M2)
-        m2 = max(self._mu2 * q2, _TINY_M2)
-        c0, c1 = p, p + w
-        r0, r1 = math.sqrt(c0 * c0 + q2), math.sqrt(c1 * c1 + q2)
-        s0, s1 = math.sqrt(c0 * c0 + m2), math.sqrt(c1 * c1 + m2)
-        normal = (c0 + c1) / (r0 + r1) + self._weight * (c0 + c1) / (s0 + s1)
-        # int ds / R: asinh differences, rewritten without cancellation when c0, c1 agree in sign.
-        if c0 * c1 > 0.0:
-            x_over_w = (c0 + c1) / (c1 * r0 + c0 * r1)
-            x = w * x_over_w
-            inv_r = x_over_w * (math.asinh(x) / x if x != 0.0 else 1.0)
-        elif w != 0.0:
-            q = math.sqrt(q2)
-            inv_r = (math.asinh(c1 / q) - math.asinh(c0 / q)) / w
-        else:
-            inv_r = 1.0 / r0
-        return Forces(sin_phi * inv_r, normal)
+        """Return ``(int u_hat.t ds, sigma int g ds)`` over the rod, in the stroke frame."""
+        return Forces(*forces_kernel(phi, w, self._mu2, self._weight))
 
     def steady_torque(self, phi: float) -> float:
         """``J(phi, 0)``: the torque when the rod translates without turning (sec. IV B)."""
