@@ -56,8 +56,13 @@ DEFAULT_SNAPSHOT_NODE = '/flapper_sim'
 DEFAULT_QUEUE_DEPTH = 10000
 # How often the ROS graph is searched for the topics to record (rosbag2 uses 100 ms too).
 DISCOVERY_PERIOD = 0.1
-# Most messages taken from one topic's queue in one callback (bounds the reordering).
+# Messages taken from one topic's queue in a row, and rounds over all topics, per callback:
+# bounds how far the file order strays from the receive order, and how long timers wait.
 TAKE_BATCH = 100
+TAKE_ROUNDS = 10
+# Pause between executor rounds, so that each takes what gathered meanwhile [s]; the queues
+# hold 10 s at 1 kHz, so this costs no message and saves most of the per-round overhead.
+GATHER_TIME = 0.005
 # After a stop request, what was queued before it is taken for at most this long (a full
 # queue on every topic takes a few seconds).
 DRAIN_TIMEOUT = 30.0
@@ -99,6 +104,7 @@ class Recorder(Node):
         self._depth = int(setting('queue_depth'))
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._recording: dict[str, Any] = {}  # topic -> Subscription
+        self._takers: dict[str, tuple[type, Callable[[bytes, dict], None]]] = {}
         self._ignored: set[str] = set()
         self._sequences: dict[str, int] = {}
         self._total = 0
@@ -132,6 +138,8 @@ class Recorder(Node):
         stop_ns = stop_time()
         while stop_ns is None and self.failed is None and rclpy.ok(context=self.context):
             executor.spin_once(timeout_sec=0.1)
+            # Let messages gather: each round then takes many (see _take_queued).
+            time.sleep(GATHER_TIME)
             stop_ns = stop_time()
         if stop_ns is None:
             return
@@ -154,14 +162,19 @@ class Recorder(Node):
 
         :return: 0 if every received message is in a valid bag, 1 after a write error.
         """
-        written = self.bag.finish().message_counts
+        code = 0
+        try:
+            written = self.bag.finish().message_counts
+        except BagError as err:
+            # Even the repair failed (say, the disk is still full): say so, keep going.
+            self.get_logger().error(str(err))
+            written, code = self.bag.metadata.message_counts, 1
         for topic, count in self.received.items():
             # Messages that arrived after a write error, or were lost with it, are not there.
             self.lost[topic] = self.lost.get(topic, 0) + max(0, count - written.get(topic, 0))
         self.bag.custom_data['flapper_ros.received'] = json.dumps(self.received, sort_keys=True)
         self.bag.custom_data['flapper_ros.lost'] = json.dumps(self.lost, sort_keys=True)
         self._snapshot.report()
-        code = 0
         try:
             metadata = self.bag.close()
         except BagError as err:
@@ -257,18 +270,31 @@ class Recorder(Node):
 
         def on_message(data: bytes, info: dict[str, Any]) -> None:
             record(data, info)
-            # Take what else is queued on this topic right away: a round of the executor per
-            # message costs several times what recording it does.  This is the executor's own
-            # take, on the same handle.
-            handle = self._recording[topic].handle
-            with handle:
-                for _ in range(TAKE_BATCH):
-                    taken = handle.take_message(message_type, True)
-                    if taken is None:
-                        break
-                    record(*taken)
+            self._take_queued()
 
+        self._takers[topic] = (message_type, record)
         return on_message
+
+    def _take_queued(self) -> None:
+        """
+        Record what is queued on every topic now, without a round of the executor each.
+
+        An executor round per message costs several times what recording the message does;
+        this is the executor's own take, on the subscriptions' own handles.
+        """
+        for _ in range(TAKE_ROUNDS):
+            took = False
+            for topic, (message_type, record) in self._takers.items():
+                handle = self._recording[topic].handle
+                with handle:
+                    for _ in range(TAKE_BATCH):
+                        taken = handle.take_message(message_type, True)
+                        if taken is None:
+                            break
+                        record(*taken)
+                        took = True
+            if not took:
+                return
 
     def _on_lost(self, topic: str) -> Callable[[Any], None]:
         def on_lost(status: Any) -> None:
@@ -435,7 +461,8 @@ def main(argv: list[str] | None = None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         node.spin_until_stopped(executor, lambda: stop_requested[0] if stop_requested else None)
-    except BagError as err:
+    except (BagError, ValueError) as err:
+        # The bag cannot be created, or an option is out of range: nothing was recorded.
         get_logger(NODE_NAME).error(str(err))
         code = 1
     except (KeyboardInterrupt, ExternalShutdownException):

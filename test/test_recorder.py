@@ -248,7 +248,7 @@ def test_sigkill_then_repair(spawn, probe, tmp_path):
                             text=True, timeout=DEADLINE)
     assert repair.returncode == 0, repair.stderr
     counts = readers_agree(bag)
-    # The chunks completed before the kill survive (about 2.6 MB were sent in 768 KiB chunks).
+    # The chunks completed before the kill survive (over 1 MB was sent, in 768 KiB chunks).
     assert counts['/joint_states'] > 0
     for topic, payloads in bag_payloads(bag).items():
         if topic in DATA_TOPICS:

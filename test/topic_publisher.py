@@ -19,8 +19,8 @@ Node ``flapper_sim`` with a few parameters publishes, per tick at ``--rate`` Hz 
 ``--count`` ticks: ``/joint_states`` and ``/flapper_sim/thrust`` every tick, ``/clock`` every
 tick, ``/flapper_sim/mean_thrust`` every 10th, ``/diagnostics`` every 100th.  It waits until
 every publisher has ``--subscribers`` matched subscriptions, waits for every message to be
-acknowledged at the end, prints ``published: {json counts}`` and, with ``--hold``, keeps
-serving its parameters until SIGINT.
+acknowledged at the end, prints ``elapsed: SECONDS`` (of publishing) and ``published: {json
+counts}`` and, with ``--hold``, keeps serving its parameters until SIGINT.
 """
 
 from __future__ import annotations
@@ -79,6 +79,7 @@ def main() -> int:
 
     counts = dict.fromkeys(publishers, 0)
     names = [f'joint_{i}' for i in range(args.joints)]
+    print('publishing', flush=True)
     period = 1.0 / args.rate
     start = time.monotonic()
     for tick in range(args.count):
@@ -106,8 +107,10 @@ def main() -> int:
         delay = start + (tick + 1) * period - time.monotonic()
         if delay > 0:
             time.sleep(delay)
+    elapsed = time.monotonic() - start
     for publisher in publishers.values():
         publisher.wait_for_all_acked(Duration(seconds=10))
+    print(f'elapsed: {elapsed:.6f}', flush=True)
     print('published: ' + json.dumps(counts, sort_keys=True), flush=True)
     try:
         while args.hold and rclpy.ok():

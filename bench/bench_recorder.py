@@ -1,0 +1,277 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+How much the ``recorder`` takes and loses, against a bare subscriber measured in the same run.
+
+Run ``.venv/bin/python bench/bench_recorder.py [--seconds 5] [--rates 1000,2000,4000,8000]``.
+Every case runs the measured process and a publisher as separate processes and reads the
+measured process's CPU from /proc over the publishing window [cores].
+
+- baseline: a bare rclpy node with a raw subscription per topic that only counts (one message
+  per executor round, as a plain rclpy node takes them), and counts sequence gaps;
+- recorder: ``recorder`` writing the bag; its log gives what it received, wrote and lost.
+
+1. Publisher in another process (``test/topic_publisher.py``): per tick ``joint_states``,
+   ``~/thrust`` and ``/clock``, every 10th ``~/mean_thrust``, every 100th ``/diagnostics``,
+   at each tick rate of ``--rates`` until the recorder loses something.  The highest rate it
+   records with nothing lost is the figure asked for; if the publisher cannot reach a rate,
+   the rate it did reach is shown (then the limit is the publisher's, not the recorder's).
+2. The ``sim`` node publishing at 1 kHz in real time for ``--seconds``: every message of
+   both topics recorded?  The sim is paused before the recorder stops, so all it published
+   must be in the bag.
+
+The machine may be shared: each ratio is to the baseline measured right before it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import fcntl
+import json
+import os
+from pathlib import Path
+import random
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+
+BIN = Path(sys.executable).parent
+PUBLISHER = Path(__file__).resolve().parents[1] / 'test' / 'topic_publisher.py'
+TICK = os.sysconf('SC_CLK_TCK')
+DATA_TOPICS = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust', '/clock',
+               '/diagnostics')
+
+BASELINE = textwrap.dedent("""
+    import json, sys
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.qos import QoSProfile
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    types = {'/joint_states': JointState, '/flapper_sim/thrust': WrenchStamped,
+             '/flapper_sim/mean_thrust': WrenchStamped, '/clock': Clock,
+             '/diagnostics': DiagnosticArray}
+    rclpy.init()
+    node = rclpy.create_node('bare_subscriber')
+    received = dict.fromkeys(types, 0)
+    lost = dict.fromkeys(types, 0)
+    last = {}
+    def counter(topic):
+        def count(data, info):
+            received[topic] += 1
+            seq = info['publication_sequence_number']
+            if topic in last and seq > last[topic] + 1:
+                lost[topic] += seq - last[topic] - 1
+            last[topic] = seq
+        return count
+    for topic, kind in types.items():
+        node.create_subscription(kind, topic, counter(topic), QoSProfile(depth=10000),
+                                 raw=True)
+    print('subscribed', flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    print('received: ' + json.dumps(received), flush=True)
+    print('lost: ' + json.dumps(lost), flush=True)
+    """)
+
+
+def claim_domain():
+    """Hold a ROS domain id no test run holds (the lock files of test/conftest.py)."""
+    lock_dir = Path(tempfile.gettempdir()) / 'flapper_ros_domains'
+    lock_dir.mkdir(exist_ok=True)
+    for domain in random.sample(range(1, 101), 100):
+        handle = open(lock_dir / f'{domain}.lock', 'w')
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        return domain, handle
+    raise SystemExit('no free ROS domain id')
+
+
+def cpu_seconds(pid: int) -> float:
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK
+
+
+def wait_line(path: Path, pattern: str, proc: subprocess.Popen, timeout: float = 60.0):
+    """Wait until the file at ``path`` has a line matching ``pattern``; return the match."""
+    end = time.monotonic() + timeout
+    while True:
+        match = re.search(pattern, path.read_text())
+        if match:
+            return match
+        if proc.poll() is not None or time.monotonic() > end:
+            raise SystemExit(f'{proc.args} never logged {pattern!r}:\n{path.read_text()}')
+        time.sleep(0.01)
+
+
+def last_json(path: Path, label: str) -> dict[str, int]:
+    return json.loads(re.findall(rf'\b{label}: (\{{.*\}})', path.read_text())[-1])
+
+
+class Case:
+    """A measured process (recorder or baseline) with its log file."""
+
+    def __init__(self, command: list[str], log: Path, env: dict[str, str], ready: str) -> None:
+        self.log = log
+        self._handle = open(log, 'w')
+        self.proc = subprocess.Popen(command, env=env, stdout=self._handle,
+                                     stderr=subprocess.STDOUT)
+        self._ready = ready
+
+    def wait_ready(self) -> None:
+        wait_line(self.log, self._ready, self.proc)
+
+    def stop(self) -> tuple[dict[str, int], dict[str, int]]:
+        self.proc.send_signal(signal.SIGINT)
+        self.proc.wait(timeout=120)
+        self._handle.close()
+        return last_json(self.log, 'received'), last_json(self.log, 'lost')
+
+
+def run_publisher(case: Case, rate: float, seconds: float, env, work: Path) -> dict:
+    """Publish at ``rate`` ticks/s for ``seconds`` to ``case``; measure its CPU meanwhile."""
+    log = work / 'publisher.log'
+    with open(log, 'w') as handle:
+        publisher = subprocess.Popen(
+            [sys.executable, str(PUBLISHER), '--rate', str(rate), '--count',
+             str(int(rate * seconds)), '--subscribers', '1'], env=env, stdout=handle,
+            stderr=subprocess.STDOUT)
+        wait_line(log, r'^publishing$', publisher)
+        cpu0, wall0 = cpu_seconds(case.proc.pid), time.monotonic()
+        match = wait_line(log, r'published: (\{.*\})', publisher, timeout=seconds * 10 + 60)
+        published = json.loads(match.group(1))
+        cpu = (cpu_seconds(case.proc.pid) - cpu0) / (time.monotonic() - wall0)
+        publisher.wait(timeout=60)
+    elapsed = float(re.search(r'elapsed: ([\d.]+)', log.read_text()).group(1))
+    received, lost = case.stop()
+    total = sum(published.values())
+    return {'published': published, 'received': received, 'lost': sum(lost.values()),
+            'missing': sum(published[t] - received.get(t, 0) for t in published),
+            'rate': total / elapsed, 'cpu': cpu, 'tick_rate': int(rate * seconds) / elapsed}
+
+
+def recorder_case(work: Path, env, name: str) -> Case:
+    return Case([str(BIN / 'recorder'), '-o', str(work / name)], work / f'{name}.log', env,
+                r'recording .* into')
+
+
+def sweep(rates: list[float], seconds: float, env, work: Path) -> None:
+    print('1. publisher in another process (test/topic_publisher.py), '
+          f'{seconds:g} s per rate')
+    print(f'   {"ticks/s asked":>13} {"reached":>8} {"msgs/s":>8} | {"baseline CPU":>12} '
+          f'{"lost":>5} | {"recorder CPU":>12} {"lost":>5} {"missing":>7} {"CPU ratio":>9}')
+    best = None
+    for rate in rates:
+        base = run_publisher(Case([sys.executable, '-c', BASELINE], work / 'baseline.log',
+                                  env, '^subscribed$'), rate, seconds, env, work)
+        case = recorder_case(work, env, f'sweep_{int(rate)}')
+        result = run_publisher(case, rate, seconds, env, work)
+        shutil.rmtree(work / f'sweep_{int(rate)}', ignore_errors=True)
+        clean = result['lost'] == 0 and result['missing'] == 0
+        print(f'   {rate:13.0f} {result["tick_rate"]:8.0f} {result["rate"]:8.0f} | '
+              f'{base["cpu"]:12.3f} {base["lost"] + base["missing"]:5d} | '
+              f'{result["cpu"]:12.3f} {result["lost"]:5d} {result["missing"]:7d} '
+              f'{result["cpu"] / max(base["cpu"], 1e-9):9.2f}')
+        if not clean:
+            break
+        best = result
+    if best is None:
+        print('   the recorder lost messages at every rate tried')
+    else:
+        print(f'   highest rate recorded with nothing lost: {best["rate"]:.0f} msgs/s '
+              f'({best["tick_rate"]:.0f} ticks/s), recorder at {best["cpu"]:.2f} core')
+
+
+def simulator(seconds: float, env, work: Path) -> None:
+    print(f'2. sim at 1 kHz in real time, {seconds:g} s')
+    sim_log = work / 'sim.log'
+    with open(sim_log, 'w') as handle:
+        sim = subprocess.Popen([str(BIN / 'sim'), '--paused', '--ros-args', '-p',
+                                'publish_rate:=1000.0'], env=env, stdout=handle,
+                               stderr=subprocess.STDOUT)
+    case = recorder_case(work, env, 'sim')
+    try:
+        for topic in ('/joint_states', '/flapper_sim/thrust'):
+            wait_line(case.log, f'recording {topic} ', case.proc)
+        pause = [str(BIN / 'python'), '-c', textwrap.dedent("""
+            import sys, rclpy
+            from std_srvs.srv import SetBool
+            rclpy.init()
+            node = rclpy.create_node('bench_pause')
+            client = node.create_client(SetBool, '/flapper_sim/pause')
+            client.wait_for_service(timeout_sec=30)
+            future = client.call_async(SetBool.Request(data=sys.argv[1] == 'pause'))
+            rclpy.spin_until_future_complete(node, future, timeout_sec=30)
+            print(future.result().message)
+            """)]
+        subprocess.run([*pause, 'run'], env=env, check=True, capture_output=True, timeout=60)
+        cpu0, wall0 = cpu_seconds(case.proc.pid), time.monotonic()
+        time.sleep(seconds)
+        cpu = (cpu_seconds(case.proc.pid) - cpu0) / (time.monotonic() - wall0)
+        subprocess.run([*pause, 'pause'], env=env, check=True, capture_output=True, timeout=60)
+        time.sleep(1.0)  # let the last messages arrive before the stop
+        received, lost = case.stop()
+    finally:
+        sim.send_signal(signal.SIGINT)
+        sim.wait(timeout=60)
+    from flapper_ros.bag.format import read_metadata_yaml
+    from flapper_ros.bag.reader import read_messages
+    metadata = read_metadata_yaml(work / 'sim')
+    times: dict[str, list[int]] = {}
+    for message in read_messages(work / 'sim', ['/joint_states', '/flapper_sim/thrust'],
+                                 decode=False):
+        times.setdefault(message.topic, []).append(message.log_time)
+    for topic, stamps in sorted(times.items()):
+        span = (stamps[-1] - stamps[0]) / 1e9
+        print(f'   {topic}: {len(stamps)} messages over {span:.2f} s of receive time, '
+              f'{(len(stamps) - 1) / span:.0f} per second')
+    written = {t: n for t, n in metadata.message_counts.items() if t in received}
+    print(f'   lost {sum(lost.values())}; received == written: {received == written}; '
+          f'recorder CPU {cpu:.3f} core while the sim ran')
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--seconds', type=float, default=5.0, help='publishing time per case')
+    parser.add_argument('--rates', default='1000,2000,4000,8000',
+                        help='publisher tick rates to try [1/s], comma-separated')
+    args = parser.parse_args()
+    domain, lock = claim_domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    work = Path(tempfile.mkdtemp(prefix='bench_recorder_'))
+    try:
+        sweep([float(r) for r in args.rates.split(',')], args.seconds, env, work)
+        simulator(2 * args.seconds, env, work)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+        lock.close()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
