@@ -199,9 +199,9 @@ def _pyplot():
 
 def _thrusts(rows: list[dict[str, Any]], medium: str, b: float | None = None,
              K: float | None = None) -> list[dict[str, Any]]:  # noqa: N803
-    picked = [r for r in rows if r['medium'] == medium and (b is None or r['b'] == b)
-              and (K is None or r['K'] == K)]
-    return sorted(picked, key=lambda r: (r['b'], r['K']))
+    picked = {(r['b'], r['K']): r for r in rows if r['medium'] == medium
+              and (b is None or r['b'] == b) and (K is None or r['K'] == K)}
+    return [picked[key] for key in sorted(picked)]
 
 
 def figure_viscous(out: Path, rows: list[dict[str, Any]], k_main: list[float],
@@ -550,9 +550,10 @@ def make_figures(out: str | os.PathLike, *, quick: bool = False, workers: int | 
                         | {float(v) for v in np.geomspace(0.01, 1.0, sizes.b_points // 3)})
         b_map = [float(v) for v in np.geomspace(0.1, 100.0, sizes.map_points)]
         k_map = [float(v) for v in np.geomspace(0.05, 20.0, sizes.map_points)]
-        points = (grid('viscous', B_PAPER, sorted(set(k_viscous) | set(k_inset)))
-                  + grid('granular', (B_PAPER, LARGE_B), k_granular)
-                  + grid('granular', b_fig3, FIG3B_K))
+        points = list(dict.fromkeys(  # figs. 3a, 3b and 5 share some points
+            grid('viscous', B_PAPER, sorted(set(k_viscous) | set(k_inset)))
+            + grid('granular', (B_PAPER, LARGE_B), k_granular)
+            + grid('granular', b_fig3, FIG3B_K)))
         rows = sweep(points, rtol=sizes.rtol, executor=executor, progress=progress)
         # The map is for the eye and the ridge: a looser rtol serves it (the stroke method's
         # actual error is still far below it, see stroke_thrust).

@@ -511,9 +511,9 @@ class _Output:
         if self._writer is None:
             self.journal.parent.mkdir(parents=True, exist_ok=True)
             fresh = not self.journal.exists() or self.journal.stat().st_size == 0
-            self._file = open(self.journal, 'a', newline='')
             if not fresh:
-                self._file.write('\n' if self._ends_mid_line() else '')
+                self._drop_partial_line()
+            self._file = open(self.journal, 'a', newline='')
             self._writer = csv.writer(self._file)
             if fresh:
                 self._writer.writerow(COLUMNS)
@@ -521,10 +521,12 @@ class _Output:
             self._writer.writerow(['' if row[c] is None else row[c] for c in COLUMNS])
         self._file.flush()
 
-    def _ends_mid_line(self) -> bool:
-        with open(self.journal, 'rb') as f:
-            f.seek(-1, os.SEEK_END)
-            return f.read(1) != b'\n'
+    def _drop_partial_line(self) -> None:
+        """Cut a last line left unfinished (a killed sweep): rows are written whole."""
+        with open(self.journal, 'rb+') as f:
+            data = f.read()
+            if not data.endswith(b'\n'):
+                f.truncate(data.rfind(b'\n') + 1)
 
     def close(self, rows: list[dict[str, Any]] | None = None) -> None:
         """Close the journal; for Parquet, write ``rows`` (all of them) and drop it."""

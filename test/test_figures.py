@@ -1,0 +1,160 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""``flapper figures --quick``: every file written, and its numbers against the paper's."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+
+from flapper_ros import asymptotics
+from flapper_ros.cli import main as flapper
+from flapper_ros.figures import main, read_csv, ridge
+import numpy as np
+import pytest
+
+FIGURES = ('fig2_viscous', 'fig3_granular', 'fig4_theta', 'fig5_large_b', 'fig6_map')
+TABLES = ('fig2_viscous', 'fig3a_granular_K', 'fig3b_granular_b', 'fig3a_insets_theta',
+          'fig4_theta', 'fig5_large_b', 'fig6_map', 'fig6_ridge', 'key_numbers')
+
+
+@pytest.fixture(scope='module')
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp('figures')
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        status = flapper(['figures', '--out', str(out), '--quick', '--no-progress'])
+    assert status == 0
+    return out, printed.getvalue()
+
+
+@pytest.fixture(scope='module')
+def keys(run):
+    return {r['name']: r['value'] for r in read_csv(run[0] / 'key_numbers.csv')}
+
+
+def test_every_figure_and_table_is_written(run):
+    out, printed = run
+    for name in FIGURES:
+        data = (out / f'{name}.png').read_bytes()
+        assert data.startswith(b'\x89PNG\r\n\x1a\n') and len(data) > 20_000, name
+    for name in TABLES:
+        assert len(read_csv(out / f'{name}.csv')) > 1, name
+    assert 'granular b=1 max F' in printed and '(paper: ~0.85)' in printed
+    assert f'figures written to {out}/' in printed
+
+
+def test_granular_maximum_at_b_1(run, keys):
+    # Paper, sec. III B: 'maximum ... when K_g ~ 1.3 with F ~ 0.85'.  Located by the figure
+    # run (to xatol 1e-3 in log K, rtol 1e-7), it is K_g = 1.333, F = 0.8543; a sampled
+    # maximum on the --quick grid would be off by the grid step.
+    assert keys['granular b=1 optimum K_g'] == pytest.approx(1.333, abs=0.01)
+    assert keys['granular b=1 max F'] == pytest.approx(0.8543, abs=5e-4)
+    table = read_csv(run[0] / 'fig3a_granular_K.csv')
+    f = {r['K_g']: r['F'] for r in table}
+    assert f[min(f)] < f[1.3] > f[max(f)]  # non-monotonic in K_g
+    assert max(f.values()) <= keys['granular b=1 max F'] + 1e-6
+
+
+def test_steady_limit_numbers(keys):
+    # Sec. IV B: F_max ~ 1.427, Theta_opt ~ 64 deg, K_opt ~ 0.91, from the closed forms.
+    assert keys['steady limit F_max'] == pytest.approx(1.4271, abs=1e-4)
+    assert keys['steady limit Theta_opt [deg]'] == pytest.approx(63.97, abs=0.01)
+    assert keys['steady limit K_opt'] == pytest.approx(0.9078, abs=1e-4)
+
+
+def test_viscous_asymptotes_within_1_percent(run):
+    # Sec. III A: the numerical F matches the large-K_v asymptote (error O(K_v^-3)) at
+    # K_v = 10 and the small-K_v one (error O(K_v^2)) at K_v = 0.01, within 1 %.
+    rows = {r['K_v']: r for r in read_csv(run[0] / 'fig2_viscous.csv')}
+    assert rows[10.0]['F_numerical'] == pytest.approx(rows[10.0]['F_large_K'], rel=0.01)
+    assert rows[0.01]['F_numerical'] == pytest.approx(rows[0.01]['F_small_K'], rel=0.01)
+
+
+def test_theta_insets_smooth_at_soft_springs_square_at_stiff(keys, run):
+    # Fraction of the period with |theta| within 5 % of its maximum: a sinusoid has
+    # 2 acos(0.95) / pi = 0.20, a square wave 1.
+    assert keys['theta plateau fraction K_g=0.1'] < 0.3
+    assert keys['theta plateau fraction K_g=10'] > 0.75
+    insets = read_csv(run[0] / 'fig3a_insets_theta.csv')
+    stiff = np.array([r['theta'] for r in insets if r['K_g'] == 10.0])
+    # The plateau, most of the period, is the stationary angle of the steady limit: the
+    # spring against the medium with the rod translating.
+    assert np.median(np.abs(stiff)) == pytest.approx(asymptotics.steady_angle(10.0),
+                                                     rel=1e-6)
+
+
+def test_theta_time_series_against_leading_order(run, keys):
+    # Fig. 4, theta(0) = 0, second period: the granular plateau is theta1/K_g up to the
+    # O(K_g^-3) correction theta3 (0.4 % at K_g = 10); viscous theta follows theta1/K_v up to
+    # theta2/K_v^2 = b/(6 K_v^2) = 0.0017 (3 % of theta1/K_v = 0.05).
+    theta1, theta3 = (asymptotics.granular_large_k_theta1(0.0),
+                      asymptotics.granular_large_k_theta3(0.0))
+    expected = 1.0 + theta3 / (theta1 * 100.0)
+    assert keys['granular K=10 plateau theta / theta1'] == pytest.approx(expected, abs=2e-3)
+    assert keys['viscous K=10 max|theta - theta1/K|'] < 1.1 / 600.0
+    rows = read_csv(run[0] / 'fig4_theta.csv')
+    assert {r['medium'] for r in rows} == {'granular', 'viscous'}
+    assert all(r['theta_numerical'] == 0.0 for r in rows if r['t'] == 0.0)
+
+
+def test_b_10_lies_below_but_close_to_the_steady_limit(run):
+    # Sec. IV B / fig. 5: numerical b = 10 below the b >> 1 limit over K_g in [0.3, 10], and
+    # 'already yields close-to-maximum propulsive performance'; at large K_g both approach
+    # the large-K_g asymptote F1/K_g (eq. 4.2).
+    rows = read_csv(run[0] / 'fig5_large_b.csv')
+    middle = [r for r in rows if 0.3 <= r['K_g'] <= 10.0]
+    assert middle and all(0.8 < r['F_numerical'] / r['F_steady'] < 1.0 for r in middle)
+    stiff = max(rows, key=lambda r: r['K_g'])
+    assert stiff['F_numerical'] == pytest.approx(stiff['F_large_K'], rel=0.1)
+
+
+def test_thrust_grows_with_amplitude_and_levels_off(run):
+    # Fig. 3b: 'the propulsive force increases with the actuation amplitude monotonically
+    # and levels off'; here from b = 0.1 (below it F changes sign, a tiny negative thrust
+    # at b -> 0) up to b = 10, short of each K_g's steady limit.
+    rows = read_csv(run[0] / 'fig3b_granular_b.csv')
+    for k in {r['K_g'] for r in rows}:
+        f = [r['F'] for r in sorted(rows, key=lambda r: r['b']) if r['K_g'] == k
+             and r['b'] >= 0.1]
+        assert all(a < b for a, b in zip(f, f[1:])), k
+        assert f[-1] < asymptotics.steady_thrust(k)
+
+
+def test_map_ridge_tends_to_the_steady_optimum(run, keys):
+    ridge_rows = read_csv(run[0] / 'fig6_ridge.csv')
+    b = np.array([r['b'] for r in ridge_rows])
+    k = np.array([r['K_g_optimum'] for r in ridge_rows])
+    f = np.array([r['F_optimum'] for r in ridge_rows])
+    at_1 = int(np.argmin(np.abs(np.log(b))))
+    # The --quick map's b nearest 1 is 1.58 (16 points over 0.1..100), and the ridge falls
+    # with b: so below the paper's 1.3 but above K_opt.
+    assert asymptotics.steady_optimum_stiffness() < k[at_1] < 1.5
+    assert k[-1] == pytest.approx(asymptotics.steady_optimum_stiffness(), rel=0.03)
+    assert np.all(np.diff(f[b >= 1.0]) > 0.0) and f[-1] < asymptotics.steady_max_thrust()
+    assert keys['map ridge F*(b) / F_max at largest b'] > 0.95
+
+
+def test_ridge_finds_a_parabola_vertex_between_grid_points():
+    k = np.geomspace(0.1, 10.0, 21)
+    f = 1.0 - (np.log(k) - math.log(1.3)) ** 2
+    k_star, f_star = ridge(np.array([1.0]), k, f[None, :])
+    assert k_star[0] == pytest.approx(1.3, rel=1e-9) and f_star[0] == pytest.approx(1.0)
+
+
+def test_bad_workers_is_one_line_error(capsys):
+    assert main(['--workers', '0']) == 2
+    assert capsys.readouterr().err == 'flapper figures: error: --workers must be >= 1, got 0\n'
