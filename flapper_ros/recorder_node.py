@@ -20,6 +20,13 @@ ones given, or all of them) into ``NAME/NAME_0.mcap`` plus ``metadata.yaml``, as
 ``ros2 bag record -s mcap`` would.  Messages are taken serialized (``raw=True``) and stored
 byte for byte, stamped with their receive time.  The parameters of the recorded node are
 stored in the bag when the node shows up.  SIGINT or SIGTERM finalize the bag and exit 0.
+
+Nothing lost: every subscription is reliable (unless a publisher is best effort) and 10000
+deep; its queue is drained every round; each lone publisher's sequence numbers and DDS's
+``message_lost`` events count any loss, which is logged and stored in metadata.yaml
+(``custom_data``: ``flapper_ros.received``, ``flapper_ros.lost``).  A write error (disk
+full) stops the recording, leaves a valid bag of what reached the disk and exits 1.  After a
+SIGKILL, ``flapper bag repair NAME`` finishes the files and writes metadata.yaml.
 """
 
 from __future__ import annotations
