@@ -49,6 +49,9 @@ setup(
             'ros-jazzy-common-interfaces',
             'ros-jazzy-std-srvs',
         ],
+        # flapper_ros.sweep on a Dask cluster (Client.get_executor()), and Parquet output.
+        'distributed': ['dask[distributed]>=2024.1'],
+        'parquet': ['pyarrow>=14'],
         'test': [
             'pytest',
             'pytest-timeout',
@@ -65,6 +68,8 @@ setup(
             'colcon-core',
             'colcon-ros',
             'colcon-python-setup-py',
+            'dask[distributed]',
+            'pyarrow',
         ],
     },
     zip_safe=True,
