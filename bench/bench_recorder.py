@@ -15,7 +15,7 @@
 """
 How much the ``recorder`` takes and loses, against a bare subscriber measured in the same run.
 
-Run ``.venv/bin/python bench/bench_recorder.py [--seconds 5] [--rates 1000,2000,4000,8000]``.
+Run ``.venv/bin/python bench/bench_recorder.py [--seconds 5] [--rates 1000,2000,...]``.
 Every case runs the measured process and a publisher as separate processes and reads the
 measured process's CPU from /proc over the publishing window [cores].
 
@@ -257,7 +257,7 @@ def simulator(seconds: float, env, work: Path) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=5.0, help='publishing time per case')
-    parser.add_argument('--rates', default='1000,2000,4000,8000',
+    parser.add_argument('--rates', default='1000,2000,3000,4000,6000,8000',
                         help='publisher tick rates to try [1/s], comma-separated')
     args = parser.parse_args()
     domain, lock = claim_domain()

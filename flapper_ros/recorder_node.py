@@ -104,7 +104,12 @@ class Recorder(Node):
                 description=description, read_only=True))
         setting = _Settings(self, options)
         self.received: dict[str, int] = {}
-        self.lost: dict[str, int] = {}
+        # Losses as DDS reports them (message_lost) and as sequence gaps show them; both see
+        # a message the publisher dropped, so a topic's loss is the larger of the two.
+        self._lost_events: dict[str, int] = {}
+        self._lost_gaps: dict[str, int] = {}
+        # Received, but not in the bag: lost with a write error, or arrived after it.
+        self._unwritten: dict[str, int] = {}
         self.failed: BagError | None = None
         self._all = bool(setting('all_topics'))
         self._wanted = {_absolute(t) for t in setting('topics')}
@@ -133,6 +138,12 @@ class Recorder(Node):
     @property
     def total_received(self) -> int:
         return self._total
+
+    @property
+    def lost(self) -> dict[str, int]:
+        """Return the messages lost per topic: not received, or received but not written."""
+        return {topic: max(self._lost_events[topic], gaps) + self._unwritten.get(topic, 0)
+                for topic, gaps in self._lost_gaps.items()}
 
     def spin_until_stopped(self, executor: SingleThreadedExecutor,
                            stop_time: Callable[[], int | None]) -> None:
@@ -178,7 +189,7 @@ class Recorder(Node):
             written, code = self.bag.metadata.message_counts, 1
         for topic, count in self.received.items():
             # Messages that arrived after a write error, or were lost with it, are not there.
-            self.lost[topic] = self.lost.get(topic, 0) + max(0, count - written.get(topic, 0))
+            self._unwritten[topic] = max(0, count - written.get(topic, 0))
         self.bag.custom_data['flapper_ros.received'] = json.dumps(self.received, sort_keys=True)
         self.bag.custom_data['flapper_ros.lost'] = json.dumps(self.lost, sort_keys=True)
         self._snapshot.report()
@@ -247,7 +258,7 @@ class Recorder(Node):
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self._depth,
                          reliability=reliability, durability=durability)
         self.received[topic] = 0
-        self.lost[topic] = 0
+        self._lost_events[topic] = self._lost_gaps[topic] = 0
         self._recording[topic] = self.create_subscription(
             message_type, topic, self._on_message(topic, message_type), qos, raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost(topic)))
@@ -305,7 +316,7 @@ class Recorder(Node):
 
     def _on_lost(self, topic: str) -> Callable[[Any], None]:
         def on_lost(status: Any) -> None:
-            self.lost[topic] += status.total_count_change
+            self._lost_events[topic] += status.total_count_change
             self.get_logger().error(f'{status.total_count_change} messages lost on {topic}')
 
         return on_lost
@@ -319,7 +330,7 @@ class Recorder(Node):
         # With several publishers the numbers interleave, so only a lone one is checked.
         if (last is not None and sequence > last + 1
                 and self._recording[topic].get_publisher_count() == 1):
-            self.lost[topic] += sequence - last - 1
+            self._lost_gaps[topic] += sequence - last - 1
             self.get_logger().error(f'{sequence - last - 1} messages lost on {topic} '
                                     f'(sequence {last} then {sequence})')
 

@@ -259,6 +259,33 @@ def test_sigkill_then_repair(spawn, probe, tmp_path):
     stop(publisher)
 
 
+def test_losses_are_counted_and_reported(spawn, probe, tmp_path):
+    # A queue of one message, taken every few ms from a 1 kHz stream: most are dropped.
+    bag = tmp_path / 'lossy'
+    recorder = spawn('recorder', '-o', str(bag), '--queue-depth', '1')
+    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '1000',
+                                   '--ack-timeout', str(DEADLINE))
+    # Reliable delivery into a full queue is slow: wait until it has all been delivered or
+    # given up (and so counted), or what is still on its way would be neither.
+    assert log_match(publisher, 'acked: true')
+    assert stop(recorder) == 0
+    received, lost = logged_json(recorder, 'received'), logged_json(recorder, 'lost')
+    assert readers_agree(bag) == {t: n for t, n in received.items() if n}
+    # The publisher numbers its ticks (thrust force.x = tick, joint position = tick / 1000):
+    # from the first message recorded on, every one is received or counted lost.  (Drops
+    # before the first one received look like a later start, so they cannot be counted.)
+    first = {
+        '/flapper_sim/thrust': next(read_messages(bag, ['/flapper_sim/thrust'])).message
+        .wrench.force.x,
+        '/joint_states': next(read_messages(bag, ['/joint_states'])).message.position[0] * 1e3}
+    for topic, tick in first.items():
+        assert lost[topic] > 0
+        assert received[topic] + lost[topic] == published[topic] - round(tick), topic
+    assert re.search(r'messages lost on /joint_states', recorder.log_path.read_text())
+    assert json.loads(read_metadata_yaml(bag).custom_data['flapper_ros.lost']) == lost
+    stop(publisher)
+
+
 def test_refuses_to_overwrite_a_bag(spawn, tmp_path):
     bag = tmp_path / 'taken'
     bag.mkdir()

@@ -49,6 +49,8 @@ def main() -> int:
     parser.add_argument('--joints', type=int, default=1, help='joints per JointState')
     parser.add_argument('--depth', type=int, default=1000, help='publisher queue depth')
     parser.add_argument('--hold', action='store_true', help='stay up until SIGINT')
+    parser.add_argument('--ack-timeout', type=float, default=10.0,
+                        help='how long to wait for every subscriber to acknowledge [s]')
     args = parser.parse_args()
 
     rclpy.init()
@@ -108,9 +110,11 @@ def main() -> int:
         if delay > 0:
             time.sleep(delay)
     elapsed = time.monotonic() - start
+    acked = True
     for publisher in publishers.values():
-        publisher.wait_for_all_acked(Duration(seconds=10))
+        acked = publisher.wait_for_all_acked(Duration(seconds=args.ack_timeout)) and acked
     print(f'elapsed: {elapsed:.6f}', flush=True)
+    print(f'acked: {str(acked).lower()}', flush=True)
     print('published: ' + json.dumps(counts, sort_keys=True), flush=True)
     try:
         while args.hold and rclpy.ok():
