@@ -77,12 +77,13 @@ class Sizes:
     theta_steps: int  # steps per period, fig. 4
     inset_steps: int  # steps per period, fig. 3a insets
     xatol: float  # of log K, located maxima
+    max_rtol: float  # of F, located maxima
 
     @classmethod
     def of(cls, quick: bool) -> Sizes:
         if quick:
-            return cls(1e-3, 1e-3, 4, 12, 16, 400, 256, 1e-3)
-        return cls(1e-4, 1e-3, 16, 60, 100, 4000, 2048, 1e-4)
+            return cls(1e-3, 1e-3, 4, 12, 16, 400, 256, 1e-3, 1e-6)
+        return cls(1e-4, 1e-3, 16, 60, 100, 4000, 2048, 1e-4, 1e-7)
 
 
 def _log_grid(lo: float, hi: float, per_decade: int, anchors: Sequence[float] = ()
@@ -529,11 +530,11 @@ def make_figures(out: str | os.PathLike, *, quick: bool = False, workers: int | 
         # Longest first: the time series and the located maxima, then the sweep.
         jobs: dict[str, Future] = {
             'max_granular_1': executor.submit(locate_maximum, 'granular', B_PAPER, (0.6, 3.0),
-                                              1e-7, sizes.xatol),
+                                              sizes.max_rtol, sizes.xatol),
             'max_granular_10': executor.submit(locate_maximum, 'granular', LARGE_B,
-                                               (0.3, 3.0), 1e-7, sizes.xatol),
+                                               (0.3, 3.0), sizes.max_rtol, sizes.xatol),
             'max_viscous_1': executor.submit(locate_maximum, 'viscous', B_PAPER, (0.05, 2.0),
-                                             1e-8, sizes.xatol),
+                                             0.1 * sizes.max_rtol, sizes.xatol),
             'theta_granular': executor.submit(theta_from_rest, 'granular', B_PAPER, THETA_K,
                                               2.0, sizes.theta_steps),
             'theta_viscous': executor.submit(theta_from_rest, 'viscous', B_PAPER, THETA_K,

@@ -59,7 +59,7 @@ def test_every_figure_and_table_is_written(run):
 
 def test_granular_maximum_at_b_1(run, keys):
     # Paper, sec. III B: 'maximum ... when K_g ~ 1.3 with F ~ 0.85'.  Located by the figure
-    # run (to xatol 1e-3 in log K, rtol 1e-7), it is K_g = 1.333, F = 0.8543; a sampled
+    # run (to xatol 1e-3 in log K, rtol 1e-6), it is K_g = 1.333, F = 0.8543; a sampled
     # maximum on the --quick grid would be off by the grid step.
     assert keys['granular b=1 optimum K_g'] == pytest.approx(1.333, abs=0.01)
     assert keys['granular b=1 max F'] == pytest.approx(0.8543, abs=5e-4)
