@@ -128,6 +128,10 @@ class GranularModel:
             else:
                 lo = w
             new = w - f / j.d_w if j.d_w > 0.0 else math.nan
+            # Newton's error after a 1e-12 correction is ~1e-24: done. (Tested before the
+            # bracket: at the root the step rounds to nothing and would look like leaving it.)
+            if abs(new - w) <= 1e-12 * (1.0 + abs(w)):
+                return new, iterations
             # J is flat where the rod turns about a point near its tip or the hinge: a
             # Newton step there can be astronomically long. Go at most a few units at a time.
             limit = 4.0 * (1.0 + abs(w))
@@ -140,8 +144,7 @@ class GranularModel:
                     new = lo + 2.0 * (1.0 + abs(lo))
                 else:
                     new = 0.5 * (lo + hi)
-            # Newton's error after a 1e-12 correction is ~1e-24: done.
-            if abs(new - w) <= 1e-12 * (1.0 + abs(w)) or hi - lo <= 1e-15 * (1.0 + abs(w)):
+            if hi - lo <= 1e-15 * (1.0 + abs(w)):
                 return new, iterations
             w = new
         raise SolverError(f'torque balance did not converge at phi={phi!r}')

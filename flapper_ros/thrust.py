@@ -212,6 +212,10 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
         x = new if lo < new < hi else 0.5 * (lo + hi)
         if hi - lo <= 1e-14:
             break
+    if not residual(lo) < 0.0 < residual(hi):
+        # Only a grid too coarse for the motion (steps of several rod lengths of travel)
+        # breaks the residual's monotonicity.
+        raise SolverError(f'no periodic orbit in [{lo:.6g}, {hi:.6g}] at this resolution')
     x = brentq(residual, lo, hi, xtol=1e-14, rtol=1e-15)
     residual(x)
     return x
@@ -238,12 +242,21 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa
     floor = _floor(model)
     previous = change = x0 = crossing = None
     trace: list = []
+    # Start with steps of at most about one rod length of the driven end's travel.
     n = 8
+    while n < 8.0 * abs(b):
+        n *= 2
     while n <= max_steps:
         # The orbit and its thrust on one grid, graded where the last level found phi = 0.
         steps = uniform_steps(n) if crossing is None else graded_steps(n, crossing)
         warm: dict = {}
-        x0 = _orbit(model, steps, bracket, x0, trace, warm)
+        try:
+            x0 = _orbit(model, steps, bracket, x0, trace, warm)
+        except SolverError:
+            if previous is not None:
+                raise
+            n *= 2  # still too coarse: refine before the first level counts
+            continue
         if model.strokes:
             crossing = _crossing(trace, _start(model))
         thrust = half_period(model, x0, steps, warm=warm)[1]
