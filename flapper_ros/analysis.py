@@ -32,8 +32,10 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
   points).  Both are kept per period when both topics are there.
 - Segments: the run is split wherever a physical parameter of the simulator node (a row of
   :data:`~flapper_ros.parameters.PARAMETERS` with ``physical=True``) changed value on
-  ``/parameter_events``.  An event is placed in simulated time at the first ``joint_states``
-  or ``~/thrust`` message sent after it (send time, or receive time if the bag has none).
+  ``/parameter_events``.  An event is placed in simulated time at the first data message
+  (``joint_states``, ``~/thrust`` or ``~/mean_thrust``) sent after it: send times (MCAP
+  ``publish_time``) come from one clock and one thread in the simulator, so this is the step
+  at which the change took effect; a bag without send times falls back on receive times.
   The parameters in force at the start come from the recorder's snapshot in the bag, else from
   the node's ``new_parameters`` events, else from the table's defaults (and the output says so).
   A segment's ``parameters`` are those in force at its start.
@@ -504,6 +506,8 @@ class _ChangeLocator:
 
     def data(self, sent: int, t: float) -> list[tuple[float, Any]]:
         self._recent.append((sent, t))
+        if not self._pending:
+            return []
         placed = [(t, item) for when, item in self._pending if sent > when]
         self._pending = [(when, item) for when, item in self._pending if sent <= when]
         return placed
@@ -539,7 +543,7 @@ class _Run:
         self._extremes = [math.inf, -math.inf, math.inf, -math.inf]
         self._pending: list[tuple[float, Period | None]] = []  # boundaries, integral unknown
         # Thrust: recent (t, f, integral up to t), to integrate up to a boundary found late.
-        self._history: deque[tuple[float, float, float]] = deque(maxlen=64)
+        self._history: deque[tuple[float, float, float]] = deque(maxlen=256)
         # Theta crossing detector.
         self._previous: tuple[float, float] | None = None
         self._armed = False
