@@ -176,9 +176,10 @@ def test_colcon_builds_the_ros_layout(source, wheel, tmp_path):
     assert usage[0].startswith('usage: flapper'), done.stdout
 
 
-def test_sim_yaml_holds_the_parameter_table_defaults():
-    """config/sim.yaml is a ROS parameter file with every row of the table at its default."""
-    messages = parameter_dict_from_yaml_file(str(ROOT / 'config' / 'sim.yaml'), use_wildcard=True)
+def test_flapper_yaml_holds_the_parameter_table_defaults():
+    """config/flapper.yaml is a ROS parameter file with every row of the table at its default."""
+    messages = parameter_dict_from_yaml_file(str(ROOT / 'config' / 'flapper.yaml'),
+                                             use_wildcard=True)
     loaded = {name: Parameter.from_parameter_msg(m) for name, m in messages.items()}
     expected = {p.name: p.default for p in PARAMETERS}
     assert set(loaded) == set(expected)
