@@ -20,7 +20,7 @@ Every case runs the measured process and a publisher as separate processes and r
 measured process's CPU from /proc over the publishing window [cores].
 
 - baseline: a bare rclpy node with a raw subscription per topic that only counts (one message
-  per executor round, as a plain rclpy node takes them), and counts sequence gaps;
+  per executor round, as a plain rclpy node takes them);
 - recorder: ``recorder`` writing the bag; its log gives what it received, wrote and lost.
 
 1. Publisher in another process (``test/topic_publisher.py``): per tick ``joint_states``,
@@ -59,10 +59,11 @@ DATA_TOPICS = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust
                '/diagnostics')
 
 BASELINE = textwrap.dedent("""
-    import json, sys
+    import json, signal
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile
+    from rclpy.signals import SignalHandlerOptions
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
     from rosgraph_msgs.msg import Clock
@@ -70,7 +71,9 @@ BASELINE = textwrap.dedent("""
     types = {'/joint_states': JointState, '/flapper_sim/thrust': WrenchStamped,
              '/flapper_sim/mean_thrust': WrenchStamped, '/clock': Clock,
              '/diagnostics': DiagnosticArray}
-    rclpy.init()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     node = rclpy.create_node('bare_subscriber')
     received = dict.fromkeys(types, 0)
     lost = dict.fromkeys(types, 0)
@@ -86,11 +89,11 @@ BASELINE = textwrap.dedent("""
     for topic, kind in types.items():
         node.create_subscription(kind, topic, counter(topic), QoSProfile(depth=10000),
                                  raw=True)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
     print('subscribed', flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+    while not stop:
+        executor.spin_once(timeout_sec=0.1)
     print('received: ' + json.dumps(received), flush=True)
     print('lost: ' + json.dumps(lost), flush=True)
     """)
@@ -170,7 +173,7 @@ def run_publisher(case: Case, rate: float, seconds: float, env, work: Path) -> d
     received, lost = case.stop()
     total = sum(published.values())
     return {'published': published, 'received': received, 'lost': sum(lost.values()),
-            'missing': sum(published[t] - received.get(t, 0) for t in published),
+            'missed': sum(published[t] - received.get(t, 0) for t in published),
             'rate': total / elapsed, 'cpu': cpu, 'tick_rate': int(rate * seconds) / elapsed}
 
 
@@ -182,8 +185,10 @@ def recorder_case(work: Path, env, name: str) -> Case:
 def sweep(rates: list[float], seconds: float, env, work: Path) -> None:
     print('1. publisher in another process (test/topic_publisher.py), '
           f'{seconds:g} s per rate')
+    print('   (missed: published but not received by the end; lost: what the recorder counted '
+          'as lost)')
     print(f'   {"ticks/s asked":>13} {"reached":>8} {"msgs/s":>8} | {"baseline CPU":>12} '
-          f'{"lost":>5} | {"recorder CPU":>12} {"lost":>5} {"missing":>7} {"CPU ratio":>9}')
+          f'{"missed":>6} | {"recorder CPU":>12} {"lost":>5} {"missed":>6} {"CPU ratio":>9}')
     best = None
     for rate in rates:
         base = run_publisher(Case([sys.executable, '-c', BASELINE], work / 'baseline.log',
@@ -191,10 +196,10 @@ def sweep(rates: list[float], seconds: float, env, work: Path) -> None:
         case = recorder_case(work, env, f'sweep_{int(rate)}')
         result = run_publisher(case, rate, seconds, env, work)
         shutil.rmtree(work / f'sweep_{int(rate)}', ignore_errors=True)
-        clean = result['lost'] == 0 and result['missing'] == 0
+        clean = result['lost'] == 0 and result['missed'] == 0
         print(f'   {rate:13.0f} {result["tick_rate"]:8.0f} {result["rate"]:8.0f} | '
-              f'{base["cpu"]:12.3f} {base["lost"] + base["missing"]:5d} | '
-              f'{result["cpu"]:12.3f} {result["lost"]:5d} {result["missing"]:7d} '
+              f'{base["cpu"]:12.3f} {base["missed"]:6d} | '
+              f'{result["cpu"]:12.3f} {result["lost"]:5d} {result["missed"]:6d} '
               f'{result["cpu"] / max(base["cpu"], 1e-9):9.2f}')
         if not clean:
             break
