@@ -41,10 +41,13 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
   A segment's ``parameters`` are those in force at its start.
 - Transient criterion, per segment: periods that begin before the segment does (they hold the
   change) are dropped; of the rest, the transient ends at the first period from which every
-  later period's mean lies within ``settle_tol`` (default 1 %) of the median of the last half
-  of the segment's periods (relative to that median, or to a tenth of the largest
-  instantaneous thrust if that is larger, so a segment with no net thrust is judged too).  A
-  segment with fewer than ``min_periods`` steady periods is reported as not settled.
+  later period's mean lies within a tolerance of the reference, the median of the last half
+  of the segment's periods.  The tolerance is ``settle_tol`` (default 1e-4) relative to the
+  reference (or to a tenth of the largest instantaneous thrust if that is larger, so that a
+  segment with no net thrust is judged too), or five standard deviations of the last half's
+  period means (from their median absolute deviation) if the run is that noisy.  So each
+  steady period, and their mean, is within the tolerance of the steady value.  A segment
+  with fewer than ``min_periods`` steady periods is reported as not settled.
 - Model: :func:`flapper_ros.thrust.steady_mean_thrust` for the parameters in force.
 
 Memory does not grow with the number of messages: what is kept is one small record per
@@ -79,7 +82,9 @@ JOINT_STATE = 'sensor_msgs/msg/JointState'
 WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
 PARAMETER_EVENT = 'rcl_interfaces/msg/ParameterEvent'
 PERIOD_SOURCES = ('auto', 'mean_thrust', 'joint')
-SETTLE_TOL = 0.01
+SETTLE_TOL = 1e-4
+# Noise band of the transient criterion, in standard deviations of the steady periods.
+NOISE_SIGMAS = 5.0
 MIN_PERIODS = 3
 # Periods of raw samples kept per segment for the figures, and a cap on the samples.
 DETAIL_PERIODS = 3
@@ -93,9 +98,9 @@ CONFIG_FIELDS = tuple(f.name for f in fields(FlapperConfig))
 MAGIC = b'\x89MCAP0\r\n'  # begins and ends every MCAP file
 SPLITTING = tuple(row.name for row in PARAMETERS if row.physical)
 CRITERION = ('periods that begin before their segment are dropped; the transient then ends '
-             'at the first period from which every later period mean lies within {tol:g} of '
-             'the median of the last half of the segment (relative); a segment needs '
-             '{min_periods} steady periods to count as settled')
+             'at the first period from which every later period mean lies within {tol:g} '
+             '(relative) or {sigmas:g} standard deviations of the median of the last half of '
+             'the segment; a segment needs {min_periods} steady periods to count as settled')
 
 
 class AnalysisError(Exception):
@@ -259,7 +264,8 @@ class Analysis:
 
     @property
     def criterion(self) -> str:
-        return CRITERION.format(tol=self.settle_tol, min_periods=self.min_periods)
+        return CRITERION.format(tol=self.settle_tol, sigmas=NOISE_SIGMAS,
+                                min_periods=self.min_periods)
 
     @property
     def periods(self) -> list[Period]:
@@ -312,13 +318,13 @@ class Analysis:
             bag = '-' if s.mean_thrust is None else (
                 f'{s.mean_thrust:.6g} ± {s.mean_thrust_std or 0.0:.1e}'
                 + ('' if s.settled else '*'))
-            diff = _fmt(_percent(s.relative_difference), '+.3f')
+            diff = _percent(s.relative_difference)
             lines.append(
                 f'{s.index:>3}  {span:>17}  {len(s.steady):>3}/{len(s.periods):<3}  '
                 f'{_fmt(config and config.b, ".4g"):>6}  '
                 f'{s.k_name + "=" + _fmt(config and config.K, ".4g"):>10}  {bag:>20}  '
                 f'{_fmt(s.model_mean_thrust, ".6g"):>11}  '
-                f'{diff + (" %" if s.relative_difference is not None else ""):>9}  '
+                f'{diff:>9}  '
                 f'{_fmt(s.dimensionless(s.mean_thrust), ".4f"):>15}')
         lines.append('')
         for s in self.segments:
@@ -345,8 +351,12 @@ def _cell(value: Any) -> Any:
     return '' if value is None else value
 
 
-def _percent(value: float | None) -> float | None:
-    return None if value is None else 100.0 * value
+def _percent(ratio: float | None) -> str:
+    """Return a relative difference in percent, with its leading digits even when tiny."""
+    if ratio is None:
+        return '-'
+    percent = 100.0 * ratio
+    return f'{percent:+.3f} %' if abs(percent) >= 0.01 or percent == 0.0 else f'{percent:+.1e} %'
 
 
 def _fmt(value: float | None, spec: str) -> str:
@@ -851,8 +861,11 @@ def settling_periods(means: list[float], settle_tol: float, floor: float = 0.0) 
     """
     if not means:
         return 0
-    reference = statistics.median(means[len(means) // 2:])
-    tolerance = settle_tol * max(abs(reference), floor)
+    tail = means[len(means) // 2:]
+    reference = statistics.median(tail)
+    # 1.4826 MAD estimates a standard deviation, unmoved by the transient's end in the tail.
+    sigma = 1.4826 * statistics.median(abs(m - reference) for m in tail)
+    tolerance = max(settle_tol * max(abs(reference), floor), NOISE_SIGMAS * sigma)
     start = len(means)
     while start > 0 and abs(means[start - 1] - reference) <= tolerance:
         start -= 1

@@ -17,10 +17,12 @@
 from __future__ import annotations
 
 import math
+import statistics
 
 from flapper_ros.analysis import AnalysisError, analyze, settling_periods
 from flapper_ros.parameters import FlapperConfig
 from flapper_ros.thrust import steady_mean_thrust
+import numpy as np
 import pytest
 from synthetic_bags import parameter_event, run_messages, Stretch, write_bag
 
@@ -120,6 +122,16 @@ def test_settling_periods():
     # Relative to the floor when the thrust itself is near zero.
     assert settling_periods([0.5, 1e-3, -1e-3, 0.0, 0.0], 0.01, floor=1.0) == 1
     assert settling_periods([0.5, 1e-3, -1e-3, 0.0, 0.0], 0.01) == 3
+
+
+def test_noise_widens_the_tolerance():
+    # Noise of 1e-3 on a decay of 0.1 e^(-k): the transient ends where the decay sinks into
+    # the noise (k of about 3), not at the last period that happens to stray.
+    rng = np.random.default_rng(5)
+    means = [1.0 + 0.1 * math.exp(-k) + e for k, e in enumerate(rng.normal(0, 1e-3, 200))]
+    transient = settling_periods(means, 1e-4)
+    assert 2 <= transient <= 6
+    assert statistics.fmean(means[transient:]) == pytest.approx(1.0, abs=3e-4)
 
 
 def test_short_segment_is_not_settled(tmp_path):

@@ -49,8 +49,9 @@ def test_demo_gives_the_paper_optimum_from_a_bag(ros_domain, ros_env, tmp_path):
         config = FlapperConfig(**{k: v for k, v in segment['parameters'].items()
                                   if k in FlapperConfig.__dataclass_fields__})
         core = steady_mean_thrust(config)
-        # The simulator integrates each period's mean over every 1 ms step: 1e-6 here.
-        assert segment['mean_thrust'] == pytest.approx(core, rel=1e-5)
+        # Each steady period is within settle_tol (1e-4) of the steady value, and the
+        # simulator's period means, integrated over every 1 ms step, within 1e-6 of the core.
+        assert segment['mean_thrust'] == pytest.approx(core, rel=1e-4 + 1e-6)
         assert segment['model_mean_thrust'] == pytest.approx(core, rel=1e-9)
         assert segment['settled'] and segment['periods'] >= 4
     # From theta and the 100 Hz thrust samples alone: the trapezoid rule's 0.3 %.
