@@ -269,13 +269,13 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa
             last, change = change, thrust - previous
             settled = (last is not None and abs(change) <= abs(last) / 4.0
                        and change * last >= 0.0)
-            if crossing is not None:
-                # Nor trust a level that crosses the swing from the turning point to phi = 0
-                # in fewer than 16 steps (K_g = 20: 8 steps there misjudge F by 4e-4).
-                settled = settled and 1.5 * crossing * n / math.pi >= 16.0
             order = min(3.0, math.log2(abs(last / change))) if settled and change else 0.0
             error = abs(change) / (2.0 ** order - 1.0) if order else abs(change)
-            if error <= rtol * max(abs(thrust), floor):
+            # And trust no level that crosses the swing from the turning point to phi = 0 in
+            # fewer than 16 steps: coarser ones can agree by chance (K_g = 9.7: 6 steps
+            # there, two levels agree to 3e-5 and both miss F by 2e-4).
+            resolved = crossing is None or 1.5 * crossing * n / math.pi >= 16.0
+            if resolved and error <= rtol * max(abs(thrust), floor):
                 return SteadyState(medium, b, K, thrust, _amplitude(model, x0, n), error,
                                    2 * len(steps))
         previous = thrust
