@@ -38,11 +38,9 @@ The machine may be shared: each ratio is to the baseline measured right before i
 from __future__ import annotations
 
 import argparse
-import fcntl
 import json
 import os
 from pathlib import Path
-import random
 import re
 import shutil
 import signal
@@ -51,6 +49,8 @@ import sys
 import tempfile
 import textwrap
 import time
+
+from flapper_ros.domains import claim_domain
 
 BIN = Path(sys.executable).parent
 PUBLISHER = Path(__file__).resolve().parents[1] / 'test' / 'topic_publisher.py'
@@ -97,21 +97,6 @@ BASELINE = textwrap.dedent("""
     print('received: ' + json.dumps(received), flush=True)
     print('lost: ' + json.dumps(lost), flush=True)
     """)
-
-
-def claim_domain():
-    """Hold a ROS domain id no test run holds (the lock files of test/conftest.py)."""
-    lock_dir = Path(tempfile.gettempdir()) / 'flapper_ros_domains'
-    lock_dir.mkdir(exist_ok=True)
-    for domain in random.sample(range(1, 101), 100):
-        handle = open(lock_dir / f'{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        return domain, handle
-    raise SystemExit('no free ROS domain id')
 
 
 def cpu_seconds(pid: int) -> float:

@@ -35,15 +35,14 @@ baseline measured minutes apart, so run it on a quiet machine for absolute numbe
 from __future__ import annotations
 
 import argparse
-import fcntl
 import os
 from pathlib import Path
-import random
 import subprocess
 import sys
-import tempfile
 import textwrap
 import time
+
+from flapper_ros.domains import claim_domain
 
 BIN = Path(sys.executable).parent
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
@@ -66,21 +65,6 @@ BASELINE = textwrap.dedent("""
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     """)
-
-
-def claim_domain():
-    """Hold a ROS domain id no test run holds (the lock files of test/conftest.py)."""
-    lock_dir = Path(tempfile.gettempdir()) / 'flapper_ros_domains'
-    lock_dir.mkdir(exist_ok=True)
-    for domain in random.sample(range(1, 101), 100):
-        handle = open(lock_dir / f'{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        return domain, handle
-    raise SystemExit('no free ROS domain id')
 
 
 def cpu_seconds(pid: int) -> float:

@@ -30,19 +30,17 @@ Status 0 on success, 1 if a child process fails or the run does not complete.
 from __future__ import annotations
 
 import argparse
-import fcntl
 import os
 from pathlib import Path
-import random
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from typing import IO
 
 from flapper_ros import analysis_cli
 from flapper_ros.analysis import AnalysisError, analyze
+from flapper_ros.domains import claim_domain
 from flapper_ros.parameters import FlapperConfig
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
@@ -62,26 +60,6 @@ SEGMENT_TIMEOUT = 300.0
 
 class DemoError(Exception):
     """The demo run could not be completed; the message says which step failed."""
-
-
-def claim_domain() -> tuple[int, IO]:
-    """
-    Return a ROS domain id no other process on this machine holds, and the lock that holds it.
-
-    Ids 1..100 keep Fast DDS's ports below Linux's ephemeral range; the lock files are those
-    the test suite uses, so a demo and the tests never share a domain.
-    """
-    lock_dir = Path(tempfile.gettempdir()) / 'flapper_ros_domains'
-    lock_dir.mkdir(exist_ok=True)
-    for domain in random.sample(range(1, 101), 100):
-        handle = open(lock_dir / f'{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        return domain, handle
-    raise DemoError('no free ROS domain id (1..100) on this machine')
 
 
 class Children:
@@ -225,7 +203,10 @@ def run(args: argparse.Namespace, work: Path) -> Path:
     lock = None
     domain = args.domain_id
     if domain is None:
-        domain, lock = claim_domain()
+        try:
+            domain, lock = claim_domain()
+        except RuntimeError as err:
+            raise DemoError(str(err)) from err
     children = Children(domain, work)
     driver = None
     try:

@@ -125,16 +125,18 @@ def _moments(p: float, m2: float, w: float, derivatives: bool
 
 
 @kernel
+def _angle_terms(phi: float, mu2: float) -> tuple[float, float, float, float]:
+    """Return ``cos phi``, ``sin phi`` and the two terms' ``m^2``, kept off exact 0."""
+    p, sin_phi = math.cos(phi), math.sin(phi)
+    q2 = max(sin_phi * sin_phi, _TINY_M2)
+    return p, sin_phi, q2, max(mu2 * q2, _TINY_M2)
+
+
+@kernel
 def torque_kernel(phi: float, w: float, mu2: float, weight: float, derivatives: bool
                   ) -> tuple[float, float, float]:
     """``(J, dJ/dphi, dJ/dw)`` for ``mu2 = sin^2 gamma0``, ``weight = (C_S/C_F) cos gamma0``."""
-    p, sin_phi = math.cos(phi), math.sin(phi)
-    q2 = sin_phi * sin_phi
-    if q2 < _TINY_M2:
-        q2 = _TINY_M2
-    m2 = mu2 * q2
-    if m2 < _TINY_M2:
-        m2 = _TINY_M2
+    p, sin_phi, q2, m2 = _angle_terms(phi, mu2)
     b0, b1, b2, b3 = _moments(p, q2, w, derivatives)
     c0, c1, c2, c3 = _moments(p, m2, w, derivatives)
     # d/dphi through p = cos phi and m^2 = scale^2 sin^2 phi.
@@ -145,13 +147,7 @@ def torque_kernel(phi: float, w: float, mu2: float, weight: float, derivatives: 
 @kernel
 def forces_kernel(phi: float, w: float, mu2: float, weight: float) -> tuple[float, float]:
     """``(int u_hat.t ds, sigma int g ds)``: closed forms with no cancellation."""
-    p, sin_phi = math.cos(phi), math.sin(phi)
-    q2 = sin_phi * sin_phi
-    if q2 < _TINY_M2:
-        q2 = _TINY_M2
-    m2 = mu2 * q2
-    if m2 < _TINY_M2:
-        m2 = _TINY_M2
+    p, sin_phi, q2, m2 = _angle_terms(phi, mu2)
     c0, c1 = p, p + w
     r0, r1 = math.sqrt(c0 * c0 + q2), math.sqrt(c1 * c1 + q2)
     s0, s1 = math.sqrt(c0 * c0 + m2), math.sqrt(c1 * c1 + m2)

@@ -23,14 +23,11 @@ the suite cannot hear each other.
 
 from __future__ import annotations
 
-import fcntl
 import os
 from pathlib import Path
-import random
 import signal
 import subprocess
 import sys
-import tempfile
 
 import pytest
 
@@ -44,22 +41,11 @@ BIN = Path(sys.executable).parent
 @pytest.fixture
 def ros_domain():
     """Claim a ROS domain id that no other process on this machine holds; yield it."""
-    lock_dir = Path(tempfile.gettempdir()) / 'flapper_ros_domains'
-    lock_dir.mkdir(exist_ok=True)
-    # Ids 1..100 keep Fast DDS's ports below the ephemeral range on Linux.
-    for domain in random.sample(range(1, 101), 100):
-        handle = open(lock_dir / f'{domain}.lock', 'w')
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        try:
-            yield domain
-        finally:
-            handle.close()
-        return
-    pytest.fail('no free ROS domain id on this machine')
+    from flapper_ros.domains import claim_domain
+
+    domain, lock = claim_domain()
+    with lock:
+        yield domain
 
 
 @pytest.fixture
