@@ -21,6 +21,10 @@ PNG and ``--report FILE`` an HTML page.  Every output is made in memory first an
 is written to a temporary name and renamed, so a bad bag writes nothing and no file is ever
 left half written.  Exit status: 0, or 1 if the bag cannot be analysed (the reason on
 stderr), 2 for bad arguments.
+
+``--live`` analyses topics as they are published (by the simulator, or by ``flapper
+replay``): the recorder takes them into a bag until SIGINT (Ctrl-C) or ``--duration``
+seconds, and that bag is then analysed like any other; ``--keep DIR`` keeps it.
 """
 
 from __future__ import annotations
@@ -28,8 +32,12 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+import shutil
+import signal
+import subprocess
 import sys
 import tempfile
+import time
 
 from flapper_ros.analysis import (Analysis, AnalysisError, analyze, bag_topics, JOINT,
                                   MIN_PERIODS, NODE, PERIOD_SOURCES, SETTLE_TOL)
@@ -43,7 +51,13 @@ def parser() -> argparse.ArgumentParser:
         prog='flapper analyze',
         description='Period-averaged thrust of a recorded run, per segment of constant '
                     'parameters, against the model.')
-    p.add_argument('bag', help='bag directory or .mcap file')
+    p.add_argument('bag', nargs='?', help='bag directory or .mcap file')
+    p.add_argument('--live', action='store_true',
+                   help='record the topics being published now, then analyse them')
+    p.add_argument('--duration', type=float, metavar='S',
+                   help='with --live: stop after S wall seconds (default: at Ctrl-C)')
+    p.add_argument('--keep', metavar='DIR',
+                   help='with --live: keep the recording as the bag DIR (must not exist)')
     p.add_argument('--csv', nargs='?', const=STDOUT, metavar='FILE',
                    help='write the segments as CSV (stdout if no FILE)')
     p.add_argument('--json', nargs='?', const=STDOUT, metavar='FILE',
@@ -118,10 +132,64 @@ def write_files(files: dict[Path, bytes], prog: str) -> bool:
     return True
 
 
+def record_live(bag: Path, node: str, duration: float | None) -> None:
+    """
+    Record the simulator's topics into ``bag`` until SIGINT, SIGTERM or ``duration``.
+
+    The recorder runs in a session of its own, so that a Ctrl-C reaches it once, from here,
+    after this process has decided to stop.
+
+    :raises AnalysisError: if the recorder fails.
+    """
+    command = [sys.executable, '-m', 'flapper_ros.recorder_node', '-o', str(bag),
+               '--snapshot-node', '/' + node.strip('/')]
+    recorder = subprocess.Popen(command, start_new_session=True)
+    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    sys.stderr.write('recording; Ctrl-C to stop and analyse\n' if duration is None else
+                     f'recording for {duration:g} s\n')
+    try:
+        deadline = None if duration is None else time.monotonic() + duration
+        while recorder.poll() is None and (deadline is None or time.monotonic() < deadline):
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if recorder.poll() is None:
+            recorder.send_signal(signal.SIGINT)
+        code = recorder.wait()
+    if code != 0:
+        raise AnalysisError(f'the recorder stopped with exit status {code}')
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if args.csv == STDOUT and args.json == STDOUT:
         parser().error('--csv and --json cannot both go to stdout; give one a FILE')
+    if args.live == (args.bag is not None):
+        parser().error('give a BAG, or --live to record one now')
+    if not args.live and (args.duration is not None or args.keep):
+        parser().error('--duration and --keep go with --live')
+    if args.duration is not None and not args.duration > 0.0:
+        parser().error(f'--duration must be > 0, got {args.duration!r}')
+    if args.keep and Path(args.keep).exists():
+        parser().error(f'--keep {args.keep}: it exists; give a new directory')
+    work = None
+    try:
+        if args.live:
+            work = Path(tempfile.mkdtemp(prefix='flapper_live_'))
+            args.bag = str(Path(args.keep) if args.keep else work / 'live')
+            record_live(Path(args.bag), args.node, args.duration)
+        return _analyze(args)
+    except AnalysisError as err:
+        sys.stderr.write(f'flapper analyze: error: {err}\n')
+        return 1
+    finally:
+        if work is not None:
+            shutil.rmtree(work, ignore_errors=True)
+
+
+def _analyze(args: argparse.Namespace) -> int:
     try:
         total = sum(n for _, n in bag_topics(args.bag).values())
         with tqdm(total=total, unit='msg', desc='reading', file=sys.stderr, disable=None,

@@ -22,6 +22,7 @@ recorder, whose bag is then compared with the original; timing is checked only f
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import time
@@ -117,6 +118,27 @@ def test_replay_then_record_gives_the_same_bag(bag, spawn, tmp_path):
     # And the analysis of the copy is the analysis of the original.
     assert [s.to_dict() for s in analyze(copy).segments] == [
         s.to_dict() for s in analyze(bag).segments]
+
+
+def test_live_analysis_of_a_replay_is_the_analysis_of_the_bag(bag, spawn, tmp_path):
+    # `flapper analyze --live` consumes what is published now: here, the replayed bag.
+    out = tmp_path / 'live.json'
+    live = spawn('flapper', 'analyze', '--live', '--json', str(out), '--keep',
+                 str(tmp_path / 'kept'))
+    replay = spawn('replay', str(bag), '--rate', str(RATE), '--wait-for-subscribers')
+    assert wait_exit(replay) == 0, replay.log_path.read_text()
+    live.send_signal(signal.SIGINT)
+    assert wait_exit(live) == 0, live.log_path.read_text()
+    assert json.loads(out.read_text())['segments'] == analyze(bag).to_dict()['segments']
+    assert (tmp_path / 'kept' / 'metadata.yaml').is_file()
+
+
+def test_live_analysis_needs_no_bag_argument(spawn, tmp_path, bag):
+    both = spawn('flapper', 'analyze', '--live', str(bag))
+    assert wait_exit(both) == 2
+    alone = spawn('flapper', 'analyze', '--duration', '3', str(bag))
+    assert wait_exit(alone) == 2
+    assert '--duration and --keep go with --live' in alone.log_path.read_text()
 
 
 def test_loop_until_sigterm(bag, spawn, rclpy_context):
