@@ -214,6 +214,7 @@ class SimNode(Node):
         self._stepper: Stepper | None = None
         self.add_pre_set_parameters_callback(self._coerce_integers)
         self.add_on_set_parameters_callback(self._validate)
+        self._coerce_integer_overrides()
         self.declare_parameters('', [(row.name, row.default, descriptor(row))
                                      for row in PARAMETERS])
         # Declaration checked each value on its own; now the rules between them.
@@ -258,6 +259,17 @@ class SimNode(Node):
         return {row.name: (self.get_parameter(row.name).value
                            if self.has_parameter(row.name) else row.default)
                 for row in PARAMETERS}
+
+    def _coerce_integer_overrides(self) -> None:
+        # `--ros-args -p stiffness:=2` arrives as an INTEGER, which declaring a DOUBLE
+        # parameter refuses ("expecting type DOUBLE"); no pre-set callback sees overrides, so
+        # convert them where rclpy keeps them (Node._parameter_overrides, rclpy 7).
+        overrides = getattr(self, '_parameter_overrides', {})
+        for row in PARAMETERS:
+            value = overrides.get(row.name)
+            if row.kind is float and value is not None and value.type_ == Parameter.Type.INTEGER:
+                overrides[row.name] = Parameter(row.name, Parameter.Type.DOUBLE,
+                                                float(value.value))
 
     def _coerce_integers(self, parameters: list[Parameter]) -> list[Parameter]:
         # So that `ros2 param set /flapper_sim stiffness 2` sets 2.0.

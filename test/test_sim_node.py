@@ -423,6 +423,14 @@ def test_flapper_sim_is_the_same_node(spawn, probe):
     assert proc.wait(timeout=20) == 0
 
 
+def test_integer_start_parameters_are_taken_as_floats(spawn, probe):
+    start(spawn, probe, '--paused', '--ros-args', *FAST, '-p', 'stiffness:=2',
+          '-p', 'frequency:=3')
+    values = probe.get('stiffness', 'frequency')
+    assert values == {'stiffness': 2.0, 'frequency': 3.0}
+    assert all(type(v) is float for v in values.values())  # DOUBLE, as declared
+
+
 def test_invalid_start_parameters_exit_with_the_reason(spawn):
     proc = spawn('sim', '--ros-args', '-p', 'length:=0.004', '-p', 'radius:=0.004')
     assert proc.wait(timeout=30) == 1
