@@ -34,6 +34,7 @@ stiffly accurate, of order 3 in ``x`` and ``w`` (Hairer & Wanner, *Solving ODEs 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 import math
 from typing import Iterable
 
@@ -80,13 +81,13 @@ class GranularModel:
 
     strokes = True
 
-    @property
+    @cached_property
     def kernel_args(self) -> tuple[int, float, float, float, float]:
         """Return the model as the compiled kernels take it: kind, b, K, sin^2 g0, weight."""
-        return GRANULAR, self.b, self.K, self.medium._mu2, self.medium.weight
+        return GRANULAR, self.b, self.K, self.medium.mu2, self.medium.weight
 
     def rate(self, t: float) -> float:
-        return abs(self.b * math.cos(t))
+        return _rate(GRANULAR, self.b, t)
 
     def residual(self, t: float, phi: float, w: float, derivatives: bool = True
                  ) -> tuple[float, float, float]:
@@ -173,12 +174,12 @@ class ViscousModel:
 
     strokes = False
 
-    @property
+    @cached_property
     def kernel_args(self) -> tuple[int, float, float, float, float]:
         return VISCOUS, self.b, self.K, 0.0, 0.0
 
     def rate(self, t: float) -> float:
-        return 1.0
+        return _rate(VISCOUS, self.b, t)
 
     def residual(self, t: float, theta: float, w: float, derivatives: bool = True
                  ) -> tuple[float, float, float]:

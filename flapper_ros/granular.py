@@ -183,14 +183,10 @@ class GranularMedium:
             raise ValueError(f'ratio C_S/C_F must be finite and >= 0, got {self.ratio!r}')
         if not (math.isfinite(self.gamma0) and 0.0 < self.gamma0 < math.pi / 2):
             raise ValueError(f'gamma0 must be in (0, pi/2) rad, got {self.gamma0!r}')
-        # Cached: the kernels run millions of times.
-        object.__setattr__(self, '_mu2', math.sin(self.gamma0) ** 2)
-        object.__setattr__(self, '_weight', self.ratio * math.cos(self.gamma0))
-
-    @property
-    def weight(self) -> float:
-        """Weight ``(C_S/C_F) cos gamma0`` of the normal term that depends on orientation."""
-        return self.ratio * math.cos(self.gamma0)
+        # Derived once: the kernels take them millions of times. mu2 = sin^2 gamma0, and
+        # weight = (C_S/C_F) cos gamma0, that of the normal term that depends on orientation.
+        object.__setattr__(self, 'mu2', math.sin(self.gamma0) ** 2)
+        object.__setattr__(self, 'weight', self.ratio * math.cos(self.gamma0))
 
     @property
     def max_torque(self) -> float:
@@ -204,14 +200,14 @@ class GranularMedium:
         The medium's torque about the hinge is ``-sigma J``.  Without ``derivatives`` (about
         half the work) those come back as 0.
         """
-        return Torque(*torque_kernel(phi, w, self._mu2, self._weight, derivatives))
+        return Torque(*torque_kernel(phi, w, self.mu2, self.weight, derivatives))
 
     def forces(self, phi: float, w: float) -> Forces:
         """Return ``(int u_hat.t ds, sigma int g ds)`` over the rod, in the stroke frame."""
-        return Forces(*forces_kernel(phi, w, self._mu2, self._weight))
+        return Forces(*forces_kernel(phi, w, self.mu2, self.weight))
 
     def steady_torque(self, phi: float) -> float:
         """``J(phi, 0)``: the torque when the rod translates without turning (sec. IV B)."""
         c = math.cos(phi)
-        m2 = self._mu2 * math.sin(phi) ** 2
-        return 0.5 * (c + self._weight * c / math.sqrt(c * c + m2))
+        m2 = self.mu2 * math.sin(phi) ** 2
+        return 0.5 * (c + self.weight * c / math.sqrt(c * c + m2))
