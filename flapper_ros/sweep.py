@@ -49,8 +49,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 from flapper_ros.asymptotics import GAMMA0, RATIO, steady_angle
 from flapper_ros.dynamics import GranularModel, SolverError
-from flapper_ros.granular import GranularMedium
-from flapper_ros.thrust import make_model, mean_thrust, SteadyState
+from flapper_ros.thrust import make_model, mean_thrust, SteadyState, thrust_floor
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
 from tqdm import tqdm
@@ -143,37 +142,16 @@ def grid(medium: str | Iterable[str] = 'granular', b: float | Iterable[float] = 
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(4)
 
 
-def _floor(medium: GranularMedium) -> float:
-    """Thrust below which ``rtol`` is taken as absolute, as in :func:`mean_thrust`."""
-    return 1e-3 * medium.max_torque
-
-
 def rotation_rate(model: GranularModel, phi: float, w: float) -> tuple[float, float]:
     """
     Return ``W`` solving the torque balance ``J(phi, W) + K phi = 0``, and ``dW/dphi``.
 
-    Newton's method from ``w``, stopped once a step is below ``1e-11 (1 + |w|)``: the
-    convergence is quadratic, so the error left is far below rounding.
-    :meth:`GranularModel.solve <flapper_ros.dynamics.GranularModel.solve>` (bracketed, always
-    converges) is the fallback; from a good guess this takes 2-3 torque evaluations where
-    ``solve``, which stops only when a step is below ``1e-15 (1 + |w|)`` and so often bisects
-    through rounding noise, takes 7-12 even from the exact root.
+    :meth:`GranularModel.solve <flapper_ros.dynamics.GranularModel.solve>` from the guess
+    ``w``; the slope from the balance's partial derivatives there.
     """
-    torque, target = model.medium.torque, -model.K * phi
-    x = w
-    for _ in range(10):
-        j = torque(phi, x)
-        if not j.d_w > 0.0:
-            break
-        step = (j.value - target) / j.d_w
-        if not abs(step) <= 4.0 * (1.0 + abs(x)):  # far off, or not finite: bracket it
-            break
-        x -= step
-        if abs(step) <= 1e-11 * (1.0 + abs(x)):
-            return x, -(j.d_phi + model.K) / j.d_w
-    x, _ = model.solve(0.0, phi, w)
-    _, r_phi, r_w = model.residual(0.0, phi, x)
-    return x, -r_phi / r_w
+    w, _ = model.solve(0.0, phi, w)
+    _, r_phi, r_w = model.residual(0.0, phi, w)
+    return w, -r_phi / r_w
 
 
 class _Stroke:
@@ -339,7 +317,7 @@ def stroke_thrust(K: float, bs: Sequence[float], *, ratio: float = RATIO,  # noq
     moving = amplitudes > 0.0
     if not moving.any():
         return [SteadyState('granular', float(b), float(K), 0.0, 0.0, 0.0, 0) for b in bs]
-    floor = _floor(model.medium)
+    floor = thrust_floor(model)
     table = _Stroke(model, 32)
     previous, _ = table.thrust(amplitudes[moving])
     while True:

@@ -147,7 +147,7 @@ def _crossing(trace: list[tuple[float, float]], t0: float) -> float | None:
     return None
 
 
-def _floor(model: Model) -> float:
+def thrust_floor(model: Model) -> float:
     """Thrust below which ``rtol`` is taken as absolute: 1e-3 of the medium's capacity."""
     if model.strokes:
         return 1e-3 * model.medium.max_torque
@@ -239,7 +239,7 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa
     if b == 0.0:
         return SteadyState(medium, b, K, 0.0, 0.0, 0.0, 0)
     bracket = _orbit_bracket(model)
-    floor = _floor(model)
+    floor = thrust_floor(model)
     previous = change = x0 = crossing = None
     trace: list = []
     # Start with steps of at most about one rod length of the driven end's travel.
@@ -306,7 +306,7 @@ def march(model: Model, steps_per_period: int = 256, rtol: float = 1e-9,
     if steps_per_period % 4:
         raise ValueError(f'steps_per_period must be a multiple of 4, got {steps_per_period}')
     quarter = [math.pi / 2 / (steps_per_period // 4)] * (steps_per_period // 4)
-    floor = _floor(model)
+    floor = thrust_floor(model)
     sign_b = 1.0 if model.b >= 0.0 else -1.0
     t, sigma = 0.0, sign_b if model.strokes else 1.0
     x, previous = 0.0, None
