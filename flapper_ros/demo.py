@@ -210,7 +210,8 @@ def run(args: argparse.Namespace, work: Path) -> Path:
     children = Children(domain, work)
     driver = None
     try:
-        say(f'ROS domain {domain}; recording into {bag}; logs in {work}')
+        kept = '' if args.output else ' (removed at the end: --output DIR keeps the bag)'
+        say(f'ROS domain {domain}; recording into {bag}; logs in {work}{kept}')
         children.start('recorder', 'record', '-o', str(bag))
         children.start('sim', 'sim', '--paused', '--ros-args', '-p',
                        'real_time_factor:=0.0', '-p', f'stiffness:={stiffnesses[0]!r}')
