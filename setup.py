@@ -49,7 +49,7 @@ setup(
             'ros-jazzy-common-interfaces',
             'ros-jazzy-std-srvs',
         ],
-        # flapper_ros.sweep on a Dask cluster (Client.get_executor()), and Parquet output.
+        # flapper_ros.studies.sweep on a Dask cluster (Client.get_executor()), and Parquet output.
         'distributed': ['dask[distributed]>=2024.1'],
         'parquet': ['pyarrow>=14'],
         'test': [
@@ -79,12 +79,12 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'flapper = flapper_ros.cli:main',
+            'flapper = flapper_ros.cli.main:main',
             # What `ros2 run flapper_ros NAME` starts (setup.cfg puts them in lib/flapper_ros).
-            'sim = flapper_ros.sim_node:main',
-            'recorder = flapper_ros.recorder_node:main',
-            'analyze = flapper_ros.analysis_cli:main',
-            'replay = flapper_ros.replay_node:main',
+            'sim = flapper_ros.nodes.sim:main',
+            'recorder = flapper_ros.nodes.recorder:main',
+            'analyze = flapper_ros.cli.analyze:main',
+            'replay = flapper_ros.nodes.replay:main',
         ],
     },
 )

@@ -38,8 +38,8 @@ import time
 
 from flapper_ros.bag import BagWriter, TopicInfo
 from flapper_ros.bag.format import PARAMETERS_RECORD
-from flapper_ros.parameters import FlapperConfig, PARAMETERS
-from flapper_ros.stepper import Stepper
+from flapper_ros.core.parameters import FlapperConfig, PARAMETERS
+from flapper_ros.core.stepper import Stepper
 import numpy as np
 from rosbags.typesys import get_typestore, Stores
 import yaml
@@ -57,7 +57,7 @@ TOPICS = {'/joint_states': 'sensor_msgs/msg/JointState',
 
 MEASURE = textwrap.dedent("""
     import json, resource, sys, time, tracemalloc
-    from flapper_ros.analysis import analyze
+    from flapper_ros.analysis.periods import analyze
     trace = sys.argv[2] == 'trace'
     if trace:
         tracemalloc.start()

@@ -20,7 +20,7 @@ part).  In one run, on this machine, it prints:
 
 (a) ``flapper figures`` at full size and with ``--quick``: wall time (goal: < 30 s);
 (b) the 100 x 100 grid ``b in geomspace(0.1, 100)``, ``K_g in geomspace(0.05, 20)`` at
-    ``rtol = 1e-4`` by :func:`flapper_ros.sweep.sweep` (stroke method, a process pool over
+    ``rtol = 1e-4`` by :func:`flapper_ros.studies.sweep.sweep` (stroke method, a process pool over
     every core): wall time (goal: < 60 s), and serial, for the pool's speed-up;
 (c) the core method (one :func:`mean_thrust` per point) on a 20 x 20 sub-grid, serial and
     pooled: its pool speed-up, and its time for all 10 000 points extrapolated, as a ratio to
@@ -43,9 +43,9 @@ from pathlib import Path
 import tempfile
 import time
 
-from flapper_ros.figures import make_figures
-from flapper_ros.sweep import grid, stroke_thrust, sweep
-from flapper_ros.thrust import mean_thrust
+from flapper_ros.core.thrust import mean_thrust
+from flapper_ros.studies.figures import make_figures
+from flapper_ros.studies.sweep import grid, stroke_thrust, sweep
 import numpy as np
 
 HERE = Path(__file__).resolve().parent

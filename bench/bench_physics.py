@@ -19,7 +19,7 @@ Run ``python bench/bench_physics.py`` (about 2 minutes; ``--quick`` for a shorte
 one run, on the same machine, it prints:
 
 (a) one granular mean thrust ``F`` at ``b = 1``, ``K_g = 1.3`` to 1e-4 relative: the core's
-    :func:`flapper_ros.thrust.mean_thrust` and the baseline below, their times, values and
+    :func:`flapper_ros.core.thrust.mean_thrust` and the baseline below, their times, values and
     errors against a tight core reference (``rtol = 1e-9``), and the ratio of the times;
 (b) a 200-point sweep ``K_g in geomspace(0.05, 20)`` at ``b = 1`` (``rtol = 1e-4``): the
     core's wall time, the baseline's time estimated from a few points, the ratio, and the
@@ -45,9 +45,9 @@ import pstats
 import statistics
 import time
 
-from flapper_ros.parameters import FlapperConfig
-from flapper_ros.stepper import Stepper
-from flapper_ros.thrust import mean_thrust
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.stepper import Stepper
+from flapper_ros.core.thrust import mean_thrust
 from scipy.integrate import quad
 from scipy.optimize import brentq
 
@@ -419,9 +419,9 @@ def bench_sweep(quick: bool, n_accurate: int) -> None:
     low, high, count = SWEEP
     print(f'(b) {count}-point sweep K_g in geomspace({low:g}, {high:g}) at b = {B:g}, '
           f'rtol {TARGET:g}')
-    if importlib.util.find_spec('flapper_ros.sweep') is not None:
-        print('    (flapper_ros.sweep exists; not used: timed here are mean_thrust in a loop '
-              'and in a 2-process pool)')
+    if importlib.util.find_spec('flapper_ros.studies.sweep') is not None:
+        print('    (flapper_ros.studies.sweep exists; not used: timed here are mean_thrust in a '
+              'loop and in a 2-process pool)')
     serial = None
     if not quick:
         serial, values = timed(lambda: sweep_core(ks, 1))

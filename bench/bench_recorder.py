@@ -50,7 +50,7 @@ import tempfile
 import textwrap
 import time
 
-from flapper_ros.domains import claim_domain
+from flapper_ros.nodes.domains import claim_domain
 
 BIN = Path(sys.executable).parent
 PUBLISHER = Path(__file__).resolve().parents[1] / 'test' / 'topic_publisher.py'

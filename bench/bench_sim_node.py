@@ -42,7 +42,7 @@ import sys
 import textwrap
 import time
 
-from flapper_ros.domains import claim_domain
+from flapper_ros.nodes.domains import claim_domain
 
 BIN = Path(sys.executable).parent
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
@@ -135,8 +135,8 @@ def measure(context, command, topics, seconds, env, stamp_of=None):
 
 def core_rate(seconds: float, medium: str) -> tuple[float, float]:
     """Return steps per wall second and per CPU second of the core's stepper alone."""
-    from flapper_ros.parameters import FlapperConfig
-    from flapper_ros.stepper import Stepper
+    from flapper_ros.core.parameters import FlapperConfig
+    from flapper_ros.core.stepper import Stepper
     stepper = Stepper(FlapperConfig(medium=medium))
     start, cpu, steps = time.perf_counter(), time.process_time(), 0
     while time.perf_counter() - start < seconds:

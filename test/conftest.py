@@ -41,7 +41,7 @@ BIN = Path(sys.executable).parent
 @pytest.fixture
 def ros_domain():
     """Claim a ROS domain id that no other process on this machine holds; yield it."""
-    from flapper_ros.domains import claim_domain
+    from flapper_ros.nodes.domains import claim_domain
 
     domain, lock = claim_domain()
     with lock:

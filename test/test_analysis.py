@@ -19,9 +19,9 @@ from __future__ import annotations
 import math
 import statistics
 
-from flapper_ros.analysis import AnalysisError, analyze, settling_periods
-from flapper_ros.parameters import FlapperConfig
-from flapper_ros.thrust import steady_mean_thrust
+from flapper_ros.analysis.periods import AnalysisError, analyze, settling_periods
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.thrust import steady_mean_thrust
 import numpy as np
 import pytest
 from synthetic_bags import parameter_event, run_messages, Stretch, write_bag

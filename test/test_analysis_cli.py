@@ -24,7 +24,7 @@ import shutil
 import subprocess
 import sys
 
-from flapper_ros.analysis_cli import main
+from flapper_ros.cli.analyze import main
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 from synthetic_bags import run_messages, STORE, Stretch, write_bag

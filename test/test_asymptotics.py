@@ -16,9 +16,9 @@
 
 import math
 
-from flapper_ros import asymptotics
-from flapper_ros.parameters import FlapperConfig
-from flapper_ros.stepper import Stepper
+from flapper_ros.core import asymptotics
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.stepper import Stepper
 import numpy as np
 import pytest
 

@@ -27,9 +27,9 @@ from pathlib import Path
 import subprocess
 import sys
 
-from flapper_ros.analysis import analyze
-from flapper_ros.parameters import FlapperConfig
-from flapper_ros.thrust import steady_mean_thrust
+from flapper_ros.analysis.periods import analyze
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.thrust import steady_mean_thrust
 import pytest
 
 BIN = Path(sys.executable).parent

@@ -20,9 +20,9 @@ import contextlib
 import io
 import math
 
-from flapper_ros import asymptotics
-from flapper_ros.cli import main as flapper
-from flapper_ros.figures import main, read_csv, ridge
+from flapper_ros.cli.main import main as flapper
+from flapper_ros.core import asymptotics
+from flapper_ros.studies.figures import main, read_csv, ridge
 import numpy as np
 import pytest
 

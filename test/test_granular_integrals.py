@@ -16,7 +16,7 @@
 
 import math
 
-from flapper_ros.granular import GranularMedium
+from flapper_ros.core.granular import GranularMedium
 import numpy as np
 import pytest
 from scipy.integrate import quad

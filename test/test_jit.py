@@ -20,18 +20,18 @@ from pathlib import Path
 import subprocess
 import sys
 
-from flapper_ros import jit
-from flapper_ros.parameters import FlapperConfig
-from flapper_ros.stepper import Stepper
-from flapper_ros.thrust import mean_thrust
+from flapper_ros.core import jit
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.stepper import Stepper
+from flapper_ros.core.thrust import mean_thrust
 import pytest
 
 SCRIPT = """
 import json
-from flapper_ros import jit
-from flapper_ros.parameters import FlapperConfig
-from flapper_ros.stepper import Stepper
-from flapper_ros.thrust import mean_thrust
+from flapper_ros.core import jit
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.stepper import Stepper
+from flapper_ros.core.thrust import mean_thrust
 stepper = Stepper(FlapperConfig())
 for _ in range(1500):
     stepper.step(1e-3)

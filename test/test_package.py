@@ -36,7 +36,7 @@ import tomllib
 import zipfile
 
 from catkin_pkg.package import parse_package
-from flapper_ros.parameters import PARAMETERS
+from flapper_ros.core.parameters import PARAMETERS
 import pytest
 from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
 

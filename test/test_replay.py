@@ -27,7 +27,7 @@ import signal
 import subprocess
 import time
 
-from flapper_ros.analysis import analyze
+from flapper_ros.analysis.periods import analyze
 from flapper_ros.bag.reader import read_messages
 from geometry_msgs.msg import WrenchStamped
 import pytest
@@ -102,7 +102,7 @@ def test_replay_to_a_subscriber(bag, spawn, rclpy_context):
 
 
 def test_replay_then_record_gives_the_same_bag(bag, spawn, tmp_path):
-    pytest.importorskip('flapper_ros.recorder_node')
+    pytest.importorskip('flapper_ros.nodes.recorder')
     copy = tmp_path / 'copy'
     recorder = spawn('recorder', '-o', str(copy), *TOPICS)
     replay = spawn('replay', str(bag), '--rate', str(RATE), '--wait-for-subscribers')

@@ -32,10 +32,10 @@ import time
 from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from flapper_ros.parameters import BY_NAME, FlapperConfig, PARAMETERS
-from flapper_ros.sim_node import Pacer, SimNode
-from flapper_ros.stepper import SolverError
-from flapper_ros.thrust import steady_mean_thrust
+from flapper_ros.core.parameters import BY_NAME, FlapperConfig, PARAMETERS
+from flapper_ros.core.stepper import SolverError
+from flapper_ros.core.thrust import steady_mean_thrust
+from flapper_ros.nodes.sim import Pacer, SimNode
 from geometry_msgs.msg import WrenchStamped
 import pytest
 from rcl_interfaces.msg import ParameterEvent, ParameterType

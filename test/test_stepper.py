@@ -16,9 +16,9 @@
 
 import math
 
-from flapper_ros.parameters import FlapperConfig
-from flapper_ros.stepper import SolverError, Stepper
-from flapper_ros.thrust import steady_mean_thrust
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.stepper import SolverError, Stepper
+from flapper_ros.core.thrust import steady_mean_thrust
 import numpy as np
 import pytest
 

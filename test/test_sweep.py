@@ -20,11 +20,12 @@ from concurrent.futures import ThreadPoolExecutor
 import csv
 import math
 
-from flapper_ros import asymptotics, sweep as sweep_module
-from flapper_ros.dynamics import SolverError
-from flapper_ros.sweep import (COLUMNS, grid, main, plan, Point, stroke_thrust, sweep,
-                               values)
-from flapper_ros.thrust import mean_thrust
+from flapper_ros.core import asymptotics
+from flapper_ros.core.dynamics import SolverError
+from flapper_ros.core.thrust import mean_thrust
+from flapper_ros.studies import sweep as sweep_module
+from flapper_ros.studies.sweep import (COLUMNS, grid, main, plan, Point, stroke_thrust, sweep,
+                                       values)
 import numpy as np
 import pytest
 

@@ -16,9 +16,9 @@
 
 import math
 
-from flapper_ros import asymptotics
-from flapper_ros.parameters import FlapperConfig
-from flapper_ros.thrust import make_model, march, mean_thrust, steady_mean_thrust
+from flapper_ros.core import asymptotics
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.thrust import make_model, march, mean_thrust, steady_mean_thrust
 import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
@@ -92,7 +92,7 @@ def test_theta_is_square_wave_like_at_large_k_and_smooth_at_small_k():
     # Fig. 3a insets. Measured on the periodic orbit: the third harmonic relative to the
     # first (1/3 for a square wave, 0 for a sinusoid) and the fraction of the period in
     # which the rod is nearly still.
-    from flapper_ros.stepper import Stepper
+    from flapper_ros.core.stepper import Stepper
 
     def shape(K):  # noqa: N803
         stepper, n = Stepper(FlapperConfig().with_dimensionless(1.0, K)), 1000

@@ -19,7 +19,7 @@ from pathlib import Path
 import subprocess
 import sys
 
-from flapper_ros.thrust import mean_thrust
+from flapper_ros.core.thrust import mean_thrust
 import pytest
 
 FLAPPER = str(Path(sys.executable).parent / 'flapper')

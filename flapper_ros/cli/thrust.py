@@ -17,7 +17,7 @@
 
 Dimensionless by default (``-b``, ``-K``, and for granular media ``--ratio`` = C_S/C_F and
 ``--gamma0``).  Any SI option (length, radius, stiffness, amplitude, frequency, medium
-coefficients) switches to a :class:`~flapper_ros.parameters.FlapperConfig` built from the
+coefficients) switches to a :class:`~flapper_ros.core.parameters.FlapperConfig` built from the
 parameter table's defaults and those options; ``b`` and ``K`` then follow from it unless
 given, and each row also carries the thrust in newtons.
 """
@@ -28,8 +28,8 @@ import argparse
 import json
 import sys
 
-from flapper_ros.parameters import BY_NAME, FlapperConfig
-from flapper_ros.thrust import mean_thrust, SolverError
+from flapper_ros.core.parameters import BY_NAME, FlapperConfig
+from flapper_ros.core.thrust import mean_thrust, SolverError
 
 # option -> FlapperConfig field, for the SI options.
 SI_OPTIONS = {

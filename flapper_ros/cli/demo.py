@@ -38,10 +38,10 @@ import sys
 import tempfile
 import time
 
-from flapper_ros import analysis_cli
-from flapper_ros.analysis import AnalysisError, analyze
-from flapper_ros.domains import claim_domain
-from flapper_ros.parameters import FlapperConfig
+from flapper_ros.analysis.periods import AnalysisError, analyze
+from flapper_ros.cli import analyze as analysis_cli
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.nodes.domains import claim_domain
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -73,10 +73,10 @@ class Children:
         self.procs: dict[str, subprocess.Popen] = {}
 
     def start(self, name: str, *args: str) -> None:
-        # `python -m flapper_ros.cli`, so it works wherever the scripts were installed.
+        # `python -m flapper_ros.cli.main`, so it works wherever the scripts were installed.
         with open(self.log_dir / f'{name}.log', 'w') as log:
             self.procs[name] = subprocess.Popen(
-                [sys.executable, '-m', 'flapper_ros.cli', *args], env=self.env, stdout=log,
+                [sys.executable, '-m', 'flapper_ros.cli.main', *args], env=self.env, stdout=log,
                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
     def check(self) -> None:

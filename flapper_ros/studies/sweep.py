@@ -22,7 +22,7 @@ Mean thrust ``F`` over a grid of flappers, on every core or on a cluster.
 appended to a CSV file (or journalled and written as Parquet) as they arrive, and a sweep
 started again on the same file computes only the points it lacks.
 
-Two methods.  ``core`` is :func:`flapper_ros.thrust.mean_thrust`, one point at a time.
+Two methods.  ``core`` is :func:`flapper_ros.core.thrust.mean_thrust`, one point at a time.
 ``stroke`` serves a granular sweep over ``b`` at fixed ``K``: the granular force does not depend
 on speed, so within a stroke the rod angle ``phi`` obeys ``dphi/ds = W(phi)`` in the distance
 ``s`` the driven end has travelled, with the same ``W`` for every ``b``.  Every periodic orbit,
@@ -47,9 +47,9 @@ import threading
 import time
 from typing import Any, Callable, Iterable, Sequence
 
-from flapper_ros.asymptotics import GAMMA0, RATIO, steady_angle
-from flapper_ros.dynamics import GranularModel, SolverError
-from flapper_ros.thrust import make_model, mean_thrust, SteadyState, thrust_floor
+from flapper_ros.core.asymptotics import GAMMA0, RATIO, steady_angle
+from flapper_ros.core.dynamics import GranularModel, SolverError
+from flapper_ros.core.thrust import make_model, mean_thrust, SteadyState, thrust_floor
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
 from tqdm import tqdm
@@ -101,7 +101,7 @@ class Point:
 
     @property
     def coefficients(self) -> dict[str, float]:
-        """Return the keyword arguments of :func:`~flapper_ros.thrust.mean_thrust`."""
+        """Return the keyword arguments of :func:`~flapper_ros.core.thrust.mean_thrust`."""
         names = ('ratio', 'gamma0') if self.medium == 'granular' else ('drag_ratio',)
         return {name: getattr(self, name) for name in names}
 
@@ -146,7 +146,7 @@ def rotation_rate(model: GranularModel, phi: float, w: float) -> tuple[float, fl
     """
     Return ``W`` solving the torque balance ``J(phi, W) + K phi = 0``, and ``dW/dphi``.
 
-    :meth:`GranularModel.solve <flapper_ros.dynamics.GranularModel.solve>` from the guess
+    :meth:`GranularModel.solve <flapper_ros.core.dynamics.GranularModel.solve>` from the guess
     ``w``; the slope from the balance's partial derivatives there.
     """
     w, _ = model.solve(0.0, phi, w)
@@ -298,7 +298,7 @@ def stroke_thrust(K: float, bs: Sequence[float], *, ratio: float = RATIO,  # noq
     """
     Return the granular periodic steady state for every amplitude in ``bs`` at one ``K_g``.
 
-    Same results as :func:`~flapper_ros.thrust.mean_thrust` to ``rtol`` (with its floor of
+    Same results as :func:`~flapper_ros.core.thrust.mean_thrust` to ``rtol`` (with its floor of
     ``1e-3 J_max``), from one tabulated stroke (see the module's docstring) whose nodes are
     doubled until two successive tables agree to ``rtol``; ``error`` is their difference,
     a conservative estimate: the tables converge about as ``n^-4``, but not yet at their
@@ -354,7 +354,7 @@ def _row(point: Point, rtol: float, state: SteadyState | None, method: str, seco
 
 
 def core_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
-    """Compute each point with :func:`~flapper_ros.thrust.mean_thrust`; one row each."""
+    """Compute each point with :func:`~flapper_ros.core.thrust.mean_thrust`; one row each."""
     rows = []
     for point in points:
         start = time.perf_counter()
@@ -542,7 +542,7 @@ def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
     """
     Compute the mean thrust at every point; return one row (a dict of :data:`COLUMNS`) each.
 
-    :param rtol: accuracy of each ``F``, as for :func:`~flapper_ros.thrust.mean_thrust`.
+    :param rtol: accuracy of each ``F``, as for :func:`~flapper_ros.core.thrust.mean_thrust`.
     :param method: ``core``, ``stroke`` or ``auto`` (see :func:`plan`).
     :param executor: where the tasks run: any :class:`concurrent.futures.Executor` (a
         process pool, Dask's ``Client.get_executor()``, ...), left running afterwards.

@@ -26,15 +26,15 @@ import sys
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    'thrust': ('flapper_ros.thrust_cli', 'periodic-steady mean thrust F for given b and K'),
-    'sim': ('flapper_ros.sim_node', 'run the simulator node (same as ros2 run flapper_ros sim)'),
-    'record': ('flapper_ros.recorder_node', 'record topics into a rosbag2 MCAP bag'),
-    'bag': ('flapper_ros.bag_cli', 'bag utilities: repair, info'),
-    'analyze': ('flapper_ros.analysis_cli', 'period-averaged thrust from a bag'),
-    'replay': ('flapper_ros.replay_node', 'republish a bag with its original timing'),
-    'figures': ('flapper_ros.figures', "regenerate the paper's figures"),
-    'sweep': ('flapper_ros.sweep', 'mean thrust over a parameter grid'),
-    'demo': ('flapper_ros.demo', 'simulate, record and analyse in one go'),
+    'thrust': ('flapper_ros.cli.thrust', 'periodic-steady mean thrust F for given b and K'),
+    'sim': ('flapper_ros.nodes.sim', 'run the simulator node (same as ros2 run flapper_ros sim)'),
+    'record': ('flapper_ros.nodes.recorder', 'record topics into a rosbag2 MCAP bag'),
+    'bag': ('flapper_ros.cli.bag', 'bag utilities: repair, info'),
+    'analyze': ('flapper_ros.cli.analyze', 'period-averaged thrust from a bag'),
+    'replay': ('flapper_ros.nodes.replay', 'republish a bag with its original timing'),
+    'figures': ('flapper_ros.studies.figures', "regenerate the paper's figures"),
+    'sweep': ('flapper_ros.studies.sweep', 'mean thrust over a parameter grid'),
+    'demo': ('flapper_ros.cli.demo', 'simulate, record and analyse in one go'),
 }
 
 

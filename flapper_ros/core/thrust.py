@@ -31,9 +31,9 @@ from dataclasses import dataclass
 import math
 from typing import Sequence
 
-from flapper_ros.dynamics import GranularModel, integrate, Model, SolverError, ViscousModel
-from flapper_ros.granular import GranularMedium
-from flapper_ros.parameters import FlapperConfig
+from flapper_ros.core.dynamics import GranularModel, integrate, Model, SolverError, ViscousModel
+from flapper_ros.core.granular import GranularMedium
+from flapper_ros.core.parameters import FlapperConfig
 from scipy.optimize import brentq
 
 MEDIA = ('granular', 'viscous')
@@ -88,7 +88,7 @@ def half_period(model: Model, x0: float, steps: Sequence[float], forces: bool = 
     """
     Integrate half a period from ``x0`` with the given step sizes.
 
-    ``warm``: see :func:`~flapper_ros.dynamics.integrate`; for repeated passes on one grid.
+    ``warm``: see :func:`~flapper_ros.core.dynamics.integrate`; for repeated passes on one grid.
 
     :return: ``(x_end, F, w_start, w_end)``, where ``F = -(1/pi) int F_x dt`` over that half
         period (0 without ``forces``), which at the periodic orbit is the mean thrust.
@@ -159,7 +159,7 @@ def _orbit_bracket(model: Model) -> tuple[float, float]:
     if not model.strokes:
         return -math.pi / 2, math.pi / 2
     # Granular: the orbit lies between 0 and the stationary angle of the steady limit.
-    from flapper_ros.asymptotics import steady_angle
+    from flapper_ros.core.asymptotics import steady_angle
 
     # At large K_g the orbit is the stationary angle to rounding; widen a little past it,
     # short of the angle the medium can no longer hold, so the bracket's sign change survives.

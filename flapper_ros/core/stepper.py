@@ -16,8 +16,8 @@
 A fixed-step integrator of one flapper in SI units, for a timer-driven node.
 
 ``Stepper.step(dt)`` advances the rod angle and the actuation phase by ``dt`` seconds with the
-L-stable Radau IIA method of :mod:`flapper_ros.dynamics` (global error ``O(dt^3)``).  A step is
-split at the turning points of the driven end, where the granular force changes direction
+L-stable Radau IIA method of :mod:`flapper_ros.core.dynamics` (global error ``O(dt^3)``).  A step
+is split at the turning points of the driven end, where the granular force changes direction
 and the rate variable jumps, and at the end of each actuation period, so that every period's
 mean wrench is integrated exactly over that period.  Parameters changed with
 :meth:`Stepper.reconfigure` take effect from the next step: the phase is carried over, so the
@@ -29,9 +29,9 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from flapper_ros.dynamics import integrate, SolverError, stroke_sign
-from flapper_ros.parameters import FlapperConfig
-from flapper_ros.thrust import config_model
+from flapper_ros.core.dynamics import integrate, SolverError, stroke_sign
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.thrust import config_model
 
 __all__ = ['SolverError', 'Stepper', 'Wrench']
 

@@ -26,7 +26,7 @@
 - ``fig6_map`` (not in the paper): ``F`` over the ``(b, K_g)`` plane with the optimum ridge
   ``K_g*(b)`` and the steady-limit optimum ``K_opt``.
 
-All thrust points go through one :func:`flapper_ros.sweep.sweep` on a process pool, which
+All thrust points go through one :func:`flapper_ros.studies.sweep.sweep` on a process pool, which
 also runs the time series and the located maxima.  The key numbers, with the paper's values,
 are printed and written to ``key_numbers.csv``.  Dimensionless throughout: force per
 ``C_par L`` (granular) or ``xi_perp L^2 omega`` (viscous), time per ``1/omega``.
@@ -45,12 +45,12 @@ import sys
 import time
 from typing import Any, Callable, Sequence
 
-from flapper_ros import asymptotics
-from flapper_ros.dynamics import SolverError
-from flapper_ros.parameters import FlapperConfig
-from flapper_ros.stepper import Stepper
-from flapper_ros.sweep import grid, process_pool, sweep
-from flapper_ros.thrust import half_period, make_model, mean_thrust, uniform_steps
+from flapper_ros.core import asymptotics
+from flapper_ros.core.dynamics import SolverError
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.stepper import Stepper
+from flapper_ros.core.thrust import half_period, make_model, mean_thrust, uniform_steps
+from flapper_ros.studies.sweep import grid, process_pool, sweep
 import numpy as np
 from scipy.optimize import minimize_scalar
 

@@ -38,8 +38,8 @@ from functools import cached_property
 import math
 from typing import Iterable
 
-from flapper_ros.granular import GranularMedium, torque_kernel
-from flapper_ros.jit import kernel
+from flapper_ros.core.granular import GranularMedium, torque_kernel
+from flapper_ros.core.jit import kernel
 import numpy as np
 
 # Radau IIA, 2 stages: nodes c, matrix A; the weights are A's last row (stiffly accurate).

@@ -31,7 +31,7 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
   samples a period it is about 0.3 % off, because the granular force jumps at the turning
   points).  Both are kept per period when both topics are there.
 - Segments: the run is split wherever a physical parameter of the simulator node (a row of
-  :data:`~flapper_ros.parameters.PARAMETERS` with ``physical=True``) changed value on
+  :data:`~flapper_ros.core.parameters.PARAMETERS` with ``physical=True``) changed value on
   ``/parameter_events``.  An event is placed in simulated time at the first data message
   (``joint_states``, ``~/thrust`` or ``~/mean_thrust``) sent after it: send times (MCAP
   ``publish_time``) come from one clock and one thread in the simulator, so this is the step
@@ -48,7 +48,7 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
   period means (from their median absolute deviation) if the run is that noisy.  So each
   steady period, and their mean, is within the tolerance of the steady value.  A segment
   with fewer than ``min_periods`` steady periods is reported as not settled.
-- Model: :func:`flapper_ros.thrust.steady_mean_thrust` for the parameters in force.
+- Model: :func:`flapper_ros.core.thrust.steady_mean_thrust` for the parameters in force.
 
 Memory does not grow with the number of messages: what is kept is one small record per
 period, a reordering window of :data:`REORDER_WINDOW` messages, and the samples of the last
@@ -70,8 +70,8 @@ from typing import Any, Callable, Iterable
 
 from flapper_ros.bag.format import BagError
 from flapper_ros.bag.reader import bag_files, read_messages, recorded_parameters
-from flapper_ros.parameters import BY_NAME, FlapperConfig, PARAMETERS
-from flapper_ros.thrust import steady_mean_thrust
+from flapper_ros.core.parameters import BY_NAME, FlapperConfig, PARAMETERS
+from flapper_ros.core.thrust import steady_mean_thrust
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 import numpy as np

@@ -39,8 +39,8 @@ import sys
 import tempfile
 import time
 
-from flapper_ros.analysis import (Analysis, AnalysisError, analyze, bag_topics, JOINT,
-                                  MIN_PERIODS, NODE, PERIOD_SOURCES, SETTLE_TOL)
+from flapper_ros.analysis.periods import (Analysis, AnalysisError, analyze, bag_topics, JOINT,
+                                          MIN_PERIODS, NODE, PERIOD_SOURCES, SETTLE_TOL)
 from tqdm import tqdm
 
 STDOUT = '-'
@@ -109,7 +109,8 @@ def outputs(analysis: Analysis, *, csv: str | None = None, json: str | None = No
         if name and name != STDOUT:
             files[Path(name)] = render().encode()
     if plot or report:
-        from flapper_ros import report as figures  # matplotlib only when figures are asked for
+        # matplotlib only when figures are asked for
+        from flapper_ros.analysis import report as figures
 
         pngs = figures.figures(analysis)
         if plot:
@@ -141,7 +142,7 @@ def record_live(bag: Path, node: str, duration: float | None) -> None:
 
     :raises AnalysisError: if the recorder fails.
     """
-    command = [sys.executable, '-m', 'flapper_ros.recorder_node', '-o', str(bag),
+    command = [sys.executable, '-m', 'flapper_ros.nodes.recorder', '-o', str(bag),
                '--snapshot-node', '/' + node.strip('/')]
     recorder = subprocess.Popen(command, start_new_session=True)
     previous = signal.signal(signal.SIGTERM, signal.default_int_handler)

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import math
 from typing import NamedTuple
 
-from flapper_ros.jit import kernel
+from flapper_ros.core.jit import kernel
 import numpy as np
 
 # Gauss-Legendre rule on [0, 1], 3 points: enough below _SMALL_W (see _moments).

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-Figures and an HTML page of an :class:`~flapper_ros.analysis.Analysis`; matplotlib Agg only.
+Figures and an HTML page of an analysis, drawn with matplotlib's Agg backend only.
 
 :func:`figures` renders, as PNG bytes, an overview of the whole run (theta's range, the
 instantaneous thrust's range and the mean thrust per period against the model) and one figure
@@ -30,7 +30,7 @@ import html
 import io
 import math
 
-from flapper_ros.analysis import Analysis, DETAIL_PERIODS, Segment
+from flapper_ros.analysis.periods import Analysis, DETAIL_PERIODS, Segment
 from matplotlib.figure import Figure
 import numpy as np
 

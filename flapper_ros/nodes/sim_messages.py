@@ -35,7 +35,7 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 if TYPE_CHECKING:
-    from flapper_ros.stepper import Stepper, Wrench
+    from flapper_ros.core.stepper import Stepper, Wrench
 
 JOINT_NAME = 'hinge'
 NS_PER_S = 1_000_000_000

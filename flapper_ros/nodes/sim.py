@@ -17,11 +17,11 @@ The ``sim`` node ``flapper_sim``: the flapper integrated on a timer, published a
 
 Start it with ``ros2 run flapper_ros sim`` or ``flapper sim`` (same arguments, ``--ros-args``
 included; ``--paused`` starts it paused).  The physics is the core's
-:class:`~flapper_ros.stepper.Stepper`; this node only paces it and publishes its state.
+:class:`~flapper_ros.core.stepper.Stepper`; this node only paces it and publishes its state.
 
-Parameters are the rows of :data:`flapper_ros.parameters.PARAMETERS`, each with its unit,
+Parameters are the rows of :data:`flapper_ros.core.parameters.PARAMETERS`, each with its unit,
 range and rule in its descriptor, all changeable at runtime.  A change is validated as a
-whole (a :class:`~flapper_ros.parameters.FlapperConfig` is built, and
+whole (a :class:`~flapper_ros.core.parameters.FlapperConfig` is built, and
 ``publish_rate * time_step <= 1``) and applied from the next step on, phase-continuously.
 An integer is accepted for a floating-point parameter.  The derived ``b`` and ``K`` are in
 the diagnostics and logged on every change.
@@ -76,9 +76,9 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from flapper_ros.parameters import BY_NAME, FlapperConfig, Parameter as Row, PARAMETERS
-from flapper_ros.sim_messages import diagnostics, NS_PER_S, SimMessages, stamp
-from flapper_ros.stepper import SolverError, Stepper
+from flapper_ros.core.parameters import BY_NAME, FlapperConfig, Parameter as Row, PARAMETERS
+from flapper_ros.core.stepper import SolverError, Stepper
+from flapper_ros.nodes.sim_messages import diagnostics, NS_PER_S, SimMessages, stamp
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
