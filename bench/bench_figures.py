@@ -43,9 +43,10 @@ from pathlib import Path
 import tempfile
 import time
 
+from flapper_ros.core.stroke import stroke_thrust
 from flapper_ros.core.thrust import mean_thrust
 from flapper_ros.studies.figures import make_figures
-from flapper_ros.studies.sweep import grid, stroke_thrust, sweep
+from flapper_ros.studies.sweep import grid, sweep
 import numpy as np
 
 HERE = Path(__file__).resolve().parent

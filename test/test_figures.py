@@ -20,9 +20,10 @@ import contextlib
 import io
 import math
 
+from flapper_ros.cli.figures import main
 from flapper_ros.cli.main import main as flapper
 from flapper_ros.core import asymptotics
-from flapper_ros.studies.figures import main, read_csv, ridge
+from flapper_ros.studies.figures import read_csv, ridge
 import numpy as np
 import pytest
 

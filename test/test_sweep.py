@@ -20,12 +20,14 @@ from concurrent.futures import ThreadPoolExecutor
 import csv
 import math
 
+from flapper_ros.cli.options import values
+from flapper_ros.cli.sweep import main
 from flapper_ros.core import asymptotics
 from flapper_ros.core.dynamics import SolverError
+from flapper_ros.core.stroke import stroke_thrust
 from flapper_ros.core.thrust import mean_thrust
 from flapper_ros.studies import sweep as sweep_module
-from flapper_ros.studies.sweep import (COLUMNS, grid, main, plan, Point, stroke_thrust, sweep,
-                                       values)
+from flapper_ros.studies.sweep import COLUMNS, grid, plan, Point, sweep
 import numpy as np
 import pytest
 

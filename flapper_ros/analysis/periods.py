@@ -59,7 +59,7 @@ from __future__ import annotations
 
 from collections import deque
 import csv
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 import heapq
 import io
 import json
@@ -70,7 +70,9 @@ from typing import Any, Callable, Iterable
 
 from flapper_ros.bag.format import BagError
 from flapper_ros.bag.reader import bag_files, read_messages, recorded_parameters
-from flapper_ros.core.parameters import BY_NAME, FlapperConfig, PARAMETERS
+from flapper_ros.core.errors import FlapperError
+from flapper_ros.core.medium import Medium
+from flapper_ros.core.parameters import BY_NAME, CONFIG_FIELDS, FlapperConfig, PARAMETERS
 from flapper_ros.core.thrust import steady_mean_thrust
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -94,16 +96,16 @@ DETAIL_SAMPLES = 50_000
 REORDER_WINDOW = 4096
 # Theta must go below -ARM times the last period's amplitude before a crossing counts.
 ARM = 0.1
-CONFIG_FIELDS = tuple(f.name for f in fields(FlapperConfig))
 MAGIC = b'\x89MCAP0\r\n'  # begins and ends every MCAP file
-SPLITTING = tuple(row.name for row in PARAMETERS if row.physical)
+# A segment ends where any field of FlapperConfig (a physical parameter) changes.
+SPLITTING = CONFIG_FIELDS
 CRITERION = ('periods that begin before their segment are dropped; the transient then ends '
              'at the first period from which every later period mean lies within {tol:g} '
              '(relative) or {sigmas:g} standard deviations of the median of the last half of '
              'the segment; a segment needs {min_periods} steady periods to count as settled')
 
 
-class AnalysisError(Exception):
+class AnalysisError(FlapperError):
     """A bag cannot be analysed; the message names the bag and what is missing or wrong."""
 
 
@@ -214,7 +216,8 @@ class Segment:
 
     @property
     def k_name(self) -> str:
-        return 'K_v' if self.parameters.get('medium') == 'viscous' else 'K_g'
+        viscous = self.parameters.get('medium') == Medium.VISCOUS
+        return (Medium.VISCOUS if viscous else Medium.GRANULAR).k_name
 
     def dimensionless(self, force: float | None) -> float | None:
         """Return ``force`` [N] in the paper's unit of force, if the parameters are known."""
@@ -888,7 +891,7 @@ def _model(segment: Segment) -> None:
     if config not in _MODEL_CACHE:
         try:
             _MODEL_CACHE[config] = steady_mean_thrust(config)
-        except (ValueError, RuntimeError) as err:
+        except (FlapperError, ValueError) as err:  # ValueError: scipy's root finders
             segment.model_error = f'the model has no periodic steady state: {err}'
             return
     segment.model_mean_thrust = _MODEL_CACHE[config]

@@ -29,6 +29,8 @@ from pathlib import Path
 import re
 from typing import Any
 
+from flapper_ros.core.errors import FlapperError
+from flapper_ros.system.files import write_output
 import yaml
 
 METADATA_VERSION = 9
@@ -50,7 +52,7 @@ QOS_KEYS = ('history', 'depth', 'reliability', 'durability', 'deadline', 'lifesp
             'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions')
 
 
-class BagError(Exception):
+class BagError(FlapperError):
     """A bag cannot be written, read or repaired; the message names the bag and the cause."""
 
 
@@ -284,12 +286,7 @@ def write_metadata_yaml(bag_dir: Path, metadata: BagMetadata) -> Path:
     :raises OSError: if the file cannot be written.
     """
     path = Path(bag_dir) / METADATA_FILE
-    partial = path.with_name(f'.{METADATA_FILE}.partial')
-    try:
-        partial.write_text(metadata.to_yaml())
-        os.replace(partial, path)
-    finally:
-        partial.unlink(missing_ok=True)
+    write_output(path, metadata.to_yaml().encode())
     return path
 
 

@@ -30,7 +30,6 @@ seconds, and that bag is then analysed like any other; ``--keep DIR`` keeps it.
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 import shutil
 import signal
@@ -41,9 +40,8 @@ import time
 
 from flapper_ros.analysis.periods import (Analysis, AnalysisError, analyze, bag_topics, JOINT,
                                           MIN_PERIODS, NODE, PERIOD_SOURCES, SETTLE_TOL)
+from flapper_ros.system.files import STDOUT, write_output
 from tqdm import tqdm
-
-STDOUT = '-'
 
 
 def parser() -> argparse.ArgumentParser:
@@ -77,23 +75,6 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def write_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same directory."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f'.{path.name}.')
-    try:
-        with os.fdopen(handle, 'wb') as out:
-            out.write(data)
-        # mkstemp makes the file private; give it the mode a plain open() would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise
-
-
 def outputs(analysis: Analysis, *, csv: str | None = None, json: str | None = None,
             plot: str | None = None, report: str | None = None) -> dict[Path, bytes]:
     """
@@ -124,7 +105,7 @@ def write_files(files: dict[Path, bytes], prog: str) -> bool:
     """Write every file atomically; False (with the reason on stderr) if one cannot be."""
     try:
         for path, data in files.items():
-            write_atomically(path, data)
+            write_output(path, data)
     except OSError as err:
         sys.stderr.write(f'{prog}: error: cannot write {err.filename}: {err.strerror}\n')
         return False

@@ -32,8 +32,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'bag': ('flapper_ros.cli.bag', 'bag utilities: repair, info'),
     'analyze': ('flapper_ros.cli.analyze', 'period-averaged thrust from a bag'),
     'replay': ('flapper_ros.nodes.replay', 'republish a bag with its original timing'),
-    'figures': ('flapper_ros.studies.figures', "regenerate the paper's figures"),
-    'sweep': ('flapper_ros.studies.sweep', 'mean thrust over a parameter grid'),
+    'figures': ('flapper_ros.cli.figures', "regenerate the paper's figures"),
+    'sweep': ('flapper_ros.cli.sweep', 'mean thrust over a parameter grid'),
     'demo': ('flapper_ros.cli.demo', 'simulate, record and analyse in one go'),
 }
 
@@ -41,7 +41,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 def usage() -> str:
     width = max(map(len, SUBCOMMANDS))
     rows = '\n'.join(f'  {name:<{width}}  {text}' for name, (_, text) in SUBCOMMANDS.items())
-    return f'usage: flapper COMMAND [ARGS ...]\n\ncommands:\n{rows}\n'
+    return (f'usage: flapper COMMAND [ARGS ...]\n\ncommands:\n{rows}\n\n'
+            'exit status: 0 success, 1 failure (the reason on stderr), 2 usage error,\n'
+            '128+N stopped by signal N (130 SIGINT, 143 SIGTERM).\n'
+            '`flapper COMMAND --help` for the options of each.\n')
 
 
 def main(argv: list[str] | None = None) -> int:

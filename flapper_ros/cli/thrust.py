@@ -28,8 +28,13 @@ import argparse
 import json
 import sys
 
+from flapper_ros.cli import options
+from flapper_ros.cli.exits import run_command, SUCCESS
+from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig
-from flapper_ros.core.thrust import mean_thrust, SolverError
+from flapper_ros.core.thrust import mean_thrust
+
+PROG = 'flapper thrust'
 
 # option -> FlapperConfig field, for the SI options.
 SI_OPTIONS = {
@@ -40,19 +45,9 @@ SI_OPTIONS = {
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog='flapper thrust',
+        prog=PROG,
         description='Mean propulsive force F at periodic steady state (Peng et al., eq. 2.2).')
-    parser.add_argument('--medium', choices=('granular', 'viscous'), default='granular')
-    parser.add_argument('-b', type=float, help='dimensionless amplitude b = y0/L')
-    parser.add_argument('-K', type=float, nargs='+',
-                        help='dimensionless stiffness K_g (granular) or K_v (viscous)')
-    parser.add_argument('--ratio', type=float, default=None,
-                        help='granular C_S/C_F (default 1.82, loosely packed)')
-    parser.add_argument('--gamma0', type=float, default=None,
-                        help='granular gamma0 [rad] (default 13.8 deg)')
-    parser.add_argument('--drag-ratio', type=float, default=None,
-                        help='viscous resistance ratio xi_perp/xi_par (default 2)')
-    parser.add_argument('--rtol', type=float, default=1e-6, help='accuracy of F (default 1e-6)')
+    options.add_model_options(parser)
     parser.add_argument('--json', action='store_true', help='print a JSON list, one object per K')
     si = parser.add_argument_group('SI options (thrust in newtons as well)')
     for option, field in SI_OPTIONS.items():
@@ -67,7 +62,7 @@ def _parser() -> argparse.ArgumentParser:
 def _rows(args: argparse.Namespace) -> list[dict]:
     si_given = {k: getattr(args, k) for k in SI_OPTIONS if getattr(args, k) is not None}
     if args.stiffness is not None and args.K is not None:
-        raise ValueError('give either -K or --stiffness, not both')
+        raise ConfigurationError('give either -K or --stiffness, not both')
     si_mode = bool(si_given) or args.stiffness is not None
     medium_kw = {}
     if args.ratio is not None:
@@ -98,7 +93,8 @@ def _rows(args: argparse.Namespace) -> list[dict]:
                      'drag_ratio': base.drag_ratio}
     else:
         if args.b is None or args.K is None:
-            raise ValueError('give -b and -K (or SI options such as --amplitude, --stiffness)')
+            raise ConfigurationError(
+                'give -b and -K (or SI options such as --amplitude, --stiffness)')
         pairs = [(args.b, k) for k in args.K]
         configs = [None] * len(pairs)
     if args.medium == 'granular':
@@ -119,16 +115,11 @@ def _rows(args: argparse.Namespace) -> list[dict]:
     return rows
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    try:
-        rows = _rows(args)
-    except (ValueError, SolverError) as err:
-        sys.stderr.write(f'flapper thrust: error: {err}\n')
-        return 2
+def _run(args: argparse.Namespace) -> int:
+    rows = _rows(args)
     if args.json:
         sys.stdout.write(json.dumps(rows, indent=2) + '\n')
-        return 0
+        return SUCCESS
     si = 'mean_thrust_newtons' in rows[0]
     header = f"{'medium':<9} {'b':>10} {'K':>10} {'F':>13} {'theta_amp[rad]':>15}"
     print(header + (f" {'F [N]':>13}" if si else ''))
@@ -136,7 +127,13 @@ def main(argv: list[str] | None = None) -> int:
         line = (f"{r['medium']:<9} {r['b']:>10.6g} {r['K']:>10.6g} {r['mean_thrust']:>13.8f} "
                 f"{r['theta_amplitude']:>15.6f}")
         print(line + (f" {r['mean_thrust_newtons']:>13.6g}" if si else ''))
-    return 0
+    return SUCCESS
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``flapper thrust``; return the exit status."""
+    args = _parser().parse_args(argv)
+    return run_command(PROG, lambda: _run(args))
 
 
 if __name__ == '__main__':

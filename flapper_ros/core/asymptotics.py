@@ -26,13 +26,11 @@ from __future__ import annotations
 
 import math
 
+from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, RATIO
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.integrate import quad
 from scipy.optimize import brentq
-
-GAMMA0 = math.radians(13.8)
-RATIO = 1.82
 
 # Small-b viscous optimum of the spring constant, to leading order (Peng et al. 2016).
 VISCOUS_SMALL_B_OPTIMUM = 1.0 / 3.0
@@ -50,7 +48,8 @@ def viscous_large_k_theta(t: ArrayLike, b: float, K: float) -> np.ndarray:  # no
     return -0.5 * b * np.cos(t) / K - b * np.sin(t) / (6.0 * K * K)
 
 
-def viscous_large_k_thrust(b: float, K: float, drag_ratio: float = 2.0) -> float:  # noqa: N803
+def viscous_large_k_thrust(b: float, K: float,  # noqa: N803
+                           drag_ratio: float = DRAG_RATIO) -> float:
     """``F = (gamma - 1) b^2 / (4 gamma K_v)``, error ``O(K_v^-3)``."""
     return (drag_ratio - 1.0) * b * b / (4.0 * drag_ratio * K)
 
@@ -84,7 +83,8 @@ def viscous_small_k_theta1(t: ArrayLike, b: float) -> np.ndarray:
     return out
 
 
-def viscous_small_k_thrust(b: float, K: float, drag_ratio: float = 2.0) -> float:  # noqa: N803
+def viscous_small_k_thrust(b: float, K: float,  # noqa: N803
+                           drag_ratio: float = DRAG_RATIO) -> float:
     """``F = -b (gamma - 1)/gamma <theta1 cos t cos 2 theta0> K_v``, error ``O(K_v^2)``."""
     def integrand(t: float) -> float:
         theta0 = float(viscous_small_k_theta0(t, b))

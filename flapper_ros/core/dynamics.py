@@ -36,20 +36,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 import math
-from typing import Iterable
+from typing import ClassVar, Iterable, NamedTuple
 
+from flapper_ros.core.errors import SolverError
 from flapper_ros.core.granular import GranularMedium, torque_kernel
 from flapper_ros.core.jit import kernel
-import numpy as np
+from flapper_ros.core.medium import DRAG_RATIO, Medium
+from flapper_ros.core.quadrature import gauss_legendre
+
+__all__ = ['GranularModel', 'integrate', 'Model', 'Pass', 'radau_step', 'RadauStep',
+           'rate_slope', 'SolverError', 'stroke_sign', 'turn_stroke', 'ViscousModel']
 
 # Radau IIA, 2 stages: nodes c, matrix A; the weights are A's last row (stiffly accurate).
 C1, C2 = 1.0 / 3.0, 1.0
 A11, A12, A21, A22 = 5.0 / 12.0, -1.0 / 12.0, 3.0 / 4.0, 1.0 / 4.0
 NEWTON_MAX = 20
-
-
-class SolverError(RuntimeError):
-    """The torque balance could not be solved; the state is left as it was."""
 
 
 GRANULAR, VISCOUS = 0, 1
@@ -71,6 +72,17 @@ def _residual(kind: int, b: float, K: float, mu2: float, weight: float,  # noqa:
     return w / 3.0 + K * x + half_bc * math.cos(x), K - half_bc * math.sin(x), 1.0 / 3.0
 
 
+@kernel
+def rate_slope(r_x: float, r_w: float) -> float:
+    """
+    Return ``dw/dx`` along the balance ``residual(t, x, w) = 0``, from its partial derivatives.
+
+    ``-r_x / r_w`` by the implicit function theorem; 0 where ``r_w`` vanishes (no slope to
+    follow: the callers only predict or linearise with it).
+    """
+    return -r_x / r_w if r_w != 0.0 else 0.0
+
+
 @dataclass(frozen=True)
 class GranularModel:
     """Dimensionless granular flapper: amplitude ``b``, stiffness ``K`` (``K_g``)."""
@@ -79,7 +91,8 @@ class GranularModel:
     b: float
     K: float  # noqa: N815 (the paper's name)
 
-    strokes = True
+    kind: ClassVar[Medium] = Medium.GRANULAR
+    strokes: ClassVar[bool] = Medium.GRANULAR.strokes
 
     @cached_property
     def kernel_args(self) -> tuple[int, float, float, float, float]:
@@ -93,6 +106,11 @@ class GranularModel:
                  ) -> tuple[float, float, float]:
         """Return the torque balance ``J + K phi`` and its derivatives in ``phi`` and ``w``."""
         return _residual(*self.kernel_args, t, phi, w, derivatives)
+
+    def slope(self, t: float, phi: float, w: float) -> float:
+        """Return ``dw/dphi`` along the torque balance at a solved ``(phi, w)``."""
+        _, r_phi, r_w = self.residual(t, phi, w)
+        return rate_slope(r_phi, r_w)
 
     def admissible(self, phi: float) -> float:
         """
@@ -170,9 +188,10 @@ class ViscousModel:
 
     b: float
     K: float  # noqa: N815
-    drag_ratio: float = 2.0
+    drag_ratio: float = DRAG_RATIO
 
-    strokes = False
+    kind: ClassVar[Medium] = Medium.VISCOUS
+    strokes: ClassVar[bool] = Medium.VISCOUS.strokes
 
     @cached_property
     def kernel_args(self) -> tuple[int, float, float, float, float]:
@@ -208,8 +227,19 @@ class ViscousModel:
 Model = GranularModel | ViscousModel
 
 
+class RadauStep(NamedTuple):
+    """One Radau IIA step: stage rates and angles (stage 2 is the step's end)."""
+
+    w1: float
+    w2: float
+    x1: float
+    x2: float
+    g2: float  # dw/dx along the balance at the step's end
+    iterations: int  # Newton iterations used
+
+
 def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: float
-               ) -> tuple[float, float, float, float, float, int]:
+               ) -> RadauStep:
     """
     Advance ``x`` from ``t0`` by ``h`` with one 2-stage Radau IIA step.
 
@@ -220,14 +250,12 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
 
     :param w1: guess for the rate variable at the first stage (``t0 + h/3``).
     :param w2: guess at the second stage (``t0 + h``).
-    :return: ``(w1, w2, x1, x2, g2, newton_iterations)``: the stage rates and angles, the
-        second stage being the step's end, and ``g2 = dw/dx`` along the balance there.
     :raises SolverError: if neither iteration converges.
     """
     ok, w1, w2, x1, x2, g2, used = _radau_newton(*model.kernel_args, t0, x0, h, w1, w2)
     if ok:
-        return w1, w2, x1, x2, g2, used
-    if not model.strokes:
+        return RadauStep(w1, w2, x1, x2, g2, used)
+    if not isinstance(model, GranularModel):
         raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r}, x={x0!r})')
     b1, b2 = h * model.rate(t0 + C1 * h), h * model.rate(t0 + C2 * h)
     return _radau_on_angles(model, t0, x0, h, b1, b2, used)
@@ -256,7 +284,7 @@ def _radau_newton(kind: int, b: float, K: float, mu2: float, weight: float,  # n
             m11, m12 = r1x * A11 * b1 + r1w, r1x * A12 * b2
             m21, m22 = r2x * A21 * b1, r2x * A22 * b2 + r2w
             det = m11 * m22 - m12 * m21
-            g2 = -r2x / r2w if r2w != 0.0 else 0.0
+            g2 = rate_slope(r2x, r2w)
         if not (det != 0.0 and math.isfinite(det)):
             break
         d1 = (r1 * m22 - r2 * m12) / det
@@ -278,7 +306,7 @@ def _radau_newton(kind: int, b: float, K: float, mu2: float, weight: float,  # n
 
 
 def _radau_on_angles(model: GranularModel, t0: float, x0: float, h: float, b1: float,
-                     b2: float, used: int) -> tuple[float, float, float, int]:
+                     b2: float, used: int) -> RadauStep:
     """Take the Radau step by Newton's method on the stage angles (robust, slower)."""
     x1 = x2 = model.admissible(x0)
     w1 = w2 = 0.0
@@ -287,10 +315,7 @@ def _radau_on_angles(model: GranularModel, t0: float, x0: float, h: float, b1: f
         w1, n1 = model.solve(t0, x1, w1)
         w2, n2 = model.solve(t0, x2, w2)
         used += 1 + n1 + n2
-        # dw/dx along the torque balance: -(J_phi + K) / J_w.
-        _, r1x, r1w = model.residual(t0, x1, w1)
-        _, r2x, r2w = model.residual(t0, x2, w2)
-        g1, g2 = -r1x / r1w, -r2x / r2w
+        g1, g2 = model.slope(t0, x1, w1), model.slope(t0, x2, w2)
         f1 = x1 - x0 - (A11 * b1 * w1 + A12 * b2 * w2)
         f2 = x2 - x0 - (A21 * b1 * w1 + A22 * b2 * w2)
         m11, m12 = 1.0 - A11 * b1 * g1, -A12 * b2 * g2
@@ -304,7 +329,7 @@ def _radau_on_angles(model: GranularModel, t0: float, x0: float, h: float, b1: f
         if max(abs(d1), abs(d2)) <= tol:
             w1, n1 = model.solve(t0, x1, w1)
             w2, n2 = model.solve(t0, x2, w2)
-            return w1, w2, x1, x2, g2, used + n1 + n2
+            return RadauStep(w1, w2, x1, x2, g2, used + n1 + n2)
     raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r}, x={x0!r})')
 
 
@@ -313,12 +338,26 @@ def stroke_sign(t: float) -> float:
     return 1.0 if math.cos(t) > 0.0 or (math.cos(t) == 0.0 and math.sin(t) < 0.0) else -1.0
 
 
+def turn_stroke(model: Model, t: float, x: float, sigma: float
+                ) -> tuple[float, float, float, int]:
+    """
+    Cross a turning point of the driven end at phase ``t``: the next stroke's state.
+
+    The stroke sign flips, and with it ``phi = sigma theta``; the rate jumps (the granular
+    force reverses), so it is solved afresh from 0 rather than carried over.
+
+    :return: ``(sigma, x, w, iterations)`` of the new stroke.
+    """
+    w, used = model.solve(t, -x, 0.0)
+    return -sigma, -x, w, used
+
+
 # Halvings of a step whose Newton iteration fails before giving up.
 MAX_HALVINGS = 10
 # Gauss-Legendre rule on [0, 1] for the force integral across phi = 0 (see _crossing_forces).
-_CROSS_X = tuple(float(x) for x in (np.polynomial.legendre.leggauss(10)[0] + 1.0) / 2.0)
-_CROSS_W = tuple(float(x) for x in np.polynomial.legendre.leggauss(10)[1] / 2.0)
+_CROSS = gauss_legendre(10)
 
+# The wrench integrated over time: (int F_x dt, int F_y dt, int torque dt).
 Integrals = tuple[float, float, float]
 
 
@@ -349,9 +388,19 @@ def _predict(model: Model, t0: float, x0: float, w: float, h: float,
     return guesses[0], guesses[1]
 
 
+class Pass(NamedTuple):
+    """Where a pass of steps ended, what it cost, and what it integrated on the way."""
+
+    x: float
+    w: float
+    iterations: int  # Newton iterations
+    integrals: Integrals  # zeros when forces were not asked for
+    history: History | None  # for predicting the next step
+
+
 def _step(model: Model, t0: float, x0: float, w: float, history: History | None, h: float,
           sigma: float, forces: bool, depth: int = 0, warm: tuple[float, float] | None = None
-          ) -> tuple[float, float, History, int, Integrals]:
+          ) -> Pass:
     """
     One Radau step, halved on failure; with ``forces``, the integrals of the wrench.
 
@@ -363,20 +412,23 @@ def _step(model: Model, t0: float, x0: float, w: float, history: History | None,
     except SolverError:
         if depth >= MAX_HALVINGS:
             raise
-        xa, wa, ha, ia, fa = _step(model, t0, x0, w, None, h / 2, sigma, forces, depth + 1)
-        xb, wb, hb, ib, fb = _step(model, t0 + h / 2, xa, wa, ha, h / 2, sigma, forces,
-                                   depth + 1)
-        return xb, wb, hb, ia + ib, (fa[0] + fb[0], fa[1] + fb[1], fa[2] + fb[2])
+        first = _step(model, t0, x0, w, None, h / 2, sigma, forces, depth + 1)
+        second = _step(model, t0 + h / 2, first.x, first.w, first.history, h / 2, sigma,
+                       forces, depth + 1)
+        fa, fb = first.integrals, second.integrals
+        return second._replace(iterations=first.iterations + second.iterations,
+                               integrals=(fa[0] + fb[0], fa[1] + fb[1], fa[2] + fb[2]))
     history = (h, x0, x1, x2, g2, w1)
     if not forces:
-        return x2, w2, history, used, (0.0, 0.0, 0.0)
+        return Pass(x2, w2, used, (0.0, 0.0, 0.0), history)
     if model.strokes and x0 * x2 < 0.0:
-        return x2, w2, history, used, _crossing_forces(model, t0, h, (x0, x1, x2), w1, sigma)
+        return Pass(x2, w2, used, _crossing_forces(model, t0, h, (x0, x1, x2), w1, sigma),
+                    history)
     f1 = model.forces(t0 + C1 * h, x1, w1, sigma)
     f2 = model.forces(t0 + h, x2, w2, sigma)
-    return x2, w2, history, used, (h * (A21 * f1[0] + A22 * f2[0]),
-                                   h * (A21 * f1[1] + A22 * f2[1]),
-                                   h * (A21 * f1[2] + A22 * f2[2]))
+    return Pass(x2, w2, used, (h * (A21 * f1[0] + A22 * f2[0]),
+                               h * (A21 * f1[1] + A22 * f2[1]),
+                               h * (A21 * f1[2] + A22 * f2[2])), history)
 
 
 def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, float],
@@ -407,7 +459,7 @@ def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, 
     root = 0.5 * (lo + hi)
     total = [0.0, 0.0, 0.0]
     for start, length in ((root, -root), (root, h - root)):
-        for eta, weight in zip(_CROSS_X, _CROSS_W):
+        for eta, weight in _CROSS:
             tau = start + length * eta * eta
             t = t0 + tau
             # Where the rod swings across within one step the quadratic can overshoot.
@@ -416,12 +468,12 @@ def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, 
             scale = weight * 2.0 * abs(length) * eta
             for k, f in enumerate(model.forces(t, x, w, sigma)):
                 total[k] += scale * f
-    return tuple(total)
+    return total[0], total[1], total[2]
 
 
 def integrate(model: Model, t: float, x: float, w: float, steps: Iterable[float], sigma: float,
               forces: bool = True, trace: list | None = None, history: History | None = None,
-              warm: dict | None = None) -> tuple[float, float, int, Integrals, History | None]:
+              warm: dict | None = None) -> Pass:
     """
     Take Radau steps of the given sizes from ``(t, x, w)`` within one stroke.
 
@@ -430,20 +482,20 @@ def integrate(model: Model, t: float, x: float, w: float, steps: Iterable[float]
     :param warm: stage rates by step number, from a pass over the same steps from a nearby
         start; used as Newton's starting point and updated (repeated passes converge in
         one or two iterations instead of three or four).
-    :return: ``(x, w, newton_iterations, (int F_x dt, int F_y dt, int torque dt),
-        history)``; the integrals by the method's own quadrature (weights 3/4, 1/4 at its
-        stages, order 3), or zeros without ``forces``; ``history`` for the next call.
+    :return: the end state, the Newton iterations, the wrench's integrals by the method's
+        own quadrature (weights 3/4, 1/4 at its stages, order 3) and the history for the
+        next call.
     """
     fx = fy = tq = 0.0
     iterations = 0
     for k, h in enumerate(steps):
-        x, w, history, used, (a, b, c) = _step(model, t, x, w, history, h, sigma, forces,
+        x, w, used, (a, b, c), history = _step(model, t, x, w, history, h, sigma, forces,
                                                warm=None if warm is None else warm.get(k))
-        if warm is not None:
+        if warm is not None and history is not None:
             warm[k] = (history[5], w)
         t += h
         fx, fy, tq = fx + a, fy + b, tq + c
         iterations += used
         if trace is not None:
             trace.append((t, x))
-    return x, w, iterations, (fx, fy, tq), history
+    return Pass(x, w, iterations, (fx, fy, tq), history)

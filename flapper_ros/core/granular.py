@@ -30,7 +30,7 @@ With ``c = cos phi + s w``, ``q = |sin phi|`` and ``mu = sin gamma0``, the norma
 
 so every integral over the rod is one of ``int s^k c^j (c^2 + m^2)^(-n/2) ds``, all elementary
 (square roots and ``asinh``).  For small ``|w|`` those closed forms cancel catastrophically;
-there the integrands are analytic far beyond ``[0, 1]`` and a 5-point Gauss-Legendre rule is
+there the integrands are analytic far beyond ``[0, 1]`` and a 3-point Gauss-Legendre rule is
 exact to rounding.
 
 ``J`` increases strictly with ``w`` (``dg/dc > 0``), from ``-J_max`` to ``J_max`` with
@@ -44,13 +44,13 @@ from dataclasses import dataclass
 import math
 from typing import NamedTuple
 
+from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.jit import kernel
-import numpy as np
+from flapper_ros.core.medium import GAMMA0, RATIO
+from flapper_ros.core.quadrature import gauss_legendre
 
 # Gauss-Legendre rule on [0, 1], 3 points: enough below _SMALL_W (see _moments).
-_GL = tuple(zip(*(tuple(float(v) for v in arr) for arr in (
-    (np.polynomial.legendre.leggauss(3)[0] + 1.0) / 2.0,
-    np.polynomial.legendre.leggauss(3)[1] / 2.0))))
+_GL = gauss_legendre(3)
 # Below |w| < _SMALL_W * sqrt(p^2 + m^2) the closed forms lose digits (their terms are O(w)
 # and their sum O(w^2)).  There the integrands' poles, at c = +-i m, lie at least 49 rod
 # lengths from [0, 1] in s, so a 3-point Gauss rule is exact to about 1e-14; above it the
@@ -175,14 +175,14 @@ class GranularMedium:
     :param gamma0: ``gamma0`` [rad], in (0, pi/2).
     """
 
-    ratio: float = 1.82
-    gamma0: float = math.radians(13.8)
+    ratio: float = RATIO
+    gamma0: float = GAMMA0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.ratio) and self.ratio >= 0.0):
-            raise ValueError(f'ratio C_S/C_F must be finite and >= 0, got {self.ratio!r}')
+            raise ConfigurationError(f'ratio C_S/C_F must be finite and >= 0, got {self.ratio!r}')
         if not (math.isfinite(self.gamma0) and 0.0 < self.gamma0 < math.pi / 2):
-            raise ValueError(f'gamma0 must be in (0, pi/2) rad, got {self.gamma0!r}')
+            raise ConfigurationError(f'gamma0 must be in (0, pi/2) rad, got {self.gamma0!r}')
         # Derived once: the kernels take them millions of times. mu2 = sin^2 gamma0, and
         # weight = (C_S/C_F) cos gamma0, that of the normal term that depends on orientation.
         object.__setattr__(self, 'mu2', math.sin(self.gamma0) ** 2)

@@ -20,12 +20,10 @@ Every parameter the ``sim`` node declares, its default, unit, range and descript
 defaults in ``config/`` follow it, and :class:`FlapperConfig` validates against it.  No rclpy
 here.
 
-The default granular medium is the loosely packed one of Maladen et al. (2009):
-``C_S/C_F = 1.82`` and ``gamma0 = 13.8 deg``; with these the paper's steady-limit numbers
-come out.  The absolute values ``C_F = 2000 N/m^2`` and ``C_S = 3640 N/m^2`` are illustrative
-magnitudes only: the dimensionless dynamics depend on their ratio alone, and the force scale
-``C_par L = 2 r C_F L`` on ``C_F``.  The defaults put the flapper at ``b = 1``, ``K_g = 1.3``,
-the paper's optimum.
+The default medium is that of :mod:`flapper_ros.core.medium`.  The absolute values of
+``C_F`` and ``C_S`` are illustrative magnitudes only: the dimensionless dynamics depend on
+their ratio alone, and the force scale ``C_par L = 2 r C_F L`` on ``C_F``.  The defaults put
+the flapper at ``b = 1``, ``K_g = 1.3``, the paper's optimum.
 """
 
 from __future__ import annotations
@@ -34,7 +32,10 @@ from dataclasses import asdict, dataclass, fields, replace
 import math
 from typing import Any
 
-MEDIA = ('granular', 'viscous')
+from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, MEDIA, RATIO
+
+# C_F sets the force scale; C_S follows from the default ratio C_S/C_F.
+_C_F = 2000.0
 
 
 @dataclass(frozen=True)
@@ -112,13 +113,13 @@ PARAMETERS: tuple[Parameter, ...] = (
     _positive('stiffness', 0.26, 'N*m/rad', 'Torsional spring constant kappa.', 1e9),
     _positive('length', 0.1, 'm', 'Rod length L.', 1e3),
     _positive('radius', 0.005, 'm', 'Rod radius r (slender: r < L).', 1e3),
-    _positive('C_S', 3640.0, 'N/m^2', 'Granular RFT coefficient C_S.', 1e12),
-    _positive('C_F', 2000.0, 'N/m^2', 'Granular RFT coefficient C_F (C_par = 2 r C_F).', 1e12),
-    Parameter('gamma0', math.radians(13.8), 'rad', 'Granular RFT angle gamma0.',
+    _positive('C_S', RATIO * _C_F, 'N/m^2', 'Granular RFT coefficient C_S.', 1e12),
+    _positive('C_F', _C_F, 'N/m^2', 'Granular RFT coefficient C_F (C_par = 2 r C_F).', 1e12),
+    Parameter('gamma0', GAMMA0, 'rad', 'Granular RFT angle gamma0.',
               0.0, math.pi / 2, True),
     _positive('xi_perp', 2.0, 'N*s/m^2', 'Viscous normal resistance coefficient xi_perp.',
               1e12),
-    _positive('drag_ratio', 2.0, '', 'Viscous resistance ratio gamma = xi_perp / xi_par.',
+    _positive('drag_ratio', DRAG_RATIO, '', 'Viscous resistance ratio gamma = xi_perp / xi_par.',
               1e6),
     Parameter('initial_angle', 0.0, 'rad', 'Rod angle theta at start and on reset.',
               -math.pi / 2, math.pi / 2),
@@ -212,6 +213,10 @@ class FlapperConfig:
         """Return a copy whose amplitude and stiffness give ``b`` and ``K`` exactly."""
         BY_NAME['amplitude'].check(b * self.length)
         return self.replace(amplitude=b * self.length, stiffness=K * self.torque_scale)
+
+
+# The fields of FlapperConfig: the physical rows of the table, in its order.
+CONFIG_FIELDS: tuple[str, ...] = tuple(p.name for p in PARAMETERS if p.physical)
 
 
 def default_values() -> dict[str, Any]:

@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from flapper_ros.core.dynamics import integrate, SolverError, stroke_sign
+from flapper_ros.core.dynamics import integrate, SolverError, stroke_sign, turn_stroke
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.thrust import config_model
 
@@ -189,9 +189,8 @@ class Stepper:
                     period_mean = Wrench(*(s / period_time for s in sums))
                     sums, period_time = [0.0, 0.0, 0.0], 0.0
                 if model.strokes and boundary != TWO_PI:
-                    # The driven end turns: mirror phi, solve the new stroke's rate afresh.
-                    sigma, x = -sigma, -x
-                    w, used = model.solve(phase, x, 0.0)
+                    # The driven end turns: the next stroke starts.
+                    sigma, x, w, used = turn_stroke(model, phase, x, sigma)
                     iterations += used
                     history = None  # the rate jumps: nothing to extrapolate from
         except SolverError:

@@ -31,19 +31,23 @@ from dataclasses import dataclass
 import math
 from typing import Sequence
 
-from flapper_ros.core.dynamics import GranularModel, integrate, Model, SolverError, ViscousModel
+from flapper_ros.core.dynamics import (GranularModel, integrate, Model, turn_stroke,
+                                       ViscousModel)
+from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.granular import GranularMedium
+from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
 from flapper_ros.core.parameters import FlapperConfig
 from scipy.optimize import brentq
 
-MEDIA = ('granular', 'viscous')
+__all__ = ['config_model', 'graded_steps', 'half_period', 'make_model', 'march', 'mean_thrust',
+           'SolverError', 'steady_mean_thrust', 'SteadyState', 'thrust_floor', 'uniform_steps']
 
 
 @dataclass(frozen=True)
 class SteadyState:
     """Periodic steady state of a flapper, dimensionless."""
 
-    medium: str
+    medium: Medium
     b: float
     K: float  # noqa: N815 (the paper's name)
     mean_thrust: float
@@ -52,22 +56,25 @@ class SteadyState:
     steps_per_period: int
 
 
-def make_model(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa: N803
-               gamma0: float = math.radians(13.8), drag_ratio: float = 2.0) -> Model:
-    """Build the dimensionless model, validating every argument."""
+def make_model(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noqa: N803
+               gamma0: float = GAMMA0, drag_ratio: float = DRAG_RATIO) -> Model:
+    """
+    Build the dimensionless model, validating every argument.
+
+    :raises ConfigurationError: (a ``ValueError``) naming the argument out of its domain.
+    """
     # Plain floats: numpy scalars would be slower in the kernels and warn on overflow there.
     b, K, ratio, gamma0, drag_ratio = map(float, (b, K, ratio, gamma0, drag_ratio))  # noqa: N806
+    kind = Medium.of(medium)
     if not math.isfinite(b):
-        raise ValueError(f'b must be finite, got {b!r}')
+        raise ConfigurationError(f'b must be finite, got {b!r}')
     if not (math.isfinite(K) and K > 0.0):
-        raise ValueError(f'K must be finite and > 0, got {K!r}')
-    if medium == 'granular':
+        raise ConfigurationError(f'K must be finite and > 0, got {K!r}')
+    if kind is Medium.GRANULAR:
         return GranularModel(GranularMedium(ratio, gamma0), b, K)
-    if medium == 'viscous':
-        if not (math.isfinite(drag_ratio) and drag_ratio > 0.0):
-            raise ValueError(f'drag_ratio must be finite and > 0, got {drag_ratio!r}')
-        return ViscousModel(b, K, drag_ratio)
-    raise ValueError(f"medium must be 'granular' or 'viscous', got {medium!r}")
+    if not (math.isfinite(drag_ratio) and drag_ratio > 0.0):
+        raise ConfigurationError(f'drag_ratio must be finite and > 0, got {drag_ratio!r}')
+    return ViscousModel(b, K, drag_ratio)
 
 
 def config_model(config: FlapperConfig) -> Model:
@@ -97,9 +104,8 @@ def half_period(model: Model, x0: float, steps: Sequence[float], forces: bool = 
     w0, _ = model.solve(t0, x0)
     if trace is not None:
         trace.append((t0, x0))
-    x, w, _, (fx, _, _), _ = integrate(model, t0, x0, w0, steps, 1.0, forces, trace,
-                                       warm=warm)
-    return x, -fx / math.pi, w0, w
+    end = integrate(model, t0, x0, w0, steps, 1.0, forces, trace, warm=warm)
+    return end.x, -end.integrals[0] / math.pi, w0, end.w
 
 
 def uniform_steps(n: int) -> list[float]:
@@ -221,8 +227,8 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
     return x
 
 
-def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa: N803
-                gamma0: float = math.radians(13.8), drag_ratio: float = 2.0,
+def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noqa: N803
+                gamma0: float = GAMMA0, drag_ratio: float = DRAG_RATIO,
                 rtol: float = 1e-6, max_steps: int = 1 << 14) -> SteadyState:
     """
     Return the periodic steady state and its mean propulsive force ``F``.
@@ -230,14 +236,15 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa
     :param rtol: accuracy wanted on ``F``, relative to ``|F|`` but at least to
         ``1e-3 J_max`` in granular media and ``1e-9 b^2`` in viscous fluids, so that a
         thrust near 0 (very stiff springs, no drag anisotropy) needs no absurd resolution.
-    :raises ValueError: for a non-finite or out-of-domain argument.
+    :raises ConfigurationError: (a ``ValueError``) for a non-finite or out-of-domain argument.
     :raises SolverError: if the requested accuracy is not reached within ``max_steps``.
     """
     if not (math.isfinite(rtol) and rtol > 0.0):
-        raise ValueError(f'rtol must be finite and > 0, got {rtol!r}')
+        raise ConfigurationError(f'rtol must be finite and > 0, got {rtol!r}')
     model = make_model(medium, b, K, ratio=ratio, gamma0=gamma0, drag_ratio=drag_ratio)
+    kind = model.kind
     if b == 0.0:
-        return SteadyState(medium, b, K, 0.0, 0.0, 0.0, 0)
+        return SteadyState(kind, b, K, 0.0, 0.0, 0.0, 0)
     bracket = _orbit_bracket(model)
     floor = thrust_floor(model)
     previous = change = x0 = crossing = None
@@ -276,7 +283,7 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa
             # there, two levels agree to 3e-5 and both miss F by 2e-4).
             resolved = crossing is None or 1.5 * crossing * n / math.pi >= 16.0
             if resolved and error <= rtol * max(abs(thrust), floor):
-                return SteadyState(medium, b, K, thrust, _amplitude(model, x0, n), error,
+                return SteadyState(kind, b, K, thrust, _amplitude(model, x0, n), error,
                                    2 * len(steps))
         previous = thrust
         n *= 2
@@ -314,12 +321,12 @@ def march(model: Model, steps_per_period: int = 256, rtol: float = 1e-9,
     for period in range(1, max_periods + 1):
         fx = 0.0
         for k in range(4):
-            x, w, _, (dfx, _, _), _ = integrate(model, t, x, w, quarter, sigma)
-            fx += dfx
+            end = integrate(model, t, x, w, quarter, sigma)
+            x, w = end.x, end.w
+            fx += end.integrals[0]
             t = (period - 1) * 2.0 * math.pi + (k + 1) * math.pi / 2
             if model.strokes and k in (0, 2):  # t = pi/2 or 3 pi/2: the driven end turns
-                sigma, x = -sigma, -x
-                w, _ = model.solve(t, x, 0.0)
+                sigma, x, w, _ = turn_stroke(model, t, x, sigma)
         thrust = -fx / (2.0 * math.pi)
         if previous is not None and abs(thrust - previous) <= rtol * max(abs(thrust), floor):
             return thrust, period

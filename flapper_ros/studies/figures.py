@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-``flapper figures``: every figure of Peng et al. from the core, as PNG plus the numbers as CSV.
+Every figure of Peng et al. from the core, as PNG plus the numbers as CSV.
 
 - ``fig2_viscous``: viscous ``F(K_v)`` at ``b = 1``, numerical and both asymptotes, with the
   small-``K_v`` inset;
@@ -29,15 +29,16 @@
 All thrust points go through one :func:`flapper_ros.studies.sweep.sweep` on a process pool, which
 also runs the time series and the located maxima.  The key numbers, with the paper's values,
 are printed and written to ``key_numbers.csv``.  Dimensionless throughout: force per
-``C_par L`` (granular) or ``xi_perp L^2 omega`` (viscous), time per ``1/omega``.
+``C_par L`` (granular) or ``xi_perp L^2 omega`` (viscous), time per ``1/omega``.  The
+command line is :mod:`flapper_ros.cli.figures`.
 """
 
 from __future__ import annotations
 
-import argparse
 from concurrent.futures import Executor, Future
 import csv
 from dataclasses import dataclass
+import io
 import math
 import os
 from pathlib import Path
@@ -46,11 +47,11 @@ import time
 from typing import Any, Callable, Sequence
 
 from flapper_ros.core import asymptotics
-from flapper_ros.core.dynamics import SolverError
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.stepper import Stepper
 from flapper_ros.core.thrust import half_period, make_model, mean_thrust, uniform_steps
 from flapper_ros.studies.sweep import grid, process_pool, sweep
+from flapper_ros.system.files import write_output
 import numpy as np
 from scipy.optimize import minimize_scalar
 
@@ -147,10 +148,12 @@ def locate_maximum(medium: str, b: float, bounds: tuple[float, float], rtol: flo
 # --- output --------------------------------------------------------------------------------
 
 def write_csv(path: Path, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
-    with open(path, 'w', newline='') as f:
-        writer = csv.writer(f)
-        writer.writerow(columns)
-        writer.writerows(rows)
+    """Write a table whole (see :func:`~flapper_ros.system.files.write_output`)."""
+    text = io.StringIO()
+    writer = csv.writer(text)
+    writer.writerow(columns)
+    writer.writerows(rows)
+    write_output(path, text.getvalue().encode())
 
 
 def read_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
@@ -602,31 +605,3 @@ def make_figures(out: str | os.PathLike, *, quick: bool = False, workers: int | 
     keys.add('seconds, all figures', time.perf_counter() - start, '', 'goal < 30 s')
     keys.write(out / 'key_numbers.csv')
     return keys
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run ``flapper figures``; return the exit status."""
-    parser = argparse.ArgumentParser(
-        prog='flapper figures',
-        description="Regenerate the paper's figures (PNG) and their numbers (CSV).")
-    parser.add_argument('--out', default='figures', help='output folder (default: figures)')
-    parser.add_argument('--quick', action='store_true',
-                        help='small grids and looser accuracy, for a quick look')
-    parser.add_argument('--workers', type=int, help='processes (default: every core)')
-    parser.add_argument('--no-progress', action='store_true', help='no progress bar')
-    args = parser.parse_args(argv)
-    if args.workers is not None and args.workers < 1:
-        sys.stderr.write(f'flapper figures: error: --workers must be >= 1, got {args.workers}\n')
-        return 2
-    try:
-        make_figures(args.out, quick=args.quick, workers=args.workers,
-                     progress=not args.no_progress)
-    except (ValueError, SolverError, OSError) as err:
-        sys.stderr.write(f'flapper figures: error: {err}\n')
-        return 2
-    print(f'figures written to {args.out}/')
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())

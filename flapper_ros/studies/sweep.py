@@ -22,18 +22,13 @@ Mean thrust ``F`` over a grid of flappers, on every core or on a cluster.
 appended to a CSV file (or journalled and written as Parquet) as they arrive, and a sweep
 started again on the same file computes only the points it lacks.
 
-Two methods.  ``core`` is :func:`flapper_ros.core.thrust.mean_thrust`, one point at a time.
-``stroke`` serves a granular sweep over ``b`` at fixed ``K``: the granular force does not depend
-on speed, so within a stroke the rod angle ``phi`` obeys ``dphi/ds = W(phi)`` in the distance
-``s`` the driven end has travelled, with the same ``W`` for every ``b``.  Every periodic orbit,
-whatever ``b``, is a piece of the one trajectory that starts at the stationary angle
-``Theta`` (sec. IV B) and falls towards ``-Theta``; tabulated once, it gives the thrust for
-all ``b`` at the cost of about one :func:`mean_thrust` call (:func:`stroke_thrust`).
+Two methods: ``core`` is :func:`flapper_ros.core.thrust.mean_thrust`, one point at a time;
+``stroke`` is :func:`flapper_ros.core.stroke.stroke_thrust`, all the ``b`` of a granular
+``K`` from one tabulated stroke.  The command line is :mod:`flapper_ros.cli.sweep`.
 """
 
 from __future__ import annotations
 
-import argparse
 from concurrent.futures import as_completed, Executor, Future, ProcessPoolExecutor
 import csv
 from dataclasses import dataclass
@@ -42,19 +37,16 @@ import math
 import multiprocessing
 import os
 from pathlib import Path
-import sys
 import threading
 import time
 from typing import Any, Callable, Iterable, Sequence
 
-from flapper_ros.core.asymptotics import GAMMA0, RATIO, steady_angle
-from flapper_ros.core.dynamics import GranularModel, SolverError
-from flapper_ros.core.thrust import make_model, mean_thrust, SteadyState, thrust_floor
-import numpy as np
-from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
+from flapper_ros.core.errors import FlapperError
+from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
+from flapper_ros.core.stroke import stroke_thrust
+from flapper_ros.core.thrust import make_model, mean_thrust, SteadyState
 from tqdm import tqdm
 
-DRAG_RATIO = 2.0
 METHODS = ('auto', 'core', 'stroke')
 # The columns of a sweep's output; the first seven identify a point.
 COLUMNS = ('medium', 'b', 'K', 'ratio', 'gamma0', 'drag_ratio', 'rtol', 'mean_thrust',
@@ -75,7 +67,7 @@ class Point:
     granular medium, ``ratio`` (``C_S/C_F``) and ``gamma0`` [rad] for a viscous fluid.
     """
 
-    medium: str
+    medium: Medium
     b: float
     K: float  # noqa: N815 (the paper's name)
     ratio: float | None = None
@@ -83,26 +75,27 @@ class Point:
     drag_ratio: float | None = None
 
     def __post_init__(self) -> None:
-        if self.medium == 'granular':
+        medium = Medium.of(self.medium)
+        object.__setattr__(self, 'medium', medium)
+        coefficients: dict[str, float | None]
+        if medium is Medium.GRANULAR:
             coefficients = {'ratio': RATIO if self.ratio is None else float(self.ratio),
                             'gamma0': GAMMA0 if self.gamma0 is None else float(self.gamma0),
                             'drag_ratio': None}
-        elif self.medium == 'viscous':
+        else:
             coefficients = {'ratio': None, 'gamma0': None,
                             'drag_ratio': DRAG_RATIO if self.drag_ratio is None
                             else float(self.drag_ratio)}
-        else:
-            raise ValueError(f"medium must be 'granular' or 'viscous', got {self.medium!r}")
         for name, value in coefficients.items():
             object.__setattr__(self, name, value)
         object.__setattr__(self, 'b', float(self.b))
         object.__setattr__(self, 'K', float(self.K))
-        make_model(self.medium, self.b, self.K, **self.coefficients)  # raises ValueError
+        make_model(medium, self.b, self.K, **self.coefficients)  # raises ConfigurationError
 
     @property
     def coefficients(self) -> dict[str, float]:
         """Return the keyword arguments of :func:`~flapper_ros.core.thrust.mean_thrust`."""
-        names = ('ratio', 'gamma0') if self.medium == 'granular' else ('drag_ratio',)
+        names = ('ratio', 'gamma0') if self.medium is Medium.GRANULAR else ('drag_ratio',)
         return {name: getattr(self, name) for name in names}
 
     def key(self, rtol: float) -> tuple:
@@ -110,7 +103,7 @@ class Point:
                 float(rtol))
 
 
-def grid(medium: str | Iterable[str] = 'granular', b: float | Iterable[float] = 1.0,
+def grid(medium: str | Iterable[str] = Medium.GRANULAR, b: float | Iterable[float] = 1.0,
          K: float | Iterable[float] = 1.0, *,  # noqa: N803
          ratio: float | Iterable[float] = RATIO, gamma0: float | Iterable[float] = GAMMA0,
          drag_ratio: float | Iterable[float] = DRAG_RATIO) -> list[Point]:
@@ -130,212 +123,11 @@ def grid(medium: str | Iterable[str] = 'granular', b: float | Iterable[float] = 
     for m, bb, kk, r, g, d in itertools.product(
             values(medium), values(b), values(K), values(ratio), values(gamma0),
             values(drag_ratio)):
-        if m == 'granular':
+        if Medium.of(m) is Medium.GRANULAR:
             points[Point(m, bb, kk, ratio=r, gamma0=g)] = None
         else:
             points[Point(m, bb, kk, drag_ratio=d)] = None
     return list(points)
-
-
-# --- the stroke method -------------------------------------------------------------------
-
-_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(4)
-
-
-def rotation_rate(model: GranularModel, phi: float, w: float) -> tuple[float, float]:
-    """
-    Return ``W`` solving the torque balance ``J(phi, W) + K phi = 0``, and ``dW/dphi``.
-
-    :meth:`GranularModel.solve <flapper_ros.core.dynamics.GranularModel.solve>` from the guess
-    ``w``; the slope from the balance's partial derivatives there.
-    """
-    w, _ = model.solve(0.0, phi, w)
-    _, r_phi, r_w = model.residual(0.0, phi, w)
-    return w, -r_phi / r_w
-
-
-class _Stroke:
-    """
-    The trajectory ``phi(s)`` of one stroke from ``phi = Theta``, tabulated at ``4 (n + 1)`` nodes.
-
-    Four pieces, each with nodes equally spaced in its own variable ``x`` in ``[0, 1]``, so
-    that the nodes cluster where ``W`` or the force varies fastest: geometrically towards
-    ``Theta`` (where the spring nearly overcomes the medium when ``K_g >> 1``, and the rod
-    swings fast), quadratically on both sides of ``phi = 0`` (where the tangential force
-    behaves like ``phi log|phi|``), and geometrically towards ``-Theta``, approached like
-    ``exp(-lambda s)``, down to ``(1 - 1e-10) Theta``.  The distance ``s(phi)`` is the
-    integral of ``dphi / W``, by the trapezoidal rule with its end correction (order 4);
-    ``phi(s)`` is then a cubic Hermite interpolant with slopes ``W``, and the force ``F_x``
-    a cubic spline in ``s`` on each piece.  Past the table's end both stay at their last
-    values, within ``1e-10`` of the stationary ones.
-    """
-
-    EPS = 1e-10  # how close to -Theta the table goes (relative)
-    DELTA = 0.05  # where the last piece starts: phi = -(1 - DELTA) Theta
-
-    def __init__(self, model: GranularModel, n: int, previous: _Stroke | None = None) -> None:
-        self.model = model
-        self.n = n
-        theta = steady_angle(model.K, model.medium.ratio, model.medium.gamma0)
-        x = np.linspace(0.0, 1.0, n + 1)
-        self.nodes = []  # per piece: W, dW/dphi and F_x at the nodes, kept for refinement
-        breaks, phi_c, fx_c = [np.zeros(1)], [], []
-        w = 0.0
-        for k, fmap in enumerate(self._maps(theta, model.medium.max_torque / model.K)):
-            phi, dphi, d2phi = fmap(x)
-            if previous is not None:
-                # The coarser table's nodes are every other node of this one; start Newton
-                # at the new ones from the cubic through their neighbours' W and dW/dphi.
-                old = previous.nodes[k]
-                step = phi[2::2] - phi[:-2:2]
-                guess = (0.5 * (old[0, :-1] + old[0, 1:])
-                         + 0.125 * step * (old[1, :-1] - old[1, 1:]))
-                data = np.empty((3, n + 1))
-                data[:, ::2] = old
-                data[:, 1::2] = self._solve(phi[1::2], guess)
-            else:
-                data = self._solve(phi, None, w)
-            self.nodes.append(data)
-            w = float(data[0, -1])
-            big_w, w_phi, fx = data
-            g = dphi / big_w  # ds/dx
-            g_x = d2phi / big_w - dphi * dphi * w_phi / (big_w * big_w)
-            h = np.diff(x)
-            steps = 0.5 * h * (g[:-1] + g[1:]) + h * h / 12.0 * (g_x[:-1] - g_x[1:])
-            s = breaks[-1][-1] + np.concatenate(([0.0], np.cumsum(steps)))
-            phi_c.append(CubicHermiteSpline(s, phi, big_w).c)
-            fx_c.append(CubicSpline(s, fx).c)
-            breaks.append(s[1:])
-        # One piecewise cubic over the whole table for each, so one call evaluates it.
-        self.breaks = np.concatenate(breaks)
-        self.phi_of_s = PPoly(np.concatenate(phi_c, axis=1), self.breaks, extrapolate=False)
-        self.fx_of_s = PPoly(np.concatenate(fx_c, axis=1), self.breaks, extrapolate=False)
-        self.end = float(self.breaks[-1])
-        self.s_zero = float(self.breaks[2 * n])  # where phi = 0, the second piece's end
-
-    def _maps(self, theta: float, limit: float) -> list[Callable]:
-        """Return each piece's ``phi(x)`` with its first two derivatives."""
-        d0, d1 = limit - theta, limit - 0.5 * theta
-        top = math.log(d1 / d0)
-        half, low = 0.5 * theta, (1.0 - self.DELTA) * theta
-        v0, dv = math.log(self.DELTA), math.log(self.EPS / self.DELTA)
-
-        def near_top(x):  # Theta -> Theta/2, geometric towards the medium's limit
-            e = d0 * np.exp(top * x)
-            return limit - e, -top * e, -top * top * e
-
-        def upper(x):  # Theta/2 -> 0, quadratic at 0
-            y = 1.0 - x
-            return half * y * y, -2.0 * half * y, np.full_like(x, 2.0 * half)
-
-        def lower(x):  # 0 -> -(1 - DELTA) Theta, quadratic at 0
-            return -low * x * x, -2.0 * low * x, np.full_like(x, -2.0 * low)
-
-        def near_pole(x):  # towards -Theta, geometric
-            e = theta * np.exp(v0 + dv * x)
-            return e - theta, dv * e, dv * dv * e
-
-        return [near_top, upper, lower, near_pole]
-
-    def _solve(self, phis: np.ndarray, guesses: np.ndarray | None, w: float = 0.0
-               ) -> np.ndarray:
-        """Return ``W``, ``dW/dphi`` and ``F_x`` at each angle, from the torque balance."""
-        model = self.model
-        out = np.empty((3, len(phis)))
-        last, w_phi = None, 0.0
-        for i, phi in enumerate(phis):
-            phi = float(phi)
-            if guesses is not None:
-                w = float(guesses[i])
-            elif last is not None:
-                w += w_phi * (phi - last)  # along the path: extrapolate from the last node
-            w, w_phi = rotation_rate(model, phi, w)
-            out[0, i], out[1, i] = w, w_phi
-            out[2, i] = model.forces(0.0, phi, w, 1.0)[0]
-            last = phi
-        return out
-
-    def angle(self, s: np.ndarray) -> np.ndarray:
-        """Return ``phi`` at distances ``s >= 0`` from the start of the table."""
-        return self.phi_of_s(np.minimum(s, self.end))
-
-    def thrust(self, bs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """
-        Return the mean thrust and the amplitude ``phi(s0)`` of the orbit for each ``b > 0``.
-
-        The orbit starts at the distance ``s0`` where ``phi(s0 + 2 b) = -phi(s0)`` (the
-        half-period symmetry), found by bisection (the left side falls strictly with
-        ``s0``).  Then ``F = -(1/pi) int F_x dt`` over ``t`` in ``[-pi/2, pi/2]`` with ``s = s0
-        + b (1 + sin t)``: Gauss rules between breakpoints at every table node the stroke
-        passes, so that the integrand is smooth between them.
-        """
-        lo, hi = np.zeros_like(bs), np.full_like(bs, self.s_zero)
-        for _ in range(64):
-            mid = 0.5 * (lo + hi)
-            right = self.angle(mid) + self.angle(mid + 2.0 * bs) > 0.0
-            lo, hi = np.where(right, mid, lo), np.where(right, hi, mid)
-        starts = 0.5 * (lo + hi)
-        uniform = np.linspace(-0.5 * math.pi, 0.5 * math.pi, 65)
-        parts, weights, counts = [], [], []
-        for b, s0 in zip(bs, starts):
-            passed = self.breaks[(self.breaks > s0) & (self.breaks < s0 + 2.0 * b)]
-            t = np.unique(np.concatenate(
-                (uniform, np.arcsin(np.clip((passed - s0) / b - 1.0, -1.0, 1.0)))))
-            half = 0.5 * np.diff(t)[:, None]
-            nodes = (0.5 * (t[1:] + t[:-1]))[:, None] + half * _GAUSS_X
-            parts.append((s0 + b * (1.0 + np.sin(nodes))).ravel())
-            weights.append((half * _GAUSS_W).ravel())
-            counts.append(nodes.size)
-        fx = self.fx_of_s(np.minimum(np.concatenate(parts), self.end))
-        sums = np.add.reduceat(np.concatenate(weights) * fx,
-                               np.concatenate(([0], np.cumsum(counts)[:-1])))
-        return -sums / math.pi, self.angle(starts)
-
-
-def stroke_thrust(K: float, bs: Sequence[float], *, ratio: float = RATIO,  # noqa: N803
-                  gamma0: float = GAMMA0, rtol: float = 1e-6, max_nodes: int = 4096
-                  ) -> list[SteadyState]:
-    """
-    Return the granular periodic steady state for every amplitude in ``bs`` at one ``K_g``.
-
-    Same results as :func:`~flapper_ros.core.thrust.mean_thrust` to ``rtol`` (with its floor of
-    ``1e-3 J_max``), from one tabulated stroke (see the module's docstring) whose nodes are
-    doubled until two successive tables agree to ``rtol``; ``error`` is their difference,
-    a conservative estimate: the tables converge about as ``n^-4``, but not yet at their
-    coarsest.  ``steps_per_period`` holds the table's node count.  ``F(-b) = F(b)``, and
-    ``b = 0`` gives 0.
-
-    :raises ValueError: for a non-finite or out-of-domain argument.
-    :raises SolverError: if ``rtol`` is not reached with ``max_nodes`` nodes per piece.
-    """
-    if not (math.isfinite(rtol) and rtol > 0.0):
-        raise ValueError(f'rtol must be finite and > 0, got {rtol!r}')
-    model = make_model('granular', 1.0, K, ratio=ratio, gamma0=gamma0)
-    amplitudes = np.abs(np.array([float(b) for b in bs]))
-    if not np.all(np.isfinite(amplitudes)):
-        raise ValueError(f'b must be finite, got {list(bs)!r}')
-    moving = amplitudes > 0.0
-    if not moving.any():
-        return [SteadyState('granular', float(b), float(K), 0.0, 0.0, 0.0, 0) for b in bs]
-    floor = thrust_floor(model)
-    table = _Stroke(model, 32)
-    previous, _ = table.thrust(amplitudes[moving])
-    while True:
-        if 2 * table.n > max_nodes:
-            raise SolverError(f'stroke table did not reach rtol={rtol:g} within {max_nodes} '
-                              'nodes per piece')
-        table = _Stroke(model, 2 * table.n, table)
-        thrust, amplitude = table.thrust(amplitudes[moving])
-        error = np.abs(thrust - previous)
-        if np.all(error <= rtol * np.maximum(np.abs(thrust), floor)):
-            break
-        previous = thrust
-    out_f = np.zeros_like(amplitudes)
-    out_a = np.zeros_like(amplitudes)
-    out_e = np.zeros_like(amplitudes)
-    out_f[moving], out_a[moving], out_e[moving] = thrust, amplitude, error
-    return [SteadyState('granular', float(b), float(K), float(f), float(a), float(e),
-                        4 * (table.n + 1)) for b, f, a, e in zip(bs, out_f, out_a, out_e)]
 
 
 # --- running a sweep -----------------------------------------------------------------------
@@ -360,9 +152,10 @@ def core_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
         start = time.perf_counter()
         try:
             state = mean_thrust(point.medium, point.b, point.K, rtol=rtol, **point.coefficients)
-        except (SolverError, ValueError, ArithmeticError) as err:
+        except (FlapperError, ValueError, ArithmeticError) as err:
             # The point was validated when made, so any of these is the solver failing on
-            # it: record it and go on, as one bad point must not cost a long sweep.
+            # it (scipy's root finders raise ValueError, numpy ArithmeticError): record it
+            # and go on, as one bad point must not cost a long sweep.
             rows.append(_row(point, rtol, None, 'core', time.perf_counter() - start,
                              f'failed: {type(err).__name__}: {err}'))
             continue
@@ -377,7 +170,7 @@ def stroke_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
     try:
         states = stroke_thrust(first.K, [p.b for p in points], ratio=first.ratio,
                                gamma0=first.gamma0, rtol=rtol)
-    except (SolverError, ValueError, ArithmeticError) as err:
+    except (FlapperError, ValueError, ArithmeticError) as err:  # as in core_task
         seconds = (time.perf_counter() - start) / len(points)
         status = f'failed: {type(err).__name__}: {err}'
         return [_row(p, rtol, None, 'stroke', seconds, status) for p in points]
@@ -609,116 +402,3 @@ def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
     if out is not None and out.parquet:
         out.close(list(done.values()))
     return [done[p.key(rtol)] for p in points]
-
-
-# --- command line --------------------------------------------------------------------------
-
-def values(text: str) -> list[float]:
-    """
-    Parse one value, or ``START:STOP:COUNT`` (evenly spaced) or ``START:STOP:COUNT:log``.
-
-    :raises ValueError: naming the rule, for anything else.
-    """
-    parts = text.split(':')
-    try:
-        if len(parts) == 1:
-            return [float(text)]
-        if len(parts) in (3, 4) and (len(parts) == 3 or parts[3] in ('lin', 'log')):
-            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
-            if count < 1:
-                raise ValueError
-            if len(parts) == 4 and parts[3] == 'log':
-                if not (start > 0.0 and stop > 0.0):
-                    raise ValueError
-                return [float(v) for v in np.geomspace(start, stop, count)]
-            return [float(v) for v in np.linspace(start, stop, count)]
-    except ValueError:
-        pass
-    raise ValueError(f'a value must be a number or START:STOP:COUNT[:log] (COUNT >= 1, log '
-                     f'needs START, STOP > 0), got {text!r}')
-
-
-def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog='flapper sweep',
-        description='Mean propulsive force F over a grid of (medium, b, K, coefficients). '
-                    'Each VALUE is a number or START:STOP:COUNT[:log]; the grid is every '
-                    'combination.')
-    parser.add_argument('--medium', nargs='+', choices=('granular', 'viscous'),
-                        default=['granular'])
-    parser.add_argument('-b', nargs='+', required=True, metavar='VALUE',
-                        help='dimensionless amplitude b = y0/L')
-    parser.add_argument('-K', nargs='+', required=True, metavar='VALUE',
-                        help='dimensionless stiffness K_g (granular) or K_v (viscous)')
-    parser.add_argument('--ratio', nargs='+', default=[repr(RATIO)], metavar='VALUE',
-                        help='granular C_S/C_F (default 1.82)')
-    parser.add_argument('--gamma0', nargs='+', default=[repr(GAMMA0)], metavar='VALUE',
-                        help='granular gamma0 [rad] (default 13.8 deg)')
-    parser.add_argument('--drag-ratio', nargs='+', default=[repr(DRAG_RATIO)],
-                        metavar='VALUE', help='viscous xi_perp/xi_par (default 2)')
-    parser.add_argument('--rtol', type=float, default=1e-4, help='accuracy of F (default 1e-4)')
-    parser.add_argument('--method', choices=METHODS, default='auto',
-                        help='core: one mean_thrust per point; stroke: one table per granular '
-                             'K for all b; auto (default): stroke where a K has >= '
-                             f'{STROKE_MIN_POINTS} b values')
-    parser.add_argument('--out', help='output .csv or .parquet; resumes if it exists '
-                                      '(default: CSV on stdout)')
-    parser.add_argument('--workers', type=int, help='processes (default: every core)')
-    parser.add_argument('--scheduler', metavar='ADDRESS',
-                        help='run on a Dask cluster (scheduler address, e.g. tcp://host:8786); '
-                             'needs flapper_ros[distributed]')
-    parser.add_argument('--no-progress', action='store_true', help='no progress bar')
-    return parser
-
-
-def _executor(address: str) -> tuple[Any, Executor]:
-    try:
-        from distributed import Client
-    except ImportError as err:
-        raise ValueError("--scheduler needs Dask: pip install 'flapper_ros[distributed]'"
-                         ) from err
-    client = Client(address)
-    return client, client.get_executor()
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run ``flapper sweep``; return the exit status."""
-    args = _parser().parse_args(argv)
-    client = None
-    try:
-        axes = {name: [v for text in getattr(args, name) for v in values(text)]
-                for name in ('b', 'K', 'ratio', 'gamma0', 'drag_ratio')}
-        points = grid(args.medium, axes['b'], axes['K'], ratio=axes['ratio'],
-                      gamma0=axes['gamma0'], drag_ratio=axes['drag_ratio'])
-        executor = None
-        if args.scheduler:
-            client, executor = _executor(args.scheduler)
-        start = time.perf_counter()
-        rows = sweep(points, rtol=args.rtol, method=args.method, executor=executor,
-                     workers=args.workers, output=args.out, progress=not args.no_progress)
-    except (ValueError, SolverError, OSError) as err:
-        sys.stderr.write(f'flapper sweep: error: {err}\n')
-        return 2
-    finally:
-        if client is not None:
-            client.close()
-    seconds = time.perf_counter() - start
-    if args.out is None:
-        writer = csv.writer(sys.stdout)
-        writer.writerow(COLUMNS)
-        for row in rows:
-            writer.writerow(['' if row[c] is None else row[c] for c in COLUMNS])
-    ok = [r for r in rows if r['status'] == 'ok']
-    summary = f'{len(rows)} points in {seconds:.2f} s, {len(rows) - len(ok)} failed'
-    if ok:
-        best = max(ok, key=lambda r: r['mean_thrust'])
-        summary += (f"; largest F = {best['mean_thrust']:.6g} at {best['medium']} "
-                    f"b = {best['b']:.6g}, K = {best['K']:.6g}")
-    if args.out is not None:
-        summary += f'; written to {args.out}'
-    (sys.stderr if args.out is None else sys.stdout).write(summary + '\n')
-    return 0 if len(ok) == len(rows) else 1
-
-
-if __name__ == '__main__':
-    sys.exit(main())

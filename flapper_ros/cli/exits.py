@@ -1,0 +1,92 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+How every ``flapper`` command ends: its exit status, its last line, and its signals.
+
+Exit status: 0 on success, 1 when the work failed (a solver, a bag, a file), 2 for a usage
+error (an option or value out of its domain; argparse's own errors are 2 as well), and
+``128 + N`` when signal N (SIGINT, SIGTERM) stopped it, as a shell reports it.  Errors are
+one line on stderr, ``PROG: error: REASON``, never a traceback.
+
+SIGINT and SIGTERM both interrupt the command once, as a ``KeyboardInterrupt``, so that the
+``finally`` blocks on the way out stop child processes and remove temporary files; any
+further signal while that cleanup runs is ignored, so it cannot be cut short half way.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from types import FrameType
+from typing import Any, Callable
+
+from flapper_ros.core.errors import FlapperError
+
+SUCCESS, FAILURE, USAGE = 0, 1, 2
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def status_of(err: BaseException) -> int:
+    """Return the exit status for an error that ended a command."""
+    # A ValueError (ConfigurationError among them) means a value given was out of its domain.
+    return USAGE if isinstance(err, ValueError) else FAILURE
+
+
+def fail(prog: str, err: BaseException) -> int:
+    """Print ``err`` as the command's one-line error; return its exit status."""
+    reason = str(err) if not isinstance(err, OSError) or not err.filename else \
+        f'{err.filename}: {err.strerror}'
+    sys.stderr.write(f'{prog}: error: {reason}\n')
+    return status_of(err)
+
+
+class _Interrupts:
+    """The signal handler: the first SIGINT or SIGTERM interrupts, later ones are ignored."""
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        if self.received is None:
+            self.received = signum
+            raise KeyboardInterrupt
+
+
+def run_command(prog: str, body: Callable[[], int | None]) -> int:
+    """
+    Run a command's ``body`` with the package's exit statuses and signal handling.
+
+    :return: ``body``'s status (None counts as 0), or that of the error or signal that
+        ended it.
+    """
+    interrupts = _Interrupts()
+    handlers = threading.current_thread() is threading.main_thread()
+    previous: dict[int, Any] = {}
+    if handlers:
+        previous = {signum: signal.signal(signum, interrupts) for signum in SIGNALS}
+    try:
+        return body() or SUCCESS
+    except KeyboardInterrupt:
+        signum = interrupts.received or signal.SIGINT
+        sys.stderr.write(f'{prog}: interrupted by {signal.Signals(signum).name}\n')
+        return 128 + signum
+    except (FlapperError, ValueError, OSError) as err:
+        return fail(prog, err)
+    finally:
+        if handlers:
+            for signum, handler in previous.items():
+                # Once interrupted, the process is on its way out: keep ignoring signals.
+                signal.signal(signum, signal.SIG_IGN if interrupts.received else handler)

@@ -1,0 +1,237 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The stroke method: the granular mean thrust ``F`` for all amplitudes ``b`` at one ``K_g``.
+
+The granular force does not depend on speed, so within a stroke the rod angle ``phi`` obeys
+``dphi/ds = W(phi)`` in the distance ``s`` the driven end has travelled, with the same ``W``
+for every ``b``.  Every periodic orbit, whatever ``b``, is a piece of the one trajectory that
+starts at the stationary angle ``Theta`` (sec. IV B) and falls towards ``-Theta``; tabulated
+once, it gives the thrust for all ``b`` at the cost of about one
+:func:`~flapper_ros.core.thrust.mean_thrust` call (:func:`stroke_thrust`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Sequence
+
+from flapper_ros.core.asymptotics import steady_angle
+from flapper_ros.core.dynamics import GranularModel
+from flapper_ros.core.errors import ConfigurationError, SolverError
+from flapper_ros.core.medium import GAMMA0, Medium, RATIO
+from flapper_ros.core.quadrature import gauss_legendre
+from flapper_ros.core.thrust import make_model, SteadyState, thrust_floor
+import numpy as np
+from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
+
+# The rule on [0, 1] between the breakpoints of a stroke's thrust integral (_Stroke.thrust).
+_GAUSS_X, _GAUSS_W = (np.array(column) for column in zip(*gauss_legendre(4)))
+
+
+def rotation_rate(model: GranularModel, phi: float, w: float) -> tuple[float, float]:
+    """
+    Return ``W`` solving the torque balance ``J(phi, W) + K phi = 0``, and ``dW/dphi``.
+
+    :meth:`GranularModel.solve <flapper_ros.core.dynamics.GranularModel.solve>` from the guess
+    ``w``; the slope from the balance's partial derivatives there.
+    """
+    w, _ = model.solve(0.0, phi, w)
+    return w, model.slope(0.0, phi, w)
+
+
+class _Stroke:
+    """
+    The trajectory ``phi(s)`` of one stroke from ``phi = Theta``, tabulated at ``4 (n + 1)`` nodes.
+
+    Four pieces, each with nodes equally spaced in its own variable ``x`` in ``[0, 1]``, so
+    that the nodes cluster where ``W`` or the force varies fastest: geometrically towards
+    ``Theta`` (where the spring nearly overcomes the medium when ``K_g >> 1``, and the rod
+    swings fast), quadratically on both sides of ``phi = 0`` (where the tangential force
+    behaves like ``phi log|phi|``), and geometrically towards ``-Theta``, approached like
+    ``exp(-lambda s)``, down to ``(1 - 1e-10) Theta``.  The distance ``s(phi)`` is the
+    integral of ``dphi / W``, by the trapezoidal rule with its end correction (order 4);
+    ``phi(s)`` is then a cubic Hermite interpolant with slopes ``W``, and the force ``F_x``
+    a cubic spline in ``s`` on each piece.  Past the table's end both stay at their last
+    values, within ``1e-10`` of the stationary ones.
+    """
+
+    EPS = 1e-10  # how close to -Theta the table goes (relative)
+    DELTA = 0.05  # where the last piece starts: phi = -(1 - DELTA) Theta
+
+    def __init__(self, model: GranularModel, n: int, previous: _Stroke | None = None) -> None:
+        self.model = model
+        self.n = n
+        theta = steady_angle(model.K, model.medium.ratio, model.medium.gamma0)
+        x = np.linspace(0.0, 1.0, n + 1)
+        self.nodes = []  # per piece: W, dW/dphi and F_x at the nodes, kept for refinement
+        breaks, phi_c, fx_c = [np.zeros(1)], [], []
+        w = 0.0
+        for k, fmap in enumerate(self._maps(theta, model.medium.max_torque / model.K)):
+            phi, dphi, d2phi = fmap(x)
+            if previous is not None:
+                # The coarser table's nodes are every other node of this one; start Newton
+                # at the new ones from the cubic through their neighbours' W and dW/dphi.
+                old = previous.nodes[k]
+                step = phi[2::2] - phi[:-2:2]
+                guess = (0.5 * (old[0, :-1] + old[0, 1:])
+                         + 0.125 * step * (old[1, :-1] - old[1, 1:]))
+                data = np.empty((3, n + 1))
+                data[:, ::2] = old
+                data[:, 1::2] = self._solve(phi[1::2], guess)
+            else:
+                data = self._solve(phi, None, w)
+            self.nodes.append(data)
+            w = float(data[0, -1])
+            big_w, w_phi, fx = data
+            g = dphi / big_w  # ds/dx
+            g_x = d2phi / big_w - dphi * dphi * w_phi / (big_w * big_w)
+            h = np.diff(x)
+            steps = 0.5 * h * (g[:-1] + g[1:]) + h * h / 12.0 * (g_x[:-1] - g_x[1:])
+            s = breaks[-1][-1] + np.concatenate(([0.0], np.cumsum(steps)))
+            phi_c.append(CubicHermiteSpline(s, phi, big_w).c)
+            fx_c.append(CubicSpline(s, fx).c)
+            breaks.append(s[1:])
+        # One piecewise cubic over the whole table for each, so one call evaluates it.
+        self.breaks = np.concatenate(breaks)
+        self.phi_of_s = PPoly(np.concatenate(phi_c, axis=1), self.breaks, extrapolate=False)
+        self.fx_of_s = PPoly(np.concatenate(fx_c, axis=1), self.breaks, extrapolate=False)
+        self.end = float(self.breaks[-1])
+        self.s_zero = float(self.breaks[2 * n])  # where phi = 0, the second piece's end
+
+    def _maps(self, theta: float, limit: float) -> list[Callable]:
+        """Return each piece's ``phi(x)`` with its first two derivatives."""
+        d0, d1 = limit - theta, limit - 0.5 * theta
+        top = math.log(d1 / d0)
+        half, low = 0.5 * theta, (1.0 - self.DELTA) * theta
+        v0, dv = math.log(self.DELTA), math.log(self.EPS / self.DELTA)
+
+        def near_top(x):  # Theta -> Theta/2, geometric towards the medium's limit
+            e = d0 * np.exp(top * x)
+            return limit - e, -top * e, -top * top * e
+
+        def upper(x):  # Theta/2 -> 0, quadratic at 0
+            y = 1.0 - x
+            return half * y * y, -2.0 * half * y, np.full_like(x, 2.0 * half)
+
+        def lower(x):  # 0 -> -(1 - DELTA) Theta, quadratic at 0
+            return -low * x * x, -2.0 * low * x, np.full_like(x, -2.0 * low)
+
+        def near_pole(x):  # towards -Theta, geometric
+            e = theta * np.exp(v0 + dv * x)
+            return e - theta, dv * e, dv * dv * e
+
+        return [near_top, upper, lower, near_pole]
+
+    def _solve(self, phis: np.ndarray, guesses: np.ndarray | None, w: float = 0.0
+               ) -> np.ndarray:
+        """Return ``W``, ``dW/dphi`` and ``F_x`` at each angle, from the torque balance."""
+        model = self.model
+        out = np.empty((3, len(phis)))
+        last, w_phi = None, 0.0
+        for i, phi in enumerate(phis):
+            phi = float(phi)
+            if guesses is not None:
+                w = float(guesses[i])
+            elif last is not None:
+                w += w_phi * (phi - last)  # along the path: extrapolate from the last node
+            w, w_phi = rotation_rate(model, phi, w)
+            out[0, i], out[1, i] = w, w_phi
+            out[2, i] = model.forces(0.0, phi, w, 1.0)[0]
+            last = phi
+        return out
+
+    def angle(self, s: np.ndarray) -> np.ndarray:
+        """Return ``phi`` at distances ``s >= 0`` from the start of the table."""
+        return self.phi_of_s(np.minimum(s, self.end))
+
+    def thrust(self, bs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return the mean thrust and the amplitude ``phi(s0)`` of the orbit for each ``b > 0``.
+
+        The orbit starts at the distance ``s0`` where ``phi(s0 + 2 b) = -phi(s0)`` (the
+        half-period symmetry), found by bisection (the left side falls strictly with
+        ``s0``).  Then ``F = -(1/pi) int F_x dt`` over ``t`` in ``[-pi/2, pi/2]`` with ``s = s0
+        + b (1 + sin t)``: Gauss rules between breakpoints at every table node the stroke
+        passes, so that the integrand is smooth between them.
+        """
+        lo, hi = np.zeros_like(bs), np.full_like(bs, self.s_zero)
+        for _ in range(64):
+            mid = 0.5 * (lo + hi)
+            right = self.angle(mid) + self.angle(mid + 2.0 * bs) > 0.0
+            lo, hi = np.where(right, mid, lo), np.where(right, hi, mid)
+        starts = 0.5 * (lo + hi)
+        uniform = np.linspace(-0.5 * math.pi, 0.5 * math.pi, 65)
+        parts, weights, counts = [], [], []
+        for b, s0 in zip(bs, starts):
+            passed = self.breaks[(self.breaks > s0) & (self.breaks < s0 + 2.0 * b)]
+            t = np.unique(np.concatenate(
+                (uniform, np.arcsin(np.clip((passed - s0) / b - 1.0, -1.0, 1.0)))))
+            width = np.diff(t)[:, None]
+            nodes = t[:-1, None] + width * _GAUSS_X
+            parts.append((s0 + b * (1.0 + np.sin(nodes))).ravel())
+            weights.append((width * _GAUSS_W).ravel())
+            counts.append(nodes.size)
+        fx = self.fx_of_s(np.minimum(np.concatenate(parts), self.end))
+        sums = np.add.reduceat(np.concatenate(weights) * fx,
+                               np.concatenate(([0], np.cumsum(counts)[:-1])))
+        return -sums / math.pi, self.angle(starts)
+
+
+def stroke_thrust(K: float, bs: Sequence[float], *, ratio: float = RATIO,  # noqa: N803
+                  gamma0: float = GAMMA0, rtol: float = 1e-6, max_nodes: int = 4096
+                  ) -> list[SteadyState]:
+    """
+    Return the granular periodic steady state for every amplitude in ``bs`` at one ``K_g``.
+
+    Same results as :func:`~flapper_ros.core.thrust.mean_thrust` to ``rtol`` (with its floor of
+    ``1e-3 J_max``), from one tabulated stroke (see the module's docstring) whose nodes are
+    doubled until two successive tables agree to ``rtol``; ``error`` is their difference,
+    a conservative estimate: the tables converge about as ``n^-4``, but not yet at their
+    coarsest.  ``steps_per_period`` holds the table's node count.  ``F(-b) = F(b)``, and
+    ``b = 0`` gives 0.
+
+    :raises ConfigurationError: (a ``ValueError``) for a non-finite or out-of-domain argument.
+    :raises SolverError: if ``rtol`` is not reached with ``max_nodes`` nodes per piece.
+    """
+    if not (math.isfinite(rtol) and rtol > 0.0):
+        raise ConfigurationError(f'rtol must be finite and > 0, got {rtol!r}')
+    model = make_model(Medium.GRANULAR, 1.0, K, ratio=ratio, gamma0=gamma0)
+    assert isinstance(model, GranularModel)
+    amplitudes = np.abs(np.array([float(b) for b in bs]))
+    if not np.all(np.isfinite(amplitudes)):
+        raise ConfigurationError(f'b must be finite, got {list(bs)!r}')
+    moving = amplitudes > 0.0
+    if not moving.any():
+        return [SteadyState(Medium.GRANULAR, float(b), float(K), 0.0, 0.0, 0.0, 0) for b in bs]
+    floor = thrust_floor(model)
+    table = _Stroke(model, 32)
+    previous, _ = table.thrust(amplitudes[moving])
+    while True:
+        if 2 * table.n > max_nodes:
+            raise SolverError(f'stroke table did not reach rtol={rtol:g} within {max_nodes} '
+                              'nodes per piece')
+        table = _Stroke(model, 2 * table.n, table)
+        thrust, amplitude = table.thrust(amplitudes[moving])
+        error = np.abs(thrust - previous)
+        if np.all(error <= rtol * np.maximum(np.abs(thrust), floor)):
+            break
+        previous = thrust
+    out_f = np.zeros_like(amplitudes)
+    out_a = np.zeros_like(amplitudes)
+    out_e = np.zeros_like(amplitudes)
+    out_f[moving], out_a[moving], out_e[moving] = thrust, amplitude, error
+    return [SteadyState(Medium.GRANULAR, float(b), float(K), float(f), float(a), float(e),
+                        4 * (table.n + 1)) for b, f, a, e in zip(bs, out_f, out_a, out_e)]
