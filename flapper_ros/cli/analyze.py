@@ -33,13 +33,14 @@ import argparse
 from pathlib import Path
 import shutil
 import signal
-import subprocess
 import sys
 import tempfile
 import time
 
 from flapper_ros.analysis.periods import (Analysis, AnalysisError, analyze, bag_topics, JOINT,
                                           MIN_PERIODS, NODE, PERIOD_SOURCES, SETTLE_TOL)
+from flapper_ros.cli.exits import run_command
+from flapper_ros.system.children import start_child
 from flapper_ros.system.files import STDOUT, write_output
 from tqdm import tqdm
 
@@ -119,14 +120,17 @@ def record_live(bag: Path, node: str, duration: float | None) -> None:
     Record the simulator's topics into ``bag`` until SIGINT, SIGTERM or ``duration``.
 
     The recorder runs in a session of its own, so that a Ctrl-C reaches it once, from here,
-    after this process has decided to stop.
+    after this process has decided to stop; and it ends with this process (SIGINT, which
+    finalizes the bag), however this process ends.
 
     :raises AnalysisError: if the recorder fails.
     """
     command = [sys.executable, '-m', 'flapper_ros.nodes.recorder', '-o', str(bag),
                '--snapshot-node', '/' + node.strip('/')]
-    recorder = subprocess.Popen(command, start_new_session=True)
-    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    recorder = start_child(command)
+    # While recording, the first SIGINT or SIGTERM means "stop and analyse", not "quit".
+    previous = {signum: signal.signal(signum, signal.default_int_handler)
+                for signum in (signal.SIGINT, signal.SIGTERM)}
     sys.stderr.write('recording; Ctrl-C to stop and analyse\n' if duration is None else
                      f'recording for {duration:g} s\n')
     try:
@@ -136,7 +140,8 @@ def record_live(bag: Path, node: str, duration: float | None) -> None:
     except KeyboardInterrupt:
         pass
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
         if recorder.poll() is None:
             recorder.send_signal(signal.SIGINT)
         code = recorder.wait()
@@ -156,6 +161,10 @@ def main(argv: list[str] | None = None) -> int:
         parser().error(f'--duration must be > 0, got {args.duration!r}')
     if args.keep and Path(args.keep).exists():
         parser().error(f'--keep {args.keep}: it exists; give a new directory')
+    return run_command('flapper analyze', lambda: _run(args))
+
+
+def _run(args: argparse.Namespace) -> int:
     work = None
     try:
         if args.live:
@@ -163,9 +172,6 @@ def main(argv: list[str] | None = None) -> int:
             args.bag = str(Path(args.keep) if args.keep else work / 'live')
             record_live(Path(args.bag), args.node, args.duration)
         return _analyze(args)
-    except AnalysisError as err:
-        sys.stderr.write(f'flapper analyze: error: {err}\n')
-        return 1
     finally:
         if work is not None:
             shutil.rmtree(work, ignore_errors=True)

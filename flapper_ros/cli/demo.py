@@ -24,7 +24,9 @@ paused, the recorder is stopped with SIGINT (which finalizes the bag), and the b
 the table shows each segment's mean thrust from the bag next to the model's.
 
 The bag goes to a temporary directory, removed at the end, unless ``--output`` names one to keep.
-Status 0 on success, 1 if a child process fails or the run does not complete.
+Status 0 on success, 1 if a child process fails or the run does not complete, 2 for bad
+options.  SIGINT or SIGTERM stop the run the same way (the bag finalized, the temporary
+directory removed; status 130 or 143), and the children end with this process however it ends.
 """
 
 from __future__ import annotations
@@ -38,10 +40,13 @@ import sys
 import tempfile
 import time
 
-from flapper_ros.analysis.periods import AnalysisError, analyze
+from flapper_ros.analysis.periods import analyze
 from flapper_ros.cli import analyze as analysis_cli
+from flapper_ros.cli.exits import FAILURE, run_command, SUCCESS
+from flapper_ros.core.errors import FlapperError
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.nodes.domains import claim_domain
+from flapper_ros.system.children import start_child
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
@@ -58,7 +63,7 @@ STARTUP_TIMEOUT = 60.0
 SEGMENT_TIMEOUT = 300.0
 
 
-class DemoError(Exception):
+class DemoError(FlapperError):
     """The demo run could not be completed; the message says which step failed."""
 
 
@@ -74,8 +79,10 @@ class Children:
 
     def start(self, name: str, *args: str) -> None:
         # `python -m flapper_ros.cli.main`, so it works wherever the scripts were installed.
+        # A child of its own session, which ends with this process (SIGINT: the recorder
+        # finalizes its bag); Ctrl-C reaches this process only, which stops them in order.
         with open(self.log_dir / f'{name}.log', 'w') as log:
-            self.procs[name] = subprocess.Popen(
+            self.procs[name] = start_child(
                 [sys.executable, '-m', 'flapper_ros.cli.main', *args], env=self.env, stdout=log,
                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
@@ -205,7 +212,7 @@ def run(args: argparse.Namespace, work: Path) -> Path:
     if domain is None:
         try:
             domain, lock = claim_domain()
-        except RuntimeError as err:
+        except RuntimeError as err:  # claim_domain's (nodes/domains.py) "all taken"
             raise DemoError(str(err)) from err
     children = Children(domain, work)
     driver = None
@@ -255,30 +262,30 @@ def optimum_line(analysis) -> str:
     return ''
 
 
+def _run(args: argparse.Namespace) -> int:
+    with tempfile.TemporaryDirectory(prefix='flapper_demo_') as work:
+        bag = run(args, Path(work))
+        say('analysing the bag')
+        analysis = analyze(bag)
+        sys.stdout.write(analysis.table())
+        sys.stdout.write(optimum_line(analysis))
+        files = analysis_cli.outputs(analysis, json=args.json, plot=args.plot,
+                                     report=args.report)
+        if not analysis_cli.write_files(files, 'flapper demo'):
+            return FAILURE
+    if args.output:
+        say(f'the bag is kept in {args.output}; `flapper analyze {args.output}` analyses it '
+            'again, `flapper replay` plays it')
+    return SUCCESS
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if args.periods < 2:
         parser().error(f'--periods must be >= 2, got {args.periods}')
     if any(not k > 0.0 for k in args.kg):
         parser().error('every K_g must be > 0')
-    with tempfile.TemporaryDirectory(prefix='flapper_demo_') as work:
-        try:
-            bag = run(args, Path(work))
-            say('analysing the bag')
-            analysis = analyze(bag)
-        except (DemoError, AnalysisError) as err:
-            sys.stderr.write(f'flapper demo: error: {err}\n')
-            return 1
-        sys.stdout.write(analysis.table())
-        sys.stdout.write(optimum_line(analysis))
-        files = analysis_cli.outputs(analysis, json=args.json, plot=args.plot,
-                                     report=args.report)
-        if not analysis_cli.write_files(files, 'flapper demo'):
-            return 1
-    if args.output:
-        say(f'the bag is kept in {args.output}; `flapper analyze {args.output}` analyses it '
-            'again, `flapper replay` plays it')
-    return 0
+    return run_command('flapper demo', lambda: _run(args))
 
 
 if __name__ == '__main__':

@@ -50,7 +50,7 @@ from flapper_ros.core import asymptotics
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.stepper import Stepper
 from flapper_ros.core.thrust import half_period, make_model, mean_thrust, uniform_steps
-from flapper_ros.studies.sweep import grid, process_pool, sweep
+from flapper_ros.studies.sweep import grid, process_pool, stop_pool, sweep
 from flapper_ros.system.files import write_output
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -584,6 +584,11 @@ def make_figures(out: str | os.PathLike, *, quick: bool = False, workers: int | 
         for _, job in renders:
             job.result()
         rows = rows + map_rows
+    except BaseException:
+        if pool is not None:  # interrupted or failed: end the running tasks too
+            stop_pool(pool)
+            pool = None
+        raise
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)

@@ -37,6 +37,7 @@ import math
 import multiprocessing
 import os
 from pathlib import Path
+import signal
 import threading
 import time
 from typing import Any, Callable, Iterable, Sequence
@@ -45,6 +46,8 @@ from flapper_ros.core.errors import FlapperError
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
 from flapper_ros.core.stroke import stroke_thrust
 from flapper_ros.core.thrust import make_model, mean_thrust, SteadyState
+from flapper_ros.system.children import die_with_parent
+from flapper_ros.system.files import write_output
 from tqdm import tqdm
 
 METHODS = ('auto', 'core', 'stroke')
@@ -313,19 +316,51 @@ class _Output:
             schema = pa.schema([(c, types[c]) for c in COLUMNS])
             table = pa.Table.from_pylist([{c: r[c] for c in COLUMNS} for r in rows],
                                          schema=schema)
-            pq.write_table(table, self.path)
+            data = pa.BufferOutputStream()
+            pq.write_table(table, data)
+            write_output(self.path, data.getvalue().to_pybytes())
             self.journal.unlink(missing_ok=True)
 
 
+def _start_worker(parent: int | None) -> None:
+    """Prepare a pool worker: it ends with its parent, and leaves Ctrl-C to the parent."""
+    # A terminal's Ctrl-C reaches the whole process group; the parent decides what it means
+    # (stop_pool) and a worker must not print a KeyboardInterrupt traceback meanwhile.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    # A parent killed outright cannot stop its workers; the kernel does it then.
+    die_with_parent(signal.SIGKILL, parent)
+
+
 def process_pool(workers: int) -> ProcessPoolExecutor:
-    """Return a process pool of ``workers`` processes, started the safest fast way."""
+    """
+    Return a process pool of ``workers`` processes, started the safest fast way.
+
+    Its workers ignore SIGINT and die with the process that forked them (this one, or the
+    forkserver, which ends with this one); :func:`stop_pool` ends them at once.
+    """
     # fork is fastest, but forking a process that runs other threads (a progress bar's
     # monitor, a ROS executor) can deadlock a child; then start workers from a clean server.
     method = 'fork' if threading.active_count() == 1 and os.name == 'posix' else None
     if method is None and 'forkserver' in multiprocessing.get_all_start_methods():
         method = 'forkserver'
     context = multiprocessing.get_context(method)
-    return ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    # Under fork the workers' parent is this process: a worker that finds another parent
+    # was orphaned before it could ask for the parent-death signal.
+    parent = os.getpid() if method == 'fork' else None
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                               initializer=_start_worker, initargs=(parent,))
+
+
+def stop_pool(pool: ProcessPoolExecutor) -> None:
+    """End a pool's workers now, running tasks and all, and shut it down."""
+    # ProcessPoolExecutor has no public way to end running tasks before Python 3.14
+    # (terminate_workers); its table of worker processes is the one handle on them.
+    workers = getattr(pool, '_processes', None) or {}
+    for process in list(workers.values()):
+        if process.is_alive():
+            process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
@@ -392,6 +427,12 @@ def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
             finally:
                 for future in futures:
                     future.cancel()
+    except BaseException:
+        # Interrupted or failed: our workers' running tasks are of no use any more.
+        if pool is not None:
+            stop_pool(pool)
+            pool = None
+        raise
     finally:
         bar.close()
         if pool is not None:
