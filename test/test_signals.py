@@ -13,8 +13,10 @@
 # limitations under the License.
 
 """
-Every long-running command ends cleanly on SIGINT (once or twice) and SIGTERM, and leaves no
-process behind, not even when it is killed outright (SIGKILL) itself.
+Long-running commands end cleanly on signals and leave no process behind.
+
+SIGINT (once or twice) and SIGTERM end them with status 128+N and no traceback; SIGKILL of
+the command itself leaves none of its children running.
 
 Each command runs in a session of its own, and signals go to its process alone (as ``kill``
 sends them), so the command itself has to pass them on.  A test waits for the command to be
