@@ -25,6 +25,7 @@ C_S/C_F``): large ``K_g`` (eqs. 4.1-4.2) and the steady / large-``b`` limit with
 from __future__ import annotations
 
 import math
+from typing import cast
 
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, RATIO
 import numpy as np
@@ -36,6 +37,12 @@ from scipy.optimize import brentq
 VISCOUS_SMALL_B_OPTIMUM = 1.0 / 3.0
 
 
+def _array(value: object) -> np.ndarray:
+    # numpy's ufuncs are typed as returning Any; what they return from arrays is an array
+    # (or a numpy scalar, which behaves as one), handed on unchanged.
+    return cast(np.ndarray, value)
+
+
 def _sgn(t: ArrayLike) -> np.ndarray:
     return np.sign(np.cos(t))
 
@@ -45,7 +52,7 @@ def _sgn(t: ArrayLike) -> np.ndarray:
 def viscous_large_k_theta(t: ArrayLike, b: float, K: float) -> np.ndarray:  # noqa: N803
     """``theta = theta1/K + theta2/K^2``: ``theta1 = -(b/2) cos t``, ``theta2 = -(b/6) sin t``."""
     t = np.asarray(t, dtype=float)
-    return -0.5 * b * np.cos(t) / K - b * np.sin(t) / (6.0 * K * K)
+    return _array(-0.5 * b * np.cos(t) / K - b * np.sin(t) / (6.0 * K * K))
 
 
 def viscous_large_k_thrust(b: float, K: float,  # noqa: N803
@@ -58,7 +65,7 @@ def viscous_large_k_thrust(b: float, K: float,  # noqa: N803
 
 def viscous_small_k_theta0(t: ArrayLike, b: float) -> np.ndarray:
     """``theta0 = -2 arctan(tanh(3 b sin(t) / 4))``: the hinge is free, the rod trails."""
-    return -2.0 * np.arctan(np.tanh(0.75 * b * np.sin(np.asarray(t, dtype=float))))
+    return _array(-2.0 * np.arctan(np.tanh(0.75 * b * np.sin(np.asarray(t, dtype=float)))))
 
 
 def _h(t: float, b: float) -> float:
@@ -79,8 +86,7 @@ def viscous_small_k_theta1(t: ArrayLike, b: float) -> np.ndarray:
     # h is 2 pi-periodic with zero mean, so reduce t to [0, 2 pi) before integrating.
     reduced = np.mod(t, 2.0 * math.pi)
     integral = np.array([quad(_h, 0.0, x, args=(b,), epsabs=1e-13)[0] for x in reduced.ravel()])
-    out = (integral.reshape(t.shape) + constant) / np.cosh(1.5 * b * np.sin(t))
-    return out
+    return _array((integral.reshape(t.shape) + constant) / np.cosh(1.5 * b * np.sin(t)))
 
 
 def viscous_small_k_thrust(b: float, K: float,  # noqa: N803
@@ -90,7 +96,7 @@ def viscous_small_k_thrust(b: float, K: float,  # noqa: N803
         theta0 = float(viscous_small_k_theta0(t, b))
         return float(viscous_small_k_theta1(t, b)[0]) * math.cos(t) * math.cos(2.0 * theta0)
 
-    mean = quad(integrand, 0.0, 2.0 * math.pi, epsabs=1e-12, limit=200)[0] / (2.0 * math.pi)
+    mean = float(quad(integrand, 0.0, 2.0 * math.pi, epsabs=1e-12, limit=200)[0]) / (2.0 * math.pi)
     return -b * (drag_ratio - 1.0) / drag_ratio * mean * K
 
 
@@ -106,8 +112,8 @@ def granular_large_k_theta3(t: ArrayLike, ratio: float = RATIO,
                             gamma0: float = GAMMA0) -> np.ndarray:
     """``theta3 = (1/4) sgn(cos t) (1 + (C_S/C_F) sin^2 gamma0 cos gamma0) theta1^2``."""
     theta1 = granular_large_k_theta1(t, ratio, gamma0)
-    return (0.25 * _sgn(t) * (1.0 + ratio * math.sin(gamma0) ** 2 * math.cos(gamma0))
-            * theta1 ** 2)
+    return _array(0.25 * _sgn(t) * (1.0 + ratio * math.sin(gamma0) ** 2 * math.cos(gamma0))
+                  * theta1 ** 2)
 
 
 def granular_large_k_theta(t: ArrayLike, K: float, ratio: float = RATIO,  # noqa: N803
@@ -136,8 +142,8 @@ def steady_angle(K: float, ratio: float = RATIO, gamma0: float = GAMMA0) -> floa
     """Return the stationary angle ``Theta`` of eq. 4.4, unique in ``(0, pi/2)``."""
     if not (math.isfinite(K) and K > 0.0):
         raise ValueError(f'K must be finite and > 0, got {K!r}')
-    return brentq(steady_torque_balance, 0.0, math.pi / 2, args=(K, ratio, gamma0),
-                  xtol=1e-15, rtol=1e-15)
+    return float(brentq(steady_torque_balance, 0.0, math.pi / 2, args=(K, ratio, gamma0),
+                        xtol=1e-15, rtol=1e-15))
 
 
 def steady_thrust(K: float, ratio: float = RATIO, gamma0: float = GAMMA0) -> float:  # noqa: N803

@@ -40,7 +40,7 @@ exists iff ``|K phi| < J_max``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 from typing import NamedTuple
 
@@ -177,14 +177,16 @@ class GranularMedium:
 
     ratio: float = RATIO
     gamma0: float = GAMMA0
+    # Derived in __post_init__, once: the kernels take them millions of times. mu2 =
+    # sin^2 gamma0; weight = (C_S/C_F) cos gamma0, that of the orientation-dependent term.
+    mu2: float = field(init=False, repr=False, compare=False)
+    weight: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.ratio) and self.ratio >= 0.0):
             raise ConfigurationError(f'ratio C_S/C_F must be finite and >= 0, got {self.ratio!r}')
         if not (math.isfinite(self.gamma0) and 0.0 < self.gamma0 < math.pi / 2):
             raise ConfigurationError(f'gamma0 must be in (0, pi/2) rad, got {self.gamma0!r}')
-        # Derived once: the kernels take them millions of times. mu2 = sin^2 gamma0, and
-        # weight = (C_S/C_F) cos gamma0, that of the normal term that depends on orientation.
         object.__setattr__(self, 'mu2', math.sin(self.gamma0) ** 2)
         object.__setattr__(self, 'weight', self.ratio * math.cos(self.gamma0))
 

@@ -24,10 +24,11 @@ up to rounding.
 from __future__ import annotations
 
 import os
-from typing import Callable, TypeVar
+from typing import Any, Callable, cast, TypeVar
 
-F = TypeVar('F', bound=Callable)
+F = TypeVar('F', bound=Callable[..., Any])
 
+_njit: Callable[..., Any] | None
 try:
     if os.environ.get('FLAPPER_NO_JIT'):
         raise ImportError('FLAPPER_NO_JIT is set')
@@ -42,4 +43,5 @@ def kernel(function: F) -> F:
     """Compile ``function`` with ``numba.njit`` (cached on disk), or return it unchanged."""
     if _njit is None:
         return function
-    return _njit(cache=True, nogil=True)(function)
+    # A numba dispatcher is called as the function it compiles, with the same signature.
+    return cast(F, _njit(cache=True, nogil=True)(function))

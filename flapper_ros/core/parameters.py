@@ -101,7 +101,8 @@ class Parameter:
         return value
 
 
-def _positive(name, default, unit, description, maximum=None, physical=True) -> Parameter:
+def _positive(name: str, default: float, unit: str, description: str,
+              maximum: float | None = None, physical: bool = True) -> Parameter:
     return Parameter(name, default, unit, description, 0.0, maximum, True, physical=physical)
 
 

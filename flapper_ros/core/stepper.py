@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from flapper_ros.core.dynamics import integrate, SolverError, stroke_sign, turn_stroke
+from flapper_ros.core.dynamics import History, integrate, SolverError, stroke_sign, turn_stroke
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.thrust import config_model
 
@@ -83,7 +83,7 @@ class Stepper:
         self._w, used = model.solve(self.phase, x, getattr(self, '_w', 0.0))
         self.solver_iterations += used
         self._x = x
-        self._history = None
+        self._history: History | None = None
 
     @property
     def config(self) -> FlapperConfig:

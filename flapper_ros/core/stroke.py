@@ -39,6 +39,8 @@ from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
 
 # The rule on [0, 1] between the breakpoints of a stroke's thrust integral (_Stroke.thrust).
 _GAUSS_X, _GAUSS_W = (np.array(column) for column in zip(*gauss_legendre(4)))
+# A piece's map: phi(x) and its first two derivatives, at the nodes x.
+_Map = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def rotation_rate(model: GranularModel, phi: float, w: float) -> tuple[float, float]:
@@ -76,7 +78,8 @@ class _Stroke:
         self.n = n
         theta = steady_angle(model.K, model.medium.ratio, model.medium.gamma0)
         x = np.linspace(0.0, 1.0, n + 1)
-        self.nodes = []  # per piece: W, dW/dphi and F_x at the nodes, kept for refinement
+        # Per piece: W, dW/dphi and F_x at the nodes, kept for refinement.
+        self.nodes: list[np.ndarray] = []
         breaks, phi_c, fx_c = [np.zeros(1)], [], []
         w = 0.0
         for k, fmap in enumerate(self._maps(theta, model.medium.max_torque / model.K)):
@@ -111,25 +114,26 @@ class _Stroke:
         self.end = float(self.breaks[-1])
         self.s_zero = float(self.breaks[2 * n])  # where phi = 0, the second piece's end
 
-    def _maps(self, theta: float, limit: float) -> list[Callable]:
+    def _maps(self, theta: float, limit: float) -> list[Callable[[np.ndarray], _Map]]:
         """Return each piece's ``phi(x)`` with its first two derivatives."""
         d0, d1 = limit - theta, limit - 0.5 * theta
         top = math.log(d1 / d0)
         half, low = 0.5 * theta, (1.0 - self.DELTA) * theta
         v0, dv = math.log(self.DELTA), math.log(self.EPS / self.DELTA)
 
-        def near_top(x):  # Theta -> Theta/2, geometric towards the medium's limit
+        # Theta -> Theta/2, geometric towards the medium's limit
+        def near_top(x: np.ndarray) -> _Map:
             e = d0 * np.exp(top * x)
             return limit - e, -top * e, -top * top * e
 
-        def upper(x):  # Theta/2 -> 0, quadratic at 0
+        def upper(x: np.ndarray) -> _Map:  # Theta/2 -> 0, quadratic at 0
             y = 1.0 - x
             return half * y * y, -2.0 * half * y, np.full_like(x, 2.0 * half)
 
-        def lower(x):  # 0 -> -(1 - DELTA) Theta, quadratic at 0
+        def lower(x: np.ndarray) -> _Map:  # 0 -> -(1 - DELTA) Theta, quadratic at 0
             return -low * x * x, -2.0 * low * x, np.full_like(x, -2.0 * low)
 
-        def near_pole(x):  # towards -Theta, geometric
+        def near_pole(x: np.ndarray) -> _Map:  # towards -Theta, geometric
             e = theta * np.exp(v0 + dv * x)
             return e - theta, dv * e, dv * dv * e
 
@@ -155,7 +159,7 @@ class _Stroke:
 
     def angle(self, s: np.ndarray) -> np.ndarray:
         """Return ``phi`` at distances ``s >= 0`` from the start of the table."""
-        return self.phi_of_s(np.minimum(s, self.end))
+        return np.asarray(self.phi_of_s(np.minimum(s, self.end)))
 
     def thrust(self, bs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 import math
 from typing import Sequence
 
-from flapper_ros.core.dynamics import (GranularModel, integrate, Model, turn_stroke,
-                                       ViscousModel)
+from flapper_ros.core.dynamics import (GranularModel, integrate, Model, Trace, turn_stroke,
+                                       ViscousModel, Warm)
 from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
@@ -90,7 +90,7 @@ def _start(model: Model) -> float:
 
 
 def half_period(model: Model, x0: float, steps: Sequence[float], forces: bool = True,
-                trace: list | None = None, warm: dict | None = None
+                trace: Trace | None = None, warm: Warm | None = None
                 ) -> tuple[float, float, float, float]:
     """
     Integrate half a period from ``x0`` with the given step sizes.
@@ -155,14 +155,14 @@ def _crossing(trace: list[tuple[float, float]], t0: float) -> float | None:
 
 def thrust_floor(model: Model) -> float:
     """Thrust below which ``rtol`` is taken as absolute: 1e-3 of the medium's capacity."""
-    if model.strokes:
+    if isinstance(model, GranularModel):
         return 1e-3 * model.medium.max_torque
     # Viscous forces scale with the speed b and the thrust with b^2 (at most about b^2/8).
     return 1e-3 * model.b * model.b / 8.0
 
 
 def _orbit_bracket(model: Model) -> tuple[float, float]:
-    if not model.strokes:
+    if not isinstance(model, GranularModel):
         return -math.pi / 2, math.pi / 2
     # Granular: the orbit lies between 0 and the stationary angle of the steady limit.
     from flapper_ros.core.asymptotics import steady_angle
@@ -175,7 +175,7 @@ def _orbit_bracket(model: Model) -> tuple[float, float]:
 
 
 def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
-           guess: float | None, trace: list, warm: dict) -> float:
+           guess: float | None, trace: Trace, warm: Warm) -> float:
     """
     Return the fixed point of ``x0 -> -x_end``; ``trace`` gets the last pass's path.
 
@@ -222,7 +222,7 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
         # Only a grid too coarse for the motion (steps of several rod lengths of travel)
         # breaks the residual's monotonicity.
         raise SolverError(f'no periodic orbit in [{lo:.6g}, {hi:.6g}] at this resolution')
-    x = brentq(residual, lo, hi, xtol=1e-14, rtol=1e-15)
+    x = float(brentq(residual, lo, hi, xtol=1e-14, rtol=1e-15))
     residual(x)
     return x
 
@@ -247,8 +247,11 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
         return SteadyState(kind, b, K, 0.0, 0.0, 0.0, 0)
     bracket = _orbit_bracket(model)
     floor = thrust_floor(model)
-    previous = change = x0 = crossing = None
-    trace: list = []
+    previous: float | None = None
+    change: float | None = None
+    x0: float | None = None
+    crossing: float | None = None
+    trace: Trace = []
     # Start with steps of at most about one rod length of the driven end's travel.
     n = 8
     while n < 8.0 * abs(b):
@@ -256,7 +259,7 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
     while n <= max_steps:
         # The orbit and its thrust on one grid, graded where the last level found phi = 0.
         steps = uniform_steps(n) if crossing is None else graded_steps(n, crossing)
-        warm: dict = {}
+        warm: Warm = {}
         try:
             x0 = _orbit(model, steps, bracket, x0, trace, warm)
         except SolverError:
@@ -274,9 +277,9 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
             # swings). Until then (coarse levels can agree by chance, and at large K_g the
             # error oscillates) take the whole change as the error.
             last, change = change, thrust - previous
-            settled = (last is not None and abs(change) <= abs(last) / 4.0
-                       and change * last >= 0.0)
-            order = min(3.0, math.log2(abs(last / change))) if settled and change else 0.0
+            order = 0.0
+            if last is not None and abs(change) <= abs(last) / 4.0 and change * last >= 0.0:
+                order = min(3.0, math.log2(abs(last / change))) if change else 0.0
             error = abs(change) / (2.0 ** order - 1.0) if order else abs(change)
             # And trust no level that crosses the swing from the turning point to phi = 0 in
             # fewer than 16 steps: coarser ones can agree by chance (K_g = 9.7: 6 steps
@@ -293,7 +296,7 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
 def _amplitude(model: Model, x0: float, n: int) -> float:
     if model.strokes:
         return abs(x0)  # phi falls monotonically from phi_s to -phi_s over the stroke
-    trace: list = []
+    trace: Trace = []
     half_period(model, x0, uniform_steps(n), forces=False, trace=trace)
     return max(abs(x0), *(abs(x) for _, x in trace))
 
