@@ -104,7 +104,7 @@ def _repair(path: Path) -> str:
     return f'{path} {verdict}: {scan.message_count} messages\n'
 
 
-def _size(size: int) -> str:
+def _size(size: float) -> str:
     for unit in ('B', 'KiB', 'MiB', 'GiB'):
         if size < 1024 or unit == 'GiB':
             return f'{size:.1f} {unit}' if unit != 'B' else f'{size} B'

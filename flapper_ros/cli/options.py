@@ -82,11 +82,13 @@ def add_model_options(parser: argparse.ArgumentParser, *, grid: bool = False) ->
     group = parser.add_argument_group('model (dimensionless)')
     many: dict[str, Any] = {'nargs': '+', 'type': _values_type, 'metavar': 'VALUE'} if grid \
         else {'type': float}
+    stiffness: dict[str, Any] = many if grid else {'type': float, 'nargs': '+'}
+    media: dict[str, Any] = {'nargs': '+'} if grid else {}
     group.add_argument('--medium', choices=MEDIA, default=Medium.GRANULAR,
-                       **({'nargs': '+'} if grid else {}),
+                       **media,
                        help='granular or viscous (default granular)')
     group.add_argument('-b', **many, required=grid, help='dimensionless amplitude b = y0/L')
-    group.add_argument('-K', **(many if grid else {'type': float, 'nargs': '+'}), required=grid,
+    group.add_argument('-K', **stiffness, required=grid,
                        help='dimensionless stiffness K_g (granular) or K_v (viscous)')
     group.add_argument('--ratio', **many,
                        help=f'granular C_S/C_F (default {RATIO:g}, loosely packed)')

@@ -83,12 +83,13 @@ def _rows(args: argparse.Namespace) -> list[dict]:
         if args.b is not None:
             base = base.with_dimensionless(args.b, base.K)
         if args.stiffness is not None:
-            configs = [base.replace(stiffness=k) for k in args.stiffness]
+            built = [base.replace(stiffness=k) for k in args.stiffness]
         elif args.K is not None:
-            configs = [base.with_dimensionless(base.b, k) for k in args.K]
+            built = [base.with_dimensionless(base.b, k) for k in args.K]
         else:
-            configs = [base]
-        pairs = [(c.b, c.K) for c in configs]
+            built = [base]
+        pairs = [(c.b, c.K) for c in built]
+        configs = list(built)
         medium_kw = {'ratio': base.C_S / base.C_F, 'gamma0': base.gamma0,
                      'drag_ratio': base.drag_ratio}
     else:

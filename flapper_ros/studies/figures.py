@@ -275,10 +275,10 @@ def figure_granular(out: Path, rows: list[dict[str, Any]], k_grid: list[float],
     write_csv(out / 'fig3a_granular_K.csv', ('K_g', 'F', 'theta_amplitude', 'method'),
               [(r['K'], r['mean_thrust'], r['theta_amplitude'], r['method']) for r in a_rows])
     b_table = []
-    for k in FIG3B_K:
-        for r in _thrusts(rows, 'granular', K=k):
+    for k_b in FIG3B_K:
+        for r in _thrusts(rows, 'granular', K=k_b):
             if r['b'] in set(b_grid):
-                b_table.append((k, r['b'], r['mean_thrust'], r['theta_amplitude'],
+                b_table.append((k_b, r['b'], r['mean_thrust'], r['theta_amplitude'],
                                 r['method']))
     write_csv(out / 'fig3b_granular_b.csv', ('K_g', 'b', 'F', 'theta_amplitude', 'method'),
               b_table)

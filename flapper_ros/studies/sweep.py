@@ -40,7 +40,7 @@ from pathlib import Path
 import signal
 import threading
 import time
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence, TextIO, TypedDict
 
 from flapper_ros.core.errors import FlapperError
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
@@ -59,6 +59,14 @@ _FLOATS = {'b', 'K', 'ratio', 'gamma0', 'drag_ratio', 'rtol', 'mean_thrust',
            'theta_amplitude', 'error', 'seconds'}
 # A granular K with at least this many b values goes to the stroke method under 'auto'.
 STROKE_MIN_POINTS = 4
+
+
+class MediumCoefficients(TypedDict, total=False):
+    """The medium's keyword arguments of ``mean_thrust`` that apply to a point."""
+
+    ratio: float
+    gamma0: float
+    drag_ratio: float
 
 
 @dataclass(frozen=True)
@@ -96,10 +104,11 @@ class Point:
         make_model(medium, self.b, self.K, **self.coefficients)  # raises ConfigurationError
 
     @property
-    def coefficients(self) -> dict[str, float]:
+    def coefficients(self) -> MediumCoefficients:
         """Return the keyword arguments of :func:`~flapper_ros.core.thrust.mean_thrust`."""
-        names = ('ratio', 'gamma0') if self.medium is Medium.GRANULAR else ('drag_ratio',)
-        return {name: getattr(self, name) for name in names}
+        if self.medium is Medium.GRANULAR:
+            return {'ratio': float(self.ratio or 0.0), 'gamma0': float(self.gamma0 or 0.0)}
+        return {'drag_ratio': float(self.drag_ratio or 0.0)}
 
     def key(self, rtol: float) -> tuple:
         return (self.medium, self.b, self.K, self.ratio, self.gamma0, self.drag_ratio,
@@ -169,6 +178,7 @@ def core_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
 def stroke_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
     """Compute granular points that share ``K`` and the medium with :func:`stroke_thrust`."""
     first = points[0]
+    assert first.ratio is not None and first.gamma0 is not None  # granular: set by Point
     start = time.perf_counter()
     try:
         states = stroke_thrust(first.K, [p.b for p in points], ratio=first.ratio,
@@ -245,7 +255,7 @@ class _Output:
     Parquet file (written whole) and removes.
     """
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
         suffix = self.path.suffix.lower()
         if suffix not in ('.csv', '.parquet'):
@@ -259,8 +269,7 @@ class _Output:
                                  "'flapper_ros[parquet]', or write .csv") from err
         self.journal = self.path.with_name(self.path.name + '.partial.csv') if self.parquet \
             else self.path
-        self._file = None
-        self._writer = None
+        self._file: TextIO | None = None
 
     def existing(self) -> list[dict[str, Any]]:
         """Return the rows already written (Parquet file and journal)."""
@@ -282,17 +291,17 @@ class _Output:
         return rows
 
     def append(self, rows: Iterable[dict[str, Any]]) -> None:
-        if self._writer is None:
+        if self._file is None:
             self.journal.parent.mkdir(parents=True, exist_ok=True)
             fresh = not self.journal.exists() or self.journal.stat().st_size == 0
             if not fresh:
                 self._drop_partial_line()
             self._file = open(self.journal, 'a', newline='')
-            self._writer = csv.writer(self._file)
             if fresh:
-                self._writer.writerow(COLUMNS)
+                csv.writer(self._file).writerow(COLUMNS)
+        writer = csv.writer(self._file)
         for row in rows:
-            self._writer.writerow(['' if row[c] is None else row[c] for c in COLUMNS])
+            writer.writerow(['' if row[c] is None else row[c] for c in COLUMNS])
         self._file.flush()
 
     def _drop_partial_line(self) -> None:
@@ -306,7 +315,7 @@ class _Output:
         """Close the journal; for Parquet, write ``rows`` (all of them) and drop it."""
         if self._file is not None:
             self._file.close()
-            self._file = self._writer = None
+            self._file = None
         if self.parquet and rows is not None:
             import pyarrow as pa
             import pyarrow.parquet as pq
@@ -403,7 +412,7 @@ def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
     pool = None
     if executor is None and tasks and (workers or os.cpu_count() or 1) > 1:
         # Before the progress bar, whose monitor thread would rule out fork.
-        pool = executor = process_pool(min(workers or os.cpu_count(), len(tasks)))
+        pool = executor = process_pool(min(workers or os.cpu_count() or 1, len(tasks)))
     bar = tqdm(total=len(todo), unit='pt', desc='sweep', disable=not progress, leave=False,
                dynamic_ncols=True)
 
