@@ -37,12 +37,12 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import math
 import os
 from pathlib import Path
 import tempfile
 import time
 
+from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.stroke import stroke_thrust
 from flapper_ros.core.thrust import mean_thrust
 from flapper_ros.studies.figures import make_figures
@@ -53,7 +53,7 @@ HERE = Path(__file__).resolve().parent
 RTOL = 1e-4
 B_AXIS = np.geomspace(0.1, 100.0, 100)
 K_AXIS = np.geomspace(0.05, 20.0, 100)
-FLOOR = 1e-3 * 0.5 * (1.0 + 1.82 * math.cos(math.radians(13.8)))  # mean_thrust's
+FLOOR = 1e-3 * GranularMedium().max_torque  # mean_thrust's, in the default medium
 
 
 def clock(function):

@@ -45,6 +45,7 @@ import pstats
 import statistics
 import time
 
+from flapper_ros.core.medium import GAMMA0, RATIO  # the medium of the baseline too
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.stepper import Stepper
 from flapper_ros.core.thrust import mean_thrust
@@ -56,8 +57,6 @@ K_SINGLE = 1.3
 TARGET = 1e-4  # relative accuracy asked of F in (a) and (b)
 TIGHT = 1e-9  # rtol of the core's reference runs
 SWEEP = (0.05, 20.0, 200)
-RATIO = 1.82  # C_S / C_F, loosely packed medium (the core's default)
-GAMMA0 = math.radians(13.8)
 # Real-axis stability limit of classical RK4: |h lambda| <= 2.785.
 RK4_STABILITY = 2.785
 

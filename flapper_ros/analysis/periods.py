@@ -210,7 +210,7 @@ class Segment:
 
     @property
     def relative_difference(self) -> float | None:
-        if self.difference is None or self.model_mean_thrust == 0.0:
+        if self.difference is None or not self.model_mean_thrust:  # None or 0
             return None
         return self.difference / abs(self.model_mean_thrust)
 
@@ -324,8 +324,9 @@ class Analysis:
             diff = _percent(s.relative_difference)
             lines.append(
                 f'{s.index:>3}  {span:>17}  {len(s.steady):>3}/{len(s.periods):<3}  '
-                f'{_fmt(config and config.b, ".4g"):>6}  '
-                f'{s.k_name + "=" + _fmt(config and config.K, ".4g"):>10}  {bag:>20}  '
+                f'{_fmt(config.b if config else None, ".4g"):>6}  '
+                f'{s.k_name + "=" + _fmt(config.K if config else None, ".4g"):>10}  '
+                f'{bag:>20}  '
                 f'{_fmt(s.model_mean_thrust, ".6g"):>11}  '
                 f'{diff:>9}  '
                 f'{_fmt(s.dimensionless(s.mean_thrust), ".4f"):>15}')
@@ -546,7 +547,8 @@ class _Run:
         self.has_thrust = has_thrust
         self.periods: list[Period] = []
         self.initial: dict[str, Any] = {}
-        self.changes: list[tuple[float, dict[str, Any]]] = []
+        # (time, (parameters after, those that changed)), in time order.
+        self.changes: list[tuple[float, tuple[dict[str, Any], dict[str, Any]]]] = []
         self.details: list[tuple[list, list]] = []
         self.first: float | None = None
         self.last: float | None = None
@@ -804,7 +806,7 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
     if snapshot is None and from_events:
         source = "the node's parameter events in the bag"
     data = {t: n for t, n in counts.items() if t != topics.parameter_events}
-    if run.first is None:
+    if run.first is None or run.last is None:
         raise AnalysisError(f'{path} holds no messages on {", ".join(data)}')
     if not run.periods:
         raise AnalysisError(
@@ -824,7 +826,9 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
 
 def _segments(run: _Run, settle_tol: float, min_periods: int) -> list[Segment]:
     """Cut the run's periods at the parameter changes and find each segment's transient."""
-    bounds = [(run.first, run.initial, {})] + [
+    assert run.first is not None and run.last is not None  # analyze() raised otherwise
+    bounds: list[tuple[float, dict[str, Any], dict[str, Any]]] = [
+        (run.first, run.initial, {})] + [
         (t, parameters, changed) for t, (parameters, changed) in run.changes]
     segments = []
     for index, (t_start, parameters, changed) in enumerate(bounds):

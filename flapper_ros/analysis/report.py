@@ -160,7 +160,7 @@ def _segment_figure(analysis: Analysis, segment: Segment) -> Figure:
             summary += f', {model:.5g} N from the model ({100 * (mean / model - 1):+.2g} %)'
     figure.suptitle(summary)
     ax_iter = iter(axes)
-    if has_theta:
+    if has_theta and segment.theta is not None:
         ax = next(ax_iter)
         ax.plot(segment.theta.t + analysis.time_origin, segment.theta.value, color=THETA,
                 linewidth=1.2, label=r'$\theta(t)$')
@@ -169,7 +169,7 @@ def _segment_figure(analysis: Analysis, segment: Segment) -> Figure:
         ax.set_xlabel(TIME_LABEL)
         ax.set_title(f'the last {DETAIL_PERIODS} periods of the segment', fontsize='medium')
         _legend(ax)
-    if has_thrust:
+    if has_thrust and segment.thrust is not None:
         ax = next(ax_iter)
         ax.plot(segment.thrust.t + analysis.time_origin, segment.thrust.value, color=STEADY,
                 linewidth=1.0, label='instantaneous thrust')

@@ -112,12 +112,14 @@ def _load(type_name: str, extension: str) -> str:
         raise _NotFound(type_name)
     package, namespace, name = match.group(1), match.group(2) or 'msg', match.group(3)
     share = _share_directory(package)
-    path = share / namespace / f'{name}.{extension}' if share else None
+    if share is None:
+        raise _NotFound(type_name)
     try:
         # newline='' keeps the file byte for byte, as rosbag2's istreambuf_iterator does.
-        with open(path, encoding='utf-8', newline='') as handle:
+        with open(share / namespace / f'{name}.{extension}', encoding='utf-8',
+                  newline='') as handle:
             return handle.read()
-    except (OSError, TypeError) as err:
+    except OSError as err:
         raise _NotFound(type_name) from err
 
 

@@ -34,7 +34,7 @@ import errno
 import io
 from pathlib import Path
 import struct
-from typing import Iterator
+from typing import IO, Iterator, Sequence
 import zlib
 
 from flapper_ros.bag.format import (BagError, BagMetadata, FileInfo, load_qos_profiles,
@@ -45,8 +45,8 @@ from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd,
-                          Footer, Header, Message, MessageIndex, Metadata, MetadataIndex, Schema,
-                          Statistics, SummaryOffset)
+                          Footer, Header, McapRecord, Message, MessageIndex, Metadata,
+                          MetadataIndex, Schema, Statistics, SummaryOffset)
 from mcap.stream_reader import get_chunk_data_stream, StreamReader
 from mcap.writer import MCAP0_MAGIC, Writer
 import yaml
@@ -160,15 +160,15 @@ def metadata_from_scans(scans: list[McapScan],
         for topic, count in scan.topic_counts().items():
             counts[topic] = counts.get(topic, 0) + count
         info = FileInfo(path=scan.path.name, message_count=scan.message_count)
-        if scan.message_count:
+        if scan.message_count and scan.statistics is not None:
             info.starting_time = scan.statistics.message_start_time
             info.duration = scan.statistics.message_end_time - info.starting_time
         files.append(info)
     if previous is not None:
         # Topics whose channel was lost with the last chunk still belong to the bag.
-        for topic in previous.topics:
-            topics.setdefault(topic.name, topic)
-            counts.setdefault(topic.name, 0)
+        for known in previous.topics:
+            topics.setdefault(known.name, known)
+            counts.setdefault(known.name, 0)
     metadata = BagMetadata(topics=list(topics.values()), message_counts=counts, files=files)
     if previous is not None:
         metadata.custom_data = dict(previous.custom_data)
@@ -196,7 +196,7 @@ def scan_file(path: Path) -> McapScan:
     return scan
 
 
-def repair_file(path: Path, extra_metadata: list[Metadata] = ()) -> McapScan:
+def repair_file(path: Path, extra_metadata: Sequence[Metadata] = ()) -> McapScan:
     """
     Finish an ``.mcap`` whose writer died: keep its complete records, append the summary.
 
@@ -279,7 +279,7 @@ class _Records:
         return {c.id: c for part in self.parts for c in part.channels}
 
     def statistics(self, extra_metadata: int = 0) -> Statistics:
-        counts = Counter()
+        counts: Counter[int] = Counter()
         for part in self.parts:
             counts.update(part.counts)
         timed = [p for p in self.parts if p.counts]
@@ -301,7 +301,7 @@ class _Records:
                         metadata=[p.metadata for p in self.parts if p.metadata])
 
 
-def _scan_summary(path: Path, handle: io.BufferedIOBase) -> McapScan | None:
+def _scan_summary(path: Path, handle: IO[bytes]) -> McapScan | None:
     """Read the file's summary; None if it has no valid footer (its writer did not finish)."""
     try:
         reader = make_reader(handle)
@@ -331,8 +331,9 @@ def _read_records(handle: io.BufferedIOBase) -> Iterator[tuple[int, int, object]
             return
         raw = head + handle.read(length)
         try:
-            record = next(StreamReader(io.BytesIO(raw), skip_magic=True, emit_chunks=True,
-                                       record_size_limit=None).records, None)
+            record: object = next(StreamReader(io.BytesIO(raw), skip_magic=True,
+                                               emit_chunks=True,
+                                               record_size_limit=None).records, None)
             if isinstance(record, Chunk):
                 # A torn or corrupt chunk ends the usable data; the CRC catches the latter.
                 record = (record, _chunk_records(record))
@@ -462,7 +463,7 @@ def _write_tail(handle: io.BufferedIOBase, records: _Records,
 
     summary = RecordBuilder()
     offsets: list[SummaryOffset] = []
-    groups = [
+    groups: list[tuple[Opcode, Sequence[McapRecord]]] = [
         (Opcode.SCHEMA, list(records.schemas().values())),
         (Opcode.CHANNEL, list(records.channels().values())),
         (Opcode.STATISTICS, [records.statistics(extra_metadata=len(extra_metadata))]),
@@ -474,8 +475,8 @@ def _write_tail(handle: io.BufferedIOBase, records: _Records,
         if not group:
             continue
         start = summary.count
-        for record in group:
-            record.write(summary)
+        for entry in group:
+            entry.write(summary)
         offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
                                      group_length=summary.count - start))
     summary_offset_start = summary_start + summary.count

@@ -27,7 +27,7 @@ import errno
 import os
 from pathlib import Path
 import shutil
-from typing import Mapping
+from typing import cast, IO, Mapping
 
 from flapper_ros.bag.definitions import message_definition
 from flapper_ros.bag.format import (BagError, BagMetadata, FileInfo, MESSAGE_ENCODING, PROFILE,
@@ -102,6 +102,20 @@ class BagWriter:
         self._error: OSError | None = None
         self._finished = False
         self._closed = False
+
+    @property
+    def _mcap(self) -> Writer:
+        """The open file's MCAP writer."""
+        if self._writer is None:
+            raise BagError(f'bag {self.path} has no open file')
+        return self._writer
+
+    @property
+    def _file(self) -> _BagFile:
+        """The open file's byte stream."""
+        if self._stream is None:
+            raise BagError(f'bag {self.path} has no open file')
+        return self._stream
 
     def __enter__(self) -> BagWriter:
         self.create()
@@ -179,8 +193,8 @@ class BagWriter:
         self._check_writable()
         record = (name, dict(data))
         self._records.append(record)
-        self._guard(self._writer.add_metadata, *record)
-        self._flushed_size = self._stream.tell()
+        self._guard(self._mcap.add_metadata, *record)
+        self._flushed_size = self._file.tell()
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int = 0) -> None:
         """
@@ -199,7 +213,7 @@ class BagWriter:
             raise BagError(f'topic {topic} was not added to bag {self.path}')
         if self._should_split(log_time, len(data)):
             self._guard(self._split)
-        self._guard(self._writer.add_message, channel, log_time, data, publish_time)
+        self._guard(self._mcap.add_message, channel, log_time, data, publish_time)
         self._pending += _MESSAGE_OVERHEAD + len(data)
         self._files[-1].add(log_time)
         self._counts[topic] += 1
@@ -270,7 +284,7 @@ class BagWriter:
         if self._max_duration_ns and log_time - current.starting_time > self._max_duration_ns:
             return True
         if self._max_size:
-            on_disk = self._stream.tell()
+            on_disk = self._file.tell()
             if on_disk != self._flushed_size:
                 # A chunk went to disk: learn how much its messages shrank (compression), and
                 # count as pending only what came after it.
@@ -285,30 +299,31 @@ class BagWriter:
     def _open_file(self) -> None:
         self._files.append(FileInfo(path=storage_file_name(self.path.name, len(self._files))))
         self._stream = _BagFile(self.path / self._files[-1].path)
-        self._writer = Writer(self._stream, chunk_size=self._chunk_size,
+        # _BagFile is the binary stream Writer writes to (write, tell), not an io class.
+        self._writer = Writer(cast(IO[bytes], self._stream), chunk_size=self._chunk_size,
                               compression=self._compression)
         self._channels.clear()
         self._schemas.clear()
         self._tail_size = _TAIL_SIZE
-        self._writer.start(profile=PROFILE, library=LIBRARY)
+        self._mcap.start(profile=PROFILE, library=LIBRARY)
         # rosbag2 writes its metadata when a file opens and again when it closes (section 6).
-        self._writer.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
+        self._mcap.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
         for name, data in self._records:
-            self._writer.add_metadata(name, data)
+            self._mcap.add_metadata(name, data)
         for topic in self._topics.values():
             self._register(topic)
         # Only chunks go to disk from here until close, which is what _should_split measures.
-        self._flushed_size, self._pending = self._stream.tell(), 0
+        self._flushed_size, self._pending = self._file.tell(), 0
 
     def _close_file(self) -> None:
-        self._writer.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
-        before = self._stream.tell()
-        self._writer.finish()
+        self._mcap.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
+        before = self._file.tell()
+        self._mcap.finish()
         if self._pending:
             # The last chunk and the summary, per byte of messages: a cautious ratio for the
             # next file, which may never fill a chunk before it is split again.
-            self._ratio = (self._stream.tell() - before) / self._pending
-        self._stream.close()
+            self._ratio = (self._file.tell() - before) / self._pending
+        self._file.close()
 
     def _split(self) -> None:
         self._close_file()
@@ -318,11 +333,11 @@ class BagWriter:
         schema = self._schemas.get(topic.msgtype)
         if schema is None:
             encoding, text = message_definition(topic.msgtype)
-            schema = self._writer.register_schema(topic.msgtype, encoding, text.encode())
+            schema = self._mcap.register_schema(topic.msgtype, encoding, text.encode())
             self._schemas[topic.msgtype] = schema
             self._tail_size += len(text) + len(topic.msgtype)
         self._tail_size += sum(map(len, topic.channel_metadata().values())) + len(topic.name)
-        self._channels[topic.name] = self._writer.register_channel(
+        self._channels[topic.name] = self._mcap.register_channel(
             topic.name, MESSAGE_ENCODING, schema, topic.channel_metadata())
 
     def _rosbag2_record(self) -> dict[str, str]:
@@ -330,7 +345,7 @@ class BagWriter:
 
     def _recover(self) -> None:
         """After a write error: make the open file valid and count what the files hold."""
-        self._stream.close(sync=False)
+        self._file.close(sync=False)
         current = self.path / self._files[-1].path
         if not current.exists():
             # The error came from creating the next split file: the bag ends with the last.
@@ -346,7 +361,7 @@ class BagWriter:
                 self._counts[topic] = self._counts.get(topic, 0) + count
             stats = scan.statistics
             info.message_count = scan.message_count
-            if scan.message_count:
+            if scan.message_count and stats is not None:
                 info.starting_time = stats.message_start_time
                 info.duration = stats.message_end_time - stats.message_start_time
 

@@ -259,8 +259,11 @@ class Recorder(Node):
                          reliability=reliability, durability=durability)
         self.received[topic] = 0
         self._lost_events[topic] = self._lost_gaps[topic] = 0
+        # rclpy calls a two-argument callback with the message info too; its annotation
+        # names only the one-argument form.
+        callback: Callable[..., None] = self._on_message(topic, message_type)
         self._recording[topic] = self.create_subscription(
-            message_type, topic, self._on_message(topic, message_type), qos, raw=True,
+            message_type, topic, callback, qos, raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost(topic)))
         if reliability == ReliabilityPolicy.BEST_EFFORT:
             self.get_logger().warning(f'{topic} has a best-effort publisher: losses there '

@@ -175,7 +175,7 @@ class ReplayNode(Node):
         super().destroy_node()
 
     def _publish_clock(self) -> None:
-        if self._bag0 is None:
+        if self._bag0 is None or self._clock_pub is None:
             return
         now = self._bag0 + round((time.monotonic() - self._wall0) * self._rate * 1e9)
         msg = Clock()

@@ -152,6 +152,7 @@ def descriptor(row: Row) -> ParameterDescriptor:
         desc.floating_point_range = [FloatingPointRange(
             from_value=row.minimum, to_value=row.maximum, step=0.0)]
     elif row.kind is int:
+        assert row.minimum is not None and row.maximum is not None  # integer rows are bounded
         desc.integer_range = [IntegerRange(
             from_value=int(row.minimum), to_value=int(row.maximum), step=1)]
     return desc
@@ -211,7 +212,8 @@ class SimNode(Node):
 
     def __init__(self, *, paused: bool = False, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self._stepper: Stepper | None = None
+        # Made once the parameters are declared; the on-set callback runs before that too.
+        self._stepper: Stepper
         self.add_pre_set_parameters_callback(self._coerce_integers)
         self.add_on_set_parameters_callback(self._validate)
         self._coerce_integer_overrides()
@@ -281,7 +283,7 @@ class SimNode(Node):
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
         ours = [p for p in parameters if p.name in BY_NAME]
         try:
-            if self._stepper is None:
+            if not hasattr(self, '_stepper'):
                 # Declaration: one parameter at a time, so only its own rule applies yet.
                 for p in ours:
                     BY_NAME[p.name].check(p.value)
