@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import csv
 import os
 from pathlib import Path
 import stat
@@ -106,3 +107,29 @@ def test_dash_is_standard_output(tmp_path):
                           check=True)
     assert done.stdout == b'text first\nbytes after\n'
     assert list(tmp_path.iterdir()) == []
+
+
+# --- flapper sweep --out: a file to resume, or a stream ----------------------------------
+
+def test_sweep_writes_csv_to_dash_and_into_a_fifo(tmp_path, capsys):
+    from flapper_ros.cli.sweep import main
+
+    argv = ['--medium', 'viscous', '-b', '1', '-K', '10', '--no-progress', '--workers', '1']
+    assert main([*argv, '--out', '-']) == 0
+    to_stdout = capsys.readouterr().out
+    assert to_stdout.startswith('medium,b,K,') and len(to_stdout.splitlines()) == 2
+    fifo = tmp_path / 'rows.csv'
+    os.mkfifo(fifo)
+    received: list[bytes] = []
+    reader = threading.Thread(target=lambda: received.append(fifo.read_bytes()))
+    reader.start()
+    assert main([*argv, '--out', str(fifo)]) == 0
+    reader.join(timeout=60)
+    (into_fifo,) = received
+
+    def rows(text: str) -> list[dict[str, str]]:  # all but the run time of each
+        return [{k: v for k, v in row.items() if k != 'seconds'}
+                for row in csv.DictReader(text.splitlines())]
+
+    assert rows(into_fifo.decode()) == rows(to_stdout)
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)

@@ -17,8 +17,9 @@
 
 The command line of :func:`flapper_ros.studies.sweep.sweep`.  Each model option takes any
 number of values or ``START:STOP:COUNT[:log]`` ranges, and the grid is every combination.
-Rows go to ``--out`` as they arrive (a sweep started again on that file computes only what
-it lacks), or as CSV to stdout.  Status 0 when every point was computed, 1 when some failed
+Rows go to a ``--out`` file as they arrive (a sweep started again on that file computes only
+what it lacks); to a stream (``--out -`` for stdout, or a FIFO) as CSV when all are done,
+as they do without ``--out``.  Status 0 when every point was computed, 1 when some failed
 (their reason in the ``status`` column), 2 for bad options.
 """
 
@@ -27,6 +28,8 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import os
+import stat
 import sys
 import time
 from typing import Any
@@ -51,8 +54,8 @@ def parser() -> argparse.ArgumentParser:
                    help='core: one mean_thrust per point; stroke: one table per granular K '
                         f'for all b; auto (default): stroke where a K has >= '
                         f'{STROKE_MIN_POINTS} b values')
-    p.add_argument('--out', help='output .csv or .parquet; resumes if it exists '
-                                 '(default: CSV on stdout)')
+    p.add_argument('--out', help='output .csv or .parquet file, resumed if it exists; or a '
+                                 'stream (-, a FIFO) for CSV (default: CSV on stdout)')
     p.add_argument('--scheduler', metavar='ADDRESS',
                    help='run on a Dask cluster (scheduler address, e.g. tcp://host:8786); '
                         'needs flapper_ros[distributed]')
@@ -78,8 +81,19 @@ def _csv(rows: list[dict[str, Any]]) -> bytes:
     return text.getvalue().encode()
 
 
+def _is_stream(out: str | None) -> bool:
+    """Whether ``--out`` names a stream, written once, rather than a resumable file."""
+    if out is None or out == STDOUT:
+        return True
+    try:
+        return not stat.S_ISREG(os.stat(out).st_mode)
+    except FileNotFoundError:
+        return False
+
+
 def _run(args: argparse.Namespace) -> int:
     options.check_pool_options(args)
+    stream = STDOUT if args.out is None else args.out if _is_stream(args.out) else None
     axes = options.model_values(args)
     points = grid(axes['medium'], axes['b'], axes['K'], ratio=axes['ratio'],
                   gamma0=axes['gamma0'], drag_ratio=axes['drag_ratio'])
@@ -90,13 +104,14 @@ def _run(args: argparse.Namespace) -> int:
             client = _client(args.scheduler)
             executor = client.get_executor()
         rows = sweep(points, rtol=args.rtol, method=args.method, executor=executor,
-                     workers=args.workers, output=args.out, progress=not args.no_progress)
+                     workers=args.workers, output=None if stream else args.out,
+                     progress=not args.no_progress)
     finally:
         if client is not None:
             client.close()
     seconds = time.perf_counter() - start
-    if args.out is None:
-        write_output(STDOUT, _csv(rows))
+    if stream is not None:
+        write_output(stream, _csv(rows))
     ok = [r for r in rows if r['status'] == 'ok']
     summary = f'{len(rows)} points in {seconds:.2f} s, {len(rows) - len(ok)} failed'
     if ok:
@@ -105,7 +120,7 @@ def _run(args: argparse.Namespace) -> int:
                     f"b = {best['b']:.6g}, K = {best['K']:.6g}")
     if args.out is not None:
         summary += f'; written to {args.out}'
-    (sys.stderr if args.out is None else sys.stdout).write(summary + '\n')
+    (sys.stderr if stream == STDOUT else sys.stdout).write(summary + '\n')
     return SUCCESS if len(ok) == len(rows) else FAILURE
 
 
