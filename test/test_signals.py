@@ -224,3 +224,19 @@ def test_analyze_live_killed_leaves_no_recorder(tmp_path, ros_env):
     assert not wait_gone(recorder), 'the recorder outlived its killed parent'
     # It got SIGINT from the kernel, and finalized the bag as on Ctrl-C.
     assert (tmp_path / 'live' / 'metadata.yaml').exists()
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM])
+def test_analyze_live_stops_recording_on_a_signal_and_analyses(tmp_path, ros_env, signum):
+    # During --live the first signal means "stop recording and analyse": with nothing
+    # published the bag has no periods, which is a runtime failure (1), said in one line.
+    proc = start(tmp_path, 'analyze', '--live', '--keep', str(tmp_path / 'live'), env=ros_env)
+    wait_for(lambda: len(descendants(proc.pid)) >= 1 and (tmp_path / 'live').exists(),
+             'the recorder', proc)
+    recorder = descendants(proc.pid)
+    assert interrupt(proc, (signum,)) == 1
+    err = stderr_of(proc)
+    assert 'Traceback' not in err and 'KeyboardInterrupt' not in err, err
+    assert err.rstrip().splitlines()[-1].startswith('flapper analyze: error: '), err
+    assert not {p for p in recorder if alive(p)}, 'the recorder left running'
+    assert (tmp_path / 'live' / 'metadata.yaml').exists()
