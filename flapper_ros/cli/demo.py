@@ -210,10 +210,7 @@ def run(args: argparse.Namespace, work: Path) -> Path:
     lock = None
     domain = args.domain_id
     if domain is None:
-        try:
-            domain, lock = claim_domain()
-        except RuntimeError as err:  # claim_domain's (nodes/domains.py) "all taken"
-            raise DemoError(str(err)) from err
+        domain, lock = claim_domain()
     children = Children(domain, work)
     driver = None
     try:

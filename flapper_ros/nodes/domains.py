@@ -27,17 +27,23 @@ import random
 import tempfile
 from typing import IO
 
+from flapper_ros.core.errors import FlapperError
+
 LOCK_DIR = Path(tempfile.gettempdir()) / 'flapper_ros_domains'
 
 
-def claim_domain() -> tuple[int, IO]:
+class NoFreeDomain(FlapperError, RuntimeError):
+    """Every domain id this machine's runs may use is taken."""
+
+
+def claim_domain() -> tuple[int, IO[str]]:
     """
     Return a ROS domain id no other process on this machine holds, and the lock holding it.
 
     The id stays claimed until the returned file is closed (or the process ends).  Ids
     1..100 keep Fast DDS's ports below Linux's ephemeral range.
 
-    :raises RuntimeError: if all 100 are taken.
+    :raises NoFreeDomain: (a ``RuntimeError``) if all 100 are taken.
     """
     LOCK_DIR.mkdir(exist_ok=True)
     for domain in random.sample(range(1, 101), 100):
@@ -48,4 +54,4 @@ def claim_domain() -> tuple[int, IO]:
             handle.close()
             continue
         return domain, handle
-    raise RuntimeError('no free ROS domain id (1..100) on this machine')
+    raise NoFreeDomain('no free ROS domain id (1..100) on this machine')
