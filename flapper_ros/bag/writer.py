@@ -105,14 +105,14 @@ class BagWriter:
 
     @property
     def _mcap(self) -> Writer:
-        """The open file's MCAP writer."""
+        """Return the open file's MCAP writer."""
         if self._writer is None:
             raise BagError(f'bag {self.path} has no open file')
         return self._writer
 
     @property
     def _file(self) -> _BagFile:
-        """The open file's byte stream."""
+        """Return the open file's byte stream."""
         if self._stream is None:
             raise BagError(f'bag {self.path} has no open file')
         return self._stream

@@ -66,7 +66,7 @@ class Medium(enum.StrEnum):
 
     @property
     def k_name(self) -> str:
-        """The paper's name of the dimensionless stiffness in this medium."""
+        """Return the paper's name of the dimensionless stiffness in this medium."""
         return 'K_g' if self is Medium.GRANULAR else 'K_v'
 
 
