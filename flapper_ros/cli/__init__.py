@@ -13,4 +13,9 @@
 # limitations under the License.
 
 
-"""The ``flapper`` command: argparse front ends, one module per subcommand."""
+"""
+The ``flapper`` command: argparse front ends, one module per subcommand.
+
+Shared by them: the option groups (:mod:`~flapper_ros.cli.options`) and the exit statuses
+and signal handling (:mod:`~flapper_ros.cli.exits`).
+"""

@@ -49,6 +49,8 @@ def _run(args: argparse.Namespace) -> int:
     return SUCCESS
 
 
+# The entry point every command has (parse, then run_command), as in cli/thrust.py and
+# cli/sweep.py: three lines that name the command's own parser and body.
 def main(argv: list[str] | None = None) -> int:
     """Run ``flapper figures``; return the exit status."""
     args = parser().parse_args(argv)
