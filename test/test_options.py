@@ -16,6 +16,10 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import time
+
 from flapper_ros.cli import sweep as sweep_cli
 from flapper_ros.cli import thrust as thrust_cli
 from flapper_ros.cli.exits import run_command
@@ -84,3 +88,63 @@ def test_help_documents_the_exit_statuses(capsys):
     assert flapper(['--help']) == 0
     text = capsys.readouterr().out
     assert '0 success, 1 failure' in text and '2 usage error' in text and '130 SIGINT' in text
+
+
+@pytest.fixture
+def own_signals():
+    """Give the handlers back: run_command leaves them ignored once interrupted."""
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGALRM)}
+    yield
+    for signum, handler in saved.items():
+        signal.signal(signum, handler)
+
+
+def _lose_an_interrupt() -> None:
+    # What a finalizer does to an exception raised in it: print it and drop it.
+    try:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(60)  # the handler raises in here
+    except KeyboardInterrupt:
+        pass
+
+
+def test_a_lost_interrupt_is_raised_again(own_signals, capsys):
+    finished = []
+
+    def body() -> int:
+        _lose_an_interrupt()
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # the retry must end this
+            time.sleep(0.01)
+        finished.append(True)
+        return 0
+
+    assert run_command('flapper test', body) == 128 + signal.SIGTERM
+    assert finished == []
+    assert capsys.readouterr().err == 'flapper test: interrupted by SIGTERM\n'
+
+
+def test_an_interrupted_command_that_still_finishes_reports_the_signal(own_signals, capsys):
+    def body() -> int:
+        _lose_an_interrupt()
+        return 0  # before the retry comes
+
+    assert run_command('flapper test', body) == 128 + signal.SIGTERM
+    assert 'interrupted by SIGTERM' in capsys.readouterr().err
+
+
+def test_a_signal_during_the_cleanup_is_ignored(own_signals):
+    cleaned = []
+
+    def body() -> int:
+        try:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(60)
+        finally:
+            os.kill(os.getpid(), signal.SIGINT)  # the second Ctrl-C
+            time.sleep(0.05)
+            cleaned.append(True)
+        return 0
+
+    assert run_command('flapper test', body) == 128 + signal.SIGINT
+    assert cleaned == [True]

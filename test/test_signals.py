@@ -107,6 +107,7 @@ def stderr_of(proc: subprocess.Popen) -> str:
 
 
 def interrupt(proc: subprocess.Popen, signals: tuple[int, ...]) -> int:
+    assert proc.poll() is None, f'the command ended ({proc.returncode}) before the signal'
     for signum in signals:
         proc.send_signal(signum)
     try:
@@ -135,7 +136,7 @@ def test_sweep_stops_its_workers_on_a_signal(tmp_path, name):
     proc, out = start_sweep(tmp_path)
     workers = descendants(proc.pid)
     signals = INTERRUPTS[name]
-    assert interrupt(proc, signals) == 128 + signals[0]
+    assert interrupt(proc, signals) == 128 + signals[0], stderr_of(proc)
     err = stderr_of(proc)
     assert 'Traceback' not in err and 'KeyboardInterrupt' not in err, err
     assert f'flapper sweep: interrupted by {signal.Signals(signals[0]).name}' in err
@@ -155,20 +156,22 @@ def test_sweep_killed_leaves_no_worker(tmp_path):
 
 @pytest.mark.parametrize('name', INTERRUPTS)
 def test_figures_stops_its_workers_on_a_signal(tmp_path, name):
-    proc = start(tmp_path, 'figures', '--quick', '--out', str(tmp_path / 'figures'),
-                 '--workers', '2', '--no-progress')
+    # The full figures, not --quick: minutes of work, which a signal must cut short.
+    proc = start(tmp_path, 'figures', '--out', str(tmp_path / 'figures'), '--workers', '2',
+                 '--no-progress')
     wait_for(lambda: len(descendants(proc.pid)) >= 2, 'the pool workers', proc)
     workers = descendants(proc.pid)
     signals = INTERRUPTS[name]
-    assert interrupt(proc, signals) == 128 + signals[0]
+    assert interrupt(proc, signals) == 128 + signals[0], stderr_of(proc)
     err = stderr_of(proc)
     assert 'Traceback' not in err and 'KeyboardInterrupt' not in err, err
     assert not {p for p in workers if alive(p)}, 'pool workers left running'
 
 
 def test_figures_killed_leaves_no_worker(tmp_path):
-    proc = start(tmp_path, 'figures', '--quick', '--out', str(tmp_path / 'figures'),
-                 '--workers', '2', '--no-progress')
+    # The full figures, not --quick: minutes of work, which a signal must cut short.
+    proc = start(tmp_path, 'figures', '--out', str(tmp_path / 'figures'), '--workers', '2',
+                 '--no-progress')
     wait_for(lambda: len(descendants(proc.pid)) >= 2, 'the pool workers', proc)
     workers = descendants(proc.pid)
     proc.kill()
@@ -197,7 +200,7 @@ def test_demo_stops_its_nodes_and_finalizes_the_bag_on_a_signal(tmp_path, ros_en
     children = descendants(proc.pid)
     assert len(children) >= 2, children  # the simulator and the recorder
     signals = INTERRUPTS[name]
-    assert interrupt(proc, signals) == 128 + signals[0]
+    assert interrupt(proc, signals) == 128 + signals[0], stderr_of(proc)
     err = stderr_of(proc)
     assert 'Traceback' not in err and 'KeyboardInterrupt' not in err, err
     assert not {p for p in children if alive(p)}, 'node processes left running'
@@ -234,7 +237,7 @@ def test_analyze_live_stops_recording_on_a_signal_and_analyses(tmp_path, ros_env
     wait_for(lambda: len(descendants(proc.pid)) >= 1 and (tmp_path / 'live').exists(),
              'the recorder', proc)
     recorder = descendants(proc.pid)
-    assert interrupt(proc, (signum,)) == 1
+    assert interrupt(proc, (signum,)) == 1, stderr_of(proc)
     err = stderr_of(proc)
     assert 'Traceback' not in err and 'KeyboardInterrupt' not in err, err
     assert err.rstrip().splitlines()[-1].startswith('flapper analyze: error: '), err

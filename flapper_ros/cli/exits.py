@@ -20,9 +20,13 @@ error (an option or value out of its domain; argparse's own errors are 2 as well
 ``128 + N`` when signal N (SIGINT, SIGTERM) stopped it, as a shell reports it.  Errors are
 one line on stderr, ``PROG: error: REASON``, never a traceback.
 
-SIGINT and SIGTERM both interrupt the command once, as a ``KeyboardInterrupt``, so that the
-``finally`` blocks on the way out stop child processes and remove temporary files; any
-further signal while that cleanup runs is ignored, so it cannot be cut short half way.
+SIGINT and SIGTERM both interrupt the command, as a ``KeyboardInterrupt``, so that the
+``finally`` blocks on the way out stop child processes and remove temporary files.  A
+further signal while that interrupt is on its way out is ignored, so the cleanup cannot be
+cut short half way.  An interrupt can also be lost: raised inside a finalizer (``__del__``,
+a weakref callback), it is printed and dropped, and the command would run on; so until the
+interrupt reaches :func:`run_command` it is raised again every half second (SIGALRM), and at
+the latest a command that then returns normally still reports the signal.
 """
 
 from __future__ import annotations
@@ -53,15 +57,28 @@ def fail(prog: str, err: BaseException) -> int:
     return status_of(err)
 
 
+# How often a raised interrupt that has not reached run_command is raised again [s].
+RETRY = 0.5
+
+
 class _Interrupts:
-    """The signal handler: the first SIGINT or SIGTERM interrupts, later ones are ignored."""
+    """The signal handler: SIGINT or SIGTERM interrupt; ignored while an interrupt unwinds."""
 
     def __init__(self) -> None:
         self.received: int | None = None
+        self.done = False  # run_command has the interrupt (or the body's result)
 
     def __call__(self, signum: int, frame: FrameType | None) -> None:
+        if self.done or (signum == signal.SIGALRM and self.received is None):
+            return
         if self.received is None:
             self.received = signum
+            # Until run_command cancels it, SIGALRM comes back here to check on the interrupt.
+            signal.setitimer(signal.ITIMER_REAL, RETRY, RETRY)
+        # A KeyboardInterrupt being handled (finally blocks, __exit__, what they call) is
+        # the cleanup under way: leave it be.  None being handled means the interrupt was
+        # lost (or never raised): raise it.
+        if not isinstance(sys.exc_info()[1], KeyboardInterrupt):
             raise KeyboardInterrupt
 
 
@@ -76,17 +93,30 @@ def run_command(prog: str, body: Callable[[], int | None]) -> int:
     handlers = threading.current_thread() is threading.main_thread()
     previous: dict[int, Any] = {}
     if handlers:
-        previous = {signum: signal.signal(signum, interrupts) for signum in SIGNALS}
+        previous = {signum: signal.signal(signum, interrupts)
+                    for signum in (*SIGNALS, signal.SIGALRM)}
     try:
-        return body() or SUCCESS
+        status = body() or SUCCESS
     except KeyboardInterrupt:
-        signum = interrupts.received or signal.SIGINT
-        sys.stderr.write(f'{prog}: interrupted by {signal.Signals(signum).name}\n')
-        return 128 + signum
+        interrupts.done = True
+        status = _interrupted(prog, interrupts.received)
     except (FlapperError, ValueError, OSError) as err:
-        return fail(prog, err)
+        interrupts.done = True
+        status = fail(prog, err)
     finally:
+        interrupts.done = True  # first: no signal may raise in here
         if handlers:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
             for signum, handler in previous.items():
                 # Once interrupted, the process is on its way out: keep ignoring signals.
                 signal.signal(signum, signal.SIG_IGN if interrupts.received else handler)
+    if interrupts.received is not None and status in (SUCCESS, FAILURE):
+        # The interrupt was lost on its way (see above) and the work ran on to its end.
+        status = _interrupted(prog, interrupts.received)
+    return status
+
+
+def _interrupted(prog: str, signum: int | None) -> int:
+    signum = signum or signal.SIGINT
+    sys.stderr.write(f'{prog}: interrupted by {signal.Signals(signum).name}\n')
+    return 128 + signum
