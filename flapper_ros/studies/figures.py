@@ -156,6 +156,13 @@ def write_csv(path: Path, columns: Sequence[str], rows: Sequence[Sequence[Any]])
     write_output(path, text.getvalue().encode())
 
 
+def save_png(fig: Any, path: Path) -> None:
+    """Write a figure whole (see :func:`~flapper_ros.system.files.write_output`)."""
+    data = io.BytesIO()
+    fig.savefig(data, format='png')
+    write_output(path, data.getvalue())
+
+
 def read_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
     """Read a CSV written here; numbers as floats, anything else as it is."""
     def value(text: str) -> Any:
@@ -251,7 +258,7 @@ def figure_viscous(out: Path, rows: list[dict[str, Any]], k_main: list[float],
     inset.set_ylabel('$F$', fontsize=8, labelpad=1)
     inset.tick_params(labelsize=7)
     inset.legend(loc='upper left', fontsize=7, frameon=False)
-    fig.savefig(out / 'fig2_viscous.png')
+    save_png(fig, out / 'fig2_viscous.png')
     plt.close(fig)
     nan = (math.nan,) * 4
     keys.add('viscous F(K_v=10) / large-K asym',
@@ -332,7 +339,7 @@ def figure_granular(out: Path, rows: list[dict[str, Any]], k_grid: list[float],
     bx.set_title(r'(b) granular: $F(b)$ for several $K_g$')
     bx.legend(loc='center right', bbox_to_anchor=(1.0, 0.45), ncol=2, fontsize=8)
     fig.suptitle('Fig. 3: propulsion in granular media')
-    fig.savefig(out / 'fig3_granular.png')
+    save_png(fig, out / 'fig3_granular.png')
     plt.close(fig)
     keys.add('granular b=1 optimum K_g', best[0], '~1.3')
     keys.add('granular b=1 max F', best[1], '~0.85')
@@ -372,7 +379,7 @@ def figure_theta(out: Path, series: dict[str, tuple[np.ndarray, np.ndarray]],
         ax.legend(loc='upper right', fontsize=8)
         ax.set_ylim(1.45 * min(th.min(), asym.min()), 1.45 * max(th.max(), asym.max()))
     fig.suptitle(r'Fig. 4: $\theta(t)$, numerical against the large-$K$ asymptote')
-    fig.savefig(out / 'fig4_theta.png')
+    save_png(fig, out / 'fig4_theta.png')
     plt.close(fig)
     # Second period only: the transient from theta(0) = 0 has died out.
     late = tg >= 2.0 * math.pi
@@ -416,7 +423,7 @@ def figure_large_b(out: Path, rows: list[dict[str, Any]], k_grid: list[float],
     ax.set_ylabel(GRANULAR_F)
     ax.set_title(f'Fig. 5: granular, $b$ = {LARGE_B:g} against the limits')
     ax.legend(loc='lower center', fontsize=8)
-    fig.savefig(out / 'fig5_large_b.png')
+    save_png(fig, out / 'fig5_large_b.png')
     plt.close(fig)
     keys.add('steady limit F_max', f_max, '1.427')
     keys.add('steady limit Theta_opt [deg]', math.degrees(asymptotics.steady_optimum_angle()),
@@ -489,7 +496,7 @@ def figure_map(out: Path, rows: list[dict[str, Any]], b_grid: list[float],
     ax.set_title('Beyond the paper: granular mean thrust over $(b, K_g)$')
     ax.legend(loc='upper left', fontsize=8, framealpha=0.85)
     fig.colorbar(mesh, ax=ax, label=GRANULAR_F)
-    fig.savefig(out / 'fig6_map.png')
+    save_png(fig, out / 'fig6_map.png')
     plt.close(fig)
     for target in (1.0, 10.0, float(b[-1])):
         i = int(np.argmin(np.abs(np.log(b / target))))
