@@ -106,9 +106,12 @@ class Point:
     @property
     def coefficients(self) -> MediumCoefficients:
         """Return the keyword arguments of :func:`~flapper_ros.core.thrust.mean_thrust`."""
+        # __post_init__ set the coefficients of the point's medium.
         if self.medium is Medium.GRANULAR:
-            return {'ratio': float(self.ratio or 0.0), 'gamma0': float(self.gamma0 or 0.0)}
-        return {'drag_ratio': float(self.drag_ratio or 0.0)}
+            assert self.ratio is not None and self.gamma0 is not None
+            return {'ratio': self.ratio, 'gamma0': self.gamma0}
+        assert self.drag_ratio is not None
+        return {'drag_ratio': self.drag_ratio}
 
     def key(self, rtol: float) -> tuple:
         return (self.medium, self.b, self.K, self.ratio, self.gamma0, self.drag_ratio,
