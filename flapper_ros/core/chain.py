@@ -1,0 +1,424 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The N-link flapper: N rigid links of length ``L/N`` joined by N torsional springs.
+
+Spring ``i`` joins link ``i`` to link ``i - 1``; spring 0 joins link 0 to the driven end, as
+the paper's one spring does, so ``links = 1`` is the paper's flapper exactly.  The medium acts
+on every link with the paper's force densities (granular RFT, eqs. 2.5-2.6, or viscous RFT,
+eq. 2.3); the balance of torque on each sub-chain about its joint (the model and its
+Jacobian: :mod:`flapper_ros.core.chain_kernels`) gives the N joint rates.
+
+Stiffness.  ``K`` is the dimensionless bending stiffness of the filament the chain stands
+for, ``A / (C_par L^3)`` (granular) or ``A / (xi_perp omega L^4)`` (viscous); spring ``i`` is
+``K_i = N K p_i`` with the profile ``p`` (default 1: the uniform ``kappa_i = A N / L``).  For
+one link that is the paper's ``K_g = kappa / (C_par L^2)`` or ``K_v = kappa / (xi_perp L^3
+omega)``, with ``kappa = A / L``; an SI configuration's ``stiffness`` is read the same way.
+
+Dimensionless numbers (:func:`sperm_number`):
+
+- viscous: the sperm number ``Sp = L (xi_perp omega / A)^(1/4) = K^(-1/4)``, the filament's
+  length over the length on which bending and viscous drag balance (Wiggins & Goldstein
+  1998);
+- granular analogue: the drag does not depend on speed, so no frequency enters; bending
+  torque ``A / l`` balances the granular torque ``C_par l^2`` on a length
+  ``l_g = (A / C_par)^(1/3)``, and ``Sp_g = L / l_g = K^(-1/3)``.  Over one stroke the
+  filament bends on that length; the amplitude ``b`` sets only how much of the stroke the
+  turning points take (paper sec. IV B: at ``b >> 1`` the thrust depends on ``K`` alone).
+
+Numerics as in the one-link core (:mod:`flapper_ros.core.dynamics`): an index-1 DAE
+``theta' = rate(t) w``, ``R(theta, w) = 0``, integrated by the 2-stage Radau IIA method
+(L-stable, order 3), Newton's method on the 2N stage rates with the exact Jacobian.  In
+granular media ``w = dtheta/dy`` and ``R`` has no ``t``: a stroke is autonomous in the driven
+end's travel.  The periodic orbit is the fixed point of the half-period map ``theta0 ->
+-theta(t0 + pi)`` (the mirror symmetry of the one-link flapper holds link by link), found by
+Newton's method with the map's Jacobian propagated along the steps, and resolution is
+refined until Richardson's estimate meets ``rtol``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from typing import NamedTuple, Sequence
+
+from flapper_ros.core import chain_kernels as ck
+from flapper_ros.core.asymptotics import granular_large_k_f1, steady_angle
+from flapper_ros.core.dynamics import SolverError, stroke_sign
+from flapper_ros.core.granular import GranularMedium
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.thrust import graded_steps, uniform_steps
+import numpy as np
+
+__all__ = ['ChainModel', 'ChainSteadyState', 'ChainStepper', 'LinkWrench', 'SolverError',
+           'chain_model', 'large_stiffness_thrust', 'mean_thrust', 'sperm_number']
+
+MEDIA = ('granular', 'viscous')
+MAX_LINKS = 200
+MAX_HALVINGS = 10
+
+
+@dataclass(frozen=True)
+class ChainModel:
+    """
+    Dimensionless N-link flapper (see the module docstring for ``K`` and ``springs``).
+
+    :param springs: the joint stiffnesses ``K_i``, spring 0 at the driven end.
+    """
+
+    medium: str
+    b: float
+    K: float  # noqa: N815 (the paper's name)
+    springs: tuple[float, ...]
+    ratio: float = 1.82
+    gamma0: float = math.radians(13.8)
+    drag_ratio: float = 2.0
+    _arrays: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def links(self) -> int:
+        return len(self.springs)
+
+    @property
+    def strokes(self) -> bool:
+        """Whether the dynamics run stroke by stroke (granular: the force reverses)."""
+        return self.medium == 'granular'
+
+    @property
+    def kernel_args(self) -> tuple[int, float, float, float, np.ndarray]:
+        """The model as the kernels take it: kind, sin^2 gamma0, weight, 1/gamma, springs."""
+        if not self._arrays:
+            if self.medium == 'granular':
+                medium = GranularMedium(self.ratio, self.gamma0)
+                args = (ck.GRANULAR, medium.mu2, medium.weight, 0.0)
+            else:
+                args = (ck.VISCOUS, 0.0, 0.0, 1.0 / self.drag_ratio)
+            self._arrays['args'] = args + (np.array(self.springs, dtype=float),)
+        return self._arrays['args']
+
+    def rate(self, t: float) -> float:
+        return abs(self.b * math.cos(t)) if self.strokes else 1.0
+
+    def drive(self, t: float, sigma: float) -> float:
+        """``v0``: the driven end's velocity per unit rate (granular ``sigma``, viscous ``b cos t``)."""
+        return sigma if self.strokes else self.b * math.cos(t)
+
+    def balance(self, t: float, theta: np.ndarray, w: np.ndarray, sigma: float = 1.0,
+                jacobian: bool = False) -> tuple[np.ndarray, ...]:
+        """Return ``(R, dR/dtheta, dR/dw, links)`` of :func:`chain_balance`."""
+        return ck.chain_balance(*self.kernel_args, self.drive(t, sigma),
+                                np.asarray(theta, dtype=float), np.asarray(w, dtype=float),
+                                jacobian)
+
+    def solve(self, t: float, theta: np.ndarray, w: np.ndarray | None = None,
+              sigma: float = 1.0) -> np.ndarray:
+        """Return the joint rates ``w`` that balance the chain at ``theta``."""
+        theta = np.asarray(theta, dtype=float)
+        guess = np.zeros(theta.size) if w is None else np.asarray(w, dtype=float)
+        ok, w, _ = ck.chain_solve(*self.kernel_args, self.drive(t, sigma), theta, guess)
+        if not ok:
+            raise SolverError(f'no balance of the chain at theta={theta!r}')
+        return w
+
+
+def chain_model(medium: str, b: float, K: float, links: int = 1,  # noqa: N803
+                stiffness_profile: Sequence[float] | None = None, *, ratio: float = 1.82,
+                gamma0: float = math.radians(13.8), drag_ratio: float = 2.0) -> ChainModel:
+    """
+    Build and validate a dimensionless chain: ``K_i = links K stiffness_profile[i]``.
+
+    :param stiffness_profile: ``links`` numbers >= 0 (default all 1); spring 0 may be 0 (a
+        free hinge at the driven end) in a viscous fluid.
+    """
+    b, K, ratio, gamma0, drag_ratio = map(float, (b, K, ratio, gamma0, drag_ratio))  # noqa: N806
+    if medium not in MEDIA:
+        raise ValueError(f"medium must be 'granular' or 'viscous', got {medium!r}")
+    if not math.isfinite(b):
+        raise ValueError(f'b must be finite, got {b!r}')
+    if not (math.isfinite(K) and K > 0.0):
+        raise ValueError(f'K must be finite and > 0, got {K!r}')
+    if isinstance(links, bool) or not isinstance(links, int) or not 1 <= links <= MAX_LINKS:
+        raise ValueError(f'links must be an integer in [1, {MAX_LINKS}], got {links!r}')
+    profile = [1.0] * links if stiffness_profile is None else [float(p) for p in
+                                                                stiffness_profile]
+    if len(profile) != links:
+        raise ValueError(f'stiffness_profile needs {links} values, got {len(profile)}')
+    if not all(math.isfinite(p) and p >= 0.0 for p in profile) or (
+            medium == 'granular' and not profile[0] > 0.0) or not all(
+            p > 0.0 for p in profile[1:]):
+        raise ValueError(f'stiffness_profile must be finite and > 0 (spring 0 may be 0 in '
+                         f'a viscous fluid), got {profile!r}')
+    if medium == 'granular':
+        GranularMedium(ratio, gamma0)  # validates
+    elif not (math.isfinite(drag_ratio) and drag_ratio > 0.0):
+        raise ValueError(f'drag_ratio must be finite and > 0, got {drag_ratio!r}')
+    springs = tuple(links * K * p for p in profile)
+    return ChainModel(medium, b, K, springs, ratio, gamma0, drag_ratio)
+
+
+def sperm_number(medium: str, K: float) -> float:  # noqa: N803
+    """``Sp = K^(-1/4)`` (viscous) or its granular analogue ``K^(-1/3)`` (module docstring)."""
+    if medium not in MEDIA:
+        raise ValueError(f"medium must be 'granular' or 'viscous', got {medium!r}")
+    return K ** (-0.25 if medium == 'viscous' else -1.0 / 3.0)
+
+
+def large_stiffness_thrust(links: int, K: float, ratio: float = 1.82,  # noqa: N803
+                           gamma0: float = math.radians(13.8)) -> float:
+    """
+    Leading-order granular thrust of a uniform chain at ``K >> 1``: ``c_N F1 / K``.
+
+    The paper's weakly flexible limit (sec. IV A) link by link: the chain translates almost
+    straight and normal to itself, so each sub-chain's granular torque about its joint is
+    ``(1 + weight)(1 - x_j)^2 / 2`` (``weight = (C_S/C_F) cos gamma0``), balanced by
+    ``N K dtheta_j``; the thrust density is ``weight |theta(x)|``.  Hence
+    ``c_N = (1/N) sum_j (1 - j/N)^3``: 1 for one link (the paper's ``F1 / K_g``), 1/4 for the
+    filament.
+    """
+    c = sum((1.0 - j / links) ** 3 for j in range(links)) / links
+    return c * granular_large_k_f1(ratio, gamma0) / K
+
+
+# ---------------------------------------------------------------------------------------
+# Integration over one stroke / half period
+# ---------------------------------------------------------------------------------------
+
+class _Pass(NamedTuple):
+    x: np.ndarray
+    thrust: float
+    monodromy: np.ndarray | None
+    trace: list
+
+
+def _start(model: ChainModel) -> float:
+    # Granular: one stroke of the driven end, from the turning point at -pi/2; viscous: any
+    # half period.
+    return -math.pi / 2 if model.strokes else 0.0
+
+
+def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: Sequence[float],
+              sigma: float, sensitivity: bool = False, warm: dict | None = None,
+              trace: list | None = None
+              ) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float], np.ndarray | None,
+                         int]:
+    """
+    Take Radau steps of the given sizes from ``(t, x, w)`` within one stroke.
+
+    :param warm: stage rates by step number from an earlier pass over the same steps, as
+        Newton's starting point; updated.
+    :return: ``(x, w, (int F_x dt, int F_y dt, int torque dt), dx/dx_start, iterations)``;
+        the torque about the driven end, the integrals by the method's stage weights.
+    """
+    kind, mu2, weight, inv_gamma, springs = model.kernel_args
+    n = x.size
+    total = np.zeros(3)
+    monodromy = np.eye(n) if sensitivity else None
+    iterations = 0
+    for k, h in enumerate(steps):
+        guess = None if warm is None else warm.get(k)
+        x, w, wrench, sens, used, stages = _step(model, t, x, w, h, sigma, sensitivity,
+                                                 guess, 0)
+        iterations += used
+        if warm is not None and stages is not None:
+            warm[k] = stages
+        total += wrench
+        if sensitivity:
+            monodromy = sens @ monodromy
+        t += h
+        if trace is not None:
+            trace.append((t, x.copy()))
+    return x, w, (total[0], total[1], total[2]), monodromy, iterations
+
+
+def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float, sigma: float,
+          sensitivity: bool, guess: tuple | None, depth: int) -> tuple:
+    """
+    One Radau step, halved on failure.
+
+    :return: ``(x, w, wrench integrals, dx/dx0, iterations, stage rates)``; the stage rates
+        are None for a halved step.
+    """
+    kind, mu2, weight, inv_gamma, springs = model.kernel_args
+    w1, w2 = (w0, w0) if guess is None else guess
+    ok, w1, w2, x1, x2, used, links1, links2, sens, _ = ck.chain_radau(
+        kind, mu2, weight, inv_gamma, springs, model.b, sigma, t0, h, x0, w1, w2, sensitivity)
+    if ok:
+        wrench = h * (ck.A21 * _totals(links1) + ck.A22 * _totals(links2))
+        return x2, w2, wrench, sens, used, (w1, w2)
+    if depth >= MAX_HALVINGS:
+        raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r})')
+    xa, wa, fa, sa, ia, _ = _step(model, t0, x0, w0, h / 2, sigma, sensitivity, None, depth + 1)
+    xb, wb, fb, sb, ib, _ = _step(model, t0 + h / 2, xa, wa, h / 2, sigma, sensitivity, None,
+                                  depth + 1)
+    return xb, wb, fa + fb, (sb @ sa if sensitivity else None), ia + ib, None
+
+
+def _totals(links: np.ndarray) -> np.ndarray:
+    """Total force ``(F_x, F_y)`` on the chain and its torque about the driven end."""
+    fx, fy = links[:, 0].sum(), links[:, 1].sum()
+    torque = float(np.sum(links[:, 3] * links[:, 1] - links[:, 4] * links[:, 0] + links[:, 2]))
+    return np.array([fx, fy, torque])
+
+
+def half_period(model: ChainModel, x0: Sequence[float], steps: Sequence[float],
+                sensitivity: bool = False, warm: dict | None = None,
+                trace: list | None = None) -> tuple[np.ndarray, float, np.ndarray | None]:
+    """
+    Integrate half a period (granular: one stroke) from the joint angles ``x0``.
+
+    :return: ``(x_end, F, dx_end/dx0)``, ``F = -(1/pi) int F_x dt`` over the half period,
+        which at the periodic orbit is the mean thrust.
+    """
+    t0 = _start(model)
+    x0 = np.asarray(x0, dtype=float)
+    w0 = model.solve(t0, x0)
+    if trace is not None:
+        trace.append((t0, x0.copy()))
+    x, _, (fx, _, _), monodromy, _ = integrate(model, t0, x0, w0, steps, 1.0, sensitivity,
+                                               warm, trace)
+    return x, -fx / math.pi, monodromy
+
+
+def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: dict,
+           trace: list) -> np.ndarray:
+    """
+    Return the fixed point of ``x0 -> -x_end`` by Newton's method on ``x0 + x_end``.
+
+    The map's Jacobian comes from the steps' sensitivities; it is recomputed only while
+    the residual falls slowly (a chord iteration otherwise), and a step that would raise the
+    residual is halved (far from the orbit, a pass can find no balance: also halved).
+    """
+    jacobian = None
+    f = None
+    x = x0.copy()
+    for _ in range(60):
+        need = jacobian is None
+        try:
+            trace.clear()
+            x_end, _, monodromy = half_period(model, x, steps, sensitivity=need, warm=warm,
+                                              trace=trace)
+        except SolverError:
+            if f is None:
+                raise
+            x = 0.5 * (x + previous)
+            continue
+        new_f = x + x_end
+        size = float(np.max(np.abs(new_f)))
+        if size <= 1e-13 * (1.0 + float(np.max(np.abs(x)))):
+            return x
+        if f is not None and size > 0.9 * float(np.max(np.abs(f))):
+            if not need:
+                jacobian = None  # the chord has gone stale: refresh at the last good point
+            x = 0.5 * (x + previous)
+            if size > float(np.max(np.abs(f))):
+                continue
+        if need:
+            jacobian = np.eye(x.size) + monodromy
+        f, previous = new_f, x
+        x = x - np.linalg.solve(jacobian, new_f)
+    raise SolverError('the periodic orbit of the chain was not found')
+
+
+@dataclass(frozen=True)
+class ChainSteadyState:
+    """Periodic steady state of a chain, dimensionless."""
+
+    medium: str
+    b: float
+    K: float  # noqa: N815
+    links: int
+    mean_thrust: float
+    error: float  # estimate of |mean_thrust - exact|
+    steps_per_period: int
+    orbit_start: tuple[float, ...]  # link angles at the half period's start
+
+
+def _floor(model: ChainModel) -> float:
+    if model.strokes:
+        return 1e-3 * 0.5 * (1.0 + model.ratio * math.cos(model.gamma0))
+    return 1e-3 * model.b * model.b / 8.0
+
+
+def _crossing(trace: list, t0: float) -> float | None:
+    """Offset from ``t0`` where link 0's angle turns negative (linear interpolation)."""
+    for (ta, xa), (tb, xb) in zip(trace, trace[1:]):
+        if xa[0] > 0.0 >= xb[0]:
+            return ta + (tb - ta) * xa[0] / (xa[0] - xb[0]) - t0
+    return None
+
+
+def _first_guess(model: ChainModel) -> np.ndarray:
+    """Start of the orbit search: straight; granular, at half the one-link steady angle."""
+    if not model.strokes:
+        return np.zeros(model.links)
+    # Not 0: a link normal to its motion with no rotation is where the granular torque is
+    # flat in w (Newton has no slope there).
+    theta = steady_angle(model.K, ratio=model.ratio, gamma0=model.gamma0)
+    return np.full(model.links, 0.5 * theta)
+
+
+def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
+                ) -> ChainSteadyState:
+    """
+    Return the chain's periodic steady state and its mean propulsive force ``F``.
+
+    Levels of ``n`` steps per half period, doubled until the Richardson estimate of the
+    error (observed order, at most 3) is below ``rtol`` relative (absolute below a floor of
+    ``1e-3`` of the medium's capacity, granular, or ``1e-3 b^2 / 8``, viscous).  Granular
+    steps are graded at the turning point and where link 0 crosses ``theta = 0``, as the
+    one-link core's.
+
+    :raises SolverError: if ``rtol`` is not reached within ``max_steps``.
+    """
+    if not (math.isfinite(rtol) and rtol > 0.0):
+        raise ValueError(f'rtol must be finite and > 0, got {rtol!r}')
+    n_links = model.links
+    if model.b == 0.0:
+        return ChainSteadyState(model.medium, model.b, model.K, n_links, 0.0, 0.0, 0,
+                                (0.0,) * n_links)
+    floor = _floor(model)
+    x0 = _first_guess(model)
+    previous = change = crossing = None
+    trace: list = []
+    n = 8
+    while n < 8.0 * abs(model.b):
+        n *= 2
+    while n <= max_steps:
+        steps = uniform_steps(n) if crossing is None else graded_steps(n, crossing)
+        warm: dict = {}
+        try:
+            x0 = _orbit(model, steps, x0, warm, trace)
+        except SolverError:
+            if previous is not None:
+                raise
+            n *= 2
+            x0 = _first_guess(model)
+            continue
+        if model.strokes:
+            crossing = _crossing(trace, _start(model))
+        thrust = half_period(model, x0, steps, warm=warm)[1]
+        if previous is not None:
+            last, change = change, thrust - previous
+            settled = (last is not None and abs(change) <= abs(last) / 4.0
+                       and change * last >= 0.0)
+            order = min(3.0, math.log2(abs(last / change))) if settled and change else 0.0
+            error = abs(change) / (2.0 ** order - 1.0) if order else abs(change)
+            resolved = crossing is None or 1.5 * crossing * n / math.pi >= 16.0
+            if resolved and error <= rtol * max(abs(thrust), floor):
+                return ChainSteadyState(model.medium, model.b, model.K, n_links, thrust,
+                                        error, 2 * len(steps), tuple(float(v) for v in x0))
+        previous = thrust
+        n *= 2
+    raise SolverError(f'mean thrust did not reach rtol={rtol:g} within {max_steps} steps')
