@@ -56,9 +56,10 @@ from typing import NamedTuple, Sequence
 
 from flapper_ros.core import chain_kernels as ck
 from flapper_ros.core.asymptotics import granular_large_k_f1, steady_angle
-from flapper_ros.core.dynamics import SolverError, stroke_sign
+from flapper_ros.core.dynamics import GranularModel, SolverError, stroke_sign
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.stepper import Wrench
 from flapper_ros.core.thrust import graded_steps, uniform_steps
 import numpy as np
 
@@ -272,6 +273,34 @@ def _totals(links: np.ndarray) -> np.ndarray:
     return np.array([fx, fy, torque])
 
 
+def _start_rates(model: ChainModel, t0: float, x0: np.ndarray, sigma: float = 1.0
+                 ) -> np.ndarray:
+    """
+    Rates that balance the chain at a stroke's start, or a guess of them.
+
+    Newton's method from rest; failing that (granular: from rest every link is nearly
+    normal to its motion, where the torque is flat in ``w``), from the rate of link 0 alone
+    as a rod on spring 0 (one dimension, where Newton's method with backtracking is safe).
+    """
+    kind, mu2, weight, inv_gamma, springs = model.kernel_args
+    v0 = model.drive(t0, sigma)
+    ok, w0, _ = ck.chain_solve(kind, mu2, weight, inv_gamma, springs, v0, x0,
+                               np.zeros(x0.size))
+    if ok or not model.strokes:
+        return w0
+    # The one-link core's bracketed solve: phi = sigma theta, its w = sigma dtheta/dy.
+    rod = GranularModel(GranularMedium(model.ratio, model.gamma0), model.b, springs[0])
+    try:
+        w1 = sigma * rod.solve(t0, rod.admissible(sigma * x0[0]))[0]
+    except SolverError:
+        w1 = 0.0
+    guess = np.full(x0.size, w1)
+    if x0.size == 1:
+        return guess
+    ok, w0, _ = ck.chain_solve(kind, mu2, weight, inv_gamma, springs, v0, x0, guess)
+    return w0 if ok else guess
+
+
 def half_period(model: ChainModel, x0: Sequence[float], steps: Sequence[float],
                 sensitivity: bool = False, warm: dict | None = None,
                 trace: list | None = None) -> tuple[np.ndarray, float, np.ndarray | None]:
@@ -283,7 +312,11 @@ def half_period(model: ChainModel, x0: Sequence[float], steps: Sequence[float],
     """
     t0 = _start(model)
     x0 = np.asarray(x0, dtype=float)
-    w0 = model.solve(t0, x0)
+    # The rates at the start only seed Newton's method in the first step: the implicit step
+    # needs no balance at its start. A chain whose springs hold almost all the medium can
+    # give (at the turning point, joint 0 of a stiff chain) may have none there: it then
+    # swings across within the first step, as the L-stable step resolves.
+    w0 = _start_rates(model, t0, x0)
     if trace is not None:
         trace.append((t0, x0.copy()))
     x, _, (fx, _, _), monodromy, _ = integrate(model, t0, x0, w0, steps, 1.0, sensitivity,
@@ -301,33 +334,33 @@ def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: dict
     residual is halved (far from the orbit, a pass can find no balance: also halved).
     """
     jacobian = None
-    f = None
+    best = None  # (x, residual, size) of the best pass so far
     x = x0.copy()
-    for _ in range(60):
+    for _ in range(80):
         need = jacobian is None
         try:
             trace.clear()
             x_end, _, monodromy = half_period(model, x, steps, sensitivity=need, warm=warm,
                                               trace=trace)
         except SolverError:
-            if f is None:
-                raise
-            x = 0.5 * (x + previous)
+            # No balance along the way: the guess is too far out; back towards the best
+            # point (or, from the first guess, towards the straight chain).
+            x = 0.5 * x if best is None else 0.5 * (x + best[0])
             continue
-        new_f = x + x_end
-        size = float(np.max(np.abs(new_f)))
+        f = x + x_end
+        size = float(np.max(np.abs(f)))
         if size <= 1e-13 * (1.0 + float(np.max(np.abs(x)))):
             return x
-        if f is not None and size > 0.9 * float(np.max(np.abs(f))):
-            if not need:
-                jacobian = None  # the chord has gone stale: refresh at the last good point
-            x = 0.5 * (x + previous)
-            if size > float(np.max(np.abs(f))):
-                continue
+        if best is not None and size > best[2]:
+            x = 0.5 * (x + best[0])
+            continue
+        slow = best is not None and size > 0.25 * best[2]
+        best = (x, f, size)
         if need:
             jacobian = np.eye(x.size) + monodromy
-        f, previous = new_f, x
-        x = x - np.linalg.solve(jacobian, new_f)
+        x = x - np.linalg.solve(jacobian, f)
+        if slow and not need:
+            jacobian = None  # the chord has gone stale: a fresh Jacobian on the next pass
     raise SolverError('the periodic orbit of the chain was not found')
 
 
@@ -360,13 +393,21 @@ def _crossing(trace: list, t0: float) -> float | None:
 
 
 def _first_guess(model: ChainModel) -> np.ndarray:
-    """Start of the orbit search: straight; granular, at half the one-link steady angle."""
+    """
+    Start of the orbit search: granular, half the weakly flexible chain's shape.
+
+    At the turning point the chain holds the shape of the stroke before: each sub-chain
+    translating normal to itself carries the torque ``J_max (1 - x_j)^2`` about its joint
+    (see :func:`large_stiffness_thrust`), against spring ``j``.  Half of it stays clear of
+    the angles the medium cannot hold, and of 0 (a link normal to its motion and not
+    turning is where the granular torque is flat in ``w``: Newton has no slope there).
+    """
     if not model.strokes:
         return np.zeros(model.links)
-    # Not 0: a link normal to its motion with no rotation is where the granular torque is
-    # flat in w (Newton has no slope there).
-    theta = steady_angle(model.K, ratio=model.ratio, gamma0=model.gamma0)
-    return np.full(model.links, 0.5 * theta)
+    capacity = 0.5 * (1.0 + model.ratio * math.cos(model.gamma0))
+    n = model.links
+    bends = [0.5 * capacity * (1.0 - j / n) ** 2 / k for j, k in enumerate(model.springs)]
+    return np.minimum(np.cumsum(bends), 1.2)
 
 
 def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
@@ -422,3 +463,196 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
         previous = thrust
         n *= 2
     raise SolverError(f'mean thrust did not reach rtol={rtol:g} within {max_steps} steps')
+
+
+# ---------------------------------------------------------------------------------------
+# SI stepper
+# ---------------------------------------------------------------------------------------
+
+TWO_PI = 2.0 * math.pi
+_BOUNDARIES = (0.5 * math.pi, 1.5 * math.pi, TWO_PI)
+
+
+class LinkWrench(NamedTuple):
+    """Force of the medium on one link [N] and its torque about the link's joint [N m]."""
+
+    force_x: float
+    force_y: float
+    torque: float
+
+
+def config_chain(config: FlapperConfig, links: int = 1,
+                 stiffness_profile: Sequence[float] | None = None) -> ChainModel:
+    """
+    Return the dimensionless chain of an SI configuration.
+
+    ``config.stiffness`` is read as ``A / L`` (the one spring of the paper's flapper), so
+    ``config.K`` is the filament's ``K`` and joint ``i`` has ``kappa_i = N p_i stiffness``.
+    """
+    return chain_model(config.medium, config.b, config.K, links, stiffness_profile,
+                       ratio=config.C_S / config.C_F, gamma0=config.gamma0,
+                       drag_ratio=config.drag_ratio)
+
+
+class ChainStepper:
+    """
+    Integrate the N-link flapper in SI units with fixed steps, for a timer-driven node.
+
+    As :class:`flapper_ros.core.stepper.Stepper` for one link: steps split at the driven
+    end's turning points and at period ends, the per-period mean wrench, counters.  State
+    per joint (``hinge_0 ... hinge_{N-1}``): angle, rate and spring torque; per link: the
+    medium's wrench.
+    """
+
+    def __init__(self, config: FlapperConfig, links: int = 1,
+                 stiffness_profile: Sequence[float] | None = None) -> None:
+        self.steps = 0
+        self.failures = 0
+        self._config = config
+        self._model = config_chain(config, links, stiffness_profile)
+        self.reset()
+
+    @property
+    def config(self) -> FlapperConfig:
+        return self._config
+
+    @property
+    def model(self) -> ChainModel:
+        return self._model
+
+    @property
+    def links(self) -> int:
+        return self._model.links
+
+    def reset(self) -> None:
+        """Return to time 0, phase 0, a straight chain at ``config.initial_angle``."""
+        self.time = 0.0
+        self.phase = 0.0
+        self.periods = 0
+        self.period_mean: Wrench | None = None
+        self._sums = np.zeros(3)
+        self._period_time = 0.0
+        self._x = np.full(self.links, self._config.initial_angle)
+        self._settle()
+
+    def _settle(self) -> None:
+        model = self._model
+        self._sigma = stroke_sign(self.phase) if model.strokes else 1.0
+        self._w = _start_rates(model, self.phase, self._x, self._sigma)
+
+    def reconfigure(self, config: FlapperConfig, links: int | None = None,
+                    stiffness_profile: Sequence[float] | None = None) -> None:
+        """Use ``config`` from the next step on; the link angles are kept if N is."""
+        links = self.links if links is None else links
+        model = config_chain(config, links, stiffness_profile)
+        if links != self.links:
+            self._x = np.full(links, float(np.mean(self._x)))
+        self._config, self._model = config, model
+        self._settle()
+
+    # --- state ---------------------------------------------------------------------------
+
+    @property
+    def link_angles(self) -> np.ndarray:
+        """Angle of each link from the rest direction ``e_x`` [rad]."""
+        return self._x.copy()
+
+    @property
+    def joint_angles(self) -> np.ndarray:
+        """Angle at each joint, link ``i`` relative to link ``i - 1`` [rad]."""
+        return np.diff(self._x, prepend=0.0)
+
+    @property
+    def link_rates(self) -> np.ndarray:
+        """Angular velocity of each link [rad/s]."""
+        return self._config.omega * self._model.rate(self.phase) * self._w
+
+    @property
+    def joint_rates(self) -> np.ndarray:
+        """Rate of each joint angle [rad/s]."""
+        return np.diff(self.link_rates, prepend=0.0)
+
+    @property
+    def spring_torques(self) -> np.ndarray:
+        """Torque of each spring on the link after it [N m]."""
+        kappa = np.array(self._model.springs) * self._config.torque_scale
+        return -kappa * self.joint_angles
+
+    @property
+    def joint_positions(self) -> np.ndarray:
+        """``(N + 1, 2)`` positions of the joints and the tip, from the mean hinge [m]."""
+        length = self._config.length
+        steps = np.column_stack((np.cos(self._x), np.sin(self._x))) * length / self.links
+        points = np.vstack((np.zeros(2), np.cumsum(steps, axis=0)))
+        points[:, 1] += self.hinge_position
+        return points
+
+    @property
+    def hinge_position(self) -> float:
+        """Displacement of the driven end along ``y`` [m]."""
+        return self._config.amplitude * math.sin(self.phase)
+
+    def _links(self) -> np.ndarray:
+        return self._model.balance(self.phase, self._x, self._w, self._sigma)[3]
+
+    def link_wrenches(self) -> list[LinkWrench]:
+        """The medium's wrench on every link now (torque about the link's own joint)."""
+        force, torque = self._config.force_scale, self._config.torque_scale
+        return [LinkWrench(fx * force, fy * force, tq * torque)
+                for fx, fy, tq, _, _ in self._links()]
+
+    def wrench(self) -> Wrench:
+        """The medium's total force on the chain and its torque about the driven end."""
+        fx, fy, tq = _totals(self._links())
+        force = self._config.force_scale
+        return Wrench(fx * force, fy * force, tq * self._config.torque_scale)
+
+    # --- stepping ------------------------------------------------------------------------
+
+    def step(self, dt: float) -> None:
+        """
+        Advance ``dt`` seconds.
+
+        :raises SolverError: if the balance fails; the state is then left unchanged.
+        """
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
+        config, model = self._config, self._model
+        omega = config.omega
+        scale = np.array([config.force_scale, config.force_scale, config.torque_scale]) / omega
+        phase, x, w, sigma = self.phase, self._x, self._w, self._sigma
+        sums, period_time = self._sums.copy(), self._period_time
+        periods, period_mean = self.periods, self.period_mean
+        remaining = omega * dt
+        slack = 1e-9 * remaining
+        try:
+            while remaining > slack:
+                boundary = next(b for b in _BOUNDARIES if b > phase)
+                h = boundary - phase
+                reached = remaining >= h - slack
+                if not reached:
+                    h = remaining
+                x, w, integrals, _, _ = integrate(model, phase, x, w, (h,), sigma)
+                remaining -= h
+                sums += np.array(integrals) * scale
+                period_time += h / omega
+                phase = boundary if reached else phase + h
+                if not reached:
+                    continue
+                if boundary == TWO_PI:
+                    phase = 0.0
+                    periods += 1
+                    period_mean = Wrench(*(float(v) / period_time for v in sums))
+                    sums, period_time = np.zeros(3), 0.0
+                if model.strokes and boundary != TWO_PI:
+                    # The driven end turns: the rates jump; solve them for the new stroke.
+                    sigma = -sigma
+                    w = _start_rates(model, phase, x, sigma)
+        except SolverError:
+            self.failures += 1
+            raise
+        self.phase, self._x, self._w, self._sigma = phase, x, w, sigma
+        self._sums, self._period_time = sums, period_time
+        self.periods, self.period_mean = periods, period_mean
+        self.time += dt
+        self.steps += 1
