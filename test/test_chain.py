@@ -1,0 +1,259 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The N-link flapper against the one-link core, quadrature, EHD theory and asymptotes."""
+
+import math
+
+from flapper_ros.core import chain, chain_kernels as ck, filament
+from flapper_ros.core.dynamics import GranularModel, ViscousModel
+from flapper_ros.core.granular import GranularMedium
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.stepper import Stepper
+from flapper_ros.core.thrust import half_period, make_model, mean_thrust, uniform_steps
+import numpy as np
+import pytest
+from scipy.integrate import quad
+from scipy.optimize import minimize_scalar
+
+MEDIUM = GranularMedium()
+RATIO, TAN2 = 1.82, math.tan(math.radians(13.8)) ** 2
+
+
+def test_one_link_balance_is_the_core_torque_balance():
+    # N = 1: R_0 = -(J + K phi), and its derivatives, bit for bit.
+    rod = GranularModel(MEDIUM, 1.0, 1.3)
+    fluid = ViscousModel(1.0, 0.3)
+    rng = np.random.default_rng(3)
+    for theta, w, t in zip(rng.uniform(-1.2, 1.2, 20), rng.normal(0.0, 2.0, 20),
+                           rng.uniform(-1.5, 1.5, 20)):
+        for model, core in ((chain.chain_model('granular', 1.0, 1.3), rod),
+                            (chain.chain_model('viscous', 1.0, 0.3), fluid)):
+            r, rx, rw, _ = model.balance(t, [theta], [w], jacobian=True)
+            expected = core.residual(t, theta, w)
+            assert [r[0], rx[0, 0], rw[0, 0]] == pytest.approx(
+                [-v for v in expected], rel=1e-13, abs=1e-14)
+
+
+@pytest.mark.parametrize('medium', ['granular', 'viscous'])
+def test_jacobian_is_exact(medium):
+    # Central differences (error ~1e-10 here) against the closed-form Jacobian.
+    model = chain.chain_model(medium, 1.0, 0.7, 6, [1.0, 2.0, 0.5, 1.0, 3.0, 1.0])
+    rng = np.random.default_rng(5)
+    theta, w = rng.normal(0.0, 0.6, 6), rng.normal(0.0, 2.0, 6)
+    _, rx, rw, _ = model.balance(0.4, theta, w, jacobian=True)
+    e = 1e-6
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = e
+        fx = (model.balance(0.4, theta + d, w)[0] - model.balance(0.4, theta - d, w)[0]) / (2 * e)
+        fw = (model.balance(0.4, theta, w + d)[0] - model.balance(0.4, theta, w - d)[0]) / (2 * e)
+        assert fx == pytest.approx(rx[:, k], abs=1e-8)
+        assert fw == pytest.approx(rw[:, k], abs=1e-8)
+
+
+def _link_forces_by_quadrature(theta, w, sigma=1.0):
+    """Force and torque on each link from the paper's f_g (eqs. 2.5-2.6) by scipy quad."""
+    n = len(theta)
+    ell = 1.0 / n
+    out, vel = [], np.array([0.0, sigma])
+    for i in range(n):
+        t = np.array([math.cos(theta[i]), math.sin(theta[i])])
+        nn = np.array([-t[1], t[0]])
+
+        def density(s, k, t=t, nn=nn, base=vel.copy(), rate=w[i]):
+            u = base + s * rate * nn
+            uh = u / np.linalg.norm(u)
+            un = uh @ nn
+            f = -(uh @ t) * t - (1.0 + RATIO / math.sqrt(TAN2 + un * un)) * un * nn
+            return f[k] if k < 2 else s * (f[1] * t[0] - f[0] * t[1])
+
+        kink = [-(vel @ nn) / w[i]] if w[i] and 0.0 < -(vel @ nn) / w[i] < ell else None
+        out.append([quad(density, 0.0, ell, args=(k,), points=kink, epsabs=1e-13)[0]
+                    for k in range(3)])
+        vel = vel + ell * w[i] * nn
+    return np.array(out)
+
+
+def test_balance_along_the_granular_orbit_is_exact_and_matches_quadrature():
+    # Every step's end on the periodic orbit of a 4-link chain: the torque balance of every
+    # sub-chain holds to rounding, and the closed-form link forces are the paper's force
+    # density integrated by adaptive quadrature.
+    model = chain.chain_model('granular', 1.0, 3.0, 4)
+    state = chain.mean_thrust(model, rtol=1e-4)
+    steps = uniform_steps(32)
+    trace, warm = [], {}
+    chain.half_period(model, state.orbit_start, steps, warm=warm, trace=trace)
+    worst = 0.0
+    for k, (t, x) in enumerate(trace[1::4]):
+        w = warm[4 * k][1]
+        r, _, _, links = model.balance(t, x, w)
+        worst = max(worst, float(np.max(np.abs(r))))
+        assert links[:, :3] == pytest.approx(_link_forces_by_quadrature(x, w), abs=1e-9)
+    assert worst < 1e-10
+
+
+def test_one_link_trajectory_equals_the_core():
+    # Same method, same steps: the half-period map of the core, to rounding.
+    steps = uniform_steps(64)
+    for medium, K in (('granular', 1.3), ('viscous', 0.3)):  # noqa: N806
+        for x0 in (0.2, 0.6):
+            x_end, thrust, _ = chain.half_period(chain.chain_model(medium, 1.0, K), [x0],
+                                                 steps)
+            core_end, core_thrust, _, _ = half_period(make_model(medium, 1.0, K), x0, steps)
+            assert x_end[0] == pytest.approx(core_end, abs=1e-12)
+            if medium == 'viscous':
+                assert thrust == pytest.approx(core_thrust, abs=1e-13)
+
+
+@pytest.mark.parametrize('medium, K, rtol', [('granular', 1.3, 1e-8), ('viscous', 0.3, 1e-9)])
+def test_one_link_mean_thrust_equals_the_core(medium, K, rtol):  # noqa: N803
+    # Granular thrust differs per grid only where phi crosses 0 (the core's own quadrature
+    # there); the converged values agree within the chain's error estimate, ~1e-8 relative.
+    state = chain.mean_thrust(chain.chain_model(medium, 1.0, K), rtol=rtol)
+    core = mean_thrust(medium, 1.0, K, rtol=1e-11).mean_thrust
+    assert state.mean_thrust == pytest.approx(core, abs=2.0 * state.error + 1e-11)
+    assert state.error <= rtol * core
+
+
+@pytest.mark.parametrize('config', [FlapperConfig(),
+                                    FlapperConfig(medium='viscous', stiffness=0.005)],
+                         ids=['granular', 'viscous'])
+def test_one_link_stepper_equals_the_core_stepper(config):
+    core, mine = Stepper(config), chain.ChainStepper(config, 1)
+    for _ in range(1300):
+        core.step(1e-3)
+        mine.step(1e-3)
+    assert mine.link_angles[0] == pytest.approx(core.theta, abs=1e-10)
+    assert mine.link_rates[0] == pytest.approx(core.theta_dot, rel=1e-9, abs=1e-9)
+    assert list(mine.wrench()) == pytest.approx(list(core.wrench()), rel=1e-9, abs=1e-12)
+    assert mine.spring_torques[0] == pytest.approx(core.spring_torque, rel=1e-9, abs=1e-12)
+
+
+def test_filament_closed_form_equals_quadrature_and_rigid_limit():
+    for K, H in ((0.05, filament.CLAMPED), (0.05, filament.HINGED), (0.02, 3.0)):  # noqa: N806
+        assert filament.mean_thrust(0.1, K, H) == pytest.approx(
+            filament.mean_thrust_by_quadrature(0.1, K, H), rel=1e-10)
+    # A stiff filament on a spring K_h is the paper's rod: its small-b thrust, from the
+    # viscous core itself, and the optimum K_h = 1/3.
+    for k_h in (0.1, 1.0 / 3.0, 1.0):
+        rigid = filament.mean_thrust(0.01, 1e6, k_h / 1e6)
+        assert rigid == pytest.approx(filament.rigid_hinged_thrust(0.01, k_h), rel=1e-6)
+        assert rigid == pytest.approx(mean_thrust('viscous', 0.01, k_h, rtol=1e-9).mean_thrust,
+                                      rel=2e-4)
+
+
+B_SMALL, K_FILAMENT = 1e-3, 0.05
+
+
+def _viscous_thrust(links, profile=None, K=K_FILAMENT, rtol=1e-7):  # noqa: N803
+    model = chain.chain_model('viscous', B_SMALL, K, links, profile)
+    return chain.mean_thrust(model, rtol=rtol).mean_thrust
+
+
+def test_uniform_viscous_chain_tends_to_the_clamped_filament_at_first_order():
+    # Spring 0 (A N / L) stands for half a link's bending only, so the uniform chain is a
+    # filament on a base spring H = 2N: first order towards the clamped end, second order
+    # towards H = 2N. Measured (b = 1e-3, Sp = 2.11): -0.0998, -0.0486 against the clamped
+    # theory, -3.6e-3, -7.4e-4 against H = 2N.
+    clamped = filament.mean_thrust(B_SMALL, K_FILAMENT)
+    errors, spring_errors = [], []
+    for n in (8, 16):
+        f = _viscous_thrust(n)
+        errors.append(f / clamped - 1.0)
+        spring_errors.append(f / filament.mean_thrust(B_SMALL, K_FILAMENT, 2.0 * n) - 1.0)
+    assert 0.9 < math.log2(errors[0] / errors[1]) < 1.1
+    assert math.log2(spring_errors[0] / spring_errors[1]) > 1.9
+    assert abs(spring_errors[1]) < 1e-3
+
+
+def test_viscous_chain_with_a_half_link_base_spring_converges_at_second_order():
+    # Spring 0 doubled (2 A N / L, the stiffness of half a link): second order to clamped.
+    clamped = filament.mean_thrust(B_SMALL, K_FILAMENT)
+    e8, e16 = (_viscous_thrust(n, [2.0] + [1.0] * (n - 1)) / clamped - 1.0 for n in (8, 16))
+    assert math.log2(e8 / e16) > 1.8
+    assert abs(e16) < 1e-3
+
+
+def test_hinged_chain_tends_to_the_hinged_filament():
+    # A free first joint (spring 0 = 0): the hinged filament, y_xx(0) = 0.
+    hinged = filament.mean_thrust(B_SMALL, K_FILAMENT, filament.HINGED)
+    e8, e16 = (_viscous_thrust(n, [0.0] + [1.0] * (n - 1)) / hinged - 1.0 for n in (8, 16))
+    assert abs(e16) < abs(e8) / 3.0
+    assert abs(e16) < 5e-3
+
+
+def test_thrust_maximum_over_sperm_number_is_where_the_theory_puts_it():
+    def theory(sp):
+        return -filament.mean_thrust(B_SMALL, sp ** -4.0)
+
+    best = minimize_scalar(theory, bounds=(1.0, 5.0), method='bounded',
+                           options={'xatol': 1e-6})
+    n = 12
+    found = minimize_scalar(
+        lambda sp: -_viscous_thrust(n, [2.0] + [1.0] * (n - 1), sp ** -4.0, rtol=1e-6),
+        bounds=(1.0, 5.0), method='bounded', options={'xatol': 1e-3})
+    assert 1.5 < best.x < 3.5  # an interior optimum (measured Sp* = 2.2)
+    assert found.x == pytest.approx(best.x, rel=0.01)
+    assert -found.fun == pytest.approx(-best.fun, rel=0.01)
+    assert chain.sperm_number('viscous', best.x ** -4.0) == pytest.approx(best.x)
+
+
+def test_granular_chain_converges_in_n():
+    # K = 3, b = 1: successive N agree at a measured order ~1.1 (as the viscous chain's
+    # first order, from spring 0 standing for half a link).
+    thrusts = [chain.mean_thrust(chain.chain_model('granular', 1.0, 3.0, n), rtol=1e-5)
+               .mean_thrust for n in (2, 4, 8)]
+    d1, d2 = thrusts[0] - thrusts[1], thrusts[1] - thrusts[2]
+    assert d1 > d2 > 0.0
+    assert 0.8 < math.log2(d1 / d2) < 1.5
+
+
+def test_stiff_granular_chain_tends_to_the_weakly_flexible_asymptote():
+    # The paper's large-K_g limit link by link: F ~ c_N F1 / K, c_N = mean (1 - j/N)^3;
+    # approached like K^(-1/2), as for one link (the swing after each turning point).
+    ratios = [chain.mean_thrust(chain.chain_model('granular', 1.0, K, 2), rtol=1e-5)
+              .mean_thrust / chain.large_stiffness_thrust(2, K) for K in (10.0, 30.0)]
+    assert 1.0 - ratios[1] < (1.0 - ratios[0]) / 1.4
+    assert 0.0 < 1.0 - ratios[1] < 0.08
+    assert chain.large_stiffness_thrust(1, 10.0) == pytest.approx(
+        GranularMedium().weight * (1.0 + GranularMedium().weight) / 20.0)
+    assert chain.large_stiffness_thrust(400, 1.0) == pytest.approx(
+        0.25 * chain.large_stiffness_thrust(1, 1.0), rel=0.01)
+
+
+def test_viscous_stepper_mean_force_tends_to_the_mean_thrust():
+    config = FlapperConfig(medium='viscous', stiffness=0.005, amplitude=0.05)
+    stepper = chain.ChainStepper(config, 4)
+    for _ in range(12000):
+        stepper.step(1e-3)
+    expected = chain.mean_thrust(chain.config_chain(config, 4), rtol=1e-8).mean_thrust
+    assert -stepper.period_mean.force_x / config.force_scale == pytest.approx(expected,
+                                                                              rel=1e-4)
+    assert stepper.joint_positions.shape == (5, 2)
+    assert len(stepper.link_wrenches()) == 4
+    total = np.sum([list(w)[:2] for w in stepper.link_wrenches()], axis=0)
+    assert total == pytest.approx(list(stepper.wrench())[:2], rel=1e-12)
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(ValueError):
+        chain.chain_model('granular', 1.0, 1.0, 0)
+    with pytest.raises(ValueError):
+        chain.chain_model('granular', 1.0, 1.0, 2, [1.0])
+    with pytest.raises(ValueError):
+        chain.chain_model('granular', 1.0, 1.0, 2, [0.0, 1.0])
+    with pytest.raises(ValueError):
+        chain.chain_model('viscous', 1.0, -1.0, 2)
+    assert ck.GRANULAR != ck.VISCOUS
