@@ -55,7 +55,7 @@ import math
 from typing import NamedTuple, Sequence
 
 from flapper_ros.core import chain_kernels as ck
-from flapper_ros.core.asymptotics import granular_large_k_f1, steady_angle
+from flapper_ros.core.asymptotics import granular_large_k_f1
 from flapper_ros.core.dynamics import GranularModel, SolverError, stroke_sign
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.parameters import FlapperConfig
@@ -99,7 +99,7 @@ class ChainModel:
 
     @property
     def kernel_args(self) -> tuple[int, float, float, float, np.ndarray]:
-        """The model as the kernels take it: kind, sin^2 gamma0, weight, 1/gamma, springs."""
+        """Return the model as the kernels take it: kind, sin^2 g0, weight, 1/gamma, springs."""
         if not self._arrays:
             if self.medium == 'granular':
                 medium = GranularMedium(self.ratio, self.gamma0)
@@ -113,7 +113,7 @@ class ChainModel:
         return abs(self.b * math.cos(t)) if self.strokes else 1.0
 
     def drive(self, t: float, sigma: float) -> float:
-        """``v0``: the driven end's velocity per unit rate (granular ``sigma``, viscous ``b cos t``)."""
+        """Return ``v0``, the driven end's velocity per unit rate (``sigma``, or ``b cos t``)."""
         return sigma if self.strokes else self.b * math.cos(t)
 
     def balance(self, t: float, theta: np.ndarray, w: np.ndarray, sigma: float = 1.0,
@@ -152,8 +152,10 @@ def chain_model(medium: str, b: float, K: float, links: int = 1,  # noqa: N803
         raise ValueError(f'K must be finite and > 0, got {K!r}')
     if isinstance(links, bool) or not isinstance(links, int) or not 1 <= links <= MAX_LINKS:
         raise ValueError(f'links must be an integer in [1, {MAX_LINKS}], got {links!r}')
-    profile = [1.0] * links if stiffness_profile is None else [float(p) for p in
-                                                                stiffness_profile]
+    if stiffness_profile is None:
+        profile = [1.0] * links
+    else:
+        profile = [float(p) for p in stiffness_profile]
     if len(profile) != links:
         raise ValueError(f'stiffness_profile needs {links} values, got {len(profile)}')
     if not all(math.isfinite(p) and p >= 0.0 for p in profile) or (
@@ -596,16 +598,16 @@ class ChainStepper:
         return self._model.balance(self.phase, self._x, self._w, self._sigma)[3]
 
     def link_wrenches(self) -> list[LinkWrench]:
-        """The medium's wrench on every link now (torque about the link's own joint)."""
+        """Return the medium's wrench on every link now (torque about the link's own joint)."""
         force, torque = self._config.force_scale, self._config.torque_scale
-        return [LinkWrench(fx * force, fy * force, tq * torque)
+        return [LinkWrench(float(fx * force), float(fy * force), float(tq * torque))
                 for fx, fy, tq, _, _ in self._links()]
 
     def wrench(self) -> Wrench:
-        """The medium's total force on the chain and its torque about the driven end."""
+        """Return the medium's total force on the chain and its torque about the driven end."""
         fx, fy, tq = _totals(self._links())
         force = self._config.force_scale
-        return Wrench(fx * force, fy * force, tq * self._config.torque_scale)
+        return Wrench(float(fx * force), float(fy * force), float(tq * self._config.torque_scale))
 
     # --- stepping ------------------------------------------------------------------------
 

@@ -13,8 +13,9 @@
 # limitations under the License.
 
 """
-Linear elastohydrodynamics of a filament driven at one end (Wiggins & Goldstein, PRL 80,
-3879, 1998): the continuum limit of the viscous N-link chain, for tests and figures.
+Linear elastohydrodynamics of a filament driven at one end: the viscous chain's limit.
+
+Wiggins & Goldstein, PRL 80, 3879 (1998); used by tests and figures only.
 
 Small deflections ``y(x, t)`` of a filament of length ``L``, bending stiffness ``A``, in viscous
 RFT: ``xi_perp y_t = -A y_xxxx``.  Dimensionless (length ``L``, time ``1/omega``): ``y_t =
@@ -56,7 +57,7 @@ HINGED = 0.0
 
 
 def roots(K: float) -> np.ndarray:  # noqa: N803
-    """The four ``lambda`` with ``lambda^4 = -i / K``."""
+    """Return the four ``lambda`` with ``lambda^4 = -i / K``."""
     sp = K ** -0.25
     return np.array([sp * cmath.exp(1j * math.pi * (m / 2.0 - 0.125)) for m in range(4)])
 
@@ -94,7 +95,7 @@ def shape(x: np.ndarray, b: float, K: float, H: float = CLAMPED,  # noqa: N803
 
 def mean_thrust(b: float, K: float, H: float = CLAMPED,  # noqa: N803
                 drag_ratio: float = 2.0) -> float:
-    """The filament's mean propulsive force, closed form (module docstring)."""
+    """Return the filament's mean propulsive force, in closed form (module docstring)."""
     c = amplitudes(b, K, H)
     y1, y2, y3 = (_basis(K, 0.0, k) @ c for k in (1, 2, 3))
     bracket = (y3 * y1.conjugate()).real - 0.5 * abs(y2) ** 2
@@ -120,7 +121,7 @@ def sperm_number(K: float) -> float:  # noqa: N803
 
 def rigid_hinged_thrust(b: float, K_h: float, drag_ratio: float = 2.0) -> float:  # noqa: N803
     """
-    The rigid rod on a spring, linearised (``K -> inf`` at fixed ``K_h``).
+    Return the thrust of the rigid rod on a spring, linearised (``K -> inf``, fixed ``K_h``).
 
     ``theta' / 3 + K_h theta + (b/2) cos t = 0`` gives ``F = (1 - 1/gamma) (b^2/4) K_h /
     (K_h^2 + 1/9)``, largest at ``K_h = 1/3``, the paper's small-``b`` optimum.
