@@ -60,7 +60,7 @@ from flapper_ros.core.dynamics import GranularModel, SolverError, stroke_sign
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.stepper import Wrench
-from flapper_ros.core.thrust import graded_steps, uniform_steps
+from flapper_ros.core.thrust import uniform_steps
 import numpy as np
 
 __all__ = ['ChainModel', 'ChainSteadyState', 'ChainStepper', 'LinkWrench', 'SolverError',
@@ -248,15 +248,38 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
 def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float, sigma: float,
           sensitivity: bool, guess: tuple | None, depth: int) -> tuple:
     """
-    One Radau step, halved on failure.
+    One Radau step; on failure other starting points for Newton, then halved.
 
     :return: ``(x, w, wrench integrals, dx/dx0, iterations, stage rates)``; the stage rates
         are None for a halved step.
     """
     kind, mu2, weight, inv_gamma, springs = model.kernel_args
-    w1, w2 = (w0, w0) if guess is None else guess
-    ok, w1, w2, x1, x2, used, links1, links2, sens, _ = ck.chain_radau(
-        kind, mu2, weight, inv_gamma, springs, model.b, sigma, t0, h, x0, w1, w2, sensitivity)
+
+    def attempt(h: float, w1: np.ndarray, w2: np.ndarray) -> tuple:
+        return ck.chain_radau(kind, mu2, weight, inv_gamma, springs, model.b, sigma, t0, h,
+                              x0, w1, w2, sensitivity)
+
+    first = (w0, w0) if guess is None else guess
+    result = attempt(h, *first)
+    used = result[5]
+    if not result[0] and model.strokes:
+        # Granular: where the springs hold nearly all the medium can give (the start of a
+        # stroke) Newton's method converges from some points only. Try rest, then a slow
+        # turn against the stroke, then the stage rates of a longer step (whose rates are
+        # smaller: easier) as continuation.
+        tries = [(np.zeros(x0.size),) * 2, (np.full(x0.size, -sigma),) * 2]
+        for factor in (2.0, 4.0, 8.0):
+            longer = attempt(factor * h, *first)
+            used += longer[5]
+            if longer[0]:
+                tries.append((longer[1], longer[2]))
+                break
+        for trial in tries:
+            result = attempt(h, *trial)
+            used += result[5]
+            if result[0]:
+                break
+    ok, w1, w2, x1, x2, _, links1, links2, sens, _ = result
     if ok:
         wrench = h * (ck.A21 * _totals(links1) + ck.A22 * _totals(links2))
         return x2, w2, wrench, sens, used, (w1, w2)
@@ -265,7 +288,7 @@ def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float
     xa, wa, fa, sa, ia, _ = _step(model, t0, x0, w0, h / 2, sigma, sensitivity, None, depth + 1)
     xb, wb, fb, sb, ib, _ = _step(model, t0 + h / 2, xa, wa, h / 2, sigma, sensitivity, None,
                                   depth + 1)
-    return xb, wb, fa + fb, (sb @ sa if sensitivity else None), ia + ib, None
+    return xb, wb, fa + fb, (sb @ sa if sensitivity else None), used + ia + ib, None
 
 
 def _totals(links: np.ndarray) -> np.ndarray:
@@ -380,6 +403,26 @@ class ChainSteadyState:
     orbit_start: tuple[float, ...]  # link angles at the half period's start
 
 
+def crossing_steps(n: int, crossing: float) -> list[float]:
+    """
+    Return about ``n`` steps over a stroke, graded quadratically at ``crossing`` only.
+
+    Where link 0 passes ``theta = 0`` the thrust density has a ``|t - t*| log|t - t*|``
+    point (as for one link).  Unlike :func:`~flapper_ros.core.thrust.graded_steps` the
+    steps are not refined at the turning point: a chain whose base spring holds nearly all
+    the medium can give swings across at the start of a stroke, and tiny first steps would
+    need rates beyond Newton's reach there; the L-stable step takes the swing in its stride.
+    """
+    h = math.pi / n
+    if not 0.0 < crossing < math.pi:
+        return uniform_steps(n)
+    first = math.ceil(2.0 * crossing / h)
+    second = math.ceil(2.0 * (math.pi - crossing) / h)
+    nodes = [crossing * (1.0 - (1.0 - j / first) ** 2) for j in range(first)]
+    nodes += [crossing + (math.pi - crossing) * (j / second) ** 2 for j in range(second + 1)]
+    return [b - a for a, b in zip(nodes, nodes[1:])]
+
+
 def _floor(model: ChainModel) -> float:
     if model.strokes:
         return 1e-3 * 0.5 * (1.0 + model.ratio * math.cos(model.gamma0))
@@ -439,7 +482,7 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
     while n < 8.0 * abs(model.b):
         n *= 2
     while n <= max_steps:
-        steps = uniform_steps(n) if crossing is None else graded_steps(n, crossing)
+        steps = uniform_steps(n) if crossing is None else crossing_steps(n, crossing)
         warm: dict = {}
         try:
             x0 = _orbit(model, steps, x0, warm, trace)
