@@ -350,9 +350,9 @@ def half_period(model: ChainModel, x0: Sequence[float], steps: Sequence[float],
 
 
 def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: dict,
-           trace: list) -> np.ndarray:
+           trace: list) -> tuple[np.ndarray, float]:
     """
-    Return the fixed point of ``x0 -> -x_end`` by Newton's method on ``x0 + x_end``.
+    Return the fixed point of ``x0 -> -x_end`` (Newton's method on ``x0 + x_end``), and F.
 
     The map's Jacobian comes from the steps' sensitivities; it is recomputed only while
     the residual falls slowly (a chord iteration otherwise), and a step that would raise the
@@ -365,8 +365,8 @@ def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: dict
         need = jacobian is None
         try:
             trace.clear()
-            x_end, _, monodromy = half_period(model, x, steps, sensitivity=need, warm=warm,
-                                              trace=trace)
+            x_end, thrust, monodromy = half_period(model, x, steps, sensitivity=need,
+                                                   warm=warm, trace=trace)
         except SolverError:
             # No balance along the way: the guess is too far out; back towards the best
             # point (or, from the first guess, towards the straight chain).
@@ -375,7 +375,7 @@ def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: dict
         f = x + x_end
         size = float(np.max(np.abs(f)))
         if size <= 1e-13 * (1.0 + float(np.max(np.abs(x)))):
-            return x
+            return x, thrust
         if best is not None and size > best[2]:
             x = 0.5 * (x + best[0])
             continue
@@ -485,7 +485,7 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
         steps = uniform_steps(n) if crossing is None else crossing_steps(n, crossing)
         warm: dict = {}
         try:
-            x0 = _orbit(model, steps, x0, warm, trace)
+            x0, thrust = _orbit(model, steps, x0, warm, trace)
         except SolverError:
             if previous is not None:
                 raise
@@ -494,7 +494,6 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
             continue
         if model.strokes:
             crossing = _crossing(trace, _start(model))
-        thrust = half_period(model, x0, steps, warm=warm)[1]
         if previous is not None:
             last, change = change, thrust - previous
             settled = (last is not None and abs(change) <= abs(last) / 4.0
