@@ -257,3 +257,18 @@ def test_bad_arguments_are_refused():
     with pytest.raises(ValueError):
         chain.chain_model('viscous', 1.0, -1.0, 2)
     assert ck.GRANULAR != ck.VISCOUS
+
+
+def test_granular_stepper_runs_on_the_periodic_orbit():
+    # N > 1 granular starts on the orbit at the turning point: its period means are the
+    # chain's mean thrust (measured 4e-6 relative at 1000 steps per period).
+    config = FlapperConfig().with_dimensionless(1.0, 3.0)
+    stepper = chain.ChainStepper(config, 4)
+    assert stepper.phase == pytest.approx(1.5 * math.pi)
+    for _ in range(1130):
+        stepper.step(2e-3)
+    expected = chain.mean_thrust(chain.config_chain(config, 4), rtol=1e-6).mean_thrust
+    assert stepper.periods == 3  # the first ends a quarter period after the start
+    assert -stepper.period_mean.force_x / config.force_scale == pytest.approx(expected,
+                                                                              rel=1e-3)
+    assert stepper.joint_angles.sum() == pytest.approx(stepper.link_angles[-1])

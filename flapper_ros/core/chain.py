@@ -569,7 +569,14 @@ class ChainStepper:
         return self._model.links
 
     def reset(self) -> None:
-        """Return to time 0, phase 0, a straight chain at ``config.initial_angle``."""
+        """
+        Return to time 0: phase 0 and a straight chain at ``config.initial_angle``.
+
+        A granular chain of N > 1 links starts on its periodic orbit instead, at the
+        turning point (phase ``3 pi / 2``): a straight chain is either normal to its motion,
+        where the granular torque is flat in every rate and Newton's method cannot start, or
+        bent at joint 0 only, which a stiff spring 0 cannot hold against the medium.
+        """
         self.time = 0.0
         self.phase = 0.0
         self.periods = 0
@@ -577,6 +584,9 @@ class ChainStepper:
         self._sums = np.zeros(3)
         self._period_time = 0.0
         self._x = np.full(self.links, self._config.initial_angle)
+        if self._model.strokes and self.links > 1:
+            self.phase = 1.5 * math.pi
+            self._x = np.array(mean_thrust(self._model, rtol=1e-3).orbit_start)
         self._settle()
 
     def _settle(self) -> None:
