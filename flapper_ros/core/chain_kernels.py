@@ -299,6 +299,69 @@ def _drive(kind: int, b: float, sigma: float, t: float) -> float:
 
 
 @kernel
+def lu_factor(a: np.ndarray) -> tuple[bool, np.ndarray, np.ndarray]:
+    """
+    LU factorisation with partial pivoting, in plain loops: ``(ok, lu, pivots)``.
+
+    Written out rather than numpy's LAPACK: for these small matrices (2N <= a few hundred)
+    one thread is fastest, and a multithreaded BLAS on a busy machine was measured 100x
+    slower than this (N = 50: 68 ms against 0.7 ms per step).
+    """
+    n = a.shape[0]
+    lu = a.copy()
+    pivots = np.arange(n)
+    for k in range(n):
+        p = k
+        big = abs(lu[k, k])
+        for i in range(k + 1, n):
+            if abs(lu[i, k]) > big:
+                big, p = abs(lu[i, k]), i
+        if not (big > 0.0 and math.isfinite(big)):
+            return False, lu, pivots
+        if p != k:
+            for j in range(n):
+                lu[k, j], lu[p, j] = lu[p, j], lu[k, j]
+            pivots[k], pivots[p] = pivots[p], pivots[k]
+        inv = 1.0 / lu[k, k]
+        for i in range(k + 1, n):
+            f = lu[i, k] * inv
+            lu[i, k] = f
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    lu[i, j] -= f * lu[k, j]
+    return True, lu, pivots
+
+
+@kernel
+def lu_solve(lu: np.ndarray, pivots: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve ``A x = b`` from :func:`lu_factor`."""
+    n = lu.shape[0]
+    x = np.empty(n)
+    for i in range(n):
+        x[i] = b[pivots[i]]
+    for i in range(n):
+        acc = x[i]
+        for k in range(i):
+            acc -= lu[i, k] * x[k]
+        x[i] = acc
+    for i in range(n - 1, -1, -1):
+        acc = x[i]
+        for k in range(i + 1, n):
+            acc -= lu[i, k] * x[k]
+        x[i] = acc / lu[i, i]
+    return x
+
+
+@kernel
+def lu_solve_columns(lu: np.ndarray, pivots: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve ``A X = B`` column by column from :func:`lu_factor`."""
+    x = np.empty_like(b)
+    for j in range(b.shape[1]):
+        x[:, j] = lu_solve(lu, pivots, np.ascontiguousarray(b[:, j]))
+    return x
+
+
+@kernel
 def chain_solve(kind: int, mu2: float, weight: float, inv_gamma: float, springs: np.ndarray,
                 v0: float, theta: np.ndarray, w: np.ndarray) -> tuple[bool, np.ndarray, int]:
     """
@@ -311,10 +374,10 @@ def chain_solve(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
     r, _, rw, _ = chain_balance(kind, mu2, weight, inv_gamma, springs, v0, theta, w, True)
     norm = np.sqrt(np.sum(r * r))
     for iteration in range(1, 60):
-        try:
-            delta = np.linalg.solve(rw, r)
-        except Exception:  # noqa: B902 (numba raises a plain Exception on a singular matrix)
+        ok, lu, pivots = lu_factor(rw)
+        if not ok:
             break
+        delta = lu_solve(lu, pivots, r)
         size = np.max(np.abs(delta))
         if not math.isfinite(size):
             break
@@ -360,7 +423,8 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
     v1, v2 = _drive(kind, b, sigma, t1), _drive(kind, b, sigma, t2)
     w1, w2 = w1.copy(), w2.copy()
     tol = 1e-10 * (1.0 + np.max(np.abs(x0)))
-    inverse = np.zeros((2 * n, 2 * n))
+    lu = np.zeros((2 * n, 2 * n))
+    pivots = np.arange(2 * n)
     rhs = np.zeros(2 * n)
     fresh = True
     have = False
@@ -380,16 +444,12 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
             m[n:, n:] = rx2 * (A22 * b2) + rw2
             if not np.all(np.isfinite(m)):
                 break
-            try:
-                inverse = np.ascontiguousarray(np.linalg.inv(m))
-            except Exception:  # noqa: B902 (numba raises a plain Exception on singular)
-                break
-            have = True
+            have, lu, pivots = lu_factor(m)
         if not have:
             break
         rhs[:n] = r1
         rhs[n:] = r2
-        delta = inverse @ rhs
+        delta = lu_solve(lu, pivots, rhs)
         d1, d2 = delta[:n], delta[n:]
         size = np.max(np.abs(delta))
         if not math.isfinite(size):
@@ -419,10 +479,8 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
                 right = np.zeros((2 * n, n))
                 right[:n, :] = -rx1
                 right[n:, :] = -rx2
-                try:
-                    dw = np.linalg.solve(m, right)
-                except Exception:  # noqa: B902
-                    dw = np.zeros((2 * n, n))
+                ok, lu, pivots = lu_factor(m)
+                dw = lu_solve_columns(lu, pivots, right) if ok else np.zeros((2 * n, n))
                 sens = identity + A21 * b1 * dw[:n, :] + A22 * b2 * dw[n:, :]
             return True, w1, w2, x1, x2, iteration, links1, links2, sens, r2
     empty = np.zeros((n, 5))
