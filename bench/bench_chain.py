@@ -160,7 +160,12 @@ def main() -> None:
             print(f'{medium:9} {b:4g} {K:5g} {links:3d}  core failed: {error}')
             continue
         core = time.perf_counter() - begin
-        base, per_period, periods = baseline_cost(medium, b, K, links, model, state)
+        try:
+            base, per_period, periods = baseline_cost(medium, b, K, links, model, state)
+        except chain.SolverError as error:
+            print(f'{medium:9} {b:4g} {K:5g} {links:3d} {state.mean_thrust:10.6f} {core:8.3f}'
+                  f'  (baseline estimate failed: {error})')
+            continue
         print(f'{medium:9} {b:4g} {K:5g} {links:3d} {state.mean_thrust:10.6f} {core:8.3f} '
               f'{base:11.1f} {per_period:8d} {periods:7d} {base / core:8.0f}', flush=True)
 

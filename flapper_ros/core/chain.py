@@ -350,15 +350,16 @@ def half_period(model: ChainModel, x0: Sequence[float], steps: Sequence[float],
 
 
 def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: dict,
-           trace: list) -> tuple[np.ndarray, float]:
+           trace: list, jacobian: np.ndarray | None = None
+           ) -> tuple[np.ndarray, float, np.ndarray | None]:
     """
-    Return the fixed point of ``x0 -> -x_end`` (Newton's method on ``x0 + x_end``), and F.
+    Return the fixed point of ``x0 -> -x_end`` (Newton's method on ``x0 + x_end``), F there.
 
     The map's Jacobian comes from the steps' sensitivities; it is recomputed only while
-    the residual falls slowly (a chord iteration otherwise), and a step that would raise the
-    residual is halved (far from the orbit, a pass can find no balance: also halved).
+    the residual falls slowly (a chord iteration otherwise: ``jacobian``, e.g. the coarser
+    level's, is returned for the next), and a step that would raise the residual is halved
+    (far from the orbit, a pass can find no balance: also halved).
     """
-    jacobian = None
     best = None  # (x, residual, size) of the best pass so far
     x = x0.copy()
     for _ in range(80):
@@ -375,7 +376,7 @@ def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: dict
         f = x + x_end
         size = float(np.max(np.abs(f)))
         if size <= 1e-13 * (1.0 + float(np.max(np.abs(x)))):
-            return x, thrust
+            return x, thrust, jacobian
         if best is not None and size > best[2]:
             x = 0.5 * (x + best[0])
             continue
@@ -383,7 +384,10 @@ def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: dict
         best = (x, f, size)
         if need:
             jacobian = np.eye(x.size) + monodromy
-        x = x - np.linalg.solve(jacobian, f)
+        ok, lu, pivots = ck.lu_factor(jacobian)
+        if not ok:
+            raise SolverError('the period map of the chain is singular')
+        x = x - ck.lu_solve(lu, pivots, f)
         if slow and not need:
             jacobian = None  # the chord has gone stale: a fresh Jacobian on the next pass
     raise SolverError('the periodic orbit of the chain was not found')
@@ -476,7 +480,7 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
                                 (0.0,) * n_links)
     floor = _floor(model)
     x0 = _first_guess(model)
-    previous = change = crossing = None
+    previous = change = crossing = jacobian = None
     trace: list = []
     n = 8
     while n < 8.0 * abs(model.b):
@@ -485,8 +489,9 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
         steps = uniform_steps(n) if crossing is None else crossing_steps(n, crossing)
         warm: dict = {}
         try:
-            x0, thrust = _orbit(model, steps, x0, warm, trace)
+            x0, thrust, jacobian = _orbit(model, steps, x0, warm, trace, jacobian)
         except SolverError:
+            jacobian = None
             if previous is not None:
                 raise
             n *= 2
