@@ -14,9 +14,13 @@
 
 """The N-link flapper against the one-link core, quadrature, EHD theory and asymptotes."""
 
+import json
 import math
+import os
+import subprocess
+import sys
 
-from flapper_ros.core import chain, chain_kernels as ck, filament
+from flapper_ros.core import chain, chain_kernels as ck, filament, jit
 from flapper_ros.core.dynamics import GranularModel, ViscousModel
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.parameters import FlapperConfig
@@ -272,3 +276,31 @@ def test_granular_stepper_runs_on_the_periodic_orbit():
     assert -stepper.period_mean.force_x / config.force_scale == pytest.approx(expected,
                                                                               rel=1e-3)
     assert stepper.joint_angles.sum() == pytest.approx(stepper.link_angles[-1])
+
+
+NO_JIT_SCRIPT = """
+import json
+from flapper_ros.core import chain, jit
+m = chain.chain_model('granular', 1.0, 3.0, 3)
+r, rx, rw, _ = m.balance(0.0, [0.3, 0.5, 0.6], [-2.0, 0.5, 0.1], jacobian=True)
+print(json.dumps({'jit': jit.ENABLED, 'balance': [r.tolist(), rx.tolist(), rw.tolist()],
+    'viscous': chain.mean_thrust(chain.chain_model('viscous', 1.0, 0.3, 3),
+                                 rtol=1e-4).mean_thrust}))
+"""
+
+
+def test_chain_kernels_without_numba_give_the_same_numbers():
+    if not jit.ENABLED:
+        pytest.skip('numba is not installed: only the Python kernels exist')
+    env = dict(os.environ, FLAPPER_NO_JIT='1')
+    result = subprocess.run([sys.executable, '-c', NO_JIT_SCRIPT], env=env,
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    python = json.loads(result.stdout)
+    assert python['jit'] is False
+    model = chain.chain_model('granular', 1.0, 3.0, 3)
+    compiled = model.balance(0.0, [0.3, 0.5, 0.6], [-2.0, 0.5, 0.1], jacobian=True)[:3]
+    for mine, theirs in zip(compiled, python['balance']):
+        assert mine == pytest.approx(np.array(theirs), rel=1e-12, abs=1e-14)
+    assert chain.mean_thrust(chain.chain_model('viscous', 1.0, 0.3, 3), rtol=1e-4).mean_thrust \
+        == pytest.approx(python['viscous'], rel=1e-10)
