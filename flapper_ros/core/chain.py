@@ -293,9 +293,7 @@ def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float
 
 def _totals(links: np.ndarray) -> np.ndarray:
     """Total force ``(F_x, F_y)`` on the chain and its torque about the driven end."""
-    fx, fy = links[:, 0].sum(), links[:, 1].sum()
-    torque = float(np.sum(links[:, 3] * links[:, 1] - links[:, 4] * links[:, 0] + links[:, 2]))
-    return np.array([fx, fy, torque])
+    return ck.totals(links)
 
 
 def _start_rates(model: ChainModel, t0: float, x0: np.ndarray, sigma: float = 1.0

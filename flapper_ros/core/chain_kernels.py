@@ -289,6 +289,17 @@ def chain_balance(kind: int, mu2: float, weight: float, inv_gamma: float, spring
 
 
 @kernel
+def totals(links: np.ndarray) -> np.ndarray:
+    """Total force ``(F_x, F_y)`` on the chain and its torque about the driven end."""
+    out = np.zeros(3)
+    for i in range(links.shape[0]):
+        out[0] += links[i, 0]
+        out[1] += links[i, 1]
+        out[2] += links[i, 3] * links[i, 1] - links[i, 4] * links[i, 0] + links[i, 2]
+    return out
+
+
+@kernel
 def _rate(kind: int, b: float, t: float) -> float:
     return abs(b * math.cos(t)) if kind == GRANULAR else 1.0
 
@@ -373,7 +384,7 @@ def chain_solve(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
     w = w.copy()
     r, _, rw, _ = chain_balance(kind, mu2, weight, inv_gamma, springs, v0, theta, w, True)
     norm = np.sqrt(np.sum(r * r))
-    for iteration in range(1, 60):
+    for iteration in range(1, 40):
         ok, lu, pivots = lu_factor(rw)
         if not ok:
             break
@@ -384,7 +395,7 @@ def chain_solve(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
         if size <= 1e-13 * (1.0 + np.max(np.abs(w))):
             return True, w - delta, iteration
         scale = 1.0
-        for _ in range(30):
+        for _ in range(20):
             trial = w - scale * delta
             r_new, _, rw_new, _ = chain_balance(kind, mu2, weight, inv_gamma, springs, v0,
                                                 theta, trial, True)
@@ -397,7 +408,7 @@ def chain_solve(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
         w, r, rw, norm = trial, r_new, rw_new, norm_new
         if norm == 0.0:
             return True, w, iteration
-    return False, w, 60
+    return False, w, 40
 
 
 @kernel
