@@ -100,12 +100,13 @@ def test_balance_along_the_granular_orbit_is_exact_and_matches_quadrature():
     trace, warm = [], {}
     chain.half_period(model, state.orbit_start, steps, warm=warm, trace=trace)
     worst = 0.0
-    for k, (t, x) in enumerate(trace[1::4]):
-        w = warm[4 * k][1]
+    for k, (t, x) in enumerate(trace[1:]):
+        w = warm[k][1]
         r, _, _, links = model.balance(t, x, w)
         worst = max(worst, float(np.max(np.abs(r))))
-        assert links[:, :3] == pytest.approx(_link_forces_by_quadrature(x, w), abs=1e-9)
-    assert worst < 1e-10
+        if k % 4 == 0:
+            assert links[:, :3] == pytest.approx(_link_forces_by_quadrature(x, w), abs=1e-9)
+    assert worst < 1e-13  # measured 8.9e-16
 
 
 def test_one_link_trajectory_equals_the_core():
@@ -208,7 +209,7 @@ def test_thrust_maximum_over_sperm_number_is_where_the_theory_puts_it():
     found = minimize_scalar(
         lambda sp: -_viscous_thrust(n, [2.0] + [1.0] * (n - 1), sp ** -4.0, rtol=1e-6),
         bounds=(1.0, 5.0), method='bounded', options={'xatol': 1e-3})
-    assert 1.5 < best.x < 3.5  # an interior optimum (measured Sp* = 2.2)
+    assert 1.5 < best.x < 3.5  # an interior optimum: measured Sp* = 1.890, chain 1.888
     assert found.x == pytest.approx(best.x, rel=0.01)
     assert -found.fun == pytest.approx(-best.fun, rel=0.01)
     assert chain.sperm_number('viscous', best.x ** -4.0) == pytest.approx(best.x)
