@@ -465,10 +465,14 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
     Levels of ``n`` steps per half period, doubled until the Richardson estimate of the
     error (observed order, at most 3) is below ``rtol`` relative (absolute below a floor of
     ``1e-3`` of the medium's capacity, granular, or ``1e-3 b^2 / 8``, viscous).  Granular
-    steps are graded at the turning point and where link 0 crosses ``theta = 0``, as the
-    one-link core's.
+    steps are graded where link 0 crosses ``theta = 0`` (:func:`crossing_steps`).
 
-    :raises SolverError: if ``rtol`` is not reached within ``max_steps``.
+    Known limit: in granular media the orbit search can fail (``SolverError``) where the
+    balance at a stroke's start is nearly lost -- a base spring holding almost all the
+    medium can give (e.g. ``K = 1.3`` at N = 16 and 20, though N = 10 and 50 work) -- or
+    for soft chains (``K = 0.1``, N >= 4), whose rates Newton's method cannot find from rest.
+
+    :raises SolverError: if ``rtol`` is not reached within ``max_steps``, or no orbit found.
     """
     if not (math.isfinite(rtol) and rtol > 0.0):
         raise ValueError(f'rtol must be finite and > 0, got {rtol!r}')
