@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 import math
+import sys
 from typing import Any
 
 MEDIA = ('granular', 'viscous')
@@ -48,6 +49,7 @@ class Parameter:
     minimum: float | None = None
     maximum: float | None = None
     min_exclusive: bool = False
+    max_exclusive: bool = False
     choices: tuple[str, ...] = ()
     # Physical parameters go into FlapperConfig; the others drive the node's clock.
     physical: bool = True
@@ -63,12 +65,27 @@ class Parameter:
         if self.kind is str:
             return 'a non-empty string'
         low = '>' if self.min_exclusive else '>='
+        high = '<' if self.max_exclusive else '<='
         parts = ['finite']
         if self.minimum is not None:
             parts.append(f'{low} {self.minimum:g}')
         if self.maximum is not None:
-            parts.append(f'<= {self.maximum:g}')
+            parts.append(f'{high} {self.maximum:g}')
         return ' and '.join(parts)
+
+    def range_error(self, value: Any) -> str:
+        """
+        Say that ``value`` is out of range, in the words rclpy uses for a declared range.
+
+        rclpy checks the descriptor's ``FloatingPointRange`` itself, before any callback of
+        ours, and reports ``Parameter NAME out of range Min: ..., Max: ..., value: ...``; the
+        bounds it cannot express (exclusive ones) are reported the same way, so a user sees
+        one kind of message whichever check caught the value.
+        """
+        low = f'{self.minimum}' + (' (exclusive)' if self.min_exclusive else '')
+        high = f'{self.maximum}' + (' (exclusive)' if self.max_exclusive else '')
+        dot = '.' if self.kind is int else ''  # rclpy's integer message has one, its float not
+        return f'Parameter {self.name} out of range{dot} Min: {low}, Max: {high}, value: {value}'
 
     def check(self, value: Any) -> Any:
         """
@@ -94,9 +111,9 @@ class Parameter:
         if ok and self.minimum is not None:
             ok = value > self.minimum if self.min_exclusive else value >= self.minimum
         if ok and self.maximum is not None:
-            ok = value <= self.maximum
+            ok = value < self.maximum if self.max_exclusive else value <= self.maximum
         if not ok:
-            raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
+            raise ValueError(self.range_error(value))
         return value
 
 
@@ -114,8 +131,9 @@ PARAMETERS: tuple[Parameter, ...] = (
     _positive('radius', 0.005, 'm', 'Rod radius r (slender: r < L).', 1e3),
     _positive('C_S', 3640.0, 'N/m^2', 'Granular RFT coefficient C_S.', 1e12),
     _positive('C_F', 2000.0, 'N/m^2', 'Granular RFT coefficient C_F (C_par = 2 r C_F).', 1e12),
+    # Exclusive at pi/2 as well: the granular model needs 0 < gamma0 < pi/2 (tan, cot).
     Parameter('gamma0', math.radians(13.8), 'rad', 'Granular RFT angle gamma0.',
-              0.0, math.pi / 2, True),
+              0.0, math.pi / 2, True, True),
     _positive('xi_perp', 2.0, 'N*s/m^2', 'Viscous normal resistance coefficient xi_perp.',
               1e12),
     _positive('drag_ratio', 2.0, '', 'Viscous resistance ratio gamma = xi_perp / xi_par.',
@@ -168,6 +186,37 @@ class FlapperConfig:
             raise ValueError(
                 f'radius must be < length (a slender rod), got radius={self.radius!r} '
                 f'and length={self.length!r}')
+        self._check_model_domain()
+
+    def _check_model_domain(self) -> None:
+        """
+        Check that the dimensionless model the core builds from these values is defined.
+
+        Each value lies in its own range, yet their products and quotients can still leave
+        the floats (``C_F = 1e-320`` makes ``C_par L^2`` underflow and ``K_g`` divide by 0):
+        the scales and ``b``, ``K`` (and ``C_S/C_F``) must be finite and, where they divide,
+        normal floats, or the core would raise or publish garbage later.
+        """
+        granular = self.medium == 'granular'
+        uses = 'radius, C_F or length' if granular else 'xi_perp, length or frequency'
+        tiny = sys.float_info.min
+        scale = (2.0 * self.radius * self.C_F * self.length if granular
+                 else self.xi_perp * self.length ** 2 * self.omega)
+        for name, value, unit in (('force scale', scale, 'N'),
+                                  ('torque scale', scale * self.length, 'N*m')):
+            if not (math.isfinite(value) and value >= tiny):
+                raise ValueError(f'the {name} of the {self.medium} model is {value!r} {unit}, '
+                                 f'outside the normal floats: change {uses}')
+        k_name = 'K_g' if granular else 'K_v'
+        stiffness = self.stiffness / (scale * self.length)
+        if not (math.isfinite(stiffness) and stiffness >= tiny):
+            raise ValueError(f'{k_name} = stiffness / torque scale is {stiffness!r}, outside '
+                             f'the normal floats: change stiffness or {uses}')
+        if not math.isfinite(self.amplitude / self.length):
+            raise ValueError('b = amplitude / length is not finite: change amplitude or length')
+        if granular and not math.isfinite(self.C_S / self.C_F):
+            raise ValueError(f'C_S / C_F is not finite ({self.C_S!r} / {self.C_F!r}): '
+                             'change C_S or C_F')
 
     def replace(self, **changes: Any) -> FlapperConfig:
         """Return a validated copy with ``changes`` applied."""

@@ -33,11 +33,23 @@ from flapper_ros.core.dynamics import integrate, SolverError, stroke_sign
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.thrust import config_model
 
-__all__ = ['SolverError', 'Stepper', 'Wrench']
+__all__ = ['SolverError', 'Stepper', 'UnphysicalState', 'Wrench']
 
 TWO_PI = 2.0 * math.pi
 # Phases at which a step is split: the turning points of the driven end, and the period end.
 _BOUNDARIES = (0.5 * math.pi, 1.5 * math.pi, TWO_PI)
+
+
+# A granular rod never passes theta = +-pi/2 (see Stepper.check_state); what a step may
+# overstep that by through rounding alone.
+_ANGLE_SLACK = 1e-9
+# Radau IIA's stability function dips to about -0.1 for coarse steps: a step may overshoot
+# the angle it relaxes towards by a tenth of the way, so the viscous bound allows a fifth.
+_OVERSHOOT = 1.2
+
+
+class UnphysicalState(SolverError):
+    """A step ended outside the bounds the model itself sets; the state is left unchanged."""
 
 
 class Wrench(NamedTuple):
@@ -141,6 +153,41 @@ class Stepper:
         scale = self._config.force_scale
         return Wrench(fx * scale, fy * scale, tq * scale * self._config.length)
 
+    # --- bounds ---------------------------------------------------------------------------
+
+    def angle_bound(self, theta: float) -> float:
+        """
+        Return the largest ``|theta|`` [rad] the model allows one step after ``theta``.
+
+        Granular (eq. 2.7): ``J(phi, w)`` depends on ``phi`` through ``cos phi`` and
+        ``|sin phi|``, and at ``phi = +-pi/2`` the torque balance makes ``w`` carry ``phi``
+        back, so a rod within ``[-pi/2, pi/2]`` (where ``initial_angle`` puts it) stays there.
+        Viscous (eq. 3.1): beyond ``|theta| = b / (2 K_v)`` the spring outweighs the drag and
+        ``|theta|`` falls, so it never exceeds ``max(|theta|, b / (2 K_v))``.
+        """
+        if self._model.strokes:
+            return 0.5 * math.pi + _ANGLE_SLACK
+        return _OVERSHOOT * max(abs(theta), 0.5 * self._model.b / self._model.K) + _ANGLE_SLACK
+
+    def check_state(self, theta_before: float, theta: float, theta_dot: float,
+                    sums: list[float]) -> None:
+        """
+        Raise :class:`UnphysicalState` if a step from ``theta_before`` ended out of bounds.
+
+        A step far too coarse for the motion (the driven end travelling many rod lengths
+        in one step) can land Newton's method on a spurious root of the collocation
+        equations, angles of tens of radians; that must stop the run, not be published.
+        """
+        if not all(math.isfinite(v) for v in (theta, theta_dot, *sums)):
+            raise UnphysicalState(f'the state is not finite: theta = {theta!r} rad, '
+                                  f'theta_dot = {theta_dot!r} rad/s, period sums = {sums!r}')
+        bound = self.angle_bound(theta_before)
+        if abs(theta) > bound:
+            raise UnphysicalState(
+                f'theta = {theta:.6g} rad after a step from {theta_before:.6g} rad, beyond '
+                f'the {bound:.6g} rad the torque balance allows (time_step too coarse for '
+                f'b = {self.b:.6g}, K = {self.K:.6g}?)')
+
     # --- stepping ------------------------------------------------------------------------
 
     def step(self, dt: float) -> None:
@@ -148,7 +195,8 @@ class Stepper:
         Advance ``dt`` seconds.
 
         :raises ValueError: if ``dt`` is not finite and > 0.
-        :raises SolverError: if the torque balance fails; the state is then left unchanged.
+        :raises SolverError: if the torque balance fails, or (:class:`UnphysicalState`) the
+            step ends beyond the model's bounds; the state is then left unchanged.
         """
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f'dt must be finite and > 0, got {dt!r}')
@@ -194,6 +242,8 @@ class Stepper:
                     w, used = model.solve(phase, x, 0.0)
                     iterations += used
                     history = None  # the rate jumps: nothing to extrapolate from
+            theta_dot = omega * sigma * model.rate(phase) * w
+            self.check_state(self.theta, sigma * x, theta_dot, sums)
         except SolverError:
             self.failures += 1
             raise
