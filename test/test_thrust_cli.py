@@ -68,8 +68,12 @@ def test_si_options_give_newtons():
     (['-b', '1', '-K', '-3'], 'K must be finite and > 0'),
     (['-b', 'inf', '-K', '1'], 'b must be finite'),
     (['-K', '1'], 'give -b and -K'),
-    (['--stiffness', '-1'], 'stiffness must be finite and > 0'),
+    (['--stiffness', '-1'], 'Parameter stiffness out of range Min: 0.0 (exclusive)'),
     (['--radius', '0.2', '--stiffness', '1'], 'radius must be < length'),
+    # In range one by one, but C_par L^2 underflows: K_g would divide by zero.
+    (['--C-F', '1e-320', '-b', '1', '-K', '1'], 'force scale of the granular model'),
+    (['--medium', 'viscous', '--xi-perp', '1e-320', '-b', '1', '-K', '1'],
+     'force scale of the viscous model'),
 ])
 def test_bad_input_is_one_line_and_nonzero(args, message):
     result = flapper(*args)

@@ -29,6 +29,7 @@ import json
 import sys
 
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig
+from flapper_ros.core.stepper import orbit_violation
 from flapper_ros.core.thrust import mean_thrust, SolverError
 
 # option -> FlapperConfig field, for the SI options.
@@ -109,6 +110,10 @@ def _rows(args: argparse.Namespace) -> list[dict]:
     rows = []
     for (b, k), config in zip(pairs, configs):
         state = mean_thrust(args.medium, b, k, rtol=args.rtol, **medium_kw)
+        violation = orbit_violation(args.medium, b, k, state.mean_thrust,
+                                    state.theta_amplitude)
+        if violation is not None:
+            raise SolverError(f'no physical steady state at b = {b:g}, K = {k:g}: {violation}')
         row = {'medium': args.medium, 'b': b, 'K': k, 'mean_thrust': state.mean_thrust,
                'theta_amplitude': state.theta_amplitude, 'error_estimate': state.error}
         if config is not None:
@@ -123,9 +128,13 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         rows = _rows(args)
-    except (ValueError, SolverError) as err:
+    except ValueError as err:
         sys.stderr.write(f'flapper thrust: error: {err}\n')
         return 2
+    except (SolverError, ArithmeticError) as err:
+        # The input was valid; the model has no answer there (a runtime failure, exit 1).
+        sys.stderr.write(f'flapper thrust: error: {err}\n')
+        return 1
     if args.json:
         sys.stdout.write(json.dumps(rows, indent=2) + '\n')
         return 0

@@ -52,6 +52,23 @@ class UnphysicalState(SolverError):
     """A step ended outside the bounds the model itself sets; the state is left unchanged."""
 
 
+def orbit_violation(medium: str, b: float, K: float, mean_thrust: float,  # noqa: N803
+                    theta_amplitude: float) -> str | None:
+    """
+    Say why a periodic steady state breaks the model's bounds, or return ``None``.
+
+    The same bounds as :meth:`Stepper.angle_bound`: a granular orbit within ``pi/2``, a
+    viscous one within ``b / (2 K_v)`` (its invariant band); ``F`` and the amplitude finite.
+    """
+    if not (math.isfinite(mean_thrust) and math.isfinite(theta_amplitude)):
+        return f'not finite: F = {mean_thrust!r}, theta amplitude = {theta_amplitude!r}'
+    bound = (0.5 * math.pi if medium == 'granular' else 0.5 * abs(b) / K) + _ANGLE_SLACK
+    if theta_amplitude > bound:
+        return (f'theta amplitude {theta_amplitude:.6g} rad beyond the {bound:.6g} rad the '
+                'torque balance allows')
+    return None
+
+
 class Wrench(NamedTuple):
     """
     Force of the medium on the rod [N] and its torque about the hinge [N m].

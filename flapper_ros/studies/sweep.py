@@ -49,6 +49,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 from flapper_ros.core.asymptotics import GAMMA0, RATIO, steady_angle
 from flapper_ros.core.dynamics import GranularModel, SolverError
+from flapper_ros.core.stepper import orbit_violation
 from flapper_ros.core.thrust import make_model, mean_thrust, SteadyState, thrust_floor
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
@@ -353,6 +354,16 @@ def _row(point: Point, rtol: float, state: SteadyState | None, method: str, seco
     return row
 
 
+def _checked_row(point: Point, rtol: float, state: SteadyState, method: str,
+                 seconds: float) -> dict[str, Any]:
+    """Return the row of a solved point, or an error row if it breaks the model's bounds."""
+    violation = orbit_violation(point.medium, point.b, point.K, state.mean_thrust,
+                                state.theta_amplitude)
+    if violation is not None:
+        return _row(point, rtol, None, method, seconds, f'failed: UnphysicalState: {violation}')
+    return _row(point, rtol, state, method, seconds)
+
+
 def core_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
     """Compute each point with :func:`~flapper_ros.core.thrust.mean_thrust`; one row each."""
     rows = []
@@ -366,7 +377,7 @@ def core_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
             rows.append(_row(point, rtol, None, 'core', time.perf_counter() - start,
                              f'failed: {type(err).__name__}: {err}'))
             continue
-        rows.append(_row(point, rtol, state, 'core', time.perf_counter() - start))
+        rows.append(_checked_row(point, rtol, state, 'core', time.perf_counter() - start))
     return rows
 
 
@@ -382,7 +393,7 @@ def stroke_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
         status = f'failed: {type(err).__name__}: {err}'
         return [_row(p, rtol, None, 'stroke', seconds, status) for p in points]
     seconds = (time.perf_counter() - start) / len(points)
-    return [_row(p, rtol, s, 'stroke', seconds) for p, s in zip(points, states)]
+    return [_checked_row(p, rtol, s, 'stroke', seconds) for p, s in zip(points, states)]
 
 
 def _cost(task: tuple[Callable, tuple[Point, ...]]) -> float:
