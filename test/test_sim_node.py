@@ -33,7 +33,7 @@ from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig, PARAMETERS
-from flapper_ros.core.stepper import SolverError
+from flapper_ros.core.stepper import SolverError, Stepper
 from flapper_ros.core.thrust import steady_mean_thrust
 from flapper_ros.nodes.sim import Pacer, SimNode
 from geometry_msgs.msg import WrenchStamped
@@ -241,59 +241,62 @@ def test_parameter_and_command_changes_give_the_cores_new_thrust(spawn, probe):
                        ('amplitude', 0.08)]
 
 
+# rclpy's own message for a value outside a declared FloatingPointRange; ours, for the bounds
+# a descriptor cannot express (exclusive ones), reads the same.
+OUT_OF_RANGE = r'^Parameter {} out of range Min: {}, Max: {}, value: '
+
 REJECTED = [
-    ('stiffness', -1.0, 'stiffness'),
-    ('stiffness', 0.0, 'stiffness must be finite and > 0'),
-    ('stiffness', math.nan, 'stiffness'),
-    ('stiffness', math.inf, 'stiffness'),
-    ('stiffness', 1e12, 'stiffness'),
+    ('stiffness', -1.0, OUT_OF_RANGE.format('stiffness', r'0\.0', r'1000000000\.0')),
+    ('stiffness', 0.0, OUT_OF_RANGE.format('stiffness', r'0\.0 \(exclusive\)',
+                                           r'1000000000\.0')),
+    ('stiffness', math.nan, OUT_OF_RANGE.format('stiffness', r'0\.0', r'1000000000\.0')),
+    ('stiffness', math.inf, OUT_OF_RANGE.format('stiffness', r'0\.0', r'1000000000\.0')),
+    ('stiffness', 1e12, OUT_OF_RANGE.format('stiffness', r'0\.0', r'1000000000\.0')),
     ('stiffness', 'stiff', 'type'),
-    ('amplitude', 0, 'amplitude must be finite and > 0'),
+    ('amplitude', 0, OUT_OF_RANGE.format('amplitude', r'0\.0 \(exclusive\)', r'1000\.0')),
     ('medium', 'water', "medium must be one of 'granular', 'viscous'"),
     ('radius', 0.2, 'radius must be < length'),
     ('publish_rate', 2000.0, 'publish_rate must be <= 1 / time_step'),
     ('step_count', 0, 'step_count'),
     ('frame_id', '', 'frame_id must be a non-empty string'),
+    # Issue 10: each in its own range, but the model cannot run them.
+    ('gamma0', math.pi / 2, OUT_OF_RANGE.format('gamma0', r'0\.0 \(exclusive\)',
+                                                r'1\.5707963267948966 \(exclusive\)')),
+    ('C_F', 1e-320, 'force scale of the granular model'),
+    ('frequency', 100.0, 'time_step must resolve the period'),
+    # b = 1e4: the driven end would move 63 rod lengths per step (theta = -76 rad on main).
+    ('amplitude', 1e3, 'time_step must resolve the stroke'),
 ]
 
 
-def joint_sequence(probe: Probe, until: float) -> dict[int, tuple[float, float, float]]:
-    """Wait for the joint states up to ``until`` [s]; return them by stamp [ns]."""
-    received = probe.received['/joint_states']
-    probe.spin_until(lambda: received and seconds(received[-1].header.stamp) >= until)
-    return {nanoseconds(m.header.stamp): (m.position[0], m.velocity[0], m.effort[0])
-            for m in received}
-
-
 def test_rejected_values_leave_the_simulation_alone(spawn, probe):
-    # A reference run: the same parameters, no interference.
-    reference = start(spawn, probe, '--paused', '--ros-args', *FAST)
-    probe.resume()
-    expected = joint_sequence(probe, until=3.5)
-    reference.send_signal(signal.SIGINT)
-    assert reference.wait(timeout=20) == 0
-    for received in probe.received.values():
-        received.clear()
-
     start(spawn, probe, '--paused', '--ros-args', *FAST)
     before = probe.get(*(p.name for p in PARAMETERS))
     for name, value, reason in REJECTED:
         result = probe.set_parameter(name, value)
         assert not result.successful, (name, value)
-        assert reason in result.reason, (name, value, result.reason)
+        assert re.search(reason, result.reason), (name, value, result.reason)
     assert probe.get(*before) == before
     assert not [e for e in probe.received['/parameter_events']
                 if e.node == NODE and e.changed_parameters]
-    # Rejected while running, too, and the run is the reference run to the last bit.
+    # Rejected while running, too, and the run is the core's own to the last bit.
     probe.resume()
     for name, value, _ in REJECTED:
         assert not probe.set_parameter(name, value).successful
-    found = joint_sequence(probe, until=3.5)
-    # 350 messages each; a reader matched late may miss the first few, a slow one a burst.
-    common = sorted(set(expected) & set(found))
-    assert len(common) >= 250
-    for stamp in common:
-        assert found[stamp] == expected[stamp], stamp
+    probe.spin_until(lambda: probe.latest_stamp() >= 1.5)
+    _, clock = when(probe.pause(True).message)
+    # At full speed a reader may miss any message but the last few (the publisher keeps the
+    # last 100): compare every one that arrived, and wait for the last one published.
+    last = round(clock * 1000) // 10 * 10_000_000
+    received = probe.received['/joint_states']
+    probe.spin_until(lambda: any(nanoseconds(m.header.stamp) == last for m in received))
+    found = {nanoseconds(m.header.stamp): (m.position[0], m.velocity[0], m.effort[0])
+             for m in received}
+    stepper = Stepper(FlapperConfig())
+    for stamp in sorted(found):
+        while stepper.steps < stamp // 1_000_000:
+            stepper.step(0.001)
+        assert found[stamp] == (stepper.theta, stepper.theta_dot, stepper.spring_torque), stamp
 
 
 def test_pause_step_and_reset(spawn, probe):

@@ -71,6 +71,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, fields
 import math
+import signal
 import sys
 import time
 from typing import Any
@@ -84,11 +85,13 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.parameter_service import ParameterService
 from rclpy.qos import QoSProfile
+from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -98,6 +101,13 @@ from visualization_msgs.msg import MarkerArray
 NODE_NAME = 'flapper_sim'
 # Longest a timer tick integrates before it lets the executor serve services [wall s].
 TICK_BUDGET = 0.02
+# Longest slice of a ~/step call between two turns of the executor [wall s].
+STEP_SLICE = 0.05
+# time_step must resolve the actuation: at least this many steps per period, and the driven
+# end moving at most this many rod lengths per step (beyond a few, Newton's method on the
+# collocation equations can land on spurious roots tens of radians away).
+MIN_STEPS_PER_PERIOD = 20
+MAX_TRAVEL_PER_STEP = 1.0
 # Timer period bounds [wall s]: no faster than 200 Hz (rclpy's own overhead per tick), and
 # no slower than 10 Hz so that pausing and parameter changes act promptly.
 MIN_TICK, MAX_TICK = 0.005, 0.1
@@ -132,15 +142,34 @@ class SimSettings:
         checked = {name: BY_NAME[name].check(value) for name, value in values.items()}
         config = FlapperConfig(**{name: checked[name] for name in CONFIG_FIELDS})
         settings = cls(config, *(checked[f.name] for f in fields(cls) if f.name != 'config'))
-        if settings.publish_rate * settings.time_step > 1.0 + 1e-9:
+        dt = settings.time_step
+        if settings.publish_rate * dt > 1.0 + 1e-9:
             raise ValueError(
                 'publish_rate must be <= 1 / time_step (at most one message per step), got '
-                f'publish_rate={settings.publish_rate!r} and time_step={settings.time_step!r}')
+                f'publish_rate={settings.publish_rate!r} and time_step={dt!r}')
+        if config.frequency * dt > 1.0 / MIN_STEPS_PER_PERIOD:
+            raise ValueError(
+                f'time_step must resolve the period: at most 1 / ({MIN_STEPS_PER_PERIOD} '
+                f'frequency) = {1.0 / (MIN_STEPS_PER_PERIOD * config.frequency):.6g} s, got '
+                f'time_step={dt!r} and frequency={config.frequency!r}')
+        travel = config.b * config.omega * dt
+        if not travel <= MAX_TRAVEL_PER_STEP:
+            raise ValueError(
+                'time_step must resolve the stroke: the driven end may move at most '
+                f'{MAX_TRAVEL_PER_STEP:g} rod length per step, i.e. time_step <= '
+                f'length / (2 pi frequency amplitude) = '
+                f'{MAX_TRAVEL_PER_STEP / (config.b * config.omega):.6g} s, got '
+                f'time_step={dt!r} ({travel:.3g} rod lengths per step)')
         return settings
 
     @property
     def steps_per_message(self) -> int:
         return max(1, round(1.0 / (self.publish_rate * self.time_step)))
+
+    @property
+    def effective_publish_rate(self) -> float:
+        """The publishing rate a whole number of steps per message gives [Hz of sim time]."""
+        return 1.0 / (self.steps_per_message * self.time_step)
 
 
 def descriptor(row: Row) -> ParameterDescriptor:
@@ -171,19 +200,30 @@ class Pacer:
         self.slipped = 0.0
         self.restart(0.0, 1.0, 1.0)
 
-    def restart(self, wall: float, time_step: float, real_time_factor: float) -> None:
+    def restart(self, wall: float | None, time_step: float, real_time_factor: float) -> None:
+        """
+        Start pacing from wall time ``wall``, or (``None``) from the next call of :meth:`due`.
+
+        A node starts its pacer with ``None``: the wall clock counts from the first timer
+        tick, not from a construction that may precede spinning by seconds (loading the
+        compiled core), which would otherwise be given up as lost simulated time.
+        """
         self._wall0 = wall
         self._done = 0
         self._dt = time_step
         self._rtf = real_time_factor
 
     def _target(self, wall: float) -> int:
+        if self._wall0 is None:
+            return 0
         return math.floor((wall - self._wall0) * self._rtf / self._dt + 1e-9)
 
     def due(self, wall: float) -> int:
         """Return the number of steps due now; ``sys.maxsize`` when running flat out."""
         if self._rtf == 0.0:
             return sys.maxsize
+        if self._wall0 is None:
+            self._wall0 = wall
         behind = self._target(wall) - self._done
         bound = max(1, math.ceil(self.max_lag * self._rtf / self._dt))
         if behind > bound:
@@ -202,6 +242,24 @@ class Pacer:
         return max(0, self._target(wall) - self._done) * self._dt
 
 
+class InOrderParameterService(ParameterService):
+    """
+    rclpy's parameter services, with a ``SetParameters`` request checked as a whole.
+
+    rclpy sets the parameters of one request one by one, each against the values before
+    it (``ros2 param load`` sends a whole file as one request).  A file valid as a whole
+    but not in every prefix (``length`` shrunk below the old ``radius``, then ``radius``)
+    would lose its first parameter; here each one is checked against the values the rest
+    of the request leads to, through :meth:`SimNode.set_parameters_in_order`.
+    """
+
+    def _set_parameters_callback(self, request: Any, response: Any) -> Any:
+        node = self._get_node()
+        parameters = [Parameter.from_parameter_msg(p) for p in request.parameters]
+        response.results.extend(node.set_parameters_in_order(parameters))
+        return response
+
+
 class SimNode(Node):
     """
     The flapper simulator: steps the core's :class:`Stepper` on a timer and publishes it.
@@ -210,7 +268,11 @@ class SimNode(Node):
     """
 
     def __init__(self, *, paused: bool = False, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, **kwargs)
+        super().__init__(NODE_NAME, start_parameter_services=False, **kwargs)
+        self._parameter_service = InOrderParameterService(self)
+        # The parameters of a SetParameters request after the one being set (see
+        # set_parameters_in_order); empty outside one.
+        self._ahead: list[Parameter] = []
         self._stepper: Stepper | None = None
         self.add_pre_set_parameters_callback(self._coerce_integers)
         self.add_on_set_parameters_callback(self._validate)
@@ -220,6 +282,7 @@ class SimNode(Node):
         # Declaration checked each value on its own; now the rules between them.
         self._settings = SimSettings.from_values(self._values())
         self._stepper = Stepper(self._settings.config)
+        self._warm_up()
         self.add_post_set_parameters_callback(self._apply)
 
         self._messages = SimMessages(self._settings.frame_id)
@@ -234,6 +297,11 @@ class SimNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/step', self._on_step)
+        # ~/step runs as a coroutine that hands the executor back between slices; this
+        # guard condition wakes the executor to resume it (see _next_turn).
+        self._turns: list[Future] = []
+        self._wake = self.create_guard_condition(self._on_wake)
+        self._step_job: object | None = None
 
         # Sim time: integer nanoseconds since start, so stamps are exact and never go back.
         self._clock_ns = 0
@@ -254,6 +322,14 @@ class SimNode(Node):
         self._log_config()
 
     # Parameters: integers coerced (pre-set), validated (on-set), applied (post-set).
+
+    def _warm_up(self) -> None:
+        # The compiled kernels load on their first call (about a second); take that on a
+        # scratch copy now, before pacing starts, not in the first paced steps.
+        try:
+            Stepper(self._settings.config).step(self._settings.time_step)
+        except SolverError:
+            pass  # the real run will meet it and fault with the reason
 
     def _values(self) -> dict[str, Any]:
         return {row.name: (self.get_parameter(row.name).value
@@ -278,21 +354,59 @@ class SimNode(Node):
                 and p.type_ == Parameter.Type.INTEGER else p
                 for p in parameters]
 
+    def set_parameters_in_order(self, parameters: list[Parameter]) -> list[SetParametersResult]:
+        """
+        Set ``parameters`` one by one, as rclpy's SetParameters service does, as one batch.
+
+        Each parameter's own rule is checked alone; the rules between parameters against
+        the values that it and the rest of the batch (those that pass their own rules) lead
+        to.  So a batch valid as a whole is set entirely, one invalid as a whole loses the
+        parameters that break it, and the values in force are valid once the batch is done:
+        they are applied with the parameter that makes them valid (see :meth:`_apply`).
+        """
+        results = []
+        for k, parameter in enumerate(parameters):
+            self._ahead = parameters[k + 1:]
+            try:
+                result = self.set_parameters_atomically([parameter])
+            except ParameterNotDeclaredException as err:
+                result = SetParametersResult(successful=False, reason=str(err))
+            finally:
+                self._ahead = []
+            results.append(result)
+        return results
+
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
-        ours = [p for p in parameters if p.name in BY_NAME]
+        ours = {p.name: p.value for p in parameters if p.name in BY_NAME}
         try:
-            if self._stepper is None:
-                # Declaration: one parameter at a time, so only its own rule applies yet.
-                for p in ours:
-                    BY_NAME[p.name].check(p.value)
-            else:
-                SimSettings.from_values({**self._values(), **{p.name: p.value for p in ours}})
+            for name, value in ours.items():
+                BY_NAME[name].check(value)
+            if self._stepper is not None:
+                # Declaration checks one parameter at a time; the rules between them follow
+                # in __init__. After it, check them at the values the batch leads to.
+                ahead = {}
+                for p in self._coerce_integers(self._ahead):
+                    try:
+                        ahead[p.name] = BY_NAME[p.name].check(p.value)
+                    except (KeyError, ValueError):
+                        pass  # undeclared or invalid on its own: it will be refused
+                SimSettings.from_values({**self._values(), **ours, **ahead})
         except ValueError as err:
             return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
 
     def _apply(self, parameters: list[Parameter]) -> None:
-        old, new = self._settings, SimSettings.from_values(self._values())
+        try:
+            settings = SimSettings.from_values(self._values())
+        except ValueError:
+            # Valid only with parameters later in this batch (checked in _validate): the
+            # one that completes it applies them all.
+            return
+        self._apply_settings(settings)
+
+    def _apply_settings(self, new: SimSettings) -> None:
+        """Put accepted, consistent settings in force from the next step on."""
+        old = self._settings
         self._settings = new
         if new.config != old.config:
             try:
@@ -329,6 +443,12 @@ class SimNode(Node):
         settings = self._settings
         self._dt_ns = round(settings.time_step * NS_PER_S)
         self._every = settings.steps_per_message
+        effective = settings.effective_publish_rate
+        if not math.isclose(effective, settings.publish_rate, rel_tol=1e-9):
+            self.get_logger().warning(
+                f'publish_rate {settings.publish_rate:g} Hz is not a whole number of steps of '
+                f'{settings.time_step:g} s: publishing every {self._every} steps, '
+                f'{effective:.6g} Hz of simulated time')
         rtf = settings.real_time_factor
         if rtf == 0.0:
             period = 0.001
@@ -343,7 +463,7 @@ class SimNode(Node):
 
     def _resume_timer(self) -> None:
         settings = self._settings
-        self._pacer.restart(time.monotonic(), settings.time_step, settings.real_time_factor)
+        self._pacer.restart(None, settings.time_step, settings.real_time_factor)
         if self._running():
             self._timer.reset()
         else:
@@ -418,6 +538,7 @@ class SimNode(Node):
             self._stepper = Stepper(self._settings.config)
             self._log_config()
         self._stepper.reset()
+        self._step_job = None  # a ~/step in progress stops at its next slice
         self._index = 0
         self._periods = self._stepper.periods
         self._fault = None
@@ -437,21 +558,57 @@ class SimNode(Node):
             response.message = f"{'paused' if request.data else 'running'} at {self._when()}"
         return response
 
-    def _on_step(self, request: Trigger.Request, response: Trigger.Response):
+    async def _on_step(self, request: Trigger.Request, response: Trigger.Response):
+        # A coroutine: between slices of STEP_SLICE wall seconds the executor serves the
+        # parameter services, ~/pause and ~/reset; the response goes out when all are done.
         if self._running():
             response.success = False
             response.message = '~/step works only while paused: call ~/pause with true first'
             return response
+        if self._step_job is not None:
+            response.success = False
+            response.message = 'a ~/step call is still running; wait for its answer'
+            return response
+        job = self._step_job = object()
         count = self._settings.step_count
         done = 0
-        while done < count and self._fault is None and self._advance():
-            done += 1
+        interrupted = ''
+        try:
+            while done < count and self._fault is None:
+                deadline = time.monotonic() + STEP_SLICE
+                while done < count and self._advance():
+                    done += 1
+                    if time.monotonic() > deadline:
+                        break
+                if done < count and self._fault is None:
+                    await self._next_turn()
+                    if self._running():
+                        interrupted = ': stopped, the node was resumed'
+                        break
+                    if self._step_job is not job:
+                        interrupted = ': stopped by ~/reset'
+                        break
+        finally:
+            if self._step_job is job:
+                self._step_job = None
         self._clock_pub.publish(self._messages.clock(stamp(self._clock_ns)))
         response.success = done == count
-        response.message = f'advanced {done} of {count} steps to {self._when()}'
+        response.message = f'advanced {done} of {count} steps to {self._when()}{interrupted}'
         if self._fault is not None:
             response.message += f': {self._fault}'
         return response
+
+    async def _next_turn(self) -> None:
+        """Hand the executor back until it has looked at everything else once."""
+        turn = Future()
+        self._turns.append(turn)
+        self._wake.trigger()
+        await turn
+
+    def _on_wake(self) -> None:
+        turns, self._turns = self._turns, []
+        for turn in turns:
+            turn.set_result(None)
 
     def _when(self) -> str:
         # The flapper's own time, and the clock that stamps the messages (never reset).
@@ -488,6 +645,7 @@ class SimNode(Node):
             'real-time factor requested': float(rtf),
             'real-time factor achieved': float(achieved_rtf),
             'publish rate requested [Hz of sim time]': float(settings.publish_rate),
+            'publish rate effective [Hz of sim time]': float(settings.effective_publish_rate),
             'publish rate achieved [Hz of wall time]': (self._published - published0) / span,
             'lag [s]': float(lag),
             'slipped [s]': float(self._pacer.slipped),
@@ -499,8 +657,24 @@ class SimNode(Node):
                                            level, message, values))
 
 
+def _ignore_signals() -> None:
+    # Stopping already: a second Ctrl-C, or launch forwarding the terminal's SIGINT, must
+    # not raise KeyboardInterrupt inside destroy_node or kill the process mid-cleanup.
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, signal.SIG_IGN)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the node until SIGINT or SIGTERM; ``argv`` excludes the program name."""
+    """Run the node until SIGINT or SIGTERM (once or repeatedly); exit code 0 for both."""
+    try:
+        return _run(argv)
+    except KeyboardInterrupt:
+        # A signal after spinning stopped but before _run could ignore further ones.
+        _ignore_signals()
+        return 0
+
+
+def _run(argv: list[str] | None) -> int:
     argv = sys.argv if argv is None else ['flapper sim', *argv]
     parser = argparse.ArgumentParser(
         prog='sim', description='Flexible flapper simulator node (parameters: --ros-args -p '
@@ -525,9 +699,12 @@ def main(argv: list[str] | None = None) -> int:
         if rclpy.ok():
             raise
     finally:
+        _ignore_signals()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        # rclpy's shutdown puts back the handlers it found; keep ignoring until exit.
+        _ignore_signals()
     return 0
 
 
