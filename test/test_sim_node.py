@@ -460,6 +460,38 @@ def test_pacer_takes_whole_steps_and_gives_up_a_backlog_beyond_its_bound():
     assert pacer.due(1e6) == sys.maxsize and pacer.lag(1e6) == 0.0
 
 
+class FakeMonotonic:
+    """Stands in for the ``time`` module in the node: a wall clock that moves when told."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+
+def test_pacing_starts_with_the_first_tick_however_late(rclpy_context, monkeypatch):
+    # Construction (loading the compiled core) may precede spinning by seconds; none of that
+    # counts as simulated time due. Several starts, each first ticked after a slow start.
+    from flapper_ros.nodes import sim
+
+    clock = FakeMonotonic()
+    monkeypatch.setattr(sim, 'time', clock)
+    for delay in (0.5, 3.0, 30.0):
+        node = SimNode(context=rclpy_context,
+                       parameter_overrides=[Parameter('real_time_factor', value=10.0)])
+        try:
+            clock.now += delay
+            node._tick()                       # the first tick: pacing starts here
+            assert node._stepper.steps == 0
+            clock.now += 0.0125
+            node._tick()                       # 12.5 ms of wall at rtf 10: 125 steps
+            assert node._stepper.steps == 125
+            assert node._pacer.slipped == 0.0
+        finally:
+            node.destroy_node()
+
+
 class BrokenCore:
     """The core's stepper, failing as told on one step (a fault no valid input provokes)."""
 
@@ -521,3 +553,130 @@ def test_a_fault_pauses_reports_and_reset_recovers(rclpy_context, how):
     finally:
         probe.close()
         node.destroy_node()
+
+
+# Issue 10: ros2 param load, start-up pacing, shutdown, ~/step slices, rounded rates.
+
+def load_file(probe: Probe, path: Path) -> list:
+    """Send ``path`` as ``ros2 param load`` does: rclpy's client, one SetParameters call."""
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(probe.node, NODE)
+    probe.spin_until(lambda: client.services_are_ready())
+    future = client.load_parameter_file(str(path), use_wildcard=True)
+    return probe.spin_until(future.done) and future.result().results
+
+
+def diagnostics_values(probe: Probe, after: int = 0) -> dict[str, str]:
+    """Wait for a diagnostics status of the simulation beyond the first ``after``; return it."""
+    def found():
+        statuses = [s for a in probe.received['/diagnostics'] for s in a.status
+                    if s.name == 'flapper_sim: simulation']
+        return len(statuses) > after and statuses[-1]
+    status = probe.spin_until(found)
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_a_file_valid_as_a_whole_loads_in_one_param_load(spawn, probe, tmp_path):
+    start(spawn, probe, '--paused', '--ros-args', *FAST)
+    # length first: 0.004 alone breaks radius < length with the old radius 0.005.
+    path = tmp_path / 'small.yaml'
+    path.write_text('/flapper_sim:\n  ros__parameters:\n'
+                    '    length: 0.004\n    radius: 0.001\n    frame_id: small\n')
+    results = load_file(probe, path)
+    assert [r.successful for r in results] == [True, True, True], results
+    assert probe.get('length', 'radius') == {'length': 0.004, 'radius': 0.001}
+    # In force together: the diagnostics show the new b and K_g.
+    expected = FlapperConfig(length=0.004, radius=0.001)
+    count = len(probe.received['/diagnostics'])
+    values = diagnostics_values(probe, after=count)
+    assert float(values['b']) == pytest.approx(expected.b, rel=1e-5)
+    assert float(values['K_g']) == pytest.approx(expected.K, rel=1e-5)
+    assert probe.trigger('step').success
+
+    # Valid only with a value that is itself refused: the rest keeps the old, valid values.
+    path.write_text('/**:\n  ros__parameters:\n'
+                    '    length: 0.1\n    radius: 0.0\n    amplitude: 0.05\n')
+    results = load_file(probe, path)
+    assert [r.successful for r in results] == [True, False, True], results
+    assert re.search(OUT_OF_RANGE.format('radius', r'0\.0 \(exclusive\)', r'1000\.0'),
+                     results[1].reason)
+    assert probe.get('length', 'radius', 'amplitude') == {
+        'length': 0.1, 'radius': 0.001, 'amplitude': 0.05}
+    # Invalid as a whole: the parameter that breaks the rule is refused, with the rule.
+    path.write_text('/**:\n  ros__parameters:\n    radius: 0.2\n    stiffness: 0.3\n')
+    results = load_file(probe, path)
+    assert [r.successful for r in results] == [False, True]
+    assert 'radius must be < length' in results[0].reason
+    assert probe.get('radius', 'stiffness') == {'radius': 0.001, 'stiffness': 0.3}
+    assert probe.trigger('step').success
+
+
+def test_no_simulated_time_is_given_up_at_start_up(spawn, probe):
+    # Pacing counts from the first timer tick, after the compiled core is loaded: the
+    # first diagnostics of each start report nothing slipped, and nothing in the log.
+    for _ in range(3):
+        proc = start(spawn, probe, '--ros-args', '-p', 'real_time_factor:=10.0',
+                     '-p', 'time_step:=0.01', '-p', 'publish_rate:=10.0')
+        probe.received['/diagnostics'].clear()
+        values = diagnostics_values(probe)
+        assert float(values['real-time factor requested']) == 10.0
+        assert float(values['slipped [s]']) == 0.0, values
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+        assert 'cannot keep up' not in proc.log_path.read_text()
+        # Until its publishers are gone, this probe could count the old node's as matched.
+        probe.spin_until(lambda: probe.node.count_publishers('/diagnostics') == 0)
+
+
+@pytest.mark.parametrize('first,then', [(signal.SIGINT, signal.SIGINT),
+                                        (signal.SIGINT, signal.SIGTERM),
+                                        (signal.SIGTERM, signal.SIGTERM)])
+def test_repeated_signals_stop_cleanly(spawn, probe, first, then):
+    # What a terminal's Ctrl-C plus launch's forwarded SIGINT deliver, and more: the second
+    # signal is repeated every few milliseconds until the process has exited.
+    proc = start(spawn, probe, '--ros-args', *FAST)
+    probe.spin_until(lambda: probe.received['/joint_states'])
+    proc.send_signal(first)
+    deadline = time.monotonic() + 20.0
+    while proc.poll() is None and time.monotonic() < deadline:
+        proc.send_signal(then)
+        time.sleep(0.005)
+    assert proc.wait(timeout=1) == 0
+    log = proc.log_path.read_text()
+    assert 'Traceback' not in log and 'KeyboardInterrupt' not in log, log
+
+
+def test_a_long_step_call_leaves_the_services_responsive(spawn, probe):
+    start(spawn, probe, '--paused', '--ros-args', *FAST, '-p', 'publish_rate:=1.0')
+    assert probe.set_parameter('step_count', 1_000_000).successful
+    client = probe.node.create_client(Trigger, f'{NODE}/step')
+    probe.spin_until(client.service_is_ready)
+    stepping = client.call_async(Trigger.Request())
+    # A million steps take many seconds; parameter services answer meanwhile.
+    probe.spin_until(lambda: probe.latest_stamp() >= 2.0)
+    assert probe.get('step_count') == {'step_count': 1_000_000}
+    assert probe.set_parameter('stiffness', 0.3).successful
+    assert not stepping.done()
+    # ~/reset stops it at the next slice; the answer says how far it got.
+    assert probe.trigger('reset').success
+    response = probe.spin_until(stepping.done) and stepping.result()
+    assert not response.success
+    assert re.match(r'advanced \d+ of 1000000 steps .*stopped by ~/reset', response.message)
+    # A count spanning several slices runs to the end and answers then.
+    assert probe.set_parameter('step_count', 20_000).successful
+    response = probe.trigger('step')
+    assert response.success, response.message
+    assert when(response.message)[0] == pytest.approx(20.0)
+
+
+def test_a_rounded_publish_rate_is_logged_and_in_the_diagnostics(spawn, probe):
+    # 300 Hz at 1 ms steps: every 3 steps, i.e. 333.333 Hz of simulated time.
+    proc = start(spawn, probe, '--ros-args', *FAST, '-p', 'publish_rate:=300.0')
+    values = diagnostics_values(probe)
+    assert float(values['publish rate requested [Hz of sim time]']) == 300.0
+    assert float(values['publish rate effective [Hz of sim time]']) == pytest.approx(
+        1000.0 / 3.0, rel=1e-5)
+    assert 'publishing every 3 steps, 333.333 Hz' in proc.log_path.read_text()
+    stamps = [nanoseconds(m.header.stamp) for m in probe.received['/joint_states']]
+    assert all(s % 3_000_000 == 0 for s in stamps)

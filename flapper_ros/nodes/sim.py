@@ -84,6 +84,7 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 import rclpy
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -111,8 +112,10 @@ MAX_TRAVEL_PER_STEP = 1.0
 # Timer period bounds [wall s]: no faster than 200 Hz (rclpy's own overhead per tick), and
 # no slower than 10 Hz so that pausing and parameter changes act promptly.
 MIN_TICK, MAX_TICK = 0.005, 0.1
-# Largest backlog caught up [wall s]; beyond it the excess is given up and reported.
-MAX_LAG = 0.25
+# Largest backlog caught up [wall s]; beyond it the excess is given up and reported.  A
+# second covers the hiccups of a loaded machine (a process not scheduled for a few hundred
+# milliseconds) without bursting for long after a real stall.
+MAX_LAG = 1.0
 MARKER_PERIOD = 1.0 / 30.0
 DIAGNOSTICS_PERIOD = 1.0
 # Depth for the data topics: a 200 Hz tick at 1 kHz publishes bursts of 5 to 20.
@@ -296,9 +299,12 @@ class SimNode(Node):
             self.create_subscription(Float64, f'~/{name}_cmd', self._command(name), 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/pause', self._on_pause)
-        self.create_service(Trigger, '~/step', self._on_step)
-        # ~/step runs as a coroutine that hands the executor back between slices; this
-        # guard condition wakes the executor to resume it (see _next_turn).
+        # ~/step runs as a coroutine that hands the executor back between slices.  A running
+        # coroutine holds its callback group, so it has a group of its own: the default one
+        # (parameter services, ~/pause, ~/reset) stays free; this guard condition wakes the
+        # executor to resume it (see _next_turn).
+        self.create_service(Trigger, '~/step', self._on_step,
+                            callback_group=ReentrantCallbackGroup())
         self._turns: list[Future] = []
         self._wake = self.create_guard_condition(self._on_wake)
         self._step_job: object | None = None
