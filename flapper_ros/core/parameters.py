@@ -36,6 +36,9 @@ import sys
 from typing import Any
 
 MEDIA = ('granular', 'viscous')
+# Largest dimensionless stiffness accepted: the rod then turns by less than 1e-12 rad, a
+# rigid rod; the core runs far beyond (to K ~ 1e80) but nothing is gained there.
+K_MAX = 1e12
 
 
 @dataclass(frozen=True)
@@ -140,7 +143,8 @@ PARAMETERS: tuple[Parameter, ...] = (
               1e6),
     Parameter('initial_angle', 0.0, 'rad', 'Rod angle theta at start and on reset.',
               -math.pi / 2, math.pi / 2),
-    _positive('time_step', 1e-3, 's', 'Integration step of simulated time.', 1.0,
+    # Stamps are whole nanoseconds: from 1 us on, rounding each stamp costs < 1e-3 of a step.
+    Parameter('time_step', 1e-3, 's', 'Integration step of simulated time.', 1e-6, 1.0,
               physical=False),
     _positive('publish_rate', 100.0, 'Hz', 'Publishing rate, per second of simulated time.',
               1e5, physical=False),
@@ -212,6 +216,10 @@ class FlapperConfig:
         if not (math.isfinite(stiffness) and stiffness >= tiny):
             raise ValueError(f'{k_name} = stiffness / torque scale is {stiffness!r}, outside '
                              f'the normal floats: change stiffness or {uses}')
+        if stiffness > K_MAX:
+            raise ValueError(f'{k_name} = stiffness / torque scale must be <= {K_MAX:g} (a '
+                             f'rigid rod beyond), got {stiffness:.6g}: change stiffness or '
+                             f'{uses}')
         if not math.isfinite(self.amplitude / self.length):
             raise ValueError('b = amplitude / length is not finite: change amplitude or length')
         if granular and not math.isfinite(self.C_S / self.C_F):

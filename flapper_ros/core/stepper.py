@@ -255,7 +255,9 @@ class Stepper:
                     sums, period_time = [0.0, 0.0, 0.0], 0.0
                 if model.strokes and boundary != TWO_PI:
                     # The driven end turns: mirror phi, solve the new stroke's rate afresh.
-                    sigma, x = -sigma, -x
+                    # Rounding can leave K|phi| a hair above J_max where J saturates (very
+                    # stiff springs); the balance holds only within it.
+                    sigma, x = -sigma, model.admissible(-x)
                     w, used = model.solve(phase, x, 0.0)
                     iterations += used
                     history = None  # the rate jumps: nothing to extrapolate from

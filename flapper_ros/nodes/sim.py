@@ -109,6 +109,9 @@ STEP_SLICE = 0.05
 # collocation equations can land on spurious roots tens of radians away).
 MIN_STEPS_PER_PERIOD = 20
 MAX_TRAVEL_PER_STEP = 1.0
+# And at most this many steps per period: the phase, a float below 2 pi, must advance by
+# many of its rounding units each step.
+MAX_STEPS_PER_PERIOD = 1e9
 # Timer period bounds [wall s]: no faster than 200 Hz (rclpy's own overhead per tick), and
 # no slower than 10 Hz so that pausing and parameter changes act promptly.
 MIN_TICK, MAX_TICK = 0.005, 0.1
@@ -155,6 +158,11 @@ class SimSettings:
                 f'time_step must resolve the period: at most 1 / ({MIN_STEPS_PER_PERIOD} '
                 f'frequency) = {1.0 / (MIN_STEPS_PER_PERIOD * config.frequency):.6g} s, got '
                 f'time_step={dt!r} and frequency={config.frequency!r}')
+        if config.frequency * dt < 1.0 / MAX_STEPS_PER_PERIOD:
+            raise ValueError(
+                f'time_step must be >= period / {MAX_STEPS_PER_PERIOD:g} (the phase must '
+                f'advance), i.e. >= {1.0 / (MAX_STEPS_PER_PERIOD * config.frequency):.6g} s, '
+                f'got time_step={dt!r} and frequency={config.frequency!r}')
         travel = config.b * config.omega * dt
         if not travel <= MAX_TRAVEL_PER_STEP:
             raise ValueError(
@@ -447,7 +455,9 @@ class SimNode(Node):
 
     def _retime(self) -> None:
         settings = self._settings
-        self._dt_ns = round(settings.time_step * NS_PER_S)
+        # Stamps count from here as round(k time_step) in ns, k the steps since: exact to
+        # half a nanosecond, with no drift from adding a rounded step k times.
+        self._clock_base_ns, self._clock_steps = self._clock_ns, 0
         self._every = settings.steps_per_message
         effective = settings.effective_publish_rate
         if not math.isclose(effective, settings.publish_rate, rel_tol=1e-9):
@@ -507,7 +517,9 @@ class SimNode(Node):
                             f'theta = {stepper.theta!r}, theta_dot = {stepper.theta_dot!r}')
             return False
         self._index += 1
-        self._clock_ns += self._dt_ns
+        self._clock_steps += 1
+        self._clock_ns = self._clock_base_ns + round(
+            self._clock_steps * self._settings.time_step * NS_PER_S)
         if self._index % self._every == 0:
             self._publish_state()
         if stepper.periods != self._periods:
