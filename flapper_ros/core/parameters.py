@@ -139,8 +139,10 @@ PARAMETERS: tuple[Parameter, ...] = (
               0.0, math.pi / 2, True, True),
     _positive('xi_perp', 2.0, 'N*s/m^2', 'Viscous normal resistance coefficient xi_perp.',
               1e12),
-    _positive('drag_ratio', 2.0, '', 'Viscous resistance ratio gamma = xi_perp / xi_par.',
-              1e6),
+    # Symmetric in decades about a slender rod's 2: at 5e-324 xi_par, and with it the
+    # tangential force, overflows.
+    Parameter('drag_ratio', 2.0, '', 'Viscous resistance ratio gamma = xi_perp / xi_par.',
+              1e-6, 1e6),
     Parameter('initial_angle', 0.0, 'rad', 'Rod angle theta at start and on reset.',
               -math.pi / 2, math.pi / 2),
     # Stamps are whole nanoseconds: from 1 us on, rounding each stamp costs < 1e-3 of a step.
