@@ -20,11 +20,18 @@ included; ``--paused`` starts it paused).  The physics is the core's
 :class:`~flapper_ros.core.stepper.Stepper`; this node only paces it and publishes its state.
 
 Parameters are the rows of :data:`flapper_ros.core.parameters.PARAMETERS`, each with its unit,
-range and rule in its descriptor, all changeable at runtime.  A change is validated as a
-whole (a :class:`~flapper_ros.core.parameters.FlapperConfig` is built, and
-``publish_rate * time_step <= 1``) and applied from the next step on, phase-continuously.
-An integer is accepted for a floating-point parameter.  The derived ``b`` and ``K`` are in
-the diagnostics and logged on every change.
+range and rule in its descriptor, all changeable at runtime.  A value outside its range is
+refused in rclpy's words (``Parameter NAME out of range Min: ..., Max: ..., value: ...``,
+exclusive bounds marked).  The values are then checked together, with the model's own
+domain (:class:`~flapper_ros.core.parameters.FlapperConfig`: the scales, ``b`` and ``K``
+within the floats, ``K <= 1e12``) and the clock's rules: ``publish_rate * time_step <= 1``,
+at least 20 and at most 1e9 steps per period, and the driven end moving at most one rod
+length per step.  Within one ``SetParameters`` request (``ros2 param load`` sends a whole
+file as one) each parameter is checked against the values the rest of the request leads
+to, so a file valid as a whole loads entirely and the values in force are never invalid.
+A change is applied from the next step on, phase-continuously.  An integer is accepted for
+a floating-point parameter.  The derived ``b`` and ``K`` are in the diagnostics and logged
+on every change.
 
 Frame ``frame_id`` (default ``flapper_base``): origin at the mean hinge position, x along the
 rod's rest direction, y along the actuation, z = x cross y (REP 103, SI units).
@@ -46,7 +53,8 @@ Publications (every stamp is simulated time, the time on ``/clock``):
   publishing rate and real-time factor, lag, solver counters, ``b`` and ``K``.
 
 The publications of ``joint_states`` and ``~/thrust`` happen every
-``round(1 / (publish_rate * time_step))`` steps, counted from the last reset.
+``round(1 / (publish_rate * time_step))`` steps, counted from the last reset; when that is
+not exact the rate in effect is logged and in the diagnostics.
 
 Command topics (``std_msgs/Float64``) ``~/amplitude_cmd`` and ``~/stiffness_cmd`` set the
 parameter of that name, through the same validation, and show on ``/parameter_events``.
@@ -54,16 +62,21 @@ parameter of that name, through the same validation, and show on ``/parameter_ev
 Services: ``~/reset`` (``std_srvs/Trigger``) puts the flapper back at time 0 and
 ``initial_angle`` and clears a fault; ``~/pause`` (``std_srvs/SetBool``) pauses (true) or
 resumes (false); ``~/step`` (``std_srvs/Trigger``), while paused, advances ``step_count``
-integration steps (an integer parameter), publishing as running would.
+integration steps (an integer parameter), publishing as running would; it runs in slices of
+at most 0.05 wall s, between which the executor serves everything else (a ``~/reset``
+stops it), and answers when done.
 
 Time: simulated time advances only in whole steps of ``time_step``, so equal parameters give
 equal published sequences.  ``real_time_factor`` 1 follows the wall clock, >1 runs faster, 0
-as fast as possible.  The timer ticks at the wall publishing rate, at most 200 Hz; at a
-faster rate each tick publishes a burst of the messages that fell due.  A backlog is caught
+as fast as possible; pacing starts with the first timer tick.  The timer ticks at the wall
+publishing rate, at most 200 Hz; at a faster rate each tick publishes a burst of the
+messages that fell due.  A backlog is caught
 up in whole steps up to :data:`MAX_LAG` wall seconds; beyond that the node gives up the
 excess (``slipped`` in the diagnostics) instead of spiralling.  A solver failure or a
-non-finite state pauses the node with an error in the log and the diagnostics; ``~/reset``
-recovers.  SIGINT and SIGTERM stop it cleanly with exit code 0.
+state beyond the model's own bounds (:meth:`~flapper_ros.core.stepper.Stepper.check_state`:
+not finite, or an angle the torque balance cannot reach) pauses the node with an error in
+the log and the diagnostics; ``~/reset`` recovers.  SIGINT and SIGTERM, once or repeated,
+stop it cleanly with exit code 0.
 """
 
 from __future__ import annotations
@@ -179,7 +192,7 @@ class SimSettings:
 
     @property
     def effective_publish_rate(self) -> float:
-        """The publishing rate a whole number of steps per message gives [Hz of sim time]."""
+        """Return the rate that a whole number of steps per message gives [Hz of sim time]."""
         return 1.0 / (self.steps_per_message * self.time_step)
 
 
