@@ -680,3 +680,28 @@ def test_a_rounded_publish_rate_is_logged_and_in_the_diagnostics(spawn, probe):
     assert 'publishing every 3 steps, 333.333 Hz' in proc.log_path.read_text()
     stamps = [nanoseconds(m.header.stamp) for m in probe.received['/joint_states']]
     assert all(s % 3_000_000 == 0 for s in stamps)
+
+
+def test_a_state_beyond_the_models_bounds_faults_and_reset_recovers(rclpy_context):
+    # The stepper of b = 1e4, K_g = 1e-3 at 1 ms steps (validation refuses it now; put in
+    # place directly, as a stepper the node could meet): its first step lands at -76 rad.
+    node = SimNode(context=rclpy_context, paused=True,
+                   parameter_overrides=[Parameter('real_time_factor', value=0.0)])
+    probe = Probe(rclpy_context)
+    probe.executor.add_node(node)
+    try:
+        node._stepper = Stepper(FlapperConfig(amplitude=1e3, stiffness=2e-4))
+        response = probe.trigger('step')
+        assert not response.success
+        assert response.message.startswith('advanced 0 of 1 steps')
+        assert 'the torque balance allows' in response.message
+        status = probe.spin_until(lambda: [
+            s for a in probe.received['/diagnostics'] for s in a.status
+            if s.level == DiagnosticStatus.ERROR])[-1]
+        assert 'the torque balance allows' in status.message
+        assert not [m for m in probe.received['/joint_states'] if abs(m.position[0]) > 1.6]
+        assert probe.trigger('reset').success   # the node's own, valid settings again
+        assert probe.trigger('step').success
+    finally:
+        probe.close()
+        node.destroy_node()
