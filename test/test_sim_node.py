@@ -620,7 +620,8 @@ def test_no_simulated_time_is_given_up_at_start_up(spawn, probe):
                      '-p', 'time_step:=0.01', '-p', 'publish_rate:=10.0')
         probe.received['/diagnostics'].clear()
         values = diagnostics_values(probe)
-        assert float(values['real-time factor requested']) == 10.0
+        publishers = probe.node.get_publishers_info_by_topic('/diagnostics')
+        assert float(values['real-time factor requested']) == 10.0, (values, publishers)
         assert float(values['slipped [s]']) == 0.0, values
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 0
