@@ -26,8 +26,10 @@ import math
 import random
 
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig
-from flapper_ros.core.stepper import Stepper, UnphysicalState
+from flapper_ros.core.stepper import orbit_violation, Stepper, UnphysicalState
+from flapper_ros.core.thrust import mean_thrust
 from flapper_ros.nodes.sim import SimSettings
+from flapper_ros.studies.sweep import core_task, Point
 from parameter_draws import draw_value, run_case
 import pytest
 from test_sim_node import FAST, NODE, probe, start, when  # noqa: F401 (a fixture)
@@ -111,3 +113,20 @@ def test_random_values_through_the_node(spawn, probe):  # noqa: F811
         w = m.wrench
         assert all(math.isfinite(v) for v in (w.force.x, w.force.y, w.torque.z)), m
     assert accepted >= 4
+
+
+def test_sweep_reports_the_unresolvable_flapper_as_an_error_row():
+    (row,) = core_task([Point('granular', 1e4, 1e-3)], 1e-6)
+    assert row['status'].startswith('failed: SolverError')
+    assert math.isnan(row['mean_thrust'])
+
+
+@pytest.mark.parametrize('medium,b,K', [('granular', 1.0, 1.3), ('viscous', 1.0, 0.2)])
+def test_an_orbit_beyond_the_models_bounds_is_a_violation(medium, b, K):
+    state = mean_thrust(medium, b, K, rtol=1e-4)
+    assert orbit_violation(medium, b, K, state.mean_thrust, state.theta_amplitude) is None
+    # The bounds: pi/2 granular, b / (2 K) viscous (the band the spring confines it to).
+    bound = math.pi / 2 if medium == 'granular' else b / (2.0 * K)
+    assert state.theta_amplitude < bound
+    assert 'beyond' in orbit_violation(medium, b, K, state.mean_thrust, 1.01 * bound)
+    assert 'not finite' in orbit_violation(medium, b, K, math.nan, state.theta_amplitude)
