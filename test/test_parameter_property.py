@@ -130,3 +130,21 @@ def test_an_orbit_beyond_the_models_bounds_is_a_violation(medium, b, K):
     assert state.theta_amplitude < bound
     assert 'beyond' in orbit_violation(medium, b, K, state.mean_thrust, 1.01 * bound)
     assert 'not finite' in orbit_violation(medium, b, K, math.nan, state.theta_amplitude)
+
+
+def test_a_viscous_flapper_near_gamma0_pi_2_switches_to_granular_and_runs():
+    # On main gamma0 = pi/2 ran in a viscous medium (unused there) and killed the node when
+    # switched to granular; now pi/2 is refused and the largest float below it runs.
+    defaults = {name: row.default for name, row in BY_NAME.items()}
+    with pytest.raises(ValueError, match='Parameter gamma0 out of range'):
+        SimSettings.from_values({**defaults, 'medium': 'viscous', 'gamma0': math.pi / 2})
+    gamma0 = math.nextafter(math.pi / 2, 0.0)
+    viscous = SimSettings.from_values({**defaults, 'medium': 'viscous', 'gamma0': gamma0})
+    stepper = Stepper(viscous.config)
+    for _ in range(300):
+        stepper.step(viscous.time_step)
+    granular = SimSettings.from_values({**defaults, 'medium': 'granular', 'gamma0': gamma0})
+    stepper.reconfigure(granular.config)
+    for _ in range(1000):
+        stepper.step(granular.time_step)
+    assert stepper.period_mean is not None and math.isfinite(stepper.period_mean.force_x)
