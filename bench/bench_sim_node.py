@@ -21,7 +21,9 @@ and measures it from this one, with real subscriptions: the rate at which messag
 
 1. baseline: a bare rclpy node whose 1 kHz timer publishes one ``JointState`` per tick;
 2. ``sim`` publishing ``joint_states`` and ``~/thrust`` at 1 kHz in real time (goal: both
-   at >= 99 % of 1 kHz, using <= 0.5 core);
+   at >= 99 % of 1 kHz, using <= 0.5 core), and for both 1. and 2. the percentiles of the
+   wall-clock gaps between messages as this process's callbacks see them (issue 15's goal:
+   p99 <= 2 ms; the baseline shows what this subscriber itself adds);
 3. the core alone: ``Stepper.step(1 ms)`` in a loop, the most ``sim`` can do at full speed
    (steps per CPU second, so that the comparison with 4. holds on a loaded machine);
 4. ``sim`` with ``real_time_factor`` 0, 1 ms step, 100 Hz of simulated time (goal: >= 20x
@@ -84,12 +86,17 @@ class Meter:
         self.executor.add_node(self.node)
         self.counts = {topic: 0 for topic, _ in topics}
         self.last = {topic: None for topic, _ in topics}
+        # Wall times at which each message reached its callback (a Python controller's view).
+        self.arrivals: dict[str, list[float]] = {topic: [] for topic, _ in topics}
         for topic, kind in topics:
             self.node.create_subscription(kind, topic, self._counter(topic),
                                           QoSProfile(depth=1000))
 
     def _counter(self, topic):
+        arrivals = self.arrivals[topic]
+
         def count(msg):
+            arrivals.append(time.monotonic())
             self.counts[topic] += 1
             self.last[topic] = msg
         return count
@@ -119,6 +126,8 @@ def measure(context, command, topics, seconds, env, stamp_of=None):
     try:
         meter.wait_for_all()
         meter.spin_for(2.0)
+        for arrivals in meter.arrivals.values():
+            arrivals.clear()
         counts0, cpu0, wall0 = dict(meter.counts), cpu_seconds(proc.pid), time.monotonic()
         sim0 = stamp_of(meter) if stamp_of else None
         meter.spin_for(seconds)
@@ -126,11 +135,24 @@ def measure(context, command, topics, seconds, env, stamp_of=None):
         cpu = (cpu_seconds(proc.pid) - cpu0) / wall
         rates = {t: (meter.counts[t] - counts0[t]) / wall for t in meter.counts}
         sim = (stamp_of(meter) - sim0) / wall if stamp_of else None
+        measure.gaps = {t: gap_percentiles(a) for t, a in meter.arrivals.items()}
     finally:
         proc.send_signal(2)
         proc.wait(timeout=20)
         meter.close()
     return rates, cpu, sim
+
+
+def gap_percentiles(arrivals: list[float]) -> str:
+    """Say the p50, p90, p99 and largest inter-arrival gaps [ms] of a topic's messages."""
+    gaps = sorted(b - a for a, b in zip(arrivals, arrivals[1:]))
+    if not gaps:
+        return 'no gaps'
+
+    def at(q: float) -> float:
+        return 1e3 * gaps[min(len(gaps) - 1, int(q * len(gaps)))]
+    return (f'gaps p50 {at(0.5):.2f} ms, p90 {at(0.9):.2f} ms, p99 {at(0.99):.2f} ms, '
+            f'max {1e3 * gaps[-1]:.2f} ms')
 
 
 def core_rate(seconds: float, medium: str) -> tuple[float, float]:
@@ -169,7 +191,8 @@ def main() -> int:
         rates, cpu, _ = measure(context, [sys.executable, '-c', BASELINE], [joint],
                                 args.seconds, env)
         base_rate, base_cpu = rates['/joint_states'], cpu
-        print(f'1. bare rclpy 1 kHz timer: {base_rate:7.1f} Hz  {base_cpu:.3f} core')
+        print(f'1. bare rclpy 1 kHz timer: {base_rate:7.1f} Hz  {base_cpu:.3f} core; '
+              f'{measure.gaps[joint[0]]}')
 
         rates, cpu, _ = measure(
             context, [sim, '--ros-args', '-p', 'publish_rate:=1000.0', '-p', 'time_step:=0.001'],
@@ -179,6 +202,8 @@ def main() -> int:
               f'baseline), thrust {rates[thrust[0]]:7.1f} Hz '
               f'({rates[thrust[0]] / 1000:.1%}); {cpu:.3f} core '
               f'({cpu / base_cpu:.2f}x baseline)')
+        print(f'   joint_states {measure.gaps[joint[0]]}; thrust {measure.gaps[thrust[0]]} '
+              '(goal, issue 15: p99 <= 2 ms)')
 
         clock = ('/clock', Clock)
 

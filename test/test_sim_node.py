@@ -185,6 +185,10 @@ def start(spawn, probe: Probe, *args: str):
         probe.get('medium')
     except AssertionError:
         raise AssertionError(f'sim did not come up; log: {proc.log_path.read_text()}')
+    # The domain is claimed for this test, but a node left running by a process that died
+    # holding the claim would answer too (seen: replies in another branch's words).
+    names = [n for n, _ in probe.node.get_node_names_and_namespaces()]
+    assert names.count(NODE[1:]) == 1, f'another {NODE} in this test domain: {names}'
     return proc
 
 
