@@ -92,7 +92,16 @@ class Probe:
                             ('/parameter_events', ParameterEvent)):
             self.received[topic] = []
             self.node.create_subscription(kind, topic, self.received[topic].append, qos)
-        self._clients: dict[str, Any] = {}
+        # Every client made before the node starts: a server drops a response to a client
+        # whose reply reader it has not matched yet ('failed to send response (timeout)' in
+        # its log), which a client made just before its first call risks under load.
+        self._clients: dict[str, Any] = {
+            name: self.node.create_client(kind, name) for kind, name in (
+                (GetParameters, f'{NODE}/get_parameters'),
+                (SetParameters, f'{NODE}/set_parameters'),
+                (DescribeParameters, f'{NODE}/describe_parameters'),
+                (Trigger, f'{NODE}/reset'), (Trigger, f'{NODE}/step'),
+                (SetBool, f'{NODE}/pause'))}
 
     def spin_until(self, done: Callable[[], Any], timeout: float = DEADLINE) -> Any:
         deadline = time.monotonic() + timeout
@@ -110,6 +119,19 @@ class Probe:
         client = self._clients[name]
         self.spin_until(lambda: client.service_is_ready())
         future = client.call_async(request)
+        if kind in (GetParameters, DescribeParameters):
+            # Reads may be asked again: the first contact with a node just started is where
+            # a dropped response (see __init__) is likeliest.
+            deadline = time.monotonic() + DEADLINE
+            while not future.done():
+                try:
+                    self.spin_until(future.done, timeout=DEADLINE / 6)
+                except AssertionError:
+                    if time.monotonic() > deadline:
+                        raise
+                    client.remove_pending_request(future)
+                    future = client.call_async(request)
+            return future.result()
         self.spin_until(future.done)
         return future.result()
 
@@ -187,8 +209,11 @@ def start(spawn, probe: Probe, *args: str):
         raise AssertionError(f'sim did not come up; log: {proc.log_path.read_text()}')
     # The domain is claimed for this test, but a node left running by a process that died
     # holding the claim would answer too (seen: replies in another branch's words).
-    names = [n for n, _ in probe.node.get_node_names_and_namespaces()]
-    assert names.count(NODE[1:]) == 1, f'another {NODE} in this test domain: {names}'
+
+    def names():
+        return [n for n, _ in probe.node.get_node_names_and_namespaces()]
+    probe.spin_until(lambda: NODE[1:] in names())  # the graph may lag the first reply
+    assert names().count(NODE[1:]) == 1, f'another {NODE} in this test domain: {names()}'
     return proc
 
 
