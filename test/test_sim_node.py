@@ -33,7 +33,7 @@ from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig, PARAMETERS
-from flapper_ros.core.stepper import SolverError
+from flapper_ros.core.stepper import SolverError, Stepper
 from flapper_ros.core.thrust import steady_mean_thrust
 from flapper_ros.nodes.sim import Pacer, SimNode
 from geometry_msgs.msg import WrenchStamped
@@ -92,7 +92,16 @@ class Probe:
                             ('/parameter_events', ParameterEvent)):
             self.received[topic] = []
             self.node.create_subscription(kind, topic, self.received[topic].append, qos)
-        self._clients: dict[str, Any] = {}
+        # Every client made before the node starts: a server drops a response to a client
+        # whose reply reader it has not matched yet ('failed to send response (timeout)' in
+        # its log), which a client made just before its first call risks under load.
+        self._clients: dict[str, Any] = {
+            name: self.node.create_client(kind, name) for kind, name in (
+                (GetParameters, f'{NODE}/get_parameters'),
+                (SetParameters, f'{NODE}/set_parameters'),
+                (DescribeParameters, f'{NODE}/describe_parameters'),
+                (Trigger, f'{NODE}/reset'), (Trigger, f'{NODE}/step'),
+                (SetBool, f'{NODE}/pause'))}
 
     def spin_until(self, done: Callable[[], Any], timeout: float = DEADLINE) -> Any:
         deadline = time.monotonic() + timeout
@@ -110,6 +119,19 @@ class Probe:
         client = self._clients[name]
         self.spin_until(lambda: client.service_is_ready())
         future = client.call_async(request)
+        if kind in (GetParameters, DescribeParameters):
+            # Reads may be asked again: the first contact with a node just started is where
+            # a dropped response (see __init__) is likeliest.
+            deadline = time.monotonic() + DEADLINE
+            while not future.done():
+                try:
+                    self.spin_until(future.done, timeout=DEADLINE / 6)
+                except AssertionError:
+                    if time.monotonic() > deadline:
+                        raise
+                    client.remove_pending_request(future)
+                    future = client.call_async(request)
+            return future.result()
         self.spin_until(future.done)
         return future.result()
 
@@ -185,6 +207,13 @@ def start(spawn, probe: Probe, *args: str):
         probe.get('medium')
     except AssertionError:
         raise AssertionError(f'sim did not come up; log: {proc.log_path.read_text()}')
+    # The domain is claimed for this test, but a node left running by a process that died
+    # holding the claim would answer too (seen: replies in another branch's words).
+
+    def names():
+        return [n for n, _ in probe.node.get_node_names_and_namespaces()]
+    probe.spin_until(lambda: NODE[1:] in names())  # the graph may lag the first reply
+    assert names().count(NODE[1:]) == 1, f'another {NODE} in this test domain: {names()}'
     return proc
 
 
@@ -241,59 +270,62 @@ def test_parameter_and_command_changes_give_the_cores_new_thrust(spawn, probe):
                        ('amplitude', 0.08)]
 
 
+# rclpy's own message for a value outside a declared FloatingPointRange; ours, for the bounds
+# a descriptor cannot express (exclusive ones), reads the same.
+OUT_OF_RANGE = r'^Parameter {} out of range Min: {}, Max: {}, value: '
+
 REJECTED = [
-    ('stiffness', -1.0, 'stiffness'),
-    ('stiffness', 0.0, 'stiffness must be finite and > 0'),
-    ('stiffness', math.nan, 'stiffness'),
-    ('stiffness', math.inf, 'stiffness'),
-    ('stiffness', 1e12, 'stiffness'),
+    ('stiffness', -1.0, OUT_OF_RANGE.format('stiffness', r'0\.0', r'1000000000\.0')),
+    ('stiffness', 0.0, OUT_OF_RANGE.format('stiffness', r'0\.0 \(exclusive\)',
+                                           r'1000000000\.0')),
+    ('stiffness', math.nan, OUT_OF_RANGE.format('stiffness', r'0\.0', r'1000000000\.0')),
+    ('stiffness', math.inf, OUT_OF_RANGE.format('stiffness', r'0\.0', r'1000000000\.0')),
+    ('stiffness', 1e12, OUT_OF_RANGE.format('stiffness', r'0\.0', r'1000000000\.0')),
     ('stiffness', 'stiff', 'type'),
-    ('amplitude', 0, 'amplitude must be finite and > 0'),
+    ('amplitude', 0, OUT_OF_RANGE.format('amplitude', r'0\.0 \(exclusive\)', r'1000\.0')),
     ('medium', 'water', "medium must be one of 'granular', 'viscous'"),
     ('radius', 0.2, 'radius must be < length'),
     ('publish_rate', 2000.0, 'publish_rate must be <= 1 / time_step'),
     ('step_count', 0, 'step_count'),
     ('frame_id', '', 'frame_id must be a non-empty string'),
+    # Issue 10: each in its own range, but the model cannot run them.
+    ('gamma0', math.pi / 2, OUT_OF_RANGE.format('gamma0', r'0\.0 \(exclusive\)',
+                                                r'1\.5707963267948966 \(exclusive\)')),
+    ('C_F', 1e-320, 'force scale of the granular model'),
+    ('frequency', 100.0, 'time_step must resolve the period'),
+    # b = 1e4: the driven end would move 63 rod lengths per step (theta = -76 rad on main).
+    ('amplitude', 1e3, 'time_step must resolve the stroke'),
 ]
 
 
-def joint_sequence(probe: Probe, until: float) -> dict[int, tuple[float, float, float]]:
-    """Wait for the joint states up to ``until`` [s]; return them by stamp [ns]."""
-    received = probe.received['/joint_states']
-    probe.spin_until(lambda: received and seconds(received[-1].header.stamp) >= until)
-    return {nanoseconds(m.header.stamp): (m.position[0], m.velocity[0], m.effort[0])
-            for m in received}
-
-
 def test_rejected_values_leave_the_simulation_alone(spawn, probe):
-    # A reference run: the same parameters, no interference.
-    reference = start(spawn, probe, '--paused', '--ros-args', *FAST)
-    probe.resume()
-    expected = joint_sequence(probe, until=3.5)
-    reference.send_signal(signal.SIGINT)
-    assert reference.wait(timeout=20) == 0
-    for received in probe.received.values():
-        received.clear()
-
     start(spawn, probe, '--paused', '--ros-args', *FAST)
     before = probe.get(*(p.name for p in PARAMETERS))
     for name, value, reason in REJECTED:
         result = probe.set_parameter(name, value)
         assert not result.successful, (name, value)
-        assert reason in result.reason, (name, value, result.reason)
+        assert re.search(reason, result.reason), (name, value, result.reason)
     assert probe.get(*before) == before
     assert not [e for e in probe.received['/parameter_events']
                 if e.node == NODE and e.changed_parameters]
-    # Rejected while running, too, and the run is the reference run to the last bit.
+    # Rejected while running, too, and the run is the core's own to the last bit.
     probe.resume()
     for name, value, _ in REJECTED:
         assert not probe.set_parameter(name, value).successful
-    found = joint_sequence(probe, until=3.5)
-    # 350 messages each; a reader matched late may miss the first few, a slow one a burst.
-    common = sorted(set(expected) & set(found))
-    assert len(common) >= 250
-    for stamp in common:
-        assert found[stamp] == expected[stamp], stamp
+    probe.spin_until(lambda: probe.latest_stamp() >= 1.5)
+    _, clock = when(probe.pause(True).message)
+    # At full speed a reader may miss any message but the last few (the publisher keeps the
+    # last 100): compare every one that arrived, and wait for the last one published.
+    last = round(clock * 1000) // 10 * 10_000_000
+    received = probe.received['/joint_states']
+    probe.spin_until(lambda: any(nanoseconds(m.header.stamp) == last for m in received))
+    found = {nanoseconds(m.header.stamp): (m.position[0], m.velocity[0], m.effort[0])
+             for m in received}
+    stepper = Stepper(FlapperConfig())
+    for stamp in sorted(found):
+        while stepper.steps < stamp // 1_000_000:
+            stepper.step(0.001)
+        assert found[stamp] == (stepper.theta, stepper.theta_dot, stepper.spring_torque), stamp
 
 
 def test_pause_step_and_reset(spawn, probe):
@@ -457,6 +489,38 @@ def test_pacer_takes_whole_steps_and_gives_up_a_backlog_beyond_its_bound():
     assert pacer.due(1e6) == sys.maxsize and pacer.lag(1e6) == 0.0
 
 
+class FakeMonotonic:
+    """Stands in for the ``time`` module in the node: a wall clock that moves when told."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def monotonic(self) -> float:
+        return self.now
+
+
+def test_pacing_starts_with_the_first_tick_however_late(rclpy_context, monkeypatch):
+    # Construction (loading the compiled core) may precede spinning by seconds; none of that
+    # counts as simulated time due. Several starts, each first ticked after a slow start.
+    from flapper_ros.nodes import sim
+
+    clock = FakeMonotonic()
+    monkeypatch.setattr(sim, 'time', clock)
+    for delay in (0.5, 3.0, 30.0):
+        node = SimNode(context=rclpy_context,
+                       parameter_overrides=[Parameter('real_time_factor', value=10.0)])
+        try:
+            clock.now += delay
+            node._tick()                       # the first tick: pacing starts here
+            assert node._stepper.steps == 0
+            clock.now += 0.0125
+            node._tick()                       # 12.5 ms of wall at rtf 10: 125 steps
+            assert node._stepper.steps == 125
+            assert node._pacer.slipped == 0.0
+        finally:
+            node.destroy_node()
+
+
 class BrokenCore:
     """The core's stepper, failing as told on one step (a fault no valid input provokes)."""
 
@@ -514,6 +578,159 @@ def test_a_fault_pauses_reports_and_reset_recovers(rclpy_context, how):
         clock = probe.latest_stamp()
         probe.spin_until(lambda: probe.latest_stamp() > clock + 1.0)
         assert probe.pause(True).success
+        assert probe.trigger('step').success
+    finally:
+        probe.close()
+        node.destroy_node()
+
+
+# Issue 10: ros2 param load, start-up pacing, shutdown, ~/step slices, rounded rates.
+
+def load_file(probe: Probe, path: Path) -> list:
+    """Send ``path`` as ``ros2 param load`` does: rclpy's client, one SetParameters call."""
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(probe.node, NODE)
+    probe.spin_until(lambda: client.services_are_ready())
+    future = client.load_parameter_file(str(path), use_wildcard=True)
+    return probe.spin_until(future.done) and future.result().results
+
+
+def diagnostics_values(probe: Probe, after: int = 0) -> dict[str, str]:
+    """Wait for a diagnostics status of the simulation beyond the first ``after``; return it."""
+    def found():
+        statuses = [s for a in probe.received['/diagnostics'] for s in a.status
+                    if s.name == 'flapper_sim: simulation']
+        return len(statuses) > after and statuses[-1]
+    status = probe.spin_until(found)
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_a_file_valid_as_a_whole_loads_in_one_param_load(spawn, probe, tmp_path):
+    start(spawn, probe, '--paused', '--ros-args', *FAST)
+    # length first: 0.004 alone breaks radius < length with the old radius 0.005.
+    path = tmp_path / 'small.yaml'
+    path.write_text('/flapper_sim:\n  ros__parameters:\n'
+                    '    length: 0.004\n    radius: 0.001\n    frame_id: small\n')
+    results = load_file(probe, path)
+    assert [r.successful for r in results] == [True, True, True], results
+    assert probe.get('length', 'radius') == {'length': 0.004, 'radius': 0.001}
+    # In force together: the diagnostics show the new b and K_g.
+    expected = FlapperConfig(length=0.004, radius=0.001)
+    count = len(probe.received['/diagnostics'])
+    values = diagnostics_values(probe, after=count)
+    assert float(values['b']) == pytest.approx(expected.b, rel=1e-5)
+    assert float(values['K_g']) == pytest.approx(expected.K, rel=1e-5)
+    assert probe.trigger('step').success
+
+    # Valid only with a value that is itself refused: the rest keeps the old, valid values.
+    path.write_text('/**:\n  ros__parameters:\n'
+                    '    length: 0.1\n    radius: 0.0\n    amplitude: 0.05\n')
+    results = load_file(probe, path)
+    assert [r.successful for r in results] == [True, False, True], results
+    assert re.search(OUT_OF_RANGE.format('radius', r'0\.0 \(exclusive\)', r'1000\.0'),
+                     results[1].reason)
+    assert probe.get('length', 'radius', 'amplitude') == {
+        'length': 0.1, 'radius': 0.001, 'amplitude': 0.05}
+    # Invalid as a whole: the parameter that breaks the rule is refused, with the rule.
+    path.write_text('/**:\n  ros__parameters:\n    radius: 0.2\n    stiffness: 0.3\n')
+    results = load_file(probe, path)
+    assert [r.successful for r in results] == [False, True]
+    assert 'radius must be < length' in results[0].reason
+    assert probe.get('radius', 'stiffness') == {'radius': 0.001, 'stiffness': 0.3}
+    assert probe.trigger('step').success
+
+
+def test_no_simulated_time_is_given_up_at_start_up(spawn, probe):
+    # Pacing counts from the first timer tick, after the compiled core is loaded: the
+    # first diagnostics of each start report nothing slipped, and nothing in the log.
+    for _ in range(3):
+        proc = start(spawn, probe, '--ros-args', '-p', 'real_time_factor:=10.0',
+                     '-p', 'time_step:=0.01', '-p', 'publish_rate:=10.0')
+        probe.received['/diagnostics'].clear()
+        values = diagnostics_values(probe)
+        publishers = probe.node.get_publishers_info_by_topic('/diagnostics')
+        assert float(values['real-time factor requested']) == 10.0, (values, publishers)
+        assert float(values['slipped [s]']) == 0.0, values
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+        assert 'cannot keep up' not in proc.log_path.read_text()
+        # Until its publishers are gone, this probe could count the old node's as matched.
+        probe.spin_until(lambda: probe.node.count_publishers('/diagnostics') == 0)
+
+
+@pytest.mark.parametrize('first,then', [(signal.SIGINT, signal.SIGINT),
+                                        (signal.SIGINT, signal.SIGTERM),
+                                        (signal.SIGTERM, signal.SIGTERM)])
+def test_repeated_signals_stop_cleanly(spawn, probe, first, then):
+    # What a terminal's Ctrl-C plus launch's forwarded SIGINT deliver, and more: the second
+    # signal is repeated every few milliseconds until the process has exited.
+    proc = start(spawn, probe, '--ros-args', *FAST)
+    probe.spin_until(lambda: probe.received['/joint_states'])
+    proc.send_signal(first)
+    deadline = time.monotonic() + 20.0
+    while proc.poll() is None and time.monotonic() < deadline:
+        proc.send_signal(then)
+        time.sleep(0.005)
+    assert proc.wait(timeout=1) == 0
+    log = proc.log_path.read_text()
+    assert 'Traceback' not in log and 'KeyboardInterrupt' not in log, log
+
+
+def test_a_long_step_call_leaves_the_services_responsive(spawn, probe):
+    start(spawn, probe, '--paused', '--ros-args', *FAST, '-p', 'publish_rate:=1.0')
+    assert probe.set_parameter('step_count', 1_000_000).successful
+    client = probe.node.create_client(Trigger, f'{NODE}/step')
+    probe.spin_until(client.service_is_ready)
+    stepping = client.call_async(Trigger.Request())
+    # A million steps take many seconds; parameter services answer meanwhile.
+    probe.spin_until(lambda: probe.latest_stamp() >= 2.0)
+    assert probe.get('step_count') == {'step_count': 1_000_000}
+    assert probe.set_parameter('stiffness', 0.3).successful
+    assert not stepping.done()
+    # ~/reset stops it at the next slice; the answer says how far it got.
+    assert probe.trigger('reset').success
+    response = probe.spin_until(stepping.done) and stepping.result()
+    assert not response.success
+    assert re.match(r'advanced \d+ of 1000000 steps .*stopped by ~/reset', response.message)
+    # A count spanning several slices runs to the end and answers then.
+    assert probe.set_parameter('step_count', 20_000).successful
+    response = probe.trigger('step')
+    assert response.success, response.message
+    assert when(response.message)[0] == pytest.approx(20.0)
+
+
+def test_a_rounded_publish_rate_is_logged_and_in_the_diagnostics(spawn, probe):
+    # 300 Hz at 1 ms steps: every 3 steps, i.e. 333.333 Hz of simulated time.
+    proc = start(spawn, probe, '--ros-args', *FAST, '-p', 'publish_rate:=300.0')
+    values = diagnostics_values(probe)
+    assert float(values['publish rate requested [Hz of sim time]']) == 300.0
+    assert float(values['publish rate effective [Hz of sim time]']) == pytest.approx(
+        1000.0 / 3.0, rel=1e-5)
+    assert 'publishing every 3 steps, 333.333 Hz' in proc.log_path.read_text()
+    stamps = [nanoseconds(m.header.stamp) for m in probe.received['/joint_states']]
+    assert all(s % 3_000_000 == 0 for s in stamps)
+
+
+def test_a_state_beyond_the_models_bounds_faults_and_reset_recovers(rclpy_context):
+    # The stepper of b = 1e4, K_g = 1e-3 at 1 ms steps (validation refuses it now; put in
+    # place directly, as a stepper the node could meet): its first step lands at -76 rad.
+    node = SimNode(context=rclpy_context, paused=True,
+                   parameter_overrides=[Parameter('real_time_factor', value=0.0)])
+    probe = Probe(rclpy_context)
+    probe.executor.add_node(node)
+    try:
+        node._stepper = Stepper(FlapperConfig(amplitude=1e3, stiffness=2e-4))
+        response = probe.trigger('step')
+        assert not response.success
+        assert response.message.startswith('advanced 0 of 1 steps')
+        assert 'the torque balance allows' in response.message
+        status = probe.spin_until(lambda: [
+            s for a in probe.received['/diagnostics'] for s in a.status
+            if s.level == DiagnosticStatus.ERROR])[-1]
+        assert 'the torque balance allows' in status.message
+        assert not [m for m in probe.received['/joint_states'] if abs(m.position[0]) > 1.6]
+        assert probe.trigger('reset').success   # the node's own, valid settings again
         assert probe.trigger('step').success
     finally:
         probe.close()

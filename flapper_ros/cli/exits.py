@@ -100,7 +100,8 @@ def run_command(prog: str, body: Callable[[], int | None]) -> int:
     except KeyboardInterrupt:
         interrupts.done = True
         status = _interrupted(prog, interrupts.received)
-    except (FlapperError, ValueError, OSError) as err:
+    except (FlapperError, ValueError, OSError, ArithmeticError) as err:
+        # ArithmeticError: valid input the model has no number for (a runtime failure).
         interrupts.done = True
         status = fail(prog, err)
     finally:

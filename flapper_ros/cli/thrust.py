@@ -32,7 +32,8 @@ from flapper_ros.cli import options
 from flapper_ros.cli.exits import run_command, SUCCESS
 from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig
-from flapper_ros.core.thrust import mean_thrust
+from flapper_ros.core.stepper import orbit_violation
+from flapper_ros.core.thrust import mean_thrust, SolverError
 
 PROG = 'flapper thrust'
 
@@ -106,6 +107,10 @@ def _rows(args: argparse.Namespace) -> list[dict]:
     rows = []
     for (b, k), config in zip(pairs, configs):
         state = mean_thrust(args.medium, b, k, rtol=args.rtol, **medium_kw)
+        violation = orbit_violation(args.medium, b, k, state.mean_thrust,
+                                    state.theta_amplitude)
+        if violation is not None:
+            raise SolverError(f'no physical steady state at b = {b:g}, K = {k:g}: {violation}')
         row = {'medium': args.medium, 'b': b, 'K': k, 'mean_thrust': state.mean_thrust,
                'theta_amplitude': state.theta_amplitude, 'error_estimate': state.error}
         if config is not None:

@@ -344,12 +344,15 @@ def turn_stroke(model: Model, t: float, x: float, sigma: float
     Cross a turning point of the driven end at phase ``t``: the next stroke's state.
 
     The stroke sign flips, and with it ``phi = sigma theta``; the rate jumps (the granular
-    force reverses), so it is solved afresh from 0 rather than carried over.
+    force reverses), so it is solved afresh from 0 rather than carried over.  Rounding can
+    leave ``K |phi|`` a hair above ``J_max`` where ``J`` saturates (very stiff springs), and
+    the balance holds only within it: hence the projection onto the admissible angles.
 
     :return: ``(sigma, x, w, iterations)`` of the new stroke.
     """
-    w, used = model.solve(t, -x, 0.0)
-    return -sigma, -x, w, used
+    x = model.admissible(-x)
+    w, used = model.solve(t, x, 0.0)
+    return -sigma, x, w, used
 
 
 # Halvings of a step whose Newton iteration fails before giving up.

@@ -30,12 +30,16 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 import math
+import sys
 from typing import Any
 
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, MEDIA, RATIO
 
 # C_F sets the force scale; C_S follows from the default ratio C_S/C_F.
 _C_F = 2000.0
+# Largest dimensionless stiffness accepted: the rod then turns by less than 1e-12 rad, a
+# rigid rod; the core runs far beyond (to K ~ 1e80) but nothing is gained there.
+K_MAX = 1e12
 
 
 @dataclass(frozen=True)
@@ -49,6 +53,7 @@ class Parameter:
     minimum: float | None = None
     maximum: float | None = None
     min_exclusive: bool = False
+    max_exclusive: bool = False
     choices: tuple[str, ...] = ()
     # Physical parameters go into FlapperConfig; the others drive the node's clock.
     physical: bool = True
@@ -64,12 +69,27 @@ class Parameter:
         if self.kind is str:
             return 'a non-empty string'
         low = '>' if self.min_exclusive else '>='
+        high = '<' if self.max_exclusive else '<='
         parts = ['finite']
         if self.minimum is not None:
             parts.append(f'{low} {self.minimum:g}')
         if self.maximum is not None:
-            parts.append(f'<= {self.maximum:g}')
+            parts.append(f'{high} {self.maximum:g}')
         return ' and '.join(parts)
+
+    def range_error(self, value: Any) -> str:
+        """
+        Say that ``value`` is out of range, in the words rclpy uses for a declared range.
+
+        rclpy checks the descriptor's ``FloatingPointRange`` itself, before any callback of
+        ours, and reports ``Parameter NAME out of range Min: ..., Max: ..., value: ...``; the
+        bounds it cannot express (exclusive ones) are reported the same way, so a user sees
+        one kind of message whichever check caught the value.
+        """
+        low = f'{self.minimum}' + (' (exclusive)' if self.min_exclusive else '')
+        high = f'{self.maximum}' + (' (exclusive)' if self.max_exclusive else '')
+        dot = '.' if self.kind is int else ''  # rclpy's integer message has one, its float not
+        return f'Parameter {self.name} out of range{dot} Min: {low}, Max: {high}, value: {value}'
 
     def check(self, value: Any) -> Any:
         """
@@ -95,9 +115,9 @@ class Parameter:
         if ok and self.minimum is not None:
             ok = value > self.minimum if self.min_exclusive else value >= self.minimum
         if ok and self.maximum is not None:
-            ok = value <= self.maximum
+            ok = value < self.maximum if self.max_exclusive else value <= self.maximum
         if not ok:
-            raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
+            raise ValueError(self.range_error(value))
         return value
 
 
@@ -116,15 +136,19 @@ PARAMETERS: tuple[Parameter, ...] = (
     _positive('radius', 0.005, 'm', 'Rod radius r (slender: r < L).', 1e3),
     _positive('C_S', RATIO * _C_F, 'N/m^2', 'Granular RFT coefficient C_S.', 1e12),
     _positive('C_F', _C_F, 'N/m^2', 'Granular RFT coefficient C_F (C_par = 2 r C_F).', 1e12),
+    # Exclusive at pi/2 as well: the granular model needs 0 < gamma0 < pi/2 (tan, cot).
     Parameter('gamma0', GAMMA0, 'rad', 'Granular RFT angle gamma0.',
-              0.0, math.pi / 2, True),
+              0.0, math.pi / 2, True, True),
     _positive('xi_perp', 2.0, 'N*s/m^2', 'Viscous normal resistance coefficient xi_perp.',
               1e12),
-    _positive('drag_ratio', DRAG_RATIO, '', 'Viscous resistance ratio gamma = xi_perp / xi_par.',
-              1e6),
+    # Symmetric in decades about a slender rod's 2: at 5e-324 xi_par, and with it the
+    # tangential force, overflows.
+    Parameter('drag_ratio', DRAG_RATIO, '', 'Viscous resistance ratio gamma = xi_perp / xi_par.',
+              1e-6, 1e6),
     Parameter('initial_angle', 0.0, 'rad', 'Rod angle theta at start and on reset.',
               -math.pi / 2, math.pi / 2),
-    _positive('time_step', 1e-3, 's', 'Integration step of simulated time.', 1.0,
+    # Stamps are whole nanoseconds: from 1 us on, rounding each stamp costs < 1e-3 of a step.
+    Parameter('time_step', 1e-3, 's', 'Integration step of simulated time.', 1e-6, 1.0,
               physical=False),
     _positive('publish_rate', 100.0, 'Hz', 'Publishing rate, per second of simulated time.',
               1e5, physical=False),
@@ -170,6 +194,41 @@ class FlapperConfig:
             raise ValueError(
                 f'radius must be < length (a slender rod), got radius={self.radius!r} '
                 f'and length={self.length!r}')
+        self._check_model_domain()
+
+    def _check_model_domain(self) -> None:
+        """
+        Check that the dimensionless model the core builds from these values is defined.
+
+        Each value lies in its own range, yet their products and quotients can still leave
+        the floats (``C_F = 1e-320`` makes ``C_par L^2`` underflow and ``K_g`` divide by 0):
+        the scales and ``b``, ``K`` (and ``C_S/C_F``) must be finite and, where they divide,
+        normal floats, or the core would raise or publish garbage later.
+        """
+        granular = self.medium == 'granular'
+        uses = 'radius, C_F or length' if granular else 'xi_perp, length or frequency'
+        tiny = sys.float_info.min
+        scale = (2.0 * self.radius * self.C_F * self.length if granular
+                 else self.xi_perp * self.length ** 2 * self.omega)
+        for name, value, unit in (('force scale', scale, 'N'),
+                                  ('torque scale', scale * self.length, 'N*m')):
+            if not (math.isfinite(value) and value >= tiny):
+                raise ValueError(f'the {name} of the {self.medium} model is {value!r} {unit}, '
+                                 f'outside the normal floats: change {uses}')
+        k_name = 'K_g' if granular else 'K_v'
+        stiffness = self.stiffness / (scale * self.length)
+        if not (math.isfinite(stiffness) and stiffness >= tiny):
+            raise ValueError(f'{k_name} = stiffness / torque scale is {stiffness!r}, outside '
+                             f'the normal floats: change stiffness or {uses}')
+        if stiffness > K_MAX:
+            raise ValueError(f'{k_name} = stiffness / torque scale must be <= {K_MAX:g} (a '
+                             f'rigid rod beyond), got {stiffness:.6g}: change stiffness or '
+                             f'{uses}')
+        if not math.isfinite(self.amplitude / self.length):
+            raise ValueError('b = amplitude / length is not finite: change amplitude or length')
+        if granular and not math.isfinite(self.C_S / self.C_F):
+            raise ValueError(f'C_S / C_F is not finite ({self.C_S!r} / {self.C_F!r}): '
+                             'change C_S or C_F')
 
     def replace(self, **changes: Any) -> FlapperConfig:
         """Return a validated copy with ``changes`` applied."""
