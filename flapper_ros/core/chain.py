@@ -70,6 +70,20 @@ MEDIA = ('granular', 'viscous')
 MAX_LINKS = 200
 MAX_HALVINGS = 10
 
+# The model as the kernels take it: kind, sin^2 gamma0, weight, 1/gamma, springs.
+KernelArgs = tuple[int, float, float, float, np.ndarray]
+# Stage rates ``(w1, w2)`` of one Radau step.
+Stages = tuple[np.ndarray, np.ndarray]
+# Stage rates by step number, from an earlier pass over the same steps (Newton's start).
+Warm = dict[int, Stages]
+# ``(t, link angles)`` after each step of a pass.
+Trace = list[tuple[float, np.ndarray]]
+# What :func:`~flapper_ros.core.chain_kernels.chain_radau` returns.
+_RadauResult = tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray,
+                     np.ndarray, np.ndarray, np.ndarray]
+# One step of :func:`_step`: x, w, wrench integrals, dx/dx0, iterations, stage rates.
+_StepResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, Stages | None]
+
 
 @dataclass(frozen=True)
 class ChainModel:
@@ -86,7 +100,7 @@ class ChainModel:
     ratio: float = 1.82
     gamma0: float = math.radians(13.8)
     drag_ratio: float = 2.0
-    _arrays: dict = field(default_factory=dict, compare=False, repr=False)
+    _arrays: dict[str, KernelArgs] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def links(self) -> int:
@@ -98,9 +112,10 @@ class ChainModel:
         return self.medium == 'granular'
 
     @property
-    def kernel_args(self) -> tuple[int, float, float, float, np.ndarray]:
+    def kernel_args(self) -> KernelArgs:
         """Return the model as the kernels take it: kind, sin^2 g0, weight, 1/gamma, springs."""
         if not self._arrays:
+            args: tuple[int, float, float, float]
             if self.medium == 'granular':
                 medium = GranularMedium(self.ratio, self.gamma0)
                 args = (ck.GRANULAR, medium.mu2, medium.weight, 0.0)
@@ -175,7 +190,7 @@ def sperm_number(medium: str, K: float) -> float:  # noqa: N803
     """``Sp = K^(-1/4)`` (viscous) or its granular analogue ``K^(-1/3)`` (module docstring)."""
     if medium not in MEDIA:
         raise ValueError(f"medium must be 'granular' or 'viscous', got {medium!r}")
-    return K ** (-0.25 if medium == 'viscous' else -1.0 / 3.0)
+    return float(K ** (-0.25 if medium == 'viscous' else -1.0 / 3.0))
 
 
 def large_stiffness_thrust(links: int, K: float, ratio: float = 1.82,  # noqa: N803
@@ -202,7 +217,7 @@ class _Pass(NamedTuple):
     x: np.ndarray
     thrust: float
     monodromy: np.ndarray | None
-    trace: list
+    trace: Trace
 
 
 def _start(model: ChainModel) -> float:
@@ -212,8 +227,8 @@ def _start(model: ChainModel) -> float:
 
 
 def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: Sequence[float],
-              sigma: float, sensitivity: bool = False, warm: dict | None = None,
-              trace: list | None = None
+              sigma: float, sensitivity: bool = False, warm: Warm | None = None,
+              trace: Trace | None = None
               ) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float], np.ndarray | None,
                          int]:
     """
@@ -237,25 +252,26 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
         if warm is not None and stages is not None:
             warm[k] = stages
         total += wrench
-        if sensitivity:
+        if monodromy is not None:
             monodromy = sens @ monodromy
         t += h
         if trace is not None:
             trace.append((t, x.copy()))
-    return x, w, (total[0], total[1], total[2]), monodromy, iterations
+    return x, w, (float(total[0]), float(total[1]), float(total[2])), monodromy, iterations
 
 
 def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float, sigma: float,
-          sensitivity: bool, guess: tuple | None, depth: int) -> tuple:
+          sensitivity: bool, guess: Stages | None, depth: int) -> _StepResult:
     """
     One Radau step; on failure other starting points for Newton, then halved.
 
-    :return: ``(x, w, wrench integrals, dx/dx0, iterations, stage rates)``; the stage rates
-        are None for a halved step.
+    :return: ``(x, w, wrench integrals, dx/dx0, iterations, stage rates)``; without
+        ``sensitivity`` dx/dx0 is the identity (as the kernel's), and the stage rates are
+        None for a halved step.
     """
     kind, mu2, weight, inv_gamma, springs = model.kernel_args
 
-    def attempt(h: float, w1: np.ndarray, w2: np.ndarray) -> tuple:
+    def attempt(h: float, w1: np.ndarray, w2: np.ndarray) -> _RadauResult:
         return ck.chain_radau(kind, mu2, weight, inv_gamma, springs, model.b, sigma, t0, h,
                               x0, w1, w2, sensitivity)
 
@@ -288,7 +304,7 @@ def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float
     xa, wa, fa, sa, ia, _ = _step(model, t0, x0, w0, h / 2, sigma, sensitivity, None, depth + 1)
     xb, wb, fb, sb, ib, _ = _step(model, t0 + h / 2, xa, wa, h / 2, sigma, sensitivity, None,
                                   depth + 1)
-    return xb, wb, fa + fb, (sb @ sa if sensitivity else None), used + ia + ib, None
+    return xb, wb, fa + fb, (sb @ sa if sensitivity else np.eye(x0.size)), used + ia + ib, None
 
 
 def _totals(links: np.ndarray) -> np.ndarray:
@@ -324,9 +340,9 @@ def _start_rates(model: ChainModel, t0: float, x0: np.ndarray, sigma: float = 1.
     return w0 if ok else guess
 
 
-def half_period(model: ChainModel, x0: Sequence[float], steps: Sequence[float],
-                sensitivity: bool = False, warm: dict | None = None,
-                trace: list | None = None) -> tuple[np.ndarray, float, np.ndarray | None]:
+def half_period(model: ChainModel, x0: Sequence[float] | np.ndarray, steps: Sequence[float],
+                sensitivity: bool = False, warm: Warm | None = None,
+                trace: Trace | None = None) -> tuple[np.ndarray, float, np.ndarray | None]:
     """
     Integrate half a period (granular: one stroke) from the joint angles ``x0``.
 
@@ -334,21 +350,21 @@ def half_period(model: ChainModel, x0: Sequence[float], steps: Sequence[float],
         which at the periodic orbit is the mean thrust.
     """
     t0 = _start(model)
-    x0 = np.asarray(x0, dtype=float)
+    start = np.asarray(x0, dtype=float)
     # The rates at the start only seed Newton's method in the first step: the implicit step
     # needs no balance at its start. A chain whose springs hold almost all the medium can
     # give (at the turning point, joint 0 of a stiff chain) may have none there: it then
     # swings across within the first step, as the L-stable step resolves.
-    w0 = _start_rates(model, t0, x0)
+    w0 = _start_rates(model, t0, start)
     if trace is not None:
-        trace.append((t0, x0.copy()))
-    x, _, (fx, _, _), monodromy, _ = integrate(model, t0, x0, w0, steps, 1.0, sensitivity,
+        trace.append((t0, start.copy()))
+    x, _, (fx, _, _), monodromy, _ = integrate(model, t0, start, w0, steps, 1.0, sensitivity,
                                                warm, trace)
     return x, -fx / math.pi, monodromy
 
 
-def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: dict,
-           trace: list, jacobian: np.ndarray | None = None
+def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: Warm,
+           trace: Trace, jacobian: np.ndarray | None = None
            ) -> tuple[np.ndarray, float, np.ndarray | None]:
     """
     Return the fixed point of ``x0 -> -x_end`` (Newton's method on ``x0 + x_end``), F there.
@@ -358,7 +374,7 @@ def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: dict
     level's, is returned for the next), and a step that would raise the residual is halved
     (far from the orbit, a pass can find no balance: also halved).
     """
-    best = None  # (x, residual, size) of the best pass so far
+    best: tuple[np.ndarray, np.ndarray, float] | None = None  # (x, residual, size): best pass
     x = x0.copy()
     for _ in range(80):
         need = jacobian is None
@@ -380,7 +396,9 @@ def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: dict
             continue
         slow = best is not None and size > 0.25 * best[2]
         best = (x, f, size)
-        if need:
+        if jacobian is None:  # need: the pass was asked for its sensitivity
+            if monodromy is None:
+                raise RuntimeError('half_period returned no sensitivity')
             jacobian = np.eye(x.size) + monodromy
         ok, lu, pivots = ck.lu_factor(jacobian)
         if not ok:
@@ -431,11 +449,11 @@ def _floor(model: ChainModel) -> float:
     return 1e-3 * model.b * model.b / 8.0
 
 
-def _crossing(trace: list, t0: float) -> float | None:
+def _crossing(trace: Trace, t0: float) -> float | None:
     """Offset from ``t0`` where link 0's angle turns negative (linear interpolation)."""
     for (ta, xa), (tb, xb) in zip(trace, trace[1:]):
         if xa[0] > 0.0 >= xb[0]:
-            return ta + (tb - ta) * xa[0] / (xa[0] - xb[0]) - t0
+            return float(ta + (tb - ta) * xa[0] / (xa[0] - xb[0]) - t0)
     return None
 
 
@@ -454,7 +472,7 @@ def _first_guess(model: ChainModel) -> np.ndarray:
     capacity = 0.5 * (1.0 + model.ratio * math.cos(model.gamma0))
     n = model.links
     bends = [0.5 * capacity * (1.0 - j / n) ** 2 / k for j, k in enumerate(model.springs)]
-    return np.minimum(np.cumsum(bends), 1.2)
+    return np.asarray(np.minimum(np.cumsum(bends), 1.2), dtype=float)
 
 
 def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
@@ -482,14 +500,17 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
                                 (0.0,) * n_links)
     floor = _floor(model)
     x0 = _first_guess(model)
-    previous = change = crossing = jacobian = None
-    trace: list = []
+    previous: float | None = None
+    change: float | None = None
+    crossing: float | None = None
+    jacobian: np.ndarray | None = None
+    trace: Trace = []
     n = 8
     while n < 8.0 * abs(model.b):
         n *= 2
     while n <= max_steps:
         steps = uniform_steps(n) if crossing is None else crossing_steps(n, crossing)
-        warm: dict = {}
+        warm: Warm = {}
         try:
             x0, thrust, jacobian = _orbit(model, steps, x0, warm, trace, jacobian)
         except SolverError:
@@ -503,9 +524,10 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
             crossing = _crossing(trace, _start(model))
         if previous is not None:
             last, change = change, thrust - previous
-            settled = (last is not None and abs(change) <= abs(last) / 4.0
-                       and change * last >= 0.0)
-            order = min(3.0, math.log2(abs(last / change))) if settled and change else 0.0
+            order = 0.0
+            if (last is not None and change and abs(change) <= abs(last) / 4.0
+                    and change * last >= 0.0):  # settled
+                order = min(3.0, math.log2(abs(last / change)))
             error = abs(change) / (2.0 ** order - 1.0) if order else abs(change)
             resolved = crossing is None or 1.5 * crossing * n / math.pi >= 16.0
             if resolved and error <= rtol * max(abs(thrust), floor):
@@ -637,7 +659,7 @@ class ChainStepper:
     def spring_torques(self) -> np.ndarray:
         """Torque of each spring on the link after it [N m]."""
         kappa = np.array(self._model.springs) * self._config.torque_scale
-        return -kappa * self.joint_angles
+        return np.asarray(-kappa * self.joint_angles, dtype=float)
 
     @property
     def joint_positions(self) -> np.ndarray:

@@ -99,7 +99,7 @@ def mean_thrust(b: float, K: float, H: float = CLAMPED,  # noqa: N803
     c = amplitudes(b, K, H)
     y1, y2, y3 = (_basis(K, 0.0, k) @ c for k in (1, 2, 3))
     bracket = (y3 * y1.conjugate()).real - 0.5 * abs(y2) ** 2
-    return -(1.0 - 1.0 / drag_ratio) * 0.5 * K * bracket
+    return float(-(1.0 - 1.0 / drag_ratio) * 0.5 * K * bracket)
 
 
 def mean_thrust_by_quadrature(b: float, K: float, H: float = CLAMPED,  # noqa: N803
@@ -109,14 +109,15 @@ def mean_thrust_by_quadrature(b: float, K: float, H: float = CLAMPED,  # noqa: N
 
     def density(x: float) -> float:
         y, y1 = _basis(K, x, 0) @ c, _basis(K, x, 1) @ c
-        return 0.5 * (1j * y * y1.conjugate()).real  # <Re(iY e^it) Re(Y' e^it)>
+        return float(0.5 * (1j * y * y1.conjugate()).real)  # <Re(iY e^it) Re(Y' e^it)>
 
-    return -(1.0 - 1.0 / drag_ratio) * quad(density, 0.0, 1.0, epsabs=1e-14, limit=200)[0]
+    integral = float(quad(density, 0.0, 1.0, epsabs=1e-14, limit=200)[0])
+    return -(1.0 - 1.0 / drag_ratio) * integral
 
 
 def sperm_number(K: float) -> float:  # noqa: N803
     """``Sp = L (xi_perp omega / A)^(1/4) = K^(-1/4)``."""
-    return K ** -0.25
+    return float(K ** -0.25)
 
 
 def rigid_hinged_thrust(b: float, K_h: float, drag_ratio: float = 2.0) -> float:  # noqa: N803
