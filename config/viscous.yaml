@@ -23,3 +23,4 @@
     real_time_factor: 1.0        # simulated s per wall s; 0 runs as fast as possible
     frame_id: flapper_base       # origin at the mean hinge position, x along the rod at rest
     step_count: 1                # integration steps per call of ~/step (while paused)
+    publish_clock: true          # false: leave /clock to another source

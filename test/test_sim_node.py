@@ -332,7 +332,7 @@ def test_pause_step_and_reset(spawn, probe):
     state = probe.spin_until(lambda: [
         m for m in probe.received['/joint_states']
         if seconds(m.header.stamp) >= clock and m.position[0] == 0.25])[-1]
-    assert state.name == ['hinge']
+    assert state.name == ['hinge', 'drive']
     response = probe.trigger('step')
     assert when(response.message) == (pytest.approx(0.01), pytest.approx(clock + 0.01))
 

@@ -62,6 +62,8 @@ class Parameter:
             return 'one of ' + ', '.join(repr(c) for c in self.choices)
         if self.kind is str:
             return 'a non-empty string'
+        if self.kind is bool:
+            return 'true or false'
         low = '>' if self.min_exclusive else '>='
         parts = ['finite']
         if self.minimum is not None:
@@ -79,6 +81,11 @@ class Parameter:
         if self.kind is str:
             if not isinstance(value, str) or not value or (
                     self.choices and value not in self.choices):
+                raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
+            return value
+        if self.kind is bool:
+            # No 0/1 for false/true: ROS keeps BOOL and INTEGER apart, and so does the table.
+            if not isinstance(value, bool):
                 raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -134,6 +141,9 @@ PARAMETERS: tuple[Parameter, ...] = (
               'x along the rod rest direction, y along the actuation.', physical=False),
     Parameter('step_count', 1, '', 'Integration steps that one call of ~/step advances.',
               1, 1_000_000, physical=False),
+    Parameter('publish_clock', True, '',
+              'Publish simulated time on /clock; false leaves /clock to another source '
+              '(Gazebo, ros2 bag play --clock).', physical=False),
 )
 
 BY_NAME: dict[str, Parameter] = {p.name: p for p in PARAMETERS}

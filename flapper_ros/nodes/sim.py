@@ -31,14 +31,19 @@ rod's rest direction, y along the actuation, z = x cross y (REP 103, SI units).
 
 Publications (every stamp is simulated time, the time on ``/clock``):
 
-- ``joint_states`` (``sensor_msgs/JointState``): joint ``hinge``, position theta [rad],
-  velocity theta dot [rad/s], effort = torque of the spring on the rod [N m].
+- ``joint_states`` (``sensor_msgs/JointState``), the joints of ``urdf/flapper.urdf``:
+  ``hinge`` (revolute about z): position theta [rad], velocity theta dot [rad/s], effort =
+  torque of the spring on the rod [N m]; ``drive`` (prismatic along y): position of the
+  driven end y0 sin(omega t) [m], its velocity [m/s], effort = force the actuator applies
+  along y [N] (the rod is massless, so it balances the medium's: ``-force.y`` of
+  ``~/thrust``).
 - ``~/thrust`` (``geometry_msgs/WrenchStamped``): force of the medium on the rod [N] and its
   torque about the hinge [N m]; the paper's propulsive force is ``F = -<force.x>``.
 - ``~/mean_thrust``: the same wrench averaged over each completed actuation period, once per
   period, stamped at the period's end (``force.x = -F``).
-- ``/clock`` (``rosgraph_msgs/Clock``): always, since the node always drives simulated time;
-  once per publication, and after ``~/step``.  It starts at 0 and never goes back: ``~/reset``
+- ``/clock`` (``rosgraph_msgs/Clock``), unless ``publish_clock`` is false (then another
+  source, Gazebo or ``ros2 bag play --clock``, may own it): once per publication, and after
+  ``~/step``.  It starts at 0 and never goes back: ``~/reset``
   restarts the flapper (its own time, in the diagnostics, goes back to 0), not the clock.
 - ``~/markers`` (``visualization_msgs/MarkerArray``): the rod and an arrow for the medium's
   force, at most 30 per wall second (they are for the eye, not for the record).
@@ -121,6 +126,7 @@ class SimSettings:
     real_time_factor: float
     frame_id: str
     step_count: int
+    publish_clock: bool
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> SimSettings:
@@ -226,7 +232,8 @@ class SimNode(Node):
         self._joint_pub = self.create_publisher(JointState, 'joint_states', DATA_QOS)
         self._thrust_pub = self.create_publisher(WrenchStamped, '~/thrust', DATA_QOS)
         self._mean_pub = self.create_publisher(WrenchStamped, '~/mean_thrust', DATA_QOS)
-        self._clock_pub = self.create_publisher(ClockMsg, '/clock', 10)
+        self._clock_pub = None
+        self._offer_clock()
         self._marker_pub = self.create_publisher(MarkerArray, '~/markers', 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for name in ('amplitude', 'stiffness'):
@@ -308,6 +315,8 @@ class SimNode(Node):
                 old.time_step, old.publish_rate, old.real_time_factor):
             self._retime()
         self._messages.frame_id = new.frame_id
+        if new.publish_clock != old.publish_clock:
+            self._offer_clock()
 
     def _command(self, name: str):
         def on_command(msg: Float64) -> None:
@@ -322,6 +331,20 @@ class SimNode(Node):
         k_name = 'K_g' if config.medium == 'granular' else 'K_v'
         self.get_logger().info(
             f'{config.medium}: b = {self._stepper.b:.6g}, {k_name} = {self._stepper.K:.6g}')
+
+    def _offer_clock(self) -> None:
+        # With publish_clock false the publisher goes away too, so that the graph shows only
+        # the other clock source on /clock.
+        wanted = self._settings.publish_clock
+        if wanted and self._clock_pub is None:
+            self._clock_pub = self.create_publisher(ClockMsg, '/clock', 10)
+        elif not wanted and self._clock_pub is not None:
+            self.destroy_publisher(self._clock_pub)
+            self._clock_pub = None
+
+    def _publish_clock(self) -> None:
+        if self._clock_pub is not None:
+            self._clock_pub.publish(self._messages.clock(stamp(self._clock_ns)))
 
     # Stepping and publishing.
 
@@ -395,8 +418,8 @@ class SimNode(Node):
         now = stamp(self._clock_ns)
         stepper, messages = self._stepper, self._messages
         wrench = stepper.wrench()
-        self._clock_pub.publish(messages.clock(now))
-        self._joint_pub.publish(messages.joint_state(now, stepper))
+        self._publish_clock()
+        self._joint_pub.publish(messages.joint_state(now, stepper, wrench))
         self._thrust_pub.publish(messages.thrust(now, wrench))
         self._published += 1
         wall = time.monotonic()
@@ -446,7 +469,7 @@ class SimNode(Node):
         done = 0
         while done < count and self._fault is None and self._advance():
             done += 1
-        self._clock_pub.publish(self._messages.clock(stamp(self._clock_ns)))
+        self._publish_clock()
         response.success = done == count
         response.message = f'advanced {done} of {count} steps to {self._when()}'
         if self._fault is not None:

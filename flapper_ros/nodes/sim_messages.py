@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from flapper_ros.core.urdf import DRIVE, HINGE
 from geometry_msgs.msg import Point, WrenchStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -37,7 +38,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 if TYPE_CHECKING:
     from flapper_ros.core.stepper import Stepper, Wrench
 
-JOINT_NAME = 'hinge'
+# The joints of urdf/flapper.urdf, in the order of joint_states: the hinge first, where it
+# was when it was the only one.
+JOINT_NAMES = (HINGE, DRIVE)
 NS_PER_S = 1_000_000_000
 
 
@@ -55,8 +58,8 @@ class SimMessages:
     """
 
     def __init__(self, frame_id: str) -> None:
-        self._joint_state = JointState(name=[JOINT_NAME], position=[0.0], velocity=[0.0],
-                                       effort=[0.0])
+        self._joint_state = JointState(name=list(JOINT_NAMES), position=[0.0, 0.0],
+                                       velocity=[0.0, 0.0], effort=[0.0, 0.0])
         self._thrust = WrenchStamped()
         self._mean_thrust = WrenchStamped()
         self._clock = Clock()
@@ -85,13 +88,22 @@ class SimMessages:
         self._clock.clock = now
         return self._clock
 
-    def joint_state(self, now: Time, stepper: Stepper) -> JointState:
-        """Fill the hinge angle theta [rad], its rate [rad/s] and the spring torque [N m]."""
+    def joint_state(self, now: Time, stepper: Stepper, wrench: Wrench) -> JointState:
+        """
+        Fill both joints from the core's state and ``wrench`` (the medium's, now).
+
+        ``hinge``: theta [rad], theta dot [rad/s] and the spring's torque on the rod [N m].
+        ``drive``: y0 sin(omega t) [m], its rate [m/s], and the actuator's force along y [N],
+        which the massless rod makes equal and opposite to the medium's ``force_y``.
+        """
         msg = self._joint_state
         msg.header.stamp = now
         msg.position[0] = stepper.theta
         msg.velocity[0] = stepper.theta_dot
         msg.effort[0] = stepper.spring_torque
+        msg.position[1] = stepper.hinge_position
+        msg.velocity[1] = stepper.hinge_velocity
+        msg.effort[1] = -wrench.force_y
         return msg
 
     def thrust(self, now: Time, wrench: Wrench) -> WrenchStamped:

@@ -1,0 +1,100 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Launch the flapper simulator, ``flapper_sim``, with its parameters from a YAML file.
+
+    ros2 launch flapper_ros sim.launch.py [params_file:=FILE] [medium:=viscous]
+        [real_time_factor:=10.0] [publish_clock:=false] [use_sim_time:=true]
+        [robot_state_publisher:=true]
+
+``medium``, ``real_time_factor`` and ``publish_clock`` override the file's values when given;
+left empty they keep them.  ``robot_state_publisher:=true`` also starts
+``robot_state_publisher`` (it must be installed) with ``urdf/flapper.urdf`` rendered for the
+length, radius, amplitude and frame of the parameters file, so RViz shows the rod move.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ament_index_python.packages import get_package_share_directory
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.urdf import flapper_urdf
+from launch import LaunchContext, LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+import yaml
+
+PACKAGE = 'flapper_ros'
+# Parameters of the sim that a launch argument of the same name overrides when not empty.
+OVERRIDES = ('medium', 'real_time_factor', 'publish_clock')
+
+
+def arguments() -> list[DeclareLaunchArgument]:
+    """Return the launch arguments of the sim (sim_record.launch.py declares them too)."""
+    config = Path(get_package_share_directory(PACKAGE), 'config', 'flapper.yaml')
+    return [
+        DeclareLaunchArgument('params_file', default_value=str(config),
+                              description='parameters of the sim node (ROS parameter YAML)'),
+        DeclareLaunchArgument('medium', default_value='',
+                              description="'granular' or 'viscous'; empty: as in params_file"),
+        DeclareLaunchArgument('real_time_factor', default_value='',
+                              description='simulated s per wall s, 0 as fast as possible; '
+                                          'empty: as in params_file'),
+        DeclareLaunchArgument('publish_clock', default_value='',
+                              description='true or false: whether the sim publishes /clock; '
+                                          'empty: as in params_file'),
+        DeclareLaunchArgument('use_sim_time', default_value='false',
+                              description='nodes follow /clock (the sim publishes it)'),
+        DeclareLaunchArgument('robot_state_publisher', default_value='false',
+                              description='also start robot_state_publisher with the URDF'),
+    ]
+
+
+def file_parameters(path: str) -> dict:
+    """Return the parameters a YAML file gives the node ``flapper_sim`` (wildcard included)."""
+    with open(path, encoding='utf-8') as f:
+        document = yaml.safe_load(f) or {}
+    values: dict = {}
+    for key in ('/**', 'flapper_sim', '/flapper_sim'):
+        values.update((document.get(key) or {}).get('ros__parameters') or {})
+    return values
+
+
+def nodes(context: LaunchContext) -> list[Node]:
+    """Return the sim node, and robot_state_publisher if asked for, as the arguments say."""
+    def argument(name: str) -> str:
+        return LaunchConfiguration(name).perform(context)
+
+    use_sim_time = {'use_sim_time': LaunchConfiguration('use_sim_time')}
+    # Substitutions, so launch_ros types each value by YAML rules as `-p name:=value` would.
+    overrides = {name: LaunchConfiguration(name) for name in OVERRIDES if argument(name)}
+    params_file = argument('params_file')
+    started = [Node(package=PACKAGE, executable='sim', output='screen', emulate_tty=True,
+                    parameters=[params_file, overrides, use_sim_time])]
+    if yaml.safe_load(argument('robot_state_publisher') or 'false'):
+        values = file_parameters(params_file)
+        config = FlapperConfig(**{name: values[name] for name in ('length', 'radius', 'amplitude')
+                                  if name in values})
+        description = flapper_urdf(config, values.get('frame_id'))
+        started.append(Node(package='robot_state_publisher', executable='robot_state_publisher',
+                            output='screen',
+                            parameters=[{'robot_description': description}, use_sim_time]))
+    return started
+
+
+def generate_launch_description() -> LaunchDescription:
+    return LaunchDescription([*arguments(), OpaqueFunction(function=nodes)])

@@ -1,0 +1,122 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The launch files as a ROS user runs them: their launch_testing tests, and ``ros2 launch``.
+
+The launch_testing files (``*_launch_testing.py``) are run by launch_testing's own command,
+``launch_test``: Jazzy's launch_testing pytest plugin declares its hooks with pytest's old
+``path`` argument, which pytest 9 no longer has, so pytest.ini turns the plugin off and these
+tests do not depend on it.  The last test is the README's command with one Ctrl-C, as a
+terminal gives it: SIGINT to the launch's whole process group, with a terminal on stdin.
+All skip, with the reason, where launch, launch_ros or launch_testing are not importable or
+the package is not in the ament index (not built with colcon).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import pty
+import shutil
+import signal
+import subprocess
+import sys
+from xml.etree import ElementTree
+
+from bag_readers import readers_agree
+from flapper_ros.bag.reader import read_messages
+from geometry_msgs.msg import WrenchStamped
+from launch_support import Listener, require_launch
+import pytest
+from sensor_msgs.msg import JointState
+
+require_launch()
+
+TEST_DIR = Path(__file__).resolve().parent
+MEAN_THRUST = '/flapper_sim/mean_thrust'
+# launch_testing file -> the tests it holds (so that a file that ran none cannot pass)
+LAUNCH_TESTS = {'sim_launch_testing.py': 3, 'sim_record_launch_testing.py': 3}
+
+
+@pytest.mark.parametrize('name', sorted(LAUNCH_TESTS))
+def test_launch_testing(name: str, ros_env: dict[str, str], tmp_path: Path):
+    env = dict(ros_env, FLAPPER_LAUNCH_TEST_DIR=str(tmp_path), PYTHONPATH=os.pathsep.join(
+        p for p in (str(TEST_DIR), ros_env.get('PYTHONPATH')) if p))
+    junit = tmp_path / 'junit.xml'
+    done = subprocess.run(
+        [sys.executable, '-m', 'launch_testing.launch_test', str(TEST_DIR / name),
+         '--junit-xml', str(junit)],
+        env=env, cwd=tmp_path, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stdout + done.stderr
+    cases = list(ElementTree.parse(junit).getroot().iter('testcase'))
+    failed = [c.get('name') for c in cases if len(c)]  # a failure, error or skip element
+    assert len(cases) == LAUNCH_TESTS[name] and not failed, (failed, done.stdout)
+
+
+def ros2_command() -> str:
+    found = shutil.which('ros2') or shutil.which('ros2', path=str(Path(sys.executable).parent))
+    if found is None:
+        pytest.skip('no ros2 command on PATH (ros2cli is not installed)')
+    pytest.importorskip('ros2launch', reason='ros2launch (ros2 launch) is not importable')
+    return found
+
+
+def test_one_ctrl_c_ends_sim_record_cleanly(ros_env: dict[str, str], ros_domain: int,
+                                            tmp_path: Path):
+    ros2 = ros2_command()
+    bag = tmp_path / 'bag'
+    log_path = tmp_path / 'launch.log'
+    listener = Listener({'/joint_states': JointState, MEAN_THRUST: WrenchStamped},
+                        domain=ros_domain)
+    # As in a terminal: a terminal on stdin (ros2 launch is interactive only then, and leaves
+    # the Ctrl-C to the terminal), and a process group of its own that gets the SIGINT.
+    controller, terminal = pty.openpty()
+    with open(log_path, 'w') as log:
+        launch = subprocess.Popen(
+            [ros2, 'launch', 'flapper_ros', 'sim_record.launch.py', f'bag:={bag}',
+             'real_time_factor:=10.0'],
+            env=ros_env, cwd=tmp_path, stdin=terminal, stdout=log, stderr=subprocess.STDOUT,
+            start_new_session=True)
+    os.close(terminal)
+    try:
+        # The recorder subscribes to each topic as it finds it; count from when this
+        # node sees its subscriptions (the sim finds them about as soon), for 10 periods.
+        listener.spin_until(lambda: listener.subscribed('flapper_recorder'))
+        received = listener.received[MEAN_THRUST]
+        received.clear()
+        listener.spin_until(lambda: len(received) >= 10)
+        last_seen = stamp_ns(listener.received['/joint_states'][-1])
+        os.killpg(launch.pid, signal.SIGINT)
+        code = launch.wait(timeout=60)
+    finally:
+        listener.close()
+        os.close(controller)
+        if launch.poll() is None:
+            os.killpg(launch.pid, signal.SIGKILL)
+            launch.wait()
+    text = log_path.read_text()
+    assert code == 0, text
+    for bad in ('Traceback', 'process has died', 'escalating'):
+        assert bad not in text, text
+    assert text.count('process has finished cleanly') == 2, text
+    counts = readers_agree(bag)
+    assert counts.get(MEAN_THRUST, 0) >= 1, counts
+    stamps = [stamp_ns(m.message) for m in read_messages(bag, ['/joint_states'])]
+    assert stamps[-1] >= last_seen
+    assert stamps == list(range(stamps[0], stamps[-1] + 1, 10_000_000))
+
+
+def stamp_ns(message) -> int:
+    return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
