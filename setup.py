@@ -70,6 +70,7 @@ setup(
             'colcon-core',
             'colcon-ros',
             'colcon-python-setup-py',
+            'urdfdom-py',
             'dask[distributed]',
             'pyarrow',
         ],
