@@ -29,7 +29,7 @@ from pathlib import Path
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig, PARAMETERS
 from flapper_ros.core.urdf import flapper_urdf
 import pytest
-from test_sim_node import FAST, NODE, nanoseconds, Probe, start
+from test_sim_node import FAST, nanoseconds, NODE, Probe, start
 from urdf_parser_py.urdf import URDF
 
 ROOT = Path(__file__).resolve().parents[1]
