@@ -11,6 +11,9 @@
   <maintainer email="maintainers@flapper-ros.org">flapper_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- No <url> tags yet: the project has no public website, repository or bug tracker. -->
+
+  <!-- Runtime: the nodes (flapper_ros/nodes) and the launch files. -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
@@ -22,14 +25,33 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <!-- Started only by sim.launch.py robot_state_publisher:=true. -->
+  <exec_depend>robot_state_publisher</exec_depend>
+  <!-- Runtime: the core, bags, analysis and figures (rosdep keys of ros/rosdistro). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <!-- pip-only: rosdep installs these two with pip (their keys have only pip rules). -->
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- pip-only and without a rosdep key: the mcap reader and writer, `pip install mcap`
+       (mcap-ros2-support above depends on it, so its pip install brings it too). -->
 
+  <test_depend>ament_copyright</test_depend>
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>launch_testing</test_depend>
+  <test_depend>ros2launch</test_depend>
+  <test_depend>urdfdom_py</test_depend>
+  <!-- pip-only test extras (requirements-test.txt); their tests skip without them:
+       colcon-core, colcon-ros, colcon-python-setup-py (test_package.py),
+       dask[distributed] and pyarrow (test_sweep.py). -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -27,15 +27,13 @@ import os
 from pathlib import Path
 import signal
 import subprocess
-import sys
 
+from executables import executable as find_executable
 import pytest
 
 # The test process itself must stay on the loopback too; rclpy reads this at init.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
-
-BIN = Path(sys.executable).parent
 
 
 @pytest.fixture
@@ -77,16 +75,16 @@ def spawn(ros_env, tmp_path):
     """
     Start a command as a child process in this test's ROS domain; every one is reaped.
 
-    ``spawn('sim', '--ros-args', '-p', 'x:=1')`` runs the installed executable ``sim``
-    next to this Python; its stdout and stderr go to a log file in ``tmp_path``, named on
-    failure.
+    ``spawn('sim', '--ros-args', '-p', 'x:=1')`` runs the installed executable ``sim`` (found
+    as ``ros2 run`` or a shell would, see executables.py); its stdout and stderr go to a log
+    file in ``tmp_path``, named on failure.
     """
     started: list[subprocess.Popen] = []
 
     def start(executable: str, *args: str, env: dict | None = None,
               **popen) -> subprocess.Popen:
         log = open(tmp_path / f'{executable}-{len(started)}.log', 'w')
-        command = [str(BIN / executable), *args]
+        command = [find_executable(executable), *args]
         proc = subprocess.Popen(command, env=env or ros_env, stdout=log,
                                 stderr=subprocess.STDOUT, **popen)
         proc.log_path = Path(log.name)

@@ -19,17 +19,15 @@ from __future__ import annotations
 import csv
 import io
 import json
-from pathlib import Path
 import shutil
 import subprocess
-import sys
 
+from executables import executable
 from flapper_ros.cli.analyze import main
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer
 from synthetic_bags import run_messages, STORE, Stretch, write_bag
 
-BIN = Path(sys.executable).parent
 RUN = [Stretch(1.0, 6, 1.5), Stretch(2.0, 8, 1.0, {'stiffness': 0.52, 'frequency': 2.0})]
 
 
@@ -67,7 +65,7 @@ def test_table_json_csv_plots_and_report(bag, tmp_path, capsys):
 
 
 def test_installed_executable(bag):
-    done = subprocess.run([str(BIN / 'analyze'), str(bag), '--json'], capture_output=True,
+    done = subprocess.run([executable('analyze'), str(bag), '--json'], capture_output=True,
                           text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert len(json.loads(done.stdout)['segments']) == 2

@@ -23,22 +23,19 @@ once from theta's zero crossings and the thrust samples.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 import subprocess
-import sys
 
+from executables import executable
 from flapper_ros.analysis.periods import analyze
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.thrust import steady_mean_thrust
 import pytest
 
-BIN = Path(sys.executable).parent
-
 
 def test_demo_gives_the_paper_optimum_from_a_bag(ros_domain, ros_env, tmp_path):
     bag = tmp_path / 'bag'
     done = subprocess.run(
-        [str(BIN / 'flapper'), 'demo', '--periods', '6', '--output', str(bag), '--json',
+        [executable('flapper'), 'demo', '--periods', '6', '--output', str(bag), '--json',
          str(tmp_path / 'demo.json'), '--domain-id', str(ros_domain)],
         env=ros_env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr

@@ -36,12 +36,12 @@ import tomllib
 import zipfile
 
 from catkin_pkg.package import parse_package
+from executables import executable
 from flapper_ros.core.parameters import PARAMETERS
 import pytest
 from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
 
 ROOT = Path(__file__).resolve().parents[1]
-BIN = Path(sys.executable).parent
 NAME = 'flapper_ros'
 
 
@@ -139,7 +139,7 @@ def test_colcon_builds_the_ros_layout(source, wheel, tmp_path):
         env.pop(variable, None)
 
     done = subprocess.run(
-        [str(BIN / 'colcon'), '--log-base', str(tmp_path / 'log'), 'build',
+        [executable('colcon'), '--log-base', str(tmp_path / 'log'), 'build',
          '--base-paths', str(source), '--build-base', str(tmp_path / 'build'),
          '--install-base', str(tmp_path / 'install'), '--event-handlers', 'console_direct-'],
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)

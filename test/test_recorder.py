@@ -29,12 +29,12 @@ import re
 import resource
 import signal
 import subprocess
-import sys
 import time
 from typing import Any, Callable
 
 from bag_readers import readers_agree
 from diagnostic_msgs.msg import DiagnosticArray
+from executables import executable
 from flapper_ros.bag.format import load_qos_profiles, read_metadata_yaml
 from flapper_ros.bag.reader import read_messages, recorded_parameters
 from geometry_msgs.msg import WrenchStamped
@@ -243,7 +243,7 @@ def test_sigkill_then_repair(spawn, probe, tmp_path):
     recorder.kill()
     recorder.wait(timeout=DEADLINE)
     assert not (bag / 'metadata.yaml').exists()
-    flapper = str(Path(sys.executable).with_name('flapper'))
+    flapper = executable('flapper')
     repair = subprocess.run([flapper, 'bag', 'repair', str(bag)], capture_output=True,
                             text=True, timeout=DEADLINE)
     assert repair.returncode == 0, repair.stderr

@@ -15,14 +15,13 @@
 """``flapper thrust`` as a user runs it: the installed command, its output and its errors."""
 
 import json
-from pathlib import Path
 import subprocess
-import sys
 
+from executables import executable
 from flapper_ros.core.thrust import mean_thrust
 import pytest
 
-FLAPPER = str(Path(sys.executable).parent / 'flapper')
+FLAPPER = executable('flapper')
 
 
 def flapper(*args: str) -> subprocess.CompletedProcess:
