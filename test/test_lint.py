@@ -28,7 +28,6 @@ import re
 import subprocess
 import sys
 
-from ament_pep257.main import main as pep257_main
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -76,8 +75,16 @@ def test_sources_are_found():
     assert {'flapper_ros', 'test', 'setup.py'} <= names, names
 
 
+def require(module: str) -> None:
+    # Test dependencies of package.xml; a workspace without them (the ros2-peer venv) skips.
+    pytest.importorskip(module, reason=f'{module} is not installed (package.xml test_depend; '
+                                       'pip: requirements-test.txt)')
+
+
 @pytest.mark.flake8
 def test_flake8():
+    require('ament_flake8')
+    require('flake8_quotes')
     # In a process of its own: flake8 forks its workers, and forking this one, which may run
     # threads already (loading rclpy starts some), can deadlock (Python 3.12 warns of it).
     done = subprocess.run([sys.executable, '-m', 'ament_flake8.main', *source_paths()],
@@ -87,6 +94,9 @@ def test_flake8():
 
 @pytest.mark.pep257
 def test_pep257():
+    require('ament_pep257')
+    from ament_pep257.main import main as pep257_main
+
     # ament_pep257 prints each problem to stderr, which pytest shows on failure.
     assert pep257_main(argv=source_paths()) == 0, 'pep257 errors: see the captured stderr'
 
@@ -104,6 +114,7 @@ def test_copyright(path: Path):
 
 def test_setup_cfg_flake8_is_ament_configuration():
     """A plain ``flake8`` in the source tree (setup.cfg) must judge as ament_flake8 does."""
+    require('ament_flake8')
     import ament_flake8
 
     ament_ini = Path(ament_flake8.__file__).parent / 'configuration' / 'ament_flake8.ini'

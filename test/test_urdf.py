@@ -30,7 +30,10 @@ from flapper_ros.core.parameters import BY_NAME, FlapperConfig, PARAMETERS
 from flapper_ros.core.urdf import flapper_urdf
 import pytest
 from test_sim_node import FAST, nanoseconds, NODE, Probe, start
-from urdf_parser_py.urdf import URDF
+
+# ROS's urdfdom_py (test_depend), or PyPI's urdfdom-py (requirements-test.txt).
+URDF = pytest.importorskip('urdf_parser_py.urdf', reason='urdf_parser_py is not installed: '
+                           'rosdep key urdfdom_py, or pip install urdfdom-py').URDF
 
 ROOT = Path(__file__).resolve().parents[1]
 URDF_FILE = ROOT / 'urdf' / 'flapper.urdf'
