@@ -29,9 +29,6 @@ from pathlib import Path
 import re
 import sys
 
-from ament_index_python.packages import get_package_share_directory
-from ament_index_python.packages import PackageNotFoundError
-
 # Field types at the start of a .msg line ("foo_msgs/Bar" in "foo_msgs/Bar[] bar").
 _MSG_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
 # Included types in an .idl ("foo_msgs/msg/Bar" in "#include <foo_msgs/msg/Bar.idl>").
@@ -124,13 +121,20 @@ def _load(type_name: str, extension: str) -> str:
 @functools.lru_cache(maxsize=None)
 def _share_directory(package: str) -> Path | None:
     try:
-        return Path(get_package_share_directory(package))
-    except PackageNotFoundError:
-        return None
-    except OSError:
-        # AMENT_PREFIX_PATH unset: the ROS PyPI wheels install their ament index into
-        # sys.prefix, which a sourced ROS install would have put on that path.
-        pass
+        # Imported here, not above: reading and analysing bags needs no ROS (pip install .).
+        from ament_index_python.packages import get_package_share_directory
+        from ament_index_python.packages import PackageNotFoundError
+    except ImportError:
+        pass  # the same index, searched below
+    else:
+        try:
+            return Path(get_package_share_directory(package))
+        except PackageNotFoundError:
+            return None
+        except OSError:
+            # AMENT_PREFIX_PATH unset: the ROS PyPI wheels install their ament index into
+            # sys.prefix, which a sourced ROS install would have put on that path.
+            pass
     prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     for prefix in prefixes or [sys.prefix]:
         marker = Path(prefix, 'share', 'ament_index', 'resource_index', 'packages', package)

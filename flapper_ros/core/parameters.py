@@ -227,3 +227,49 @@ class FlapperConfig:
 def default_values() -> dict[str, Any]:
     """Return the default value of every parameter, by name."""
     return {p.name: p.default for p in PARAMETERS}
+
+
+def _range(row: Parameter) -> str:
+    if row.choices:
+        return ', '.join(f'`{c}`' for c in row.choices)
+    if row.kind is str:
+        return 'non-empty'
+    if row.kind is bool:
+        return '`true`, `false`'
+    low = '(' if row.min_exclusive else '['
+    if row.kind is int:
+        return f'{low}{row.minimum}, {row.maximum}]'
+    return f'{low}{row.minimum:g}, {row.maximum:g}]'
+
+
+def _default(row: Parameter) -> str:
+    if row.kind is bool:
+        return f'`{str(row.default).lower()}`'
+    if row.kind is float:
+        # With its decimal point, as the YAML files write it: ROS types 1 and 1.0 apart.
+        text = f'{row.default:.6g}'
+        return f'`{text}`' if '.' in text or 'e' in text else f'`{text}.0`'
+    return f'`{row.default}`'
+
+
+# Parameter types as `ros2 param describe` names them.
+ROS_TYPES = {bool: 'bool', int: 'integer', float: 'double', str: 'string'}
+
+
+def markdown_table() -> str:
+    """
+    Return the table as the README shows it: one Markdown row per parameter.
+
+    ``python -m flapper_ros.core.parameters`` prints it; a test keeps the README equal to it.
+    """
+    lines = ['| parameter | type | unit | default | range | description |',
+             '|---|---|---|---|---|---|']
+    for row in PARAMETERS:
+        unit = row.unit.replace('*', r'\*') if row.unit else '-'
+        lines.append(f'| `{row.name}` | {ROS_TYPES[row.kind]} | {unit} | {_default(row)} | '
+                     f'{_range(row)} | {row.description} |')
+    return '\n'.join(lines) + '\n'
+
+
+if __name__ == '__main__':
+    print(markdown_table(), end='')
