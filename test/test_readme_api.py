@@ -1,0 +1,87 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The README's node API against its sources: the parameter table, and the running node's graph.
+
+The parameters section must be what :func:`markdown_table` renders from the table the node
+declares.  The topics and services sections must list exactly what a running ``sim`` offers
+on the ROS graph, with the same types (the node's standard ``/rosout``,
+``/parameter_events`` and parameter services aside).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import re
+
+from flapper_ros.core.parameters import markdown_table
+import pytest
+from test_sim_node import FAST, NODE, Probe, start
+
+README = Path(__file__).resolve().parents[1] / 'README.md'
+# What every rclpy node has; the README says so in a sentence instead of rows.
+STANDARD = ('/rosout', '/parameter_events', f'{NODE}/describe_parameters',
+            f'{NODE}/get_parameter_types', f'{NODE}/get_parameters',
+            f'{NODE}/get_type_description', f'{NODE}/list_parameters',
+            f'{NODE}/set_parameters', f'{NODE}/set_parameters_atomically')
+
+
+def section(title: str) -> str:
+    text = README.read_text(encoding='utf-8')
+    found = re.search(rf'^### {re.escape(title)}\n(.*?)(?=^#)', text, flags=re.M | re.S)
+    assert found, f'README has no section "### {title}"'
+    return found[1]
+
+
+def rows(title: str) -> dict[str, str]:
+    """Return ``{name: type}`` of the table rows of a README section."""
+    return dict(re.findall(r'^\| `([^`]+)` \| `([^`]+)` \|', section(title), flags=re.M))
+
+
+def test_readme_parameters_are_the_parameter_table():
+    text = section('Parameters')
+    found = re.search(r'<!-- parameters: begin -->\n(.*)<!-- parameters: end -->', text,
+                      flags=re.S)
+    assert found, 'the generated table must sit between its two markers'
+    assert found[1] == markdown_table(), 'regenerate: python -m flapper_ros.core.parameters'
+
+
+@pytest.fixture
+def probe(rclpy_context):
+    probe = Probe(rclpy_context)
+    yield probe
+    probe.close()
+
+
+def test_readme_topics_and_services_are_the_running_nodes(spawn, probe):
+    start(spawn, probe, '--paused', '--ros-args', *FAST)
+    node = probe.node
+    name, namespace = NODE.rsplit('/', 1)[1], '/'
+
+    def graph(names_and_types) -> dict[str, str]:
+        return {topic: types[0] for topic, types in names_and_types if topic not in STANDARD}
+
+    def offered() -> tuple[dict[str, str], ...]:
+        return (graph(node.get_publisher_names_and_types_by_node(name, namespace)),
+                graph(node.get_subscriber_names_and_types_by_node(name, namespace)),
+                graph(node.get_service_names_and_types_by_node(name, namespace)))
+
+    documented = (rows('Published topics'), rows('Subscribed topics'), rows('Services'))
+    assert '/joint_states' in documented[0] and f'{NODE}/reset' in documented[2]
+    # Discovery fills the graph in over time: wait for it to match, then show any difference.
+    try:
+        probe.spin_until(lambda: offered() == documented)
+    except AssertionError:
+        assert offered() == documented
