@@ -23,6 +23,7 @@ workspace exactly as ``colcon build`` in a ROS workspace would.
 
 from __future__ import annotations
 
+import ast
 import configparser
 from email.parser import Parser
 import os
@@ -98,6 +99,46 @@ def test_package_xml_is_valid_format_3():
     assert {'rclpy', 'python3-numpy', 'python3-scipy'} <= {d.name for d in package.exec_depends}
 
 
+# Imported modules that are not ROS packages -> their rosdep key (ros/rosdistro rosdep/*.yaml).
+ROSDEP_KEYS = {
+    'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'numba': 'python3-numba',
+    'yaml': 'python3-yaml', 'matplotlib': 'python3-matplotlib', 'tqdm': 'python3-tqdm',
+    'mcap_ros2': 'mcap-ros2-support', 'rosbags': 'python3-rosbags-pip',
+}
+# Imported, but with no rosdep key (package.xml says so in a comment), or optional extras
+# (setup.py extras_require) imported only where they are asked for.
+NO_KEY = {'mcap'}
+OPTIONAL = {'pyarrow', 'distributed'}
+
+
+def runtime_imports() -> set[str]:
+    """Top-level modules that the package and its launch files import, the stdlib aside."""
+    found: set[str] = set()
+    for path in [*(ROOT / NAME).rglob('*.py'), *(ROOT / 'launch').glob('*.py')]:
+        for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+            if isinstance(node, ast.Import):
+                found.update(alias.name.partition('.')[0] for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                found.add(node.module.partition('.')[0])
+    return found - set(sys.stdlib_module_names) - {NAME, '__future__'}
+
+
+def test_package_xml_depends_on_every_runtime_import():
+    package = parse_package(ROOT)
+    exec_depends = {d.name for d in package.exec_depends}
+    imports = runtime_imports()
+    assert {'rclpy', 'numpy', 'launch', 'launch_ros', 'mcap'} <= imports  # the walk works
+    wanted = {ROSDEP_KEYS.get(module, module) for module in imports - NO_KEY - OPTIONAL}
+    assert wanted - exec_depends == set()
+    xml = (ROOT / 'package.xml').read_text(encoding='utf-8')
+    for module in NO_KEY:
+        assert f'pip install {module}' in xml, f'say in package.xml how to get {module}'
+    assert {'ament_copyright', 'ament_flake8', 'ament_pep257', 'python3-pytest'} <= {
+        d.name for d in package.test_depends}
+    # No public home yet: no <url> rather than an invented one.
+    assert package.urls == []
+
+
 def test_wheel_metadata_agrees_with_package_xml(wheel):
     package = parse_package(ROOT)
     metadata = Parser().parsestr(read_dist_info(wheel, 'METADATA'))
@@ -114,6 +155,9 @@ def test_wheel_installs_ament_resources_and_commands(wheel):
         f'share/ament_index/resource_index/packages/{NAME}',
         f'share/{NAME}/package.xml',
         *(f'share/{NAME}/config/{p.name}' for p in (ROOT / 'config').glob('*.yaml')),
+        f'share/{NAME}/launch/sim.launch.py',
+        f'share/{NAME}/launch/sim_record.launch.py',
+        f'share/{NAME}/urdf/flapper.urdf',
     }
     assert expected <= data
     assert 'flapper' in console_scripts(wheel)
@@ -152,6 +196,8 @@ def test_colcon_builds_the_ros_layout(source, wheel, tmp_path):
     assert (prefix / 'share' / NAME / 'package.xml').is_file()
     for config in (ROOT / 'config').glob('*.yaml'):
         assert (prefix / 'share' / NAME / 'config' / config.name).is_file()
+    for installed in ('launch/sim.launch.py', 'launch/sim_record.launch.py', 'urdf/flapper.urdf'):
+        assert (prefix / 'share' / NAME / installed).is_file(), installed
 
     # What `ros2 run flapper_ros flapper --help` does in a shell that sourced the workspace:
     # find the package's prefix through the ament index and run lib/flapper_ros/flapper.
