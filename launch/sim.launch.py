@@ -86,14 +86,19 @@ def nodes(context: LaunchContext) -> list[Node]:
     started = [Node(package=PACKAGE, executable='sim', output='screen', emulate_tty=True,
                     parameters=[params_file, overrides, use_sim_time])]
     if yaml.safe_load(argument('robot_state_publisher') or 'false'):
-        values = file_parameters(params_file)
-        config = FlapperConfig(**{name: values[name] for name in ('length', 'radius', 'amplitude')
-                                  if name in values})
-        description = flapper_urdf(config, values.get('frame_id'))
         started.append(Node(package='robot_state_publisher', executable='robot_state_publisher',
                             output='screen',
-                            parameters=[{'robot_description': description}, use_sim_time]))
+                            parameters=[{'robot_description': robot_description(params_file)},
+                                        use_sim_time]))
     return started
+
+
+def robot_description(params_file: str) -> str:
+    """Return urdf/flapper.urdf rendered for the geometry and frame of ``params_file``."""
+    values = file_parameters(params_file)
+    config = FlapperConfig(**{name: values[name] for name in ('length', 'radius', 'amplitude')
+                              if name in values})
+    return flapper_urdf(config, values.get('frame_id'))
 
 
 def generate_launch_description() -> LaunchDescription:

@@ -26,6 +26,7 @@ the package is not in the ament index (not built with colcon).
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from pathlib import Path
 import pty
@@ -38,7 +39,7 @@ from xml.etree import ElementTree
 from bag_readers import readers_agree
 from flapper_ros.bag.reader import read_messages
 from geometry_msgs.msg import WrenchStamped
-from launch_support import Listener, require_launch
+from launch_support import LAUNCH_DIR, Listener, require_launch
 import pytest
 from sensor_msgs.msg import JointState
 
@@ -120,3 +121,17 @@ def test_one_ctrl_c_ends_sim_record_cleanly(ros_env: dict[str, str], ros_domain:
 
 def stamp_ns(message) -> int:
     return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+
+
+def test_robot_description_follows_the_parameters_file(tmp_path: Path):
+    """What sim.launch.py robot_state_publisher:=true passes (robot_state_publisher is C++)."""
+    spec = importlib.util.spec_from_file_location('sim_launch', LAUNCH_DIR / 'sim.launch.py')
+    sim_launch = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sim_launch)
+    params = tmp_path / 'params.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    length: 0.3\n    radius: 0.01\n'
+                      'flapper_sim:\n  ros__parameters:\n    frame_id: rig\n')
+    robot = ElementTree.fromstring(sim_launch.robot_description(str(params)))
+    assert robot.find("joint[@name='drive']/parent").get('link') == 'rig'
+    rod = robot.find("link[@name='rod']/visual/geometry/cylinder")
+    assert (float(rod.get('length')), float(rod.get('radius'))) == (0.3, 0.01)
