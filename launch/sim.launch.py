@@ -29,7 +29,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ament_index_python.packages import get_package_share_directory
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from ament_index_python.packages import PackageNotFoundError
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.urdf import flapper_urdf
 from launch import LaunchContext, LaunchDescription
@@ -79,13 +80,22 @@ def nodes(context: LaunchContext) -> list[Node]:
     def argument(name: str) -> str:
         return LaunchConfiguration(name).perform(context)
 
+    with_publisher = yaml.safe_load(argument('robot_state_publisher') or 'false')
+    if with_publisher:
+        # Before anything starts: found missing only when its turn comes, it would stop the
+        # launch with the sim already running.
+        try:
+            get_package_prefix('robot_state_publisher')
+        except PackageNotFoundError as err:
+            raise RuntimeError('robot_state_publisher:=true, but robot_state_publisher is not '
+                               'installed (apt install ros-jazzy-robot-state-publisher)') from err
     use_sim_time = {'use_sim_time': LaunchConfiguration('use_sim_time')}
     # Substitutions, so launch_ros types each value by YAML rules as `-p name:=value` would.
     overrides = {name: LaunchConfiguration(name) for name in OVERRIDES if argument(name)}
     params_file = argument('params_file')
     started = [Node(package=PACKAGE, executable='sim', output='screen', emulate_tty=True,
                     parameters=[params_file, overrides, use_sim_time])]
-    if yaml.safe_load(argument('robot_state_publisher') or 'false'):
+    if with_publisher:
         started.append(Node(package='robot_state_publisher', executable='robot_state_publisher',
                             output='screen',
                             parameters=[{'robot_description': robot_description(params_file)},

@@ -135,3 +135,20 @@ def test_robot_description_follows_the_parameters_file(tmp_path: Path):
     assert robot.find("joint[@name='drive']/parent").get('link') == 'rig'
     rod = robot.find("link[@name='rod']/visual/geometry/cylinder")
     assert (float(rod.get('length')), float(rod.get('radius'))) == (0.3, 0.01)
+
+
+def test_a_missing_robot_state_publisher_stops_the_launch_before_the_sim(
+        ros_env: dict[str, str], tmp_path: Path):
+    from ament_index_python.packages import get_package_prefix, PackageNotFoundError
+    try:
+        get_package_prefix('robot_state_publisher')
+        pytest.skip('robot_state_publisher is installed here')
+    except PackageNotFoundError:
+        pass
+    done = subprocess.run(
+        [ros2_command(), 'launch', 'flapper_ros', 'sim.launch.py', 'robot_state_publisher:=true'],
+        env=ros_env, cwd=tmp_path, stdin=subprocess.DEVNULL, capture_output=True, text=True,
+        timeout=120)
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert 'robot_state_publisher is not installed' in done.stdout + done.stderr
+    assert 'process started' not in done.stdout + done.stderr
