@@ -18,10 +18,10 @@ The launch files as a ROS user runs them: their launch_testing tests, and ``ros2
 The launch_testing files (``*_launch_testing.py``) are run by launch_testing's own command,
 ``launch_test``: Jazzy's launch_testing pytest plugin declares its hooks with pytest's old
 ``path`` argument, which pytest 9 no longer has, so pytest.ini turns the plugin off and these
-tests do not depend on it.  The last test is the README's command with one Ctrl-C, as a
-terminal gives it: SIGINT to the launch's whole process group, with a terminal on stdin.
-All skip, with the reason, where launch, launch_ros or launch_testing are not importable or
-the package is not in the ament index (not built with colcon).
+tests do not depend on it.  Then the README's command stopped by one SIGINT, as a terminal's
+Ctrl-C gives it and as a script would send it.  All skip, with the reason, where launch,
+launch_ros or launch_testing are not importable or the package is not in the ament index
+(not built with colcon).
 """
 
 from __future__ import annotations
@@ -74,22 +74,31 @@ def ros2_command() -> str:
     return found
 
 
-def test_one_ctrl_c_ends_sim_record_cleanly(ros_env: dict[str, str], ros_domain: int,
+@pytest.mark.parametrize('how', ['terminal', 'script'])
+def test_one_ctrl_c_ends_sim_record_cleanly(how: str, ros_env: dict[str, str], ros_domain: int,
                                             tmp_path: Path):
+    """
+    One SIGINT stops both nodes cleanly and finalizes the bag.
+
+    ``terminal``: Ctrl-C in a terminal, which signals the whole foreground process group
+    (``ros2 launch`` is interactive then and leaves the nodes' SIGINT to the terminal).
+    ``script``: SIGINT to the ``ros2 launch`` process alone, stdin not a terminal; launch
+    forwards one SIGINT to each node.
+    """
     ros2 = ros2_command()
     bag = tmp_path / 'bag'
     log_path = tmp_path / 'launch.log'
     listener = Listener({'/joint_states': JointState, MEAN_THRUST: WrenchStamped},
                         domain=ros_domain)
-    # As in a terminal: a terminal on stdin (ros2 launch is interactive only then, and leaves
-    # the Ctrl-C to the terminal), and a process group of its own that gets the SIGINT.
+    # A terminal on stdin makes ros2 launch interactive; its own session makes it the leader
+    # of a process group, which the terminal's Ctrl-C signals as a whole.
     controller, terminal = pty.openpty()
     with open(log_path, 'w') as log:
         launch = subprocess.Popen(
             [ros2, 'launch', 'flapper_ros', 'sim_record.launch.py', f'bag:={bag}',
              'real_time_factor:=10.0'],
-            env=ros_env, cwd=tmp_path, stdin=terminal, stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True)
+            env=ros_env, cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT,
+            stdin=terminal if how == 'terminal' else subprocess.DEVNULL, start_new_session=True)
     os.close(terminal)
     try:
         # The recorder subscribes to each topic as it finds it; count from when this
@@ -99,7 +108,10 @@ def test_one_ctrl_c_ends_sim_record_cleanly(ros_env: dict[str, str], ros_domain:
         received.clear()
         listener.spin_until(lambda: len(received) >= 10)
         last_seen = stamp_ns(listener.received['/joint_states'][-1])
-        os.killpg(launch.pid, signal.SIGINT)
+        if how == 'terminal':
+            os.killpg(launch.pid, signal.SIGINT)
+        else:
+            launch.send_signal(signal.SIGINT)
         code = launch.wait(timeout=60)
     finally:
         listener.close()
