@@ -59,7 +59,7 @@ from __future__ import annotations
 
 from collections import deque
 import csv
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 import heapq
 import io
 import json
@@ -70,7 +70,9 @@ from typing import Any, Callable, Iterable
 
 from flapper_ros.bag.format import BagError
 from flapper_ros.bag.reader import bag_files, read_messages, recorded_parameters
-from flapper_ros.core.parameters import BY_NAME, FlapperConfig, PARAMETERS
+from flapper_ros.core.errors import FlapperError
+from flapper_ros.core.medium import Medium
+from flapper_ros.core.parameters import BY_NAME, CONFIG_FIELDS, FlapperConfig, PARAMETERS
 from flapper_ros.core.thrust import steady_mean_thrust
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -94,16 +96,16 @@ DETAIL_SAMPLES = 50_000
 REORDER_WINDOW = 4096
 # Theta must go below -ARM times the last period's amplitude before a crossing counts.
 ARM = 0.1
-CONFIG_FIELDS = tuple(f.name for f in fields(FlapperConfig))
 MAGIC = b'\x89MCAP0\r\n'  # begins and ends every MCAP file
-SPLITTING = tuple(row.name for row in PARAMETERS if row.physical)
+# A segment ends where any field of FlapperConfig (a physical parameter) changes.
+SPLITTING = CONFIG_FIELDS
 CRITERION = ('periods that begin before their segment are dropped; the transient then ends '
              'at the first period from which every later period mean lies within {tol:g} '
              '(relative) or {sigmas:g} standard deviations of the median of the last half of '
              'the segment; a segment needs {min_periods} steady periods to count as settled')
 
 
-class AnalysisError(Exception):
+class AnalysisError(FlapperError):
     """A bag cannot be analysed; the message names the bag and what is missing or wrong."""
 
 
@@ -208,13 +210,14 @@ class Segment:
 
     @property
     def relative_difference(self) -> float | None:
-        if self.difference is None or self.model_mean_thrust == 0.0:
+        if self.difference is None or not self.model_mean_thrust:  # None or 0
             return None
         return self.difference / abs(self.model_mean_thrust)
 
     @property
     def k_name(self) -> str:
-        return 'K_v' if self.parameters.get('medium') == 'viscous' else 'K_g'
+        viscous = self.parameters.get('medium') == Medium.VISCOUS
+        return (Medium.VISCOUS if viscous else Medium.GRANULAR).k_name
 
     def dimensionless(self, force: float | None) -> float | None:
         """Return ``force`` [N] in the paper's unit of force, if the parameters are known."""
@@ -321,8 +324,9 @@ class Analysis:
             diff = _percent(s.relative_difference)
             lines.append(
                 f'{s.index:>3}  {span:>17}  {len(s.steady):>3}/{len(s.periods):<3}  '
-                f'{_fmt(config and config.b, ".4g"):>6}  '
-                f'{s.k_name + "=" + _fmt(config and config.K, ".4g"):>10}  {bag:>20}  '
+                f'{_fmt(config.b if config else None, ".4g"):>6}  '
+                f'{s.k_name + "=" + _fmt(config.K if config else None, ".4g"):>10}  '
+                f'{bag:>20}  '
                 f'{_fmt(s.model_mean_thrust, ".6g"):>11}  '
                 f'{diff:>9}  '
                 f'{_fmt(s.dimensionless(s.mean_thrust), ".4f"):>15}')
@@ -543,7 +547,8 @@ class _Run:
         self.has_thrust = has_thrust
         self.periods: list[Period] = []
         self.initial: dict[str, Any] = {}
-        self.changes: list[tuple[float, dict[str, Any]]] = []
+        # (time, (parameters after, those that changed)), in time order.
+        self.changes: list[tuple[float, tuple[dict[str, Any], dict[str, Any]]]] = []
         self.details: list[tuple[list, list]] = []
         self.first: float | None = None
         self.last: float | None = None
@@ -801,7 +806,7 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
     if snapshot is None and from_events:
         source = "the node's parameter events in the bag"
     data = {t: n for t, n in counts.items() if t != topics.parameter_events}
-    if run.first is None:
+    if run.first is None or run.last is None:
         raise AnalysisError(f'{path} holds no messages on {", ".join(data)}')
     if not run.periods:
         raise AnalysisError(
@@ -821,7 +826,9 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
 
 def _segments(run: _Run, settle_tol: float, min_periods: int) -> list[Segment]:
     """Cut the run's periods at the parameter changes and find each segment's transient."""
-    bounds = [(run.first, run.initial, {})] + [
+    assert run.first is not None and run.last is not None  # analyze() raised otherwise
+    bounds: list[tuple[float, dict[str, Any], dict[str, Any]]] = [
+        (run.first, run.initial, {})] + [
         (t, parameters, changed) for t, (parameters, changed) in run.changes]
     segments = []
     for index, (t_start, parameters, changed) in enumerate(bounds):
@@ -888,7 +895,7 @@ def _model(segment: Segment) -> None:
     if config not in _MODEL_CACHE:
         try:
             _MODEL_CACHE[config] = steady_mean_thrust(config)
-        except (ValueError, RuntimeError) as err:
+        except (FlapperError, ValueError) as err:  # ValueError: scipy's root finders
             segment.model_error = f'the model has no periodic steady state: {err}'
             return
     segment.model_mean_thrust = _MODEL_CACHE[config]
