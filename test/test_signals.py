@@ -31,13 +31,12 @@ from pathlib import Path
 import re
 import signal
 import subprocess
-import sys
 import time
 from typing import Callable
 
+from executables import executable
 import pytest
 
-BIN = Path(sys.executable).parent
 DEADLINE = 120.0  # wall seconds before a wait counts as failed
 INTERRUPTS = {
     'SIGINT': (signal.SIGINT,),
@@ -95,7 +94,7 @@ def wait_gone(pids: set[int]) -> set[int]:
 
 def start(tmp_path: Path, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
     log = open(tmp_path / 'stderr.log', 'w')
-    proc = subprocess.Popen([str(BIN / 'flapper'), *args], stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen([executable('flapper'), *args], stdout=subprocess.DEVNULL,
                             stderr=log, stdin=subprocess.DEVNULL, env=env,
                             start_new_session=True)
     proc.log_path = tmp_path / 'stderr.log'

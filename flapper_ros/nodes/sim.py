@@ -93,6 +93,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -234,7 +235,7 @@ class SimNode(Node):
         self._joint_pub = self.create_publisher(JointState, 'joint_states', DATA_QOS)
         self._thrust_pub = self.create_publisher(WrenchStamped, '~/thrust', DATA_QOS)
         self._mean_pub = self.create_publisher(WrenchStamped, '~/mean_thrust', DATA_QOS)
-        self._clock_pub = None
+        self._clock_pub: Publisher | None = None
         self._offer_clock()
         self._marker_pub = self.create_publisher(MarkerArray, '~/markers', 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
