@@ -68,6 +68,8 @@ class Parameter:
             return 'one of ' + ', '.join(repr(c) for c in self.choices)
         if self.kind is str:
             return 'a non-empty string'
+        if self.kind is bool:
+            return 'true or false'
         low = '>' if self.min_exclusive else '>='
         high = '<' if self.max_exclusive else '<='
         parts = ['finite']
@@ -100,6 +102,11 @@ class Parameter:
         if self.kind is str:
             if not isinstance(value, str) or not value or (
                     self.choices and value not in self.choices):
+                raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
+            return value
+        if self.kind is bool:
+            # No 0/1 for false/true: ROS keeps BOOL and INTEGER apart, and so does the table.
+            if not isinstance(value, bool):
                 raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -160,6 +167,9 @@ PARAMETERS: tuple[Parameter, ...] = (
               'x along the rod rest direction, y along the actuation.', physical=False),
     Parameter('step_count', 1, '', 'Integration steps that one call of ~/step advances.',
               1, 1_000_000, physical=False),
+    Parameter('publish_clock', True, '',
+              'Publish simulated time on /clock; false leaves /clock to another source '
+              '(Gazebo, ros2 bag play --clock).', physical=False),
 )
 
 BY_NAME: dict[str, Parameter] = {p.name: p for p in PARAMETERS}
@@ -282,3 +292,49 @@ CONFIG_FIELDS: tuple[str, ...] = tuple(p.name for p in PARAMETERS if p.physical)
 def default_values() -> dict[str, Any]:
     """Return the default value of every parameter, by name."""
     return {p.name: p.default for p in PARAMETERS}
+
+
+def _range(row: Parameter) -> str:
+    if row.choices:
+        return ', '.join(f'`{c}`' for c in row.choices)
+    if row.kind is str:
+        return 'non-empty'
+    if row.kind is bool:
+        return '`true`, `false`'
+    low = '(' if row.min_exclusive else '['
+    if row.kind is int:
+        return f'{low}{row.minimum}, {row.maximum}]'
+    return f'{low}{row.minimum:g}, {row.maximum:g}]'
+
+
+def _default(row: Parameter) -> str:
+    if row.kind is bool:
+        return f'`{str(row.default).lower()}`'
+    if row.kind is float:
+        # With its decimal point, as the YAML files write it: ROS types 1 and 1.0 apart.
+        text = f'{row.default:.6g}'
+        return f'`{text}`' if '.' in text or 'e' in text else f'`{text}.0`'
+    return f'`{row.default}`'
+
+
+# Parameter types as `ros2 param describe` names them.
+ROS_TYPES = {bool: 'bool', int: 'integer', float: 'double', str: 'string'}
+
+
+def markdown_table() -> str:
+    """
+    Return the table as the README shows it: one Markdown row per parameter.
+
+    ``python -m flapper_ros.core.parameters`` prints it; a test keeps the README equal to it.
+    """
+    lines = ['| parameter | type | unit | default | range | description |',
+             '|---|---|---|---|---|---|']
+    for row in PARAMETERS:
+        unit = row.unit.replace('*', r'\*') if row.unit else '-'
+        lines.append(f'| `{row.name}` | {ROS_TYPES[row.kind]} | {unit} | {_default(row)} | '
+                     f'{_range(row)} | {row.description} |')
+    return '\n'.join(lines) + '\n'
+
+
+if __name__ == '__main__':
+    print(markdown_table(), end='')
