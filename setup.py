@@ -85,6 +85,7 @@ setup(
             'recorder = flapper_ros.nodes.recorder:main',
             'analyze = flapper_ros.cli.analyze:main',
             'replay = flapper_ros.nodes.replay:main',
+            'optimizer = flapper_ros.nodes.optimizer:main',
         ],
     },
 )

@@ -34,6 +34,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'replay': ('flapper_ros.nodes.replay', 'republish a bag with its original timing'),
     'figures': ('flapper_ros.studies.figures', "regenerate the paper's figures"),
     'sweep': ('flapper_ros.studies.sweep', 'mean thrust over a parameter grid'),
+    'optimize': ('flapper_ros.nodes.optimizer', 'tune a parameter online for the most thrust'),
     'demo': ('flapper_ros.cli.demo', 'simulate, record and analyse in one go'),
 }
 
