@@ -57,7 +57,7 @@ REUSE = 0.25
 # Window of the fit around the centre, in half-widths.
 WINDOW = 1.5
 # The end points must lie this many residual scatters below the centre's fitted value.
-NOISE_MARGIN = 3.0
+NOISE_MARGIN = 6.0
 
 
 @dataclass(frozen=True)
@@ -206,7 +206,7 @@ class OptimumSearch:
             fit = _quadratic(u[i - 1:i + 2] - mid, y[i - 1:i + 2], np.ones(3))
             offset = (-fit.slope / (2.0 * fit.curvature) if fit.curvature < 0.0 else 0.0)
             self._centre = min(max(mid + offset, left), right)
-            self._h = min(right - mid, mid - left)
+            self._h = 0.5 * min(right - mid, mid - left)
             self._plan_round()
             return
         direction = 1.0 if i == len(u) - 1 else -1.0
@@ -233,15 +233,12 @@ class OptimumSearch:
         least = min(cover)
         self._queue = [u for u, n in zip(design, cover) if n == least]
 
-    def _noise(self, fit: _Fit) -> float:
-        """Return the noise of one probe's mean: pooled from the spreads, else the fit's."""
+    def _period_noise(self) -> float | None:
+        """Return the noise of one period, pooled from the probes' spreads; None if none."""
         pairs = [(p.periods - 1, p.spread) for p in self.probes
                  if p.periods > 1 and math.isfinite(p.spread)]
         dof = sum(n for n, _ in pairs)
-        if not dof:
-            return fit.scatter
-        periods = sum(p.periods for p in self.probes) / len(self.probes)
-        return math.sqrt(sum(n * s * s for n, s in pairs) / dof / periods)
+        return math.sqrt(sum(n * s * s for n, s in pairs) / dof) if dof else None
 
     def _window(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         u = np.array(self._u)
@@ -259,12 +256,18 @@ class OptimumSearch:
         offset = -fit.slope / (2.0 * fit.curvature) if concave else best_u - c
         if concave and abs(offset) <= h:
             vertex = self._clamp(c + offset)
-            error = fit.vertex_error(offset)
+            pooled = self._period_noise()
+            # The scatter of the residuals also holds the curve's misfit: the larger of the
+            # two judges convergence, the noise alone how far h may shrink.
+            noise = fit.scatter if pooled is None else max(pooled, fit.scatter)
+            error = fit.vertex_error(offset, noise)
+            noise = fit.scatter if pooled is None else pooled
+            periods = sum(p.periods for p in self.probes) / len(self.probes)
             moved = (abs(vertex - self._previous_vertex) if self._previous_vertex is not None
                      else math.inf)
             self._previous_vertex = vertex
             done = error <= self._tol and moved <= self._tol
-            floor = math.sqrt(NOISE_MARGIN * self._noise(fit) / -fit.curvature)
+            floor = math.sqrt(NOISE_MARGIN * noise / math.sqrt(periods) / -fit.curvature)
             self._estimate = Estimate(
                 self._to_value(vertex), fit.value(offset), done, error,
                 'converged' if done else f'bracketed, moved {moved:.3g}, error {error:.3g}')
@@ -276,8 +279,13 @@ class OptimumSearch:
             self._previous_vertex = None
             at_bound = target == c and c in (self._low, self._high)
             message = 'at the bound' if at_bound else 'the maximum is outside the design'
-            self._estimate = Estimate(self._to_value(target), self._estimate.mean, at_bound,
-                                      math.inf, message)
+            previous = self._estimate
+            if at_bound or not math.isfinite(previous.standard_error):
+                # Nothing bracketed yet: the best so far is the best measured.
+                best = max(self.probes, key=lambda p: p.mean)
+                previous = Estimate(best.value, best.mean, False, math.inf, message)
+            self._estimate = Estimate(previous.value, previous.mean, at_bound,
+                                      previous.standard_error, message)
             self._centre = target
         if not self._estimate.converged:
             self._plan_round()
@@ -288,8 +296,8 @@ class _Fit:
     """Weighted least-squares quadratic ``y = a + b x + c x^2`` and its parameter covariance."""
 
     coefficients: np.ndarray
-    covariance: np.ndarray
-    scatter: float  # residual standard deviation per unit weight
+    normal_inverse: np.ndarray  # (X^T W X)^-1; inf when the fit interpolates
+    scatter: float  # residual standard deviation per unit weight (0 when it interpolates)
 
     @property
     def slope(self) -> float:
@@ -303,13 +311,14 @@ class _Fit:
         a, b, c = self.coefficients
         return float(a + b * x + c * x * x)
 
-    def vertex_error(self, x: float) -> float:
+    def vertex_error(self, x: float, noise: float) -> float:
         """Return the standard error of the vertex ``-b / (2 c)``, to first order."""
         b, c = self.coefficients[1], self.coefficients[2]
-        if not np.all(np.isfinite(self.covariance)):
+        if not np.all(np.isfinite(self.normal_inverse)):
             return math.inf
         gradient = np.array([0.0, -1.0 / (2.0 * c), b / (2.0 * c * c)])
-        return float(math.sqrt(max(gradient @ self.covariance @ gradient, 0.0)))
+        variance = noise * noise * (gradient @ self.normal_inverse @ gradient)
+        return float(math.sqrt(max(variance, 0.0)))
 
 
 def _quadratic(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> _Fit | None:
@@ -323,9 +332,8 @@ def _quadratic(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> _Fit | None:
     if dof > 0:
         residual = (y - design @ coefficients) * root
         scatter = float(math.sqrt(residual @ residual / dof))
-        normal = design.T @ (design * w[:, None])
-        covariance = scatter ** 2 * np.linalg.inv(normal)
+        normal_inverse = np.linalg.inv(design.T @ (design * w[:, None]))
     else:
-        # Exact interpolation: nothing measures the noise yet.
-        scatter, covariance = 0.0, np.full((3, 3), np.inf)
-    return _Fit(coefficients, covariance, scatter)
+        # Exact interpolation: nothing measures the noise or the misfit yet.
+        scatter, normal_inverse = 0.0, np.full((3, 3), np.inf)
+    return _Fit(coefficients, normal_inverse, scatter)
