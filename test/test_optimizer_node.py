@@ -1,0 +1,221 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The ``optimizer`` node as ``ros2 run`` starts it, tuning real target processes over DDS.
+
+Targets: the real ``sim`` node at ``real_time_factor`` 0, and ``noisy_target.py`` (the core's
+stepper with Gaussian noise of 1 % of ``F`` on each period's mean).  The optimum is the core's,
+located here with scipy's ``minimize_scalar``.  Nothing waits on wall time except the generous
+deadlines that turn a hang into a failure.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+import re
+import signal
+import subprocess
+import time
+
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.thrust import steady_mean_thrust
+import pytest
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from scipy.optimize import minimize_scalar
+from std_msgs.msg import Float64
+
+NOISY = str(Path(__file__).with_name('noisy_target.py'))
+CONFIG = FlapperConfig()
+SCALE = CONFIG.torque_scale        # N*m/rad per unit of K_g
+RUN_DEADLINE = 600.0               # a hung run fails instead of blocking the suite
+PROBE_LINE = re.compile(r'probe (\d+): stiffness = (\S+) -> thrust (\S+)')
+
+
+@pytest.fixture(scope='module')
+def optimum() -> float:
+    """K_g of the most thrust at b = 1, located by the core."""
+    found = minimize_scalar(
+        lambda u: -steady_mean_thrust(CONFIG.with_dimensionless(1.0, math.exp(u))),
+        bracket=(math.log(0.5), math.log(1.3), math.log(3.0)), tol=1e-8)
+    return math.exp(found.x)
+
+
+class Watcher:
+    """Subscribes to the optimizer's ~/best and ~/probe and reads the target's parameter."""
+
+    def __init__(self, context) -> None:
+        self.node = rclpy.create_node('watcher', context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        qos = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.best: list[float] = []
+        self.probe: list[float] = []
+        self.node.create_subscription(Float64, '/optimizer/best',
+                                      lambda m: self.best.append(m.data), qos)
+        self.node.create_subscription(Float64, '/optimizer/probe',
+                                      lambda m: self.probe.append(m.data), qos)
+
+    def spin_until(self, done, timeout: float = RUN_DEADLINE):
+        deadline = time.monotonic() + timeout
+        while not done():
+            assert time.monotonic() < deadline, f'timed out: {done}'
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def stiffness(self, target: str) -> float:
+        client = self.node.create_client(GetParameters, f'{target}/get_parameters')
+        self.spin_until(client.service_is_ready, 60.0)
+        future = client.call_async(GetParameters.Request(names=['stiffness']))
+        self.spin_until(future.done, 60.0)
+        value = future.result().values[0]
+        assert value.type == ParameterType.PARAMETER_DOUBLE
+        return value.double_value
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def watcher(rclpy_context):
+    watcher = Watcher(rclpy_context)
+    yield watcher
+    watcher.close()
+
+
+def run_optimizer(spawn, watcher: Watcher, *params: str) -> tuple[int, dict | None, str]:
+    """Run ``optimizer --once`` with ``-p`` ``params``; return (exit code, JSON, log)."""
+    args = ['--once', '--ros-args'] + [a for p in params for a in ('-p', p)]
+    proc = spawn('optimizer', *args)
+    watcher.spin_until(lambda: proc.poll() is not None)
+    log = proc.log_path.read_text()
+    lines = [line for line in log.splitlines() if line.startswith('{')]
+    return proc.returncode, (json.loads(lines[-1]) if lines else None), log
+
+
+def probes(log: str) -> list[tuple[float, float]]:
+    return [(float(m[2]), float(m[3])) for m in PROBE_LINE.finditer(log)]
+
+
+def assert_each_probe_is_the_cores(log: str, rtol: float) -> None:
+    """Every probe's thrust is the core's at that stiffness: no period of another value."""
+    found = probes(log)
+    assert len(found) >= 5
+    for stiffness, thrust in found:
+        assert thrust == pytest.approx(
+            steady_mean_thrust(CONFIG.replace(stiffness=stiffness)), rel=rtol), stiffness
+
+
+@pytest.mark.parametrize('start', [0.1, 10.0])
+def test_it_finds_the_cores_optimum_on_the_sim(spawn, watcher, optimum, start):
+    spawn('sim', '--ros-args', '-p', 'real_time_factor:=0.0',
+          '-p', f'stiffness:={start * SCALE!r}')
+    code, result, log = run_optimizer(spawn, watcher)
+    assert code == 0, log
+    assert 'Traceback' not in log
+    assert result['parameter'] == 'stiffness'
+    assert result['value'] / SCALE == pytest.approx(optimum, rel=0.02)
+    assert result['periods'] <= 80
+    assert result['mean_thrust'] == pytest.approx(
+        steady_mean_thrust(CONFIG.replace(stiffness=result['value'])), rel=1e-3)
+    # One line per probe, then one line of result; the first probe is the start.
+    found = probes(log)
+    assert found[0][0] == pytest.approx(start * SCALE)
+    assert len(re.findall(r'converged: stiffness = ', log)) == 1
+    # The noise-free sim: each probe's thrust is the core's (2nd whole period after a change).
+    assert_each_probe_is_the_cores(log, rtol=1e-2)
+    # It leaves the target at the value found, and says so on its topics.
+    assert watcher.stiffness('/flapper_sim') == result['value']
+    watcher.spin_until(lambda: watcher.best and watcher.best[-1] == result['value'])
+    watcher.spin_until(lambda: watcher.probe and watcher.probe[-1] == result['value'])
+    assert {v for v, _ in found} <= set(watcher.probe)
+
+
+@pytest.mark.parametrize('start', [0.1, 10.0])
+def test_within_5_percent_with_1_percent_noise(spawn, watcher, optimum, start):
+    spawn('python', NOISY, '--noise', '0.01', '--seed', str(int(start * 10)), '--ros-args',
+          '-p', f'stiffness:={start * SCALE!r}')
+    code, result, log = run_optimizer(spawn, watcher, 'target_node:=/noisy_target',
+                                      'thrust_topic:=/noisy_target/mean_thrust')
+    # Converged (0), or budget spent (1) with the best estimate: both give the JSON.
+    assert code in (0, 1), log
+    assert ('converged: ' in log) == (code == 0)
+    assert result['value'] / SCALE == pytest.approx(optimum, rel=0.05)
+    assert result['periods'] <= 80
+    assert watcher.stiffness('/noisy_target') == result['value']
+
+
+def test_no_period_of_one_value_is_attributed_to_another(spawn, watcher):
+    # Bursts: 2.5 periods per tick, so the old value's last periods reach the optimizer
+    # after the target has answered the change, and a change lands mid-period.
+    spawn('python', NOISY, '--noise', '0.0', '--steps', '2500', '--ros-args',
+          '-p', f'stiffness:={0.1 * SCALE!r}')
+    code, result, log = run_optimizer(spawn, watcher, 'target_node:=/noisy_target',
+                                      'thrust_topic:=/noisy_target/mean_thrust',
+                                      'max_periods:=40')
+    assert result is not None, log
+    # Climbing from K_g = 0.1, consecutive probes differ by 15 % to 50 % in thrust: a period
+    # of the previous value, or the one a change fell in, would be off by that much.
+    assert_each_probe_is_the_cores(log, rtol=1e-2)
+
+
+@pytest.mark.parametrize('parameter, reason', [
+    ('missing', "parameter 'missing' does not exist"),
+    ('length', "parameter 'length' is read-only"),
+    ('label', "parameter 'label' is not a double"),
+    ('count', "parameter 'count' is not a double"),
+])
+def test_it_refuses_a_parameter_it_cannot_tune(spawn, watcher, parameter, reason):
+    spawn('python', NOISY, '--noise', '0.0')
+    code, result, log = run_optimizer(spawn, watcher, 'target_node:=/noisy_target',
+                                      f'parameter:={parameter}')
+    assert code == 1
+    assert result is None
+    errors = [line for line in log.splitlines() if '[ERROR]' in line]
+    assert len(errors) == 1 and reason in errors[0], log
+    assert 'Traceback' not in log
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_signals_stop_it_cleanly_waiting_and_tuning(spawn, sig):
+    waiting = spawn('optimizer', '--ros-args', '-p', 'target_node:=/nobody')
+    deadline = time.monotonic() + RUN_DEADLINE
+    while 'waiting for /nobody' not in waiting.log_path.read_text():
+        assert time.monotonic() < deadline and waiting.poll() is None
+        time.sleep(0.05)
+    waiting.send_signal(sig)
+    assert waiting.wait(timeout=60) == 0
+    spawn('python', NOISY, '--noise', '0.0')
+    tuning = spawn('optimizer', '--ros-args', '-p', 'target_node:=/noisy_target',
+                   '-p', 'thrust_topic:=/noisy_target/mean_thrust')
+    while 'probe 1:' not in tuning.log_path.read_text():
+        assert time.monotonic() < deadline and tuning.poll() is None
+        time.sleep(0.05)
+    tuning.send_signal(sig)
+    assert tuning.wait(timeout=60) == 0
+    for proc in (waiting, tuning):
+        assert 'Traceback' not in proc.log_path.read_text()
+
+
+def test_flapper_optimize_is_the_node(ros_env):
+    out = subprocess.run([str(Path(__import__('sys').executable).parent / 'flapper'),
+                          'optimize', '--help'], env=ros_env, capture_output=True, text=True)
+    assert out.returncode == 0
+    assert '--once' in out.stdout
