@@ -145,7 +145,9 @@ def test_it_finds_the_cores_optimum_on_the_sim(spawn, watcher, optimum, start):
     assert watcher.stiffness('/flapper_sim') == result['value']
     watcher.spin_until(lambda: watcher.best and watcher.best[-1] == result['value'])
     watcher.spin_until(lambda: watcher.probe and watcher.probe[-1] == result['value'])
-    assert {v for v, _ in found} <= set(watcher.probe)
+    # Every probe logged (to 6 digits) was published on ~/probe.
+    for value, _ in found:
+        assert min(abs(p / value - 1.0) for p in watcher.probe) < 1e-5, value
 
 
 @pytest.mark.parametrize('start', [0.1, 10.0])

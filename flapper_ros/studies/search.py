@@ -24,15 +24,24 @@ when the range is not positive), in rounds of three probes ``c - h, c, c + h``. 
 round a quadratic is fitted by least squares, weighted by the periods averaged, to every probe
 within ``1.5 h`` of the centre ``c``:
 
-- concave with its vertex within ``h``: the maximum is bracketed; the vertex becomes the new
-  centre and ``h`` shrinks, but never below the half-width at which the fit's curvature lifts
-  the end points above the centre by three times the scatter of the residuals, so noise
-  cannot drown the design;
-- otherwise the function is still climbing: the centre moves up to ``2 h`` uphill and ``h``
-  doubles, which brackets a maximum a factor of 10 away in a few rounds.
+- concave with its vertex within ``h``: the maximum is bracketed; the vertex becomes the
+  new centre and ``h`` halves, but never below the half-width at which the curvature lifts
+  the centre above the ends by three times the noise of a probe's mean (pooled from the
+  spread of the periods within each probe, as the scatter of a fit would also hold the
+  curve's misfit), so noise cannot drown the design.  Where noise holds ``h`` so, the vertex
+  is refined by a cubic fitted over ``3 h``, which the earlier rounds' probes determine: a
+  curve like ``F(K)`` is skewed, and a parabola's vertex over a fixed ``h`` stays biased
+  towards the flatter side, by about ``0.3 h^2`` there;
+- otherwise the maximum is outside the design: the centre moves up to ``2 h`` towards it.
+
+Bracketing comes first: one probe at a time uphill, the step growing by the golden ratio
+from ``h``, until a probe falls below the best; that brackets a maximum a factor of 10 away
+in about five probes.
 
 It has converged when a bracketed vertex moved by less than ``tolerance`` (relative, on the
-value) and its standard error from the fit is below ``tolerance`` too.
+value) since the previous round and twice its standard error is below ``tolerance`` too.
+With noise the second condition may need more probes than a budget allows; the estimate,
+the last bracketed vertex, is then still the best there is.
 
 Why not golden-section or Brent: they compare single values, and near a smooth maximum two
 values differ by less than the noise (at 1 % noise a golden-section search on a curve like
@@ -50,12 +59,12 @@ import math
 
 import numpy as np
 
-# Shrink factor of the half-width once the maximum is bracketed, and its growth otherwise.
+# Shrink factor of the half-width per bracketed round; growth of the bracketing step.
 SHRINK, GROW = 0.5, 1.618
 # Probes within this fraction of h of a design point stand for it (no new probe needed).
 REUSE = 0.25
-# Window of the fit around the centre, in half-widths.
-WINDOW = 1.5
+# Windows of the quadratic and of the cubic fits around the centre, in half-widths.
+WINDOW, CUBIC_WINDOW = 1.5, 3.0
 # The end points must lie this many residual scatters below the centre's fitted value.
 NOISE_MARGIN = 6.0
 
@@ -240,6 +249,23 @@ class OptimumSearch:
         dof = sum(n for n, _ in pairs)
         return math.sqrt(sum(n * s * s for n, s in pairs) / dof) if dof else None
 
+    def _cubic_peak(self, c: float, h: float, offset: float) -> float:
+        """Return the offset of the cubic's maximum near ``offset``, or ``offset`` itself."""
+        u = np.array(self._u) - c
+        y = np.array([p.mean for p in self.probes])
+        w = np.array([float(p.periods) for p in self.probes])
+        inside = np.abs(u) <= CUBIC_WINDOW * h * (1.0 + 1e-9)
+        x, y, w = u[inside], y[inside], w[inside]
+        if len(np.unique(np.round(x / h, 3))) < 5:
+            return offset
+        design = np.stack([np.ones_like(x), x, x * x, x ** 3], axis=1)
+        root = np.sqrt(w)
+        a = np.linalg.lstsq(design * root[:, None], y * root, rcond=None)[0]
+        roots = np.roots([3.0 * a[3], 2.0 * a[2], a[1]])
+        peaks = [r.real for r in roots if abs(r.imag) < 1e-12
+                 and 2.0 * a[2] + 6.0 * a[3] * r.real < 0.0 and abs(r.real - offset) <= h]
+        return min(peaks, key=lambda r: abs(r - offset)) if peaks else offset
+
     def _window(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         u = np.array(self._u)
         y = np.array([p.mean for p in self.probes])
@@ -255,19 +281,23 @@ class OptimumSearch:
         concave = fit is not None and fit.curvature < 0.0
         offset = -fit.slope / (2.0 * fit.curvature) if concave else best_u - c
         if concave and abs(offset) <= h:
-            vertex = self._clamp(c + offset)
             pooled = self._period_noise()
             # The scatter of the residuals also holds the curve's misfit: the larger of the
             # two judges convergence, the noise alone how far h may shrink.
-            noise = fit.scatter if pooled is None else max(pooled, fit.scatter)
-            error = fit.vertex_error(offset, noise)
+            error = fit.vertex_error(offset, fit.scatter if pooled is None
+                                     else max(pooled, fit.scatter))
             noise = fit.scatter if pooled is None else pooled
             periods = sum(p.periods for p in self.probes) / len(self.probes)
+            floor = math.sqrt(NOISE_MARGIN * noise / math.sqrt(periods) / -fit.curvature)
+            if floor > h * SHRINK:
+                # Noise holds h: a parabola's bias (a skewed curve) would stay; a cubic over
+                # a wider window, which earlier rounds' probes determine, removes most of it.
+                offset = self._cubic_peak(c, h, offset)
+            vertex = self._clamp(c + offset)
             moved = (abs(vertex - self._previous_vertex) if self._previous_vertex is not None
                      else math.inf)
             self._previous_vertex = vertex
-            done = error <= self._tol and moved <= self._tol
-            floor = math.sqrt(NOISE_MARGIN * noise / math.sqrt(periods) / -fit.curvature)
+            done = 2.0 * error <= self._tol and moved <= self._tol
             self._estimate = Estimate(
                 self._to_value(vertex), fit.value(offset), done, error,
                 'converged' if done else f'bracketed, moved {moved:.3g}, error {error:.3g}')
