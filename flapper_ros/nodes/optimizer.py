@@ -46,7 +46,10 @@ averaged.
 
 Publications: ``~/probe`` (``std_msgs/Float64``), the value being tried, at each change;
 ``~/best`` (``std_msgs/Float64``), the best value so far, after each probe (both latched).
-Each probe is logged; convergence logs one line, and sets the target to the value found.
+Each probe is logged; the end logs one line and sets the target to the value found.  With
+``--once`` the node then prints the JSON ``{"parameter", "value", "mean_thrust", "periods"}``
+(``mean_thrust`` is the fit's value there) and exits 0 if it converged, 1 if ``max_periods``
+ran out first (the JSON then holds the best estimate) or the target refused.
 Parameters are read-only: they describe one run.  SIGINT and SIGTERM stop it with exit 0.
 """
 
@@ -263,7 +266,11 @@ class OptimizerNode(Node):
         if self._settling:
             self._settling -= 1
             return
-        self._samples.append(self._sign * msg.wrench.force.x)
+        thrust = self._sign * msg.wrench.force.x
+        if not math.isfinite(thrust):
+            self.get_logger().warning(f'ignoring a non-finite thrust {thrust!r}')
+            return
+        self._samples.append(thrust)
         if len(self._samples) < self._average:
             return
         self._accepted = None
