@@ -29,6 +29,7 @@ from pathlib import Path
 import re
 import signal
 import subprocess
+import sys
 import time
 
 from flapper_ros.core.parameters import FlapperConfig
@@ -217,7 +218,7 @@ def test_signals_stop_it_cleanly_waiting_and_tuning(spawn, sig):
 
 
 def test_flapper_optimize_is_the_node(ros_env):
-    out = subprocess.run([str(Path(__import__('sys').executable).parent / 'flapper'),
-                          'optimize', '--help'], env=ros_env, capture_output=True, text=True)
+    out = subprocess.run([str(Path(sys.executable).parent / 'flapper'), 'optimize', '--help'],
+                         env=ros_env, capture_output=True, text=True)
     assert out.returncode == 0
     assert '--once' in out.stdout

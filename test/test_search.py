@@ -24,7 +24,7 @@ import pytest
 
 
 def bump(value: float, peak: float = 3.0) -> float:
-    """A skewed unimodal curve like F(K): ~value for small, ~1/value for large, max at peak."""
+    """Return a skewed bump like F(K): ~value when small, ~1/value when large, max at peak."""
     x = value / peak
     return 2.0 * x / (1.0 + x * x) + 0.1 * x / (1.0 + x ** 3)
 
