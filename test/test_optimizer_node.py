@@ -115,13 +115,23 @@ def probes(log: str) -> list[tuple[float, float]]:
     return [(float(m[2]), float(m[3])) for m in PROBE_LINE.finditer(log)]
 
 
-def assert_each_probe_is_the_cores(log: str, rtol: float) -> None:
-    """Every probe's thrust is the core's at that stiffness: no period of another value."""
+def assert_each_probe_is_the_cores(log: str) -> None:
+    """
+    Every probe's thrust is the core's at its own stiffness, not a period of another value.
+
+    After ``settle_periods`` 1 a large change can leave a transient of up to about 2 % in the
+    periods averaged, so each thrust must be within 5 % of the core's steady value; and where
+    consecutive probes differ by more than 10 % in thrust, within a quarter of that
+    difference: a period of the previous value would be off by all of it, the period the
+    change fell in by about half.
+    """
     found = probes(log)
     assert len(found) >= 5
-    for stiffness, thrust in found:
-        assert thrust == pytest.approx(
-            steady_mean_thrust(CONFIG.replace(stiffness=stiffness)), rel=rtol), stiffness
+    expected = [steady_mean_thrust(CONFIG.replace(stiffness=s)) for s, _ in found]
+    for i, ((stiffness, thrust), f) in enumerate(zip(found, expected)):
+        assert thrust == pytest.approx(f, rel=0.05), stiffness
+        if i and abs(f - expected[i - 1]) > 0.1 * f:
+            assert abs(thrust - f) < 0.25 * abs(f - expected[i - 1]), stiffness
 
 
 @pytest.mark.parametrize('start', [0.1, 10.0])
@@ -130,6 +140,7 @@ def test_it_finds_the_cores_optimum_on_the_sim(spawn, watcher, optimum, start):
           '-p', f'stiffness:={start * SCALE!r}')
     code, result, log = run_optimizer(spawn, watcher)
     assert code == 0, log
+    assert 'within [0, 1e+09] (log scale)' in log  # the sim's descriptor range
     assert 'Traceback' not in log
     assert result['parameter'] == 'stiffness'
     assert result['value'] / SCALE == pytest.approx(optimum, rel=0.02)
@@ -140,8 +151,8 @@ def test_it_finds_the_cores_optimum_on_the_sim(spawn, watcher, optimum, start):
     found = probes(log)
     assert found[0][0] == pytest.approx(start * SCALE)
     assert len(re.findall(r'converged: stiffness = ', log)) == 1
-    # The noise-free sim: each probe's thrust is the core's (2nd whole period after a change).
-    assert_each_probe_is_the_cores(log, rtol=1e-2)
+    # The noise-free sim: each probe's thrust is the core's at its own value.
+    assert_each_probe_is_the_cores(log)
     # It leaves the target at the value found, and says so on its topics.
     assert watcher.stiffness('/flapper_sim') == result['value']
     watcher.spin_until(lambda: watcher.best and watcher.best[-1] == result['value'])
@@ -165,6 +176,18 @@ def test_within_5_percent_with_1_percent_noise(spawn, watcher, optimum, start):
     assert watcher.stiffness('/noisy_target') == result['value']
 
 
+def test_bounds_come_from_the_descriptor_unless_given(spawn, watcher):
+    spawn('python', NOISY, '--noise', '0.0')
+    # The default maximum would be the descriptor's 1e9; K_g = 0.5 keeps the optimum outside.
+    code, result, log = run_optimizer(spawn, watcher, 'target_node:=/noisy_target',
+                                      'thrust_topic:=/noisy_target/mean_thrust',
+                                      f'initial:={0.25 * SCALE!r}', f'maximum:={0.5 * SCALE!r}')
+    assert code == 0, log
+    assert f'within [0, {0.5 * SCALE:.6g}] (log scale)' in log
+    assert result['value'] == pytest.approx(0.5 * SCALE, rel=1e-12)
+    assert all(value <= 0.5 * SCALE * (1 + 1e-12) for value, _ in probes(log))
+
+
 def test_no_period_of_one_value_is_attributed_to_another(spawn, watcher):
     # Bursts: 2.5 periods per tick, so the old value's last periods reach the optimizer
     # after the target has answered the change, and a change lands mid-period.
@@ -176,7 +199,7 @@ def test_no_period_of_one_value_is_attributed_to_another(spawn, watcher):
     assert result is not None, log
     # Climbing from K_g = 0.1, consecutive probes differ by 15 % to 50 % in thrust: a period
     # of the previous value, or the one a change fell in, would be off by that much.
-    assert_each_probe_is_the_cores(log, rtol=1e-2)
+    assert_each_probe_is_the_cores(log)
 
 
 @pytest.mark.parametrize('parameter, reason', [
