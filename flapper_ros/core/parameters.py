@@ -302,9 +302,10 @@ def _range(row: Parameter) -> str:
     if row.kind is bool:
         return '`true`, `false`'
     low = '(' if row.min_exclusive else '['
+    high = ')' if row.max_exclusive else ']'
     if row.kind is int:
-        return f'{low}{row.minimum}, {row.maximum}]'
-    return f'{low}{row.minimum:g}, {row.maximum:g}]'
+        return f'{low}{row.minimum}, {row.maximum}{high}'
+    return f'{low}{row.minimum:g}, {row.maximum:g}{high}'
 
 
 def _default(row: Parameter) -> str:
