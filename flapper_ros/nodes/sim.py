@@ -43,7 +43,12 @@ Publications (every stamp is simulated time, the time on ``/clock``):
 - ``~/markers`` (``visualization_msgs/MarkerArray``): the rod and an arrow for the medium's
   force, at most 30 per wall second (they are for the eye, not for the record).
 - ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``), once per wall second: achieved
-  publishing rate and real-time factor, lag, solver counters, ``b`` and ``K``.
+  publishing rate and real-time factor, lag, solver counters, ``b`` and ``K``; stamped with
+  simulated time, in ``frame_id``.
+- ``~/parameters`` (``rcl_interfaces/ParameterEvent``, latched: transient local, depth 1):
+  every parameter in ``new_parameters``, stamped with the simulated time from which that set
+  applies; at start, after every accepted change and after ``~/reset``.  A recording that
+  holds it knows the parameters in force at every step.
 
 The publications of ``joint_states`` and ``~/thrust`` happen every
 ``round(1 / (publish_rate * time_step))`` steps, counted from the last reset.
@@ -78,17 +83,18 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig, Parameter as Row, PARAMETERS
 from flapper_ros.core.stepper import SolverError, Stepper
-from flapper_ros.nodes.sim_messages import diagnostics, NS_PER_S, SimMessages, stamp
+from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
+                                            stamp)
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+                                ParameterEvent, SetParametersResult)
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -107,6 +113,8 @@ MARKER_PERIOD = 1.0 / 30.0
 DIAGNOSTICS_PERIOD = 1.0
 # Depth for the data topics: a 200 Hz tick at 1 kHz publishes bursts of 5 to 20.
 DATA_QOS = QoSProfile(depth=100)
+# ~/parameters is latched: a reader (a recorder) that matches later still gets the set.
+PARAMETERS_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 CONFIG_FIELDS = tuple(f.name for f in fields(FlapperConfig))
 
@@ -229,6 +237,8 @@ class SimNode(Node):
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', 10)
         self._marker_pub = self.create_publisher(MarkerArray, '~/markers', 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._parameters_pub = self.create_publisher(ParameterEvent, '~/parameters',
+                                                     PARAMETERS_QOS)
         for name in ('amplitude', 'stiffness'):
             self.create_subscription(Float64, f'~/{name}_cmd', self._command(name), 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
@@ -250,6 +260,7 @@ class SimNode(Node):
         self._diag_window = (time.monotonic(), 0, 0)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         self._retime()
+        self._publish_parameters()
         self._publish_state()
         self._log_config()
 
@@ -308,6 +319,7 @@ class SimNode(Node):
                 old.time_step, old.publish_rate, old.real_time_factor):
             self._retime()
         self._messages.frame_id = new.frame_id
+        self._publish_parameters()
 
     def _command(self, name: str):
         def on_command(msg: Float64) -> None:
@@ -422,6 +434,7 @@ class SimNode(Node):
         self._periods = self._stepper.periods
         self._fault = None
         self._resume_timer()
+        self._publish_parameters()
         self._publish_state()
         response.success = True
         response.message = f'reset to {self._when()}, theta = {self._stepper.theta:.9g} rad'
@@ -457,7 +470,19 @@ class SimNode(Node):
         # The flapper's own time, and the clock that stamps the messages (never reset).
         return f't = {self._stepper.time:.9g} s, clock = {self._clock_ns / NS_PER_S:.9f} s'
 
-    # Diagnostics.
+    # Self-description and diagnostics.
+
+    def _publish_parameters(self) -> None:
+        """
+        Publish every parameter on ``~/parameters``, stamped when the set takes effect.
+
+        Called at start, after an accepted change and after ``~/reset``: the next step is
+        the first under this set, and it starts at the present clock.  A bag holding this
+        topic therefore says which parameters were in force at every step.
+        """
+        self._parameters_pub.publish(parameter_set(
+            stamp(self._clock_ns), self.get_fully_qualified_name(),
+            [p.to_parameter_msg() for p in self._parameters.values()]))
 
     def _publish_diagnostics(self) -> None:
         wall = time.monotonic()
@@ -495,7 +520,8 @@ class SimNode(Node):
             'solver iterations': stepper.solver_iterations,
             'solver failures': stepper.failures,
         }
-        self._diag_pub.publish(diagnostics(stamp(self._clock_ns), f'{NODE_NAME}: simulation',
+        self._diag_pub.publish(diagnostics(stamp(self._clock_ns), settings.frame_id,
+                                           f'{NODE_NAME}: simulation',
                                            level, message, values))
 
 

@@ -24,11 +24,12 @@ the geometry ``x0 + L t`` of the paper's rigid rod, for the marker only.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Iterable, TYPE_CHECKING
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, WrenchStamped
+from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterEvent
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA
@@ -142,11 +143,28 @@ def _fill(msg: WrenchStamped, now: Time, wrench: Wrench) -> WrenchStamped:
     return msg
 
 
-def diagnostics(now: Time, name: str, level: bytes, message: str,
+def diagnostics(now: Time, frame_id: str, name: str, level: bytes, message: str,
                 values: dict[str, object]) -> DiagnosticArray:
-    """Return a one-status ``DiagnosticArray``; floats are written with 6 significant digits."""
+    """
+    Return a one-status ``DiagnosticArray`` stamped ``now`` in ``frame_id``.
+
+    Floats are written with 6 significant digits.
+    """
     pairs = [KeyValue(key=key, value=f'{value:.6g}' if isinstance(value, float) else str(value))
              for key, value in values.items()]
     status = DiagnosticStatus(level=level, name=name, message=message,
                               hardware_id='flapper_sim', values=pairs)
-    return DiagnosticArray(status=[status])
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = now
+    array.header.frame_id = frame_id
+    return array
+
+
+def parameter_set(now: Time, node: str, parameters: Iterable[ParameterMsg]) -> ParameterEvent:
+    """
+    Return the ``~/parameters`` message: every parameter of ``node``, in force from ``now``.
+
+    A ``ParameterEvent`` whose ``new_parameters`` is the complete set, so that one message
+    (latched) tells a late reader, or a bag, everything the simulation ran with.
+    """
+    return ParameterEvent(stamp=now, node=node, new_parameters=list(parameters))
