@@ -137,3 +137,24 @@ def _share_directory(package: str) -> Path | None:
         if marker.is_file():
             return Path(prefix, 'share', package)
     return None
+
+
+def type_hash(type_name: str) -> str:
+    """
+    Return the ``RIHS01_...`` hash of an installed message type, from its definition here.
+
+    What a publisher of that type announces (REP 2011), for a topic recorded before any
+    publisher was discovered; ``''`` if the type's definition is not installed.
+    """
+    encoding, text = message_definition(type_name)
+    if encoding != 'ros2msg' or not text:
+        return ''
+    from rosbags.typesys import get_types_from_msg, get_typestore, Stores
+
+    typestore = get_typestore(Stores.EMPTY)
+    try:
+        typestore.register(get_types_from_msg(text, type_name))
+        return typestore.hash_rihs01(type_name)
+    except Exception:
+        # A definition rosbags cannot parse: no hash, as rosbag2 leaves it when unknown.
+        return ''

@@ -27,6 +27,7 @@ import errno
 import os
 from pathlib import Path
 import shutil
+import time
 from typing import Mapping
 
 from flapper_ros.bag.definitions import message_definition
@@ -39,6 +40,9 @@ from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
 
 # libmcap's default, which rosbag2 keeps (ROSBAG2_MCAP.md section 2).
 CHUNK_SIZE = 768 * 1024
+# Longest a message waits in the open chunk, in memory, before the chunk is written [s]:
+# what a crash can lose at most.
+CHUNK_INTERVAL = 1.0
 COMPRESSIONS = {'': CompressionType.NONE, 'none': CompressionType.NONE,
                 'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4}
 LIBRARY = f'{LIBRARY_IDENTIFIER} (flapper_ros)'
@@ -61,13 +65,15 @@ class BagWriter:
     :param max_bag_duration: start a new file once a message arrives more than this many
         seconds after the file's first one (0: never).
     :param chunk_size: uncompressed bytes per MCAP chunk.
+    :param chunk_interval: a chunk is also written once its oldest message has waited this
+        many wall seconds (checked at each write and by :meth:`flush_due`); 0: by size only.
     :param custom_data: string pairs for metadata.yaml ``custom_data``; :attr:`custom_data`
         can be changed until close().
     """
 
     def __init__(self, path: str | os.PathLike, *, compression: str = '',
                  max_bag_size: int = 0, max_bag_duration: float = 0.0,
-                 chunk_size: int = CHUNK_SIZE,
+                 chunk_size: int = CHUNK_SIZE, chunk_interval: float = 0.0,
                  custom_data: Mapping[str, str] | None = None) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f'compression must be one of {sorted(COMPRESSIONS)}, '
@@ -78,12 +84,17 @@ class BagWriter:
             raise ValueError(f'max_bag_duration must be >= 0 s, got {max_bag_duration}')
         if chunk_size <= 0:
             raise ValueError(f'chunk_size must be > 0 bytes, got {chunk_size}')
+        if not chunk_interval >= 0.0:
+            raise ValueError(f'chunk_interval must be >= 0 s, got {chunk_interval}')
         self.path = Path(path)
         self.custom_data: dict[str, str] = dict(custom_data or {})
         self._compression = COMPRESSIONS[compression]
         self._max_size = int(max_bag_size)
         self._max_duration_ns = int(max_bag_duration * 1e9)
         self._chunk_size = int(chunk_size)
+        self._chunk_interval = float(chunk_interval)
+        # Monotonic time at which the open chunk got its first message; None: it is empty.
+        self._chunk_opened: float | None = None
         self._topics: dict[str, TopicInfo] = {}
         self._counts: dict[str, int] = {}
         self._files: list[FileInfo] = []
@@ -203,6 +214,31 @@ class BagWriter:
         self._pending += _MESSAGE_OVERHEAD + len(data)
         self._files[-1].add(log_time)
         self._counts[topic] += 1
+        if self._chunk_interval:
+            now = time.monotonic()
+            if self._chunk_opened is None:
+                self._chunk_opened = now
+            elif now - self._chunk_opened >= self._chunk_interval:
+                self._write_chunk()
+
+    def flush_due(self) -> None:
+        """
+        Write the open chunk out if its oldest message has waited ``chunk_interval``.
+
+        Call it now and then while no message arrives; :meth:`write` checks it itself.
+
+        :raises BagError: if the chunk cannot be written.
+        """
+        if (self._chunk_interval and self._chunk_opened is not None and not self._finished
+                and self._error is None
+                and time.monotonic() - self._chunk_opened >= self._chunk_interval):
+            self._write_chunk()
+
+    def _write_chunk(self) -> None:
+        # Writer.flush() ends the chunk and writes it with its message indexes; the stream
+        # is unbuffered, so from here it survives a SIGKILL of this process.
+        self._chunk_opened = None
+        self._guard(self._writer.flush)
 
     def finish(self) -> BagMetadata:
         """
@@ -313,6 +349,7 @@ class BagWriter:
     def _split(self) -> None:
         self._close_file()
         self._open_file()
+        self._chunk_opened = None
 
     def _register(self, topic: TopicInfo) -> None:
         schema = self._schemas.get(topic.msgtype)

@@ -18,29 +18,45 @@ The ``recorder`` node: topics into a rosbag2-compatible MCAP bag, nothing lost.
 ``ros2 run flapper_ros recorder`` or ``flapper record`` records the simulator's topics (or the
 ones given, or all of them) into ``NAME/NAME_0.mcap`` plus ``metadata.yaml``, as
 ``ros2 bag record -s mcap`` would.  Messages are taken serialized (``raw=True``) and stored
-byte for byte, stamped with their receive time.  The parameters of the recorded node are
-stored in the bag when the node shows up.  SIGINT or SIGTERM finalize the bag and exit 0.
+byte for byte, stamped with their receive time.  The simulator's latched ``~/parameters``
+(every parameter, stamped with the simulated time from which it applies) is recorded by
+default; the parameters of the recorded node are also fetched once and stored as a snapshot.
+SIGINT (once or more) or SIGTERM finalize the bag and exit 0.
 
-Nothing lost: every subscription is reliable (unless a publisher is best effort) and 10000
-deep; its queue is drained every round; each lone publisher's sequence numbers and DDS's
-``message_lost`` events count any loss, which is logged and stored in metadata.yaml
-(``custom_data``: ``flapper_ros.received``, ``flapper_ros.lost``).  A write error (disk
-full) stops the recording, leaves a valid bag of what reached the disk and exits 1.  After a
-SIGKILL, ``flapper bag repair NAME`` finishes the files and writes metadata.yaml.
+Nothing lost from the start: a topic whose type is known (the simulator's defaults, or
+``--topics /topic:pkg/msg/Type``) is subscribed when the recorder starts, before any
+publisher exists, so it records the first message published after it started; other topics
+(and ``--all``) are subscribed when discovered.  A publisher found already running has sent
+messages before; the first sequence number seen per topic goes into metadata.yaml
+(``custom_data``: ``flapper_ros.first_sequence``), which is not counted as a loss.
+
+Nothing lost meanwhile: every subscription is reliable (unless a publisher is best effort)
+and 10000 deep; its queue is drained every round; each lone publisher's sequence numbers and
+DDS's ``message_lost`` events count any loss, which is logged and stored in metadata.yaml
+(``custom_data``: ``flapper_ros.received``, ``flapper_ros.lost``).
+
+Little lost on a crash: a chunk is written out once its oldest message has waited
+``--chunk-interval`` seconds (default 1), so after a SIGKILL ``flapper bag repair NAME``
+recovers every message received up to that long before it.  A write error (disk full) stops
+the recording, leaves a valid bag of what reached the disk and exits 1.  Bad options are a
+one-line error (exit 2) before anything is created.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
+from pathlib import Path
 import signal
 import sys
 import time
 from typing import Any, Callable
 
 from flapper_ros.bag import BagError, BagWriter, TopicInfo
-from flapper_ros.bag.format import PARAMETERS_RECORD, qos_profile
+from flapper_ros.bag.definitions import type_hash
+from flapper_ros.bag.format import PARAMETERS_RECORD
+from flapper_ros.bag.writer import CHUNK_INTERVAL
+from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import GetParameters, ListParameters
 import rclpy
@@ -49,15 +65,30 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rclpy.utilities import remove_ros_args
+from rclpy.validate_full_topic_name import validate_full_topic_name
 import yaml
 
 NODE_NAME = 'flapper_recorder'
-DEFAULT_TOPICS = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust', '/clock',
-                  '/diagnostics', '/parameter_events', '/rosout')
+# The simulator's topics and their types: subscribed at start, before any publisher exists.
+KNOWN_TYPES = {
+    '/joint_states': 'sensor_msgs/msg/JointState',
+    '/flapper_sim/thrust': 'geometry_msgs/msg/WrenchStamped',
+    '/flapper_sim/mean_thrust': 'geometry_msgs/msg/WrenchStamped',
+    '/flapper_sim/parameters': 'rcl_interfaces/msg/ParameterEvent',
+    '/flapper_sim/markers': 'visualization_msgs/msg/MarkerArray',
+    '/clock': 'rosgraph_msgs/msg/Clock',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
+    '/rosout': 'rcl_interfaces/msg/Log',
+}
+DEFAULT_TOPICS = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust',
+                  '/flapper_sim/parameters', '/clock', '/diagnostics', '/parameter_events',
+                  '/rosout')
+# Latched topics: a publisher keeps its last message for readers that match later.
+LATCHED = ('/flapper_sim/parameters',)
 DEFAULT_SNAPSHOT_NODE = '/flapper_sim'
 # 10 s of a 1 kHz topic: the executor may fall behind for a while without a loss.
 DEFAULT_QUEUE_DEPTH = 10000
@@ -87,7 +118,13 @@ PARAMETERS: tuple[tuple[str, Any, str], ...] = (
     ('snapshot_node', DEFAULT_SNAPSHOT_NODE,
      'node whose parameters are stored in the bag; empty: none'),
     ('queue_depth', DEFAULT_QUEUE_DEPTH, 'subscription queue depth (KEEP_LAST) per topic'),
+    ('chunk_interval', CHUNK_INTERVAL,
+     'longest a message waits in memory before its chunk is written [s]; 0: by size only'),
 )
+
+
+class OptionError(ValueError):
+    """A recorder option is out of range or malformed; nothing has been created."""
 
 
 class Recorder(Node):
@@ -103,6 +140,15 @@ class Recorder(Node):
             self.declare_parameter(name, default, ParameterDescriptor(
                 description=description, read_only=True))
         setting = _Settings(self, options)
+        # Every option is checked before anything (a subscription, the bag) is created.
+        self._wanted = check_topics(setting('topics'))
+        self._depth = check_queue_depth(setting('queue_depth'))
+        snapshot_node = check_node(setting('snapshot_node'))
+        bag_path = check_bag_path(setting('output_dir'), setting('name')
+                                  or time.strftime('flapper_%Y%m%d_%H%M%S'))
+        chunk_interval = float(setting('chunk_interval'))
+        if not chunk_interval >= 0.0:
+            raise OptionError(f'--chunk-interval must be >= 0 s, got {chunk_interval!r}')
         self.received: dict[str, int] = {}
         # Losses as DDS reports them (message_lost) and as sequence gaps show them; both see
         # a message the publisher dropped, so a topic's loss is the larger of the two.
@@ -112,24 +158,30 @@ class Recorder(Node):
         self._unwritten: dict[str, int] = {}
         self.failed: BagError | None = None
         self._all = bool(setting('all_topics'))
-        self._wanted = {_absolute(t) for t in setting('topics')}
-        self._depth = int(setting('queue_depth'))
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._recording: dict[str, Any] = {}  # topic -> Subscription
         self._takers: dict[str, tuple[type, Callable[[bytes, dict], None]]] = {}
         self._ignored: set[str] = set()
         self._sequences: dict[str, int] = {}
+        self._first_sequence: dict[str, int] = {}
+        self._types: dict[str, str] = {}
         self._total = 0
         self._stop_ns: int | None = None
-        name = setting('name') or time.strftime('flapper_%Y%m%d_%H%M%S')
         self.bag = BagWriter(
-            f'{setting("output_dir")}/{name}', compression=setting('compression'),
+            bag_path, compression=setting('compression'),
             max_bag_size=int(setting('max_bag_size')),
-            max_bag_duration=float(setting('max_bag_duration')))
+            max_bag_duration=float(setting('max_bag_duration')),
+            chunk_interval=chunk_interval)
         self.bag.create()
-        self._snapshot = _ParameterSnapshot(self, _absolute(setting('snapshot_node'))
-                                            if setting('snapshot_node') else '')
+        self._snapshot = _ParameterSnapshot(self, snapshot_node)
+        # Topics of known type now, before any publisher: nothing sent after this is missed.
+        for topic, type_name in sorted(self._wanted.items()):
+            if type_name is not None:
+                self._subscribe(topic, type_name)
         self._discovery = self.create_timer(DISCOVERY_PERIOD, self._discover)
+        if chunk_interval > 0.0:
+            # Between messages too, a chunk that has waited long enough is written out.
+            self.create_timer(chunk_interval / 4.0, self._flush_due)
         self.get_logger().info(
             f'recording {"all topics" if self._all else ", ".join(sorted(self._wanted))} '
             f'into {self.bag.path}')
@@ -181,6 +233,10 @@ class Recorder(Node):
         :return: 0 if every received message is in a valid bag, 1 after a write error.
         """
         code = 0
+        for topic in self._recording:
+            # A subscribed topic that got no message is still listed, as rosbag2 lists it.
+            if topic not in self.bag.metadata.message_counts:
+                self._add_topic(topic)
         try:
             written = self.bag.finish().message_counts
         except BagError as err:
@@ -192,6 +248,8 @@ class Recorder(Node):
             self._unwritten[topic] = max(0, count - written.get(topic, 0))
         self.bag.custom_data['flapper_ros.received'] = json.dumps(self.received, sort_keys=True)
         self.bag.custom_data['flapper_ros.lost'] = json.dumps(self.lost, sort_keys=True)
+        self.bag.custom_data['flapper_ros.first_sequence'] = json.dumps(
+            self._first_sequence, sort_keys=True)
         self._snapshot.report()
         try:
             metadata = self.bag.close()
@@ -219,9 +277,10 @@ class Recorder(Node):
                 continue
             publishers = self.get_publishers_info_by_topic(topic)
             if publishers:
-                # Wait for a publisher: its QoS and type hash go into the bag.
-                self._subscribe(topic, types[0], publishers)
-        if (not self._all and self._wanted <= set(self._recording) | self._ignored
+                # A topic of unknown type: its publisher's QoS is matched.
+                self._subscribe(topic, types[0],
+                                [offered_qos(p) for p in publishers])
+        if (not self._all and set(self._wanted) <= set(self._recording) | self._ignored
                 and self._snapshot.done):
             self._discovery.cancel()
 
@@ -230,46 +289,61 @@ class Recorder(Node):
         self.get_logger().warning(f'not recording {topic}: {reason}')
 
     def _subscribe(self, topic: str, type_name: str,
-                   publishers: list[TopicEndpointInfo]) -> None:
-        try:
-            package, namespace, name = type_name.split('/')
-            message_type = getattr(importlib.import_module(f'{package}.{namespace}'), name)
-        except (ValueError, ImportError, AttributeError):
+                   offered: list[dict[str, Any]] | None = None) -> None:
+        """
+        Subscribe to ``topic``; the bag gets its channel with the first message.
+
+        :param offered: the discovered publishers' QoS, matched; None for a topic subscribed
+            before its publishers exist: reliable (volatile, or transient local for a latched
+            topic), which every reliable publisher of the simulator matches.
+        """
+        message_type = message_class(type_name)
+        if message_type is None:
             self._ignore(topic, f'its type {type_name} is not installed here')
             return
-        hashes = [str(p.topic_type_hash) for p in publishers if p.topic_type_hash.version > 0]
-        info = TopicInfo(name=topic, msgtype=type_name,
-                         offered_qos_profiles=[_offered_qos(p) for p in publishers],
-                         type_description_hash=hashes[0] if hashes else '')
-        try:
-            self.bag.add_topic(info)
-        except BagError as err:
-            self._fail(err)
-            return
-        offered = [p.qos_profile for p in publishers]
-        # Reliable unless a publisher is best effort (a reliable reader would not match it);
-        # transient local only if every publisher keeps a history (as rosbag2 adapts).
-        reliability = (ReliabilityPolicy.BEST_EFFORT
-                       if any(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
-                       else ReliabilityPolicy.RELIABLE)
-        durability = (DurabilityPolicy.TRANSIENT_LOCAL
-                      if all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
-                      else DurabilityPolicy.VOLATILE)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self._depth,
-                         reliability=reliability, durability=durability)
+        if offered is None:
+            qos = adapted_qos([], self._depth, durability=(
+                DurabilityPolicy.TRANSIENT_LOCAL if topic in LATCHED
+                else DurabilityPolicy.VOLATILE))
+        else:
+            qos = adapted_qos(offered, self._depth)
+        self._types[topic] = type_name
         self.received[topic] = 0
         self._lost_events[topic] = self._lost_gaps[topic] = 0
         self._recording[topic] = self.create_subscription(
             message_type, topic, self._on_message(topic, message_type), qos, raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost(topic)))
-        if reliability == ReliabilityPolicy.BEST_EFFORT:
+        if qos.reliability == ReliabilityPolicy.BEST_EFFORT:
             self.get_logger().warning(f'{topic} has a best-effort publisher: losses there '
                                       'are not retransmitted')
         self.get_logger().info(f'recording {topic} ({type_name})')
 
+    def _add_topic(self, topic: str) -> bool:
+        """Put the topic's channel in the bag: its publishers' QoS and type hash, if known."""
+        type_name = self._types[topic]
+        publishers = self.get_publishers_info_by_topic(topic)
+        hashes = [str(p.topic_type_hash) for p in publishers if p.topic_type_hash.version > 0]
+        info = TopicInfo(name=topic, msgtype=type_name,
+                         offered_qos_profiles=[offered_qos(p) for p in publishers],
+                         type_description_hash=hashes[0] if hashes else type_hash(type_name))
+        try:
+            self.bag.add_topic(info)
+        except BagError as err:
+            self._fail(err)
+            return False
+        return True
+
+    def _flush_due(self) -> None:
+        if self.failed is None:
+            try:
+                self.bag.flush_due()
+            except BagError as err:
+                self._fail(err)
+
     def _on_message(self, topic: str, message_type: type) -> Callable[[bytes, dict], None]:
         write = self.bag.write
         clock = self.get_clock()
+        added = [False]
 
         def record(data: bytes, info: dict[str, Any]) -> None:
             arrived = info.get('received_timestamp') or time.time_ns()
@@ -280,6 +354,11 @@ class Recorder(Node):
             self._check_sequence(topic, info.get('publication_sequence_number'))
             if self.failed is not None:
                 return
+            if not added[0]:
+                # The first message: its publisher is known now, with QoS and type hash.
+                added[0] = self._add_topic(topic)
+                if not added[0]:
+                    return
             log_time = clock.now().nanoseconds if self._sim_time else arrived
             try:
                 write(topic, data, log_time, info.get('source_timestamp') or 0)
@@ -327,6 +406,8 @@ class Recorder(Node):
             return
         last = self._sequences.get(topic)
         self._sequences[topic] = sequence
+        if last is None:
+            self._first_sequence[topic] = sequence
         # With several publishers the numbers interleave, so only a lone one is checked.
         if (last is not None and sequence > last + 1
                 and self._recording[topic].get_publisher_count() == 1):
@@ -404,25 +485,68 @@ class _Settings:
         return value if value is not None else self._node.get_parameter(name).value
 
 
-def _absolute(topic: str) -> str:
-    return topic if topic.startswith('/') else '/' + topic
+def check_topics(topics: list[str]) -> dict[str, str | None]:
+    """
+    Return ``{topic: type or None}`` from ``/topic`` or ``/topic:pkg/msg/Type`` entries.
+
+    The simulator's topics have known types.  A relative name is taken from the root.
+
+    :raises OptionError: for a malformed topic or type name.
+    """
+    wanted: dict[str, str | None] = {}
+    for entry in topics:
+        name, _, type_name = str(entry).partition(':')
+        topic = name if name.startswith('/') else '/' + name
+        try:
+            validate_full_topic_name(topic)
+        except Exception as err:
+            raise OptionError(f'bad topic {entry!r}: {err}') from None
+        if type_name and len(type_name.split('/')) != 3:
+            raise OptionError(f'bad topic {entry!r}: the type must be pkg/msg/Type, '
+                              f'got {type_name!r}')
+        wanted[topic] = type_name or KNOWN_TYPES.get(topic)
+    return wanted
+
+
+def check_queue_depth(depth: Any) -> int:
+    """Return ``depth`` if it is an integer >= 1; raise :class:`OptionError` if not."""
+    if isinstance(depth, bool) or not isinstance(depth, int) or depth < 1:
+        raise OptionError(f'--queue-depth must be an integer >= 1, got {depth!r}')
+    return depth
+
+
+def check_node(node: str) -> str:
+    """
+    Return the absolute name of the snapshot node (``''``: none).
+
+    :raises OptionError: if it is not a valid node name.
+    """
+    if not node:
+        return ''
+    name = node if node.startswith('/') else '/' + node
+    try:
+        # A fully qualified node name obeys the rules of a topic name.
+        validate_full_topic_name(name)
+    except Exception as err:
+        raise OptionError(f'--snapshot-node {node!r} is not a node name: {err}') from None
+    return name
+
+
+def check_bag_path(output_dir: str, name: str) -> Path:
+    """
+    Return ``output_dir/name``: ``name`` must be one path component inside ``output_dir``.
+
+    :raises OptionError: for a name that is empty, ``.``, ``..`` or holds a ``/``.
+    """
+    if not name or name in ('.', '..') or '/' in name or '\0' in name:
+        raise OptionError(f'--name must be a plain directory name inside --output-dir '
+                          f'(no "/", not "." or ".."), got {name!r}')
+    return Path(output_dir or '.') / name
 
 
 def _recordable(topic: str) -> bool:
     """Tell whether ``--all`` takes a topic: not hidden ones (a part starting with _)."""
     return not any(part.startswith('_') for part in topic.split('/'))
-
-
-def _offered_qos(endpoint: TopicEndpointInfo) -> dict[str, Any]:
-    """Convert a publisher's QoS to rosbag2's v9 YAML form."""
-    q = endpoint.qos_profile
-    return qos_profile(
-        history=q.history.name.lower(), depth=q.depth,
-        reliability=q.reliability.name.lower(), durability=q.durability.name.lower(),
-        deadline_ns=q.deadline.nanoseconds, lifespan_ns=q.lifespan.nanoseconds,
-        liveliness=q.liveliness.name.lower(),
-        liveliness_lease_duration_ns=q.liveliness_lease_duration.nanoseconds,
-        avoid_ros_namespace_conventions=q.avoid_ros_namespace_conventions)
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -431,7 +555,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         prog='recorder', description='Record topics into a rosbag2-compatible MCAP bag.',
         epilog='Every option is also a ROS parameter (--ros-args -p name:=value).')
     parser.add_argument('topics', nargs='*', default=None,
-                        help=f'topics to record (default: {" ".join(DEFAULT_TOPICS)})')
+                        help=f'topics to record, each /topic or /topic:pkg/msg/Type '
+                             f'(default: {" ".join(DEFAULT_TOPICS)})')
     parser.add_argument('-a', '--all', dest='all_topics', action='store_true', default=None,
                         help='record all topics, also those that appear later')
     parser.add_argument('-o', '--output', help='bag directory to create (sets --output-dir '
@@ -449,6 +574,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                              f'{DEFAULT_SNAPSHOT_NODE}; "" for none)')
     parser.add_argument('--queue-depth', type=int, metavar='N',
                         help=f'subscription depth per topic (default: {DEFAULT_QUEUE_DEPTH})')
+    parser.add_argument('--chunk-interval', type=float, metavar='SECONDS',
+                        help='write a chunk out once its oldest message waited this long '
+                             f'(default: {CHUNK_INTERVAL:g}; 0: by size only)')
     options = parser.parse_args(argv)
     if not options.topics:
         options.topics = None
@@ -479,6 +607,10 @@ def main(argv: list[str] | None = None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         node.spin_until_stopped(executor, lambda: stop_requested[0] if stop_requested else None)
+    except OptionError as err:
+        # A usage error: one line, and nothing was created.
+        sys.stderr.write(f'recorder: error: {err}\n')
+        code = 2
     except (BagError, ValueError) as err:
         # The bag cannot be created, or an option is out of range: nothing was recorded.
         get_logger(NODE_NAME).error(str(err))
