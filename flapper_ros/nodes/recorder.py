@@ -87,8 +87,11 @@ KNOWN_TYPES = {
 DEFAULT_TOPICS = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust',
                   '/flapper_sim/parameters', '/clock', '/diagnostics', '/parameter_events',
                   '/rosout')
-# Latched topics: a publisher keeps its last message for readers that match later.
-LATCHED = ('/flapper_sim/parameters',)
+# Topics the simulator publishes transient local: subscribed so at start, the recorder also
+# gets what was sent before DDS matched it.  A volatile publisher found on one of them (not
+# the simulator) gets a volatile subscription instead, which matches both kinds.
+DURABLE = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust',
+           '/flapper_sim/parameters', '/clock')
 DEFAULT_SNAPSHOT_NODE = '/flapper_sim'
 # 10 s of a 1 kHz topic: the executor may fall behind for a while without a loss.
 DEFAULT_QUEUE_DEPTH = 10000
@@ -165,6 +168,8 @@ class Recorder(Node):
         self._sequences: dict[str, int] = {}
         self._first_sequence: dict[str, int] = {}
         self._types: dict[str, str] = {}
+        # Topics subscribed transient local: watched for a volatile publisher.
+        self._durable: set[str] = set()
         self._total = 0
         self._stop_ns: int | None = None
         self.bag = BagWriter(
@@ -267,6 +272,18 @@ class Recorder(Node):
     def _discover(self) -> None:
         """Subscribe to wanted topics that have publishers; ask for the snapshot when due."""
         self._snapshot.poll()
+        for topic in sorted(self._durable):
+            publishers = self.get_publishers_info_by_topic(topic)
+            if any(p.qos_profile.durability == DurabilityPolicy.VOLATILE for p in publishers):
+                # A transient-local reader does not match a volatile writer: re-subscribe.
+                self._take_queued()
+                self._durable.discard(topic)
+                self.destroy_subscription(self._recording.pop(topic))
+                del self._takers[topic]
+                self.get_logger().info(f'{topic} has a volatile publisher: subscribing '
+                                       'volatile')
+                self._subscribe(topic, self._types[topic],
+                                [offered_qos(p) for p in publishers])
         for topic, types in self.get_topic_names_and_types():
             if topic in self._recording or topic in self._ignored:
                 continue
@@ -280,9 +297,6 @@ class Recorder(Node):
                 # A topic of unknown type: its publisher's QoS is matched.
                 self._subscribe(topic, types[0],
                                 [offered_qos(p) for p in publishers])
-        if (not self._all and set(self._wanted) <= set(self._recording) | self._ignored
-                and self._snapshot.done):
-            self._discovery.cancel()
 
     def _ignore(self, topic: str, reason: str) -> None:
         self._ignored.add(topic)
@@ -302,14 +316,17 @@ class Recorder(Node):
             self._ignore(topic, f'its type {type_name} is not installed here')
             return
         if offered is None:
+            durable = topic in DURABLE and type_name == KNOWN_TYPES.get(topic)
             qos = adapted_qos([], self._depth, durability=(
-                DurabilityPolicy.TRANSIENT_LOCAL if topic in LATCHED
-                else DurabilityPolicy.VOLATILE))
+                DurabilityPolicy.TRANSIENT_LOCAL if durable else DurabilityPolicy.VOLATILE))
         else:
             qos = adapted_qos(offered, self._depth)
+        if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+            self._durable.add(topic)
         self._types[topic] = type_name
-        self.received[topic] = 0
-        self._lost_events[topic] = self._lost_gaps[topic] = 0
+        self.received.setdefault(topic, 0)
+        self._lost_events.setdefault(topic, 0)
+        self._lost_gaps.setdefault(topic, 0)
         self._recording[topic] = self.create_subscription(
             message_type, topic, self._on_message(topic, message_type), qos, raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost(topic)))

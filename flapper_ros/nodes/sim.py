@@ -111,8 +111,11 @@ MIN_TICK, MAX_TICK = 0.005, 0.1
 MAX_LAG = 0.25
 MARKER_PERIOD = 1.0 / 30.0
 DIAGNOSTICS_PERIOD = 1.0
-# Depth for the data topics: a 200 Hz tick at 1 kHz publishes bursts of 5 to 20.
-DATA_QOS = QoSProfile(depth=100)
+# Depth for the data topics: a 200 Hz tick at 1 kHz publishes bursts of 5 to 20.  Transient
+# local, so that a reader that asks for it (the recorder, started before the sim) also gets
+# what was published before DDS matched it: the first messages of a run (volatile readers
+# are matched as before).
+DATA_QOS = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # ~/parameters is latched: a reader (a recorder) that matches later still gets the set.
 PARAMETERS_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -234,7 +237,7 @@ class SimNode(Node):
         self._joint_pub = self.create_publisher(JointState, 'joint_states', DATA_QOS)
         self._thrust_pub = self.create_publisher(WrenchStamped, '~/thrust', DATA_QOS)
         self._mean_pub = self.create_publisher(WrenchStamped, '~/mean_thrust', DATA_QOS)
-        self._clock_pub = self.create_publisher(ClockMsg, '/clock', 10)
+        self._clock_pub = self.create_publisher(ClockMsg, '/clock', DATA_QOS)
         self._marker_pub = self.create_publisher(MarkerArray, '~/markers', 10)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._parameters_pub = self.create_publisher(ParameterEvent, '~/parameters',
