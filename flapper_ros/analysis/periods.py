@@ -59,6 +59,7 @@ from __future__ import annotations
 
 from collections import deque
 import csv
+import dataclasses
 from dataclasses import dataclass, field, fields
 import heapq
 import io
@@ -69,11 +70,11 @@ import statistics
 from typing import Any, Callable, Iterable
 
 from flapper_ros.bag.format import BagError
-from flapper_ros.bag.reader import bag_files, read_messages, recorded_parameters
+from flapper_ros.bag.reader import (BadChunk, bag_summary, parameter_snapshots,
+                                    read_messages)
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig, PARAMETERS
 from flapper_ros.core.thrust import steady_mean_thrust
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
 import numpy as np
 
 NODE = 'flapper_sim'
@@ -95,7 +96,6 @@ REORDER_WINDOW = 4096
 # Theta must go below -ARM times the last period's amplitude before a crossing counts.
 ARM = 0.1
 CONFIG_FIELDS = tuple(f.name for f in fields(FlapperConfig))
-MAGIC = b'\x89MCAP0\r\n'  # begins and ends every MCAP file
 SPLITTING = tuple(row.name for row in PARAMETERS if row.physical)
 CRITERION = ('periods that begin before their segment are dropped; the transient then ends '
              'at the first period from which every later period mean lies within {tol:g} '
@@ -115,10 +115,14 @@ class Topics:
     thrust: str | None
     mean_thrust: str | None
     parameter_events: str | None
+    parameters: str | None = None
 
-    def wanted(self) -> list[str]:
-        return [t for t in (self.joint_states, self.thrust, self.mean_thrust,
-                            self.parameter_events) if t is not None]
+    def wanted(self, samples: bool = True) -> list[str]:
+        """Return the topics to read; without ``samples``, not the full-rate ones."""
+        data = ((self.joint_states, self.thrust) if samples or self.mean_thrust is None
+                else ())
+        return [t for t in (*data, self.mean_thrust, self.parameter_events, self.parameters)
+                if t is not None]
 
 
 @dataclass(slots=True)
@@ -179,6 +183,11 @@ class Segment:
     model_error: str | None = None
     theta: Trace | None = None
     thrust: Trace | None = None
+    # What the analysis found suspect in this segment (see the module docstring).
+    warnings: list[str] = field(default_factory=list)
+
+    # True if the segment starts where the period means jumped with no parameter change.
+    unexplained: bool = False
 
     @property
     def steady(self) -> list[Period]:
@@ -243,6 +252,7 @@ class Segment:
             'K_name': self.k_name,
             'force_scale': config.force_scale if config else None,
             'changed': dict(self.changed),
+            'warnings': list(self.warnings),
             'parameters': dict(self.parameters),
         }
 
@@ -261,6 +271,20 @@ class Analysis:
     min_periods: int
     time_origin: float
     messages: dict[str, int]
+    # Chunks skipped for a bad CRC (each described), and the messages read lost with them.
+    skipped: list[str] = field(default_factory=list)
+    skipped_messages: int = 0
+
+    @property
+    def warnings(self) -> list[str]:
+        """Return what the analysis found suspect: skipped data, unexplained changes."""
+        found = [f'skipped a corrupt chunk: {s}' for s in self.skipped]
+        if self.skipped:
+            found.append(f'{self.skipped_messages} messages of the topics read were in the '
+                         'skipped chunks')
+        for segment in self.segments:
+            found.extend(f'segment {segment.index}: {w}' for w in segment.warnings)
+        return found
 
     @property
     def criterion(self) -> str:
@@ -281,6 +305,9 @@ class Analysis:
             'parameters_source': self.parameters_source,
             'transient_criterion': self.criterion,
             'messages': dict(self.messages),
+            'skipped_chunks': list(self.skipped),
+            'skipped_messages': self.skipped_messages,
+            'warnings': self.warnings,
             'segments': [s.to_dict(self.time_origin) for s in self.segments],
         }
 
@@ -331,10 +358,15 @@ class Analysis:
             if s.changed:
                 changes = ', '.join(f'{k} = {v!r}' for k, v in s.changed.items())
                 lines.append(f'segment {s.index} starts with {changes}')
+            elif s.index > 0 and not s.unexplained:
+                lines.append(f'segment {s.index} starts where the simulator was reset (or its '
+                             'parameters set to the same values)')
             if s.model_error:
                 lines.append(f'segment {s.index}: no model prediction: {s.model_error}')
             if s.mean_thrust is None:
                 lines.append(f'segment {s.index}: no steady period')
+        for warning in self.warnings:
+            lines.append(f'warning: {warning}')
         if any(s.mean_thrust is not None and not s.settled for s in self.segments):
             lines.append(f'* fewer than {self.min_periods} steady periods: not settled')
         lines.append(f'periods: steady/all; transient criterion: {self.criterion}')
@@ -372,36 +404,10 @@ def bag_topics(path: str | Path) -> dict[str, tuple[str, int]]:
     :raises AnalysisError: if the bag does not exist or a file has no summary (truncated, or
         its recorder is still writing or was killed).
     """
-    topics: dict[str, tuple[str, int]] = {}
     try:
-        files = bag_files(path)
+        return {t: (s.msgtype, s.count) for t, s in bag_summary(path).items()}
     except BagError as err:
         raise AnalysisError(str(err)) from err
-    unfinished = (f'is truncated or was not closed (its recorder was killed?); '
-                  f'`flapper bag repair {path}` recovers what it holds')
-    for file in files:
-        try:
-            with open(file, 'rb') as handle:
-                # A finished MCAP file ends with the magic; without it the footer is garbage.
-                handle.seek(0, 2)
-                if handle.tell() < 2 * len(MAGIC):
-                    raise AnalysisError(f'{file} is empty or not an MCAP file')
-                handle.seek(-len(MAGIC), 2)
-                if handle.read() != MAGIC:
-                    raise AnalysisError(f'{file} {unfinished}')
-                handle.seek(0)
-                summary = make_reader(handle).get_summary()
-        except (OSError, McapError) as err:
-            raise AnalysisError(f'{file} cannot be read as MCAP: {err}') from err
-        if summary is None:
-            raise AnalysisError(f'{file} has no summary: it {unfinished}')
-        counts = summary.statistics.channel_message_counts if summary.statistics else {}
-        for channel_id, channel in summary.channels.items():
-            schema = summary.schemas.get(channel.schema_id)
-            old = topics.get(channel.topic, ('', 0))[1]
-            topics[channel.topic] = (schema.name if schema else '',
-                                     old + counts.get(channel_id, 0))
-    return topics
 
 
 def find_topics(types: dict[str, str], node: str = NODE, *,
@@ -425,6 +431,8 @@ def find_topics(types: dict[str, str], node: str = NODE, *,
     thrust = pick(WRENCH_STAMPED, f'/{node}/thrust', '/thrust')
     mean = pick(WRENCH_STAMPED, f'/{node}/mean_thrust', '/mean_thrust')
     events = '/parameter_events' if types.get('/parameter_events') == PARAMETER_EVENT else None
+    parameters = (f'/{node}/parameters' if types.get(f'/{node}/parameters') == PARAMETER_EVENT
+                  else None)
     if periods == 'joint':
         mean = None
     want_joint = f'/joint_states ({JOINT_STATE})'
@@ -440,7 +448,7 @@ def find_topics(types: dict[str, str], node: str = NODE, *,
     if missing:
         has = ', '.join(f'{t} ({k})' for t, k in sorted(types.items())) or 'no topics'
         raise AnalysisError(f'the bag lacks {"; ".join(missing)}; it has {has}')
-    return Topics(joint, thrust, mean, events)
+    return Topics(joint, thrust, mean, events, parameters)
 
 
 def _stamp(message: Any) -> int:
@@ -466,10 +474,11 @@ def _parameter_value(value: Any) -> Any:
     return None
 
 
-def _node_parameters(snapshot: dict[str, dict[str, Any]], node: str) -> dict[str, Any] | None:
-    for name, values in snapshot.items():
+def _node_snapshot(snapshots: dict[str, tuple[int | None, dict[str, Any]]],
+                   node: str) -> tuple[int | None, dict[str, Any]] | None:
+    for name, snapshot in snapshots.items():
         if name.strip('/') == node or name.strip('/').split('/')[-1] == node:
-            return values
+            return snapshot
     return None
 
 
@@ -690,7 +699,8 @@ class _Run:
 
 def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
             periods: str = 'auto', settle_tol: float = SETTLE_TOL,
-            min_periods: int = MIN_PERIODS,
+            min_periods: int = MIN_PERIODS, samples: bool | None = None,
+            skip_bad_chunks: bool = False,
             progress: Callable[[int], None] | None = None) -> Analysis:
     """
     Analyse a bag: per-segment steady mean thrust and its spread, against the model.
@@ -701,8 +711,14 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
     :param periods: ``auto``, ``mean_thrust`` or ``joint``: where periods come from.
     :param settle_tol: the transient criterion's relative tolerance.
     :param min_periods: steady periods a segment needs to count as settled.
+    :param samples: also read the full-rate ``joint_states`` and ``~/thrust`` (for the
+        figures, the sampled means and the extremes); None: only if the periods or the
+        placement of parameter events need them.
+    :param skip_bad_chunks: skip chunks whose CRC fails (counted in ``skipped``) instead of
+        refusing the bag.
     :param progress: called with the number of messages read, now and then.
-    :raises AnalysisError: if the bag is missing, truncated, empty or lacks a topic needed.
+    :raises AnalysisError: if the bag is missing, truncated, empty, corrupt or lacks a topic
+        needed.
     """
     if periods not in PERIOD_SOURCES:
         raise ValueError(f'periods must be one of {", ".join(PERIOD_SOURCES)}, got {periods!r}')
@@ -713,94 +729,138 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
     node = node.strip('/')
     summary = bag_topics(path)
     topics = find_topics({t: k for t, (k, _) in summary.items()}, node, periods=periods)
-    try:
-        snapshot = _node_parameters(recorded_parameters(path), node)
-    except (BagError, McapError, OSError) as err:
-        raise AnalysisError(f'{path}: cannot read the recorded parameters: {err}') from err
+    if topics.parameters is not None and not summary[topics.parameters][1]:
+        # Listed without a message (a recorder subscribed, nothing was published): the
+        # parameters must come from elsewhere.
+        topics = dataclasses.replace(topics, parameters=None)
+    if samples is None:
+        # The full-rate topics are needed for the periods without ~/mean_thrust, and to
+        # place /parameter_events at the step they took effect without ~/parameters.
+        samples = topics.mean_thrust is None or (topics.parameters is None
+                                                 and topics.parameter_events is not None)
+    wanted = topics.wanted(samples)
+    event_node = '/' + node
+    skipped: list[BadChunk] = []
+    on_bad_chunk = skipped.append if skip_bad_chunks else None
+
+    def messages(names: list[str]):
+        return read_messages(path, names, on_bad_chunk=on_bad_chunk)
+
     parameters = {row.name: row.default for row in PARAMETERS}
     source = 'defaults of the parameter table (the bag records none: the model assumes them)'
-    if snapshot is not None:
-        parameters.update({k: v for k, v in snapshot.items() if k in BY_NAME})
-        source = 'recorded in the bag by the recorder'
+    if topics.parameters is not None:
+        # The simulator said which set applies from when: nothing else is needed.
+        source = f"the simulator's {topics.parameters} in the bag"
+        events_topic = None
+    else:
+        events_topic = topics.parameter_events
+        try:
+            snapshot = _node_snapshot(parameter_snapshots(path), node)
+        except (BagError, McapError, OSError) as err:
+            raise AnalysisError(f'{path}: cannot read the recorded parameters: {err}') from err
+        if snapshot is not None:
+            source = 'recorded in the bag by the recorder'
+            snapshot_time, values = snapshot
+            values = {k: v for k, v in values.items() if k in BY_NAME}
+            if events_topic is not None and snapshot_time is not None:
+                # The snapshot may have been taken after changes already made: it then
+                # tells the later values, not the first ones.
+                early = _early_changes(_read(messages, [events_topic], path), event_node,
+                                       snapshot_time)
+                for name in early:
+                    values[name] = early[name]
+            parameters.update(values)
 
     run = _Run(boundaries_from_reported=topics.mean_thrust is not None,
-               has_thrust=topics.thrust is not None)
+               has_thrust=topics.thrust is not None and samples)
     window = _ReorderWindow(REORDER_WINDOW, run)
     locator = _ChangeLocator()
-    counts = dict.fromkeys(topics.wanted(), 0)
+    counts = dict.fromkeys(wanted, 0)
     origin: int | None = None
     joint_index: dict[tuple, int] = {}
     seen_data = False
     from_events = False
     read = 0
-    event_node = '/' + node
-    try:
-        for message in read_messages(path, topics.wanted()):
-            read += 1
-            if progress is not None and read % 10_000 == 0:
-                progress(read)
-            topic, msg = message.topic, message.message
-            counts[topic] += 1
-            sent = message.publish_time or message.log_time
-            if topic == topics.parameter_events:
-                if msg.node.rstrip('/') != event_node:
-                    continue
-                changed = {}
-                for p in (*msg.new_parameters, *msg.changed_parameters):
-                    value = _parameter_value(p.value)
-                    if p.name in BY_NAME and value is not None and value != parameters[p.name]:
-                        changed[p.name] = value
-                if not seen_data and msg.new_parameters:
-                    from_events = True
-                if not changed:
-                    continue
-                if not seen_data:
-                    # The node declaring its parameters, or set before any data: no split.
-                    parameters.update(changed)
-                    continue
-                parameters.update(changed)
-                if any(name in SPLITTING for name in changed):
-                    for t, item in locator.event(sent, (dict(parameters), changed)):
-                        window.push(t, 0, ('change', item))
+    for message in _read(messages, wanted, path):
+        read += 1
+        if progress is not None and read % 10_000 == 0:
+            progress(read)
+        topic, msg = message.topic, message.message
+        counts[topic] += 1
+        sent = message.publish_time or message.log_time
+        if topic == topics.parameters:
+            if msg.node.rstrip('/') != event_node:
                 continue
             stamp = _stamp(msg)
             if origin is None:
-                # Simulated time starts near 0 and is kept as it is; wall-clock stamps are
-                # counted from their first whole second so that float seconds stay exact.
-                origin = 0 if stamp < 10**18 else stamp - stamp % 1_000_000_000
-            t = (stamp - origin) * 1e-9
-            if not seen_data:
-                seen_data = True
+                origin = _origin(stamp)
+            values = {p.name: _parameter_value(p.value) for p in msg.new_parameters}
+            values = {k: v for k, v in values.items() if k in BY_NAME and v is not None}
+            changed = {k: v for k, v in values.items() if v != parameters.get(k)}
+            parameters.update(values)
+            if not seen_data and not run.changes and counts[topic] == 1:
                 run.initial = dict(parameters)
-            for placed, item in locator.data(sent, t):
-                window.push(placed, 0, ('change', item))
-            if topic == topics.mean_thrust:
-                window.push(t, 1, ('reported', -float(msg.wrench.force.x)))
-            elif topic == topics.thrust:
-                window.push(t, 1, ('thrust', -float(msg.wrench.force.x)))
-            else:
-                names = tuple(msg.name)
-                if names not in joint_index:
-                    if joint in names:
-                        joint_index[names] = names.index(joint)
-                    elif len(names) == 1:
-                        joint_index[names] = 0
-                    else:
-                        raise AnalysisError(
-                            f'{path}: {topics.joint_states} has no joint {joint!r} '
-                            f'(it has {", ".join(names) or "none"})')
-                index = joint_index[names]
-                if index < len(msg.position):
-                    window.push(t, 1, ('theta', float(msg.position[index])))
-    except BagError as err:
-        raise AnalysisError(str(err)) from err
-    except McapError as err:
-        raise AnalysisError(f'{path} cannot be read to the end: {err}') from err
+            # A change of a physical parameter, or a reset (the same set again), starts a
+            # segment at the stamp: the first step under this set follows it.
+            if counts[topic] > 1 and (not changed or any(n in SPLITTING for n in changed)):
+                window.push((stamp - origin) * 1e-9, 0, ('change', (dict(parameters), changed)))
+            continue
+        if topic == events_topic:
+            if msg.node.rstrip('/') != event_node:
+                continue
+            changed = {}
+            for p in (*msg.new_parameters, *msg.changed_parameters):
+                value = _parameter_value(p.value)
+                if p.name in BY_NAME and value is not None and value != parameters[p.name]:
+                    changed[p.name] = value
+            if not seen_data and msg.new_parameters:
+                from_events = True
+            if not changed:
+                continue
+            parameters.update(changed)
+            if not seen_data:
+                # The node declaring its parameters, or set before any data: no split.
+                continue
+            if any(name in SPLITTING for name in changed):
+                for t, item in locator.event(sent, (dict(parameters), changed)):
+                    window.push(t, 0, ('change', item))
+            continue
+        if topic == topics.parameter_events:
+            continue  # ~/parameters is in the bag: the events are not needed
+        stamp = _stamp(msg)
+        if origin is None:
+            origin = _origin(stamp)
+        t = (stamp - origin) * 1e-9
+        if not seen_data:
+            seen_data = True
+            if not run.initial:
+                run.initial = dict(parameters)
+        for placed, item in locator.data(sent, t):
+            window.push(placed, 0, ('change', item))
+        if topic == topics.mean_thrust:
+            window.push(t, 1, ('reported', -float(msg.wrench.force.x)))
+        elif topic == topics.thrust:
+            window.push(t, 1, ('thrust', -float(msg.wrench.force.x)))
+        else:
+            names = tuple(msg.name)
+            if names not in joint_index:
+                if joint in names:
+                    joint_index[names] = names.index(joint)
+                elif len(names) == 1:
+                    joint_index[names] = 0
+                else:
+                    raise AnalysisError(
+                        f'{path}: {topics.joint_states} has no joint {joint!r} '
+                        f'(it has {", ".join(names) or "none"})')
+            index = joint_index[names]
+            if index < len(msg.position):
+                window.push(t, 1, ('theta', float(msg.position[index])))
     window.drain()
     run.finish()
-    if snapshot is None and from_events:
+    if topics.parameters is None and source.startswith('defaults') and from_events:
         source = "the node's parameter events in the bag"
-    data = {t: n for t, n in counts.items() if t != topics.parameter_events}
+    data = {t: n for t, n in counts.items()
+            if t not in (topics.parameter_events, topics.parameters)}
     if run.first is None:
         raise AnalysisError(f'{path} holds no messages on {", ".join(data)}')
     if not run.periods:
@@ -816,7 +876,52 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
                                    if run.from_reported else
                                    f'{topics.thrust} samples, averaged over each period'),
                     parameters_source=source, settle_tol=settle_tol, min_periods=min_periods,
-                    time_origin=(origin or 0) * 1e-9, messages=counts)
+                    time_origin=(origin or 0) * 1e-9, messages=counts,
+                    skipped=[str(b) for b in skipped],
+                    skipped_messages=sum(b.messages for b in skipped))
+
+
+def _read(messages: Callable[[list[str]], Iterable[Any]], names: list[str],
+          path: str | Path) -> Iterable[Any]:
+    """Yield the messages of ``names``; a bad chunk or a read error is an AnalysisError."""
+    try:
+        yield from messages(names)
+    except BadChunk as err:
+        hint = '`flapper analyze --skip-bad-chunks` analyses the rest'
+        raise AnalysisError(f'{err}; {hint}') from err
+    except BagError as err:
+        raise AnalysisError(str(err)) from err
+    except McapError as err:
+        raise AnalysisError(f'{path} cannot be read to the end: {err}') from err
+
+
+def _origin(stamp: int) -> int:
+    # Simulated time starts near 0 and is kept as it is; wall-clock stamps are counted from
+    # their first whole second so that float seconds stay exact.
+    return 0 if stamp < 10**18 else stamp - stamp % 1_000_000_000
+
+
+def _early_changes(events: Iterable[Any], node: str, before: int) -> dict[str, Any]:
+    """
+    Return the first values of the parameters the node changed before time ``before``.
+
+    ``{name: value before the first change}``: from the node's declaration event if the bag
+    has it, else the table's default.  A snapshot taken after such a change holds the later
+    value, which must not be taken as the value the run started with.
+    """
+    declared: dict[str, Any] = {}
+    early: dict[str, Any] = {}
+    for message in events:
+        msg = message.message
+        if msg.node.rstrip('/') != node or message.log_time >= before:
+            continue
+        for p in msg.new_parameters:
+            if p.name in BY_NAME:
+                declared.setdefault(p.name, _parameter_value(p.value))
+        for p in msg.changed_parameters:
+            if p.name in BY_NAME and p.name not in early:
+                early[p.name] = declared.get(p.name, BY_NAME[p.name].default)
+    return early
 
 
 def _segments(run: _Run, settle_tol: float, min_periods: int) -> list[Segment]:
@@ -831,12 +936,95 @@ def _segments(run: _Run, settle_tol: float, min_periods: int) -> list[Segment]:
     starts = [s.t_start for s in segments[1:]]
     for period in run.periods:
         segments[sum(1 for t in starts if period.end >= t)].periods.append(period)
+    result = []
     for segment, (theta, thrust) in zip(segments, run.details):
         segment.theta = Trace.of(theta, segment.t_start, segment.t_end) if theta else None
         segment.thrust = Trace.of(thrust, segment.t_start, segment.t_end) if thrust else None
-        _steady(segment, settle_tol)
         _model(segment)
-    return segments
+        result.extend(_split_unexplained(segment, settle_tol))
+    for index, segment in enumerate(result):
+        segment.index = index
+        _check_settling(segment, settle_tol)
+    return result
+
+
+def _split_unexplained(segment: Segment, settle_tol: float) -> list[Segment]:
+    """
+    Find the transient; split where the steady mean jumped with no parameter change.
+
+    Such a jump shows as a "transient" that held a steady level of its own: the last
+    ``min_periods`` periods before the transient's end agree among themselves (within the
+    criterion's tolerance) on a level that differs from the segment's by more than it.  The
+    segment is split after them, and each part is checked again.
+    """
+    _steady(segment, settle_tol)
+    n = segment.min_periods
+    straddling = sum(1 for p in segment.periods if p.start < segment.t_start)
+    means = [p.mean_thrust for p in segment.periods]
+    steady = means[segment.transient:]
+    if len(steady) < n or segment.transient - straddling < n:
+        return [segment]
+    tolerance = _tolerance(steady, settle_tol, _floor(segment.periods))
+    reference = statistics.median(steady[len(steady) // 2:])
+    for end in range(segment.transient, straddling + n - 1, -1):
+        window = means[end - n:end]
+        level = statistics.median(window)
+        if (all(abs(m - level) <= tolerance for m in window)
+                and abs(level - reference) > tolerance):
+            break
+    else:
+        return [segment]
+    cut = segment.periods[end].start
+    first = Segment(segment.index, segment.t_start, cut, segment.parameters, segment.changed,
+                    periods=segment.periods[:end], min_periods=n, config=segment.config,
+                    model_mean_thrust=segment.model_mean_thrust,
+                    model_error=segment.model_error, theta=segment.theta,
+                    thrust=segment.thrust, unexplained=segment.unexplained)
+    second = Segment(segment.index, cut, segment.t_end, segment.parameters, {},
+                     periods=segment.periods[end:], min_periods=n, config=segment.config,
+                     model_mean_thrust=segment.model_mean_thrust,
+                     model_error=segment.model_error, theta=segment.theta,
+                     thrust=segment.thrust, unexplained=True)
+    second.warnings.append(
+        f'the steady period mean changed from {level:.6g} N to {reference:.6g} N at '
+        f't = {cut:.6g} s with no parameter change behind it (beyond the noise band '
+        f'{tolerance:.2g} N); split there')
+    return _split_unexplained(first, settle_tol) + [second]
+
+
+def _check_settling(segment: Segment, settle_tol: float) -> None:
+    """Warn if the transient outlasted the model's own settling from rest (plus 2 periods)."""
+    if segment.config is None or segment.unexplained:
+        return
+    straddling = sum(1 for p in segment.periods if p.start < segment.t_start)
+    transient = segment.transient - straddling
+    settling = _model_settling(segment.config, settle_tol)
+    if settling is not None and transient > settling + 2:
+        segment.warnings.append(
+            f'the transient took {transient} periods, longer than the model needs from rest '
+            f'for these parameters ({settling} periods to {settle_tol:g})')
+
+
+_SETTLING_CACHE: dict[tuple[FlapperConfig, float], int | None] = {}
+
+
+def _model_settling(config: FlapperConfig, settle_tol: float) -> int | None:
+    """Return the periods the model takes from rest until successive means agree to tol."""
+    key = (config, settle_tol)
+    if key not in _SETTLING_CACHE:
+        from flapper_ros.core.thrust import config_model, march
+
+        try:
+            _SETTLING_CACHE[key] = march(config_model(config), rtol=settle_tol,
+                                         max_periods=1000)[1]
+        except (ValueError, RuntimeError):
+            _SETTLING_CACHE[key] = None
+    return _SETTLING_CACHE[key]
+
+
+def _floor(periods: list[Period]) -> float:
+    return 0.1 * max((max(abs(p.thrust_min), abs(p.thrust_max)) for p in periods
+                      if math.isfinite(p.thrust_min)), default=0.0)
 
 
 def _steady(segment: Segment, settle_tol: float) -> None:
@@ -846,9 +1034,16 @@ def _steady(segment: Segment, settle_tol: float) -> None:
     periods = [p for p in periods if p.start >= segment.t_start]
     segment.periods = straddling + periods
     segment.transient = len(straddling) + settling_periods(
-        [p.mean_thrust for p in periods], settle_tol,
-        0.1 * max((max(abs(p.thrust_min), abs(p.thrust_max)) for p in periods
-                   if math.isfinite(p.thrust_min)), default=0.0))
+        [p.mean_thrust for p in periods], settle_tol, _floor(periods))
+
+
+def _tolerance(means: list[float], settle_tol: float, floor: float = 0.0) -> float:
+    """Return the criterion's tolerance for these period means (module docstring)."""
+    tail = means[len(means) // 2:]
+    reference = statistics.median(tail)
+    # 1.4826 MAD estimates a standard deviation, unmoved by the transient's end in the tail.
+    sigma = 1.4826 * statistics.median(abs(m - reference) for m in tail)
+    return max(settle_tol * max(abs(reference), floor), NOISE_SIGMAS * sigma)
 
 
 def settling_periods(means: list[float], settle_tol: float, floor: float = 0.0) -> int:
@@ -861,11 +1056,8 @@ def settling_periods(means: list[float], settle_tol: float, floor: float = 0.0) 
     """
     if not means:
         return 0
-    tail = means[len(means) // 2:]
-    reference = statistics.median(tail)
-    # 1.4826 MAD estimates a standard deviation, unmoved by the transient's end in the tail.
-    sigma = 1.4826 * statistics.median(abs(m - reference) for m in tail)
-    tolerance = max(settle_tol * max(abs(reference), floor), NOISE_SIGMAS * sigma)
+    reference = statistics.median(means[len(means) // 2:])
+    tolerance = _tolerance(means, settle_tol, floor)
     start = len(means)
     while start > 0 and abs(means[start - 1] - reference) <= tolerance:
         start -= 1

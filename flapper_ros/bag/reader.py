@@ -18,21 +18,89 @@ Decoded messages from a bag directory or a single ``.mcap`` file, in pure Python
 Types are built only from the schemas in the bag (rosbags' parsers for ``ros2msg`` and
 ``ros2idl``), and checked against each channel's ``topic_type_hash``; no ROS package needs
 to be installed to read a bag.  Messages come as rosbags dataclasses, arrays as numpy arrays.
+
+Reads go through the MCAP index: only the chunks that hold a wanted topic are read, and of
+those only the wanted messages (found through each chunk's message index) are decoded, so a
+per-period topic of a long bag costs little more than reading its chunks.  Every chunk read
+has its CRC checked (when its writer set one; rosbag2 does not): a bad chunk raises
+:class:`BadChunk`, naming the file and the chunk's time span, or, given ``on_bad_chunk``, is
+skipped and reported there with the number of wanted messages it held.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Iterator
+import struct
+from typing import Any, Callable, Iterable, Iterator
+import zlib
 
-from flapper_ros.bag.format import (BagError, METADATA_FILE, PARAMETERS_RECORD,
-                                    read_metadata_yaml, storage_files)
+from flapper_ros.bag.format import (BagError, load_qos_profiles, METADATA_FILE,
+                                    PARAMETERS_RECORD, read_metadata_yaml, storage_files)
+from flapper_ros.bag.repair import scan_file
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Schema
+from mcap.records import ChunkIndex, Schema
 from rosbags.typesys import get_types_from_idl, get_types_from_msg, get_typestore, Stores
 from rosbags.typesys.store import Typestore
 import yaml
+
+
+_RECORD_HEAD = struct.Struct('<BQ')
+_CHUNK_HEAD = struct.Struct('<QQQI')
+_MESSAGE_HEAD = struct.Struct('<BQHIQQ')
+_INDEX_ENTRY = struct.Struct('<QQ')
+
+
+class BadChunk(BagError):
+    """A chunk whose CRC does not match its data: the file, its time span, what it held."""
+
+    def __init__(self, file: Path, chunk: ChunkIndex, messages: int, reason: str) -> None:
+        self.file = file
+        self.start_ns = chunk.message_start_time
+        self.end_ns = chunk.message_end_time
+        self.messages = messages
+        super().__init__(f'{file}: the chunk at byte {chunk.chunk_start_offset} holding '
+                         f'{messages} messages received from {self.start_ns * 1e-9:.9f} to '
+                         f'{self.end_ns * 1e-9:.9f} s (since the epoch) is corrupt: {reason}')
+
+
+@dataclass(frozen=True)
+class TopicSummary:
+    """A topic of a bag, from its files' summaries: type, message count, publishers' QoS."""
+
+    msgtype: str
+    count: int
+    offered_qos_profiles: list[dict[str, Any]] = field(default_factory=list)
+
+
+def bag_summary(path: str | Path) -> dict[str, TopicSummary]:
+    """
+    Return ``{topic: TopicSummary}`` from the summaries of a bag's files (no message read).
+
+    :raises BagError: if the bag does not exist, or a file is empty, unfinished (no
+        summary: its recorder was killed or is still writing) or not MCAP.
+    """
+    topics: dict[str, TopicSummary] = {}
+    for file in bag_files(path):
+        scan = scan_file(file)
+        if not scan.complete:
+            what = ('is empty' if file.stat().st_size == 0 else
+                    'is truncated or was not closed (its recorder was killed, or is still '
+                    'writing?)')
+            raise BagError(f'{file} {what}; `flapper bag repair {path}` recovers what it '
+                           'holds')
+        counts = scan.topic_counts()
+        for channel in scan.channels.values():
+            schema = scan.schemas.get(channel.schema_id)
+            old = topics.get(channel.topic)
+            topics[channel.topic] = TopicSummary(
+                schema.name if schema else '',
+                (old.count if old else 0) + counts.get(channel.topic, 0),
+                old.offered_qos_profiles if old else load_qos_profiles(
+                    channel.metadata.get('offered_qos_profiles')))
+        # topic_counts() sums per topic, so each topic is counted once per file above.
+    return topics
 
 
 @dataclass(frozen=True)
@@ -67,36 +135,132 @@ def bag_files(path: str | Path) -> list[Path]:
 
 
 def read_messages(path: str | Path, topics: Iterable[str] | None = None, *,
-                  decode: bool = True) -> Iterator[BagMessage]:
+                  decode: bool = True,
+                  on_bad_chunk: Callable[[BadChunk], None] | None = None,
+                  ) -> Iterator[BagMessage]:
     """
-    Yield the messages of a bag in receive-time order, file after file.
+    Yield the messages of a bag in receive-time order, file after file, CRCs checked.
 
     :param path: a bag directory or an ``.mcap`` file.
     :param topics: only these topics (all if None).
     :param decode: also decode each message (``BagMessage.message``).
-    :raises BagError: if a file cannot be read, a schema cannot be parsed, a type hash does
-        not match its schema, or a message does not decode.
+    :param on_bad_chunk: called with each chunk whose CRC fails, which is then skipped;
+        None: such a chunk raises :class:`BadChunk`.
+    :raises BagError: if a file cannot be read or has no summary, a schema cannot be
+        parsed, a type hash does not match its schema, or a message does not decode.
     """
     wanted = None if topics is None else set(topics)
     for file in bag_files(path):
         try:
             with open(file, 'rb') as handle:
-                reader = make_reader(handle)
-                typestore = _typestore(file, reader) if decode else None
-                for schema, channel, record in reader.iter_messages(topics=wanted):
-                    type_name = schema.name if schema else ''
-                    message = None
-                    if typestore is not None:
-                        try:
-                            message = typestore.deserialize_cdr(record.data, type_name)
-                        except Exception as err:
-                            raise BagError(f'{file}: message on {channel.topic} at '
-                                           f'{record.log_time} does not decode as '
-                                           f'{type_name}: {err}') from err
-                    yield BagMessage(channel.topic, type_name, record.log_time,
-                                     record.publish_time, record.data, message)
+                yield from _file_messages(file, handle, wanted, decode, on_bad_chunk)
         except OSError as err:
             raise BagError(f'cannot read {file}: {err.strerror or err}') from err
+        except McapError as err:
+            raise BagError(f'{file} cannot be read as MCAP: {err}') from err
+
+
+def _file_messages(file: Path, handle, wanted: set[str] | None, decode: bool,
+                   on_bad_chunk: Callable[[BadChunk], None] | None) -> Iterator[BagMessage]:
+    reader = make_reader(handle)
+    summary = reader.get_summary()
+    if summary is None:
+        raise BagError(f'{file} has no summary (unfinished?); run `flapper bag repair` on it')
+    typestore = _typestore(file, summary) if decode else None
+    channels = {i: c for i, c in summary.channels.items()
+                if wanted is None or c.topic in wanted}
+    if not summary.chunk_indexes or any(
+            not ci.message_index_offsets for ci in summary.chunk_indexes):
+        # No chunk index or no message indexes (another writer): the library reads all.
+        for schema, channel, record in reader.iter_messages(topics=wanted):
+            yield _message(file, typestore, schema.name if schema else '', channel.topic,
+                           record.log_time, record.publish_time, record.data)
+        return
+    names = {i: (summary.schemas[c.schema_id].name if c.schema_id in summary.schemas
+                 else '') for i, c in channels.items()}
+    for chunk in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        ids = [i for i in channels if i in chunk.message_index_offsets]
+        if not ids:
+            continue
+        entries = []
+        for channel_id in ids:
+            entries.extend((t, o, channel_id) for t, o in _message_index(
+                handle, chunk.message_index_offsets[channel_id]))
+        entries.sort()
+        try:
+            data = _chunk_data(handle, chunk)
+        except BadChunk as err:
+            bad = BadChunk(file, chunk, len(entries), str(err))
+            if on_bad_chunk is None:
+                raise bad from None
+            on_bad_chunk(bad)
+            continue
+        for _, offset, channel_id in entries:
+            opcode, length, cid, _, log_time, publish_time = _MESSAGE_HEAD.unpack_from(
+                data, offset)
+            end = offset + _RECORD_HEAD.size + length
+            payload = data[offset + _MESSAGE_HEAD.size:end]
+            yield _message(file, typestore, names[channel_id], channels[channel_id].topic,
+                           log_time, publish_time, payload)
+
+
+def _message(file: Path, typestore: Typestore | None, type_name: str, topic: str,
+             log_time: int, publish_time: int, data: bytes) -> BagMessage:
+    message = None
+    if typestore is not None:
+        try:
+            message = typestore.deserialize_cdr(data, type_name)
+        except Exception as err:
+            raise BagError(f'{file}: message on {topic} at {log_time} does not decode as '
+                           f'{type_name}: {err}') from err
+    return BagMessage(topic, type_name, log_time, publish_time, data, message)
+
+
+def _message_index(handle, offset: int) -> list[tuple[int, int]]:
+    """Return the (log time, offset in the chunk's records) pairs of one MessageIndex."""
+    handle.seek(offset)
+    opcode, length = _RECORD_HEAD.unpack(handle.read(_RECORD_HEAD.size))
+    body = handle.read(length)
+    size, = struct.unpack_from('<I', body, 2)
+    return list(_INDEX_ENTRY.iter_unpack(body[6:6 + size]))
+
+
+def _chunk_data(handle, chunk: ChunkIndex) -> bytes:
+    """
+    Return a chunk's records, decompressed; CRC checked if the writer set one.
+
+    :raises BadChunk: (with a provisional message) if the CRC or the decompression fails.
+    """
+    handle.seek(chunk.chunk_start_offset)
+    raw = handle.read(chunk.chunk_length)
+    if len(raw) < chunk.chunk_length:
+        raise BadChunk(Path(), chunk, 0, 'the file ends inside it')
+    _, _, size, crc = _CHUNK_HEAD.unpack_from(raw, _RECORD_HEAD.size)
+    at = _RECORD_HEAD.size + _CHUNK_HEAD.size
+    name_length, = struct.unpack_from('<I', raw, at)
+    compression = raw[at + 4:at + 4 + name_length].decode()
+    at += 4 + name_length
+    records_length, = struct.unpack_from('<Q', raw, at)
+    records = raw[at + 8:at + 8 + records_length]
+    try:
+        if compression == 'zstd':
+            import zstandard
+
+            records = zstandard.ZstdDecompressor().decompress(records, max_output_size=size)
+        elif compression == 'lz4':
+            import lz4.frame
+
+            records = lz4.frame.decompress(records)
+        elif compression:
+            raise BagError(f'chunk compression {compression!r} is not supported')
+    except BagError:
+        raise
+    except Exception as err:
+        raise BadChunk(Path(), chunk, 0, f'it does not decompress ({err})') from None
+    if crc and zlib.crc32(records) != crc:
+        raise BadChunk(Path(), chunk, 0, f'CRC {zlib.crc32(records):#010x} of its data, '
+                                         f'{crc:#010x} recorded')
+    return records
 
 
 def topic_counts(path: str | Path) -> dict[str, int]:
@@ -113,22 +277,31 @@ def recorded_parameters(path: str | Path) -> dict[str, dict[str, Any]]:
 
     Read from the ``flapper_ros.parameters`` Metadata records of the bag's files.
     """
-    result: dict[str, dict[str, Any]] = {}
+    return {node: values for node, (_, values) in parameter_snapshots(path).items()}
+
+
+def parameter_snapshots(path: str | Path) -> dict[str, tuple[int | None, dict[str, Any]]]:
+    """
+    Return ``{node name: (time, {parameter: value})}`` of the recorder's snapshots.
+
+    ``time`` is when the recorder stored it (ns since the epoch, the clock of the messages'
+    receive times), None if the record does not say.
+    """
+    result: dict[str, tuple[int | None, dict[str, Any]]] = {}
     for file in bag_files(path):
         with open(file, 'rb') as handle:
             for record in make_reader(handle).iter_metadata():
                 if record.name == PARAMETERS_RECORD:
                     document = yaml.safe_load(record.metadata.get('params_file', '')) or {}
+                    when = record.metadata.get('time_ns')
                     for node, section in document.items():
-                        result[node] = dict((section or {}).get('ros__parameters', {}))
+                        result[node] = (int(when) if when and when.isdigit() else None,
+                                        dict((section or {}).get('ros__parameters', {})))
     return result
 
 
-def _typestore(file: Path, reader) -> Typestore:
+def _typestore(file: Path, summary) -> Typestore:
     """Build a typestore from the file's schemas only; check hashes against the channels."""
-    summary = reader.get_summary()
-    if summary is None:
-        raise BagError(f'{file} has no summary (unfinished?); run `flapper bag repair` on it')
     typestore = get_typestore(Stores.EMPTY)
     for schema in summary.schemas.values():
         try:

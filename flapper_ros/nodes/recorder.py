@@ -239,8 +239,9 @@ class Recorder(Node):
         """
         code = 0
         for topic in self._recording:
-            # A subscribed topic that got no message is still listed, as rosbag2 lists it.
-            if topic not in self.bag.metadata.message_counts:
+            # A topic with a publisher but no message yet is listed, as rosbag2 lists it.
+            if (topic not in self.bag.metadata.message_counts and self.failed is None
+                    and self.get_publishers_info_by_topic(topic)):
                 self._add_topic(topic)
         try:
             written = self.bag.finish().message_counts
