@@ -117,6 +117,16 @@ class Topics:
     parameter_events: str | None
     parameters: str | None = None
 
+    def needs_samples(self) -> bool:
+        """
+        Tell whether the table needs the full-rate topics.
+
+        For the periods without ``~/mean_thrust``, and to place ``/parameter_events`` at the
+        step they took effect without ``~/parameters``.
+        """
+        return self.mean_thrust is None or (self.parameters is None
+                                            and self.parameter_events is not None)
+
     def wanted(self, samples: bool = True) -> list[str]:
         """Return the topics to read; without ``samples``, not the full-rate ones."""
         data = ((self.joint_states, self.thrust) if samples or self.mean_thrust is None
@@ -734,10 +744,7 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
         # parameters must come from elsewhere.
         topics = dataclasses.replace(topics, parameters=None)
     if samples is None:
-        # The full-rate topics are needed for the periods without ~/mean_thrust, and to
-        # place /parameter_events at the step they took effect without ~/parameters.
-        samples = topics.mean_thrust is None or (topics.parameters is None
-                                                 and topics.parameter_events is not None)
+        samples = topics.needs_samples()
     wanted = topics.wanted(samples)
     event_node = '/' + node
     skipped: list[BadChunk] = []

@@ -19,8 +19,12 @@ Prints a table of the segments on stdout; ``--csv`` and ``--json`` write those s
 CSV or JSON (to stdout with no file name, instead of the table), ``--plot DIR`` the figures as
 PNG and ``--report FILE`` an HTML page.  Every output is made in memory first and each file
 is written to a temporary name and renamed, so a bad bag writes nothing and no file is ever
-left half written.  Exit status: 0, or 1 if the bag cannot be analysed (the reason on
-stderr), 2 for bad arguments.
+left half written.  Only the topics the table needs are read (through the MCAP index, so a
+long bag takes seconds); the figures also read the full-rate topics.  Every chunk's CRC is
+checked: a corrupt bag is refused, naming the file and the time span of the bad chunk, unless
+``--skip-bad-chunks`` is given.  What the analysis finds suspect is printed as warnings (and
+is in the table and the JSON).  Exit status: 0, or 1 if the bag cannot be analysed (the
+reason on stderr), 2 for bad arguments.
 
 ``--live`` analyses topics as they are published (by the simulator, or by ``flapper
 replay``): the recorder takes them into a bag until SIGINT (Ctrl-C) or ``--duration``
@@ -30,6 +34,7 @@ seconds, and that bag is then analysed like any other; ``--keep DIR`` keeps it.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 from pathlib import Path
 import shutil
@@ -39,8 +44,9 @@ import sys
 import tempfile
 import time
 
-from flapper_ros.analysis.periods import (Analysis, AnalysisError, analyze, bag_topics, JOINT,
-                                          MIN_PERIODS, NODE, PERIOD_SOURCES, SETTLE_TOL)
+from flapper_ros.analysis.periods import (Analysis, AnalysisError, analyze, bag_topics,
+                                          find_topics, JOINT, MIN_PERIODS, NODE,
+                                          PERIOD_SOURCES, SETTLE_TOL)
 from tqdm import tqdm
 
 STDOUT = '-'
@@ -74,6 +80,9 @@ def parser() -> argparse.ArgumentParser:
                    help=f'transient criterion: relative tolerance (default {SETTLE_TOL:g})')
     p.add_argument('--min-periods', type=int, default=MIN_PERIODS, metavar='N',
                    help=f'steady periods a segment needs (default {MIN_PERIODS})')
+    p.add_argument('--skip-bad-chunks', action='store_true',
+                   help='analyse a bag with corrupt chunks (a failed CRC) without them, and '
+                        'say how many messages that cost (default: refuse it)')
     return p
 
 
@@ -191,8 +200,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _analyze(args: argparse.Namespace) -> int:
+    # The full-rate topics only for the figures (or where the periods need them).
+    samples = True if (args.plot or args.report) else None
     try:
-        total = sum(n for _, n in bag_topics(args.bag).values())
+        summary = bag_topics(args.bag)
+        topics = find_topics({t: k for t, (k, _) in summary.items()}, args.node,
+                             periods=args.periods)
+        if topics.parameters is not None and not summary[topics.parameters][1]:
+            topics = dataclasses.replace(topics, parameters=None)
+        total = sum(summary[t][1] for t in topics.wanted(samples or topics.needs_samples()))
         with tqdm(total=total, unit='msg', desc='reading', file=sys.stderr, disable=None,
                   leave=False) as bar:
             def progress(read: int) -> None:
@@ -200,10 +216,13 @@ def _analyze(args: argparse.Namespace) -> int:
 
             analysis = analyze(args.bag, node=args.node, joint=args.joint,
                                periods=args.periods, settle_tol=args.settle_tol,
-                               min_periods=args.min_periods, progress=progress)
+                               min_periods=args.min_periods, samples=samples,
+                               skip_bad_chunks=args.skip_bad_chunks, progress=progress)
     except (AnalysisError, ValueError) as err:
         sys.stderr.write(f'flapper analyze: error: {err}\n')
         return 1
+    for warning in analysis.warnings:
+        sys.stderr.write(f'flapper analyze: warning: {warning}\n')
     stdout = analysis.table()
     if args.csv == STDOUT:
         stdout = analysis.to_csv()
