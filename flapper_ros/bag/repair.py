@@ -19,10 +19,14 @@ A writer killed with SIGKILL, or stopped by a full disk, leaves an ``.mcap`` wit
 summary and footer.  :func:`repair_file` keeps every complete record of the data section,
 cuts the file after the last one and appends what ``Writer.finish`` would have written: a
 DataEnd, the summary (schemas, channels, statistics, chunk, attachment and metadata indexes,
-summary offsets) and the footer.  This is done in place on purpose: rewriting the messages into
-a new file with ``mcap.writer.Writer`` would need as much free space again, and a full disk is
-one of the cases to repair.  If even the summary does not fit, the newest chunk is given up,
-and the next one, until it does.
+summary offsets) and the footer.  A chunk torn by the crash is rebuilt, in its place, from
+every record wholly inside it (for a compressed chunk, from the prefix its decompressor
+decodes), so no complete message is dropped; a chunk with a bad CRC whose records still
+parse is kept for the readers to report.  The file is changed in place (rewriting it with
+``mcap.writer.Writer`` would need as much free space again, and a full disk is one of the
+cases to repair); :func:`repair_bag` first keeps a copy ``NAME_N.mcap.orig`` unless told
+``in_place``.  If even the summary does not fit, the newest chunk is given up, and the next
+one, until it does.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from dataclasses import dataclass, field
 import errno
 import io
 from pathlib import Path
+import shutil
 import struct
 from typing import Iterator
 import zlib
@@ -41,7 +46,7 @@ from flapper_ros.bag.format import (BagError, BagMetadata, FileInfo, load_qos_pr
                                     METADATA_FILE, NEVER, PROFILE, read_metadata_yaml,
                                     ROSBAG2_RECORD, ROSBAG2_RECORD_KEY, storage_files, TopicInfo,
                                     write_metadata_yaml)
-from mcap.data_stream import RecordBuilder
+from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd,
@@ -90,12 +95,36 @@ class McapScan:
         return next((m for m in reversed(self.metadata) if m.name == name), None)
 
 
-def repair_bag(bag_dir: Path) -> BagMetadata:
+ORIGINAL_SUFFIX = '.orig'
+
+
+def keep_original(path: Path) -> Path:
+    """
+    Copy ``path`` to ``path.orig`` before it is repaired; return the copy's path.
+
+    :raises BagError: if the copy exists already or cannot be made (say, the disk is full:
+        ``--in-place`` then repairs without one).
+    """
+    copy = path.with_name(path.name + ORIGINAL_SUFFIX)
+    if copy.exists():
+        raise BagError(f'{copy} exists: an earlier repair kept it; move it away, or repair '
+                       'with --in-place')
+    try:
+        shutil.copy2(path, copy)
+    except OSError as err:
+        copy.unlink(missing_ok=True)
+        raise BagError(f'cannot keep a copy of {path} as {copy}: {err.strerror or err} '
+                       '(--in-place repairs without one)') from err
+    return copy
+
+
+def repair_bag(bag_dir: Path, *, in_place: bool = False) -> BagMetadata:
     """
     Finish every unfinished ``.mcap`` of a bag and rebuild its metadata.yaml from the files.
 
     Counts, times, topics, QoS and type hashes come from the files themselves; custom data
-    from the old metadata.yaml if there is one, else from the last ``rosbag2`` record.
+    from the old metadata.yaml if there is one, else from the last ``rosbag2`` record.  Each
+    unfinished file is first copied to ``NAME_N.mcap.orig`` unless ``in_place``.
 
     :param bag_dir: the bag directory (``NAME/`` holding ``NAME_0.mcap`` ...).
     :return: the metadata written to metadata.yaml.
@@ -111,6 +140,10 @@ def repair_bag(bag_dir: Path) -> BagMetadata:
     if any(not scan.complete for scan in scans):
         record = Metadata(name=ROSBAG2_RECORD,
                           metadata={ROSBAG2_RECORD_KEY: metadata.to_record_yaml()})
+        if not in_place:
+            for scan in scans:
+                if not scan.complete:
+                    keep_original(scan.path)
         scans = [scan if scan.complete else repair_file(scan.path, [record]) for scan in scans]
         metadata = metadata_from_scans(scans, previous)
     try:
@@ -249,6 +282,8 @@ class _Part:
     attachment: AttachmentIndex | None = None
     # A chunk's MessageIndex records, if those on disk are missing or torn.
     missing_indexes: list[MessageIndex] = field(default_factory=list)
+    # The bytes of a torn chunk rebuilt from its complete records, to write at ``offset``.
+    rewrite: bytes | None = None
 
 
 @dataclass
@@ -327,17 +362,28 @@ def _read_records(handle: io.BufferedIOBase) -> Iterator[tuple[int, int, object]
         head = handle.read(_RECORD_HEAD.size)
         opcode, length = _RECORD_HEAD.unpack(head)
         end = offset + _RECORD_HEAD.size + length
-        if end > size or (offset > len(MCAP0_MAGIC) and opcode not in _DATA_OPCODES):
+        if offset > len(MCAP0_MAGIC) and opcode not in _DATA_OPCODES:
+            return
+        if end > size:
+            if opcode == Opcode.CHUNK:
+                # The writer died inside this chunk: keep the complete records it holds.
+                salvaged = _salvage_chunk(head + handle.read(size - offset - len(head)))
+                if salvaged is not None:
+                    yield offset, offset + len(salvaged[2]), salvaged
             return
         raw = head + handle.read(length)
         try:
             record = next(StreamReader(io.BytesIO(raw), skip_magic=True, emit_chunks=True,
                                        record_size_limit=None).records, None)
             if isinstance(record, Chunk):
-                # A torn or corrupt chunk ends the usable data; the CRC catches the latter.
-                record = (record, _chunk_records(record))
+                try:
+                    record = (record, _chunk_records(record))
+                except Exception:
+                    # A bad CRC: the chunk is kept as it is, if its records still parse (a
+                    # reader then reports it); they are not lost by cutting the file here.
+                    record = (record, _chunk_records(record, validate_crc=False))
         except Exception:
-            # Whatever fails to decode (torn, corrupt, unknown) is where the usable data ends.
+            # Whatever fails to decode (torn, unknown) is where the usable data ends.
             return
         if record is None:
             return
@@ -370,7 +416,10 @@ def _scan_records(path: Path, handle: io.BufferedIOBase) -> _Records:
         part = _Part(offset=offset, end=end)
         indexes: dict[int, MessageIndex] = {}
         if isinstance(record, tuple):
-            chunk, contents = record
+            chunk, contents = record[:2]
+            if len(record) == 3:
+                # A torn chunk rebuilt from its complete records: written anew in its place.
+                part.rewrite = record[2]
             part.chunk = ChunkIndex(
                 message_start_time=chunk.message_start_time,
                 message_end_time=chunk.message_end_time, chunk_start_offset=offset,
@@ -415,9 +464,70 @@ def _scan_records(path: Path, handle: io.BufferedIOBase) -> _Records:
     return result
 
 
-def _chunk_records(chunk: Chunk) -> list[tuple[int, object]]:
+def _salvage_chunk(raw: bytes) -> tuple[Chunk, list[tuple[int, object]], bytes] | None:
+    """
+    Rebuild a torn chunk from its complete records: ``(chunk, records, its bytes)``.
+
+    An uncompressed chunk keeps every record that is wholly on disk; a compressed one the
+    records in the prefix its decompressor can decode (zstd and lz4 both stream).  None if
+    no message survives.
+    """
+    head = _RECORD_HEAD.size + 28
+    if len(raw) < head + 4:
+        return None
+    start_time, end_time, uncompressed_size, crc = struct.unpack_from('<QQQI', raw,
+                                                                      _RECORD_HEAD.size)
+    name_length, = struct.unpack_from('<I', raw, _RECORD_HEAD.size + 28)
+    at = head + 4 + name_length
+    compression = raw[head + 4:at].decode(errors='replace')
+    data = raw[at + 8:]
+    try:
+        if compression == 'zstd':
+            import zstandard
+
+            data = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+        elif compression == 'lz4':
+            import lz4.frame
+
+            data = lz4.frame.LZ4FrameDecompressor().decompress(data)
+        elif compression:
+            return None
+    except Exception:
+        return None
+    records: list[tuple[int, object]] = []
+    stream = ReadDataStream(io.BytesIO(data))
+    end = 0
+    while end + _RECORD_HEAD.size <= len(data):
+        opcode, size = _RECORD_HEAD.unpack_from(data, end)
+        if end + _RECORD_HEAD.size + size > len(data):
+            break
+        stream = ReadDataStream(io.BytesIO(data[end + _RECORD_HEAD.size:
+                                                end + _RECORD_HEAD.size + size]))
+        try:
+            if opcode == Opcode.MESSAGE:
+                records.append((end, Message.read(stream, size)))
+            elif opcode == Opcode.SCHEMA:
+                records.append((end, Schema.read(stream)))
+            elif opcode == Opcode.CHANNEL:
+                records.append((end, Channel.read(stream)))
+        except Exception:
+            break
+        end += _RECORD_HEAD.size + size
+    times = [r.log_time for _, r in records if isinstance(r, Message)]
+    if not times:
+        return None
+    kept = data[:end]
+    chunk = Chunk(compression='', data=kept, message_start_time=min(times),
+                  message_end_time=max(times), uncompressed_crc=zlib.crc32(kept),
+                  uncompressed_size=len(kept))
+    builder = RecordBuilder()
+    chunk.write(builder)
+    return chunk, records, builder.end()
+
+
+def _chunk_records(chunk: Chunk, validate_crc: bool = True) -> list[tuple[int, object]]:
     """Return the records in a chunk with their offsets in its uncompressed data."""
-    stream, length = get_chunk_data_stream(chunk, validate_crc=True)
+    stream, length = get_chunk_data_stream(chunk, validate_crc=validate_crc)
     records: list[tuple[int, object]] = []
     while stream.count < length:
         position = stream.count
@@ -438,6 +548,11 @@ def _write_tail(handle: io.BufferedIOBase, records: _Records,
     """Cut the file after its last complete record; append metadata, summary and footer."""
     data_end = records.data_end
     handle.truncate(data_end)
+    last = records.parts[-1] if records.parts else None
+    if last is not None and last.rewrite is not None:
+        # Never longer than the torn chunk it replaces: it holds a prefix of its records.
+        handle.seek(last.offset)
+        handle.write(last.rewrite)
     handle.seek(data_end)
     data = RecordBuilder()
     for part in records.parts:

@@ -16,8 +16,12 @@
 ``flapper bag``: ``info`` (what ``ros2 bag info`` shows) and ``repair`` (after a crash).
 
 ``flapper bag info BAG`` reads a bag directory's metadata.yaml, as ``ros2 bag info`` does, or
-an ``.mcap`` file's summary.  ``flapper bag repair BAG`` finishes ``.mcap`` files whose writer
-was killed (SIGKILL, power loss, full disk) and rebuilds metadata.yaml from them.
+an ``.mcap`` file's summary, and checks every chunk's CRC; an unfinished, empty or corrupt
+file is reported (naming the file and the time span of a bad chunk) with exit status 1.
+``flapper bag repair BAG`` finishes ``.mcap`` files whose writer was killed (SIGKILL, power
+loss, full disk), keeping every complete message, and rebuilds metadata.yaml from them; each
+file it changes is first copied to ``NAME_N.mcap.orig`` unless ``--in-place``.  ``--check``
+only reports what a repair would do.
 """
 
 from __future__ import annotations
@@ -28,24 +32,38 @@ from pathlib import Path
 import sys
 
 from flapper_ros.bag.format import BagError, NEVER, read_metadata_yaml, STORAGE_ID
-from flapper_ros.bag.repair import metadata_from_scans, repair_bag, repair_file, scan_file
+from flapper_ros.bag.reader import BadChunk, bag_files, read_messages
+from flapper_ros.bag.repair import (keep_original, metadata_from_scans, repair_bag,
+                                    repair_file, scan_file)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='flapper bag', description=__doc__.strip().split(
         '\n')[0].strip('`'))
     commands = parser.add_subparsers(dest='command', required=True)
-    info = commands.add_parser('info', help='show files, duration and counts per topic')
+    info = commands.add_parser('info', help='show files, duration and counts per topic; '
+                                            'check the chunk CRCs')
     info.add_argument('bag', type=Path, help='bag directory or .mcap file')
     repair = commands.add_parser(
         'repair', help='finish unfinished .mcap files; rebuild metadata.yaml')
     repair.add_argument('bag', type=Path, help='bag directory or .mcap file')
+    repair.add_argument('--in-place', action='store_true',
+                        help='change the files without keeping NAME_N.mcap.orig copies')
+    repair.add_argument('--check', action='store_true',
+                        help='only report what a repair would do; change nothing')
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     try:
         if args.command == 'info':
-            sys.stdout.write(format_info(args.bag))
-        else:
-            sys.stdout.write(_repair(args.bag))
+            text, problems = format_info(args.bag), check_files(args.bag)
+            sys.stdout.write(text)
+            for problem in problems:
+                sys.stderr.write(f'flapper bag info: error: {problem}\n')
+            return 1 if problems else 0
+        if args.check:
+            report, needed = check_repair(args.bag)
+            sys.stdout.write(report)
+            return 1 if needed else 0
+        sys.stdout.write(_repair(args.bag, in_place=args.in_place))
     except BagError as err:
         sys.stderr.write(f'flapper bag {args.command}: error: {err}\n')
         return 1
@@ -56,14 +74,18 @@ def format_info(path: Path) -> str:
     """
     Describe a bag like ``ros2 bag info``: files, size, times, counts per topic.
 
-    :raises BagError: if it is not a bag directory with metadata.yaml nor an ``.mcap`` file.
+    :raises BagError: if it is not a bag directory with metadata.yaml nor an ``.mcap`` file,
+        or a file is unfinished or empty.
     """
     path = Path(path)
     if path.is_dir():
         metadata = read_metadata_yaml(path)
         files = [path / f.path for f in metadata.files]
     elif path.is_file():
-        metadata = metadata_from_scans([scan_file(path)])
+        scan = scan_file(path)
+        if not scan.complete:
+            raise BagError(_unfinished(path))
+        metadata = metadata_from_scans([scan])
         files = [path]
     else:
         raise BagError(f'{path} does not exist')
@@ -91,17 +113,71 @@ def format_info(path: Path) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def _repair(path: Path) -> str:
+def check_files(path: Path) -> list[str]:
+    """
+    Return what is wrong with a bag's files: unfinished, empty, missing, bad chunk CRCs.
+
+    Every chunk is read and its CRC checked (when its writer set one).
+    """
+    problems = []
+    files = bag_files(path)
+    for file in files:
+        if not file.exists():
+            problems.append(f'{file} is listed in metadata.yaml but missing')
+            continue
+        scan = scan_file(file)
+        if not scan.complete:
+            problems.append(_unfinished(file))
+            continue
+        if not scan.message_count:
+            problems.append(f'{file} holds no messages')
+        bad: list[BadChunk] = []
+        for _ in read_messages(file, decode=False, on_bad_chunk=bad.append):
+            pass
+        problems.extend(str(b) for b in bad)
+    return problems
+
+
+def check_repair(path: Path) -> tuple[str, bool]:
+    """Report, file by file, what a repair would keep; True if one is needed."""
+    path = Path(path)
+    files = bag_files(path) if path.is_dir() or path.is_file() else []
+    if not files:
+        raise BagError(f'{path} is neither an .mcap file nor a bag directory')
+    lines, needed = [], False
+    for file in files:
+        scan = scan_file(file)
+        if scan.complete:
+            lines.append(f'{file}: complete, {scan.message_count} messages')
+        else:
+            needed = True
+            lines.append(f'{file}: unfinished; a repair keeps {scan.message_count} messages')
+    if path.is_dir() and not (path / 'metadata.yaml').exists():
+        needed = True
+        lines.append(f'{path}: no metadata.yaml; a repair writes it')
+    return '\n'.join(lines) + '\n', needed
+
+
+def _unfinished(file: Path) -> str:
+    what = 'is empty' if file.stat().st_size == 0 else 'is unfinished (its writer was killed?)'
+    return f'{file} {what}; `flapper bag repair` recovers what it holds'
+
+
+def _repair(path: Path, *, in_place: bool = False) -> str:
     if path.is_dir():
-        metadata = repair_bag(path)
+        metadata = repair_bag(path, in_place=in_place)
         return (f'repaired {path}: {metadata.message_count} messages in '
                 f'{len(metadata.files)} file(s); wrote {path / "metadata.yaml"}\n')
     if not path.is_file():
         raise BagError(f'{path} does not exist')
     was_complete = scan_file(path).complete
+    copy = None
+    if not was_complete and not in_place:
+        copy = keep_original(path)
     scan = repair_file(path)
     verdict = 'was complete' if was_complete else 'repaired'
-    return f'{path} {verdict}: {scan.message_count} messages\n'
+    kept = f'; the original is kept as {copy}' if copy else ''
+    return f'{path} {verdict}: {scan.message_count} messages{kept}\n'
 
 
 def _size(size: int) -> str:
