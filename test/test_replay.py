@@ -23,6 +23,7 @@ recorder, whose bag is then compared with the original; timing is checked only f
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 import time
@@ -93,10 +94,21 @@ def test_replay_to_a_subscriber(bag, spawn, rclpy_context):
     received['/parameter_events'] = ours(received['/parameter_events'])
     for topic in TOPICS:
         assert received[topic] == expected[topic], topic
-    # /clock: the bag's receive time, from its first message on, never going back.
+    # /clock: the bag has none, so it comes from the stamps replayed (simulated time, not
+    # the receive time nor the wall clock): each one a stamp of the bag, never going back,
+    # the last one the bag's last stamp.
     clocks = [deserialize_message(c, Clock).clock for c in received['/clock']]
     times = [c.sec * 1_000_000_000 + c.nanosec for c in clocks]
-    assert times and times == sorted(times) and times[0] >= EPOCH
+    stamps = {m.message.header.stamp.sec * 1_000_000_000 + m.message.header.stamp.nanosec
+              for m in read_messages(bag, ['/joint_states', '/flapper_sim/thrust',
+                                           '/flapper_sim/mean_thrust'])}
+    assert times and times == sorted(times) and len(set(times)) == len(times)
+    assert set(times) <= stamps and times[-1] == max(stamps) and max(stamps) < EPOCH
+    log = proc.log_path.read_text()
+    assert f'replaying {bag}' in log and '/clock: from its stamps' in log
+    assert re.search(r'/joint_states \(sensor_msgs/msg/JointState\): \d+ messages', log)
+    total = sum(1 for _ in read_messages(bag, decode=False))
+    assert re.search(rf'replayed {total} messages on 4 topics in [\d.]+ s wall', log), log
     executor.shutdown()
     node.destroy_node()
 

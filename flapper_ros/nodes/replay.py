@@ -24,10 +24,14 @@ installed (a topic whose type is not is skipped, with a warning).
 - Publishers take the reliability and durability the bag recorded for the topic's
   publishers (``offered_qos_profiles``), keep-last with a depth of :data:`DEPTH`.
 - ``--loop`` starts over after the last message; ``--topics`` replays only those.
-- ``--clock [HZ]`` publishes ``/clock`` at HZ Hz of wall time (default 40, as ``ros2 bag
-  play --clock``) with the bag's receive time, advancing with the replay; the bag's own
-  ``/clock`` is then not replayed.  Without it the recorded ``/clock`` (the simulator's time)
-  is replayed like any topic.
+- ``--clock [HZ]`` publishes a ``/clock`` consistent with the stamps replayed: the bag's own
+  ``/clock`` (the simulator's time) if it has one, replayed with the rest; else one derived
+  from the ``header.stamp`` of the replayed messages, published when it advances, at most HZ
+  times per wall second (default 40, as ``ros2 bag play --clock``).  Never the wall clock.
+- It prints what it plays (files, topics with type and count, time span) and, at the end,
+  one line saying how much it published.
+- Every chunk's CRC is checked as it is read: a corrupt bag stops the replay with exit 1,
+  naming the file and the time span of the bad chunk.
 - ``--delay S`` waits S wall seconds before the first message; ``--wait-for-subscribers``
   waits until every replayed topic has a matched subscription, so that a recorder started
   before it misses nothing.
@@ -41,22 +45,21 @@ cannot be read.
 from __future__ import annotations
 
 import argparse
-import importlib
 from pathlib import Path
+import struct
 import sys
 import threading
 import time
 from typing import Any
 
 from flapper_ros.bag import BagError
-from flapper_ros.bag.format import load_qos_profiles
-from flapper_ros.bag.reader import bag_files, read_messages
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
+from flapper_ros.bag.reader import bag_files, bag_summary, read_messages
+from flapper_ros.bag.repair import scan_file
+from flapper_ros.nodes.topics import adapted_qos, message_class
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 
 NODE_NAME = 'flapper_replay'
@@ -67,48 +70,34 @@ CLOCK_RATE = 40.0
 NAP = 0.1
 
 
+# Message types whose first field is a std_msgs/Header: their stamp is at bytes 4-12.
+STAMPED_TYPES = frozenset({
+    'sensor_msgs/msg/JointState', 'geometry_msgs/msg/WrenchStamped',
+    'diagnostic_msgs/msg/DiagnosticArray', 'visualization_msgs/msg/Marker'})
+_STAMP = struct.Struct('<iI')
+
+
 def recorded_topics(path: str | Path) -> dict[str, tuple[str, QoSProfile]]:
     """
     Return ``{topic: (type, publisher QoS)}`` from the summaries of a bag's files.
 
     :raises BagError: if a file cannot be read or has no summary.
     """
-    topics: dict[str, tuple[str, QoSProfile]] = {}
-    for file in bag_files(path):
-        try:
-            with open(file, 'rb') as handle:
-                summary = make_reader(handle).get_summary()
-        except (OSError, McapError) as err:
-            raise BagError(f'{file} cannot be read as MCAP: {err}') from err
-        if summary is None:
-            raise BagError(f'{file} has no summary: run `flapper bag repair` on it first')
-        for channel in summary.channels.values():
-            schema = summary.schemas.get(channel.schema_id)
-            offered = load_qos_profiles(channel.metadata.get('offered_qos_profiles'))
-            topics.setdefault(channel.topic, (schema.name if schema else '',
-                                              publisher_qos(offered)))
-    return topics
+    return {topic: (summary.msgtype, publisher_qos(summary.offered_qos_profiles))
+            for topic, summary in bag_summary(path).items()}
 
 
 def publisher_qos(offered: list[dict[str, Any]]) -> QoSProfile:
     """Return the QoS to publish with, from the recorded publishers' (v9 YAML form)."""
-    first = offered[0] if offered else {}
-    reliability = (ReliabilityPolicy.BEST_EFFORT if first.get('reliability') == 'best_effort'
-                   else ReliabilityPolicy.RELIABLE)
-    durability = (DurabilityPolicy.TRANSIENT_LOCAL
-                  if first.get('durability') == 'transient_local'
-                  else DurabilityPolicy.VOLATILE)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH, reliability=reliability,
-                      durability=durability)
+    return adapted_qos(offered, DEPTH)
 
 
-def message_class(type_name: str) -> type | None:
-    """Return the installed message class of ``pkg/msg/Type``, or None."""
-    try:
-        package, namespace, name = type_name.split('/')
-        return getattr(importlib.import_module(f'{package}.{namespace}'), name)
-    except (ValueError, ImportError, AttributeError):
-        return None
+def header_stamp(type_name: str, data: bytes) -> int | None:
+    """Return a serialized message's ``header.stamp`` in ns, if its type starts with one."""
+    if type_name not in STAMPED_TYPES or len(data) < 12 or data[1] != 1:
+        return None  # only little-endian CDR, which rmw writes here
+    sec, nanosec = _STAMP.unpack_from(data, 4)
+    return sec * 1_000_000_000 + nanosec
 
 
 class ReplayNode(Node):
@@ -118,7 +107,8 @@ class ReplayNode(Node):
     :param bag: a bag directory or an ``.mcap`` file.
     :param rate: replay speed; 2 plays twice as fast.
     :param loop: start over after the last message.
-    :param clock_rate: publish ``/clock`` at this many Hz (None: replay the bag's ``/clock``).
+    :param clock_rate: publish a ``/clock`` from the bag (its own, or its stamps at most this
+        many times per wall second); None: none besides a recorded ``/clock``.
     :param topics: replay only these (None: all).
     :param delay: wall seconds to wait before the first message.
     :param wait_for_subscribers: wait until every replayed topic has a matched subscription.
@@ -136,10 +126,16 @@ class ReplayNode(Node):
         self._loop = loop
         self._delay = delay
         self._wait_for_subscribers = wait_for_subscribers
-        recorded = recorded_topics(bag)
+        summary = bag_summary(bag)
+        recorded = {t: (s.msgtype, publisher_qos(s.offered_qos_profiles))
+                    for t, s in summary.items()}
         wanted = set(recorded) if topics is None else set(topics)
-        if clock_rate is not None:
-            wanted.discard('/clock')
+        # The bag's own /clock is the clock its stamps were made on: replay it.
+        recorded_clock = summary.get('/clock')
+        self._derive_clock = clock_rate is not None and not (
+            recorded_clock is not None and recorded_clock.count)
+        if clock_rate is not None and not self._derive_clock:
+            wanted.add('/clock')
         missing = sorted(wanted - set(recorded))
         if missing:
             raise BagError(f'{bag} has no topic {", ".join(missing)} (it has '
@@ -155,14 +151,19 @@ class ReplayNode(Node):
             self._replayed[topic] = self.create_publisher(message_type, topic, qos)
         if not self._replayed:
             raise BagError(f'{bag}: no topic to replay')
-        # Bag time (ns, receive time) at wall time _wall0 (monotonic s); for /clock.
-        self._bag0: int | None = None
-        self._wall0 = 0.0
+        self._types = {t: recorded[t][0] for t in self._replayed}
         self._clock_pub = None
-        if clock_rate is not None:
+        self._clock_period = 1.0 / clock_rate if clock_rate else 0.0
+        self._clock_ns = -1
+        self._clock_wall = -float('inf')
+        if self._derive_clock:
             self._clock_pub = self.create_publisher(Clock, '/clock', 10)
-            self.create_timer(1.0 / clock_rate, self._publish_clock)
+        self.plan = describe(bag, {t: summary[t] for t in self._replayed},
+                             'its stamps' if self._derive_clock else
+                             'the recorded /clock' if clock_rate is not None else None)
         self.published = 0
+        self.per_topic = dict.fromkeys(self._replayed, 0)
+        self.started_wall: float | None = None
         self.error: str | None = None
         self.finished = threading.Event()
         self._stop = threading.Event()
@@ -174,12 +175,15 @@ class ReplayNode(Node):
         self._thread.join()
         super().destroy_node()
 
-    def _publish_clock(self) -> None:
-        if self._bag0 is None:
+    def _publish_clock(self, stamp: int, final: bool = False) -> None:
+        """Publish ``stamp`` on /clock if it advances, at most at the clock rate (wall)."""
+        wall = time.monotonic()
+        too_soon = wall - self._clock_wall < self._clock_period
+        if stamp <= self._clock_ns or (too_soon and not final):
             return
-        now = self._bag0 + round((time.monotonic() - self._wall0) * self._rate * 1e9)
+        self._clock_ns, self._clock_wall = stamp, wall
         msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(now, 1_000_000_000)
+        msg.clock.sec, msg.clock.nanosec = divmod(stamp, 1_000_000_000)
         self._clock_pub.publish(msg)
 
     def _run(self) -> None:
@@ -209,11 +213,14 @@ class ReplayNode(Node):
     def _play_once(self) -> None:
         publishers, stop = self._replayed, self._stop
         first = None
+        latest = -1
         for message in read_messages(self._bag, list(publishers), decode=False):
             if first is None:
                 first = message.log_time
-                self._wall0, self._bag0 = time.monotonic(), first
-            due = self._wall0 + (message.log_time - first) * 1e-9 / self._rate
+                wall0 = time.monotonic()
+                if self.started_wall is None:
+                    self.started_wall = wall0
+            due = wall0 + (message.log_time - first) * 1e-9 / self._rate
             while (delay := due - time.monotonic()) > 0.0:
                 if stop.wait(min(delay, NAP)):
                     return
@@ -221,6 +228,34 @@ class ReplayNode(Node):
                 return
             publishers[message.topic].publish(message.data)
             self.published += 1
+            self.per_topic[message.topic] += 1
+            if self._clock_pub is not None:
+                stamp = header_stamp(self._types[message.topic], message.data)
+                if stamp is not None:
+                    latest = max(latest, stamp)
+                    self._publish_clock(latest)
+        if self._clock_pub is not None and latest >= 0:
+            self._publish_clock(latest, final=True)
+
+
+def describe(bag: str | Path, topics: dict[str, Any], clock: str | None) -> str:
+    """Say what a replay plays: files, topics (type, count) and the time span."""
+    files = bag_files(bag)
+    starts, ends = [], []
+    for file in files:
+        stats = scan_file(file).statistics
+        if stats is not None and stats.message_count:
+            starts.append(stats.message_start_time)
+            ends.append(stats.message_end_time)
+    span = (max(ends) - min(starts)) * 1e-9 if starts else 0.0
+    lines = [f'replaying {", ".join(str(f) for f in files)}',
+             f'  span {span:.3f} s of receive time'
+             + (f', from {min(starts) * 1e-9:.9f} s since the epoch' if starts else '')]
+    lines += [f'  {topic} ({summary.msgtype}): {summary.count} messages'
+              for topic, summary in sorted(topics.items())]
+    if clock:
+        lines.append(f'  /clock: from {clock}')
+    return '\n'.join(lines) + '\n'
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -234,7 +269,8 @@ def main(argv: list[str] | None = None) -> int:
                         help='speed factor (default 1: as recorded)')
     parser.add_argument('--loop', action='store_true', help='start over at the end')
     parser.add_argument('--clock', nargs='?', type=float, const=CLOCK_RATE, metavar='HZ',
-                        help=f'publish /clock with the bag time at HZ (default {CLOCK_RATE:g})')
+                        help='publish /clock: the recorded one, else from the replayed '
+                             f'stamps at most HZ times a second (default {CLOCK_RATE:g})')
     parser.add_argument('--topics', nargs='+', metavar='TOPIC', help='replay only these')
     parser.add_argument('--delay', type=float, default=0.0, metavar='S',
                         help='wait S seconds before the first message')
@@ -256,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
         except BagError as err:
             rclpy.logging.get_logger(NODE_NAME).fatal(str(err))
             return 1
+        sys.stdout.write(node.plan)
+        sys.stdout.flush()
         while rclpy.ok() and not node.finished.is_set():
             rclpy.spin_once(node, timeout_sec=NAP)
         code = 1 if node.error else 0
@@ -264,6 +302,11 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if node is not None:
             node.destroy_node()
+            wall = (time.monotonic() - node.started_wall) if node.started_wall else 0.0
+            sys.stdout.write(f'replayed {node.published} messages on '
+                             f'{sum(1 for n in node.per_topic.values() if n)} topics in '
+                             f'{wall:.3f} s wall'
+                             + (f'; stopped: {node.error}' if node.error else '') + '\n')
         rclpy.try_shutdown()
     return code
 
