@@ -588,6 +588,13 @@ class _Run:
         if kind == 'change':
             self._change(t, *value)
             return
+        if kind == 'phase0':
+            # The simulator started or was reset here: the run, and a period, begin.
+            if self.first is None:
+                self.first = self.last = t
+            if self.from_reported:
+                self._boundary(t, math.nan)
+            return
         if self.first is None:
             self.first = t
         self.last = t if self.last is None else max(self.last, t)
@@ -798,19 +805,23 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
         if topic == topics.parameters:
             if msg.node.rstrip('/') != event_node:
                 continue
-            stamp = _stamp(msg)
+            stamp = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
             if origin is None:
                 origin = _origin(stamp)
             values = {p.name: _parameter_value(p.value) for p in msg.new_parameters}
             values = {k: v for k, v in values.items() if k in BY_NAME and v is not None}
             changed = {k: v for k, v in values.items() if v != parameters.get(k)}
             parameters.update(values)
+            t = (stamp - origin) * 1e-9
             if not seen_data and not run.changes and counts[topic] == 1:
                 run.initial = dict(parameters)
             # A change of a physical parameter, or a reset (the same set again), starts a
             # segment at the stamp: the first step under this set follows it.
             if counts[topic] > 1 and (not changed or any(n in SPLITTING for n in changed)):
-                window.push((stamp - origin) * 1e-9, 0, ('change', (dict(parameters), changed)))
+                window.push(t, 0, ('change', (dict(parameters), changed)))
+            if counts[topic] == 1 or not changed:
+                # The start and a reset put the actuation phase at 0: a period starts here.
+                window.push(t, 0, ('phase0', None))
             continue
         if topic == events_topic:
             if msg.node.rstrip('/') != event_node:

@@ -91,7 +91,7 @@ DEFAULT_TOPICS = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thr
 # gets what was sent before DDS matched it.  A volatile publisher found on one of them (not
 # the simulator) gets a volatile subscription instead, which matches both kinds.
 DURABLE = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust',
-           '/flapper_sim/parameters', '/clock')
+           '/flapper_sim/parameters', '/clock', '/diagnostics')
 DEFAULT_SNAPSHOT_NODE = '/flapper_sim'
 # 10 s of a 1 kHz topic: the executor may fall behind for a while without a loss.
 DEFAULT_QUEUE_DEPTH = 10000
@@ -107,6 +107,8 @@ GATHER_TIME = 0.005
 # After a stop request, what was queued before it is taken for at most this long (a full
 # queue on every topic takes a few seconds).
 DRAIN_TIMEOUT = 30.0
+# After a stop request, how long a publisher the graph shows is waited for to match [s].
+MATCH_TIMEOUT = 3.0
 
 # (parameter, default, description); every one can also be given as a command-line option.
 PARAMETERS: tuple[tuple[str, Any, str], ...] = (
@@ -222,14 +224,32 @@ class Recorder(Node):
         deadline = time.monotonic() + DRAIN_TIMEOUT
         idle = 0
         # A spin may run a timer or only later messages: stop after a few that took nothing.
-        while idle < 3 and self.failed is None:
+        matched_by = time.monotonic() + MATCH_TIMEOUT
+        while self.failed is None:
             if time.monotonic() > deadline:
                 self.get_logger().warning(f'still taking queued messages after '
                                           f'{DRAIN_TIMEOUT} s; stopping anyway')
                 break
+            if idle >= 3:
+                # A publisher the graph shows but DDS has not matched yet still owes us what
+                # it sent before the stop (transient local): wait for it, a little.
+                unmatched = self._unmatched()
+                if not unmatched or time.monotonic() > matched_by:
+                    if unmatched:
+                        self.get_logger().warning(
+                            'publishers of ' + ', '.join(unmatched) + ' were not matched '
+                            f'within {MATCH_TIMEOUT} s of the stop; what they sent is missing')
+                    break
+                idle = 0
             before = self._total
             executor.spin_once(timeout_sec=0.01)
             idle = idle + 1 if self._total == before else 0
+
+    def _unmatched(self) -> list[str]:
+        """Return the subscribed topics with more publishers in the graph than matched."""
+        return sorted(topic for topic, subscription in self._recording.items()
+                      if subscription.get_publisher_count()
+                      < len(self.get_publishers_info_by_topic(topic)))
 
     def close(self) -> int:
         """
@@ -365,8 +385,11 @@ class Recorder(Node):
 
         def record(data: bytes, info: dict[str, Any]) -> None:
             arrived = info.get('received_timestamp') or time.time_ns()
-            if self._stop_ns is not None and arrived > self._stop_ns:
-                return  # it came after the stop request: not part of this recording
+            # Sent after the stop request: not part of this recording.  (A transient-local
+            # publisher matched late delivers earlier messages after it: they belong.)
+            sent = info.get('source_timestamp') or arrived
+            if self._stop_ns is not None and sent > self._stop_ns:
+                return
             self.received[topic] += 1
             self._total += 1
             self._check_sequence(topic, info.get('publication_sequence_number'))
@@ -426,6 +449,7 @@ class Recorder(Node):
         self._sequences[topic] = sequence
         if last is None:
             self._first_sequence[topic] = sequence
+            self.get_logger().info(f'first message on {topic} (sequence {sequence})')
         # With several publishers the numbers interleave, so only a lone one is checked.
         if (last is not None and sequence > last + 1
                 and self._recording[topic].get_publisher_count() == 1):

@@ -111,11 +111,13 @@ MIN_TICK, MAX_TICK = 0.005, 0.1
 MAX_LAG = 0.25
 MARKER_PERIOD = 1.0 / 30.0
 DIAGNOSTICS_PERIOD = 1.0
-# Depth for the data topics: a 200 Hz tick at 1 kHz publishes bursts of 5 to 20.  Transient
-# local, so that a reader that asks for it (the recorder, started before the sim) also gets
-# what was published before DDS matched it: the first messages of a run (volatile readers
-# are matched as before).
-DATA_QOS = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Data topics: transient local, so that a reader that asks for it (the recorder, started
+# before the sim) also gets what was published before DDS matched it, the first messages of
+# a run; volatile readers are matched as before.  Discovery can match one reader a second or
+# more after another, so the history holds 10 s at the default 100 Hz (and takes the bursts
+# of a 200 Hz tick at 1 kHz).
+DATA_QOS = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DIAGNOSTICS_QOS = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # ~/parameters is latched: a reader (a recorder) that matches later still gets the set.
 PARAMETERS_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -239,7 +241,7 @@ class SimNode(Node):
         self._mean_pub = self.create_publisher(WrenchStamped, '~/mean_thrust', DATA_QOS)
         self._clock_pub = self.create_publisher(ClockMsg, '/clock', DATA_QOS)
         self._marker_pub = self.create_publisher(MarkerArray, '~/markers', 10)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
         self._parameters_pub = self.create_publisher(ParameterEvent, '~/parameters',
                                                      PARAMETERS_QOS)
         for name in ('amplitude', 'stiffness'):
