@@ -1003,6 +1003,9 @@ def _split_unexplained(segment: Segment, settle_tol: float) -> list[Segment]:
                      model_mean_thrust=segment.model_mean_thrust,
                      model_error=segment.model_error, theta=segment.theta,
                      thrust=segment.thrust, unexplained=True)
+    # Its periods keep their place in the criterion: those before the segment's transient
+    # ended (the move to the new level) are still transient.
+    second.transient = segment.transient - end
     second.warnings.append(
         f'the steady period mean changed from {level:.6g} N to {reference:.6g} N at '
         f't = {cut:.6g} s with no parameter change behind it (beyond the noise band '
