@@ -380,3 +380,41 @@ def test_records_the_simulator(spawn, probe, tmp_path):
     parameters = recorded_parameters(bag)['/flapper_sim']
     assert parameters['publish_rate'] == 1000.0 and parameters['medium'] == 'granular'
     stop(sim)
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--queue-depth', '-5'], '--queue-depth must be an integer >= 1, got -5'),
+    (['--snapshot-node', 'bad name!'], "--snapshot-node 'bad name!' is not a node name"),
+    (['--name', '../escape'], '--name must be a plain directory name inside --output-dir'),
+    (['--name', '..'], '--name must be a plain directory name'),
+    (['/ok', '/bad topic'], "bad topic '/bad topic'"),
+    (['/x:not_a_type'], 'the type must be pkg/msg/Type'),
+    (['--chunk-interval', '-1'], '--chunk-interval must be >= 0 s'),
+])
+def test_bad_options_are_one_line_before_anything_is_created(spawn, tmp_path, args, message):
+    out = tmp_path / 'out'
+    out.mkdir()
+    recorder = spawn('recorder', '--output-dir', str(out), *args)
+    assert recorder.wait(timeout=DEADLINE) == 2
+    log = recorder.log_path.read_text()
+    assert log.splitlines() == [f'recorder: error: {log.split("error: ", 1)[1].strip()}']
+    assert message in log and 'Traceback' not in log
+    assert list(out.iterdir()) == [] and not (tmp_path / 'escape').exists()
+
+
+@pytest.mark.parametrize('signals', [
+    [signal.SIGINT], [signal.SIGINT, signal.SIGINT], [signal.SIGTERM],
+    [signal.SIGTERM, signal.SIGINT, signal.SIGTERM]])
+def test_signals_once_or_more_finalize_the_bag(spawn, probe, tmp_path, signals):
+    bag = tmp_path / 'bag'
+    recorder = spawn('recorder', '-o', str(bag))
+    wait_log(probe, recorder, 'into ')
+    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '300')
+    for number in signals:
+        # Back to back, as a user's repeated Ctrl-C, or a supervisor's SIGTERM after it.
+        recorder.send_signal(number)
+    assert recorder.wait(timeout=DEADLINE) == 0
+    log = recorder.log_path.read_text()
+    assert 'Traceback' not in log and 'wrote ' in log
+    assert readers_agree(bag)['/joint_states'] == published['/joint_states']
+    stop(publisher)

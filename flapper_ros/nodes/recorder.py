@@ -542,7 +542,8 @@ def check_topics(topics: list[str]) -> dict[str, str | None]:
         try:
             validate_full_topic_name(topic)
         except Exception as err:
-            raise OptionError(f'bad topic {entry!r}: {err}') from None
+            # rclpy's reason, without the lines that point at the character.
+            raise OptionError(f'bad topic {entry!r}: {str(err).splitlines()[0]}') from None
         if type_name and len(type_name.split('/')) != 3:
             raise OptionError(f'bad topic {entry!r}: the type must be pkg/msg/Type, '
                               f'got {type_name!r}')
@@ -570,7 +571,8 @@ def check_node(node: str) -> str:
         # A fully qualified node name obeys the rules of a topic name.
         validate_full_topic_name(name)
     except Exception as err:
-        raise OptionError(f'--snapshot-node {node!r} is not a node name: {err}') from None
+        raise OptionError(f'--snapshot-node {node!r} is not a node name: '
+                          f'{str(err).splitlines()[0]}') from None
     return name
 
 
