@@ -276,3 +276,13 @@ def test_parameters_topic_takes_precedence(tmp_path):
     assert analysis.parameters_source.startswith("the simulator's /flapper_sim/parameters")
     assert [s.parameters['stiffness'] for s in analysis.segments][:2] == [0.4, 0.6]
     assert analysis.segments[1].t_start == 4.0
+
+
+def test_replay_stops_at_a_corrupt_chunk_and_names_it(bag, spawn):
+    file = bag / 'run_0.mcap'
+    flip_bit(file, payload_offset(file, '/joint_states', 900))
+    replay = spawn('replay', str(bag), '--rate', '100')
+    assert replay.wait(timeout=120) == 1
+    log = replay.log_path.read_text()
+    assert 'run_0.mcap: the chunk at byte' in log and 'is corrupt: CRC' in log
+    assert 'Traceback' not in log
