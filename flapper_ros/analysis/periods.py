@@ -31,14 +31,27 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
   samples a period it is about 0.3 % off, because the granular force jumps at the turning
   points).  Both are kept per period when both topics are there.
 - Segments: the run is split wherever a physical parameter of the simulator node (a row of
-  :data:`~flapper_ros.core.parameters.PARAMETERS` with ``physical=True``) changed value on
-  ``/parameter_events``.  An event is placed in simulated time at the first data message
-  (``joint_states``, ``~/thrust`` or ``~/mean_thrust``) sent after it: send times (MCAP
-  ``publish_time``) come from one clock and one thread in the simulator, so this is the step
-  at which the change took effect; a bag without send times falls back on receive times.
-  The parameters in force at the start come from the recorder's snapshot in the bag, else from
-  the node's ``new_parameters`` events, else from the table's defaults (and the output says so).
-  A segment's ``parameters`` are those in force at its start.
+  :data:`~flapper_ros.core.parameters.PARAMETERS` with ``physical=True``) changed, and at a
+  reset.  First source: the simulator's ``~/parameters`` in the bag (every parameter,
+  stamped with the simulated time from which it applies), so segments start exactly there,
+  and the start and each reset also begin a period (the actuation phase is 0).  For bags
+  without it, ``/parameter_events``: an event is placed in simulated time at the first data
+  message (``joint_states``, ``~/thrust`` or ``~/mean_thrust``) sent after it (send times,
+  MCAP ``publish_time``, come from one clock and one thread in the simulator; a bag without
+  them falls back on receive times).  The parameters in force at the start then come from
+  the recorder's snapshot in the bag, except those the events changed before the snapshot
+  was taken (the snapshot holds their later values): those from the node's declaration
+  event, or the table's defaults; else from ``new_parameters`` events, else the defaults
+  (and the output says which).  A segment's ``parameters`` are those in force at its start.
+- Self-checks: within a segment, a steady level that the period means left for another with
+  no parameter change behind it splits the segment there, with a warning; a transient
+  longer than the model's own settling from rest (:func:`~flapper_ros.core.thrust.march`
+  to ``settle_tol``, plus 2 periods) is a warning; chunks skipped for a bad CRC are
+  warnings with the messages they cost.  Warnings are in the table and the JSON.
+- Reading: only the topics needed, through the MCAP index, every chunk's CRC checked (see
+  :mod:`flapper_ros.bag.reader`).  With ``~/mean_thrust`` and ``~/parameters`` the table
+  needs neither ``joint_states`` nor ``~/thrust``; they are read for the figures
+  (``samples=True``), and then also give the sampled means and the extremes.
 - Transient criterion, per segment: periods that begin before the segment does (they hold the
   change) are dropped; of the rest, the transient ends at the first period from which every
   later period's mean lies within a tolerance of the reference, the median of the last half
