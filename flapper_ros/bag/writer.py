@@ -62,8 +62,8 @@ class BagWriter:
         or ``'lz4'``.
     :param max_bag_size: start a new file before one would exceed this many bytes (0: never).
         The open chunk counts uncompressed, so compressed files come out smaller.
-    :param max_bag_duration: start a new file once a message arrives more than this many
-        seconds after the file's first one (0: never).
+    :param max_bag_duration: start a new file before a message would make the file span more
+        than this many seconds of receive time (0: never).
     :param chunk_size: uncompressed bytes per MCAP chunk.
     :param chunk_interval: a chunk is also written once its oldest message has waited this
         many wall seconds (checked at each write and by :meth:`flush_due`); 0: by size only.
@@ -303,8 +303,12 @@ class BagWriter:
         current = self._files[-1]
         if current.message_count == 0:
             return False
-        if self._max_duration_ns and log_time - current.starting_time > self._max_duration_ns:
-            return True
+        if self._max_duration_ns:
+            # The file's span with this message in it: receive times of different topics
+            # can arrive out of order, and a file must not span more than the bound.
+            end = current.starting_time + current.duration
+            if max(end, log_time) - min(current.starting_time, log_time) > self._max_duration_ns:
+                return True
         if self._max_size:
             on_disk = self._stream.tell()
             if on_disk != self._flushed_size:
