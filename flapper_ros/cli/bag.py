@@ -180,7 +180,7 @@ def _repair(path: Path, *, in_place: bool = False) -> str:
     return f'{path} {verdict}: {scan.message_count} messages{kept}\n'
 
 
-def _size(size: int) -> str:
+def _size(size: float) -> str:
     for unit in ('B', 'KiB', 'MiB', 'GiB'):
         if size < 1024 or unit == 'GiB':
             return f'{size:.1f} {unit}' if unit != 'B' else f'{size} B'

@@ -31,19 +31,23 @@ from dataclasses import dataclass
 import math
 from typing import Sequence
 
-from flapper_ros.core.dynamics import GranularModel, integrate, Model, SolverError, ViscousModel
+from flapper_ros.core.dynamics import (GranularModel, integrate, Model, Trace, turn_stroke,
+                                       ViscousModel, Warm)
+from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.granular import GranularMedium
+from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
 from flapper_ros.core.parameters import FlapperConfig
 from scipy.optimize import brentq
 
-MEDIA = ('granular', 'viscous')
+__all__ = ['config_model', 'graded_steps', 'half_period', 'make_model', 'march', 'mean_thrust',
+           'SolverError', 'steady_mean_thrust', 'SteadyState', 'thrust_floor', 'uniform_steps']
 
 
 @dataclass(frozen=True)
 class SteadyState:
     """Periodic steady state of a flapper, dimensionless."""
 
-    medium: str
+    medium: Medium
     b: float
     K: float  # noqa: N815 (the paper's name)
     mean_thrust: float
@@ -52,22 +56,25 @@ class SteadyState:
     steps_per_period: int
 
 
-def make_model(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa: N803
-               gamma0: float = math.radians(13.8), drag_ratio: float = 2.0) -> Model:
-    """Build the dimensionless model, validating every argument."""
+def make_model(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noqa: N803
+               gamma0: float = GAMMA0, drag_ratio: float = DRAG_RATIO) -> Model:
+    """
+    Build the dimensionless model, validating every argument.
+
+    :raises ConfigurationError: (a ``ValueError``) naming the argument out of its domain.
+    """
     # Plain floats: numpy scalars would be slower in the kernels and warn on overflow there.
     b, K, ratio, gamma0, drag_ratio = map(float, (b, K, ratio, gamma0, drag_ratio))  # noqa: N806
+    kind = Medium.of(medium)
     if not math.isfinite(b):
-        raise ValueError(f'b must be finite, got {b!r}')
+        raise ConfigurationError(f'b must be finite, got {b!r}')
     if not (math.isfinite(K) and K > 0.0):
-        raise ValueError(f'K must be finite and > 0, got {K!r}')
-    if medium == 'granular':
+        raise ConfigurationError(f'K must be finite and > 0, got {K!r}')
+    if kind is Medium.GRANULAR:
         return GranularModel(GranularMedium(ratio, gamma0), b, K)
-    if medium == 'viscous':
-        if not (math.isfinite(drag_ratio) and drag_ratio > 0.0):
-            raise ValueError(f'drag_ratio must be finite and > 0, got {drag_ratio!r}')
-        return ViscousModel(b, K, drag_ratio)
-    raise ValueError(f"medium must be 'granular' or 'viscous', got {medium!r}")
+    if not (math.isfinite(drag_ratio) and drag_ratio > 0.0):
+        raise ConfigurationError(f'drag_ratio must be finite and > 0, got {drag_ratio!r}')
+    return ViscousModel(b, K, drag_ratio)
 
 
 def config_model(config: FlapperConfig) -> Model:
@@ -83,7 +90,7 @@ def _start(model: Model) -> float:
 
 
 def half_period(model: Model, x0: float, steps: Sequence[float], forces: bool = True,
-                trace: list | None = None, warm: dict | None = None
+                trace: Trace | None = None, warm: Warm | None = None
                 ) -> tuple[float, float, float, float]:
     """
     Integrate half a period from ``x0`` with the given step sizes.
@@ -97,9 +104,8 @@ def half_period(model: Model, x0: float, steps: Sequence[float], forces: bool = 
     w0, _ = model.solve(t0, x0)
     if trace is not None:
         trace.append((t0, x0))
-    x, w, _, (fx, _, _), _ = integrate(model, t0, x0, w0, steps, 1.0, forces, trace,
-                                       warm=warm)
-    return x, -fx / math.pi, w0, w
+    end = integrate(model, t0, x0, w0, steps, 1.0, forces, trace, warm=warm)
+    return end.x, -end.integrals[0] / math.pi, w0, end.w
 
 
 def uniform_steps(n: int) -> list[float]:
@@ -149,14 +155,14 @@ def _crossing(trace: list[tuple[float, float]], t0: float) -> float | None:
 
 def thrust_floor(model: Model) -> float:
     """Thrust below which ``rtol`` is taken as absolute: 1e-3 of the medium's capacity."""
-    if model.strokes:
+    if isinstance(model, GranularModel):
         return 1e-3 * model.medium.max_torque
     # Viscous forces scale with the speed b and the thrust with b^2 (at most about b^2/8).
     return 1e-3 * model.b * model.b / 8.0
 
 
 def _orbit_bracket(model: Model) -> tuple[float, float]:
-    if not model.strokes:
+    if not isinstance(model, GranularModel):
         return -math.pi / 2, math.pi / 2
     # Granular: the orbit lies between 0 and the stationary angle of the steady limit.
     from flapper_ros.core.asymptotics import steady_angle
@@ -169,7 +175,7 @@ def _orbit_bracket(model: Model) -> tuple[float, float]:
 
 
 def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
-           guess: float | None, trace: list, warm: dict) -> float:
+           guess: float | None, trace: Trace, warm: Warm) -> float:
     """
     Return the fixed point of ``x0 -> -x_end``; ``trace`` gets the last pass's path.
 
@@ -216,13 +222,13 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
         # Only a grid too coarse for the motion (steps of several rod lengths of travel)
         # breaks the residual's monotonicity.
         raise SolverError(f'no periodic orbit in [{lo:.6g}, {hi:.6g}] at this resolution')
-    x = brentq(residual, lo, hi, xtol=1e-14, rtol=1e-15)
+    x = float(brentq(residual, lo, hi, xtol=1e-14, rtol=1e-15))
     residual(x)
     return x
 
 
-def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa: N803
-                gamma0: float = math.radians(13.8), drag_ratio: float = 2.0,
+def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noqa: N803
+                gamma0: float = GAMMA0, drag_ratio: float = DRAG_RATIO,
                 rtol: float = 1e-6, max_steps: int = 1 << 14) -> SteadyState:
     """
     Return the periodic steady state and its mean propulsive force ``F``.
@@ -230,18 +236,22 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa
     :param rtol: accuracy wanted on ``F``, relative to ``|F|`` but at least to
         ``1e-3 J_max`` in granular media and ``1e-9 b^2`` in viscous fluids, so that a
         thrust near 0 (very stiff springs, no drag anisotropy) needs no absurd resolution.
-    :raises ValueError: for a non-finite or out-of-domain argument.
+    :raises ConfigurationError: (a ``ValueError``) for a non-finite or out-of-domain argument.
     :raises SolverError: if the requested accuracy is not reached within ``max_steps``.
     """
     if not (math.isfinite(rtol) and rtol > 0.0):
-        raise ValueError(f'rtol must be finite and > 0, got {rtol!r}')
+        raise ConfigurationError(f'rtol must be finite and > 0, got {rtol!r}')
     model = make_model(medium, b, K, ratio=ratio, gamma0=gamma0, drag_ratio=drag_ratio)
+    kind = model.kind
     if b == 0.0:
-        return SteadyState(medium, b, K, 0.0, 0.0, 0.0, 0)
+        return SteadyState(kind, b, K, 0.0, 0.0, 0.0, 0)
     bracket = _orbit_bracket(model)
     floor = thrust_floor(model)
-    previous = change = x0 = crossing = None
-    trace: list = []
+    previous: float | None = None
+    change: float | None = None
+    x0: float | None = None
+    crossing: float | None = None
+    trace: Trace = []
     # Start with steps of at most about one rod length of the driven end's travel.
     n = 8
     while n < 8.0 * abs(b):
@@ -249,7 +259,7 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa
     while n <= max_steps:
         # The orbit and its thrust on one grid, graded where the last level found phi = 0.
         steps = uniform_steps(n) if crossing is None else graded_steps(n, crossing)
-        warm: dict = {}
+        warm: Warm = {}
         try:
             x0 = _orbit(model, steps, bracket, x0, trace, warm)
         except SolverError:
@@ -267,16 +277,16 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa
             # swings). Until then (coarse levels can agree by chance, and at large K_g the
             # error oscillates) take the whole change as the error.
             last, change = change, thrust - previous
-            settled = (last is not None and abs(change) <= abs(last) / 4.0
-                       and change * last >= 0.0)
-            order = min(3.0, math.log2(abs(last / change))) if settled and change else 0.0
+            order = 0.0
+            if last is not None and abs(change) <= abs(last) / 4.0 and change * last >= 0.0:
+                order = min(3.0, math.log2(abs(last / change))) if change else 0.0
             error = abs(change) / (2.0 ** order - 1.0) if order else abs(change)
             # And trust no level that crosses the swing from the turning point to phi = 0 in
             # fewer than 16 steps: coarser ones can agree by chance (K_g = 9.7: 6 steps
             # there, two levels agree to 3e-5 and both miss F by 2e-4).
             resolved = crossing is None or 1.5 * crossing * n / math.pi >= 16.0
             if resolved and error <= rtol * max(abs(thrust), floor):
-                return SteadyState(medium, b, K, thrust, _amplitude(model, x0, n), error,
+                return SteadyState(kind, b, K, thrust, _amplitude(model, x0, n), error,
                                    2 * len(steps))
         previous = thrust
         n *= 2
@@ -286,7 +296,7 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = 1.82,  # noqa
 def _amplitude(model: Model, x0: float, n: int) -> float:
     if model.strokes:
         return abs(x0)  # phi falls monotonically from phi_s to -phi_s over the stroke
-    trace: list = []
+    trace: Trace = []
     half_period(model, x0, uniform_steps(n), forces=False, trace=trace)
     return max(abs(x0), *(abs(x) for _, x in trace))
 
@@ -314,12 +324,12 @@ def march(model: Model, steps_per_period: int = 256, rtol: float = 1e-9,
     for period in range(1, max_periods + 1):
         fx = 0.0
         for k in range(4):
-            x, w, _, (dfx, _, _), _ = integrate(model, t, x, w, quarter, sigma)
-            fx += dfx
+            end = integrate(model, t, x, w, quarter, sigma)
+            x, w = end.x, end.w
+            fx += end.integrals[0]
             t = (period - 1) * 2.0 * math.pi + (k + 1) * math.pi / 2
             if model.strokes and k in (0, 2):  # t = pi/2 or 3 pi/2: the driven end turns
-                sigma, x = -sigma, -x
-                w, _ = model.solve(t, x, 0.0)
+                sigma, x, w, _ = turn_stroke(model, t, x, sigma)
         thrust = -fx / (2.0 * math.pi)
         if previous is not None and abs(thrust - previous) <= rtol * max(abs(thrust), floor):
             return thrust, period

@@ -348,8 +348,11 @@ class Recorder(Node):
         self.received.setdefault(topic, 0)
         self._lost_events.setdefault(topic, 0)
         self._lost_gaps.setdefault(topic, 0)
+        # rclpy calls a two-argument callback with the message info too; its annotation
+        # names only the one-argument form.
+        callback: Callable[..., None] = self._on_message(topic, message_type)
         self._recording[topic] = self.create_subscription(
-            message_type, topic, self._on_message(topic, message_type), qos, raw=True,
+            message_type, topic, callback, qos, raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost(topic)))
         if qos.reliability == ReliabilityPolicy.BEST_EFFORT:
             self.get_logger().warning(f'{topic} has a best-effort publisher: losses there '

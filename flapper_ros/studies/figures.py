@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-``flapper figures``: every figure of Peng et al. from the core, as PNG plus the numbers as CSV.
+Every figure of Peng et al. from the core, as PNG plus the numbers as CSV.
 
 - ``fig2_viscous``: viscous ``F(K_v)`` at ``b = 1``, numerical and both asymptotes, with the
   small-``K_v`` inset;
@@ -29,15 +29,16 @@
 All thrust points go through one :func:`flapper_ros.studies.sweep.sweep` on a process pool, which
 also runs the time series and the located maxima.  The key numbers, with the paper's values,
 are printed and written to ``key_numbers.csv``.  Dimensionless throughout: force per
-``C_par L`` (granular) or ``xi_perp L^2 omega`` (viscous), time per ``1/omega``.
+``C_par L`` (granular) or ``xi_perp L^2 omega`` (viscous), time per ``1/omega``.  The
+command line is :mod:`flapper_ros.cli.figures`.
 """
 
 from __future__ import annotations
 
-import argparse
 from concurrent.futures import Executor, Future
 import csv
 from dataclasses import dataclass
+import io
 import math
 import os
 from pathlib import Path
@@ -46,11 +47,11 @@ import time
 from typing import Any, Callable, Sequence
 
 from flapper_ros.core import asymptotics
-from flapper_ros.core.dynamics import SolverError
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.stepper import Stepper
 from flapper_ros.core.thrust import half_period, make_model, mean_thrust, uniform_steps
-from flapper_ros.studies.sweep import grid, process_pool, sweep
+from flapper_ros.studies.sweep import grid, process_pool, stop_pool, sweep
+from flapper_ros.system.files import write_output
 import numpy as np
 from scipy.optimize import minimize_scalar
 
@@ -147,10 +148,19 @@ def locate_maximum(medium: str, b: float, bounds: tuple[float, float], rtol: flo
 # --- output --------------------------------------------------------------------------------
 
 def write_csv(path: Path, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
-    with open(path, 'w', newline='') as f:
-        writer = csv.writer(f)
-        writer.writerow(columns)
-        writer.writerows(rows)
+    """Write a table whole (see :func:`~flapper_ros.system.files.write_output`)."""
+    text = io.StringIO()
+    writer = csv.writer(text)
+    writer.writerow(columns)
+    writer.writerows(rows)
+    write_output(path, text.getvalue().encode())
+
+
+def save_png(fig: Any, path: Path) -> None:
+    """Write a figure whole (see :func:`~flapper_ros.system.files.write_output`)."""
+    data = io.BytesIO()
+    fig.savefig(data, format='png')
+    write_output(path, data.getvalue())
 
 
 def read_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
@@ -248,7 +258,7 @@ def figure_viscous(out: Path, rows: list[dict[str, Any]], k_main: list[float],
     inset.set_ylabel('$F$', fontsize=8, labelpad=1)
     inset.tick_params(labelsize=7)
     inset.legend(loc='upper left', fontsize=7, frameon=False)
-    fig.savefig(out / 'fig2_viscous.png')
+    save_png(fig, out / 'fig2_viscous.png')
     plt.close(fig)
     nan = (math.nan,) * 4
     keys.add('viscous F(K_v=10) / large-K asym',
@@ -272,10 +282,10 @@ def figure_granular(out: Path, rows: list[dict[str, Any]], k_grid: list[float],
     write_csv(out / 'fig3a_granular_K.csv', ('K_g', 'F', 'theta_amplitude', 'method'),
               [(r['K'], r['mean_thrust'], r['theta_amplitude'], r['method']) for r in a_rows])
     b_table = []
-    for k in FIG3B_K:
-        for r in _thrusts(rows, 'granular', K=k):
+    for k_b in FIG3B_K:
+        for r in _thrusts(rows, 'granular', K=k_b):
             if r['b'] in set(b_grid):
-                b_table.append((k, r['b'], r['mean_thrust'], r['theta_amplitude'],
+                b_table.append((k_b, r['b'], r['mean_thrust'], r['theta_amplitude'],
                                 r['method']))
     write_csv(out / 'fig3b_granular_b.csv', ('K_g', 'b', 'F', 'theta_amplitude', 'method'),
               b_table)
@@ -329,7 +339,7 @@ def figure_granular(out: Path, rows: list[dict[str, Any]], k_grid: list[float],
     bx.set_title(r'(b) granular: $F(b)$ for several $K_g$')
     bx.legend(loc='center right', bbox_to_anchor=(1.0, 0.45), ncol=2, fontsize=8)
     fig.suptitle('Fig. 3: propulsion in granular media')
-    fig.savefig(out / 'fig3_granular.png')
+    save_png(fig, out / 'fig3_granular.png')
     plt.close(fig)
     keys.add('granular b=1 optimum K_g', best[0], '~1.3')
     keys.add('granular b=1 max F', best[1], '~0.85')
@@ -369,7 +379,7 @@ def figure_theta(out: Path, series: dict[str, tuple[np.ndarray, np.ndarray]],
         ax.legend(loc='upper right', fontsize=8)
         ax.set_ylim(1.45 * min(th.min(), asym.min()), 1.45 * max(th.max(), asym.max()))
     fig.suptitle(r'Fig. 4: $\theta(t)$, numerical against the large-$K$ asymptote')
-    fig.savefig(out / 'fig4_theta.png')
+    save_png(fig, out / 'fig4_theta.png')
     plt.close(fig)
     # Second period only: the transient from theta(0) = 0 has died out.
     late = tg >= 2.0 * math.pi
@@ -413,7 +423,7 @@ def figure_large_b(out: Path, rows: list[dict[str, Any]], k_grid: list[float],
     ax.set_ylabel(GRANULAR_F)
     ax.set_title(f'Fig. 5: granular, $b$ = {LARGE_B:g} against the limits')
     ax.legend(loc='lower center', fontsize=8)
-    fig.savefig(out / 'fig5_large_b.png')
+    save_png(fig, out / 'fig5_large_b.png')
     plt.close(fig)
     keys.add('steady limit F_max', f_max, '1.427')
     keys.add('steady limit Theta_opt [deg]', math.degrees(asymptotics.steady_optimum_angle()),
@@ -486,7 +496,7 @@ def figure_map(out: Path, rows: list[dict[str, Any]], b_grid: list[float],
     ax.set_title('Beyond the paper: granular mean thrust over $(b, K_g)$')
     ax.legend(loc='upper left', fontsize=8, framealpha=0.85)
     fig.colorbar(mesh, ax=ax, label=GRANULAR_F)
-    fig.savefig(out / 'fig6_map.png')
+    save_png(fig, out / 'fig6_map.png')
     plt.close(fig)
     for target in (1.0, 10.0, float(b[-1])):
         i = int(np.argmin(np.abs(np.log(b / target))))
@@ -581,6 +591,11 @@ def make_figures(out: str | os.PathLike, *, quick: bool = False, workers: int | 
         for _, job in renders:
             job.result()
         rows = rows + map_rows
+    except BaseException:
+        if pool is not None:  # interrupted or failed: end the running tasks too
+            stop_pool(pool)
+            pool = None
+        raise
     finally:
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
@@ -602,31 +617,3 @@ def make_figures(out: str | os.PathLike, *, quick: bool = False, workers: int | 
     keys.add('seconds, all figures', time.perf_counter() - start, '', 'goal < 30 s')
     keys.write(out / 'key_numbers.csv')
     return keys
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run ``flapper figures``; return the exit status."""
-    parser = argparse.ArgumentParser(
-        prog='flapper figures',
-        description="Regenerate the paper's figures (PNG) and their numbers (CSV).")
-    parser.add_argument('--out', default='figures', help='output folder (default: figures)')
-    parser.add_argument('--quick', action='store_true',
-                        help='small grids and looser accuracy, for a quick look')
-    parser.add_argument('--workers', type=int, help='processes (default: every core)')
-    parser.add_argument('--no-progress', action='store_true', help='no progress bar')
-    args = parser.parse_args(argv)
-    if args.workers is not None and args.workers < 1:
-        sys.stderr.write(f'flapper figures: error: --workers must be >= 1, got {args.workers}\n')
-        return 2
-    try:
-        make_figures(args.out, quick=args.quick, workers=args.workers,
-                     progress=not args.no_progress)
-    except (ValueError, SolverError, OSError) as err:
-        sys.stderr.write(f'flapper figures: error: {err}\n')
-        return 2
-    print(f'figures written to {args.out}/')
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())
