@@ -182,7 +182,7 @@ def _file_messages(file: Path, handle, wanted: set[str] | None, decode: bool,
         ids = [i for i in channels if i in chunk.message_index_offsets]
         if not ids:
             continue
-        entries = []
+        entries: list[tuple[int, int, int]] = []
         for channel_id in ids:
             entries.extend((t, o, channel_id) for t, o in _message_index(
                 handle, chunk.message_index_offsets[channel_id]))

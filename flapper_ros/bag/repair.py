@@ -377,12 +377,13 @@ def _read_records(handle: io.BufferedIOBase) -> Iterator[tuple[int, int, object]
                                                emit_chunks=True,
                                                record_size_limit=None).records, None)
             if isinstance(record, Chunk):
+                chunk = record
                 try:
-                    record = (record, _chunk_records(record))
+                    record = (chunk, _chunk_records(chunk))
                 except Exception:
                     # A bad CRC: the chunk is kept as it is, if its records still parse (a
                     # reader then reports it); they are not lost by cutting the file here.
-                    record = (record, _chunk_records(record, validate_crc=False))
+                    record = (chunk, _chunk_records(chunk, validate_crc=False))
         except Exception:
             # Whatever fails to decode (torn, unknown) is where the usable data ends.
             return

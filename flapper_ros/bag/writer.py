@@ -252,7 +252,7 @@ class BagWriter:
         # Writer.flush() ends the chunk and writes it with its message indexes; the stream
         # is unbuffered, so from here it survives a SIGKILL of this process.
         self._chunk_opened = None
-        self._guard(self._writer.flush)
+        self._guard(self._mcap.flush)
 
     def finish(self) -> BagMetadata:
         """

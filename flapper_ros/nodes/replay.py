@@ -177,6 +177,8 @@ class ReplayNode(Node):
 
     def _publish_clock(self, stamp: int, final: bool = False) -> None:
         """Publish ``stamp`` on /clock if it advances, at most at the clock rate (wall)."""
+        if self._clock_pub is None:
+            return
         wall = time.monotonic()
         too_soon = wall - self._clock_wall < self._clock_period
         if stamp <= self._clock_ns or (too_soon and not final):
