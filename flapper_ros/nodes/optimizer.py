@@ -61,7 +61,7 @@ import math
 import statistics
 import sys
 import time
-from typing import Any
+from typing import Any, Callable
 
 from flapper_ros.studies.search import Estimate, OptimumSearch
 from geometry_msgs.msg import WrenchStamped
@@ -165,7 +165,10 @@ class OptimizerNode(Node):
                                             f'{self._target}/describe_parameters')
         self._get = self.create_client(GetParameters, f'{self._target}/get_parameters')
         self._set = self.create_client(SetParameters, f'{self._target}/set_parameters')
-        self.create_subscription(WrenchStamped, p['thrust_topic'], self._on_thrust, THRUST_QOS)
+        # rclpy calls a two-argument callback with the message info too; its annotation
+        # names only the one-argument form.
+        on_thrust: Callable[..., None] = self._on_thrust
+        self.create_subscription(WrenchStamped, p['thrust_topic'], on_thrust, THRUST_QOS)
 
         self._periods = 0          # periods the probes occupied the target
         self._elapsed = 0          # thrust messages published since the first change
@@ -220,8 +223,15 @@ class OptimizerNode(Node):
 
     # --- probes --------------------------------------------------------------------------
 
+    @property
+    def _started(self) -> OptimumSearch:
+        """The search, which exists from the moment the target's descriptor was read."""
+        if self._search is None:
+            raise RuntimeError('the search has not started: the target was not described yet')
+        return self._search
+
     def _next_probe(self) -> None:
-        search = self._search
+        search = self._started
         if search.converged:
             return self._finish(search.estimate, converged=True)
         if self._periods + 1 + self._settle + self._average > self._budget:
@@ -277,10 +287,10 @@ class OptimizerNode(Node):
         samples = self._samples
         mean = statistics.fmean(samples)
         spread = statistics.stdev(samples) if len(samples) > 1 else NAN
-        estimate = self._search.tell(self._value, mean, len(samples), spread)
+        estimate = self._started.tell(self._value, mean, len(samples), spread)
         self._best_pub.publish(Float64(data=estimate.value))
         self.get_logger().info(
-            f'probe {len(self._search.probes)}: {self._name} = {self._value:.6g} -> thrust '
+            f'probe {len(self._started.probes)}: {self._name} = {self._value:.6g} -> thrust '
             f'{mean:.6g} (sd {spread:.3g}, {len(samples)} periods); best {estimate.value:.6g}'
             f' ({estimate.message}); {self._periods} periods used')
         self._next_probe()
@@ -292,7 +302,7 @@ class OptimizerNode(Node):
         self.result = {'parameter': self._name, 'value': estimate.value,
                        'mean_thrust': estimate.mean, 'periods': self._periods}
         line = (f'{self._name} = {estimate.value:.6g} (thrust {estimate.mean:.6g}) after '
-                f'{len(self._search.probes)} probes, {self._periods} periods '
+                f'{len(self._started.probes)} probes, {self._periods} periods '
                 f'({self._elapsed} elapsed)')
         if converged:
             self.get_logger().info(f'converged: {line}')

@@ -213,7 +213,8 @@ class OptimumSearch:
             left, mid, right = u[i - 1], u[i], u[i + 1]
             self._bracketing = False
             fit = _quadratic(u[i - 1:i + 2] - mid, y[i - 1:i + 2], np.ones(3))
-            offset = (-fit.slope / (2.0 * fit.curvature) if fit.curvature < 0.0 else 0.0)
+            offset = (-fit.slope / (2.0 * fit.curvature)
+                      if fit is not None and fit.curvature < 0.0 else 0.0)
             self._centre = min(max(mid + offset, left), right)
             self._h = 0.5 * min(right - mid, mid - left)
             self._plan_round()
@@ -278,17 +279,19 @@ class OptimumSearch:
         u, y, w = self._window()
         fit = _quadratic(u - c, y, w)
         best_u = float(u[np.argmax(y)])
-        concave = fit is not None and fit.curvature < 0.0
-        offset = -fit.slope / (2.0 * fit.curvature) if concave else best_u - c
-        if concave and abs(offset) <= h:
+        # The fit, where it is concave: only then has it a vertex to move to.
+        concave = fit if fit is not None and fit.curvature < 0.0 else None
+        offset = (-concave.slope / (2.0 * concave.curvature) if concave is not None
+                  else best_u - c)
+        if concave is not None and abs(offset) <= h:
             pooled = self._period_noise()
             # The scatter of the residuals also holds the curve's misfit: the larger of the
             # two judges convergence, the noise alone how far h may shrink.
-            error = fit.vertex_error(offset, fit.scatter if pooled is None
-                                     else max(pooled, fit.scatter))
-            noise = fit.scatter if pooled is None else pooled
+            error = concave.vertex_error(offset, concave.scatter if pooled is None
+                                         else max(pooled, concave.scatter))
+            noise = concave.scatter if pooled is None else pooled
             periods = sum(p.periods for p in self.probes) / len(self.probes)
-            floor = math.sqrt(NOISE_MARGIN * noise / math.sqrt(periods) / -fit.curvature)
+            floor = math.sqrt(NOISE_MARGIN * noise / math.sqrt(periods) / -concave.curvature)
             if floor > h * SHRINK:
                 # Noise holds h: a parabola's bias (a skewed curve) would stay; a cubic over
                 # a wider window, which earlier rounds' probes determine, removes most of it.
@@ -299,7 +302,7 @@ class OptimumSearch:
             self._previous_vertex = vertex
             done = 2.0 * error <= self._tol and moved <= self._tol
             self._estimate = Estimate(
-                self._to_value(vertex), fit.value(offset), done, error,
+                self._to_value(vertex), concave.value(offset), done, error,
                 'converged' if done else f'bracketed, moved {moved:.3g}, error {error:.3g}')
             self._centre, self._h = vertex, max(h * SHRINK, min(floor, h), self._tol)
         else:
