@@ -39,6 +39,8 @@ setup(
         'numba>=0.58',
         'pyyaml>=6.0',
         'mcap>=1.2',
+        'lz4>=4.0',
+        'zstandard>=0.20',
         'mcap-ros2-support>=0.5',
         'rosbags>=0.10',
         'matplotlib>=3.6',

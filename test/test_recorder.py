@@ -366,9 +366,16 @@ def test_records_the_simulator(spawn, probe, tmp_path):
     payloads = bag_payloads(bag)
     for topic in ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust'):
         recorded, seen = payloads[topic], probe.payloads[topic]
-        # The sim may match the recorder's reader a moment after the probe's: the bag then
-        # starts a few messages later, and from there on has every one.
-        start = seen.index(recorded[0])
+        # DDS may match the recorder's reader and the probe's a moment apart, in either
+        # order, and the recorder's (transient local) also gets the sim's history from before
+        # its match: one of the two starts a few messages later, and from there on the bag
+        # has every message the probe has.
+        if recorded[0] in seen:
+            start = seen.index(recorded[0])
+        else:
+            early = recorded.index(seen[0])
+            assert early < 100, topic
+            recorded, start = recorded[early:], 0
         assert start < 100, topic
         if not probe.gaps(topic):
             assert recorded == seen[start:], topic

@@ -115,6 +115,9 @@ class Children:
         lines = (self.log_dir / f'{name}.log').read_text(errors='replace').splitlines()
         return '\n'.join(lines[-20:])
 
+    def has_logged(self, name: str, text: str) -> bool:
+        return text in (self.log_dir / f'{name}.log').read_text(errors='replace')
+
 
 class Driver:
     """This process's ROS side: counts the sim's periods, pauses it, sets its stiffness."""
@@ -157,6 +160,13 @@ class Driver:
                         and node.count_subscribers(f'{SIM}/thrust') >= 1
                         and node.count_subscribers(f'{SIM}/mean_thrust') >= 2,
                         STARTUP_TIMEOUT, 'the recorder to subscribe')
+        # The graph shows the recorder's subscriptions before DDS has matched them with the
+        # sim's publishers, which on a loaded machine can take longer than the whole run.
+        # The sim publishes its latched ~/parameters at start: once the recorder has it, the
+        # two are matched, and the data topics' history covers anything published before.
+        self.spin_until(
+            lambda: self.children.has_logged('recorder', f'first message on {SIM}/parameters'),
+            STARTUP_TIMEOUT, 'the recorder to receive from the simulator')
 
     def call(self, client, request, what: str):
         future = client.call_async(request)
