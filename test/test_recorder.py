@@ -425,3 +425,26 @@ def test_signals_once_or_more_finalize_the_bag(spawn, probe, tmp_path, signals):
     assert 'Traceback' not in log and 'wrote ' in log
     assert readers_agree(bag)['/joint_states'] == published['/joint_states']
     stop(publisher)
+
+
+def test_signals_repeated_until_exit_finalize_the_bag(spawn, probe, tmp_path):
+    # As ros2 launch does after a terminal's Ctrl-C reached the whole process group: more
+    # SIGINTs while the bag is finalized and while Python exits (where a default handler put
+    # back would end the process with -2, "process has died").
+    bag = tmp_path / 'bag'
+    recorder = spawn('recorder', '-o', str(bag))
+    wait_log(probe, recorder, 'into ')
+    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '300')
+    recorder.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + DEADLINE
+    while recorder.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.005)
+        try:
+            recorder.send_signal(signal.SIGINT)
+        except ProcessLookupError:
+            break
+    assert recorder.wait(timeout=DEADLINE) == 0
+    log = recorder.log_path.read_text()
+    assert 'Traceback' not in log and 'wrote ' in log
+    assert readers_agree(bag)['/joint_states'] == published['/joint_states']
+    stop(publisher)

@@ -56,6 +56,7 @@ from flapper_ros.bag import BagError, BagWriter, TopicInfo
 from flapper_ros.bag.definitions import type_hash
 from flapper_ros.bag.format import PARAMETERS_RECORD
 from flapper_ros.bag.writer import CHUNK_INTERVAL
+from flapper_ros.nodes.signals import ignore_stop_signals
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import GetParameters, ListParameters
@@ -669,6 +670,9 @@ def main(argv: list[str] | None = None) -> int:
             code = max(code, node.close(), 1 if node.failed else 0)
             node.destroy_node()
         rclpy.try_shutdown()
+        # The bag is finalized: a further signal (launch forwards one) must not kill the
+        # process as Python finalizes.
+        ignore_stop_signals()
     return code
 
 

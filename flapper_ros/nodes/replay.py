@@ -55,6 +55,7 @@ from typing import Any
 from flapper_ros.bag import BagError
 from flapper_ros.bag.reader import bag_files, bag_summary, read_messages
 from flapper_ros.bag.repair import scan_file
+from flapper_ros.nodes.signals import ignore_stop_signals
 from flapper_ros.nodes.topics import adapted_qos, message_class
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -302,6 +303,7 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        ignore_stop_signals()
         if node is not None:
             node.destroy_node()
             wall = (time.monotonic() - node.started_wall) if node.started_wall else 0.0
@@ -310,6 +312,8 @@ def main(argv: list[str] | None = None) -> int:
                              f'{wall:.3f} s wall'
                              + (f'; stopped: {node.error}' if node.error else '') + '\n')
         rclpy.try_shutdown()
+        # rclpy's shutdown puts back the handlers it found; keep ignoring until exit.
+        ignore_stop_signals()
     return code
 
 

@@ -94,7 +94,6 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, fields
 import math
-import signal
 import sys
 import time
 from typing import Any
@@ -102,6 +101,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig, Parameter as Row, PARAMETERS
 from flapper_ros.core.stepper import SolverError, Stepper
+from flapper_ros.nodes.signals import ignore_stop_signals
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
 from geometry_msgs.msg import WrenchStamped
@@ -745,20 +745,13 @@ class SimNode(Node):
                                            level, message, values))
 
 
-def _ignore_signals() -> None:
-    # Stopping already: a second Ctrl-C, or launch forwarding the terminal's SIGINT, must
-    # not raise KeyboardInterrupt inside destroy_node or kill the process mid-cleanup.
-    for number in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(number, signal.SIG_IGN)
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run the node until SIGINT or SIGTERM (once or repeatedly); exit code 0 for both."""
     try:
         return _run(argv)
     except KeyboardInterrupt:
         # A signal after spinning stopped but before _run could ignore further ones.
-        _ignore_signals()
+        ignore_stop_signals()
         return 0
 
 
@@ -787,12 +780,12 @@ def _run(argv: list[str] | None) -> int:
         if rclpy.ok():
             raise
     finally:
-        _ignore_signals()
+        ignore_stop_signals()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
         # rclpy's shutdown puts back the handlers it found; keep ignoring until exit.
-        _ignore_signals()
+        ignore_stop_signals()
     return 0
 
 

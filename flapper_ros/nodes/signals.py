@@ -1,0 +1,35 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""How the nodes stop: once a node is stopping, further SIGINT and SIGTERM are ignored."""
+
+import signal
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def ignore_stop_signals() -> None:
+    """
+    Ignore SIGINT and SIGTERM from here until the process exits.
+
+    A stopping node gets more of them: a second Ctrl-C, or ``ros2 launch`` forwarding SIGINT
+    to a process that the terminal's signal to the whole process group reached already.  They
+    must neither raise ``KeyboardInterrupt`` inside ``destroy_node`` nor end the process while
+    Python finalizes: it then puts back the default handler wherever it had installed its
+    own, and a signal kills the process (exit code -2, "process has died" under launch).  An
+    ignored signal stays ignored through finalization.
+    """
+    for number in STOP_SIGNALS:
+        signal.signal(number, signal.SIG_IGN)
