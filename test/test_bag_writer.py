@@ -260,7 +260,17 @@ def test_bag_cli_info_and_repair(tmp_path, capsys):
     assert 'Messages:          100' in capsys.readouterr().out
 
 
-def test_full_disk_leaves_a_valid_bag(tmp_path):
+# Bytes a chunk costs besides its message records (MCAP spec, one channel, uncompressed):
+# the Chunk record's opcode, length, times, sizes, CRC, compression string and records length
+# (9 + 8 + 8 + 8 + 4 + 4 + 8), its MessageIndex record's opcode, length, channel and array
+# length (9 + 2 + 4), and its ChunkIndex in the summary (9 + 8 * 4 + 4 + 10 + 8 + 4 + 8 + 8).
+CHUNK_OVERHEAD = 49 + 15 + 83
+# A Message record (opcode, length, channel, sequence, two times: 31 bytes) and its entry in
+# the MessageIndex (16 bytes), besides the payload.
+MESSAGE_OVERHEAD = 31 + 16
+
+
+def test_full_disk_keeps_every_message_that_fits(tmp_path):
     """A file size limit (what a full disk looks like to write()) mid-recording."""
     limit = 300_000
     script = textwrap.dedent(f"""
@@ -293,7 +303,31 @@ def test_full_disk_leaves_a_valid_bag(tmp_path):
     assert 'File too large' in result.stdout
     assert 'close: writing bag' in result.stdout and 'in a valid bag' in result.stdout
     bag = tmp_path / 'full'
-    assert (bag / 'full_0.mcap').stat().st_size <= limit
-    counts = readers_agree(bag)
-    assert 500 < counts['/joint_states'] < 100000
+    file = bag / 'full_0.mcap'
+    assert file.stat().st_size <= limit
+    kept = readers_agree(bag)['/joint_states']
+    assert repair_bag(bag).message_count == kept  # complete: repair has nothing to do
+    data = joint_state(1, joints=8)
+    assert [m.data for m in read_messages(bag, decode=False)] == [data] * kept
+    assert [m.log_time for m in read_messages(bag, decode=False)] == [
+        10**9 + i for i in range(kept)]
+    # What fits, counted from sizes alone: a one-message bag gives the fixed part (header,
+    # metadata, schema, channel, summary, footer) once its message and its chunk are taken
+    # off; every further message costs its record and index entry, every further chunk
+    # CHUNK_OVERHEAD, and the rosbag2 records' counts and times grow by a few digits.
+    with BagWriter(tmp_path / 'one', chunk_size=32 * 1024) as one:
+        one.add_topic(topic())
+        one.write('/joint_states', data, 10**9, 0)
+    fixed = (tmp_path / 'one' / 'one_0.mcap').stat().st_size
+    message = MESSAGE_OVERHEAD + len(data)
+    fixed -= message + CHUNK_OVERHEAD
+    with open(file, 'rb') as handle:
+        chunks = make_reader(handle).get_summary().statistics.chunk_count
+    digits = 64
+    # At most: all of it in one chunk.  At least: all that fits with the chunks it has and
+    # one more (the single-message chunk that no longer fit).
+    most = (limit - fixed - CHUNK_OVERHEAD) // message
+    least = (limit - fixed - digits - (chunks + 1) * CHUNK_OVERHEAD) // message
+    print(f'kept {kept} of at most {most}, at least {least}, in {chunks} chunks')
+    assert least <= kept <= most
     shutil.rmtree(bag)

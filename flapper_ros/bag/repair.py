@@ -26,7 +26,9 @@ parse is kept for the readers to report.  The file is changed in place (rewritin
 ``mcap.writer.Writer`` would need as much free space again, and a full disk is one of the
 cases to repair); :func:`repair_bag` first keeps a copy ``NAME_N.mcap.orig`` unless told
 ``in_place``.  If even the summary does not fit, the newest chunk is given up, and the next
-one, until it does.
+one, until it does.  A writer stopped by a full disk hands over the records it still held
+(its open chunk): they are appended as chunks, halved until they fit, down to single
+messages, so every message that fits with the summary is kept.
 """
 
 from __future__ import annotations
@@ -229,7 +231,9 @@ def scan_file(path: Path) -> McapScan:
     return scan
 
 
-def repair_file(path: Path, extra_metadata: Sequence[Metadata] = ()) -> McapScan:
+def repair_file(path: Path, extra_metadata: Sequence[Metadata] = (),
+                unwritten: Sequence[Schema | Channel | Message] = (),
+                compression: str = '') -> McapScan:
     """
     Finish an ``.mcap`` whose writer died: keep its complete records, append the summary.
 
@@ -239,14 +243,20 @@ def repair_file(path: Path, extra_metadata: Sequence[Metadata] = ()) -> McapScan
     :param path: the file.
     :param extra_metadata: Metadata records to append before the summary (rosbag2 appends its
         bag metadata on close); only appended if the file needs finishing.
+    :param unwritten: records the writer held in memory when it stopped (its open chunk, in
+        order), to append as chunks: as many of its messages as fit with the summary (the
+        disk is full: a piece that does not fit is halved, down to single messages).
+    :param compression: the chunk compression for them: ``''``, ``'zstd'`` or ``'lz4'``.
     :return: what the file holds afterwards.
     :raises BagError: if the file cannot be read or written, or is not an MCAP file.
     """
     path = Path(path)
     try:
-        with open(path, 'r+b') as handle:
-            if _scan_summary(path, handle) is not None:
+        # Unbuffered: a write that fails for want of room leaves nothing pending in a buffer.
+        with open(path, 'rb') as reading:
+            if _scan_summary(path, reading) is not None:
                 return scan_file(path)
+        with open(path, 'r+b', buffering=0) as handle:
             records = _scan_records(path, handle)
             while True:
                 try:
@@ -255,6 +265,8 @@ def repair_file(path: Path, extra_metadata: Sequence[Metadata] = ()) -> McapScan
                 except OSError as err:
                     if err.errno not in _NO_SPACE or not records.drop_last_chunk():
                         raise
+            _append_unwritten(handle, records, list(unwritten), list(extra_metadata),
+                              compression)
     except _NoHeader:
         _write_empty(path)
     except OSError as err:
@@ -353,7 +365,7 @@ def _scan_summary(path: Path, handle: IO[bytes]) -> McapScan | None:
                     statistics=summary.statistics, metadata=metadata)
 
 
-def _read_records(handle: io.BufferedIOBase) -> Iterator[tuple[int, int, object]]:
+def _read_records(handle: IO[bytes]) -> Iterator[tuple[int, int, object]]:
     """Yield (offset, end, record) for each complete, valid record after the magic."""
     size = handle.seek(0, io.SEEK_END)
     offset = len(MCAP0_MAGIC)
@@ -393,7 +405,7 @@ def _read_records(handle: io.BufferedIOBase) -> Iterator[tuple[int, int, object]
         offset = end
 
 
-def _scan_records(path: Path, handle: io.BufferedIOBase) -> _Records:
+def _scan_records(path: Path, handle: IO[bytes]) -> _Records:
     handle.seek(0)
     if handle.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
         if handle.seek(0, io.SEEK_END) < len(MCAP0_MAGIC):
@@ -545,7 +557,96 @@ def _chunk_records(chunk: Chunk, validate_crc: bool = True) -> list[tuple[int, o
     return records
 
 
-def _write_tail(handle: io.BufferedIOBase, records: _Records,
+def _append_unwritten(handle: IO[bytes], records: _Records,
+                      unwritten: list[Schema | Channel | Message], extra_metadata: list[Metadata],
+                      compression: str) -> None:
+    """
+    Append ``unwritten`` as chunks to a finished file: every message that fits with the tail.
+
+    Each try writes one chunk and the whole tail after it; a try that finds no room is cut
+    back and the previous tail (which fitted) written again, and the piece is halved.
+    """
+    piece = sum(isinstance(r, Message) for r in unwritten)
+    while piece:
+        # The first ``piece`` messages, with the schemas and channels before them.
+        seen, take = 0, 0
+        while seen < piece:
+            seen += isinstance(unwritten[take], Message)
+            take += 1
+        records.parts.append(_new_chunk(records.data_end, unwritten[:take], compression))
+        try:
+            _write_tail(handle, records, extra_metadata)
+        except OSError as err:
+            if err.errno not in _NO_SPACE:
+                raise
+            records.parts.pop()
+            _write_tail(handle, records, extra_metadata)
+            piece //= 2
+            continue
+        del unwritten[:take]
+        piece = min(piece, sum(isinstance(r, Message) for r in unwritten))
+
+
+def _new_chunk(offset: int, items: Sequence[Schema | Channel | Message],
+               compression: str) -> _Part:
+    """Build a chunk at ``offset`` holding ``items``, with its message indexes, as a _Part."""
+    data = RecordBuilder()
+    part = _Part(offset=offset, end=offset)
+    indexes: dict[int, MessageIndex] = {}
+    for item in items:
+        position = data.count
+        item.write(data)
+        if isinstance(item, Message):
+            indexes.setdefault(item.channel_id, MessageIndex(item.channel_id, []))
+            indexes[item.channel_id].records.append((item.log_time, position))
+            part.counts[item.channel_id] += 1
+            part.start_time = min(part.start_time, item.log_time)
+            part.end_time = max(part.end_time, item.log_time)
+        elif isinstance(item, Schema):
+            part.schemas.append(item)
+        else:
+            part.channels.append(item)
+    raw = data.end()
+    packed = raw
+    if compression == 'zstd':
+        import zstandard
+
+        packed = zstandard.compress(raw)
+    elif compression == 'lz4':
+        import lz4.frame
+
+        packed = lz4.frame.compress(raw)
+    chunk = Chunk(compression=compression, data=packed, message_start_time=part.start_time,
+                  message_end_time=part.end_time, uncompressed_crc=zlib.crc32(raw),
+                  uncompressed_size=len(raw))
+    out = RecordBuilder()
+    chunk.write(out)
+    length = out.count
+    part.chunk = ChunkIndex(
+        message_start_time=part.start_time, message_end_time=part.end_time,
+        chunk_start_offset=offset, chunk_length=length, message_index_offsets={},
+        message_index_length=0, compression=compression, compressed_size=len(packed),
+        uncompressed_size=len(raw))
+    for index in indexes.values():
+        part.chunk.message_index_offsets[index.channel_id] = offset + out.count
+        index.write(out)
+    part.chunk.message_index_length = out.count - length
+    part.rewrite = out.end()
+    part.end = offset + len(part.rewrite)
+    return part
+
+
+def _write_all(handle: IO[bytes], data: bytes) -> None:
+    """Write all of ``data`` (an unbuffered file may take a part: a full disk does so)."""
+    view = memoryview(data)
+    while view:
+        written = handle.write(view)
+        if not written:
+            raise OSError(errno.ENOSPC, 'No space left on device')
+        view = view[written:]
+
+
+def _write_tail(handle: IO[bytes], records: _Records,
                 extra_metadata: list[Metadata]) -> None:
     """Cut the file after its last complete record; append metadata, summary and footer."""
     data_end = records.data_end
@@ -554,7 +655,7 @@ def _write_tail(handle: io.BufferedIOBase, records: _Records,
     if last is not None and last.rewrite is not None:
         # Never longer than the torn chunk it replaces: it holds a prefix of its records.
         handle.seek(last.offset)
-        handle.write(last.rewrite)
+        _write_all(handle, last.rewrite)
     handle.seek(data_end)
     data = RecordBuilder()
     for part in records.parts:
@@ -606,7 +707,7 @@ def _write_tail(handle: io.BufferedIOBase, records: _Records,
     footer = RecordBuilder()
     Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
            summary_crc=crc).write(footer)
-    handle.write(data.end() + summary_data + footer.end() + MCAP0_MAGIC)
+    _write_all(handle, data.end() + summary_data + footer.end() + MCAP0_MAGIC)
     handle.flush()
 
 

@@ -35,7 +35,7 @@ from flapper_ros.bag.format import (BagError, BagMetadata, FileInfo, MESSAGE_ENC
                                     ROSBAG2_RECORD, ROSBAG2_RECORD_KEY, storage_file_name,
                                     TopicInfo, write_metadata_yaml)
 from flapper_ros.bag.repair import repair_file, scan_file
-from mcap.records import Metadata
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
 
 # libmcap's default, which rosbag2 keeps (ROSBAG2_MCAP.md section 2).
@@ -89,6 +89,7 @@ class BagWriter:
         self.path = Path(path)
         self.custom_data: dict[str, str] = dict(custom_data or {})
         self._compression = COMPRESSIONS[compression]
+        self._compression_name = '' if compression == 'none' else compression
         self._max_size = int(max_bag_size)
         self._max_duration_ns = int(max_bag_duration * 1e9)
         self._chunk_size = int(chunk_size)
@@ -110,6 +111,11 @@ class BagWriter:
         # What close() will add: the summary repeats schemas and channels, plus the final
         # rosbag2 record and the indexes.
         self._tail_size = 0
+        # What the open file's writer holds in memory, not on disk (its open chunk's records),
+        # in order: after a write error as much of it as fits is still written.
+        self._unwritten: list[Schema | Channel | Message] = []
+        # Metadata records whose write failed: written with the repair, if there is room.
+        self._unwritten_metadata: list[Metadata] = []
         self._error: OSError | None = None
         self._finished = False
         self._closed = False
@@ -204,7 +210,12 @@ class BagWriter:
         self._check_writable()
         record = (name, dict(data))
         self._records.append(record)
-        self._guard(self._mcap.add_metadata, *record)
+        try:
+            # Written outside the open chunk, which stays in memory.
+            self._guard(self._mcap.add_metadata, *record, keeps_chunk=True)
+        except BagError:
+            self._unwritten_metadata.append(Metadata(name=name, metadata=dict(data)))
+            raise
         self._flushed_size = self._file.tell()
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int = 0) -> None:
@@ -215,15 +226,17 @@ class BagWriter:
         :param data: the CDR bytes including the 4-byte encapsulation header.
         :param log_time: receive time, ns since the epoch (rosbag2's recv_timestamp).
         :param publish_time: send time, ns since the epoch (rosbag2's send_timestamp).
-        :raises BagError: if the topic is unknown, or the bag cannot be written (the message
-            and the open chunk are then lost; close() still leaves a valid bag).
+        :raises BagError: if the topic is unknown, or the bag cannot be written (close() then
+            leaves a valid bag holding every message that fits).
         """
         self._check_writable()
         channel = self._channels.get(topic)
         if channel is None:
             raise BagError(f'topic {topic} was not added to bag {self.path}')
         if self._should_split(log_time, len(data)):
-            self._guard(self._split)
+            self._split()
+        self._unwritten.append(Message(channel_id=channel, log_time=log_time, data=data,
+                                       publish_time=publish_time, sequence=0))
         self._guard(self._mcap.add_message, channel, log_time, data, publish_time)
         self._pending += _MESSAGE_OVERHEAD + len(data)
         self._files[-1].add(log_time)
@@ -266,10 +279,8 @@ class BagWriter:
         if not self._finished and self._files:
             self._finished = True
             if self._error is None:
-                try:
-                    self._close_file()
-                except OSError as err:
-                    self._error = err
+                with contextlib.suppress(BagError):
+                    self._guard(self._close_file)
             if self._error is not None:
                 self._recover()
         return self.metadata
@@ -304,14 +315,27 @@ class BagWriter:
             raise BagError(f'bag {self.path} stopped after a write error: '
                            f'{self._error.strerror or self._error}')
 
-    def _guard(self, action, *args) -> object:
-        """Run a write; turn an OSError into a BagError and remember it."""
+    def _guard(self, action, *args, keeps_chunk: bool = False) -> object:
+        """
+        Run a write of the open file; turn an OSError into a BagError and remember it.
+
+        A failed write is cut back to where the call started (the writer may have got a
+        chunk out and not its indexes), so the file ends with complete records and
+        :attr:`_unwritten` is exactly what is not on disk.  A call that wrote something
+        wrote the open chunk too, unless ``keeps_chunk`` (a Metadata record).
+        """
+        stream = self._file
+        before = stream.tell()
         try:
-            return action(*args)
+            result = action(*args)
         except OSError as err:
+            stream.cut(before)
             self._error = err
             raise BagError(f'cannot write bag file {self.path / self._files[-1].path}: '
                            f'{err.strerror or err}') from err
+        if not keeps_chunk and stream.tell() != before:
+            self._unwritten.clear()
+        return result
 
     def _should_split(self, log_time: int, size: int) -> bool:
         current = self._files[-1]
@@ -344,6 +368,8 @@ class BagWriter:
                               compression=self._compression)
         self._channels.clear()
         self._schemas.clear()
+        self._unwritten = []
+        self._unwritten_metadata = []
         self._tail_size = _TAIL_SIZE
         self._mcap.start(profile=PROFILE, library=LIBRARY)
         # rosbag2 writes its metadata when a file opens and again when it closes (section 6).
@@ -366,18 +392,28 @@ class BagWriter:
         self._file.close()
 
     def _split(self) -> None:
-        self._close_file()
-        self._open_file()
+        self._guard(self._close_file)
+        try:
+            self._open_file()
+        except OSError as err:
+            self._error = err
+            raise BagError(f'cannot write bag file {self.path / self._files[-1].path}: '
+                           f'{err.strerror or err}') from err
         self._chunk_opened = None
 
     def _register(self, topic: TopicInfo) -> None:
         schema = self._schemas.get(topic.msgtype)
         if schema is None:
             encoding, text = message_definition(topic.msgtype)
+            self._unwritten.append(Schema(id=len(self._schemas) + 1, name=topic.msgtype,
+                                          encoding=encoding, data=text.encode()))
             schema = self._mcap.register_schema(topic.msgtype, encoding, text.encode())
             self._schemas[topic.msgtype] = schema
             self._tail_size += len(text) + len(topic.msgtype)
         self._tail_size += sum(map(len, topic.channel_metadata().values())) + len(topic.name)
+        self._unwritten.append(Channel(id=len(self._channels) + 1, topic=topic.name,
+                                       message_encoding=MESSAGE_ENCODING, schema_id=schema,
+                                       metadata=topic.channel_metadata()))
         self._channels[topic.name] = self._mcap.register_channel(
             topic.name, MESSAGE_ENCODING, schema, topic.channel_metadata())
 
@@ -388,13 +424,17 @@ class BagWriter:
         """After a write error: make the open file valid and count what the files hold."""
         self._file.close(sync=False)
         current = self.path / self._files[-1].path
-        if not current.exists():
-            # The error came from creating the next split file: the bag ends with the last.
+        if len(self._files) > 1 and self._files[-1].message_count == 0:
+            # The error came from starting the next split file, which holds no message: the
+            # bag ends with the last one.
+            current.unlink(missing_ok=True)
             self._files.pop()
         else:
-            repair_file(current, [Metadata(name=ROSBAG2_RECORD,
-                                           metadata=self._rosbag2_record())])
-        # The open chunk was lost with the error, so count from the files themselves.
+            # Every message of the open chunk that still fits goes in, then the summary.
+            repair_file(current, [*self._unwritten_metadata,
+                                  Metadata(name=ROSBAG2_RECORD, metadata=self._rosbag2_record())],
+                        unwritten=self._unwritten, compression=self._compression_name)
+        # Count from the files themselves: they hold what fitted.
         self._counts = dict.fromkeys(self._topics, 0)
         for info in self._files:
             scan = scan_file(self.path / info.path)
@@ -441,6 +481,14 @@ class _BagFile:
 
     def tell(self) -> int:
         return self._size
+
+    def cut(self, size: int) -> None:
+        """Cut the file back to ``size`` bytes (after a failed write), if it is longer."""
+        if size < self._size:
+            self._size = size
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, size)
+                os.lseek(self._fd, size, os.SEEK_SET)
 
     def flush(self) -> None:
         """Nothing is buffered here."""
