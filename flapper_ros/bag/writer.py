@@ -51,6 +51,9 @@ LIBRARY = f'{LIBRARY_IDENTIFIER} (flapper_ros)'
 _MESSAGE_OVERHEAD = 31 + 16
 # The summary's fixed part and the rosbag2 record written on close, roughly.
 _TAIL_SIZE = 4096
+# A chunk is written this fraction of chunk_interval early (1/20: 50 ms of 1 s), as the
+# check that finds it due runs only with the next message or timer.
+_INTERVAL_MARGIN = 20
 
 
 class BagWriter:
@@ -65,8 +68,9 @@ class BagWriter:
     :param max_bag_duration: start a new file before a message would make the file span more
         than this many seconds of receive time (0: never).
     :param chunk_size: uncompressed bytes per MCAP chunk.
-    :param chunk_interval: a chunk is also written once its oldest message has waited this
-        many wall seconds (checked at each write and by :meth:`flush_due`); 0: by size only.
+    :param chunk_interval: a chunk is also written before its oldest message has waited this
+        many wall seconds since it arrived (checked at each write and by :meth:`flush_due`,
+        a twentieth of it early); 0: by size only.
     :param custom_data: string pairs for metadata.yaml ``custom_data``; :attr:`custom_data`
         can be changed until close().
     """
@@ -93,9 +97,9 @@ class BagWriter:
         self._max_size = int(max_bag_size)
         self._max_duration_ns = int(max_bag_duration * 1e9)
         self._chunk_size = int(chunk_size)
-        self._chunk_interval = float(chunk_interval)
-        # Monotonic time at which the open chunk got its first message; None: it is empty.
-        self._chunk_opened: float | None = None
+        self._chunk_interval_ns = int(chunk_interval * 1e9)
+        # When the open chunk's oldest message arrived (system clock, ns); None: it is empty.
+        self._chunk_opened: int | None = None
         self._topics: dict[str, TopicInfo] = {}
         self._counts: dict[str, int] = {}
         self._files: list[FileInfo] = []
@@ -218,7 +222,8 @@ class BagWriter:
             raise
         self._flushed_size = self._file.tell()
 
-    def write(self, topic: str, data: bytes, log_time: int, publish_time: int = 0) -> None:
+    def write(self, topic: str, data: bytes, log_time: int, publish_time: int = 0, *,
+              arrived: int | None = None) -> None:
         """
         Store one serialized message.
 
@@ -226,6 +231,9 @@ class BagWriter:
         :param data: the CDR bytes including the 4-byte encapsulation header.
         :param log_time: receive time, ns since the epoch (rosbag2's recv_timestamp).
         :param publish_time: send time, ns since the epoch (rosbag2's send_timestamp).
+        :param arrived: when the message arrived (system clock, ns); ``chunk_interval``
+            counts from there, so time it spent queued before this call counts too.
+            Default: now.
         :raises BagError: if the topic is unknown, or the bag cannot be written (close() then
             leaves a valid bag holding every message that fits).
         """
@@ -241,25 +249,33 @@ class BagWriter:
         self._pending += _MESSAGE_OVERHEAD + len(data)
         self._files[-1].add(log_time)
         self._counts[topic] += 1
-        if self._chunk_interval:
-            now = time.monotonic()
-            if self._chunk_opened is None:
-                self._chunk_opened = now
-            elif now - self._chunk_opened >= self._chunk_interval:
+        if self._chunk_interval_ns:
+            arrived = time.time_ns() if arrived is None else arrived
+            if self._chunk_opened is None or arrived < self._chunk_opened:
+                self._chunk_opened = arrived
+            # A little ahead of time: the next write (or flush_due) may come a bit late.
+            if self._chunk_due(self._chunk_interval_ns // _INTERVAL_MARGIN):
                 self._write_chunk()
 
-    def flush_due(self) -> None:
+    def flush_due(self, ahead: float = 0.0) -> None:
         """
-        Write the open chunk out if its oldest message has waited ``chunk_interval``.
+        Write the open chunk out if its oldest message will have waited ``chunk_interval``.
 
         Call it now and then while no message arrives; :meth:`write` checks it itself.
 
+        :param ahead: how long until the next call [s]: a chunk due by then is written now,
+            so no message waits longer than ``chunk_interval``.
         :raises BagError: if the chunk cannot be written.
         """
-        if (self._chunk_interval and self._chunk_opened is not None and not self._finished
-                and self._error is None
-                and time.monotonic() - self._chunk_opened >= self._chunk_interval):
+        if (not self._finished and self._error is None
+                and self._chunk_due(max(int(ahead * 1e9),
+                                        self._chunk_interval_ns // _INTERVAL_MARGIN))):
             self._write_chunk()
+
+    def _chunk_due(self, ahead_ns: int) -> bool:
+        return bool(self._chunk_interval_ns and self._chunk_opened is not None
+                    and time.time_ns() + ahead_ns - self._chunk_opened
+                    >= self._chunk_interval_ns)
 
     def _write_chunk(self) -> None:
         # Writer.flush() ends the chunk and writes it with its message indexes; the stream
@@ -334,7 +350,9 @@ class BagWriter:
             raise BagError(f'cannot write bag file {self.path / self._files[-1].path}: '
                            f'{err.strerror or err}') from err
         if not keeps_chunk and stream.tell() != before:
+            # The open chunk went out (by size, or asked to): a new one starts empty.
             self._unwritten.clear()
+            self._chunk_opened = None
         return result
 
     def _should_split(self, log_time: int, size: int) -> bool:

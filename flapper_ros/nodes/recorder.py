@@ -35,8 +35,8 @@ and 10000 deep; its queue is drained every round; each lone publisher's sequence
 DDS's ``message_lost`` events count any loss, which is logged and stored in metadata.yaml
 (``custom_data``: ``flapper_ros.received``, ``flapper_ros.lost``).
 
-Little lost on a crash: a chunk is written out once its oldest message has waited
-``--chunk-interval`` seconds (default 1), so after a SIGKILL ``flapper bag repair NAME``
+Little lost on a crash: a chunk is written out before its oldest message has waited
+``--chunk-interval`` seconds (default 1) since it arrived, so after a SIGKILL ``flapper bag repair NAME``
 recovers every message received up to that long before it.  A write error (disk full) stops
 the recording, leaves a valid bag holding every message received until then that fits (the
 open chunk is written in smaller pieces into the room left) and exits 1.  Bad options are a
@@ -187,9 +187,10 @@ class Recorder(Node):
             if type_name is not None:
                 self._subscribe(topic, type_name)
         self._discovery = self.create_timer(DISCOVERY_PERIOD, self._discover)
+        self._flush_period = chunk_interval / 4.0
         if chunk_interval > 0.0:
             # Between messages too, a chunk that has waited long enough is written out.
-            self.create_timer(chunk_interval / 4.0, self._flush_due)
+            self.create_timer(self._flush_period, self._flush_due)
         self.get_logger().info(
             f'recording {"all topics" if self._all else ", ".join(sorted(self._wanted))} '
             f'into {self.bag.path}')
@@ -378,7 +379,8 @@ class Recorder(Node):
     def _flush_due(self) -> None:
         if self.failed is None:
             try:
-                self.bag.flush_due()
+                # Due before the timer's next call: now (and the executor may be late).
+                self.bag.flush_due(ahead=self._flush_period)
             except BagError as err:
                 self._fail(err)
 
@@ -406,7 +408,8 @@ class Recorder(Node):
                     return
             log_time = clock.now().nanoseconds if self._sim_time else arrived
             try:
-                write(topic, data, log_time, info.get('source_timestamp') or 0)
+                write(topic, data, log_time, info.get('source_timestamp') or 0,
+                      arrived=arrived)
             except BagError as err:
                 self._fail(err)
 
