@@ -22,13 +22,16 @@ Bags that hold the whole truth: the simulator and the recorder as processes, thr
   publishes, from its first message on, also with the CPU kept busy beside it.
 - A parameter change in the first periods at ``real_time_factor`` 0 is analysed into two
   segments, each labelled with the parameters it ran with.
-- SIGKILL after 15 s at 100 Hz: ``flapper bag repair`` recovers at least 14 s of messages.
+- SIGKILL after 15 s at 100 Hz: ``flapper bag repair`` recovers at least 14 s of messages;
+  at 1 kHz after 6 s, every message that arrived up to a second before the kill, judged by
+  the DDS arrival times an independent subscriber logs.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -72,12 +75,20 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.payloads: dict[str, list[bytes]] = {t: [] for t in SIM_TOPICS}
+        # When DDS delivered each message to this reader (system clock, ns), as the
+        # recorder's log_time is: set on arrival, however late this process takes it.
+        self.received_ns: dict[str, list[int]] = {t: [] for t in SIM_TOPICS}
         for topic, (kind, durable) in SIM_TOPICS.items():
             qos = QoSProfile(depth=10000, durability=DurabilityPolicy.TRANSIENT_LOCAL
                              if durable else DurabilityPolicy.VOLATILE)
-            self.node.create_subscription(kind, topic, self.payloads[topic].append, qos,
-                                          raw=True)
+            self.node.create_subscription(kind, topic, self._taker(topic), qos, raw=True)
         self._clients: dict[str, Any] = {}
+
+    def _taker(self, topic: str) -> Callable[..., None]:
+        def take(data: bytes, info: dict[str, Any]) -> None:
+            self.payloads[topic].append(data)
+            self.received_ns[topic].append(info['received_timestamp'])
+        return take
 
     @property
     def counts(self) -> dict[str, int]:
@@ -273,3 +284,45 @@ def test_sigkill_after_15_s_at_100_hz_loses_at_most_a_second(spawn, probe, tmp_p
     # Byte for byte what the independent subscriber got.
     recorded = [m.data for m in read_messages(bag, ['/joint_states'], decode=False)]
     assert recorded == probe.payloads['/joint_states'][:len(recorded)]
+
+
+def test_sigkill_at_1_khz_loses_at_most_a_second(spawn, probe, tmp_path):
+    bag = tmp_path / 'killed'
+    recorder = spawn('recorder', '-o', str(bag))
+    wait_log(probe, recorder, 'into ')
+    spawn('sim', '--ros-args', '-p', 'publish_rate:=1000.0')
+    probe.spin_until(lambda: len(probe.payloads['/joint_states']) >= 6000, '6 s of data')
+    killed = time.time_ns()
+    recorder.kill()
+    recorder.wait(timeout=DEADLINE)
+    arrivals = probe.received_ns['/joint_states']
+    # What DDS had delivered to the probe by the kill, the probe may not have taken yet.
+    probe.spin_until(lambda: arrivals[-1] > killed, 'the probe to catch up with the kill')
+    repair = subprocess.run([FLAPPER, 'bag', 'repair', str(bag)], capture_output=True,
+                            text=True, timeout=DEADLINE)
+    assert repair.returncode == 0, repair.stderr
+    readers_agree(bag)
+    recorded = [m.data for m in read_messages(bag, ['/joint_states'], decode=False)]
+    # At 1 kHz DDS matching can outlast the simulator's latched history, so neither reader
+    # need start at t = 0; from its first message on the bag has no gap in the 1 ms grid,
+    # and is byte for byte what the probe got.
+    stamps = [stamp_ns(m.message) for m in read_messages(bag, ['/joint_states'])]
+    assert stamps == [stamps[0] + i * 1_000_000 for i in range(len(stamps))]
+    first = re.search(r'first message on /joint_states \(sequence (\d+)\)',
+                      recorder.log_path.read_text())
+    # The recorder's first message is the bag's first: nothing of the start was lost later.
+    assert first and stamps[0] == (int(first.group(1)) - 1) * 1_000_000
+    # Byte for byte what the probe got (a starved probe may miss some: matched by stamp).
+    seen = {stamp_ns(m): (data, at) for m, data, at in zip(
+        probe.messages('/joint_states'), probe.payloads['/joint_states'], arrivals)}
+    assert all(seen[stamp][0] == data for stamp, data in zip(stamps, recorded)
+               if stamp in seen)
+    # Every message that had arrived a second before the kill is in the bag: the first one
+    # missing (or, if the probe missed it, the last one kept) arrived less than a second
+    # before it.
+    after = seen.get(stamps[-1] + 1_000_000) or seen[stamps[-1]]
+    gap = killed - after[1]
+    print(f'recovered {len(recorded)} messages from t = {stamps[0] / 1e9:.3f} s; the probe '
+          f'had {sum(t <= killed for t in arrivals)}; the first missing one arrived '
+          f'{gap / 1e9:.3f} s before the kill')
+    assert gap <= 1_000_000_000
