@@ -36,11 +36,11 @@ DDS's ``message_lost`` events count any loss, which is logged and stored in meta
 (``custom_data``: ``flapper_ros.received``, ``flapper_ros.lost``).
 
 Little lost on a crash: a chunk is written out before its oldest message has waited
-``--chunk-interval`` seconds (default 1) since it arrived, so after a SIGKILL ``flapper bag repair NAME``
-recovers every message received up to that long before it.  A write error (disk full) stops
-the recording, leaves a valid bag holding every message received until then that fits (the
-open chunk is written in smaller pieces into the room left) and exits 1.  Bad options are a
-one-line error (exit 2) before anything is created.
+``--chunk-interval`` seconds (default 1) since it arrived, so after a SIGKILL
+``flapper bag repair NAME`` recovers every message received up to that long before it.
+A write error (disk full) stops the recording, leaves a valid bag holding every message
+received until then that fits (the open chunk is written in smaller pieces into the room
+left) and exits 1.  Bad options are a one-line error (exit 2) before anything is created.
 """
 
 from __future__ import annotations
