@@ -270,7 +270,8 @@ CHUNK_OVERHEAD = 49 + 15 + 83
 MESSAGE_OVERHEAD = 31 + 16
 
 
-def test_full_disk_keeps_every_message_that_fits(tmp_path):
+@pytest.mark.parametrize('compression', ['', 'zstd'])
+def test_full_disk_keeps_every_message_that_fits(tmp_path, compression):
     """A file size limit (what a full disk looks like to write()) mid-recording."""
     limit = 300_000
     script = textwrap.dedent(f"""
@@ -278,7 +279,8 @@ def test_full_disk_keeps_every_message_that_fits(tmp_path):
         sys.path.insert(0, {str(Path(__file__).parent)!r})
         from test_bag_writer import joint_state, topic
         from flapper_ros.bag import BagError, BagWriter
-        bag = BagWriter({str(tmp_path / 'full')!r}, chunk_size=32 * 1024)
+        bag = BagWriter({str(tmp_path / 'full')!r}, chunk_size=32 * 1024,
+                        compression={compression!r})
         bag.create()
         bag.add_topic(topic())
         data = joint_state(1, joints=8)
@@ -311,6 +313,11 @@ def test_full_disk_keeps_every_message_that_fits(tmp_path):
     assert [m.data for m in read_messages(bag, decode=False)] == [data] * kept
     assert [m.log_time for m in read_messages(bag, decode=False)] == [
         10**9 + i for i in range(kept)]
+    if compression:
+        # Compressed sizes are not known beforehand: what is left is less than a chunk of
+        # one message (at worst uncompressed, plus a zstd frame's header) needs.
+        assert limit - file.stat().st_size < MESSAGE_OVERHEAD + len(data) + CHUNK_OVERHEAD + 64
+        return
     # What fits, counted from sizes alone: a one-message bag gives the fixed part (header,
     # metadata, schema, channel, summary, footer) once its message and its chunk are taken
     # off; every further message costs its record and index entry, every further chunk

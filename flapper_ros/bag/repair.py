@@ -258,15 +258,21 @@ def repair_file(path: Path, extra_metadata: Sequence[Metadata] = (),
                 return scan_file(path)
         with open(path, 'r+b', buffering=0) as handle:
             records = _scan_records(path, handle)
+            unwritten = list(unwritten)
             while True:
                 try:
                     _write_tail(handle, records, list(extra_metadata))
                     break
                 except OSError as err:
-                    if err.errno not in _NO_SPACE or not records.drop_last_chunk():
+                    if err.errno not in _NO_SPACE:
                         raise
-            _append_unwritten(handle, records, list(unwritten), list(extra_metadata),
-                              compression)
+                    # No room for the summary: the newest chunk makes way, and its records
+                    # go back in front of the rest, to be written again in smaller pieces.
+                    dropped = records.drop_last_chunk(handle)
+                    if dropped is None:
+                        raise
+                    unwritten[:0] = dropped
+            _append_unwritten(handle, records, unwritten, list(extra_metadata), compression)
     except _NoHeader:
         _write_empty(path)
     except OSError as err:
@@ -311,13 +317,31 @@ class _Records:
     def data_end(self) -> int:
         return self.parts[-1].end if self.parts else self.header_end
 
-    def drop_last_chunk(self) -> bool:
-        """Forget the newest chunk and everything after it; False if there is none."""
+    def drop_last_chunk(self, handle: IO[bytes]) -> list[Schema | Channel | Message] | None:
+        """
+        Forget the newest chunk and everything after it; return the chunk's records.
+
+        :return: its schemas, channels and messages in order (read from ``handle``); None if
+            there is no chunk.
+        """
         chunks = [i for i, part in enumerate(self.parts) if part.chunk is not None]
         if not chunks:
-            return False
+            return None
+        part = self.parts[chunks[-1]]
         del self.parts[chunks[-1]:]
-        return True
+        raw = part.rewrite
+        if raw is None:
+            assert part.chunk is not None
+            handle.seek(part.offset)
+            raw = handle.read(part.chunk.chunk_length)
+        try:
+            chunk = next(StreamReader(io.BytesIO(raw), skip_magic=True, emit_chunks=True,
+                                      record_size_limit=None).records)
+            assert isinstance(chunk, Chunk)
+            return [r for _, r in _chunk_records(chunk, validate_crc=False)
+                    if isinstance(r, (Schema, Channel, Message))]
+        except Exception:
+            return []
 
     def schemas(self) -> dict[int, Schema]:
         return {s.id: s for part in self.parts for s in part.schemas}
