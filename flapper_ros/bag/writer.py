@@ -35,7 +35,7 @@ from flapper_ros.bag.format import (BagError, BagMetadata, FileInfo, MESSAGE_ENC
                                     ROSBAG2_RECORD, ROSBAG2_RECORD_KEY, storage_file_name,
                                     TopicInfo, write_metadata_yaml)
 from flapper_ros.bag.repair import repair_file, scan_file
-from mcap.records import Metadata
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
 
 # libmcap's default, which rosbag2 keeps (ROSBAG2_MCAP.md section 2).
@@ -51,6 +51,9 @@ LIBRARY = f'{LIBRARY_IDENTIFIER} (flapper_ros)'
 _MESSAGE_OVERHEAD = 31 + 16
 # The summary's fixed part and the rosbag2 record written on close, roughly.
 _TAIL_SIZE = 4096
+# A chunk is written this fraction of chunk_interval early (1/20: 50 ms of 1 s), as the
+# check that finds it due runs only with the next message or timer.
+_INTERVAL_MARGIN = 20
 
 
 class BagWriter:
@@ -65,8 +68,9 @@ class BagWriter:
     :param max_bag_duration: start a new file before a message would make the file span more
         than this many seconds of receive time (0: never).
     :param chunk_size: uncompressed bytes per MCAP chunk.
-    :param chunk_interval: a chunk is also written once its oldest message has waited this
-        many wall seconds (checked at each write and by :meth:`flush_due`); 0: by size only.
+    :param chunk_interval: a chunk is also written before its oldest message has waited this
+        many wall seconds since it arrived (checked at each write and by :meth:`flush_due`,
+        a twentieth of it early); 0: by size only.
     :param custom_data: string pairs for metadata.yaml ``custom_data``; :attr:`custom_data`
         can be changed until close().
     """
@@ -89,12 +93,13 @@ class BagWriter:
         self.path = Path(path)
         self.custom_data: dict[str, str] = dict(custom_data or {})
         self._compression = COMPRESSIONS[compression]
+        self._compression_name = '' if compression == 'none' else compression
         self._max_size = int(max_bag_size)
         self._max_duration_ns = int(max_bag_duration * 1e9)
         self._chunk_size = int(chunk_size)
-        self._chunk_interval = float(chunk_interval)
-        # Monotonic time at which the open chunk got its first message; None: it is empty.
-        self._chunk_opened: float | None = None
+        self._chunk_interval_ns = int(chunk_interval * 1e9)
+        # When the open chunk's oldest message arrived (system clock, ns); None: it is empty.
+        self._chunk_opened: int | None = None
         self._topics: dict[str, TopicInfo] = {}
         self._counts: dict[str, int] = {}
         self._files: list[FileInfo] = []
@@ -110,6 +115,11 @@ class BagWriter:
         # What close() will add: the summary repeats schemas and channels, plus the final
         # rosbag2 record and the indexes.
         self._tail_size = 0
+        # What the open file's writer holds in memory, not on disk (its open chunk's records),
+        # in order: after a write error as much of it as fits is still written.
+        self._unwritten: list[Schema | Channel | Message] = []
+        # Metadata records whose write failed: written with the repair, if there is room.
+        self._unwritten_metadata: list[Metadata] = []
         self._error: OSError | None = None
         self._finished = False
         self._closed = False
@@ -204,10 +214,16 @@ class BagWriter:
         self._check_writable()
         record = (name, dict(data))
         self._records.append(record)
-        self._guard(self._mcap.add_metadata, *record)
+        try:
+            # Written outside the open chunk, which stays in memory.
+            self._guard(self._mcap.add_metadata, *record, keeps_chunk=True)
+        except BagError:
+            self._unwritten_metadata.append(Metadata(name=name, metadata=dict(data)))
+            raise
         self._flushed_size = self._file.tell()
 
-    def write(self, topic: str, data: bytes, log_time: int, publish_time: int = 0) -> None:
+    def write(self, topic: str, data: bytes, log_time: int, publish_time: int = 0, *,
+              arrived: int | None = None) -> None:
         """
         Store one serialized message.
 
@@ -215,38 +231,51 @@ class BagWriter:
         :param data: the CDR bytes including the 4-byte encapsulation header.
         :param log_time: receive time, ns since the epoch (rosbag2's recv_timestamp).
         :param publish_time: send time, ns since the epoch (rosbag2's send_timestamp).
-        :raises BagError: if the topic is unknown, or the bag cannot be written (the message
-            and the open chunk are then lost; close() still leaves a valid bag).
+        :param arrived: when the message arrived (system clock, ns); ``chunk_interval``
+            counts from there, so time it spent queued before this call counts too.
+            Default: now.
+        :raises BagError: if the topic is unknown, or the bag cannot be written (close() then
+            leaves a valid bag holding every message that fits).
         """
         self._check_writable()
         channel = self._channels.get(topic)
         if channel is None:
             raise BagError(f'topic {topic} was not added to bag {self.path}')
         if self._should_split(log_time, len(data)):
-            self._guard(self._split)
+            self._split()
+        self._unwritten.append(Message(channel_id=channel, log_time=log_time, data=data,
+                                       publish_time=publish_time, sequence=0))
         self._guard(self._mcap.add_message, channel, log_time, data, publish_time)
         self._pending += _MESSAGE_OVERHEAD + len(data)
         self._files[-1].add(log_time)
         self._counts[topic] += 1
-        if self._chunk_interval:
-            now = time.monotonic()
-            if self._chunk_opened is None:
-                self._chunk_opened = now
-            elif now - self._chunk_opened >= self._chunk_interval:
+        if self._chunk_interval_ns:
+            arrived = time.time_ns() if arrived is None else arrived
+            if self._chunk_opened is None or arrived < self._chunk_opened:
+                self._chunk_opened = arrived
+            # A little ahead of time: the next write (or flush_due) may come a bit late.
+            if self._chunk_due(self._chunk_interval_ns // _INTERVAL_MARGIN):
                 self._write_chunk()
 
-    def flush_due(self) -> None:
+    def flush_due(self, ahead: float = 0.0) -> None:
         """
-        Write the open chunk out if its oldest message has waited ``chunk_interval``.
+        Write the open chunk out if its oldest message will have waited ``chunk_interval``.
 
         Call it now and then while no message arrives; :meth:`write` checks it itself.
 
+        :param ahead: how long until the next call [s]: a chunk due by then is written now,
+            so no message waits longer than ``chunk_interval``.
         :raises BagError: if the chunk cannot be written.
         """
-        if (self._chunk_interval and self._chunk_opened is not None and not self._finished
-                and self._error is None
-                and time.monotonic() - self._chunk_opened >= self._chunk_interval):
+        if (not self._finished and self._error is None
+                and self._chunk_due(max(int(ahead * 1e9),
+                                        self._chunk_interval_ns // _INTERVAL_MARGIN))):
             self._write_chunk()
+
+    def _chunk_due(self, ahead_ns: int) -> bool:
+        return bool(self._chunk_interval_ns and self._chunk_opened is not None
+                    and time.time_ns() + ahead_ns - self._chunk_opened
+                    >= self._chunk_interval_ns)
 
     def _write_chunk(self) -> None:
         # Writer.flush() ends the chunk and writes it with its message indexes; the stream
@@ -266,10 +295,8 @@ class BagWriter:
         if not self._finished and self._files:
             self._finished = True
             if self._error is None:
-                try:
-                    self._close_file()
-                except OSError as err:
-                    self._error = err
+                with contextlib.suppress(BagError):
+                    self._guard(self._close_file)
             if self._error is not None:
                 self._recover()
         return self.metadata
@@ -304,14 +331,29 @@ class BagWriter:
             raise BagError(f'bag {self.path} stopped after a write error: '
                            f'{self._error.strerror or self._error}')
 
-    def _guard(self, action, *args) -> object:
-        """Run a write; turn an OSError into a BagError and remember it."""
+    def _guard(self, action, *args, keeps_chunk: bool = False) -> object:
+        """
+        Run a write of the open file; turn an OSError into a BagError and remember it.
+
+        A failed write is cut back to where the call started (the writer may have got a
+        chunk out and not its indexes), so the file ends with complete records and
+        :attr:`_unwritten` is exactly what is not on disk.  A call that wrote something
+        wrote the open chunk too, unless ``keeps_chunk`` (a Metadata record).
+        """
+        stream = self._file
+        before = stream.tell()
         try:
-            return action(*args)
+            result = action(*args)
         except OSError as err:
+            stream.cut(before)
             self._error = err
             raise BagError(f'cannot write bag file {self.path / self._files[-1].path}: '
                            f'{err.strerror or err}') from err
+        if not keeps_chunk and stream.tell() != before:
+            # The open chunk went out (by size, or asked to): a new one starts empty.
+            self._unwritten.clear()
+            self._chunk_opened = None
+        return result
 
     def _should_split(self, log_time: int, size: int) -> bool:
         current = self._files[-1]
@@ -344,6 +386,8 @@ class BagWriter:
                               compression=self._compression)
         self._channels.clear()
         self._schemas.clear()
+        self._unwritten = []
+        self._unwritten_metadata = []
         self._tail_size = _TAIL_SIZE
         self._mcap.start(profile=PROFILE, library=LIBRARY)
         # rosbag2 writes its metadata when a file opens and again when it closes (section 6).
@@ -366,18 +410,28 @@ class BagWriter:
         self._file.close()
 
     def _split(self) -> None:
-        self._close_file()
-        self._open_file()
+        self._guard(self._close_file)
+        try:
+            self._open_file()
+        except OSError as err:
+            self._error = err
+            raise BagError(f'cannot write bag file {self.path / self._files[-1].path}: '
+                           f'{err.strerror or err}') from err
         self._chunk_opened = None
 
     def _register(self, topic: TopicInfo) -> None:
         schema = self._schemas.get(topic.msgtype)
         if schema is None:
             encoding, text = message_definition(topic.msgtype)
+            self._unwritten.append(Schema(id=len(self._schemas) + 1, name=topic.msgtype,
+                                          encoding=encoding, data=text.encode()))
             schema = self._mcap.register_schema(topic.msgtype, encoding, text.encode())
             self._schemas[topic.msgtype] = schema
             self._tail_size += len(text) + len(topic.msgtype)
         self._tail_size += sum(map(len, topic.channel_metadata().values())) + len(topic.name)
+        self._unwritten.append(Channel(id=len(self._channels) + 1, topic=topic.name,
+                                       message_encoding=MESSAGE_ENCODING, schema_id=schema,
+                                       metadata=topic.channel_metadata()))
         self._channels[topic.name] = self._mcap.register_channel(
             topic.name, MESSAGE_ENCODING, schema, topic.channel_metadata())
 
@@ -388,13 +442,17 @@ class BagWriter:
         """After a write error: make the open file valid and count what the files hold."""
         self._file.close(sync=False)
         current = self.path / self._files[-1].path
-        if not current.exists():
-            # The error came from creating the next split file: the bag ends with the last.
+        if len(self._files) > 1 and self._files[-1].message_count == 0:
+            # The error came from starting the next split file, which holds no message: the
+            # bag ends with the last one.
+            current.unlink(missing_ok=True)
             self._files.pop()
         else:
-            repair_file(current, [Metadata(name=ROSBAG2_RECORD,
-                                           metadata=self._rosbag2_record())])
-        # The open chunk was lost with the error, so count from the files themselves.
+            # Every message of the open chunk that still fits goes in, then the summary.
+            repair_file(current, [*self._unwritten_metadata,
+                                  Metadata(name=ROSBAG2_RECORD, metadata=self._rosbag2_record())],
+                        unwritten=self._unwritten, compression=self._compression_name)
+        # Count from the files themselves: they hold what fitted.
         self._counts = dict.fromkeys(self._topics, 0)
         for info in self._files:
             scan = scan_file(self.path / info.path)
@@ -441,6 +499,14 @@ class _BagFile:
 
     def tell(self) -> int:
         return self._size
+
+    def cut(self, size: int) -> None:
+        """Cut the file back to ``size`` bytes (after a failed write), if it is longer."""
+        if size < self._size:
+            self._size = size
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, size)
+                os.lseek(self._fd, size, os.SEEK_SET)
 
     def flush(self) -> None:
         """Nothing is buffered here."""
