@@ -43,6 +43,7 @@ from flapper_ros.core.granular import GranularMedium, torque_kernel
 from flapper_ros.core.jit import kernel
 from flapper_ros.core.medium import DRAG_RATIO, Medium
 from flapper_ros.core.quadrature import gauss_legendre
+from flapper_ros.core.waveform import drive_velocity, SINE, SINE_CODE, Waveform
 
 __all__ = ['GranularModel', 'integrate', 'Model', 'Pass', 'radau_step', 'RadauStep',
            'rate_slope', 'SolverError', 'stroke_sign', 'turn_stroke', 'ViscousModel']
@@ -54,21 +55,24 @@ NEWTON_MAX = 20
 
 
 GRANULAR, VISCOUS = 0, 1
+# A model as the compiled kernels take it (see GranularModel.kernel_args).
+KernelArgs = tuple[int, int, float, float, float, float, float]
 
 
 @kernel
-def _rate(kind: int, b: float, t: float) -> float:
-    return abs(b * math.cos(t)) if kind == GRANULAR else 1.0
+def _rate(kind: int, wave: int, shape: float, b: float, t: float) -> float:
+    return abs(b * drive_velocity(wave, shape, t)) if kind == GRANULAR else 1.0
 
 
 @kernel
-def _residual(kind: int, b: float, K: float, mu2: float, weight: float,  # noqa: N803
-              t: float, x: float, w: float, derivatives: bool) -> tuple[float, float, float]:
+def _residual(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+              mu2: float, weight: float, t: float, x: float, w: float, derivatives: bool
+              ) -> tuple[float, float, float]:
     """Return the DAE's algebraic residual and its derivatives in ``x`` and ``w``."""
     if kind == GRANULAR:
         value, d_phi, d_w = torque_kernel(x, w, mu2, weight, derivatives)
         return value + K * x, d_phi + K, d_w
-    half_bc = 0.5 * b * math.cos(t)
+    half_bc = 0.5 * b * drive_velocity(wave, shape, t)
     return w / 3.0 + K * x + half_bc * math.cos(x), K - half_bc * math.sin(x), 1.0 / 3.0
 
 
@@ -90,17 +94,24 @@ class GranularModel:
     medium: GranularMedium
     b: float
     K: float  # noqa: N815 (the paper's name)
+    waveform: Waveform = SINE
 
     kind: ClassVar[Medium] = Medium.GRANULAR
     strokes: ClassVar[bool] = Medium.GRANULAR.strokes
 
     @cached_property
-    def kernel_args(self) -> tuple[int, float, float, float, float]:
-        """Return the model as the compiled kernels take it: kind, b, K, sin^2 g0, weight."""
-        return GRANULAR, self.b, self.K, self.medium.mu2, self.medium.weight
+    def kernel_args(self) -> KernelArgs:
+        """
+        Return the model as the compiled kernels take it.
+
+        Kind, waveform code and shape, b, K, sin^2 g0, weight.
+        """
+        return (GRANULAR, *self.waveform.kernel_args, self.b, self.K, self.medium.mu2,
+                self.medium.weight)
 
     def rate(self, t: float) -> float:
-        return _rate(GRANULAR, self.b, t)
+        _, wave, shape, b, *_ = self.kernel_args
+        return _rate(GRANULAR, wave, shape, b, t)
 
     def residual(self, t: float, phi: float, w: float, derivatives: bool = True
                  ) -> tuple[float, float, float]:
@@ -189,16 +200,22 @@ class ViscousModel:
     b: float
     K: float  # noqa: N815
     drag_ratio: float = DRAG_RATIO
+    waveform: Waveform = SINE
 
     kind: ClassVar[Medium] = Medium.VISCOUS
     strokes: ClassVar[bool] = Medium.VISCOUS.strokes
 
     @cached_property
-    def kernel_args(self) -> tuple[int, float, float, float, float]:
-        return VISCOUS, self.b, self.K, 0.0, 0.0
+    def kernel_args(self) -> KernelArgs:
+        return (VISCOUS, *self.waveform.kernel_args, self.b, self.K, 0.0, 0.0)
 
     def rate(self, t: float) -> float:
-        return _rate(VISCOUS, self.b, t)
+        return 1.0
+
+    def drive(self, t: float) -> float:
+        """Return the driven end's velocity ``b Y'(t)`` (``b cos t`` for the sine)."""
+        _, wave, shape, b, *_ = self.kernel_args
+        return b * (math.cos(t) if wave == SINE_CODE else drive_velocity(wave, shape, t))
 
     def residual(self, t: float, theta: float, w: float, derivatives: bool = True
                  ) -> tuple[float, float, float]:
@@ -208,7 +225,7 @@ class ViscousModel:
         return theta
 
     def solve(self, t: float, theta: float, w: float = 0.0) -> tuple[float, int]:
-        return -3.0 * (self.K * theta + 0.5 * self.b * math.cos(t) * math.cos(theta)), 0
+        return -3.0 * (self.K * theta + 0.5 * self.drive(t) * math.cos(theta)), 0
 
     def forces(self, t: float, theta: float, w: float, sigma: float) -> tuple[float, float, float]:
         """
@@ -217,7 +234,7 @@ class ViscousModel:
         Force scale ``xi_perp L^2 omega``; from eq. 2.3 with ``u = b cos t e_y + s w n``.
         """
         c, s = math.cos(theta), math.sin(theta)
-        bc = self.b * math.cos(t)
+        bc = self.drive(t)
         tangential = bc * s / self.drag_ratio  # int xi_par u.t ds / xi_perp
         normal = bc * c + 0.5 * w  # int u.n ds
         return (-(tangential * c - normal * s), -(tangential * s + normal * c),
@@ -262,11 +279,12 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
 
 
 @kernel
-def _radau_newton(kind: int, b: float, K: float, mu2: float, weight: float,  # noqa: N803
-                  t0: float, x0: float, h: float, w1: float, w2: float
-                  ) -> tuple[bool, float, float, float, float, float, int]:
+def _radau_newton(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+                  mu2: float, weight: float, t0: float, x0: float, h: float, w1: float,
+                  w2: float) -> tuple[bool, float, float, float, float, float, int]:
     """Newton's method for the Radau stage rates; ``(converged, w1, w2, x1, x2, g2, n)``."""
-    b1, b2 = h * _rate(kind, b, t0 + C1 * h), h * _rate(kind, b, t0 + C2 * h)
+    b1 = h * _rate(kind, wave, shape, b, t0 + C1 * h)
+    b2 = h * _rate(kind, wave, shape, b, t0 + C2 * h)
     t1, t2 = t0 + C1 * h, t0 + C2 * h
     # Newton converges fast: after a correction of 1e-10 the error left is far below it.
     # The Jacobian is evaluated at the first iterate only (simplified Newton, as in Hairer's
@@ -278,8 +296,8 @@ def _radau_newton(kind: int, b: float, K: float, mu2: float, weight: float,  # n
     for iteration in range(1, NEWTON_MAX + 1):
         x1 = x0 + A11 * b1 * w1 + A12 * b2 * w2
         x2 = x0 + A21 * b1 * w1 + A22 * b2 * w2
-        r1, r1x, r1w = _residual(kind, b, K, mu2, weight, t1, x1, w1, fresh)
-        r2, r2x, r2w = _residual(kind, b, K, mu2, weight, t2, x2, w2, fresh)
+        r1, r1x, r1w = _residual(kind, wave, shape, b, K, mu2, weight, t1, x1, w1, fresh)
+        r2, r2x, r2w = _residual(kind, wave, shape, b, K, mu2, weight, t2, x2, w2, fresh)
         if fresh:
             m11, m12 = r1x * A11 * b1 + r1w, r1x * A12 * b2
             m21, m22 = r2x * A21 * b1, r2x * A22 * b2 + r2w

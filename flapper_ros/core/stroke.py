@@ -21,6 +21,12 @@ for every ``b``.  Every periodic orbit, whatever ``b``, is a piece of the one tr
 starts at the stationary angle ``Theta`` (sec. IV B) and falls towards ``-Theta``; tabulated
 once, it gives the thrust for all ``b`` at the cost of about one
 :func:`~flapper_ros.core.thrust.mean_thrust` call (:func:`stroke_thrust`).
+
+The same holds for every drive waveform (:mod:`flapper_ros.core.waveform`): the orbit, a
+piece of the path ``phi(s)``, is the same for all of them, and a waveform changes ``F`` only
+through the time the stroke spends at each point of it, ``F = -(1/pi) int F_x(s(t)) dt``
+with ``s = s0 + b (1 + Y(t))``.  For the triangle that is the plain average of ``-F_x`` over
+the stroke's travel, times ``2/pi``.
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.medium import GAMMA0, Medium, RATIO
 from flapper_ros.core.quadrature import gauss_legendre
 from flapper_ros.core.thrust import make_model, SteadyState, thrust_floor
+from flapper_ros.core.waveform import SINE, Waveform
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
 
@@ -161,14 +168,16 @@ class _Stroke:
         """Return ``phi`` at distances ``s >= 0`` from the start of the table."""
         return np.asarray(self.phi_of_s(np.minimum(s, self.end)))
 
-    def thrust(self, bs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def thrust(self, bs: np.ndarray, waveform: Waveform = SINE
+               ) -> tuple[np.ndarray, np.ndarray]:
         """
         Return the mean thrust and the amplitude ``phi(s0)`` of the orbit for each ``b > 0``.
 
         The orbit starts at the distance ``s0`` where ``phi(s0 + 2 b) = -phi(s0)`` (the
         half-period symmetry), found by bisection (the left side falls strictly with
-        ``s0``).  Then ``F = -(1/pi) int F_x dt`` over ``t`` in ``[-pi/2, pi/2]`` with ``s = s0
-        + b (1 + sin t)``: Gauss rules between breakpoints at every table node the stroke
+        ``s0``); it depends on the path alone, not on the waveform.  Then ``F = -(1/pi) int
+        F_x dt`` over ``t`` in ``[-pi/2, pi/2]`` with ``s = s0 + b (1 + Y(t))`` (``Y = sin``
+        for the sine): Gauss rules between breakpoints at every table node the stroke
         passes, so that the integrand is smooth between them.
         """
         lo, hi = np.zeros_like(bs), np.full_like(bs, self.s_zero)
@@ -182,10 +191,10 @@ class _Stroke:
         for b, s0 in zip(bs, starts):
             passed = self.breaks[(self.breaks > s0) & (self.breaks < s0 + 2.0 * b)]
             t = np.unique(np.concatenate(
-                (uniform, np.arcsin(np.clip((passed - s0) / b - 1.0, -1.0, 1.0)))))
+                (uniform, waveform.phase_of((passed - s0) / b - 1.0))))
             width = np.diff(t)[:, None]
             nodes = t[:-1, None] + width * _GAUSS_X
-            parts.append((s0 + b * (1.0 + np.sin(nodes))).ravel())
+            parts.append((s0 + b * (1.0 + waveform.position(nodes))).ravel())
             weights.append((width * _GAUSS_W).ravel())
             counts.append(nodes.size)
         fx = self.fx_of_s(np.minimum(np.concatenate(parts), self.end))
@@ -195,10 +204,12 @@ class _Stroke:
 
 
 def stroke_thrust(K: float, bs: Sequence[float], *, ratio: float = RATIO,  # noqa: N803
-                  gamma0: float = GAMMA0, rtol: float = 1e-6, max_nodes: int = 4096
-                  ) -> list[SteadyState]:
+                  gamma0: float = GAMMA0, rtol: float = 1e-6, max_nodes: int = 4096,
+                  waveform: Waveform = SINE) -> list[SteadyState]:
     """
     Return the granular periodic steady state for every amplitude in ``bs`` at one ``K_g``.
+
+    ``waveform``: the drive (the sine by default); see the module's docstring.
 
     Same results as :func:`~flapper_ros.core.thrust.mean_thrust` to ``rtol`` (with its floor of
     ``1e-3 J_max``), from one tabulated stroke (see the module's docstring) whose nodes are
@@ -222,13 +233,13 @@ def stroke_thrust(K: float, bs: Sequence[float], *, ratio: float = RATIO,  # noq
         return [SteadyState(Medium.GRANULAR, float(b), float(K), 0.0, 0.0, 0.0, 0) for b in bs]
     floor = thrust_floor(model)
     table = _Stroke(model, 32)
-    previous, _ = table.thrust(amplitudes[moving])
+    previous, _ = table.thrust(amplitudes[moving], waveform)
     while True:
         if 2 * table.n > max_nodes:
             raise SolverError(f'stroke table did not reach rtol={rtol:g} within {max_nodes} '
                               'nodes per piece')
         table = _Stroke(model, 2 * table.n, table)
-        thrust, amplitude = table.thrust(amplitudes[moving])
+        thrust, amplitude = table.thrust(amplitudes[moving], waveform)
         error = np.abs(thrust - previous)
         if np.all(error <= rtol * np.maximum(np.abs(thrust), floor)):
             break

@@ -37,6 +37,7 @@ from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
 from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.waveform import SINE, Waveform
 from scipy.optimize import brentq
 
 __all__ = ['config_model', 'graded_steps', 'half_period', 'make_model', 'march', 'mean_thrust',
@@ -57,9 +58,13 @@ class SteadyState:
 
 
 def make_model(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noqa: N803
-               gamma0: float = GAMMA0, drag_ratio: float = DRAG_RATIO) -> Model:
+               gamma0: float = GAMMA0, drag_ratio: float = DRAG_RATIO,
+               waveform: Waveform = SINE) -> Model:
     """
     Build the dimensionless model, validating every argument.
+
+    :param waveform: the driven end's motion (:mod:`flapper_ros.core.waveform`), the sine's
+        by default.
 
     :raises ConfigurationError: (a ``ValueError``) naming the argument out of its domain.
     """
@@ -71,10 +76,10 @@ def make_model(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noqa
     if not (math.isfinite(K) and K > 0.0):
         raise ConfigurationError(f'K must be finite and > 0, got {K!r}')
     if kind is Medium.GRANULAR:
-        return GranularModel(GranularMedium(ratio, gamma0), b, K)
+        return GranularModel(GranularMedium(ratio, gamma0), b, K, waveform)
     if not (math.isfinite(drag_ratio) and drag_ratio > 0.0):
         raise ConfigurationError(f'drag_ratio must be finite and > 0, got {drag_ratio!r}')
-    return ViscousModel(b, K, drag_ratio)
+    return ViscousModel(b, K, drag_ratio, waveform)
 
 
 def config_model(config: FlapperConfig) -> Model:
@@ -229,9 +234,14 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
 
 def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noqa: N803
                 gamma0: float = GAMMA0, drag_ratio: float = DRAG_RATIO,
-                rtol: float = 1e-6, max_steps: int = 1 << 14) -> SteadyState:
+                rtol: float = 1e-6, max_steps: int = 1 << 14,
+                waveform: Waveform = SINE) -> SteadyState:
     """
     Return the periodic steady state and its mean propulsive force ``F``.
+
+    By direct time integration of the drive ``waveform`` (the paper's sine by default);
+    the turning points are at ``t = +-pi/2`` for every waveform, and the grids end steps
+    there, so a triangle's velocity jump never falls inside a step.
 
     :param rtol: accuracy wanted on ``F``, relative to ``|F|`` but at least to
         ``1e-3 J_max`` in granular media and ``1e-9 b^2`` in viscous fluids, so that a
@@ -241,7 +251,8 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
     """
     if not (math.isfinite(rtol) and rtol > 0.0):
         raise ConfigurationError(f'rtol must be finite and > 0, got {rtol!r}')
-    model = make_model(medium, b, K, ratio=ratio, gamma0=gamma0, drag_ratio=drag_ratio)
+    model = make_model(medium, b, K, ratio=ratio, gamma0=gamma0, drag_ratio=drag_ratio,
+                       waveform=waveform)
     kind = model.kind
     if b == 0.0:
         return SteadyState(kind, b, K, 0.0, 0.0, 0.0, 0)
@@ -254,7 +265,7 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
     trace: Trace = []
     # Start with steps of at most about one rod length of the driven end's travel.
     n = 8
-    while n < 8.0 * abs(b):
+    while n < 8.0 * abs(b) * waveform.peak_velocity:
         n *= 2
     while n <= max_steps:
         # The orbit and its thrust on one grid, graded where the last level found phi = 0.
