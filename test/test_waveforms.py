@@ -164,3 +164,17 @@ def test_viscous_waveform_thrust_against_scipy(wave):
     reference = -half(theta0)[1] / math.pi
     state = mean_thrust('viscous', b, K, rtol=1e-9, waveform=wave)
     assert state.mean_thrust == pytest.approx(reference, rel=1e-7)
+
+
+def test_flapper_thrust_takes_the_waveform(capsys):
+    from flapper_ros.cli.thrust import main
+    import json
+
+    assert main(['-b', '1', '-K', '1.3', '--waveform', 'tanh:4', '--json']) == 0
+    row = json.loads(capsys.readouterr().out)[0]
+    assert row['waveform'] == 'tanh:4'
+    assert row['mean_thrust'] == mean_thrust('granular', 1.0, 1.3,
+                                             waveform=Waveform('tanh', 4.0)).mean_thrust
+    with pytest.raises(SystemExit) as exit_:
+        main(['-b', '1', '-K', '1.3', '--waveform', 'square'])
+    assert exit_.value.code == 2

@@ -16,8 +16,8 @@
 The option groups that several commands share, each defined once with one set of defaults.
 
 - :func:`add_model_options`: the dimensionless model, ``--medium -b -K --ratio --gamma0
-  --drag-ratio --rtol`` (``flapper thrust`` and ``flapper sweep``); one value each, or, for a
-  grid, any number of values and ``START:STOP:COUNT[:log]`` ranges.
+  --drag-ratio --waveform --rtol`` (``flapper thrust`` and ``flapper sweep``); one value each,
+  or, for a grid, any number of values and ``START:STOP:COUNT[:log]`` ranges (one waveform).
 - :func:`add_pool_options`: ``--workers`` and ``--no-progress`` (``flapper sweep`` and
   ``flapper figures``).
 """
@@ -30,6 +30,7 @@ from typing import Any
 
 from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, MEDIA, Medium, RATIO
+from flapper_ros.core.waveform import Waveform, WAVEFORMS
 import numpy as np
 
 # The accuracy of F asked for by default: that of flapper_ros.core.thrust.mean_thrust.
@@ -69,6 +70,13 @@ def _values_type(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(str(err)) from None
 
 
+def _waveform_type(text: str) -> Waveform:
+    try:
+        return Waveform.parse(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
 def add_model_options(parser: argparse.ArgumentParser, *, grid: bool = False) -> None:
     """
     Add the model's options to ``parser``.
@@ -97,6 +105,12 @@ def add_model_options(parser: argparse.ArgumentParser, *, grid: bool = False) ->
                             f'{math.degrees(GAMMA0):g} deg)')
     group.add_argument('--drag-ratio', **many,
                        help=f'viscous resistance ratio xi_perp/xi_par (default {DRAG_RATIO:g})')
+    group.add_argument('--waveform', type=_waveform_type, default=Waveform(),
+                       metavar='|'.join(WAVEFORMS[:2]) + '|tanh:S',
+                       help='drive waveform of the driven end: sine (default, the paper\'s), '
+                            'triangle (constant-speed strokes), or tanh:S, '
+                            'y = b tanh(S sin t)/tanh(S), from the sine (S -> 0) towards a '
+                            'square wave (S >> 1)')
     group.add_argument('--rtol', type=float, default=RTOL,
                        help=f'accuracy of F (default {RTOL:g})')
 

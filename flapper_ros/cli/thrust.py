@@ -106,12 +106,14 @@ def _rows(args: argparse.Namespace) -> list[dict]:
         medium_kw.pop('gamma0', None)
     rows = []
     for (b, k), config in zip(pairs, configs):
-        state = mean_thrust(args.medium, b, k, rtol=args.rtol, **medium_kw)
+        state = mean_thrust(args.medium, b, k, rtol=args.rtol, waveform=args.waveform,
+                            **medium_kw)
         violation = orbit_violation(args.medium, b, k, state.mean_thrust,
                                     state.theta_amplitude)
         if violation is not None:
             raise SolverError(f'no physical steady state at b = {b:g}, K = {k:g}: {violation}')
-        row = {'medium': args.medium, 'b': b, 'K': k, 'mean_thrust': state.mean_thrust,
+        row = {'medium': args.medium, 'waveform': str(args.waveform), 'b': b, 'K': k,
+               'mean_thrust': state.mean_thrust,
                'theta_amplitude': state.theta_amplitude, 'error_estimate': state.error}
         if config is not None:
             row.update(amplitude=config.amplitude, stiffness=config.stiffness,
