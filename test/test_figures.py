@@ -27,9 +27,11 @@ from flapper_ros.studies.figures import read_csv, ridge
 import numpy as np
 import pytest
 
-FIGURES = ('fig2_viscous', 'fig3_granular', 'fig4_theta', 'fig5_large_b', 'fig6_map')
+FIGURES = ('fig2_viscous', 'fig3_granular', 'fig4_theta', 'fig5_large_b', 'fig6_map',
+           'fig7_waveforms')
 TABLES = ('fig2_viscous', 'fig3a_granular_K', 'fig3b_granular_b', 'fig3a_insets_theta',
-          'fig4_theta', 'fig5_large_b', 'fig6_map', 'fig6_ridge', 'key_numbers')
+          'fig4_theta', 'fig5_large_b', 'fig6_map', 'fig6_ridge', 'fig7_waveforms',
+          'key_numbers')
 
 
 @pytest.fixture(scope='module')
@@ -159,3 +161,21 @@ def test_ridge_finds_a_parabola_vertex_between_grid_points():
 def test_bad_workers_is_one_line_error(capsys):
     assert main(['--workers', '0']) == 2
     assert capsys.readouterr().err == 'flapper figures: error: --workers must be >= 1, got 0\n'
+
+
+def test_waveform_figure_against_direct_integration(run, keys):
+    # Fig. 7 comes from the stroke method; the core's time integration with each waveform's
+    # velocity must give the same thrust, and the best shape must beat every curve drawn.
+    from flapper_ros.core.thrust import mean_thrust
+    from flapper_ros.core.waveform import Waveform
+
+    table = read_csv(run[0] / 'fig7_waveforms.csv')
+    for row in (table[0], table[len(table) // 2], table[-1]):
+        for name, wave in (('sine', Waveform()), ('triangle', Waveform('triangle')),
+                           ('tanh:8', Waveform('tanh', 8.0))):
+            direct = mean_thrust('granular', 1.0, row['K_g'], rtol=1e-6, waveform=wave)
+            assert row[f'F_{name}'] == pytest.approx(direct.mean_thrust, rel=1e-3), name
+    for row in table:
+        drawn = [v for k, v in row.items() if k.startswith('F_') and k != 'F_best']
+        assert row['F_best'] >= max(drawn) - 1e-9
+    assert keys['waveform sine: max F (b=1)'] == pytest.approx(0.854, abs=2e-3)

@@ -178,3 +178,23 @@ def test_flapper_thrust_takes_the_waveform(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(['-b', '1', '-K', '1.3', '--waveform', 'square'])
     assert exit_.value.code == 2
+
+
+def test_tanh_family_tends_to_the_square_wave_limit():
+    # As S grows the end rests at -b and then at b, half a period each: F tends to the mean
+    # of the thrust densities at the two ends of the (path-only) orbit, -F_x at phi0 and at
+    # -phi0, computed here from the core's torque balance and forces alone.
+    b, K = 1.0, 1.3  # noqa: N806
+    model = make_model('granular', b, K)
+    phi0 = mean_thrust('granular', b, K, rtol=1e-9).theta_amplitude
+
+    def density(phi):
+        return -model.forces(0.0, phi, model.solve(0.0, phi, 0.0)[0], 1.0)[0]
+
+    square = 0.5 * (density(phi0) + density(-phi0))
+    gaps = [square - stroke_thrust(K, [b], rtol=1e-8, waveform=Waveform('tanh', s))[0]
+            .mean_thrust for s in (12.5, 25.0, 50.0)]
+    assert all(g > 0.0 for g in gaps)
+    # The end leaves its rest within |t| ~ 1/S: the gap falls about twofold per doubling.
+    for coarse, fine in zip(gaps, gaps[1:]):
+        assert 1.6 <= coarse / fine <= 2.4

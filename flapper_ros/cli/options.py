@@ -107,7 +107,7 @@ def add_model_options(parser: argparse.ArgumentParser, *, grid: bool = False) ->
                        help=f'viscous resistance ratio xi_perp/xi_par (default {DRAG_RATIO:g})')
     group.add_argument('--waveform', type=_waveform_type, default=Waveform(),
                        metavar='|'.join(WAVEFORMS[:2]) + '|tanh:S',
-                       help='drive waveform of the driven end: sine (default, the paper\'s), '
+                       help='drive waveform of the driven end: sine (default, the paper), '
                             'triangle (constant-speed strokes), or tanh:S, '
                             'y = b tanh(S sin t)/tanh(S), from the sine (S -> 0) towards a '
                             'square wave (S >> 1)')

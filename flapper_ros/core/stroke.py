@@ -250,3 +250,36 @@ def stroke_thrust(K: float, bs: Sequence[float], *, ratio: float = RATIO,  # noq
     out_f[moving], out_a[moving], out_e[moving] = thrust, amplitude, error
     return [SteadyState(Medium.GRANULAR, float(b), float(K), float(f), float(a), float(e),
                         4 * (table.n + 1)) for b, f, a, e in zip(bs, out_f, out_a, out_e)]
+
+
+def waveform_thrusts(K: float, b: float, waveforms: Sequence[Waveform], *,  # noqa: N803
+                     ratio: float = RATIO, gamma0: float = GAMMA0, rtol: float = 1e-6,
+                     max_nodes: int = 4096) -> list[float]:
+    """
+    Return the granular mean thrust at one ``b > 0`` and ``K_g`` for each drive waveform.
+
+    One tabulated stroke serves them all (the orbit is the path's; a waveform only weights
+    it by time), refined as in :func:`stroke_thrust` until every waveform's thrust agrees
+    between two successive tables to ``rtol``.
+
+    :raises SolverError: if ``rtol`` is not reached with ``max_nodes`` nodes per piece.
+    """
+    if not (math.isfinite(rtol) and rtol > 0.0):
+        raise ConfigurationError(f'rtol must be finite and > 0, got {rtol!r}')
+    if not (math.isfinite(b) and b > 0.0):
+        raise ConfigurationError(f'b must be finite and > 0, got {b!r}')
+    model = make_model(Medium.GRANULAR, 1.0, K, ratio=ratio, gamma0=gamma0)
+    assert isinstance(model, GranularModel)
+    floor = thrust_floor(model)
+    bs = np.array([float(b)])
+    table = _Stroke(model, 32)
+    previous = np.array([table.thrust(bs, w)[0][0] for w in waveforms])
+    while True:
+        if 2 * table.n > max_nodes:
+            raise SolverError(f'stroke table did not reach rtol={rtol:g} within {max_nodes} '
+                              'nodes per piece')
+        table = _Stroke(model, 2 * table.n, table)
+        thrust = np.array([table.thrust(bs, w)[0][0] for w in waveforms])
+        if np.all(np.abs(thrust - previous) <= rtol * np.maximum(np.abs(thrust), floor)):
+            return [float(f) for f in thrust]
+        previous = thrust

@@ -24,7 +24,10 @@ Every figure of Peng et al. from the core, as PNG plus the numbers as CSV.
 - ``fig5_large_b``: ``F(K_g)`` at ``b = 10`` against the steady (large-``b``) limit and the
   large-``K_g`` asymptote;
 - ``fig6_map`` (not in the paper): ``F`` over the ``(b, K_g)`` plane with the optimum ridge
-  ``K_g*(b)`` and the steady-limit optimum ``K_opt``.
+  ``K_g*(b)`` and the steady-limit optimum ``K_opt``;
+- ``fig7_waveforms`` (not in the paper): granular ``F(K_g)`` at ``b = 1`` for the drive
+  waveforms of :mod:`flapper_ros.core.waveform` (sine, triangle, tanh shapes), and the best
+  tanh shape at each ``K_g`` with its gain over the sine, by the stroke method.
 
 All thrust points go through one :func:`flapper_ros.studies.sweep.sweep` on a process pool, which
 also runs the time series and the located maxima.  The key numbers, with the paper's values,
@@ -49,7 +52,9 @@ from typing import Any, Callable, Sequence
 from flapper_ros.core import asymptotics
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.stepper import Stepper
+from flapper_ros.core.stroke import waveform_thrusts
 from flapper_ros.core.thrust import half_period, make_model, mean_thrust, uniform_steps
+from flapper_ros.core.waveform import SHAPE_MAX, Waveform
 from flapper_ros.studies.sweep import grid, process_pool, stop_pool, sweep
 from flapper_ros.system.files import write_output
 import numpy as np
@@ -505,6 +510,77 @@ def figure_map(out: Path, rows: list[dict[str, Any]], b_grid: list[float],
     keys.add('map ridge F*(b) / F_max at largest b', f_star[-1] / f_max, '', '-> 1 as b grows')
 
 
+# Fig. 7: the waveforms drawn, and the tanh shapes searched for the best one.
+WAVEFORM_CURVES = (Waveform('sine'), Waveform('triangle'), Waveform('tanh', 2.0),
+                   Waveform('tanh', 8.0), Waveform('tanh', SHAPE_MAX))
+SHAPES = (0.0, *(float(s) for s in np.geomspace(0.25, SHAPE_MAX, 24)))
+
+
+def waveform_rows(k_grid: Sequence[float], rtol: float) -> list[tuple[float, ...]]:
+    """
+    Return the granular thrust at ``b = 1`` per ``K_g`` for the waveforms of fig. 7.
+
+    One row per ``K_g``: ``K_g``, the thrust of each of :data:`WAVEFORM_CURVES`, then of each
+    tanh shape in :data:`SHAPES`; one stroke table per ``K_g`` (a task for the pool).
+    """
+    waves = list(WAVEFORM_CURVES) + [Waveform('tanh', s) for s in SHAPES]
+    return [(k, *waveform_thrusts(k, B_PAPER, waves, rtol=rtol)) for k in k_grid]
+
+
+def figure_waveforms(out: Path, rows: list[tuple[float, ...]], keys: KeyNumbers) -> None:
+    plt = _pyplot()
+    data = np.array(rows)
+    k = data[:, 0]
+    curves = data[:, 1:1 + len(WAVEFORM_CURVES)]
+    shapes = data[:, 1 + len(WAVEFORM_CURVES):]
+    best = np.argmax(shapes, axis=1)
+    best_shape = np.array(SHAPES)[best]
+    best_f = shapes[np.arange(len(k)), best]
+    sine = curves[:, 0]
+    names = [str(w) for w in WAVEFORM_CURVES]
+    write_csv(out / 'fig7_waveforms.csv', ('K_g', *(f'F_{n}' for n in names),
+                                           'best_tanh_shape', 'F_best'),
+              [(kk, *c, bs, bf) for kk, c, bs, bf in zip(k, curves, best_shape, best_f)])
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11.0, 4.4), constrained_layout=True)
+    for j, name in enumerate(names):
+        ax.plot(k, curves[:, j], lw=1.6 if j < 2 else 1.1,
+                ls='-' if j < 2 else '--', label=name)
+    ax.set_xscale('log')
+    ax.set_xlabel(r'$K_g$')
+    ax.set_ylabel(GRANULAR_F)
+    ax.set_title(r'(a) granular, $b$ = 1: mean thrust per drive waveform')
+    ax.legend(fontsize=8, title=r'$y = b\,Y(t)$; tanh:S = $\tanh(S\sin t)/\tanh S$',
+              title_fontsize=7)
+    shown = sorted({int(np.argmin(np.abs(np.log(k / target)))) for target in INSET_K})
+    for i in shown:
+        line, = bx.plot(SHAPES, shapes[i] / sine[i], label=f'$K_g$ = {k[i]:.3g}')
+        bx.plot([best_shape[i]], [best_f[i] / sine[i]], '*', color=line.get_color(), ms=10,
+                clip_on=False)
+    bx.axhline(1.0, color='k', lw=0.6)
+    bx.set_xscale('symlog', linthresh=0.25)
+    bx.set_xlim(0.0, SHAPE_MAX)
+    bx.set_xlabel(r'tanh shape $S$ (0: the sine; large: towards a square wave)')
+    bx.set_ylabel(r'$F(S) / F_{sine}$')
+    bx.set_title(r'(b) thrust against the shape; $\star$ the best $S^*$ at each $K_g$')
+    bx.legend(fontsize=8, loc='lower right',
+              title=f'S* = {", ".join(f"{v:g}" for v in sorted(set(best_shape)))} '
+                    f'over all {len(k)} $K_g$', title_fontsize=7)
+    save_png(fig, out / 'fig7_waveforms.png')
+    plt.close(fig)
+    for j, name in enumerate(names):
+        i = int(np.argmax(curves[:, j]))
+        keys.add(f'waveform {name}: max F (b=1)', curves[i, j], '0.85 (sine)' if j == 0 else '',
+                 f'at K_g = {k[i]:.3g}')
+    i = int(np.argmin(np.abs(np.log(k / 1.3))))
+    keys.add(f'triangle / sine at K_g={k[i]:.3g}', curves[i, 1] / sine[i])
+    keys.add(f'best tanh shape at K_g={k[i]:.3g}', best_shape[i], '',
+             f'F = {best_f[i]:.4f}, {best_f[i] / sine[i]:.3f} x sine')
+    keys.add('best tanh shape, smallest over K_g', float(best_shape.min()), '',
+             f'at K_g = {k[int(np.argmin(best_shape))]:.3g}; {SHAPE_MAX:g} = the range end')
+    keys.add('triangle beats sine from K_g', float(k[np.argmax(curves[:, 1] > sine)])
+             if np.any(curves[:, 1] > sine) else math.nan)
+
+
 # --- driver --------------------------------------------------------------------------------
 
 def _now(fn: Callable, *args: Any) -> Future:
@@ -553,6 +629,8 @@ def make_figures(out: str | os.PathLike, *, quick: bool = False, workers: int | 
         for k in INSET_K:
             jobs[f'inset_{k:g}'] = executor.submit(periodic_theta, k, B_PAPER, 1e-6,
                                                    sizes.inset_steps)
+        k_waves = _log_grid(0.05, 20.0, max(4, sizes.k_points // 2), INSET_K)
+        jobs['waveforms'] = executor.submit(waveform_rows, k_waves, 10.0 * sizes.rtol)
         k_viscous = _log_grid(0.01, 100.0, sizes.k_points, (0.01, 10.0))
         k_inset = [float(v) for v in np.linspace(0.0, 0.1, 11)[1:]] + [0.005, 0.0025]
         k_granular = _log_grid(0.05, 20.0, sizes.k_points, INSET_K)
@@ -587,6 +665,7 @@ def make_figures(out: str | os.PathLike, *, quick: bool = False, workers: int | 
             ('fig5', draw(render, figure_large_b, out, ok, k_granular,
                           results['max_granular_10'])),
             ('fig6', draw(render, figure_map, out, ok, b_map, k_map)),
+            ('fig7', draw(render, figure_waveforms, out, results['waveforms'])),
         ]
         for _, job in renders:
             job.result()
