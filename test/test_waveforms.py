@@ -198,3 +198,24 @@ def test_tanh_family_tends_to_the_square_wave_limit():
     # The end leaves its rest within |t| ~ 1/S: the gap falls about twofold per doubling.
     for coarse, fine in zip(gaps, gaps[1:]):
         assert 1.6 <= coarse / fine <= 2.4
+
+
+def test_sweep_carries_the_waveform_through_both_methods_and_resumes_per_waveform(tmp_path):
+    from flapper_ros.studies.sweep import grid, sweep
+
+    out = tmp_path / 'sweep.csv'
+    wave = Waveform('tanh', 4.0)
+    points = grid('granular', [0.5, 1.0, 2.0, 4.0], 1.3, waveform=wave)
+    stroke = sweep(points, rtol=1e-8, method='stroke', output=out, progress=False,
+                   workers=1)
+    core = sweep(points, rtol=1e-8, method='core', progress=False, workers=1)
+    for a, c in zip(stroke, core):
+        assert a['waveform'] == c['waveform'] == 'tanh:4'
+        assert a['mean_thrust'] == pytest.approx(c['mean_thrust'], rel=1e-6)
+    # The sine's points are other points: resuming the same file computes them too.
+    sine = sweep(grid('granular', [0.5, 1.0], 1.3), rtol=1e-8, method='stroke', output=out,
+                 progress=False, workers=1)
+    assert [r['waveform'] for r in sine] == ['sine', 'sine']
+    assert sine[1]['mean_thrust'] == pytest.approx(
+        mean_thrust('granular', 1.0, 1.3, rtol=1e-8).mean_thrust, rel=1e-6)
+    assert sine[1]['mean_thrust'] < stroke[1]['mean_thrust']

@@ -96,7 +96,8 @@ def _run(args: argparse.Namespace) -> int:
     stream = STDOUT if args.out is None else args.out if _is_stream(args.out) else None
     axes = options.model_values(args)
     points = grid(axes['medium'], axes['b'], axes['K'], ratio=axes['ratio'],
-                  gamma0=axes['gamma0'], drag_ratio=axes['drag_ratio'])
+                  gamma0=axes['gamma0'], drag_ratio=axes['drag_ratio'],
+                  waveform=args.waveform)
     client = executor = None
     start = time.perf_counter()
     try:

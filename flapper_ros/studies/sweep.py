@@ -15,7 +15,8 @@
 """
 Mean thrust ``F`` over a grid of flappers, on every core or on a cluster.
 
-:func:`grid` spans the points (medium, ``b``, ``K`` and the medium's coefficients);
+:func:`grid` spans the points (medium, ``b``, ``K``, the medium's coefficients, and one drive
+waveform);
 :func:`sweep` computes them with a process pool, or with any
 :class:`concurrent.futures.Executor` given to it, such as Dask's
 ``distributed.Client(...).get_executor()``, so the same call runs beyond one machine.  Rows are
@@ -47,15 +48,17 @@ from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
 from flapper_ros.core.stepper import orbit_violation
 from flapper_ros.core.stroke import stroke_thrust
 from flapper_ros.core.thrust import make_model, mean_thrust, SteadyState
+from flapper_ros.core.waveform import Waveform
 from flapper_ros.system.children import die_with_parent
 from flapper_ros.system.files import write_output
 from tqdm import tqdm
 
 METHODS = ('auto', 'core', 'stroke')
 # The columns of a sweep's output; the first seven identify a point.
-COLUMNS = ('medium', 'b', 'K', 'ratio', 'gamma0', 'drag_ratio', 'rtol', 'mean_thrust',
-           'theta_amplitude', 'error', 'resolution', 'method', 'status', 'seconds')
-KEY_COLUMNS = COLUMNS[:7]
+COLUMNS = ('medium', 'b', 'K', 'ratio', 'gamma0', 'drag_ratio', 'waveform', 'rtol',
+           'mean_thrust', 'theta_amplitude', 'error', 'resolution', 'method', 'status',
+           'seconds')
+KEY_COLUMNS = COLUMNS[:8]
 _FLOATS = {'b', 'K', 'ratio', 'gamma0', 'drag_ratio', 'rtol', 'mean_thrust',
            'theta_amplitude', 'error', 'seconds'}
 # A granular K with at least this many b values goes to the stroke method under 'auto'.
@@ -77,6 +80,8 @@ class Point:
 
     The coefficients that do not apply to the medium are ``None``: ``drag_ratio`` for a
     granular medium, ``ratio`` (``C_S/C_F``) and ``gamma0`` [rad] for a viscous fluid.
+    ``waveform``: the drive, as :meth:`Waveform.parse <flapper_ros.core.waveform.Waveform.parse>`
+    reads it (``sine``, ``triangle``, ``tanh:S``), kept in its printed form.
     """
 
     medium: Medium
@@ -85,10 +90,12 @@ class Point:
     ratio: float | None = None
     gamma0: float | None = None
     drag_ratio: float | None = None
+    waveform: str = 'sine'
 
     def __post_init__(self) -> None:
         medium = Medium.of(self.medium)
         object.__setattr__(self, 'medium', medium)
+        object.__setattr__(self, 'waveform', str(Waveform.parse(str(self.waveform))))
         coefficients: dict[str, float | None]
         if medium is Medium.GRANULAR:
             coefficients = {'ratio': RATIO if self.ratio is None else float(self.ratio),
@@ -105,6 +112,11 @@ class Point:
         make_model(medium, self.b, self.K, **self.coefficients)  # raises ConfigurationError
 
     @property
+    def drive(self) -> Waveform:
+        """Return the point's drive waveform."""
+        return Waveform.parse(self.waveform)
+
+    @property
     def coefficients(self) -> MediumCoefficients:
         """Return the keyword arguments of :func:`~flapper_ros.core.thrust.mean_thrust`."""
         # __post_init__ set the coefficients of the point's medium.
@@ -116,13 +128,14 @@ class Point:
 
     def key(self, rtol: float) -> tuple:
         return (self.medium, self.b, self.K, self.ratio, self.gamma0, self.drag_ratio,
-                float(rtol))
+                self.waveform, float(rtol))
 
 
 def grid(medium: str | Iterable[str] = Medium.GRANULAR, b: float | Iterable[float] = 1.0,
          K: float | Iterable[float] = 1.0, *,  # noqa: N803
          ratio: float | Iterable[float] = RATIO, gamma0: float | Iterable[float] = GAMMA0,
-         drag_ratio: float | Iterable[float] = DRAG_RATIO) -> list[Point]:
+         drag_ratio: float | Iterable[float] = DRAG_RATIO,
+         waveform: Waveform | str = 'sine') -> list[Point]:
     """
     Return the Cartesian product of the values given, one :class:`Point` each, no repeats.
 
@@ -140,9 +153,9 @@ def grid(medium: str | Iterable[str] = Medium.GRANULAR, b: float | Iterable[floa
             values(medium), values(b), values(K), values(ratio), values(gamma0),
             values(drag_ratio)):
         if Medium.of(m) is Medium.GRANULAR:
-            points[Point(m, bb, kk, ratio=r, gamma0=g)] = None
+            points[Point(m, bb, kk, ratio=r, gamma0=g, waveform=str(waveform))] = None
         else:
-            points[Point(m, bb, kk, drag_ratio=d)] = None
+            points[Point(m, bb, kk, drag_ratio=d, waveform=str(waveform))] = None
     return list(points)
 
 
@@ -177,7 +190,8 @@ def core_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
     for point in points:
         start = time.perf_counter()
         try:
-            state = mean_thrust(point.medium, point.b, point.K, rtol=rtol, **point.coefficients)
+            state = mean_thrust(point.medium, point.b, point.K, rtol=rtol,
+                                waveform=point.drive, **point.coefficients)
         except (FlapperError, ValueError, ArithmeticError) as err:
             # The point was validated when made, so any of these is the solver failing on
             # it (scipy's root finders raise ValueError, numpy ArithmeticError): record it
@@ -196,7 +210,7 @@ def stroke_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
     start = time.perf_counter()
     try:
         states = stroke_thrust(first.K, [p.b for p in points], ratio=first.ratio,
-                               gamma0=first.gamma0, rtol=rtol)
+                               gamma0=first.gamma0, rtol=rtol, waveform=first.drive)
     except (FlapperError, ValueError, ArithmeticError) as err:  # as in core_task
         seconds = (time.perf_counter() - start) / len(points)
         status = f'failed: {type(err).__name__}: {err}'
@@ -222,7 +236,8 @@ def plan(points: Sequence[Point], method: str = 'auto', chunk: int = 1
     """
     Split the points into tasks ``(function, points)``, dearest first.
 
-    ``stroke`` puts each granular ``(K, ratio, gamma0)`` into one task of :func:`stroke_task`;
+    ``stroke`` puts each granular ``(K, ratio, gamma0, waveform)`` into one task of
+    :func:`stroke_task`;
     ``auto`` does so when it has at least :data:`STROKE_MIN_POINTS` amplitudes, and sends the
     rest to :func:`core_task` in ``chunk``-point tasks.
     """
@@ -234,7 +249,7 @@ def plan(points: Sequence[Point], method: str = 'auto', chunk: int = 1
     singles: list[Point] = []
     for p in points:
         if p.medium == 'granular' and method != 'core':
-            groups.setdefault((p.K, p.ratio, p.gamma0), []).append(p)
+            groups.setdefault((p.K, p.ratio, p.gamma0, p.waveform), []).append(p)
         elif method == 'stroke':
             raise ValueError(f'method stroke applies to granular media only, got {p.medium!r}')
         else:
