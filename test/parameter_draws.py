@@ -44,6 +44,8 @@ def draw_value(row: Parameter, rng: random.Random) -> Any:
         return rng.choice(row.choices)
     if row.kind is str:
         return rng.choice([row.default, 'rig'])
+    if row.kind is bool:
+        return rng.choice([False, True])
     low, high = row.minimum, row.maximum
     if row.kind is int:
         if rng.random() < 0.2:

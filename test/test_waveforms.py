@@ -219,3 +219,37 @@ def test_sweep_carries_the_waveform_through_both_methods_and_resumes_per_wavefor
     assert sine[1]['mean_thrust'] == pytest.approx(
         mean_thrust('granular', 1.0, 1.3, rtol=1e-8).mean_thrust, rel=1e-6)
     assert sine[1]['mean_thrust'] < stroke[1]['mean_thrust']
+
+
+@pytest.mark.parametrize('medium', ['granular', 'viscous'])
+@pytest.mark.parametrize('waveform, shape', [('triangle', 4.0), ('tanh', 3.0)])
+def test_stepper_period_mean_matches_the_steady_thrust_for_each_waveform(
+        medium, waveform, shape):
+    # The SI stepper (what the sim node runs), started from rest and stepped at 1 ms,
+    # settles on the periodic steady state that mean_thrust finds with the same waveform.
+    from flapper_ros.core.parameters import FlapperConfig
+    from flapper_ros.core.stepper import Stepper
+    from flapper_ros.core.thrust import steady_mean_thrust
+
+    config = FlapperConfig(medium=medium, waveform=waveform, waveform_shape=shape)
+    stepper = Stepper(config)
+    for _ in range(8000):
+        stepper.step(1e-3)
+    assert -stepper.period_mean.force_x == pytest.approx(steady_mean_thrust(config), rel=1e-4)
+    drive = config.drive
+    phase = stepper.phase
+    assert stepper.hinge_position == pytest.approx(
+        config.amplitude * float(drive.position(phase)), abs=1e-15)
+    assert stepper.hinge_velocity == pytest.approx(
+        config.amplitude * config.omega * drive.velocity(phase), abs=1e-15)
+
+
+def test_config_waveform_shape_applies_to_tanh_only():
+    from flapper_ros.core.parameters import FlapperConfig
+
+    assert FlapperConfig().drive == SINE
+    assert FlapperConfig(waveform='triangle', waveform_shape=7.0).drive == Waveform('triangle')
+    assert FlapperConfig(waveform='tanh', waveform_shape=7.0).drive == Waveform('tanh', 7.0)
+    for bad in ({'waveform': 'square'}, {'waveform_shape': -1.0}, {'waveform_shape': 1e3}):
+        with pytest.raises(ValueError):
+            FlapperConfig(**bad)

@@ -109,7 +109,7 @@ def _rows(args: argparse.Namespace) -> list[dict]:
         state = mean_thrust(args.medium, b, k, rtol=args.rtol, waveform=args.waveform,
                             **medium_kw)
         violation = orbit_violation(args.medium, b, k, state.mean_thrust,
-                                    state.theta_amplitude)
+                                    state.theta_amplitude, args.waveform.peak_velocity)
         if violation is not None:
             raise SolverError(f'no physical steady state at b = {b:g}, K = {k:g}: {violation}')
         row = {'medium': args.medium, 'waveform': str(args.waveform), 'b': b, 'K': k,

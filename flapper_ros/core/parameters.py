@@ -34,6 +34,7 @@ import sys
 from typing import Any
 
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, MEDIA, RATIO
+from flapper_ros.core.waveform import SHAPE_MAX, Waveform, WAVEFORMS
 
 # C_F sets the force scale; C_S follows from the default ratio C_S/C_F.
 _C_F = 2000.0
@@ -154,6 +155,13 @@ PARAMETERS: tuple[Parameter, ...] = (
               1e-6, 1e6),
     Parameter('initial_angle', 0.0, 'rad', 'Rod angle theta at start and on reset.',
               -math.pi / 2, math.pi / 2),
+    Parameter('waveform', 'sine', '',
+              'Drive waveform of the driven end, y = y0 Y(omega t): sine (the paper), '
+              'triangle (constant-speed strokes) or tanh, Y = tanh(S sin)/tanh(S) with '
+              'S = waveform_shape.', choices=WAVEFORMS),
+    Parameter('waveform_shape', 4.0, '',
+              'Shape S of the tanh waveform: 0 is the sine, large S a smoothed square wave; '
+              'unused by the others.', 0.0, SHAPE_MAX),
     # Stamps are whole nanoseconds: from 1 us on, rounding each stamp costs < 1e-3 of a step.
     Parameter('time_step', 1e-3, 's', 'Integration step of simulated time.', 1e-6, 1.0,
               physical=False),
@@ -196,6 +204,8 @@ class FlapperConfig:
     xi_perp: float = BY_NAME['xi_perp'].default
     drag_ratio: float = BY_NAME['drag_ratio'].default
     initial_angle: float = BY_NAME['initial_angle'].default
+    waveform: str = BY_NAME['waveform'].default
+    waveform_shape: float = BY_NAME['waveform_shape'].default
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -246,6 +256,11 @@ class FlapperConfig:
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @property
+    def drive(self) -> Waveform:
+        """Return the drive waveform (``waveform_shape`` applies to ``tanh`` only)."""
+        return Waveform(self.waveform, self.waveform_shape if self.waveform == 'tanh' else 0.0)
 
     @property
     def omega(self) -> float:

@@ -32,6 +32,7 @@ from typing import NamedTuple
 from flapper_ros.core.dynamics import History, integrate, SolverError, stroke_sign, turn_stroke
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.thrust import config_model
+from flapper_ros.core.waveform import SINE
 
 __all__ = ['SolverError', 'Stepper', 'UnphysicalState', 'Wrench']
 
@@ -53,16 +54,18 @@ class UnphysicalState(SolverError):
 
 
 def orbit_violation(medium: str, b: float, K: float, mean_thrust: float,  # noqa: N803
-                    theta_amplitude: float) -> str | None:
+                    theta_amplitude: float, peak_velocity: float = 1.0) -> str | None:
     """
     Say why a periodic steady state breaks the model's bounds, or return ``None``.
 
     The same bounds as :meth:`Stepper.angle_bound`: a granular orbit within ``pi/2``, a
-    viscous one within ``b / (2 K_v)`` (its invariant band); ``F`` and the amplitude finite.
+    viscous one within ``b v / (2 K_v)`` (its invariant band; ``v`` the waveform's
+    ``peak_velocity``, 1 for the sine); ``F`` and the amplitude finite.
     """
     if not (math.isfinite(mean_thrust) and math.isfinite(theta_amplitude)):
         return f'not finite: F = {mean_thrust!r}, theta amplitude = {theta_amplitude!r}'
-    bound = (0.5 * math.pi if medium == 'granular' else 0.5 * abs(b) / K) + _ANGLE_SLACK
+    bound = (0.5 * math.pi if medium == 'granular'
+             else 0.5 * abs(b) * peak_velocity / K) + _ANGLE_SLACK
     if theta_amplitude > bound:
         return (f'theta amplitude {theta_amplitude:.6g} rad beyond the {bound:.6g} rad the '
                 'torque balance allows')
@@ -152,12 +155,16 @@ class Stepper:
     @property
     def hinge_position(self) -> float:
         """Displacement of the driven end along ``y`` [m]."""
-        return self._config.amplitude * math.sin(self.phase)
+        drive = self._model.waveform
+        y = math.sin(self.phase) if drive == SINE else float(drive.position(self.phase))
+        return self._config.amplitude * y
 
     @property
     def hinge_velocity(self) -> float:
         """Velocity of the driven end along ``y`` [m/s]."""
-        return self._config.amplitude * self._config.omega * math.cos(self.phase)
+        drive = self._model.waveform
+        v = math.cos(self.phase) if drive == SINE else drive.velocity(self.phase)
+        return self._config.amplitude * self._config.omega * v
 
     @property
     def spring_torque(self) -> float:
@@ -179,12 +186,15 @@ class Stepper:
         Granular (eq. 2.7): ``J(phi, w)`` depends on ``phi`` through ``cos phi`` and
         ``|sin phi|``, and at ``phi = +-pi/2`` the torque balance makes ``w`` carry ``phi``
         back, so a rod within ``[-pi/2, pi/2]`` (where ``initial_angle`` puts it) stays there.
-        Viscous (eq. 3.1): beyond ``|theta| = b / (2 K_v)`` the spring outweighs the drag and
-        ``|theta|`` falls, so it never exceeds ``max(|theta|, b / (2 K_v))``.
+        Viscous (eq. 3.1): beyond ``|theta| = b v / (2 K_v)`` (``v = max |Y'|`` of the
+        waveform, 1 for the sine) the spring outweighs the drag and ``|theta|`` falls, so it
+        never exceeds ``max(|theta|, b v / (2 K_v))``.
         """
-        if self._model.strokes:
+        model = self._model
+        if model.strokes:
             return 0.5 * math.pi + _ANGLE_SLACK
-        return _OVERSHOOT * max(abs(theta), 0.5 * self._model.b / self._model.K) + _ANGLE_SLACK
+        band = 0.5 * model.b * model.waveform.peak_velocity / model.K
+        return _OVERSHOOT * max(abs(theta), band) + _ANGLE_SLACK
 
     def check_state(self, theta_before: float, theta: float, theta_dot: float,
                     sums: list[float]) -> None:

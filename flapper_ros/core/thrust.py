@@ -85,7 +85,8 @@ def make_model(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noqa
 def config_model(config: FlapperConfig) -> Model:
     """Return the dimensionless model of an SI configuration."""
     return make_model(config.medium, config.b, config.K, ratio=config.C_S / config.C_F,
-                      gamma0=config.gamma0, drag_ratio=config.drag_ratio)
+                      gamma0=config.gamma0, drag_ratio=config.drag_ratio,
+                      waveform=config.drive)
 
 
 def _start(model: Model) -> float:
@@ -351,5 +352,6 @@ def march(model: Model, steps_per_period: int = 256, rtol: float = 1e-9,
 def steady_mean_thrust(config: FlapperConfig, rtol: float = 1e-8) -> float:
     """Return the paper's ``F`` for an SI configuration, in newtons (positive: propulsive)."""
     state = mean_thrust(config.medium, config.b, config.K, ratio=config.C_S / config.C_F,
-                        gamma0=config.gamma0, drag_ratio=config.drag_ratio, rtol=rtol)
+                        gamma0=config.gamma0, drag_ratio=config.drag_ratio, rtol=rtol,
+                        waveform=config.drive)
     return state.mean_thrust * config.force_scale

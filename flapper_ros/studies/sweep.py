@@ -178,7 +178,7 @@ def _checked_row(point: Point, rtol: float, state: SteadyState, method: str,
                  seconds: float) -> dict[str, Any]:
     """Return the row of a solved point, or an error row if it breaks the model's bounds."""
     violation = orbit_violation(point.medium, point.b, point.K, state.mean_thrust,
-                                state.theta_amplitude)
+                                state.theta_amplitude, point.drive.peak_velocity)
     if violation is not None:
         return _row(point, rtol, None, method, seconds, f'failed: UnphysicalState: {violation}')
     return _row(point, rtol, state, method, seconds)
