@@ -735,3 +735,17 @@ def test_a_state_beyond_the_models_bounds_faults_and_reset_recovers(rclpy_contex
     finally:
         probe.close()
         node.destroy_node()
+
+
+def test_waveform_parameters_give_the_cores_thrust_for_that_drive(spawn, probe):
+    # Issue 13: the drive waveform is a parameter like any other, at start-up and at runtime.
+    start(spawn, probe, '--ros-args', *FAST, '-p', 'waveform:=tanh', '-p',
+          'waveform_shape:=3.0')
+    config = FlapperConfig(waveform='tanh', waveform_shape=3.0)
+    assert probe.settled_mean(after=2.0) == pytest.approx(steady_mean_thrust(config),
+                                                          rel=RTOL)
+    changed = probe.change('waveform', 'triangle')
+    config = config.replace(waveform='triangle')
+    assert probe.settled_mean(after=changed + 3.0) == pytest.approx(
+        steady_mean_thrust(config), rel=RTOL)
+    assert steady_mean_thrust(config) < steady_mean_thrust(FlapperConfig())
