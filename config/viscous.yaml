@@ -18,6 +18,8 @@
     xi_perp: 2.0                 # N*s/m^2, viscous normal resistance coefficient
     drag_ratio: 2.0              # gamma = xi_perp / xi_par
     initial_angle: 0.0           # rad, theta at start and on reset
+    waveform: sine               # sine | triangle | tanh (tanh(S sin)/tanh(S))
+    waveform_shape: 4.0          # S of the tanh waveform (0: the sine); unused otherwise
     time_step: 0.001             # s of simulated time per integration step
     publish_rate: 100.0          # Hz, per second of simulated time
     real_time_factor: 1.0        # simulated s per wall s; 0 runs as fast as possible
