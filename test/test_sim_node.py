@@ -735,3 +735,76 @@ def test_a_state_beyond_the_models_bounds_faults_and_reset_recovers(rclpy_contex
     finally:
         probe.close()
         node.destroy_node()
+
+
+# Issue 15: the timer is re-armed to the wall instant of the next message.
+
+class StampLog:
+    """Stands in for a publisher: keeps the stamp [ns] of every message published."""
+
+    def __init__(self) -> None:
+        self.stamps: list[int] = []
+
+    def publish(self, msg: Any) -> None:
+        self.stamps.append(nanoseconds(msg.header.stamp))
+
+
+def rearmed_ns(node: SimNode) -> int:
+    """Return the delay to which the node's tick re-armed its timer [ns]."""
+    return node._timer.timer_period_ns
+
+
+def test_each_message_is_published_once_at_its_wall_instant(rclpy_context, monkeypatch):
+    from flapper_ros.nodes import sim
+
+    clock = FakeMonotonic()
+    monkeypatch.setattr(sim, 'time', clock)
+    node = SimNode(context=rclpy_context, parameter_overrides=[
+        Parameter('real_time_factor', value=1.0), Parameter('publish_rate', value=100.0),
+        Parameter('time_step', value=0.001)])
+    try:
+        joints, thrusts = node._joint_pub, node._thrust_pub = StampLog(), StampLog()
+        node._tick()                                   # pacing starts: nothing due yet
+        assert node._stepper.steps == 0
+        assert rearmed_ns(node) == pytest.approx(10_000_000, abs=2000)  # 10 steps on
+        clock.now += 0.010                             # woken on time
+        node._tick()
+        assert node._stepper.steps == 10 and joints.stamps == [10_000_000]
+        assert rearmed_ns(node) == pytest.approx(10_000_000, abs=2000)
+        clock.now += 0.0103                            # woken 0.3 ms late
+        node._tick()
+        assert node._stepper.steps == 20
+        assert rearmed_ns(node) == pytest.approx(9_700_000, abs=2000)  # back on the grid
+        clock.now += 0.0250                            # a late wake: two messages due
+        node._tick()
+        assert node._stepper.steps == 45
+        assert rearmed_ns(node) == pytest.approx(4_700_000, abs=2000)
+        clock.now += 0.0047
+        node._tick()
+        # Every message once, on the step grid, stamps exact; thrust alongside.
+        assert joints.stamps == [10_000_000, 20_000_000, 30_000_000, 40_000_000, 50_000_000]
+        assert thrusts.stamps == joints.stamps
+    finally:
+        node.destroy_node()
+
+
+def test_messages_due_faster_than_1_khz_go_out_once_a_millisecond(rclpy_context, monkeypatch):
+    from flapper_ros.nodes import sim
+
+    clock = FakeMonotonic()
+    monkeypatch.setattr(sim, 'time', clock)
+    # 1 kHz of simulated time at rtf 4: 4 kHz of wall time, 4 messages per 1 ms wake.
+    node = SimNode(context=rclpy_context, parameter_overrides=[
+        Parameter('real_time_factor', value=4.0), Parameter('publish_rate', value=1000.0),
+        Parameter('time_step', value=0.001)])
+    try:
+        joints = node._joint_pub = StampLog()
+        node._tick()
+        for k in range(50):
+            assert rearmed_ns(node) == pytest.approx(1_000_000, abs=2000), k
+            clock.now += rearmed_ns(node) / 1e9
+            node._tick()
+        stamps = joints.stamps
+        assert stamps == [1_000_000 * k for k in range(1, 201)]
+    finally:
+        node.destroy_node()

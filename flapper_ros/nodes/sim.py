@@ -73,9 +73,19 @@ stops it), and answers when done.
 
 Time: simulated time advances only in whole steps of ``time_step``, so equal parameters give
 equal published sequences.  ``real_time_factor`` 1 follows the wall clock, >1 runs faster, 0
-as fast as possible; pacing starts with the first timer tick.  The timer ticks at the wall
-publishing rate, at most 200 Hz; at a faster rate each tick publishes a burst of the
-messages that fell due.  A backlog is caught
+as fast as possible; pacing starts with the first timer tick.  The timer is a one-shot,
+re-armed at the end of each tick to the wall instant at which the next message falls due,
+so each message leaves when its simulated time is due on the wall (a fixed timer at a
+lower rate sent bursts: at 1 kHz a 200 Hz timer delivered five states at once, then
+nothing for 5 ms).  Messages due faster than 1 kHz of wall time go out as many at a time
+as fall due in 1 ms (:data:`MIN_TICK`).  Unpaced, a tick integrates for up to
+:data:`TICK_BUDGET` and re-arms at once, so services are served between ticks.
+Alternatives measured (``bench/bench_sim_node.py``): a fixed 1 kHz timer costs the same
+executor turn per message as the one-shot but drifts against the pacing grid and needs it
+re-aligned; rclpy's experimental ``EventsExecutor`` takes a bare 1 kHz timer from 0.26 to
+0.09 core, but in rclpy 7.1 it has no guard conditions (which ``~/step`` needs), and with
+this node it left service calls unanswered when unpaced and did not stop on SIGINT, so
+the node keeps the ``SingleThreadedExecutor``.  A backlog is caught
 up in whole steps up to :data:`MAX_LAG` wall seconds; beyond that the node gives up the
 excess (``slipped`` in the diagnostics) instead of spiralling.  A solver failure or a
 state beyond the model's own bounds (:meth:`~flapper_ros.core.stepper.Stepper.check_state`:
@@ -131,16 +141,20 @@ MAX_TRAVEL_PER_STEP = 1.0
 # And at most this many steps per period: the phase, a float below 2 pi, must advance by
 # many of its rounding units each step.
 MAX_STEPS_PER_PERIOD = 1e9
-# Timer period bounds [wall s]: no faster than 200 Hz (rclpy's own overhead per tick), and
-# no slower than 10 Hz so that pausing and parameter changes act promptly.
-MIN_TICK, MAX_TICK = 0.005, 0.1
+# Wake-up bounds [wall s]: at most 1 kHz (messages due faster go out in bursts, as many as
+# fall due in 1 ms), and at least 10 Hz so that pacing follows the wall promptly.
+MIN_TICK, MAX_TICK = 0.001, 0.1
+# Shortest re-arming delay [ns]: even "at once" leaves the executor a turn.
+MIN_REARM_NS = 20_000
+# Steps between two readings of the wall clock in a tick (a step takes 10 us or more).
+CHECK_EVERY = 16
 # Largest backlog caught up [wall s]; beyond it the excess is given up and reported.  A
 # second covers the hiccups of a loaded machine (a process not scheduled for a few hundred
 # milliseconds) without bursting for long after a real stall.
 MAX_LAG = 1.0
 MARKER_PERIOD = 1.0 / 30.0
 DIAGNOSTICS_PERIOD = 1.0
-# Depth for the data topics: a 200 Hz tick at 1 kHz publishes bursts of 5 to 20.
+# Depth for the data topics: a tick catching up a backlog publishes bursts.
 DATA_QOS = QoSProfile(depth=100)
 
 CONFIG_FIELDS = tuple(f.name for f in fields(FlapperConfig))
@@ -266,6 +280,11 @@ class Pacer:
 
     def took(self, steps: int) -> None:
         self._done += steps
+
+    def wall_after(self, steps: int) -> float:
+        """Return the wall time at which ``steps`` more steps than taken fall due [s]."""
+        assert self._wall0 is not None and self._rtf > 0.0
+        return self._wall0 + (self._done + steps) * self._dt / self._rtf
 
     def lag(self, wall: float) -> float:
         """Return how far simulated time is behind its target [simulated s]."""
@@ -504,13 +523,10 @@ class SimNode(Node):
                 f'publish_rate {settings.publish_rate:g} Hz is not a whole number of steps of '
                 f'{settings.time_step:g} s: publishing every {self._every} steps, '
                 f'{effective:.6g} Hz of simulated time')
-        rtf = settings.real_time_factor
-        if rtf == 0.0:
-            period = 0.001
-        else:
-            wall_rate = rtf / (self._every * settings.time_step)
-            period = min(max(1.0 / wall_rate, MIN_TICK), MAX_TICK)
-        self._timer.timer_period_ns = round(period * NS_PER_S)
+        self._step_s = settings.time_step
+        # Messages per wall second, and how many go out at each wake (see _tick).
+        wall_rate = settings.real_time_factor / (self._every * settings.time_step)
+        self._messages_per_wake = max(1, math.ceil(MIN_TICK * wall_rate - 1e-9))
         self._resume_timer()
 
     def _running(self) -> bool:
@@ -520,45 +536,83 @@ class SimNode(Node):
         settings = self._settings
         self._pacer.restart(None, settings.time_step, settings.real_time_factor)
         if self._running():
-            self._timer.reset()
+            self._rearm(MIN_TICK)  # the first tick starts pacing; it re-arms to the next
         else:
             self._timer.cancel()
 
     def _tick(self) -> None:
+        # A one-shot: disarmed while it runs (so that no expiry queues up meanwhile) and
+        # re-armed at its end to the next wake.
+        self._timer.cancel()
         start = time.monotonic()
-        slipped = self._pacer.slipped
-        due = self._pacer.due(start)
-        if self._pacer.slipped > slipped:
+        pacer = self._pacer
+        slipped = pacer.slipped
+        due = pacer.due(start)
+        if pacer.slipped > slipped:
             self.get_logger().warning(
                 f'cannot keep up with real_time_factor {self._settings.real_time_factor:g}: '
-                f'{self._pacer.slipped:.3g} s of simulated time given up so far',
+                f'{pacer.slipped:.3g} s of simulated time given up so far',
                 throttle_duration_sec=5.0)
-        deadline = start + TICK_BUDGET
+        done = self._take(due, start + TICK_BUDGET)
+        pacer.took(done)
+        if not self._running():
+            return
+        if done == due and self._settings.real_time_factor > 0.0:
+            self._wake_at_next_message()
+        else:
+            # Unpaced, or behind (the tick's budget ran out): come back as soon as the
+            # executor has served everything else.
+            self._rearm(0.0)
+
+    def _take(self, count: int, deadline: float) -> int:
+        """Take up to ``count`` steps, publishing what falls due, until ``deadline``."""
         done = 0
         # A signal may shut the context down meanwhile; main() takes the failed publish for
         # the clean stop it is (context.ok() costs 5 us, too much to ask at every step).
-        while done < due and self._advance():
+        # The wall clock is read once per CHECK_EVERY steps: a step takes 10 us or more.
+        while done < count and self._advance():
             done += 1
-            if time.monotonic() > deadline:
+            if done % CHECK_EVERY == 0 and time.monotonic() > deadline:
                 break
-        self._pacer.took(done)
+        return done
+
+    def _wake_at_next_message(self) -> None:
+        """
+        Re-arm the timer to the wall instant at which the next wake's messages fall due.
+
+        A wake is one message, or as many as fit in :data:`MIN_TICK` when messages are due
+        faster than that: each then leaves when its simulated time is due, not in bursts.
+        """
+        every = self._every
+        to_message = every - self._index % every
+        steps = to_message + (self._messages_per_wake - 1) * every
+        self._rearm(self._pacer.wall_after(steps) - time.monotonic())
+
+    def _rearm(self, delay: float) -> None:
+        timer = self._timer
+        # Rounded up, and a microsecond late rather than a nanosecond early: a wake just
+        # before its message would leave that message to the next one.
+        timer.timer_period_ns = min(max(math.ceil(delay * NS_PER_S) + 1000, MIN_REARM_NS),
+                                    round(MAX_TICK * NS_PER_S))
+        timer.reset()
 
     def _advance(self) -> bool:
         """Take one integration step and publish what falls due; False on a fault."""
         stepper = self._stepper
         try:
-            stepper.step(self._settings.time_step)
+            stepper.step(self._step_s)
         except SolverError as err:
             self._set_fault(f'solver failed at t = {stepper.time:.9g} s: {err}')
             return False
-        if not (math.isfinite(stepper.theta) and math.isfinite(stepper.theta_dot)):
+        # The stepper refuses a step to a state that is not finite (check_state); this
+        # guards the published angle against a stepper that does not, at one multiply.
+        if not math.isfinite(stepper.theta):
             self._set_fault(f'state is not finite at t = {stepper.time:.9g} s: '
                             f'theta = {stepper.theta!r}, theta_dot = {stepper.theta_dot!r}')
             return False
         self._index += 1
         self._clock_steps += 1
-        self._clock_ns = self._clock_base_ns + round(
-            self._clock_steps * self._settings.time_step * NS_PER_S)
+        self._clock_ns = self._clock_base_ns + round(self._clock_steps * self._step_s * NS_PER_S)
         if self._index % self._every == 0:
             self._publish_state()
         if stepper.periods != self._periods:
