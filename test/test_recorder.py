@@ -366,9 +366,16 @@ def test_records_the_simulator(spawn, probe, tmp_path):
     payloads = bag_payloads(bag)
     for topic in ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust'):
         recorded, seen = payloads[topic], probe.payloads[topic]
-        # The sim may match the recorder's reader a moment after the probe's: the bag then
-        # starts a few messages later, and from there on has every one.
-        start = seen.index(recorded[0])
+        # DDS may match the recorder's reader and the probe's a moment apart, in either
+        # order, and the recorder's (transient local) also gets the sim's history from before
+        # its match: one of the two starts a few messages later, and from there on the bag
+        # has every message the probe has.
+        if recorded[0] in seen:
+            start = seen.index(recorded[0])
+        else:
+            early = recorded.index(seen[0])
+            assert early < 100, topic
+            recorded, start = recorded[early:], 0
         assert start < 100, topic
         if not probe.gaps(topic):
             assert recorded == seen[start:], topic
@@ -380,3 +387,64 @@ def test_records_the_simulator(spawn, probe, tmp_path):
     parameters = recorded_parameters(bag)['/flapper_sim']
     assert parameters['publish_rate'] == 1000.0 and parameters['medium'] == 'granular'
     stop(sim)
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--queue-depth', '-5'], '--queue-depth must be an integer >= 1, got -5'),
+    (['--snapshot-node', 'bad name!'], "--snapshot-node 'bad name!' is not a node name"),
+    (['--name', '../escape'], '--name must be a plain directory name inside --output-dir'),
+    (['--name', '..'], '--name must be a plain directory name'),
+    (['/ok', '/bad topic'], "bad topic '/bad topic'"),
+    (['/x:not_a_type'], 'the type must be pkg/msg/Type'),
+    (['--chunk-interval', '-1'], '--chunk-interval must be >= 0 s'),
+])
+def test_bad_options_are_one_line_before_anything_is_created(spawn, tmp_path, args, message):
+    out = tmp_path / 'out'
+    out.mkdir()
+    recorder = spawn('recorder', '--output-dir', str(out), *args)
+    assert recorder.wait(timeout=DEADLINE) == 2
+    log = recorder.log_path.read_text()
+    assert log.splitlines() == [f'recorder: error: {log.split("error: ", 1)[1].strip()}']
+    assert message in log and 'Traceback' not in log
+    assert list(out.iterdir()) == [] and not (tmp_path / 'escape').exists()
+
+
+@pytest.mark.parametrize('signals', [
+    [signal.SIGINT], [signal.SIGINT, signal.SIGINT], [signal.SIGTERM],
+    [signal.SIGTERM, signal.SIGINT, signal.SIGTERM]])
+def test_signals_once_or_more_finalize_the_bag(spawn, probe, tmp_path, signals):
+    bag = tmp_path / 'bag'
+    recorder = spawn('recorder', '-o', str(bag))
+    wait_log(probe, recorder, 'into ')
+    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '300')
+    for number in signals:
+        # Back to back, as a user's repeated Ctrl-C, or a supervisor's SIGTERM after it.
+        recorder.send_signal(number)
+    assert recorder.wait(timeout=DEADLINE) == 0
+    log = recorder.log_path.read_text()
+    assert 'Traceback' not in log and 'wrote ' in log
+    assert readers_agree(bag)['/joint_states'] == published['/joint_states']
+    stop(publisher)
+
+
+def test_signals_repeated_until_exit_finalize_the_bag(spawn, probe, tmp_path):
+    # As ros2 launch does after a terminal's Ctrl-C reached the whole process group: more
+    # SIGINTs while the bag is finalized and while Python exits (where a default handler put
+    # back would end the process with -2, "process has died").
+    bag = tmp_path / 'bag'
+    recorder = spawn('recorder', '-o', str(bag))
+    wait_log(probe, recorder, 'into ')
+    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '300')
+    recorder.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + DEADLINE
+    while recorder.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.005)
+        try:
+            recorder.send_signal(signal.SIGINT)
+        except ProcessLookupError:
+            break
+    assert recorder.wait(timeout=DEADLINE) == 0
+    log = recorder.log_path.read_text()
+    assert 'Traceback' not in log and 'wrote ' in log
+    assert readers_agree(bag)['/joint_states'] == published['/joint_states']
+    stop(publisher)
