@@ -204,18 +204,32 @@ def test_recorder_started_before_the_sim_misses_nothing(spawn, probe, tmp_path, 
     wait_log(probe, recorder, 'into ')
     sim = spawn('sim')
     probe.spin_until(lambda: len(probe.payloads['/joint_states']) >= 300, '3 s of data')
+    # What is checked is the start of the run, which the recorder must have although it
+    # matched the sim later than the probe; so the stop waits until DDS has matched every
+    # topic (it may take seconds on a loaded machine, and a topic the recorder has not
+    # discovered at the stop is one it cannot wait for).
+    for topic in SIM_TOPICS:
+        wait_log(probe, recorder, f'first message on {topic} ')
     probe.pause(True)
     probe.quiet()
     recorder.send_signal(signal.SIGINT)
     assert recorder.wait(timeout=DEADLINE) == 0, recorder.log_path.read_text()
     counts = readers_agree(bag)
-    assert {t: counts.get(t, 0) for t in SIM_TOPICS} == probe.counts
-    assert {t: received(recorder)[t] for t in SIM_TOPICS} == probe.counts
+    # /diagnostics goes on once a wall second while paused: the recorder, stopped after the
+    # probe last spun, may hold one or two more, after the same ones.
+    ticking = '/diagnostics'
+    steady = {t: n for t, n in probe.counts.items() if t != ticking}
+    assert {t: counts.get(t, 0) for t in steady} == steady
+    assert {t: received(recorder)[t] for t in steady} == steady
+    assert 0 <= counts.get(ticking, 0) - probe.counts[ticking] <= 2
     payloads: dict[str, list[bytes]] = {}
     for message in read_messages(bag, list(SIM_TOPICS), decode=False):
         payloads.setdefault(message.topic, []).append(message.data)
     for topic in SIM_TOPICS:
-        assert payloads.get(topic, []) == probe.payloads[topic], topic
+        seen = probe.payloads[topic]
+        assert payloads.get(topic, [])[:len(seen)] == seen, topic
+        if topic != ticking:
+            assert len(payloads.get(topic, [])) == len(seen), topic
     # From the very first message the simulator published (t = 0, before any reader
     # matched), with no gap in the 10 ms grid.
     stamps = [stamp_ns(m.message) for m in read_messages(bag, ['/joint_states'])]

@@ -109,8 +109,13 @@ GATHER_TIME = 0.005
 # After a stop request, what was queued before it is taken for at most this long (a full
 # queue on every topic takes a few seconds).
 DRAIN_TIMEOUT = 30.0
-# After a stop request, how long a publisher the graph shows is waited for to match [s].
-MATCH_TIMEOUT = 3.0
+# After a stop request, how long a publisher the graph shows is waited for to match, and a
+# matched one for its history [s].
+MATCH_TIMEOUT = 4.0
+# How long after matching a transient-local publisher its history may still be on the way
+# [s]: a writer with nothing new to send announces its history with its periodic heartbeat,
+# every 3 s in Fast DDS, and only then resends it (seen: a paused sim's ~/mean_thrust).
+HISTORY_WAIT = 3.5
 
 # (parameter, default, description); every one can also be given as a command-line option.
 PARAMETERS: tuple[tuple[str, Any, str], ...] = (
@@ -174,6 +179,8 @@ class Recorder(Node):
         self._types: dict[str, str] = {}
         # Topics subscribed transient local: watched for a volatile publisher.
         self._durable: set[str] = set()
+        # Topic -> when (monotonic s) a publisher last matched its transient-local subscription.
+        self._matched_at: dict[str, float] = {}
         self._total = 0
         self._stop_ns: int | None = None
         self.bag = BagWriter(
@@ -237,7 +244,8 @@ class Recorder(Node):
                 # A publisher the graph shows but DDS has not matched yet still owes us what
                 # it sent before the stop (transient local): wait for it, a little.
                 unmatched = self._unmatched()
-                if not unmatched or time.monotonic() > matched_by:
+                if (not unmatched and not self._history_due()) or (
+                        time.monotonic() > matched_by):
                     if unmatched:
                         self.get_logger().warning(
                             'publishers of ' + ', '.join(unmatched) + ' were not matched '
@@ -247,6 +255,12 @@ class Recorder(Node):
             before = self._total
             executor.spin_once(timeout_sec=0.01)
             idle = idle + 1 if self._total == before else 0
+
+    def _history_due(self) -> bool:
+        """Say whether a transient-local publisher matched too lately to have sent its history."""
+        now = time.monotonic()
+        return any(topic in self._durable and now - at < HISTORY_WAIT
+                   for topic, at in self._matched_at.items())
 
     def _unmatched(self) -> list[str]:
         """Return the subscribed topics with more publishers in the graph than matched."""
@@ -356,7 +370,8 @@ class Recorder(Node):
         callback: Callable[..., None] = self._on_message(topic, message_type)
         self._recording[topic] = self.create_subscription(
             message_type, topic, callback, qos, raw=True,
-            event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost(topic)))
+            event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost(topic),
+                                                       matched=self._on_matched(topic)))
         if qos.reliability == ReliabilityPolicy.BEST_EFFORT:
             self.get_logger().warning(f'{topic} has a best-effort publisher: losses there '
                                       'are not retransmitted')
@@ -441,6 +456,13 @@ class Recorder(Node):
                         took = True
             if not took:
                 return
+
+    def _on_matched(self, topic: str) -> Callable[[Any], None]:
+        def on_matched(status: Any) -> None:
+            if status.current_count_change > 0:
+                self._matched_at[topic] = time.monotonic()
+
+        return on_matched
 
     def _on_lost(self, topic: str) -> Callable[[Any], None]:
         def on_lost(status: Any) -> None:
