@@ -56,6 +56,7 @@ from flapper_ros.bag import BagError, BagWriter, TopicInfo
 from flapper_ros.bag.definitions import type_hash
 from flapper_ros.bag.format import PARAMETERS_RECORD
 from flapper_ros.bag.writer import CHUNK_INTERVAL
+from flapper_ros.nodes.rclpy_internals import take_raw
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import GetParameters, ListParameters
@@ -421,19 +422,14 @@ class Recorder(Node):
         Record what is queued on every topic now, without a round of the executor each.
 
         An executor round per message costs several times what recording the message does;
-        this is the executor's own take, on the subscriptions' own handles.
+        this is the executor's own take, on the subscriptions' own handles (:func:`take_raw`).
         """
         for _ in range(TAKE_ROUNDS):
             took = False
             for topic, (message_type, record) in self._takers.items():
-                handle = self._recording[topic].handle
-                with handle:
-                    for _ in range(TAKE_BATCH):
-                        taken = handle.take_message(message_type, True)
-                        if taken is None:
-                            break
-                        record(*taken)
-                        took = True
+                for taken in take_raw(self._recording[topic], message_type, TAKE_BATCH):
+                    record(*taken)
+                    took = True
             if not took:
                 return
 

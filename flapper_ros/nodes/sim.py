@@ -102,6 +102,7 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig, Parameter as Row, PARAMETERS
 from flapper_ros.core.stepper import SolverError, Stepper
+from flapper_ros.nodes.rclpy_internals import coerce_integer_overrides, InOrderParameterService
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
 from geometry_msgs.msg import WrenchStamped
@@ -114,7 +115,6 @@ from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.parameter_service import ParameterService
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.task import Future
@@ -287,24 +287,6 @@ class Pacer:
         return max(0, self._target(wall) - self._done) * self._dt
 
 
-class InOrderParameterService(ParameterService):
-    """
-    rclpy's parameter services, with a ``SetParameters`` request checked as a whole.
-
-    rclpy sets the parameters of one request one by one, each against the values before
-    it (``ros2 param load`` sends a whole file as one request).  A file valid as a whole
-    but not in every prefix (``length`` shrunk below the old ``radius``, then ``radius``)
-    would lose its first parameter; here each one is checked against the values the rest
-    of the request leads to, through :meth:`SimNode.set_parameters_in_order`.
-    """
-
-    def _set_parameters_callback(self, request: Any, response: Any) -> Any:
-        node = self._get_node()
-        parameters = [Parameter.from_parameter_msg(p) for p in request.parameters]
-        response.results.extend(node.set_parameters_in_order(parameters))
-        return response
-
-
 class SimNode(Node):
     """
     The flapper simulator: steps the core's :class:`Stepper` on a timer and publishes it.
@@ -314,7 +296,7 @@ class SimNode(Node):
 
     def __init__(self, *, paused: bool = False, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, start_parameter_services=False, **kwargs)
-        self._parameter_service = InOrderParameterService(self)
+        InOrderParameterService(self, self.set_parameters_in_order)
         # The parameters of a SetParameters request after the one being set (see
         # set_parameters_in_order); empty outside one.
         self._ahead: list[Parameter] = []
@@ -322,7 +304,7 @@ class SimNode(Node):
         self._stepper: Stepper
         self.add_pre_set_parameters_callback(self._coerce_integers)
         self.add_on_set_parameters_callback(self._validate)
-        self._coerce_integer_overrides()
+        coerce_integer_overrides(self, [row.name for row in PARAMETERS if row.kind is float])
         self.declare_parameters('', [(row.name, row.default, descriptor(row))
                                      for row in PARAMETERS])
         # Declaration checked each value on its own; now the rules between them.
@@ -388,17 +370,6 @@ class SimNode(Node):
         return {row.name: (self.get_parameter(row.name).value
                            if self.has_parameter(row.name) else row.default)
                 for row in PARAMETERS}
-
-    def _coerce_integer_overrides(self) -> None:
-        # `--ros-args -p stiffness:=2` arrives as an INTEGER, which declaring a DOUBLE
-        # parameter refuses ("expecting type DOUBLE"); no pre-set callback sees overrides, so
-        # convert them where rclpy keeps them (Node._parameter_overrides, rclpy 7).
-        overrides = getattr(self, '_parameter_overrides', {})
-        for row in PARAMETERS:
-            value = overrides.get(row.name)
-            if row.kind is float and value is not None and value.type_ == Parameter.Type.INTEGER:
-                overrides[row.name] = Parameter(row.name, Parameter.Type.DOUBLE,
-                                                float(value.value))
 
     def _coerce_integers(self, parameters: list[Parameter]) -> list[Parameter]:
         # So that `ros2 param set /flapper_sim stiffness 2` sets 2.0.
@@ -701,7 +672,8 @@ class SimNode(Node):
         """
         self._parameters_pub.publish(parameter_set(
             stamp(self._clock_ns), self.get_fully_qualified_name(),
-            [p.to_parameter_msg() for p in self._parameters.values()]))
+            [p.to_parameter_msg()
+             for p in self.get_parameters(list(self.get_parameters_by_prefix('')))]))
 
     def _publish_diagnostics(self) -> None:
         wall = time.monotonic()

@@ -1,0 +1,122 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Every use of rclpy's private API by the nodes, in one place.
+
+rclpy keeps no promise about these: each may change in any release.  They were written
+against :data:`RCLPY_VERSION`, and ``test/test_rclpy_internals.py`` exercises each one on a
+real node and fails, naming this module, when the installed rclpy is another version: on an
+upgrade, recheck each function here against the new rclpy source, then move the pin.
+
+- :func:`coerce_integer_overrides`: ``Node._parameter_overrides``, the ``--ros-args -p`` and
+  parameter-file values before they are declared.
+- :class:`InOrderParameterService`: ``ParameterService._set_parameters_callback``, the
+  ``SetParameters`` service's handler, and ``Node._parameter_service``, where rclpy keeps its
+  parameter services.
+- :func:`take_raw`: ``Subscription.handle.take_message``, the C extension's take that the
+  executor itself uses.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Iterable
+
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_service import ParameterService
+from rclpy.subscription import Subscription
+
+# The version of rclpy (its own distribution, ``importlib.metadata.version('rclpy')``, the
+# version in its package.xml) that this module was written against and checked with.
+RCLPY_VERSION = '7.1.5'
+
+
+def coerce_integer_overrides(node: Node, names: Iterable[str]) -> None:
+    """
+    Turn the INTEGER overrides of the parameters ``names`` into DOUBLE ones, before declaring.
+
+    ``--ros-args -p stiffness:=2`` (or ``stiffness: 2`` in a parameter file) arrives as an
+    INTEGER, which declaring a DOUBLE parameter refuses ("expecting type DOUBLE").  No
+    public hook sees overrides (pre-set callbacks do not run on declaration), so this
+    converts them where rclpy 7 keeps them: the private dict ``Node._parameter_overrides``
+    (name -> :class:`Parameter`), read by ``declare_parameters``.  Nothing happens if the
+    dict is absent.
+
+    :param node: a node whose parameters ``names`` are not declared yet.
+    :param names: the names of its floating-point parameters.
+    """
+    overrides = getattr(node, '_parameter_overrides', {})
+    for name in names:
+        value = overrides.get(name)
+        if value is not None and value.type_ == Parameter.Type.INTEGER:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(value.value))
+
+
+class InOrderParameterService(ParameterService):
+    """
+    rclpy's parameter services, with each ``SetParameters`` request handed over whole.
+
+    rclpy's own ``SetParameters`` handler (the private ``_set_parameters_callback``) sets the
+    parameters of one request one by one, each checked against the values before it.  This
+    subclass overrides that handler to pass the whole request to ``set_parameters``, which
+    returns one result per parameter (``SimNode.set_parameters_in_order``).  The other five
+    parameter services are rclpy's.
+
+    The node must be made with ``start_parameter_services=False``; the service is kept in
+    ``Node._parameter_service``, where rclpy keeps the one it would have started.
+
+    :param node: the node whose parameter services these are.
+    :param set_parameters: sets a request's parameters; one result each, in order.
+    """
+
+    def __init__(self, node: Node,
+                 set_parameters: Callable[[list[Parameter]], list[SetParametersResult]]
+                 ) -> None:
+        super().__init__(node)
+        self._set_whole = set_parameters
+        node._parameter_service = self
+
+    def _set_parameters_callback(self, request: Any, response: Any) -> Any:
+        parameters = [Parameter.from_parameter_msg(p) for p in request.parameters]
+        response.results.extend(self._set_whole(parameters))
+        return response
+
+
+def take_raw(subscription: Subscription, message_type: Any,
+             limit: int) -> list[tuple[bytes, dict[str, Any]]]:
+    """
+    Take up to ``limit`` queued messages of a raw subscription, without the executor.
+
+    An executor round per message costs several times what recording one does; this is the
+    executor's own take (``Executor._take_subscription``): ``take_message`` on the
+    subscription's C handle (``rclpy._rclpy_pybind11.Subscription``, not public API), under
+    the handle's lock.
+
+    :param subscription: a subscription made with ``raw=True``.
+    :param message_type: its message class.
+    :param limit: the most messages to take.
+    :return: ``(serialized message, message info)`` pairs in arrival order, the info as the
+        executor passes it to a callback (``source_timestamp``, ``received_timestamp``, ...).
+    """
+    taken: list[tuple[bytes, dict[str, Any]]] = []
+    handle = subscription.handle
+    with handle:
+        while len(taken) < limit:
+            message = handle.take_message(message_type, True)
+            if message is None:
+                break
+            taken.append(message)
+    return taken

@@ -1,0 +1,174 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The private rclpy API the nodes use (flapper_ros/nodes/rclpy_internals.py), on real nodes.
+
+Each internal is pinned to the rclpy version it was written against, and exercised for real
+(a node in-process, overrides from real ``--ros-args``, the real ``set_parameters`` service,
+a real raw subscription), so that an rclpy upgrade that breaks one fails here by name.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+from pathlib import Path
+import re
+import sys
+import time
+import xml.etree.ElementTree as ElementTree
+
+from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides,
+                                               InOrderParameterService, RCLPY_VERSION,
+                                               take_raw)
+import pytest
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float64
+
+RECHECK = ('flapper_ros/nodes/rclpy_internals.py was written against rclpy {pinned}, and '
+           'rclpy {installed} is installed: recheck every function there against the new '
+           "rclpy's source, then set RCLPY_VERSION")
+DOUBLE = ParameterDescriptor(type=ParameterType.PARAMETER_DOUBLE)
+
+
+def installed_rclpy() -> str:
+    # rclpy's own distribution (its setup egg-info, in a wheel install and in a ROS install
+    # alike); the ros-jazzy-rclpy wheel's version is the wheel's, not rclpy's.
+    return importlib.metadata.version('rclpy')
+
+
+def test_the_internals_match_the_installed_rclpy():
+    installed = installed_rclpy()
+    assert installed == RCLPY_VERSION, RECHECK.format(pinned=RCLPY_VERSION, installed=installed)
+
+
+def test_rclpy_package_xml_agrees_where_installed():
+    # The same version in rclpy's package.xml, where the install puts it (share/rclpy).
+    package_xml = Path(sys.prefix, 'share', 'rclpy', 'package.xml')
+    if not package_xml.exists():
+        pytest.skip(f'no {package_xml}')
+    version = ElementTree.parse(package_xml).getroot().findtext('version')
+    assert version == installed_rclpy()
+
+
+@pytest.fixture
+def node_with_int_overrides(rclpy_context):
+    node = Node('internals_overrides', context=rclpy_context,
+                cli_args=['--ros-args', '-p', 'stiffness:=2', '-p', 'amplitude:=3'])
+    yield node
+    node.destroy_node()
+
+
+def test_integer_overrides_become_doubles(node_with_int_overrides):
+    node = node_with_int_overrides
+    coerce_integer_overrides(node, ['stiffness'])
+    assert node.declare_parameter('stiffness', 1.0, DOUBLE).value == 2.0
+    assert node.get_parameter('stiffness').type_ == Parameter.Type.DOUBLE
+    # Why it is needed: an override not coerced is refused by the DOUBLE declaration.  If
+    # this starts passing, rclpy coerces by itself and the internal can go.
+    with pytest.raises(InvalidParameterTypeException):
+        node.declare_parameter('amplitude', 1.0, DOUBLE)
+
+
+def call(executor: SingleThreadedExecutor, client, request):
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(request)
+    executor.spin_until_future_complete(future, timeout_sec=10.0)
+    assert future.done(), 'no answer from the service'
+    return future.result()
+
+
+def test_in_order_parameter_service_gets_each_request_whole(rclpy_context):
+    node = Node('internals_in_order', context=rclpy_context, start_parameter_services=False)
+    caller = Node('internals_caller', context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    executor.add_node(caller)
+    requests: list[list[Parameter]] = []
+
+    def set_whole(parameters: list[Parameter]) -> list[SetParametersResult]:
+        requests.append(parameters)
+        return [SetParametersResult(successful=p.name == 'a', reason=f'saw {p.name}')
+                for p in parameters]
+
+    try:
+        service = InOrderParameterService(node, set_whole)
+        assert node._parameter_service is service
+        node.declare_parameter('a', 1.0)
+        request = SetParameters.Request(parameters=[
+            Parameter('a', Parameter.Type.DOUBLE, 2.0).to_parameter_msg(),
+            Parameter('b', Parameter.Type.DOUBLE, 3.0).to_parameter_msg()])
+        client = caller.create_client(SetParameters, '/internals_in_order/set_parameters')
+        response = call(executor, client, request)
+        assert [[(p.name, p.value) for p in r] for r in requests] == [[('a', 2.0), ('b', 3.0)]]
+        assert [(r.successful, r.reason) for r in response.results] == [
+            (True, 'saw a'), (False, 'saw b')]
+        # The other services are rclpy's own.
+        client = caller.create_client(GetParameters, '/internals_in_order/get_parameters')
+        response = call(executor, client, GetParameters.Request(names=['a']))
+        assert [v.double_value for v in response.values] == [1.0]
+    finally:
+        executor.shutdown()
+        caller.destroy_node()
+        node.destroy_node()
+
+
+def test_take_raw_takes_what_is_queued_up_to_the_limit(rclpy_context):
+    node = Node('internals_take', context=rclpy_context)
+    try:
+        qos = QoSProfile(depth=100)
+        subscription = node.create_subscription(Float64, '/internals_take', lambda _: None,
+                                                qos, raw=True)
+        publisher = node.create_publisher(Float64, '/internals_take', qos)
+        deadline = time.monotonic() + 10.0
+        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        values = [float(k) for k in range(7)]
+        for value in values:
+            publisher.publish(Float64(data=value))
+        taken: list[tuple[bytes, dict]] = []
+        while len(taken) < len(values) and time.monotonic() < deadline:
+            batch = take_raw(subscription, Float64, 3)
+            assert len(batch) <= 3
+            taken.extend(batch)
+            if not batch:
+                time.sleep(0.01)
+        assert [deserialize_message(data, Float64).data for data, _ in taken] == values
+        for _, info in taken:
+            # What the recorder reads from the info.
+            assert info['source_timestamp'] > 0 and info['received_timestamp'] > 0
+            assert 'publication_sequence_number' in info
+        assert take_raw(subscription, Float64, 3) == []
+    finally:
+        node.destroy_node()
+
+
+# The private names of rclpy the internals touch, and its C extension.
+PRIVATE = re.compile(r'\b(_parameter_overrides|_set_parameters_callback|_parameter_service|'
+                     r'take_message|_parameters|_rclpy|_get_node)\b')
+
+
+def test_no_other_module_touches_these_privates():
+    package = Path(__file__).resolve().parents[1] / 'flapper_ros'
+    found = [f'{path.relative_to(package)}: {match.group()}'
+             for path in sorted(package.rglob('*.py')) if path.name != 'rclpy_internals.py'
+             for match in PRIVATE.finditer(path.read_text())]
+    assert not found, 'private rclpy API outside nodes/rclpy_internals.py'
