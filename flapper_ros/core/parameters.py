@@ -33,7 +33,7 @@ import math
 import sys
 from typing import Any
 
-from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, MEDIA, RATIO
+from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, MEDIA, Medium, RATIO
 
 # C_F sets the force scale; C_S follows from the default ratio C_S/C_F.
 _C_F = 2000.0
@@ -225,7 +225,7 @@ class FlapperConfig:
             if not (math.isfinite(value) and value >= tiny):
                 raise ValueError(f'the {name} of the {self.medium} model is {value!r} {unit}, '
                                  f'outside the normal floats: change {uses}')
-        k_name = 'K_g' if granular else 'K_v'
+        k_name = Medium(self.medium).k_name
         stiffness = self.stiffness / (scale * self.length)
         if not (math.isfinite(stiffness) and stiffness >= tiny):
             raise ValueError(f'{k_name} = stiffness / torque scale is {stiffness!r}, outside '

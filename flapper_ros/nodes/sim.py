@@ -100,7 +100,9 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from flapper_ros.core.parameters import BY_NAME, FlapperConfig, Parameter as Row, PARAMETERS
+from flapper_ros.core.medium import Medium
+from flapper_ros.core.parameters import (BY_NAME, CONFIG_FIELDS, FlapperConfig, Parameter as Row,
+                                         PARAMETERS)
 from flapper_ros.core.stepper import SolverError, Stepper
 from flapper_ros.nodes.rclpy_internals import coerce_integer_overrides, InOrderParameterService
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
@@ -155,8 +157,6 @@ DATA_QOS = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DIAGNOSTICS_QOS = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # ~/parameters is latched: a reader (a recorder) that matches later still gets the set.
 PARAMETERS_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-CONFIG_FIELDS = tuple(f.name for f in fields(FlapperConfig))
 
 
 @dataclass(frozen=True)
@@ -460,7 +460,7 @@ class SimNode(Node):
 
     def _log_config(self) -> None:
         config = self._stepper.config
-        k_name = 'K_g' if config.medium == 'granular' else 'K_v'
+        k_name = Medium(config.medium).k_name
         self.get_logger().info(
             f'{config.medium}: b = {self._stepper.b:.6g}, {k_name} = {self._stepper.K:.6g}')
 
@@ -691,7 +691,7 @@ class SimNode(Node):
             message = 'paused'
         elif rtf > 0.0 and lag > 0.5 * MAX_LAG * rtf:
             level, message = DiagnosticStatus.WARN, f'behind real time by {lag:.3g} s'
-        k_name = 'K_g' if stepper.config.medium == 'granular' else 'K_v'
+        k_name = Medium(stepper.config.medium).k_name
         mean = stepper.period_mean
         values = {
             'medium': stepper.config.medium,
