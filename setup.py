@@ -83,12 +83,13 @@ setup(
     entry_points={
         'console_scripts': [
             'flapper = flapper_ros.cli.main:main',
-            # What `ros2 run flapper_ros NAME` starts (setup.cfg puts them in lib/flapper_ros).
-            'sim = flapper_ros.nodes.sim:main',
-            'recorder = flapper_ros.nodes.recorder:main',
+            # What `ros2 run flapper_ros NAME` starts (setup.cfg puts them in lib/flapper_ros);
+            # the node ones through the dispatcher's guard: one line, not a traceback, without ROS.
+            'sim = flapper_ros.cli.main:sim',
+            'recorder = flapper_ros.cli.main:recorder',
             'analyze = flapper_ros.cli.analyze:main',
-            'replay = flapper_ros.nodes.replay:main',
-            'optimizer = flapper_ros.nodes.optimizer:main',
+            'replay = flapper_ros.cli.main:replay',
+            'optimizer = flapper_ros.cli.main:optimizer',
         ],
     },
 )

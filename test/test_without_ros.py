@@ -29,12 +29,14 @@ import subprocess
 import sys
 import textwrap
 
+from executables import executable
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.thrust import mean_thrust
 import pytest
 from synthetic_bags import run_messages, Stretch, write_bag
 
-RUNNER = textwrap.dedent("""
+# Makes every ROS package fail to import; what follows it runs a command and sets `code`.
+NO_ROS = textwrap.dedent("""
     import importlib.abc
     import sys
 
@@ -50,29 +52,66 @@ RUNNER = textwrap.dedent("""
             return None
 
     sys.meta_path.insert(0, NotInstalled())
-    from flapper_ros.cli.main import main
-    code = main(sys.argv[1:])
+    """)
+CHECK = textwrap.dedent("""
     assert not [m for m in sys.modules if is_ros(m)], 'a ROS module was loaded'
     sys.exit(code)
     """)
+# The dispatcher: `flapper ARGS`.
+DISPATCHER = NO_ROS + textwrap.dedent("""
+    from flapper_ros.cli.main import main
+    code = main(sys.argv[1:])
+    """) + CHECK
+# An installed console script, run as its own file (the wrapper that pip or colcon wrote
+# from setup.py's entry point): argv[1] is its path, the rest its arguments.
+CONSOLE_SCRIPT = NO_ROS + textwrap.dedent("""
+    import runpy
+    script = sys.argv.pop(1)
+    sys.argv[0] = script
+    code = 0
+    try:
+        runpy.run_path(script, run_name='__main__')
+    except SystemExit as stop:
+        code = stop.code
+    """) + CHECK
 
 
 def flapper(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-c', RUNNER, *map(str, args)], cwd=cwd,
+    return subprocess.run([sys.executable, '-c', DISPATCHER, *map(str, args)], cwd=cwd,
                           capture_output=True, text=True, timeout=240)
+
+
+def console_script(name: str, *args: str, cwd: Path | None = None
+                   ) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, '-c', CONSOLE_SCRIPT, executable(name),
+                           *map(str, args)], cwd=cwd, capture_output=True, text=True,
+                          timeout=240)
 
 
 @pytest.mark.parametrize('command', [['sim'], ['record', '-o', 'bag'], ['replay', 'bag'],
                                      ['demo']])
 def test_node_commands_say_in_one_line_how_to_get_ros(command, tmp_path):
     done = flapper(*command, cwd=tmp_path)
+    says_in_one_line_how_to_get_ros(done, f'flapper {command[0]}', tmp_path)
+
+
+def says_in_one_line_how_to_get_ros(done: subprocess.CompletedProcess, command: str,
+                                    cwd: Path) -> None:
     assert done.returncode == 1, done.stderr
     assert done.stdout == ''
     lines = done.stderr.splitlines()
     assert len(lines) == 1, done.stderr
-    assert lines[0].startswith(f'flapper {command[0]}: needs ROS 2 (')
+    assert lines[0].startswith(f'{command}: needs ROS 2 (')
     assert 'pip install -r requirements.txt' in lines[0] and 'ROS 2 Jazzy' in lines[0]
-    assert not (tmp_path / 'bag').exists()
+    assert not (cwd / 'bag').exists()
+
+
+@pytest.mark.parametrize('command', [['sim'], ['recorder', '-o', 'bag'], ['replay', 'bag'],
+                                     ['optimizer']])
+def test_node_executables_say_in_one_line_how_to_get_ros(command, tmp_path):
+    # What `ros2 run flapper_ros NAME` starts, after a plain pip install.
+    done = console_script(*command, cwd=tmp_path)
+    says_in_one_line_how_to_get_ros(done, command[0], tmp_path)
 
 
 def test_thrust_needs_no_ros():

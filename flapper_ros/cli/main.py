@@ -18,7 +18,9 @@ The ``flapper`` command: one entry point, a subcommand per tool.
 Each subcommand lives in its own module with its own argument parser; this file only
 dispatches, importing the module on demand so that ``flapper thrust`` never loads rclpy.  After
 a plain ``pip install .`` (no ROS), the commands that start nodes say in one line how to get
-ROS instead of failing with a traceback.
+ROS instead of failing with a traceback; so do the node executables (``sim``, ``recorder``,
+``replay``, ``optimizer``, what ``ros2 run flapper_ros NAME`` starts), whose entry points are
+the functions of that name here.
 """
 
 from __future__ import annotations
@@ -46,8 +48,15 @@ ROS_MODULES = frozenset({
     'rclpy', 'rcl_interfaces', 'builtin_interfaces', 'rosgraph_msgs', 'std_msgs', 'std_srvs',
     'sensor_msgs', 'geometry_msgs', 'diagnostic_msgs', 'visualization_msgs',
     'ament_index_python', 'rosidl_runtime_py', 'rpyutils'})
-NO_ROS = ('flapper {command}: needs ROS 2 ({module} is not installed): pip install -r '
+NO_ROS = ('{command}: needs ROS 2 ({module} is not installed): pip install -r '
           'requirements.txt, or source a ROS 2 Jazzy install (. /opt/ros/jazzy/setup.sh)\n')
+# The node executables (setup.py's console scripts) -> the module whose main they run.
+EXECUTABLES: dict[str, str] = {
+    'sim': 'flapper_ros.nodes.sim',
+    'recorder': 'flapper_ros.nodes.recorder',
+    'replay': 'flapper_ros.nodes.replay',
+    'optimizer': 'flapper_ros.nodes.optimizer',
+}
 
 
 def usage() -> str:
@@ -68,15 +77,47 @@ def main(argv: list[str] | None = None) -> int:
     if name not in SUBCOMMANDS:
         sys.stderr.write(f'flapper: unknown command {name!r}\n\n{usage()}')
         return 2
+    return run_guarded(f'flapper {name}', SUBCOMMANDS[name][0], rest) or 0
+
+
+def run_guarded(command: str, module_name: str, argv: list[str] | None) -> int | None:
+    """
+    Import ``module_name`` and return what its ``main(argv)`` does (``main()`` for None).
+
+    A ROS package missing, at import or while running, is one line on stderr naming
+    ``command`` and how to get ROS, and exit status 1; any other missing module is raised.
+    """
     try:
-        module = importlib.import_module(SUBCOMMANDS[name][0])
-        return module.main(rest) or 0
+        module = importlib.import_module(module_name)
+        return module.main() if argv is None else module.main(argv)
     except ModuleNotFoundError as err:
         missing = (err.name or '').partition('.')[0]
         if missing not in ROS_MODULES:
             raise
-        sys.stderr.write(NO_ROS.format(command=name, module=missing))
+        sys.stderr.write(NO_ROS.format(command=command, module=missing))
         return 1
+
+
+# The node executables: main() reads sys.argv as a console script's own main does.
+
+def sim() -> int | None:
+    """Run the ``sim`` executable (``ros2 run flapper_ros sim``)."""
+    return run_guarded('sim', EXECUTABLES['sim'], None)
+
+
+def recorder() -> int | None:
+    """Run the ``recorder`` executable."""
+    return run_guarded('recorder', EXECUTABLES['recorder'], None)
+
+
+def replay() -> int | None:
+    """Run the ``replay`` executable."""
+    return run_guarded('replay', EXECUTABLES['replay'], None)
+
+
+def optimizer() -> int | None:
+    """Run the ``optimizer`` executable."""
+    return run_guarded('optimizer', EXECUTABLES['optimizer'], None)
 
 
 if __name__ == '__main__':
