@@ -59,7 +59,7 @@ from flapper_ros.core.asymptotics import granular_large_k_f1
 from flapper_ros.core.dynamics import GranularModel, SolverError, stroke_sign
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.parameters import FlapperConfig
-from flapper_ros.core.stepper import Wrench
+from flapper_ros.core.stepper import step_pieces, TWO_PI, Wrench
 from flapper_ros.core.thrust import uniform_steps
 import numpy as np
 
@@ -542,10 +542,6 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
 # SI stepper
 # ---------------------------------------------------------------------------------------
 
-TWO_PI = 2.0 * math.pi
-_BOUNDARIES = (0.5 * math.pi, 1.5 * math.pi, TWO_PI)
-
-
 class LinkWrench(NamedTuple):
     """Force of the medium on one link [N] and its torque about the link's joint [N m]."""
 
@@ -706,24 +702,14 @@ class ChainStepper:
         phase, x, w, sigma = self.phase, self._x, self._w, self._sigma
         sums, period_time = self._sums.copy(), self._period_time
         periods, period_mean = self.periods, self.period_mean
-        remaining = omega * dt
-        slack = 1e-9 * remaining
         try:
-            while remaining > slack:
-                boundary = next(b for b in _BOUNDARIES if b > phase)
-                h = boundary - phase
-                reached = remaining >= h - slack
-                if not reached:
-                    h = remaining
-                x, w, integrals, _, _ = integrate(model, phase, x, w, (h,), sigma)
-                remaining -= h
+            for start, h, phase, boundary in step_pieces(phase, omega * dt):
+                x, w, integrals, _, _ = integrate(model, start, x, w, (h,), sigma)
                 sums += np.array(integrals) * scale
                 period_time += h / omega
-                phase = boundary if reached else phase + h
-                if not reached:
+                if boundary is None:
                     continue
                 if boundary == TWO_PI:
-                    phase = 0.0
                     periods += 1
                     period_mean = Wrench(*(float(v) / period_time for v in sums))
                     sums, period_time = np.zeros(3), 0.0

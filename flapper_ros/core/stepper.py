@@ -27,17 +27,54 @@ actuation stays continuous in phase when amplitude or frequency change.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Iterator, NamedTuple
 
 from flapper_ros.core.dynamics import History, integrate, SolverError, stroke_sign, turn_stroke
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.thrust import config_model
 
-__all__ = ['SolverError', 'Stepper', 'UnphysicalState', 'Wrench']
+__all__ = ['SolverError', 'step_pieces', 'StepPiece', 'Stepper', 'UnphysicalState', 'Wrench']
 
 TWO_PI = 2.0 * math.pi
 # Phases at which a step is split: the turning points of the driven end, and the period end.
 _BOUNDARIES = (0.5 * math.pi, 1.5 * math.pi, TWO_PI)
+
+
+class StepPiece(NamedTuple):
+    """One piece of a step between boundaries of the drive phase (see :func:`step_pieces`)."""
+
+    start: float                # drive phase at its start
+    h: float                    # its length in drive phase
+    end: float                  # drive phase at its end, 0 after a whole period
+    boundary: float | None      # the boundary it reaches (pi/2, 3 pi/2, 2 pi), or None
+
+
+def step_pieces(phase: float, span: float) -> Iterator[StepPiece]:
+    """
+    Split a step of ``span`` in drive phase from ``phase`` at the turns and the period's end.
+
+    The pieces run up to each turning point of the driven end (``pi/2``, ``3 pi/2``) and to
+    the period's end (``2 pi``, after which the phase restarts at 0), the last one ending
+    short of a boundary unless it reaches one.  A boundary closer than ``1e-9 span`` counts
+    as reached: the phase, a sum of many steps, carries rounding, and a period must not end
+    one step late because of it.  The rigid stepper and the chain's walk a step the same way.
+    """
+    remaining = span
+    slack = 1e-9 * remaining
+    while remaining > slack:
+        boundary = next(b for b in _BOUNDARIES if b > phase)
+        h = boundary - phase
+        reached = remaining >= h - slack
+        if not reached:
+            h = remaining
+        remaining -= h
+        if reached:
+            end = 0.0 if boundary == TWO_PI else boundary
+            yield StepPiece(phase, h, end, boundary)
+        else:
+            end = phase + h
+            yield StepPiece(phase, h, end, None)
+        phase = end
 
 
 # A granular rod never passes theta = +-pi/2 (see Stepper.check_state); what a step may
@@ -224,32 +261,20 @@ class Stepper:
         history = self._history
         sums, period_time = list(self._sums), self._period_time
         periods, period_mean = self.periods, self.period_mean
-        remaining = omega * dt
-        # A boundary closer than this counts as reached: the phase, a sum of many steps,
-        # carries rounding, and a period must not end one step late because of it.
-        slack = 1e-9 * remaining
         iterations = 0
         try:
-            while remaining > slack:
-                boundary = next(b for b in _BOUNDARIES if b > phase)
-                h = boundary - phase
-                reached = remaining >= h - slack
-                if not reached:
-                    h = remaining
-                x, w, used, (fx, fy, tq), history = integrate(model, phase, x, w, (h,), sigma,
+            for start, h, phase, boundary in step_pieces(phase, omega * dt):
+                x, w, used, (fx, fy, tq), history = integrate(model, start, x, w, (h,), sigma,
                                                               history=history)
                 iterations += used
-                remaining -= h
                 # Integrals over the phase; divide by omega for seconds.
                 sums[0] += fx * force_scale / omega
                 sums[1] += fy * force_scale / omega
                 sums[2] += tq * torque_scale / omega
                 period_time += h / omega
-                phase = boundary if reached else phase + h
-                if not reached:
+                if boundary is None:
                     continue
                 if boundary == TWO_PI:
-                    phase = 0.0
                     periods += 1
                     period_mean = Wrench(*(s / period_time for s in sums))
                     sums, period_time = [0.0, 0.0, 0.0], 0.0
