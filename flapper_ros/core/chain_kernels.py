@@ -412,6 +412,24 @@ def chain_solve(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
 
 
 @kernel
+def _stage_jacobian(rx1: np.ndarray, rw1: np.ndarray, rx2: np.ndarray, rw2: np.ndarray,
+                    b1: float, b2: float) -> np.ndarray:
+    """
+    Return the Jacobian of the two Radau IIA stage residuals in the stage rates (2N x 2N).
+
+    ``rx``, ``rw``: each stage's residual derivatives in the angles and the rates (N x N);
+    ``b1``, ``b2``: the steps in drive phase to each stage, ``h rate(t)``.
+    """
+    n = rx1.shape[0]
+    m = np.zeros((2 * n, 2 * n))
+    m[:n, :n] = rx1 * (A11 * b1) + rw1
+    m[:n, n:] = rx1 * (A12 * b2)
+    m[n:, :n] = rx2 * (A21 * b1)
+    m[n:, n:] = rx2 * (A22 * b2) + rw2
+    return m
+
+
+@kernel
 def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs: np.ndarray,
                 b: float, sigma: float, t0: float, h: float, x0: np.ndarray, w1: np.ndarray,
                 w2: np.ndarray, sensitivity: bool
@@ -448,11 +466,7 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
         r2, rx2, rw2, _ = chain_balance(kind, mu2, weight, inv_gamma, springs, v2, x2, w2,
                                         fresh)
         if fresh:
-            m = np.zeros((2 * n, 2 * n))
-            m[:n, :n] = rx1 * (A11 * b1) + rw1
-            m[:n, n:] = rx1 * (A12 * b2)
-            m[n:, :n] = rx2 * (A21 * b1)
-            m[n:, n:] = rx2 * (A22 * b2) + rw2
+            m = _stage_jacobian(rx1, rw1, rx2, rw2, b1, b2)
             if not np.all(np.isfinite(m)):
                 break
             have, lu, pivots = lu_factor(m)
@@ -482,11 +496,7 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
             sens = identity
             if sensitivity:
                 # d/dx0 of the converged stage equations: M dW/dx0 = -[Rx1; Rx2].
-                m = np.zeros((2 * n, 2 * n))
-                m[:n, :n] = rx1 * (A11 * b1) + rw1
-                m[:n, n:] = rx1 * (A12 * b2)
-                m[n:, :n] = rx2 * (A21 * b1)
-                m[n:, n:] = rx2 * (A22 * b2) + rw2
+                m = _stage_jacobian(rx1, rw1, rx2, rw2, b1, b2)
                 right = np.zeros((2 * n, n))
                 right[:n, :] = -rx1
                 right[n:, :] = -rx2
