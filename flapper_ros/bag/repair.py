@@ -506,14 +506,11 @@ def _salvage_chunk(raw: bytes) -> tuple[Chunk, list[tuple[int, object]], bytes] 
         stream = ReadDataStream(io.BytesIO(data[end + _RECORD_HEAD.size:
                                                 end + _RECORD_HEAD.size + size]))
         try:
-            if opcode == Opcode.MESSAGE:
-                records.append((end, Message.read(stream, size)))
-            elif opcode == Opcode.SCHEMA:
-                records.append((end, Schema.read(stream)))
-            elif opcode == Opcode.CHANNEL:
-                records.append((end, Channel.read(stream)))
+            record = _read_record(opcode, stream, size)
         except Exception:
             break
+        if record is not None:
+            records.append((end, record))
         end += _RECORD_HEAD.size + size
     times = [r.log_time for _, r in records if isinstance(r, Message)]
     if not times:
@@ -534,15 +531,26 @@ def _chunk_records(chunk: Chunk, validate_crc: bool = True) -> list[tuple[int, o
     while stream.count < length:
         position = stream.count
         opcode, size = stream.read1(), stream.read8()
-        if opcode == Opcode.MESSAGE:
-            records.append((position, Message.read(stream, size)))
-        elif opcode == Opcode.SCHEMA:
-            records.append((position, Schema.read(stream)))
-        elif opcode == Opcode.CHANNEL:
-            records.append((position, Channel.read(stream)))
-        else:
-            stream.read(size)
+        record = _read_record(opcode, stream, size)
+        if record is not None:
+            records.append((position, record))
     return records
+
+
+def _read_record(opcode: int, stream: ReadDataStream, size: int) -> object | None:
+    """
+    Read the body of one record that a chunk may hold: a message, schema or channel.
+
+    Any other record's ``size`` bytes are skipped, and None returned.
+    """
+    if opcode == Opcode.MESSAGE:
+        return Message.read(stream, size)
+    if opcode == Opcode.SCHEMA:
+        return Schema.read(stream)
+    if opcode == Opcode.CHANNEL:
+        return Channel.read(stream)
+    stream.read(size)
+    return None
 
 
 def _write_tail(handle: io.BufferedIOBase, records: _Records,

@@ -163,15 +163,12 @@ class BagWriter:
         parent = self.path.parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
-        except FileExistsError as err:
-            raise BagError(f'cannot create bag directory {self.path}: {parent} is not a '
-                           'directory') from err
-        except OSError as err:
-            raise BagError(f'cannot create bag directory {self.path}: '
-                           f'{err.strerror or err}') from err
-        try:
             self.path.mkdir()
         except FileExistsError as err:
+            # Either the parent is something else than a directory, or the bag is there.
+            if not parent.is_dir():
+                raise BagError(f'cannot create bag directory {self.path}: {parent} is not a '
+                               'directory') from err
             raise BagError(f'bag directory {self.path} already exists; refusing to overwrite '
                            'it (choose another output name, or remove it)') from err
         except OSError as err:
