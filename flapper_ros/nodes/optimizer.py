@@ -225,7 +225,7 @@ class OptimizerNode(Node):
 
     @property
     def _started(self) -> OptimumSearch:
-        """The search, which exists from the moment the target's descriptor was read."""
+        """Return the search, which exists from the moment the target's descriptor was read."""
         if self._search is None:
             raise RuntimeError('the search has not started: the target was not described yet')
         return self._search
