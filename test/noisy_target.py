@@ -108,6 +108,8 @@ def main() -> int:
     parser.add_argument('--steps', type=int, default=100, help='1 ms steps per tick')
     args = parser.parse_args(rclpy.utilities.remove_ros_args(sys.argv)[1:])
     rclpy.init(args=sys.argv)
+    # The shutdown skeleton of every node's main (flapper_ros/nodes/sim.py's too), written
+    # out: a test's stand-in node should not depend on the package it tests.
     node = None
     try:
         node = NoisyTarget(args.noise, args.seed, args.steps)

@@ -581,6 +581,7 @@ class ChainStepper:
         self._model = config_chain(config, links, stiffness_profile)
         self.reset()
 
+    # Read-only views of the state: property accessors, the same shape as any class's.
     @property
     def config(self) -> FlapperConfig:
         return self._config

@@ -294,6 +294,8 @@ def default_values() -> dict[str, Any]:
     return {p.name: p.default for p in PARAMETERS}
 
 
+# The README's range column: the cases of Parameter.rule, in interval notation, not words
+# (kept apart so that the descriptors' text and the table's format can change alone).
 def _range(row: Parameter) -> str:
     if row.choices:
         return ', '.join(f'`{c}`' for c in row.choices)
