@@ -44,6 +44,8 @@ def draw_value(row: Parameter, rng: random.Random) -> Any:
         return rng.choice(row.choices)
     if row.kind is str:
         return rng.choice([row.default, 'rig'])
+    if row.kind is bool:  # publish_clock
+        return rng.choice([True, False])
     low, high = row.minimum, row.maximum
     if row.kind is int:
         if rng.random() < 0.2:

@@ -85,7 +85,8 @@ def test_random_values_through_the_node(spawn, probe):  # noqa: F811
     # most 2000 steps) after each accepted one; a refused one leaves the old value.
     start(spawn, probe, '--paused', '--ros-args', *FAST)
     rng = random.Random(10)
-    names = [n for n in BY_NAME if n not in ('real_time_factor', 'step_count')]
+    # publish_clock off would stop the /clock this test waits on.
+    names = [n for n in BY_NAME if n not in ('real_time_factor', 'step_count', 'publish_clock')]
     accepted = 0
     for _ in range(16):
         name = rng.choice(names)
