@@ -13,4 +13,4 @@
 # limitations under the License.
 
 
-"""The ROS 2 nodes (sim, recorder, replay): the only modules that import rclpy."""
+"""The ROS 2 nodes and the rclpy internals they use: the only modules that import rclpy."""
