@@ -33,7 +33,7 @@ import math
 import sys
 from typing import Any
 
-from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, MEDIA, RATIO
+from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, MEDIA, Medium, RATIO
 from flapper_ros.core.waveform import SHAPE_MAX, Waveform, WAVEFORMS
 
 # C_F sets the force scale; C_S follows from the default ratio C_S/C_F.
@@ -235,7 +235,7 @@ class FlapperConfig:
             if not (math.isfinite(value) and value >= tiny):
                 raise ValueError(f'the {name} of the {self.medium} model is {value!r} {unit}, '
                                  f'outside the normal floats: change {uses}')
-        k_name = 'K_g' if granular else 'K_v'
+        k_name = Medium(self.medium).k_name
         stiffness = self.stiffness / (scale * self.length)
         if not (math.isfinite(stiffness) and stiffness >= tiny):
             raise ValueError(f'{k_name} = stiffness / torque scale is {stiffness!r}, outside '
@@ -309,6 +309,8 @@ def default_values() -> dict[str, Any]:
     return {p.name: p.default for p in PARAMETERS}
 
 
+# The README's range column: the cases of Parameter.rule, in interval notation, not words
+# (kept apart so that the descriptors' text and the table's format can change alone).
 def _range(row: Parameter) -> str:
     if row.choices:
         return ', '.join(f'`{c}`' for c in row.choices)
