@@ -63,7 +63,7 @@ import sys
 import time
 from typing import Any, Callable
 
-from flapper_ros.nodes.signals import ignore_stop_signals
+from flapper_ros.nodes.signals import shut_down
 from flapper_ros.studies.search import Estimate, OptimumSearch
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -350,12 +350,7 @@ def main(argv: list[str] | None = None) -> int:
             raise
         return 0
     finally:
-        ignore_stop_signals()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        # rclpy's shutdown puts back the handlers it found; keep ignoring until exit.
-        ignore_stop_signals()
+        shut_down(node)
 
 
 if __name__ == '__main__':

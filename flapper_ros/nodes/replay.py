@@ -55,7 +55,7 @@ from typing import Any
 from flapper_ros.bag import BagError
 from flapper_ros.bag.reader import bag_files, bag_summary, read_messages
 from flapper_ros.bag.repair import scan_file
-from flapper_ros.nodes.signals import ignore_stop_signals
+from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.topics import adapted_qos, message_class
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -305,15 +305,12 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         ignore_stop_signals()
         if node is not None:
-            node.destroy_node()
             wall = (time.monotonic() - node.started_wall) if node.started_wall else 0.0
             sys.stdout.write(f'replayed {node.published} messages on '
                              f'{sum(1 for n in node.per_topic.values() if n)} topics in '
                              f'{wall:.3f} s wall'
                              + (f'; stopped: {node.error}' if node.error else '') + '\n')
-        rclpy.try_shutdown()
-        # rclpy's shutdown puts back the handlers it found; keep ignoring until exit.
-        ignore_stop_signals()
+        shut_down(node)
     return code
 
 

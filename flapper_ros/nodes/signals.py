@@ -15,7 +15,12 @@
 
 """How the nodes stop: once a node is stopping, further SIGINT and SIGTERM are ignored."""
 
+from __future__ import annotations
+
 import signal
+
+import rclpy
+from rclpy.node import Node
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -33,3 +38,13 @@ def ignore_stop_signals() -> None:
     """
     for number in STOP_SIGNALS:
         signal.signal(number, signal.SIG_IGN)
+
+
+def shut_down(node: Node | None) -> None:
+    """Destroy ``node`` (if made) and shut rclpy down, ignoring stop signals until exit."""
+    ignore_stop_signals()
+    if node is not None:
+        node.destroy_node()
+    rclpy.try_shutdown()
+    # rclpy's shutdown puts back the handlers it found; keep ignoring until exit.
+    ignore_stop_signals()

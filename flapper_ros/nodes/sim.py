@@ -114,7 +114,7 @@ from flapper_ros.core.parameters import (BY_NAME, CONFIG_FIELDS, FlapperConfig, 
                                          PARAMETERS)
 from flapper_ros.core.stepper import SolverError, Stepper
 from flapper_ros.nodes.rclpy_internals import coerce_integer_overrides, InOrderParameterService
-from flapper_ros.nodes.signals import ignore_stop_signals
+from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
 from geometry_msgs.msg import WrenchStamped
@@ -806,12 +806,7 @@ def _run(argv: list[str] | None) -> int:
         if rclpy.ok():
             raise
     finally:
-        ignore_stop_signals()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        # rclpy's shutdown puts back the handlers it found; keep ignoring until exit.
-        ignore_stop_signals()
+        shut_down(node)
     return 0
 
 
