@@ -18,6 +18,8 @@
 from __future__ import annotations
 
 import signal
+import sys
+from typing import Any, Callable
 
 import rclpy
 from rclpy.node import Node
@@ -36,8 +38,25 @@ def ignore_stop_signals() -> None:
     own, and a signal kills the process (exit code -2, "process has died" under launch).  An
     ignored signal stays ignored through finalization.
     """
+    # A signal that arrives while its handler is being set to SIG_IGN is reported by Python
+    # as an unraisable "Signal N ignored due to race condition", with a traceback: it was
+    # ignored, as asked, so that report is dropped (every other unraisable still shows).
+    if sys.unraisablehook is not _drop_ignored_signal:
+        global _next_hook
+        _next_hook = sys.unraisablehook
+        sys.unraisablehook = _drop_ignored_signal
     for number in STOP_SIGNALS:
         signal.signal(number, signal.SIG_IGN)
+
+
+def _drop_ignored_signal(unraisable: Any) -> None:
+    error = unraisable.exc_value
+    if isinstance(error, OSError) and 'ignored due to race condition' in str(error):
+        return
+    _next_hook(unraisable)
+
+
+_next_hook: Callable[[Any], None] = sys.unraisablehook
 
 
 def shut_down(node: Node | None) -> None:

@@ -1,0 +1,50 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""The nodes' way out: stop signals ignored, and Python's report of one that raced it dropped."""
+
+import subprocess
+import sys
+
+# In a child: ignoring SIGINT sets the process-wide disposition, which pytest must keep.
+CHILD = """
+import signal
+from flapper_ros.nodes.signals import ignore_stop_signals
+ignore_stop_signals()
+assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+
+
+class Unraisable:
+    def __init__(self, text):
+        self.text = text
+
+    def __del__(self):  # what a finalizer raises is unraisable: it goes to the hook
+        raise OSError(self.text)
+
+
+Unraisable('Signal 2 ignored due to race condition')
+Unraisable('some other failure')
+ignore_stop_signals()  # again, as the nodes do after rclpy's shutdown: the hook stays one
+Unraisable('Signal 15 ignored due to race condition')
+"""
+
+
+def test_stop_signals_are_ignored_and_only_their_race_report_is_dropped():
+    done = subprocess.run([sys.executable, '-c', CHILD], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert 'ignored due to race condition' not in done.stderr
+    assert 'some other failure' in done.stderr
