@@ -18,7 +18,10 @@ Figures and an HTML page of an analysis, drawn with matplotlib's Agg backend onl
 :func:`figures` renders, as PNG bytes, an overview of the whole run (theta's range, the
 instantaneous thrust's range and the mean thrust per period against the model) and one figure
 per segment (theta and the thrust over its last periods, and its period means against the
-model).  :func:`html_report` puts the table and those figures in one self-contained page.
+model), and ``convergence.png`` when the bag is a stiffness search (an ``optimizer`` run; see
+:mod:`flapper_ros.analysis.convergence` for when): the stiffness and the measured mean thrust
+of each segment against time, and those means on the model's ``F(K)`` with its maximum.
+:func:`html_report` puts the table and those figures in one self-contained page.
 Figures are made as ``Figure`` objects, never through pyplot, so no GUI backend is loaded
 (PNGs go through Agg); nothing here writes files.
 """
@@ -30,8 +33,10 @@ import html
 import io
 import math
 
+from flapper_ros.analysis.convergence import Convergence, convergence
 from flapper_ros.analysis.periods import Analysis, DETAIL_PERIODS, Segment
 from matplotlib.figure import Figure
+from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullFormatter
 import numpy as np
 
 DPI = 110
@@ -47,10 +52,18 @@ def _legend(ax) -> None:
 
 
 def figures(analysis: Analysis) -> dict[str, bytes]:
-    """Return ``{file name: PNG bytes}``: ``overview.png`` and ``segment_N.png`` per segment."""
+    """
+    Return ``{file name: PNG bytes}``.
+
+    ``overview.png``, ``segment_N.png`` per segment, and ``convergence.png`` if the bag is a
+    stiffness search.
+    """
     pngs = {'overview.png': _png(_overview(analysis))}
     for segment in analysis.segments:
         pngs[f'segment_{segment.index}.png'] = _png(_segment_figure(analysis, segment))
+    search = convergence(analysis)
+    if search is not None:
+        pngs['convergence.png'] = _png(convergence_figure(search))
     return pngs
 
 
@@ -194,6 +207,109 @@ def _segment_figure(analysis: Analysis, segment: Segment) -> Figure:
     ax.ticklabel_format(axis='y', useOffset=False)
     _legend(ax)
     return figure
+
+
+def _view(search: Convergence) -> tuple[float, float]:
+    """
+    Return the time span of the convergence panel.
+
+    The stretches before the first change and after the last one can be far longer than a
+    probe (the target ran before the search began, the recording after it ended): they are
+    cut to the median segment's duration, so that the probes keep the width of the panel.
+    """
+    starts, ends = search.t_start, search.t_end
+    typical = float(np.median(ends - starts))
+    return max(starts[0], starts[1] - typical), min(ends[-1], starts[-1] + typical)
+
+
+def convergence_figure(search: Convergence) -> Figure:
+    """
+    Draw a stiffness search: (a) each segment's stiffness and measured mean thrust against
+    time; (b) those means on the model's ``F(K)``, with the model's maximum.
+    """
+    figure = Figure(figsize=(10.0, 8.8), layout='constrained')
+    top, bottom = figure.subplots(2, 1)
+    config, scale, k_name = search.config, search.torque_scale, search.k_name
+    figure.suptitle(f'Stiffness search: {len(search.stiffness)} segments; b = {config.b:.3g}, '
+                    f'{config.medium}, {config.waveform} drive, {config.frequency:g} Hz')
+    best = search.best
+    optimum = search.optimum
+
+    # (a) against time: the stiffness (log, left) and the measured mean thrust (right).
+    edges = np.append(search.t_start, search.t_end[-1])
+    top.stairs(search.stiffness, edges, baseline=None, color=THETA, linewidth=1.8,
+               label='stiffness in force (the probe)')
+    if optimum is not None:
+        top.axhline(optimum[0], color=MODEL, linestyle='--', linewidth=1.0,
+                    label=f"model's optimum, {optimum[0]:.4g} N·m/rad")
+    top.set_yscale('log')
+    top.set_ylabel('stiffness [N·m/rad] (log scale)', color=THETA)
+    top.set_xlabel('simulated time $t$ [s] (segment starts: the parameter changes)')
+    top.set_xlim(*_view(search))
+    top.set_title('(a) probes and the thrust measured at each', fontsize='medium')
+    thrust = top.twinx()
+    middle = 0.5 * (search.t_start + search.t_end)
+    thrust.hlines(search.mean_thrust, search.t_start, search.t_end, color=STEADY,
+                  linewidth=2.5)
+    thrust.plot(middle, search.mean_thrust, 'o', color=STEADY, markersize=4,
+                label='measured mean thrust of the segment (steady periods)')
+    if best is not None:
+        thrust.plot(middle[best], search.mean_thrust[best], '*', color='gold',
+                    markeredgecolor='k', markersize=15, linestyle='none',
+                    label=f'best measured: {search.stiffness[best]:.4g} N·m/rad, '
+                          f'{search.mean_thrust[best]:.5g} N')
+    thrust.set_ylabel('mean thrust $-F_x$ [N]', color=STEADY)
+    thrust.ticklabel_format(axis='y', useOffset=False)
+    _log_ticks(top.yaxis, search.stiffness)
+    handles = [h for ax in (top, thrust) for h in ax.get_legend_handles_labels()[0]]
+    _legend_below(top, handles)
+
+    # (b) against the stiffness: the model's curve, the measured means, the optimum.
+    bottom.plot(search.curve_stiffness, search.curve_thrust, '-', color=MODEL, linewidth=1.5,
+                label=f'model: steady mean thrust F({k_name})')
+    bottom.plot(search.stiffness, search.mean_thrust, 'o', color=STEADY, markersize=5,
+                label='measured segment means (numbered in time order)')
+    for index, (k, f) in enumerate(zip(search.stiffness, search.mean_thrust)):
+        if math.isfinite(f):
+            bottom.annotate(str(index), (k, f), xytext=(4, 4), textcoords='offset points',
+                            fontsize='x-small', color=STEADY)
+    if best is not None:
+        bottom.plot(search.stiffness[best], search.mean_thrust[best], '*', color='gold',
+                    markeredgecolor='k', markersize=15, linestyle='none', label='best measured')
+    if optimum is not None:
+        bottom.axvline(optimum[0], color=MODEL, linestyle='--', linewidth=1.0)
+        bottom.plot(*optimum, 'D', color=MODEL, markersize=7, linestyle='none',
+                    label=f"model's optimum: {k_name} = {optimum[0] / scale:.4g}, "
+                          f'F = {optimum[1]:.5g} N')
+    bottom.set_xscale('log')
+    _log_ticks(bottom.xaxis, search.curve_stiffness)
+    bottom.set_xlabel('stiffness [N·m/rad] (log scale)')
+    bottom.set_ylabel('mean thrust $-F_x$ [N]')
+    bottom.ticklabel_format(axis='y', useOffset=False)
+    dimensionless = bottom.secondary_xaxis('top', functions=(lambda k: k / scale,
+                                                             lambda x: x * scale))
+    _log_ticks(dimensionless.xaxis, search.curve_stiffness / scale)
+    dimensionless.set_xlabel(f'{k_name} = stiffness / {scale:.4g} N·m/rad')
+    bottom.set_title("(b) the measured means on the model's curve", fontsize='medium')
+    _legend_below(bottom, bottom.get_legend_handles_labels()[0])
+    return figure
+
+
+def _log_ticks(axis, values: np.ndarray) -> None:
+    """Label a log axis at 1, 2 and 5 times the powers of ten, in plain numbers."""
+    low, high = float(np.nanmin(values)), float(np.nanmax(values))
+    decades = range(math.floor(math.log10(low)) - 1, math.ceil(math.log10(high)) + 1)
+    ticks = [m * 10.0 ** e for e in decades for m in (1, 2, 5)]
+    inside = [t for t in ticks if low / 1.5 <= t <= high * 1.5]
+    axis.set_major_locator(FixedLocator(inside))
+    axis.set_major_formatter(FormatStrFormatter('%g'))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def _legend_below(ax, handles) -> None:
+    # Below the axes: panels with and without a second y axis keep the same width.
+    ax.legend(handles=handles, loc='upper center', bbox_to_anchor=(0.5, -0.14), ncol=2,
+              fontsize='small')
 
 
 def html_report(analysis: Analysis, pngs: dict[str, bytes]) -> str:
