@@ -229,7 +229,8 @@ def convergence_figure(search: Convergence) -> Figure:
     """
     figure = Figure(figsize=(10.0, 8.8), layout='constrained')
     top, bottom = figure.subplots(2, 1)
-    config, scale, k_name = search.config, search.torque_scale, search.k_name
+    config, scale = search.config, search.torque_scale
+    k_name = '$' + search.k_name + '$'
     figure.suptitle(f'Stiffness search: {len(search.stiffness)} segments; b = {config.b:.3g}, '
                     f'{config.medium}, {config.waveform} drive, {config.frequency:g} Hz')
     best = search.best
@@ -242,6 +243,8 @@ def convergence_figure(search: Convergence) -> Figure:
     if optimum is not None:
         top.axhline(optimum[0], color=MODEL, linestyle='--', linewidth=1.0,
                     label=f"model's optimum, {optimum[0]:.4g} N·m/rad")
+    for start in search.t_start[1:]:
+        top.axvline(start, color='k', linestyle=':', linewidth=0.6)
     top.set_yscale('log')
     top.set_ylabel('stiffness [N·m/rad] (log scale)', color=THETA)
     top.set_xlabel('simulated time $t$ [s] (segment starts: the parameter changes)')
@@ -269,10 +272,17 @@ def convergence_figure(search: Convergence) -> Figure:
                 label=f'model: steady mean thrust F({k_name})')
     bottom.plot(search.stiffness, search.mean_thrust, 'o', color=STEADY, markersize=5,
                 label='measured segment means (numbered in time order)')
-    for index, (k, f) in enumerate(zip(search.stiffness, search.mean_thrust)):
-        if math.isfinite(f):
-            bottom.annotate(str(index), (k, f), xytext=(4, 4), textcoords='offset points',
-                            fontsize='x-small', color=STEADY)
+    numbers: dict[str, list[int]] = {}
+    for index, k in enumerate(search.stiffness):
+        if math.isfinite(search.mean_thrust[index]):
+            # One label for the segments of one stiffness (to rounding: a probe of the value
+            # in force comes back through the search's logarithm).
+            numbers.setdefault(f'{k:.9g}', []).append(index)
+    for indices in numbers.values():
+        bottom.annotate(','.join(map(str, indices)),
+                        (search.stiffness[indices[0]], search.mean_thrust[indices[0]]),
+                        xytext=(4, 4), textcoords='offset points', fontsize='x-small',
+                        color=STEADY, zorder=5)
     if best is not None:
         bottom.plot(search.stiffness[best], search.mean_thrust[best], '*', color='gold',
                     markeredgecolor='k', markersize=15, linestyle='none', label='best measured')
