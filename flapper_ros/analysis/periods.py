@@ -32,9 +32,11 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
   points).  Both are kept per period when both topics are there.
 - Segments: the run is split wherever a physical parameter of the simulator node (a row of
   :data:`~flapper_ros.core.parameters.PARAMETERS` with ``physical=True``) changed, and at a
-  reset.  First source: the simulator's ``~/parameters`` in the bag (every parameter,
-  stamped with the simulated time from which it applies), so segments start exactly there,
-  and the start and each reset also begin a period (the actuation phase is 0).  For bags
+  reset (or a set of the values in force, which the simulator announces the same way: so a
+  run of the ``optimizer`` gives one segment per probe).  First source: the simulator's
+  ``~/parameters`` in the bag (every parameter, stamped with the simulated time from which it
+  applies), so segments start exactly there, and the start and each reset also begin a
+  period (the actuation phase is 0).  For bags
   without it, ``/parameter_events``: an event is placed in simulated time at the first data
   message (``joint_states``, ``~/thrust`` or ``~/mean_thrust``) sent after it (send times,
   MCAP ``publish_time``, come from one clock and one thread in the simulator; a bag without

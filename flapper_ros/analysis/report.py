@@ -224,8 +224,10 @@ def _view(search: Convergence) -> tuple[float, float]:
 
 def convergence_figure(search: Convergence) -> Figure:
     """
-    Draw a stiffness search: (a) each segment's stiffness and measured mean thrust against
-    time; (b) those means on the model's ``F(K)``, with the model's maximum.
+    Draw a stiffness search in two panels, from the numbers of ``search`` alone.
+
+    (a) Each segment's stiffness and measured mean thrust against time; (b) those means on
+    the model's ``F(K)``, with the model's maximum.
     """
     figure = Figure(figsize=(10.0, 8.8), layout='constrained')
     top, bottom = figure.subplots(2, 1)

@@ -17,7 +17,9 @@
 
 Prints a table of the segments on stdout; ``--csv`` and ``--json`` write those segments as
 CSV or JSON (to stdout with no file name, instead of the table), ``--plot DIR`` the figures as
-PNG and ``--report FILE`` an HTML page.  Every output is made in memory first and each file
+PNG (with ``convergence.png`` when the segments differ in stiffness alone, as in an
+``optimizer`` run: see :mod:`flapper_ros.analysis.convergence`) and ``--report FILE`` an HTML
+page.  Every output is made in memory first and each file
 is written to a temporary name and renamed, so a bad bag writes nothing and no file is ever
 left half written.  Only the topics the table needs are read (through the MCAP index, so a
 long bag takes seconds); the figures also read the full-rate topics.  Every chunk's CRC is
@@ -67,7 +69,9 @@ def parser() -> argparse.ArgumentParser:
                    help='write the segments as CSV (stdout if no FILE)')
     p.add_argument('--json', nargs='?', const=STDOUT, metavar='FILE',
                    help='write the segments as JSON (stdout if no FILE)')
-    p.add_argument('--plot', metavar='DIR', help='write PNG figures into DIR')
+    p.add_argument('--plot', metavar='DIR',
+                   help='write PNG figures into DIR (convergence.png too for a stiffness '
+                        'search)')
     p.add_argument('--report', metavar='FILE', help='write an HTML report')
     p.add_argument('--node', default=NODE, help=f'simulator node name (default {NODE})')
     p.add_argument('--joint', default=JOINT, help=f'joint whose position is theta '

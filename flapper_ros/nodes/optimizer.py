@@ -51,6 +51,11 @@ Each probe is logged; the end logs one line and sets the target to the value fou
 (``mean_thrust`` is the fit's value there) and exits 0 if it converged, 1 if ``max_periods``
 ran out first (the JSON then holds the best estimate) or the target refused.
 Parameters are read-only: they describe one run.  SIGINT and SIGTERM stop it with exit 0.
+
+A recorded run (the target's topics and ``~/probe``) analyses into one segment per probe:
+each is a change of the simulator's ``~/parameters``, and ``flapper analyze --plot`` draws
+the convergence (probe values and thrust against time, and on the model's ``F(K)``) as
+``convergence.png`` (:mod:`flapper_ros.analysis.convergence`).
 """
 
 from __future__ import annotations
