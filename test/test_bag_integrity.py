@@ -278,6 +278,18 @@ def test_parameters_topic_takes_precedence(tmp_path):
     assert analysis.segments[1].t_start == 4.0
 
 
+def test_the_first_parameters_label_the_start_also_when_received_after_data(tmp_path):
+    # A recorder that matched the sim late gets the history of its topics in no set order:
+    # here ~/parameters, stamped 0 (stiffness 0.4), arrives after 1.5 s of data.
+    messages = list(run_messages(RUN[:1]))
+    event = parameter_event(0, '/flapper_sim', new={'stiffness': 0.4})
+    messages.append(('/flapper_sim/parameters', 1_500_000_000, event))
+    messages.sort(key=lambda m: m[1])
+    (segment,) = analyze(write(tmp_path / 'late', iter(messages))).segments
+    assert segment.t_start == 0.0 and segment.parameters['stiffness'] == 0.4
+    assert segment.mean_thrust == pytest.approx(1.5, rel=1e-9)
+
+
 def test_replay_stops_at_a_corrupt_chunk_and_names_it(bag, spawn):
     file = bag / 'run_0.mcap'
     flip_bit(file, payload_offset(file, '/joint_states', 900))

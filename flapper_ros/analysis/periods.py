@@ -833,11 +833,11 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
             changed = {k: v for k, v in values.items() if v != parameters.get(k)}
             parameters.update(values)
             t = (stamp - origin) * 1e-9
-            if not seen_data and not run.changes and counts[topic] == 1:
-                run.initial = dict(parameters)
             # A change of a physical parameter, or a reset (the same set again), starts a
-            # segment at the stamp: the first step under this set follows it.
-            if counts[topic] > 1 and (not changed or any(n in SPLITTING for n in changed)):
+            # segment at the stamp: the first step under this set follows it.  The first set
+            # goes through the window too: received after data (a recorder that matched late
+            # gets each topic's history in no set order), it still labels what it precedes.
+            if counts[topic] == 1 or not changed or any(n in SPLITTING for n in changed):
                 window.push(t, 0, ('change', (dict(parameters), changed)))
             if counts[topic] == 1 or not changed:
                 # The start and a reset put the actuation phase at 0: a period starts here.
