@@ -302,16 +302,22 @@ def convergence_figure(search: Convergence) -> Figure:
                                                              lambda x: x * scale))
     _log_ticks(dimensionless.xaxis, search.curve_stiffness / scale)
     dimensionless.set_xlabel(f'{k_name} = stiffness / {scale:.4g} N·m/rad')
-    bottom.set_title("(b) the measured means on the model's curve", fontsize='medium')
+    bottom.set_title("(b) the measured means on the model's curve" + (
+        '' if optimum is not None else ' (its maximum lies outside this span)'),
+        fontsize='medium')
     _legend_below(bottom, bottom.get_legend_handles_labels()[0])
     return figure
 
 
 def _log_ticks(axis, values: np.ndarray) -> None:
-    """Label a log axis at 1, 2 and 5 times the powers of ten, in plain numbers."""
+    """Label a log axis at 1, 2 and 5 times the powers of ten (finer over a short span)."""
     low, high = float(np.nanmin(values)), float(np.nanmax(values))
     decades = range(math.floor(math.log10(low)) - 1, math.ceil(math.log10(high)) + 1)
-    ticks = [m * 10.0 ** e for e in decades for m in (1, 2, 5)]
+    for mantissas in ((1, 2, 5), (1, 1.5, 2, 3, 5, 7), (1, 1.2, 1.5, 2, 2.5, 3, 4, 5, 6, 8),
+                      tuple(np.arange(1.0, 10.0, 0.1))):
+        ticks = [m * 10.0 ** e for e in decades for m in mantissas]
+        if sum(low / 1.05 <= t <= high * 1.05 for t in ticks) >= 3:
+            break
     inside = [t for t in ticks if low / 1.5 <= t <= high * 1.5]
     axis.set_major_locator(FixedLocator(inside))
     axis.set_major_formatter(FormatStrFormatter('%g'))
