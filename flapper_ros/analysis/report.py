@@ -283,7 +283,7 @@ def convergence_figure(search: Convergence) -> Figure:
     for indices in numbers.values():
         bottom.annotate(','.join(map(str, indices)),
                         (search.stiffness[indices[0]], search.mean_thrust[indices[0]]),
-                        xytext=(4, 4), textcoords='offset points', fontsize='x-small',
+                        xytext=(7, 5), textcoords='offset points', fontsize='x-small',
                         color=STEADY, zorder=5)
     if best is not None:
         bottom.plot(search.stiffness[best], search.mean_thrust[best], '*', color='gold',
