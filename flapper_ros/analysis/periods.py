@@ -32,9 +32,11 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
   points).  Both are kept per period when both topics are there.
 - Segments: the run is split wherever a physical parameter of the simulator node (a row of
   :data:`~flapper_ros.core.parameters.PARAMETERS` with ``physical=True``) changed, and at a
-  reset.  First source: the simulator's ``~/parameters`` in the bag (every parameter,
-  stamped with the simulated time from which it applies), so segments start exactly there,
-  and the start and each reset also begin a period (the actuation phase is 0).  For bags
+  reset (or a set of the values in force, which the simulator announces the same way: so a
+  run of the ``optimizer`` gives one segment per probe).  First source: the simulator's
+  ``~/parameters`` in the bag (every parameter, stamped with the simulated time from which it
+  applies), so segments start exactly there, and the start and each reset also begin a
+  period (the actuation phase is 0).  For bags
   without it, ``/parameter_events``: an event is placed in simulated time at the first data
   message (``joint_states``, ``~/thrust`` or ``~/mean_thrust``) sent after it (send times,
   MCAP ``publish_time``, come from one clock and one thread in the simulator; a bag without
@@ -831,11 +833,11 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
             changed = {k: v for k, v in values.items() if v != parameters.get(k)}
             parameters.update(values)
             t = (stamp - origin) * 1e-9
-            if not seen_data and not run.changes and counts[topic] == 1:
-                run.initial = dict(parameters)
             # A change of a physical parameter, or a reset (the same set again), starts a
-            # segment at the stamp: the first step under this set follows it.
-            if counts[topic] > 1 and (not changed or any(n in SPLITTING for n in changed)):
+            # segment at the stamp: the first step under this set follows it.  The first set
+            # goes through the window too: received after data (a recorder that matched late
+            # gets each topic's history in no set order), it still labels what it precedes.
+            if counts[topic] == 1 or not changed or any(n in SPLITTING for n in changed):
                 window.push(t, 0, ('change', (dict(parameters), changed)))
             if counts[topic] == 1 or not changed:
                 # The start and a reset put the actuation phase at 0: a period starts here.
