@@ -17,12 +17,14 @@ Launch the flapper simulator, ``flapper_sim``, with its parameters from a YAML f
 
     ros2 launch flapper_ros sim.launch.py [params_file:=FILE] [medium:=viscous]
         [real_time_factor:=10.0] [publish_clock:=false] [use_sim_time:=true]
-        [robot_state_publisher:=true]
+        [links:=N] [robot_state_publisher:=true]
 
-``medium``, ``real_time_factor`` and ``publish_clock`` override the file's values when given;
-left empty they keep them.  ``robot_state_publisher:=true`` also starts
+``medium``, ``real_time_factor``, ``publish_clock`` and ``links`` override the file's values
+when given; left empty they keep them.  ``robot_state_publisher:=true`` also starts
 ``robot_state_publisher`` (it must be installed) with ``urdf/flapper.urdf`` rendered for the
-length, radius, amplitude and frame of the parameters file, so RViz shows the rod move.
+length, radius, amplitude, frame and number of links the sim starts with (the N-link URDF
+of :func:`flapper_ros.core.urdf.flapper_urdf` for ``links`` > 1), so RViz shows the rod or
+chain move.  A change of ``links`` at runtime is not followed by the URDF: relaunch.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ import yaml
 
 PACKAGE = 'flapper_ros'
 # Parameters of the sim that a launch argument of the same name overrides when not empty.
-OVERRIDES = ('medium', 'real_time_factor', 'publish_clock')
+OVERRIDES = ('medium', 'real_time_factor', 'publish_clock', 'links')
 
 
 def arguments() -> list[DeclareLaunchArgument]:
@@ -58,6 +60,10 @@ def arguments() -> list[DeclareLaunchArgument]:
         DeclareLaunchArgument('publish_clock', default_value='',
                               description='true or false: whether the sim publishes /clock; '
                                           'empty: as in params_file'),
+        DeclareLaunchArgument('links', default_value='',
+                              description='rigid links of the flapper (1: the rod on one '
+                                          'spring), also of the URDF; empty: as in '
+                                          'params_file'),
         DeclareLaunchArgument('use_sim_time', default_value='false',
                               description='nodes follow /clock (the sim publishes it)'),
         DeclareLaunchArgument('robot_state_publisher', default_value='false',
@@ -98,17 +104,23 @@ def nodes(context: LaunchContext) -> list[Node]:
     if with_publisher:
         started.append(Node(package='robot_state_publisher', executable='robot_state_publisher',
                             output='screen',
-                            parameters=[{'robot_description': robot_description(params_file)},
-                                        use_sim_time]))
+                            parameters=[{'robot_description': robot_description(
+                                params_file, argument('links'))}, use_sim_time]))
     return started
 
 
-def robot_description(params_file: str) -> str:
-    """Return urdf/flapper.urdf rendered for the geometry and frame of ``params_file``."""
+def robot_description(params_file: str, links: str = '') -> str:
+    """
+    Return urdf/flapper.urdf rendered for the geometry and frame of ``params_file``.
+
+    :param links: the ``links`` launch argument, YAML as ``-p links:=N`` reads it; empty:
+        the file's value, or 1.
+    """
     values = file_parameters(params_file)
     config = FlapperConfig(**{name: values[name] for name in ('length', 'radius', 'amplitude')
                               if name in values})
-    return flapper_urdf(config, values.get('frame_id'))
+    count = yaml.safe_load(links) if links else values.get('links', 1)
+    return flapper_urdf(config, values.get('frame_id'), count)
 
 
 def generate_launch_description() -> LaunchDescription:

@@ -22,6 +22,7 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
 - Periods: by default (``periods='auto'``) the actuation periods end where the simulator
   stamped its ``~/mean_thrust`` messages, i.e. where the actuation phase wraps to 0; without
   that topic, at the upward zero crossings of the hinge angle theta in ``joint_states``
+  (``hinge``; of an N-link flapper ``hinge_0``, the angle of the link at the driven end)
   (linear interpolation between samples, armed only once theta went below -10 % of the last
   period's amplitude, so noise cannot double-count).  Neither assumes a frequency, so a bag
   whose frequency changed mid-run is cut right.
@@ -30,12 +31,13 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
   the time average of the ``~/thrust`` samples over the period (trapezoid rule; at 100
   samples a period it is about 0.3 % off, because the granular force jumps at the turning
   points).  Both are kept per period when both topics are there.
-- Segments: the run is split wherever a physical parameter of the simulator node (a row of
-  :data:`~flapper_ros.core.parameters.PARAMETERS` with ``physical=True``) changed, and at a
-  reset.  First source: the simulator's ``~/parameters`` in the bag (every parameter,
-  stamped with the simulated time from which it applies), so segments start exactly there,
-  and the start and each reset also begin a period (the actuation phase is 0).  For bags
-  without it, ``/parameter_events``: an event is placed in simulated time at the first data
+- Segments: the run is split wherever a parameter of the simulator node that the motion
+  depends on (:data:`~flapper_ros.core.parameters.MODEL_FIELDS`: the physical rows of
+  :data:`~flapper_ros.core.parameters.PARAMETERS`, ``links`` and ``stiffness_profile``)
+  changed, and at a reset.  First source: the simulator's ``~/parameters`` in the bag
+  (every parameter, stamped with the simulated time from which it applies), so segments
+  start exactly there, and the start and each reset also begin a period (the actuation
+  phase is 0).  For bags without it, ``/parameter_events``: an event is placed in simulated time at the first data
   message (``joint_states``, ``~/thrust`` or ``~/mean_thrust``) sent after it (send times,
   MCAP ``publish_time``, come from one clock and one thread in the simulator; a bag without
   them falls back on receive times).  The parameters in force at the start then come from
@@ -61,7 +63,9 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
   period means (from their median absolute deviation) if the run is that noisy.  So each
   steady period, and their mean, is within the tolerance of the steady value.  A segment
   with fewer than ``min_periods`` steady periods is reported as not settled.
-- Model: :func:`flapper_ros.core.thrust.steady_mean_thrust` for the parameters in force.
+- Model: :func:`flapper_ros.core.thrust.steady_mean_thrust` for the parameters in force, or
+  for ``links`` > 1 the chain's :func:`flapper_ros.core.chain.mean_thrust` (whose settling
+  from rest is not modelled: no transient warning then).
 
 Memory does not grow with the number of messages: what is kept is one small record per
 period, a reordering window of :data:`REORDER_WINDOW` messages, and the samples of the last
@@ -87,7 +91,8 @@ from flapper_ros.bag.reader import (BadChunk, bag_summary, parameter_snapshots,
                                     read_messages)
 from flapper_ros.core.errors import FlapperError
 from flapper_ros.core.medium import Medium
-from flapper_ros.core.parameters import BY_NAME, CONFIG_FIELDS, FlapperConfig, PARAMETERS
+from flapper_ros.core.parameters import (BY_NAME, CHAIN_FIELDS, CONFIG_FIELDS, FlapperConfig,
+                                         MODEL_FIELDS, PARAMETERS, rod_config)
 from flapper_ros.core.thrust import steady_mean_thrust
 from mcap.exceptions import McapError
 import numpy as np
@@ -110,8 +115,8 @@ DETAIL_SAMPLES = 50_000
 REORDER_WINDOW = 4096
 # Theta must go below -ARM times the last period's amplitude before a crossing counts.
 ARM = 0.1
-# A segment ends where any field of FlapperConfig (a physical parameter) changes.
-SPLITTING = CONFIG_FIELDS
+# A segment ends where any parameter the motion depends on changes.
+SPLITTING = MODEL_FIELDS
 CRITERION = ('periods that begin before their segment are dropped; the transient then ends '
              'at the first period from which every later period mean lies within {tol:g} '
              '(relative) or {sigmas:g} standard deviations of the median of the last half of '
@@ -275,6 +280,7 @@ class Segment:
             'model_error': self.model_error,
             'b': config.b if config else None,
             'K': config.K if config else None,
+            'links': self.parameters.get('links', 1),
             'K_name': self.k_name,
             'force_scale': config.force_scale if config else None,
             'changed': dict(self.changed),
@@ -497,7 +503,9 @@ def _parameter_value(value: Any) -> Any:
     arrays = {5: 'byte_array_value', 6: 'bool_array_value', 7: 'integer_array_value',
               8: 'double_array_value', 9: 'string_array_value'}
     if kind in arrays:
-        return list(getattr(value, arrays[kind]))
+        # A reader may give a numpy array: Python numbers, so that values compare as lists.
+        items = getattr(value, arrays[kind])
+        return list(items.tolist() if hasattr(items, 'tolist') else items)
     return None
 
 
@@ -778,7 +786,9 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
     def messages(names: list[str]):
         return read_messages(path, names, on_bad_chunk=on_bad_chunk)
 
-    parameters = {row.name: row.default for row in PARAMETERS}
+    # Arrays as lists, as the bag's messages and snapshots give them, so that they compare.
+    parameters = {row.name: list(row.default) if row.kind is tuple else row.default
+                  for row in PARAMETERS}
     source = 'defaults of the parameter table (the bag records none: the model assumes them)'
     if topics.parameters is not None:
         # The simulator said which set applies from when: nothing else is needed.
@@ -882,6 +892,8 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
             if names not in joint_index:
                 if joint in names:
                     joint_index[names] = names.index(joint)
+                elif joint == JOINT and f'{JOINT}_0' in names:
+                    joint_index[names] = names.index(f'{JOINT}_0')  # an N-link flapper's
                 elif len(names) == 1:
                     joint_index[names] = 0
                 else:
@@ -1035,8 +1047,8 @@ def _split_unexplained(segment: Segment, settle_tol: float) -> list[Segment]:
 
 def _check_settling(segment: Segment, settle_tol: float) -> None:
     """Warn if the transient outlasted the model's own settling from rest (plus 2 periods)."""
-    if segment.config is None or segment.unexplained:
-        return
+    if segment.config is None or segment.unexplained or segment.parameters.get('links', 1) > 1:
+        return  # the chain's settling from rest is not modelled
     straddling = sum(1 for p in segment.periods if p.start < segment.t_start)
     transient = segment.transient - straddling
     settling = _model_settling(segment.config, settle_tol)
@@ -1105,7 +1117,7 @@ def settling_periods(means: list[float], settle_tol: float, floor: float = 0.0) 
     return start
 
 
-_MODEL_CACHE: dict[FlapperConfig, float] = {}
+_MODEL_CACHE: dict[tuple[FlapperConfig, int, tuple[float, ...]], float] = {}
 
 
 def _model(segment: Segment) -> None:
@@ -1113,15 +1125,34 @@ def _model(segment: Segment) -> None:
     try:
         values = {name: BY_NAME[name].check(segment.parameters[name])
                   for name in CONFIG_FIELDS}
+        # A bag from before the chain has neither: one link.
+        chain = {name: BY_NAME[name].check(segment.parameters.get(name, BY_NAME[name].default))
+                 for name in CHAIN_FIELDS}
+        links, profile = chain['links'], chain['stiffness_profile']
         config = FlapperConfig(**values)
+        if profile and len(profile) != links:
+            raise ValueError(f'stiffness_profile has {len(profile)} values for {links} links')
+        if links == 1:
+            config = rod_config(config, profile)
     except (KeyError, ValueError) as err:
         segment.model_error = f'the parameters do not make a flapper: {err}'
         return
     segment.config = config
-    if config not in _MODEL_CACHE:
+    key = (config, links, profile if links > 1 else ())
+    if key not in _MODEL_CACHE:
         try:
-            _MODEL_CACHE[config] = steady_mean_thrust(config)
+            _MODEL_CACHE[key] = _predict(config, links, profile)
         except (FlapperError, ValueError) as err:  # ValueError: scipy's root finders
             segment.model_error = f'the model has no periodic steady state: {err}'
             return
-    segment.model_mean_thrust = _MODEL_CACHE[config]
+    segment.model_mean_thrust = _MODEL_CACHE[key]
+
+
+def _predict(config: FlapperConfig, links: int, profile: tuple[float, ...]) -> float:
+    """Return the model's steady mean thrust [N]: the rod's, or the chain's for N > 1."""
+    if links == 1:
+        return steady_mean_thrust(config)
+    from flapper_ros.core.chain import config_chain, mean_thrust
+
+    model = config_chain(config, links, profile or None)
+    return mean_thrust(model).mean_thrust * config.force_scale

@@ -40,6 +40,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'sweep': ('flapper_ros.cli.sweep', 'mean thrust over a parameter grid'),
     'optimize': ('flapper_ros.nodes.optimizer', 'tune a parameter online for the most thrust'),
     'demo': ('flapper_ros.cli.demo', 'simulate, record and analyse in one go'),
+    'urdf': ('flapper_ros.core.urdf', 'print the URDF of the flapper (--links N: N links)'),
 }
 
 

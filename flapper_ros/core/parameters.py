@@ -41,6 +41,9 @@ _C_F = 2000.0
 # Largest dimensionless stiffness accepted: the rod then turns by less than 1e-12 rad, a
 # rigid rod; the core runs far beyond (to K ~ 1e80) but nothing is gained there.
 K_MAX = 1e12
+# Most links the sim runs, and the largest factor of a stiffness profile.
+MAX_SIM_LINKS = 50
+PROFILE_MAX = 1e6
 
 
 @dataclass(frozen=True)
@@ -56,7 +59,8 @@ class Parameter:
     min_exclusive: bool = False
     max_exclusive: bool = False
     choices: tuple[str, ...] = ()
-    # Physical parameters go into FlapperConfig; the others drive the node's clock.
+    # Physical parameters go into FlapperConfig; the chain's (CHAIN_FIELDS) and the node's
+    # clock and presentation stay outside it.
     physical: bool = True
 
     @property
@@ -65,12 +69,17 @@ class Parameter:
 
     def rule(self) -> str:
         """Say in words which values are allowed."""
+        if self.kind is tuple:
+            return f'empty, or a list of numbers each {self._bounds()}'
         if self.choices:
             return 'one of ' + ', '.join(repr(c) for c in self.choices)
         if self.kind is str:
             return 'a non-empty string'
         if self.kind is bool:
             return 'true or false'
+        return self._bounds()
+
+    def _bounds(self) -> str:
         low = '>' if self.min_exclusive else '>='
         high = '<' if self.max_exclusive else '<='
         parts = ['finite']
@@ -98,8 +107,21 @@ class Parameter:
         """
         Return ``value`` converted to this parameter's type, or raise ``ValueError``.
 
-        Integers are accepted for floating-point parameters (``ros2 param set ... 2``).
+        Integers are accepted for floating-point parameters (``ros2 param set ... 2``), and
+        in the lists of an array parameter, which is returned as a tuple of floats.
         """
+        if self.kind is tuple:
+            if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)) and (
+                    not hasattr(value, 'tolist')):
+                raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
+            items = list(value)
+            for k, item in enumerate(items):
+                if isinstance(item, bool) or not isinstance(item, (int, float)):
+                    raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
+                if not self._within(float(item)):
+                    raise ValueError(f'{self.name}[{k}] must be {self._bounds()}, got {item!r} '
+                                     f'(in {list(value)!r})')
+            return tuple(float(item) for item in items)
         if self.kind is str:
             if not isinstance(value, str) or not value or (
                     self.choices and value not in self.choices):
@@ -119,14 +141,17 @@ class Parameter:
                     f'{self.name} must be an integer ({self.rule()}), got {value!r}')
         else:
             value = float(value)
+        if not self._within(value):
+            raise ValueError(self.range_error(value))
+        return value
+
+    def _within(self, value: float) -> bool:
         ok = math.isfinite(value)
         if ok and self.minimum is not None:
             ok = value > self.minimum if self.min_exclusive else value >= self.minimum
         if ok and self.maximum is not None:
             ok = value < self.maximum if self.max_exclusive else value <= self.maximum
-        if not ok:
-            raise ValueError(self.range_error(value))
-        return value
+        return ok
 
 
 def _positive(name: str, default: float, unit: str, description: str,
@@ -162,6 +187,16 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter('waveform_shape', 4.0, '',
               'Shape S of the tanh waveform: 0 is the sine, large S a smoothed square wave; '
               'unused by the others.', 0.0, SHAPE_MAX),
+    # The N-link flapper of flapper_ros.core.chain (sine drive only).
+    Parameter('links', 1, '',
+              'Rigid links: 1 is the rod on one spring (the paper); N > 1 a chain of N links '
+              'of length L/N on N springs, spring 0 at the driven end, spring i of '
+              'N * stiffness * stiffness_profile[i] (stiffness is then A / L of the filament '
+              'of bending stiffness A); sine waveform only.',
+              1, MAX_SIM_LINKS, physical=False),
+    Parameter('stiffness_profile', (), '',
+              'Factor of each spring on the uniform one, one per link (spring 0 at the driven '
+              'end); empty: uniform.', 0.0, PROFILE_MAX, True, physical=False),
     # Stamps are whole nanoseconds: from 1 us on, rounding each stamp costs < 1e-3 of a step.
     Parameter('time_step', 1e-3, 's', 'Integration step of simulated time.', 1e-6, 1.0,
               physical=False),
@@ -302,6 +337,26 @@ class FlapperConfig:
 
 # The fields of FlapperConfig: the physical rows of the table, in its order.
 CONFIG_FIELDS: tuple[str, ...] = tuple(p.name for p in PARAMETERS if p.physical)
+# The shape of the chain beside FlapperConfig (flapper_ros.core.chain); with CONFIG_FIELDS,
+# every parameter the motion depends on.
+CHAIN_FIELDS: tuple[str, ...] = ('links', 'stiffness_profile')
+MODEL_FIELDS: tuple[str, ...] = CONFIG_FIELDS + CHAIN_FIELDS
+
+
+def rod_config(config: FlapperConfig, stiffness_profile: tuple[float, ...]) -> FlapperConfig:
+    """
+    Return the one-link flapper of ``config`` with its spring scaled by the profile, if any.
+
+    :raises ValueError: if the scaled stiffness leaves the table's or the model's range.
+    """
+    if not stiffness_profile:
+        return config
+    stiffness = config.stiffness * stiffness_profile[0]
+    try:
+        return config.replace(stiffness=stiffness)
+    except ValueError as err:
+        raise ValueError(f'stiffness * stiffness_profile[0] = {stiffness:g} N*m/rad: '
+                         f'{err}') from None
 
 
 def default_values() -> dict[str, Any]:
@@ -312,6 +367,8 @@ def default_values() -> dict[str, Any]:
 # The README's range column: the cases of Parameter.rule, in interval notation, not words
 # (kept apart so that the descriptors' text and the table's format can change alone).
 def _range(row: Parameter) -> str:
+    if row.kind is tuple:
+        return f'each in ({row.minimum:g}, {row.maximum:g}]'
     if row.choices:
         return ', '.join(f'`{c}`' for c in row.choices)
     if row.kind is str:
@@ -326,6 +383,8 @@ def _range(row: Parameter) -> str:
 
 
 def _default(row: Parameter) -> str:
+    if row.kind is tuple:
+        return f'`{list(row.default)}`'
     if row.kind is bool:
         return f'`{str(row.default).lower()}`'
     if row.kind is float:
@@ -336,7 +395,8 @@ def _default(row: Parameter) -> str:
 
 
 # Parameter types as `ros2 param describe` names them.
-ROS_TYPES = {bool: 'bool', int: 'integer', float: 'double', str: 'string'}
+ROS_TYPES = {bool: 'bool', int: 'integer', float: 'double', str: 'string',
+             tuple: 'double array'}
 
 
 def markdown_table() -> str:

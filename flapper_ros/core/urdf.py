@@ -20,12 +20,20 @@ node's ``frame_id`` (origin at the mean hinge position, x along the rod at rest,
 actuation); the prismatic joint ``drive`` moves the driven end along y, and the revolute
 joint ``hinge`` turns the rod about z.  ``urdf/flapper.urdf`` is :func:`flapper_urdf` of the
 default parameters (a test keeps the two equal); ``sim.launch.py`` renders it again with the
-values the node runs with.  No rclpy here.
+values the node runs with.
+
+The N-link flapper (``links`` > 1, :mod:`flapper_ros.core.chain`) has links ``link_0 ...
+link_{N-1}`` of length ``L/N`` joined by the revolute joints ``hinge_0 ... hinge_{N-1}``
+(``hinge_i`` turns link i against link i - 1, ``hinge_0`` against the carriage), the names
+the sim publishes in ``joint_states`` at that N.  ``flapper urdf --links N`` (or ``python -m
+flapper_ros.core.urdf --links N``) prints it.  No rclpy here.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
+import sys
 
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig
 
@@ -37,16 +45,25 @@ JOINT_TYPES = {DRIVE: 'prismatic', HINGE: 'revolute'}
 UNBOUNDED = 1e9
 
 
-def flapper_urdf(config: FlapperConfig | None = None, frame_id: str | None = None) -> str:
+def hinge_names(links: int) -> list[str]:
+    """Return the revolute joints of a flapper of ``links`` links, from the driven end."""
+    return [HINGE] if links == 1 else [f'{HINGE}_{i}' for i in range(links)]
+
+
+def flapper_urdf(config: FlapperConfig | None = None, frame_id: str | None = None,
+                 links: int = 1) -> str:
     """
     Return the URDF text of the flapper with the given parameters (default: the table's).
 
     The drive's travel limits are the amplitude's range in the parameter table, so any
     accepted amplitude stays inside them; the hinge's are the rod's physical range
-    ``|theta| < pi/2``.  The rod is drawn as a cylinder of the configured length and radius.
+    ``|theta| < pi/2``.  The rod is drawn as a cylinder of the configured length and radius;
+    with ``links`` > 1, as that many links of ``L / links`` (:func:`chain_urdf`).
     """
     config = config or FlapperConfig()
     frame_id = frame_id or BY_NAME['frame_id'].default
+    if links != 1:
+        return chain_urdf(config, frame_id, links)
     length, radius, amplitude = config.length, config.radius, config.amplitude
     travel = BY_NAME['amplitude'].maximum
     assert travel is not None  # the table bounds the amplitude
@@ -122,6 +139,77 @@ def flapper_urdf(config: FlapperConfig | None = None, frame_id: str | None = Non
 """
 
 
+def chain_urdf(config: FlapperConfig, frame_id: str, links: int) -> str:
+    """
+    Return the URDF of the N-link flapper.
+
+    The rail, carriage and drive of :func:`flapper_urdf`, then ``links`` cylinders of
+    ``L / links`` on the revolute joints of :func:`hinge_names`.
+
+    ``hinge_0`` keeps the rod's limits ``|theta| < pi/2``; a joint further out turns one
+    link against the one before, by less than a half turn (links do not fold back).
+    """
+    maximum = BY_NAME['links'].maximum
+    if isinstance(links, bool) or not isinstance(links, int) or not (
+            1 <= links <= (maximum or links)):
+        raise ValueError(f'links must be an integer in [1, {maximum:g}], got {links!r}')
+    # The rail, the carriage and the drive are the one-link flapper's, cut from its text.
+    rigid = flapper_urdf(config, frame_id)
+    head = rigid[:rigid.index('  <!-- The rigid rod')]
+    drive = rigid[rigid.index('  <!-- Effort: the actuator'):
+                  rigid.index('  <!-- Effort: the spring')]
+    length, radius = config.length / links, config.radius
+    head = head.replace('flapper_urdf()', f'flapper_urdf(links={links})').replace(
+        'hinge = theta [rad]', 'hinge_i = angle of link i against link i - 1 [rad]')
+    parts = [head]
+    for i in range(links):
+        parts.append(f"""  <!-- Link {i} of {links}, a cylinder along x from its joint. -->
+  <link name="link_{i}">
+    <visual>
+      <origin xyz="{length / 2:.9g} 0 0" rpy="0 {math.pi / 2:.9g} 0"/>
+      <geometry>
+        <cylinder length="{length:.9g}" radius="{radius:.9g}"/>
+      </geometry>
+      <material name="rod"/>
+    </visual>
+  </link>
+
+""")
+    parts.append(drive)
+    for i, name in enumerate(hinge_names(links)):
+        parent = 'carriage' if i == 0 else f'link_{i - 1}'
+        offset = 0.0 if i == 0 else length
+        limit = math.pi / 2 if i == 0 else math.pi
+        parts.append(f"""  <!-- Effort: spring {i}'s torque on link {i} [N m]. -->
+  <joint name="{name}" type="{JOINT_TYPES[HINGE]}">
+    <parent link="{parent}"/>
+    <child link="link_{i}"/>
+    <origin xyz="{offset:.9g} 0 0" rpy="0 0 0"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="{-limit:.9g}" upper="{limit:.9g}" effort="{UNBOUNDED:g}"
+           velocity="{UNBOUNDED:g}"/>
+  </joint>
+
+""")
+    return ''.join(parts).rstrip('\n') + '\n</robot>\n'
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``flapper urdf [--links N]``: print the URDF of the default flapper with N links."""
+    parser = argparse.ArgumentParser(
+        prog='flapper urdf', description='Print the URDF of the flapper (the default '
+        'parameters) for robot_state_publisher; urdf/flapper.urdf is the one-link one.')
+    parser.add_argument('--links', type=int, default=1,
+                        help=f'number of links, 1 to {BY_NAME["links"].maximum:g} (default 1)')
+    args = parser.parse_args(argv)
+    try:
+        text = flapper_urdf(links=args.links)
+    except ValueError as err:
+        parser.error(str(err))
+    sys.stdout.write(text)
+    return 0
+
+
 if __name__ == '__main__':
     # python -m flapper_ros.core.urdf > urdf/flapper.urdf
-    print(flapper_urdf(), end='')
+    sys.exit(main())

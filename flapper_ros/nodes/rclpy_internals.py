@@ -22,6 +22,8 @@ upgrade, recheck each function here against the new rclpy source, then move the 
 
 - :func:`coerce_integer_overrides`: ``Node._parameter_overrides``, the ``--ros-args -p`` and
   parameter-file values before they are declared.
+- :func:`declare_double_array`: ``Node._parameter_overrides`` again, and ``Node._parameters``,
+  where a declared parameter's value is kept.
 - :class:`InOrderParameterService`: ``ParameterService._set_parameters_callback``, the
   ``SetParameters`` service's handler, and ``Node._parameter_service``, where rclpy keeps its
   parameter services.
@@ -33,7 +35,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, Iterable
 
-from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_service import ParameterService
@@ -63,6 +65,52 @@ def coerce_integer_overrides(node: Node, names: Iterable[str]) -> None:
         value = overrides.get(name)
         if value is not None and value.type_ == Parameter.Type.INTEGER:
             overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(value.value))
+
+
+# The array types rclpy gives a list: an empty one always as the first of them it tries.
+ARRAY_TYPES = frozenset({Parameter.Type.BYTE_ARRAY, Parameter.Type.BOOL_ARRAY,
+                         Parameter.Type.INTEGER_ARRAY, Parameter.Type.DOUBLE_ARRAY,
+                         Parameter.Type.STRING_ARRAY})
+
+
+def double_array(parameter: Parameter) -> Parameter:
+    """
+    Return ``parameter`` as a DOUBLE_ARRAY if it is an empty array or an integer one.
+
+    rclpy types a list by its items (``Parameter.Type.from_parameter_value``), so ``[]``
+    arrives as a BYTE_ARRAY and ``[1, 2]`` as an INTEGER_ARRAY; both are double arrays to a
+    parameter declared as one.  Anything else is returned as it is (rclpy refuses it then).
+    """
+    kind, value = parameter.type_, parameter.value
+    if kind in ARRAY_TYPES and not len(value) or kind == Parameter.Type.INTEGER_ARRAY:
+        return Parameter(parameter.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in value])
+    return parameter
+
+
+def declare_double_array(node: Node, name: str, descriptor: ParameterDescriptor) -> None:
+    """
+    Declare the DOUBLE_ARRAY parameter ``name`` with the default ``[]``.
+
+    rclpy 7 cannot do that publicly: a default ``[]`` is typed BYTE_ARRAY (as is an empty
+    override), and a parameter declared by its type alone is left unset (reading it raises)
+    until set, which publishes a change on ``/parameter_events`` that nobody made.  So an
+    integer override is made a DOUBLE_ARRAY first and an empty one dropped (declaring
+    retypes its value by the items: ``Node._parameter_overrides``), the parameter is
+    declared by type, and if no override gave it a value, ``[]`` is put where rclpy keeps
+    values (``Node._parameters``), with no callback and no event, as a declaration with a
+    default would.
+    """
+    overrides = getattr(node, '_parameter_overrides', {})
+    if name in overrides:
+        override = double_array(overrides[name])
+        if override.type_ == Parameter.Type.DOUBLE_ARRAY and not len(override.value):
+            del overrides[name]
+        else:
+            overrides[name] = override
+    descriptor.dynamic_typing = False
+    declared = node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, descriptor)
+    if declared.type_ == Parameter.Type.NOT_SET:
+        node._parameters[name] = Parameter(name, Parameter.Type.DOUBLE_ARRAY, [])
 
 
 class InOrderParameterService(ParameterService):

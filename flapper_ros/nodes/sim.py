@@ -102,6 +102,7 @@ stop it cleanly with exit code 0.
 from __future__ import annotations
 
 import argparse
+import copy
 from dataclasses import dataclass, fields
 import math
 import sys
@@ -109,15 +110,19 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from flapper_ros.core.chain import ChainStepper, config_chain
 from flapper_ros.core.medium import Medium
-from flapper_ros.core.parameters import (BY_NAME, CONFIG_FIELDS, FlapperConfig, Parameter as Row,
-                                         PARAMETERS)
-from flapper_ros.core.stepper import SolverError, Stepper
-from flapper_ros.nodes.rclpy_internals import coerce_integer_overrides, InOrderParameterService
+from flapper_ros.core.parameters import (BY_NAME, CONFIG_FIELDS, FlapperConfig, K_MAX,
+                                         Parameter as Row, PARAMETERS, rod_config)
+from flapper_ros.core.stepper import SolverError, Stepper, Wrench
+from flapper_ros.core.urdf import DRIVE, hinge_names
+from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare_double_array,
+                                               double_array, InOrderParameterService)
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
 from geometry_msgs.msg import WrenchStamped
+import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterEvent, SetParametersResult)
 import rclpy
@@ -135,6 +140,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
+
+# The physics the node steps: the one-link core for links = 1, the chain's for more.
+AnyStepper = Stepper | ChainStepper
 
 NODE_NAME = 'flapper_sim'
 # Longest a timer tick integrates before it lets the executor serve services [wall s].
@@ -184,6 +192,8 @@ class SimSettings:
     frame_id: str
     step_count: int
     publish_clock: bool
+    links: int
+    stiffness_profile: tuple[float, ...]
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> SimSettings:
@@ -218,7 +228,54 @@ class SimSettings:
                 f'length / (2 pi frequency amplitude) = '
                 f'{MAX_TRAVEL_PER_STEP / (config.b * config.omega):.6g} s, got '
                 f'time_step={dt!r} ({travel:.3g} rod lengths per step)')
+        settings._check_chain()
         return settings
+
+    def _check_chain(self) -> None:
+        config, links, profile = self.config, self.links, self.stiffness_profile
+        if profile and len(profile) != links:
+            raise ValueError(
+                f'stiffness_profile needs one factor per link, {links} for links = {links} '
+                f'(or none: uniform springs), got {len(profile)}: {list(profile)!r}')
+        if links == 1:
+            rod_config(config, profile)
+            return
+        if config.waveform != 'sine':
+            raise ValueError(f'links > 1 needs waveform sine (the chain core drives no other), '
+                             f'got links={links} and waveform={config.waveform!r}')
+        stiffest = config.K * links * max(profile, default=1.0)
+        if stiffest > K_MAX:
+            k_name = Medium(config.medium).k_name
+            raise ValueError(f'the stiffest joint, links * {k_name} * stiffness_profile = '
+                             f'{stiffest:.6g}, must be <= {K_MAX:g}')
+        config_chain(config, links, profile or None)
+
+    @property
+    def model(self) -> tuple[FlapperConfig, int, tuple[float, ...]]:
+        """Return what the stepper integrates: the physics and the chain's shape."""
+        return self.config, self.links, self.stiffness_profile
+
+    def stepper(self) -> AnyStepper:
+        """
+        Return a stepper at its start for these settings.
+
+        :raises SolverError: if the chain's core finds no state to start from.
+        """
+        if self.links == 1:
+            return Stepper(rod_config(self.config, self.stiffness_profile))
+        return ChainStepper(self.config, self.links, self.stiffness_profile or None)
+
+    def reconfigure(self, stepper: AnyStepper) -> None:
+        """Put these settings in force in ``stepper``, which has ``links`` links already."""
+        if isinstance(stepper, ChainStepper):
+            stepper.reconfigure(self.config, stiffness_profile=self.stiffness_profile or None)
+        else:
+            stepper.reconfigure(rod_config(self.config, self.stiffness_profile))
+
+    @property
+    def joint_names(self) -> list[str]:
+        """Return the joints of ``joint_states``: the hinges, then the drive."""
+        return [*hinge_names(self.links), DRIVE]
 
     @property
     def steps_per_message(self) -> int:
@@ -235,7 +292,8 @@ def descriptor(row: Row) -> ParameterDescriptor:
     unit = f' [{row.unit}]' if row.unit else ''
     desc = ParameterDescriptor(description=row.description + unit,
                                additional_constraints=row.rule())
-    if row.kind is float:
+    if row.kind in (float, tuple):
+        # For an array, the range of each item (as rclcpp reads it; rclpy leaves it to us).
         desc.floating_point_range = [FloatingPointRange(
             from_value=row.minimum, to_value=row.maximum, step=0.0)]
     elif row.kind is int:
@@ -320,19 +378,26 @@ class SimNode(Node):
         # set_parameters_in_order); empty outside one.
         self._ahead: list[Parameter] = []
         # Made once the parameters are declared; the on-set callback runs before that too.
-        self._stepper: Stepper
-        self.add_pre_set_parameters_callback(self._coerce_integers)
+        self._stepper: AnyStepper
+        # A stepper built to validate a change of the chain's shape, for _apply to use.
+        self._built: tuple[tuple, AnyStepper] | None = None
+        self.add_pre_set_parameters_callback(self._coerce)
         self.add_on_set_parameters_callback(self._validate)
         coerce_integer_overrides(self, [row.name for row in PARAMETERS if row.kind is float])
         self.declare_parameters('', [(row.name, row.default, descriptor(row))
-                                     for row in PARAMETERS])
+                                     for row in PARAMETERS if row.kind is not tuple])
+        for row in PARAMETERS:
+            if row.kind is tuple:
+                declare_double_array(self, row.name, descriptor(row))
         # Declaration checked each value on its own; now the rules between them.
         self._settings = SimSettings.from_values(self._values())
-        self._stepper = Stepper(self._settings.config)
+        self._stepper = self._settings.stepper()
+        self._model = self._settings.model
         self._warm_up()
         self.add_post_set_parameters_callback(self._apply)
 
         self._messages = SimMessages(self._settings.frame_id)
+        self._joint_names = self._settings.joint_names
         self._joint_pub = self.create_publisher(JointState, 'joint_states', DATA_QOS)
         self._thrust_pub = self.create_publisher(WrenchStamped, '~/thrust', DATA_QOS)
         self._mean_pub = self.create_publisher(WrenchStamped, '~/mean_thrust', DATA_QOS)
@@ -381,7 +446,7 @@ class SimNode(Node):
         # The compiled kernels load on their first call (about a second); take that on a
         # scratch copy now, before pacing starts, not in the first paced steps.
         try:
-            Stepper(self._settings.config).step(self._settings.time_step)
+            copy.deepcopy(self._stepper).step(self._settings.time_step)
         except SolverError:
             pass  # the real run will meet it and fault with the reason
 
@@ -390,12 +455,18 @@ class SimNode(Node):
                            if self.has_parameter(row.name) else row.default)
                 for row in PARAMETERS}
 
-    def _coerce_integers(self, parameters: list[Parameter]) -> list[Parameter]:
-        # So that `ros2 param set /flapper_sim stiffness 2` sets 2.0.
-        return [Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
-                if p.name in BY_NAME and BY_NAME[p.name].kind is float
-                and p.type_ == Parameter.Type.INTEGER else p
-                for p in parameters]
+    def _coerce(self, parameters: list[Parameter]) -> list[Parameter]:
+        # So that `ros2 param set /flapper_sim stiffness 2` sets 2.0, and an array parameter
+        # takes [] and [1, 2] (a byte and an integer array to rclpy) as double arrays.
+        coerced = []
+        for p in parameters:
+            kind = BY_NAME[p.name].kind if p.name in BY_NAME else None
+            if kind is float and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            elif kind is tuple:
+                p = double_array(p)
+            coerced.append(p)
+        return coerced
 
     def set_parameters_in_order(self, parameters: list[Parameter]) -> list[SetParametersResult]:
         """
@@ -420,7 +491,9 @@ class SimNode(Node):
         return results
 
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
-        ours = {p.name: p.value for p in parameters if p.name in BY_NAME}
+        # An array declared by its type is unset for a moment (see declare_double_array).
+        ours = {p.name: p.value for p in parameters
+                if p.name in BY_NAME and p.type_ != Parameter.Type.NOT_SET}
         try:
             for name, value in ours.items():
                 BY_NAME[name].check(value)
@@ -428,15 +501,34 @@ class SimNode(Node):
                 # Declaration checks one parameter at a time; the rules between them follow
                 # in __init__. After it, check them at the values the batch leads to.
                 ahead = {}
-                for p in self._coerce_integers(self._ahead):
+                for p in self._coerce(self._ahead):
                     try:
                         ahead[p.name] = BY_NAME[p.name].check(p.value)
                     except (KeyError, ValueError):
                         pass  # undeclared or invalid on its own: it will be refused
-                SimSettings.from_values({**self._values(), **ours, **ahead})
-        except ValueError as err:
+                self._build(SimSettings.from_values({**self._values(), **ours, **ahead}))
+        except (ValueError, SolverError) as err:
             return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
+
+    def _build(self, settings: SimSettings) -> None:
+        """
+        Build the stepper of a new number of links now, for :meth:`_apply_settings`.
+
+        So a chain the core cannot start is refused, with the core's reason.
+
+        :raises SolverError: if the core finds no state to start that chain from.
+        """
+        model = settings.model
+        if settings.links == self._settings.links or (
+                self._built is not None and self._built[0] == model):
+            return
+        stepper = settings.stepper()
+        try:
+            copy.deepcopy(stepper).step(settings.time_step)  # its kernels load here, too
+        except SolverError as err:
+            raise SolverError(f'links = {settings.links} cannot start: {err}') from None
+        self._built = (model, stepper)
 
     def _apply(self, parameters: list[Parameter]) -> None:
         try:
@@ -451,15 +543,17 @@ class SimNode(Node):
         """Put accepted, consistent settings in force from the next step on."""
         old = self._settings
         self._settings = new
-        if new.config != old.config:
+        if new.links != old.links:
+            self._restart(old.links)
+        elif new.model != self._model:
             try:
-                self._stepper.reconfigure(new.config)
+                new.reconfigure(self._stepper)
             except SolverError as err:
                 # The new torque balance has no solution at the present angle; the stepper
                 # keeps the old parameters, and ~/reset starts afresh with the new ones.
-                self._set_fault(f'cannot apply the new parameters at theta = '
-                                f'{self._stepper.theta:.6g} rad: {err}')
+                self._set_fault(f'cannot apply the new parameters at {self._state()}: {err}')
             else:
+                self._model = new.model
                 self._log_config()
         if (new.time_step, new.publish_rate, new.real_time_factor) != (
                 old.time_step, old.publish_rate, old.real_time_factor):
@@ -477,11 +571,45 @@ class SimNode(Node):
                                           throttle_duration_sec=1.0)
         return on_command
 
+    def _restart(self, old_links: int) -> None:
+        """
+        Start the flapper of a new number of links afresh, as ~/reset does; the clock goes on.
+
+        A chain's state does not map onto one of other N: the new one starts from its own
+        initial state (time 0: phase 0 and ``initial_angle``, or a granular chain on its
+        periodic orbit at the turning point), in force from the present clock.
+        """
+        new = self._settings
+        built, self._built = self._built, None
+        self._stepper = built[1] if built is not None and built[0] == new.model else (
+            new.stepper())
+        self._model = new.model
+        self._joint_names = new.joint_names
+        self._index = 0
+        self._periods = self._stepper.periods
+        self.get_logger().info(f'links {old_links} -> {new.links}: the flapper restarts from '
+                               f'its initial state, {self._when()}')
+        self._log_config()
+        # Building it may have taken a while: pacing starts again, nothing to catch up.
+        self._resume_timer()
+        self._publish_state()
+
+    def _state(self) -> str:
+        stepper = self._stepper
+        if isinstance(stepper, ChainStepper):
+            return f'link angles {np.round(stepper.link_angles, 6).tolist()} rad'
+        return f'theta = {stepper.theta:.9g} rad'
+
     def _log_config(self) -> None:
-        config = self._stepper.config
+        settings = self._settings
+        config = settings.config
         k_name = Medium(config.medium).k_name
-        self.get_logger().info(
-            f'{config.medium}: b = {self._stepper.b:.6g}, {k_name} = {self._stepper.K:.6g}')
+        shape = ''
+        if settings.links > 1 or settings.stiffness_profile:
+            profile = list(settings.stiffness_profile) or 'uniform'
+            shape = f', links = {settings.links}, stiffness profile {profile}'
+        self.get_logger().info(f'{config.medium}: b = {_b(self._stepper):.6g}, '
+                               f'{k_name} = {_K(self._stepper):.6g}{shape}')
 
     def _offer_clock(self) -> None:
         # With publish_clock false the publisher goes away too, so that the graph shows only
@@ -594,7 +722,12 @@ class SimNode(Node):
             return False
         # The stepper refuses a step to a state that is not finite (check_state); this
         # guards the published angle against a stepper that does not, at one multiply.
-        if not math.isfinite(stepper.theta):
+        if isinstance(stepper, ChainStepper):
+            if not np.isfinite(stepper.link_angles).all():
+                self._set_fault(f'state is not finite at t = {stepper.time:.9g} s: '
+                                f'{self._state()}')
+                return False
+        elif not math.isfinite(stepper.theta):
             self._set_fault(f'state is not finite at t = {stepper.time:.9g} s: '
                             f'theta = {stepper.theta!r}, theta_dot = {stepper.theta_dot!r}')
             return False
@@ -615,13 +748,15 @@ class SimNode(Node):
         stepper, messages = self._stepper, self._messages
         wrench = stepper.wrench()
         self._publish_clock()
-        self._joint_pub.publish(messages.joint_state(now, stepper, wrench))
+        self._joint_pub.publish(messages.joint_state(now, self._joint_names,
+                                                     *joint_values(stepper, wrench)))
         self._thrust_pub.publish(messages.thrust(now, wrench))
         self._published += 1
         wall = time.monotonic()
         if wall - self._last_marker >= MARKER_PERIOD:
             self._last_marker = wall
-            self._marker_pub.publish(messages.markers(now, stepper, wrench))
+            self._marker_pub.publish(messages.markers(now, stepper.config, chain_points(stepper),
+                                                      wrench))
 
     def _set_fault(self, reason: str) -> None:
         self._fault = reason
@@ -632,11 +767,19 @@ class SimNode(Node):
     # Services.
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
-        if self._stepper.config != self._settings.config:
-            # A change the stepper could not take at its old state (see _apply).
-            self._stepper = Stepper(self._settings.config)
-            self._log_config()
-        self._stepper.reset()
+        try:
+            if self._model != self._settings.model:
+                # A change the stepper could not take at its old state (see _apply).
+                self._stepper = self._settings.stepper()
+                self._model = self._settings.model
+                self._log_config()
+            self._stepper.reset()
+        except SolverError as err:
+            # A chain's start: the core finds no periodic orbit to start a granular one on.
+            self._set_fault(f'cannot reset: {err}')
+            response.success = False
+            response.message = self._fault or ''
+            return response
         self._step_job = None  # a ~/step in progress stops at its next slice
         self._index = 0
         self._periods = self._stepper.periods
@@ -645,7 +788,7 @@ class SimNode(Node):
         self._publish_parameters()
         self._publish_state()
         response.success = True
-        response.message = f'reset to {self._when()}, theta = {self._stepper.theta:.9g} rad'
+        response.message = f'reset to {self._when()}, {self._state()}'
         return response
 
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
@@ -749,8 +892,10 @@ class SimNode(Node):
         mean = stepper.period_mean
         values = {
             'medium': stepper.config.medium,
-            'b': float(stepper.b),
-            k_name: float(stepper.K),
+            'links': settings.links,
+            'stiffness profile': str(list(settings.stiffness_profile) or 'uniform'),
+            'b': float(_b(stepper)),
+            k_name: float(_K(stepper)),
             'time since reset [s]': float(stepper.time),
             'clock [s]': self._clock_ns / NS_PER_S,
             'periods': stepper.periods,
@@ -763,12 +908,52 @@ class SimNode(Node):
             'lag [s]': float(lag),
             'slipped [s]': float(self._pacer.slipped),
             'steps': stepper.steps,
-            'solver iterations': stepper.solver_iterations,
+            'solver iterations': getattr(stepper, 'solver_iterations', 'not counted'),
             'solver failures': stepper.failures,
         }
         self._diag_pub.publish(diagnostics(stamp(self._clock_ns), settings.frame_id,
                                            f'{NODE_NAME}: simulation',
                                            level, message, values))
+
+
+def _b(stepper: AnyStepper) -> float:
+    return stepper.model.b if isinstance(stepper, ChainStepper) else stepper.b
+
+
+def _K(stepper: AnyStepper) -> float:  # noqa: N802 (the paper's name)
+    """Return the dimensionless stiffness: a chain's is the filament's (``config.K``)."""
+    return stepper.model.K if isinstance(stepper, ChainStepper) else stepper.K
+
+
+def joint_values(stepper: AnyStepper, wrench: Wrench
+                 ) -> tuple[list[float], list[float], list[float]]:
+    """
+    Return the positions, velocities and efforts of ``joint_states``: hinges, then drive.
+
+    One link: ``hinge`` is theta [rad], theta dot [rad/s] and the spring's torque on the rod
+    [N m].  A chain: ``hinge_i`` is joint i's angle (link i against link i - 1, link 0
+    against the rest direction), its rate and its spring's torque on link i.  ``drive``:
+    y0 sin(omega t) [m], its rate [m/s], and the actuator's force along y [N], which the
+    massless rod or chain makes equal and opposite to the medium's ``force_y``.
+    """
+    if isinstance(stepper, ChainStepper):
+        config = stepper.config
+        drive_velocity = config.amplitude * config.omega * math.cos(stepper.phase)
+        return ([*stepper.joint_angles.tolist(), stepper.hinge_position],
+                [*stepper.joint_rates.tolist(), drive_velocity],
+                [*stepper.spring_torques.tolist(), -wrench.force_y])
+    return ([stepper.theta, stepper.hinge_position],
+            [stepper.theta_dot, stepper.hinge_velocity],
+            [stepper.spring_torque, -wrench.force_y])
+
+
+def chain_points(stepper: AnyStepper) -> list[tuple[float, float]]:
+    """Return the driven end, the joints and the tip [m] in the node's frame."""
+    if isinstance(stepper, ChainStepper):
+        return [(float(x), float(y)) for x, y in stepper.joint_positions]
+    length, hinge_y = stepper.config.length, stepper.hinge_position
+    return [(0.0, hinge_y), (length * math.cos(stepper.theta),
+                             hinge_y + length * math.sin(stepper.theta))]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -795,6 +980,9 @@ def _run(argv: list[str] | None) -> int:
             node = SimNode(paused=args.paused)
         except (ValueError, ParameterException) as err:
             rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid parameters: {err}')
+            return 1
+        except SolverError as err:
+            rclpy.logging.get_logger(NODE_NAME).fatal(f'cannot start the flapper: {err}')
             return 1
         executor = SingleThreadedExecutor()
         executor.add_node(node)

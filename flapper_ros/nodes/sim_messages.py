@@ -17,14 +17,13 @@ The messages the ``sim`` node publishes, filled from the physics core's state.
 
 Each message object is built once and refilled before every publish: rclpy serialises a
 message when it is published, so reusing it is safe, and it saves most of the cost of
-publishing at 1 kHz from Python.  Nothing here computes physics; the rod's drawn tip is
-the geometry ``x0 + L t`` of the paper's rigid rod, for the marker only.
+publishing at 1 kHz from Python.  Nothing here computes physics: the node hands over the
+joints' values and the points of the rod or chain.
 """
 
 from __future__ import annotations
 
-import math
-from typing import Iterable, TYPE_CHECKING
+from typing import Iterable, Sequence, TYPE_CHECKING
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -37,7 +36,8 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 if TYPE_CHECKING:
-    from flapper_ros.core.stepper import Stepper, Wrench
+    from flapper_ros.core.parameters import FlapperConfig
+    from flapper_ros.core.stepper import Wrench
 
 # The joints of urdf/flapper.urdf, in the order of joint_states: the hinge first, where it
 # was when it was the only one.
@@ -52,7 +52,7 @@ def stamp(ns: int) -> Time:
 
 class SimMessages:
     """
-    Preallocated messages for one ``sim`` node, refilled from a :class:`Stepper`.
+    Preallocated messages for one ``sim`` node, refilled from the core's state.
 
     :param frame_id: frame of every stamped message: origin at the mean hinge position,
         x along the rod's rest direction, y along the actuation.
@@ -89,22 +89,16 @@ class SimMessages:
         self._clock.clock = now
         return self._clock
 
-    def joint_state(self, now: Time, stepper: Stepper, wrench: Wrench) -> JointState:
-        """
-        Fill both joints from the core's state and ``wrench`` (the medium's, now).
-
-        ``hinge``: theta [rad], theta dot [rad/s] and the spring's torque on the rod [N m].
-        ``drive``: y0 sin(omega t) [m], its rate [m/s], and the actuator's force along y [N],
-        which the massless rod makes equal and opposite to the medium's ``force_y``.
-        """
+    def joint_state(self, now: Time, names: list[str], positions: Sequence[float],
+                    velocities: Sequence[float], efforts: Sequence[float]) -> JointState:
+        """Fill the joints ``names`` (see ``sim.joint_values`` for what each value is)."""
         msg = self._joint_state
         msg.header.stamp = now
-        msg.position[0] = stepper.theta
-        msg.velocity[0] = stepper.theta_dot
-        msg.effort[0] = stepper.spring_torque
-        msg.position[1] = stepper.hinge_position
-        msg.velocity[1] = stepper.hinge_velocity
-        msg.effort[1] = -wrench.force_y
+        if msg.name != names:
+            msg.name = list(names)
+        msg.position = positions
+        msg.velocity = velocities
+        msg.effort = efforts
         return msg
 
     def thrust(self, now: Time, wrench: Wrench) -> WrenchStamped:
@@ -115,24 +109,23 @@ class SimMessages:
         """Fill the same wrench averaged over the period that ended at ``now``."""
         return _fill(self._mean_thrust, now, wrench)
 
-    def markers(self, now: Time, stepper: Stepper, wrench: Wrench) -> MarkerArray:
+    def markers(self, now: Time, config: FlapperConfig, points: Sequence[tuple[float, float]],
+                wrench: Wrench) -> MarkerArray:
         """
-        Draw the rod from the driven end to its tip, and the medium's force as an arrow.
+        Draw the rod or chain through ``points`` (driven end, joints, tip), and the force.
 
-        The arrow starts at the rod's midpoint; its length is ``L`` for a force of
-        ``config.force_scale`` (the paper's unit of force), so it keeps its size across media.
+        The medium's force is an arrow from the middle of the rod (of a chain: the mean of
+        its links' midpoints); its length is ``L`` for a force of ``config.force_scale``
+        (the paper's unit of force), so it keeps its size across media.
         """
-        config = stepper.config
         length = config.length
-        hinge_y = stepper.hinge_position
-        tip_x = length * math.cos(stepper.theta)
-        tip_y = hinge_y + length * math.sin(stepper.theta)
         rod = self._rod
         rod.header.stamp = now
         rod.scale.x = 2.0 * config.radius
-        start, end = rod.points
-        start.x, start.y = 0.0, hinge_y
-        end.x, end.y = tip_x, tip_y
+        if len(rod.points) != len(points):
+            rod.points = [Point() for _ in points]
+        for point, (x, y) in zip(rod.points, points):
+            point.x, point.y = x, y
 
         arrow = self._arrow
         arrow.header.stamp = now
@@ -140,7 +133,9 @@ class SimMessages:
         arrow.scale.y = 2.0 * config.radius
         arrow.scale.z = 3.0 * config.radius
         tail, head = arrow.points
-        tail.x, tail.y = 0.5 * tip_x, 0.5 * (hinge_y + tip_y)
+        links = len(points) - 1
+        tail.x = sum(0.5 * (a[0] + b[0]) for a, b in zip(points, points[1:])) / links
+        tail.y = sum(0.5 * (a[1] + b[1]) for a, b in zip(points, points[1:])) / links
         scale = length / config.force_scale
         head.x = tail.x + scale * wrench.force_x
         head.y = tail.y + scale * wrench.force_y
