@@ -135,11 +135,16 @@ def stamp_ns(message) -> int:
     return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
 
 
-def test_robot_description_follows_the_parameters_file(tmp_path: Path):
-    """What sim.launch.py robot_state_publisher:=true passes (robot_state_publisher is C++)."""
+def sim_launch_module():
     spec = importlib.util.spec_from_file_location('sim_launch', LAUNCH_DIR / 'sim.launch.py')
     sim_launch = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(sim_launch)
+    return sim_launch
+
+
+def test_robot_description_follows_the_parameters_file(tmp_path: Path):
+    """What sim.launch.py robot_state_publisher:=true passes (robot_state_publisher is C++)."""
+    sim_launch = sim_launch_module()
     params = tmp_path / 'params.yaml'
     params.write_text('/**:\n  ros__parameters:\n    length: 0.3\n    radius: 0.01\n'
                       'flapper_sim:\n  ros__parameters:\n    frame_id: rig\n')
@@ -147,6 +152,16 @@ def test_robot_description_follows_the_parameters_file(tmp_path: Path):
     assert robot.find("joint[@name='drive']/parent").get('link') == 'rig'
     rod = robot.find("link[@name='rod']/visual/geometry/cylinder")
     assert (float(rod.get('length')), float(rod.get('radius'))) == (0.3, 0.01)
+
+
+def test_robot_description_has_the_links_of_the_argument_or_else_the_file(tmp_path: Path):
+    sim_launch = sim_launch_module()
+    params = tmp_path / 'params.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    links: 3\n')
+    for argument, links in (('', 3), ('5', 5)):
+        robot = ElementTree.fromstring(sim_launch.robot_description(str(params), argument))
+        assert [j.get('name') for j in robot.findall('joint')] == [
+            'drive', *(f'hinge_{i}' for i in range(links))]
 
 
 def test_a_missing_robot_state_publisher_stops_the_launch_before_the_sim(

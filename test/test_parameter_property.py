@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import random
 
-from flapper_ros.core.parameters import BY_NAME, FlapperConfig
+from flapper_ros.core.parameters import BY_NAME, CHAIN_FIELDS, FlapperConfig
 from flapper_ros.core.stepper import orbit_violation, Stepper, UnphysicalState
 from flapper_ros.core.thrust import mean_thrust
 from flapper_ros.nodes.sim import SimSettings
@@ -86,8 +86,10 @@ def test_random_values_through_the_node(spawn, probe):  # noqa: F811
     start(spawn, probe, '--paused', '--ros-args', *FAST)
     rng = random.Random(10)
     # publish_clock stays on: the probe follows the node's progress on /clock (that it
-    # switches /clock off and on is test_urdf's).
-    names = [n for n in BY_NAME if n not in ('real_time_factor', 'step_count', 'publish_clock')]
+    # switches /clock off and on is test_urdf's).  The chain's rows are test_sim_chain's: a
+    # granular chain of many links takes the core up to a minute to start (its orbit).
+    names = [n for n in BY_NAME if n not in ('real_time_factor', 'step_count', 'publish_clock',
+                                             *CHAIN_FIELDS)]
     accepted = 0
     for _ in range(16):
         name = rng.choice(names)

@@ -30,12 +30,12 @@ import time
 import xml.etree.ElementTree as ElementTree
 
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides,
-                                               InOrderParameterService, RCLPY_VERSION,
-                                               take_raw)
+                                               declare_double_array, InOrderParameterService,
+                                               RCLPY_VERSION, take_raw)
 import pytest
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rcl_interfaces.srv import GetParameters, SetParameters
-from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.exceptions import InvalidParameterTypeException, ParameterUninitializedException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -86,6 +86,34 @@ def test_integer_overrides_become_doubles(node_with_int_overrides):
     # this starts passing, rclpy coerces by itself and the internal can go.
     with pytest.raises(InvalidParameterTypeException):
         node.declare_parameter('amplitude', 1.0, DOUBLE)
+
+
+def test_an_empty_double_array_is_declared_as_one(rclpy_context):
+    # Without an event for the declared value: test_sim_node's rejected-values test.
+    node = Node('internals_arrays', context=rclpy_context,
+                cli_args=['--ros-args', '-p', 'empty:=[]', '-p', 'whole:=[1, 2]',
+                          '-p', 'given:=[0.5]'])
+    names = ('empty', 'whole', 'given', 'unset')
+    try:
+        # Why it is needed: rclpy types a default [] as a byte array, and leaves one declared
+        # by its type unset (rcl gives the override [] as unset too), which reading refuses.
+        assert node.declare_parameter('bytes', []).type_ == Parameter.Type.BYTE_ARRAY
+        node.declare_parameter('typed', Parameter.Type.DOUBLE_ARRAY)
+        with pytest.raises(ParameterUninitializedException):
+            node.get_parameter('typed')
+        for name in names:
+            declare_double_array(node, name, ParameterDescriptor())
+        values = {name: node.get_parameter(name) for name in names}
+        assert {n: p.type_ for n, p in values.items()} == dict.fromkeys(
+            names, Parameter.Type.DOUBLE_ARRAY)
+        assert {n: list(p.value) for n, p in values.items()} == {
+            'empty': [], 'whole': [1.0, 2.0], 'given': [0.5], 'unset': []}
+        # Statically typed as declared: a double array is taken, an integer one refused.
+        assert node.set_parameters([Parameter('unset', Parameter.Type.DOUBLE_ARRAY,
+                                              [3.0])])[0].successful
+        assert not node.set_parameters([Parameter('unset', value=[1])])[0].successful
+    finally:
+        node.destroy_node()
 
 
 def call(executor: SingleThreadedExecutor, client, request):

@@ -23,6 +23,7 @@ machine needs and never depend on wall-clock rates.
 
 from __future__ import annotations
 
+from array import array as double_array
 import math
 from pathlib import Path
 import re
@@ -144,8 +145,11 @@ class Probe:
     def get(self, *names: str) -> dict[str, Any]:
         response = self.call(GetParameters, f'{NODE}/get_parameters',
                              GetParameters.Request(names=list(names)))
-        return {name: Parameter.from_parameter_msg(_msg(name, value)).value
-                for name, value in zip(names, response.values)}
+        values = {name: Parameter.from_parameter_msg(_msg(name, value)).value
+                  for name, value in zip(names, response.values)}
+        # rclpy gives a double array as an array.array: as a list, to compare with one.
+        return {name: v.tolist() if isinstance(v, double_array) else v
+                for name, v in values.items()}
 
     def trigger(self, service: str) -> Trigger.Response:
         return self.call(Trigger, f'{NODE}/{service}', Trigger.Request())

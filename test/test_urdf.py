@@ -25,9 +25,12 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+import subprocess
+import sys
 
-from flapper_ros.core.parameters import BY_NAME, FlapperConfig, PARAMETERS
+from flapper_ros.core.parameters import BY_NAME, default_values, FlapperConfig, PARAMETERS
 from flapper_ros.core.urdf import flapper_urdf
+from flapper_ros.nodes.sim import SimSettings
 import pytest
 from test_sim_node import FAST, nanoseconds, NODE, Probe, start
 
@@ -37,6 +40,7 @@ URDF = pytest.importorskip('urdf_parser_py.urdf', reason='urdf_parser_py is not 
 
 ROOT = Path(__file__).resolve().parents[1]
 URDF_FILE = ROOT / 'urdf' / 'flapper.urdf'
+FLAPPER = str(Path(sys.executable).with_name('flapper'))
 # The URDF type and axis of each joint of joint_states.
 EXPECTED = {'hinge': ('revolute', [0.0, 0.0, 1.0]), 'drive': ('prismatic', [0.0, 1.0, 0.0])}
 
@@ -128,3 +132,45 @@ def test_publish_clock_false_takes_the_sim_off_clock(spawn, probe):
     assert probe.set_parameter('publish_clock', False).successful
     probe.spin_until(lambda: probe.node.count_publishers('/clock') == 0)
     assert not probe.set_parameter('publish_clock', 1).successful
+
+
+# Issue 14: the N-link flapper.
+
+@pytest.mark.parametrize('links', [2, 5, 50])
+def test_the_n_link_urdf_is_one_chain_of_links_of_length_l_over_n(links):
+    config = FlapperConfig(length=0.3, radius=0.01)
+    robot = URDF.from_xml_string(flapper_urdf(config, 'rig', links))
+    expected = ['rig', 'drive', 'carriage']
+    for i in range(links):
+        expected += [f'hinge_{i}', f'link_{i}']
+    assert robot.get_root() == 'rig'
+    assert robot.get_chain('rig', f'link_{links - 1}') == expected
+    step = config.length / links
+    for i in range(links):
+        geometry = robot.link_map[f'link_{i}'].visual.geometry
+        assert (geometry.length, geometry.radius) == (pytest.approx(step), config.radius)
+        joint = robot.joint_map[f'hinge_{i}']
+        assert (joint.type, joint.axis) == ('revolute', [0.0, 0.0, 1.0])
+        # Each joint at the end of the link before: straight, the chain is the rod.
+        assert joint.origin.xyz == pytest.approx([0.0 if i == 0 else step, 0.0, 0.0])
+        limit = math.pi / 2 if i == 0 else math.pi
+        assert (joint.limit.lower, joint.limit.upper) == pytest.approx((-limit, limit))
+    offsets = sum(robot.joint_map[f'hinge_{i}'].origin.xyz[0] for i in range(links))
+    assert offsets + step == pytest.approx(config.length)
+    # The joints of joint_states at that N (the running sim's: test_sim_chain.py).
+    names = SimSettings.from_values({**default_values(), 'links': links}).joint_names
+    assert sorted(j.name for j in robot.joints) == sorted(names)
+
+
+def test_flapper_urdf_links_prints_it():
+    done = subprocess.run([FLAPPER, 'urdf', '--links', '3'], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == flapper_urdf(links=3)
+    done = subprocess.run([FLAPPER, 'urdf'], capture_output=True, text=True, timeout=120)
+    assert done.stdout == URDF_FILE.read_text(encoding='utf-8')
+    done = subprocess.run([FLAPPER, 'urdf', '--links', '51'], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 2
+    assert 'links must be an integer in [1, 50], got 51' in done.stderr
+    assert 'Traceback' not in done.stderr

@@ -37,8 +37,9 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
   changed, and at a reset.  First source: the simulator's ``~/parameters`` in the bag
   (every parameter, stamped with the simulated time from which it applies), so segments
   start exactly there, and the start and each reset also begin a period (the actuation
-  phase is 0).  For bags without it, ``/parameter_events``: an event is placed in simulated time at the first data
-  message (``joint_states``, ``~/thrust`` or ``~/mean_thrust``) sent after it (send times,
+  phase is 0).  For bags without it, ``/parameter_events``: an event is placed in
+  simulated time at the first data message (``joint_states``, ``~/thrust`` or
+  ``~/mean_thrust``) sent after it (send times,
   MCAP ``publish_time``, come from one clock and one thread in the simulator; a bag without
   them falls back on receive times).  The parameters in force at the start then come from
   the recorder's snapshot in the bag, except those the events changed before the snapshot
@@ -786,9 +787,7 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
     def messages(names: list[str]):
         return read_messages(path, names, on_bad_chunk=on_bad_chunk)
 
-    # Arrays as lists, as the bag's messages and snapshots give them, so that they compare.
-    parameters = {row.name: list(row.default) if row.kind is tuple else row.default
-                  for row in PARAMETERS}
+    parameters = {row.name: row.default for row in PARAMETERS}
     source = 'defaults of the parameter table (the bag records none: the model assumes them)'
     if topics.parameters is not None:
         # The simulator said which set applies from when: nothing else is needed.

@@ -69,7 +69,7 @@ class Parameter:
 
     def rule(self) -> str:
         """Say in words which values are allowed."""
-        if self.kind is tuple:
+        if self.kind is list:
             return f'empty, or a list of numbers each {self._bounds()}'
         if self.choices:
             return 'one of ' + ', '.join(repr(c) for c in self.choices)
@@ -110,7 +110,7 @@ class Parameter:
         Integers are accepted for floating-point parameters (``ros2 param set ... 2``), and
         in the lists of an array parameter, which is returned as a tuple of floats.
         """
-        if self.kind is tuple:
+        if self.kind is list:
             if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)) and (
                     not hasattr(value, 'tolist')):
                 raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
@@ -194,7 +194,8 @@ PARAMETERS: tuple[Parameter, ...] = (
               'N * stiffness * stiffness_profile[i] (stiffness is then A / L of the filament '
               'of bending stiffness A); sine waveform only.',
               1, MAX_SIM_LINKS, physical=False),
-    Parameter('stiffness_profile', (), '',
+    # A list, as ROS and YAML give arrays (check() returns a tuple, hashable).
+    Parameter('stiffness_profile', [], '',
               'Factor of each spring on the uniform one, one per link (spring 0 at the driven '
               'end); empty: uniform.', 0.0, PROFILE_MAX, True, physical=False),
     # Stamps are whole nanoseconds: from 1 us on, rounding each stamp costs < 1e-3 of a step.
@@ -367,7 +368,7 @@ def default_values() -> dict[str, Any]:
 # The README's range column: the cases of Parameter.rule, in interval notation, not words
 # (kept apart so that the descriptors' text and the table's format can change alone).
 def _range(row: Parameter) -> str:
-    if row.kind is tuple:
+    if row.kind is list:
         return f'each in ({row.minimum:g}, {row.maximum:g}]'
     if row.choices:
         return ', '.join(f'`{c}`' for c in row.choices)
@@ -383,7 +384,7 @@ def _range(row: Parameter) -> str:
 
 
 def _default(row: Parameter) -> str:
-    if row.kind is tuple:
+    if row.kind is list:
         return f'`{list(row.default)}`'
     if row.kind is bool:
         return f'`{str(row.default).lower()}`'
@@ -396,7 +397,7 @@ def _default(row: Parameter) -> str:
 
 # Parameter types as `ros2 param describe` names them.
 ROS_TYPES = {bool: 'bool', int: 'integer', float: 'double', str: 'string',
-             tuple: 'double array'}
+             list: 'double array'}
 
 
 def markdown_table() -> str:

@@ -91,14 +91,14 @@ def declare_double_array(node: Node, name: str, descriptor: ParameterDescriptor)
     """
     Declare the DOUBLE_ARRAY parameter ``name`` with the default ``[]``.
 
-    rclpy 7 cannot do that publicly: a default ``[]`` is typed BYTE_ARRAY (as is an empty
-    override), and a parameter declared by its type alone is left unset (reading it raises)
-    until set, which publishes a change on ``/parameter_events`` that nobody made.  So an
-    integer override is made a DOUBLE_ARRAY first and an empty one dropped (declaring
-    retypes its value by the items: ``Node._parameter_overrides``), the parameter is
-    declared by type, and if no override gave it a value, ``[]`` is put where rclpy keeps
-    values (``Node._parameters``), with no callback and no event, as a declaration with a
-    default would.
+    rclpy 7 cannot do that publicly: a default ``[]`` is typed BYTE_ARRAY, and a parameter
+    declared by its type alone is left unset (reading it raises; rcl also gives an override
+    ``-p name:=[]`` as unset) until set, which publishes a change on ``/parameter_events``
+    that nobody made.  So an integer override is made a DOUBLE_ARRAY first and an empty one
+    (from Python: a BYTE_ARRAY) dropped, as declaring would retype it by its items
+    (``Node._parameter_overrides``); the parameter is declared by type, and if no override
+    gave it a value, ``[]`` is put where rclpy keeps values (``Node._parameters``), with no
+    callback and no event, as a declaration with a default would.
     """
     overrides = getattr(node, '_parameter_overrides', {})
     if name in overrides:

@@ -17,7 +17,9 @@ The ``sim`` node ``flapper_sim``: the flapper integrated on a timer, published a
 
 Start it with ``ros2 run flapper_ros sim`` or ``flapper sim`` (same arguments, ``--ros-args``
 included; ``--paused`` starts it paused).  The physics is the core's
-:class:`~flapper_ros.core.stepper.Stepper`; this node only paces it and publishes its state.
+:class:`~flapper_ros.core.stepper.Stepper` for ``links`` = 1, the paper's rod on one spring,
+and :class:`~flapper_ros.core.chain.ChainStepper` for an N-link chain; this node only paces
+it and publishes its state.
 
 Parameters are the rows of :data:`flapper_ros.core.parameters.PARAMETERS`, each with its unit,
 range and rule in its descriptor, all changeable at runtime.  A value outside its range is
@@ -33,6 +35,16 @@ A change is applied from the next step on, phase-continuously.  An integer is ac
 a floating-point parameter.  The derived ``b`` and ``K`` are in the diagnostics and logged
 on every change.
 
+The chain: ``links`` (1 to 50) and ``stiffness_profile`` (empty, or one factor > 0 per link;
+spring i is ``N * stiffness * stiffness_profile[i]``, see :mod:`flapper_ros.core.chain`), the
+sine drive only.  A change of ``stiffness_profile`` (or of any physical parameter) keeps the
+chain's angles and phase.  A change of ``links`` cannot (a state of N links is no state of
+another N): the flapper restarts from its initial state as on ``~/reset`` (time 0, or a
+granular chain on its periodic orbit at the turning point), in force from the present clock,
+which goes on, and logged; the stepper of the new N is built while the change is validated,
+so a chain the core cannot start is refused with the core's reason.  With one link a
+one-element profile scales the one spring.
+
 Frame ``frame_id`` (default ``flapper_base``): origin at the mean hinge position, x along the
 rod's rest direction, y along the actuation, z = x cross y (REP 103, SI units).
 
@@ -43,19 +55,24 @@ Publications (every stamp is simulated time, the time on ``/clock``):
   torque of the spring on the rod [N m]; ``drive`` (prismatic along y): position of the
   driven end y0 sin(omega t) [m], its velocity [m/s], effort = force the actuator applies
   along y [N] (the rod is massless, so it balances the medium's: ``-force.y`` of
-  ``~/thrust``).
-- ``~/thrust`` (``geometry_msgs/WrenchStamped``): force of the medium on the rod [N] and its
-  torque about the hinge [N m]; the paper's propulsive force is ``F = -<force.x>``.
+  ``~/thrust``).  With N links, ``hinge_0 ... hinge_{N-1}`` instead of ``hinge`` (the joints
+  of ``flapper_urdf(links=N)``): joint i's angle, link i against link i - 1 (link 0 against
+  the rest direction), its rate, and spring i's torque on link i (:func:`joint_values`).
+- ``~/thrust`` (``geometry_msgs/WrenchStamped``): force of the medium on the rod or the whole
+  chain [N] and its torque about the hinge (the driven end) [N m]; the paper's propulsive
+  force is ``F = -<force.x>``.
 - ``~/mean_thrust``: the same wrench averaged over each completed actuation period, once per
   period, stamped at the period's end (``force.x = -F``).
 - ``/clock`` (``rosgraph_msgs/Clock``), unless ``publish_clock`` is false (then another
   source, Gazebo or ``ros2 bag play --clock``, may own it): once per publication, and after
   ``~/step``.  It starts at 0 and never goes back: ``~/reset``
   restarts the flapper (its own time, in the diagnostics, goes back to 0), not the clock.
-- ``~/markers`` (``visualization_msgs/MarkerArray``): the rod and an arrow for the medium's
-  force, at most 30 per wall second (they are for the eye, not for the record).
+- ``~/markers`` (``visualization_msgs/MarkerArray``): the rod (a line strip through the
+  chain's joints) and an arrow for the medium's force, at most 30 per wall second (they
+  are for the eye, not for the record).
 - ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``), once per wall second: achieved
-  publishing rate and real-time factor, lag, solver counters, ``b`` and ``K``; stamped with
+  publishing rate and real-time factor, lag, solver counters, ``links``, the profile, ``b``
+  and ``K`` (a chain's: the filament's, ``config.K``); stamped with
   simulated time, in ``frame_id``.
 - ``~/parameters`` (``rcl_interfaces/ParameterEvent``, latched: transient local, depth 1):
   every parameter in ``new_parameters``, stamped with the simulated time from which that set
@@ -265,6 +282,13 @@ class SimSettings:
             return Stepper(rod_config(self.config, self.stiffness_profile))
         return ChainStepper(self.config, self.links, self.stiffness_profile or None)
 
+    def runs_in(self, stepper: AnyStepper) -> bool:
+        """Whether ``stepper`` has these settings' links and configuration."""
+        if isinstance(stepper, ChainStepper):
+            return stepper.links == self.links and stepper.config == self.config
+        rod = rod_config(self.config, self.stiffness_profile)
+        return self.links == 1 and stepper.config == rod
+
     def reconfigure(self, stepper: AnyStepper) -> None:
         """Put these settings in force in ``stepper``, which has ``links`` links already."""
         if isinstance(stepper, ChainStepper):
@@ -292,7 +316,7 @@ def descriptor(row: Row) -> ParameterDescriptor:
     unit = f' [{row.unit}]' if row.unit else ''
     desc = ParameterDescriptor(description=row.description + unit,
                                additional_constraints=row.rule())
-    if row.kind in (float, tuple):
+    if row.kind in (float, list):
         # For an array, the range of each item (as rclcpp reads it; rclpy leaves it to us).
         desc.floating_point_range = [FloatingPointRange(
             from_value=row.minimum, to_value=row.maximum, step=0.0)]
@@ -385,9 +409,9 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(self._validate)
         coerce_integer_overrides(self, [row.name for row in PARAMETERS if row.kind is float])
         self.declare_parameters('', [(row.name, row.default, descriptor(row))
-                                     for row in PARAMETERS if row.kind is not tuple])
+                                     for row in PARAMETERS if row.kind is not list])
         for row in PARAMETERS:
-            if row.kind is tuple:
+            if row.kind is list:
                 declare_double_array(self, row.name, descriptor(row))
         # Declaration checked each value on its own; now the rules between them.
         self._settings = SimSettings.from_values(self._values())
@@ -463,7 +487,7 @@ class SimNode(Node):
             kind = BY_NAME[p.name].kind if p.name in BY_NAME else None
             if kind is float and p.type_ == Parameter.Type.INTEGER:
                 p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
-            elif kind is tuple:
+            elif kind is list:
                 p = double_array(p)
             coerced.append(p)
         return coerced
@@ -768,7 +792,7 @@ class SimNode(Node):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
         try:
-            if self._model != self._settings.model:
+            if self._model != self._settings.model or not self._settings.runs_in(self._stepper):
                 # A change the stepper could not take at its old state (see _apply).
                 self._stepper = self._settings.stepper()
                 self._model = self._settings.model

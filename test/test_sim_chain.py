@@ -1,0 +1,251 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The N-link flapper in the ``sim`` node (issue 14): ``links`` and ``stiffness_profile``.
+
+As test_sim_node.py: the installed executable in its own process, driven through its real
+parameter services.  The joints published are checked against the spring law (effort =
+``-N p_i stiffness`` times the joint angle) and the geometry (links of ``L/N``), the mean
+thrust against the chain core's periodic steady state (:func:`flapper_ros.core.chain.
+mean_thrust`, computed independently of the stepping), and a recorded bag against the
+analysis.  Chains run in the viscous fluid of ``config/viscous.yaml`` (K_v = 1/3, flexible)
+unless said otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import signal
+
+from flapper_ros.analysis.periods import analyze
+from flapper_ros.core.chain import config_chain, mean_thrust
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.urdf import flapper_urdf
+import pytest
+from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
+from test_sim_node import CONFIG, FAST, load_file, NODE, Probe, start, when
+
+VISCOUS_FILE = CONFIG / 'viscous.yaml'
+VISCOUS = {n: Parameter.from_parameter_msg(m).value for n, m in parameter_dict_from_yaml_file(
+    str(VISCOUS_FILE), use_wildcard=True).items()}
+VISCOUS_CONFIG = FlapperConfig(**{f: VISCOUS[f] for f in FlapperConfig.__dataclass_fields__})
+# Measured: from the second period on the node's period means are within 2e-7 (viscous) and
+# 7e-7 (granular) of the core's periodic state at 1 ms steps; 1e-4 leaves the chain core
+# room to change its numerics without hiding a wrong model (a link more moves F by 10 %).
+RTOL = 1e-4
+
+
+@pytest.fixture
+def probe(rclpy_context):
+    probe = Probe(rclpy_context)
+    yield probe
+    probe.close()
+
+
+def chain_thrust(config: FlapperConfig, links: int, profile=None) -> float:
+    """Return the chain core's steady mean thrust F [N] (periodic orbit, not stepping)."""
+    return mean_thrust(config_chain(config, links, profile)).mean_thrust * config.force_scale
+
+
+def states_named(probe: Probe, names: list[str], after: float = -1.0) -> list:
+    return [m for m in probe.received['/joint_states'] if list(m.name) == names
+            and m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec > after]
+
+
+def hinges(links: int) -> list[str]:
+    return [f'hinge_{i}' for i in range(links)] + ['drive']
+
+
+def test_links_and_profile_at_runtime_change_the_joints(spawn, probe):
+    start(spawn, probe, '--paused', '--ros-args', '--params-file', str(VISCOUS_FILE), *FAST)
+    probe.resume()
+    probe.spin_until(lambda: states_named(probe, ['hinge', 'drive']))
+    stiffness = VISCOUS['stiffness']
+
+    changed = probe.change('links', 3)
+    states = probe.spin_until(lambda: states_named(probe, hinges(3), after=changed + 0.5))
+    # Efforts are the springs' torques: -N p_i stiffness times each joint's angle.
+    for state in states:
+        for i in range(3):
+            assert state.effort[i] == pytest.approx(-3 * stiffness * state.position[i],
+                                                    rel=1e-12)
+    assert any(abs(s.position[1]) > 1e-3 for s in states)  # the chain does bend
+
+    # The markers draw the chain: the driven end, two joints and the tip, L/3 apart.
+    def chain_marker():
+        for array in probe.received[f'{NODE}/markers']:
+            strip = array.markers[0]
+            if len(strip.points) == 4:
+                return strip
+    strip = probe.spin_until(chain_marker)
+    for a, b in zip(strip.points, strip.points[1:]):
+        assert math.hypot(b.x - a.x, b.y - a.y) == pytest.approx(VISCOUS['length'] / 3)
+
+    changed = probe.change('stiffness_profile', [1.0, 2.0, 4.0])
+    states = probe.spin_until(lambda: states_named(probe, hinges(3), after=changed + 0.5))
+    for state in states:
+        for i, factor in enumerate((1.0, 2.0, 4.0)):
+            assert state.effort[i] == pytest.approx(-3 * factor * stiffness * state.position[i],
+                                                    rel=1e-12)
+    assert probe.get('stiffness_profile') == {'stiffness_profile': [1.0, 2.0, 4.0]}
+
+    # Back to one link: the rod of today, its joints as before.  The clock never went back.
+    probe.pause(True)
+    assert probe.set_parameter('stiffness_profile', []).successful
+    changed = probe.change('links', 1)
+    probe.spin_until(lambda: states_named(probe, ['hinge', 'drive'], after=changed))
+    stamps = [m.clock.sec * 10**9 + m.clock.nanosec for m in probe.received['/clock']]
+    assert stamps == sorted(stamps)
+
+
+@pytest.mark.parametrize('medium,links', [('viscous', 3), ('viscous', 5), ('granular', 3)])
+def test_a_chains_mean_thrust_is_the_cores(spawn, probe, medium, links):
+    if medium == 'viscous':
+        config, args = VISCOUS_CONFIG, ('--params-file', str(VISCOUS_FILE))
+    else:
+        config, args = FlapperConfig(), ()
+    start(spawn, probe, '--ros-args', *args, *FAST, '-p', f'links:={links}')
+    expected = chain_thrust(config, links)
+    assert expected > 0
+    assert probe.settled_mean(after=2.0, rtol=1e-6) == pytest.approx(expected, rel=RTOL)
+    # Not the rod's: distributed flexibility changes the thrust by far more than RTOL.
+    assert abs(chain_thrust(config, 1) - expected) > 100 * RTOL * expected
+
+
+def test_a_profile_gives_the_cores_thrust_for_it(spawn, probe):
+    start(spawn, probe, '--ros-args', '--params-file', str(VISCOUS_FILE), *FAST,
+          '-p', 'links:=3', '-p', 'stiffness_profile:=[1, 2, 3]')   # integers taken too
+    assert probe.get('stiffness_profile') == {'stiffness_profile': [1.0, 2.0, 3.0]}
+    expected = chain_thrust(VISCOUS_CONFIG, 3, (1.0, 2.0, 3.0))
+    assert probe.settled_mean(after=2.0, rtol=1e-6) == pytest.approx(expected, rel=RTOL)
+    assert abs(chain_thrust(VISCOUS_CONFIG, 3) - expected) > 100 * RTOL * expected
+
+
+REJECTED = [
+    ('links', 0, r'^Parameter links out of range\. Min: 1, Max: 50, value: 0$'),
+    ('links', 51, r'^Parameter links out of range\. Min: 1, Max: 50, value: 51$'),
+    ('links', 2.0, 'Wrong parameter type'),
+    ('stiffness_profile', [1.0, 2.0], r'stiffness_profile needs one factor per link, 3 for '
+                                      r'links = 3 .*got 2'),
+    ('stiffness_profile', [1.0, -2.0, 3.0], r'stiffness_profile\[1\] must be finite and > 0'),
+    ('stiffness_profile', [1.0, math.nan, 3.0], r'stiffness_profile\[1\] must be finite'),
+    ('stiffness_profile', [1.0, 0.0, 3.0], r'stiffness_profile\[1\] must be finite and > 0'),
+    ('stiffness_profile', [1.0, math.inf, 3.0], r'stiffness_profile\[1\] must be finite'),
+    ('stiffness_profile', ['stiff'] * 3, 'Wrong parameter type'),
+    ('waveform', 'tanh', 'links > 1 needs waveform sine'),
+]
+
+
+def test_bad_chain_values_are_refused_and_the_sim_goes_on(spawn, probe, tmp_path):
+    start(spawn, probe, '--ros-args', '--params-file', str(VISCOUS_FILE), *FAST,
+          '-p', 'links:=3')
+    probe.spin_until(lambda: states_named(probe, hinges(3)))
+    for name, value, reason in REJECTED:
+        result = probe.set_parameter(name, value)
+        assert not result.successful, (name, value)
+        assert re.search(reason, result.reason), (name, value, result.reason)
+    assert probe.get('links', 'stiffness_profile') == {'links': 3, 'stiffness_profile': []}
+    # Still running, as three links.
+    clock = probe.latest_stamp()
+    probe.spin_until(lambda: states_named(probe, hinges(3), after=clock + 1.0))
+
+    # As `ros2 param load` sends a file: one request, checked as a whole.  A new N with its
+    # profile loads although the profile alone (or N alone) breaks the rule with the other.
+    path = tmp_path / 'chain.yaml'
+    path.write_text('/flapper_sim:\n  ros__parameters:\n'
+                    '    links: 4\n    stiffness_profile: [1.0, 1.5, 2.0, 2.5]\n')
+    results = load_file(probe, path)
+    assert [r.successful for r in results] == [True, True], results
+    assert probe.get('links', 'stiffness_profile') == {
+        'links': 4, 'stiffness_profile': [1.0, 1.5, 2.0, 2.5]}
+    clock = probe.latest_stamp()
+    probe.spin_until(lambda: states_named(probe, hinges(4), after=clock + 1.0))
+    # A file wrong as a whole: the profile that breaks the rule is refused, with the rule.
+    path.write_text('/**:\n  ros__parameters:\n    links: 2\n'
+                    '    stiffness_profile: [1.0, 1.0, 1.0]\n')
+    results = load_file(probe, path)
+    assert [r.successful for r in results] == [False, False], results
+    assert 'needs one factor per link' in results[0].reason
+    assert probe.get('links') == {'links': 4}
+    path.write_text('/**:\n  ros__parameters:\n    stiffness_profile: []\n    links: 2\n')
+    assert [r.successful for r in load_file(probe, path)] == [True, True]
+    clock = probe.latest_stamp()
+    probe.spin_until(lambda: states_named(probe, hinges(2), after=clock + 1.0))
+
+
+def test_a_change_of_links_restarts_the_flapper_and_not_the_clock(spawn, probe):
+    start(spawn, probe, '--paused', '--ros-args', '--params-file', str(VISCOUS_FILE), *FAST,
+          '-p', 'step_count:=250')
+    assert probe.trigger('step').success
+    assert when(probe.trigger('step').message) == (0.5, 0.5)
+    assert probe.set_parameter('links', 2).successful
+    # The flapper's own time starts again (a reset of its state); the clock goes on.
+    response = probe.trigger('step')
+    assert when(response.message) == (pytest.approx(0.25), pytest.approx(0.75))
+    events = probe.spin_until(lambda: [
+        m for m in probe.received['/diagnostics'] for s in m.status
+        if s.name == 'flapper_sim: simulation'
+        and {kv.key: kv.value for kv in s.values}.get('links') == '2'])
+    assert events
+
+
+def logged(probe: Probe, proc, text: str) -> None:
+    """Wait until ``text`` is in the log of ``proc`` (which must still run meanwhile)."""
+    def seen():
+        log = proc.log_path.read_text()
+        assert text in log or proc.poll() is None, log
+        return text in log
+    probe.spin_until(seen, timeout=120.0)
+
+
+def test_a_chain_bag_is_analysed_against_the_chain_model(spawn, probe, tmp_path):
+    bag = tmp_path / 'bag'
+    recorder = spawn('recorder', '-o', str(bag))
+    logged(probe, recorder, 'into ')
+    sim = start(spawn, probe, '--paused', '--ros-args', '--params-file', str(VISCOUS_FILE),
+                *FAST, '-p', 'links:=3')
+    # As `flapper demo` does: run once the recorder has the paused simulator's first messages.
+    for topic in (f'{NODE}/parameters', '/joint_states'):
+        logged(probe, recorder, f'first message on {topic} ')
+    probe.resume()
+    probe.spin_until(lambda: len(probe.means()) >= 8)
+    assert probe.pause(True).success
+    recorder.send_signal(signal.SIGINT)
+    assert recorder.wait(timeout=60) == 0, recorder.log_path.read_text()
+    expected = chain_thrust(VISCOUS_CONFIG, 3)
+    for periods in ('auto', 'joint'):   # the simulator's period means, or theta's crossings
+        analysis = analyze(bag, periods=periods)
+        (segment,) = analysis.segments
+        assert segment.parameters['links'] == 3
+        assert segment.model_mean_thrust == pytest.approx(expected, rel=1e-9)
+        assert segment.settled
+        # Sampled at 100 Hz the period means are the trapezoid rule's (0.3 % at worst).
+        tolerance = RTOL if periods == 'auto' else 5e-3
+        assert segment.mean_thrust == pytest.approx(expected, rel=tolerance), periods
+    assert not analysis.warnings
+    sim.send_signal(signal.SIGINT)
+    assert sim.wait(timeout=60) == 0
+
+
+def test_the_chain_urdf_has_the_joints_the_sim_publishes(spawn, probe):
+    urdf = pytest.importorskip('urdf_parser_py.urdf')
+    start(spawn, probe, '--ros-args', '--params-file', str(VISCOUS_FILE), *FAST,
+          '-p', 'links:=4')
+    (state, *_) = probe.spin_until(lambda: states_named(probe, hinges(4)))
+    robot = urdf.URDF.from_xml_string(flapper_urdf(VISCOUS_CONFIG, links=4))
+    moving = {j.name: j.type for j in robot.joints if j.type != 'fixed'}
+    assert set(moving) == set(state.name)
+    assert {moving[name] for name in state.name if name != 'drive'} == {'revolute'}
