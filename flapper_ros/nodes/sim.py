@@ -605,12 +605,19 @@ class SimNode(Node):
         """
         new = self._settings
         built, self._built = self._built, None
-        self._stepper = built[1] if built is not None and built[0] == new.model else (
-            new.stepper())
-        self._model = new.model
+        try:
+            # Built when validated; not if the request goes on to change more (its links
+            # are applied first, with the profile in force until the rest applies).
+            stepper = built[1] if built is not None and built[0] == new.model else (
+                new.stepper())
+        except SolverError as err:
+            self._set_fault(f'links = {new.links} cannot start: {err}')
+            return
+        self._stepper, self._model = stepper, new.model
         self._joint_names = new.joint_names
         self._index = 0
         self._periods = self._stepper.periods
+        self._fault = None  # as after ~/reset
         self.get_logger().info(f'links {old_links} -> {new.links}: the flapper restarts from '
                                f'its initial state, {self._when()}')
         self._log_config()
