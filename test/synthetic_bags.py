@@ -60,8 +60,10 @@ class Stretch:
 
 def parameter_value(value: Any) -> Any:
     kinds = {bool: (1, 'bool_value'), int: (2, 'integer_value'), float: (3, 'double_value'),
-             str: (4, 'string_value')}
+             str: (4, 'string_value'), list: (8, 'double_array_value')}
     kind, name = kinds[type(value)]
+    if kind == 8:
+        value = np.array(value, dtype=np.float64)
     fields = {'type': kind, 'bool_value': False, 'integer_value': 0, 'double_value': 0.0,
               'string_value': '', 'byte_array_value': np.array([], dtype=np.uint8),
               'bool_array_value': np.array([], dtype=bool),
@@ -155,6 +157,7 @@ def write_bag(path: Path, messages, *, mcap_file: bool = False) -> Path:
     """
     types = {'/joint_states': 'sensor_msgs/msg/JointState',
              '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
+             '/flapper_sim/parameters': 'rcl_interfaces/msg/ParameterEvent',
              '/clock': 'rosgraph_msgs/msg/Clock'}
     connections = {}
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:

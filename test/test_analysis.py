@@ -20,7 +20,8 @@ import math
 import statistics
 
 from flapper_ros.analysis.periods import AnalysisError, analyze, settling_periods
-from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core import chain
+from flapper_ros.core.parameters import FlapperConfig, PARAMETERS
 from flapper_ros.core.thrust import steady_mean_thrust
 import numpy as np
 import pytest
@@ -176,3 +177,22 @@ def test_missing_thrust_topics(tmp_path):
     with pytest.raises(AnalysisError, match=r'lacks /flapper_sim/mean_thrust .*, or '
                                             r'/flapper_sim/thrust .*; it has /joint_states'):
         analyze(bag)
+
+
+def test_a_parameter_set_logged_after_the_first_data_still_labels_the_run(tmp_path):
+    # The latched ~/parameters may come in the file after data it applies to (a recorder
+    # matching it late, or writing topics in batches): the set stamped 0 is then read after
+    # the first period's mean; by its stamp it is the run's start (issue 14: the table's
+    # defaults, links = 1, were taken instead, and a chain's run labelled a rod's).
+    values = {row.name: row.default for row in PARAMETERS}
+    values.update(medium='viscous', links=3, stiffness_profile=[1.0, 2.0, 3.0])
+    messages = list(run_messages([Stretch(1.0, 6, 0.5)]))
+    late = next(k for k, (_, ns, _) in enumerate(messages) if ns >= 1_500_000_000)
+    messages.insert(late, ('/flapper_sim/parameters', 1_500_000_000,
+                           parameter_event(0, '/flapper_sim', new=values)))
+    (segment,) = analyze(write_bag(tmp_path / 'bag', messages)).segments
+    assert segment.t_start == 0.0
+    assert (segment.parameters['links'], segment.parameters['stiffness_profile']) == (
+        3, [1.0, 2.0, 3.0])
+    assert segment.model_mean_thrust == pytest.approx(chain.mean_thrust(chain.config_chain(
+        segment.config, 3, (1.0, 2.0, 3.0))).mean_thrust * segment.config.force_scale)

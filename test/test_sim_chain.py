@@ -249,3 +249,14 @@ def test_the_chain_urdf_has_the_joints_the_sim_publishes(spawn, probe):
     moving = {j.name: j.type for j in robot.joints if j.type != 'fixed'}
     assert set(moving) == set(state.name)
     assert {moving[name] for name in state.name if name != 'drive'} == {'revolute'}
+
+
+def test_one_link_with_a_profile_is_the_rod_on_the_scaled_spring(spawn, probe):
+    from flapper_ros.core.thrust import steady_mean_thrust
+
+    start(spawn, probe, '--ros-args', *FAST, '-p', 'stiffness_profile:=[2.0]')
+    states = probe.spin_until(lambda: states_named(probe, ['hinge', 'drive'], after=0.5))
+    for state in states:
+        assert state.effort[0] == pytest.approx(-2 * 0.26 * state.position[0], rel=1e-12)
+    expected = steady_mean_thrust(FlapperConfig(stiffness=0.52))
+    assert probe.settled_mean(after=2.0) == pytest.approx(expected, rel=1e-3)

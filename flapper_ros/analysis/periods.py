@@ -842,6 +842,10 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
             t = (stamp - origin) * 1e-9
             if not seen_data and not run.changes and counts[topic] == 1:
                 run.initial = dict(parameters)
+            elif counts[topic] == 1 and changed:
+                # Logged after data that it applies to (the recorder matched this topic after
+                # joint_states): placed by its stamp, it is the run's start, not a change.
+                window.push(t, 0, ('change', (dict(parameters), changed)))
             # A change of a physical parameter, or a reset (the same set again), starts a
             # segment at the stamp: the first step under this set follows it.
             if counts[topic] > 1 and (not changed or any(n in SPLITTING for n in changed)):
