@@ -69,6 +69,7 @@ __all__ = ['ChainModel', 'ChainSteadyState', 'ChainStepper', 'LinkWrench', 'Solv
 MEDIA = ('granular', 'viscous')
 MAX_LINKS = 200
 MAX_HALVINGS = 10
+MAX_MERGES = 16
 
 # The model as the kernels take it: kind, sin^2 gamma0, weight, 1/gamma, springs.
 KernelArgs = tuple[int, float, float, float, np.ndarray]
@@ -239,25 +240,44 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
     :return: ``(x, w, (int F_x dt, int F_y dt, int torque dt), dx/dx_start, iterations)``;
         the torque about the driven end, the integrals by the method's stage weights.
     """
-    kind, mu2, weight, inv_gamma, springs = model.kernel_args
     n = x.size
     total = np.zeros(3)
     monodromy = np.eye(n) if sensitivity else None
     iterations = 0
-    for k, h in enumerate(steps):
-        guess = None if warm is None else warm.get(k)
-        x, w, wrench, sens, used, stages = _step(model, t, x, w, h, sigma, sensitivity,
-                                                 guess, 0)
+    k = 0
+    while k < len(steps):
+        h, merged = steps[k], 0
+        while True:
+            guess = None if warm is None or merged else warm.get(k)
+            try:
+                x_new, w, wrench, sens, used, stages = _step(model, t, x, w, h, sigma,
+                                                             sensitivity, guess, 0)
+                break
+            except SolverError:
+                # At a stroke's start halving cannot help (a shorter step needs larger
+                # rates, see crossing_steps): take the step and the next as one instead.
+                if not (_turning(model, t) and merged < MAX_MERGES
+                        and k + merged + 1 < len(steps)):
+                    raise
+                merged += 1
+                h += steps[k + merged]
         iterations += used
-        if warm is not None and stages is not None:
+        if warm is not None and stages is not None and not merged:
             warm[k] = stages
+        x = x_new
         total += wrench
         if monodromy is not None:
             monodromy = sens @ monodromy
         t += h
+        k += merged + 1
         if trace is not None:
             trace.append((t, x.copy()))
     return x, w, (float(total[0]), float(total[1]), float(total[2])), monodromy, iterations
+
+
+def _turning(model: ChainModel, t: float) -> bool:
+    """Whether ``t`` is a turning point of the driven end (granular only)."""
+    return model.strokes and abs(math.cos(t)) < 1e-9
 
 
 def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float, sigma: float,
@@ -299,7 +319,7 @@ def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float
     if ok:
         wrench = h * (ck.A21 * _totals(links1) + ck.A22 * _totals(links2))
         return x2, w2, wrench, sens, used, (w1, w2)
-    if depth >= MAX_HALVINGS:
+    if depth >= MAX_HALVINGS or _turning(model, t0):
         raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r})')
     xa, wa, fa, sa, ia, _ = _step(model, t0, x0, w0, h / 2, sigma, sensitivity, None, depth + 1)
     xb, wb, fb, sb, ib, _ = _step(model, t0 + h / 2, xa, wa, h / 2, sigma, sensitivity, None,
@@ -364,48 +384,53 @@ def half_period(model: ChainModel, x0: Sequence[float] | np.ndarray, steps: Sequ
 
 
 def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: Warm,
-           trace: Trace, jacobian: np.ndarray | None = None
-           ) -> tuple[np.ndarray, float, np.ndarray | None]:
+           trace: Trace, jacobian: np.ndarray | None, xtol: float
+           ) -> tuple[np.ndarray, float, np.ndarray]:
     """
-    Return the fixed point of ``x0 -> -x_end`` (Newton's method on ``x0 + x_end``), F there.
+    Return the fixed point of ``x0 -> -x_end``, F there, and the map's Jacobian estimate.
 
-    The map's Jacobian comes from the steps' sensitivities; it is recomputed only while
-    the residual falls slowly (a chord iteration otherwise: ``jacobian``, e.g. the coarser
-    level's, is returned for the next), and a step that would raise the residual is halved
-    (far from the orbit, a pass can find no balance: also halved).
+    Broyden's method on ``f = x0 + x_end``, from ``jacobian`` (the last level's, or the
+    identity).  The map contracts strongly: the chain relaxes within a stroke, and of the
+    half-period map's Jacobian only one or two eigenvalues are not negligible (measured: all
+    below 1e-4 at K >= 1, 0.86 for K = 0.1 at N = 4), so rank-one updates of the identity
+    capture it in a few passes and no sensitivity of the steps is needed.  A step that would
+    raise the residual, or leads to a pass with no balance, is halved back towards the best
+    point.
     """
-    best: tuple[np.ndarray, np.ndarray, float] | None = None  # (x, residual, size): best pass
+    n = x0.size
+    jac = np.eye(n) if jacobian is None else jacobian.copy()
+    best: tuple[np.ndarray, np.ndarray, float] | None = None  # (x, residual, size)
     x = x0.copy()
-    for _ in range(80):
-        need = jacobian is None
+    for _ in range(60):
         try:
             trace.clear()
-            x_end, thrust, monodromy = half_period(model, x, steps, sensitivity=need,
-                                                   warm=warm, trace=trace)
+            x_end, thrust, _ = half_period(model, x, steps, warm=warm, trace=trace)
         except SolverError:
-            # No balance along the way: the guess is too far out; back towards the best
-            # point (or, from the first guess, towards the straight chain).
-            x = 0.5 * x if best is None else 0.5 * (x + best[0])
+            if best is None:
+                # From the first guess: back towards the straight chain.
+                x = 0.5 * x
+                continue
+            x = 0.5 * (x + best[0])
             continue
         f = x + x_end
         size = float(np.max(np.abs(f)))
-        if size <= 1e-13 * (1.0 + float(np.max(np.abs(x)))):
-            return x, thrust, jacobian
         if best is not None and size > best[2]:
             x = 0.5 * (x + best[0])
             continue
-        slow = best is not None and size > 0.25 * best[2]
+        if best is not None:
+            # Broyden's rank-one update from the last accepted step.
+            dx, df = x - best[0], f - best[1]
+            dx2 = float(dx @ dx)
+            if dx2 > 0.0:
+                jac += np.outer(df - jac @ dx, dx) / dx2
         best = (x, f, size)
-        if jacobian is None:  # need: the pass was asked for its sensitivity
-            if monodromy is None:
-                raise RuntimeError('half_period returned no sensitivity')
-            jacobian = np.eye(x.size) + monodromy
-        ok, lu, pivots = ck.lu_factor(jacobian)
+        if size <= xtol * (1.0 + float(np.max(np.abs(x)))):
+            return x, thrust, jac
+        ok, lu, pivots = ck.lu_factor(jac)
         if not ok:
-            raise SolverError('the period map of the chain is singular')
+            jac = np.eye(n)
+            ok, lu, pivots = ck.lu_factor(jac)
         x = x - ck.lu_solve(lu, pivots, f)
-        if slow and not need:
-            jacobian = None  # the chord has gone stale: a fresh Jacobian on the next pass
     raise SolverError('the periodic orbit of the chain was not found')
 
 
@@ -512,7 +537,8 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
         steps = uniform_steps(n) if crossing is None else crossing_steps(n, crossing)
         warm: Warm = {}
         try:
-            x0, thrust, jacobian = _orbit(model, steps, x0, warm, trace, jacobian)
+            x0, thrust, jacobian = _orbit(model, steps, x0, warm, trace, jacobian,
+                                          1e-3 * rtol)
         except SolverError:
             jacobian = None
             if previous is not None:
@@ -520,7 +546,7 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
             n *= 2
             x0 = _first_guess(model)
             continue
-        if model.strokes:
+        if model.strokes and n_links == 1:
             crossing = _crossing(trace, _start(model))
         if previous is not None:
             last, change = change, thrust - previous

@@ -54,7 +54,7 @@ GRANULAR, VISCOUS = 0, 1
 # Radau IIA, 2 stages (as flapper_ros.core.dynamics).
 C1 = 1.0 / 3.0
 A11, A12, A21, A22 = 5.0 / 12.0, -1.0 / 12.0, 3.0 / 4.0, 1.0 / 4.0
-NEWTON_MAX = 25
+NEWTON_MAX = 60
 # 5-point Gauss-Legendre rule on [0, 1], for the moments at small |w| (see _link_moments).
 _GAUSS = tuple(zip(*(tuple(float(v) for v in arr) for arr in (
     (np.polynomial.legendre.leggauss(5)[0] + 1.0) / 2.0,
@@ -430,6 +430,26 @@ def _stage_jacobian(rx1: np.ndarray, rw1: np.ndarray, rx2: np.ndarray, rw2: np.n
 
 
 @kernel
+def _stage_residual(kind: int, mu2: float, weight: float, inv_gamma: float,
+                    springs: np.ndarray, v1: float, v2: float, x0: np.ndarray, b1: float,
+                    b2: float, w1: np.ndarray, w2: np.ndarray, jacobian: bool
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                               np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The stage angles, both stages' residuals (stacked), their Jacobians and wrenches."""
+    n = x0.size
+    x1 = x0 + A11 * b1 * w1 + A12 * b2 * w2
+    x2 = x0 + A21 * b1 * w1 + A22 * b2 * w2
+    r1, rx1, rw1, links1 = chain_balance(kind, mu2, weight, inv_gamma, springs, v1, x1, w1,
+                                         jacobian)
+    r2, rx2, rw2, links2 = chain_balance(kind, mu2, weight, inv_gamma, springs, v2, x2, w2,
+                                         jacobian)
+    r = np.empty(2 * n)
+    r[:n] = r1
+    r[n:] = r2
+    return x1, x2, r, rx1, rw1, rx2, rw2, links1, links2
+
+
+@kernel
 def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs: np.ndarray,
                 b: float, sigma: float, t0: float, h: float, x0: np.ndarray, w1: np.ndarray,
                 w2: np.ndarray, sensitivity: bool
@@ -438,8 +458,13 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
     """
     One 2-stage Radau IIA step of the chain's DAE ``theta' = rate(t) w``, ``R = 0``.
 
-    Simplified Newton on the 2N stage rates, with the exact Jacobian from the first iterate
-    (refreshed after damping or from the third iteration on), as the one-link core.
+    Newton's method on the 2N stage rates.  First simplified: the exact Jacobian of the
+    first iterate, refreshed from the third iteration on, as the one-link core.  Where that
+    does not contract (the granular torque saturates in ``w``: far from the solution a full
+    step can be astronomically long), Newton's method with the exact Jacobian at every
+    iterate and a backtracking line search on ``|R|``, which finds the step's solution from
+    any start that is not at a stationary point of ``|R|`` (e.g. a chain whose base spring
+    holds nearly all the medium can give, at a stroke's start).
 
     :return: ``(converged, w1, w2, x1, x2, iterations, links1, links2, dx2/dx0, r2)``: stage
         rates and angles (the second stage is the step's end), the links' wrenches at both
@@ -454,45 +479,57 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
     tol = 1e-10 * (1.0 + np.max(np.abs(x0)))
     lu = np.zeros((2 * n, 2 * n))
     pivots = np.arange(2 * n)
-    rhs = np.zeros(2 * n)
     fresh = True
-    have = False
+    chord = True
+    last = math.inf
     identity = np.eye(n)
+    x1, x2, r, rx1, rw1, rx2, rw2, links1, links2 = _stage_residual(
+        kind, mu2, weight, inv_gamma, springs, v1, v2, x0, b1, b2, w1, w2, True)
     for iteration in range(1, NEWTON_MAX + 1):
-        x1 = x0 + A11 * b1 * w1 + A12 * b2 * w2
-        x2 = x0 + A21 * b1 * w1 + A22 * b2 * w2
-        r1, rx1, rw1, _ = chain_balance(kind, mu2, weight, inv_gamma, springs, v1, x1, w1,
-                                        fresh)
-        r2, rx2, rw2, _ = chain_balance(kind, mu2, weight, inv_gamma, springs, v2, x2, w2,
-                                        fresh)
         if fresh:
             m = _stage_jacobian(rx1, rw1, rx2, rw2, b1, b2)
             if not np.all(np.isfinite(m)):
                 break
-            have, lu, pivots = lu_factor(m)
-        if not have:
-            break
-        rhs[:n] = r1
-        rhs[n:] = r2
-        delta = lu_solve(lu, pivots, rhs)
-        d1, d2 = delta[:n], delta[n:]
+            ok, lu, pivots = lu_factor(m)
+            if not ok:
+                break
+        delta = lu_solve(lu, pivots, r)
         size = np.max(np.abs(delta))
         if not math.isfinite(size):
             break
-        # Where the granular torque is flat in w a step can overshoot: damp it, refresh.
-        limit = 4.0 * (1.0 + np.max(np.abs(w1)) + np.max(np.abs(w2)))
-        scale = min(1.0, limit / size) if size > 0.0 else 1.0
-        fresh = scale < 1.0 or iteration >= 3
-        w1 -= scale * d1
-        w2 -= scale * d2
-        dx = max(abs(b1) * np.max(np.abs(d1)), abs(b2) * np.max(np.abs(d2)))
-        if dx <= tol and size <= 1e-7 * (1.0 + np.max(np.abs(w1)) + np.max(np.abs(w2))):
-            x1 = x0 + A11 * b1 * w1 + A12 * b2 * w2
-            x2 = x0 + A21 * b1 * w1 + A22 * b2 * w2
-            _, rx1, rw1, links1 = chain_balance(kind, mu2, weight, inv_gamma, springs, v1, x1,
-                                                w1, sensitivity)
-            r2, rx2, rw2, links2 = chain_balance(kind, mu2, weight, inv_gamma, springs, v2,
-                                                 x2, w2, sensitivity)
+        scale = 1.0
+        if chord and (size > 0.5 * last or size > 4.0 * (
+                1.0 + np.max(np.abs(w1)) + np.max(np.abs(w2)))):
+            # The chord iteration diverges or overshoots: from here on, Newton's method with
+            # a line search (from the current iterate, whose Jacobian this needs first).
+            chord = False
+            if not fresh:
+                x1, x2, r, rx1, rw1, rx2, rw2, links1, links2 = _stage_residual(
+                    kind, mu2, weight, inv_gamma, springs, v1, v2, x0, b1, b2, w1, w2, True)
+                fresh = True
+                continue
+        if not chord:
+            norm = np.sqrt(np.sum(r * r))
+            for _ in range(40):
+                t1w, t2w = w1 - scale * delta[:n], w2 - scale * delta[n:]
+                trial = _stage_residual(kind, mu2, weight, inv_gamma, springs, v1, v2, x0, b1,
+                                        b2, t1w, t2w, False)[2]
+                if np.sqrt(np.sum(trial * trial)) <= (1.0 - 1e-4 * scale) * norm:
+                    break
+                scale *= 0.5
+            else:
+                break
+        w1 -= scale * delta[:n]
+        w2 -= scale * delta[n:]
+        dx = max(abs(b1) * np.max(np.abs(delta[:n])), abs(b2) * np.max(np.abs(delta[n:])))
+        done = (scale == 1.0 and dx <= tol
+                and size <= 1e-7 * (1.0 + np.max(np.abs(w1)) + np.max(np.abs(w2))))
+        fresh = not chord or iteration >= 3
+        last = size
+        x1, x2, r, rx1, rw1, rx2, rw2, links1, links2 = _stage_residual(
+            kind, mu2, weight, inv_gamma, springs, v1, v2, x0, b1, b2, w1, w2,
+            fresh or (done and sensitivity))
+        if done:
             sens = identity
             if sensitivity:
                 # d/dx0 of the converged stage equations: M dW/dx0 = -[Rx1; Rx2].
@@ -503,6 +540,6 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
                 ok, lu, pivots = lu_factor(m)
                 dw = lu_solve_columns(lu, pivots, right) if ok else np.zeros((2 * n, n))
                 sens = identity + A21 * b1 * dw[:n, :] + A22 * b2 * dw[n:, :]
-            return True, w1, w2, x1, x2, iteration, links1, links2, sens, r2
+            return True, w1, w2, x1, x2, iteration, links1, links2, sens, r[n:]
     empty = np.zeros((n, 5))
     return False, w1, w2, x0, x0, NEWTON_MAX, empty, empty, identity, np.zeros(n)
