@@ -245,10 +245,16 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
     monodromy = np.eye(n) if sensitivity else None
     iterations = 0
     k = 0
+    last: tuple[float, np.ndarray, np.ndarray] | None = None  # the last step's h, stages
     while k < len(steps):
         h, merged = steps[k], 0
         while True:
             guess = None if warm is None or merged else warm.get(k)
+            if guess is None and last is not None:
+                # The last step's stage rates, extrapolated linearly: Newton's start.
+                hp, w1p, w2p = last
+                slope = (w2p - w1p) / ((1.0 - ck.C1) * hp)
+                guess = (w2p + slope * (ck.C1 * h), w2p + slope * h)
             try:
                 x_new, w, wrench, sens, used, stages = _step(model, t, x, w, h, sigma,
                                                              sensitivity, guess, 0)
@@ -264,6 +270,7 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
         iterations += used
         if warm is not None and stages is not None and not merged:
             warm[k] = stages
+        last = None if stages is None else (h, stages[0], stages[1])
         x = x_new
         total += wrench
         if monodromy is not None:
@@ -300,17 +307,19 @@ def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float
     used = result[5]
     if not result[0] and model.strokes:
         # Granular: where the springs hold nearly all the medium can give (the start of a
-        # stroke) Newton's method converges from some points only. Try rest, then a slow
-        # turn against the stroke, then the stage rates of a longer step (whose rates are
+        # stroke) Newton's method converges from some points only. Try rest, a slow turn
+        # against the stroke, then the stage angles of a longer step (whose rates are
         # smaller: easier) as continuation.
-        tries = [(np.zeros(x0.size),) * 2, (np.full(x0.size, -sigma),) * 2]
-        for factor in (2.0, 4.0, 8.0):
-            longer = attempt(factor * h, *first)
-            used += longer[5]
-            if longer[0]:
-                tries.append((longer[1], longer[2]))
-                break
-        for trial in tries:
+        for trial in ((np.zeros(x0.size),) * 2, (np.full(x0.size, -sigma),) * 2, None):
+            if trial is None:
+                for factor in (2.0, 4.0):
+                    longer = attempt(factor * h, *first)
+                    used += longer[5]
+                    if longer[0]:
+                        trial = (longer[1], longer[2])
+                        break
+                else:
+                    break
             result = attempt(h, *trial)
             used += result[5]
             if result[0]:
@@ -468,6 +477,22 @@ def crossing_steps(n: int, crossing: float) -> list[float]:
     return [b - a for a, b in zip(nodes, nodes[1:])]
 
 
+def start_steps(n: int) -> list[float]:
+    """
+    Return ``2 n`` steps over a stroke, graded quadratically at its start (longest ``pi/n``).
+
+    At a turning point each joint of a granular chain swings across on a travel ``dy ~
+    1/lambda_j`` (its stiff rate), i.e. within ``dt ~ (lambda_j b)^(-1/2)``; uniform steps
+    leave the swings of ever smaller scales unresolved, and the thrust then converges
+    erratically.  Nodes ``pi (j / 2n)^2`` resolve scales down to ``~h^2``.  The crossings of
+    ``theta = 0`` (N of them, one per link) are not graded: their errors, ``~h^2 log h``
+    each, are measured to stay below 1e-5 relative from ``n = 64`` on.
+    """
+    m = 2 * n
+    nodes = [math.pi * (j / m) ** 2 for j in range(m + 1)]
+    return [b - a for a, b in zip(nodes, nodes[1:])]
+
+
 def _floor(model: ChainModel) -> float:
     if model.strokes:
         return 1e-3 * 0.5 * (1.0 + model.ratio * math.cos(model.gamma0))
@@ -534,7 +559,10 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
     while n < 8.0 * abs(model.b):
         n *= 2
     while n <= max_steps:
-        steps = uniform_steps(n) if crossing is None else crossing_steps(n, crossing)
+        if model.strokes and n_links > 1:
+            steps = start_steps(n)
+        else:
+            steps = uniform_steps(n) if crossing is None else crossing_steps(n, crossing)
         warm: Warm = {}
         try:
             x0, thrust, jacobian = _orbit(model, steps, x0, warm, trace, jacobian,
@@ -555,6 +583,10 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
                     and change * last >= 0.0):  # settled
                 order = min(3.0, math.log2(abs(last / change)))
             error = abs(change) / (2.0 ** order - 1.0) if order else abs(change)
+            if last is not None:
+                # No faster than order 3 from the last change: a change that is small by
+                # accident (an erratic sequence crossing the limit) is not taken for the error.
+                error = max(error, abs(last) / 64.0)
             resolved = crossing is None or 1.5 * crossing * n / math.pi >= 16.0
             if resolved and error <= rtol * max(abs(thrust), floor):
                 return ChainSteadyState(model.medium, model.b, model.K, n_links, thrust,

@@ -54,7 +54,7 @@ GRANULAR, VISCOUS = 0, 1
 # Radau IIA, 2 stages (as flapper_ros.core.dynamics).
 C1 = 1.0 / 3.0
 A11, A12, A21, A22 = 5.0 / 12.0, -1.0 / 12.0, 3.0 / 4.0, 1.0 / 4.0
-NEWTON_MAX = 60
+NEWTON_MAX = 40
 # 5-point Gauss-Legendre rule on [0, 1], for the moments at small |w| (see _link_moments).
 _GAUSS = tuple(zip(*(tuple(float(v) for v in arr) for arr in (
     (np.polynomial.legendre.leggauss(5)[0] + 1.0) / 2.0,
@@ -528,7 +528,12 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
         last = size
         x1, x2, r, rx1, rw1, rx2, rw2, links1, links2 = _stage_residual(
             kind, mu2, weight, inv_gamma, springs, v1, v2, x0, b1, b2, w1, w2,
-            fresh or (done and sensitivity))
+            fresh or sensitivity)
+        # Or balanced to rounding: where the chain has relaxed (w ~ 0, late in a stroke)
+        # dR/dw is nearly singular, and a rate that no angle depends on (b2 = 0 at a
+        # turning point) is known to 1e-6 only.
+        done = done or (scale == 1.0 and dx <= tol and np.max(np.abs(r)) <= 1e-13 * (
+            1.0 + np.max(np.abs(springs)) * np.max(np.abs(x2))))
         if done:
             sens = identity
             if sensitivity:
