@@ -15,9 +15,10 @@
 """
 Speed of the N-link mean thrust against a naive RK4 + root-finding baseline (issue 14).
 
-Run ``python bench/bench_chain.py`` (about a minute).  For each case (medium, N) it prints
-the core's :func:`flapper_ros.core.chain.mean_thrust` time at ``rtol = 1e-4``, and the
-baseline's time, measured per RK4 step and multiplied by the steps it needs, a lower bound:
+Run ``python bench/bench_chain.py`` (a few minutes on a loaded machine).  For each case
+(medium, N) it prints the core's :func:`flapper_ros.core.chain.mean_thrust` time at ``rtol =
+1e-4`` (issue 14's targets: N = 10 under 0.2 s, N = 50 under 5 s), and the baseline's time,
+measured per RK4 step and multiplied by the steps it needs, a lower bound:
 
 - steps per period: RK4's real-axis stability limit ``h |lambda| <= 2.785`` for the
   stiffest rate ``lambda`` of the linearised chain met on the periodic orbit (from the
@@ -141,12 +142,13 @@ def baseline_cost(medium: str, b: float, K: float, links: int,  # noqa: N803
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--quick', action='store_true', help='N = 10 only')
+    parser.add_argument('--quick', action='store_true', help='N = 1 and 10 only')
     args = parser.parse_args()
-    cases = [('viscous', 1.0, 0.3, 10), ('granular', 1.0, 1.3, 10), ('granular', 1.0, 3.0, 10)]
+    sizes = (1, 10) if args.quick else (1, 10, 20, 50)
+    cases = [(medium, 1.0, K, links) for links in sizes
+             for medium, K in (('viscous', 0.3), ('granular', 1.3))]  # noqa: N806
     if not args.quick:
-        cases += [('viscous', 1.0, 0.3, 50), ('viscous', 1.0, 0.01, 50),
-                  ('granular', 1.0, 1.3, 50)]
+        cases += [('viscous', 1.0, 0.01, 50), ('granular', 1.0, 10.0, 50)]
     chain.mean_thrust(chain.chain_model('viscous', 1.0, 0.3, 2), rtol=RTOL)  # compile
     chain.mean_thrust(chain.chain_model('granular', 1.0, 1.3, 2), rtol=RTOL)
     print(f'{"medium":9} {"b":>4} {"K":>5} {"N":>3} {"F":>10} {"core s":>8} '

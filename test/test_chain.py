@@ -305,3 +305,44 @@ def test_chain_kernels_without_numba_give_the_same_numbers():
         assert mine == pytest.approx(np.array(theirs), rel=1e-12, abs=1e-14)
     assert chain.mean_thrust(chain.chain_model('viscous', 1.0, 0.3, 3), rtol=1e-4).mean_thrust \
         == pytest.approx(python['viscous'], rel=1e-10)
+
+
+# The orbit search over a grid that covers last week's failures (granular K = 1.3 at N = 16
+# and 20, soft granular chains at N >= 4); the softest granular chains only where they
+# failed, as they cost seconds each (their strokes start with a snap, see chain.integrate).
+GRID = ([('viscous', n, K) for n in (1, 2, 4, 8, 16, 20, 50) for K in (0.1, 0.3, 1.3, 10.0)]
+        + [('granular', n, K) for n in (1, 2, 4, 8, 16, 20) for K in (1.3, 10.0)]
+        + [('granular', 50, 1.3), ('granular', 50, 10.0), ('granular', 2, 0.1),
+           ('granular', 4, 0.1), ('granular', 8, 0.1), ('granular', 4, 0.3)])
+
+
+@pytest.mark.parametrize('medium', ['granular', 'viscous'])
+def test_orbit_search_converges_over_links_and_stiffness(medium):
+    for kind, n, K in GRID:  # noqa: N806
+        if kind != medium:
+            continue
+        model = chain.chain_model(medium, 1.0, K, n)
+        state = chain.mean_thrust(model, rtol=1e-3)
+        assert 0.0 < state.mean_thrust < 1.0, (n, K)
+        assert state.error <= 1e-3 * state.mean_thrust, (n, K)
+        # The start is a fixed point of the half-period map on a grid of the level's
+        # resolution: -x_end = x0 within the orbit search's tolerance.
+        x_end, _, _ = chain.half_period(model, state.orbit_start,
+                                        chain.start_steps(state.steps_per_period // 4)
+                                        if medium == 'granular' and n > 1 else
+                                        uniform_steps(state.steps_per_period // 2))
+        assert -x_end == pytest.approx(np.array(state.orbit_start), abs=1e-3), (n, K)
+
+
+@pytest.mark.parametrize('medium, links, K', [('granular', 16, 1.3), ('granular', 20, 1.3),
+                                              ('viscous', 20, 0.1)])
+def test_stepper_from_the_orbit_start_reproduces_the_mean_thrust(medium, links, K):  # noqa: N803
+    # Fixed steps in time (no grading, no orbit search): three periods' mean force.
+    config = FlapperConfig(medium=medium).with_dimensionless(1.0, K)
+    stepper = chain.ChainStepper(config, links)
+    for _ in range(round(6.0 * math.pi / config.omega / 2e-3)):
+        stepper.step(2e-3)
+    assert stepper.periods >= 2
+    expected = chain.mean_thrust(chain.config_chain(config, links), rtol=1e-5).mean_thrust
+    assert -stepper.period_mean.force_x / config.force_scale == pytest.approx(expected,
+                                                                              rel=2e-3)

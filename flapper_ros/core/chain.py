@@ -44,8 +44,9 @@ Numerics as in the one-link core (:mod:`flapper_ros.core.dynamics`): an index-1 
 granular media ``w = dtheta/dy`` and ``R`` has no ``t``: a stroke is autonomous in the driven
 end's travel.  The periodic orbit is the fixed point of the half-period map ``theta0 ->
 -theta(t0 + pi)`` (the mirror symmetry of the one-link flapper holds link by link), found by
-Newton's method with the map's Jacobian propagated along the steps, and resolution is
-refined until Richardson's estimate meets ``rtol``.
+Broyden's method (the map contracts strongly: see :func:`_orbit`), and resolution is refined
+until Richardson's estimate meets ``rtol``; granular strokes of N > 1 links on steps graded
+at their start (:func:`start_steps`).
 """
 
 from __future__ import annotations
@@ -68,8 +69,8 @@ __all__ = ['ChainModel', 'ChainSteadyState', 'ChainStepper', 'LinkWrench', 'Solv
 
 MEDIA = ('granular', 'viscous')
 MAX_LINKS = 200
-MAX_HALVINGS = 10
-MAX_MERGES = 16
+MAX_HALVINGS = 6
+MAX_SNAP = math.pi / 4  # the longest first step of a stroke (see integrate)
 
 # The model as the kernels take it: kind, sin^2 gamma0, weight, 1/gamma, springs.
 KernelArgs = tuple[int, float, float, float, np.ndarray]
@@ -260,13 +261,18 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
                                                              sensitivity, guess, 0)
                 break
             except SolverError:
-                # At a stroke's start halving cannot help (a shorter step needs larger
-                # rates, see crossing_steps): take the step and the next as one instead.
-                if not (_turning(model, t) and merged < MAX_MERGES
-                        and k + merged + 1 < len(steps)):
+                # Near a stroke's start halving cannot help (a shorter step needs larger
+                # rates): take the step and the next ones as one instead, of twice the
+                # length at each try.  A soft chain's springs can hold there more than the
+                # medium can give in the new stroke even at unbounded rates (no balance
+                # near the start, as measured at K = 0.1, N = 4): the chain snaps, which the
+                # quasi-static model resolves only over a finite travel of the driven end.
+                if not (model.strokes and h < MAX_SNAP and k + merged + 1 < len(steps)):
                     raise
-                merged += 1
-                h += steps[k + merged]
+                target = 2.0 * h
+                while h < target and k + merged + 1 < len(steps):
+                    merged += 1
+                    h += steps[k + merged]
         iterations += used
         if warm is not None and stages is not None and not merged:
             warm[k] = stages
@@ -461,11 +467,10 @@ def crossing_steps(n: int, crossing: float) -> list[float]:
     """
     Return about ``n`` steps over a stroke, graded quadratically at ``crossing`` only.
 
-    Where link 0 passes ``theta = 0`` the thrust density has a ``|t - t*| log|t - t*|``
-    point (as for one link).  Unlike :func:`~flapper_ros.core.thrust.graded_steps` the
-    steps are not refined at the turning point: a chain whose base spring holds nearly all
-    the medium can give swings across at the start of a stroke, and tiny first steps would
-    need rates beyond Newton's reach there; the L-stable step takes the swing in its stride.
+    For one link: where it passes ``theta = 0`` the thrust density has a ``|t - t*| log|t -
+    t*|`` point (as in the one-link core).  Unlike
+    :func:`~flapper_ros.core.thrust.graded_steps` the steps are not refined at the turning
+    point; the L-stable step takes the rod's swing there in its stride.
     """
     h = math.pi / n
     if not 0.0 < crossing < math.pi:
@@ -533,12 +538,13 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
     Levels of ``n`` steps per half period, doubled until the Richardson estimate of the
     error (observed order, at most 3) is below ``rtol`` relative (absolute below a floor of
     ``1e-3`` of the medium's capacity, granular, or ``1e-3 b^2 / 8``, viscous).  Granular
-    steps are graded where link 0 crosses ``theta = 0`` (:func:`crossing_steps`).
+    steps are graded at the stroke's start (:func:`start_steps`), for one link where it
+    crosses ``theta = 0`` (:func:`crossing_steps`).
 
-    Known limit: in granular media the orbit search can fail (``SolverError``) where the
-    balance at a stroke's start is nearly lost -- a base spring holding almost all the
-    medium can give (e.g. ``K = 1.3`` at N = 16 and 20, though N = 10 and 50 work) -- or
-    for soft chains (``K = 0.1``, N >= 4), whose rates Newton's method cannot find from rest.
+    Soft granular chains (measured at ``K <= 0.3``, N >= 4) reach the turning point in a
+    shape that no balance of the new stroke holds (their strokes start with a snap, see
+    :func:`integrate`): they converge, less regularly and some 10-100 times slower than
+    ``K >= 1``.
 
     :raises SolverError: if ``rtol`` is not reached within ``max_steps``, or no orbit found.
     """

@@ -435,7 +435,7 @@ def _stage_residual(kind: int, mu2: float, weight: float, inv_gamma: float,
                     b2: float, w1: np.ndarray, w2: np.ndarray, jacobian: bool
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray,
                                np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The stage angles, both stages' residuals (stacked), their Jacobians and wrenches."""
+    """Return the stage angles, both stages' residuals (stacked), Jacobians and wrenches."""
     n = x0.size
     x1 = x0 + A11 * b1 * w1 + A12 * b2 * w2
     x2 = x0 + A21 * b1 * w1 + A22 * b2 * w2
