@@ -22,7 +22,7 @@ measured per RK4 step and multiplied by the steps it needs, a lower bound:
 
 - steps per period: RK4's real-axis stability limit ``h |lambda| <= 2.785`` for the
   stiffest rate ``lambda`` of the linearised chain met on the periodic orbit (from the
-  core's exact Jacobians), and at least 256;
+  core's exact Jacobians; granular: mid-stroke, ``|cos t| >= 1/2``), and at least 256;
 - periods: from rest until the transient has decayed to ``1e-4``, from the spectral radius
   of the orbit's period map (the core's sensitivities).
 
@@ -118,8 +118,11 @@ def baseline_cost(medium: str, b: float, K: float, links: int,  # noqa: N803
                                         warm=warm, trace=trace)
     stiffest = 0.0
     for k, (t, x) in enumerate(trace[1:]):
-        if k not in warm:
-            continue  # a halved step keeps no stage rates
+        if k not in warm or (model.strokes and abs(math.cos(t)) < 0.5):
+            # A halved step keeps no stage rates; near a granular turning point the relaxed
+            # chain's dR/dw is nearly singular (rates the angles barely depend on), whose
+            # spurious eigenvalues would make the bound astronomical: mid-stroke only.
+            continue
         w = warm[k][1]
         _, rx, rw, _ = model.balance(t, x, w, jacobian=True)
         eig = np.linalg.eigvals(-np.linalg.solve(rw, rx)) * model.rate(t)
