@@ -15,13 +15,14 @@
 """
 Speed of the N-link mean thrust against a naive RK4 + root-finding baseline (issue 14).
 
-Run ``python bench/bench_chain.py`` (about a minute).  For each case (medium, N) it prints
-the core's :func:`flapper_ros.core.chain.mean_thrust` time at ``rtol = 1e-4``, and the
-baseline's time, measured per RK4 step and multiplied by the steps it needs, a lower bound:
+Run ``python bench/bench_chain.py`` (a few minutes on a loaded machine).  For each case
+(medium, N) it prints the core's :func:`flapper_ros.core.chain.mean_thrust` time at ``rtol =
+1e-4`` (issue 14's targets: N = 10 under 0.2 s, N = 50 under 5 s), and the baseline's time,
+measured per RK4 step and multiplied by the steps it needs, a lower bound:
 
 - steps per period: RK4's real-axis stability limit ``h |lambda| <= 2.785`` for the
   stiffest rate ``lambda`` of the linearised chain met on the periodic orbit (from the
-  core's exact Jacobians), and at least 256;
+  core's exact Jacobians; granular: mid-stroke, ``|cos t| >= 1/2``), and at least 256;
 - periods: from rest until the transient has decayed to ``1e-4``, from the spectral radius
   of the orbit's period map (the core's sensitivities).
 
@@ -117,8 +118,11 @@ def baseline_cost(medium: str, b: float, K: float, links: int,  # noqa: N803
                                         warm=warm, trace=trace)
     stiffest = 0.0
     for k, (t, x) in enumerate(trace[1:]):
-        if k not in warm:
-            continue  # a halved step keeps no stage rates
+        if k not in warm or (model.strokes and abs(math.cos(t)) < 0.5):
+            # A halved step keeps no stage rates; near a granular turning point the relaxed
+            # chain's dR/dw is nearly singular (rates the angles barely depend on), whose
+            # spurious eigenvalues would make the bound astronomical: mid-stroke only.
+            continue
         w = warm[k][1]
         _, rx, rw, _ = model.balance(t, x, w, jacobian=True)
         eig = np.linalg.eigvals(-np.linalg.solve(rw, rx)) * model.rate(t)
@@ -141,12 +145,13 @@ def baseline_cost(medium: str, b: float, K: float, links: int,  # noqa: N803
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--quick', action='store_true', help='N = 10 only')
+    parser.add_argument('--quick', action='store_true', help='N = 1 and 10 only')
     args = parser.parse_args()
-    cases = [('viscous', 1.0, 0.3, 10), ('granular', 1.0, 1.3, 10), ('granular', 1.0, 3.0, 10)]
+    sizes = (1, 10) if args.quick else (1, 10, 20, 50)
+    cases = [(medium, 1.0, K, links) for links in sizes
+             for medium, K in (('viscous', 0.3), ('granular', 1.3))]  # noqa: N806
     if not args.quick:
-        cases += [('viscous', 1.0, 0.3, 50), ('viscous', 1.0, 0.01, 50),
-                  ('granular', 1.0, 1.3, 50)]
+        cases += [('viscous', 1.0, 0.01, 50), ('granular', 1.0, 10.0, 50)]
     chain.mean_thrust(chain.chain_model('viscous', 1.0, 0.3, 2), rtol=RTOL)  # compile
     chain.mean_thrust(chain.chain_model('granular', 1.0, 1.3, 2), rtol=RTOL)
     print(f'{"medium":9} {"b":>4} {"K":>5} {"N":>3} {"F":>10} {"core s":>8} '

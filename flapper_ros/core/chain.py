@@ -44,8 +44,9 @@ Numerics as in the one-link core (:mod:`flapper_ros.core.dynamics`): an index-1 
 granular media ``w = dtheta/dy`` and ``R`` has no ``t``: a stroke is autonomous in the driven
 end's travel.  The periodic orbit is the fixed point of the half-period map ``theta0 ->
 -theta(t0 + pi)`` (the mirror symmetry of the one-link flapper holds link by link), found by
-Newton's method with the map's Jacobian propagated along the steps, and resolution is
-refined until Richardson's estimate meets ``rtol``.
+Broyden's method (the map contracts strongly: see :func:`_orbit`), and resolution is refined
+until Richardson's estimate meets ``rtol``; granular strokes of N > 1 links on steps graded
+at their start (:func:`start_steps`).
 """
 
 from __future__ import annotations
@@ -68,7 +69,8 @@ __all__ = ['ChainModel', 'ChainSteadyState', 'ChainStepper', 'LinkWrench', 'Solv
 
 MEDIA = ('granular', 'viscous')
 MAX_LINKS = 200
-MAX_HALVINGS = 10
+MAX_HALVINGS = 6
+MAX_SNAP = math.pi / 4  # the longest first step of a stroke (see integrate)
 
 # The model as the kernels take it: kind, sin^2 gamma0, weight, 1/gamma, springs.
 KernelArgs = tuple[int, float, float, float, np.ndarray]
@@ -239,25 +241,56 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
     :return: ``(x, w, (int F_x dt, int F_y dt, int torque dt), dx/dx_start, iterations)``;
         the torque about the driven end, the integrals by the method's stage weights.
     """
-    kind, mu2, weight, inv_gamma, springs = model.kernel_args
     n = x.size
     total = np.zeros(3)
     monodromy = np.eye(n) if sensitivity else None
     iterations = 0
-    for k, h in enumerate(steps):
-        guess = None if warm is None else warm.get(k)
-        x, w, wrench, sens, used, stages = _step(model, t, x, w, h, sigma, sensitivity,
-                                                 guess, 0)
+    k = 0
+    last: tuple[float, np.ndarray, np.ndarray] | None = None  # the last step's h, stages
+    while k < len(steps):
+        h, merged = steps[k], 0
+        while True:
+            guess = None if warm is None or merged else warm.get(k)
+            if guess is None and last is not None:
+                # The last step's stage rates, extrapolated linearly: Newton's start.
+                hp, w1p, w2p = last
+                slope = (w2p - w1p) / ((1.0 - ck.C1) * hp)
+                guess = (w2p + slope * (ck.C1 * h), w2p + slope * h)
+            try:
+                x_new, w, wrench, sens, used, stages = _step(model, t, x, w, h, sigma,
+                                                             sensitivity, guess, 0)
+                break
+            except SolverError:
+                # Near a stroke's start halving cannot help (a shorter step needs larger
+                # rates): take the step and the next ones as one instead, of twice the
+                # length at each try.  A soft chain's springs can hold there more than the
+                # medium can give in the new stroke even at unbounded rates (no balance
+                # near the start, as measured at K = 0.1, N = 4): the chain snaps, which the
+                # quasi-static model resolves only over a finite travel of the driven end.
+                if not (model.strokes and h < MAX_SNAP and k + merged + 1 < len(steps)):
+                    raise
+                target = 2.0 * h
+                while h < target and k + merged + 1 < len(steps):
+                    merged += 1
+                    h += steps[k + merged]
         iterations += used
-        if warm is not None and stages is not None:
+        if warm is not None and stages is not None and not merged:
             warm[k] = stages
+        last = None if stages is None else (h, stages[0], stages[1])
+        x = x_new
         total += wrench
         if monodromy is not None:
             monodromy = sens @ monodromy
         t += h
+        k += merged + 1
         if trace is not None:
             trace.append((t, x.copy()))
     return x, w, (float(total[0]), float(total[1]), float(total[2])), monodromy, iterations
+
+
+def _turning(model: ChainModel, t: float) -> bool:
+    """Whether ``t`` is a turning point of the driven end (granular only)."""
+    return model.strokes and abs(math.cos(t)) < 1e-9
 
 
 def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float, sigma: float,
@@ -280,17 +313,19 @@ def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float
     used = result[5]
     if not result[0] and model.strokes:
         # Granular: where the springs hold nearly all the medium can give (the start of a
-        # stroke) Newton's method converges from some points only. Try rest, then a slow
-        # turn against the stroke, then the stage rates of a longer step (whose rates are
+        # stroke) Newton's method converges from some points only. Try rest, a slow turn
+        # against the stroke, then the stage angles of a longer step (whose rates are
         # smaller: easier) as continuation.
-        tries = [(np.zeros(x0.size),) * 2, (np.full(x0.size, -sigma),) * 2]
-        for factor in (2.0, 4.0, 8.0):
-            longer = attempt(factor * h, *first)
-            used += longer[5]
-            if longer[0]:
-                tries.append((longer[1], longer[2]))
-                break
-        for trial in tries:
+        for trial in ((np.zeros(x0.size),) * 2, (np.full(x0.size, -sigma),) * 2, None):
+            if trial is None:
+                for factor in (2.0, 4.0):
+                    longer = attempt(factor * h, *first)
+                    used += longer[5]
+                    if longer[0]:
+                        trial = (longer[1], longer[2])
+                        break
+                else:
+                    break
             result = attempt(h, *trial)
             used += result[5]
             if result[0]:
@@ -299,7 +334,7 @@ def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float
     if ok:
         wrench = h * (ck.A21 * _totals(links1) + ck.A22 * _totals(links2))
         return x2, w2, wrench, sens, used, (w1, w2)
-    if depth >= MAX_HALVINGS:
+    if depth >= MAX_HALVINGS or _turning(model, t0):
         raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r})')
     xa, wa, fa, sa, ia, _ = _step(model, t0, x0, w0, h / 2, sigma, sensitivity, None, depth + 1)
     xb, wb, fb, sb, ib, _ = _step(model, t0 + h / 2, xa, wa, h / 2, sigma, sensitivity, None,
@@ -364,48 +399,53 @@ def half_period(model: ChainModel, x0: Sequence[float] | np.ndarray, steps: Sequ
 
 
 def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: Warm,
-           trace: Trace, jacobian: np.ndarray | None = None
-           ) -> tuple[np.ndarray, float, np.ndarray | None]:
+           trace: Trace, jacobian: np.ndarray | None, xtol: float
+           ) -> tuple[np.ndarray, float, np.ndarray]:
     """
-    Return the fixed point of ``x0 -> -x_end`` (Newton's method on ``x0 + x_end``), F there.
+    Return the fixed point of ``x0 -> -x_end``, F there, and the map's Jacobian estimate.
 
-    The map's Jacobian comes from the steps' sensitivities; it is recomputed only while
-    the residual falls slowly (a chord iteration otherwise: ``jacobian``, e.g. the coarser
-    level's, is returned for the next), and a step that would raise the residual is halved
-    (far from the orbit, a pass can find no balance: also halved).
+    Broyden's method on ``f = x0 + x_end``, from ``jacobian`` (the last level's, or the
+    identity).  The map contracts strongly: the chain relaxes within a stroke, and of the
+    half-period map's Jacobian only one or two eigenvalues are not negligible (measured: all
+    below 1e-4 at K >= 1, 0.86 for K = 0.1 at N = 4), so rank-one updates of the identity
+    capture it in a few passes and no sensitivity of the steps is needed.  A step that would
+    raise the residual, or leads to a pass with no balance, is halved back towards the best
+    point.
     """
-    best: tuple[np.ndarray, np.ndarray, float] | None = None  # (x, residual, size): best pass
+    n = x0.size
+    jac = np.eye(n) if jacobian is None else jacobian.copy()
+    best: tuple[np.ndarray, np.ndarray, float] | None = None  # (x, residual, size)
     x = x0.copy()
-    for _ in range(80):
-        need = jacobian is None
+    for _ in range(60):
         try:
             trace.clear()
-            x_end, thrust, monodromy = half_period(model, x, steps, sensitivity=need,
-                                                   warm=warm, trace=trace)
+            x_end, thrust, _ = half_period(model, x, steps, warm=warm, trace=trace)
         except SolverError:
-            # No balance along the way: the guess is too far out; back towards the best
-            # point (or, from the first guess, towards the straight chain).
-            x = 0.5 * x if best is None else 0.5 * (x + best[0])
+            if best is None:
+                # From the first guess: back towards the straight chain.
+                x = 0.5 * x
+                continue
+            x = 0.5 * (x + best[0])
             continue
         f = x + x_end
         size = float(np.max(np.abs(f)))
-        if size <= 1e-13 * (1.0 + float(np.max(np.abs(x)))):
-            return x, thrust, jacobian
         if best is not None and size > best[2]:
             x = 0.5 * (x + best[0])
             continue
-        slow = best is not None and size > 0.25 * best[2]
+        if best is not None:
+            # Broyden's rank-one update from the last accepted step.
+            dx, df = x - best[0], f - best[1]
+            dx2 = float(dx @ dx)
+            if dx2 > 0.0:
+                jac += np.outer(df - jac @ dx, dx) / dx2
         best = (x, f, size)
-        if jacobian is None:  # need: the pass was asked for its sensitivity
-            if monodromy is None:
-                raise RuntimeError('half_period returned no sensitivity')
-            jacobian = np.eye(x.size) + monodromy
-        ok, lu, pivots = ck.lu_factor(jacobian)
+        if size <= xtol * (1.0 + float(np.max(np.abs(x)))):
+            return x, thrust, jac
+        ok, lu, pivots = ck.lu_factor(jac)
         if not ok:
-            raise SolverError('the period map of the chain is singular')
+            jac = np.eye(n)
+            ok, lu, pivots = ck.lu_factor(jac)
         x = x - ck.lu_solve(lu, pivots, f)
-        if slow and not need:
-            jacobian = None  # the chord has gone stale: a fresh Jacobian on the next pass
     raise SolverError('the periodic orbit of the chain was not found')
 
 
@@ -427,11 +467,10 @@ def crossing_steps(n: int, crossing: float) -> list[float]:
     """
     Return about ``n`` steps over a stroke, graded quadratically at ``crossing`` only.
 
-    Where link 0 passes ``theta = 0`` the thrust density has a ``|t - t*| log|t - t*|``
-    point (as for one link).  Unlike :func:`~flapper_ros.core.thrust.graded_steps` the
-    steps are not refined at the turning point: a chain whose base spring holds nearly all
-    the medium can give swings across at the start of a stroke, and tiny first steps would
-    need rates beyond Newton's reach there; the L-stable step takes the swing in its stride.
+    For one link: where it passes ``theta = 0`` the thrust density has a ``|t - t*| log|t -
+    t*|`` point (as in the one-link core).  Unlike
+    :func:`~flapper_ros.core.thrust.graded_steps` the steps are not refined at the turning
+    point; the L-stable step takes the rod's swing there in its stride.
     """
     h = math.pi / n
     if not 0.0 < crossing < math.pi:
@@ -440,6 +479,22 @@ def crossing_steps(n: int, crossing: float) -> list[float]:
     second = math.ceil(2.0 * (math.pi - crossing) / h)
     nodes = [crossing * (1.0 - (1.0 - j / first) ** 2) for j in range(first)]
     nodes += [crossing + (math.pi - crossing) * (j / second) ** 2 for j in range(second + 1)]
+    return [b - a for a, b in zip(nodes, nodes[1:])]
+
+
+def start_steps(n: int) -> list[float]:
+    """
+    Return ``2 n`` steps over a stroke, graded quadratically at its start (longest ``pi/n``).
+
+    At a turning point each joint of a granular chain swings across on a travel ``dy ~
+    1/lambda_j`` (its stiff rate), i.e. within ``dt ~ (lambda_j b)^(-1/2)``; uniform steps
+    leave the swings of ever smaller scales unresolved, and the thrust then converges
+    erratically.  Nodes ``pi (j / 2n)^2`` resolve scales down to ``~h^2``.  The crossings of
+    ``theta = 0`` (N of them, one per link) are not graded: their errors, ``~h^2 log h``
+    each, are measured to stay below 1e-5 relative from ``n = 64`` on.
+    """
+    m = 2 * n
+    nodes = [math.pi * (j / m) ** 2 for j in range(m + 1)]
     return [b - a for a, b in zip(nodes, nodes[1:])]
 
 
@@ -483,12 +538,13 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
     Levels of ``n`` steps per half period, doubled until the Richardson estimate of the
     error (observed order, at most 3) is below ``rtol`` relative (absolute below a floor of
     ``1e-3`` of the medium's capacity, granular, or ``1e-3 b^2 / 8``, viscous).  Granular
-    steps are graded where link 0 crosses ``theta = 0`` (:func:`crossing_steps`).
+    steps are graded at the stroke's start (:func:`start_steps`), for one link where it
+    crosses ``theta = 0`` (:func:`crossing_steps`).
 
-    Known limit: in granular media the orbit search can fail (``SolverError``) where the
-    balance at a stroke's start is nearly lost -- a base spring holding almost all the
-    medium can give (e.g. ``K = 1.3`` at N = 16 and 20, though N = 10 and 50 work) -- or
-    for soft chains (``K = 0.1``, N >= 4), whose rates Newton's method cannot find from rest.
+    Soft granular chains (measured at ``K <= 0.3``, N >= 4) reach the turning point in a
+    shape that no balance of the new stroke holds (their strokes start with a snap, see
+    :func:`integrate`): they converge, less regularly and some 10-100 times slower than
+    ``K >= 1``.
 
     :raises SolverError: if ``rtol`` is not reached within ``max_steps``, or no orbit found.
     """
@@ -509,10 +565,14 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
     while n < 8.0 * abs(model.b):
         n *= 2
     while n <= max_steps:
-        steps = uniform_steps(n) if crossing is None else crossing_steps(n, crossing)
+        if model.strokes and n_links > 1:
+            steps = start_steps(n)
+        else:
+            steps = uniform_steps(n) if crossing is None else crossing_steps(n, crossing)
         warm: Warm = {}
         try:
-            x0, thrust, jacobian = _orbit(model, steps, x0, warm, trace, jacobian)
+            x0, thrust, jacobian = _orbit(model, steps, x0, warm, trace, jacobian,
+                                          1e-3 * rtol)
         except SolverError:
             jacobian = None
             if previous is not None:
@@ -520,7 +580,7 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
             n *= 2
             x0 = _first_guess(model)
             continue
-        if model.strokes:
+        if model.strokes and n_links == 1:
             crossing = _crossing(trace, _start(model))
         if previous is not None:
             last, change = change, thrust - previous
@@ -529,6 +589,10 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
                     and change * last >= 0.0):  # settled
                 order = min(3.0, math.log2(abs(last / change)))
             error = abs(change) / (2.0 ** order - 1.0) if order else abs(change)
+            if last is not None:
+                # No faster than order 3 from the last change: a change that is small by
+                # accident (an erratic sequence crossing the limit) is not taken for the error.
+                error = max(error, abs(last) / 64.0)
             resolved = crossing is None or 1.5 * crossing * n / math.pi >= 16.0
             if resolved and error <= rtol * max(abs(thrust), floor):
                 return ChainSteadyState(model.medium, model.b, model.K, n_links, thrust,
