@@ -31,7 +31,7 @@ import re
 import signal
 
 from flapper_ros.analysis.periods import analyze
-from flapper_ros.core.chain import config_chain, mean_thrust
+from flapper_ros.core.chain import chain_model, config_chain, mean_thrust
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.urdf import flapper_urdf
 import pytest
@@ -46,6 +46,19 @@ VISCOUS_CONFIG = FlapperConfig(**{f: VISCOUS[f] for f in FlapperConfig.__datacla
 # 7e-7 (granular) of the core's periodic state at 1 ms steps; 1e-4 leaves the chain core
 # room to change its numerics without hiding a wrong model (a link more moves F by 10 %).
 RTOL = 1e-4
+
+
+@pytest.fixture(scope='module', autouse=True)
+def compiled_chain_kernels():
+    """
+    Compile the chain's kernels into numba's disk cache before a node needs them.
+
+    On a fresh checkout (or after chain_kernels.py changed) the first chain a process builds
+    compiles them, which takes up to a minute on a loaded machine: a node would answer its
+    first ``links`` change only then.  Its processes load the cache in about a second.
+    """
+    for medium in ('granular', 'viscous'):
+        mean_thrust(chain_model(medium, 1.0, 1.3, 2), rtol=1e-3)
 
 
 @pytest.fixture
