@@ -15,31 +15,39 @@
 """
 How fast the ``sim`` node runs, against baselines measured in the same run on this machine.
 
-Run ``.venv/bin/python bench/bench_sim_node.py [--seconds 10]``.  Each case starts a process
-and measures it from this one, with real subscriptions: the rate at which messages arrive
-[Hz of wall time] and the CPU the process uses [cores, from /proc].
+Run ``.venv/bin/python bench/bench_sim_node.py [--seconds 10] [--repeat 2]``.  Each case
+starts a process and measures it from this one, with real subscriptions taken raw in
+batches (the recorder's way): the rate at which messages arrive [Hz of wall time], the
+gaps between their DDS reception times [ms], and the CPU the process uses [cores, from
+/proc, all its threads].
 
-1. baseline: a bare rclpy node whose 1 kHz timer publishes one ``JointState`` per tick,
-   spun by the ``SingleThreadedExecutor`` the node uses and (1b.) by rclpy's experimental
-   ``EventsExecutor``, the alternative issue 15 measured;
-2. ``sim`` publishing ``joint_states`` and ``~/thrust`` at 1 kHz in real time (goal: both
-   at >= 99 % of 1 kHz, using <= 0.5 core), and for both 1. and 2. the percentiles of the
-   wall-clock gaps between messages as this process's callbacks see them (issue 15's goal:
-   p99 <= 2 ms; the baseline shows what this subscriber itself adds);
+1. baselines: a bare rclpy node publishing one ``JointState`` at 1 kHz, (1.) from a timer
+   in the ``SingleThreadedExecutor``, (1b.) from one in rclpy's experimental
+   ``EventsExecutor``, (1c.) from a thread that sleeps to each due instant (the sim's way);
+2. ``sim`` publishing ``joint_states`` and ``~/thrust`` at 1 kHz in real time (issue 15:
+   both at >= 99 % of 1 kHz, gaps p99 <= 2 ms, <= 0.3 core);
 3. the core alone: ``Stepper.step(1 ms)`` in a loop, the most ``sim`` can do at full speed
    (steps per CPU second, so that the comparison with 4. holds on a loaded machine);
-4. ``sim`` with ``real_time_factor`` 0, 1 ms step, 100 Hz of simulated time (goal: >= 20x
-   real time; also whether this subscriber received every message);
+4. ``sim`` with ``real_time_factor`` 0, 1 ms step, 100 Hz of simulated time (issue 15:
+   >= 100x real time, >= 80 % of the core alone; and whether every message arrived);
 5., 6. the same two for the viscous fluid (``config/viscous.yaml``), whose core is cheaper;
 7. a bare rclpy loop, no executor: the granular core stepped 1 ms at a time, publishing
-   ``/clock``, ``joint_states`` and a ``WrenchStamped`` every 10 steps as the node does, the
-   most any rclpy node publishing these messages could reach (issue 15's goal for 4.:
-   >= 100x real time, >= 80 % of the core alone).
+   ``/clock``, ``joint_states`` and a ``WrenchStamped`` every 10 steps as the node does,
+   as message objects (what a plain rclpy node does), serialised by the sim's
+   ``CdrLayout``, and serialised and published 100 at a time (the sim's outbox).
 
-``--repeat N`` runs the whole set N times, interleaved, for medians on a loaded machine.
+Measured on a 2-core machine shared with other sessions (load average 4-6, so the
+processes got 0.2-0.5 core; wall rates there are the scheduler's, the per-CPU figures
+compare): a publish of a message object to a reader in another process cost 18-32 us of
+the thread's CPU (13 without a reader), of which rclpy's conversion of the message is
+9-13 us; the serialised bytes 10-19 us (3-5 without a reader); packing them 1-2 us.  Each
+publish woke the reader, which preempted the publisher: 6.9 involuntary context switches
+per set of three messages published one by one, 1.7 when published 100 at a time.  Bare
+loop (7.), steps per CPU second, the granular core alone 44k: message objects 10-12k,
+serialised 15-17k, serialised in batches 24-26k.  The sim on main (message objects, one
+by one) 6-9k; with both changes 15-18k.
 
-The machine may be shared: the CPU figures are per process, and each case's ratio is to a
-baseline measured minutes apart, so run it on a quiet machine for absolute numbers.
+``--repeat N`` runs the whole set N times, interleaved, for the spread on a loaded machine.
 """
 
 from __future__ import annotations
@@ -71,7 +79,26 @@ BASELINE = textwrap.dedent("""
     def tick():
         msg.header.stamp = node.get_clock().now().to_msg()
         pub.publish(msg)
-    node.create_timer(0.001, tick)
+    if sys.argv[1:] == ['thread']:
+        import threading
+        import time
+
+        def pace():
+            # Sleeps to each due instant (time.sleep is clock_nanosleep to an absolute
+            # deadline on CLOCK_MONOTONIC), publishes, and leaves the executor idle.
+            due = time.monotonic()
+            while rclpy.ok():
+                due += 0.001
+                delay = due - time.monotonic()
+                if delay > 0.0:
+                    time.sleep(delay)
+                try:
+                    tick()
+                except Exception:
+                    break
+        threading.Thread(target=pace, daemon=True).start()
+    else:
+        node.create_timer(0.001, tick)
     if sys.argv[1:] == ['events']:
         from rclpy.experimental import EventsExecutor
         executor = EventsExecutor()
@@ -87,21 +114,26 @@ BASELINE = textwrap.dedent("""
 
 
 BARE_UNPACED = textwrap.dedent("""
+    import sys
     import rclpy
     from builtin_interfaces.msg import Time
     from flapper_ros.core.parameters import FlapperConfig
     from flapper_ros.core.stepper import Stepper
+    from flapper_ros.nodes.sim_messages import SimMessages
     from geometry_msgs.msg import WrenchStamped
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
+    mode = sys.argv[1]  # objects, bytes (the sim's CDR packing) or batch (and its outbox)
     rclpy.init()
     node = rclpy.create_node('bare_loop')
-    clock_pub = node.create_publisher(Clock, '/clock', 10)
-    joint_pub = node.create_publisher(JointState, 'joint_states', 100)
-    thrust_pub = node.create_publisher(WrenchStamped, '/flapper_sim/thrust', 100)
+    clock_pub = node.create_publisher(Clock, '/clock', 1000)
+    joint_pub = node.create_publisher(JointState, 'joint_states', 1000)
+    thrust_pub = node.create_publisher(WrenchStamped, '/flapper_sim/thrust', 1000)
     clock, thrust = Clock(), WrenchStamped()
     joint = JointState(name=['hinge', 'drive'], position=[0.0, 0.0], velocity=[0.0, 0.0],
                        effort=[0.0, 0.0])
+    packed = SimMessages('')
+    outbox = []
     stepper = Stepper(FlapperConfig())
     k = 0
     try:
@@ -110,17 +142,26 @@ BARE_UNPACED = textwrap.dedent("""
             k += 1
             if k % 10 == 0:
                 ns = k * 1_000_000
-                now = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
                 w = stepper.wrench()
-                clock.clock = now
-                clock_pub.publish(clock)
-                joint.header.stamp = now
-                joint.position[0], joint.velocity[0] = stepper.theta, stepper.theta_dot
-                joint.effort[1] = -w.force_y
-                joint_pub.publish(joint)
-                thrust.header.stamp = now
-                thrust.wrench.force.x, thrust.wrench.force.y = w.force_x, w.force_y
-                thrust_pub.publish(thrust)
+                if mode == 'objects':
+                    now = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+                    clock.clock = now
+                    clock_pub.publish(clock)
+                    joint.header.stamp = now
+                    joint.position[0], joint.velocity[0] = stepper.theta, stepper.theta_dot
+                    joint.effort[1] = -w.force_y
+                    joint_pub.publish(joint)
+                    thrust.header.stamp = now
+                    thrust.wrench.force.x, thrust.wrench.force.y = w.force_x, w.force_y
+                    thrust_pub.publish(thrust)
+                    continue
+                outbox += [(clock_pub, packed.clock(ns)),
+                           (joint_pub, packed.joint_state(ns, stepper, w)),
+                           (thrust_pub, packed.wrench(ns, w))]
+                if mode == 'bytes' or len(outbox) >= 100:
+                    for publisher, message in outbox:
+                        publisher.publish(message)
+                    outbox.clear()
     except KeyboardInterrupt:
         pass
     """)
@@ -132,46 +173,58 @@ def cpu_seconds(pid: int) -> float:
 
 
 class Meter:
-    """Subscriptions in this process that count what arrives and keep the last stamp."""
+    """
+    Raw subscriptions in this process that count what arrives and keep the last message.
+
+    The messages are taken in batches straight from DDS (the recorder's way, without an
+    executor round each), and each one's gap is from its DDS reception time: a Python
+    callback per message could not keep up with 2 kHz on a loaded machine, and its wall
+    times would measure this process, not the arrivals.
+    """
 
     def __init__(self, context, topics) -> None:
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile
         self.node = rclpy.create_node('bench_meter', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+        self.kinds = dict(topics)
         self.counts = {topic: 0 for topic, _ in topics}
-        self.last = {topic: None for topic, _ in topics}
-        # Wall times at which each message reached its callback (a Python controller's view).
+        self._last: dict[str, bytes | None] = {topic: None for topic, _ in topics}
+        # DDS reception times of each topic's messages [s] (system clock).
         self.arrivals: dict[str, list[float]] = {topic: [] for topic, _ in topics}
-        for topic, kind in topics:
-            self.node.create_subscription(kind, topic, self._counter(topic),
-                                          QoSProfile(depth=1000))
+        self._subscriptions = {
+            topic: self.node.create_subscription(kind, topic, lambda msg: None,
+                                                 QoSProfile(depth=1000), raw=True)
+            for topic, kind in topics}
 
-    def _counter(self, topic):
-        arrivals = self.arrivals[topic]
+    def last(self, topic: str):
+        from rclpy.serialization import deserialize_message
+        return deserialize_message(self._last[topic], self.kinds[topic])
 
-        def count(msg):
-            arrivals.append(time.monotonic())
-            self.counts[topic] += 1
-            self.last[topic] = msg
-        return count
+    def _take(self) -> None:
+        from flapper_ros.nodes.rclpy_internals import take_raw
+        for topic, subscription in self._subscriptions.items():
+            taken = take_raw(subscription, self.kinds[topic], 10_000)
+            if taken:
+                self.counts[topic] += len(taken)
+                self.arrivals[topic].extend(1e-9 * info['received_timestamp']
+                                            for _, info in taken)
+                self._last[topic] = taken[-1][0]
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
+            time.sleep(0.002)
+            self._take()
 
     def wait_for_all(self, timeout: float = 30.0) -> None:
         end = time.monotonic() + timeout
         while not all(self.counts.values()):
             if time.monotonic() > end:
                 raise SystemExit(f'no messages on some topic: {self.counts}')
-            self.executor.spin_once(timeout_sec=0.05)
+            time.sleep(0.01)
+            self._take()
 
     def close(self) -> None:
-        self.executor.shutdown()
         self.node.destroy_node()
 
 
@@ -233,6 +286,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=10.0, help='measuring window [s]')
     parser.add_argument('--repeat', type=int, default=1, help='runs of the whole set')
+    parser.add_argument('--only-baselines', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args()
 
     domain, lock = claim_domain()
@@ -270,6 +324,12 @@ def one_run(context, sim, joint, thrust, args, env) -> None:
                             args.seconds, env)
     print(f'1b. the same, EventsExecutor: {rates[joint[0]]:7.1f} Hz  {cpu:.3f} core; '
           f'{measure.gaps[joint[0]]}')
+    rates, cpu, _ = measure(context, [sys.executable, '-c', BASELINE, 'thread'], [joint],
+                            args.seconds, env)
+    print(f'1c. the same, a thread sleeping to each due instant: {rates[joint[0]]:7.1f} Hz  '
+          f'{cpu:.3f} core; {measure.gaps[joint[0]]}')
+    if args.only_baselines:
+        return
 
     rates, cpu, _ = measure(
         context, [sim, '--ros-args', '-p', 'publish_rate:=1000.0', '-p', 'time_step:=0.001'],
@@ -285,7 +345,7 @@ def one_run(context, sim, joint, thrust, args, env) -> None:
     clock = ('/clock', Clock)
 
     def sim_time(meter):
-        msg = meter.last['/clock']
+        msg = meter.last('/clock')
         return msg.clock.sec + 1e-9 * msg.clock.nanosec
 
     media = (('granular', 'flapper.yaml'), ('viscous', 'viscous.yaml'))
@@ -306,11 +366,13 @@ def one_run(context, sim, joint, thrust, args, env) -> None:
               f'{rates[thrust[0]] / expected:.1%} of those published')
         if medium == 'granular':
             granular_core = steps_per_cpu
-    rates, cpu, rtf = measure(context, [sys.executable, '-c', BARE_UNPACED],
-                              [joint, thrust, clock], args.seconds, env, stamp_of=sim_time)
-    print(f'7. bare rclpy loop, granular, publishing every 10 steps: {rtf:.1f}x real time '
-          f'on {cpu:.3f} core = {rtf * 1000 / cpu:.0f} steps per CPU second '
-          f'({rtf * 1000 / cpu / granular_core:.0%} of the core alone)', flush=True)
+    for mode, label in (('objects', 'message objects'), ('bytes', 'serialised (CdrLayout)'),
+                        ('batch', 'serialised, published 100 at a time (the outbox)')):
+        rates, cpu, rtf = measure(context, [sys.executable, '-c', BARE_UNPACED, mode],
+                                  [joint, thrust, clock], args.seconds, env, stamp_of=sim_time)
+        print(f'7. bare rclpy loop, granular, publishing every 10 steps, {label}: '
+              f'{rtf:.1f}x real time on {cpu:.3f} core = {rtf * 1000 / cpu:.0f} steps per CPU '
+              f'second ({rtf * 1000 / cpu / granular_core:.0%} of the core alone)', flush=True)
 
 
 if __name__ == '__main__':

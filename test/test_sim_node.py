@@ -44,6 +44,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -754,18 +755,22 @@ def test_waveform_parameters_give_the_cores_thrust_for_that_drive(spawn, probe):
 # Issue 15: the timer is re-armed to the wall instant of the next message.
 
 class StampLog:
-    """Stands in for a publisher: keeps the stamp [ns] of every message published."""
+    """Stands in for a publisher of ``kind``: keeps the stamp [ns] of every message published."""
 
-    def __init__(self) -> None:
+    def __init__(self, kind: Any) -> None:
+        self.kind = kind
         self.stamps: list[int] = []
 
     def publish(self, msg: Any) -> None:
+        # The node publishes its data serialised, as Publisher.publish accepts.
+        if isinstance(msg, bytes):
+            msg = deserialize_message(msg, self.kind)
         self.stamps.append(nanoseconds(msg.header.stamp))
 
 
 def rearmed_ns(node: SimNode) -> int:
     """Return the delay to which the node's tick re-armed its timer [ns]."""
-    return node._timer.timer_period_ns
+    return node._alarm.delay_ns
 
 
 def test_each_message_is_published_once_at_its_wall_instant(rclpy_context, monkeypatch):
@@ -777,7 +782,8 @@ def test_each_message_is_published_once_at_its_wall_instant(rclpy_context, monke
         Parameter('real_time_factor', value=1.0), Parameter('publish_rate', value=100.0),
         Parameter('time_step', value=0.001)])
     try:
-        joints, thrusts = node._joint_pub, node._thrust_pub = StampLog(), StampLog()
+        joints, thrusts = StampLog(JointState), StampLog(WrenchStamped)
+        node._joint_pub, node._thrust_pub = joints, thrusts
         node._tick()                                   # pacing starts: nothing due yet
         assert node._stepper.steps == 0
         assert rearmed_ns(node) == pytest.approx(10_000_000, abs=2000)  # 10 steps on
@@ -812,7 +818,7 @@ def test_messages_due_faster_than_1_khz_go_out_once_a_millisecond(rclpy_context,
         Parameter('real_time_factor', value=4.0), Parameter('publish_rate', value=1000.0),
         Parameter('time_step', value=0.001)])
     try:
-        joints = node._joint_pub = StampLog()
+        joints = node._joint_pub = StampLog(JointState)
         node._tick()
         for k in range(50):
             assert rearmed_ns(node) == pytest.approx(1_000_000, abs=2000), k

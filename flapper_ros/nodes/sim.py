@@ -78,19 +78,23 @@ stops it), and answers when done.
 
 Time: simulated time advances only in whole steps of ``time_step``, so equal parameters give
 equal published sequences.  ``real_time_factor`` 1 follows the wall clock, >1 runs faster, 0
-as fast as possible; pacing starts with the first timer tick.  The timer is a one-shot,
-re-armed at the end of each tick to the wall instant at which the next message falls due,
-so each message leaves when its simulated time is due on the wall (a fixed timer at a
-lower rate sent bursts: at 1 kHz a 200 Hz timer delivered five states at once, then
-nothing for 5 ms).  Messages due faster than 1 kHz of wall time go out as many at a time
-as fall due in 1 ms (:data:`MIN_TICK`).  Unpaced, a tick integrates for up to
-:data:`TICK_BUDGET` and re-arms at once, so services are served between ticks.
-Alternatives measured (``bench/bench_sim_node.py``): a fixed 1 kHz timer costs the same
-executor turn per message as the one-shot but drifts against the pacing grid and needs it
-re-aligned; rclpy's experimental ``EventsExecutor`` takes a bare 1 kHz timer from 0.26 to
-0.09 core, but in rclpy 7.1 it has no guard conditions (which ``~/step`` needs), and with
-this node it left service calls unanswered when unpaced and did not stop on SIGINT, so
-the node keeps the ``SingleThreadedExecutor``.  A backlog is caught
+as fast as possible.  The stepping and publishing run in a thread of their own, a one-shot
+alarm (:class:`PacingThread`) that sleeps to the wall instant at which the next message
+falls due and is re-armed at the end of each tick, so each message leaves when its
+simulated time is due on the wall; the executor's thread serves the parameters, the
+services and the diagnostics, between two ticks (they share the node's lock, which a
+waiting callback gets before the next tick).  Pacing starts when an executor first spins
+the node.  Messages due faster than 1 kHz of wall time go out as many at a time as fall
+due in 1 ms (:data:`MIN_TICK`).  Unpaced, a tick integrates for up to :data:`TICK_BUDGET`
+and re-arms at once.  Alternatives measured (``bench/bench_sim_node.py``, a loaded 2-core
+machine, a bare node publishing a JointState at 1 kHz): an rclpy timer in the
+``SingleThreadedExecutor`` (as this node was, a one-shot timer re-armed to each message's
+instant) delivered 290 Hz of 1000 at 0.26-0.29 core (an executor turn per tick, about
+0.9 ms of CPU each there, and a late turn drops the periods it missed); rclpy's experimental
+``EventsExecutor`` 280-540 Hz at 0.18-0.21 core, and in rclpy 7.1 it has no guard
+conditions (which ``~/step`` needs) and did not stop on SIGINT; a thread sleeping to each
+due instant 1000 Hz at 0.19-0.24 core, with the smallest gaps (p50 0.04-0.15 ms, p99
+8-10 ms on that machine, whose load average was 5-6).  A backlog is caught
 up in whole steps up to :data:`MAX_LAG` wall seconds; beyond that the node gives up the
 excess (``slipped`` in the diagnostics) instead of spiralling.  A solver failure or a
 state beyond the model's own bounds (:meth:`~flapper_ros.core.stepper.Stepper.check_state`:
@@ -102,11 +106,14 @@ stop it cleanly with exit code 0.
 from __future__ import annotations
 
 import argparse
+import contextlib
 from dataclasses import dataclass, fields
+import functools
 import math
 import sys
+import threading
 import time
-from typing import Any
+from typing import Any, Callable, Iterator
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flapper_ros.core.medium import Medium
@@ -154,6 +161,11 @@ MAX_STEPS_PER_PERIOD = 1e9
 MIN_TICK, MAX_TICK = 0.001, 0.1
 # Shortest re-arming delay [ns]: even "at once" leaves the executor a turn.
 MIN_REARM_NS = 20_000
+# Most messages queued before they are published (see SimNode._flush): a tenth of the
+# history DATA_QOS keeps, so that a burst never overruns a reader of the same depth.
+OUTBOX = 100
+# How long the pacing thread waits for a callback of another thread to take the lock [s].
+YIELD = 0.0005
 # Steps between two readings of the wall clock in a tick (a step takes 10 us or more).
 CHECK_EVERY = 16
 # Largest backlog caught up [wall s]; beyond it the excess is given up and reported.  A
@@ -306,6 +318,107 @@ class Pacer:
         return max(0, self._target(wall) - self._done) * self._dt
 
 
+def exclusive(method: Callable[..., Any]) -> Callable[..., Any]:
+    """Run a callback of ``SimNode`` with the node's lock, between two ticks."""
+    @functools.wraps(method)
+    def locked(self: SimNode, *args: Any) -> Any:
+        with self._alarm.exclusive():
+            return method(self, *args)
+    return locked
+
+
+class PacingThread:
+    """
+    A one-shot alarm in a thread of its own: calls ``tick`` at the wall instant it is armed to.
+
+    The node's lock is held while ``tick`` runs and released while waiting, so the
+    executor's callbacks (parameters, services, diagnostics) take it between ticks; arming
+    and cancelling happen under it too.  ``tick`` re-arms (or not) before it returns.  The
+    wait is :meth:`threading.Condition.wait` to the deadline (a futex wait on
+    ``CLOCK_MONOTONIC``), cut short when the alarm is re-armed or cancelled.
+
+    :param tick: what to call when due.
+    :param lock: the node's lock (re-entrant).
+    :param crashed: called with an exception that ``tick`` raised, once; the thread ends.
+    """
+
+    def __init__(self, tick: Callable[[], None], lock: threading.RLock,
+                 crashed: Callable[[BaseException], None]) -> None:
+        self._tick, self._crashed = tick, crashed
+        self._alarm = threading.Condition(lock)
+        self._due: float | None = None
+        self._stopped = False
+        # Callbacks of other threads waiting for the lock: they go before the next tick.
+        self._waiting = 0
+        self._count = threading.Lock()
+        self.delay_ns = 0  # the delay of the last arming, for the diagnostics and tests
+        self._thread = threading.Thread(target=self._run, name='flapper_sim pacing',
+                                        daemon=True)
+
+    def start(self) -> None:
+        if not self._thread.is_alive() and not self._stopped:
+            self._thread.start()
+
+    def arm(self, delay_ns: int) -> None:
+        """Call ``tick`` once ``delay_ns`` from now (replacing any earlier arming)."""
+        with self._alarm:
+            self.delay_ns = delay_ns
+            self._due = time.monotonic() + delay_ns / NS_PER_S
+            self._alarm.notify()
+
+    def cancel(self) -> None:
+        with self._alarm:
+            self._due = None
+            self._alarm.notify()
+
+    @contextlib.contextmanager
+    def exclusive(self) -> Iterator[None]:
+        """Hold the node's lock, taken before the pacing thread's next tick."""
+        if threading.current_thread() is self._thread:
+            with self._alarm:
+                yield
+            return
+        with self._count:
+            self._waiting += 1
+        try:
+            self._alarm.acquire()
+        finally:
+            with self._count:
+                self._waiting -= 1
+        try:
+            yield
+        finally:
+            self._alarm.release()
+
+    def stop(self) -> None:
+        """End the thread; it finishes a tick in progress first."""
+        with self._alarm:
+            self._stopped = True
+            self._due = None
+            self._alarm.notify()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join()
+
+    def _run(self) -> None:
+        alarm = self._alarm
+        with alarm:
+            while not self._stopped:
+                due = self._due
+                wait = None if due is None else due - time.monotonic()
+                if wait is None or wait > 0.0:
+                    alarm.wait(wait)  # re-checked: re-armed, cancelled or stopped meanwhile
+                    continue
+                if self._waiting:
+                    alarm.wait(YIELD)  # the lock to a callback first
+                    continue
+                self._due = None
+                try:
+                    self._tick()
+                except BaseException as err:  # noqa: B902 (handed to the executor's thread)
+                    self._stopped = True
+                    self._crashed(err)
+
+
 class SimNode(Node):
     """
     The flapper simulator: steps the core's :class:`Stepper` on a timer and publishes it.
@@ -355,6 +468,8 @@ class SimNode(Node):
         self._turns: list[Future] = []
         self._wake = self.create_guard_condition(self._on_wake)
         self._step_job: object | None = None
+        # Messages of the steps taken, not yet published: (publisher, message) (see _flush).
+        self._outbox: list[tuple[Publisher, Any]] = []
 
         # Sim time: integer nanoseconds since start, so stamps are exact and never go back.
         self._clock_ns = 0
@@ -365,9 +480,15 @@ class SimNode(Node):
         self._fault: str | None = None
         self._pacer = Pacer(MAX_LAG)
         self._last_marker = -math.inf
+        # The stepping and publishing run in a thread of their own (see PacingThread), from
+        # the first turn of the executor that spins the node; everything they share with
+        # the executor's callbacks is under this lock.
+        self._lock = threading.RLock()
+        self._crash: BaseException | None = None
+        self._alarm = PacingThread(self._tick, self._lock, self._crashed)
         # Timers run on the steady clock: with use_sim_time they would wait on our own /clock.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._timer = self.create_timer(MAX_TICK, self._tick, clock=steady)
+        self._starter = self.create_timer(0.0, self._start_pacing, clock=steady)
         self._diag_window = (time.monotonic(), 0, 0)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         self._retime()
@@ -438,6 +559,7 @@ class SimNode(Node):
             return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
 
+    @exclusive
     def _apply(self, parameters: list[Parameter]) -> None:
         try:
             settings = SimSettings.from_values(self._values())
@@ -494,8 +616,9 @@ class SimNode(Node):
             self._clock_pub = None
 
     def _publish_clock(self) -> None:
+        self._flush()
         if self._clock_pub is not None:
-            self._clock_pub.publish(self._messages.clock(stamp(self._clock_ns)))
+            self._clock_pub.publish(self._messages.clock(self._clock_ns))
 
     # Stepping and publishing.
 
@@ -526,12 +649,10 @@ class SimNode(Node):
         if self._running():
             self._rearm(MIN_TICK)  # the first tick starts pacing; it re-arms to the next
         else:
-            self._timer.cancel()
+            self._alarm.cancel()
 
     def _tick(self) -> None:
-        # A one-shot: disarmed while it runs (so that no expiry queues up meanwhile) and
-        # re-armed at its end to the next wake.
-        self._timer.cancel()
+        # The alarm is a one-shot, re-armed at the tick's end to the next wake.
         start = time.monotonic()
         pacer = self._pacer
         slipped = pacer.slipped
@@ -542,6 +663,7 @@ class SimNode(Node):
                 f'{pacer.slipped:.3g} s of simulated time given up so far',
                 throttle_duration_sec=5.0)
         done = self._take(due, start + TICK_BUDGET)
+        self._flush()
         pacer.took(done)
         if not self._running():
             return
@@ -577,12 +699,29 @@ class SimNode(Node):
         self._rearm(self._pacer.wall_after(steps) - time.monotonic())
 
     def _rearm(self, delay: float) -> None:
-        timer = self._timer
         # Rounded up, and a microsecond late rather than a nanosecond early: a wake just
         # before its message would leave that message to the next one.
-        timer.timer_period_ns = min(max(math.ceil(delay * NS_PER_S) + 1000, MIN_REARM_NS),
-                                    round(MAX_TICK * NS_PER_S))
-        timer.reset()
+        self._alarm.arm(min(max(math.ceil(delay * NS_PER_S) + 1000, MIN_REARM_NS),
+                            round(MAX_TICK * NS_PER_S)))
+
+    def _start_pacing(self) -> None:
+        # The first turn of an executor: pacing starts (a node only constructed, never
+        # spun, stays still, and its ticks can be called by hand).
+        self.destroy_timer(self._starter)
+        self._alarm.start()
+
+    def _crashed(self, err: BaseException) -> None:
+        # In the pacing thread.  A publish fails once a signal has shut the context down:
+        # the clean stop main() makes.  Anything else is a bug, raised in the executor's
+        # thread (see _on_wake) as it would have been from a timer.
+        if self.context.ok():
+            self._crash = err
+            self._wake.trigger()
+
+    def destroy_node(self) -> None:
+        """Stop the pacing thread (after the tick in progress), then destroy the node."""
+        self._alarm.stop()
+        super().destroy_node()
 
     def _advance(self) -> bool:
         """Take one integration step and publish what falls due; False on a fault."""
@@ -601,36 +740,62 @@ class SimNode(Node):
         self._index += 1
         self._clock_steps += 1
         self._clock_ns = self._clock_base_ns + round(self._clock_steps * self._step_s * NS_PER_S)
+        outbox = self._outbox
         if self._index % self._every == 0:
-            self._publish_state()
+            self._queue_state()
         if stepper.periods != self._periods:
             self._periods = stepper.periods
             if stepper.period_mean is not None:
-                self._mean_pub.publish(
-                    self._messages.mean_thrust(stamp(self._clock_ns), stepper.period_mean))
+                outbox.append((self._mean_pub,
+                               self._messages.wrench(self._clock_ns, stepper.period_mean)))
+        if len(outbox) >= OUTBOX:
+            self._flush()
         return True
 
-    def _publish_state(self) -> None:
-        now = stamp(self._clock_ns)
-        stepper, messages = self._stepper, self._messages
+    def _queue_state(self) -> None:
+        """Queue the state's messages (see _flush), with /clock at their stamp first."""
+        ns = self._clock_ns
+        stepper, messages, outbox = self._stepper, self._messages, self._outbox
         wrench = stepper.wrench()
-        self._publish_clock()
-        self._joint_pub.publish(messages.joint_state(now, stepper, wrench))
-        self._thrust_pub.publish(messages.thrust(now, wrench))
+        if self._clock_pub is not None:
+            outbox.append((self._clock_pub, messages.clock(ns)))
+        outbox.append((self._joint_pub, messages.joint_state(ns, stepper, wrench)))
+        outbox.append((self._thrust_pub, messages.wrench(ns, wrench)))
         self._published += 1
         wall = time.monotonic()
         if wall - self._last_marker >= MARKER_PERIOD:
             self._last_marker = wall
-            self._marker_pub.publish(messages.markers(now, stepper, wrench))
+            outbox.append((self._marker_pub, messages.markers(stamp(ns), stepper, wrench)))
+
+    def _publish_state(self) -> None:
+        self._queue_state()
+        self._flush()
+
+    def _flush(self) -> None:
+        """
+        Publish the queued messages, in the order they were queued.
+
+        Steps queue their messages and a tick publishes them together at its end (or every
+        :data:`OUTBOX` messages): publishing to a reader in another process wakes it, and
+        on a busy machine each wake-up preempted the stepping thread and cooled its caches.
+        In bursts the reader wakes once per burst (measured: 1.7 rather than 6.9 context
+        switches per set of messages, and 1.5x the steps per CPU second; bench/).  When
+        paced, a tick is one wake-up, whose messages are all due.
+        """
+        outbox = self._outbox
+        for publisher, message in outbox:
+            publisher.publish(message)
+        outbox.clear()
 
     def _set_fault(self, reason: str) -> None:
         self._fault = reason
-        self._timer.cancel()
+        self._alarm.cancel()
         self.get_logger().error(f'{reason}; paused, call ~/reset to recover')
         self._publish_diagnostics()
 
     # Services.
 
+    @exclusive
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
         if self._stepper.config != self._settings.config:
             # A change the stepper could not take at its old state (see _apply).
@@ -648,6 +813,7 @@ class SimNode(Node):
         response.message = f'reset to {self._when()}, theta = {self._stepper.theta:.9g} rad'
         return response
 
+    @exclusive
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
         self._paused = request.data
         self._resume_timer()
@@ -675,11 +841,13 @@ class SimNode(Node):
         interrupted = ''
         try:
             while done < count and self._fault is None:
-                deadline = time.monotonic() + STEP_SLICE
-                while done < count and self._advance():
-                    done += 1
-                    if time.monotonic() > deadline:
-                        break
+                with self._alarm.exclusive():
+                    deadline = time.monotonic() + STEP_SLICE
+                    while done < count and self._advance():
+                        done += 1
+                        if time.monotonic() > deadline:
+                            break
+                    self._flush()
                 if done < count and self._fault is None:
                     await self._next_turn()
                     if self._running():
@@ -691,9 +859,10 @@ class SimNode(Node):
         finally:
             if self._step_job is job:
                 self._step_job = None
-        self._publish_clock()
+        with self._alarm.exclusive():
+            self._publish_clock()
+            response.message = f'advanced {done} of {count} steps to {self._when()}{interrupted}'
         response.success = done == count
-        response.message = f'advanced {done} of {count} steps to {self._when()}{interrupted}'
         if self._fault is not None:
             response.message += f': {self._fault}'
         return response
@@ -706,6 +875,8 @@ class SimNode(Node):
         await turn
 
     def _on_wake(self) -> None:
+        if self._crash is not None:
+            raise self._crash
         turns, self._turns = self._turns, []
         for turn in turns:
             turn.set_result(None)
@@ -729,6 +900,7 @@ class SimNode(Node):
             [p.to_parameter_msg()
              for p in self.get_parameters(list(self.get_parameters_by_prefix('')))]))
 
+    @exclusive
     def _publish_diagnostics(self) -> None:
         wall = time.monotonic()
         wall0, published0, clock0 = self._diag_window

@@ -15,25 +15,31 @@
 """
 The messages the ``sim`` node publishes, filled from the physics core's state.
 
-Each message object is built once and refilled before every publish: rclpy serialises a
-message when it is published, so reusing it is safe, and it saves most of the cost of
-publishing at 1 kHz from Python.  Nothing here computes physics; the rod's drawn tip is
-the geometry ``x0 + L t`` of the paper's rigid rod, for the marker only.
+The messages published at every step that falls due (``joint_states``, ``~/thrust``,
+``/clock``, ``~/mean_thrust``) are packed straight into their serialised form, CDR, by a
+:class:`CdrLayout` precompiled for their fixed names and frame: ``Publisher.publish`` takes
+``bytes`` as the serialised message, and packing them costs a fraction of rclpy's
+conversion of a message object (a JointState: 1 us against 9 us to convert it, out of
+13 us for the whole publish; ``bench/bench_sim_node.py``).  What the layouts do not cover
+(a joint list of unequal lengths) falls back to a message object that rclpy serialises.
+The other messages are built once and refilled before every publish: rclpy serialises a
+message when it is published, so reusing it is safe.  Nothing here computes physics; the
+rod's drawn tip is the geometry ``x0 + L t`` of the paper's rigid rod, for the marker only.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Iterable, TYPE_CHECKING
+import struct
+from typing import Callable, Iterable, Sequence, TYPE_CHECKING
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from flapper_ros.core.urdf import DRIVE, HINGE
-from geometry_msgs.msg import Point, WrenchStamped
+from geometry_msgs.msg import Point
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterEvent
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 if TYPE_CHECKING:
@@ -43,6 +49,8 @@ if TYPE_CHECKING:
 # was when it was the only one.
 JOINT_NAMES = (HINGE, DRIVE)
 NS_PER_S = 1_000_000_000
+# The encapsulation header rmw_fastrtps writes: plain CDR (XCDR1), little-endian, no options.
+CDR_LE = b'\x00\x01\x00\x00'
 
 
 def stamp(ns: int) -> Time:
@@ -50,20 +58,127 @@ def stamp(ns: int) -> Time:
     return Time(sec=ns // NS_PER_S, nanosec=ns % NS_PER_S)
 
 
+class CdrLayout:
+    """
+    A message's serialised form with its variable fields as one precompiled ``struct``.
+
+    Built field by field in the message's order.  Constant parts (strings, sequence
+    lengths, and the zero padding that aligns each primitive to its size, counted from
+    the end of the 4-byte encapsulation header) are folded into ``bytes`` fields between
+    the variable ones, so packing a message is one :meth:`struct.Struct.pack` call:
+    ``pack(constants[0], variables..., constants[1], variables..., ...)``.  The bytes are
+    those rclpy's ``serialize_message`` gives, except the padding, which rmw leaves as it
+    finds it in memory.
+    """
+
+    def __init__(self) -> None:
+        self._format = ['<']
+        self.constants: list[bytes] = []
+        self._pending = bytearray(CDR_LE)
+        self._offset = 0  # from the end of the encapsulation header
+
+    def _put(self, data: bytes) -> None:
+        self._pending += data
+        self._offset += len(data)
+
+    def _align(self, size: int) -> None:
+        self._put(bytes(-self._offset % size))
+
+    def count(self, value: int) -> CdrLayout:
+        """Add a constant ``uint32``: a sequence's length."""
+        self._align(4)
+        self._put(struct.pack('<I', value))
+        return self
+
+    def string(self, text: str) -> CdrLayout:
+        """Add a constant string."""
+        data = text.encode() + b'\0'
+        self.count(len(data))
+        self._put(data)
+        return self
+
+    def variables(self, code: str, number: int = 1) -> CdrLayout:
+        """Add ``number`` variable primitives of the ``struct`` format character ``code``."""
+        self._align(struct.calcsize(code))
+        if self._pending:
+            self._format.append(f'{len(self._pending)}s')
+            self.constants.append(bytes(self._pending))
+            self._pending.clear()
+        self._format.append(f'{number}{code}')
+        self._offset += number * struct.calcsize(code)
+        return self
+
+    def header(self, frame_id: str) -> CdrLayout:
+        """Add a ``std_msgs/Header``: the stamp's ``sec`` and ``nanosec``, and ``frame_id``."""
+        return self.variables('i').variables('I').string(frame_id)
+
+    def struct(self) -> struct.Struct:
+        """Return the ``struct`` of the whole message (no constant may follow the last field)."""
+        assert not self._pending, 'a layout ends with a variable field'
+        return struct.Struct(''.join(self._format))
+
+
+def _stamped(code: str, number: int, frame_id: str) -> Callable[..., bytes]:
+    """Return ``pack(sec, nanosec, *values)`` for a header followed by ``number`` primitives."""
+    layout = CdrLayout().header(frame_id).variables(code, number)
+    pack = layout.struct().pack
+    first, second = layout.constants
+
+    def packed(sec: int, nanosec: int, *values: float) -> bytes:
+        return pack(first, sec, nanosec, second, *values)
+    return packed
+
+
+class JointStates:
+    """
+    ``sensor_msgs/JointState`` for a fixed list of joints, serialised by a :class:`CdrLayout`.
+
+    :param frame_id: the header's frame.
+    :param names: the joints, in the order of the arrays :meth:`pack` takes.
+    """
+
+    def __init__(self, frame_id: str, names: Sequence[str]) -> None:
+        self.names = tuple(names)
+        self._message = JointState(header=Header(frame_id=frame_id), name=list(names))
+        count = len(names)
+        layout = CdrLayout().header(frame_id).count(count)
+        for name in names:
+            layout.string(name)
+        for _ in range(3):
+            layout.count(count).variables('d', count)
+        self._pack = layout.struct().pack if count else None
+        self._constants = layout.constants
+
+    def pack(self, ns: int, positions: Sequence[float], velocities: Sequence[float],
+             efforts: Sequence[float]) -> bytes | JointState:
+        """
+        Return the serialised message stamped ``ns`` [simulated ns].
+
+        Arrays not of one length per joint (which JointState allows, empty ones for instance)
+        give the message itself instead, for rclpy to serialise.
+        """
+        count = len(self.names)
+        if self._pack is None or not len(positions) == len(velocities) == len(efforts) == count:
+            msg = self._message
+            msg.header.stamp = stamp(ns)
+            msg.position, msg.velocity, msg.effort = positions, velocities, efforts
+            return msg
+        head, position, velocity, effort = self._constants
+        sec, nanosec = divmod(ns, NS_PER_S)
+        return self._pack(head, sec, nanosec, position, *positions, velocity, *velocities,
+                          effort, *efforts)
+
+
 class SimMessages:
     """
-    Preallocated messages for one ``sim`` node, refilled from a :class:`Stepper`.
+    The node's messages for one frame, filled from a :class:`Stepper`.
 
     :param frame_id: frame of every stamped message: origin at the mean hinge position,
         x along the rod's rest direction, y along the actuation.
     """
 
     def __init__(self, frame_id: str) -> None:
-        self._joint_state = JointState(name=list(JOINT_NAMES), position=[0.0, 0.0],
-                                       velocity=[0.0, 0.0], effort=[0.0, 0.0])
-        self._thrust = WrenchStamped()
-        self._mean_thrust = WrenchStamped()
-        self._clock = Clock()
+        self._pack_clock = CdrLayout().variables('i').variables('I').struct().pack
         self._rod = Marker(ns='flapper', id=0, type=Marker.LINE_STRIP, action=Marker.ADD,
                            color=ColorRGBA(r=0.2, g=0.4, b=0.9, a=1.0),
                            points=[Point(), Point()])
@@ -77,43 +192,52 @@ class SimMessages:
 
     @property
     def frame_id(self) -> str:
-        return self._thrust.header.frame_id
+        return self._frame_id
 
     @frame_id.setter
     def frame_id(self, frame_id: str) -> None:
-        for header in (self._joint_state.header, self._thrust.header,
-                       self._mean_thrust.header, self._rod.header, self._arrow.header):
+        self._frame_id = frame_id
+        self._joint_states: dict[tuple[str, ...], JointStates] = {}
+        # force x, y, z and torque x, y, z.
+        self._pack_wrench = _stamped('d', 6, frame_id)
+        for header in (self._rod.header, self._arrow.header):
             header.frame_id = frame_id
 
-    def clock(self, now: Time) -> Clock:
-        self._clock.clock = now
-        return self._clock
+    def clock(self, ns: int) -> bytes:
+        """Return the serialised ``rosgraph_msgs/Clock`` at ``ns`` [simulated ns]."""
+        sec, nanosec = divmod(ns, NS_PER_S)
+        return self._pack_clock(CDR_LE, sec, nanosec)
 
-    def joint_state(self, now: Time, stepper: Stepper, wrench: Wrench) -> JointState:
+    def joint_state(self, ns: int, stepper: Stepper, wrench: Wrench) -> bytes | JointState:
         """
-        Fill both joints from the core's state and ``wrench`` (the medium's, now).
+        Serialise both joints from the core's state and ``wrench`` (the medium's, now).
 
         ``hinge``: theta [rad], theta dot [rad/s] and the spring's torque on the rod [N m].
         ``drive``: y0 sin(omega t) [m], its rate [m/s], and the actuator's force along y [N],
         which the massless rod makes equal and opposite to the medium's ``force_y``.
         """
-        msg = self._joint_state
-        msg.header.stamp = now
-        msg.position[0] = stepper.theta
-        msg.velocity[0] = stepper.theta_dot
-        msg.effort[0] = stepper.spring_torque
-        msg.position[1] = stepper.hinge_position
-        msg.velocity[1] = stepper.hinge_velocity
-        msg.effort[1] = -wrench.force_y
-        return msg
+        return self.joints(
+            ns, JOINT_NAMES, (stepper.theta, stepper.hinge_position),
+            (stepper.theta_dot, stepper.hinge_velocity), (stepper.spring_torque, -wrench.force_y))
 
-    def thrust(self, now: Time, wrench: Wrench) -> WrenchStamped:
-        """Fill the instantaneous force [N] of the medium and its torque about the hinge."""
-        return _fill(self._thrust, now, wrench)
+    def joints(self, ns: int, names: tuple[str, ...], positions: Sequence[float],
+               velocities: Sequence[float], efforts: Sequence[float]) -> bytes | JointState:
+        """Serialise a ``sensor_msgs/JointState`` of the joints ``names`` (see JointStates)."""
+        layout = self._joint_states.get(names)
+        if layout is None:
+            layout = self._joint_states[names] = JointStates(self._frame_id, names)
+        return layout.pack(ns, positions, velocities, efforts)
 
-    def mean_thrust(self, now: Time, wrench: Wrench) -> WrenchStamped:
-        """Fill the same wrench averaged over the period that ended at ``now``."""
-        return _fill(self._mean_thrust, now, wrench)
+    def wrench(self, ns: int, wrench: Wrench) -> bytes:
+        """
+        Serialise a ``geometry_msgs/WrenchStamped`` of ``wrench`` at ``ns``.
+
+        The medium's force on the rod [N] and its torque about the hinge [N m]: now for
+        ``~/thrust``, the mean over the period that ended at ``ns`` for ``~/mean_thrust``.
+        """
+        sec, nanosec = divmod(ns, NS_PER_S)
+        return self._pack_wrench(sec, nanosec, wrench.force_x, wrench.force_y, 0.0,
+                                 0.0, 0.0, wrench.torque)
 
     def markers(self, now: Time, stepper: Stepper, wrench: Wrench) -> MarkerArray:
         """
@@ -145,14 +269,6 @@ class SimMessages:
         head.x = tail.x + scale * wrench.force_x
         head.y = tail.y + scale * wrench.force_y
         return self._markers
-
-
-def _fill(msg: WrenchStamped, now: Time, wrench: Wrench) -> WrenchStamped:
-    msg.header.stamp = now
-    msg.wrench.force.x = wrench.force_x
-    msg.wrench.force.y = wrench.force_y
-    msg.wrench.torque.z = wrench.torque
-    return msg
 
 
 def diagnostics(now: Time, frame_id: str, name: str, level: bytes, message: str,
