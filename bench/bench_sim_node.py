@@ -34,7 +34,9 @@ gaps between their DDS reception times [ms], and the CPU the process uses [cores
 7. a bare rclpy loop, no executor: the granular core stepped 1 ms at a time, publishing
    ``/clock``, ``joint_states`` and a ``WrenchStamped`` every 10 steps as the node does,
    as message objects (what a plain rclpy node does), serialised by the sim's
-   ``CdrLayout``, and serialised and published 100 at a time (the sim's outbox).
+   ``CdrLayout``, serialised and published 100 at a time (the sim's outbox), and the
+   same with ``/clock`` at most once per ms of wall time (an option not taken: the sim
+   publishes ``/clock`` with every set of messages).
 
 Measured on a 2-core machine shared with other sessions (load average 4-6, so the
 processes got 0.2-0.5 core; wall rates there are the scheduler's, the per-CPU figures
@@ -123,7 +125,10 @@ BARE_UNPACED = textwrap.dedent("""
     from geometry_msgs.msg import WrenchStamped
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
-    mode = sys.argv[1]  # objects, bytes (the sim's CDR packing) or batch (and its outbox)
+    import time
+    # objects, bytes (the sim's CDR packing), batch (and its outbox), or sparse-clock (and
+    # /clock at most once per ms of wall time, not with every set).
+    mode = sys.argv[1]
     rclpy.init()
     node = rclpy.create_node('bare_loop')
     clock_pub = node.create_publisher(Clock, '/clock', 1000)
@@ -134,6 +139,7 @@ BARE_UNPACED = textwrap.dedent("""
                        effort=[0.0, 0.0])
     packed = SimMessages('')
     outbox = []
+    last_clock = 0.0
     stepper = Stepper(FlapperConfig())
     k = 0
     try:
@@ -155,8 +161,10 @@ BARE_UNPACED = textwrap.dedent("""
                     thrust.wrench.force.x, thrust.wrench.force.y = w.force_x, w.force_y
                     thrust_pub.publish(thrust)
                     continue
-                outbox += [(clock_pub, packed.clock(ns)),
-                           (joint_pub, packed.joint_state(ns, stepper, w)),
+                if mode != 'sparse-clock' or time.monotonic() - last_clock >= 0.001:
+                    last_clock = time.monotonic()
+                    outbox.append((clock_pub, packed.clock(ns)))
+                outbox += [(joint_pub, packed.joint_state(ns, stepper, w)),
                            (thrust_pub, packed.wrench(ns, w))]
                 if mode == 'bytes' or len(outbox) >= 100:
                     for publisher, message in outbox:
@@ -286,7 +294,6 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=10.0, help='measuring window [s]')
     parser.add_argument('--repeat', type=int, default=1, help='runs of the whole set')
-    parser.add_argument('--only-baselines', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args()
 
     domain, lock = claim_domain()
@@ -328,8 +335,6 @@ def one_run(context, sim, joint, thrust, args, env) -> None:
                             args.seconds, env)
     print(f'1c. the same, a thread sleeping to each due instant: {rates[joint[0]]:7.1f} Hz  '
           f'{cpu:.3f} core; {measure.gaps[joint[0]]}')
-    if args.only_baselines:
-        return
 
     rates, cpu, _ = measure(
         context, [sim, '--ros-args', '-p', 'publish_rate:=1000.0', '-p', 'time_step:=0.001'],
@@ -367,7 +372,8 @@ def one_run(context, sim, joint, thrust, args, env) -> None:
         if medium == 'granular':
             granular_core = steps_per_cpu
     for mode, label in (('objects', 'message objects'), ('bytes', 'serialised (CdrLayout)'),
-                        ('batch', 'serialised, published 100 at a time (the outbox)')):
+                        ('batch', 'serialised, published 100 at a time (the outbox)'),
+                        ('sparse-clock', 'the same, /clock at most once per ms of wall')):
         rates, cpu, rtf = measure(context, [sys.executable, '-c', BARE_UNPACED, mode],
                                   [joint, thrust, clock], args.seconds, env, stamp_of=sim_time)
         print(f'7. bare rclpy loop, granular, publishing every 10 steps, {label}: '

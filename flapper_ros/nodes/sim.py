@@ -159,7 +159,7 @@ MAX_STEPS_PER_PERIOD = 1e9
 # Wake-up bounds [wall s]: at most 1 kHz (messages due faster go out in bursts, as many as
 # fall due in 1 ms), and at least 10 Hz so that pacing follows the wall promptly.
 MIN_TICK, MAX_TICK = 0.001, 0.1
-# Shortest re-arming delay [ns]: even "at once" leaves the executor a turn.
+# Shortest re-arming delay [ns]: even "at once" leaves the executor's thread a moment.
 MIN_REARM_NS = 20_000
 # Most messages queued before they are published (see SimNode._flush): a tenth of the
 # history DATA_QOS keeps, so that a burst never overruns a reader of the same depth.
@@ -351,12 +351,12 @@ class PacingThread:
         # Callbacks of other threads waiting for the lock: they go before the next tick.
         self._waiting = 0
         self._count = threading.Lock()
-        self.delay_ns = 0  # the delay of the last arming, for the diagnostics and tests
+        self.delay_ns = 0  # the delay of the last arming
         self._thread = threading.Thread(target=self._run, name='flapper_sim pacing',
                                         daemon=True)
 
     def start(self) -> None:
-        if not self._thread.is_alive() and not self._stopped:
+        if self._thread.ident is None and not self._stopped:
             self._thread.start()
 
     def arm(self, delay_ns: int) -> None:
@@ -421,7 +421,7 @@ class PacingThread:
 
 class SimNode(Node):
     """
-    The flapper simulator: steps the core's :class:`Stepper` on a timer and publishes it.
+    The flapper simulator: steps the core's :class:`Stepper` in a thread, and publishes it.
 
     :param paused: start paused (``~/step`` and ``~/pause`` then drive it).
     """
