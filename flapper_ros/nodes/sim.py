@@ -161,8 +161,8 @@ MAX_STEPS_PER_PERIOD = 1e9
 MIN_TICK, MAX_TICK = 0.001, 0.1
 # Shortest re-arming delay [ns]: even "at once" leaves the executor's thread a moment.
 MIN_REARM_NS = 20_000
-# Most messages queued before they are published (see SimNode._flush): a tenth of the
-# history DATA_QOS keeps, so that a burst never overruns a reader of the same depth.
+# Most messages queued before they are published when unpaced (see SimNode._flush): a
+# tenth of the history DATA_QOS keeps, so that a burst never overruns a reader of that depth.
 OUTBOX = 100
 # How long the pacing thread waits for a callback of another thread to take the lock [s].
 YIELD = 0.0005
@@ -638,6 +638,8 @@ class SimNode(Node):
         # Messages per wall second, and how many go out at each wake (see _tick).
         wall_rate = settings.real_time_factor / (self._every * settings.time_step)
         self._messages_per_wake = max(1, math.ceil(MIN_TICK * wall_rate - 1e-9))
+        # Paced, a backlog caught up goes out message by message between its steps, as due.
+        self._outbox_size = OUTBOX if settings.real_time_factor == 0.0 else 1
         self._resume_timer()
 
     def _running(self) -> bool:
@@ -748,7 +750,7 @@ class SimNode(Node):
             if stepper.period_mean is not None:
                 outbox.append((self._mean_pub,
                                self._messages.wrench(self._clock_ns, stepper.period_mean)))
-        if len(outbox) >= OUTBOX:
+        if len(outbox) >= self._outbox_size:
             self._flush()
         return True
 
@@ -775,12 +777,15 @@ class SimNode(Node):
         """
         Publish the queued messages, in the order they were queued.
 
-        Steps queue their messages and a tick publishes them together at its end (or every
-        :data:`OUTBOX` messages): publishing to a reader in another process wakes it, and
-        on a busy machine each wake-up preempted the stepping thread and cooled its caches.
-        In bursts the reader wakes once per burst (measured: 1.7 rather than 6.9 context
-        switches per set of messages, and 1.5x the steps per CPU second; bench/).  When
-        paced, a tick is one wake-up, whose messages are all due.
+        Unpaced, steps queue their messages and a tick publishes them together at its end
+        (or every :data:`OUTBOX` messages): publishing to a reader in another process wakes
+        it, and on a busy machine each wake-up preempted the stepping thread and cooled its
+        caches.  In bursts the reader wakes less often (measured: 1.7 rather than 6.9
+        context switches per set of messages, and 1.4-1.5x the steps per CPU second;
+        bench/).  Paced, each set of messages goes out as soon as its step is taken: a
+        backlog caught up in bursts overran the shared-memory queue of a slow reader (a
+        Python executor taking one message per turn), and what it lost went past the
+        writer's history before DDS repaired it (test_bag_truth's probe at 1 kHz).
         """
         outbox = self._outbox
         for publisher, message in outbox:
