@@ -38,16 +38,28 @@ gaps between their DDS reception times [ms], and the CPU the process uses [cores
    same with ``/clock`` at most once per ms of wall time (an option not taken: the sim
    publishes ``/clock`` with every set of messages).
 
-Measured on a 2-core machine shared with other sessions (load average 4-6, so the
-processes got 0.2-0.5 core; wall rates there are the scheduler's, the per-CPU figures
-compare): a publish of a message object to a reader in another process cost 18-32 us of
-the thread's CPU (13 without a reader), of which rclpy's conversion of the message is
-9-13 us; the serialised bytes 10-19 us (3-5 without a reader); packing them 1-2 us.  Each
-publish woke the reader, which preempted the publisher: 6.9 involuntary context switches
-per set of three messages published one by one, 1.7 when published 100 at a time.  Bare
-loop (7.), steps per CPU second, the granular core alone 44k: message objects 10-12k,
-serialised 15-17k, serialised in batches 24-26k.  The sim on main (message objects, one
-by one) 6-9k; with both changes 15-18k.
+Measured on a 2-core machine shared with other sessions (load average 4-8, so the
+processes got 0.1-0.5 core; wall rates there are the scheduler's, the per-CPU figures
+compare).  Micro-measurements: a publish of a message object to a reader in another
+process cost 18-32 us of the thread's CPU (13 without a reader), of which rclpy's
+conversion of the message is 9-13 us; the serialised bytes 10-19 us (3-5 without a
+reader); packing them 1-2 us.  Each publish woke the reader, which preempted the
+publisher: 6.9 involuntary context switches per set of three messages published one by
+one, 1.7 when published 100 at a time.
+
+``--seconds 5 --repeat 2``, load average 7.5 then 6.3 (run 1 / run 2):
+
+- 1 kHz, bare: rclpy timer 114 / 693 Hz at 0.10 / 0.39 core (gaps p99 43 / 5.5 ms);
+  ``EventsExecutor`` 190 / 743 Hz at 0.09 / 0.20 core (p99 30 / 7.7 ms); a thread
+  sleeping to each due instant 1003 / 1000 Hz at 0.10 / 0.22 core (p99 21 / 6.5 ms);
+- 1 kHz, sim: 958 / 1000 Hz on both topics at 0.10 / 0.32 core, gaps p50 0.01 / 0.38,
+  p90 0.04 / 2.8, p99 31 / 5.5, max 59 / 21 ms;
+- rtf 0, granular, steps per CPU second: the core alone 36k / 41k; the sim 19k / 23k
+  (54 % / 56 % of the core alone, every message received); bare loops: message objects
+  41 % / 31 %, serialised 52 % / 41 %, serialised in batches 68 % / 58 %, and with
+  ``/clock`` once per wall ms 69 % / 60 % (so that option would gain little).  The sim on
+  main, in the same conditions (an rclpy subscriber in another process): 6-9k steps per
+  CPU second, against 15-18k for this one.
 
 ``--repeat N`` runs the whole set N times, interleaved, for the spread on a loaded machine.
 """
