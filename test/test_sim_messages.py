@@ -72,6 +72,7 @@ def test_packed_messages_are_rclpys(seed):
                                          velocity=arrays[1], effort=arrays[2]),
                               ns, messages.frame_id)
         assert_same_but_padding(messages.joints(ns, names, *arrays), joint_state)
+        assert messages.joints(ns, list(names), *arrays) == messages.joints(ns, names, *arrays)
 
         wrench = Wrench(*(draw.uniform(-1e3, 1e3) for _ in range(3)))
         thrust = stamped(WrenchStamped(), ns, messages.frame_id)

@@ -220,12 +220,13 @@ class SimMessages:
             ns, JOINT_NAMES, (stepper.theta, stepper.hinge_position),
             (stepper.theta_dot, stepper.hinge_velocity), (stepper.spring_torque, -wrench.force_y))
 
-    def joints(self, ns: int, names: tuple[str, ...], positions: Sequence[float],
+    def joints(self, ns: int, names: Sequence[str], positions: Sequence[float],
                velocities: Sequence[float], efforts: Sequence[float]) -> bytes | JointState:
         """Serialise a ``sensor_msgs/JointState`` of the joints ``names`` (see JointStates)."""
-        layout = self._joint_states.get(names)
+        key = names if isinstance(names, tuple) else tuple(names)
+        layout = self._joint_states.get(key)
         if layout is None:
-            layout = self._joint_states[names] = JointStates(self._frame_id, names)
+            layout = self._joint_states[key] = JointStates(self._frame_id, key)
         return layout.pack(ns, positions, velocities, efforts)
 
     def wrench(self, ns: int, wrench: Wrench) -> bytes:
