@@ -41,8 +41,8 @@ def test_thrust_and_sweep_share_the_model_options_and_their_defaults():
     assert {k: getattr(single, k) for k in MODEL} == {k: getattr(grid, k) for k in MODEL}
     assert single.rtol == mean_thrust.__kwdefaults__['rtol']
     axes = model_values(grid)
-    assert axes == {'medium': [Medium.GRANULAR], 'b': [1.0], 'K': [2.0], 'ratio': [RATIO],
-                    'gamma0': [GAMMA0], 'drag_ratio': [DRAG_RATIO]}
+    assert axes == {'medium': [Medium.GRANULAR], 'b': [1.0], 'K': [2.0], 'links': [1],
+                    'ratio': [RATIO], 'gamma0': [GAMMA0], 'drag_ratio': [DRAG_RATIO]}
 
 
 def test_the_medium_defaults_come_from_one_place():

@@ -15,9 +15,11 @@
 """
 The option groups that several commands share, each defined once with one set of defaults.
 
-- :func:`add_model_options`: the dimensionless model, ``--medium -b -K --ratio --gamma0
-  --drag-ratio --waveform --rtol`` (``flapper thrust`` and ``flapper sweep``); one value each,
-  or, for a grid, any number of values and ``START:STOP:COUNT[:log]`` ranges (one waveform).
+- :func:`add_model_options`: the dimensionless model, ``--medium -b -K --links --ratio
+  --gamma0 --drag-ratio --waveform --rtol`` (``flapper thrust`` and ``flapper sweep``); one
+  value each, or, for a grid, any number of values and ``START:STOP:COUNT[:log]`` ranges (one
+  waveform; ``--links`` takes integers).  ``flapper thrust`` also takes
+  ``--stiffness-profile``.
 - :func:`add_pool_options`: ``--workers`` and ``--no-progress`` (``flapper sweep`` and
   ``flapper figures``).
 """
@@ -28,6 +30,7 @@ import argparse
 import math
 from typing import Any
 
+from flapper_ros.core.chain import MAX_LINKS
 from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, MEDIA, Medium, RATIO
 from flapper_ros.core.waveform import Waveform, WAVEFORMS
@@ -70,6 +73,14 @@ def _values_type(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(str(err)) from None
 
 
+def _profile_type(text: str) -> list[float]:
+    try:
+        return [float(v) for v in text.split(',')]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f'a stiffness profile is numbers separated by commas, got {text!r}') from None
+
+
 def _waveform_type(text: str) -> Waveform:
     try:
         return Waveform.parse(text)
@@ -97,7 +108,19 @@ def add_model_options(parser: argparse.ArgumentParser, *, grid: bool = False) ->
                        help='granular or viscous (default granular)')
     group.add_argument('-b', **many, required=grid, help='dimensionless amplitude b = y0/L')
     group.add_argument('-K', **stiffness, required=grid,
-                       help='dimensionless stiffness K_g (granular) or K_v (viscous)')
+                       help='dimensionless stiffness K_g (granular) or K_v (viscous); for a '
+                            "chain the filament's, A/(C_par L^3) or A/(xi_perp omega L^4), "
+                            'spring i being N K profile[i]')
+    group.add_argument('--links', type=int, nargs='+' if grid else None,
+                       default=[1] if grid else 1, metavar='N',
+                       help='rigid links of the chain, each on its torsional spring (default '
+                            f"1, the paper's flapper; at most {MAX_LINKS}; N > 1: sine drive "
+                            'only)')
+    if not grid:
+        group.add_argument('--stiffness-profile', type=_profile_type, metavar='P0,P1,...',
+                           help='relative spring stiffnesses, spring 0 at the driven end (N '
+                                'values > 0, default all 1; spring 0 may be 0, a free hinge, '
+                                'in a viscous fluid)')
     group.add_argument('--ratio', **many,
                        help=f'granular C_S/C_F (default {RATIO:g}, loosely packed)')
     group.add_argument('--gamma0', **many,
@@ -119,8 +142,8 @@ def model_values(args: argparse.Namespace) -> dict[str, list[Any]]:
     """
     Return a grid's axes from options added with ``grid=True``: flat lists, defaults filled in.
 
-    :return: ``{'medium': [...], 'b': [...], 'K': [...], 'ratio': [...], 'gamma0': [...],
-        'drag_ratio': [...]}``.
+    :return: ``{'medium': [...], 'b': [...], 'K': [...], 'links': [...], 'ratio': [...],
+        'gamma0': [...], 'drag_ratio': [...]}``.
     """
     def flat(name: str, default: float | None = None) -> list[Any]:
         given = getattr(args, name)
@@ -130,7 +153,8 @@ def model_values(args: argparse.Namespace) -> dict[str, list[Any]]:
 
     media = args.medium if isinstance(args.medium, list) else [args.medium]
     return {'medium': [Medium(m) for m in media], 'b': flat('b'), 'K': flat('K'),
-            'ratio': flat('ratio', RATIO), 'gamma0': flat('gamma0', GAMMA0),
+            'links': list(args.links), 'ratio': flat('ratio', RATIO),
+            'gamma0': flat('gamma0', GAMMA0),
             'drag_ratio': flat('drag_ratio', DRAG_RATIO)}
 
 

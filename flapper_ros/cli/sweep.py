@@ -16,7 +16,8 @@
 ``flapper sweep``: the mean thrust ``F`` over a grid of flappers, as CSV or Parquet.
 
 The command line of :func:`flapper_ros.studies.sweep.sweep`.  Each model option takes any
-number of values or ``START:STOP:COUNT[:log]`` ranges, and the grid is every combination.
+number of values or ``START:STOP:COUNT[:log]`` ranges (``--links``: integers, chains of N links
+with uniform springs), and the grid is every combination.
 Rows go to a ``--out`` file as they arrive (a sweep started again on that file computes only
 what it lacks); to a stream (``--out -`` for stdout, or a FIFO) as CSV when all are done,
 as they do without ``--out``.  Status 0 when every point was computed, 1 when some failed
@@ -46,14 +47,18 @@ PROG = 'flapper sweep'
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog=PROG,
-        description='Mean propulsive force F over a grid of (medium, b, K, coefficients). '
+        description='Mean propulsive force F over a grid of (medium, b, K, links, '
+                    'coefficients). '
                     'Each VALUE is a number or START:STOP:COUNT[:log]; the grid is every '
                     'combination.')
     options.add_model_options(p, grid=True)
     p.add_argument('--method', choices=METHODS, default='auto',
-                   help='core: one mean_thrust per point; stroke: one table per granular K '
-                        f'for all b; auto (default): stroke where a K has >= '
-                        f'{STROKE_MIN_POINTS} b values')
+                   help='core: one mean_thrust per point (a chain: the chain core); stroke: '
+                        'one table per granular one-link K for all b; auto (default): stroke '
+                        f'where such a K has >= {STROKE_MIN_POINTS} b values')
+    p.add_argument('--time-limit', type=float, metavar='SECONDS',
+                   help='CPU time a point may take; beyond it the point is recorded as '
+                        'failed (default: no limit; not applied on a Dask cluster)')
     p.add_argument('--out', help='output .csv or .parquet file, resumed if it exists; or a '
                                  'stream (-, a FIFO) for CSV (default: CSV on stdout)')
     p.add_argument('--scheduler', metavar='ADDRESS',
@@ -97,7 +102,7 @@ def _run(args: argparse.Namespace) -> int:
     axes = options.model_values(args)
     points = grid(axes['medium'], axes['b'], axes['K'], ratio=axes['ratio'],
                   gamma0=axes['gamma0'], drag_ratio=axes['drag_ratio'],
-                  waveform=args.waveform)
+                  waveform=args.waveform, links=axes['links'])
     client = executor = None
     start = time.perf_counter()
     try:
@@ -106,7 +111,7 @@ def _run(args: argparse.Namespace) -> int:
             executor = client.get_executor()
         rows = sweep(points, rtol=args.rtol, method=args.method, executor=executor,
                      workers=args.workers, output=None if stream else args.out,
-                     progress=not args.no_progress)
+                     progress=not args.no_progress, time_limit=args.time_limit)
     finally:
         if client is not None:
             client.close()
@@ -117,8 +122,9 @@ def _run(args: argparse.Namespace) -> int:
     summary = f'{len(rows)} points in {seconds:.2f} s, {len(rows) - len(ok)} failed'
     if ok:
         best = max(ok, key=lambda r: r['mean_thrust'])
+        chain = f", {best['links']} links" if best['links'] != 1 else ''
         summary += (f"; largest F = {best['mean_thrust']:.6g} at {best['medium']} "
-                    f"b = {best['b']:.6g}, K = {best['K']:.6g}")
+                    f"b = {best['b']:.6g}, K = {best['K']:.6g}{chain}")
     if args.out is not None:
         summary += f'; written to {args.out}'
     (sys.stderr if stream == STDOUT else sys.stdout).write(summary + '\n')

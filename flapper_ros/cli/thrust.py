@@ -20,6 +20,12 @@ Dimensionless by default (``-b``, ``-K``, and for granular media ``--ratio`` = C
 coefficients) switches to a :class:`~flapper_ros.core.parameters.FlapperConfig` built from the
 parameter table's defaults and those options; ``b`` and ``K`` then follow from it unless
 given, and each row also carries the thrust in newtons.
+
+``--links N`` (``N > 1``, or a ``--stiffness-profile``) computes the chain of N links of
+:mod:`flapper_ros.core.chain` instead: ``K`` is then the filament's bending stiffness as that
+module defines it (for one link the paper's ``K_g`` or ``K_v``; an SI ``--stiffness`` is read
+as ``A / L``), and each row carries the sperm number ``Sp`` (viscous ``K^(-1/4)``, its
+granular analogue ``K^(-1/3)``) in place of the rod's amplitude.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ import sys
 
 from flapper_ros.cli import options
 from flapper_ros.cli.exits import run_command, SUCCESS
+from flapper_ros.core import chain
 from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig
 from flapper_ros.core.stepper import orbit_violation
@@ -56,8 +63,14 @@ def _parser() -> argparse.ArgumentParser:
         si.add_argument('--' + option.replace('_', '-'), dest=option, type=float,
                         help=f'{p.description} [{p.unit}] (default {p.default:g})')
     si.add_argument('--stiffness', type=float, nargs='+',
-                    help='torsional spring constant(s) kappa [N*m/rad], one row each')
+                    help='torsional spring constant(s) kappa [N*m/rad], one row each; for a '
+                         'chain A/L, spring i being N profile[i] kappa')
     return parser
+
+
+def _chain(args: argparse.Namespace) -> bool:
+    """Whether the command computes a chain rather than the paper's one-link flapper."""
+    return args.links != 1 or args.stiffness_profile is not None
 
 
 def _rows(args: argparse.Namespace) -> list[dict]:
@@ -104,6 +117,8 @@ def _rows(args: argparse.Namespace) -> list[dict]:
     else:
         medium_kw.pop('ratio', None)
         medium_kw.pop('gamma0', None)
+    if _chain(args):
+        return _chain_rows(args, pairs, configs, medium_kw)
     rows = []
     for (b, k), config in zip(pairs, configs):
         state = mean_thrust(args.medium, b, k, rtol=args.rtol, waveform=args.waveform,
@@ -115,10 +130,38 @@ def _rows(args: argparse.Namespace) -> list[dict]:
         row = {'medium': args.medium, 'waveform': str(args.waveform), 'b': b, 'K': k,
                'mean_thrust': state.mean_thrust,
                'theta_amplitude': state.theta_amplitude, 'error_estimate': state.error}
-        if config is not None:
-            row.update(amplitude=config.amplitude, stiffness=config.stiffness,
-                       length=config.length, force_scale=config.force_scale,
-                       mean_thrust_newtons=state.mean_thrust * config.force_scale)
+        _add_si(row, config)
+        rows.append(row)
+    return rows
+
+
+def _add_si(row: dict, config: FlapperConfig | None) -> None:
+    """Add the SI configuration's numbers to a row (nothing for a dimensionless one)."""
+    if config is not None:
+        row.update(amplitude=config.amplitude, stiffness=config.stiffness,
+                   length=config.length, force_scale=config.force_scale,
+                   mean_thrust_newtons=row['mean_thrust'] * config.force_scale)
+
+
+def _chain_rows(args: argparse.Namespace, pairs: list[tuple[float, float]],
+                configs: list[FlapperConfig | None], medium_kw: dict) -> list[dict]:
+    """Return the rows of a chain (:func:`flapper_ros.core.chain.mean_thrust`)."""
+    if str(args.waveform) != 'sine':
+        raise ConfigurationError(
+            f'a chain (--links > 1) has the sine drive only, got --waveform {args.waveform}')
+    # Every model first: a bad value is reported before anything is computed.
+    models = [chain.chain_model(args.medium, b, k, args.links, args.stiffness_profile,
+                                **medium_kw) for b, k in pairs]
+    rows = []
+    for model, config in zip(models, configs):
+        state = chain.mean_thrust(model, rtol=args.rtol)
+        profile = args.stiffness_profile or [1.0] * model.links
+        row = {'medium': args.medium, 'links': model.links, 'stiffness_profile': profile,
+               'b': model.b, 'K': model.K, 'sperm_number': chain.sperm_number(
+                   args.medium, model.K),
+               'mean_thrust': state.mean_thrust, 'error_estimate': state.error,
+               'orbit_start': list(state.orbit_start)}
+        _add_si(row, config)
         rows.append(row)
     return rows
 
@@ -129,11 +172,18 @@ def _run(args: argparse.Namespace) -> int:
         sys.stdout.write(json.dumps(rows, indent=2) + '\n')
         return SUCCESS
     si = 'mean_thrust_newtons' in rows[0]
-    header = f"{'medium':<9} {'b':>10} {'K':>10} {'F':>13} {'theta_amp[rad]':>15}"
+    if _chain(args):
+        header = f"{'medium':<9} {'links':>5} {'b':>10} {'K':>10} {'Sp':>10} {'F':>13}"
+    else:
+        header = f"{'medium':<9} {'b':>10} {'K':>10} {'F':>13} {'theta_amp[rad]':>15}"
     print(header + (f" {'F [N]':>13}" if si else ''))
     for r in rows:
-        line = (f"{r['medium']:<9} {r['b']:>10.6g} {r['K']:>10.6g} {r['mean_thrust']:>13.8f} "
-                f"{r['theta_amplitude']:>15.6f}")
+        if _chain(args):
+            line = (f"{r['medium']:<9} {r['links']:>5} {r['b']:>10.6g} {r['K']:>10.6g} "
+                    f"{r['sperm_number']:>10.6g} {r['mean_thrust']:>13.8f}")
+        else:
+            line = (f"{r['medium']:<9} {r['b']:>10.6g} {r['K']:>10.6g} "
+                    f"{r['mean_thrust']:>13.8f} {r['theta_amplitude']:>15.6f}")
         print(line + (f" {r['mean_thrust_newtons']:>13.6g}" if si else ''))
     return SUCCESS
 

@@ -15,35 +15,42 @@
 """
 Mean thrust ``F`` over a grid of flappers, on every core or on a cluster.
 
-:func:`grid` spans the points (medium, ``b``, ``K``, the medium's coefficients, and one drive
-waveform);
+:func:`grid` spans the points (medium, ``b``, ``K``, the number of links, the medium's
+coefficients, and one drive waveform);
 :func:`sweep` computes them with a process pool, or with any
 :class:`concurrent.futures.Executor` given to it, such as Dask's
 ``distributed.Client(...).get_executor()``, so the same call runs beyond one machine.  Rows are
 appended to a CSV file (or journalled and written as Parquet) as they arrive, and a sweep
 started again on the same file computes only the points it lacks.
 
-Two methods: ``core`` is :func:`flapper_ros.core.thrust.mean_thrust`, one point at a time;
-``stroke`` is :func:`flapper_ros.core.stroke.stroke_thrust`, all the ``b`` of a granular
-``K`` from one tabulated stroke.  The command line is :mod:`flapper_ros.cli.sweep`.
+Two methods: ``core`` is :func:`flapper_ros.core.thrust.mean_thrust`, one point at a time
+(for a chain of ``links > 1``, :func:`flapper_ros.core.chain.mean_thrust`, method ``chain`` in
+the rows); ``stroke`` is :func:`flapper_ros.core.stroke.stroke_thrust`, all the ``b`` of a
+granular one-link ``K`` from one tabulated stroke.  A point can be given a limit of CPU time
+(:func:`cpu_time_limit`), past which it is recorded as failed.  The command line is
+:mod:`flapper_ros.cli.sweep`.
 """
 
 from __future__ import annotations
 
 from concurrent.futures import as_completed, Executor, Future, ProcessPoolExecutor
+import contextlib
 import csv
 from dataclasses import dataclass
 import itertools
 import math
 import multiprocessing
+import operator
 import os
 from pathlib import Path
 import signal
 import threading
 import time
-from typing import Any, Callable, Iterable, Sequence, TextIO, TypedDict
+from types import FrameType
+from typing import Any, Callable, Iterable, Iterator, Sequence, TextIO, TypedDict
 
-from flapper_ros.core.errors import FlapperError
+from flapper_ros.core import chain
+from flapper_ros.core.errors import ConfigurationError, FlapperError
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
 from flapper_ros.core.stepper import orbit_violation
 from flapper_ros.core.stroke import stroke_thrust
@@ -54,11 +61,12 @@ from flapper_ros.system.files import write_output
 from tqdm import tqdm
 
 METHODS = ('auto', 'core', 'stroke')
-# The columns of a sweep's output; the first seven identify a point.
-COLUMNS = ('medium', 'b', 'K', 'ratio', 'gamma0', 'drag_ratio', 'waveform', 'rtol',
+# The columns of a sweep's output; the first nine identify a point.
+COLUMNS = ('medium', 'b', 'K', 'links', 'ratio', 'gamma0', 'drag_ratio', 'waveform', 'rtol',
            'mean_thrust', 'theta_amplitude', 'error', 'resolution', 'method', 'status',
            'seconds')
-KEY_COLUMNS = COLUMNS[:8]
+KEY_COLUMNS = COLUMNS[:9]
+_INTEGERS = {'links', 'resolution'}
 _FLOATS = {'b', 'K', 'ratio', 'gamma0', 'drag_ratio', 'rtol', 'mean_thrust',
            'theta_amplitude', 'error', 'seconds'}
 # A granular K with at least this many b values goes to the stroke method under 'auto'.
@@ -78,7 +86,9 @@ class Point:
     """
     One flapper of a sweep, dimensionless; validated on construction.
 
-    The coefficients that do not apply to the medium are ``None``: ``drag_ratio`` for a
+    ``links``: the rigid links of the chain (:mod:`flapper_ros.core.chain`, uniform springs;
+    1 is the paper's flapper), ``K`` the filament's stiffness as the chain reads it.  The
+    coefficients that do not apply to the medium are ``None``: ``drag_ratio`` for a
     granular medium, ``ratio`` (``C_S/C_F``) and ``gamma0`` [rad] for a viscous fluid.
     ``waveform``: the drive, as :meth:`Waveform.parse <flapper_ros.core.waveform.Waveform.parse>`
     reads it (``sine``, ``triangle``, ``tanh:S``), kept in its printed form.
@@ -91,6 +101,7 @@ class Point:
     gamma0: float | None = None
     drag_ratio: float | None = None
     waveform: str = 'sine'
+    links: int = 1
 
     def __post_init__(self) -> None:
         medium = Medium.of(self.medium)
@@ -110,6 +121,19 @@ class Point:
         object.__setattr__(self, 'b', float(self.b))
         object.__setattr__(self, 'K', float(self.K))
         make_model(medium, self.b, self.K, **self.coefficients)  # raises ConfigurationError
+        try:
+            object.__setattr__(self, 'links', operator.index(self.links))
+        except TypeError:
+            raise ConfigurationError(f'links must be an integer, got {self.links!r}') from None
+        if self.links != 1:
+            self.chain()  # validates links
+            if self.waveform != 'sine':
+                raise ConfigurationError(
+                    f'a chain (links > 1) has the sine drive only, got {self.waveform!r}')
+
+    def chain(self) -> chain.ChainModel:
+        """Return the point's chain model (:func:`~flapper_ros.core.chain.chain_model`)."""
+        return chain.chain_model(self.medium, self.b, self.K, self.links, **self.coefficients)
 
     @property
     def drive(self) -> Waveform:
@@ -127,15 +151,15 @@ class Point:
         return {'drag_ratio': self.drag_ratio}
 
     def key(self, rtol: float) -> tuple:
-        return (self.medium, self.b, self.K, self.ratio, self.gamma0, self.drag_ratio,
-                self.waveform, float(rtol))
+        return (self.medium, self.b, self.K, self.links, self.ratio, self.gamma0,
+                self.drag_ratio, self.waveform, float(rtol))
 
 
 def grid(medium: str | Iterable[str] = Medium.GRANULAR, b: float | Iterable[float] = 1.0,
          K: float | Iterable[float] = 1.0, *,  # noqa: N803
          ratio: float | Iterable[float] = RATIO, gamma0: float | Iterable[float] = GAMMA0,
          drag_ratio: float | Iterable[float] = DRAG_RATIO,
-         waveform: Waveform | str = 'sine') -> list[Point]:
+         waveform: Waveform | str = 'sine', links: int | Iterable[int] = 1) -> list[Point]:
     """
     Return the Cartesian product of the values given, one :class:`Point` each, no repeats.
 
@@ -149,26 +173,65 @@ def grid(medium: str | Iterable[str] = Medium.GRANULAR, b: float | Iterable[floa
         return [x] if isinstance(x, (str, int, float)) else list(x)
 
     points: dict[Point, None] = {}
-    for m, bb, kk, r, g, d in itertools.product(
-            values(medium), values(b), values(K), values(ratio), values(gamma0),
+    for m, n, bb, kk, r, g, d in itertools.product(
+            values(medium), values(links), values(b), values(K), values(ratio), values(gamma0),
             values(drag_ratio)):
         if Medium.of(m) is Medium.GRANULAR:
-            points[Point(m, bb, kk, ratio=r, gamma0=g, waveform=str(waveform))] = None
+            points[Point(m, bb, kk, ratio=r, gamma0=g, waveform=str(waveform), links=n)] = None
         else:
-            points[Point(m, bb, kk, drag_ratio=d, waveform=str(waveform))] = None
+            points[Point(m, bb, kk, drag_ratio=d, waveform=str(waveform), links=n)] = None
     return list(points)
 
 
 # --- running a sweep -----------------------------------------------------------------------
 
-def _row(point: Point, rtol: float, state: SteadyState | None, method: str, seconds: float,
-         status: str = 'ok') -> dict[str, Any]:
+class TimeLimitError(FlapperError):
+    """A point used up its CPU time (:func:`cpu_time_limit`)."""
+
+
+@contextlib.contextmanager
+def cpu_time_limit(seconds: float | None) -> Iterator[None]:
+    """
+    Raise :class:`TimeLimitError` in the block once this process has spent ``seconds`` of CPU.
+
+    CPU time (``ITIMER_VIRTUAL``), not wall time: on a loaded machine a point gets the same
+    computation.  The core catches only ``SolverError``, so the error ends the point's
+    computation, wherever it is.  Only in the main thread (signals are delivered there; a
+    Dask worker's threads run without a limit); ``None``: no limit.
+    """
+    if seconds is None or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def expire(signum: int, frame: FrameType | None) -> None:
+        # Compiled kernels call back into Python (numba's unpickling of constants); an
+        # error raised there comes out as a SystemError.  Try again just after.
+        while frame is not None:
+            if f'{os.sep}numba{os.sep}' in frame.f_code.co_filename:
+                signal.setitimer(signal.ITIMER_VIRTUAL, 1e-3)
+                return
+            frame = frame.f_back
+        raise TimeLimitError(f'no result within {seconds:g} s of CPU time')
+
+    previous = signal.signal(signal.SIGVTALRM, expire)
+    signal.setitimer(signal.ITIMER_VIRTUAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_VIRTUAL, 0.0)
+        signal.signal(signal.SIGVTALRM, previous)
+
+
+def _row(point: Point, rtol: float, state: SteadyState | chain.ChainSteadyState | None,
+         method: str, seconds: float, status: str = 'ok') -> dict[str, Any]:
     row = dict(zip(KEY_COLUMNS, point.key(rtol)))
     if state is None:
         row.update(mean_thrust=math.nan, theta_amplitude=math.nan, error=math.nan,
                    resolution=0)
     else:
-        row.update(mean_thrust=state.mean_thrust, theta_amplitude=state.theta_amplitude,
+        # A chain has an angle per link: the one-link column has no value for it.
+        amplitude = getattr(state, 'theta_amplitude', math.nan)
+        row.update(mean_thrust=state.mean_thrust, theta_amplitude=amplitude,
                    error=state.error, resolution=state.steps_per_period)
     row.update(method=method, status=status, seconds=seconds)
     return row
@@ -184,33 +247,53 @@ def _checked_row(point: Point, rtol: float, state: SteadyState, method: str,
     return _row(point, rtol, state, method, seconds)
 
 
-def core_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
-    """Compute each point with :func:`~flapper_ros.core.thrust.mean_thrust`; one row each."""
+def core_task(points: Sequence[Point], rtol: float, time_limit: float | None = None
+              ) -> list[dict[str, Any]]:
+    """
+    Compute each point with :func:`~flapper_ros.core.thrust.mean_thrust`; one row each.
+
+    A chain (``links > 1``) with :func:`flapper_ros.core.chain.mean_thrust`, method
+    ``chain``.  ``time_limit``: CPU seconds per point (:func:`cpu_time_limit`).
+    """
     rows = []
     for point in points:
+        method = 'core' if point.links == 1 else 'chain'
         start = time.perf_counter()
         try:
-            state = mean_thrust(point.medium, point.b, point.K, rtol=rtol,
-                                waveform=point.drive, **point.coefficients)
+            with cpu_time_limit(time_limit):
+                if point.links == 1:
+                    state = mean_thrust(point.medium, point.b, point.K, rtol=rtol,
+                                        waveform=point.drive, **point.coefficients)
+                else:
+                    links = chain.mean_thrust(point.chain(), rtol=rtol)
         except (FlapperError, ValueError, ArithmeticError) as err:
             # The point was validated when made, so any of these is the solver failing on
-            # it (scipy's root finders raise ValueError, numpy ArithmeticError): record it
-            # and go on, as one bad point must not cost a long sweep.
-            rows.append(_row(point, rtol, None, 'core', time.perf_counter() - start,
+            # it (scipy's root finders raise ValueError, numpy ArithmeticError) or its time
+            # running out: record it and go on, as one bad point must not cost a long sweep.
+            rows.append(_row(point, rtol, None, method, time.perf_counter() - start,
                              f'failed: {type(err).__name__}: {err}'))
             continue
-        rows.append(_checked_row(point, rtol, state, 'core', time.perf_counter() - start))
+        seconds = time.perf_counter() - start
+        # The one-link bounds of orbit_violation have no chain counterpart to check.
+        rows.append(_checked_row(point, rtol, state, method, seconds) if point.links == 1
+                    else _row(point, rtol, links, method, seconds))
     return rows
 
 
-def stroke_task(points: Sequence[Point], rtol: float) -> list[dict[str, Any]]:
-    """Compute granular points that share ``K`` and the medium with :func:`stroke_thrust`."""
+def stroke_task(points: Sequence[Point], rtol: float, time_limit: float | None = None
+                ) -> list[dict[str, Any]]:
+    """
+    Compute granular points that share ``K`` and the medium with :func:`stroke_thrust`.
+
+    ``time_limit``: CPU seconds for the task, one stroke table (:func:`cpu_time_limit`).
+    """
     first = points[0]
     assert first.ratio is not None and first.gamma0 is not None  # granular: set by Point
     start = time.perf_counter()
     try:
-        states = stroke_thrust(first.K, [p.b for p in points], ratio=first.ratio,
-                               gamma0=first.gamma0, rtol=rtol, waveform=first.drive)
+        with cpu_time_limit(time_limit):
+            states = stroke_thrust(first.K, [p.b for p in points], ratio=first.ratio,
+                                   gamma0=first.gamma0, rtol=rtol, waveform=first.drive)
     except (FlapperError, ValueError, ArithmeticError) as err:  # as in core_task
         seconds = (time.perf_counter() - start) / len(points)
         status = f'failed: {type(err).__name__}: {err}'
@@ -226,9 +309,11 @@ def _cost(task: tuple[Callable, tuple[Point, ...]]) -> float:
         return 0.05 + 2e-4 * len(points)
     p = points[0]
     if p.medium == 'viscous':
-        return 0.01
-    # Granular points get dearer away from K_g ~ 1 and b ~ 1 (stiffness, small orbits).
-    return 0.04 * (1.0 + abs(math.log10(p.K)) + 0.5 * abs(math.log10(abs(p.b) or 1.0)))
+        return 0.01 * p.links
+    # Granular points get dearer away from K_g ~ 1 and b ~ 1 (stiffness, small orbits), and
+    # chains by more than their links (Newton on N rates, more steps).
+    return 0.04 * p.links ** 1.5 * (1.0 + abs(math.log10(p.K))
+                                    + 0.5 * abs(math.log10(abs(p.b) or 1.0)))
 
 
 def plan(points: Sequence[Point], method: str = 'auto', chunk: int = 1
@@ -236,10 +321,10 @@ def plan(points: Sequence[Point], method: str = 'auto', chunk: int = 1
     """
     Split the points into tasks ``(function, points)``, dearest first.
 
-    ``stroke`` puts each granular ``(K, ratio, gamma0, waveform)`` into one task of
+    ``stroke`` puts each granular one-link ``(K, ratio, gamma0, waveform)`` into one task of
     :func:`stroke_task`;
     ``auto`` does so when it has at least :data:`STROKE_MIN_POINTS` amplitudes, and sends the
-    rest to :func:`core_task` in ``chunk``-point tasks.
+    rest, and every chain, to :func:`core_task` in ``chunk``-point tasks.
     """
     if method not in METHODS:
         raise ValueError(f'method must be one of {", ".join(METHODS)}, got {method!r}')
@@ -248,10 +333,11 @@ def plan(points: Sequence[Point], method: str = 'auto', chunk: int = 1
     groups: dict[tuple, list[Point]] = {}
     singles: list[Point] = []
     for p in points:
-        if p.medium == 'granular' and method != 'core':
+        if p.medium == 'granular' and p.links == 1 and method != 'core':
             groups.setdefault((p.K, p.ratio, p.gamma0, p.waveform), []).append(p)
         elif method == 'stroke':
-            raise ValueError(f'method stroke applies to granular media only, got {p.medium!r}')
+            raise ValueError('method stroke applies to granular media and one link only, got '
+                             f'a {p.links}-link {Medium.of(p.medium).value} point')
         else:
             singles.append(p)
     tasks: list[tuple[Callable, tuple[Point, ...]]] = []
@@ -268,7 +354,7 @@ def plan(points: Sequence[Point], method: str = 'auto', chunk: int = 1
 
 
 def _parse(name: str, text: str) -> Any:
-    if name == 'resolution':
+    if name in _INTEGERS:
         return int(text)
     if name in _FLOATS:
         return None if text == '' else float(text)
@@ -350,7 +436,7 @@ class _Output:
             import pyarrow.parquet as pq
 
             types = {c: pa.float64() if c in _FLOATS else
-                     pa.int64() if c == 'resolution' else pa.string() for c in COLUMNS}
+                     pa.int64() if c in _INTEGERS else pa.string() for c in COLUMNS}
             schema = pa.schema([(c, types[c]) for c in COLUMNS])
             table = pa.Table.from_pylist([{c: r[c] for c in COLUMNS} for r in rows],
                                          schema=schema)
@@ -404,7 +490,7 @@ def stop_pool(pool: ProcessPoolExecutor) -> None:
 def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
           executor: Executor | None = None, workers: int | None = None,
           output: str | os.PathLike | None = None, progress: bool = True,
-          chunk: int = 1) -> list[dict[str, Any]]:
+          chunk: int = 1, time_limit: float | None = None) -> list[dict[str, Any]]:
     """
     Compute the mean thrust at every point; return one row (a dict of :data:`COLUMNS`) each.
 
@@ -418,6 +504,8 @@ def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
         rows already in it (same point and ``rtol``) are returned, not computed again.
     :param progress: show a progress bar (on stderr).
     :param chunk: points per task for the core method (more means less overhead per task).
+    :param time_limit: CPU seconds a point may take (a stroke task: its table) before it is
+        recorded as failed (:func:`cpu_time_limit`); default none.
     :return: the rows in the order of ``points``; a point the solver failed on has
         ``mean_thrust`` NaN and its reason in ``status``.
     :raises ValueError: for a bad argument; nothing is computed then.
@@ -426,6 +514,8 @@ def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
         raise ValueError(f'rtol must be a finite float > 0, got {rtol!r}')
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f'workers must be an integer >= 1, got {workers!r}')
+    if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0.0):
+        raise ValueError(f'time_limit must be finite and > 0, got {time_limit!r}')
     points = list(points)
     for p in points:
         if not isinstance(p, Point):
@@ -455,9 +545,9 @@ def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
     try:
         if executor is None:
             for fn, chunk_points in tasks:
-                collect(fn(chunk_points, rtol))
+                collect(fn(chunk_points, rtol, time_limit))
         else:
-            futures: list[Future] = [executor.submit(fn, chunk_points, rtol)
+            futures: list[Future] = [executor.submit(fn, chunk_points, rtol, time_limit)
                                      for fn, chunk_points in tasks]
             try:
                 for future in as_completed(futures):
