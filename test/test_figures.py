@@ -12,7 +12,10 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``flapper figures --quick``: every file written, and its numbers against the paper's."""
+"""``flapper figures --quick``: every file written, and its numbers against the paper's.
+
+The links figure (chains of N links) against the filament theory and the rigid-chain limit.
+"""
 
 from __future__ import annotations
 
@@ -22,8 +25,8 @@ import math
 
 from flapper_ros.cli.figures import main
 from flapper_ros.cli.main import main as flapper
-from flapper_ros.core import asymptotics
-from flapper_ros.studies.figures import read_csv, ridge
+from flapper_ros.core import asymptotics, filament
+from flapper_ros.studies.figures import curve_optimum, links_data, read_csv, ridge
 import numpy as np
 import pytest
 
@@ -179,3 +182,81 @@ def test_waveform_figure_against_direct_integration(run, keys):
         drawn = [v for k, v in row.items() if k.startswith('F_') and k != 'F_best']
         assert row['F_best'] >= max(drawn) - 1e-9
     assert keys['waveform sine: max F (b=1)'] == pytest.approx(0.854, abs=2e-3)
+
+
+# --- the links figure: chains of N links against one spring ---------------------------------
+
+def test_chain_tends_to_the_filament_theory_at_small_amplitude():
+    # Viscous, b = 0.1 (the linear theory's regime): the uniform chain's first spring is N K,
+    # so it tends to the clamped filament, with an error O(1/N) (the chain's discrete bending:
+    # at large K exactly (1 + 1/N)^2 - 1).
+    table = links_data([0.1, 1.0], (10, 20, 40), media=('viscous',), workers=1)
+    small = {(r['links'], r['K']): r for r in table if r['b'] == 0.1}
+    assert {r['status'] for r in table} == {'ok'}
+    for k in (0.1, 1.0):
+        errors = [abs(small[n, k]['F'] / filament.mean_thrust(0.1, k) - 1.0)
+                  for n in (10, 20, 40)]
+        assert errors[2] < 0.06, k
+        if k == 1.0:  # away from the sign change of the error near the optimum
+            assert errors[0] / errors[1] == pytest.approx(2.0, rel=0.15)
+            assert errors[1] / errors[2] == pytest.approx(2.0, rel=0.15)
+        assert small[40, k]['F_filament'] == filament.mean_thrust(0.1, k)
+
+
+def test_every_chain_tends_to_its_rigid_limit_at_large_stiffness():
+    table = links_data([30.0, 300.0], (1, 2, 3), small_b=None, workers=2)
+    ratio = {(r['medium'], r['links'], r['K']): r['F'] / r['F_rigid'] for r in table}
+    for n in (1, 2, 3):
+        # Viscous: the limit's error is O(K^-2), so 10x the K is 1/100 of it.
+        stiff, stiffer = (1.0 - ratio['viscous', n, k] for k in (30.0, 300.0))
+        assert 0.0 < stiff < 1e-3 and stiff / stiffer == pytest.approx(100.0, rel=0.3)
+        # Granular: from below and slowly (the turning points take a share of the stroke
+        # that falls more slowly than 1/K).
+        stiff, stiffer = (1.0 - ratio['granular', n, k] for k in (30.0, 300.0))
+        assert 0.0 < stiffer < stiff < 0.1 and stiffer < 0.03
+    # The limit itself: c_N times one link's, c_N = (1/N) sum_j (1 - j/N)^3.
+    rigid = {(r['medium'], r['links']): r['F_rigid'] for r in table if r['K'] == 30.0}
+    for medium in ('granular', 'viscous'):
+        assert rigid[medium, 2] / rigid[medium, 1] == pytest.approx((1 + 1 / 8) / 2)
+    assert rigid['viscous', 1] == asymptotics.viscous_large_k_thrust(1.0, 30.0)
+    assert rigid['granular', 1] == asymptotics.granular_large_k_f1() / 30.0
+
+
+def test_links_figure_is_drawn_with_its_numbers(tmp_path, capsys):
+    status = flapper(['figures', 'links', '--quick', '--links', '1', '2', '--out',
+                      str(tmp_path), '--no-progress', '--time-limit', '2'])
+    assert status == 0
+    data = (tmp_path / 'links.png').read_bytes()
+    assert data.startswith(b'\x89PNG\r\n\x1a\n') and len(data) > 20_000
+    table = read_csv(tmp_path / 'links.csv')
+    keys = {r['name']: r['value'] for r in read_csv(tmp_path / 'links_key_numbers.csv')}
+    assert not (tmp_path / 'key_numbers.csv').exists()  # the paper's figures were not made
+    # One link is the paper's flapper: its F(K) peaks near K_g = 1.3 (a coarse grid here).
+    assert 0.9 < keys['links granular N=1 optimum K'] < 1.8
+    assert keys['links granular N=1 max F'] == pytest.approx(0.85, abs=0.06)
+    k_f, f_f = keys['links viscous filament optimum K'], keys['links viscous filament max F']
+    assert filament.mean_thrust(1.0, k_f) == pytest.approx(f_f, rel=1e-12)
+    for factor in (0.9, 1.1):
+        assert filament.mean_thrust(1.0, k_f * factor) < f_f
+    failed = [r for r in table if r['status'] != 'ok']
+    assert keys['links granular points without a result'] == len(failed)
+    assert all(math.isnan(r['F']) for r in failed)
+    err = capsys.readouterr().err
+    assert err.count('has no result, left as a gap') == len(failed)
+
+
+def test_curve_optimum_takes_a_parabola_or_the_point_beside_a_gap():
+    k = np.geomspace(0.1, 10.0, 21)
+    f = 1.0 - (np.log(k) - math.log(1.3)) ** 2
+    assert curve_optimum(k, f)[:2] == pytest.approx((1.3, 1.0))
+    j = int(np.argmax(f))
+    f[j + 1] = math.nan
+    assert curve_optimum(k, f) == (k[j], f[j], False)
+    assert curve_optimum(k, np.full(21, math.nan))[2] is False
+
+
+def test_bad_figure_name_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(['maps'])
+    assert exit_info.value.code == 2
+    assert "invalid choice: 'maps'" in capsys.readouterr().err

@@ -287,3 +287,74 @@ def test_map_sized_grid_is_consistent_with_the_core_at_b_1():
     assert 1.2 < best['K'] < 1.45
     assert best['mean_thrust'] == pytest.approx(0.854, abs=0.003)
     assert all(r['method'] == 'stroke' for r in rows)
+
+
+# --- chains: links as an axis ----------------------------------------------------------------
+
+def test_a_sweep_over_links_gives_the_cores_numbers(tmp_path):
+    from flapper_ros.core import chain
+
+    points = grid(['granular', 'viscous'], 1.0, [1.0, 3.0], links=[1, 2, 3])
+    rows = sweep(points, rtol=1e-4, workers=2, progress=False)
+    assert [(r['medium'], r['links'], r['K']) for r in rows] == [
+        (p.medium, p.links, p.K) for p in points]
+    for row in rows:
+        if row['links'] == 1:
+            direct = mean_thrust(row['medium'], 1.0, row['K'], rtol=1e-4).mean_thrust
+            assert row['method'] == 'core'
+        else:
+            model = chain.chain_model(row['medium'], 1.0, row['K'], row['links'])
+            assert row['method'] == 'chain'
+            if row['status'] != 'ok':  # a known limit of the granular orbit search
+                assert row['status'].startswith('failed: SolverError: ')
+                with pytest.raises(SolverError):
+                    chain.mean_thrust(model, rtol=1e-4)
+                continue
+            direct = chain.mean_thrust(model, rtol=1e-4).mean_thrust
+            assert math.isnan(row['theta_amplitude'])
+        assert row['status'] == 'ok' and row['mean_thrust'] == direct
+    assert sum(r['status'] == 'ok' for r in rows) >= 10
+
+
+def test_cli_sweeps_links_and_writes_them(tmp_path, capsys):
+    out = tmp_path / 'chains.csv'
+    assert main(['--medium', 'viscous', '-b', '1', '-K', '0.3', '--links', '1', '4',
+                 '--out', str(out), '--no-progress', '--workers', '2']) == 0
+    assert 'largest F' in capsys.readouterr().out
+    rows = list(csv.DictReader(open(out, newline='')))
+    assert [(r['links'], r['method']) for r in rows] == [('1', 'core'), ('4', 'chain')]
+    assert main(['-b', '1', '-K', '1', '--links', '0', '--no-progress']) == 2
+    assert capsys.readouterr().err == ('flapper sweep: error: links must be an integer in '
+                                       '[1, 200], got 0\n')
+
+
+@pytest.mark.parametrize('kwargs, message', [
+    ({'links': 2.5}, 'links must be an integer'), ({'links': 0}, 'links must be an integer in'),
+    ({'links': 2, 'waveform': 'triangle'}, 'sine drive only'),
+])
+def test_bad_chain_points_raise_value_error(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        grid('granular', 1.0, 1.0, **kwargs)
+
+
+def test_the_stroke_method_is_for_one_link():
+    with pytest.raises(ValueError, match='one link only, got a 2-link granular point'):
+        plan(grid('granular', [0.5, 1.0], 1.0, links=2), 'stroke')
+    tasks = plan(grid('granular', [0.5, 1.0, 2.0, 4.0], 1.0, links=[1, 2]), 'auto')
+    assert {(t[0].__name__, p.links) for t in tasks for p in t[1]} == {
+        ('stroke_task', 1), ('core_task', 2)}
+
+
+def test_a_point_over_its_cpu_time_is_recorded_and_the_sweep_goes_on():
+    import signal
+
+    points = grid('granular', 1.0, 1.0, links=[5]) + grid('viscous', 1.0, 1.0)
+    rows = sweep(points, rtol=1e-6, workers=1, progress=False, time_limit=1e-3)
+    assert rows[0]['status'] == 'failed: TimeLimitError: no result within 0.001 s of CPU time'
+    assert math.isnan(rows[0]['mean_thrust']) and rows[0]['method'] == 'chain'
+    assert signal.getitimer(signal.ITIMER_VIRTUAL) == (0.0, 0.0)
+    assert signal.getsignal(signal.SIGVTALRM) == signal.SIG_DFL
+    generous = sweep(points, rtol=1e-6, workers=1, progress=False, time_limit=600.0)
+    assert [r['status'] for r in generous] == ['ok', 'ok']
+    with pytest.raises(ValueError, match='time_limit'):
+        sweep(points, time_limit=0.0)

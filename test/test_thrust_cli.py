@@ -18,6 +18,7 @@ import json
 import subprocess
 
 from executables import executable
+from flapper_ros.core import chain
 from flapper_ros.core.thrust import mean_thrust
 import pytest
 
@@ -82,3 +83,48 @@ def test_bad_input_is_one_line_and_nonzero(args, message):
     assert message in result.stderr
     assert 'Traceback' not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+# --- chains: --links N ---------------------------------------------------------------------
+
+def test_links_1_is_todays_output_exactly():
+    for args in (['-b', '1', '-K', '1.3', '0.5'], ['--medium', 'viscous', '-b', '1', '-K', '2']):
+        for extra in ([], ['--json']):
+            today = flapper(*args, *extra)
+            assert today.returncode == 0, today.stderr
+            assert flapper(*args, *extra, '--links', '1').stdout == today.stdout
+
+
+@pytest.mark.parametrize('medium,links,k,profile', [
+    ('granular', 2, 1.3, None), ('viscous', 3, 0.3, None), ('viscous', 3, 0.3, [2.0, 1.0, 0.5]),
+])
+def test_links_n_is_the_chain_core(medium, links, k, profile):
+    args = ['--medium', medium, '-b', '1', '-K', str(k), '--links', str(links)]
+    if profile is not None:
+        args += ['--stiffness-profile', ','.join(map(str, profile))]
+    result = flapper(*args, '--json')
+    assert result.returncode == 0, result.stderr
+    (row,) = json.loads(result.stdout)
+    state = chain.mean_thrust(chain.chain_model(medium, 1.0, k, links, profile))
+    assert row['mean_thrust'] == state.mean_thrust and row['error_estimate'] == state.error
+    assert row['orbit_start'] == list(state.orbit_start)
+    assert row['links'] == links and row['stiffness_profile'] == (profile or [1.0] * links)
+    assert row['sperm_number'] == pytest.approx(k ** (-0.25 if medium == 'viscous' else -1 / 3))
+    table = flapper(*args).stdout.splitlines()
+    assert table[0].split() == ['medium', 'links', 'b', 'K', 'Sp', 'F']
+    assert float(table[1].split()[-1]) == pytest.approx(state.mean_thrust, abs=1e-8)
+
+
+@pytest.mark.parametrize('args,message', [
+    (['--links', '0'], 'links must be an integer in [1, 200], got 0'),
+    (['--links', '201'], 'links must be an integer in [1, 200], got 201'),
+    (['--links', '3', '--stiffness-profile', '1,1'], 'stiffness_profile needs 3 values, got 2'),
+    (['--links', '2', '--stiffness-profile', '1,-1'], 'stiffness_profile must be finite and > 0'),
+    (['--links', '2', '--stiffness-profile', '0,1'], 'spring 0 may be 0 in a viscous fluid'),
+    (['--links', '2', '--waveform', 'triangle'], 'a chain (--links > 1) has the sine drive only'),
+])
+def test_bad_chains_are_one_line_usage_errors(args, message):
+    result = flapper('-b', '1', '-K', '1', *args)
+    assert result.returncode == 2
+    assert result.stderr == f'flapper thrust: error: {result.stderr.split(": error: ")[1]}'
+    assert message in result.stderr and len(result.stderr.splitlines()) == 1

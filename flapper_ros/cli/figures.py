@@ -13,10 +13,13 @@
 # limitations under the License.
 
 """
-``flapper figures``: regenerate the paper's figures (PNG) and their numbers (CSV).
+``flapper figures [paper] [links]``: the paper's figures, or the chains', as PNG and CSV.
 
-The command line of :func:`flapper_ros.studies.figures.make_figures`.  Status 0 when every
-figure was written, 1 when the computation or a file failed, 2 for bad options.
+The command line of :func:`flapper_ros.studies.figures.make_figures`: ``paper`` (the default)
+is figs. 2 to 7, ``links`` the mean thrust against stiffness of chains of N = 1, 2, 5, 20
+links in both media with the continuous filament's theory.  Status 0 when every figure was
+written (a point without a result is a gap, reported on stderr), 1 when the computation or a
+file failed, 2 for bad options.
 """
 
 from __future__ import annotations
@@ -26,25 +29,38 @@ import sys
 
 from flapper_ros.cli import options
 from flapper_ros.cli.exits import run_command, SUCCESS
-from flapper_ros.studies.figures import make_figures
+from flapper_ros.studies.figures import FIGURES, LINKS, LINKS_TIME_LIMIT, make_figures
 
 PROG = 'flapper figures'
 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog=PROG, description="Regenerate the paper's figures (PNG) and their numbers (CSV).")
+        prog=PROG, description="Regenerate the paper's figures, or the chains' (PNG), and their "
+                          'numbers (CSV).')
+    p.add_argument('figures', nargs='*', choices=FIGURES, default=[FIGURES[0]],
+                   metavar='FIGURE',
+                   help="paper (default): the paper's figures 2 to 5 and figs. 6, 7 beyond it; "
+                        'links: mean thrust against stiffness for chains of N = 1, 2, 5, 20 '
+                        'links, both media')
     p.add_argument('--out', default='figures', help='output folder (default: figures)')
     p.add_argument('--quick', action='store_true',
                    help='small grids and looser accuracy, for a quick look')
+    p.add_argument('--links', type=int, nargs='+', default=list(LINKS), metavar='N',
+                   help='the links figure\'s numbers of links (default '
+                        f'{" ".join(map(str, LINKS))})')
+    p.add_argument('--time-limit', type=float, default=LINKS_TIME_LIMIT, metavar='SECONDS',
+                   help='CPU time a point of the links figure may take before it is left '
+                        f'out as a gap (default {LINKS_TIME_LIMIT:g})')
     options.add_pool_options(p)
     return p
 
 
 def _run(args: argparse.Namespace) -> int:
     options.check_pool_options(args)
-    make_figures(args.out, quick=args.quick, workers=args.workers,
-                 progress=not args.no_progress)
+    make_figures(args.out, figures=args.figures, quick=args.quick, workers=args.workers,
+                 progress=not args.no_progress, time_limit=args.time_limit,
+                 chains=args.links)
     print(f'figures written to {args.out}/')
     return SUCCESS
 

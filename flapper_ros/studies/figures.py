@@ -49,7 +49,7 @@ import sys
 import time
 from typing import Any, Callable, Sequence
 
-from flapper_ros.core import asymptotics
+from flapper_ros.core import asymptotics, chain, filament
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.stepper import Stepper
 from flapper_ros.core.stroke import waveform_thrusts
@@ -581,6 +581,208 @@ def figure_waveforms(out: Path, rows: list[tuple[float, ...]], keys: KeyNumbers)
              if np.any(curves[:, 1] > sine) else math.nan)
 
 
+# Beyond the paper: chains of N links (flapper_ros.core.chain) against one spring.
+LINKS = (1, 2, 5, 20)
+LINKS_MEDIA = ('granular', 'viscous')
+# CPU seconds a chain's point may take: the granular orbit search can take minutes to fail.
+LINKS_TIME_LIMIT = 10.0
+# The viscous amplitude at which the chain is compared with the (linear) filament theory.
+LINKS_SMALL_B = 0.1
+LINK_COLOURS = ('tab:red', 'tab:orange', 'tab:green', 'tab:blue', 'tab:purple', 'tab:brown')
+
+
+def links_k_grid(per_decade: int) -> list[float]:
+    """Return the stiffnesses of the links figure: ``10^(k / per_decade)`` in ``[0.03, 100]``."""
+    return _log_grid(0.03, 100.0, per_decade)
+
+
+def rigid_chain_thrust(medium: str, links: int, b: float, K: float) -> float:  # noqa: N803
+    """
+    Return the uniform chain's thrust at ``K >> 1``, the nearly rigid rod's limit.
+
+    Granular: :func:`~flapper_ros.core.chain.large_stiffness_thrust`, ``c_N F_1 / K``.  Viscous:
+    the same argument with the viscous torque ``v0 (1 - x_j)^2 / 2`` on each sub-chain and
+    the thrust density ``(1 - 1/gamma) v0 theta(x)`` gives ``c_N (gamma - 1) b^2 / (4 gamma
+    K)``: the paper's large-``K_v`` asymptote times the same ``c_N = (1/N) sum_j (1 -
+    j/N)^3`` (1 for one link, 1/4 for the filament).
+    """
+    if medium == 'granular':
+        return chain.large_stiffness_thrust(links, K)
+    c_n = chain.large_stiffness_thrust(links, 1.0) / chain.large_stiffness_thrust(1, 1.0)
+    return c_n * asymptotics.viscous_large_k_thrust(b, K)
+
+
+def links_data(k_grid: Sequence[float], links: Sequence[int] = LINKS, b: float = B_PAPER, *,
+               rtol: float = 1e-4, executor: Executor | None = None,
+               workers: int | None = None, time_limit: float | None = LINKS_TIME_LIMIT,
+               small_b: float | None = LINKS_SMALL_B, media: Sequence[str] = LINKS_MEDIA,
+               progress: bool = False) -> list[dict[str, Any]]:
+    """
+    Return the numbers of the links figure: one row per medium, ``N`` and ``K``.
+
+    Each row: ``medium, links, b, K, F`` (NaN where the point failed), ``F_rigid``
+    (:func:`rigid_chain_thrust`), ``F_filament`` (viscous: the continuous filament of
+    :func:`flapper_ros.core.filament.mean_thrust`, clamped at the driven end, the uniform
+    chain's limit as ``N`` grows since its first spring is ``N K``; granular: NaN) and the
+    sweep's ``status``; viscous rows at ``small_b`` too, where the linear theory holds.
+    Computed by one :func:`~flapper_ros.studies.sweep.sweep`.
+    """
+    points = grid(media, b, k_grid, links=links)
+    if small_b is not None and 'viscous' in media:
+        points += grid('viscous', small_b, k_grid, links=links)
+    rows = sweep(points, rtol=rtol, executor=executor, workers=workers, progress=progress,
+                 time_limit=time_limit)
+    return [{'medium': str(r['medium']), 'links': r['links'], 'b': r['b'], 'K': r['K'],
+             'F': r['mean_thrust'],
+             'F_rigid': rigid_chain_thrust(r['medium'], r['links'], r['b'], r['K']),
+             'F_filament': filament.mean_thrust(r['b'], r['K']) if r['medium'] == 'viscous'
+             else math.nan, 'status': r['status']} for r in rows]
+
+
+def curve_optimum(k: np.ndarray, f: np.ndarray) -> tuple[float, float, bool]:
+    """
+    Return ``(K*, F*, located)``: the maximum of a sampled ``F(K)`` (NaN gaps allowed).
+
+    A parabola in ``log K`` through the best point and its neighbours (:func:`ridge`);
+    beside a gap or at an end of the curve the best point itself, not ``located``.
+    """
+    if np.isnan(f).all():
+        return math.nan, math.nan, False
+    j = int(np.nanargmax(f))
+    if not (0 < j < len(f) - 1 and np.isfinite(f[j - 1:j + 2]).all()):
+        return float(k[j]), float(f[j]), False
+    k_star, f_star = ridge(np.array([0.0]), k[j - 1:j + 2], f[None, j - 1:j + 2])
+    return float(k_star[0]), float(f_star[0]), True
+
+
+def filament_optimum(b: float = B_PAPER) -> tuple[float, float]:
+    """Return ``(K*, F*)``, the maximum of the filament theory's ``F(K)``."""
+    result = minimize_scalar(lambda x: -filament.mean_thrust(b, math.exp(x)),
+                             bounds=(math.log(1e-3), math.log(10.0)), method='bounded',
+                             options={'xatol': 1e-8})
+    return math.exp(result.x), -result.fun
+
+
+def _link_curves(table: list[dict[str, Any]], medium: str, b: float
+                 ) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+    """Return ``{N: (K, F, F_rigid, F_filament)}`` of one panel, sorted by ``K``."""
+    rows = [r for r in table if r['medium'] == medium and r['b'] == b]
+    curves = {}
+    for n in sorted({r['links'] for r in rows}):
+        curve = sorted((r for r in rows if r['links'] == n), key=lambda r: r['K'])
+        curves[n] = tuple(np.array([r[c] for r in curve]) for c in
+                          ('K', 'F', 'F_rigid', 'F_filament'))
+    return curves
+
+
+def figure_links(out: Path, table: list[dict[str, Any]], keys: KeyNumbers) -> None:
+    plt = _pyplot()
+    columns = ('medium', 'links', 'b', 'K', 'F', 'F_rigid', 'F_filament', 'status')
+    write_csv(out / 'links.csv', columns, [[r[c] for c in columns] for r in table])
+    b = B_PAPER
+    small_b = min(r['b'] for r in table)
+    fig, axes = plt.subplots(2, 2, figsize=(11.0, 8.6), constrained_layout=True)
+    optima: dict[tuple[str, int], tuple[float, float, bool]] = {}
+    incomplete: dict[tuple[str, int], str] = {}
+    panels = ((axes[0, 0], 'granular', b), (axes[0, 1], 'viscous', b))
+    if small_b != b:
+        panels += ((axes[1, 1], 'viscous', small_b),)
+    for ax, medium, amplitude in panels:
+        curves = _link_curves(table, medium, amplitude)
+        scale = 1.0 if amplitude == b else amplitude ** -2  # the small-b panel: F / b^2
+        top = 0.0
+        for i, (n, (k, f, rigid, theory)) in enumerate(curves.items()):
+            colour = LINK_COLOURS[i % len(LINK_COLOURS)]
+            ax.plot(k, scale * f, 'o-', color=colour, lw=1.8, ms=3.5, label=f'$N$ = {n}')
+            failed = ~np.isfinite(f)
+            top = max(top, scale * float(np.nanmax(f)) if not failed.all() else 0.0)
+            if amplitude != b:
+                continue
+            optima[medium, n] = curve_optimum(k, f)
+            if failed.any():
+                incomplete[medium, n] = f'{failed.sum()} of {len(f)} points without a result'
+            # Stacked just above the axis, one row per N, so that every gap shows.
+            ax.plot(k[failed], np.full(failed.sum(), 0.03 * (i + 1)), 'x', color=colour,
+                    ms=6, mew=1.5, transform=ax.get_xaxis_transform(), zorder=5)
+            stiff = k >= 3.0
+            ax.plot(k[stiff], rigid[stiff], '--', color=colour, lw=1.1)
+            if optima[medium, n][2]:  # no star where a gap or the grid's end hides the top
+                ax.plot(*optima[medium, n][:2], '*', color=colour, ms=11, mec='k', mew=0.5,
+                        zorder=6)
+        if medium == 'viscous':
+            fine = np.geomspace(k[0], k[-1], 300)
+            ax.plot(fine, [scale * filament.mean_thrust(amplitude, x) for x in fine], '-',
+                    color='k', lw=1.4, label=r'filament, linear theory ($N\to\infty$)')
+            k_f, f_f = filament_optimum(amplitude)
+            ax.plot([k_f], [scale * f_f], '*', color='k', ms=11, zorder=6)
+            top = max(top, scale * f_f)
+        if amplitude == b:
+            limit = r'c_N F_1/K' if medium == 'granular' else r'c_N(\gamma-1)b^2/(4\gamma K)'
+            ax.plot([], [], '--', color='0.4', lw=1.1, label=rf'rigid chain: ${limit}$')
+        if any(m == medium for m, _ in incomplete) and amplitude == b:
+            ax.plot([], [], 'x', color='0.4', ms=6, mew=1.5,
+                    label='no result (solver failed\nor time limit): a gap')
+        ax.set_xscale('log')
+        ax.set_xlim(k[0], k[-1])
+        ax.set_ylim(0.0, 1.15 * top)
+        ax.legend(loc='upper right', fontsize=8)
+    (ga, va), (ra, sa) = axes
+    ga.set_ylabel(GRANULAR_F)
+    va.set_ylabel(VISCOUS_F)
+    ga.set_xlabel(r'filament stiffness $K = A/(C_\parallel L^3)$ ($N$ = 1: $K_g$)')
+    va.set_xlabel(r'filament stiffness $K = A/(\xi_\perp\omega L^4) = Sp^{-4}$ ($N$ = 1: $K_v$)')
+    ga.set_title(rf'(a) granular, $b$ = {b:g}; $\star$ the optima located')
+    va.set_title(rf'(b) viscous, $b$ = {b:g}, $\gamma$ = 2: large deflections, below the '
+                 'linear theory', fontsize=9)
+    sa.set_title(rf'(d) viscous, small amplitude $b$ = {small_b:g}: the chain tends to the '
+                 'filament', fontsize=9)
+    sa.set_xlabel(va.get_xlabel())
+    sa.set_ylabel(r'$F/b^2$ [units of $\xi_\perp L^2\omega$]')
+    # (c) every curve against its rigid-chain limit: F / F_rigid -> 1 as K grows.
+    for medium, style in (('granular', '-'), ('viscous', ':')):
+        for i, (n, (k, f, rigid, _)) in enumerate(_link_curves(table, medium, b).items()):
+            ra.plot(k, f / rigid, style, color=LINK_COLOURS[i % len(LINK_COLOURS)], lw=1.6,
+                    marker='o', ms=2.5, label=f'$N$ = {n}' if medium == 'granular' else None)
+    ra.axhline(1.0, color='k', ls='--', lw=1.1)
+    ra.plot([], [], '-', color='0.4', label='granular')
+    ra.plot([], [], ':', color='0.4', label='viscous')
+    ra.set_xscale('log')
+    ra.set_ylim(0.0, 1.2)
+    ra.set_xlim(va.get_xlim())
+    ra.set_xlabel(r'filament stiffness $K$')
+    ra.set_ylabel(r'$F / F_{rigid}$')
+    ra.set_title(r'(c) against the rigid-chain limit, $b$ = 1: $F_{rigid}$ = $c_N \times$ '
+                 r'one link, $c_N = \frac{1}{N}\sum_j (1 - j/N)^3 \to \frac{1}{4}$', fontsize=9)
+    ra.legend(loc='lower right', fontsize=8, ncol=2)
+    fig.suptitle(r'Beyond the paper: $N$ rigid links of length $L/N$ on springs $NK$, a '
+                 r'filament of stiffness $A$ as $N\to\infty$ (theory: clamped driven end, '
+                 'Wiggins & Goldstein 1998)', fontsize=10)
+    save_png(fig, out / 'links.png')
+    plt.close(fig)
+    for (medium, n), (k_star, f_star, located) in optima.items():
+        notes = ([] if located else ['best grid point: a gap or the end beside it']) + (
+            [incomplete[medium, n]] if (medium, n) in incomplete else [])
+        keys.add(f'links {medium} N={n} optimum K', k_star, '', '; '.join(notes))
+        keys.add(f'links {medium} N={n} max F', f_star)
+    k_f, f_f = filament_optimum(b)
+    keys.add('links viscous filament optimum K', k_f, '', f'Sp = {k_f ** -0.25:.4f}')
+    keys.add('links viscous filament max F', f_f, '', 'linear theory, F ~ b^2')
+    for medium in LINKS_MEDIA:
+        counts = sorted(n for m, n in optima if m == medium)
+        if len(counts) > 1:
+            last = (medium, counts[-1])
+            keys.add(f'links {medium} max F, N={counts[-1]} / N={counts[0]}',
+                     optima[last][1] / optima[medium, counts[0]][1], '',
+                     incomplete.get(last, 'what distributed flexibility buys'))
+        failed = sum(1 for r in table if r['medium'] == medium and r['status'] != 'ok')
+        keys.add(f'links {medium} points without a result', failed)
+    if small_b != b:
+        n = max(n for m, n in optima if m == 'viscous')
+        k, f, _, theory = _link_curves(table, 'viscous', small_b)[n]
+        keys.add(f'links viscous b={small_b:g} N={n} max |F/F_filament - 1|',
+                 float(np.nanmax(np.abs(f / theory - 1.0))), '', 'O(1/N)')
+
+
 # --- driver --------------------------------------------------------------------------------
 
 def _now(fn: Callable, *args: Any) -> Future:
@@ -597,14 +799,96 @@ def render(figure: Callable, *args: Any) -> list[tuple[str, float, str, str]]:
     return keys.rows
 
 
-def make_figures(out: str | os.PathLike, *, quick: bool = False, workers: int | None = None,
-                 executor: Executor | None = None, progress: bool = True,
-                 echo: bool = True) -> KeyNumbers:
-    """
-    Compute and write every figure into ``out``; return the key numbers.
+FIGURES = ('paper', 'links')
 
-    :param executor: where to compute; default a process pool of ``workers`` processes.
+
+def _paper_figures(out: Path, sizes: Sizes, executor: Executor, draw: Callable,
+                   progress: bool) -> tuple[list[dict[str, Any]], list[tuple[str, Future]]]:
+    """Compute the paper's figures (2 to 7) and start drawing them; return rows and drawings."""
+    # Longest first: the time series and the located maxima, then the sweep.
+    jobs: dict[str, Future] = {
+        'max_granular_1': executor.submit(locate_maximum, 'granular', B_PAPER, (0.6, 3.0),
+                                          sizes.max_rtol, sizes.xatol),
+        'max_granular_10': executor.submit(locate_maximum, 'granular', LARGE_B,
+                                           (0.3, 3.0), sizes.max_rtol, sizes.xatol),
+        'max_viscous_1': executor.submit(locate_maximum, 'viscous', B_PAPER, (0.05, 2.0),
+                                         0.1 * sizes.max_rtol, sizes.xatol),
+        'theta_granular': executor.submit(theta_from_rest, 'granular', B_PAPER, THETA_K,
+                                          2.0, sizes.theta_steps),
+        'theta_viscous': executor.submit(theta_from_rest, 'viscous', B_PAPER, THETA_K,
+                                         2.0, sizes.theta_steps),
+    }
+    for k in INSET_K:
+        jobs[f'inset_{k:g}'] = executor.submit(periodic_theta, k, B_PAPER, 1e-6,
+                                               sizes.inset_steps)
+    k_waves = _log_grid(0.05, 20.0, max(4, sizes.k_points // 2), INSET_K)
+    jobs['waveforms'] = executor.submit(waveform_rows, k_waves, 10.0 * sizes.rtol)
+    k_viscous = _log_grid(0.01, 100.0, sizes.k_points, (0.01, 10.0))
+    k_inset = [float(v) for v in np.linspace(0.0, 0.1, 11)[1:]] + [0.005, 0.0025]
+    k_granular = _log_grid(0.05, 20.0, sizes.k_points, INSET_K)
+    # Evenly spaced, and denser at small b where F(b) rises steeply for stiff springs.
+    b_fig3 = sorted({float(v) for v in np.linspace(0.0, 10.0, sizes.b_points + 1)[1:]}
+                    | {float(v) for v in np.geomspace(0.01, 1.0, sizes.b_points // 3)})
+    b_map = [float(v) for v in np.geomspace(0.1, 100.0, sizes.map_points)]
+    k_map = [float(v) for v in np.geomspace(0.05, 20.0, sizes.map_points)]
+    points = list(dict.fromkeys(  # figs. 3a, 3b and 5 share some points
+        grid('viscous', B_PAPER, sorted(set(k_viscous) | set(k_inset)))
+        + grid('granular', (B_PAPER, LARGE_B), k_granular)
+        + grid('granular', b_fig3, FIG3B_K)))
+    rows = sweep(points, rtol=sizes.rtol, executor=executor, progress=progress)
+    # The map is for the eye and the ridge: a looser rtol serves it (the stroke method's
+    # actual error is still far below it, see stroke_thrust).
+    map_rows = sweep(grid('granular', b_map, k_map), rtol=sizes.map_rtol,
+                     executor=executor, progress=progress)
+    results = {name: job.result() for name, job in jobs.items()}
+    ok = [r for r in rows + map_rows if r['status'] == 'ok']
+    renders = [
+        ('fig2', draw(render, figure_viscous, out, ok, k_viscous, sorted(k_inset),
+                      results['max_viscous_1'])),
+        ('fig3', draw(render, figure_granular, out, ok, k_granular, b_fig3,
+                      {k: results[f'inset_{k:g}'] for k in INSET_K},
+                      results['max_granular_1'])),
+        ('fig4', draw(render, figure_theta, out,
+                      {'granular': results['theta_granular'],
+                       'viscous': results['theta_viscous']})),
+        ('fig5', draw(render, figure_large_b, out, ok, k_granular,
+                      results['max_granular_10'])),
+        ('fig6', draw(render, figure_map, out, ok, b_map, k_map)),
+        ('fig7', draw(render, figure_waveforms, out, results['waveforms'])),
+    ]
+    return rows + map_rows, renders
+
+
+def _warn_failed(rows: list[dict[str, Any]]) -> None:
+    failed = [r for r in rows if r['status'] != 'ok']
+    if failed:
+        first = failed[0]
+        where = f"{first['medium']} b={first['b']:g} K={first['K']:g}"
+        if first['links'] != 1:
+            where += f" N={first['links']}"
+        sys.stderr.write(f'flapper figures: warning: {len(failed)} of {len(rows)} points '
+                         f"failed and are left out (first: {where}: {first['status']})\n")
+
+
+def make_figures(out: str | os.PathLike, *, figures: Sequence[str] = ('paper',),
+                 quick: bool = False, workers: int | None = None,
+                 executor: Executor | None = None, progress: bool = True,
+                 echo: bool = True, time_limit: float | None = LINKS_TIME_LIMIT,
+                 chains: Sequence[int] = LINKS) -> KeyNumbers:
     """
+    Compute and write the figures into ``out``; return the key numbers.
+
+    :param figures: any of :data:`FIGURES`: ``paper``, the paper's (figs. 2 to 7, key
+        numbers in ``key_numbers.csv``); ``links``, the chains against one spring
+        (``links.png``, ``links.csv``, key numbers in ``links_key_numbers.csv``).
+    :param executor: where to compute; default a process pool of ``workers`` processes.
+    :param time_limit: CPU seconds per point of the links figure (see
+        :func:`~flapper_ros.studies.sweep.cpu_time_limit`).
+    :param chains: the numbers of links ``N`` of the links figure.
+    """
+    unknown = set(figures) - set(FIGURES)
+    if unknown or not figures:
+        raise ValueError(f'figures must be some of {", ".join(FIGURES)}, got {list(figures)}')
     sizes = Sizes.of(quick)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -612,64 +896,23 @@ def make_figures(out: str | os.PathLike, *, quick: bool = False, workers: int | 
     pool = None
     if executor is None:
         pool = executor = process_pool(workers or os.cpu_count() or 1)
+    # Drawing takes seconds per figure: draw them side by side too, if the pool is ours
+    # (another executor's workers may not share this file system).
+    draw = executor.submit if pool is not None else _now
+    rows: list[dict[str, Any]] = []
+    renders: list[tuple[str, Future]] = []
+    links: list[dict[str, Any]] = []
     try:
-        # Longest first: the time series and the located maxima, then the sweep.
-        jobs: dict[str, Future] = {
-            'max_granular_1': executor.submit(locate_maximum, 'granular', B_PAPER, (0.6, 3.0),
-                                              sizes.max_rtol, sizes.xatol),
-            'max_granular_10': executor.submit(locate_maximum, 'granular', LARGE_B,
-                                               (0.3, 3.0), sizes.max_rtol, sizes.xatol),
-            'max_viscous_1': executor.submit(locate_maximum, 'viscous', B_PAPER, (0.05, 2.0),
-                                             0.1 * sizes.max_rtol, sizes.xatol),
-            'theta_granular': executor.submit(theta_from_rest, 'granular', B_PAPER, THETA_K,
-                                              2.0, sizes.theta_steps),
-            'theta_viscous': executor.submit(theta_from_rest, 'viscous', B_PAPER, THETA_K,
-                                             2.0, sizes.theta_steps),
-        }
-        for k in INSET_K:
-            jobs[f'inset_{k:g}'] = executor.submit(periodic_theta, k, B_PAPER, 1e-6,
-                                                   sizes.inset_steps)
-        k_waves = _log_grid(0.05, 20.0, max(4, sizes.k_points // 2), INSET_K)
-        jobs['waveforms'] = executor.submit(waveform_rows, k_waves, 10.0 * sizes.rtol)
-        k_viscous = _log_grid(0.01, 100.0, sizes.k_points, (0.01, 10.0))
-        k_inset = [float(v) for v in np.linspace(0.0, 0.1, 11)[1:]] + [0.005, 0.0025]
-        k_granular = _log_grid(0.05, 20.0, sizes.k_points, INSET_K)
-        # Evenly spaced, and denser at small b where F(b) rises steeply for stiff springs.
-        b_fig3 = sorted({float(v) for v in np.linspace(0.0, 10.0, sizes.b_points + 1)[1:]}
-                        | {float(v) for v in np.geomspace(0.01, 1.0, sizes.b_points // 3)})
-        b_map = [float(v) for v in np.geomspace(0.1, 100.0, sizes.map_points)]
-        k_map = [float(v) for v in np.geomspace(0.05, 20.0, sizes.map_points)]
-        points = list(dict.fromkeys(  # figs. 3a, 3b and 5 share some points
-            grid('viscous', B_PAPER, sorted(set(k_viscous) | set(k_inset)))
-            + grid('granular', (B_PAPER, LARGE_B), k_granular)
-            + grid('granular', b_fig3, FIG3B_K)))
-        rows = sweep(points, rtol=sizes.rtol, executor=executor, progress=progress)
-        # The map is for the eye and the ridge: a looser rtol serves it (the stroke method's
-        # actual error is still far below it, see stroke_thrust).
-        map_rows = sweep(grid('granular', b_map, k_map), rtol=sizes.map_rtol,
-                         executor=executor, progress=progress)
-        results = {name: job.result() for name, job in jobs.items()}
-        ok = [r for r in rows + map_rows if r['status'] == 'ok']
-        # Drawing takes seconds per figure: draw them side by side too, if the pool is
-        # ours (another executor's workers may not share this file system).
-        draw = executor.submit if pool is not None else _now
-        renders = [
-            ('fig2', draw(render, figure_viscous, out, ok, k_viscous, sorted(k_inset),
-                          results['max_viscous_1'])),
-            ('fig3', draw(render, figure_granular, out, ok, k_granular, b_fig3,
-                          {k: results[f'inset_{k:g}'] for k in INSET_K},
-                          results['max_granular_1'])),
-            ('fig4', draw(render, figure_theta, out,
-                          {'granular': results['theta_granular'],
-                           'viscous': results['theta_viscous']})),
-            ('fig5', draw(render, figure_large_b, out, ok, k_granular,
-                          results['max_granular_10'])),
-            ('fig6', draw(render, figure_map, out, ok, b_map, k_map)),
-            ('fig7', draw(render, figure_waveforms, out, results['waveforms'])),
-        ]
+        if 'paper' in figures:
+            rows, renders = _paper_figures(out, sizes, executor, draw, progress)
+        if 'links' in figures:
+            links_start = time.perf_counter()
+            links = links_data(links_k_grid(2 if quick else 4), chains, rtol=sizes.rtol,
+                               executor=executor, time_limit=time_limit, progress=progress)
+            links_seconds = time.perf_counter() - links_start
+            renders.append(('links', draw(render, figure_links, out, links)))
         for _, job in renders:
             job.result()
-        rows = rows + map_rows
     except BaseException:
         if pool is not None:  # interrupted or failed: end the running tasks too
             stop_pool(pool)
@@ -679,20 +922,29 @@ def make_figures(out: str | os.PathLike, *, quick: bool = False, workers: int | 
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
     computed = time.perf_counter() - start
-    failed = [r for r in rows if r['status'] != 'ok']
-    if failed:
-        first = failed[0]
-        where = f"{first['medium']} b={first['b']:g} K={first['K']:g}"
-        sys.stderr.write(f'flapper figures: warning: {len(failed)} of {len(rows)} points '
-                         f"failed and are left out (first: {where}: {first['status']})\n")
-        rows = [r for r in rows if r['status'] == 'ok']
+    _warn_failed(rows)
+    for r in links:
+        if r['status'] != 'ok':
+            sys.stderr.write(f"flapper figures: warning: links figure: {r['medium']} "
+                             f"N={r['links']} K={r['K']:.4g} has no result, left as a gap "
+                             f"({r['status']})\n")
     keys = KeyNumbers(echo)
     if echo:
-        print(f'flapper figures: {len(rows)} thrust points, computed and drawn in '
+        points = sum(r['status'] == 'ok' for r in rows + links)
+        print(f'flapper figures: {points} thrust points, computed and drawn in '
               f'{computed:.1f} s; key numbers:')
-    for name, job in renders:
+    for _, job in renders:
         for row in job.result():
             keys.add(*row)
-    keys.add('seconds, all figures', time.perf_counter() - start, '', 'goal < 30 s')
-    keys.write(out / 'key_numbers.csv')
+    if 'paper' in figures:
+        keys.add('seconds, all figures', time.perf_counter() - start, '', 'goal < 30 s')
+    if links:
+        keys.add('links seconds', links_seconds, '', f'{len(links)} points, computed')
+    for name, wanted in (('key_numbers.csv', 'paper' in figures),
+                         ('links_key_numbers.csv', bool(links))):
+        if wanted:
+            part = KeyNumbers(echo=False)
+            part.rows = [r for r in keys.rows
+                         if r[0].startswith('links ') == (name == 'links_key_numbers.csv')]
+            part.write(out / name)
     return keys
