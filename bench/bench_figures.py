@@ -28,7 +28,9 @@ part).  In one run, on this machine, it prints:
 (d) the accuracy of (b): stroke against the core at ``rtol = 1e-8`` on a few grid points;
 (e) the baseline of the physics issue (``bench/bench_physics.py``: fixed-step RK4,
     ``brentq`` and ``quad``, from the paper alone) on one grid point at 1e-4, its step count
-    refined until it meets that, and its time for the grid extrapolated as a ratio to (b).
+    refined until it meets that, and its time for the grid extrapolated as a ratio to (b);
+(f) with ``--links``: ``flapper figures links`` (chains of N = 1, 2, 5, 20 links), wall time
+    and the granular points without a result (the time limit is CPU time per point).
 
 Timings are wall-clock on a machine that may be shared: read the ratios, taken minutes apart.
 """
@@ -75,6 +77,16 @@ def bench_figures() -> None:
         label = '--quick' if quick else 'full size'
         extra = f'   goal < 30 s: {goal(seconds < 30.0)}' if not quick else ''
         print(f'    {label:<9}: {seconds:6.1f} s{extra}')
+
+
+def bench_links() -> None:
+    print('(f) flapper figures links')
+    with tempfile.TemporaryDirectory() as out:
+        seconds, keys = clock(lambda: make_figures(out, figures=('links',), progress=False,
+                                                   echo=False))
+    print(f'    {seconds:6.1f} s wall; '
+          f"{keys['links granular points without a result']:.0f} granular points without "
+          'a result')
 
 
 def bench_grid() -> float:
@@ -146,6 +158,7 @@ def bench_baseline(grid_time: float) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--no-baseline', action='store_true', help='skip (e)')
+    parser.add_argument('--links', action='store_true', help='also time (f), minutes')
     args = parser.parse_args()
     start = time.perf_counter()
     bench_figures()
@@ -154,6 +167,8 @@ def main() -> None:
     bench_accuracy()
     if not args.no_baseline:
         bench_baseline(grid_time)
+    if args.links:
+        bench_links()
     print(f'total {time.perf_counter() - start:.0f} s')
 
 

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``flapper figures --quick``: every file written, and its numbers against the paper's.
+"""
+``flapper figures --quick``: every file written, and its numbers against the paper's.
 
 The links figure (chains of N links) against the filament theory and the rigid-chain limit.
 """

@@ -36,9 +36,11 @@ PROG = 'flapper figures'
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog=PROG, description="Regenerate the paper's figures, or the chains' (PNG), and their "
-                          'numbers (CSV).')
-    p.add_argument('figures', nargs='*', choices=FIGURES, default=[FIGURES[0]],
+        prog=PROG,
+        description="Regenerate the paper's figures, or the chains' (PNG), and their numbers "
+                    '(CSV).')
+    # A string default: argparse (3.11) checks a '*' positional's default against choices.
+    p.add_argument('figures', nargs='*', choices=FIGURES, default=FIGURES[0],
                    metavar='FIGURE',
                    help="paper (default): the paper's figures 2 to 5 and figs. 6, 7 beyond it; "
                         'links: mean thrust against stiffness for chains of N = 1, 2, 5, 20 '
@@ -47,7 +49,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--quick', action='store_true',
                    help='small grids and looser accuracy, for a quick look')
     p.add_argument('--links', type=int, nargs='+', default=list(LINKS), metavar='N',
-                   help='the links figure\'s numbers of links (default '
+                   help="the links figure's numbers of links (default "
                         f'{" ".join(map(str, LINKS))})')
     p.add_argument('--time-limit', type=float, default=LINKS_TIME_LIMIT, metavar='SECONDS',
                    help='CPU time a point of the links figure may take before it is left '
@@ -58,7 +60,8 @@ def parser() -> argparse.ArgumentParser:
 
 def _run(args: argparse.Namespace) -> int:
     options.check_pool_options(args)
-    make_figures(args.out, figures=args.figures, quick=args.quick, workers=args.workers,
+    figures = [args.figures] if isinstance(args.figures, str) else args.figures
+    make_figures(args.out, figures=figures, quick=args.quick, workers=args.workers,
                  progress=not args.no_progress, time_limit=args.time_limit,
                  chains=args.links)
     print(f'figures written to {args.out}/')

@@ -664,14 +664,14 @@ def filament_optimum(b: float = B_PAPER) -> tuple[float, float]:
 
 
 def _link_curves(table: list[dict[str, Any]], medium: str, b: float
-                 ) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
-    """Return ``{N: (K, F, F_rigid, F_filament)}`` of one panel, sorted by ``K``."""
+                 ) -> dict[int, list[np.ndarray]]:
+    """Return ``{N: [K, F, F_rigid, F_filament]}`` of one panel, sorted by ``K``."""
     rows = [r for r in table if r['medium'] == medium and r['b'] == b]
     curves = {}
     for n in sorted({r['links'] for r in rows}):
         curve = sorted((r for r in rows if r['links'] == n), key=lambda r: r['K'])
-        curves[n] = tuple(np.array([r[c] for r in curve]) for c in
-                          ('K', 'F', 'F_rigid', 'F_filament'))
+        curves[n] = [np.array([r[c] for r in curve]) for c in
+                     ('K', 'F', 'F_rigid', 'F_filament')]
     return curves
 
 
@@ -684,9 +684,9 @@ def figure_links(out: Path, table: list[dict[str, Any]], keys: KeyNumbers) -> No
     fig, axes = plt.subplots(2, 2, figsize=(11.0, 8.6), constrained_layout=True)
     optima: dict[tuple[str, int], tuple[float, float, bool]] = {}
     incomplete: dict[tuple[str, int], str] = {}
-    panels = ((axes[0, 0], 'granular', b), (axes[0, 1], 'viscous', b))
+    panels = [(axes[0, 0], 'granular', b), (axes[0, 1], 'viscous', b)]
     if small_b != b:
-        panels += ((axes[1, 1], 'viscous', small_b),)
+        panels.append((axes[1, 1], 'viscous', small_b))
     for ax, medium, amplitude in panels:
         curves = _link_curves(table, medium, amplitude)
         scale = 1.0 if amplitude == b else amplitude ** -2  # the small-b panel: F / b^2
