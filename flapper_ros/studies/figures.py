@@ -27,7 +27,11 @@ Every figure of Peng et al. from the core, as PNG plus the numbers as CSV.
   ``K_g*(b)`` and the steady-limit optimum ``K_opt``;
 - ``fig7_waveforms`` (not in the paper): granular ``F(K_g)`` at ``b = 1`` for the drive
   waveforms of :mod:`flapper_ros.core.waveform` (sine, triangle, tanh shapes), and the best
-  tanh shape at each ``K_g`` with its gain over the sine, by the stroke method.
+  tanh shape at each ``K_g`` with its gain over the sine, by the stroke method;
+- ``links`` (not in the paper, made on request: ``figures=('links',)``): mean thrust against
+  the filament stiffness ``K`` for chains of N links (:mod:`flapper_ros.core.chain`) in both
+  media at ``b = 1``, with the rigid-chain limit and, in viscous fluid, the continuous
+  filament's linear theory (:mod:`flapper_ros.core.filament`); numbers by :func:`links_data`.
 
 All thrust points go through one :func:`flapper_ros.studies.sweep.sweep` on a process pool, which
 also runs the time series and the located maxima.  The key numbers, with the paper's values,
