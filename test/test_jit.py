@@ -61,3 +61,14 @@ def test_without_numba_the_same_numbers_come_out():
         python['granular'], rel=1e-9)
     assert mean_thrust('viscous', 1.0, 0.3, rtol=1e-6).mean_thrust == pytest.approx(
         python['viscous'], rel=1e-9)
+
+
+def test_compiled_says_whether_a_kernel_has_run_here():
+    def twice(x: float) -> float:
+        return 2.0 * x
+
+    function = jit.kernel(twice)
+    # Without numba a kernel is plain Python: always ready.
+    assert jit.compiled(function) is not jit.ENABLED
+    assert function(1.5) == 3.0
+    assert jit.compiled(function)

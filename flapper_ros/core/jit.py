@@ -45,3 +45,8 @@ def kernel(function: F) -> F:
         return function
     # A numba dispatcher is called as the function it compiles, with the same signature.
     return cast(F, _njit(cache=True, nogil=True)(function))
+
+
+def compiled(function: Callable[..., Any]) -> bool:
+    """Whether calling a :func:`kernel` now runs machine code already in this process."""
+    return _njit is None or bool(getattr(function, 'signatures', ()))

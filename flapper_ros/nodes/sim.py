@@ -134,7 +134,9 @@ import time
 from typing import Any, Callable, Iterator
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from flapper_ros.core import chain_kernels
 from flapper_ros.core.chain import ChainStepper, config_chain
+from flapper_ros.core.jit import compiled
 from flapper_ros.core.medium import Medium
 from flapper_ros.core.parameters import (BY_NAME, CONFIG_FIELDS, FlapperConfig, K_MAX,
                                          Parameter as Row, PARAMETERS, rod_config)
@@ -528,7 +530,7 @@ class SimNode(Node):
                 declare_double_array(self, row.name, descriptor(row))
         # Declaration checked each value on its own; now the rules between them.
         self._settings = SimSettings.from_values(self._values())
-        self._stepper = self._settings.stepper()
+        self._stepper = self._new_stepper(self._settings)
         self._model = self._settings.model
         self._warm_up()
         self.add_post_set_parameters_callback(self._apply)
@@ -656,6 +658,15 @@ class SimNode(Node):
             return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
 
+    def _new_stepper(self, settings: SimSettings) -> AnyStepper:
+        """Return ``settings.stepper()``, first saying so if a chain's kernels must load."""
+        if settings.links > 1 and not compiled(chain_kernels.chain_radau):
+            # A minute or more with no sign of life otherwise (numba's cache is cold).
+            self.get_logger().info(
+                'loading the chain kernels: the first chain after an install compiles them '
+                '(numba), which takes a minute or more')
+        return settings.stepper()
+
     def _build(self, settings: SimSettings) -> None:
         """
         Build the stepper of a new number of links now, for :meth:`_apply_settings`.
@@ -668,7 +679,7 @@ class SimNode(Node):
         if settings.links == self._settings.links or (
                 self._built is not None and self._built[0] == model):
             return
-        stepper = settings.stepper()
+        stepper = self._new_stepper(settings)
         try:
             copy.deepcopy(stepper).step(settings.time_step)  # its kernels load here, too
         except SolverError as err:
@@ -731,7 +742,7 @@ class SimNode(Node):
             # Built when validated; not if the request goes on to change more (its links
             # are applied first, with the profile in force until the rest applies).
             stepper = built[1] if built is not None and built[0] == new.model else (
-                new.stepper())
+                self._new_stepper(new))
         except SolverError as err:
             self._set_fault(f'links = {new.links} cannot start: {err}')
             return
@@ -971,7 +982,7 @@ class SimNode(Node):
         try:
             if self._model != self._settings.model or not self._settings.runs_in(self._stepper):
                 # A change the stepper could not take at its old state (see _apply).
-                self._stepper = self._settings.stepper()
+                self._stepper = self._new_stepper(self._settings)
                 self._model = self._settings.model
                 self._log_config()
             self._stepper.reset()
