@@ -337,9 +337,10 @@ def test_sigkill_at_1_khz_loses_at_most_a_second(spawn, probe, tmp_path):
     assert all(seen[stamp][0] == data for stamp, data in zip(stamps, recorded)
                if stamp in seen)
     # Every message that had arrived a second before the kill is in the bag: the first one
-    # missing (or, if the probe missed it, the last one kept) arrived less than a second
-    # before it.
-    after = seen.get(stamps[-1] + 1_000_000) or seen[stamps[-1]]
+    # missing that the probe has (or, if it has none of them, the last one kept that it
+    # has) arrived less than a second before it.  A starved probe misses some of either.
+    missing = [s for s in seen if s > stamps[-1]]
+    after = seen[min(missing)] if missing else seen[max(s for s in seen if s <= stamps[-1])]
     gap = killed - after[1]
     print(f'recovered {len(recorded)} messages from t = {stamps[0] / 1e9:.3f} s; the probe '
           f'had {sum(t <= killed for t in arrivals)}; the first missing one arrived '

@@ -230,6 +230,11 @@ def test_flapper_yaml_holds_the_parameter_table_defaults():
     expected = {p.name: p.default for p in PARAMETERS}
     assert set(loaded) == set(expected)
     for name, parameter in loaded.items():
+        if expected[name] == []:
+            # YAML's [] has no item type (rclpy makes it a bool array); the sim takes any
+            # empty array for an empty double array (rclpy_internals.double_array).
+            assert parameter.type_.name.endswith('_ARRAY') and not len(parameter.value), name
+            continue
         # Written as 1.0, not 1, so that ROS types it as a double like the table does.
         assert parameter.type_ == Parameter.Type.from_parameter_value(expected[name]), name
         assert parameter.value == expected[name], name

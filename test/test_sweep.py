@@ -322,7 +322,8 @@ def test_cli_sweeps_links_and_writes_them(tmp_path, capsys):
                  '--out', str(out), '--no-progress', '--workers', '2']) == 0
     assert 'largest F' in capsys.readouterr().out
     rows = list(csv.DictReader(open(out, newline='')))
-    assert [(r['links'], r['method']) for r in rows] == [('1', 'core'), ('4', 'chain')]
+    # Rows are written as the workers finish them.
+    assert sorted((r['links'], r['method']) for r in rows) == [('1', 'core'), ('4', 'chain')]
     assert main(['-b', '1', '-K', '1', '--links', '0', '--no-progress']) == 2
     assert capsys.readouterr().err == ('flapper sweep: error: links must be an integer in '
                                        '[1, 200], got 0\n')
