@@ -24,7 +24,7 @@ from flapper_ros.core import chain, chain_kernels as ck, filament, jit
 from flapper_ros.core.dynamics import GranularModel, ViscousModel
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.parameters import FlapperConfig
-from flapper_ros.core.stepper import Stepper
+from flapper_ros.core.stepper import Stepper, UnphysicalState
 from flapper_ros.core.thrust import half_period, make_model, mean_thrust, uniform_steps
 import numpy as np
 import pytest
@@ -144,6 +144,8 @@ def test_one_link_stepper_equals_the_core_stepper(config):
     assert mine.link_rates[0] == pytest.approx(core.theta_dot, rel=1e-9, abs=1e-9)
     assert list(mine.wrench()) == pytest.approx(list(core.wrench()), rel=1e-9, abs=1e-12)
     assert mine.spring_torques[0] == pytest.approx(core.spring_torque, rel=1e-9, abs=1e-12)
+    assert mine.hinge_velocity == pytest.approx(core.hinge_velocity, rel=1e-12, abs=1e-15)
+    assert mine.solver_iterations >= mine.steps and mine.snaps == 0
 
 
 def test_filament_closed_form_equals_quadrature_and_rigid_limit():
@@ -346,3 +348,75 @@ def test_stepper_from_the_orbit_start_reproduces_the_mean_thrust(medium, links, 
     expected = chain.mean_thrust(chain.config_chain(config, links), rtol=1e-5).mean_thrust
     assert -stepper.period_mean.force_x / config.force_scale == pytest.approx(expected,
                                                                               rel=2e-3)
+
+
+def period_means(stepper: chain.ChainStepper, periods: int, dt: float = 1e-3) -> list[float]:
+    """Step until ``periods`` more periods end; their mean thrust, dimensionless."""
+    means, seen = [], stepper.periods
+    while stepper.periods < seen + periods:
+        stepper.step(dt)
+        if stepper.periods > seen + len(means):
+            means.append(-stepper.period_mean.force_x / stepper.config.force_scale)
+    return means
+
+
+def test_a_snapping_chain_steps_deterministically_through_its_snap():
+    # K = 0.1, N = 4 starts at the turning point in a shape no balance of the new stroke
+    # holds: one Radau step of 1 ms fails there, and the stepper takes a merged one.
+    config = FlapperConfig().with_dimensionless(1.0, 0.1)
+    first, second = chain.ChainStepper(config, 4), chain.ChainStepper(config, 4)
+    start = first.link_angles
+    with pytest.raises(chain.SolverError):
+        chain.integrate(first.model, first.phase, start, first._w, (config.omega * 1e-3,), 1.0)
+    path = []
+    for _ in range(60):
+        first.step(1e-3)
+        second.step(1e-3)
+        path.append(first.link_angles)
+        assert np.array_equal(first.link_angles, second.link_angles)
+        assert np.array_equal(first.link_rates, second.link_rates)
+    assert first.snaps == second.snaps == 1
+    # Within the snap the angles run on the straight segment between its ends, evenly in
+    # time; from its end on the steps are single Radau steps again.
+    steps = np.diff(np.vstack((start, path)), axis=0)
+    span = next(k for k in range(1, len(steps)) if not np.allclose(steps[k], steps[0],
+                                                                    rtol=1e-9, atol=1e-15))
+    assert span > 1 and span * config.omega * 1e-3 <= chain.MAX_SNAP
+    assert first._snap is None and np.isfinite(first.wrench()).all()
+
+
+@pytest.mark.parametrize('K, links', [(0.1, 4), (0.3, 4), (0.1, 8), (0.3, 8)])
+def test_a_snapping_chain_stepper_reproduces_the_mean_thrust(K, links):  # noqa: N803
+    # Granular, b = 1, 1 ms steps.  Each stroke starts with a snap that one Radau step takes
+    # over the smallest span on the step grid a balance exists after (about 0.1 rad of
+    # drive phase); its wrench integral depends on that span, which mean_thrust's graded
+    # grid and the stepper's uniform one set differently.  Measured: mean_thrust's levels
+    # n = 32 ... 512 at K = 0.1, N = 8 fall from 0.6204 to 0.6161 (its rtol = 1e-3 answer
+    # is the first, 0.8% above the stepper's 0.6155), 2e-4 apart at K = 0.3; the stepper's
+    # means take 1 ms and 0.5 ms steps to 1e-7 alike (the O(dt^3) error of the steps away
+    # from the snap): the tolerance 1e-2.
+    config = FlapperConfig().with_dimensionless(1.0, K)
+    stepper = chain.ChainStepper(config, links)
+    means = period_means(stepper, 2)
+    assert stepper.snaps >= 2
+    # The stepper started on the orbit of mean_thrust(model, rtol=1e-3), which it keeps.
+    assert means[1] == pytest.approx(stepper.orbit.mean_thrust, rel=1e-2)
+
+
+def test_a_stiff_chain_takes_no_merged_step():
+    config = FlapperConfig().with_dimensionless(1.0, 1.3)
+    stepper = chain.ChainStepper(config, 8)
+    period_means(stepper, 2)
+    assert stepper.snaps == 0 and stepper._snap is None
+
+
+def test_a_state_out_of_the_model_is_refused():
+    config = FlapperConfig().with_dimensionless(1.0, 1.3)
+    stepper = chain.ChainStepper(config, 3)
+    x, w, sums = stepper.link_angles, np.zeros(3), np.zeros(3)
+    stepper.check_state(x, w, sums)
+    for bad in (np.array([0.1, math.nan, 0.2]), np.array([0.1, 0.2, 1.6])):
+        with pytest.raises(UnphysicalState):
+            stepper.check_state(bad, w, sums)
+    with pytest.raises(UnphysicalState):
+        stepper.check_state(x, w, np.array([0.0, math.inf, 0.0]))

@@ -60,7 +60,7 @@ from flapper_ros.core.asymptotics import granular_large_k_f1
 from flapper_ros.core.dynamics import GranularModel, SolverError, stroke_sign
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.parameters import FlapperConfig
-from flapper_ros.core.stepper import step_pieces, TWO_PI, Wrench
+from flapper_ros.core.stepper import step_pieces, TWO_PI, UnphysicalState, Wrench
 from flapper_ros.core.thrust import uniform_steps
 import numpy as np
 
@@ -627,6 +627,25 @@ def config_chain(config: FlapperConfig, links: int = 1,
                        drag_ratio=config.drag_ratio)
 
 
+class _Snap(NamedTuple):
+    """A merged step of :class:`ChainStepper` in progress, over ``left`` more calls."""
+
+    dt: float
+    start: float  # phase at its start
+    span: float   # its length in phase
+    x0: np.ndarray
+    w0: np.ndarray
+    x1: np.ndarray
+    w1: np.ndarray
+    integrals: np.ndarray  # of the wrench over the whole step [N s, N s, N m s]
+    left: int
+
+    def at(self, fraction: float) -> tuple[np.ndarray, np.ndarray]:
+        """Angles and rates a ``fraction`` of the way, linearly interpolated."""
+        return (self.x0 + fraction * (self.x1 - self.x0),
+                self.w0 + fraction * (self.w1 - self.w0))
+
+
 class ChainStepper:
     """
     Integrate the N-link flapper in SI units with fixed steps, for a timer-driven node.
@@ -640,7 +659,9 @@ class ChainStepper:
     def __init__(self, config: FlapperConfig, links: int = 1,
                  stiffness_profile: Sequence[float] | None = None) -> None:
         self.steps = 0
+        self.solver_iterations = 0  # Newton iterations of the steps taken
         self.failures = 0
+        self.snaps = 0  # merged steps taken (see step)
         self._config = config
         self._model = config_chain(config, links, stiffness_profile)
         self.reset()
@@ -671,18 +692,23 @@ class ChainStepper:
         self.phase = 0.0
         self.periods = 0
         self.period_mean: Wrench | None = None
+        self.orbit: ChainSteadyState | None = None  # the periodic orbit it starts on
         self._sums = np.zeros(3)
         self._period_time = 0.0
         self._x = np.full(self.links, self._config.initial_angle)
         if self._model.strokes and self.links > 1:
             self.phase = 1.5 * math.pi
-            self._x = np.array(mean_thrust(self._model, rtol=1e-3).orbit_start)
-        self._settle()
+            self.orbit = mean_thrust(self._model, rtol=1e-3)
+            self._x = np.array(self.orbit.orbit_start)
+        # The stroke from the turning point on, the orbit's (the driven end moving +y): not
+        # stroke_sign(1.5 pi), as cos(1.5 pi) rounds to -1.8e-16.
+        self._settle(1.0)
 
-    def _settle(self) -> None:
+    def _settle(self, sigma: float) -> None:
         model = self._model
-        self._sigma = stroke_sign(self.phase) if model.strokes else 1.0
+        self._sigma = sigma if model.strokes else 1.0
         self._w = _start_rates(model, self.phase, self._x, self._sigma)
+        self._snap: _Snap | None = None
 
     def reconfigure(self, config: FlapperConfig, links: int | None = None,
                     stiffness_profile: Sequence[float] | None = None) -> None:
@@ -691,8 +717,10 @@ class ChainStepper:
         model = config_chain(config, links, stiffness_profile)
         if links != self.links:
             self._x = np.full(links, float(np.mean(self._x)))
+        # The stroke goes on (at a turning point stroke_sign could not tell which it is).
+        sigma = self._sigma if self._model.strokes else stroke_sign(self.phase)
         self._config, self._model = config, model
-        self._settle()
+        self._settle(sigma)
 
     # --- state ---------------------------------------------------------------------------
 
@@ -753,11 +781,95 @@ class ChainStepper:
 
     # --- stepping ------------------------------------------------------------------------
 
+    @property
+    def hinge_velocity(self) -> float:
+        """Velocity of the driven end along ``y`` [m/s]."""
+        return self._config.amplitude * self._config.omega * math.cos(self.phase)
+
+    def angle_bound(self) -> float:
+        """
+        Return the largest link angle ``|theta_i|`` [rad] a step may end at.
+
+        Granular: ``pi/2``, as the one-link rod's (:meth:`Stepper.angle_bound`), measured to
+        hold link by link on the orbits of K = 0.1 and 0.3 at N = 4 and 8 (at most 1.52
+        rad; a snap's interpolated states lie between two such).  Viscous: no bound
+        derived, so a loose one: ``2 pi`` plus ``N`` times the one-link band ``b / (2 K)``.
+        """
+        if self._model.strokes:
+            return 0.5 * math.pi + 1e-9
+        return TWO_PI + self.links * 0.5 * abs(self._model.b) / self._model.K
+
+    def check_state(self, x: np.ndarray, w: np.ndarray, sums: np.ndarray) -> None:
+        """Raise :class:`UnphysicalState` if a step ended at a state out of the model."""
+        if not (np.isfinite(x).all() and np.isfinite(w).all() and np.isfinite(sums).all()):
+            raise UnphysicalState(f'the state is not finite: link angles {x.tolist()!r}, '
+                                  f'rates {w.tolist()!r}, period sums {sums.tolist()!r}')
+        bound = self.angle_bound()
+        if float(np.max(np.abs(x))) > bound:
+            raise UnphysicalState(
+                f'a link angle of {float(np.max(np.abs(x))):.6g} rad, beyond the {bound:.6g} '
+                f'rad the model allows (time_step too coarse for b = {self._model.b:.6g}, '
+                f'K = {self._model.K:.6g}?)')
+
+    def _merged(self, start: float, h: float, x: np.ndarray, w: np.ndarray, sigma: float,
+                dt: float) -> tuple[_Snap, int]:
+        """
+        Take a failed piece ``(start, h)`` and the next calls' steps as one (a snap).
+
+        The piece and ``m - 1`` whole steps of ``dt``: ``m = 2, 4, 8, ...`` as in
+        :func:`integrate` at a stroke's start, up to ``MAX_SNAP`` in phase and short of the
+        next turning point or period end (the snap's sums belong to one period); then the
+        smallest ``m`` that succeeds by bisection, as the one Radau step across the snap
+        integrates the wrench to an error that grows with its span (measured: the mean
+        thrust of K = 0.1, N = 4 is 1e-3 high at twice the smallest span).
+        """
+        model, omega = self._model, self._config.omega
+        boundary = next(b for b in (0.5 * math.pi, 1.5 * math.pi, TWO_PI) if b > start)
+        used = 0
+
+        def attempt(m: int) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float]] | None:
+            nonlocal used
+            span = h + (m - 1) * omega * dt
+            if span > MAX_SNAP or start + span >= boundary:
+                raise SolverError(f'implicit step did not converge (phase={start!r}), nor '
+                                  f'merged with the next steps up to {span - h:.3g} rad')
+            try:
+                x1, w1, integrals, _, iterations = integrate(model, start, x, w, (span,), sigma)
+            except SolverError:
+                return None
+            used += iterations
+            return x1, w1, integrals
+
+        low, high = 1, 2  # m = 1, the piece alone, failed
+        result = attempt(high)
+        while result is None:
+            low, high = high, 2 * high
+            result = attempt(high)
+        while high - low > 1:
+            middle = (low + high) // 2
+            trial = attempt(middle)
+            if trial is None:
+                low = middle
+            else:
+                high, result = middle, trial
+        x1, w1, integrals = result
+        span = h + (high - 1) * omega * dt
+        scale = np.array([self._config.force_scale] * 2 + [self._config.torque_scale]) / omega
+        return _Snap(dt, start, span, x, w, x1, w1, np.array(integrals) * scale, high - 1), used
+
     def step(self, dt: float) -> None:
         """
         Advance ``dt`` seconds.
 
-        :raises SolverError: if the balance fails; the state is then left unchanged.
+        A granular step that fails within a stroke (a soft chain snapping at the stroke's
+        start: no balance of the new stroke holds its shape) is merged with the next calls'
+        steps (:meth:`_merged`); this call and the next ``m - 1`` report the state
+        interpolated linearly in phase between the merged step's ends (the snap resolved
+        over ``m`` steps), and the period sums take its integrals in proportion.  A call of
+        another ``dt``, :meth:`reset` or :meth:`reconfigure` drops the rest of a snap.
+
+        :raises SolverError: if the balance fails, or (:class:`UnphysicalState`) the step
+            ends out of the model (:meth:`check_state`); the state is then left unchanged.
         """
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f'dt must be finite and > 0, got {dt!r}')
@@ -767,26 +879,52 @@ class ChainStepper:
         phase, x, w, sigma = self.phase, self._x, self._w, self._sigma
         sums, period_time = self._sums.copy(), self._period_time
         periods, period_mean = self.periods, self.period_mean
+        snap = self._snap if self._snap is not None and self._snap.dt == dt else None
+        iterations, started = 0, False
         try:
-            for start, h, phase, boundary in step_pieces(phase, omega * dt):
-                x, w, integrals, _, _ = integrate(model, start, x, w, (h,), sigma)
-                sums += np.array(integrals) * scale
-                period_time += h / omega
-                if boundary is None:
-                    continue
-                if boundary == TWO_PI:
-                    periods += 1
-                    period_mean = Wrench(*(float(v) / period_time for v in sums))
-                    sums, period_time = np.zeros(3), 0.0
-                if model.strokes and boundary != TWO_PI:
-                    # The driven end turns: the rates jump; solve them for the new stroke.
-                    sigma = -sigma
-                    w = _start_rates(model, phase, x, sigma)
+            if snap is not None:
+                # A call within a merged step: no boundary falls in it (see _merged).
+                sums += snap.integrals * (omega * dt / snap.span)
+                period_time += dt
+                snap = snap._replace(left=snap.left - 1)
+                if snap.left:
+                    phase += omega * dt
+                    x, w = snap.at((phase - snap.start) / snap.span)
+                else:
+                    phase, x, w, snap = snap.start + snap.span, snap.x1, snap.w1, None
+            else:
+                for start, h, phase, boundary in step_pieces(phase, omega * dt):
+                    try:
+                        x, w, integrals, _, used = integrate(model, start, x, w, (h,), sigma)
+                        sums += np.array(integrals) * scale
+                    except SolverError:
+                        if not model.strokes or boundary is not None:
+                            raise
+                        snap, used = self._merged(start, h, x, w, sigma, dt)
+                        started = True
+                        sums += snap.integrals * (h / snap.span)
+                        x, w = snap.at(h / snap.span)
+                    iterations += used
+                    period_time += h / omega
+                    if boundary is None:
+                        continue
+                    if boundary == TWO_PI:
+                        periods += 1
+                        period_mean = Wrench(*(float(v) / period_time for v in sums))
+                        sums, period_time = np.zeros(3), 0.0
+                    if model.strokes and boundary != TWO_PI:
+                        # The driven end turns: the rates jump; solve them for the new stroke.
+                        sigma = -sigma
+                        w = _start_rates(model, phase, x, sigma)
+            self.check_state(x, w, sums)
         except SolverError:
             self.failures += 1
             raise
         self.phase, self._x, self._w, self._sigma = phase, x, w, sigma
         self._sums, self._period_time = sums, period_time
         self.periods, self.period_mean = periods, period_mean
+        self._snap = snap
         self.time += dt
         self.steps += 1
+        self.solver_iterations += iterations
+        self.snaps += started

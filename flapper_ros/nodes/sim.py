@@ -939,7 +939,7 @@ class SimNode(Node):
             'lag [s]': float(lag),
             'slipped [s]': float(self._pacer.slipped),
             'steps': stepper.steps,
-            'solver iterations': getattr(stepper, 'solver_iterations', 'not counted'),
+            'solver iterations': stepper.solver_iterations,
             'solver failures': stepper.failures,
         }
         self._diag_pub.publish(diagnostics(stamp(self._clock_ns), settings.frame_id,
@@ -968,10 +968,8 @@ def joint_values(stepper: AnyStepper, wrench: Wrench
     massless rod or chain makes equal and opposite to the medium's ``force_y``.
     """
     if isinstance(stepper, ChainStepper):
-        config = stepper.config
-        drive_velocity = config.amplitude * config.omega * math.cos(stepper.phase)
         return ([*stepper.joint_angles.tolist(), stepper.hinge_position],
-                [*stepper.joint_rates.tolist(), drive_velocity],
+                [*stepper.joint_rates.tolist(), stepper.hinge_velocity],
                 [*stepper.spring_torques.tolist(), -wrench.force_y])
     return ([stepper.theta, stepper.hinge_position],
             [stepper.theta_dot, stepper.hinge_velocity],
