@@ -379,8 +379,8 @@ def test_a_snapping_chain_steps_deterministically_through_its_snap():
     # Within the snap the angles run on the straight segment between its ends, evenly in
     # time; from its end on the steps are single Radau steps again.
     steps = np.diff(np.vstack((start, path)), axis=0)
-    span = next(k for k in range(1, len(steps)) if not np.allclose(steps[k], steps[0],
-                                                                    rtol=1e-9, atol=1e-15))
+    even = [np.allclose(step, steps[0], rtol=1e-9, atol=1e-15) for step in steps]
+    span = even.index(False)
     assert span > 1 and span * config.omega * 1e-3 <= chain.MAX_SNAP
     assert first._snap is None and np.isfinite(first.wrench()).all()
 
