@@ -651,9 +651,10 @@ class ChainStepper:
     Integrate the N-link flapper in SI units with fixed steps, for a timer-driven node.
 
     As :class:`flapper_ros.core.stepper.Stepper` for one link: steps split at the driven
-    end's turning points and at period ends, the per-period mean wrench, counters.  State
-    per joint (``hinge_0 ... hinge_{N-1}``): angle, rate and spring torque; per link: the
-    medium's wrench.
+    end's turning points and at period ends, the per-period mean wrench, counters (steps,
+    Newton iterations, failures, and the merged steps of snapping soft chains, see
+    :meth:`step`), the state bound (:meth:`check_state`).  State per joint (``hinge_0 ...
+    hinge_{N-1}``): angle, rate and spring torque; per link: the medium's wrench.
     """
 
     def __init__(self, config: FlapperConfig, links: int = 1,
