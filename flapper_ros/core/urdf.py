@@ -50,6 +50,20 @@ def hinge_names(links: int) -> list[str]:
     return [HINGE] if links == 1 else [f'{HINGE}_{i}' for i in range(links)]
 
 
+def _cylinder_link(name: str, length: float, radius: float) -> str:
+    """Return a ``<link>`` drawn as a cylinder along x from its joint (the rod, a link)."""
+    return f"""  <link name="{name}">
+    <visual>
+      <origin xyz="{length / 2:.9g} 0 0" rpy="0 {math.pi / 2:.9g} 0"/>
+      <geometry>
+        <cylinder length="{length:.9g}" radius="{radius:.9g}"/>
+      </geometry>
+      <material name="rod"/>
+    </visual>
+  </link>
+"""
+
+
 def flapper_urdf(config: FlapperConfig | None = None, frame_id: str | None = None,
                  links: int = 1) -> str:
     """
@@ -108,16 +122,7 @@ def flapper_urdf(config: FlapperConfig | None = None, frame_id: str | None = Non
   </link>
 
   <!-- The rigid rod on its torsional spring; a cylinder along x from the hinge. -->
-  <link name="rod">
-    <visual>
-      <origin xyz="{length / 2:.9g} 0 0" rpy="0 {half_pi:.9g} 0"/>
-      <geometry>
-        <cylinder length="{length:.9g}" radius="{radius:.9g}"/>
-      </geometry>
-      <material name="rod"/>
-    </visual>
-  </link>
-
+{_cylinder_link('rod', length, radius)}
   <!-- Effort: the actuator's force along y [N].  Travel: the amplitude's range. -->
   <joint name="{DRIVE}" type="{JOINT_TYPES[DRIVE]}">
     <parent link="{frame_id}"/>
@@ -163,18 +168,8 @@ def chain_urdf(config: FlapperConfig, frame_id: str, links: int) -> str:
         'hinge = theta [rad]', 'hinge_i = angle of link i against link i - 1 [rad]')
     parts = [head]
     for i in range(links):
-        parts.append(f"""  <!-- Link {i} of {links}, a cylinder along x from its joint. -->
-  <link name="link_{i}">
-    <visual>
-      <origin xyz="{length / 2:.9g} 0 0" rpy="0 {math.pi / 2:.9g} 0"/>
-      <geometry>
-        <cylinder length="{length:.9g}" radius="{radius:.9g}"/>
-      </geometry>
-      <material name="rod"/>
-    </visual>
-  </link>
-
-""")
+        parts.append(f'  <!-- Link {i} of {links}, a cylinder along x from its joint. -->\n'
+                     f'{_cylinder_link(f"link_{i}", length, radius)}\n')
     parts.append(drive)
     for i, name in enumerate(hinge_names(links)):
         parent = 'carriage' if i == 0 else f'link_{i - 1}'
