@@ -44,6 +44,8 @@ from rcl_interfaces.msg import ParameterEvent
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
+# Waits with any watcher that spins until a condition holds (here the Clock below).
+from test_bag_truth import wait_log
 
 CONFIG = FlapperConfig()
 START = 0.5 * CONFIG.torque_scale  # K_g = 0.5: the search climbs from the start
@@ -92,14 +94,6 @@ def clock(rclpy_context):
     clock = Clock(rclpy_context)
     yield clock
     clock.close()
-
-
-def wait_log(clock: Clock, proc, text: str) -> None:
-    def seen() -> bool:
-        log = proc.log_path.read_text()
-        assert text in log or proc.poll() is None, f'{proc.args} exited:\n{log}'
-        return text in log
-    clock.spin_until(seen, f'{text!r} in {proc.log_path.name}')
 
 
 @pytest.fixture
