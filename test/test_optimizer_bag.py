@@ -17,7 +17,7 @@ A bag of an optimisation run: the sim, the optimizer and the recorder as process
 
 The sim runs at ``real_time_factor`` 0 and ``b = 1`` from ``K_g = 0.5``; the recorder, started
 first, records its topics and the optimizer's ``~/probe``; the optimizer tunes the stiffness
-on a small budget.  The bag analyses into one segment per probe (after the one the sim ran
+on a small budget, the sim paused until the recorder has its first probe.  The bag analyses into one segment per probe (after the one the sim ran
 before the search), with each probe's value, in order, and each segment's steady mean thrust
 is the core's at that stiffness; ``flapper analyze --plot`` draws the search's convergence
 from the same numbers.  Nothing waits on wall time except the deadlines that turn a hang into
@@ -44,17 +44,19 @@ from rcl_interfaces.msg import ParameterEvent
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
+from std_srvs.srv import SetBool
 # Waits with any watcher that spins until a condition holds (here the Clock below).
 from test_bag_truth import wait_log
 
 CONFIG = FlapperConfig()
 START = 0.5 * CONFIG.torque_scale  # K_g = 0.5: the search climbs from the start
-DEADLINE = 600.0                   # a hung run fails instead of blocking the suite
+DEADLINE = 120.0                   # a hung wait fails, within pytest's timeout
 FLAPPER = str(Path(sys.executable).with_name('flapper'))
 SIM_TOPICS = ['/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust',
               '/flapper_sim/parameters']
-# Periods of the sim recorded after the search's last change.
+# Periods of the sim recorded after the search's last change, and before its start.
 AFTER = 10
+BEFORE = 30
 
 
 class Clock:
@@ -73,6 +75,14 @@ class Clock:
         self.node.create_subscription(
             ParameterEvent, '/flapper_sim/parameters',
             lambda m: self.changes.append(seconds(m.stamp)), qos)
+
+    def pause(self, paused: bool) -> None:
+        client = self.node.create_client(SetBool, '/flapper_sim/pause')
+        self.spin_until(client.service_is_ready, 'the pause service')
+        future = client.call_async(SetBool.Request(data=paused))
+        self.spin_until(future.done, 'the pause service to answer')
+        assert future.result().success, future.result().message
+        self.node.destroy_client(client)
 
     def spin_until(self, done, what: str) -> None:
         deadline = time.monotonic() + DEADLINE
@@ -109,8 +119,17 @@ def optimisation_bag(spawn, clock, tmp_path) -> tuple[Path, list[float], str]:
                 '-p', f'stiffness:={START!r}')
     for topic in ('/flapper_sim/parameters', '/flapper_sim/mean_thrust'):
         wait_log(clock, recorder, f'first message on {topic} ')
+    # At real_time_factor 0 the search takes a second or less: hold the sim until the recorder
+    # has the optimizer's first probe, or the optimizer may have exited before the recorder
+    # discovered its topic.  Later probes then reach a recorder already matched.
+    # Before that, the run from rest settles for the long first segment.
+    clock.spin_until(lambda: clock.period_ends and clock.period_ends[-1] >= BEFORE,
+                     f'{BEFORE} periods before the search')
+    clock.pause(True)
     # Default initial (the value in force) and a budget of about six probes.
     optimizer = spawn('optimizer', '--once', '--ros-args', '-p', 'max_periods:=24')
+    wait_log(clock, recorder, 'first message on /optimizer/probe ')
+    clock.pause(False)
     clock.spin_until(lambda: optimizer.poll() is not None, 'the optimizer to finish')
     log = optimizer.log_path.read_text()
     assert optimizer.returncode in (0, 1) and 'Traceback' not in log, log
@@ -118,7 +137,6 @@ def optimisation_bag(spawn, clock, tmp_path) -> tuple[Path, list[float], str]:
     clock.spin_until(lambda: clock.period_ends and clock.changes
                      and clock.period_ends[-1] >= clock.changes[-1] + AFTER,
                      f'{AFTER} periods after the last change')
-    wait_log(clock, recorder, 'first message on /optimizer/probe ')
     recorder.send_signal(signal.SIGINT)
     assert recorder.wait(timeout=DEADLINE) == 0, recorder.log_path.read_text()
     sim.send_signal(signal.SIGINT)
