@@ -17,11 +17,11 @@ A bag of an optimisation run: the sim, the optimizer and the recorder as process
 
 The sim runs at ``real_time_factor`` 0 and ``b = 1`` from ``K_g = 0.5``; the recorder, started
 first, records its topics and the optimizer's ``~/probe``; the optimizer tunes the stiffness
-on a small budget, the sim paused until the recorder has its first probe.  The bag analyses into one segment per probe (after the one the sim ran
-before the search), with each probe's value, in order, and each segment's steady mean thrust
-is the core's at that stiffness; ``flapper analyze --plot`` draws the search's convergence
-from the same numbers.  Nothing waits on wall time except the deadlines that turn a hang into
-a failure.
+on a small budget, the sim paused until the recorder has its first probe.  The bag analyses
+into one segment per probe (after the one the sim ran before the search), with each probe's
+value, in order, and each segment's steady mean thrust is the core's at that stiffness;
+``flapper analyze --plot`` draws the search's convergence from the same numbers.  Nothing
+waits on wall time except the deadlines that turn a hang into a failure.
 """
 
 from __future__ import annotations
