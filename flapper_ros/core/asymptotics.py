@@ -30,8 +30,9 @@ from typing import cast
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, RATIO
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.integrate import quad
-from scipy.optimize import brentq
+
+# scipy.integrate and scipy.optimize are imported where used: they take the simulator, which
+# imports this module through the chain's but never calls them, a third of its start-up.
 
 # Small-b viscous optimum of the spring constant, to leading order (Peng et al. 2016).
 VISCOUS_SMALL_B_OPTIMUM = 1.0 / 3.0
@@ -81,6 +82,8 @@ def viscous_small_k_theta1(t: ArrayLike, b: float) -> np.ndarray:
     (``theta(t + pi) = -theta(t)``) has ``C = -(1/2) int_0^pi h dt``.  It changes no thrust:
     ``<sech(.) cos t cos 2 theta0>`` is the mean of a derivative of a function of ``sin t``.
     """
+    from scipy.integrate import quad
+
     t = np.atleast_1d(np.asarray(t, dtype=float))
     constant = -0.5 * quad(_h, 0.0, math.pi, args=(b,), epsabs=1e-13)[0]
     # h is 2 pi-periodic with zero mean, so reduce t to [0, 2 pi) before integrating.
@@ -92,6 +95,8 @@ def viscous_small_k_theta1(t: ArrayLike, b: float) -> np.ndarray:
 def viscous_small_k_thrust(b: float, K: float,  # noqa: N803
                            drag_ratio: float = DRAG_RATIO) -> float:
     """``F = -b (gamma - 1)/gamma <theta1 cos t cos 2 theta0> K_v``, error ``O(K_v^2)``."""
+    from scipy.integrate import quad
+
     def integrand(t: float) -> float:
         theta0 = float(viscous_small_k_theta0(t, b))
         return float(viscous_small_k_theta1(t, b)[0]) * math.cos(t) * math.cos(2.0 * theta0)
@@ -142,6 +147,8 @@ def steady_angle(K: float, ratio: float = RATIO, gamma0: float = GAMMA0) -> floa
     """Return the stationary angle ``Theta`` of eq. 4.4, unique in ``(0, pi/2)``."""
     if not (math.isfinite(K) and K > 0.0):
         raise ValueError(f'K must be finite and > 0, got {K!r}')
+    from scipy.optimize import brentq
+
     return float(brentq(steady_torque_balance, 0.0, math.pi / 2, args=(K, ratio, gamma0),
                         xtol=1e-15, rtol=1e-15))
 

@@ -38,7 +38,6 @@ from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.waveform import SINE, Waveform
-from scipy.optimize import brentq
 
 __all__ = ['config_model', 'graded_steps', 'half_period', 'make_model', 'march', 'mean_thrust',
            'SolverError', 'steady_mean_thrust', 'SteadyState', 'thrust_floor', 'uniform_steps']
@@ -228,6 +227,9 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
         # Only a grid too coarse for the motion (steps of several rod lengths of travel)
         # breaks the residual's monotonicity.
         raise SolverError(f'no periodic orbit in [{lo:.6g}, {hi:.6g}] at this resolution')
+    # Imported here, as in asymptotics: the simulator imports this module, never this path.
+    from scipy.optimize import brentq
+
     x = float(brentq(residual, lo, hi, xtol=1e-14, rtol=1e-15))
     residual(x)
     return x
