@@ -45,3 +45,14 @@ def test_the_ros_free_layers_import_no_rclpy():
 def test_no_module_is_left_at_the_top_level():
     top = [info.name for info in pkgutil.iter_modules(flapper_ros.__path__) if not info.ispkg]
     assert top == [], f'modules outside the layered subpackages: {top}'
+
+
+def test_the_simulator_starts_without_the_scipy_solvers():
+    # quad and brentq serve the studies and the mean-thrust core; importing scipy.integrate
+    # and scipy.optimize took half of the simulator's start-up, and every test starts one.
+    code = ('import sys\n'
+            'import flapper_ros.nodes.sim\n'
+            "print(sorted(m for m in ('scipy.integrate', 'scipy.optimize', 'scipy.interpolate')"
+            ' if m in sys.modules))\n')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == '[]', out.stdout
