@@ -139,6 +139,53 @@ def test_bad_step_is_rejected_and_changes_nothing(dt):
     assert (stepper.time, stepper.phase, stepper.theta, stepper.steps) == before
 
 
+def state(stepper):
+    """Everything a step reads and writes, and what the node publishes."""
+    return (stepper.time, stepper.phase, stepper.theta, stepper.theta_dot, stepper._w,
+            stepper._history, stepper._sums, stepper._period_time, stepper.periods,
+            stepper.period_mean, stepper.steps, stepper.solver_iterations, stepper.wrench())
+
+
+@pytest.mark.parametrize('config', [
+    GRANULAR, GRANULAR.replace(medium='viscous'), GRANULAR.replace(initial_angle=0.4),
+    GRANULAR.replace(waveform='tanh', waveform_shape=3.0), GRANULAR.replace(waveform='triangle'),
+    GRANULAR.replace(medium='viscous', waveform='triangle')], ids=str)
+@pytest.mark.parametrize('dt, count', [(1e-3, 10), (7e-4, 3), (2e-3, 1), (1e-3, 333)])
+def test_advance_takes_the_steps_of_step_to_the_bit(config, dt, count):
+    fast, slow = Stepper(config), Stepper(config)
+    stiffer = config.replace(stiffness=3.0 * config.stiffness)
+    while fast.time < 2.5:
+        periods = fast.periods
+        taken = fast.advance(dt, count)
+        # All of them, or up to the step that ends a period (its mean is then on hand).
+        assert taken == count or (taken < count and fast.periods == periods + 1)
+        for _ in range(taken):
+            slow.step(dt)
+        assert state(fast) == state(slow), fast.steps
+        if fast.time > 1.2 and fast.config != stiffer:  # from the next step on, as step()
+            fast.reconfigure(stiffer)
+            slow.reconfigure(stiffer)
+    assert fast.periods >= 2
+
+
+def test_advance_stops_before_a_step_beyond_the_models_bounds():
+    # b = 1e4, K_g = 1e-3 at 1 ms: the first step lands at -76 rad (see check_state).
+    stepper = Stepper(FlapperConfig(amplitude=1e3, stiffness=2e-4))
+    before = state(stepper)
+    with pytest.raises(SolverError, match='the torque balance allows'):
+        stepper.advance(1e-3, 10)
+    assert state(stepper) == before
+
+
+@pytest.mark.parametrize('dt', [0.0, math.nan])
+def test_advance_rejects_a_bad_step(dt):
+    stepper = run(GRANULAR, 100, 0.5)
+    before = state(stepper)
+    with pytest.raises(ValueError, match='dt must be finite and > 0'):
+        stepper.advance(dt, 10)
+    assert state(stepper) == before
+
+
 def test_solver_error_is_a_runtime_error():
     assert issubclass(SolverError, RuntimeError)
 

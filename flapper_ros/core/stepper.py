@@ -29,10 +29,14 @@ from __future__ import annotations
 import math
 from typing import Iterator, NamedTuple
 
-from flapper_ros.core.dynamics import History, integrate, SolverError, stroke_sign, turn_stroke
+from flapper_ros.core.dynamics import (_radau_newton, _rate, A21, A22, C1, C2, GRANULAR, History,
+                                       integrate, SolverError, stroke_sign, turn_stroke,
+                                       ViscousModel)
+from flapper_ros.core.granular import forces_kernel
+from flapper_ros.core.jit import kernel
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.thrust import config_model
-from flapper_ros.core.waveform import SINE
+from flapper_ros.core.waveform import drive_velocity, SINE, SINE_CODE
 
 __all__ = ['SolverError', 'step_pieces', 'StepPiece', 'Stepper', 'UnphysicalState', 'Wrench']
 
@@ -86,6 +90,117 @@ _ANGLE_SLACK = 1e-9
 _OVERSHOOT = 1.2
 
 
+# The model and the scales as _plain_steps takes them (see Stepper._kernel_constants): the
+# model's kernel_args, the viscous drag ratio and angle band, omega, the force and torque
+# scales.
+KernelConstants = tuple[int, int, float, float, float, float, float, float, float, float,
+                        float, float]
+
+
+@kernel
+def _drive(b: float, wave: int, shape: float, t: float) -> float:
+    return b * (math.cos(t) if wave == SINE_CODE else drive_velocity(wave, shape, t))
+
+
+@kernel
+def _stage_forces(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+                  mu2: float, weight: float, drag_ratio: float, t: float, x: float, w: float,
+                  sigma: float) -> tuple[float, float, float]:
+    """``Model.forces`` of :mod:`~flapper_ros.core.dynamics`, op for op."""
+    c, s = math.cos(x), math.sin(x)
+    if kind == GRANULAR:
+        tangential, normal = forces_kernel(x, w, mu2, weight)
+        return (-(tangential * c - normal * s), -sigma * (tangential * s + normal * c),
+                sigma * K * x)
+    bc = _drive(b, wave, shape, t)
+    tangential = bc * s / drag_ratio
+    normal = bc * c + 0.5 * w
+    return (-(tangential * c - normal * s), -(tangential * s + normal * c),
+            -(0.5 * bc * c + w / 3.0))
+
+
+@kernel
+def _guess(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+           t0: float, x0: float, w: float, s: float, hp: float, xa: float, xb: float,
+           xc: float, g: float) -> float:
+    """A stage rate of ``dynamics._predict``, ``s`` after the last step, op for op."""
+    x = (3.0 * s * (s + 2.0 * hp / 3.0) * xa - 4.5 * s * (s + hp) * xb
+         + 1.5 * (s + hp) * (s + 2.0 * hp / 3.0) * xc) / (hp * hp)
+    if kind == GRANULAR:
+        return w + g * (x - x0)
+    return -3.0 * (K * x + 0.5 * _drive(b, wave, shape, t0 + s) * math.cos(x))
+
+
+@kernel
+def _plain_steps(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+                 mu2: float, weight: float, drag_ratio: float, band: float, omega: float,
+                 force_scale: float, torque_scale: float, dt: float, count: int,
+                 phase: float, x: float, w: float, sigma: float, history: bool,
+                 hp: float, xa: float, xb: float, xc: float, g: float, wa: float,
+                 s0: float, s1: float, s2: float, period_time: float, time: float
+                 ) -> tuple[int, int, float, float, float, float, float, float, float, float,
+                            float, float, float, float, float, float]:
+    """
+    Take up to ``count`` plain steps of :meth:`Stepper.step`, compiled, with its arithmetic.
+
+    A plain step reaches no boundary of :func:`step_pieces`, converges in Newton's method on
+    the stage rates (no halving, no fallback), does not carry ``phi`` through 0 (granular:
+    no crossing quadrature) and passes :meth:`Stepper.check_state`.  At the first step that
+    is not, this stops before it, for :meth:`Stepper.step` to take.  Every operation is the
+    Python path's, in its order (``dynamics._predict``, ``dynamics._step``, the sums of
+    ``Stepper.step``), so the results are the same to the bit (test_stepper checks).
+
+    :return: ``(steps, iterations, phase, x, w, hp, xa, xb, xc, g, wa, s0, s1, s2,
+        period_time, time)``: the state after them, the history (``History``) valid if
+        ``steps`` or ``history``.
+    """
+    granular = kind == GRANULAR
+    taken = iterations = 0
+    span = omega * dt
+    slack = 1e-9 * span
+    while taken < count:
+        boundary = 0.5 * math.pi if phase < 0.5 * math.pi else (
+            1.5 * math.pi if phase < 1.5 * math.pi else TWO_PI)
+        if span >= boundary - phase - slack:
+            break
+        t0, x0, h = phase, x, span
+        g1 = g2 = w
+        if history:
+            g1 = _guess(kind, wave, shape, b, K, t0, x0, w, C1 * h, hp, xa, xb, xc, g)
+            g2 = _guess(kind, wave, shape, b, K, t0, x0, w, C2 * h, hp, xa, xb, xc, g)
+        ok, w1, w2, x1, x2, slope, used = _radau_newton(kind, wave, shape, b, K, mu2, weight,
+                                                        t0, x0, h, g1, g2)
+        if not ok or (granular and x0 * x2 < 0.0):
+            break
+        a0, a1, a2 = _stage_forces(kind, wave, shape, b, K, mu2, weight, drag_ratio,
+                                   t0 + C1 * h, x1, w1, sigma)
+        e0, e1, e2 = _stage_forces(kind, wave, shape, b, K, mu2, weight, drag_ratio,
+                                   t0 + h, x2, w2, sigma)
+        # dynamics.integrate adds each step's integrals to zeros, Stepper.step scales them.
+        n0 = s0 + (0.0 + h * (A21 * a0 + A22 * e0)) * force_scale / omega
+        n1 = s1 + (0.0 + h * (A21 * a1 + A22 * e1)) * force_scale / omega
+        n2 = s2 + (0.0 + h * (A21 * a2 + A22 * e2)) * torque_scale / omega
+        end = t0 + h
+        theta = sigma * x2
+        theta_dot = omega * sigma * _rate(kind, wave, shape, b, end) * w2
+        if not (math.isfinite(theta) and math.isfinite(theta_dot) and math.isfinite(n0)
+                and math.isfinite(n1) and math.isfinite(n2)):
+            break
+        bound = (0.5 * math.pi + _ANGLE_SLACK if granular
+                 else _OVERSHOOT * max(abs(sigma * x0), band) + _ANGLE_SLACK)
+        if abs(theta) > bound:
+            break
+        phase, x, w = end, x2, w2
+        history, hp, xa, xb, xc, g, wa = True, h, x0, x1, x2, slope, w1
+        s0, s1, s2 = n0, n1, n2
+        period_time += h / omega
+        time += dt
+        taken += 1
+        iterations += used
+    return (taken, iterations, phase, x, w, hp, xa, xb, xc, g, wa, s0, s1, s2, period_time,
+            time)
+
+
 class UnphysicalState(SolverError):
     """A step ended outside the bounds the model itself sets; the state is left unchanged."""
 
@@ -130,6 +245,7 @@ class Stepper:
         self.failures = 0
         self._config = config
         self._model = config_model(config)
+        self._constants = self._kernel_constants()
         self.reset()
 
     # --- state ---------------------------------------------------------------------------
@@ -169,6 +285,17 @@ class Stepper:
         except SolverError:
             self._config, self._model = previous
             raise
+        self._constants = self._kernel_constants()
+
+    def _kernel_constants(self) -> KernelConstants:
+        model, config = self._model, self._config
+        if isinstance(model, ViscousModel):
+            drag_ratio = model.drag_ratio
+            band = 0.5 * model.b * model.waveform.peak_velocity / model.K  # as angle_bound
+        else:
+            drag_ratio = band = 0.0
+        return (*model.kernel_args, drag_ratio, band, config.omega, config.force_scale,
+                config.force_scale * config.length)
 
     @property
     def b(self) -> float:
@@ -262,8 +389,7 @@ class Stepper:
         :raises SolverError: if the torque balance fails, or (:class:`UnphysicalState`) the
             step ends beyond the model's bounds; the state is then left unchanged.
         """
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
+        _check_step(dt)
         config, model = self._config, self._model
         omega = config.omega
         force_scale, torque_scale = config.force_scale, config.force_scale * config.length
@@ -305,3 +431,50 @@ class Stepper:
         self.time += dt
         self.steps += 1
         self.solver_iterations += iterations
+
+    def advance(self, dt: float, count: int) -> int:
+        """
+        Take up to ``count`` steps of ``dt``, as many calls of :meth:`step` would.
+
+        The same states to the bit, and faster: each run of plain steps (see
+        :func:`_plain_steps`: no turning point, period end or solver trouble) is one
+        compiled call, and :meth:`step` takes the others.  It stops after a step that
+        completes a period, so that a caller sees each :attr:`period_mean` at the step
+        that ends that period.
+
+        :return: the steps taken.
+        :raises ValueError, SolverError: as :meth:`step`; the steps before the failing one
+            are taken (:attr:`steps` counts them).
+        """
+        _check_step(dt)
+        taken = 0
+        while taken < count:
+            history, sums = self._history or _NO_HISTORY, self._sums
+            (steps, iterations, self.phase, self._x, self._w, *after, s0, s1, s2,
+             self._period_time, self.time) = _plain_steps(
+                *self._constants, dt, count - taken, self.phase, self._x, self._w,
+                self._sigma, self._history is not None, *history, sums[0], sums[1], sums[2],
+                self._period_time, self.time)
+            if steps:
+                self._history = (after[0], after[1], after[2], after[3], after[4], after[5])
+                self._sums = [s0, s1, s2]
+                self.steps += steps
+                self.solver_iterations += iterations
+                taken += steps
+            if taken == count:
+                break
+            periods = self.periods
+            self.step(dt)
+            taken += 1
+            if self.periods != periods:
+                break
+        return taken
+
+
+# What _plain_steps takes for "no history" (ignored there).
+_NO_HISTORY: History = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _check_step(dt: float) -> None:
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f'dt must be finite and > 0, got {dt!r}')
