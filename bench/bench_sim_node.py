@@ -158,8 +158,7 @@ BARE_UNPACED = textwrap.dedent("""
     k = 0
     try:
         while True:
-            stepper.step(0.001)
-            k += 1
+            k += stepper.advance(0.001, 10 - k % 10)  # the sim's call, to the next message
             if k % 10 == 0:
                 ns = k * 1_000_000
                 w = stepper.wrench()
@@ -291,16 +290,25 @@ def gap_percentiles(arrivals: list[float]) -> str:
             f'max {1e3 * gaps[-1]:.2f} ms')
 
 
-def core_rate(seconds: float, medium: str) -> tuple[float, float]:
-    """Return steps per wall second and per CPU second of the core's stepper alone."""
+def core_rate(seconds: float, medium: str, count: int = 0) -> tuple[float, float]:
+    """
+    Return steps per wall second and per CPU second of the core's stepper alone.
+
+    ``Stepper.step(1 ms)`` one at a time, or with ``count``, ``Stepper.advance(1 ms,
+    count)`` (the sim's call: as many steps as to its next message).
+    """
     from flapper_ros.core.parameters import FlapperConfig
     from flapper_ros.core.stepper import Stepper
     stepper = Stepper(FlapperConfig(medium=medium))
+    stepper.advance(0.001, 2)  # its kernel loads
     start, cpu, steps = time.perf_counter(), time.process_time(), 0
     while time.perf_counter() - start < seconds:
         for _ in range(100):
-            stepper.step(0.001)
-        steps += 100
+            if count:
+                steps += stepper.advance(0.001, count)
+            else:
+                stepper.step(0.001)
+                steps += 1
     return steps / (time.perf_counter() - start), steps / (time.process_time() - cpu)
 
 
@@ -308,6 +316,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=10.0, help='measuring window [s]')
     parser.add_argument('--repeat', type=int, default=1, help='runs of the whole set')
+    parser.add_argument('--cases', default='1,2,3,4,5,6,7',
+                        help='the numbered cases to run, e.g. 2,3,4 (3 before 4: its ratio)')
     args = parser.parse_args()
 
     domain, lock = claim_domain()
@@ -334,32 +344,36 @@ def main() -> int:
 
 
 def one_run(context, sim, joint, thrust, args, env) -> None:
-    """Measure every case once, printing as it goes."""
+    """Measure the chosen cases once, printing as they go."""
     from rosgraph_msgs.msg import Clock
-    rates, cpu, _ = measure(context, [sys.executable, '-c', BASELINE], [joint],
-                            args.seconds, env)
-    base_rate, base_cpu = rates['/joint_states'], cpu
-    print(f'1. bare rclpy 1 kHz timer: {base_rate:7.1f} Hz  {base_cpu:.3f} core; '
-          f'{measure.gaps[joint[0]]}')
-    rates, cpu, _ = measure(context, [sys.executable, '-c', BASELINE, 'events'], [joint],
-                            args.seconds, env)
-    print(f'1b. the same, EventsExecutor: {rates[joint[0]]:7.1f} Hz  {cpu:.3f} core; '
-          f'{measure.gaps[joint[0]]}')
-    rates, cpu, _ = measure(context, [sys.executable, '-c', BASELINE, 'thread'], [joint],
-                            args.seconds, env)
-    print(f'1c. the same, a thread sleeping to each due instant: {rates[joint[0]]:7.1f} Hz  '
-          f'{cpu:.3f} core; {measure.gaps[joint[0]]}')
+    cases = set(args.cases.split(','))
+    base_rate = base_cpu = None
+    if '1' in cases:
+        rates, cpu, _ = measure(context, [sys.executable, '-c', BASELINE], [joint],
+                                args.seconds, env)
+        base_rate, base_cpu = rates['/joint_states'], cpu
+        print(f'1. bare rclpy 1 kHz timer: {base_rate:7.1f} Hz  {base_cpu:.3f} core; '
+              f'{measure.gaps[joint[0]]}')
+        rates, cpu, _ = measure(context, [sys.executable, '-c', BASELINE, 'events'], [joint],
+                                args.seconds, env)
+        print(f'1b. the same, EventsExecutor: {rates[joint[0]]:7.1f} Hz  {cpu:.3f} core; '
+              f'{measure.gaps[joint[0]]}')
+        rates, cpu, _ = measure(context, [sys.executable, '-c', BASELINE, 'thread'], [joint],
+                                args.seconds, env)
+        print(f'1c. the same, a thread sleeping to each due instant: {rates[joint[0]]:7.1f} '
+              f'Hz  {cpu:.3f} core; {measure.gaps[joint[0]]}')
 
-    rates, cpu, _ = measure(
-        context, [sim, '--ros-args', '-p', 'publish_rate:=1000.0', '-p', 'time_step:=0.001'],
-        [joint, thrust], args.seconds, env)
-    print(f'2. sim at 1 kHz, real time: joint_states {rates[joint[0]]:7.1f} Hz '
-          f'({rates[joint[0]] / 1000:.1%} of 1 kHz, {rates[joint[0]] / base_rate:.2f}x '
-          f'baseline), thrust {rates[thrust[0]]:7.1f} Hz '
-          f'({rates[thrust[0]] / 1000:.1%}); {cpu:.3f} core '
-          f'({cpu / base_cpu:.2f}x baseline)')
-    print(f'   joint_states {measure.gaps[joint[0]]}; thrust {measure.gaps[thrust[0]]} '
-          '(goal, issue 15: p99 <= 2 ms, <= 0.3 core)')
+    if '2' in cases:
+        rates, cpu, _ = measure(
+            context, [sim, '--ros-args', '-p', 'publish_rate:=1000.0', '-p',
+                      'time_step:=0.001'], [joint, thrust], args.seconds, env)
+        against = (f', {rates[joint[0]] / base_rate:.2f}x baseline' if base_rate else '')
+        print(f'2. sim at 1 kHz, real time: joint_states {rates[joint[0]]:7.1f} Hz '
+              f'({rates[joint[0]] / 1000:.1%} of 1 kHz{against}), thrust '
+              f'{rates[thrust[0]]:7.1f} Hz ({rates[thrust[0]] / 1000:.1%}); {cpu:.3f} core'
+              + (f' ({cpu / base_cpu:.2f}x baseline)' if base_cpu else ''))
+        print(f'   joint_states {measure.gaps[joint[0]]}; thrust {measure.gaps[thrust[0]]} '
+              '(goal, issue 15: p99 <= 2 ms, <= 0.3 core)')
 
     clock = ('/clock', Clock)
 
@@ -368,31 +382,44 @@ def one_run(context, sim, joint, thrust, args, env) -> None:
         return msg.clock.sec + 1e-9 * msg.clock.nanosec
 
     media = (('granular', 'flapper.yaml'), ('viscous', 'viscous.yaml'))
+    granular_core = granular_calls = None
     for case, (medium, yaml) in enumerate(media):
+        if not cases & {str(3 + 2 * case), str(4 + 2 * case), '7' if case == 0 else ''}:
+            continue
         steps, steps_per_cpu = core_rate(min(args.seconds, 5.0), medium)
+        _, calls_per_cpu = core_rate(min(args.seconds, 5.0), medium, count=10)
         print(f'{3 + 2 * case}. {medium} core alone: {steps:8.0f} steps/s of 1 ms = '
-              f'{steps / 1000:.1f}x real time ({steps_per_cpu:.0f} steps per CPU second)')
+              f'{steps / 1000:.1f}x real time ({steps_per_cpu:.0f} steps per CPU second); '
+              f'in calls of advance(1 ms, 10): {calls_per_cpu:.0f} steps per CPU second')
+        if case == 0:
+            granular_core, granular_calls = steps_per_cpu, calls_per_cpu
+        if str(4 + 2 * case) not in cases:
+            continue
         rates, cpu, rtf = measure(
             context, [sim, '--ros-args', '--params-file', str(CONFIG / yaml),
                       '-p', 'real_time_factor:=0.0'],
             [joint, thrust, clock], args.seconds, env, stamp_of=sim_time)
         expected = 100 * rtf
         # Per CPU second too, so that other load on the machine cancels out of the ratio.
+        rate = rtf * 1000 / cpu
         print(f'{4 + 2 * case}. {medium} sim, real_time_factor 0, 1 ms step, 100 Hz: '
-              f'{rtf:.1f}x real time on {cpu:.3f} core = {rtf * 1000 / cpu:.0f} steps per '
-              f'CPU second ({rtf * 1000 / cpu / steps_per_cpu:.0%} of the core alone); '
+              f'{rtf:.1f}x real time on {cpu:.3f} core = {rate:.0f} steps per CPU second '
+              f'({rate / steps_per_cpu:.0%} of the core alone, '
+              f'{rate / calls_per_cpu:.0%} of its advance calls alone); '
               f'received joint_states {rates[joint[0]] / expected:.1%}, thrust '
               f'{rates[thrust[0]] / expected:.1%} of those published')
-        if medium == 'granular':
-            granular_core = steps_per_cpu
+    if '7' not in cases:
+        return
     for mode, label in (('objects', 'message objects'), ('bytes', 'serialised (CdrLayout)'),
                         ('batch', 'serialised, published 100 at a time (the outbox)'),
                         ('sparse-clock', 'the same, /clock at most once per ms of wall')):
         rates, cpu, rtf = measure(context, [sys.executable, '-c', BARE_UNPACED, mode],
                                   [joint, thrust, clock], args.seconds, env, stamp_of=sim_time)
+        rate = rtf * 1000 / cpu
         print(f'7. bare rclpy loop, granular, publishing every 10 steps, {label}: '
-              f'{rtf:.1f}x real time on {cpu:.3f} core = {rtf * 1000 / cpu:.0f} steps per CPU '
-              f'second ({rtf * 1000 / cpu / granular_core:.0%} of the core alone)', flush=True)
+              f'{rtf:.1f}x real time on {cpu:.3f} core = {rate:.0f} steps per CPU second '
+              f'({rate / granular_core:.0%} of the core alone, '
+              f'{rate / granular_calls:.0%} of its advance calls)', flush=True)
 
 
 if __name__ == '__main__':

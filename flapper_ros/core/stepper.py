@@ -123,7 +123,7 @@ def _stage_forces(kind: int, wave: int, shape: float, b: float, K: float,  # noq
 def _guess(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
            t0: float, x0: float, w: float, s: float, hp: float, xa: float, xb: float,
            xc: float, g: float) -> float:
-    """A stage rate of ``dynamics._predict``, ``s`` after the last step, op for op."""
+    """Return a stage rate of ``dynamics._predict``, ``s`` after the last step, op for op."""
     x = (3.0 * s * (s + 2.0 * hp / 3.0) * xa - 4.5 * s * (s + hp) * xb
          + 1.5 * (s + hp) * (s + 2.0 * hp / 3.0) * xc) / (hp * hp)
     if kind == GRANULAR:

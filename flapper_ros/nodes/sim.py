@@ -128,6 +128,7 @@ import copy
 from dataclasses import dataclass, fields
 import functools
 import math
+import os
 import sys
 import threading
 import time
@@ -193,7 +194,7 @@ MIN_REARM_NS = 20_000
 OUTBOX = 100
 # How long the pacing thread waits for a callback of another thread to take the lock [s].
 YIELD = 0.0005
-# Steps between two readings of the wall clock in a tick (a step takes 10 us or more).
+# Steps between two readings of the wall clock in a tick (a step takes 2 us or more).
 CHECK_EVERY = 16
 # Largest backlog caught up [wall s]; beyond it the excess is given up and reported.  A
 # second covers the hiccups of a loaded machine (a process not scheduled for a few hundred
@@ -438,6 +439,32 @@ class PacingThread:
         self.delay_ns = 0  # the delay of the last arming
         self._thread = threading.Thread(target=self._run, name='flapper_sim pacing',
                                         daemon=True)
+        # Whether the thread runs at real-time priority, and whether the OS may allow it.
+        self._realtime = False
+        self._may_realtime = hasattr(os, 'sched_setscheduler')
+
+    def prioritise(self, wanted: bool) -> bool | None:
+        """
+        Run the pacing thread at real-time priority (``SCHED_FIFO``, its lowest) or not.
+
+        Called from the pacing thread (elsewhere it does nothing).  Where the OS refuses
+        (no ``CAP_SYS_NICE`` and ``ulimit -r`` 0) the thread stays at normal priority; that
+        refusal returns False, once.  Otherwise return None.
+        """
+        if (wanted == self._realtime or not self._may_realtime
+                or threading.current_thread() is not self._thread):
+            return None
+        try:
+            if wanted:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(
+                    os.sched_get_priority_min(os.SCHED_FIFO)))
+            else:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            self._may_realtime = False
+            return False
+        self._realtime = wanted
+        return None
 
     def start(self) -> None:
         if self._thread.ident is None and not self._stopped:
@@ -592,8 +619,11 @@ class SimNode(Node):
     def _warm_up(self) -> None:
         # The compiled kernels load on their first call (about a second); take that on a
         # scratch copy now, before pacing starts, not in the first paced steps.
+        scratch, dt = copy.deepcopy(self._stepper), self._settings.time_step
         try:
-            copy.deepcopy(self._stepper).step(self._settings.time_step)
+            scratch.step(dt)
+            if isinstance(scratch, Stepper):
+                scratch.advance(dt, 1)
         except SolverError:
             pass  # the real run will meet it and fault with the reason
 
@@ -839,36 +869,49 @@ class SimNode(Node):
         pacer.took(done)
         if not self._running():
             return
-        if done == due and self._settings.real_time_factor > 0.0:
-            self._wake_at_next_message()
+        on_time = done == due and self._settings.real_time_factor > 0.0
+        if on_time:
+            delay = self._wake_at_next_message()
         else:
             # Unpaced, or behind (the tick's budget ran out): come back as soon as the
             # executor has served everything else.
             self._rearm(0.0)
+        # Real-time priority only while keeping up with time to spare (busy less than half
+        # the time): a thread behind, or flat out, would take a core from everything else.
+        if self._alarm.prioritise(on_time and time.monotonic() - start < delay) is False:
+            self.get_logger().info(
+                'real-time scheduling (SCHED_FIFO) is not permitted here (ulimit -r is 0): '
+                'pacing at normal priority, its wake-ups as late as the load makes them')
 
     def _take(self, count: int, deadline: float) -> int:
         """Take up to ``count`` steps, publishing what falls due, until ``deadline``."""
         done = 0
+        check = CHECK_EVERY
         # A signal may shut the context down meanwhile; main() takes the failed publish for
-        # the clean stop it is (context.ok() costs 5 us, too much to ask at every step).
-        # The wall clock is read once per CHECK_EVERY steps: a step takes 10 us or more.
-        while done < count and self._advance():
-            done += 1
-            if done % CHECK_EVERY == 0 and time.monotonic() > deadline:
-                break
+        # the clean stop it is (context.ok() costs 5 us, too much to ask at every message).
+        # The wall clock is read once per CHECK_EVERY steps: a step takes 2 us or more.
+        while done < count and self._fault is None:
+            done += self._advance(count - done)
+            if done >= check:
+                check = done + CHECK_EVERY
+                if time.monotonic() > deadline:
+                    break
         return done
 
-    def _wake_at_next_message(self) -> None:
+    def _wake_at_next_message(self) -> float:
         """
         Re-arm the timer to the wall instant at which the next wake's messages fall due.
 
         A wake is one message, or as many as fit in :data:`MIN_TICK` when messages are due
         faster than that: each then leaves when its simulated time is due, not in bursts.
+        Return the delay [wall s].
         """
         every = self._every
         to_message = every - self._index % every
         steps = to_message + (self._messages_per_wake - 1) * every
-        self._rearm(self._pacer.wall_after(steps) - time.monotonic())
+        delay = self._pacer.wall_after(steps) - time.monotonic()
+        self._rearm(delay)
+        return delay
 
     def _rearm(self, delay: float) -> None:
         # Rounded up, and a microsecond late rather than a nanosecond early: a wake just
@@ -895,30 +938,39 @@ class SimNode(Node):
         self._alarm.stop()
         super().destroy_node()
 
-    def _advance(self) -> bool:
-        """Take one integration step and publish what falls due; False on a fault."""
-        stepper = self._stepper
+    def _advance(self, limit: int) -> int:
+        """
+        Take up to ``limit`` steps, to the next message at most, and queue what falls due.
+
+        One call of the core for them all (:meth:`Stepper.advance`, which stops after a step
+        that ends a period, for ``~/mean_thrust``; a chain takes one step a call).  Return
+        the steps taken; on a fault (then set) the steps before it count.
+        """
+        stepper, every = self._stepper, self._every
+        before = stepper.steps
         try:
-            stepper.step(self._step_s)
+            if isinstance(stepper, Stepper):
+                stepper.advance(self._step_s, min(limit, every - self._index % every))
+            else:
+                stepper.step(self._step_s)
         except SolverError as err:
-            self._set_fault(f'solver failed at t = {stepper.time:.9g} s: {err}')
-            return False
-        # The stepper refuses a step to a state that is not finite (check_state); this
-        # guards the published angle against a stepper that does not, at one multiply.
+            return self._fault_after(stepper.steps - before,
+                                     f'solver failed at t = {stepper.time:.9g} s: {err}')
+        done = stepper.steps - before
+        # The steppers refuse a step to a state that is not finite (check_state); this
+        # guards the published angle against one that does not, at one multiply.  The step
+        # that made it is not counted (nor published).
         if isinstance(stepper, ChainStepper):
             if not np.isfinite(stepper.link_angles).all():
-                self._set_fault(f'state is not finite at t = {stepper.time:.9g} s: '
-                                f'{self._state()}')
-                return False
+                return self._fault_after(done - 1, f'state is not finite at t = '
+                                         f'{stepper.time:.9g} s: {self._state()}')
         elif not math.isfinite(stepper.theta):
-            self._set_fault(f'state is not finite at t = {stepper.time:.9g} s: '
-                            f'theta = {stepper.theta!r}, theta_dot = {stepper.theta_dot!r}')
-            return False
-        self._index += 1
-        self._clock_steps += 1
-        self._clock_ns = self._clock_base_ns + round(self._clock_steps * self._step_s * NS_PER_S)
+            return self._fault_after(done - 1, f'state is not finite at t = {stepper.time:.9g} '
+                                     f's: theta = {stepper.theta!r}, theta_dot = '
+                                     f'{stepper.theta_dot!r}')
+        self._count(done)
         outbox = self._outbox
-        if self._index % self._every == 0:
+        if self._index % every == 0:
             self._queue_state()
         if stepper.periods != self._periods:
             self._periods = stepper.periods
@@ -927,7 +979,19 @@ class SimNode(Node):
                                self._messages.wrench(self._clock_ns, stepper.period_mean)))
         if len(outbox) >= self._outbox_size:
             self._flush()
-        return True
+        return done
+
+    def _fault_after(self, steps: int, reason: str) -> int:
+        """Count the ``steps`` taken before a fault, then fault; return them."""
+        self._count(steps)
+        self._set_fault(reason)
+        return steps
+
+    def _count(self, steps: int) -> None:
+        """Advance the step counters and the clock by ``steps`` steps taken."""
+        self._index += steps
+        self._clock_steps += steps
+        self._clock_ns = self._clock_base_ns + round(self._clock_steps * self._step_s * NS_PER_S)
 
     def _queue_state(self) -> None:
         """Queue the state's messages (see _flush), with /clock at their stamp first."""
@@ -1032,11 +1096,7 @@ class SimNode(Node):
         try:
             while done < count and self._fault is None:
                 with self._alarm.exclusive():
-                    deadline = time.monotonic() + STEP_SLICE
-                    while done < count and self._advance():
-                        done += 1
-                        if time.monotonic() > deadline:
-                            break
+                    done += self._take(count - done, time.monotonic() + STEP_SLICE)
                     self._flush()
                 if done < count and self._fault is None:
                     await self._next_turn()
