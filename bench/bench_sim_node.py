@@ -161,14 +161,13 @@ BARE_UNPACED = textwrap.dedent("""
             k += stepper.advance(0.001, 10 - k % 10)  # the sim's call, to the next message
             if k % 10 == 0:
                 ns = k * 1_000_000
-                w = stepper.wrench()
+                positions, velocities, efforts, w = joint_values(stepper)
                 if mode == 'objects':
                     now = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
                     clock.clock = now
                     clock_pub.publish(clock)
                     joint.header.stamp = now
-                    joint.position[0], joint.velocity[0] = stepper.theta, stepper.theta_dot
-                    joint.effort[1] = -w.force_y
+                    joint.position, joint.velocity, joint.effort = positions, velocities, efforts
                     joint_pub.publish(joint)
                     thrust.header.stamp = now
                     thrust.wrench.force.x, thrust.wrench.force.y = w.force_x, w.force_y
@@ -177,7 +176,7 @@ BARE_UNPACED = textwrap.dedent("""
                 if mode != 'sparse-clock' or time.monotonic() - last_clock >= 0.001:
                     last_clock = time.monotonic()
                     outbox.append((clock_pub, packed.clock(ns)))
-                outbox += [(joint_pub, packed.joints(ns, names, *joint_values(stepper, w))),
+                outbox += [(joint_pub, packed.joints(ns, names, positions, velocities, efforts)),
                            (thrust_pub, packed.wrench(ns, w))]
                 if mode == 'bytes' or len(outbox) >= 100:
                     for publisher, message in outbox:

@@ -143,7 +143,8 @@ def state(stepper):
     """Everything a step reads and writes, and what the node publishes."""
     return (stepper.time, stepper.phase, stepper.theta, stepper.theta_dot, stepper._w,
             stepper._history, stepper._sums, stepper._period_time, stepper.periods,
-            stepper.period_mean, stepper.steps, stepper.solver_iterations, stepper.wrench())
+            stepper.period_mean, stepper.steps, stepper.solver_iterations, stepper.wrench(),
+            stepper.hinge_position, stepper.hinge_velocity, stepper.spring_torque)
 
 
 @pytest.mark.parametrize('config', [
@@ -151,7 +152,7 @@ def state(stepper):
     GRANULAR.replace(waveform='tanh', waveform_shape=3.0), GRANULAR.replace(waveform='triangle'),
     GRANULAR.replace(medium='viscous', waveform='triangle')], ids=str)
 @pytest.mark.parametrize('dt, count', [(1e-3, 10), (7e-4, 3), (2e-3, 1), (1e-3, 333)])
-def test_advance_takes_the_steps_of_step_to_the_bit(config, dt, count):
+def test_advance_and_sample_are_step_and_the_properties_to_the_bit(config, dt, count):
     fast, slow = Stepper(config), Stepper(config)
     stiffer = config.replace(stiffness=3.0 * config.stiffness)
     while fast.time < 2.5:
@@ -162,6 +163,8 @@ def test_advance_takes_the_steps_of_step_to_the_bit(config, dt, count):
         for _ in range(taken):
             slow.step(dt)
         assert state(fast) == state(slow), fast.steps
+        assert fast.sample() == (fast.theta, fast.theta_dot, fast.hinge_position,
+                                 fast.hinge_velocity, fast.spring_torque, fast.wrench())
         if fast.time > 1.2 and fast.config != stiffer:  # from the next step on, as step()
             fast.reconfigure(stiffer)
             slow.reconfigure(stiffer)

@@ -132,6 +132,30 @@ def _guess(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
 
 
 @kernel
+def _sample(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+            mu2: float, weight: float, drag_ratio: float, omega: float, force_scale: float,
+            length: float, amplitude: float, stiffness: float, phase: float, x: float,
+            w: float, sigma: float) -> tuple[float, float, float, float, float, float, float,
+                                             float]:
+    """
+    Return what :meth:`Stepper.sample` returns, op for op as the properties compute it.
+
+    ``(theta, theta_dot, hinge_position, hinge_velocity, spring_torque, force_x, force_y,
+    torque)``; ``hinge_position`` only for the sine (the others' is not compiled), else 0.
+    """
+    theta = sigma * x
+    theta_dot = omega * sigma * _rate(kind, wave, shape, b, phase) * w
+    sine = wave == SINE_CODE
+    position = amplitude * math.sin(phase) if sine else 0.0
+    velocity = amplitude * omega * (math.cos(phase) if sine else
+                                    drive_velocity(wave, shape, phase))
+    fx, fy, tq = _stage_forces(kind, wave, shape, b, K, mu2, weight, drag_ratio, phase, x, w,
+                               sigma)
+    return (theta, theta_dot, position, velocity, -stiffness * theta, fx * force_scale,
+            fy * force_scale, tq * force_scale * length)
+
+
+@kernel
 def _plain_steps(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
                  mu2: float, weight: float, drag_ratio: float, band: float, omega: float,
                  force_scale: float, torque_scale: float, dt: float, count: int,
@@ -334,6 +358,21 @@ class Stepper:
     def spring_torque(self) -> float:
         """Torque of the spring on the rod [N m]."""
         return -self._config.stiffness * self.theta
+
+    def sample(self) -> tuple[float, float, float, float, float, Wrench]:
+        """
+        Return what a node publishes of the state now, in one compiled call.
+
+        ``(theta, theta_dot, hinge_position, hinge_velocity, spring_torque, wrench())``,
+        equal to the bit to those properties.
+        """
+        config = self._config
+        (theta, theta_dot, position, velocity, torque, fx, fy, tq) = _sample(
+            *self._constants[:8], config.omega, config.force_scale, config.length,
+            config.amplitude, config.stiffness, self.phase, self._x, self._w, self._sigma)
+        if self._constants[1] != SINE_CODE:
+            position = self.hinge_position
+        return theta, theta_dot, position, velocity, torque, Wrench(fx, fy, tq)
 
     def wrench(self) -> Wrench:
         """Return the medium's force on the rod and its torque about the hinge, now."""

@@ -64,8 +64,10 @@ Publications (every stamp is simulated time, the time on ``/clock``):
 - ``~/mean_thrust``: the same wrench averaged over each completed actuation period, once per
   period, stamped at the period's end (``force.x = -F``).
 - ``/clock`` (``rosgraph_msgs/Clock``), unless ``publish_clock`` is false (then another
-  source, Gazebo or ``ros2 bag play --clock``, may own it): once per publication, and after
-  ``~/step``.  It starts at 0 and never goes back: ``~/reset``
+  source, Gazebo or ``ros2 bag play --clock``, may own it): paced, with every publication,
+  at its stamp and before it; unpaced (``real_time_factor`` 0), once per batch of
+  publications, at its newest stamp and before them (at 50 Hz of wall time or more, see
+  ``SimNode._flush``); and after ``~/step``.  It starts at 0 and never goes back: ``~/reset``
   restarts the flapper (its own time, in the diagnostics, goes back to 0), not the clock.
 - ``~/markers`` (``visualization_msgs/MarkerArray``): the rod (a line strip through the
   chain's joints) and an arrow for the medium's force, at most 30 per wall second (they
@@ -111,7 +113,20 @@ instant) delivered 290 Hz of 1000 at 0.26-0.29 core (an executor turn per tick, 
 ``EventsExecutor`` 280-540 Hz at 0.18-0.21 core, and in rclpy 7.1 it has no guard
 conditions (which ``~/step`` needs) and did not stop on SIGINT; a thread sleeping to each
 due instant 1000 Hz at 0.19-0.24 core, with the smallest gaps (p50 0.04-0.15 ms, p99
-8-10 ms on that machine, whose load average was 5-6).  A backlog is caught
+8-10 ms on that machine, whose load average was 5-6).  The thread's wake-ups, measured
+on a 2-core machine at load average 3-4 (a loop of 1 ms waits, lateness p50 / p99):
+``Condition.wait`` 0.12-0.15 / 1.3-3.0 ms, ``time.sleep`` 0.12 / 1.5-2.9 ms,
+``Event.wait`` 0.13 / 3.7 ms; a timer slack of 1 ns (``prctl``) 0.07-0.09 / 2.9-3.0 ms;
+sleeping to 0.2 ms before the due instant, then spinning, 0.001 / 3.1 ms, at 0.2 core of
+spinning; ``SCHED_FIFO`` 0.07 / 0.13 ms.  Only real-time priority helps where it matters,
+at the tail (the scheduler's latency under load), so the thread asks for it (the lowest
+``SCHED_FIFO`` priority, which any real-time controller outranks) while it is paced and
+busy less than half the time, and drops it when behind or unpaced (a real-time thread
+flat out would starve the rest of the machine); where the OS refuses (``ulimit -r`` 0,
+no ``CAP_SYS_NICE``) it logs that once and goes on at normal priority.  In the node, at
+1 kHz with a reader in another process, the tick's lateness p90 went from 3.9 to
+0.11-0.14 ms; what remains at the tail is publishes that block on DDS's locks, which
+threads at normal priority (DDS's own, the reader's) hold.  A backlog is caught
 up in whole steps up to :data:`MAX_LAG` wall seconds; beyond that the node gives up the
 excess (``slipped`` in the diagnostics) instead of spiralling.  A solver failure or a
 state beyond the model's own bounds (:meth:`~flapper_ros.core.stepper.Stepper.check_state`:
@@ -588,6 +603,9 @@ class SimNode(Node):
         self._step_job: object | None = None
         # Messages of the steps taken, not yet published: (publisher, message) (see _flush).
         self._outbox: list[tuple[Publisher, Any]] = []
+        # Unpaced, the stamp of the newest set of messages in the outbox, whose /clock goes
+        # out first when it is published (see _flush); None when there is none.
+        self._batch_clock_ns: int | None = None
 
         # Sim time: integer nanoseconds since start, so stamps are exact and never go back.
         self._clock_ns = 0
@@ -997,11 +1015,14 @@ class SimNode(Node):
         """Queue the state's messages (see _flush), with /clock at their stamp first."""
         ns = self._clock_ns
         stepper, messages, outbox = self._stepper, self._messages, self._outbox
-        wrench = stepper.wrench()
+        positions, velocities, efforts, wrench = joint_values(stepper)
         if self._clock_pub is not None:
-            outbox.append((self._clock_pub, messages.clock(ns)))
-        outbox.append((self._joint_pub, messages.joints(ns, self._joint_names,
-                                                        *joint_values(stepper, wrench))))
+            if self._outbox_size == 1:
+                outbox.append((self._clock_pub, messages.clock(ns)))
+            else:
+                self._batch_clock_ns = ns
+        outbox.append((self._joint_pub, messages.joints(ns, self._joint_names, positions,
+                                                        velocities, efforts)))
         outbox.append((self._thrust_pub, messages.wrench(ns, wrench)))
         self._published += 1
         wall = time.monotonic()
@@ -1027,8 +1048,19 @@ class SimNode(Node):
         backlog caught up in bursts overran the shared-memory queue of a slow reader (a
         Python executor taking one message per turn), and what it lost went past the
         writer's history before DDS repaired it (test_bag_truth's probe at 1 kHz).
+
+        ``/clock``: paced, with every set of messages, at their stamp and before them.
+        Unpaced, once per batch, at the stamp of its newest set and before them all: so a
+        ``use_sim_time`` reader's clock is never behind a message it has received, and
+        ticks at 50 Hz of wall time or more (a batch is at most a tick of
+        :data:`TICK_BUDGET`), above ``ros2 bag play --clock``'s 40 Hz.  A /clock with every
+        set would tick at tens of kHz of wall time there, for no reader to follow, and
+        cost a third of the publishing (bench/: ...).
         """
         outbox = self._outbox
+        if self._batch_clock_ns is not None and self._clock_pub is not None:
+            self._clock_pub.publish(self._messages.clock(self._batch_clock_ns))
+        self._batch_clock_ns = None
         for publisher, message in outbox:
             publisher.publish(message)
         outbox.clear()
@@ -1204,24 +1236,30 @@ def _K(stepper: AnyStepper) -> float:  # noqa: N802 (the paper's name)
     return stepper.model.K if isinstance(stepper, ChainStepper) else stepper.K
 
 
-def joint_values(stepper: AnyStepper, wrench: Wrench
-                 ) -> tuple[list[float], list[float], list[float]]:
+def joint_values(stepper: AnyStepper
+                 ) -> tuple[list[float], list[float], list[float], Wrench]:
     """
-    Return the positions, velocities and efforts of ``joint_states``: hinges, then drive.
+    Return the positions, velocities and efforts of ``joint_states`` and the wrench.
 
-    One link: ``hinge`` is theta [rad], theta dot [rad/s] and the spring's torque on the rod
-    [N m].  A chain: ``hinge_i`` is joint i's angle (link i against link i - 1, link 0
-    against the rest direction), its rate and its spring's torque on link i.  ``drive``:
-    y0 sin(omega t) [m], its rate [m/s], and the actuator's force along y [N], which the
-    massless rod or chain makes equal and opposite to the medium's ``force_y``.
+    Hinges, then drive.  One link: ``hinge`` is theta [rad], theta dot [rad/s] and the
+    spring's torque on the rod [N m] (one compiled call, :meth:`Stepper.sample`).  A chain:
+    ``hinge_i`` is joint i's angle (link i against link i - 1, link 0 against the rest
+    direction), its rate and its spring's torque on link i.  ``drive``: y0 sin(omega t) [m],
+    its rate [m/s], and the actuator's force along y [N], which the massless rod or chain
+    makes equal and opposite to the medium's ``force_y``.
     """
+    if isinstance(stepper, Stepper):
+        theta, theta_dot, position, velocity, torque, wrench = stepper.sample()
+        return [theta, position], [theta_dot, velocity], [torque, -wrench.force_y], wrench
+    wrench = stepper.wrench()
     if isinstance(stepper, ChainStepper):
         return ([*stepper.joint_angles.tolist(), stepper.hinge_position],
                 [*stepper.joint_rates.tolist(), stepper.hinge_velocity],
-                [*stepper.spring_torques.tolist(), -wrench.force_y])
+                [*stepper.spring_torques.tolist(), -wrench.force_y], wrench)
+    # A stand-in for the one-link stepper (the tests' wrappers): its properties.
     return ([stepper.theta, stepper.hinge_position],
             [stepper.theta_dot, stepper.hinge_velocity],
-            [stepper.spring_torque, -wrench.force_y])
+            [stepper.spring_torque, -wrench.force_y], wrench)
 
 
 def chain_points(stepper: AnyStepper) -> list[tuple[float, float]]:
