@@ -138,9 +138,8 @@ BARE_UNPACED = textwrap.dedent("""
     from geometry_msgs.msg import WrenchStamped
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
-    import time
-    # objects, bytes (the sim's CDR packing), batch (and its outbox), or sparse-clock (and
-    # /clock at most once per ms of wall time, not with every set).
+    # objects, bytes (the sim's CDR packing), batch (and its outbox), or batch-clock (and
+    # /clock once per batch, before it, as the sim does, not with every set).
     mode = sys.argv[1]
     rclpy.init()
     node = rclpy.create_node('bare_loop')
@@ -153,7 +152,6 @@ BARE_UNPACED = textwrap.dedent("""
     packed = SimMessages('')
     names = ('hinge', 'drive')
     outbox = []
-    last_clock = 0.0
     stepper = Stepper(FlapperConfig())
     k = 0
     try:
@@ -173,12 +171,13 @@ BARE_UNPACED = textwrap.dedent("""
                     thrust.wrench.force.x, thrust.wrench.force.y = w.force_x, w.force_y
                     thrust_pub.publish(thrust)
                     continue
-                if mode != 'sparse-clock' or time.monotonic() - last_clock >= 0.001:
-                    last_clock = time.monotonic()
+                if mode != 'batch-clock':
                     outbox.append((clock_pub, packed.clock(ns)))
                 outbox += [(joint_pub, packed.joints(ns, names, positions, velocities, efforts)),
                            (thrust_pub, packed.wrench(ns, w))]
                 if mode == 'bytes' or len(outbox) >= 100:
+                    if mode == 'batch-clock':
+                        clock_pub.publish(packed.clock(ns))
                     for publisher, message in outbox:
                         publisher.publish(message)
                     outbox.clear()
@@ -377,8 +376,11 @@ def one_run(context, sim, joint, thrust, args, env) -> None:
     clock = ('/clock', Clock)
 
     def sim_time(meter):
-        msg = meter.last('/clock')
-        return msg.clock.sec + 1e-9 * msg.clock.nanosec
+        # The newest joint_states' stamp: on the 10 ms grid, so the messages published in
+        # the window are exactly its simulated span over 10 ms (/clock, which a reader is
+        # there for too, goes out once per batch unpaced).
+        stamp = meter.last('/joint_states').header.stamp
+        return stamp.sec + 1e-9 * stamp.nanosec
 
     media = (('granular', 'flapper.yaml'), ('viscous', 'viscous.yaml'))
     granular_core = granular_calls = None
@@ -411,7 +413,7 @@ def one_run(context, sim, joint, thrust, args, env) -> None:
         return
     for mode, label in (('objects', 'message objects'), ('bytes', 'serialised (CdrLayout)'),
                         ('batch', 'serialised, published 100 at a time (the outbox)'),
-                        ('sparse-clock', 'the same, /clock at most once per ms of wall')):
+                        ('batch-clock', 'the same, /clock once per batch (the sim)')):
         rates, cpu, rtf = measure(context, [sys.executable, '-c', BARE_UNPACED, mode],
                                   [joint, thrust, clock], args.seconds, env, stamp_of=sim_time)
         rate = rtf * 1000 / cpu

@@ -1054,8 +1054,9 @@ class SimNode(Node):
         ``use_sim_time`` reader's clock is never behind a message it has received, and
         ticks at 50 Hz of wall time or more (a batch is at most a tick of
         :data:`TICK_BUDGET`), above ``ros2 bag play --clock``'s 40 Hz.  A /clock with every
-        set would tick at tens of kHz of wall time there, for no reader to follow, and
-        cost a third of the publishing (bench/: ...).
+        set would tick at 10 kHz of wall time there, for no reader to follow, and is a
+        third of the publishes (bench/: a bare loop publishing the sim's way took 1.13x the
+        steps per CPU second with /clock once per batch).
         """
         outbox = self._outbox
         if self._batch_clock_ns is not None and self._clock_pub is not None:
