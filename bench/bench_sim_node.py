@@ -26,40 +26,49 @@ gaps between their DDS reception times [ms], and the CPU the process uses [cores
    ``EventsExecutor``, (1c.) from a thread that sleeps to each due instant (the sim's way);
 2. ``sim`` publishing ``joint_states`` and ``~/thrust`` at 1 kHz in real time (issue 15:
    both at >= 99 % of 1 kHz, gaps p99 <= 2 ms, <= 0.3 core);
-3. the core alone: ``Stepper.step(1 ms)`` in a loop, the most ``sim`` can do at full speed
-   (steps per CPU second, so that the comparison with 4. holds on a loaded machine);
+3. the core alone: ``Stepper.step(1 ms)`` in a loop, one Python call a step, what the
+   issue's "core alone" was (steps per CPU second, so that the comparison with 4. holds on
+   a loaded machine); and ``Stepper.advance(1 ms, 10)``, the compiled runs of steps the
+   sim now takes to each message, the most it could do with nothing published;
 4. ``sim`` with ``real_time_factor`` 0, 1 ms step, 100 Hz of simulated time (issue 15:
-   >= 100x real time, >= 80 % of the core alone; and whether every message arrived);
+   >= 100x real time, >= 80 % of the core alone; and whether every message arrived,
+   counted against the span of the ``joint_states`` stamps, exact on their 10 ms grid);
 5., 6. the same two for the viscous fluid (``config/viscous.yaml``), whose core is cheaper;
-7. a bare rclpy loop, no executor: the granular core stepped 1 ms at a time, publishing
-   ``/clock``, ``joint_states`` and a ``WrenchStamped`` every 10 steps as the node does,
+7. a bare rclpy loop, no executor: the granular core advanced to each message as the sim
+   does, publishing ``/clock``, ``joint_states`` and a ``WrenchStamped`` every 10 steps,
    as message objects (what a plain rclpy node does), serialised by the sim's
-   ``CdrLayout``, serialised and published 100 at a time (the sim's outbox), and the
-   same with ``/clock`` at most once per ms of wall time (an option not taken: the sim
-   publishes ``/clock`` with every set of messages).
+   ``CdrLayout``, serialised and published 100 at a time (the sim's outbox), and the same
+   with ``/clock`` once per batch (the sim's way, unpaced).
 
-Measured on a 2-core machine shared with other sessions (load average 4-8, so the
-processes got 0.1-0.5 core; wall rates there are the scheduler's, the per-CPU figures
-compare).  Micro-measurements: a publish of a message object to a reader in another
-process cost 18-32 us of the thread's CPU (13 without a reader), of which rclpy's
-conversion of the message is 9-13 us; the serialised bytes 10-19 us (3-5 without a
-reader); packing them 1-2 us.  Each publish woke the reader, which preempted the
-publisher: 6.9 involuntary context switches per set of three messages published one by
-one, 1.7 when published 100 at a time.
+``--cases 2,3,4`` runs only those (3 whenever 4 or 7 is asked for: their ratios).
 
-``--seconds 5 --repeat 2``, load average 7.5 then 6.3 (run 1 / run 2):
+Measured on a 2-core machine shared with other sessions, whose speed varied by 3-4x
+within minutes (the core alone 26k-104k steps per CPU second): the ratios within a run
+compare, wall rates are the scheduler's.  Micro-measurements: a publish of a message
+object to a reader in another process cost 18-32 us of the thread's CPU (13 without a
+reader), of which rclpy's conversion of the message is 9-13 us; the serialised bytes
+10-19 us (3-5 without a reader); packing them 1-2 us.  Each publish woke the reader,
+which preempted the publisher: 6.9 involuntary context switches per set of three
+messages published one by one, 1.7 when published 100 at a time.  ``Stepper.step`` is
+17-27 us of Python around 2-4 us of compiled code; ``Stepper.advance`` 1.9 us a step in
+calls of 10, 6.4 us in calls of 1.
 
-- 1 kHz, bare: rclpy timer 114 / 693 Hz at 0.10 / 0.39 core (gaps p99 43 / 5.5 ms);
-  ``EventsExecutor`` 190 / 743 Hz at 0.09 / 0.20 core (p99 30 / 7.7 ms); a thread
-  sleeping to each due instant 1003 / 1000 Hz at 0.10 / 0.22 core (p99 21 / 6.5 ms);
-- 1 kHz, sim: 958 / 1000 Hz on both topics at 0.10 / 0.32 core, gaps p50 0.01 / 0.38,
-  p90 0.04 / 2.8, p99 31 / 5.5, max 59 / 21 ms;
-- rtf 0, granular, steps per CPU second: the core alone 36k / 41k; the sim 19k / 23k
-  (54 % / 56 % of the core alone, every message received); bare loops: message objects
-  41 % / 31 %, serialised 52 % / 41 %, serialised in batches 68 % / 58 %, and with
-  ``/clock`` once per wall ms 69 % / 60 % (so that option would gain little).  The sim on
-  main, in the same conditions (an rclpy subscriber in another process): 6-9k steps per
-  CPU second, against 15-18k for this one.
+``--seconds 5 --repeat 2``, load average 4.9 then 5.4 (run 1 / run 2):
+
+- 1 kHz, bare: rclpy timer 755 / 936 Hz at 0.21 / 0.26 core (gaps p99 8.5 / 3.7 ms);
+  ``EventsExecutor`` 869 / 964 Hz at 0.13 / 0.16 core (p99 6.4 / 3.1 ms); a thread
+  sleeping to each due instant 1000 / 1000 Hz at 0.10 / 0.10 core (p99 6.4 / 2.4 ms);
+- 1 kHz, sim: 1000 / 1000 Hz on both topics at 0.17 / 0.14 core, gaps p50 1.00 / 1.00,
+  p90 1.06 / 1.05, p99 2.9 / 1.6, max 8.1 / 5.5 ms (before the real-time priority and
+  the compiled steps, the same day at load 1.7: p99 3.1 ms at 0.40 core);
+- rtf 0, granular: the core alone 103k / 99k steps per CPU second (805k-837k in advance
+  calls); the sim 117x / 325x real time on 0.57 / 1.15 core, 205k / 283k steps per CPU
+  second, 198 % / 286 % of the core alone (24 % / 35 % of its advance calls), every
+  message received; viscous 161x / 201x, 245 % / 249 %.  Bare loops, against the core
+  alone: message objects 107 % / 113 %, serialised 142 % / 218 %, batched 159 % / 120 %,
+  with /clock once per batch 179 % / 178 %: the sim is at the bound of publishing this
+  way.  Before (Stepper.step per step, /clock with every set; the same day, load 1.7-4):
+  7.8x real time, 32 % of the core alone; the bare loops 24-44 %.
 
 ``--repeat N`` runs the whole set N times, interleaved, for the spread on a loaded machine.
 """
