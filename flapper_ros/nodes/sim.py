@@ -1012,7 +1012,7 @@ class SimNode(Node):
         self._clock_ns = self._clock_base_ns + round(self._clock_steps * self._step_s * NS_PER_S)
 
     def _queue_state(self) -> None:
-        """Queue the state's messages (see _flush), with /clock at their stamp first."""
+        """Queue the state's messages, with /clock at their stamp first (see _flush)."""
         ns = self._clock_ns
         stepper, messages, outbox = self._stepper, self._messages, self._outbox
         positions, velocities, efforts, wrench = joint_values(stepper)
@@ -1051,7 +1051,7 @@ class SimNode(Node):
 
         ``/clock``: paced, with every set of messages, at their stamp and before them.
         Unpaced, once per batch, at the stamp of its newest set and before them all: so a
-        ``use_sim_time`` reader's clock is never behind a message it has received, and
+        ``use_sim_time`` reader's clock is never behind a state it has received, and
         ticks at 50 Hz of wall time or more (a batch is at most a tick of
         :data:`TICK_BUDGET`), above ``ros2 bag play --clock``'s 40 Hz.  A /clock with every
         set would tick at 10 kHz of wall time there, for no reader to follow, and is a
