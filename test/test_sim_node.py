@@ -832,3 +832,47 @@ def test_messages_due_faster_than_1_khz_go_out_once_a_millisecond(rclpy_context,
         assert stamps == [1_000_000 * k for k in range(1, 201)]
     finally:
         node.destroy_node()
+
+
+def fifo_permitted() -> bool:
+    """Whether this process may put a thread at SCHED_FIFO (tried on a scratch thread)."""
+    import os
+    import threading
+    permitted = []
+
+    def attempt() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+            permitted.append(True)
+        except OSError:
+            permitted.append(False)
+    thread = threading.Thread(target=attempt)
+    thread.start()
+    thread.join()
+    return permitted[0]
+
+
+def test_the_pacing_thread_is_real_time_only_while_paced_and_keeping_up(rclpy_context):
+    import os
+    # Its policy as the kernel reports it (field 41 of /proc/<tid>/stat).
+    node = SimNode(context=rclpy_context, parameter_overrides=[
+        Parameter('real_time_factor', value=1.0), Parameter('publish_rate', value=100.0)])
+    probe = Probe(rclpy_context)
+    probe.executor.add_node(node)
+    thread = node._alarm._thread
+
+    def policy() -> int:
+        stat = Path(f'/proc/self/task/{thread.native_id}/stat').read_text()
+        return int(stat.rsplit(')', 1)[1].split()[38])
+    try:
+        paced = os.SCHED_FIFO if fifo_permitted() else os.SCHED_OTHER
+        probe.spin_until(lambda: thread.native_id is not None and node._stepper.steps > 100)
+        probe.spin_until(lambda: policy() == paced)
+        # Flat out it would take a core from everything else: normal priority.
+        assert probe.set_parameter('real_time_factor', 0.0).successful
+        probe.spin_until(lambda: policy() == os.SCHED_OTHER and node._stepper.steps > 5000)
+        assert probe.set_parameter('real_time_factor', 1.0).successful
+        probe.spin_until(lambda: policy() == paced)
+    finally:
+        probe.close()
+        node.destroy_node()
