@@ -22,6 +22,12 @@ and the rate variable jumps, and at the end of each actuation period, so that ev
 mean wrench is integrated exactly over that period.  Parameters changed with
 :meth:`Stepper.reconfigure` take effect from the next step: the phase is carried over, so the
 actuation stays continuous in phase when amplitude or frequency change.
+
+``Stepper.advance(dt, count)`` takes many steps in one compiled call (:func:`_plain_steps`,
+a port of the Python path's arithmetic for the steps that reach no boundary and need no
+fallback; those go through ``step``), and ``Stepper.sample()`` reads the published state in
+one: the same numbers to the bit, a tenth of the time (test_stepper compares them; a change
+to ``dynamics._predict``, ``dynamics._step`` or ``Stepper.step`` must be made in the port).
 """
 
 from __future__ import annotations
