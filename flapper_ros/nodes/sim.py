@@ -64,8 +64,10 @@ Publications (every stamp is simulated time, the time on ``/clock``):
 - ``~/mean_thrust``: the same wrench averaged over each completed actuation period, once per
   period, stamped at the period's end (``force.x = -F``).
 - ``/clock`` (``rosgraph_msgs/Clock``), unless ``publish_clock`` is false (then another
-  source, Gazebo or ``ros2 bag play --clock``, may own it): once per publication, and after
-  ``~/step``.  It starts at 0 and never goes back: ``~/reset``
+  source, Gazebo or ``ros2 bag play --clock``, may own it): paced, with every publication,
+  at its stamp and before it; unpaced (``real_time_factor`` 0), once per batch of
+  publications, at its newest stamp and before them (at 50 Hz of wall time or more, see
+  ``SimNode._flush``); and after ``~/step``.  It starts at 0 and never goes back: ``~/reset``
   restarts the flapper (its own time, in the diagnostics, goes back to 0), not the clock.
 - ``~/markers`` (``visualization_msgs/MarkerArray``): the rod (a line strip through the
   chain's joints) and an arrow for the medium's force, at most 30 per wall second (they
@@ -111,7 +113,20 @@ instant) delivered 290 Hz of 1000 at 0.26-0.29 core (an executor turn per tick, 
 ``EventsExecutor`` 280-540 Hz at 0.18-0.21 core, and in rclpy 7.1 it has no guard
 conditions (which ``~/step`` needs) and did not stop on SIGINT; a thread sleeping to each
 due instant 1000 Hz at 0.19-0.24 core, with the smallest gaps (p50 0.04-0.15 ms, p99
-8-10 ms on that machine, whose load average was 5-6).  A backlog is caught
+8-10 ms on that machine, whose load average was 5-6).  The thread's wake-ups, measured
+on a 2-core machine at load average 3-4 (a loop of 1 ms waits, lateness p50 / p99):
+``Condition.wait`` 0.12-0.15 / 1.3-3.0 ms, ``time.sleep`` 0.12 / 1.5-2.9 ms,
+``Event.wait`` 0.13 / 3.7 ms; a timer slack of 1 ns (``prctl``) 0.07-0.09 / 2.9-3.0 ms;
+sleeping to 0.2 ms before the due instant, then spinning, 0.001 / 3.1 ms, at 0.2 core of
+spinning; ``SCHED_FIFO`` 0.07 / 0.13 ms.  Only real-time priority helps where it matters,
+at the tail (the scheduler's latency under load), so the thread asks for it (the lowest
+``SCHED_FIFO`` priority, which any real-time controller outranks) while it is paced and
+busy less than half the time, and drops it when behind or unpaced (a real-time thread
+flat out would starve the rest of the machine); where the OS refuses (``ulimit -r`` 0,
+no ``CAP_SYS_NICE``) it logs that once and goes on at normal priority.  In the node, at
+1 kHz with a reader in another process, the tick's lateness p90 went from 3.9 to
+0.11-0.14 ms; what remains at the tail is publishes that block on DDS's locks, which
+threads at normal priority (DDS's own, the reader's) hold.  A backlog is caught
 up in whole steps up to :data:`MAX_LAG` wall seconds; beyond that the node gives up the
 excess (``slipped`` in the diagnostics) instead of spiralling.  A solver failure or a
 state beyond the model's own bounds (:meth:`~flapper_ros.core.stepper.Stepper.check_state`:
@@ -128,6 +143,7 @@ import copy
 from dataclasses import dataclass, fields
 import functools
 import math
+import os
 import sys
 import threading
 import time
@@ -193,7 +209,7 @@ MIN_REARM_NS = 20_000
 OUTBOX = 100
 # How long the pacing thread waits for a callback of another thread to take the lock [s].
 YIELD = 0.0005
-# Steps between two readings of the wall clock in a tick (a step takes 10 us or more).
+# Steps between two readings of the wall clock in a tick (a step takes 2 us or more).
 CHECK_EVERY = 16
 # Largest backlog caught up [wall s]; beyond it the excess is given up and reported.  A
 # second covers the hiccups of a loaded machine (a process not scheduled for a few hundred
@@ -438,6 +454,32 @@ class PacingThread:
         self.delay_ns = 0  # the delay of the last arming
         self._thread = threading.Thread(target=self._run, name='flapper_sim pacing',
                                         daemon=True)
+        # Whether the thread runs at real-time priority, and whether the OS may allow it.
+        self._realtime = False
+        self._may_realtime = hasattr(os, 'sched_setscheduler')
+
+    def prioritise(self, wanted: bool) -> bool | None:
+        """
+        Run the pacing thread at real-time priority (``SCHED_FIFO``, its lowest) or not.
+
+        Called from the pacing thread (elsewhere it does nothing).  Where the OS refuses
+        (no ``CAP_SYS_NICE`` and ``ulimit -r`` 0) the thread stays at normal priority; that
+        refusal returns False, once.  Otherwise return None.
+        """
+        if (wanted == self._realtime or not self._may_realtime
+                or threading.current_thread() is not self._thread):
+            return None
+        try:
+            if wanted:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(
+                    os.sched_get_priority_min(os.SCHED_FIFO)))
+            else:
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            self._may_realtime = False
+            return False
+        self._realtime = wanted
+        return None
 
     def start(self) -> None:
         if self._thread.ident is None and not self._stopped:
@@ -561,6 +603,9 @@ class SimNode(Node):
         self._step_job: object | None = None
         # Messages of the steps taken, not yet published: (publisher, message) (see _flush).
         self._outbox: list[tuple[Publisher, Any]] = []
+        # Unpaced, the stamp of the newest set of messages in the outbox, whose /clock goes
+        # out first when it is published (see _flush); None when there is none.
+        self._batch_clock_ns: int | None = None
 
         # Sim time: integer nanoseconds since start, so stamps are exact and never go back.
         self._clock_ns = 0
@@ -592,8 +637,11 @@ class SimNode(Node):
     def _warm_up(self) -> None:
         # The compiled kernels load on their first call (about a second); take that on a
         # scratch copy now, before pacing starts, not in the first paced steps.
+        scratch, dt = copy.deepcopy(self._stepper), self._settings.time_step
         try:
-            copy.deepcopy(self._stepper).step(self._settings.time_step)
+            scratch.step(dt)
+            if isinstance(scratch, Stepper):
+                scratch.advance(dt, 1)
         except SolverError:
             pass  # the real run will meet it and fault with the reason
 
@@ -839,36 +887,49 @@ class SimNode(Node):
         pacer.took(done)
         if not self._running():
             return
-        if done == due and self._settings.real_time_factor > 0.0:
-            self._wake_at_next_message()
+        on_time = done == due and self._settings.real_time_factor > 0.0
+        if on_time:
+            delay = self._wake_at_next_message()
         else:
             # Unpaced, or behind (the tick's budget ran out): come back as soon as the
             # executor has served everything else.
             self._rearm(0.0)
+        # Real-time priority only while keeping up with time to spare (busy less than half
+        # the time): a thread behind, or flat out, would take a core from everything else.
+        if self._alarm.prioritise(on_time and time.monotonic() - start < delay) is False:
+            self.get_logger().info(
+                'real-time scheduling (SCHED_FIFO) is not permitted here (ulimit -r is 0): '
+                'pacing at normal priority, its wake-ups as late as the load makes them')
 
     def _take(self, count: int, deadline: float) -> int:
         """Take up to ``count`` steps, publishing what falls due, until ``deadline``."""
         done = 0
+        check = CHECK_EVERY
         # A signal may shut the context down meanwhile; main() takes the failed publish for
-        # the clean stop it is (context.ok() costs 5 us, too much to ask at every step).
-        # The wall clock is read once per CHECK_EVERY steps: a step takes 10 us or more.
-        while done < count and self._advance():
-            done += 1
-            if done % CHECK_EVERY == 0 and time.monotonic() > deadline:
-                break
+        # the clean stop it is (context.ok() costs 5 us, too much to ask at every message).
+        # The wall clock is read once per CHECK_EVERY steps: a step takes 2 us or more.
+        while done < count and self._fault is None:
+            done += self._advance(count - done)
+            if done >= check:
+                check = done + CHECK_EVERY
+                if time.monotonic() > deadline:
+                    break
         return done
 
-    def _wake_at_next_message(self) -> None:
+    def _wake_at_next_message(self) -> float:
         """
         Re-arm the timer to the wall instant at which the next wake's messages fall due.
 
         A wake is one message, or as many as fit in :data:`MIN_TICK` when messages are due
         faster than that: each then leaves when its simulated time is due, not in bursts.
+        Return the delay [wall s].
         """
         every = self._every
         to_message = every - self._index % every
         steps = to_message + (self._messages_per_wake - 1) * every
-        self._rearm(self._pacer.wall_after(steps) - time.monotonic())
+        delay = self._pacer.wall_after(steps) - time.monotonic()
+        self._rearm(delay)
+        return delay
 
     def _rearm(self, delay: float) -> None:
         # Rounded up, and a microsecond late rather than a nanosecond early: a wake just
@@ -895,30 +956,39 @@ class SimNode(Node):
         self._alarm.stop()
         super().destroy_node()
 
-    def _advance(self) -> bool:
-        """Take one integration step and publish what falls due; False on a fault."""
-        stepper = self._stepper
+    def _advance(self, limit: int) -> int:
+        """
+        Take up to ``limit`` steps, to the next message at most, and queue what falls due.
+
+        One call of the core for them all (:meth:`Stepper.advance`, which stops after a step
+        that ends a period, for ``~/mean_thrust``; a chain takes one step a call).  Return
+        the steps taken; on a fault (then set) the steps before it count.
+        """
+        stepper, every = self._stepper, self._every
+        before = stepper.steps
         try:
-            stepper.step(self._step_s)
+            if isinstance(stepper, Stepper):
+                stepper.advance(self._step_s, min(limit, every - self._index % every))
+            else:
+                stepper.step(self._step_s)
         except SolverError as err:
-            self._set_fault(f'solver failed at t = {stepper.time:.9g} s: {err}')
-            return False
-        # The stepper refuses a step to a state that is not finite (check_state); this
-        # guards the published angle against a stepper that does not, at one multiply.
+            return self._fault_after(stepper.steps - before,
+                                     f'solver failed at t = {stepper.time:.9g} s: {err}')
+        done = stepper.steps - before
+        # The steppers refuse a step to a state that is not finite (check_state); this
+        # guards the published angle against one that does not, at one multiply.  The step
+        # that made it is not counted (nor published).
         if isinstance(stepper, ChainStepper):
             if not np.isfinite(stepper.link_angles).all():
-                self._set_fault(f'state is not finite at t = {stepper.time:.9g} s: '
-                                f'{self._state()}')
-                return False
+                return self._fault_after(done - 1, f'state is not finite at t = '
+                                         f'{stepper.time:.9g} s: {self._state()}')
         elif not math.isfinite(stepper.theta):
-            self._set_fault(f'state is not finite at t = {stepper.time:.9g} s: '
-                            f'theta = {stepper.theta!r}, theta_dot = {stepper.theta_dot!r}')
-            return False
-        self._index += 1
-        self._clock_steps += 1
-        self._clock_ns = self._clock_base_ns + round(self._clock_steps * self._step_s * NS_PER_S)
+            return self._fault_after(done - 1, f'state is not finite at t = {stepper.time:.9g} '
+                                     f's: theta = {stepper.theta!r}, theta_dot = '
+                                     f'{stepper.theta_dot!r}')
+        self._count(done)
         outbox = self._outbox
-        if self._index % self._every == 0:
+        if self._index % every == 0:
             self._queue_state()
         if stepper.periods != self._periods:
             self._periods = stepper.periods
@@ -927,17 +997,32 @@ class SimNode(Node):
                                self._messages.wrench(self._clock_ns, stepper.period_mean)))
         if len(outbox) >= self._outbox_size:
             self._flush()
-        return True
+        return done
+
+    def _fault_after(self, steps: int, reason: str) -> int:
+        """Count the ``steps`` taken before a fault, then fault; return them."""
+        self._count(steps)
+        self._set_fault(reason)
+        return steps
+
+    def _count(self, steps: int) -> None:
+        """Advance the step counters and the clock by ``steps`` steps taken."""
+        self._index += steps
+        self._clock_steps += steps
+        self._clock_ns = self._clock_base_ns + round(self._clock_steps * self._step_s * NS_PER_S)
 
     def _queue_state(self) -> None:
-        """Queue the state's messages (see _flush), with /clock at their stamp first."""
+        """Queue the state's messages, with /clock at their stamp first (see _flush)."""
         ns = self._clock_ns
         stepper, messages, outbox = self._stepper, self._messages, self._outbox
-        wrench = stepper.wrench()
+        positions, velocities, efforts, wrench = joint_values(stepper)
         if self._clock_pub is not None:
-            outbox.append((self._clock_pub, messages.clock(ns)))
-        outbox.append((self._joint_pub, messages.joints(ns, self._joint_names,
-                                                        *joint_values(stepper, wrench))))
+            if self._outbox_size == 1:
+                outbox.append((self._clock_pub, messages.clock(ns)))
+            else:
+                self._batch_clock_ns = ns
+        outbox.append((self._joint_pub, messages.joints(ns, self._joint_names, positions,
+                                                        velocities, efforts)))
         outbox.append((self._thrust_pub, messages.wrench(ns, wrench)))
         self._published += 1
         wall = time.monotonic()
@@ -963,8 +1048,20 @@ class SimNode(Node):
         backlog caught up in bursts overran the shared-memory queue of a slow reader (a
         Python executor taking one message per turn), and what it lost went past the
         writer's history before DDS repaired it (test_bag_truth's probe at 1 kHz).
+
+        ``/clock``: paced, with every set of messages, at their stamp and before them.
+        Unpaced, once per batch, at the stamp of its newest set and before them all: so a
+        ``use_sim_time`` reader's clock is never behind a state it has received, and
+        ticks at 50 Hz of wall time or more (a batch is at most a tick of
+        :data:`TICK_BUDGET`), above ``ros2 bag play --clock``'s 40 Hz.  A /clock with every
+        set would tick at 10 kHz of wall time there, for no reader to follow, and is a
+        third of the publishes (bench/: a bare loop publishing the sim's way took 1.13x the
+        steps per CPU second with /clock once per batch).
         """
         outbox = self._outbox
+        if self._batch_clock_ns is not None and self._clock_pub is not None:
+            self._clock_pub.publish(self._messages.clock(self._batch_clock_ns))
+        self._batch_clock_ns = None
         for publisher, message in outbox:
             publisher.publish(message)
         outbox.clear()
@@ -1032,11 +1129,7 @@ class SimNode(Node):
         try:
             while done < count and self._fault is None:
                 with self._alarm.exclusive():
-                    deadline = time.monotonic() + STEP_SLICE
-                    while done < count and self._advance():
-                        done += 1
-                        if time.monotonic() > deadline:
-                            break
+                    done += self._take(count - done, time.monotonic() + STEP_SLICE)
                     self._flush()
                 if done < count and self._fault is None:
                     await self._next_turn()
@@ -1144,24 +1237,30 @@ def _K(stepper: AnyStepper) -> float:  # noqa: N802 (the paper's name)
     return stepper.model.K if isinstance(stepper, ChainStepper) else stepper.K
 
 
-def joint_values(stepper: AnyStepper, wrench: Wrench
-                 ) -> tuple[list[float], list[float], list[float]]:
+def joint_values(stepper: AnyStepper
+                 ) -> tuple[list[float], list[float], list[float], Wrench]:
     """
-    Return the positions, velocities and efforts of ``joint_states``: hinges, then drive.
+    Return the positions, velocities and efforts of ``joint_states`` and the wrench.
 
-    One link: ``hinge`` is theta [rad], theta dot [rad/s] and the spring's torque on the rod
-    [N m].  A chain: ``hinge_i`` is joint i's angle (link i against link i - 1, link 0
-    against the rest direction), its rate and its spring's torque on link i.  ``drive``:
-    y0 sin(omega t) [m], its rate [m/s], and the actuator's force along y [N], which the
-    massless rod or chain makes equal and opposite to the medium's ``force_y``.
+    Hinges, then drive.  One link: ``hinge`` is theta [rad], theta dot [rad/s] and the
+    spring's torque on the rod [N m] (one compiled call, :meth:`Stepper.sample`).  A chain:
+    ``hinge_i`` is joint i's angle (link i against link i - 1, link 0 against the rest
+    direction), its rate and its spring's torque on link i.  ``drive``: y0 sin(omega t) [m],
+    its rate [m/s], and the actuator's force along y [N], which the massless rod or chain
+    makes equal and opposite to the medium's ``force_y``.
     """
+    if isinstance(stepper, Stepper):
+        theta, theta_dot, position, velocity, torque, wrench = stepper.sample()
+        return [theta, position], [theta_dot, velocity], [torque, -wrench.force_y], wrench
+    wrench = stepper.wrench()
     if isinstance(stepper, ChainStepper):
         return ([*stepper.joint_angles.tolist(), stepper.hinge_position],
                 [*stepper.joint_rates.tolist(), stepper.hinge_velocity],
-                [*stepper.spring_torques.tolist(), -wrench.force_y])
+                [*stepper.spring_torques.tolist(), -wrench.force_y], wrench)
+    # A stand-in for the one-link stepper (the tests' wrappers): its properties.
     return ([stepper.theta, stepper.hinge_position],
             [stepper.theta_dot, stepper.hinge_velocity],
-            [stepper.spring_torque, -wrench.force_y])
+            [stepper.spring_torque, -wrench.force_y], wrench)
 
 
 def chain_points(stepper: AnyStepper) -> list[tuple[float, float]]:
