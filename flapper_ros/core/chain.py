@@ -70,14 +70,17 @@ __all__ = ['ChainModel', 'ChainSteadyState', 'ChainStepper', 'LinkWrench', 'Solv
 MEDIA = ('granular', 'viscous')
 MAX_LINKS = 200
 MAX_HALVINGS = 6
-MAX_SNAP = math.pi / 4  # the longest first step of a stroke (see integrate)
+MAX_SNAP = math.pi / 4  # the longest snap (see snap)
+SNAP_TOL = 1e-7  # the snap's ends found to this, in phase (see snap)
 
 # The model as the kernels take it: kind, sin^2 gamma0, weight, 1/gamma, springs.
 KernelArgs = tuple[int, float, float, float, np.ndarray]
 # Stage rates ``(w1, w2)`` of one Radau step.
 Stages = tuple[np.ndarray, np.ndarray]
-# Stage rates by step number, from an earlier pass over the same steps (Newton's start).
+# Stage rates by step number, from an earlier pass over the same steps (Newton's start);
+# under SNAP_HINT, ``([fold, jump], [])`` of the pass's last snap (see snap).
 Warm = dict[int, Stages]
+SNAP_HINT = -1
 # ``(t, link angles)`` after each step of a pass.
 Trace = list[tuple[float, np.ndarray]]
 # What :func:`~flapper_ros.core.chain_kernels.chain_radau` returns.
@@ -230,11 +233,15 @@ def _start(model: ChainModel) -> float:
 
 def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: Sequence[float],
               sigma: float, sensitivity: bool = False, warm: Warm | None = None,
-              trace: Trace | None = None
+              trace: Trace | None = None, snap_tol: float = SNAP_TOL
               ) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float], np.ndarray | None,
                          int]:
     """
     Take Radau steps of the given sizes from ``(t, x, w)`` within one stroke.
+
+    A granular step that finds no balance (a soft chain snapping, see :func:`snap`) is
+    replaced by the snap, resolved on the continuous travel to ``snap_tol`` in phase; the
+    steps go on from the snap's end to the next node of the grid.
 
     :param warm: stage rates by step number from an earlier pass over the same steps, as
         Newton's starting point; updated.
@@ -246,51 +253,74 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
     monodromy = np.eye(n) if sensitivity else None
     iterations = 0
     k = 0
-    last: tuple[float, np.ndarray, np.ndarray] | None = None  # the last step's h, stages
+    node = t  # where step k of the grid starts; t is past it after a snap
+    last: tuple[float, float, Stages] | None = None  # the last step's start, h, stages
     while k < len(steps):
-        h, merged = steps[k], 0
-        while True:
-            guess = None if warm is None or merged else warm.get(k)
-            if guess is None and last is not None:
-                # The last step's stage rates, extrapolated linearly: Newton's start.
-                hp, w1p, w2p = last
-                slope = (w2p - w1p) / ((1.0 - ck.C1) * hp)
-                guess = (w2p + slope * (ck.C1 * h), w2p + slope * h)
-            try:
-                x_new, w, wrench, sens, used, stages = _step(model, t, x, w, h, sigma,
-                                                             sensitivity, guess, 0)
-                break
-            except SolverError:
-                # Near a stroke's start halving cannot help (a shorter step needs larger
-                # rates): take the step and the next ones as one instead, of twice the
-                # length at each try.  A soft chain's springs can hold there more than the
-                # medium can give in the new stroke even at unbounded rates (no balance
-                # near the start, as measured at K = 0.1, N = 4): the chain snaps, which the
-                # quasi-static model resolves only over a finite travel of the driven end.
-                if not (model.strokes and h < MAX_SNAP and k + merged + 1 < len(steps)):
-                    raise
-                target = 2.0 * h
-                while h < target and k + merged + 1 < len(steps):
-                    merged += 1
-                    h += steps[k + merged]
+        full = t == node
+        h = steps[k] if full else node + steps[k] - t
+        guess = warm.get(k) if warm is not None and full else None
+        if guess is None and last is not None:
+            guess = _extrapolated(*last, t, h)
+        try:
+            x_new, w, wrench, sens, used, stages = _step(model, t, x, w, h, sigma,
+                                                         sensitivity, guess, 0)
+        except SolverError:
+            if not model.strokes:
+                raise
+            hint = warm.get(SNAP_HINT) if warm is not None else None
+            found = snap(model, t, x, w, h, sigma, snap_tol, sensitivity,
+                         None if hint is None else (float(hint[0][0]), float(hint[0][1])))
+            h, (x_new, w, wrench, sens, used, stages) = found[0], found[1]
+            if warm is not None:
+                warm[SNAP_HINT] = (np.array(found[2]), np.zeros(0))
+            full = False
         iterations += used
-        if warm is not None and stages is not None and not merged:
+        if warm is not None and stages is not None and full:
             warm[k] = stages
-        last = None if stages is None else (h, stages[0], stages[1])
+        last = None if stages is None else (t, h, stages)
         x = x_new
         total += wrench
         if monodromy is not None:
             monodromy = sens @ monodromy
         t += h
-        k += merged + 1
+        # On to the next node of the grid (after a snap, the first beyond its end).
+        node += steps[k]
+        k += 1
+        while k < len(steps) and node + steps[k] <= t + 1e-9 * steps[k]:
+            node += steps[k]
+            k += 1
+        if t > node + 1e-9 * h and k == len(steps):
+            raise SolverError(f'a snap of the chain crosses the end of the stroke (t={t!r})')
+        if t < node + 1e-9 * h:
+            t = node
         if trace is not None:
             trace.append((t, x.copy()))
     return x, w, (float(total[0]), float(total[1]), float(total[2])), monodromy, iterations
 
 
+def _extrapolated(t0: float, h0: float, stages: Stages, t: float, h: float) -> Stages:
+    """Stage rates of a step ``(t, h)``, linear in time through a step ``(t0, h0)``'s."""
+    w1, w2 = stages
+    slope = (w2 - w1) / ((1.0 - ck.C1) * h0)
+    return (w2 + slope * (t + ck.C1 * h - t0 - h0), w2 + slope * (t + h - t0 - h0))
+
+
 def _turning(model: ChainModel, t: float) -> bool:
     """Whether ``t`` is a turning point of the driven end (granular only)."""
     return model.strokes and abs(math.cos(t)) < 1e-9
+
+
+def _radau(model: ChainModel, t0: float, x0: np.ndarray, h: float, sigma: float,
+           sensitivity: bool, guess: Stages) -> tuple[_StepResult | None, int]:
+    """One Radau step from Newton's start ``guess``: its result (None if none), iterations."""
+    kind, mu2, weight, inv_gamma, springs = model.kernel_args
+    ok, w1, w2, _, x2, used, links1, links2, sens, _ = ck.chain_radau(
+        kind, mu2, weight, inv_gamma, springs, model.b, sigma, t0, h, x0, guess[0], guess[1],
+        sensitivity)
+    if not ok:
+        return None, used
+    wrench = h * (ck.A21 * _totals(links1) + ck.A22 * _totals(links2))
+    return (x2, w2, wrench, sens, used, (w1, w2)), used
 
 
 def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float, sigma: float,
@@ -302,44 +332,120 @@ def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float
         ``sensitivity`` dx/dx0 is the identity (as the kernel's), and the stage rates are
         None for a halved step.
     """
-    kind, mu2, weight, inv_gamma, springs = model.kernel_args
-
-    def attempt(h: float, w1: np.ndarray, w2: np.ndarray) -> _RadauResult:
-        return ck.chain_radau(kind, mu2, weight, inv_gamma, springs, model.b, sigma, t0, h,
-                              x0, w1, w2, sensitivity)
-
     first = (w0, w0) if guess is None else guess
-    result = attempt(h, *first)
-    used = result[5]
-    if not result[0] and model.strokes:
+    result, used = _radau(model, t0, x0, h, sigma, sensitivity, first)
+    if result is None and model.strokes:
         # Granular: where the springs hold nearly all the medium can give (the start of a
         # stroke) Newton's method converges from some points only. Try rest, a slow turn
         # against the stroke, then the stage angles of a longer step (whose rates are
         # smaller: easier) as continuation.
-        for trial in ((np.zeros(x0.size),) * 2, (np.full(x0.size, -sigma),) * 2, None):
+        trials: list[Stages | None] = [(np.zeros(x0.size),) * 2,
+                                       (np.full(x0.size, -sigma),) * 2, None]
+        for trial in trials:
             if trial is None:
                 for factor in (2.0, 4.0):
-                    longer = attempt(factor * h, *first)
-                    used += longer[5]
-                    if longer[0]:
-                        trial = (longer[1], longer[2])
+                    longer, spent = _radau(model, t0, x0, factor * h, sigma, False, first)
+                    used += spent
+                    if longer is not None:
+                        trial = longer[5]
                         break
                 else:
                     break
-            result = attempt(h, *trial)
-            used += result[5]
-            if result[0]:
+            result, spent = _radau(model, t0, x0, h, sigma, sensitivity, trial)
+            used += spent
+            if result is not None:
                 break
-    ok, w1, w2, x1, x2, _, links1, links2, sens, _ = result
-    if ok:
-        wrench = h * (ck.A21 * _totals(links1) + ck.A22 * _totals(links2))
-        return x2, w2, wrench, sens, used, (w1, w2)
+    if result is not None:
+        return result[:4] + (used, result[5])
     if depth >= MAX_HALVINGS or _turning(model, t0):
         raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r})')
     xa, wa, fa, sa, ia, _ = _step(model, t0, x0, w0, h / 2, sigma, sensitivity, None, depth + 1)
     xb, wb, fb, sb, ib, _ = _step(model, t0 + h / 2, xa, wa, h / 2, sigma, sensitivity, None,
                                   depth + 1)
     return xb, wb, fa + fb, (sb @ sa if sensitivity else np.eye(x0.size)), used + ia + ib, None
+
+
+def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, sigma: float,
+         tol: float = SNAP_TOL, sensitivity: bool = False,
+         hint: tuple[float, float] | None = None
+         ) -> tuple[float, _StepResult, tuple[float, float]]:
+    """
+    Resolve a soft granular chain's snap, where a step ``(t, h)`` from ``(x, w)`` failed.
+
+    Near a stroke's start a soft chain's quasi-static path ends at a fold: its springs then
+    hold more than any balance of the new stroke gives, and the chain must jump.  First the
+    fold: single steps from ``t``, of ``h / 2`` and halved at each failure down to ``tol``.
+    Then the jump: the shortest single Radau step from the fold that has a balance again,
+    its span doubled from ``max(h, MAX_SNAP / 64)`` until one does (up to ``MAX_SNAP``), then
+    bisected to ``tol``.  Both are found on the continuous travel, so the snap does not
+    depend on the step grid; the thrust moves by about ``tol / 3`` with them (measured at
+    K = 0.1, N = 8).  A ``hint``, ``(fold, jump)`` of a snap before, only brackets the jump
+    sooner.
+
+    :return: ``(span, step, (fold, jump))``: the span from ``t`` to the jump's end, the step
+        over it as :func:`_step`'s (the stage rates None), and where the fold and jump were.
+    :raises SolverError: if no step of up to ``MAX_SNAP`` has a balance.
+    """
+    n = x.size
+    spent = 0
+    fold, x_f, w_f, wrench, sens = t, x, w, np.zeros(3), np.eye(n)
+    guess: Stages = (w, w)
+    last: tuple[float, float, Stages] | None = None
+    s = 0.5 * h
+    while s > tol:
+        if last is not None:
+            guess = _extrapolated(*last, fold, s)
+        trial, used = _radau(model, fold, x_f, s, sigma, sensitivity, guess)
+        spent += used
+        if trial is None:
+            s *= 0.5
+            continue
+        x_f, w_f = trial[0], trial[1]
+        wrench = wrench + trial[2]
+        sens = trial[3] @ sens
+        last = (fold, s, trial[5])
+        fold += s
+
+    # Every try of the jump from all of _step's starts: Newton's method from the last
+    # success alone fails short of the shortest span (where a link's rate passes 0 the
+    # granular torque is flat in it).
+    def balanced(span: float, guess: Stages | None) -> _StepResult | None:
+        try:
+            return _step(model, fold, x_f, w_f, span, sigma, sensitivity, guess, MAX_HALVINGS)
+        except SolverError:
+            return None
+
+    # Bracket the jump: from the hint's, by steps growing fourfold, down or up; else
+    # doubled from max(h, MAX_SNAP / 64).
+    failed = 0.0
+    if hint is None:
+        span, step, growth = max(h, MAX_SNAP / 64.0), max(h, MAX_SNAP / 64.0), 2.0
+    else:
+        span, step, growth = hint[1] + tol, 2.0 * tol, 4.0
+    found = balanced(span, None)
+    while hint is not None and found is not None and span - step > 0.0:
+        trial = balanced(span - step, found[5])
+        if trial is None:
+            failed = span - step
+            break
+        span, found, step = span - step, trial, growth * step
+    while found is None:
+        failed, span, step = span, span + step, growth * step
+        if span > MAX_SNAP:
+            raise SolverError(f'no balance of the chain within {MAX_SNAP:.3g} rad of a snap '
+                              f'(t={fold!r})')
+        found = balanced(span, None)
+    while span - failed > tol:
+        middle = 0.5 * (failed + span)
+        trial = balanced(middle, found[5])
+        if trial is None:
+            failed = middle
+        else:
+            span, found = middle, trial
+    spent += found[4]  # the tries that failed are not counted
+    x_s, w_s, jump, jump_sens = found[:4]
+    return (fold - t + span, (x_s, w_s, wrench + jump, jump_sens @ sens, spent, None),
+            (fold, span))
 
 
 def _totals(links: np.ndarray) -> np.ndarray:
@@ -377,7 +483,8 @@ def _start_rates(model: ChainModel, t0: float, x0: np.ndarray, sigma: float = 1.
 
 def half_period(model: ChainModel, x0: Sequence[float] | np.ndarray, steps: Sequence[float],
                 sensitivity: bool = False, warm: Warm | None = None,
-                trace: Trace | None = None) -> tuple[np.ndarray, float, np.ndarray | None]:
+                trace: Trace | None = None, snap_tol: float = SNAP_TOL
+                ) -> tuple[np.ndarray, float, np.ndarray | None]:
     """
     Integrate half a period (granular: one stroke) from the joint angles ``x0``.
 
@@ -394,13 +501,13 @@ def half_period(model: ChainModel, x0: Sequence[float] | np.ndarray, steps: Sequ
     if trace is not None:
         trace.append((t0, start.copy()))
     x, _, (fx, _, _), monodromy, _ = integrate(model, t0, start, w0, steps, 1.0, sensitivity,
-                                               warm, trace)
+                                               warm, trace, snap_tol)
     return x, -fx / math.pi, monodromy
 
 
 def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: Warm,
-           trace: Trace, jacobian: np.ndarray | None, xtol: float
-           ) -> tuple[np.ndarray, float, np.ndarray]:
+           trace: Trace, jacobian: np.ndarray | None, xtol: float,
+           snap_tol: float = SNAP_TOL) -> tuple[np.ndarray, float, np.ndarray]:
     """
     Return the fixed point of ``x0 -> -x_end``, F there, and the map's Jacobian estimate.
 
@@ -419,7 +526,8 @@ def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: Warm
     for _ in range(60):
         try:
             trace.clear()
-            x_end, thrust, _ = half_period(model, x, steps, warm=warm, trace=trace)
+            x_end, thrust, _ = half_period(model, x, steps, warm=warm, trace=trace,
+                                           snap_tol=snap_tol)
         except SolverError:
             if best is None:
                 # From the first guess: back towards the straight chain.
@@ -561,6 +669,7 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
     crossing: float | None = None
     jacobian: np.ndarray | None = None
     trace: Trace = []
+    warm: Warm = {}
     n = 8
     while n < 8.0 * abs(model.b):
         n *= 2
@@ -569,10 +678,11 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
             steps = start_steps(n)
         else:
             steps = uniform_steps(n) if crossing is None else crossing_steps(n, crossing)
-        warm: Warm = {}
+        # The stage rates do not carry over to another grid; the last snap's hint does.
+        warm: Warm = {k: v for k, v in warm.items() if k == SNAP_HINT}
         try:
             x0, thrust, jacobian = _orbit(model, steps, x0, warm, trace, jacobian,
-                                          1e-3 * rtol)
+                                          1e-3 * rtol, max(1e-2 * rtol, 1e-10))
         except SolverError:
             jacobian = None
             if previous is not None:
@@ -628,17 +738,15 @@ def config_chain(config: FlapperConfig, links: int = 1,
 
 
 class _Snap(NamedTuple):
-    """A merged step of :class:`ChainStepper` in progress, over ``left`` more calls."""
+    """A snap of :class:`ChainStepper` in progress (see :meth:`ChainStepper.step`)."""
 
-    dt: float
     start: float  # phase at its start
     span: float   # its length in phase
     x0: np.ndarray
     w0: np.ndarray
     x1: np.ndarray
     w1: np.ndarray
-    integrals: np.ndarray  # of the wrench over the whole step [N s, N s, N m s]
-    left: int
+    integrals: np.ndarray  # of the wrench over the whole snap [N s, N s, N m s]
 
     def at(self, fraction: float) -> tuple[np.ndarray, np.ndarray]:
         """Angles and rates a ``fraction`` of the way, linearly interpolated."""
@@ -652,7 +760,7 @@ class ChainStepper:
 
     As :class:`flapper_ros.core.stepper.Stepper` for one link: steps split at the driven
     end's turning points and at period ends, the per-period mean wrench, counters (steps,
-    Newton iterations, failures, and the merged steps of snapping soft chains, see
+    Newton iterations, failures, and the snaps of soft chains, see
     :meth:`step`), the state bound (:meth:`check_state`).  State per joint (``hinge_0 ...
     hinge_{N-1}``): angle, rate and spring torque; per link: the medium's wrench.
     """
@@ -662,7 +770,7 @@ class ChainStepper:
         self.steps = 0
         self.solver_iterations = 0  # Newton iterations of the steps taken
         self.failures = 0
-        self.snaps = 0  # merged steps taken (see step)
+        self.snaps = 0  # snaps begun (see step)
         self._config = config
         self._model = config_chain(config, links, stiffness_profile)
         self.reset()
@@ -710,6 +818,7 @@ class ChainStepper:
         self._sigma = sigma if model.strokes else 1.0
         self._w = _start_rates(model, self.phase, self._x, self._sigma)
         self._snap: _Snap | None = None
+        self._hint: tuple[float, float] | None = None  # the last snap's, from its turn
 
     def reconfigure(self, config: FlapperConfig, links: int | None = None,
                     stiffness_profile: Sequence[float] | None = None) -> None:
@@ -812,62 +921,40 @@ class ChainStepper:
                 f'rad the model allows (time_step too coarse for b = {self._model.b:.6g}, '
                 f'K = {self._model.K:.6g}?)')
 
-    def _merged(self, start: float, h: float, x: np.ndarray, w: np.ndarray, sigma: float,
-                dt: float) -> tuple[_Snap, int]:
+    def _snapped(self, start: float, h: float, x: np.ndarray, w: np.ndarray, sigma: float
+                 ) -> tuple[_Snap, int, tuple[float, float]]:
         """
-        Take a failed piece ``(start, h)`` and the next calls' steps as one (a snap).
+        Resolve a snap where the piece ``(start, h)`` failed, as :func:`snap` does.
 
-        The piece and ``m - 1`` whole steps of ``dt``: ``m = 2, 4, 8, ...`` as in
-        :func:`integrate` at a stroke's start, up to ``MAX_SNAP`` in phase and short of the
-        next turning point or period end (the snap's sums belong to one period); then the
-        smallest ``m`` that succeeds by bisection, as the one Radau step across the snap
-        integrates the wrench to an error that grows with its span (measured: the mean
-        thrust of K = 0.1, N = 4 is 1e-3 high at twice the smallest span).
+        The snap must end short of the next turning point or period end: its sums belong to
+        one stroke and one period.
+        The last snap (a stroke before, as far from its turning point) is the hint.
+
+        :return: ``(snap, iterations, hint)``.
         """
-        model, omega = self._model, self._config.omega
+        turn = max(b for b in (-0.5 * math.pi, 0.5 * math.pi, 1.5 * math.pi) if b <= start)
         boundary = next(b for b in (0.5 * math.pi, 1.5 * math.pi, TWO_PI) if b > start)
-        used = 0
-
-        def attempt(m: int) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float]] | None:
-            nonlocal used
-            span = h + (m - 1) * omega * dt
-            if span > MAX_SNAP or start + span >= boundary:
-                raise SolverError(f'implicit step did not converge (phase={start!r}), nor '
-                                  f'merged with the next steps up to {span - h:.3g} rad')
-            try:
-                x1, w1, integrals, _, iterations = integrate(model, start, x, w, (span,), sigma)
-            except SolverError:
-                return None
-            used += iterations
-            return x1, w1, integrals
-
-        low, high = 1, 2  # m = 1, the piece alone, failed
-        result = attempt(high)
-        while result is None:
-            low, high = high, 2 * high
-            result = attempt(high)
-        while high - low > 1:
-            middle = (low + high) // 2
-            trial = attempt(middle)
-            if trial is None:
-                low = middle
-            else:
-                high, result = middle, trial
-        x1, w1, integrals = result
-        span = h + (high - 1) * omega * dt
-        scale = np.array([self._config.force_scale] * 2 + [self._config.torque_scale]) / omega
-        return _Snap(dt, start, span, x, w, x1, w1, np.array(integrals) * scale, high - 1), used
+        hint = None if self._hint is None else (turn + self._hint[0], self._hint[1])
+        span, (x1, w1, integrals, _, used, _), (fold, jump) = snap(
+            self._model, start, x, w, h, sigma, hint=hint)
+        if start + span >= boundary:
+            raise SolverError(f'a snap of the chain from phase {start!r} does not end before '
+                              f'phase {boundary!r}')
+        config = self._config
+        scale = np.array([config.force_scale] * 2 + [config.torque_scale]) / config.omega
+        return (_Snap(start, span, x, w, x1, w1, np.array(integrals) * scale), used,
+                (fold - turn, jump))
 
     def step(self, dt: float) -> None:
         """
         Advance ``dt`` seconds.
 
-        A granular step that fails within a stroke (a soft chain snapping at the stroke's
-        start: no balance of the new stroke holds its shape) is merged with the next calls'
-        steps (:meth:`_merged`); this call and the next ``m - 1`` report the state
-        interpolated linearly in phase between the merged step's ends (the snap resolved
-        over ``m`` steps), and the period sums take its integrals in proportion.  A call of
-        another ``dt``, :meth:`reset` or :meth:`reconfigure` drops the rest of a snap.
+        A granular step that fails within a stroke (a soft chain snapping near the stroke's
+        start: no balance of the new stroke holds its shape) is taken as :func:`snap`
+        resolves it, on the continuous travel whatever ``dt``; while it lasts, the calls
+        report the state interpolated linearly in phase between its ends, and the period
+        sums take its integrals in proportion.  Steps go on from its end.  :meth:`reset`
+        and :meth:`reconfigure` drop the rest of a snap.
 
         :raises SolverError: if the balance fails, or (:class:`UnphysicalState`) the step
             ends out of the model (:meth:`check_state`); the state is then left unchanged.
@@ -880,43 +967,58 @@ class ChainStepper:
         phase, x, w, sigma = self.phase, self._x, self._w, self._sigma
         sums, period_time = self._sums.copy(), self._period_time
         periods, period_mean = self.periods, self.period_mean
-        snap = self._snap if self._snap is not None and self._snap.dt == dt else None
-        iterations, started = 0, False
+        snap_, hint = self._snap, self._hint
+        iterations, started = 0, 0
+        remaining = omega * dt
         try:
-            if snap is not None:
-                # A call within a merged step: no boundary falls in it (see _merged).
-                sums += snap.integrals * (omega * dt / snap.span)
-                period_time += dt
-                snap = snap._replace(left=snap.left - 1)
-                if snap.left:
-                    phase += omega * dt
-                    x, w = snap.at((phase - snap.start) / snap.span)
+            if snap_ is not None:
+                # Within a snap: no boundary falls in it (see _snapped).
+                current, end = snap_, snap_.start + snap_.span
+                h = end - phase
+                if h <= remaining * (1.0 + 1e-9):  # it ends in this call
+                    phase, x, w, snap_ = end, current.x1, current.w1, None
+                    remaining = max(remaining - h, 0.0)
                 else:
-                    phase, x, w, snap = snap.start + snap.span, snap.x1, snap.w1, None
-            else:
-                for start, h, phase, boundary in step_pieces(phase, omega * dt):
-                    try:
-                        x, w, integrals, _, used = integrate(model, start, x, w, (h,), sigma)
-                        sums += np.array(integrals) * scale
-                    except SolverError:
-                        if not model.strokes or boundary is not None:
-                            raise
-                        snap, used = self._merged(start, h, x, w, sigma, dt)
-                        started = True
-                        sums += snap.integrals * (h / snap.span)
-                        x, w = snap.at(h / snap.span)
-                    iterations += used
-                    period_time += h / omega
-                    if boundary is None:
-                        continue
-                    if boundary == TWO_PI:
-                        periods += 1
-                        period_mean = Wrench(*(float(v) / period_time for v in sums))
-                        sums, period_time = np.zeros(3), 0.0
-                    if model.strokes and boundary != TWO_PI:
-                        # The driven end turns: the rates jump; solve them for the new stroke.
-                        sigma = -sigma
-                        w = _start_rates(model, phase, x, sigma)
+                    h, remaining = remaining, 0.0
+                    phase += h
+                    x, w = current.at((phase - current.start) / current.span)
+                sums += current.integrals * (h / current.span)
+                period_time += h / omega
+            for start, h, phase, boundary in step_pieces(phase, remaining):
+                try:
+                    x, w, integrals, _, used, _ = _step(model, start, x, w, h, sigma, False,
+                                                        None, 0)
+                    sums += integrals * scale
+                except SolverError:
+                    if not model.strokes:
+                        raise
+                    snap_, used, hint = self._snapped(start, h, x, w, sigma)
+                    started += 1
+                    if snap_.span < h:
+                        # It ends within the piece: the rest of the piece from its end.
+                        sums += snap_.integrals
+                        rest = h - snap_.span
+                        x, w, integrals, _, more, _ = _step(model, start + snap_.span, snap_.x1,
+                                                            snap_.w1, rest, sigma, False, None,
+                                                            0)
+                        sums += integrals * scale
+                        used += more
+                        snap_ = None
+                    else:
+                        sums += snap_.integrals * (h / snap_.span)
+                        x, w = snap_.at(h / snap_.span)
+                iterations += used
+                period_time += h / omega
+                if boundary is None:
+                    continue
+                if boundary == TWO_PI:
+                    periods += 1
+                    period_mean = Wrench(*(float(v) / period_time for v in sums))
+                    sums, period_time = np.zeros(3), 0.0
+                if model.strokes and boundary != TWO_PI:
+                    # The driven end turns: the rates jump; solve them for the new stroke.
+                    sigma = -sigma
+                    w = _start_rates(model, phase, x, sigma)
             self.check_state(x, w, sums)
         except SolverError:
             self.failures += 1
@@ -924,7 +1026,7 @@ class ChainStepper:
         self.phase, self._x, self._w, self._sigma = phase, x, w, sigma
         self._sums, self._period_time = sums, period_time
         self.periods, self.period_mean = periods, period_mean
-        self._snap = snap
+        self._snap, self._hint = snap_, hint
         self.time += dt
         self.steps += 1
         self.solver_iterations += iterations
