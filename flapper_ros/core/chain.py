@@ -606,6 +606,26 @@ def start_steps(n: int) -> list[float]:
     return [b - a for a, b in zip(nodes, nodes[1:])]
 
 
+def snap_steps(n: int, fold: float) -> list[float]:
+    """
+    Return steps over a stroke graded quadratically at its start and on both sides of a fold.
+
+    A soft chain's path ends at a fold ``fold`` after the stroke's start (see :func:`snap`),
+    where its rates vary as the square root of the distance: steps of ``h`` there leave
+    errors of ``h^1.5`` that depend on where the fold falls between two nodes.  Steps of
+    ``h^2`` at the fold bring them to ``h^3``.  On ``[0, fold]`` the nodes ``fold g(j/m)``
+    with ``g(u) = u^2 (3 - 2u)`` (graded at both ends, ``m`` to match :func:`start_steps`'s
+    steps at the start); after the fold ``2 n`` steps graded at it as
+    :func:`start_steps`'s at the start, of which the snap skips its jump.
+    """
+    if not 0.0 < fold < math.pi / 2:
+        return start_steps(n)
+    m = max(2, math.ceil(2 * n * math.sqrt(3.0 * fold / math.pi)))
+    nodes = [fold * u * u * (3.0 - 2.0 * u) for u in (j / m for j in range(m + 1))]
+    nodes += [fold + (math.pi - fold) * (j / (2 * n)) ** 2 for j in range(1, 2 * n + 1)]
+    return [b - a for a, b in zip(nodes, nodes[1:])]
+
+
 def _floor(model: ChainModel) -> float:
     if model.strokes:
         return 1e-3 * 0.5 * (1.0 + model.ratio * math.cos(model.gamma0))
@@ -675,11 +695,14 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
         n *= 2
     while n <= max_steps:
         if model.strokes and n_links > 1:
-            steps = start_steps(n)
+            # Graded at the fold of the last level's snap, if it had one.
+            hint = warm.get(SNAP_HINT)
+            steps = (start_steps(n) if hint is None else
+                     snap_steps(n, float(hint[0][0]) - _start(model)))
         else:
             steps = uniform_steps(n) if crossing is None else crossing_steps(n, crossing)
         # The stage rates do not carry over to another grid; the last snap's hint does.
-        warm: Warm = {k: v for k, v in warm.items() if k == SNAP_HINT}
+        warm = {k: v for k, v in warm.items() if k == SNAP_HINT}
         try:
             x0, thrust, jacobian = _orbit(model, steps, x0, warm, trace, jacobian,
                                           1e-3 * rtol, max(1e-2 * rtol, 1e-10))
