@@ -362,7 +362,8 @@ def period_means(stepper: chain.ChainStepper, periods: int, dt: float = 1e-3) ->
 
 def test_a_snapping_chain_steps_deterministically_through_its_snap():
     # K = 0.1, N = 4 starts at the turning point in a shape no balance of the new stroke
-    # holds: one Radau step of 1 ms fails there, and the stepper takes a merged one.
+    # holds after a short travel: one Radau step of 1 ms fails there, and the stepper
+    # takes the snap (chain.snap) over the calls it spans.
     config = FlapperConfig().with_dimensionless(1.0, 0.1)
     first, second = chain.ChainStepper(config, 4), chain.ChainStepper(config, 4)
     start = first.link_angles
@@ -385,22 +386,73 @@ def test_a_snapping_chain_steps_deterministically_through_its_snap():
     assert first._snap is None and np.isfinite(first.wrench()).all()
 
 
-@pytest.mark.parametrize('K, links', [(0.1, 4), (0.3, 4), (0.1, 8), (0.3, 8)])
+SOFT = [(0.1, 4), (0.3, 4), (0.1, 8), (0.3, 8)]
+
+
+@pytest.mark.parametrize('K, links', SOFT)
+def test_a_snapping_chain_mean_thrust_is_within_its_error(K, links):  # noqa: N803
+    # Granular, b = 1.  Each stroke starts with a snap, now resolved on the continuous
+    # travel: the rtol = 1e-4 answer is within its reported error (and a few rtol) of the
+    # rtol = 1e-6 one, whose levels run 4 to 16 times finer.
+    model = chain.chain_model('granular', 1.0, K, links)
+    state, fine = chain.mean_thrust(model, rtol=1e-4), chain.mean_thrust(model, rtol=1e-6)
+    assert fine.steps_per_period >= 3 * state.steps_per_period
+    difference = abs(state.mean_thrust - fine.mean_thrust)
+    assert difference <= state.error <= 1e-4 * state.mean_thrust
+    assert difference <= fine.error + 1e-4 * fine.mean_thrust
+
+
+def test_a_snapping_chains_levels_converge_at_an_order():
+    # K = 0.1, N = 8: the levels mean_thrust refines (steps graded at the start and at the
+    # last level's fold), n = 64 ... 1024 per stroke: the changes fall at an order of 2 to 3
+    # (measured 2.6), each at least threefold; on a grid tied snap they did not fall at all.
+    model = chain.chain_model('granular', 1.0, 0.1, 8)
+    x0, jacobian, warm, thrusts = chain._first_guess(model), None, {}, []
+    for n in (16, 32, 64, 128, 256, 512, 1024):
+        hint = warm.get(chain.SNAP_HINT)
+        steps = chain.start_steps(n) if hint is None else chain.snap_steps(
+            n, float(hint[0][0]) + math.pi / 2)
+        warm = {chain.SNAP_HINT: hint} if hint is not None else {}
+        x0, thrust, jacobian = chain._orbit(model, steps, x0, warm, [], jacobian, 1e-9, 1e-8)
+        thrusts.append(thrust)
+    changes = np.abs(np.diff(thrusts))[1:]
+    assert all(later <= earlier / 3.0 for earlier, later in zip(changes, changes[1:]))
+    assert 2.0 <= math.log2(changes[0] / changes[-1]) / (len(changes) - 1) <= 3.5
+
+
+def test_the_snap_does_not_depend_on_the_grid():
+    # The same stroke on grids of 64 and 256 steps, and in the stepper at two time steps
+    # (from its own orbit start): the snap ends at the same phase from the turning point.
+    config = FlapperConfig().with_dimensionless(1.0, 0.1)
+    model = chain.config_chain(config, 8)
+    x0 = np.array(chain.mean_thrust(model, rtol=1e-3).orbit_start)
+    ends = []
+    for steps in (chain.start_steps(32), chain.start_steps(128)):
+        warm: dict = {}
+        chain.half_period(model, x0, steps, warm=warm)
+        fold, jump = warm[chain.SNAP_HINT][0]
+        ends.append(fold + jump + math.pi / 2)
+    for dt in (1e-3, 7e-4):
+        stepper = chain.ChainStepper(config, 8)
+        while stepper._snap is None:
+            stepper.step(dt)
+        ends.append(stepper._snap.start + stepper._snap.span - 1.5 * math.pi)
+    assert 0.1 < ends[0] < chain.MAX_SNAP
+    assert ends == pytest.approx([ends[0]] * 4, abs=1e-4)
+
+
+@pytest.mark.parametrize('K, links', SOFT)
 def test_a_snapping_chain_stepper_reproduces_the_mean_thrust(K, links):  # noqa: N803
-    # Granular, b = 1, 1 ms steps.  Each stroke starts with a snap that one Radau step takes
-    # over the smallest span on the step grid a balance exists after (about 0.1 rad of
-    # drive phase); its wrench integral depends on that span, which mean_thrust's graded
-    # grid and the stepper's uniform one set differently.  Measured: mean_thrust's levels
-    # n = 32 ... 512 at K = 0.1, N = 8 fall from 0.6204 to 0.6161 (its rtol = 1e-3 answer
-    # is the first, 0.8% above the stepper's 0.6155), 2e-4 apart at K = 0.3; the stepper's
-    # means take 1 ms and 0.5 ms steps to 1e-7 alike (the O(dt^3) error of the steps away
-    # from the snap): the tolerance 1e-2.
+    # Granular, b = 1, 1 ms steps, the snap of each stroke as mean_thrust's (on the
+    # continuous travel, not on the step grid): the second period's mean within a few
+    # rtol of mean_thrust's at rtol = 1e-4 (measured: 4e-6 relative at K = 0.1, N = 8; on a
+    # grid tied snap they differed by 8e-3).
     config = FlapperConfig().with_dimensionless(1.0, K)
     stepper = chain.ChainStepper(config, links)
     means = period_means(stepper, 2)
     assert stepper.snaps >= 2
-    # The stepper started on the orbit of mean_thrust(model, rtol=1e-3), which it keeps.
-    assert means[1] == pytest.approx(stepper.orbit.mean_thrust, rel=1e-2)
+    expected = chain.mean_thrust(stepper.model, rtol=1e-4)
+    assert means[1] == pytest.approx(expected.mean_thrust, rel=3e-4)
 
 
 def test_a_stiff_chain_takes_no_merged_step():

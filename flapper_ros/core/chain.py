@@ -78,16 +78,16 @@ KernelArgs = tuple[int, float, float, float, np.ndarray]
 # Stage rates ``(w1, w2)`` of one Radau step.
 Stages = tuple[np.ndarray, np.ndarray]
 # Stage rates by step number, from an earlier pass over the same steps (Newton's start);
-# under SNAP_HINT, ``([fold, jump], [])`` of the pass's last snap (see snap).
+# under SNAP_HINT, ``([fold, jump], [])`` of the pass's last snap (see snap), where the
+# next level's steps are graded.
 Warm = dict[int, Stages]
 SNAP_HINT = -1
 # ``(t, link angles)`` after each step of a pass.
 Trace = list[tuple[float, np.ndarray]]
-# What :func:`~flapper_ros.core.chain_kernels.chain_radau` returns.
-_RadauResult = tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, np.ndarray,
-                     np.ndarray, np.ndarray, np.ndarray]
 # One step of :func:`_step`: x, w, wrench integrals, dx/dx0, iterations, stage rates.
 _StepResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, Stages | None]
+# One Radau step's, as _StepResult's with its stage rates.
+_RadauStep = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, Stages]
 
 
 @dataclass(frozen=True)
@@ -267,12 +267,10 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
         except SolverError:
             if not model.strokes:
                 raise
-            hint = warm.get(SNAP_HINT) if warm is not None else None
-            found = snap(model, t, x, w, h, sigma, snap_tol, sensitivity,
-                         None if hint is None else (float(hint[0][0]), float(hint[0][1])))
-            h, (x_new, w, wrench, sens, used, stages) = found[0], found[1]
+            h, (x_new, w, wrench, sens, used, stages), where = snap(
+                model, t, x, w, h, sigma, snap_tol, sensitivity)
             if warm is not None:
-                warm[SNAP_HINT] = (np.array(found[2]), np.zeros(0))
+                warm[SNAP_HINT] = (np.array(where), np.zeros(0))
             full = False
         iterations += used
         if warm is not None and stages is not None and full:
@@ -290,7 +288,7 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
             node += steps[k]
             k += 1
         if t > node + 1e-9 * h and k == len(steps):
-            raise SolverError(f'a snap of the chain crosses the end of the stroke (t={t!r})')
+            raise SolverError(f'a snap of the chain ends beyond the steps (t={t!r})')
         if t < node + 1e-9 * h:
             t = node
         if trace is not None:
@@ -311,7 +309,7 @@ def _turning(model: ChainModel, t: float) -> bool:
 
 
 def _radau(model: ChainModel, t0: float, x0: np.ndarray, h: float, sigma: float,
-           sensitivity: bool, guess: Stages) -> tuple[_StepResult | None, int]:
+           sensitivity: bool, guess: Stages) -> tuple[_RadauStep | None, int]:
     """One Radau step from Newton's start ``guess``: its result (None if none), iterations."""
     kind, mu2, weight, inv_gamma, springs = model.kernel_args
     ok, w1, w2, _, x2, used, links1, links2, sens, _ = ck.chain_radau(
@@ -366,8 +364,7 @@ def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float
 
 
 def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, sigma: float,
-         tol: float = SNAP_TOL, sensitivity: bool = False,
-         hint: tuple[float, float] | None = None
+         tol: float = SNAP_TOL, sensitivity: bool = False
          ) -> tuple[float, _StepResult, tuple[float, float]]:
     """
     Resolve a soft granular chain's snap, where a step ``(t, h)`` from ``(x, w)`` failed.
@@ -375,12 +372,11 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
     Near a stroke's start a soft chain's quasi-static path ends at a fold: its springs then
     hold more than any balance of the new stroke gives, and the chain must jump.  First the
     fold: single steps from ``t``, of ``h / 2`` and halved at each failure down to ``tol``.
-    Then the jump: the shortest single Radau step from the fold that has a balance again,
-    its span doubled from ``max(h, MAX_SNAP / 64)`` until one does (up to ``MAX_SNAP``), then
-    bisected to ``tol``.  Both are found on the continuous travel, so the snap does not
-    depend on the step grid; the thrust moves by about ``tol / 3`` with them (measured at
-    K = 0.1, N = 8).  A ``hint``, ``(fold, jump)`` of a snap before, only brackets the jump
-    sooner.
+    Then the jump: one Radau step from the fold, the shortest on the branch of solutions
+    that the first of ``MAX_SNAP / 64`` doubled to have a balance is on (up to
+    ``MAX_SNAP``), to ``tol``.  Both are found on the continuous travel, so the snap does not
+    depend on the step grid; the thrust moves by about ``tol / 3`` with ``tol`` (measured
+    at K = 0.1, N = 8).
 
     :return: ``(span, step, (fold, jump))``: the span from ``t`` to the jump's end, the step
         over it as :func:`_step`'s (the stage rates None), and where the fold and jump were.
@@ -406,43 +402,31 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
         last = (fold, s, trial[5])
         fold += s
 
-    # Every try of the jump from all of _step's starts: Newton's method from the last
-    # success alone fails short of the shortest span (where a link's rate passes 0 the
-    # granular torque is flat in it).
-    def balanced(span: float, guess: Stages | None) -> _StepResult | None:
+    # The jump: the shortest of MAX_SNAP / 64 doubled that has a balance (from any of
+    # _step's starts), then that step's solution followed down in span, the decrement
+    # halved at each failure, to where it ends.  Not the shortest span that converges from
+    # some start: those are scattered (measured at K = 0.3, N = 8, spans 0.055-0.06, 0.1-0.11
+    # and from 0.12 on), and the first found would depend on where the search began.
+    span = MAX_SNAP / 64.0
+    while True:
         try:
-            return _step(model, fold, x_f, w_f, span, sigma, sensitivity, guess, MAX_HALVINGS)
-        except SolverError:
-            return None
-
-    # Bracket the jump: from the hint's, by steps growing fourfold, down or up; else
-    # doubled from max(h, MAX_SNAP / 64).
-    failed = 0.0
-    if hint is None:
-        span, step, growth = max(h, MAX_SNAP / 64.0), max(h, MAX_SNAP / 64.0), 2.0
-    else:
-        span, step, growth = hint[1] + tol, 2.0 * tol, 4.0
-    found = balanced(span, None)
-    while hint is not None and found is not None and span - step > 0.0:
-        trial = balanced(span - step, found[5])
-        if trial is None:
-            failed = span - step
+            found = _step(model, fold, x_f, w_f, span, sigma, sensitivity, None, MAX_HALVINGS)
             break
-        span, found, step = span - step, trial, growth * step
-    while found is None:
-        failed, span, step = span, span + step, growth * step
-        if span > MAX_SNAP:
-            raise SolverError(f'no balance of the chain within {MAX_SNAP:.3g} rad of a snap '
-                              f'(t={fold!r})')
-        found = balanced(span, None)
-    while span - failed > tol:
-        middle = 0.5 * (failed + span)
-        trial = balanced(middle, found[5])
-        if trial is None:
-            failed = middle
+        except SolverError:
+            span *= 2.0
+            if span > MAX_SNAP:
+                raise SolverError(f'no balance of the chain within {MAX_SNAP:.3g} rad of a '
+                                  f'snap (t={fold!r})') from None
+    spent += found[4]
+    stages = (w_f, w_f) if found[5] is None else found[5]
+    step = 0.25 * span
+    while step > tol:
+        trial, used = _radau(model, fold, x_f, span - step, sigma, sensitivity, stages)
+        spent += used
+        if trial is None or span - step <= 0.0:
+            step *= 0.5
         else:
-            span, found = middle, trial
-    spent += found[4]  # the tries that failed are not counted
+            span, found, stages = span - step, trial, trial[5]
     x_s, w_s, jump, jump_sens = found[:4]
     return (fold - t + span, (x_s, w_s, wrench + jump, jump_sens @ sens, spent, None),
             (fold, span))
@@ -717,15 +701,18 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
             crossing = _crossing(trace, _start(model))
         if previous is not None:
             last, change = change, thrust - previous
+            # A snapping chain's levels converge at a measured order of 2 to 3 (the steps
+            # into its fold), the others' at up to 3.
+            top = 2.0 if SNAP_HINT in warm else 3.0
             order = 0.0
             if (last is not None and change and abs(change) <= abs(last) / 4.0
                     and change * last >= 0.0):  # settled
-                order = min(3.0, math.log2(abs(last / change)))
+                order = min(top, math.log2(abs(last / change)))
             error = abs(change) / (2.0 ** order - 1.0) if order else abs(change)
             if last is not None:
-                # No faster than order 3 from the last change: a change that is small by
+                # No faster than that order from the last change: a change that is small by
                 # accident (an erratic sequence crossing the limit) is not taken for the error.
-                error = max(error, abs(last) / 64.0)
+                error = max(error, abs(last) / 4.0 ** top)
             resolved = crossing is None or 1.5 * crossing * n / math.pi >= 16.0
             if resolved and error <= rtol * max(abs(thrust), floor):
                 return ChainSteadyState(model.medium, model.b, model.K, n_links, thrust,
@@ -841,7 +828,6 @@ class ChainStepper:
         self._sigma = sigma if model.strokes else 1.0
         self._w = _start_rates(model, self.phase, self._x, self._sigma)
         self._snap: _Snap | None = None
-        self._hint: tuple[float, float] | None = None  # the last snap's, from its turn
 
     def reconfigure(self, config: FlapperConfig, links: int | None = None,
                     stiffness_profile: Sequence[float] | None = None) -> None:
@@ -945,28 +931,22 @@ class ChainStepper:
                 f'K = {self._model.K:.6g}?)')
 
     def _snapped(self, start: float, h: float, x: np.ndarray, w: np.ndarray, sigma: float
-                 ) -> tuple[_Snap, int, tuple[float, float]]:
+                 ) -> tuple[_Snap, int]:
         """
         Resolve a snap where the piece ``(start, h)`` failed, as :func:`snap` does.
 
         The snap must end short of the next turning point or period end: its sums belong to
         one stroke and one period.
-        The last snap (a stroke before, as far from its turning point) is the hint.
-
-        :return: ``(snap, iterations, hint)``.
+        :return: ``(snap, iterations)``.
         """
-        turn = max(b for b in (-0.5 * math.pi, 0.5 * math.pi, 1.5 * math.pi) if b <= start)
         boundary = next(b for b in (0.5 * math.pi, 1.5 * math.pi, TWO_PI) if b > start)
-        hint = None if self._hint is None else (turn + self._hint[0], self._hint[1])
-        span, (x1, w1, integrals, _, used, _), (fold, jump) = snap(
-            self._model, start, x, w, h, sigma, hint=hint)
+        span, (x1, w1, integrals, _, used, _), _ = snap(self._model, start, x, w, h, sigma)
         if start + span >= boundary:
             raise SolverError(f'a snap of the chain from phase {start!r} does not end before '
                               f'phase {boundary!r}')
         config = self._config
         scale = np.array([config.force_scale] * 2 + [config.torque_scale]) / config.omega
-        return (_Snap(start, span, x, w, x1, w1, np.array(integrals) * scale), used,
-                (fold - turn, jump))
+        return _Snap(start, span, x, w, x1, w1, np.array(integrals) * scale), used
 
     def step(self, dt: float) -> None:
         """
@@ -990,7 +970,7 @@ class ChainStepper:
         phase, x, w, sigma = self.phase, self._x, self._w, self._sigma
         sums, period_time = self._sums.copy(), self._period_time
         periods, period_mean = self.periods, self.period_mean
-        snap_, hint = self._snap, self._hint
+        snap_ = self._snap
         iterations, started = 0, 0
         remaining = omega * dt
         try:
@@ -1015,7 +995,7 @@ class ChainStepper:
                 except SolverError:
                     if not model.strokes:
                         raise
-                    snap_, used, hint = self._snapped(start, h, x, w, sigma)
+                    snap_, used = self._snapped(start, h, x, w, sigma)
                     started += 1
                     if snap_.span < h:
                         # It ends within the piece: the rest of the piece from its end.
@@ -1049,7 +1029,7 @@ class ChainStepper:
         self.phase, self._x, self._w, self._sigma = phase, x, w, sigma
         self._sums, self._period_time = sums, period_time
         self.periods, self.period_mean = periods, period_mean
-        self._snap, self._hint = snap_, hint
+        self._snap = snap_
         self.time += dt
         self.steps += 1
         self.solver_iterations += iterations
