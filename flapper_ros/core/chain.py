@@ -72,6 +72,7 @@ MAX_LINKS = 200
 MAX_HALVINGS = 6
 MAX_SNAP = math.pi / 4  # the longest snap (see snap)
 SNAP_TOL = 1e-7  # the snap's ends found to this, in phase (see snap)
+REGULAR = 12  # Newton iterations of a step in a snap's continuation (see snap)
 
 # The model as the kernels take it: kind, sin^2 gamma0, weight, 1/gamma, springs.
 KernelArgs = tuple[int, float, float, float, np.ndarray]
@@ -373,8 +374,7 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
     hold more than any balance of the new stroke gives, and the chain must jump.  First the
     fold: single steps from ``t``, of ``h / 2`` and halved at each failure down to ``tol``.
     Then the jump: one Radau step from the fold, the shortest on the branch of solutions
-    that the first of ``MAX_SNAP / 64`` doubled to have a balance is on (up to
-    ``MAX_SNAP``), to ``tol``.  Both are found on the continuous travel, so the snap does not
+    through the step of ``MAX_SNAP``, to ``tol``.  Both are found on the continuous travel, so the snap does not
     depend on the step grid; the thrust moves by about ``tol / 3`` with ``tol`` (measured
     at K = 0.1, N = 8).
 
@@ -402,28 +402,26 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
         last = (fold, s, trial[5])
         fold += s
 
-    # The jump: the shortest of MAX_SNAP / 64 doubled that has a balance (from any of
-    # _step's starts), then that step's solution followed down in span, the decrement
-    # halved at each failure, to where it ends.  Not the shortest span that converges from
-    # some start: those are scattered (measured at K = 0.3, N = 8, spans 0.055-0.06, 0.1-0.11
-    # and from 0.12 on), and the first found would depend on where the search began.
-    span = MAX_SNAP / 64.0
-    while True:
-        try:
-            found = _step(model, fold, x_f, w_f, span, sigma, sensitivity, None, MAX_HALVINGS)
-            break
-        except SolverError:
-            span *= 2.0
-            if span > MAX_SNAP:
-                raise SolverError(f'no balance of the chain within {MAX_SNAP:.3g} rad of a '
-                                  f'snap (t={fold!r})') from None
+    # The jump: the step of MAX_SNAP (from any of _step's starts), its solution followed
+    # down in span, the decrement halved at each failure, to where it ends.  Not the
+    # shortest span that converges from some start: those are scattered (measured at K =
+    # 0.3, N = 8: 0.055-0.06, 0.1-0.11 and from 0.12 on), and the first one a search finds
+    # changes with the chain's shape at random; nor a shorter span's branch, for the same
+    # reason (K = 0.1, N = 10: the branch through 0.098 ends at 0.0925 when that span
+    # converges, that through 0.196 at 0.155, the thrust 0.4 % apart).
+    span = MAX_SNAP
+    try:
+        found = _step(model, fold, x_f, w_f, span, sigma, sensitivity, None, MAX_HALVINGS)
+    except SolverError:
+        raise SolverError(f'no balance of the chain within {MAX_SNAP:.3g} rad of a snap '
+                          f'(t={fold!r})') from None
     spent += found[4]
     stages = (w_f, w_f) if found[5] is None else found[5]
     step = 0.25 * span
     while step > tol:
         trial, used = _radau(model, fold, x_f, span - step, sigma, sensitivity, stages)
         spent += used
-        if trial is None or span - step <= 0.0:
+        if trial is None or used > REGULAR or span - step <= 0.0:
             step *= 0.5
         else:
             span, found, stages = span - step, trial, trial[5]
