@@ -46,7 +46,9 @@ end's travel.  The periodic orbit is the fixed point of the half-period map ``th
 -theta(t0 + pi)`` (the mirror symmetry of the one-link flapper holds link by link), found by
 Broyden's method (the map contracts strongly: see :func:`_orbit`), and resolution is refined
 until Richardson's estimate meets ``rtol``; granular strokes of N > 1 links on steps graded
-at their start (:func:`start_steps`).
+at their start (:func:`start_steps`).  A soft granular chain's quasi-static path ends soon
+after the turning point (a fold); it then snaps, which the model takes as one implicit step
+across the shortest span of travel after which it has a balance again (:func:`snap`).
 """
 
 from __future__ import annotations
@@ -651,10 +653,11 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
     steps are graded at the stroke's start (:func:`start_steps`), for one link where it
     crosses ``theta = 0`` (:func:`crossing_steps`).
 
-    Soft granular chains (measured at ``K <= 0.3``, N >= 4) reach the turning point in a
-    shape that no balance of the new stroke holds (their strokes start with a snap, see
-    :func:`integrate`): they converge, less regularly and some 10-100 times slower than
-    ``K >= 1``.
+    Soft granular chains (measured at ``K <= 0.3``, N >= 4) snap soon after the turning
+    point (:func:`snap`, found on the continuous travel to ``rtol / 100`` in phase); their
+    later levels are graded at the last level's fold (:func:`snap_steps`) and converge at a
+    measured order of 2 to 3, which the error estimate assumes; some 10-50 times slower
+    than ``K >= 1``.
 
     :raises SolverError: if ``rtol`` is not reached within ``max_steps``, or no orbit found.
     """
