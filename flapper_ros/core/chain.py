@@ -376,9 +376,9 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
     hold more than any balance of the new stroke gives, and the chain must jump.  First the
     fold: single steps from ``t``, of ``h / 2`` and halved at each failure down to ``tol``.
     Then the jump: one Radau step from the fold, the shortest on the branch of solutions
-    through the step of ``MAX_SNAP``, to ``tol``.  Both are found on the continuous travel, so the snap does not
-    depend on the step grid; the thrust moves by about ``tol / 3`` with ``tol`` (measured
-    at K = 0.1, N = 8).
+    through the step of ``MAX_SNAP``, to ``tol``.  Both are found on the continuous travel,
+    so the snap does not depend on the step grid; the thrust moves by about ``tol / 3``
+    with ``tol`` (measured at K = 0.1, N = 8).
 
     :return: ``(span, step, (fold, jump))``: the span from ``t`` to the jump's end, the step
         over it as :func:`_step`'s (the stage rates None), and where the fold and jump were.
