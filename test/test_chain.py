@@ -402,6 +402,19 @@ def test_a_snapping_chain_mean_thrust_is_within_its_error(K, links):  # noqa: N8
     assert difference <= fine.error + 1e-4 * fine.mean_thrust
 
 
+def test_links_that_stop_turning_are_not_taken_for_a_snap():
+    # K = 0.1, N = 10: links 2-9 stick (rates 0) at phase 0.009 of the stroke, where
+    # Newton's method fails on the path, before the fold at 0.018; grids of 290 steps per
+    # period and more met the stick and took it for the snap, which moved the thrust by
+    # 1.7e-3 relative.  Now the rtol = 1e-3 answer (of 74 steps) is within 1e-3 of the
+    # rtol = 1e-4 one (measured 6e-4; its own error estimate, 1.7e-4 from levels of 32 and
+    # 74 steps that agree by accident, is not honest there).
+    model = chain.chain_model('granular', 1.0, 0.1, 10)
+    coarse, fine = chain.mean_thrust(model, rtol=1e-3), chain.mean_thrust(model, rtol=1e-4)
+    assert fine.steps_per_period >= 4 * coarse.steps_per_period
+    assert coarse.mean_thrust == pytest.approx(fine.mean_thrust, rel=1e-3)
+
+
 def test_a_snapping_chains_levels_converge_at_an_order():
     # K = 0.1, N = 8: the levels mean_thrust refines (steps graded at the start and at the
     # last level's fold), n = 64 ... 1024 per stroke: the changes fall at an order of 2 to 3

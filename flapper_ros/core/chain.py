@@ -381,7 +381,8 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
     with ``tol`` (measured at K = 0.1, N = 8).
 
     :return: ``(span, step, (fold, jump))``: the span from ``t`` to the jump's end, the step
-        over it as :func:`_step`'s (the stage rates None), and where the fold and jump were.
+        over it as :func:`_step`'s (the stage rates None), and where the fold and jump were
+        (the jump 0 where a short step went on: no fold).
     :raises SolverError: if no step of up to ``MAX_SNAP`` has a balance.
     """
     n = x.size
@@ -404,6 +405,19 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
         last = (fold, s, trial[5])
         fold += s
 
+    # Not a fold if a short step from there has a balance: where links stop turning (their
+    # rates 0 in a stick, the granular torque flat in them) Newton's method fails on the
+    # path, and a step across goes on (measured at K = 0.1, N = 10: stuck links at phase
+    # 0.009, then the fold at 0.018).
+    for short in (MAX_SNAP / 512.0, MAX_SNAP / 256.0, MAX_SNAP / 128.0, MAX_SNAP / 64.0):
+        try:
+            x_s, w_s, across, across_sens, used, _ = _step(model, fold, x_f, w_f, short, sigma,
+                                                           sensitivity, None, MAX_HALVINGS)
+        except SolverError:
+            continue
+        return (fold - t + short,
+                (x_s, w_s, wrench + across, across_sens @ sens, spent + used, None),
+                (fold, 0.0))
     # The jump: the step of MAX_SNAP (from any of _step's starts), its solution followed
     # down in span, the decrement halved at each failure, to where it ends.  Not the
     # shortest span that converges from some start: those are scattered (measured at K =
