@@ -160,16 +160,18 @@ def test_a_bag_every_reader_opens(tmp_path):
 def test_split_by_size_with_zstd(tmp_path):
     bag = tmp_path / 'split'
     limit = 120_000
-    payloads = write_bag(bag, 6000, joints=8, compression='zstd', max_bag_size=limit)
+    payloads = write_bag(bag, 9000, joints=8, compression='zstd', max_bag_size=limit)
     metadata = read_metadata_yaml(bag)
     files = [bag / f.path for f in metadata.files]
     assert [f.name for f in files] == [f'split_{i}.mcap' for i in range(len(files))]
     assert len(files) >= 3
-    # A file ends before it would exceed the limit (its open chunk is estimated from the
-    # last compression ratio, so allow 5 % for a chunk that compressed worse).
-    assert all(f.stat().st_size <= 1.05 * limit for f in files)
-    assert sum(f.message_count for f in metadata.files) == 6000
-    assert readers_agree(bag) == {'/joint_states': 6000}
+    # A file ends before it would exceed the limit (near it, the open chunk is written out
+    # and measured instead of estimated from the last compression ratio), and no file is
+    # left far below it but the last.
+    sizes = [f.stat().st_size for f in files]
+    assert max(sizes) <= limit and min(sizes[:-1]) > 0.9 * limit, sizes
+    assert sum(f.message_count for f in metadata.files) == 9000
+    assert readers_agree(bag) == {'/joint_states': 9000}
     chunks = []
     for file in files:
         with open(file, 'rb') as handle:

@@ -209,7 +209,9 @@ def test_split_zstd_bag_and_sigterm(spawn, probe, tmp_path):
     check_complete(bag, recorder, probe, published)
     files = [bag / f.path for f in read_metadata_yaml(bag).files]
     assert len(files) >= 3
-    assert all(f.stat().st_size <= 1.05 * limit for f in files)
+    # Whenever the chunks are written (by size, by chunk_interval, under load or not).
+    sizes = [f.stat().st_size for f in files]
+    assert max(sizes) <= limit, sizes
     for file in files:
         with open(file, 'rb') as handle:
             chunks = make_reader(handle).get_summary().chunk_indexes

@@ -49,6 +49,15 @@ LIBRARY = f'{LIBRARY_IDENTIFIER} (flapper_ros)'
 # A Message record is 31 bytes plus its payload, and its MessageIndex entry 16: used to
 # estimate what the open chunk will take on disk.
 _MESSAGE_OVERHEAD = 31 + 16
+# A Schema or Channel record's opcode, lengths and ids, at most.
+_RECORD_OVERHEAD = 32
+# A chunk's ChunkIndex record in the summary: its fixed fields (zstd or lz4 named), then an
+# entry per channel of the file, at most.
+_CHUNK_INDEX_SIZE = 90
+_CHANNEL_ENTRY_SIZE = 10
+# How far a chunk's compression may be worse than the last one's, as the open chunk nears
+# max_bag_size: beyond the room left, the chunk is written out to measure it.
+_RATIO_MARGIN = 1.25
 # The summary's fixed part and the rosbag2 record written on close, roughly.
 _TAIL_SIZE = 4096
 # A chunk is written this fraction of chunk_interval early (1/20: 50 ms of 1 s), as the
@@ -64,7 +73,8 @@ class BagWriter:
     :param compression: MCAP chunk compression, ``''`` (none, the rosbag2 default), ``'zstd'``
         or ``'lz4'``.
     :param max_bag_size: start a new file before one would exceed this many bytes (0: never).
-        The open chunk counts uncompressed, so compressed files come out smaller.
+        The open chunk's compressed size is estimated from the last chunk's; near the bound
+        the chunk is written out, measured, so compression cannot push a file over it.
     :param max_bag_duration: start a new file before a message would make the file span more
         than this many seconds of receive time (0: never).
     :param chunk_size: uncompressed bytes per MCAP chunk.
@@ -363,17 +373,26 @@ class BagWriter:
             if max(end, log_time) - min(current.starting_time, log_time) > self._max_duration_ns:
                 return True
         if self._max_size:
-            on_disk = self._file.tell()
-            if on_disk != self._flushed_size:
-                # A chunk went to disk: learn how much its messages shrank (compression), and
-                # count as pending only what came after it.
-                if self._pending:
-                    self._ratio = (on_disk - self._flushed_size) / self._pending
-                self._flushed_size, self._pending = on_disk, 0
-            estimate = (on_disk + (self._pending + _MESSAGE_OVERHEAD + size) * self._ratio
-                        + self._tail_size)
-            return estimate > self._max_size
+            room = self._max_size - self._measure() - self._tail_size
+            if self._pending and (self._pending + size) * self._ratio * _RATIO_MARGIN > room:
+                # Near the bound the open chunk's compressed size, a guess from the last
+                # chunk's, may be off by more than the room left: write it out, measured, and
+                # go on in a new chunk (each smaller, as the room shrinks).
+                self._write_chunk()
+                room = self._max_size - self._measure() - self._tail_size
+            return (self._pending + _MESSAGE_OVERHEAD + size) * self._ratio > room
         return False
+
+    def _measure(self) -> int:
+        """Return the bytes on disk; after a chunk went out, learn its compression ratio."""
+        on_disk = self._file.tell()
+        if on_disk != self._flushed_size:
+            # Count as pending only what came after the chunk; the summary gains its index.
+            if self._pending:
+                self._ratio = (on_disk - self._flushed_size) / self._pending
+            self._flushed_size, self._pending = on_disk, 0
+            self._tail_size += _CHUNK_INDEX_SIZE + _CHANNEL_ENTRY_SIZE * len(self._channels)
+        return on_disk
 
     def _open_file(self) -> None:
         self._files.append(FileInfo(path=storage_file_name(self.path.name, len(self._files))))
@@ -391,10 +410,11 @@ class BagWriter:
         self._mcap.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
         for name, data in self._records:
             self._mcap.add_metadata(name, data)
+        # Only chunks go to disk from here until close, which is what _should_split measures;
+        # the schemas and channels go into the first one.
+        self._flushed_size, self._pending = self._file.tell(), 0
         for topic in self._topics.values():
             self._register(topic)
-        # Only chunks go to disk from here until close, which is what _should_split measures.
-        self._flushed_size, self._pending = self._file.tell(), 0
 
     def _close_file(self) -> None:
         self._mcap.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
@@ -424,8 +444,15 @@ class BagWriter:
                                           encoding=encoding, data=text.encode()))
             schema = self._mcap.register_schema(topic.msgtype, encoding, text.encode())
             self._schemas[topic.msgtype] = schema
-            self._tail_size += len(text) + len(topic.msgtype)
-        self._tail_size += sum(map(len, topic.channel_metadata().values())) + len(topic.name)
+            # Once in the open chunk, once in the summary.
+            size = _RECORD_OVERHEAD + len(text) + len(topic.msgtype) + len(encoding)
+            self._pending += size
+            self._tail_size += size
+        metadata = topic.channel_metadata()
+        size = (_RECORD_OVERHEAD + len(topic.name) + len(MESSAGE_ENCODING)
+                + sum(8 + len(k) + len(v) for k, v in metadata.items()))
+        self._pending += size
+        self._tail_size += size
         self._unwritten.append(Channel(id=len(self._channels) + 1, topic=topic.name,
                                        message_encoding=MESSAGE_ENCODING, schema_id=schema,
                                        metadata=topic.channel_metadata()))
