@@ -14,6 +14,7 @@
 
 """The N-link flapper against the one-link core, quadrature, EHD theory and asymptotes."""
 
+import functools
 import json
 import math
 import os
@@ -389,13 +390,18 @@ def test_a_snapping_chain_steps_deterministically_through_its_snap():
 SOFT = [(0.1, 4), (0.3, 4), (0.1, 8), (0.3, 8)]
 
 
+@functools.lru_cache
+def soft_mean_thrust(K: float, links: int, rtol: float) -> chain.ChainSteadyState:  # noqa: N803
+    # Several tests ask for the same soft chains, each some seconds of snaps.
+    return chain.mean_thrust(chain.chain_model('granular', 1.0, K, links), rtol=rtol)
+
+
 @pytest.mark.parametrize('K, links', SOFT)
 def test_a_snapping_chain_mean_thrust_is_within_its_error(K, links):  # noqa: N803
     # Granular, b = 1.  Each stroke starts with a snap, now resolved on the continuous
     # travel: the rtol = 1e-4 answer is within its reported error (and a few rtol) of the
     # rtol = 1e-6 one, whose levels run 4 to 16 times finer.
-    model = chain.chain_model('granular', 1.0, K, links)
-    state, fine = chain.mean_thrust(model, rtol=1e-4), chain.mean_thrust(model, rtol=1e-6)
+    state, fine = soft_mean_thrust(K, links, 1e-4), soft_mean_thrust(K, links, 1e-6)
     assert fine.steps_per_period >= 3 * state.steps_per_period
     difference = abs(state.mean_thrust - fine.mean_thrust)
     assert difference <= state.error <= 1e-4 * state.mean_thrust
@@ -464,7 +470,7 @@ def test_a_snapping_chain_stepper_reproduces_the_mean_thrust(K, links):  # noqa:
     stepper = chain.ChainStepper(config, links)
     means = period_means(stepper, 2)
     assert stepper.snaps >= 2
-    expected = chain.mean_thrust(stepper.model, rtol=1e-4)
+    expected = soft_mean_thrust(K, links, 1e-4)
     assert means[1] == pytest.approx(expected.mean_thrust, rel=3e-4)
 
 
