@@ -58,8 +58,11 @@ _CHANNEL_ENTRY_SIZE = 10
 # How far a chunk's compression may be worse than the last one's, as the open chunk nears
 # max_bag_size: beyond the room left, the chunk is written out to measure it.
 _RATIO_MARGIN = 1.25
-# The summary's fixed part and the rosbag2 record written on close, roughly.
-_TAIL_SIZE = 4096
+# The summary's fixed part, roughly: statistics, offsets, footer, the metadata's indexes.
+_TAIL_SIZE = 2048
+# What the rosbag2 record written on close may gain over the one measured before it (the
+# counts' digits, this file's entry).
+_RECORD_GROWTH = 512
 # A chunk is written this fraction of chunk_interval early (1/20: 50 ms of 1 s), as the
 # check that finds it due runs only with the next message or timer.
 _INTERVAL_MARGIN = 20
@@ -125,6 +128,7 @@ class BagWriter:
         # What close() will add: the summary repeats schemas and channels, plus the final
         # rosbag2 record and the indexes.
         self._tail_size = 0
+        self._record_size = 0
         # What the open file's writer holds in memory, not on disk (its open chunk's records),
         # in order: after a write error as much of it as fits is still written.
         self._unwritten: list[Schema | Channel | Message] = []
@@ -215,6 +219,8 @@ class BagWriter:
         self._topics[topic.name] = topic
         self._counts[topic.name] = 0
         self._guard(self._register, topic)
+        if self._files:
+            self._record_size = self._closing_record_size()
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """Add an MCAP Metadata record; every later split file repeats it."""
@@ -373,13 +379,13 @@ class BagWriter:
             if max(end, log_time) - min(current.starting_time, log_time) > self._max_duration_ns:
                 return True
         if self._max_size:
-            room = self._max_size - self._measure() - self._tail_size
+            room = self._max_size - self._measure() - self._tail_size - self._record_size
             if self._pending and (self._pending + size) * self._ratio * _RATIO_MARGIN > room:
                 # Near the bound the open chunk's compressed size, a guess from the last
                 # chunk's, may be off by more than the room left: write it out, measured, and
                 # go on in a new chunk (each smaller, as the room shrinks).
                 self._write_chunk()
-                room = self._max_size - self._measure() - self._tail_size
+                room = self._max_size - self._measure() - self._tail_size - self._record_size
             return (self._pending + _MESSAGE_OVERHEAD + size) * self._ratio > room
         return False
 
@@ -392,7 +398,14 @@ class BagWriter:
                 self._ratio = (on_disk - self._flushed_size) / self._pending
             self._flushed_size, self._pending = on_disk, 0
             self._tail_size += _CHUNK_INDEX_SIZE + _CHANNEL_ENTRY_SIZE * len(self._channels)
+            self._record_size = self._closing_record_size()
         return on_disk
+
+    def _closing_record_size(self) -> int:
+        """Return about what the rosbag2 record written on close will take, at most."""
+        text = self._rosbag2_record()[ROSBAG2_RECORD_KEY]
+        return (_RECORD_OVERHEAD + len(ROSBAG2_RECORD) + len(ROSBAG2_RECORD_KEY) + len(text)
+                + _RECORD_GROWTH)
 
     def _open_file(self) -> None:
         self._files.append(FileInfo(path=storage_file_name(self.path.name, len(self._files))))
@@ -415,6 +428,7 @@ class BagWriter:
         self._flushed_size, self._pending = self._file.tell(), 0
         for topic in self._topics.values():
             self._register(topic)
+        self._record_size = self._closing_record_size()
 
     def _close_file(self) -> None:
         self._mcap.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
