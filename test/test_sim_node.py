@@ -366,9 +366,12 @@ def test_pause_step_and_reset(spawn, probe):
     assert response.success, response.message
     assert when(response.message) == (0.0, stepped_clock)
     clock = stepped_clock
+    # In whole nanoseconds: sec + 1e-9 nanosec falls an ulp below the response's decimal
+    # clock at some instants (11 whole milliseconds of 2000), and the wait never ended.
+    clock_ns = round(clock * 1e9)
     state = probe.spin_until(lambda: [
         m for m in probe.received['/joint_states']
-        if seconds(m.header.stamp) >= clock and m.position[0] == 0.25])[-1]
+        if nanoseconds(m.header.stamp) >= clock_ns and m.position[0] == 0.25])[-1]
     assert state.name == ['hinge', 'drive']
     response = probe.trigger('step')
     assert when(response.message) == (pytest.approx(0.01), pytest.approx(clock + 0.01))
