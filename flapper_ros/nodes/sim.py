@@ -205,7 +205,7 @@ MIN_TICK, MAX_TICK = 0.001, 0.1
 # Shortest re-arming delay [ns]: even "at once" leaves the executor's thread a moment.
 MIN_REARM_NS = 20_000
 # Most messages queued before they are published when unpaced (see SimNode._flush): a
-# tenth of the history DATA_QOS keeps, so that a burst never overruns a reader of that depth.
+# tenth of the history a reader of depth 1000 keeps, so that a burst never overruns it.
 OUTBOX = 100
 # How long the pacing thread waits for a callback of another thread to take the lock [s].
 YIELD = 0.0005
@@ -220,9 +220,11 @@ DIAGNOSTICS_PERIOD = 1.0
 # Data topics: transient local, so that a reader that asks for it (the recorder, started
 # before the sim) also gets what was published before DDS matched it, the first messages of
 # a run; volatile readers are matched as before.  Discovery can match one reader a second or
-# more after another, so the history holds 10 s at the default 100 Hz (and takes the bursts
-# of a backlog caught up).
-DATA_QOS = QoSProfile(depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# more after another (1.5 s measured on a loaded machine), and while the history goes out
+# the writer drops its oldest messages at the publish rate: a history of 1 s at 1 kHz lost
+# messages from the front of what it was sending.  So it holds 10 s at 1 kHz (100 s at the
+# default 100 Hz), a few MB, and takes the bursts of a backlog caught up.
+DATA_QOS = QoSProfile(depth=10000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DIAGNOSTICS_QOS = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # ~/parameters is latched: a reader (a recorder) that matches later still gets the set.
 PARAMETERS_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
