@@ -379,18 +379,22 @@ class BagWriter:
             if max(end, log_time) - min(current.starting_time, log_time) > self._max_duration_ns:
                 return True
         if self._max_size:
-            room = self._max_size - self._measure() - self._tail_size - self._record_size
+            room = self._room()
             if self._pending and (self._pending + size) * self._ratio * _RATIO_MARGIN > room:
                 # Near the bound the open chunk's compressed size, a guess from the last
                 # chunk's, may be off by more than the room left: write it out, measured, and
                 # go on in a new chunk (each smaller, as the room shrinks).
                 self._write_chunk()
-                room = self._max_size - self._measure() - self._tail_size - self._record_size
+                room = self._room()
             return (self._pending + _MESSAGE_OVERHEAD + size) * self._ratio > room
         return False
 
-    def _measure(self) -> int:
-        """Return the bytes on disk; after a chunk went out, learn its compression ratio."""
+    def _room(self) -> int:
+        """
+        Return the bytes the open chunk may still take on disk before the file is full.
+
+        After a chunk went out, learn its compression ratio first.
+        """
         on_disk = self._file.tell()
         if on_disk != self._flushed_size:
             # Count as pending only what came after the chunk; the summary gains its index.
@@ -399,7 +403,7 @@ class BagWriter:
             self._flushed_size, self._pending = on_disk, 0
             self._tail_size += _CHUNK_INDEX_SIZE + _CHANNEL_ENTRY_SIZE * len(self._channels)
             self._record_size = self._closing_record_size()
-        return on_disk
+        return self._max_size - on_disk - self._tail_size - self._record_size
 
     def _closing_record_size(self) -> int:
         """Return about what the rosbag2 record written on close will take, at most."""
@@ -469,9 +473,9 @@ class BagWriter:
         self._tail_size += size
         self._unwritten.append(Channel(id=len(self._channels) + 1, topic=topic.name,
                                        message_encoding=MESSAGE_ENCODING, schema_id=schema,
-                                       metadata=topic.channel_metadata()))
+                                       metadata=metadata))
         self._channels[topic.name] = self._mcap.register_channel(
-            topic.name, MESSAGE_ENCODING, schema, topic.channel_metadata())
+            topic.name, MESSAGE_ENCODING, schema, metadata)
 
     def _rosbag2_record(self) -> dict[str, str]:
         return {ROSBAG2_RECORD_KEY: self.metadata.to_record_yaml()}

@@ -31,8 +31,8 @@ from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, RATIO
 import numpy as np
 from numpy.typing import ArrayLike
 
-# scipy.integrate and scipy.optimize are imported where used: they take the simulator, which
-# imports this module through the chain's but never calls them, a third of its start-up.
+# scipy.integrate and scipy.optimize are imported where used: the simulator imports this
+# module through the chain's but never calls them, and importing them took half its start-up.
 
 # Small-b viscous optimum of the spring constant, to leading order (Peng et al. 2016).
 VISCOUS_SMALL_B_OPTIMUM = 1.0 / 3.0
