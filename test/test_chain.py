@@ -474,6 +474,20 @@ def test_a_snapping_chain_stepper_reproduces_the_mean_thrust(K, links):  # noqa:
     assert means[1] == pytest.approx(expected.mean_thrust, rel=3e-4)
 
 
+def test_a_granular_chains_start_orbit_is_found_once():
+    # A node resets the same chain again and again: its orbit is solved once, then kept.
+    config = FlapperConfig().with_dimensionless(1.0, 1.3)
+    first = chain.ChainStepper(config, 4)
+    found = chain.start_orbit.cache_info()
+    first.step(1e-3)
+    first.reset()
+    second = chain.ChainStepper(config, 4)
+    assert chain.start_orbit.cache_info().hits == found.hits + 2
+    assert chain.start_orbit.cache_info().misses == found.misses
+    assert first.orbit is second.orbit
+    assert np.array_equal(first.link_angles, second.link_angles)
+
+
 def test_a_stiff_chain_takes_no_merged_step():
     config = FlapperConfig().with_dimensionless(1.0, 1.3)
     stepper = chain.ChainStepper(config, 8)

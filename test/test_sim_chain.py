@@ -36,7 +36,7 @@ from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.urdf import flapper_urdf
 import pytest
 from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
-from test_sim_node import CONFIG, FAST, load_file, NODE, Probe, start, when
+from test_sim_node import CONFIG, FAST, load_file, NODE, Probe, seconds, start, when
 
 VISCOUS_FILE = CONFIG / 'viscous.yaml'
 VISCOUS = {n: Parameter.from_parameter_msg(m).value for n, m in parameter_dict_from_yaml_file(
@@ -213,6 +213,33 @@ def test_a_change_of_links_restarts_the_flapper_and_not_the_clock(spawn, probe):
         if s.name == 'flapper_sim: simulation'
         and {kv.key: kv.value for kv in s.values}.get('links') == '2'])
     assert events
+
+
+def test_a_soft_chains_start_does_not_stop_the_flapper(spawn, probe):
+    # Granular, K_g = 0.1, N = 10: the orbit a chain starts on takes seconds to find (see
+    # chain.start_orbit).  The flapper goes on meanwhile: while a change to 10 links is
+    # checked, and while ~/reset finds the orbit of a stiffness set since.
+    def soft(K: float) -> float:  # noqa: N803
+        return FlapperConfig().with_dimensionless(1.0, K).stiffness
+
+    def published_during(call, names: list[str]):
+        """Return ``call()`` and the states named ``names`` stamped after it began."""
+        probe.spin_until(lambda: states_named(probe, names))
+        began = seconds(states_named(probe, names)[-1].header.stamp)
+        result = call()
+        return result, states_named(probe, names, after=began)
+
+    start(spawn, probe, '--ros-args', '-p', f'stiffness:={soft(0.1)}',
+          '-p', 'real_time_factor:=5.0')
+    result, during = published_during(lambda: probe.set_parameter('links', 10),
+                                      ['hinge', 'drive'])
+    assert result.successful, result.reason
+    assert len(during) >= 20
+    assert probe.set_parameter('stiffness', soft(0.12)).successful
+    response, during = published_during(lambda: probe.trigger('reset'), hinges(10))
+    assert response.success, response.message
+    # Before, the reset held the stepping's lock throughout: 2 states came, against 351 now.
+    assert len(during) >= 20
 
 
 def logged(probe: Probe, proc, text: str) -> None:

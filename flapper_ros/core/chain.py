@@ -54,6 +54,7 @@ across the shortest span of travel after which it has a balance again (:func:`sn
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import functools
 import math
 from typing import NamedTuple, Sequence
 
@@ -741,6 +742,17 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
 # SI stepper
 # ---------------------------------------------------------------------------------------
 
+@functools.lru_cache(maxsize=16)
+def start_orbit(model: ChainModel) -> ChainSteadyState:
+    """
+    Return ``mean_thrust(model, rtol=1e-3)``, the orbit a granular chain's stepper starts on.
+
+    Kept for the chains last asked for: a soft chain takes seconds (3 s at ``K = 0.1``, N =
+    10), and a node resets the same chain again and again (see :meth:`ChainStepper.reset`).
+    """
+    return mean_thrust(model, rtol=1e-3)
+
+
 class LinkWrench(NamedTuple):
     """Force of the medium on one link [N] and its torque about the link's joint [N m]."""
 
@@ -820,7 +832,9 @@ class ChainStepper:
         A granular chain of N > 1 links starts on its periodic orbit instead, at the
         turning point (phase ``3 pi / 2``): a straight chain is either normal to its motion,
         where the granular torque is flat in every rate and Newton's method cannot start, or
-        bent at joint 0 only, which a stiff spring 0 cannot hold against the medium.
+        bent at joint 0 only, which a stiff spring 0 cannot hold against the medium.  That
+        orbit (:func:`start_orbit`) is found once per chain: a node finds it first, outside
+        the lock its stepping holds, and the reset itself is then quick.
         """
         self.time = 0.0
         self.phase = 0.0
@@ -832,7 +846,7 @@ class ChainStepper:
         self._x = np.full(self.links, self._config.initial_angle)
         if self._model.strokes and self.links > 1:
             self.phase = 1.5 * math.pi
-            self.orbit = mean_thrust(self._model, rtol=1e-3)
+            self.orbit = start_orbit(self._model)
             self._x = np.array(self.orbit.orbit_start)
         # The stroke from the turning point on, the orbit's (the driven end moving +y): not
         # stroke_sign(1.5 pi), as cos(1.5 pi) rounds to -1.8e-16.

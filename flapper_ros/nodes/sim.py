@@ -42,8 +42,10 @@ chain's angles and phase.  A change of ``links`` cannot (a state of N links is n
 another N): the flapper restarts from its initial state as on ``~/reset`` (time 0, or a
 granular chain on its periodic orbit at the turning point), in force from the present clock,
 which goes on, and logged; the stepper of the new N is built while the change is validated,
-so a chain the core cannot start is refused with the core's reason.  With one link a
-one-element profile scales the one spring.
+so a chain the core cannot start is refused with the core's reason.  A granular chain's
+orbit, which takes seconds for a soft one, is found outside the stepping's lock, on a change
+of ``links`` and on ``~/reset``: the flapper goes on meanwhile.  With one link a one-element
+profile scales the one spring.
 
 Frame ``frame_id`` (default ``flapper_base``): origin at the mean hinge position, x along the
 rod's rest direction, y along the actuation, z = x cross y (REP 103, SI units).
@@ -151,7 +153,7 @@ from typing import Any, Callable, Iterator
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flapper_ros.core import chain_kernels
-from flapper_ros.core.chain import ChainStepper, config_chain
+from flapper_ros.core.chain import ChainStepper, config_chain, start_orbit
 from flapper_ros.core.jit import compiled
 from flapper_ros.core.medium import Medium
 from flapper_ros.core.parameters import (BY_NAME, CONFIG_FIELDS, FlapperConfig, K_MAX,
@@ -1076,21 +1078,33 @@ class SimNode(Node):
 
     # Services.
 
-    @exclusive
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
+        # What takes long is done before taking the lock, so the flapper goes on meanwhile (a
+        # soft chain's orbit takes seconds): a stepper for a change the old one could not take
+        # (see _apply), a granular chain's orbit to start on (kept, see start_orbit).  Only
+        # this thread changes the parameters and the stepper's model.
+        fresh = None
         try:
             if self._model != self._settings.model or not self._settings.runs_in(self._stepper):
-                # A change the stepper could not take at its old state (see _apply).
-                self._stepper = self._new_stepper(self._settings)
-                self._model = self._settings.model
-                self._log_config()
-            self._stepper.reset()
+                fresh = self._new_stepper(self._settings)
+            elif isinstance(self._stepper, ChainStepper) and self._stepper.model.strokes:
+                start_orbit(self._stepper.model)
         except SolverError as err:
             # A chain's start: the core finds no periodic orbit to start a granular one on.
-            self._set_fault(f'cannot reset: {err}')
+            with self._alarm.exclusive():
+                self._set_fault(f'cannot reset: {err}')
             response.success = False
             response.message = self._fault or ''
             return response
+        with self._alarm.exclusive():
+            return self._reset(fresh, response)
+
+    def _reset(self, fresh: AnyStepper | None, response: Trigger.Response) -> Trigger.Response:
+        if fresh is not None:
+            self._stepper, self._model = fresh, self._settings.model
+            self._log_config()
+        else:
+            self._stepper.reset()
         self._step_job = None  # a ~/step in progress stops at its next slice
         self._index = 0
         self._periods = self._stepper.periods
