@@ -396,45 +396,43 @@ def soft_mean_thrust(K: float, links: int, rtol: float) -> chain.ChainSteadyStat
     return chain.mean_thrust(chain.chain_model('granular', 1.0, K, links), rtol=rtol)
 
 
+@pytest.mark.parametrize('rtol', [1e-3, 1e-4])
 @pytest.mark.parametrize('K, links', SOFT)
-def test_a_snapping_chain_mean_thrust_is_within_its_error(K, links):  # noqa: N803
+def test_a_snapping_chain_mean_thrust_is_within_its_error(K, links, rtol):  # noqa: N803
     # Granular, b = 1.  Each stroke starts with a snap, now resolved on the continuous
-    # travel: the rtol = 1e-4 answer is within its reported error (and a few rtol) of the
-    # rtol = 1e-6 one, whose levels run 4 to 16 times finer.
-    state, fine = soft_mean_thrust(K, links, 1e-4), soft_mean_thrust(K, links, 1e-6)
+    # travel: the answer is within its reported error of the rtol = 1e-6 one, whose levels
+    # run 4 to 30 times finer (measured: 0.13 to 0.74 of it).
+    state, fine = soft_mean_thrust(K, links, rtol), soft_mean_thrust(K, links, 1e-6)
     assert fine.steps_per_period >= 3 * state.steps_per_period
     difference = abs(state.mean_thrust - fine.mean_thrust)
-    assert difference <= state.error <= 1e-4 * state.mean_thrust
-    assert difference <= fine.error + 1e-4 * fine.mean_thrust
+    assert difference + fine.error <= state.error <= rtol * state.mean_thrust
 
 
 def test_links_that_stop_turning_are_not_taken_for_a_snap():
     # K = 0.1, N = 10: links 2-9 stick (rates 0) at phase 0.009 of the stroke, where
     # Newton's method fails on the path, before the fold at 0.018; grids of 290 steps per
     # period and more met the stick and took it for the snap, which moved the thrust by
-    # 1.7e-3 relative.  Now the rtol = 1e-3 answer (of 74 steps) is within 1e-3 of the
-    # rtol = 1e-4 one (measured 6e-4; its own error estimate, 1.7e-4 from levels of 32 and
-    # 74 steps that agree by accident, is not honest there).
+    # 1.7e-3 relative.  Now the snap starts at the fold on those grids, and the answers at
+    # two rtols agree within their errors.  (On one of 64 steps a step from phase 0.012 to
+    # 0.028 converges, past the fold: mean_thrust grades its steps at the fold instead.)
+    coarse, fine = soft_mean_thrust(0.1, 10, 1e-3), soft_mean_thrust(0.1, 10, 1e-4)
     model = chain.chain_model('granular', 1.0, 0.1, 10)
-    coarse, fine = chain.mean_thrust(model, rtol=1e-3), chain.mean_thrust(model, rtol=1e-4)
-    assert fine.steps_per_period >= 4 * coarse.steps_per_period
-    assert coarse.mean_thrust == pytest.approx(fine.mean_thrust, rel=1e-3)
+    for n in (64, 128, 256):  # 256 ... 1024 steps a period
+        warm: dict = {}
+        chain.half_period(model, coarse.orbit_start, chain.start_steps(n), warm=warm)
+        assert warm[chain.SNAP_HINT][0][0] + math.pi / 2 == pytest.approx(0.0181, abs=1e-4)
+    assert abs(coarse.mean_thrust - fine.mean_thrust) <= coarse.error + fine.error
 
 
 def test_a_snapping_chains_levels_converge_at_an_order():
-    # K = 0.1, N = 8: the levels mean_thrust refines (steps graded at the start and at the
-    # last level's fold), n = 64 ... 1024 per stroke: the changes fall at an order of 2 to 3
-    # (measured 2.6), each at least threefold; on a grid tied snap they did not fall at all.
-    model = chain.chain_model('granular', 1.0, 0.1, 8)
-    x0, jacobian, warm, thrusts = chain._first_guess(model), None, {}, []
-    for n in (16, 32, 64, 128, 256, 512, 1024):
-        hint = warm.get(chain.SNAP_HINT)
-        steps = chain.start_steps(n) if hint is None else chain.snap_steps(
-            n, float(hint[0][0]) + math.pi / 2)
-        warm = {chain.SNAP_HINT: hint} if hint is not None else {}
-        x0, thrust, jacobian = chain._orbit(model, steps, x0, warm, [], jacobian, 1e-9, 1e-8)
-        thrusts.append(thrust)
-    changes = np.abs(np.diff(thrusts))[1:]
+    # K = 0.1, N = 8: the levels of mean_thrust at rtol = 1e-6 (steps graded at the start,
+    # then at the last level's fold and jump), 32 ... 2768 steps a period: the changes fall
+    # at an order of 2 to 3 (measured 2.9), each at least threefold; on a grid tied snap
+    # they did not fall at all.
+    levels = soft_mean_thrust(0.1, 8, 1e-6).levels
+    assert len(levels) >= 6
+    assert [n for n, _ in levels] == sorted(n for n, _ in levels)
+    changes = np.abs(np.diff([f for _, f in levels]))
     assert all(later <= earlier / 3.0 for earlier, later in zip(changes, changes[1:]))
     assert 2.0 <= math.log2(changes[0] / changes[-1]) / (len(changes) - 1) <= 3.5
 

@@ -48,7 +48,7 @@ Broyden's method (the map contracts strongly: see :func:`_orbit`), and resolutio
 until Richardson's estimate meets ``rtol``; granular strokes of N > 1 links on steps graded
 at their start (:func:`start_steps`).  A soft granular chain's quasi-static path ends soon
 after the turning point (a fold); it then snaps, which the model takes as one implicit step
-across the shortest span of travel after which it has a balance again (:func:`snap`).
+from the fold to the end of a branch of balances (:func:`snap`).
 """
 
 from __future__ import annotations
@@ -76,6 +76,12 @@ MAX_HALVINGS = 6
 MAX_SNAP = math.pi / 4  # the longest snap (see snap)
 SNAP_TOL = 1e-7  # the snap's ends found to this, in phase (see snap)
 REGULAR = 12  # Newton iterations of a step in a snap's continuation (see snap)
+# mean_thrust finds a snap's ends to this times rtol: the jump's end converges in the
+# tolerance at an order of about 0.8 only (K = 0.1, N = 10, on one grid: F is 6.6e-4,
+# 8.8e-5, 1.7e-5 and 2.3e-6 relative from its limit at 1e-5 ... 1e-8), a bias that no
+# refinement of the steps shows.  The continuation creeps there, and this costs most of
+# a soft chain's time.
+SNAP_RTOL = 1e-4
 
 # The model as the kernels take it: kind, sin^2 gamma0, weight, 1/gamma, springs.
 KernelArgs = tuple[int, float, float, float, np.ndarray]
@@ -376,10 +382,12 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
     Near a stroke's start a soft chain's quasi-static path ends at a fold: its springs then
     hold more than any balance of the new stroke gives, and the chain must jump.  First the
     fold: single steps from ``t``, of ``h / 2`` and halved at each failure down to ``tol``.
-    Then the jump: one Radau step from the fold, the shortest on the branch of solutions
-    through the step of ``MAX_SNAP``, to ``tol``.  Both are found on the continuous travel,
-    so the snap does not depend on the step grid; the thrust moves by about ``tol / 3``
-    with ``tol`` (measured at K = 0.1, N = 8).
+    Then the jump: one implicit step from the fold, the shortest on the branch of solutions
+    through the step of ``MAX_SNAP``, to ``tol``; its end is a Radau step's, its wrench
+    that at its end times its span (backward Euler).  Both are found on the continuous
+    travel, so the snap does not depend on the step grid.  The jump's end converges slowly
+    in ``tol``: F moves by 9e-5 relative at ``tol`` = 1e-6, 2e-6 at 1e-8 (K = 0.1, N =
+    10).
 
     :return: ``(span, step, (fold, jump))``: the span from ``t`` to the jump's end, the step
         over it as :func:`_step`'s (the stage rates None), and where the fold and jump were
@@ -442,7 +450,13 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
             step *= 0.5
         else:
             span, found, stages = span - step, trial, trial[5]
-    x_s, w_s, jump, jump_sens = found[:4]
+    x_s, w_s, _, jump_sens = found[:4]
+    # The wrench over the jump as a backward Euler step's: the span times the wrench at its
+    # end.  The quasi-static model has no path across a snap, and the Radau step's own
+    # quadrature weighs its first stage, one root of a system with several: Newton's start
+    # picked among them, and F moved by up to 2 % (K = 0.3, N = 4) while the jump's end
+    # stayed within 1e-9.  The balance at the fold is not unique either.
+    jump = span * _totals(model.balance(fold + span, x_s, w_s, sigma)[3])
     return (fold - t + span, (x_s, w_s, wrench + jump, jump_sens @ sens, spent, None),
             (fold, span))
 
@@ -568,6 +582,8 @@ class ChainSteadyState:
     error: float  # estimate of |mean_thrust - exact|
     steps_per_period: int
     orbit_start: tuple[float, ...]  # link angles at the half period's start
+    # (steps per period, F) of each level refined, the last the answer's.
+    levels: tuple[tuple[int, float], ...] = ()
 
 
 def crossing_steps(n: int, crossing: float) -> list[float]:
@@ -605,24 +621,33 @@ def start_steps(n: int) -> list[float]:
     return [b - a for a, b in zip(nodes, nodes[1:])]
 
 
-def snap_steps(n: int, fold: float) -> list[float]:
+def snap_steps(n: int, fold: float, jump: float = 0.0) -> list[float]:
     """
-    Return steps over a stroke graded quadratically at its start and on both sides of a fold.
+    Return steps over a stroke graded quadratically at its start, at a fold and after a jump.
 
     A soft chain's path ends at a fold ``fold`` after the stroke's start (see :func:`snap`),
     where its rates vary as the square root of the distance: steps of ``h`` there leave
     errors of ``h^1.5`` that depend on where the fold falls between two nodes.  Steps of
     ``h^2`` at the fold bring them to ``h^3``.  On ``[0, fold]`` the nodes ``fold g(j/m)``
     with ``g(u) = u^2 (3 - 2u)`` (graded at both ends, ``m`` to match :func:`start_steps`'s
-    steps at the start); after the fold ``2 n`` steps graded at it as
-    :func:`start_steps`'s at the start, of which the snap skips its jump.
+    steps at the start); after it ``2 n`` steps graded at it as :func:`start_steps`'s at
+    the start, of which the snap skips those it covers.  The path resumes ``jump`` after
+    the fold, at a branch's end, where the steps are graded again (measured at K = 0.3, N =
+    4: graded at the fold only, the levels' changes stalled at 5e-5 between two doublings;
+    graded at the jump's end too, they fall at an order of about 2).
     """
     if not 0.0 < fold < math.pi / 2:
         return start_steps(n)
     m = max(2, math.ceil(2 * n * math.sqrt(3.0 * fold / math.pi)))
     nodes = [fold * u * u * (3.0 - 2.0 * u) for u in (j / m for j in range(m + 1))]
-    nodes += [fold + (math.pi - fold) * (j / (2 * n)) ** 2 for j in range(1, 2 * n + 1)]
-    return [b - a for a, b in zip(nodes, nodes[1:])]
+    after = [fold + (math.pi - fold) * (j / (2 * n)) ** 2 for j in range(1, 2 * n + 1)]
+    if 0.0 < jump < math.pi - fold:
+        # Short steps from the fold still, so the snap starts at it: a step across the jump
+        # can converge, to a path of the chain the snap does not take.
+        resume = fold + jump
+        after = [a for a in after if a < resume] + [
+            resume + (math.pi - resume) * (j / (2 * n)) ** 2 for j in range(2 * n + 1)]
+    return [b - a for a, b in zip(nodes + after, (nodes + after)[1:])]
 
 
 def _floor(model: ChainModel) -> float:
@@ -669,10 +694,12 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
     crosses ``theta = 0`` (:func:`crossing_steps`).
 
     Soft granular chains (measured at ``K <= 0.3``, N >= 4) snap soon after the turning
-    point (:func:`snap`, found on the continuous travel to ``rtol / 100`` in phase); their
-    later levels are graded at the last level's fold (:func:`snap_steps`) and converge at a
-    measured order of 2 to 3, which the error estimate assumes; some 10-50 times slower
-    than ``K >= 1``.
+    point (:func:`snap`, found on the continuous travel to ``SNAP_RTOL * rtol`` in phase);
+    their later levels are graded at the last level's fold and jump (:func:`snap_steps`)
+    and converge at a measured order of 2 to 3, often alternating in sign, which the error
+    estimate assumes; it takes two changes at least.  Measured against rtol = 1e-6 at K =
+    0.1 and 0.3, N = 4 to 16: at rtol = 1e-3 and 1e-4 every error within the estimate, the
+    largest 0.74 of it.  Some 10-100 times slower than ``K >= 1``.
 
     :raises SolverError: if ``rtol`` is not reached within ``max_steps``, or no orbit found.
     """
@@ -690,22 +717,23 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
     jacobian: np.ndarray | None = None
     trace: Trace = []
     warm: Warm = {}
+    levels: list[tuple[int, float]] = []
     n = 8
     while n < 8.0 * abs(model.b):
         n *= 2
     while n <= max_steps:
         if model.strokes and n_links > 1:
-            # Graded at the fold of the last level's snap, if it had one.
+            # Graded at the fold and the jump's end of the last level's snap, if it had one.
             hint = warm.get(SNAP_HINT)
             steps = (start_steps(n) if hint is None else
-                     snap_steps(n, float(hint[0][0]) - _start(model)))
+                     snap_steps(n, float(hint[0][0]) - _start(model), float(hint[0][1])))
         else:
             steps = uniform_steps(n) if crossing is None else crossing_steps(n, crossing)
         # The stage rates do not carry over to another grid; the last snap's hint does.
         warm = {k: v for k, v in warm.items() if k == SNAP_HINT}
         try:
             x0, thrust, jacobian = _orbit(model, steps, x0, warm, trace, jacobian,
-                                          1e-3 * rtol, max(1e-2 * rtol, 1e-10))
+                                          1e-3 * rtol, max(SNAP_RTOL * rtol, 1e-12))
         except SolverError:
             jacobian = None
             if previous is not None:
@@ -715,24 +743,34 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
             continue
         if model.strokes and n_links == 1:
             crossing = _crossing(trace, _start(model))
+        levels.append((2 * len(steps), thrust))
         if previous is not None:
             last, change = change, thrust - previous
             # A snapping chain's levels converge at a measured order of 2 to 3 (the steps
             # into its fold), the others' at up to 3.
-            top = 2.0 if SNAP_HINT in warm else 3.0
-            order = 0.0
-            if (last is not None and change and abs(change) <= abs(last) / 4.0
-                    and change * last >= 0.0):  # settled
+            snapping = SNAP_HINT in warm
+            top = 2.0 if snapping else 3.0
+            if last is None:
+                # One change: a snapping chain's first levels can agree by accident
+                # (measured at K = 0.1, N = 10: 1.7e-4 apart, 6.8e-4 from the answer).
+                error = math.inf if snapping else abs(change)
+            elif change and abs(change) <= abs(last) / 4.0 and change * last >= 0.0:
+                # Settled: Richardson's estimate at the observed order, and no faster than
+                # that order from the last change (a change small by accident is not taken
+                # for the error).
                 order = min(top, math.log2(abs(last / change)))
-            error = abs(change) / (2.0 ** order - 1.0) if order else abs(change)
-            if last is not None:
-                # No faster than that order from the last change: a change that is small by
-                # accident (an erratic sequence crossing the limit) is not taken for the error.
-                error = max(error, abs(last) / 4.0 ** top)
+                error = max(abs(change) / (2.0 ** order - 1.0), abs(last) / 4.0 ** top)
+            elif abs(change) <= abs(last) / 2.0 and change * last < 0.0:
+                # Falling and alternating in sign: F lies between the last two levels.
+                error = abs(change)
+            else:
+                # Not settled: the levels may still swing as far as they last did.
+                error = max(abs(change), abs(last))
             resolved = crossing is None or 1.5 * crossing * n / math.pi >= 16.0
             if resolved and error <= rtol * max(abs(thrust), floor):
                 return ChainSteadyState(model.medium, model.b, model.K, n_links, thrust,
-                                        error, 2 * len(steps), tuple(float(v) for v in x0))
+                                        error, 2 * len(steps), tuple(float(v) for v in x0),
+                                        tuple(levels))
         previous = thrust
         n *= 2
     raise SolverError(f'mean thrust did not reach rtol={rtol:g} within {max_steps} steps')
@@ -747,7 +785,7 @@ def start_orbit(model: ChainModel) -> ChainSteadyState:
     """
     Return ``mean_thrust(model, rtol=1e-3)``, the orbit a granular chain's stepper starts on.
 
-    Kept for the chains last asked for: a soft chain takes seconds (3 s at ``K = 0.1``, N =
+    Kept for the chains last asked for: a soft chain takes seconds (6 s at ``K = 0.1``, N =
     10), and a node resets the same chain again and again (see :meth:`ChainStepper.reset`).
     """
     return mean_thrust(model, rtol=1e-3)
