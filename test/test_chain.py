@@ -401,7 +401,7 @@ def soft_mean_thrust(K: float, links: int, rtol: float) -> chain.ChainSteadyStat
 def test_a_snapping_chain_mean_thrust_is_within_its_error(K, links, rtol):  # noqa: N803
     # Granular, b = 1.  Each stroke starts with a snap, now resolved on the continuous
     # travel: the answer is within its reported error of the rtol = 1e-6 one, whose levels
-    # run 4 to 30 times finer (measured: 0.13 to 0.74 of it).
+    # run 4 to 30 times finer (measured: 0.06 to 0.74 of it).
     state, fine = soft_mean_thrust(K, links, rtol), soft_mean_thrust(K, links, 1e-6)
     assert fine.steps_per_period >= 3 * state.steps_per_period
     difference = abs(state.mean_thrust - fine.mean_thrust)

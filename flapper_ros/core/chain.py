@@ -76,12 +76,10 @@ MAX_HALVINGS = 6
 MAX_SNAP = math.pi / 4  # the longest snap (see snap)
 SNAP_TOL = 1e-7  # the snap's ends found to this, in phase (see snap)
 REGULAR = 12  # Newton iterations of a step in a snap's continuation (see snap)
-# mean_thrust finds a snap's ends to this times rtol: the jump's end converges in the
-# tolerance at an order of about 0.8 only (K = 0.1, N = 10, on one grid: F is 6.6e-4,
-# 8.8e-5, 1.7e-5 and 2.3e-6 relative from its limit at 1e-5 ... 1e-8), a bias that no
-# refinement of the steps shows.  The continuation creeps there, and this costs most of
-# a soft chain's time.
-SNAP_RTOL = 1e-4
+# mean_thrust finds a snap's ends to this times rtol: F's error from the jump's end is
+# about 0.15 tol relative (K = 0.3, N = 8; 0.02 tol at K = 0.1, N = 10), a bias that no
+# refinement of the steps shows.
+SNAP_RTOL = 1e-2
 
 # The model as the kernels take it: kind, sin^2 gamma0, weight, 1/gamma, springs.
 KernelArgs = tuple[int, float, float, float, np.ndarray]
@@ -385,9 +383,11 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
     Then the jump: one implicit step from the fold, the shortest on the branch of solutions
     through the step of ``MAX_SNAP``, to ``tol``; its end is a Radau step's, its wrench
     that at its end times its span (backward Euler).  Both are found on the continuous
-    travel, so the snap does not depend on the step grid.  The jump's end converges slowly
-    in ``tol``: F moves by 9e-5 relative at ``tol`` = 1e-6, 2e-6 at 1e-8 (K = 0.1, N =
-    10).
+    travel, so the snap does not depend on the step grid.  Newton's method starts on the
+    secant through the branch's last two solutions: from the last one alone it converged
+    only on ever shorter decrements near the branch's end, which took 60 times as many
+    steps, and F's error from the end was 4e-4 relative at ``tol`` = 1e-5, not 2e-7 (K =
+    0.1, N = 10).
 
     :return: ``(span, step, (fold, jump))``: the span from ``t`` to the jump's end, the step
         over it as :func:`_step`'s (the stage rates None), and where the fold and jump were
@@ -443,12 +443,20 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
     spent += found[4]
     stages = (w_f, w_f) if found[5] is None else found[5]
     step = 0.25 * span
+    before: tuple[float, Stages] | None = None  # the accepted span and stages before
     while step > tol:
-        trial, used = _radau(model, fold, x_f, span - step, sigma, sensitivity, stages)
+        guess = stages
+        if before is not None:
+            # Newton's start on the secant through the last two solutions of the branch.
+            ratio = step / (before[0] - span)
+            guess = (stages[0] + ratio * (stages[0] - before[1][0]),
+                     stages[1] + ratio * (stages[1] - before[1][1]))
+        trial, used = _radau(model, fold, x_f, span - step, sigma, sensitivity, guess)
         spent += used
         if trial is None or used > REGULAR or span - step <= 0.0:
             step *= 0.5
         else:
+            before = (span, stages)
             span, found, stages = span - step, trial, trial[5]
     x_s, w_s, _, jump_sens = found[:4]
     # The wrench over the jump as a backward Euler step's: the span times the wrench at its
@@ -785,7 +793,7 @@ def start_orbit(model: ChainModel) -> ChainSteadyState:
     """
     Return ``mean_thrust(model, rtol=1e-3)``, the orbit a granular chain's stepper starts on.
 
-    Kept for the chains last asked for: a soft chain takes seconds (6 s at ``K = 0.1``, N =
+    Kept for the chains last asked for: a soft chain takes seconds (2.4 s at ``K = 0.1``, N =
     10), and a node resets the same chain again and again (see :meth:`ChainStepper.reset`).
     """
     return mean_thrust(model, rtol=1e-3)
