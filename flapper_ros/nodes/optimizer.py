@@ -49,7 +49,9 @@ Publications: ``~/probe`` (``std_msgs/Float64``), the value being tried, at each
 Each probe is logged; the end logs one line and sets the target to the value found.  With
 ``--once`` the node then prints the JSON ``{"parameter", "value", "mean_thrust", "periods"}``
 (``mean_thrust`` is the fit's value there) and exits 0 if it converged, 1 if ``max_periods``
-ran out first (the JSON then holds the best estimate) or the target refused.
+ran out first (the JSON then holds the best estimate) or the target refused.  Before it
+exits it waits, up to ``DELIVERY_TIMEOUT``, until every subscriber has the last ``~/best``
+and ``~/probe`` (latched, they would otherwise go with the node).
 Parameters are read-only: they describe one run.  SIGINT and SIGTERM stop it with exit 0.
 
 A recorded run (the target's topics and ``~/probe``) analyses into one segment per probe:
@@ -77,6 +79,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -85,6 +88,7 @@ from std_msgs.msg import Float64
 NODE_NAME = 'optimizer'
 NAN = math.nan
 LATCHED = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DELIVERY_TIMEOUT = 5.0  # s the result may take to reach the subscribers before exit
 THRUST_QOS = QoSProfile(depth=100)
 # How often the node checks that the target's services have come up [wall s].
 POLL = 0.2
@@ -322,6 +326,19 @@ class OptimizerNode(Node):
         if self.once:
             self.exit_code = code
 
+    def deliver(self, timeout: float = DELIVERY_TIMEOUT) -> bool:
+        """
+        Wait until the subscribers matched have ``~/best`` and ``~/probe`` acknowledged.
+
+        Before exiting: the latched result goes with the node, and a subscriber that had not
+        acknowledged it yet (a retransmission due on a loaded machine) would never get it
+        (seen: a watcher missed the last ~/best of a run that had printed it).
+        :return: whether all were acknowledged within ``timeout`` seconds.
+        """
+        wait = Duration(nanoseconds=int(timeout * 1e9))
+        acked = [pub.wait_for_all_acked(wait) for pub in (self._best_pub, self._probe_pub)]
+        return all(acked)  # both waited on, whatever the first gives
+
     def _fail(self, reason: str) -> None:
         self.get_logger().error(reason)
         self.exit_code = 1
@@ -344,6 +361,10 @@ def main(argv: list[str] | None = None) -> int:
         executor.add_node(node)
         while node.exit_code is None:
             executor.spin_once(timeout_sec=0.1)
+        if not node.deliver():
+            node.get_logger().warning(
+                f'~/best and ~/probe not acknowledged by every subscriber within '
+                f'{DELIVERY_TIMEOUT:g} s; exiting all the same')
         if node.result is not None and args.once:
             print(json.dumps(node.result), flush=True)
         return node.exit_code
