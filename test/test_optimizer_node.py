@@ -42,11 +42,12 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from scipy.optimize import minimize_scalar
 from std_msgs.msg import Float64
+from std_srvs.srv import SetBool
 
 NOISY = str(Path(__file__).with_name('noisy_target.py'))
 CONFIG = FlapperConfig()
 SCALE = CONFIG.torque_scale        # N*m/rad per unit of K_g
-RUN_DEADLINE = 600.0               # a hung run fails instead of blocking the suite
+RUN_DEADLINE = 240.0               # a hung run fails with its reason, within pytest's 300 s
 PROBE_LINE = re.compile(r'probe (\d+): stiffness = (\S+) -> thrust (\S+)')
 
 
@@ -89,6 +90,14 @@ class Watcher:
         assert value.type == ParameterType.PARAMETER_DOUBLE
         return value.double_value
 
+    def resume(self, target: str) -> None:
+        """Un-pause ``target`` (a sim started with ``--paused``)."""
+        client = self.node.create_client(SetBool, f'{target}/pause')
+        self.spin_until(client.service_is_ready, 60.0)
+        future = client.call_async(SetBool.Request(data=False))
+        self.spin_until(future.done, 60.0)
+        assert future.result().success, future.result().message
+
     def close(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
@@ -101,10 +110,20 @@ def watcher(rclpy_context):
     watcher.close()
 
 
-def run_optimizer(spawn, watcher: Watcher, *params: str) -> tuple[int, dict | None, str]:
-    """Run ``optimizer --once`` with ``-p`` ``params``; return (exit code, JSON, log)."""
+def run_optimizer(spawn, watcher: Watcher, *params: str,
+                  paused: str | None = None) -> tuple[int, dict | None, str]:
+    """
+    Run ``optimizer --once`` with ``-p`` ``params``; return (exit code, JSON, log).
+
+    :param paused: a paused sim, resumed once the watcher has the first ``~/probe``: a
+        search at real_time_factor 0 takes a second or two, and DDS had not matched the
+        watcher with the optimizer's writers within it (seen: the last ``~/best`` never came).
+    """
     args = ['--once', '--ros-args'] + [a for p in params for a in ('-p', p)]
     proc = spawn('optimizer', *args)
+    if paused is not None:
+        watcher.spin_until(lambda: watcher.probe or proc.poll() is not None)
+        watcher.resume(paused)
     watcher.spin_until(lambda: proc.poll() is not None)
     log = proc.log_path.read_text()
     lines = [line for line in log.splitlines() if line.startswith('{')]
@@ -136,9 +155,9 @@ def assert_each_probe_is_the_cores(log: str) -> None:
 
 @pytest.mark.parametrize('start', [0.1, 10.0])
 def test_it_finds_the_cores_optimum_on_the_sim(spawn, watcher, optimum, start):
-    spawn('sim', '--ros-args', '-p', 'real_time_factor:=0.0',
+    spawn('sim', '--paused', '--ros-args', '-p', 'real_time_factor:=0.0',
           '-p', f'stiffness:={start * SCALE!r}')
-    code, result, log = run_optimizer(spawn, watcher)
+    code, result, log = run_optimizer(spawn, watcher, paused='/flapper_sim')
     # Converged (0) as a rule, in 68 and 64 periods.  Each change's transient depends on the
     # phase it lands at, and one from K_g = 0.25 to 0.62 was still 0.4 % in the periods
     # averaged: once in 34 runs that cost the search a probe beyond the budget of 80 periods
@@ -160,8 +179,8 @@ def test_it_finds_the_cores_optimum_on_the_sim(spawn, watcher, optimum, start):
     assert_each_probe_is_the_cores(log)
     # It leaves the target at the value found, and says so on its topics.
     assert watcher.stiffness('/flapper_sim') == result['value']
-    watcher.spin_until(lambda: watcher.best and watcher.best[-1] == result['value'])
-    watcher.spin_until(lambda: watcher.probe and watcher.probe[-1] == result['value'])
+    watcher.spin_until(lambda: watcher.best and watcher.best[-1] == result['value'], 30.0)
+    watcher.spin_until(lambda: watcher.probe and watcher.probe[-1] == result['value'], 30.0)
     # Every probe logged (to 6 digits) was published on ~/probe.
     for value, _ in found:
         assert min(abs(p / value - 1.0) for p in watcher.probe) < 1e-5, value
