@@ -1087,24 +1087,32 @@ class SimNode(Node):
         try:
             if self._model != self._settings.model or not self._settings.runs_in(self._stepper):
                 fresh = self._new_stepper(self._settings)
-            elif isinstance(self._stepper, ChainStepper) and self._stepper.model.strokes:
+            elif (isinstance(self._stepper, ChainStepper) and self._stepper.links > 1
+                  and self._stepper.model.strokes):
                 start_orbit(self._stepper.model)
         except SolverError as err:
-            # A chain's start: the core finds no periodic orbit to start a granular one on.
-            with self._alarm.exclusive():
-                self._set_fault(f'cannot reset: {err}')
-            response.success = False
-            response.message = self._fault or ''
-            return response
+            return self._refuse_reset(err, response)
         with self._alarm.exclusive():
-            return self._reset(fresh, response)
+            if fresh is not None:
+                self._stepper, self._model = fresh, self._settings.model
+                self._log_config()
+            else:
+                try:
+                    self._stepper.reset()  # quick now (a chain's orbit is kept)
+                except SolverError as err:
+                    return self._refuse_reset(err, response)
+            return self._reset(response)
 
-    def _reset(self, fresh: AnyStepper | None, response: Trigger.Response) -> Trigger.Response:
-        if fresh is not None:
-            self._stepper, self._model = fresh, self._settings.model
-            self._log_config()
-        else:
-            self._stepper.reset()
+    def _refuse_reset(self, err: SolverError, response: Trigger.Response) -> Trigger.Response:
+        # A chain's start: the core finds no periodic orbit to start a granular one on.
+        with self._alarm.exclusive():
+            self._set_fault(f'cannot reset: {err}')
+        response.success = False
+        response.message = self._fault or ''
+        return response
+
+    def _reset(self, response: Trigger.Response) -> Trigger.Response:
+        """Start the counters and the pacing afresh from the stepper's reset state."""
         self._step_job = None  # a ~/step in progress stops at its next slice
         self._index = 0
         self._periods = self._stepper.periods
