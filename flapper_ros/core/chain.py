@@ -77,7 +77,7 @@ MAX_SNAP = math.pi / 4  # the longest snap (see snap)
 SNAP_TOL = 1e-7  # the snap's ends found to this, in phase (see snap)
 REGULAR = 12  # Newton iterations of a step in a snap's continuation (see snap)
 # mean_thrust finds a snap's ends to this times rtol: F's error from the jump's end is
-# about 0.15 tol relative (K = 0.3, N = 8; 0.02 tol at K = 0.1, N = 10), a bias that no
+# about 0.15 tol relative (K = 0.3, N = 8; 0.03 tol at K = 0.1, N = 10), a bias that no
 # refinement of the steps shows.
 SNAP_RTOL = 1e-2
 
@@ -386,7 +386,7 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
     travel, so the snap does not depend on the step grid.  Newton's method starts on the
     secant through the branch's last two solutions: from the last one alone it converged
     only on ever shorter decrements near the branch's end, which took 60 times as many
-    steps, and F's error from the end was 4e-4 relative at ``tol`` = 1e-5, not 2e-7 (K =
+    steps, and F's error from the end was 4e-4 relative at ``tol`` = 1e-5, not 3e-7 (K =
     0.1, N = 10).
 
     :return: ``(span, step, (fold, jump))``: the span from ``t`` to the jump's end, the step
@@ -886,17 +886,20 @@ class ChainStepper:
         self.phase = 0.0
         self.periods = 0
         self.period_mean: Wrench | None = None
-        self.orbit: ChainSteadyState | None = None  # the periodic orbit it starts on
         self._sums = np.zeros(3)
         self._period_time = 0.0
         self._x = np.full(self.links, self._config.initial_angle)
-        if self._model.strokes and self.links > 1:
+        self.orbit = self.reset_orbit()  # the periodic orbit it starts on, or None
+        if self.orbit is not None:
             self.phase = 1.5 * math.pi
-            self.orbit = start_orbit(self._model)
             self._x = np.array(self.orbit.orbit_start)
         # The stroke from the turning point on, the orbit's (the driven end moving +y): not
         # stroke_sign(1.5 pi), as cos(1.5 pi) rounds to -1.8e-16.
         self._settle(1.0)
+
+    def reset_orbit(self) -> ChainSteadyState | None:
+        """Return the periodic orbit :meth:`reset` starts on (granular, N > 1), or None."""
+        return start_orbit(self._model) if self._model.strokes and self.links > 1 else None
 
     def _settle(self, sigma: float) -> None:
         model = self._model

@@ -330,9 +330,9 @@ class OptimizerNode(Node):
         """
         Wait until the subscribers matched have ``~/best`` and ``~/probe`` acknowledged.
 
-        Before exiting: the latched result goes with the node, and a subscriber that had not
-        acknowledged it yet (a retransmission due on a loaded machine) would never get it
-        (seen: a watcher missed the last ~/best of a run that had printed it).
+        Before exiting: the latched result goes with the node, and a matched subscriber that
+        had not acknowledged it yet (a retransmission due on a loaded machine) would never
+        get it.  A subscriber not matched yet is not waited for: nothing here knows of it.
         :return: whether all were acknowledged within ``timeout`` seconds.
         """
         wait = Duration(nanoseconds=int(timeout * 1e9))

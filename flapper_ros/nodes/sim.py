@@ -153,7 +153,7 @@ from typing import Any, Callable, Iterator
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flapper_ros.core import chain_kernels
-from flapper_ros.core.chain import ChainStepper, config_chain, start_orbit
+from flapper_ros.core.chain import ChainStepper, config_chain
 from flapper_ros.core.jit import compiled
 from flapper_ros.core.medium import Medium
 from flapper_ros.core.parameters import (BY_NAME, CONFIG_FIELDS, FlapperConfig, K_MAX,
@@ -1081,15 +1081,14 @@ class SimNode(Node):
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
         # What takes long is done before taking the lock, so the flapper goes on meanwhile (a
         # soft chain's orbit takes seconds): a stepper for a change the old one could not take
-        # (see _apply), a granular chain's orbit to start on (kept, see start_orbit).  Only
+        # (see _apply), or a chain's orbit to start on (ChainStepper.reset_orbit, kept).  Only
         # this thread changes the parameters and the stepper's model.
         fresh = None
         try:
             if self._model != self._settings.model or not self._settings.runs_in(self._stepper):
                 fresh = self._new_stepper(self._settings)
-            elif (isinstance(self._stepper, ChainStepper) and self._stepper.links > 1
-                  and self._stepper.model.strokes):
-                start_orbit(self._stepper.model)
+            elif isinstance(self._stepper, ChainStepper):
+                self._stepper.reset_orbit()
         except SolverError as err:
             return self._refuse_reset(err, response)
         with self._alarm.exclusive():
