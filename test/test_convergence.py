@@ -28,8 +28,9 @@ import io
 import math
 
 from flapper_ros.analysis.convergence import convergence, MARGIN
-from flapper_ros.analysis.periods import analyze
-from flapper_ros.analysis.report import convergence_figure
+from flapper_ros.analysis.periods import analyze, DETAIL_PERIODS
+from flapper_ros.analysis.report import (convergence_figure, CUT_FACTOR, html_report,
+                                         index_ranges, label_groups, segment_figure)
 from flapper_ros.cli.analyze import main
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.thrust import steady_mean_thrust
@@ -139,3 +140,52 @@ def test_not_drawn_unless_the_stiffness_alone_changed(tmp_path, case):
     bag = write_bag(tmp_path / 'bag', run_messages(runs[case], initial=INITIAL))
     analysis = analyze(bag)
     assert convergence(analysis) is None
+
+
+def test_panel_a_shows_the_last_segment_whole_unless_it_is_far_longer(tmp_path):
+    # A last probe up to CUT_FACTOR median segments long is drawn whole; a longer stretch
+    # (the recording went on after the search) is cut, with a note saying where it ends.
+    for periods, cut in ((2 * 5, False), (int(CUT_FACTOR * 5) + 10, True)):
+        parts = stretches()
+        parts[-1] = Stretch(1.0, periods, parts[-1].mean_thrust, parts[-1].parameters)
+        path = write_bag(tmp_path / f'search_{periods}', run_messages(parts, initial=INITIAL))
+        search = convergence(analyze(path))
+        top = convergence_figure(search).axes[0]
+        right = top.get_xlim()[1]
+        notes = [t.get_text() for t in top.texts]
+        if cut:
+            assert right < search.t_end[-1]
+            assert notes == [f'to {search.t_end[-1]:.4g} s \u2192']
+        else:
+            assert right == pytest.approx(search.t_end[-1])
+            assert notes == []
+
+
+def test_overlapping_points_share_one_label():
+    # Probes converging on the optimum lie on top of each other in panel (b): one label
+    # names them all, in ranges; points apart keep their own.
+    stiffness = np.array([0.1, 1.0, 1.001, 1.002, 1.0015, 3.0])
+    thrust = np.array([0.5, 1.7, 1.7, 1.7, 1.7, 1.0])
+    groups = label_groups(stiffness, thrust)
+    assert groups == [[0], [1, 2, 3, 4], [5]]
+    assert index_ranges(groups[1]) == '1\u20134'
+    assert index_ranges([0, 2, 3, 4, 7]) == '0, 2\u20134, 7'
+    assert label_groups(stiffness, np.full(6, math.nan)) == []
+
+
+def test_a_segments_detail_is_its_last_whole_periods(analysis):
+    # The title counts the periods drawn; the trace stops at the last period boundary.
+    segment = analysis.segments[2]
+    assert len(segment.periods) > DETAIL_PERIODS
+    figure = segment_figure(analysis, segment)
+    assert figure.axes[0].get_title() == f'the last {DETAIL_PERIODS} periods of the segment'
+    t = segment.theta.t
+    whole = [p for p in segment.periods if p.start >= t[0] - 1e-9 and p.end <= t[-1] + 1e-9]
+    assert len(whole) == DETAIL_PERIODS
+    assert t[-1] - whole[-1].end < 1e-9 * max(1.0, t[-1]) + 0.011  # one sample at most
+
+
+def test_the_reports_difference_keeps_its_digits(analysis):
+    # A difference of 4e-4 % is no "-0.000".
+    page = html_report(analysis, {})
+    assert '-0.000<' not in page and '+0.000<' not in page

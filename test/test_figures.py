@@ -27,7 +27,7 @@ import math
 from flapper_ros.cli.figures import main
 from flapper_ros.cli.main import main as flapper
 from flapper_ros.core import asymptotics, filament
-from flapper_ros.studies.figures import curve_optimum, links_data, read_csv, ridge
+from flapper_ros.studies.figures import curve_optimum, links_data, read_csv, ridge, SHAPES
 import numpy as np
 import pytest
 
@@ -185,6 +185,28 @@ def test_waveform_figure_against_direct_integration(run, keys):
     assert keys['waveform sine: max F (b=1)'] == pytest.approx(0.854, abs=2e-3)
 
 
+def test_waveform_figure_says_when_the_best_shape_is_the_range_end(run):
+    # F(S) still rises at the largest S computed: that is a bound, not an optimum, and the
+    # table says which rows it is for.
+    table = read_csv(run[0] / 'fig7_waveforms.csv')
+    for row in table:
+        assert row['best_at_range_end'] == int(row['best_tanh_shape'] == SHAPES[-1])
+    assert any(row['best_at_range_end'] for row in table)
+
+
+def test_waveform_curves_resolve_their_peaks(run):
+    # Around the peaks the K_g grid is three times denser than elsewhere: no curve's maximum
+    # is a corner between two points far apart.
+    table = read_csv(run[0] / 'fig7_waveforms.csv')
+    k = np.array([r['K_g'] for r in table])
+    for name in ('sine', 'triangle', 'tanh:50'):
+        f = np.array([r[f'F_{name}'] for r in table])
+        j = int(np.argmax(f))
+        assert 0 < j < len(f) - 1
+        steps = np.diff(np.log10(k[j - 1:j + 2]))
+        assert steps.max() < 0.5 * np.diff(np.log10(k[:2]))[0] + 1e-12, name
+
+
 # --- the links figure: chains of N links against one spring ---------------------------------
 
 def test_chain_tends_to_the_filament_theory_at_small_amplitude():
@@ -244,6 +266,22 @@ def test_links_figure_is_drawn_with_its_numbers(tmp_path, capsys):
     assert all(math.isnan(r['F']) for r in failed)
     err = capsys.readouterr().err
     assert err.count('has no result, left as a gap') == len(failed)
+    # Each peak is resolved by points three times denser than the grid, so the optimum
+    # located (a parabola through the best three) lies on the drawn line, within 2 %; on the
+    # grid alone (half a decade here) it stood 5 to 8 % above it.
+    for medium in ('granular', 'viscous'):
+        for n in (1, 2):
+            curve = sorted((r for r in table if (r['medium'], r['links'], r['b']) ==
+                            (medium, n, 1.0)), key=lambda r: r['K'])
+            k = np.array([r['K'] for r in curve])
+            f = np.array([r['F'] for r in curve])
+            k_star, f_star, located = curve_optimum(k, f)
+            if not located:
+                continue
+            j = int(np.nanargmax(f))
+            assert np.diff(np.log10(k[j - 1:j + 2])).max() < 0.5 / 3 + 1e-9, (medium, n)
+            drawn = np.interp(math.log(k_star), np.log(k), f)
+            assert abs(f_star / drawn - 1.0) < 0.02, (medium, n)
 
 
 def test_curve_optimum_takes_a_parabola_or_the_point_beside_a_gap():

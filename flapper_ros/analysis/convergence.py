@@ -45,7 +45,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 TUNED = 'stiffness'
-CURVE_POINTS = 25
+CURVE_POINTS = 80  # smooth at the peak, at about a millisecond a point
 MARGIN = 1.5
 CURVE_RTOL = 1e-5
 # The optimum: rtol of the thrust, and the tolerance of Brent's search on log K.

@@ -737,9 +737,16 @@ class _Run:
                     samples.popleft()
 
     def _snapshot(self, end: float) -> None:
-        """Keep the last periods' raw samples before ``end`` for the segment that ends there."""
-        self.details.append(([s for s in self._theta if s[0] < end],
-                             [s for s in self._thrust if s[0] < end]))
+        """
+        Keep the last whole periods' raw samples before ``end``, for the segment ending there.
+
+        The samples after the last boundary before ``end`` belong to a partial period: they
+        are left out, so that the figure shows whole periods only.
+        """
+        bounds = [t for t in self._ends if t <= end]
+        last = bounds[-1] if len(bounds) > 1 else end
+        self.details.append(([s for s in self._theta if s[0] < end and s[0] <= last],
+                             [s for s in self._thrust if s[0] < end and s[0] <= last]))
 
 
 def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,

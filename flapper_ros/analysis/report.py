@@ -34,7 +34,7 @@ import io
 import math
 
 from flapper_ros.analysis.convergence import Convergence, convergence
-from flapper_ros.analysis.periods import Analysis, DETAIL_PERIODS, Segment
+from flapper_ros.analysis.periods import Analysis, Segment
 from matplotlib.figure import Figure
 from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullFormatter
 import numpy as np
@@ -43,6 +43,10 @@ DPI = 110
 STEADY, TRANSIENT, MODEL, THETA, BAND = '#1f5fa8', '#909090', '#d62728', '#2a7f3f', '#7fb2d9'
 THRUST_LABEL = 'thrust $-F_x$ [N]'
 TIME_LABEL = 'time $t$ [s] (message stamps)'
+# The convergence panel cuts a first or last stretch longer than this many median segments.
+CUT_FACTOR = 3.0
+# Points of panel (b) nearer than this fraction of its width and height share a label.
+NEAR = 0.05
 
 
 def _legend(ax) -> None:
@@ -60,7 +64,7 @@ def figures(analysis: Analysis) -> dict[str, bytes]:
     """
     pngs = {'overview.png': _png(_overview(analysis))}
     for segment in analysis.segments:
-        pngs[f'segment_{segment.index}.png'] = _png(_segment_figure(analysis, segment))
+        pngs[f'segment_{segment.index}.png'] = _png(segment_figure(analysis, segment))
     search = convergence(analysis)
     if search is not None:
         pngs['convergence.png'] = _png(convergence_figure(search))
@@ -157,7 +161,16 @@ def _period_means(analysis: Analysis, ax, segment: Segment, *, label: bool = Tru
                 label='model (periodic steady state)' if label else None)
 
 
-def _segment_figure(analysis: Analysis, segment: Segment) -> Figure:
+def _periods_shown(segment: Segment) -> int:
+    """Return how many of the segment's whole periods its detail trace covers."""
+    t = segment.theta.t if segment.theta is not None else np.array([])
+    if len(t) < 2:
+        return 0
+    eps = 1e-9 * max(1.0, abs(float(t[-1])))
+    return sum(p.start >= t[0] - eps and p.end <= t[-1] + eps for p in segment.periods)
+
+
+def segment_figure(analysis: Analysis, segment: Segment) -> Figure:
     has_theta = segment.theta is not None and len(segment.theta.t) > 1
     has_thrust = segment.thrust is not None and len(segment.thrust.t) > 1
     rows = 1 + has_theta + has_thrust
@@ -180,7 +193,8 @@ def _segment_figure(analysis: Analysis, segment: Segment) -> Figure:
         ax.axhline(0.0, color='k', linewidth=0.5)
         ax.set_ylabel(r'hinge angle $\theta$ [rad]')
         ax.set_xlabel(TIME_LABEL)
-        ax.set_title(f'the last {DETAIL_PERIODS} periods of the segment', fontsize='medium')
+        ax.set_title(f'the last {_periods_shown(segment)} periods of the segment',
+                     fontsize='medium')
         _legend(ax)
     if has_thrust and segment.thrust is not None:
         ax = next(ax_iter)
@@ -209,17 +223,64 @@ def _segment_figure(analysis: Analysis, segment: Segment) -> Figure:
     return figure
 
 
-def _view(search: Convergence) -> tuple[float, float]:
+def _view(search: Convergence) -> tuple[float, float, list[tuple[float, str]]]:
     """
-    Return the time span of the convergence panel.
+    Return the time span of the convergence panel, and notes for the ends it cuts.
 
     The stretches before the first change and after the last one can be far longer than a
-    probe (the target ran before the search began, the recording after it ended): they are
-    cut to the median segment's duration, so that the probes keep the width of the panel.
+    probe (the target ran before the search began, the recording after it ended): one that
+    is over :data:`CUT_FACTOR` times the median segment's duration is cut to that, so that
+    the probes keep the width of the panel, and a note at that end says where it goes on.
     """
     starts, ends = search.t_start, search.t_end
-    typical = float(np.median(ends - starts))
-    return max(starts[0], starts[1] - typical), min(ends[-1], starts[-1] + typical)
+    longest = CUT_FACTOR * float(np.median(ends - starts))
+    lo, hi = float(starts[0]), float(ends[-1])
+    notes = []
+    if starts[1] - lo > longest:
+        lo = float(starts[1]) - longest
+        notes.append((lo, f'\u2190 from {starts[0]:.4g} s'))
+    if hi - starts[-1] > longest:
+        hi = float(starts[-1]) + longest
+        notes.append((hi, f'to {ends[-1]:.4g} s \u2192'))
+    return lo, hi, notes
+
+
+def label_groups(stiffness: np.ndarray, thrust: np.ndarray) -> list[list[int]]:
+    """
+    Group the segments whose points would overlap in panel (b); return their indices.
+
+    Points are near when they lie within :data:`NEAR` of the panel's width and height of
+    each other (log stiffness, linear thrust): one label names them all.
+    """
+    finite = [i for i in range(len(stiffness)) if math.isfinite(thrust[i])]
+    if not finite:
+        return []
+    x = np.log(stiffness[finite])
+    y = np.asarray(thrust)[finite]
+    x = (x - x.min()) / max(float(np.ptp(x)), 1e-12)
+    y = (y - y.min()) / max(float(np.ptp(y)), 1e-12)
+    groups: list[list[int]] = []
+    centres: list[tuple[float, float]] = []
+    for j, index in enumerate(finite):
+        for group, (cx, cy) in zip(groups, centres):
+            if abs(x[j] - cx) < NEAR and abs(y[j] - cy) < NEAR:
+                group.append(index)
+                break
+        else:
+            groups.append([index])
+            centres.append((float(x[j]), float(y[j])))
+    return groups
+
+
+def index_ranges(indices: list[int]) -> str:
+    """Return ``[1, 3, 4, 5]`` as ``1, 3-5``."""
+    runs: list[list[int]] = []
+    for i in sorted(indices):
+        if runs and i == runs[-1][-1] + 1:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    return ', '.join(str(r[0]) if len(r) == 1 else f'{r[0]}\u2013{r[-1]}' for r in runs)
 
 
 def convergence_figure(search: Convergence) -> Figure:
@@ -250,7 +311,12 @@ def convergence_figure(search: Convergence) -> Figure:
     top.set_yscale('log')
     top.set_ylabel('stiffness [N·m/rad] (log scale)', color=THETA)
     top.set_xlabel('simulated time $t$ [s] (segment starts: the parameter changes)')
-    top.set_xlim(*_view(search))
+    lo, hi, cuts = _view(search)
+    top.set_xlim(lo, hi)
+    for t, note in cuts:
+        top.annotate(note, (t, 0.0), xycoords=('data', 'axes fraction'), xytext=(0, 3),
+                     textcoords='offset points', fontsize='x-small',
+                     ha='left' if t == lo else 'right', va='bottom')
     top.set_title('(a) probes and the thrust measured at each', fontsize='medium')
     thrust = top.twinx()
     middle = 0.5 * (search.t_start + search.t_end)
@@ -274,17 +340,15 @@ def convergence_figure(search: Convergence) -> Figure:
                 label=f'model: steady mean thrust F({k_name})')
     bottom.plot(search.stiffness, search.mean_thrust, 'o', color=STEADY, markersize=5,
                 label='measured segment means (numbered in time order)')
-    numbers: dict[str, list[int]] = {}
-    for index, k in enumerate(search.stiffness):
-        if math.isfinite(search.mean_thrust[index]):
-            # One label for the segments of one stiffness (to rounding: a probe of the value
-            # in force comes back through the search's logarithm).
-            numbers.setdefault(f'{k:.9g}', []).append(index)
-    for indices in numbers.values():
-        bottom.annotate(','.join(map(str, indices)),
-                        (search.stiffness[indices[0]], search.mean_thrust[indices[0]]),
-                        xytext=(7, 5), textcoords='offset points', fontsize='x-small',
-                        color=STEADY, zorder=5)
+    # One label for the segments whose points overlap, a probe of the value in force
+    # (which comes back through the search's logarithm) among them.
+    for indices in label_groups(search.stiffness, search.mean_thrust):
+        first = indices[0]
+        bottom.annotate(index_ranges(indices),
+                        (search.stiffness[first], search.mean_thrust[first]),
+                        xytext=(7, 5) if len(indices) == 1 else (0, 12),
+                        textcoords='offset points', fontsize='x-small',
+                        ha='left' if len(indices) == 1 else 'center', color=STEADY, zorder=5)
     if best is not None:
         bottom.plot(search.stiffness[best], search.mean_thrust[best], '*', color='gold',
                     markeredgecolor='k', markersize=15, linestyle='none', label='best measured')
@@ -293,6 +357,7 @@ def convergence_figure(search: Convergence) -> Figure:
         bottom.plot(*optimum, 'D', color=MODEL, markersize=7, linestyle='none',
                     label=f"model's optimum: {k_name} = {optimum[0] / scale:.4g}, "
                           f'F = {optimum[1]:.5g} N')
+    bottom.margins(y=0.12)  # room above the peak for its label
     bottom.set_xscale('log')
     _log_ticks(bottom.xaxis, search.curve_stiffness)
     bottom.set_xlabel('stiffness [N·m/rad] (log scale)')
@@ -347,7 +412,7 @@ def html_report(analysis: Analysis, pngs: dict[str, bytes]) -> str:
                 f'{esc(s.k_name)} = {num(d["K"], ".4g")}', num(d['mean_thrust']),
                 num(d['mean_thrust_std'], '.2e'), num(d['model_mean_thrust']),
                 num(None if d['relative_difference'] is None
-                    else 100 * d['relative_difference'], '+.3f'),
+                    else 100 * d['relative_difference'], '+.2g'),
                 'yes' if d['settled'] else 'no',
                 esc(', '.join(f'{k} = {v}' for k, v in s.changed.items())))) + '</tr>')
     images = ''.join(

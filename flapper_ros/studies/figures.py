@@ -306,8 +306,11 @@ def figure_granular(out: Path, rows: list[dict[str, Any]], k_grid: list[float],
     f = np.array([r['mean_thrust'] for r in a_rows])
     ax.semilogx(k, f, '-', color=NUMERICAL, lw=2, label=f'numerical, $b$ = {B_PAPER:g}')
     ax.plot(*best, 'o', color='k', ms=4)
+    # Under the peak, between the curve and the legend: above it sit the insets.
     ax.annotate(f'max $F$ = {best[1]:.3f}\nat $K_g$ = {best[0]:.2f}', best,
-                xytext=(14, 0), textcoords='offset points', fontsize=8, va='top')
+                xytext=(best[0], 0.55 * best[1]), textcoords='data', fontsize=8,
+                ha='center', va='top', arrowprops={'arrowstyle': '-', 'color': '0.4',
+                                                   'lw': 0.6, 'shrinkB': 3})
     ax.set_xlim(k[0], k[-1])
     ax.set_ylim(0.0, 1.75)
     ax.set_yticks(np.arange(0.0, 1.01, 0.2))  # the insets take the top
@@ -322,6 +325,9 @@ def figure_granular(out: Path, rows: list[dict[str, Any]], k_grid: list[float],
         inset.axhline(0.0, color='0.7', lw=0.5)
         inset.set_xlim(0.0, 2.0 * math.pi)
         inset.set_xticks((0.0, math.pi, 2.0 * math.pi), ('0', r'$\pi$', r'$2\pi$'))
+        # Three y ticks at most: the insets stand side by side, and more labels run into
+        # the neighbour's axis.
+        inset.yaxis.set_major_locator(plt.MaxNLocator(3, symmetric=True))
         inset.tick_params(labelsize=7, pad=1)
         inset.set_title(f'({label}) $K_g$ = {kk:g}', fontsize=8, pad=2)
         inset.set_xlabel(r'$\omega t$', fontsize=7, labelpad=0)
@@ -493,7 +499,8 @@ def figure_map(out: Path, rows: list[dict[str, Any]], b_grid: list[float],
                label=f'steady-limit optimum $K_{{opt}}$ = {k_opt:.3f} ($F_{{max}}$ = '
                      f'{f_max:.3f})')
     ax.plot([b[-1]], [k_opt], '*', color='w', ms=12, mec='k', mew=0.6, clip_on=False,
-            zorder=5)
+            zorder=5, label=r'$b\to\infty$: the ridge tends to $K_{opt}$ (drawn at the '
+                            r'range end)')
     ax.plot([1.0], [1.3], 'o', color='w', ms=5, mec='k', mew=0.6, zorder=5,
             label=r'paper, $b$ = 1: optimum $K_g\approx1.3$')
     ax.set_xscale('log')
@@ -542,9 +549,12 @@ def figure_waveforms(out: Path, rows: list[tuple[float, ...]], keys: KeyNumbers)
     best_f = shapes[np.arange(len(k)), best]
     sine = curves[:, 0]
     names = [str(w) for w in WAVEFORM_CURVES]
+    # best_at_range_end: the largest F of the shapes is at S = SHAPE_MAX, so it is a bound,
+    # not an optimum.
     write_csv(out / 'fig7_waveforms.csv', ('K_g', *(f'F_{n}' for n in names),
-                                           'best_tanh_shape', 'F_best'),
-              [(kk, *c, bs, bf) for kk, c, bs, bf in zip(k, curves, best_shape, best_f)])
+                                           'best_tanh_shape', 'F_best', 'best_at_range_end'),
+              [(kk, *c, bs, bf, int(bs == SHAPE_MAX))
+               for kk, c, bs, bf in zip(k, curves, best_shape, best_f)])
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11.0, 4.4), constrained_layout=True)
     for j, name in enumerate(names):
         ax.plot(k, curves[:, j], lw=1.6 if j < 2 else 1.1,
@@ -556,19 +566,28 @@ def figure_waveforms(out: Path, rows: list[tuple[float, ...]], keys: KeyNumbers)
     ax.legend(fontsize=8, title=r'$y = b\,Y(t)$; tanh:S = $\tanh(S\sin t)/\tanh S$',
               title_fontsize=7)
     shown = sorted({int(np.argmin(np.abs(np.log(k / target)))) for target in INSET_K})
+    at_end = best == len(SHAPES) - 1
     for i in shown:
         line, = bx.plot(SHAPES, shapes[i] / sine[i], label=f'$K_g$ = {k[i]:.3g}')
-        bx.plot([best_shape[i]], [best_f[i] / sine[i]], '*', color=line.get_color(), ms=10,
-                clip_on=False)
+        # A maximum at the range's end is no optimum: F(S) is still rising there.
+        bx.plot([best_shape[i]], [best_f[i] / sine[i]], '>' if at_end[i] else '*',
+                color=line.get_color(), ms=8 if at_end[i] else 10, clip_on=False)
+    if np.any(at_end[shown]):
+        bx.plot([], [], '>', color='0.4', ms=7,
+                label=f'largest F at the range end, S = {SHAPE_MAX:g}:\n'
+                      'still rising, no optimum inside')
+    if not np.all(at_end[shown]):
+        bx.plot([], [], '*', color='0.4', ms=9, label='the best shape $S^*$')
     bx.axhline(1.0, color='k', lw=0.6)
     bx.set_xscale('symlog', linthresh=0.25)
-    bx.set_xlim(0.0, SHAPE_MAX)
+    bx.set_xlim(0.0, 1.25 * SHAPE_MAX)  # room for the markers at the range's end
     bx.set_xlabel(r'tanh shape $S$ (0: the sine; large: towards a square wave)')
     bx.set_ylabel(r'$F(S) / F_{sine}$')
-    bx.set_title(r'(b) thrust against the shape; $\star$ the best $S^*$ at each $K_g$')
-    bx.legend(fontsize=8, loc='lower right',
-              title=f'S* = {", ".join(f"{v:g}" for v in sorted(set(best_shape)))} '
-                    f'over all {len(k)} $K_g$', title_fontsize=7)
+    bx.set_title(r'(b) thrust against the tanh shape $S$')
+    ends = int(np.count_nonzero(at_end))
+    bx.legend(fontsize=8, loc='upper left',
+              title=f'the largest F is at S = {SHAPE_MAX:g} for {ends} of {len(k)} $K_g$',
+              title_fontsize=7)
     save_png(fig, out / 'fig7_waveforms.png')
     plt.close(fig)
     for j, name in enumerate(names):
@@ -578,7 +597,8 @@ def figure_waveforms(out: Path, rows: list[tuple[float, ...]], keys: KeyNumbers)
     i = int(np.argmin(np.abs(np.log(k / 1.3))))
     keys.add(f'triangle / sine at K_g={k[i]:.3g}', curves[i, 1] / sine[i])
     keys.add(f'best tanh shape at K_g={k[i]:.3g}', best_shape[i], '',
-             f'F = {best_f[i]:.4f}, {best_f[i] / sine[i]:.3f} x sine')
+             f'F = {best_f[i]:.4f}, {best_f[i] / sine[i]:.3f} x sine'
+             + ('; the range end: F still rising' if at_end[i] else ''))
     keys.add('best tanh shape, smallest over K_g', float(best_shape.min()), '',
              f'at K_g = {k[int(np.argmin(best_shape))]:.3g}; {SHAPE_MAX:g} = the range end')
     keys.add('triangle beats sine from K_g', float(k[np.argmax(curves[:, 1] > sine)])
@@ -592,6 +612,8 @@ LINKS_MEDIA = ('granular', 'viscous')
 LINKS_TIME_LIMIT = 10.0
 # The viscous amplitude at which the chain is compared with the (linear) filament theory.
 LINKS_SMALL_B = 0.1
+# Points added between each curve's best point and each neighbour (:func:`peak_points`).
+PEAK_POINTS = 2
 LINK_COLOURS = ('tab:red', 'tab:orange', 'tab:green', 'tab:blue', 'tab:purple', 'tab:brown')
 
 
@@ -636,6 +658,11 @@ def links_data(k_grid: Sequence[float], links: Sequence[int] = LINKS, b: float =
         points += grid('viscous', small_b, k_grid, links=links)
     rows = sweep(points, rtol=rtol, executor=executor, workers=workers, progress=progress,
                  time_limit=time_limit)
+    refined = [point for medium, amplitude, k, n in peak_points(rows)
+               for point in grid(medium, amplitude, [k], links=(n,))]
+    if refined:
+        rows += sweep(refined, rtol=rtol, executor=executor, workers=workers,
+                      progress=progress, time_limit=time_limit)
     return [{'medium': str(r['medium']), 'links': r['links'], 'b': r['b'], 'K': r['K'],
              'F': r['mean_thrust'],
              'F_rigid': rigid_chain_thrust(r['medium'], r['links'], r['b'], r['K']),
@@ -657,6 +684,34 @@ def curve_optimum(k: np.ndarray, f: np.ndarray) -> tuple[float, float, bool]:
         return float(k[j]), float(f[j]), False
     k_star, f_star = ridge(np.array([0.0]), k[j - 1:j + 2], f[None, j - 1:j + 2])
     return float(k_star[0]), float(f_star[0]), True
+
+
+def peak_points(rows: list[dict[str, Any]], per_side: int = PEAK_POINTS
+                ) -> list[tuple[str, float, float, int]]:
+    """
+    Return the points that resolve each curve's maximum: ``(medium, b, K, links)``.
+
+    Per curve (medium, ``b``, ``N``) of a sweep's ``rows``, ``per_side`` log-spaced
+    stiffnesses between its best point and each neighbour, so that the drawn curve has no
+    corner at its peak and the located optimum (a parabola through the three best points)
+    lies on it.
+    """
+    curves: dict[tuple[str, float, int], list[tuple[float, float]]] = {}
+    for r in rows:
+        curves.setdefault((str(r['medium']), r['b'], r['links']), []).append(
+            (r['K'], r['mean_thrust']))
+    fractions = np.arange(1, per_side + 1) / (per_side + 1)
+    points = []
+    for (medium, b, n), curve in curves.items():
+        k, f = (np.array(c) for c in zip(*sorted(curve)))
+        if np.isnan(f).all():
+            continue
+        j = int(np.nanargmax(f))
+        for i in (j - 1, j + 1):
+            if 0 <= i < len(k):
+                points += [(medium, b, float(k[j] * (k[i] / k[j]) ** x), n)
+                           for x in fractions]
+    return points
 
 
 def filament_optimum(b: float = B_PAPER) -> tuple[float, float]:
@@ -825,8 +880,13 @@ def _paper_figures(out: Path, sizes: Sizes, executor: Executor, draw: Callable,
     for k in INSET_K:
         jobs[f'inset_{k:g}'] = executor.submit(periodic_theta, k, B_PAPER, 1e-6,
                                                sizes.inset_steps)
-    k_waves = _log_grid(0.05, 20.0, max(4, sizes.k_points // 2), INSET_K)
-    jobs['waveforms'] = executor.submit(waveform_rows, k_waves, 10.0 * sizes.rtol)
+    # Three times denser around the peaks (K_g 1.3 to 1.8), so that no maximum is angular;
+    # in four tasks, so that the pool's workers share them.
+    per_decade = max(4, sizes.k_points // 2)
+    k_waves = sorted(set(_log_grid(0.05, 20.0, per_decade, INSET_K))
+                     | set(_log_grid(0.4, 5.0, 3 * per_decade)))
+    waves = [executor.submit(waveform_rows, k_waves[i::4], 10.0 * sizes.rtol)
+             for i in range(4)]
     k_viscous = _log_grid(0.01, 100.0, sizes.k_points, (0.01, 10.0))
     k_inset = [float(v) for v in np.linspace(0.0, 0.1, 11)[1:]] + [0.005, 0.0025]
     k_granular = _log_grid(0.05, 20.0, sizes.k_points, INSET_K)
@@ -845,6 +905,7 @@ def _paper_figures(out: Path, sizes: Sizes, executor: Executor, draw: Callable,
     map_rows = sweep(grid('granular', b_map, k_map), rtol=sizes.map_rtol,
                      executor=executor, progress=progress)
     results = {name: job.result() for name, job in jobs.items()}
+    results['waveforms'] = sorted(row for job in waves for row in job.result())
     ok = [r for r in rows + map_rows if r['status'] == 'ok']
     renders = [
         ('fig2', draw(render, figure_viscous, out, ok, k_viscous, sorted(k_inset),
