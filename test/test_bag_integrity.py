@@ -189,8 +189,9 @@ def whole_records_before(file: Path, chunk, cut: int) -> list[int]:
     records = chunk.chunk_start_offset + 9 + 8 + 8 + 8 + 4 + 4 + 8
     ends = []
     with open(file, 'rb') as handle:
-        for offset in chunk.message_index_offsets.values():
-            for _, position in _message_index(handle, offset):
+        size = handle.seek(0, 2)
+        for channel, offset in chunk.message_index_offsets.items():
+            for _, position in _message_index(handle, offset, channel, size):
                 handle.seek(records + position)
                 _, length = struct.unpack('<BQ', handle.read(9))
                 ends.append(records + position + 9 + length)

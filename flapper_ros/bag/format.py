@@ -29,7 +29,8 @@ from pathlib import Path
 import re
 from typing import Any
 
-from flapper_ros.core.errors import FlapperError
+from flapper_ros.bag.errors import BagError
+from flapper_ros.bag.integrity import load_yaml, read_regular, YAML_LIMIT
 from flapper_ros.system.files import write_output
 import yaml
 
@@ -50,10 +51,6 @@ NEVER = 2**63 - 1
 INFINITE_DURATION = {'sec': 9223372036, 'nsec': 854775807}
 QOS_KEYS = ('history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
             'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions')
-
-
-class BagError(FlapperError):
-    """A bag cannot be written, read or repaired; the message names the bag and the cause."""
 
 
 def storage_file_name(bag_name: str, index: int) -> str:
@@ -128,12 +125,9 @@ def load_qos_profiles(text: str | list | None) -> list[dict[str, Any]]:
     """
     if not text:
         return []
-    try:
-        profiles = yaml.safe_load(text) if isinstance(text, str) else text
-    except yaml.YAMLError as err:
-        raise BagError(f'offered_qos_profiles is not valid YAML: {err}') from err
+    profiles = load_yaml(text, 'offered_qos_profiles') if isinstance(text, str) else text
     if not isinstance(profiles, list) or not all(isinstance(p, dict) for p in profiles):
-        raise BagError(f'offered_qos_profiles must be a sequence of maps, got {text!r}')
+        raise BagError(f'offered_qos_profiles must be a sequence of maps, got {str(text)[:200]!r}')
     return profiles
 
 
@@ -292,21 +286,47 @@ def write_metadata_yaml(bag_dir: Path, metadata: BagMetadata) -> Path:
 
 def read_metadata_yaml(bag_dir: Path) -> BagMetadata:
     """
-    Read ``bag_dir/metadata.yaml``.
+    Read ``bag_dir/metadata.yaml`` (a regular file of at most 1 MiB, YAML without aliases).
 
-    :raises BagError: if it is missing, is not YAML, or is not rosbag2 bag metadata.
+    :raises BagError: if it is missing, not a regular file, too large, is not YAML, or is not
+        rosbag2 bag metadata (the message then says that a repair rebuilds it).
     """
     path = Path(bag_dir) / METADATA_FILE
+    rebuild = f'`flapper bag repair {bag_dir}` rebuilds it from the .mcap files'
     try:
-        document = yaml.safe_load(path.read_text())
+        document = load_yaml(read_regular(path, YAML_LIMIT), str(path))
+        if not isinstance(document, dict) or not isinstance(
+                document.get('rosbag2_bagfile_information'), dict):
+            what = (f'its top level is {_kind(document)}, not a map'
+                    if not isinstance(document, dict) else
+                    'it holds no rosbag2_bagfile_information map')
+            raise BagError(f'{path} is not rosbag2 bag metadata: {what}; {rebuild}')
         return BagMetadata.from_dict(document['rosbag2_bagfile_information'])
     except FileNotFoundError as err:
-        raise BagError(f'{path} does not exist (run `flapper bag repair {bag_dir}` to '
-                       'rebuild it from the .mcap files)') from err
-    except (OSError, yaml.YAMLError) as err:
-        raise BagError(f'cannot read {path}: {err}') from err
-    except (KeyError, TypeError, ValueError) as err:
-        raise BagError(f'{path} is not rosbag2 bag metadata: missing or bad {err}') from err
+        raise BagError(f'{path} does not exist ({rebuild})') from err
+    except OSError as err:
+        raise BagError(f'cannot read {path}: {err.strerror or err}') from err
+    except BagError as err:
+        if 'rebuilds it' in str(err):
+            raise
+        raise BagError(f'{err}; {rebuild}') from err
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
+        raise BagError(f'{path} is not rosbag2 bag metadata: missing or bad '
+                       f'{_short(err)}; {rebuild}') from err
+
+
+def _kind(value: Any) -> str:
+    """Name the YAML kind of ``value``, for an error."""
+    if value is None:
+        return 'empty'
+    if isinstance(value, list):
+        return 'a sequence'
+    return f'a {type(value).__name__} scalar' if not isinstance(value, dict) else 'a map'
+
+
+def _short(err: BaseException, limit: int = 200) -> str:
+    text = str(err)
+    return text if len(text) <= limit else text[:limit] + '...'
 
 
 class _BlockDumper(yaml.SafeDumper):

@@ -37,13 +37,14 @@ import zlib
 
 from flapper_ros.bag.format import (BagError, load_qos_profiles, METADATA_FILE,
                                     PARAMETERS_RECORD, read_metadata_yaml, storage_files)
-from flapper_ros.bag.repair import scan_file
+from flapper_ros.bag.integrity import index_damage, inside, load_yaml, open_regular
+from flapper_ros.bag.integrity import summary_damage
+from flapper_ros.bag.repair import McapScan, scan_file
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import ChunkIndex, Schema
 from rosbags.typesys import get_types_from_idl, get_types_from_msg, get_typestore, Stores
 from rosbags.typesys.store import Typestore
-import yaml
 
 
 _RECORD_HEAD = struct.Struct('<BQ')
@@ -56,6 +57,7 @@ class BadChunk(BagError):
     """A chunk whose CRC does not match its data: the file, its time span, what it held."""
 
     def __init__(self, file: Path, chunk: ChunkIndex, messages: int, reason: str) -> None:
+        self.reason = reason
         self.file = file
         self.start_ns = chunk.message_start_time
         self.end_ns = chunk.message_end_time
@@ -85,11 +87,8 @@ def bag_summary(path: str | Path) -> dict[str, TopicSummary]:
     for file in bag_files(path):
         scan = scan_file(file)
         if not scan.complete:
-            what = ('is empty' if file.stat().st_size == 0 else
-                    'is truncated or was not closed (its recorder was killed, or is still '
-                    'writing?)')
-            raise BagError(f'{file} {what}; `flapper bag repair {path}` recovers what it '
-                           'holds')
+            raise BagError(f'{file} {unfinished_reason(file, scan)}; `flapper bag repair '
+                           f'{path}` recovers what it holds')
         counts = scan.topic_counts()
         for channel in scan.channels.values():
             schema = scan.schemas.get(channel.schema_id)
@@ -115,19 +114,31 @@ class BagMessage:
     message: Any = None
 
 
+def unfinished_reason(file: Path, scan: McapScan) -> str:
+    """Say what is wrong with a file whose scan is not complete (for an error message)."""
+    if scan.damage:
+        return f'is damaged: {scan.damage}'
+    if file.stat().st_size == 0:
+        return 'is empty'
+    return 'is truncated or was not closed (its recorder was killed, or is still writing?)'
+
+
 def bag_files(path: str | Path) -> list[Path]:
     """
     List the ``.mcap`` files of a bag directory (as metadata.yaml has them), or ``[path]``.
 
-    :raises BagError: if the path is neither an ``.mcap`` file nor a bag directory.
+    :raises BagError: if the path is neither an ``.mcap`` file nor a bag directory, is not a
+        regular file, or metadata.yaml names a file outside the bag directory.
     """
     path = Path(path)
     if path.is_file():
         return [path]
+    if path.exists() and not path.is_dir():
+        raise BagError(f'{path} is neither a bag directory nor a regular file (a FIFO?)')
     if not path.is_dir():
         raise BagError(f'{path} does not exist')
-    if (path / METADATA_FILE).exists():
-        return [path / f.path for f in read_metadata_yaml(path).files]
+    if (path / METADATA_FILE).exists() or (path / METADATA_FILE).is_symlink():
+        return [inside(path, f.path) for f in read_metadata_yaml(path).files]
     files = storage_files(path)
     if not files:
         raise BagError(f'{path} is not a bag: no metadata.yaml and no .mcap file')
@@ -137,6 +148,7 @@ def bag_files(path: str | Path) -> list[Path]:
 def read_messages(path: str | Path, topics: Iterable[str] | None = None, *,
                   decode: bool = True,
                   on_bad_chunk: Callable[[BadChunk], None] | None = None,
+                  on_bad_index: Callable[[str], None] | None = None,
                   ) -> Iterator[BagMessage]:
     """
     Yield the messages of a bag in receive-time order, file after file, CRCs checked.
@@ -146,26 +158,39 @@ def read_messages(path: str | Path, topics: Iterable[str] | None = None, *,
     :param decode: also decode each message (``BagMessage.message``).
     :param on_bad_chunk: called with each chunk whose CRC fails, which is then skipped;
         None: such a chunk raises :class:`BadChunk`.
+    :param on_bad_index: called with what is wrong with a chunk's message index that does
+        not match the chunk (its messages are then read from the chunk itself).
     :raises BagError: if a file cannot be read or has no summary, a schema cannot be
         parsed, a type hash does not match its schema, or a message does not decode.
     """
     wanted = None if topics is None else set(topics)
     for file in bag_files(path):
         try:
-            with open(file, 'rb') as handle:
-                yield from _file_messages(file, handle, wanted, decode, on_bad_chunk)
+            with open_regular(file) as handle:
+                has_footer, damage, data_end = summary_damage(handle)
+                if not has_footer or damage:
+                    what = f'is damaged: {damage}' if damage else 'has no summary (unfinished?)'
+                    raise BagError(f'{file} {what}; run `flapper bag repair` on it')
+                yield from _file_messages(file, handle, data_end, wanted, decode,
+                                          on_bad_chunk, on_bad_index)
         except OSError as err:
             raise BagError(f'cannot read {file}: {err.strerror or err}') from err
         except McapError as err:
             raise BagError(f'{file} cannot be read as MCAP: {err}') from err
 
 
-def _file_messages(file: Path, handle, wanted: set[str] | None, decode: bool,
-                   on_bad_chunk: Callable[[BadChunk], None] | None) -> Iterator[BagMessage]:
+def _file_messages(file: Path, handle, data_end: int, wanted: set[str] | None, decode: bool,
+                   on_bad_chunk: Callable[[BadChunk], None] | None,
+                   on_bad_index: Callable[[str], None] | None) -> Iterator[BagMessage]:
+    handle.seek(0)
     reader = make_reader(handle)
     summary = reader.get_summary()
     if summary is None:
         raise BagError(f'{file} has no summary (unfinished?); run `flapper bag repair` on it')
+    size = handle.seek(0, 2)
+    damage = index_damage(summary, data_end)
+    if damage:
+        raise BagError(f'{file} is damaged: {damage}; run `flapper bag repair` on it')
     typestore = _typestore(file, summary) if decode else None
     channels = {i: c for i, c in summary.channels.items()
                 if wanted is None or c.topic in wanted}
@@ -183,25 +208,79 @@ def _file_messages(file: Path, handle, wanted: set[str] | None, decode: bool,
         if not ids:
             continue
         entries: list[tuple[int, int, int]] = []
+        damaged = ''
         for channel_id in ids:
-            entries.extend((t, o, channel_id) for t, o in _message_index(
-                handle, chunk.message_index_offsets[channel_id]))
+            try:
+                entries.extend((t, o, channel_id) for t, o in _message_index(
+                    handle, chunk.message_index_offsets[channel_id], channel_id, size))
+            except _IndexDamage as err:
+                damaged = str(err)
         entries.sort()
         try:
-            data = _chunk_data(handle, chunk)
+            data = _chunk_data(handle, chunk, size)
         except BadChunk as err:
-            bad = BadChunk(file, chunk, len(entries), str(err))
+            bad = BadChunk(file, chunk, len(entries), err.reason)
             if on_bad_chunk is None:
                 raise bad from None
             on_bad_chunk(bad)
             continue
-        for _, offset, channel_id in entries:
-            opcode, length, cid, _, log_time, publish_time = _MESSAGE_HEAD.unpack_from(
-                data, offset)
-            end = offset + _RECORD_HEAD.size + length
-            payload = data[offset + _MESSAGE_HEAD.size:end]
+        messages = [] if damaged else _indexed(data, entries, channels)
+        if messages is None:
+            damaged = 'it points at no message of its channel'
+        if damaged:
+            # The chunk's data is good (its CRC checked): read its messages from it.
+            if on_bad_index is not None:
+                on_bad_index(f'{file}: the message index of the chunk at byte '
+                             f'{chunk.chunk_start_offset} is damaged ({damaged}); its data '
+                             'is intact: `flapper bag repair` rebuilds the index')
+            messages = _chunk_messages(file, chunk, data, channels)
+        for channel_id, log_time, publish_time, payload in messages:
             yield _message(file, typestore, names[channel_id], channels[channel_id].topic,
                            log_time, publish_time, payload)
+
+
+class _IndexDamage(Exception):
+    """A message index whose record does not fit the file or its chunk."""
+
+
+def _indexed(data: bytes, entries: list[tuple[int, int, int]],
+             channels: dict) -> list[tuple[int, int, int, bytes]] | None:
+    """Return the messages the index entries point at; None if one is not a message."""
+    messages = []
+    for _, offset, channel_id in entries:
+        if offset + _MESSAGE_HEAD.size > len(data):
+            return None
+        opcode, length, cid, _, log_time, publish_time = _MESSAGE_HEAD.unpack_from(
+            data, offset)
+        end = offset + _RECORD_HEAD.size + length
+        if opcode != 0x05 or cid != channel_id or end > len(data) or (
+                length < _MESSAGE_HEAD.size - _RECORD_HEAD.size):
+            return None
+        messages.append((channel_id, log_time, publish_time,
+                         data[offset + _MESSAGE_HEAD.size:end]))
+    return messages
+
+
+def _chunk_messages(file: Path, chunk: ChunkIndex, data: bytes,
+                    channels: dict) -> list[tuple[int, int, int, bytes]]:
+    """Return the messages of ``channels`` in a chunk's records, in receive-time order."""
+    found = []
+    at = 0
+    while at + _RECORD_HEAD.size <= len(data):
+        opcode, length = _RECORD_HEAD.unpack_from(data, at)
+        end = at + _RECORD_HEAD.size + length
+        if end > len(data):
+            raise BagError(f'{file}: the chunk at byte {chunk.chunk_start_offset} holds a '
+                           f'record at {at} that runs past its end')
+        if opcode == 0x05 and length >= _MESSAGE_HEAD.size - _RECORD_HEAD.size:
+            _, _, cid, _, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, at)
+            if cid in channels:
+                found.append((log_time, at, cid, publish_time,
+                              data[at + _MESSAGE_HEAD.size:end]))
+        at = end
+    found.sort()
+    return [(cid, log_time, publish_time, payload)
+            for log_time, _, cid, publish_time, payload in found]
 
 
 def _message(file: Path, typestore: Typestore | None, type_name: str, topic: str,
@@ -216,50 +295,88 @@ def _message(file: Path, typestore: Typestore | None, type_name: str, topic: str
     return BagMessage(topic, type_name, log_time, publish_time, data, message)
 
 
-def _message_index(handle, offset: int) -> list[tuple[int, int]]:
-    """Return the (log time, offset in the chunk's records) pairs of one MessageIndex."""
+def _message_index(handle, offset: int, channel_id: int,
+                   size: int) -> list[tuple[int, int]]:
+    """
+    Return the (log time, offset in the chunk's records) pairs of one MessageIndex.
+
+    :raises _IndexDamage: if the record there is not that channel's message index, or its
+        lengths do not fit the file (they are checked before anything is read by them).
+    """
     handle.seek(offset)
-    opcode, length = _RECORD_HEAD.unpack(handle.read(_RECORD_HEAD.size))
-    body = handle.read(length)
-    size, = struct.unpack_from('<I', body, 2)
-    return list(_INDEX_ENTRY.iter_unpack(body[6:6 + size]))
+    head = handle.read(_RECORD_HEAD.size + 6)
+    if len(head) < _RECORD_HEAD.size + 6:
+        raise _IndexDamage(f'the file ends at byte {offset}')
+    opcode, length = _RECORD_HEAD.unpack_from(head)
+    cid, entries_length = struct.unpack_from('<HI', head, _RECORD_HEAD.size)
+    if opcode != 0x07 or cid != channel_id:
+        raise _IndexDamage(f'no message index of channel {channel_id} at byte {offset}')
+    if (offset + _RECORD_HEAD.size + length > size or entries_length % _INDEX_ENTRY.size
+            or 6 + entries_length > length):
+        raise _IndexDamage(f'its record at byte {offset} gives a length of {length} bytes '
+                           f'and {entries_length} of entries, which the file does not hold')
+    body = handle.read(entries_length)
+    return list(_INDEX_ENTRY.iter_unpack(body))
 
 
-def _chunk_data(handle, chunk: ChunkIndex) -> bytes:
+def _chunk_data(handle, chunk: ChunkIndex, size: int) -> bytes:
     """
     Return a chunk's records, decompressed; CRC checked if the writer set one.
 
-    :raises BadChunk: (with a provisional message) if the CRC or the decompression fails.
+    Every length in the chunk's header is checked against the chunk index and the file
+    before it is used.
+
+    :raises BadChunk: (with a provisional message) if the chunk does not fit, does not
+        decompress, or its CRC fails.
     """
+    def bad(reason: str) -> BadChunk:
+        return BadChunk(Path(), chunk, 0, reason)
+
+    if chunk.chunk_start_offset + chunk.chunk_length > size:
+        raise bad('the file ends inside it')
+    fixed = _RECORD_HEAD.size + _CHUNK_HEAD.size + 4
+    if chunk.chunk_length < fixed + 8:
+        raise bad(f'its index gives it {chunk.chunk_length} bytes, too few for a chunk')
     handle.seek(chunk.chunk_start_offset)
     raw = handle.read(chunk.chunk_length)
     if len(raw) < chunk.chunk_length:
-        raise BadChunk(Path(), chunk, 0, 'the file ends inside it')
-    _, _, size, crc = _CHUNK_HEAD.unpack_from(raw, _RECORD_HEAD.size)
-    at = _RECORD_HEAD.size + _CHUNK_HEAD.size
-    name_length, = struct.unpack_from('<I', raw, at)
-    compression = raw[at + 4:at + 4 + name_length].decode()
-    at += 4 + name_length
+        raise bad('the file ends inside it')
+    opcode, length = _RECORD_HEAD.unpack_from(raw)
+    _, _, uncompressed, crc = _CHUNK_HEAD.unpack_from(raw, _RECORD_HEAD.size)
+    name_length, = struct.unpack_from('<I', raw, fixed - 4)
+    if opcode != 0x06 or _RECORD_HEAD.size + length != chunk.chunk_length or (
+            fixed + name_length + 8 > len(raw)):
+        raise bad('its record header does not match its index')
+    compression = raw[fixed:fixed + name_length].decode(errors='replace')
+    at = fixed + name_length
     records_length, = struct.unpack_from('<Q', raw, at)
-    records = raw[at + 8:at + 8 + records_length]
+    if at + 8 + records_length != len(raw):
+        raise bad(f'its data length, {records_length} bytes, does not fit it')
+    records = raw[at + 8:]
+    if uncompressed != chunk.uncompressed_size or (
+            not compression and uncompressed != records_length):
+        raise bad(f'its uncompressed size, {uncompressed} bytes, does not match its index')
     try:
         if compression == 'zstd':
             import zstandard
 
-            records = zstandard.ZstdDecompressor().decompress(records, max_output_size=size)
+            stream = zstandard.ZstdDecompressor().decompressobj()
+            records = stream.decompress(records)
         elif compression == 'lz4':
             import lz4.frame
 
-            records = lz4.frame.decompress(records)
+            records = lz4.frame.LZ4FrameDecompressor().decompress(
+                records, max_length=uncompressed + 1)
         elif compression:
             raise BagError(f'chunk compression {compression!r} is not supported')
     except BagError:
         raise
     except Exception as err:
-        raise BadChunk(Path(), chunk, 0, f'it does not decompress ({err})') from None
+        raise bad(f'it does not decompress ({err})') from None
+    if len(records) != uncompressed:
+        raise bad(f'it decompresses to {len(records)} bytes, not the {uncompressed} it gives')
     if crc and zlib.crc32(records) != crc:
-        raise BadChunk(Path(), chunk, 0, f'CRC {zlib.crc32(records):#010x} of its data, '
-                                         f'{crc:#010x} recorded')
+        raise bad(f'CRC {zlib.crc32(records):#010x} of its data, {crc:#010x} recorded')
     return records
 
 
@@ -289,14 +406,23 @@ def parameter_snapshots(path: str | Path) -> dict[str, tuple[int | None, dict[st
     """
     result: dict[str, tuple[int | None, dict[str, Any]]] = {}
     for file in bag_files(path):
-        with open(file, 'rb') as handle:
+        with open_regular(file) as handle:
             for record in make_reader(handle).iter_metadata():
-                if record.name == PARAMETERS_RECORD:
-                    document = yaml.safe_load(record.metadata.get('params_file', '')) or {}
-                    when = record.metadata.get('time_ns')
-                    for node, section in document.items():
-                        result[node] = (int(when) if when and when.isdigit() else None,
-                                        dict((section or {}).get('ros__parameters', {})))
+                if record.name != PARAMETERS_RECORD:
+                    continue
+                document = load_yaml(record.metadata.get('params_file', ''),
+                                     f'{file}: the parameter snapshot') or {}
+                when = record.metadata.get('time_ns')
+                if not isinstance(document, dict):
+                    raise BagError(f'{file}: the parameter snapshot is not a map of nodes')
+                for node, section in document.items():
+                    values = section.get('ros__parameters', {}) if isinstance(
+                        section, dict) else None
+                    if not isinstance(values, dict):
+                        raise BagError(f'{file}: the parameter snapshot of {node} is not a '
+                                       'map of parameters')
+                    result[str(node)] = (int(when) if when and when.isdigit() else None,
+                                         dict(values))
     return result
 
 

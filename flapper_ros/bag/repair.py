@@ -48,6 +48,7 @@ from flapper_ros.bag.format import (BagError, BagMetadata, FileInfo, load_qos_pr
                                     METADATA_FILE, NEVER, PROFILE, read_metadata_yaml,
                                     ROSBAG2_RECORD, ROSBAG2_RECORD_KEY, storage_files, TopicInfo,
                                     write_metadata_yaml)
+from flapper_ros.bag.integrity import index_damage, open_regular, summary_damage
 from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
@@ -78,6 +79,12 @@ class McapScan:
     channels: dict[int, Channel] = field(default_factory=dict)
     statistics: Statistics | None = None
     metadata: list[Metadata] = field(default_factory=list)
+    # Why its summary cannot be used although its data ended (a DataEnd, a footer): a bit
+    # flipped in the summary, an offset outside the file, a damaged message index.  Empty
+    # for a file that is complete, or merely unfinished.
+    damage: str = ''
+    # Chunks whose message indexes do not match their records (rebuilt by a repair).
+    bad_indexes: int = 0
 
     def topic_counts(self) -> dict[str, int]:
         """Messages per topic; topics of channels without messages count 0."""
@@ -211,18 +218,32 @@ def metadata_from_scans(scans: list[McapScan],
     return metadata
 
 
-def scan_file(path: Path) -> McapScan:
+def scan_file(path: Path, *, verify: bool = False) -> McapScan:
     """
     Describe an ``.mcap`` file without changing it.
 
-    :raises BagError: if the file cannot be read or does not start like an MCAP file.
+    Its summary is used only if its CRC and offsets check out; else its records are read.
+
+    :param verify: also read every record of a file with a good summary, to check its
+        message indexes against its chunks (a file whose indexes are damaged is then not
+        ``complete``: a repair rebuilds them).
+    :raises BagError: if the file cannot be read, is not a regular file or does not start
+        like an MCAP file.
     """
     path = Path(path)
     try:
-        with open(path, 'rb') as handle:
-            scan = _scan_summary(path, handle)
-            if scan is None:
-                scan = _scan_records(path, handle).to_scan()
+        with open_regular(path) as handle:
+            scan, damage = _scan_summary(path, handle)
+            if scan is None or verify:
+                records = _scan_records(path, handle)
+                if scan is None:
+                    scan = records.to_scan()
+                    scan.damage = damage or records.summary_lost()
+                elif records.index_repairs:
+                    scan.complete = False
+                    scan.damage = (f'{records.index_repairs} chunk(s) have damaged message '
+                                   'indexes (their data is intact)')
+                    scan.bad_indexes = records.index_repairs
     except _NoHeader:
         # The writer died before its header reached the disk: an empty, unfinished file.
         return McapScan(path=path, complete=False)
@@ -233,12 +254,14 @@ def scan_file(path: Path) -> McapScan:
 
 def repair_file(path: Path, extra_metadata: Sequence[Metadata] = (),
                 unwritten: Sequence[Schema | Channel | Message] = (),
-                compression: str = '') -> McapScan:
+                compression: str = '', *, verify: bool = False) -> McapScan:
     """
     Finish an ``.mcap`` whose writer died: keep its complete records, append the summary.
 
-    A complete file is left as it is.  A file too short to hold an MCAP header is rewritten as
-    an empty ``ros2`` MCAP file.
+    A complete file is left as it is.  A file whose summary is damaged (its CRC, an offset)
+    is finished anew from its data, as if it had none; with ``verify``, so is one whose
+    message indexes do not match its chunks (they are rewritten in place).  A file too short
+    to hold an MCAP header is rewritten as an empty ``ros2`` MCAP file.
 
     :param path: the file.
     :param extra_metadata: Metadata records to append before the summary (rosbag2 appends its
@@ -253,8 +276,9 @@ def repair_file(path: Path, extra_metadata: Sequence[Metadata] = (),
     path = Path(path)
     try:
         # Unbuffered: a write that fails for want of room leaves nothing pending in a buffer.
-        with open(path, 'rb') as reading:
-            if _scan_summary(path, reading) is not None:
+        with open_regular(path) as reading:
+            if _scan_summary(path, reading)[0] is not None and not (
+                    verify and _scan_records(path, reading).index_repairs):
                 return scan_file(path)
         with open(path, 'r+b', buffering=0) as handle:
             records = _scan_records(path, handle)
@@ -302,6 +326,13 @@ class _Part:
     missing_indexes: list[MessageIndex] = field(default_factory=list)
     # The bytes of a torn chunk rebuilt from its complete records, to write at ``offset``.
     rewrite: bytes | None = None
+    # A chunk's message indexes as its records give them, and as the file holds them.
+    true_indexes: dict[int, MessageIndex] = field(default_factory=dict)
+    disk_indexes: dict[int, list] = field(default_factory=dict)
+    # Bytes after the chunk that should have been its message indexes but did not parse.
+    damaged_indexes: bool = False
+    # Message indexes rebuilt from the chunk, to write in place of the damaged ones.
+    index_rewrite: bytes | None = None
 
 
 @dataclass
@@ -312,6 +343,20 @@ class _Records:
     header: Header
     header_end: int
     parts: list[_Part]
+    # The data section ended with a DataEnd record: the writer finished it.
+    data_end_seen: bool = False
+    # Chunks whose message indexes were damaged and are rewritten in place.
+    index_repairs: int = 0
+    # (offset, end) of stretches that did not parse and were skipped to the next chunk.
+    skipped: list[tuple[int, int]] = field(default_factory=list)
+
+    def summary_lost(self) -> str:
+        """Say why a file whose data section ended has no usable summary; '' if it did not end."""
+        skipped = ''.join(f'; bytes {a} to {b} do not parse and were skipped'
+                          for a, b in self.skipped)
+        if self.data_end_seen:
+            return 'its data section is finished but its summary or footer is damaged' + skipped
+        return skipped.lstrip('; ')
 
     @property
     def data_end(self) -> int:
@@ -372,61 +417,142 @@ class _Records:
                         metadata=[p.metadata for p in self.parts if p.metadata])
 
 
-def _scan_summary(path: Path, handle: IO[bytes]) -> McapScan | None:
-    """Read the file's summary; None if it has no valid footer (its writer did not finish)."""
+def _scan_summary(path: Path, handle: IO[bytes]) -> tuple[McapScan | None, str]:
+    """
+    Read the file's summary, if it can be trusted.
+
+    :return: ``(scan, '')`` from a good summary; ``(None, '')`` if the file has no footer
+        (its writer did not finish); ``(None, reason)`` if its summary is damaged.
+    """
+    has_footer, damage, data_end = summary_damage(handle)
+    if not has_footer or damage:
+        return None, damage
     try:
+        handle.seek(0)
         reader = make_reader(handle)
         summary = reader.get_summary()
         if summary is None or summary.statistics is None:
-            return None
+            return None, 'its summary has no statistics'
+        damage = index_damage(summary, data_end)
+        if damage:
+            return None, damage
         header = reader.get_header()
         metadata = list(reader.iter_metadata())
-    except Exception:
-        # No footer, a torn summary, garbage where the footer should be: treat as unfinished.
-        return None
+    except Exception as err:
+        # A torn summary, garbage where a record should be: the data has to be read.
+        return None, f'its summary does not parse ({type(err).__name__})'
     return McapScan(path=path, complete=True, profile=header.profile, library=header.library,
                     schemas=dict(summary.schemas), channels=dict(summary.channels),
-                    statistics=summary.statistics, metadata=metadata)
+                    statistics=summary.statistics, metadata=metadata), ''
+
+
+class _Skipped:
+    """A stretch of the data section that does not parse, between two records that do."""
 
 
 def _read_records(handle: IO[bytes]) -> Iterator[tuple[int, int, object]]:
-    """Yield (offset, end, record) for each complete, valid record after the magic."""
+    """
+    Yield (offset, end, record) for each complete, valid record after the magic.
+
+    A record that does not parse where more data follows (a flipped bit in a length) is
+    skipped: after a chunk, over the room its message indexes take; elsewhere, to the next
+    chunk whose CRC checks.  Each skipped stretch is yielded as ``(offset, end, _Skipped())``.
+    """
     size = handle.seek(0, io.SEEK_END)
     offset = len(MCAP0_MAGIC)
+    indexes_end = 0  # where the message indexes of the last chunk must end
     while offset + _RECORD_HEAD.size <= size:
-        handle.seek(offset)
-        head = handle.read(_RECORD_HEAD.size)
-        opcode, length = _RECORD_HEAD.unpack(head)
-        end = offset + _RECORD_HEAD.size + length
-        if offset > len(MCAP0_MAGIC) and opcode not in _DATA_OPCODES:
-            return
-        if end > size:
-            if opcode == Opcode.CHUNK:
-                # The writer died inside this chunk: keep the complete records it holds.
-                salvaged = _salvage_chunk(head + handle.read(size - offset - len(head)))
-                if salvaged is not None:
-                    yield offset, offset + len(salvaged[2]), salvaged
-            return
-        raw = head + handle.read(length)
-        try:
-            record: object = next(StreamReader(io.BytesIO(raw), skip_magic=True,
-                                               emit_chunks=True,
-                                               record_size_limit=None).records, None)
-            if isinstance(record, Chunk):
-                chunk = record
-                try:
-                    record = (chunk, _chunk_records(chunk))
-                except Exception:
-                    # A bad CRC: the chunk is kept as it is, if its records still parse (a
-                    # reader then reports it); they are not lost by cutting the file here.
-                    record = (chunk, _chunk_records(chunk, validate_crc=False))
-        except Exception:
-            # Whatever fails to decode (torn, unknown) is where the usable data ends.
-            return
+        record = _record_at(handle, offset, size)
         if record is None:
+            resume = _resume(handle, offset, indexes_end, size)
+            if resume is None:
+                return
+            yield offset, resume, _Skipped()
+            offset = resume
+            continue
+        end, item = record
+        yield offset, end, item
+        if isinstance(item, tuple):
+            counts = Counter(r.channel_id for _, r in item[1] if isinstance(r, Message))
+            indexes_end = end + sum(15 + 16 * n for n in counts.values())
+        if isinstance(item, DataEnd):
             return
-        yield offset, end, record
         offset = end
+
+
+def _record_at(handle: IO[bytes], offset: int, size: int) -> tuple[int, object] | None:
+    """Return ``(end, record)`` for the record at ``offset``; None if none parses there."""
+    handle.seek(offset)
+    head = handle.read(_RECORD_HEAD.size)
+    opcode, length = _RECORD_HEAD.unpack(head)
+    end = offset + _RECORD_HEAD.size + length
+    if offset > len(MCAP0_MAGIC) and opcode not in _DATA_OPCODES:
+        return None
+    if end > size:
+        if opcode == Opcode.CHUNK:
+            # The writer died inside this chunk: keep the complete records it holds.
+            salvaged = _salvage_chunk(head + handle.read(size - offset - len(head)))
+            if salvaged is not None:
+                return offset + len(salvaged[2]), salvaged
+        return None
+    raw = head + handle.read(length)
+    try:
+        record: object = next(StreamReader(io.BytesIO(raw), skip_magic=True,
+                                           emit_chunks=True,
+                                           record_size_limit=None).records, None)
+        if isinstance(record, Chunk):
+            chunk = record
+            try:
+                record = (chunk, _chunk_records(chunk))
+            except Exception:
+                # A bad CRC: the chunk is kept as it is, if its records still parse (a
+                # reader then reports it); they are not lost by cutting the file here.
+                record = (chunk, _chunk_records(chunk, validate_crc=False))
+    except Exception:
+        return None
+    return None if record is None else (end, record)
+
+
+# How far (bytes) and how many candidates past a record that does not parse the next good
+# chunk is looked for: bounds the time a badly damaged file takes.
+_RESYNC_BYTES = 64 << 20
+_RESYNC_TRIES = 20000
+
+
+def _resume(handle: IO[bytes], offset: int, indexes_end: int, size: int) -> int | None:
+    """Return where parsing can go on after a record at ``offset`` that does not parse."""
+    if offset < indexes_end <= size - _RECORD_HEAD.size and _record_at(
+            handle, indexes_end, size) is not None:
+        return indexes_end  # the damage is in the last chunk's message indexes
+    tries = 0
+    at = offset + 1
+    limit = min(size, offset + _RESYNC_BYTES)
+    while at < limit and tries < _RESYNC_TRIES:
+        handle.seek(at)
+        block = handle.read(min(1 << 20, limit - at))
+        found = block.find(bytes([Opcode.CHUNK]))
+        while found >= 0 and tries < _RESYNC_TRIES:
+            candidate = at + found
+            tries += 1
+            handle.seek(candidate + 1)
+            length, = struct.unpack('<Q', handle.read(8).ljust(8, b'\xff'))
+            if 40 <= length <= size - candidate - _RECORD_HEAD.size:
+                record = _record_at(handle, candidate, size)
+                if record is not None and isinstance(record[1], tuple) and len(
+                        record[1]) == 2 and record[1][0].uncompressed_crc and _crc_ok(
+                        record[1][0]):
+                    return candidate
+            found = block.find(bytes([Opcode.CHUNK]), found + 1)
+        at += len(block) or 1
+    return None
+
+
+def _crc_ok(chunk: Chunk) -> bool:
+    try:
+        get_chunk_data_stream(chunk, validate_crc=True)
+    except Exception:
+        return False
+    return True
 
 
 def _scan_records(path: Path, handle: IO[bytes]) -> _Records:
@@ -437,16 +563,29 @@ def _scan_records(path: Path, handle: IO[bytes]) -> _Records:
         raise BagError(f'{path} is not an MCAP file (it does not start with the MCAP magic)')
     records = _read_records(handle)
     first = next(records, None)
-    if first is None or not isinstance(first[2], Header):
+    if first is None:
         raise _NoHeader()
+    if not isinstance(first[2], Header):
+        # More follows that parses: not a writer that died in its header, but a damaged one.
+        raise BagError(f'{path}: its MCAP header is damaged; it cannot be repaired')
     result = _Records(path=path, header=first[2], header_end=first[1], parts=[])
     for offset, end, record in records:
         if isinstance(record, DataEnd):
+            result.data_end_seen = True
             break
+        last = result.parts[-1] if result.parts else None
+        if isinstance(record, _Skipped):
+            if last is not None and last.chunk is not None and last.end == offset:
+                # Where its message indexes should be: they are rebuilt from the chunk.
+                last.damaged_indexes = True
+                last.end = end
+            else:
+                result.skipped.append((offset, end))
+            continue
         if isinstance(record, MessageIndex):
-            last = result.parts[-1] if result.parts else None
-            if last is None or last.chunk is None:
+            if last is None or last.chunk is None or last.end != offset:
                 continue
+            last.disk_indexes[record.channel_id] = list(record.records)
             last.chunk.message_index_offsets[record.channel_id] = offset
             last.chunk.message_index_length += end - offset
             last.end = end
@@ -469,7 +608,7 @@ def _scan_records(path: Path, handle: IO[bytes]) -> _Records:
                     indexes.setdefault(item.channel_id, MessageIndex(item.channel_id, []))
                     indexes[item.channel_id].records.append((item.log_time, position))
             contents = [item for _, item in contents]
-            part.missing_indexes = list(indexes.values())
+            part.true_indexes = indexes
         else:
             contents = [record]
         for item in contents:
@@ -489,17 +628,42 @@ def _scan_records(path: Path, handle: IO[bytes]) -> _Records:
                     create_time=item.create_time, data_size=len(item.data), name=item.name,
                     media_type=item.media_type)
         result.parts.append(part)
-    for part in result.parts[:-1]:
-        part.missing_indexes = []
-    last = result.parts[-1] if result.parts else None
-    if last is not None and last.chunk is not None:
-        if set(last.chunk.message_index_offsets) == {i.channel_id for i in last.missing_indexes}:
-            last.missing_indexes = []
-        else:
-            # The writer died before all of the last chunk's message indexes were on disk.
-            # Readers such as rosbags find a chunk's channels only through them: write anew.
-            last.end = last.offset + last.chunk.chunk_length
+    for number, part in enumerate(result.parts):
+        if part.chunk is not None:
+            _check_indexes(result, part, last=number == len(result.parts) - 1)
     return result
+
+
+def _check_indexes(result: _Records, part: _Part, *, last: bool) -> None:
+    """Compare a chunk's message indexes on disk with its records; plan their rebuilding."""
+    assert part.chunk is not None
+    chunk_end = part.offset + part.chunk.chunk_length
+    true = {c: sorted(i.records) for c, i in part.true_indexes.items()}
+    if not part.damaged_indexes and true == {c: sorted(r) for c, r in
+                                             part.disk_indexes.items()}:
+        return
+    room = part.end - chunk_end
+    rebuilt = RecordBuilder()
+    offsets = {}
+    for channel in sorted(part.true_indexes):
+        offsets[channel] = chunk_end + rebuilt.count
+        part.true_indexes[channel].write(rebuilt)
+    data = rebuilt.end()
+    if room and room == len(data):
+        # The writer wrote exactly these, and some bits of them changed: write them anew in
+        # their place, so the file reads as it was written.
+        part.index_rewrite = data
+        part.chunk.message_index_offsets = offsets
+        part.chunk.message_index_length = len(data)
+        result.index_repairs += 1
+    elif room == 0 or last:
+        # Missing (another writer writes none, or ours died before them): in the tail.
+        part.missing_indexes = list(part.true_indexes.values())
+        if last:
+            part.end = chunk_end
+    else:
+        part.missing_indexes = list(part.true_indexes.values())
+        result.index_repairs += 1
 
 
 def _salvage_chunk(raw: bytes) -> tuple[Chunk, list[tuple[int, object]], bytes] | None:
@@ -683,6 +847,11 @@ def _write_tail(handle: IO[bytes], records: _Records,
     """Cut the file after its last complete record; append metadata, summary and footer."""
     data_end = records.data_end
     handle.truncate(data_end)
+    for part in records.parts:
+        if part.index_rewrite is not None and part.chunk is not None:
+            # Exactly the size of the damaged indexes they replace.
+            handle.seek(part.offset + part.chunk.chunk_length)
+            _write_all(handle, part.index_rewrite)
     last = records.parts[-1] if records.parts else None
     if last is not None and last.rewrite is not None:
         # Never longer than the torn chunk it replaces: it holds a prefix of its records.
