@@ -157,7 +157,7 @@ def summary_damage(handle: BinaryIO) -> tuple[bool, str, int]:
                 left -= len(piece)
         actual = zlib.crc32(tail[:_FOOTER.size - 4], actual)
         if actual != crc:
-            return True, (f'its summary is damaged (CRC {actual:#010x} of the summary, '
+            return True, (f'its summary fails its CRC ({actual:#010x}, '
                           f'{crc:#010x} recorded)'), data_end
     return True, '', data_end
 
@@ -198,5 +198,6 @@ def inside(bag_dir: Path, name: str) -> Path:
     if (not name or os.path.isabs(name)
             or os.path.commonpath([base, os.path.realpath(path)]) != base):
         raise BagError(f'{Path(bag_dir) / "metadata.yaml"} lists the file {name!r}, which is '
-                       f'not inside the bag directory {bag_dir}')
+                       f'not inside the bag directory; `flapper bag repair {bag_dir}` '
+                       'rebuilds it from the .mcap files')
     return path

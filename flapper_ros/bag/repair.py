@@ -38,6 +38,7 @@ import contextlib
 from dataclasses import dataclass, field
 import errno
 import io
+import os
 from pathlib import Path
 import shutil
 import struct
@@ -48,7 +49,7 @@ from flapper_ros.bag.format import (BagError, BagMetadata, FileInfo, load_qos_pr
                                     METADATA_FILE, NEVER, PROFILE, read_metadata_yaml,
                                     ROSBAG2_RECORD, ROSBAG2_RECORD_KEY, storage_files, TopicInfo,
                                     write_metadata_yaml)
-from flapper_ros.bag.integrity import index_damage, open_regular, summary_damage
+from flapper_ros.bag.integrity import index_damage, load_yaml, open_regular, summary_damage
 from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
@@ -57,7 +58,6 @@ from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkInde
                           MetadataIndex, Schema, Statistics, SummaryOffset)
 from mcap.stream_reader import get_chunk_data_stream, StreamReader
 from mcap.writer import MCAP0_MAGIC, Writer
-import yaml
 
 # Errors that mean "no room": the summary is retried with the newest chunk given up.
 _NO_SPACE = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT})
@@ -107,35 +107,87 @@ class McapScan:
 ORIGINAL_SUFFIX = '.orig'
 
 
-def keep_original(path: Path) -> Path:
+def keep_original(path: Path, notes: list[str] | None = None) -> Path:
     """
     Copy ``path`` to ``path.orig`` before it is repaired; return the copy's path.
 
-    :raises BagError: if the copy exists already or cannot be made (say, the disk is full:
+    The copy is written to a temporary name, synced and renamed, so a repair killed while
+    making it leaves no ``.orig`` that looks complete.  An ``.orig`` that exists already is
+    kept if it is a copy of the file as it is; one that is a strict prefix of it (left by an
+    older repair that was killed while copying) is said to be incomplete and made anew.
+
+    :param notes: what was found is appended here (an incomplete copy made anew).
+    :raises BagError: if another copy exists or it cannot be made (say, the disk is full:
         ``--in-place`` then repairs without one).
     """
     copy = path.with_name(path.name + ORIGINAL_SUFFIX)
-    if copy.exists():
-        raise BagError(f'{copy} exists: an earlier repair kept it; move it away, or repair '
-                       'with --in-place')
+    if copy.exists() or copy.is_symlink():
+        verdict = _compare(copy, path)
+        if verdict == 'same':
+            return copy
+        if verdict != 'prefix':
+            raise BagError(f'{copy} exists and is not a copy of {path.name} as it is now: an '
+                           'earlier repair kept it; move it away to keep another, or repair '
+                           'with --in-place (which keeps no copy)')
+        if notes is not None:
+            notes.append(f'{copy} was incomplete (an earlier repair was stopped while making '
+                         'it); it is made anew')
+    partial = path.with_name(f'.{path.name}{ORIGINAL_SUFFIX}.partial')
     try:
-        shutil.copy2(path, copy)
+        with open_regular(path) as source, open(partial, 'wb') as target:
+            shutil.copyfileobj(source, target, 1 << 20)
+            target.flush()
+            os.fsync(target.fileno())
+        shutil.copystat(path, partial)
+        os.replace(partial, copy)
+        _sync_directory(copy.parent)
     except OSError as err:
-        copy.unlink(missing_ok=True)
+        partial.unlink(missing_ok=True)
         raise BagError(f'cannot keep a copy of {path} as {copy}: {err.strerror or err} '
                        '(--in-place repairs without one)') from err
     return copy
 
 
-def repair_bag(bag_dir: Path, *, in_place: bool = False) -> BagMetadata:
+def _compare(copy: Path, path: Path) -> str:
+    """Return 'same' if ``copy`` holds the bytes of ``path``, 'prefix' if a strict prefix."""
+    try:
+        with open_regular(copy) as a, open_regular(path) as b:
+            while True:
+                left, right = a.read(1 << 20), b.read(1 << 20)
+                if left != right:
+                    return 'prefix' if not a.read(1) and right.startswith(left) else 'other'
+                if not left:
+                    return 'same'
+    except (OSError, BagError):
+        return 'other'
+
+
+def _sync_directory(directory: Path) -> None:
+    """Make a rename in ``directory`` durable (where the platform allows it)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def repair_bag(bag_dir: Path, *, in_place: bool = False,
+               notes: list[str] | None = None) -> BagMetadata:
     """
     Finish every unfinished ``.mcap`` of a bag and rebuild its metadata.yaml from the files.
 
     Counts, times, topics, QoS and type hashes come from the files themselves; custom data
-    from the old metadata.yaml if there is one, else from the last ``rosbag2`` record.  Each
-    unfinished file is first copied to ``NAME_N.mcap.orig`` unless ``in_place``.
+    from the old metadata.yaml if it can be read, else from the last ``rosbag2`` record.
+    Each file that is unfinished, or whose summary or message indexes are damaged, is first
+    copied to ``NAME_N.mcap.orig`` unless ``in_place``.
 
     :param bag_dir: the bag directory (``NAME/`` holding ``NAME_0.mcap`` ...).
+    :param notes: what the repair found besides (an incomplete earlier copy) is appended.
     :return: the metadata written to metadata.yaml.
     :raises BagError: if there is no ``.mcap`` file, or one cannot be read or repaired.
     """
@@ -143,7 +195,7 @@ def repair_bag(bag_dir: Path, *, in_place: bool = False) -> BagMetadata:
     files = storage_files(bag_dir) if bag_dir.is_dir() else []
     if not files:
         raise BagError(f'{bag_dir} is not a bag directory: it holds no .mcap file')
-    scans = [scan_file(path) for path in files]
+    scans = [scan_file(path, verify=True) for path in files]
     previous = _previous_metadata(bag_dir, scans)
     metadata = metadata_from_scans(scans, previous)
     if any(not scan.complete for scan in scans):
@@ -152,8 +204,9 @@ def repair_bag(bag_dir: Path, *, in_place: bool = False) -> BagMetadata:
         if not in_place:
             for scan in scans:
                 if not scan.complete:
-                    keep_original(scan.path)
-        scans = [scan if scan.complete else repair_file(scan.path, [record]) for scan in scans]
+                    keep_original(scan.path, notes)
+        scans = [scan if scan.complete else repair_file(scan.path, [record], verify=True)
+                 for scan in scans]
         metadata = metadata_from_scans(scans, previous)
     try:
         write_metadata_yaml(bag_dir, metadata)
@@ -171,8 +224,11 @@ def _previous_metadata(bag_dir: Path | None, scans: list[McapScan]) -> BagMetada
         record = scan.last_metadata(ROSBAG2_RECORD)
         if record is None or ROSBAG2_RECORD_KEY not in record.metadata:
             continue
-        with contextlib.suppress(yaml.YAMLError, KeyError, TypeError, ValueError, BagError):
-            return BagMetadata.from_dict(yaml.safe_load(record.metadata[ROSBAG2_RECORD_KEY]))
+        with contextlib.suppress(KeyError, TypeError, ValueError, AttributeError, IndexError,
+                                 BagError):
+            document = load_yaml(record.metadata[ROSBAG2_RECORD_KEY], 'a rosbag2 record')
+            if isinstance(document, dict):
+                return BagMetadata.from_dict(document)
     return None
 
 

@@ -31,9 +31,10 @@ from datetime import datetime
 from pathlib import Path
 import sys
 
-from flapper_ros.bag.format import BagError, NEVER, read_metadata_yaml, STORAGE_ID
-from flapper_ros.bag.reader import BadChunk, bag_files, read_messages
-from flapper_ros.bag.repair import (keep_original, metadata_from_scans, repair_bag,
+from flapper_ros.bag.format import (BagError, METADATA_FILE, NEVER, read_metadata_yaml,
+                                    storage_files, STORAGE_ID)
+from flapper_ros.bag.reader import (BadChunk, bag_files, read_messages, unfinished_reason)
+from flapper_ros.bag.repair import (keep_original, McapScan, metadata_from_scans, repair_bag,
                                     repair_file, scan_file)
 
 
@@ -80,14 +81,15 @@ def format_info(path: Path) -> str:
     path = Path(path)
     if path.is_dir():
         metadata = read_metadata_yaml(path)
-        files = [path / f.path for f in metadata.files]
+        files = bag_files(path)
     elif path.is_file():
         scan = scan_file(path)
         if not scan.complete:
-            raise BagError(_unfinished(path))
+            raise BagError(_unfinished(path, scan))
         metadata = metadata_from_scans([scan])
         files = [path]
     else:
+        bag_files(path)  # says what it is instead
         raise BagError(f'{path} does not exist')
     size = sum(f.stat().st_size for f in files if f.exists())
     start = metadata.starting_time
@@ -127,57 +129,86 @@ def check_files(path: Path) -> list[str]:
             continue
         scan = scan_file(file)
         if not scan.complete:
-            problems.append(_unfinished(file))
+            problems.append(_unfinished(file, scan))
             continue
         if not scan.message_count:
             problems.append(f'{file} holds no messages')
         bad: list[BadChunk] = []
-        for _ in read_messages(file, decode=False, on_bad_chunk=bad.append):
+        indexes: list[str] = []
+        for _ in read_messages(file, decode=False, on_bad_chunk=bad.append,
+                               on_bad_index=indexes.append):
             pass
         problems.extend(str(b) for b in bad)
+        problems.extend(indexes)
     return problems
 
 
 def check_repair(path: Path) -> tuple[str, bool]:
     """Report, file by file, what a repair would keep; True if one is needed."""
     path = Path(path)
-    files = bag_files(path) if path.is_dir() or path.is_file() else []
+    if path.is_dir():
+        files = storage_files(path)
+    elif path.is_file():
+        files = [path]
+    else:
+        bag_files(path)  # a FIFO or the like: says what it is
+        files = []
     if not files:
-        raise BagError(f'{path} is neither an .mcap file nor a bag directory')
+        raise BagError(f'{path} is neither an .mcap file nor a bag directory with .mcap files')
     lines, needed = [], False
     for file in files:
-        scan = scan_file(file)
+        scan = scan_file(file, verify=True)
         if scan.complete:
             lines.append(f'{file}: complete, {scan.message_count} messages')
+        elif scan.damage:
+            needed = True
+            lines.append(f'{file}: damaged ({scan.damage}); a repair rebuilds its summary and '
+                         f'indexes from its data, keeping {scan.message_count} messages')
         else:
             needed = True
             lines.append(f'{file}: unfinished; a repair keeps {scan.message_count} messages')
-    if path.is_dir() and not (path / 'metadata.yaml').exists():
-        needed = True
-        lines.append(f'{path}: no metadata.yaml; a repair writes it')
+    if path.is_dir():
+        metadata = path / METADATA_FILE
+        if not (metadata.exists() or metadata.is_symlink()):
+            needed = True
+            lines.append(f'{path}: no metadata.yaml; a repair writes it')
+        else:
+            try:
+                for listed in bag_files(path):
+                    if not listed.is_file():
+                        what = 'missing' if not listed.exists() else 'not a regular file'
+                        raise BagError(f'{METADATA_FILE} lists {listed.name}, which is {what}; '
+                                       'a repair rebuilds it')
+            except BagError as err:
+                needed = True
+                lines.append(f'{path}: {err}'.replace(
+                    f'`flapper bag repair {path}` rebuilds it', 'a repair rebuilds it'))
     return '\n'.join(lines) + '\n', needed
 
 
-def _unfinished(file: Path) -> str:
-    what = 'is empty' if file.stat().st_size == 0 else 'is unfinished (its writer was killed?)'
-    return f'{file} {what}; `flapper bag repair` recovers what it holds'
+def _unfinished(file: Path, scan: McapScan) -> str:
+    return f'{file} {unfinished_reason(file, scan)}; `flapper bag repair` recovers what it holds'
 
 
 def _repair(path: Path, *, in_place: bool = False) -> str:
+    notes: list[str] = []
     if path.is_dir():
-        metadata = repair_bag(path, in_place=in_place)
-        return (f'repaired {path}: {metadata.message_count} messages in '
+        metadata = repair_bag(path, in_place=in_place, notes=notes)
+        text = (f'repaired {path}: {metadata.message_count} messages in '
                 f'{len(metadata.files)} file(s); wrote {path / "metadata.yaml"}\n')
-    if not path.is_file():
-        raise BagError(f'{path} does not exist')
-    was_complete = scan_file(path).complete
-    copy = None
-    if not was_complete and not in_place:
-        copy = keep_original(path)
-    scan = repair_file(path)
-    verdict = 'was complete' if was_complete else 'repaired'
-    kept = f'; the original is kept as {copy}' if copy else ''
-    return f'{path} {verdict}: {scan.message_count} messages{kept}\n'
+    else:
+        bag_files(path)  # a FIFO, or missing: says so
+        scan = scan_file(path, verify=True)
+        copy = None
+        if not scan.complete and not in_place:
+            copy = keep_original(path, notes)
+        after = repair_file(path, verify=True)
+        verdict = 'was complete' if scan.complete else 'repaired'
+        kept = f'; the original is kept as {copy}' if copy else ''
+        text = f'{path} {verdict}: {after.message_count} messages{kept}\n'
+    for note in notes:
+        sys.stderr.write(f'flapper bag repair: {note}\n')
+    return text
 
 
 def _size(size: float) -> str:
