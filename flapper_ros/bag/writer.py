@@ -186,13 +186,21 @@ class BagWriter:
             raise BagError(f'bag {self.path} is already open')
         parent = self.path.parent
         try:
-            parent.mkdir(parents=True, exist_ok=True)
+            # The parent is not made: a typo in it would silently start a new tree.
             self.path.mkdir()
-        except FileExistsError as err:
+        except FileNotFoundError as err:
+            raise BagError(f'cannot create bag directory {self.path}: its parent directory '
+                           f'{parent} does not exist') from err
+        except (FileExistsError, NotADirectoryError) as err:
             # Either the parent is something else than a directory, or the bag is there.
             if not parent.is_dir():
                 raise BagError(f'cannot create bag directory {self.path}: {parent} is not a '
                                'directory') from err
+            if self.path.is_dir() and any(self.path.iterdir()) and not (
+                    self.path / 'metadata.yaml').exists() and not any(
+                        self.path.glob('*.mcap')):
+                raise BagError(f'{self.path} is a directory that is not a bag; refusing to '
+                               'record into it (choose a new output name)') from err
             raise BagError(f'bag directory {self.path} already exists; refusing to overwrite '
                            'it (choose another output name, or remove it)') from err
         except OSError as err:

@@ -125,7 +125,10 @@ class Waveform:
 
         :raises ConfigurationError: for anything else.
         """
-        name, _, given = text.partition(':')
+        name, colon, given = text.partition(':')
+        if colon and (not given.strip() or name != WaveformName.TANH):
+            raise ConfigurationError(
+                f'a waveform is NAME or tanh:SHAPE (a number after the colon), got {text!r}')
         if given:
             try:
                 value = float(given)

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 import signal
 import sys
@@ -64,6 +65,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import GetParameters, ListParameters
 import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.logging import get_logger
 from rclpy.node import Node
@@ -98,6 +100,8 @@ DURABLE = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust',
 DEFAULT_SNAPSHOT_NODE = '/flapper_sim'
 # 10 s of a 1 kHz topic: the executor may fall behind for a while without a loss.
 DEFAULT_QUEUE_DEPTH = 10000
+# The deepest queue asked of DDS: 1000 s at 1 kHz (DDS takes a depth as a 32-bit integer).
+MAX_QUEUE_DEPTH = 1_000_000
 # How often the ROS graph is searched for the topics to record (rosbag2 uses 100 ms too).
 DISCOVERY_PERIOD = 0.1
 # Messages taken from one topic's queue in a row, and rounds over all topics, per callback:
@@ -150,8 +154,14 @@ class Recorder(Node):
     def __init__(self, options: argparse.Namespace | None = None, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         for name, default, description in PARAMETERS:
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, read_only=True))
+            try:
+                self.declare_parameter(name, default, ParameterDescriptor(
+                    description=description, read_only=True))
+            except InvalidParameterTypeException as err:
+                # A -p name:=value of the wrong type (rclpy's own message is a traceback).
+                self.destroy_node()
+                raise OptionError(f'parameter {name} must be of type {type(default).__name__}'
+                                  f' like its default {default!r}: {err}') from None
         setting = _Settings(self, options)
         # Every option is checked before anything (a subscription, the bag) is created.
         self._wanted = check_topics(setting('topics'))
@@ -159,9 +169,10 @@ class Recorder(Node):
         snapshot_node = check_node(setting('snapshot_node'))
         bag_path = check_bag_path(setting('output_dir'), setting('name')
                                   or time.strftime('flapper_%Y%m%d_%H%M%S'))
-        chunk_interval = float(setting('chunk_interval'))
-        if not chunk_interval >= 0.0:
-            raise OptionError(f'--chunk-interval must be >= 0 s, got {chunk_interval!r}')
+        chunk_interval = check_seconds('--chunk-interval', setting('chunk_interval'),
+                                       'by size only')
+        max_bag_size = check_bytes(setting('max_bag_size'))
+        max_bag_duration = check_seconds('--max-bag-duration', setting('max_bag_duration'))
         self.received: dict[str, int] = {}
         # Losses as DDS reports them (message_lost) and as sequence gaps show them; both see
         # a message the publisher dropped, so a topic's loss is the larger of the two.
@@ -186,8 +197,7 @@ class Recorder(Node):
         self._stop_ns: int | None = None
         self.bag = BagWriter(
             bag_path, compression=setting('compression'),
-            max_bag_size=int(setting('max_bag_size')),
-            max_bag_duration=float(setting('max_bag_duration')),
+            max_bag_size=max_bag_size, max_bag_duration=max_bag_duration,
             chunk_interval=chunk_interval)
         self.bag.create()
         self._snapshot = _ParameterSnapshot(self, snapshot_node)
@@ -578,10 +588,30 @@ def check_topics(topics: list[str]) -> dict[str, str | None]:
 
 
 def check_queue_depth(depth: Any) -> int:
-    """Return ``depth`` if it is an integer >= 1; raise :class:`OptionError` if not."""
+    """Return ``depth`` if it is an integer in [1, MAX_QUEUE_DEPTH]; else :class:`OptionError`."""
     if isinstance(depth, bool) or not isinstance(depth, int) or depth < 1:
         raise OptionError(f'--queue-depth must be an integer >= 1, got {depth!r}')
+    if depth > MAX_QUEUE_DEPTH:
+        raise OptionError(f'--queue-depth must be at most {MAX_QUEUE_DEPTH} (each message of '
+                          f'the queue is kept in memory), got {depth!r}')
     return depth
+
+
+def check_seconds(option: str, value: Any, zero: str = 'never') -> float:
+    """Return ``value`` if it is a finite number of seconds >= 0; else :class:`OptionError`."""
+    seconds = float(value) if isinstance(value, (int, float)) and not isinstance(
+        value, bool) else math.nan
+    if not (seconds >= 0.0 and math.isfinite(seconds)):
+        raise OptionError(f'{option} must be >= 0 s and finite (0: {zero}), got {value!r}')
+    return seconds
+
+
+def check_bytes(value: Any) -> int:
+    """Return ``value`` if it is an integer number of bytes >= 0; else :class:`OptionError`."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise OptionError(f'--max-bag-size must be an integer >= 0 bytes (0: never), got '
+                          f'{value!r}')
+    return value
 
 
 def check_node(node: str) -> str:
@@ -654,6 +684,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         options.compression = ''
     if options.output:
         output = options.output.rstrip('/') or '/'
+        if output == '/' or Path(output).name in ('.', '..'):
+            sys.stderr.write(f'recorder: error: -o {options.output}: -o names the bag '
+                             'directory to create, not an existing directory to record into\n')
+            raise SystemExit(2)
         options.output_dir, _, options.name = output.rpartition('/')
         options.output_dir = options.output_dir or ('/' if output.startswith('/') else '.')
     return options

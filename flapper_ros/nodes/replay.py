@@ -45,6 +45,7 @@ cannot be read.
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 import struct
 import sys
@@ -280,10 +281,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--wait-for-subscribers', action='store_true',
                         help='start once every replayed topic has a subscriber')
     args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    if not (args.rate > 0.0):
-        parser.error(f'--rate must be > 0, got {args.rate!r}')
-    if args.clock is not None and not (args.clock > 0.0):
-        parser.error(f'--clock must be > 0 Hz, got {args.clock!r}')
+    problem = ''
+    if not (args.rate > 0.0 and math.isfinite(args.rate)):
+        problem = f'--rate must be finite and > 0, got {args.rate!r}'
+    elif args.clock is not None and not (args.clock > 0.0 and math.isfinite(args.clock)):
+        problem = f'--clock must be finite and > 0 Hz, got {args.clock!r}'
+    elif not (args.delay >= 0.0 and math.isfinite(args.delay)):
+        problem = f'--delay must be finite and >= 0 s, got {args.delay!r}'
+    if problem:
+        # One line, as every command's usage errors (exit 2).
+        sys.stderr.write(f'{parser.prog}: error: {problem}\n')
+        return 2
     rclpy.init(args=argv)
     node = None
     code = 0
