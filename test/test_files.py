@@ -63,9 +63,10 @@ def test_a_failed_write_leaves_the_old_content_and_no_temporary_file(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ['out.csv']
 
 
-def test_a_missing_directory_is_made(tmp_path):
-    write_output(tmp_path / 'a' / 'b' / 'out.txt', b'x')
-    assert (tmp_path / 'a' / 'b' / 'out.txt').read_bytes() == b'x'
+def test_a_missing_directory_is_an_error_naming_it(tmp_path):
+    with pytest.raises(FileNotFoundError, match=f'the directory {tmp_path}/a/b does not exist'):
+        write_output(tmp_path / 'a' / 'b' / 'out.txt', b'x')
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_symbolic_link_is_followed_and_stays_a_link(tmp_path):

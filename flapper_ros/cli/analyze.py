@@ -49,7 +49,8 @@ from flapper_ros.analysis.periods import (Analysis, AnalysisError, analyze, bag_
                                           PERIOD_SOURCES, SETTLE_TOL)
 from flapper_ros.cli.exits import run_command
 from flapper_ros.system.children import start_child
-from flapper_ros.system.files import STDOUT, write_output
+from flapper_ros.system.files import (check_output, make_output_directory, STDOUT,
+                                      write_output)
 from tqdm import tqdm
 
 
@@ -115,9 +116,31 @@ def outputs(analysis: Analysis, *, csv: str | None = None, json: str | None = No
     return files
 
 
-def write_files(files: dict[Path, bytes], prog: str) -> bool:
-    """Write every file atomically; False (with the reason on stderr) if one cannot be."""
+def check_outputs(*, csv: str | None = None, json: str | None = None,
+                  plot: str | None = None, report: str | None = None,
+                  bag: str | None = None) -> None:
+    """
+    Check, before any work, that every output asked for can be made where it is asked.
+
+    :param bag: a bag directory to create (``--keep``, ``--output``): its parent must exist.
+    :raises OSError: naming the output and its missing (or not a) directory.
+    """
+    for name in (csv, json, report, bag):
+        if name:
+            check_output(name)
+    if plot:
+        check_output(plot, directory=True)
+
+
+def write_files(files: dict[Path, bytes], prog: str, *, plot: str | None = None) -> bool:
+    """
+    Write every file atomically; False (with the reason on stderr) if one cannot be.
+
+    :param plot: the figures' directory, made here if missing (its parent must exist).
+    """
     try:
+        if plot and any(path.parent == Path(plot) for path in files):
+            make_output_directory(plot)
         for path, data in files.items():
             write_output(path, data)
     except OSError as err:
@@ -178,6 +201,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # A missing output directory is found now, not after the bag has been read.
+    check_outputs(csv=args.csv, json=args.json, plot=args.plot, report=args.report,
+                  bag=args.keep)
     work = None
     try:
         if args.live:
@@ -220,7 +246,7 @@ def _analyze(args: argparse.Namespace) -> int:
     elif args.json == STDOUT:
         stdout = analysis.to_json()
     files = outputs(analysis, csv=args.csv, json=args.json, plot=args.plot, report=args.report)
-    if not write_files(files, 'flapper analyze'):
+    if not write_files(files, 'flapper analyze', plot=args.plot):
         return 1
     sys.stdout.write(stdout)
     return 0

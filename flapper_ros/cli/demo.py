@@ -270,6 +270,8 @@ def optimum_line(analysis) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
+    analysis_cli.check_outputs(json=args.json, plot=args.plot, report=args.report,
+                               bag=args.output)
     with tempfile.TemporaryDirectory(prefix='flapper_demo_') as work:
         bag = run(args, Path(work))
         say('analysing the bag')
@@ -278,7 +280,7 @@ def _run(args: argparse.Namespace) -> int:
         sys.stdout.write(optimum_line(analysis))
         files = analysis_cli.outputs(analysis, json=args.json, plot=args.plot,
                                      report=args.report)
-        if not analysis_cli.write_files(files, 'flapper demo'):
+        if not analysis_cli.write_files(files, 'flapper demo', plot=args.plot):
             return FAILURE
     if args.output:
         say(f'the bag is kept in {args.output}; `flapper analyze {args.output}` analyses it '

@@ -39,7 +39,7 @@ from flapper_ros.cli import options
 from flapper_ros.cli.exits import FAILURE, run_command, SUCCESS
 from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.studies.sweep import COLUMNS, grid, METHODS, STROKE_MIN_POINTS, sweep
-from flapper_ros.system.files import STDOUT, write_output
+from flapper_ros.system.files import check_output, STDOUT, write_output
 
 PROG = 'flapper sweep'
 
@@ -99,6 +99,8 @@ def _is_stream(out: str | None) -> bool:
 def _run(args: argparse.Namespace) -> int:
     options.check_pool_options(args)
     stream = STDOUT if args.out is None else args.out if _is_stream(args.out) else None
+    if stream is None:
+        check_output(args.out)  # a missing directory is an error now, not after the work
     axes = options.model_values(args)
     points = grid(axes['medium'], axes['b'], axes['K'], ratio=axes['ratio'],
                   gamma0=axes['gamma0'], drag_ratio=axes['drag_ratio'],

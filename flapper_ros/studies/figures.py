@@ -60,7 +60,7 @@ from flapper_ros.core.stroke import waveform_thrusts
 from flapper_ros.core.thrust import half_period, make_model, mean_thrust, uniform_steps
 from flapper_ros.core.waveform import SHAPE_MAX, Waveform
 from flapper_ros.studies.sweep import grid, process_pool, stop_pool, sweep
-from flapper_ros.system.files import write_output
+from flapper_ros.system.files import make_output_directory, write_output
 import numpy as np
 from scipy.optimize import minimize_scalar
 
@@ -894,8 +894,7 @@ def make_figures(out: str | os.PathLike, *, figures: Sequence[str] = ('paper',),
     if unknown or not figures:
         raise ValueError(f'figures must be some of {", ".join(FIGURES)}, got {list(figures)}')
     sizes = Sizes.of(quick)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_output_directory(out)  # its parent must exist
     start = time.perf_counter()
     pool = None
     if executor is None:

@@ -57,7 +57,7 @@ from flapper_ros.core.stroke import stroke_thrust
 from flapper_ros.core.thrust import make_model, mean_thrust, SteadyState
 from flapper_ros.core.waveform import Waveform
 from flapper_ros.system.children import die_with_parent
-from flapper_ros.system.files import write_output
+from flapper_ros.system.files import check_output, write_output
 from tqdm import tqdm
 
 METHODS = ('auto', 'core', 'stroke')
@@ -407,7 +407,7 @@ class _Output:
 
     def append(self, rows: Iterable[dict[str, Any]]) -> None:
         if self._file is None:
-            self.journal.parent.mkdir(parents=True, exist_ok=True)
+            check_output(self.journal)  # no directory is made on the way
             fresh = not self.journal.exists() or self.journal.stat().st_size == 0
             if not fresh:
                 self._drop_partial_line()
