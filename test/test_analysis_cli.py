@@ -103,12 +103,13 @@ def theta_only_bag(path):
 def test_bad_bag_writes_nothing(bag, tmp_path, capsys, make, message):
     bad = make(tmp_path, bag)
     out_dir = tmp_path / 'out'
+    out_dir.mkdir()
     status, out, err = run(capsys, bad, '--json', out_dir / 'a.json', '--csv',
                            out_dir / 'a.csv', '--plot', out_dir / 'plots', '--report',
                            out_dir / 'r.html')
     assert status == 1
     assert message in err and err.startswith('flapper analyze: error: ')
-    assert out == '' and not out_dir.exists()
+    assert out == '' and list(out_dir.iterdir()) == []
 
 
 def test_both_formats_on_stdout_is_a_usage_error(bag, capsys):

@@ -194,9 +194,13 @@ def test_refuses_to_overwrite(tmp_path):
     bag = tmp_path / 'taken'
     bag.mkdir()
     (bag / 'precious.txt').write_text('keep me')
-    with pytest.raises(BagError, match='already exists; refusing to overwrite'):
+    with pytest.raises(BagError, match='is a directory that is not a bag; refusing to record '
+                                       'into it'):
         BagWriter(bag).create()
     assert [p.name for p in bag.iterdir()] == ['precious.txt']
+    (bag / 'taken_0.mcap').write_bytes(b'')
+    with pytest.raises(BagError, match='already exists; refusing to overwrite'):
+        BagWriter(bag).create()
 
 
 def test_unwritable_directory_is_a_clear_error(tmp_path):
@@ -204,9 +208,13 @@ def test_unwritable_directory_is_a_clear_error(tmp_path):
     with pytest.raises(BagError, match=r'cannot create bag directory .*file/bag: .*file is '
                                        'not a directory'):
         BagWriter(tmp_path / 'file' / 'bag').create()
-    with pytest.raises(BagError, match=r'cannot create bag directory .*file/sub/bag: Not a '
-                                       'directory'):
+    with pytest.raises(BagError, match=r'cannot create bag directory .*file/sub/bag: .*file '
+                                       'is not a directory'):
         BagWriter(tmp_path / 'file' / 'sub' / 'bag').create()
+    with pytest.raises(BagError, match=r'cannot create bag directory .*missing/bag: its parent '
+                                       'directory .*missing does not exist'):
+        BagWriter(tmp_path / 'missing' / 'bag').create()
+    assert not (tmp_path / 'missing').exists()
 
 
 def test_options_are_checked():

@@ -407,11 +407,9 @@ class _Records:
     skipped: list[tuple[int, int]] = field(default_factory=list)
 
     def summary_lost(self) -> str:
-        """Say why a file whose data section ended has no usable summary; '' if it did not end."""
+        """Say which stretches of the data did not parse ('' if none)."""
         skipped = ''.join(f'; bytes {a} to {b} do not parse and were skipped'
                           for a, b in self.skipped)
-        if self.data_end_seen:
-            return 'its data section is finished but its summary or footer is damaged' + skipped
         return skipped.lstrip('; ')
 
     @property

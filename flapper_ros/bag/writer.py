@@ -188,14 +188,15 @@ class BagWriter:
         try:
             # The parent is not made: a typo in it would silently start a new tree.
             self.path.mkdir()
-        except FileNotFoundError as err:
-            raise BagError(f'cannot create bag directory {self.path}: its parent directory '
-                           f'{parent} does not exist') from err
-        except (FileExistsError, NotADirectoryError) as err:
-            # Either the parent is something else than a directory, or the bag is there.
+        except (FileNotFoundError, FileExistsError, NotADirectoryError) as err:
+            # The parent is missing or something else than a directory, or the bag is there.
             if not parent.is_dir():
-                raise BagError(f'cannot create bag directory {self.path}: {parent} is not a '
-                               'directory') from err
+                ancestor = parent
+                while not ancestor.exists() and ancestor != ancestor.parent:
+                    ancestor = ancestor.parent
+                why = (f'its parent directory {parent} does not exist' if ancestor.is_dir()
+                       else f'{ancestor} is not a directory')
+                raise BagError(f'cannot create bag directory {self.path}: {why}') from err
             if self.path.is_dir() and any(self.path.iterdir()) and not (
                     self.path / 'metadata.yaml').exists() and not any(
                         self.path.glob('*.mcap')):

@@ -187,7 +187,9 @@ def check_repair(path: Path) -> tuple[str, bool]:
 
 
 def _unfinished(file: Path, scan: McapScan) -> str:
-    return f'{file} {unfinished_reason(file, scan)}; `flapper bag repair` recovers what it holds'
+    what = (unfinished_reason(file, scan) if scan.damage or file.stat().st_size == 0 else
+            'is unfinished (its writer was killed?)')
+    return f'{file} {what}; `flapper bag repair` recovers what it holds'
 
 
 def _repair(path: Path, *, in_place: bool = False) -> str:
