@@ -29,7 +29,9 @@ analysis and ``bag repair`` run on it, in this process, and the case fails if an
   defines its channel, no damage touched, as mcap's own reader finds them in the result;
 - fails to repair it (exit 1) but changes the file, or keeps a ``.orig`` that is not a copy
   of the damaged file;
-- for a damaged metadata.yaml: repairs it but ``bag info`` still fails afterwards.
+- repairs it but ``bag info`` then reports anything else than a chunk whose CRC fails
+  (kept on purpose, for the readers to report) or a file without messages; for a damaged
+  metadata.yaml, anything at all.
 
 Run ``python test/bag_fuzz.py --seed N --cases K`` to print one JSON line of outcomes.
 """
@@ -49,6 +51,7 @@ import struct
 import sys
 import tempfile
 import time
+import traceback
 from typing import Any, Callable
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -57,6 +60,8 @@ from flapper_ros.analysis.periods import AnalysisError, analyze  # noqa: E402
 from flapper_ros.bag import BagWriter, TopicInfo  # noqa: E402
 from flapper_ros.cli.bag import main as bag_main  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
+from mcap.records import Message  # noqa: E402
+from mcap.stream_reader import breakup_chunk, CRCValidationError, StreamReader  # noqa: E402
 from synthetic_bags import EPOCH, run_messages, STORE, Stretch  # noqa: E402
 
 CASE_SECONDS = 60
@@ -211,13 +216,28 @@ def _bag(argv: list[str]) -> tuple[int, str]:
 
 
 def mcap_messages(bag: Path) -> Counter:
-    """Every message mcap's own reader finds in the bag's .mcap files (no CRC check)."""
+    """
+    Every message mcap's own reader finds in the bag's .mcap files, through their summaries.
+
+    Chunk by chunk, so that a chunk whose CRC fails (kept by a repair, for the readers to
+    report) is left out rather than stopping the count.
+    """
     found: Counter = Counter()
     for file in sorted(bag.glob('*.mcap')):
         with open(file, 'rb') as handle:
-            for _, channel, message in make_reader(handle).iter_messages(
-                    log_time_order=False):
-                found[(channel.topic, message.log_time, message.data)] += 1
+            summary = make_reader(handle).get_summary()
+            for index in summary.chunk_indexes:
+                handle.seek(index.chunk_start_offset)
+                raw = io.BytesIO(handle.read(index.chunk_length))
+                chunk = next(StreamReader(raw, skip_magic=True, emit_chunks=True).records)
+                try:
+                    records = breakup_chunk(chunk, validate_crc=True)
+                except CRCValidationError:
+                    continue
+                for record in records:
+                    if isinstance(record, Message):
+                        topic = summary.channels[record.channel_id].topic
+                        found[(topic, record.log_time, record.data)] += 1
     return found
 
 
@@ -246,12 +266,14 @@ def run_case(rng: random.Random, base: Path, layout: Layout, work: Path,
         except AnalysisError:
             pass
         repair, repair_err = _bag(['repair', str(bag)])
-        after_info = _bag(['info', str(bag)])[0] if repair == 0 else None
+        after_info, after_err = _bag(['info', str(bag)]) if repair == 0 else (None, '')
         found = mcap_messages(bag) if repair == 0 else None
     except Hang as err:
         return 'FAIL', f'{what}: {err}'
     except (Exception, SystemExit) as err:
-        return 'FAIL', f'{what}: {type(err).__name__}: {err}'
+        where = traceback.extract_tb(err.__traceback__)[-1]
+        return 'FAIL', (f'{what}: {type(err).__name__}: {err} (at {Path(where.filename).name}:'
+                        f'{where.lineno})')
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
@@ -275,6 +297,11 @@ def run_case(rng: random.Random, base: Path, layout: Layout, work: Path,
         return 'FAIL', f'{what}: the repair lost {sum(lost.values())} intact messages'
     if kind == 'metadata' and after_info != 0:
         return 'FAIL', f'{what}: bag info still fails after the repair'
+    left = [line for line in after_err.splitlines()
+            if 'is corrupt: ' not in line and 'holds no messages' not in line]
+    if left:
+        # What a repair keeps on purpose: chunks whose CRC fails, for the readers to report.
+        return 'FAIL', f'{what}: after the repair, bag info says {left[0]!r}'
     return ('ok-repaired' if info or check else 'ok-intact'), what
 
 

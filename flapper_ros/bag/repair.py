@@ -295,11 +295,11 @@ def scan_file(path: Path, *, verify: bool = False) -> McapScan:
                 if scan is None:
                     scan = records.to_scan()
                     scan.damage = damage or records.summary_lost()
-                elif records.index_repairs:
+                elif records.damaged_records:
                     scan.complete = False
-                    scan.damage = (f'{records.index_repairs} chunk(s) have damaged message '
-                                   'indexes (their data is intact)')
-                    scan.bad_indexes = records.index_repairs
+                    scan.damage = (f'{records.damaged_records} chunk(s) have a damaged record '
+                                   'length or message index (their data is intact)')
+                    scan.bad_indexes = records.damaged_records
     except _NoHeader:
         # The writer died before its header reached the disk: an empty, unfinished file.
         return McapScan(path=path, complete=False)
@@ -334,7 +334,7 @@ def repair_file(path: Path, extra_metadata: Sequence[Metadata] = (),
         # Unbuffered: a write that fails for want of room leaves nothing pending in a buffer.
         with open_regular(path) as reading:
             if _scan_summary(path, reading)[0] is not None and not (
-                    verify and _scan_records(path, reading).index_repairs):
+                    verify and _scan_records(path, reading).damaged_records):
                 return scan_file(path)
         with open(path, 'r+b', buffering=0) as handle:
             records = _scan_records(path, handle)
@@ -405,6 +405,11 @@ class _Records:
     index_repairs: int = 0
     # (offset, end) of stretches that did not parse and were skipped to the next chunk.
     skipped: list[tuple[int, int]] = field(default_factory=list)
+
+    @property
+    def damaged_records(self) -> int:
+        """Count the records to write anew: damaged message indexes, chunk lengths."""
+        return self.index_repairs + sum(1 for p in self.parts if p.rewrite is not None)
 
     def summary_lost(self) -> str:
         """Say which stretches of the data did not parse ('' if none)."""
@@ -542,6 +547,14 @@ def _record_at(handle: IO[bytes], offset: int, size: int) -> tuple[int, object] 
     end = offset + _RECORD_HEAD.size + length
     if offset > len(MCAP0_MAGIC) and opcode not in _DATA_OPCODES:
         return None
+    if opcode == Opcode.CHUNK:
+        # A chunk also says how long it is inside (its records' length): if that differs
+        # from its record's length, a flipped bit changed one; the inner one is kept if the
+        # chunk's CRC then checks out, and the record's length written anew.
+        fixed = _chunk_by_extent(handle, offset, size)
+        if fixed is not None and fixed[0] != end:
+            return fixed
+        handle.seek(offset + _RECORD_HEAD.size)
     if end > size:
         if opcode == Opcode.CHUNK:
             # The writer died inside this chunk: keep the complete records it holds.
@@ -565,6 +578,42 @@ def _record_at(handle: IO[bytes], offset: int, size: int) -> tuple[int, object] 
     except Exception:
         return None
     return None if record is None else (end, record)
+
+
+def _chunk_by_extent(handle: IO[bytes], offset: int,
+                     size: int) -> tuple[int, tuple[Chunk, list, bytes]] | None:
+    """
+    Read the chunk at ``offset`` by the length of its records rather than its record's.
+
+    :return: ``(end, (chunk, records, its bytes with the record length set right))`` if that
+        extent lies in the file and the chunk's CRC (which must be set) checks out; else None.
+    """
+    fixed = _RECORD_HEAD.size + 28
+    handle.seek(offset)
+    head = handle.read(fixed + 4)
+    if len(head) < fixed + 4:
+        return None
+    name_length, = struct.unpack_from('<I', head, fixed)
+    if name_length > 64:
+        return None
+    handle.seek(offset + fixed + 4 + name_length)
+    tail = handle.read(8)
+    if len(tail) < 8:
+        return None
+    total = fixed + 4 + name_length + 8 + struct.unpack('<Q', tail)[0]
+    if total > size - offset:
+        return None
+    handle.seek(offset)
+    raw = bytearray(handle.read(total))
+    raw[1:9] = struct.pack('<Q', total - _RECORD_HEAD.size)
+    try:
+        chunk = next(StreamReader(io.BytesIO(bytes(raw)), skip_magic=True, emit_chunks=True,
+                                  record_size_limit=None).records)
+        if not isinstance(chunk, Chunk) or not chunk.uncompressed_crc:
+            return None
+        return offset + total, (chunk, _chunk_records(chunk), bytes(raw))
+    except Exception:
+        return None
 
 
 # How far (bytes) and how many candidates past a record that does not parse the next good
@@ -682,7 +731,13 @@ def _scan_records(path: Path, handle: IO[bytes]) -> _Records:
                     create_time=item.create_time, data_size=len(item.data), name=item.name,
                     media_type=item.media_type)
         result.parts.append(part)
+    known = set(result.channels())
     for number, part in enumerate(result.parts):
+        for channel in [c for c in part.counts if c not in known]:
+            # A message of no channel: a flipped bit in a chunk whose CRC then fails (kept for
+            # the readers to report).  Neither indexed nor counted: no reader could place it.
+            del part.counts[channel]
+            part.true_indexes.pop(channel, None)
         if part.chunk is not None:
             _check_indexes(result, part, last=number == len(result.parts) - 1)
     return result
@@ -906,6 +961,12 @@ def _write_tail(handle: IO[bytes], records: _Records,
             # Exactly the size of the damaged indexes they replace.
             handle.seek(part.offset + part.chunk.chunk_length)
             _write_all(handle, part.index_rewrite)
+    for part in records.parts[:-1]:
+        if part.rewrite is not None and part.chunk is not None and len(
+                part.rewrite) == part.chunk.chunk_length:
+            # A chunk whose record length was damaged: the same bytes, the length set right.
+            handle.seek(part.offset)
+            _write_all(handle, part.rewrite)
     last = records.parts[-1] if records.parts else None
     if last is not None and last.rewrite is not None:
         # Never longer than the torn chunk it replaces: it holds a prefix of its records.
