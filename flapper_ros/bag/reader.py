@@ -344,9 +344,11 @@ def _chunk_data(handle, chunk: ChunkIndex, size: int) -> bytes:
     opcode, length = _RECORD_HEAD.unpack_from(raw)
     _, _, uncompressed, crc = _CHUNK_HEAD.unpack_from(raw, _RECORD_HEAD.size)
     name_length, = struct.unpack_from('<I', raw, fixed - 4)
-    if opcode != 0x06 or _RECORD_HEAD.size + length != chunk.chunk_length or (
-            fixed + name_length + 8 > len(raw)):
+    if opcode != 0x06 or fixed + name_length + 8 > len(raw):
         raise bad('its record header does not match its index')
+    if _RECORD_HEAD.size + length != chunk.chunk_length:
+        raise bad(f'its record length ({length} bytes) is damaged; `flapper bag repair` '
+                  'writes it anew if its data is intact')
     compression = raw[fixed:fixed + name_length].decode(errors='replace')
     at = fixed + name_length
     records_length, = struct.unpack_from('<Q', raw, at)

@@ -195,6 +195,10 @@ def repair_bag(bag_dir: Path, *, in_place: bool = False,
     files = storage_files(bag_dir) if bag_dir.is_dir() else []
     if not files:
         raise BagError(f'{bag_dir} is not a bag directory: it holds no .mcap file')
+    target = bag_dir / METADATA_FILE
+    if (target.exists() or target.is_symlink()) and not target.is_file():
+        # write_output would write into a FIFO (and wait for a reader): not for a bag.
+        raise BagError(f'{target} is not a regular file; move it away and repair again')
     scans = [scan_file(path, verify=True) for path in files]
     previous = _previous_metadata(bag_dir, scans)
     metadata = metadata_from_scans(scans, previous)
@@ -754,7 +758,8 @@ def _check_indexes(result: _Records, part: _Part, *, last: bool) -> None:
     room = part.end - chunk_end
     rebuilt = RecordBuilder()
     offsets = {}
-    for channel in sorted(part.true_indexes):
+    # In the order the chunk first holds each channel, as mcap's writers write them.
+    for channel in part.true_indexes:
         offsets[channel] = chunk_end + rebuilt.count
         part.true_indexes[channel].write(rebuilt)
     data = rebuilt.end()
