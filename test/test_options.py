@@ -148,3 +148,12 @@ def test_a_signal_during_the_cleanup_is_ignored(own_signals):
 
     assert run_command('flapper test', body) == 128 + signal.SIGINT
     assert cleaned == [True]
+
+
+@pytest.mark.parametrize('text', ['tanh:', 'tanh: ', 'sine:2', 'triangle:1'])
+def test_a_waveform_with_a_colon_needs_tanh_and_its_shape(capsys, text):
+    with pytest.raises(SystemExit) as exit_info:
+        thrust_cli._parser().parse_args(['-b', '1', '-K', '1', '--waveform', text])
+    assert exit_info.value.code == 2
+    assert f'a waveform is NAME or tanh:SHAPE (a number after the colon), got {text!r}' in \
+        capsys.readouterr().err

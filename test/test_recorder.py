@@ -24,6 +24,7 @@ and our reader see it, and the independent subscriber must all agree, payloads b
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 import re
 import resource
@@ -399,6 +400,13 @@ def test_records_the_simulator(spawn, probe, tmp_path):
     (['/ok', '/bad topic'], "bad topic '/bad topic'"),
     (['/x:not_a_type'], 'the type must be pkg/msg/Type'),
     (['--chunk-interval', '-1'], '--chunk-interval must be >= 0 s'),
+    (['--chunk-interval', 'inf'], '--chunk-interval must be >= 0 s and finite'),
+    (['-b', '-5'], '--max-bag-size must be an integer >= 0 bytes (0: never), got -5'),
+    (['-d', 'nan'], '--max-bag-duration must be >= 0 s and finite (0: never), got nan'),
+    (['-d', 'inf'], '--max-bag-duration must be >= 0 s and finite (0: never), got inf'),
+    (['--queue-depth', '2147483648'], '--queue-depth must be at most 1000000'),
+    (['--ros-args', '-p', 'max_bag_size:=abc'], 'parameter max_bag_size must be of type int'),
+    (['--ros-args', '-p', 'chunk_interval:=-0.5'], '--chunk-interval must be >= 0 s'),
 ])
 def test_bad_options_are_one_line_before_anything_is_created(spawn, tmp_path, args, message):
     out = tmp_path / 'out'
@@ -450,3 +458,33 @@ def test_signals_repeated_until_exit_finalize_the_bag(spawn, probe, tmp_path):
     assert 'Traceback' not in log and 'wrote ' in log
     assert readers_agree(bag)['/joint_states'] == published['/joint_states']
     stop(publisher)
+
+
+def test_recording_into_the_root_directory_is_refused(spawn, tmp_path):
+    before = sorted(os.listdir('/'))
+    recorder = spawn('recorder', '-o', '/')
+    assert recorder.wait(timeout=DEADLINE) == 2
+    log = recorder.log_path.read_text()
+    assert log.splitlines() == ['recorder: error: -o /: -o names the bag directory to create, '
+                                'not an existing directory to record into']
+    assert sorted(os.listdir('/')) == before
+
+
+def test_recording_into_a_directory_that_is_not_a_bag_is_refused(spawn, tmp_path):
+    taken = tmp_path / 'notes'
+    taken.mkdir()
+    (taken / 'todo.txt').write_text('keep me')
+    recorder = spawn('recorder', '-o', str(taken))
+    assert recorder.wait(timeout=DEADLINE) == 1
+    log = recorder.log_path.read_text()
+    assert f'{taken} is a directory that is not a bag; refusing to record into it' in log
+    assert 'Traceback' not in log
+    assert [p.name for p in taken.iterdir()] == ['todo.txt']
+
+
+def test_a_missing_parent_directory_is_an_error_naming_it(spawn, tmp_path):
+    recorder = spawn('recorder', '-o', str(tmp_path / 'typo' / 'bag'))
+    assert recorder.wait(timeout=DEADLINE) == 1
+    log = recorder.log_path.read_text()
+    assert f'its parent directory {tmp_path / "typo"} does not exist' in log
+    assert 'Traceback' not in log and not (tmp_path / 'typo').exists()

@@ -181,3 +181,17 @@ def test_bad_bag_and_topic(tmp_path, spawn, bag):
     proc = spawn('replay', str(bag), '--topics', '/nothing')
     assert wait_exit(proc) == 1
     assert 'has no topic /nothing' in proc.log_path.read_text()
+
+
+@pytest.mark.parametrize('args, message', [
+    (['--rate', 'inf'], '--rate must be finite and > 0, got inf'),
+    (['--rate', '0'], '--rate must be finite and > 0, got 0.0'),
+    (['--delay', 'nan'], '--delay must be finite and >= 0 s, got nan'),
+    (['--delay', '-1'], '--delay must be finite and >= 0 s, got -1.0'),
+    (['--clock', 'inf'], '--clock must be finite and > 0 Hz, got inf'),
+])
+def test_bad_options_are_one_line_with_status_2(spawn, bag, args, message):
+    proc = spawn('replay', str(bag), *args)
+    assert wait_exit(proc) == 2
+    log = proc.log_path.read_text()
+    assert log.splitlines() == [f'replay: error: {message}'], log
