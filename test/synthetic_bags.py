@@ -153,6 +153,9 @@ def write_bag(path: Path, messages, *, mcap_file: bool = False) -> Path:
     """
     Write ``(topic, stamp ns, message)`` as a rosbag2 MCAP bag; received at stamp + EPOCH.
 
+    A fourth item, ``(topic, stamp ns, message, received ns)``, gives the receive time
+    (after EPOCH) instead: for a bag of several runs, each with its stamps from 0.
+
     :return: the bag directory, or its ``.mcap`` file if ``mcap_file``.
     """
     types = {'/joint_states': 'sensor_msgs/msg/JointState',
@@ -161,13 +164,13 @@ def write_bag(path: Path, messages, *, mcap_file: bool = False) -> Path:
              '/clock': 'rosgraph_msgs/msg/Clock'}
     connections = {}
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        for topic, ns, message in messages:
+        for topic, ns, message, *received in messages:
             if topic not in connections:
                 kind = types.get(topic, 'geometry_msgs/msg/WrenchStamped')
                 connections[topic] = writer.add_connection(topic, kind, typestore=STORE)
             connection = connections[topic]
             data = STORE.serialize_cdr(message, connection.msgtype)
-            writer.write(connection, EPOCH + ns, data)
+            writer.write(connection, EPOCH + (received[0] if received else ns), data)
     if mcap_file:
         return next(path.glob('*.mcap'))
     return path

@@ -88,6 +88,7 @@ from pathlib import Path
 import statistics
 from typing import Any, Callable, Iterable
 
+from flapper_ros.analysis.runs import RunInfo, RunSplitter
 from flapper_ros.bag.format import BagError
 from flapper_ros.bag.reader import (BadChunk, bag_summary, parameter_snapshots,
                                     read_messages)
@@ -148,6 +149,10 @@ class Topics:
         """
         return self.mean_thrust is None or (self.parameters is None
                                             and self.parameter_events is not None)
+
+    def data(self) -> list[str]:
+        """Return the stamped data topics the bag has (``header.stamp``)."""
+        return [t for t in (self.joint_states, self.thrust, self.mean_thrust) if t is not None]
 
     def wanted(self, samples: bool = True) -> list[str]:
         """Return the topics to read; without ``samples``, not the full-rate ones."""
@@ -220,6 +225,9 @@ class Segment:
 
     # True if the segment starts where the period means jumped with no parameter change.
     unexplained: bool = False
+    # The run of the simulator it belongs to (RunInfo.index), and that run's id if known.
+    run: int = 0
+    run_id: str | None = None
 
     @property
     def steady(self) -> list[Period]:
@@ -269,6 +277,8 @@ class Segment:
         config = self.config
         return {
             'index': self.index,
+            'run': self.run,
+            'run_id': self.run_id,
             't_start': self.t_start + time_origin,
             't_end': self.t_end + time_origin,
             'periods': len(self.steady),
@@ -308,6 +318,10 @@ class Analysis:
     # Chunks skipped for a bad CRC (each described), and the messages read lost with them.
     skipped: list[str] = field(default_factory=list)
     skipped_messages: int = 0
+    # The runs of the simulator in the bag (one unless it was restarted while recording),
+    # and what the analysis says of them (a run that gave no segment, or no parameters).
+    runs: list[RunInfo] = field(default_factory=lambda: [RunInfo(0)])
+    run_warnings: list[str] = field(default_factory=list)
 
     @property
     def warnings(self) -> list[str]:
@@ -316,9 +330,15 @@ class Analysis:
         if self.skipped:
             found.append(f'{self.skipped_messages} messages of the topics read were in the '
                          'skipped chunks')
+        found.extend(self.run_warnings)
         for segment in self.segments:
             found.extend(f'segment {segment.index}: {w}' for w in segment.warnings)
         return found
+
+    @property
+    def several_runs(self) -> bool:
+        """Tell whether the bag holds more than one run of the simulator (a restart)."""
+        return len(self.runs) > 1
 
     @property
     def criterion(self) -> str:
@@ -342,6 +362,8 @@ class Analysis:
             'skipped_chunks': list(self.skipped),
             'skipped_messages': self.skipped_messages,
             'warnings': self.warnings,
+            'several_runs': self.several_runs,
+            'runs': [r.to_dict(self.time_origin) for r in self.runs],
             'segments': [s.to_dict(self.time_origin) for s in self.segments],
         }
 
@@ -350,8 +372,8 @@ class Analysis:
 
     def to_csv(self) -> str:
         """Return one CSV row per segment; the parameters in force as the last columns."""
-        columns = ['index', 't_start', 't_end', 'periods', 'transient_periods', 'settled',
-                   'mean_thrust', 'mean_thrust_std', 'model_mean_thrust', 'difference',
+        columns = ['index', 'run', 'run_id', 't_start', 't_end', 'periods', 'transient_periods',
+                   'settled', 'mean_thrust', 'mean_thrust_std', 'model_mean_thrust', 'difference',
                    'relative_difference', 'b', 'K', 'K_name', 'force_scale']
         names = [row.name for row in PARAMETERS]
         out = io.StringIO()
@@ -363,13 +385,32 @@ class Analysis:
                             + [_cell(segment.parameters.get(n)) for n in names])
         return out.getvalue()
 
+    def _run_lines(self) -> list[str]:
+        """Say which run of the simulator the bag holds, or that it holds several."""
+        if not self.several_runs:
+            run = self.runs[0]
+            return [] if run.run_id is None else [
+                f'run: id {run.run_id}, started {run.started or "?"}']
+        lines = [f'runs: {len(self.runs)} runs of the simulator (it was restarted while '
+                 'recording); no segment joins two']
+        for run in self.runs:
+            segments = (', '.join(str(i) for i in run.segments) if run.segments else 'none')
+            span = ('' if run.t_start is None or run.t_end is None else
+                    f', t = {run.t_start + self.time_origin:.3f}-'
+                    f'{run.t_end + self.time_origin:.3f} s')
+            begins = '' if run.index == 0 else f'; it begins where {run.begins}'
+            lines.append(f'  {run.label()}: segments {segments}{span}{begins}')
+        return lines
+
     def table(self) -> str:
         """Return the human-readable summary: sources, one line per segment, notes."""
         lines = [
             f'bag: {self.bag}',
             f'periods from {self.period_source}; mean thrust from {self.thrust_source}',
             f'parameters: {self.parameters_source}',
+            *self._run_lines(),
             '',
+            f'{"run  " if self.several_runs else ""}'
             f'{"seg":>3}  {"t [s]":>17}  {"periods":>7}  {"b":>6}  {"K":>10}  '
             f'{"F bag [N]":>20}  {"F model [N]":>11}  {"diff":>9}  {"F bag / F_scale":>15}',
         ]
@@ -381,6 +422,7 @@ class Analysis:
                 + ('' if s.settled else '*'))
             diff = _percent(s.relative_difference)
             lines.append(
+                (f'{s.run:>3}  ' if self.several_runs else '') +
                 f'{s.index:>3}  {span:>17}  {len(s.steady):>3}/{len(s.periods):<3}  '
                 f'{_fmt(config.b if config else None, ".4g"):>6}  '
                 f'{s.k_name + "=" + _fmt(config.K if config else None, ".4g"):>10}  '
@@ -742,6 +784,133 @@ class _Run:
                              [s for s in self._thrust if s[0] < end]))
 
 
+class _TimeOrigin:
+    """The stamp [ns] that times are counted from, shared by the runs of a bag."""
+
+    def __init__(self) -> None:
+        self.origin: int | None = None
+
+    def seconds(self, stamp: int) -> float:
+        if self.origin is None:
+            self.origin = _origin(stamp)
+        return (stamp - self.origin) * 1e-9
+
+
+class _Pass:
+    """
+    One run's messages, in the bag's order, into its :class:`_Run` through a reorder window.
+
+    Each run of the simulator in a bag (:mod:`flapper_ros.analysis.runs`) has a pass of its
+    own: its parameters, its reordering and its periods never meet another run's.
+    """
+
+    def __init__(self, topics: Topics, samples: bool, events_topic: str | None,
+                 event_node: str, joint: str, path: str | Path, origin: _TimeOrigin,
+                 parameters: dict[str, Any]) -> None:
+        self.topics = topics
+        self.run = _Run(boundaries_from_reported=topics.mean_thrust is not None,
+                        has_thrust=topics.thrust is not None and samples)
+        self.window = _ReorderWindow(REORDER_WINDOW, self.run)
+        self.locator = _ChangeLocator()
+        self.parameters = dict(parameters)
+        self._events_topic = events_topic
+        self._event_node = event_node
+        self._joint = joint
+        self._path = path
+        self._origin = origin
+        self._joint_index: dict[tuple, int] = {}
+        self._sets = 0  # ~/parameters messages of the node in this run
+        self.seen_data = False
+        self.from_events = False
+
+    @property
+    def has_parameters(self) -> bool:
+        """Tell whether the run had a parameter set of its own (else: the defaults)."""
+        return self._sets > 0 or self.from_events
+
+    def finish(self) -> None:
+        self.window.drain()
+        self.run.finish()
+
+    def feed(self, message: Any) -> None:
+        topics, window, parameters = self.topics, self.window, self.parameters
+        topic, msg = message.topic, message.message
+        sent = message.publish_time or message.log_time
+        if topic == topics.parameters:
+            if msg.node.rstrip('/') != self._event_node:
+                return
+            self._sets += 1
+            t = self._origin.seconds(msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec)
+            values = {p.name: _parameter_value(p.value) for p in msg.new_parameters}
+            values = {k: v for k, v in values.items() if k in BY_NAME and v is not None}
+            changed = {k: v for k, v in values.items() if v != parameters.get(k)}
+            parameters.update(values)
+            # A change of a physical parameter, or a reset (the same set again), starts a
+            # segment at the stamp: the first step under this set follows it.  The first set
+            # goes through the window too: received after data (a recorder that matched late
+            # gets each topic's history in no set order), it still labels what it precedes.
+            first = self._sets == 1
+            if first or not changed or any(n in SPLITTING for n in changed):
+                window.push(t, 0, ('change', (dict(parameters), changed)))
+            if first or not changed:
+                # The start and a reset put the actuation phase at 0: a period starts here.
+                window.push(t, 0, ('phase0', None))
+            return
+        if topic == self._events_topic:
+            if msg.node.rstrip('/') != self._event_node:
+                return
+            changed = {}
+            for p in (*msg.new_parameters, *msg.changed_parameters):
+                value = _parameter_value(p.value)
+                if p.name in BY_NAME and value is not None and value != parameters[p.name]:
+                    changed[p.name] = value
+            if not self.seen_data and msg.new_parameters:
+                self.from_events = True
+            if not changed:
+                return
+            parameters.update(changed)
+            if not self.seen_data:
+                # The node declaring its parameters, or set before any data: no split.
+                return
+            if any(name in SPLITTING for name in changed):
+                for t, item in self.locator.event(sent, (dict(parameters), changed)):
+                    window.push(t, 0, ('change', item))
+            return
+        if topic == topics.parameter_events:
+            return  # ~/parameters is in the bag: the events are not needed
+        t = self._origin.seconds(_stamp(msg))
+        if not self.seen_data:
+            self.seen_data = True
+            if not self.run.initial:
+                self.run.initial = dict(parameters)
+        for placed, item in self.locator.data(sent, t):
+            window.push(placed, 0, ('change', item))
+        if topic == topics.mean_thrust:
+            window.push(t, 1, ('reported', -float(msg.wrench.force.x)))
+        elif topic == topics.thrust:
+            window.push(t, 1, ('thrust', -float(msg.wrench.force.x)))
+        else:
+            index = self._joint_of(tuple(msg.name))
+            if index < len(msg.position):
+                window.push(t, 1, ('theta', float(msg.position[index])))
+
+    def _joint_of(self, names: tuple) -> int:
+        """Return the index of theta's joint in ``names``."""
+        joint = self._joint
+        if names not in self._joint_index:
+            if joint in names:
+                self._joint_index[names] = names.index(joint)
+            elif joint == JOINT and f'{JOINT}_0' in names:
+                self._joint_index[names] = names.index(f'{JOINT}_0')  # an N-link flapper's
+            elif len(names) == 1:
+                self._joint_index[names] = 0
+            else:
+                raise AnalysisError(
+                    f'{self._path}: {self.topics.joint_states} has no joint {self._joint!r} '
+                    f'(it has {", ".join(names) or "none"})')
+        return self._joint_index[names]
+
+
 def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
             periods: str = 'auto', settle_tol: float = SETTLE_TOL,
             min_periods: int = MIN_PERIODS, samples: bool | None = None,
@@ -813,120 +982,76 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
                     values[name] = early[name]
             parameters.update(values)
 
-    run = _Run(boundaries_from_reported=topics.mean_thrust is not None,
-               has_thrust=topics.thrust is not None and samples)
-    window = _ReorderWindow(REORDER_WINDOW, run)
-    locator = _ChangeLocator()
     counts = dict.fromkeys(wanted, 0)
-    origin: int | None = None
-    joint_index: dict[tuple, int] = {}
-    seen_data = False
-    from_events = False
+    runs = RunSplitter([t for t in wanted if t in topics.data()], topics.parameters,
+                       events_topic, event_node)
+    origin = _TimeOrigin()
+    passes: list[_Pass] = []
+
+    def feed(routed: list[tuple[int, Any]]) -> None:
+        for index, message in routed:
+            while len(passes) <= index:
+                # A later run starts from the table's defaults: the recorder's snapshot
+                # and the early events are the first run's.
+                passes.append(_Pass(topics, samples, events_topic, event_node, joint, path,
+                                    origin, parameters if not passes else
+                                    {row.name: row.default for row in PARAMETERS}))
+            passes[index].feed(message)
+
     read = 0
     for message in _read(messages, wanted, path):
         read += 1
         if progress is not None and read % 10_000 == 0:
             progress(read)
-        topic, msg = message.topic, message.message
-        counts[topic] += 1
-        sent = message.publish_time or message.log_time
-        if topic == topics.parameters:
-            if msg.node.rstrip('/') != event_node:
-                continue
-            stamp = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
-            if origin is None:
-                origin = _origin(stamp)
-            values = {p.name: _parameter_value(p.value) for p in msg.new_parameters}
-            values = {k: v for k, v in values.items() if k in BY_NAME and v is not None}
-            changed = {k: v for k, v in values.items() if v != parameters.get(k)}
-            parameters.update(values)
-            t = (stamp - origin) * 1e-9
-            # A change of a physical parameter, or a reset (the same set again), starts a
-            # segment at the stamp: the first step under this set follows it.  The first set
-            # goes through the window too: received after data (a recorder that matched late
-            # gets each topic's history in no set order), it still labels what it precedes.
-            if counts[topic] == 1 or not changed or any(n in SPLITTING for n in changed):
-                window.push(t, 0, ('change', (dict(parameters), changed)))
-            if counts[topic] == 1 or not changed:
-                # The start and a reset put the actuation phase at 0: a period starts here.
-                window.push(t, 0, ('phase0', None))
-            continue
-        if topic == events_topic:
-            if msg.node.rstrip('/') != event_node:
-                continue
-            changed = {}
-            for p in (*msg.new_parameters, *msg.changed_parameters):
-                value = _parameter_value(p.value)
-                if p.name in BY_NAME and value is not None and value != parameters[p.name]:
-                    changed[p.name] = value
-            if not seen_data and msg.new_parameters:
-                from_events = True
-            if not changed:
-                continue
-            parameters.update(changed)
-            if not seen_data:
-                # The node declaring its parameters, or set before any data: no split.
-                continue
-            if any(name in SPLITTING for name in changed):
-                for t, item in locator.event(sent, (dict(parameters), changed)):
-                    window.push(t, 0, ('change', item))
-            continue
-        if topic == topics.parameter_events:
-            continue  # ~/parameters is in the bag: the events are not needed
-        stamp = _stamp(msg)
-        if origin is None:
-            origin = _origin(stamp)
-        t = (stamp - origin) * 1e-9
-        if not seen_data:
-            seen_data = True
-            if not run.initial:
-                run.initial = dict(parameters)
-        for placed, item in locator.data(sent, t):
-            window.push(placed, 0, ('change', item))
-        if topic == topics.mean_thrust:
-            window.push(t, 1, ('reported', -float(msg.wrench.force.x)))
-        elif topic == topics.thrust:
-            window.push(t, 1, ('thrust', -float(msg.wrench.force.x)))
-        else:
-            names = tuple(msg.name)
-            if names not in joint_index:
-                if joint in names:
-                    joint_index[names] = names.index(joint)
-                elif joint == JOINT and f'{JOINT}_0' in names:
-                    joint_index[names] = names.index(f'{JOINT}_0')  # an N-link flapper's
-                elif len(names) == 1:
-                    joint_index[names] = 0
-                else:
-                    raise AnalysisError(
-                        f'{path}: {topics.joint_states} has no joint {joint!r} '
-                        f'(it has {", ".join(names) or "none"})')
-            index = joint_index[names]
-            if index < len(msg.position):
-                window.push(t, 1, ('theta', float(msg.position[index])))
-    window.drain()
-    run.finish()
-    if topics.parameters is None and source.startswith('defaults') and from_events:
+        counts[message.topic] += 1
+        feed(runs.route(message))
+    feed(runs.flush())
+    for each in passes:
+        each.finish()
+    if topics.parameters is None and source.startswith('defaults') and passes and (
+            passes[0].from_events):
         source = "the node's parameter events in the bag"
     data = {t: n for t, n in counts.items()
             if t not in (topics.parameter_events, topics.parameters)}
-    if run.first is None or run.last is None:
+    with_data = [p.run for p in passes if p.run.first is not None and p.run.last is not None]
+    if not with_data:
         raise AnalysisError(f'{path} holds no messages on {", ".join(data)}')
-    if not run.periods:
+    if not any(run.periods for run in with_data):
+        span = max(run.last - run.first for run in with_data)  # type: ignore[operator]
         raise AnalysisError(
-            f'{path}: no complete actuation period found in {run.last - run.first:.6g} s of '
+            f'{path}: no complete actuation period found in {span:.6g} s of '
             f'{topics.mean_thrust or topics.joint_states}')
-    segments = _segments(run, settle_tol, min_periods)
+    segments: list[Segment] = []
+    notes: list[str] = []
+    for info, each in zip(runs.runs, passes):
+        run = each.run
+        info.t_start, info.t_end = run.first, run.last
+        if run.first is None or run.last is None or not run.periods:
+            if len(runs.runs) > 1:
+                held = ('no data message' if run.first is None or run.last is None else
+                        f'no complete actuation period in {run.last - run.first:.6g} s')
+                notes.append(f'{info.label()} holds {held}: no segment')
+            continue
+        if not each.has_parameters and info.index > 0:
+            notes.append(f'{info.label()}: no parameter set of its own in the bag; '
+                         "the table's defaults are assumed")
+        for segment in _segments(run, settle_tol, min_periods):
+            segment.index, segment.run, segment.run_id = len(segments), info.index, info.run_id
+            info.segments.append(segment.index)
+            segments.append(segment)
+    from_reported = topics.mean_thrust is not None
     return Analysis(str(path), topics, segments,
                     period_source=(f'{topics.mean_thrust} stamps (where the actuation phase '
-                                   'wraps)' if run.from_reported else
+                                   'wraps)' if from_reported else
                                    f'upward zero crossings of theta in {topics.joint_states}'),
                     thrust_source=(f"{topics.mean_thrust} (the simulator's period means)"
-                                   if run.from_reported else
+                                   if from_reported else
                                    f'{topics.thrust} samples, averaged over each period'),
                     parameters_source=source, settle_tol=settle_tol, min_periods=min_periods,
-                    time_origin=(origin or 0) * 1e-9, messages=counts,
+                    time_origin=(origin.origin or 0) * 1e-9, messages=counts,
                     skipped=[str(b) for b in skipped],
-                    skipped_messages=sum(b.messages for b in skipped))
+                    skipped_messages=sum(b.messages for b in skipped),
+                    runs=runs.runs[:len(passes)], run_warnings=notes)
 
 
 def _read(messages: Callable[[list[str]], Iterable[Any]], names: list[str],
@@ -1029,12 +1154,14 @@ def _split_unexplained(segment: Segment, settle_tol: float) -> list[Segment]:
                     periods=segment.periods[:end], min_periods=n, config=segment.config,
                     model_mean_thrust=segment.model_mean_thrust,
                     model_error=segment.model_error, theta=segment.theta,
-                    thrust=segment.thrust, unexplained=segment.unexplained)
+                    thrust=segment.thrust, unexplained=segment.unexplained,
+                    run=segment.run, run_id=segment.run_id)
     second = Segment(segment.index, cut, segment.t_end, segment.parameters, {},
                      periods=segment.periods[end:], min_periods=n, config=segment.config,
                      model_mean_thrust=segment.model_mean_thrust,
                      model_error=segment.model_error, theta=segment.theta,
-                     thrust=segment.thrust, unexplained=True)
+                     thrust=segment.thrust, unexplained=True, run=segment.run,
+                     run_id=segment.run_id)
     # Its periods keep their place in the criterion: those before the segment's transient
     # ended (the move to the new level) are still transient.
     second.transient = segment.transient - end

@@ -62,6 +62,8 @@ class Parameter:
     # Physical parameters go into FlapperConfig; the chain's (CHAIN_FIELDS) and the node's
     # clock and presentation stay outside it.
     physical: bool = True
+    # Set by the node itself and never changed (RUN_IDENTITY); the rest can be set.
+    read_only: bool = False
 
     @property
     def kind(self) -> type:
@@ -217,6 +219,21 @@ PARAMETERS: tuple[Parameter, ...] = (
 )
 
 BY_NAME: dict[str, Parameter] = {p.name: p for p in PARAMETERS}
+
+# What tells one run of the sim (one start of the node) from another: read-only parameters
+# the node declares at start, outside PARAMETERS (nothing to configure, no default), which
+# ~/parameters carries with every set and the diagnostics show.
+RUN_ID = 'run_id'
+RUN_STARTED = 'run_started'
+RUN_IDENTITY: tuple[Parameter, ...] = (
+    Parameter(RUN_ID, '', '',
+              'Identity of this run of the node: 16 random hexadecimal digits (64 bits), '
+              'drawn at start; kept across ~/reset and parameter changes.',
+              physical=False, read_only=True),
+    Parameter(RUN_STARTED, '', '',
+              'Wall-clock time the run started, ISO 8601 in UTC '
+              '(2026-12-23T20:38:46.123456Z).', physical=False, read_only=True),
+)
 
 
 @dataclass(frozen=True)
@@ -415,5 +432,19 @@ def markdown_table() -> str:
     return '\n'.join(lines) + '\n'
 
 
+def identity_table() -> str:
+    """
+    Return the README's table of the read-only run identity (:data:`RUN_IDENTITY`).
+
+    ``python -m flapper_ros.core.parameters`` prints it after the parameter table.
+    """
+    lines = ['| parameter | type | description |', '|---|---|---|']
+    for row in RUN_IDENTITY:
+        lines.append(f'| `{row.name}` | {ROS_TYPES[row.kind]}, read-only | {row.description} |')
+    return '\n'.join(lines) + '\n'
+
+
 if __name__ == '__main__':
     print(markdown_table(), end='')
+    print()
+    print(identity_table(), end='')

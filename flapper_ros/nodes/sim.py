@@ -76,12 +76,14 @@ Publications (every stamp is simulated time, the time on ``/clock``):
   are for the eye, not for the record).
 - ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``), once per wall second: achieved
   publishing rate and real-time factor, lag, solver counters, ``links``, the profile, ``b``
-  and ``K`` (a chain's: the filament's, ``config.K``); stamped with
+  and ``K`` (a chain's: the filament's, ``config.K``), the run's id and start; stamped with
   simulated time, in ``frame_id``.
 - ``~/parameters`` (``rcl_interfaces/ParameterEvent``, latched: transient local, depth 1):
   every parameter in ``new_parameters``, stamped with the simulated time from which that set
   applies; at start, after every accepted change and after ``~/reset``.  A recording that
-  holds it knows the parameters in force at every step.
+  holds it knows the parameters in force at every step.  With them the read-only
+  ``run_id`` and ``run_started`` (:mod:`flapper_ros.nodes.run_identity`), drawn at start:
+  a recording that spans a restart of the node knows which run each set belongs to.
 
 The publications of ``joint_states`` and ``~/thrust`` happen every
 ``round(1 / (publish_rate * time_step))`` steps, counted from the last reset; when that is
@@ -162,6 +164,7 @@ from flapper_ros.core.stepper import SolverError, Stepper, Wrench
 from flapper_ros.core.urdf import DRIVE, hinge_names
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare_double_array,
                                                double_array, InOrderParameterService)
+from flapper_ros.nodes.run_identity import declare_run_identity
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
@@ -574,6 +577,8 @@ class SimNode(Node):
         for row in PARAMETERS:
             if row.kind is list:
                 declare_double_array(self, row.name, descriptor(row))
+        # Which run this is: read-only, in every ~/parameters set and the diagnostics.
+        self._run = declare_run_identity(self)
         # Declaration checked each value on its own; now the rules between them.
         self._settings = SimSettings.from_values(self._values())
         self._stepper = self._new_stepper(self._settings)
@@ -1226,6 +1231,8 @@ class SimNode(Node):
         k_name = Medium(stepper.config.medium).k_name
         mean = stepper.period_mean
         values = {
+            'run id': self._run.run_id,
+            'run started': self._run.started,
             'medium': stepper.config.medium,
             'links': settings.links,
             'stiffness profile': str(list(settings.stiffness_profile) or 'uniform'),
