@@ -103,6 +103,8 @@ def check_two_runs(analysis, *, ids: bool, a_end: float, a_periods: int = 7,
         assert first.run_id is second.run_id is None
     table = analysis.table()
     assert 'runs: 2 runs of the simulator' in table
+    assert 'segment 1 starts run 1: the simulator was started again' in table
+    assert 'reset' not in table
     rows = [line.split() for line in table.splitlines() if line.startswith(('  0  ', '  1  '))]
     assert [row[:2] for row in rows] == [['0', '0'], ['1', '1']]
     document = json.loads(analysis.to_json())
@@ -195,3 +197,19 @@ def test_a_run_without_a_period_is_said_so(tmp_path):
     assert any(w.startswith('run 0 (id 0123456789abcdef') and w.endswith('no segment')
                for w in analysis.warnings)
     assert 'segments none' in analysis.table()
+
+
+def test_figures_and_report_of_several_runs(tmp_path):
+    from flapper_ros.analysis import report
+    from flapper_ros.analysis.convergence import convergence
+
+    bag = write_bag(tmp_path / 'bag', restart(run(A, 8, 1.5, until=7.3), run(B, 12, 0.7)))
+    analysis = analyze(bag, samples=True)
+    # Two runs that differ in stiffness alone are no stiffness search: two clocks.
+    assert convergence(analysis) is None
+    pngs = report.figures(analysis)
+    assert sorted(pngs) == ['overview.png', 'segment_0.png', 'segment_1.png']
+    # The overview draws the second run after the first: from A's end (7.3 s) on.
+    assert report._shifts(analysis) == {0: 0.0, 1: pytest.approx(7.3)}
+    page = report.html_report(analysis, pngs)
+    assert '<th>run</th>' in page and 'runs: 2 runs of the simulator' in page

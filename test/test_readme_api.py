@@ -26,7 +26,7 @@ from __future__ import annotations
 from pathlib import Path
 import re
 
-from flapper_ros.core.parameters import markdown_table
+from flapper_ros.core.parameters import identity_table, markdown_table
 import pytest
 from test_sim_node import FAST, NODE, Probe, start
 
@@ -56,6 +56,14 @@ def test_readme_parameters_are_the_parameter_table():
                       flags=re.S)
     assert found, 'the generated table must sit between its two markers'
     assert found[1] == markdown_table(), 'regenerate: python -m flapper_ros.core.parameters'
+
+
+def test_readme_run_identity_is_the_identity_table():
+    text = section('Run identity')
+    found = re.search(r'<!-- run identity: begin -->\n(.*)<!-- run identity: end -->', text,
+                      flags=re.S)
+    assert found, 'the generated table must sit between its two markers'
+    assert found[1] == identity_table(), 'regenerate: python -m flapper_ros.core.parameters'
 
 
 @pytest.fixture

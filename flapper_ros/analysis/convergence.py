@@ -16,7 +16,8 @@
 A stiffness search in a bag, and the model's ``F(K)`` around it: the numbers of its figure.
 
 :func:`convergence` returns what ``convergence.png`` of ``flapper analyze --plot`` draws, or
-None when the bag is not such a run.  It is one when it has at least two segments, every one
+None when the bag is not such a run.  It is one when it has at least two segments, all of
+one run of the simulator (a restart begins another search, on another clock), every one
 with parameters that make a flapper, equal in every physical parameter but ``stiffness``,
 which takes at least two values.  A run of the ``optimizer`` node is one: each probe is a
 change of the simulator's ``~/parameters``, so each is a segment (also a probe of the value in
@@ -90,6 +91,8 @@ class Convergence:
 def convergence(analysis: Analysis) -> Convergence | None:
     """Return the figure's numbers if ``analysis`` is a stiffness search, else None."""
     segments = analysis.segments
+    if analysis.several_runs:
+        return None
     config = _common_config(segments)
     if config is None:
         return None

@@ -47,6 +47,12 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
   was taken (the snapshot holds their later values): those from the node's declaration
   event, or the table's defaults; else from ``new_parameters`` events, else the defaults
   (and the output says which).  A segment's ``parameters`` are those in force at its start.
+- Runs: a bag that spans a restart of the simulator holds several runs, each with its own
+  clock from 0 and its own parameters; :mod:`flapper_ros.analysis.runs` says which run each
+  message belongs to (a new ``run_id`` in ``~/parameters``, or a topic's stamps going back),
+  and each run is read on its own (its own parameters, reordering and periods), so no
+  segment holds periods of two runs and each is labelled from its own run's set.  The
+  table, the JSON and the CSV say which run each segment is of, and when there are several.
 - Self-checks: within a segment, a steady level that the period means left for another with
   no parameter change behind it splits the segment there, with a warning; a transient
   longer than the model's own settling from rest (:func:`~flapper_ros.core.thrust.march`
@@ -385,7 +391,7 @@ class Analysis:
                             + [_cell(segment.parameters.get(n)) for n in names])
         return out.getvalue()
 
-    def _run_lines(self) -> list[str]:
+    def run_lines(self) -> list[str]:
         """Say which run of the simulator the bag holds, or that it holds several."""
         if not self.several_runs:
             run = self.runs[0]
@@ -408,7 +414,7 @@ class Analysis:
             f'bag: {self.bag}',
             f'periods from {self.period_source}; mean thrust from {self.thrust_source}',
             f'parameters: {self.parameters_source}',
-            *self._run_lines(),
+            *self.run_lines(),
             '',
             f'{"run  " if self.several_runs else ""}'
             f'{"seg":>3}  {"t [s]":>17}  {"periods":>7}  {"b":>6}  {"K":>10}  '
@@ -431,8 +437,13 @@ class Analysis:
                 f'{diff:>9}  '
                 f'{_fmt(s.dimensionless(s.mean_thrust), ".4f"):>15}')
         lines.append('')
+        # The first segment of each run after the first.
+        starts = {run.segments[0] for run in self.runs[1:] if run.segments}
         for s in self.segments:
-            if s.changed:
+            if s.index in starts:
+                lines.append(f'segment {s.index} starts run {s.run}: the simulator was '
+                             'started again')
+            elif s.changed:
                 changes = ', '.join(f'{k} = {v!r}' for k, v in s.changed.items())
                 lines.append(f'segment {s.index} starts with {changes}')
             elif s.index > 0 and not s.unexplained:

@@ -81,8 +81,23 @@ def _describe(segment: Segment) -> str:
             f'({config.medium}, {config.frequency:g} Hz)')
 
 
-def _times(analysis: Analysis, values: list[float]) -> np.ndarray:
-    return np.asarray(values, dtype=float) + analysis.time_origin
+def _times(analysis: Analysis, values: list[float], shift: float = 0.0) -> np.ndarray:
+    return np.asarray(values, dtype=float) + analysis.time_origin + shift
+
+
+def _shifts(analysis: Analysis) -> dict[int, float]:
+    """
+    Return how far the overview moves each run's times [s]: one run after another.
+
+    Each run of the simulator has its own clock from 0; the overview puts the next run
+    where the last one ended, so that their periods do not lie over one another.
+    """
+    shifts, end = {}, 0.0
+    for run in analysis.runs:
+        shifts[run.index] = end - (run.t_start or 0.0) if run.index else 0.0
+        if run.t_end is not None:
+            end = run.t_end + shifts[run.index]
+    return shifts
 
 
 def _overview(analysis: Analysis) -> Figure:
@@ -92,61 +107,81 @@ def _overview(analysis: Analysis) -> Figure:
     rows = 1 + has_thrust + has_theta
     figure = Figure(figsize=(10.0, 2.6 * rows + 0.8), layout='constrained')
     axes = list(figure.subplots(rows, 1, sharex=True, squeeze=False)[:, 0])
-    figure.suptitle(f'Whole run: {len(analysis.segments)} segment(s), {len(periods)} periods')
-    edges = _times(analysis, [p.start for p in periods] + [periods[-1].end])
+    runs = f', {len(analysis.runs)} runs' if analysis.several_runs else ''
+    figure.suptitle(f'Whole run: {len(analysis.segments)} segment(s), {len(periods)} '
+                    f'periods{runs}')
+    shifts = _shifts(analysis)
+    # Each run's periods follow one another; runs are drawn apart (see _shifts).
+    by_run = [[p for s in analysis.segments if s.run == run.index for p in s.periods]
+              for run in analysis.runs]
 
-    def stairs(ax, values, color, label, **style):
-        values = np.asarray(values, dtype=float)
-        values[~np.isfinite(values)] = np.nan  # a period with no sample of this signal
-        ax.stairs(values, edges, baseline=None, color=color, label=label, **style)
+    def stairs(ax, value, color, label, **style):
+        for run, own in zip(analysis.runs, by_run):
+            if not own:
+                continue
+            edges = _times(analysis, [p.start for p in own] + [own[-1].end], shifts[run.index])
+            values = np.asarray([value(p) for p in own], dtype=float)
+            values[~np.isfinite(values)] = np.nan  # a period with no sample of this signal
+            ax.stairs(values, edges, baseline=None, color=color, label=label, **style)
+            label = None
 
     ax_iter = iter(axes)
     if has_theta:
         ax = next(ax_iter)
-        stairs(ax, [p.theta_max for p in periods], THETA, r'largest $\theta$ in the period')
-        stairs(ax, [p.theta_min for p in periods], THETA, r'smallest $\theta$ in the period',
+        stairs(ax, lambda p: p.theta_max, THETA, r'largest $\theta$ in the period')
+        stairs(ax, lambda p: p.theta_min, THETA, r'smallest $\theta$ in the period',
                linestyle='--')
         ax.axhline(0.0, color='k', linewidth=0.5)
         ax.set_ylabel(r'hinge angle $\theta$ [rad]')
         _legend(ax)
     if has_thrust:
         ax = next(ax_iter)
-        stairs(ax, [p.thrust_max for p in periods], BAND, 'largest thrust in the period')
-        stairs(ax, [p.mean_thrust for p in periods], STEADY, 'mean thrust of the period',
+        stairs(ax, lambda p: p.thrust_max, BAND, 'largest thrust in the period')
+        stairs(ax, lambda p: p.mean_thrust, STEADY, 'mean thrust of the period',
                linewidth=1.5)
-        stairs(ax, [p.thrust_min for p in periods], BAND, 'smallest thrust in the period',
+        stairs(ax, lambda p: p.thrust_min, BAND, 'smallest thrust in the period',
                linestyle='--')
         ax.axhline(0.0, color='k', linewidth=0.5)
         ax.set_ylabel(THRUST_LABEL)
         _legend(ax)
     ax = next(ax_iter)
     for segment in analysis.segments:
-        _period_means(analysis, ax, segment, label=segment.index == 0)
+        _period_means(analysis, ax, segment, label=segment.index == 0,
+                      shift=shifts[segment.run])
+    previous = analysis.segments[0]
     for segment in analysis.segments[1:]:
+        start = segment.t_start + analysis.time_origin + shifts[segment.run]
+        restart = segment.run != previous.run
+        previous = segment
         for a in axes:
-            a.axvline(segment.t_start + analysis.time_origin, color='k', linestyle=':',
-                      linewidth=0.8)
+            a.axvline(start, color='k', linestyle='-' if restart else ':',
+                      linewidth=1.2 if restart else 0.8)
         change = ', '.join(f'{k} = {v:g}' if isinstance(v, float) else f'{k} = {v}'
                            for k, v in segment.changed.items())
-        ax.annotate(change, (segment.t_start + analysis.time_origin, 1.0),
+        if restart:
+            change = f'run {segment.run}' + (f': {change}' if change else '')
+        ax.annotate(change, (start, 1.0),
                     xycoords=('data', 'axes fraction'), xytext=(3, -3),
                     textcoords='offset points', va='top', fontsize='small')
     ax.set_ylabel('mean thrust per period [N]')
-    ax.set_xlabel(TIME_LABEL)
+    ax.set_xlabel(TIME_LABEL + ('; each run from where the last ended'
+                                if analysis.several_runs else ''))
     ax.ticklabel_format(axis='y', useOffset=False)
     _legend(ax)
     return figure
 
 
-def _period_means(analysis: Analysis, ax, segment: Segment, *, label: bool = True) -> None:
+def _period_means(analysis: Analysis, ax, segment: Segment, *, label: bool = True,
+                  shift: float = 0.0) -> None:
     """Plot a segment's period means (steady and transient) and the model's ``F``."""
     steady, transient = segment.steady, segment.periods[:segment.transient]
-    ax.plot(_times(analysis, [p.end for p in transient]), [p.mean_thrust for p in transient],
+    ax.plot(_times(analysis, [p.end for p in transient], shift),
+            [p.mean_thrust for p in transient],
             'o', markerfacecolor='none', color=TRANSIENT, markersize=4,
             label='transient period (dropped)' if label else None)
-    ax.plot(_times(analysis, [p.end for p in steady]), [p.mean_thrust for p in steady], 'o',
-            color=STEADY, markersize=3.5, label='steady period' if label else None)
-    span = _times(analysis, [segment.t_start, segment.t_end])
+    ax.plot(_times(analysis, [p.end for p in steady], shift), [p.mean_thrust for p in steady],
+            'o', color=STEADY, markersize=3.5, label='steady period' if label else None)
+    span = _times(analysis, [segment.t_start, segment.t_end], shift)
     if segment.mean_thrust is not None and segment.mean_thrust_std is not None:
         ax.fill_between(span, segment.mean_thrust - segment.mean_thrust_std,
                         segment.mean_thrust + segment.mean_thrust_std, color=STEADY,
@@ -167,6 +202,8 @@ def _segment_figure(analysis: Analysis, segment: Segment) -> Figure:
         axes[1].sharex(axes[0])
     mean, model = segment.mean_thrust, segment.model_mean_thrust
     summary = _describe(segment)
+    if analysis.several_runs:
+        summary += f', of run {segment.run} (its own clock)'
     if mean is not None:
         summary += f'\nmean thrust {mean:.5g} N from the bag'
         if model is not None:
@@ -342,7 +379,8 @@ def html_report(analysis: Analysis, pngs: dict[str, bytes]) -> str:
 
         rows.append(
             '<tr>' + ''.join(f'<td>{cell}</td>' for cell in (
-                s.index, f'{num(d["t_start"], ".3f")} &ndash; {num(d["t_end"], ".3f")}',
+                *((s.run,) if analysis.several_runs else ()), s.index,
+                f'{num(d["t_start"], ".3f")} &ndash; {num(d["t_end"], ".3f")}',
                 f'{d["periods"]} / {len(s.periods)}', num(d['b'], '.4g'),
                 f'{esc(s.k_name)} = {num(d["K"], ".4g")}', num(d['mean_thrust']),
                 num(d['mean_thrust_std'], '.2e'), num(d['model_mean_thrust']),
@@ -355,8 +393,9 @@ def html_report(analysis: Analysis, pngs: dict[str, bytes]) -> str:
         f'{base64.b64encode(data).decode()}"><figcaption>{esc(name)}</figcaption></figure>'
         for name, data in pngs.items())
     header = ''.join(f'<th>{h}</th>' for h in (
-        'segment', 't [s]', 'periods (steady / all)', 'b', 'K', 'mean thrust [N]',
-        'std [N]', 'model [N]', 'difference [%]', 'settled', 'change at start'))
+        *(('run',) if analysis.several_runs else ()), 'segment', 't [s]',
+        'periods (steady / all)', 'b', 'K', 'mean thrust [N]', 'std [N]', 'model [N]',
+        'difference [%]', 'settled', 'change at start'))
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8">
 <title>Thrust analysis of {esc(analysis.bag)}</title>
@@ -374,6 +413,7 @@ img {{ max-width: 100%; }}
 <i>F</i> = &minus;&lang;force.x&rang; in newtons.</li>
 <li>Parameters: {esc(analysis.parameters_source)}.</li>
 <li>Transient criterion: {esc(analysis.criterion)}.</li>
+{''.join(f'<li>{esc(line.strip())}</li>' for line in analysis.run_lines())}
 </ul>
 <table><tr>{header}</tr>
 {''.join(rows)}

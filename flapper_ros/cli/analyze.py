@@ -25,7 +25,9 @@ left half written.  Only the topics the table needs are read (through the MCAP i
 long bag takes seconds); the figures also read the full-rate topics.  Every chunk's CRC is
 checked: a corrupt bag is refused, naming the file and the time span of the bad chunk, unless
 ``--skip-bad-chunks`` is given.  What the analysis finds suspect is printed as warnings (and
-is in the table and the JSON).  Exit status: 0, or 1 if the bag cannot be analysed (the
+is in the table and the JSON).  A bag that spans a restart of the simulator is analysed run
+by run, and the table says it holds several (see :mod:`flapper_ros.analysis.runs`).  Exit
+status: 0, or 1 if the bag cannot be analysed (the
 reason on stderr), 2 for bad arguments.
 
 ``--live`` analyses topics as they are published (by the simulator, or by ``flapper
