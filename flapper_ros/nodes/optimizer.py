@@ -87,7 +87,9 @@ from std_msgs.msg import Float64
 
 NODE_NAME = 'optimizer'
 NAN = math.nan
-LATCHED = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# ~/probe and ~/best are state (the value on trial, the best so far): latched with depth 1,
+# so a reader that joins later gets the present value and no older one.
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DELIVERY_TIMEOUT = 5.0  # s the result may take to reach the subscribers before exit
 THRUST_QOS = QoSProfile(depth=100)
 # How often the node checks that the target's services have come up [wall s].

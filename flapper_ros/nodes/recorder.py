@@ -25,10 +25,14 @@ SIGINT (once or more) or SIGTERM finalize the bag and exit 0.
 
 Nothing lost from the start: a topic whose type is known (the simulator's defaults, or
 ``--topics /topic:pkg/msg/Type``) is subscribed when the recorder starts, before any
-publisher exists, so it records the first message published after it started; other topics
-(and ``--all``) are subscribed when discovered.  A publisher found already running has sent
-messages before; the first sequence number seen per topic goes into metadata.yaml
-(``custom_data``: ``flapper_ros.first_sequence``), which is not counted as a loss.
+publisher exists, so it records every message published after DDS matched it with the
+publisher; other topics (and ``--all``) are subscribed when discovered.  The simulator's
+data topics are volatile (nothing is replayed to a late reader), so a recording from the
+first step runs the sim with ``--wait-for`` those topics: it holds time at 0 until the
+recorder's subscriptions are matched (``sim_record.launch.py`` and ``flapper demo`` do).  A
+publisher found already running has sent messages before; the first sequence number seen
+per topic goes into metadata.yaml (``custom_data``: ``flapper_ros.first_sequence``), which
+is not counted as a loss.
 
 Nothing lost meanwhile: every subscription is reliable (unless a publisher is best effort)
 and 10000 deep; its queue is drained every round; each lone publisher's sequence numbers and
@@ -90,11 +94,13 @@ KNOWN_TYPES = {
 DEFAULT_TOPICS = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust',
                   '/flapper_sim/parameters', '/clock', '/diagnostics', '/parameter_events',
                   '/rosout')
-# Topics the simulator publishes transient local: subscribed so at start, the recorder also
-# gets what was sent before DDS matched it.  A volatile publisher found on one of them (not
-# the simulator) gets a volatile subscription instead, which matches both kinds.
-DURABLE = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust',
-           '/flapper_sim/parameters', '/clock', '/diagnostics')
+# Topics the simulator latches (transient local, depth 1: state, not a stream): subscribed so
+# at start, the recorder also gets the value in force when DDS matched it.  A volatile
+# publisher found on one (not the simulator) gets a volatile subscription instead, which
+# matches both kinds.  The data topics are volatile: what the sim publishes before DDS has
+# matched the recorder is not resent, so a recording from the first step starts the sim
+# with ``--wait-for`` (it holds time at 0 until the recorder's subscriptions are matched).
+DURABLE = ('/flapper_sim/parameters',)
 DEFAULT_SNAPSHOT_NODE = '/flapper_sim'
 # 10 s of a 1 kHz topic: the executor may fall behind for a while without a loss.
 DEFAULT_QUEUE_DEPTH = 10000

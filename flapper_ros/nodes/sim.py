@@ -16,7 +16,9 @@
 The ``sim`` node ``flapper_sim``: the flapper integrated on a timer, published as ROS messages.
 
 Start it with ``ros2 run flapper_ros sim`` or ``flapper sim`` (same arguments, ``--ros-args``
-included; ``--paused`` starts it paused).  The physics is the core's
+included; ``--paused`` starts it paused; ``--wait-for TOPIC[:COUNT] ...`` holds time at 0
+until those topics have their subscribers matched, :mod:`flapper_ros.nodes.start_hold`, so
+a recorder started for it gets the run from its first step).  The physics is the core's
 :class:`~flapper_ros.core.stepper.Stepper` for ``links`` = 1, the paper's rod on one spring,
 and :class:`~flapper_ros.core.chain.ChainStepper` for an N-link chain; this node only paces
 it and publishes its state.
@@ -163,6 +165,8 @@ from flapper_ros.core.urdf import DRIVE, hinge_names
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare_double_array,
                                                double_array, InOrderParameterService)
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
+from flapper_ros.nodes.start_hold import (parse_wait_for, StartHold, StartHoldError,
+                                          StartTimeout, WAIT_TIMEOUT)
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
 from geometry_msgs.msg import WrenchStamped
@@ -219,16 +223,18 @@ CHECK_EVERY = 16
 MAX_LAG = 1.0
 MARKER_PERIOD = 1.0 / 30.0
 DIAGNOSTICS_PERIOD = 1.0
-# Data topics: transient local, so that a reader that asks for it (the recorder, started
-# before the sim) also gets what was published before DDS matched it, the first messages of
-# a run; volatile readers are matched as before.  Discovery can match one reader a second or
-# more after another (1.5 s measured on a loaded machine), and while the history goes out
-# the writer drops its oldest messages at the publish rate: a history of 1 s at 1 kHz lost
-# messages from the front of what it was sending.  So it holds 10 s at 1 kHz (100 s at the
-# default 100 Hz), a few MB, and takes the bursts of a backlog caught up.
-DATA_QOS = QoSProfile(depth=10000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-DIAGNOSTICS_QOS = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# ~/parameters is latched: a reader (a recorder) that matches later still gets the set.
+# Data topics (joint_states, ~/thrust, ~/mean_thrust, /clock): reliable and volatile, the
+# ROS convention for a stream (sensor data, /clock), so a reader that adapts its durability
+# to the publisher's (ros2 topic echo, rosbag2, Foxglove, rqt) gets the present, not a
+# replay of the past.  A reader that must have a run from its first step makes the sim
+# hold time at 0 until it is matched (--wait-for, see StartHold).  The depth is what the
+# writer keeps to resend what a matched reader missed in transit: 1000 messages, 1 s at
+# 1 kHz and 10 s at the default 100 Hz, longer than a reliable reader's repair takes (a
+# heartbeat period or two, under a second) and ten times the outbox of an unpaced burst.
+DATA_QOS = QoSProfile(depth=1000, durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = QoSProfile(depth=10, durability=DurabilityPolicy.VOLATILE)
+# ~/parameters is state, not a stream: latched (transient local, depth 1), so a reader that
+# matches later still gets the set in force, and only that.
 PARAMETERS_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
@@ -554,9 +560,14 @@ class SimNode(Node):
     The flapper simulator: steps the core's :class:`Stepper` in a thread, and publishes it.
 
     :param paused: start paused (``~/step`` and ``~/pause`` then drive it).
+    :param wait_for: hold time at 0 until these topics have this many subscribers matched
+        (see :mod:`flapper_ros.nodes.start_hold`); ``~/pause`` and the hold both apply.
+    :param wait_timeout: longest hold [wall s]; 0: for ever.
+    :raises StartHoldError: if ``wait_for`` names a topic the node does not publish.
     """
 
-    def __init__(self, *, paused: bool = False, **kwargs: Any) -> None:
+    def __init__(self, *, paused: bool = False, wait_for: dict[str, int] | None = None,
+                 wait_timeout: float = WAIT_TIMEOUT, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, start_parameter_services=False, **kwargs)
         InOrderParameterService(self, self.set_parameters_in_order)
         # The parameters of a SetParameters request after the one being set (see
@@ -629,6 +640,8 @@ class SimNode(Node):
         # Timers run on the steady clock: with use_sim_time they would wait on our own /clock.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._starter = self.create_timer(0.0, self._start_pacing, clock=steady)
+        self._hold = StartHold(self, self._own_publishers, wait_for or {}, wait_timeout,
+                               self._end_hold)
         self._diag_window = (time.monotonic(), 0, 0)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         self._retime()
@@ -865,7 +878,19 @@ class SimNode(Node):
         self._resume_timer()
 
     def _running(self) -> bool:
-        return not self._paused and self._fault is None
+        return not self._paused and self._fault is None and not self._hold.holding
+
+    def _own_publishers(self) -> dict[str, Publisher]:
+        """Return the node's publishers by topic, for the start hold."""
+        return {p.topic_name: p for p in (
+            self._joint_pub, self._thrust_pub, self._mean_pub, self._clock_pub,
+            self._marker_pub, self._diag_pub, self._parameters_pub) if p is not None}
+
+    @exclusive
+    def _end_hold(self) -> None:
+        # The subscribers waited for are matched: the state at time 0 goes out, then the run.
+        self._publish_state()
+        self._resume_timer()
 
     def _resume_timer(self) -> None:
         settings = self._settings
@@ -1036,6 +1061,8 @@ class SimNode(Node):
                 stamp(ns), stepper.config, chain_points(stepper), wrench)))
 
     def _publish_state(self) -> None:
+        if self._hold.holding:
+            return  # the state at time 0 goes out when the hold ends
         self._queue_state()
         self._flush()
 
@@ -1132,6 +1159,8 @@ class SimNode(Node):
             response.message = f'cannot resume: {self._fault}; call ~/reset'
         else:
             response.message = f"{'paused' if request.data else 'running'} at {self._when()}"
+            if self._hold.holding:
+                response.message += f', held until matched: {self._hold.status()}'
         return response
 
     async def _on_step(self, request: Trigger.Request, response: Trigger.Response):
@@ -1140,6 +1169,10 @@ class SimNode(Node):
         if self._running():
             response.success = False
             response.message = '~/step works only while paused: call ~/pause with true first'
+            return response
+        if self._hold.holding:
+            response.success = False
+            response.message = f'time is held at 0 until matched: {self._hold.status()}'
             return response
         if self._step_job is not None:
             response.success = False
@@ -1208,6 +1241,8 @@ class SimNode(Node):
 
     @exclusive
     def _publish_diagnostics(self) -> None:
+        if self._hold.holding:
+            return  # nothing runs; and a recorder waited for gets the first diagnostics
         wall = time.monotonic()
         wall0, published0, clock0 = self._diag_window
         self._diag_window = (wall, self._published, self._clock_ns)
@@ -1311,12 +1346,30 @@ def _run(argv: list[str] | None) -> int:
         prog='sim', description='Flexible flapper simulator node (parameters: --ros-args -p '
         'NAME:=VALUE or --params-file FILE).')
     parser.add_argument('--paused', action='store_true', help='start paused')
+    parser.add_argument('--wait-for', nargs='+', action='extend', default=[],
+                        metavar='TOPIC[:COUNT]',
+                        help='hold time at 0 until each TOPIC has COUNT (default 1) '
+                             'subscribers matched, e.g. a recorder started to record the run '
+                             'from its first step')
+    parser.add_argument('--wait-timeout', type=float, default=WAIT_TIMEOUT, metavar='SECONDS',
+                        help=f'give up (exit 1) after this long without the matches '
+                             f'(default {WAIT_TIMEOUT:g}; 0: wait for ever)')
     args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    try:
+        wait_for = parse_wait_for(args.wait_for)
+        if not args.wait_timeout >= 0.0:
+            raise StartHoldError(f'--wait-timeout must be >= 0 s, got {args.wait_timeout!r}')
+    except StartHoldError as err:
+        parser.error(str(err))
     rclpy.init(args=argv)
     node = None
     try:
         try:
-            node = SimNode(paused=args.paused)
+            node = SimNode(paused=args.paused, wait_for=wait_for,
+                           wait_timeout=args.wait_timeout)
+        except StartHoldError as err:
+            sys.stderr.write(f'sim: error: {err}\n')
+            return 2
         except (ValueError, ParameterException) as err:
             rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid parameters: {err}')
             return 1
@@ -1326,6 +1379,9 @@ def _run(argv: list[str] | None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
+    except StartTimeout as err:
+        rclpy.logging.get_logger(NODE_NAME).fatal(str(err))
+        return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:

@@ -1,0 +1,140 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The sim's start hold: simulated time stays at 0 until given subscribers are matched.
+
+The data topics are volatile (a stream, as ROS streams sensor data and ``/clock``): a reader
+gets what is published after DDS matched it, nothing from before.  A recording that must
+start at the first step therefore needs the publisher to wait for it, whichever process
+started first and however long discovery takes.  ``flapper sim --wait-for /joint_states
+/flapper_sim/thrust:2 ...`` holds: no step, no message of the state, no diagnostics, until
+each topic's publisher has that many subscriptions matched (DDS's own count of matched
+readers, ``Publisher.get_subscription_count``, not the graph's, which shows a subscription
+before it is matched), then publishes the state at time 0 and runs (or stays paused, with
+``--paused``, until resumed).  The latched ``~/parameters`` goes out at once, as always.
+The count is taken on the publisher's side: the first messages reach a reader whose own
+side of the match comes later through the reliable protocol's repair, from the writer's
+history (:data:`flapper_ros.nodes.sim.DATA_QOS`).
+
+After ``--wait-timeout`` seconds (default :data:`WAIT_TIMEOUT`; 0 waits for ever) without
+the matches, :class:`StartTimeout` says which topics it waited for and how many of their
+subscribers were matched; the sim then exits with status 1.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+
+# Default longest hold [wall s]: discovery on a loaded machine takes seconds, not minutes.
+WAIT_TIMEOUT = 60.0
+# How often the matched counts are looked at while holding [wall s].
+POLL = 0.02
+
+
+class StartHoldError(ValueError):
+    """A ``--wait-for`` entry is malformed or names a topic the sim does not publish."""
+
+
+class StartTimeout(RuntimeError):
+    """The subscribers waited for were not matched in time; the message says which."""
+
+
+def parse_wait_for(entries: list[str]) -> dict[str, int]:
+    """
+    Return ``{topic: subscribers}`` from ``TOPIC`` or ``TOPIC:COUNT`` entries (count 1).
+
+    :raises StartHoldError: for an empty topic or a count that is not an integer >= 1.
+    """
+    wanted: dict[str, int] = {}
+    for entry in entries:
+        topic, colon, count = entry.rpartition(':') if ':' in entry else (entry, '', '1')
+        if not topic or not count.isdigit() or int(count) < 1:
+            raise StartHoldError(f'--wait-for takes TOPIC or TOPIC:COUNT (COUNT an integer '
+                                 f'>= 1), got {entry!r}')
+        wanted[topic] = max(wanted.get(topic, 0), int(count))
+    return wanted
+
+
+class StartHold:
+    """
+    Hold a node's start until each wanted topic's publisher has its subscribers matched.
+
+    :param node: the node whose publishers are watched; the poll is its timer.
+    :param publishers: returns the node's publishers now, by resolved topic name.
+    :param wanted: ``{topic: subscribers}``, topics as given (relative, ``~/`` or absolute).
+    :param timeout: longest hold [wall s] from the first poll; 0: for ever.
+    :param release: called once, in the executor's thread, when every count is reached.
+    :raises StartHoldError: if a wanted topic is not one of ``publishers()``.
+    """
+
+    def __init__(self, node: Node, publishers: Callable[[], dict[str, Publisher]],
+                 wanted: dict[str, int], timeout: float, release: Callable[[], None]) -> None:
+        self._node, self._publishers, self._release = node, publishers, release
+        self._timeout = timeout
+        offered = publishers()
+        self.wanted: dict[str, int] = {}
+        for topic, count in wanted.items():
+            name = node.resolve_topic_name(topic)
+            if name not in offered:
+                raise StartHoldError(f'--wait-for {topic}: {node.get_name()} does not publish '
+                                     f'{name}; it publishes {", ".join(sorted(offered))}')
+            self.wanted[name] = count
+        self.holding = bool(self.wanted)
+        self._since: float | None = None
+        self._timer = None
+        if self.holding:
+            node.get_logger().info(f'holding time at 0 until matched: {self.status()}')
+            self._timer = node.create_timer(POLL, self.check,
+                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def status(self) -> str:
+        """Say, per topic waited for, how many of its wanted subscribers are matched."""
+        publishers = self._publishers()
+        return ', '.join(
+            f'{topic} {_matched(publishers.get(topic))} of {count}'
+            for topic, count in sorted(self.wanted.items()))
+
+    def check(self) -> None:
+        """
+        Release the hold if every count is reached.
+
+        :raises StartTimeout: once ``timeout`` has passed since the first check without.
+        """
+        if not self.holding:
+            return
+        now = time.monotonic()
+        if self._since is None:
+            self._since = now
+        publishers = self._publishers()
+        if all(_matched(publishers.get(topic)) >= count
+               for topic, count in self.wanted.items()):
+            self.holding = False
+            if self._timer is not None:
+                self._node.destroy_timer(self._timer)
+            self._node.get_logger().info(f'subscribers matched ({self.status()}): starting')
+            self._release()
+        elif self._timeout > 0.0 and now - self._since > self._timeout:
+            raise StartTimeout(f'gave up after {self._timeout:g} s waiting for the '
+                               f'subscribers of --wait-for: {self.status()} matched '
+                               '(--wait-timeout 0 waits for ever)')
+
+
+def _matched(publisher: Publisher | None) -> int:
+    return 0 if publisher is None else publisher.get_subscription_count()
