@@ -17,10 +17,12 @@ Launch the flapper simulator, ``flapper_sim``, with its parameters from a YAML f
 
     ros2 launch flapper_ros sim.launch.py [params_file:=FILE] [medium:=viscous]
         [real_time_factor:=10.0] [publish_clock:=false] [use_sim_time:=true]
-        [links:=N] [robot_state_publisher:=true]
+        [links:=N] [robot_state_publisher:=true] [wait_for:='/joint_states ...']
 
 ``medium``, ``real_time_factor``, ``publish_clock`` and ``links`` override the file's values
-when given; left empty they keep them.  ``robot_state_publisher:=true`` also starts
+when given; left empty they keep them.  A ``params_file`` that does not exist or cannot be
+read stops the launch with an error naming it.  ``wait_for`` (``sim --wait-for``) holds the
+sim's time at 0 until those topics' subscribers are matched.  ``robot_state_publisher:=true`` also starts
 ``robot_state_publisher`` (it must be installed) with ``urdf/flapper.urdf`` rendered for the
 length, radius, amplitude, frame and number of links the sim starts with (the N-link URDF
 of :func:`flapper_ros.core.urdf.flapper_urdf` for ``links`` > 1), so RViz shows the rod or
@@ -34,6 +36,7 @@ from pathlib import Path
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 from ament_index_python.packages import PackageNotFoundError
 from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.params_file import sim_file_parameters
 from flapper_ros.core.urdf import flapper_urdf
 from launch import LaunchContext, LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
@@ -68,17 +71,22 @@ def arguments() -> list[DeclareLaunchArgument]:
                               description='nodes follow /clock (the sim publishes it)'),
         DeclareLaunchArgument('robot_state_publisher', default_value='false',
                               description='also start robot_state_publisher with the URDF'),
+        DeclareLaunchArgument('wait_for', default_value='',
+                              description='topics (TOPIC or TOPIC:COUNT, space-separated) '
+                                          'whose subscribers the sim waits for, time held at '
+                                          '0 (sim --wait-for); empty: start at once'),
     ]
 
 
 def file_parameters(path: str) -> dict:
-    """Return the parameters a YAML file gives the node ``flapper_sim`` (wildcard included)."""
-    with open(path, encoding='utf-8') as f:
-        document = yaml.safe_load(f) or {}
-    values: dict = {}
-    for key in ('/**', 'flapper_sim', '/flapper_sim'):
-        values.update((document.get(key) or {}).get('ros__parameters') or {})
-    return values
+    """
+    Return the parameters a YAML file gives the node ``flapper_sim`` (wildcard included).
+
+    :raises ParamsFileError: naming the file if it is missing, unreadable or no parameter
+        file; raised before anything starts, it stops the launch with that message
+        (launch_ros alone would warn and start the sim on its defaults).
+    """
+    return sim_file_parameters(path)
 
 
 def nodes(context: LaunchContext) -> list[Node]:
@@ -99,7 +107,10 @@ def nodes(context: LaunchContext) -> list[Node]:
     # Substitutions, so launch_ros types each value by YAML rules as `-p name:=value` would.
     overrides = {name: LaunchConfiguration(name) for name in OVERRIDES if argument(name)}
     params_file = argument('params_file')
+    file_parameters(params_file)  # a missing or unreadable file stops the launch here
+    wait_for = argument('wait_for').split()
     started = [Node(package=PACKAGE, executable='sim', output='screen', emulate_tty=True,
+                    arguments=['--wait-for', *wait_for] if wait_for else [],
                     parameters=[params_file, overrides, use_sim_time])]
     if with_publisher:
         started.append(Node(package='robot_state_publisher', executable='robot_state_publisher',

@@ -18,7 +18,11 @@ Launch the simulator and record its topics into a rosbag2 MCAP bag.
     ros2 launch flapper_ros sim_record.launch.py bag:=DIR [real_time_factor:=10.0] ...
 
 ``bag`` is the bag directory to create (it must not exist; empty: ``flapper_YYYYmmdd_HHMMSS``
-in the current directory); every argument of ``sim.launch.py`` applies to the sim.  One
+in the current directory); every argument of ``sim.launch.py`` applies to the sim.  The sim
+holds its time at 0 until DDS has matched the recorder's subscriptions to its data topics
+(``wait_for``, :data:`RECORDED`): they are volatile, so a message published before the match
+would never reach the bag; so the bag starts at the first step, whichever process starts
+first.  One
 Ctrl-C stops both: the recorder drains what it received and finalizes the bag, and both exit
 with code 0.  ``flapper analyze DIR`` then gives the period-averaged thrust.
 """
@@ -35,6 +39,8 @@ from launch_ros.actions import Node
 
 # Beside this file both in the source tree and in share/flapper_ros/launch.
 SIM_LAUNCH = Path(__file__).with_name('sim.launch.py')
+# The sim's volatile topics the recorder records by default: the sim waits for their match.
+RECORDED = '/joint_states /flapper_sim/thrust /flapper_sim/mean_thrust /clock /diagnostics'
 
 
 def recorder(context: LaunchContext) -> list[Node]:
@@ -52,6 +58,9 @@ def generate_launch_description() -> LaunchDescription:
         # Declared here too so the recorder can read it before the include declares it.
         DeclareLaunchArgument('use_sim_time', default_value='false',
                               description='nodes follow /clock (the sim publishes it)'),
+        DeclareLaunchArgument('wait_for', default_value=RECORDED,
+                              description='topics whose subscribers the sim waits for, time '
+                                          'held at 0 (default: those the recorder records)'),
         IncludeLaunchDescription(PythonLaunchDescriptionSource(str(SIM_LAUNCH))),
         OpaqueFunction(function=recorder),
     ])

@@ -59,11 +59,13 @@ from std_srvs.srv import SetBool, Trigger
 NODE = '/flapper_sim'
 DEADLINE = 120.0
 # What the simulator publishes, and how the recorder subscribes to it at start (the probe
-# subscribes the same way): transient local where the simulator offers it.
+# subscribes the same way): transient local where the simulator latches (~/parameters).
 SIM_TOPICS = {
-    '/joint_states': (JointState, True), f'{NODE}/thrust': (WrenchStamped, True),
-    f'{NODE}/mean_thrust': (WrenchStamped, True), f'{NODE}/parameters': (ParameterEvent, True),
-    '/clock': (Clock, True), '/diagnostics': (DiagnosticArray, True)}
+    '/joint_states': (JointState, False), f'{NODE}/thrust': (WrenchStamped, False),
+    f'{NODE}/mean_thrust': (WrenchStamped, False), f'{NODE}/parameters': (ParameterEvent, True),
+    '/clock': (Clock, False), '/diagnostics': (DiagnosticArray, False)}
+# The sim holds time at 0 until the recorder and the probe are matched on its volatile topics.
+WAIT_FOR = ('--wait-for', *(f'{t}:2' for t, (_, durable) in SIM_TOPICS.items() if not durable))
 FLAPPER = str(Path(sys.executable).with_name('flapper'))
 
 
@@ -185,9 +187,9 @@ def test_the_simulator_describes_itself(spawn, probe):
     probe.call(Trigger, f'{NODE}/reset', Trigger.Request())
     probe.spin_until(lambda: len(probe.payloads[f'{NODE}/parameters']) >= 3, 'the reset')
     assert stamp_ns(probe.messages(f'{NODE}/parameters')[-1]) == 250 * 1_000_000
-    # /diagnostics: simulated time and the frame.  Once a wall second, and latched: the
-    # first to arrive may be from before the step (stamped 0); the clock then stays at the
-    # step's end (a reset restarts the flapper, not the clock), so one stamped there comes.
+    # /diagnostics: simulated time and the frame.  Once a wall second: the first to arrive
+    # may be from before the step (stamped 0); the clock then stays at the step's end (a
+    # reset restarts the flapper, not the clock), so one stamped there comes.
 
     def stamped_at_the_step() -> bool:
         return any(stamp_ns(m) == 250 * 1_000_000 for m in probe.messages('/diagnostics'))
@@ -207,12 +209,10 @@ def test_recorder_started_before_the_sim_misses_nothing(spawn, probe, tmp_path, 
     bag = tmp_path / 'bag'
     recorder = spawn('recorder', '-o', str(bag))
     wait_log(probe, recorder, 'into ')
-    sim = spawn('sim')
+    # The sim holds time at 0 until both readers are matched: the start of the run, which
+    # the recorder must have, reaches both (the topics are volatile: nothing is replayed).
+    sim = spawn('sim', *WAIT_FOR)
     probe.spin_until(lambda: len(probe.payloads['/joint_states']) >= 300, '3 s of data')
-    # What is checked is the start of the run, which the recorder must have although it
-    # matched the sim later than the probe; so the stop waits until DDS has matched every
-    # topic (it may take seconds on a loaded machine, and a topic the recorder has not
-    # discovered at the stop is one it cannot wait for).
     for topic in SIM_TOPICS:
         wait_log(probe, recorder, f'first message on {topic} ')
     probe.pause(True)
@@ -235,8 +235,8 @@ def test_recorder_started_before_the_sim_misses_nothing(spawn, probe, tmp_path, 
         assert payloads.get(topic, [])[:len(seen)] == seen, topic
         if topic != ticking:
             assert len(payloads.get(topic, [])) == len(seen), topic
-    # From the very first message the simulator published (t = 0, before any reader
-    # matched), with no gap in the 10 ms grid.
+    # From the very first message the simulator published (t = 0, once both matched), with
+    # no gap in the 10 ms grid.
     stamps = [stamp_ns(m.message) for m in read_messages(bag, ['/joint_states'])]
     assert stamps[0] == 0
     assert stamps == [i * 10_000_000 for i in range(len(stamps))]
@@ -252,10 +252,11 @@ def test_a_change_in_the_first_periods_gives_two_labelled_segments(spawn, probe,
     bag = tmp_path / 'bag'
     recorder = spawn('recorder', '-o', str(bag))
     wait_log(probe, recorder, 'into ')
-    sim = spawn('sim', '--paused', '--ros-args', '-p', 'real_time_factor:=0.0',
+    sim = spawn('sim', '--paused', *WAIT_FOR, '--ros-args', '-p', 'real_time_factor:=0.0',
                 '-p', 'step_count:=1500')
-    # As `flapper demo` does: start once the recorder has the paused simulator's first
-    # messages (its latched ~/parameters above all, which holds only the last set).
+    # As `flapper demo` does: the sim holds time at 0 until the recorder is matched; start
+    # once the recorder has its first messages (the latched ~/parameters, which holds only
+    # the last set, and the state at 0 published when the hold ended).
     for topic in ('/joint_states', f'{NODE}/parameters', '/diagnostics'):
         wait_log(probe, recorder, f'first message on {topic} ')
     # 1.5 periods at K_g = 1.3, then K_g = 2.6 from t = 1.5 s: the change falls in the
@@ -287,7 +288,7 @@ def test_sigkill_after_15_s_at_100_hz_loses_at_most_a_second(spawn, probe, tmp_p
     bag = tmp_path / 'killed'
     recorder = spawn('recorder', '-o', str(bag))
     wait_log(probe, recorder, 'into ')
-    spawn('sim')  # real time, 100 Hz
+    spawn('sim', *WAIT_FOR)  # real time, 100 Hz, from t = 0 for both readers
     probe.spin_until(lambda: len(probe.payloads['/joint_states']) >= 1500, '15 s of data')
     recorder.kill()
     recorder.wait(timeout=DEADLINE)
@@ -322,9 +323,9 @@ def test_sigkill_at_1_khz_loses_at_most_a_second(spawn, probe, tmp_path):
     assert repair.returncode == 0, repair.stderr
     readers_agree(bag)
     recorded = [m.data for m in read_messages(bag, ['/joint_states'], decode=False)]
-    # At 1 kHz DDS matching can outlast the simulator's latched history, so neither reader
-    # need start at t = 0; from its first message on the bag has no gap in the 1 ms grid,
-    # and is byte for byte what the probe got.
+    # Without --wait-for neither reader need start at t = 0 (the topics are volatile); from
+    # its first message on the bag has no gap in the 1 ms grid, and is byte for byte what
+    # the probe got.
     stamps = [stamp_ns(m.message) for m in read_messages(bag, ['/joint_states'])]
     assert stamps == [stamps[0] + i * 1_000_000 for i in range(len(stamps))]
     first = re.search(r'first message on /joint_states \(sequence (\d+)\)',

@@ -27,9 +27,14 @@ import subprocess
 
 from executables import executable
 from flapper_ros.analysis.periods import analyze
+from flapper_ros.bag.format import read_metadata_yaml
+from flapper_ros.bag.reader import read_messages
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.thrust import steady_mean_thrust
 import pytest
+
+# /diagnostics (once a wall second) may have none in a run this short.
+DATA_TOPICS = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust', '/clock')
 
 
 def test_demo_gives_the_paper_optimum_from_a_bag(ros_domain, ros_env, tmp_path):
@@ -51,6 +56,15 @@ def test_demo_gives_the_paper_optimum_from_a_bag(ros_domain, ros_env, tmp_path):
         assert segment['mean_thrust'] == pytest.approx(core, rel=1e-4 + 1e-6)
         assert segment['model_mean_thrust'] == pytest.approx(core, rel=1e-9)
         assert segment['settled'] and segment['periods'] >= 4
+    # The bag starts at the first step, none missing: the sim held time at 0 until the
+    # recorder was matched (the topics are volatile, nothing was replayed to it).
+    metadata = read_metadata_yaml(bag)
+    first_sequence = json.loads(metadata.custom_data['flapper_ros.first_sequence'])
+    assert all(first_sequence[t] == 1 for t in DATA_TOPICS), first_sequence
+    assert first_sequence.get('/diagnostics', 1) == 1, first_sequence
+    assert set(json.loads(metadata.custom_data['flapper_ros.lost']).values()) == {0}
+    first = next(read_messages(bag, ['/joint_states'])).message.header.stamp
+    assert (first.sec, first.nanosec) == (0, 0)
     # From theta and the 100 Hz thrust samples alone: the trapezoid rule's 0.3 %.
     for segment in analyze(bag, periods='joint').segments:
         assert segment.mean_thrust == pytest.approx(segment.model_mean_thrust, rel=1e-2)

@@ -17,8 +17,9 @@
 
 The simulator (as fast as it can go) and the recorder run as child processes on a ROS domain
 of their own, on the loopback only.  The simulator starts paused at ``b = 1`` and the first
-``K_g`` (1.3, the paper's optimum, by default); once the recorder has subscribed it runs
-``--periods`` actuation periods, then its stiffness is set to the next ``K_g`` (2.6 by default)
+``K_g`` (1.3, the paper's optimum, by default), its time held at 0 until DDS has matched the
+recorder's subscriptions (``sim --wait-for``: the data topics are volatile, nothing is
+replayed), so the bag starts at the first step; then it runs ``--periods`` actuation periods, then its stiffness is set to the next ``K_g`` (2.6 by default)
 through its parameter service, as ``ros2 param set`` would, and so on.  Then the simulator is
 paused, the recorder is stopped with SIGINT (which finalizes the bag), and the bag is analysed:
 the table shows each segment's mean thrust from the bag next to the model's.
@@ -61,6 +62,9 @@ PERIODS = 8
 # Longest wait for the children to come up, and for one segment to run [wall s].
 STARTUP_TIMEOUT = 60.0
 SEGMENT_TIMEOUT = 300.0
+# The sim's topics the recorder records, with their subscribers (the recorder, and this
+# process on ~/mean_thrust): the sim holds time at 0 until they are matched.
+WAIT_FOR = ('/joint_states', f'{SIM}/thrust', f'{SIM}/mean_thrust:2', '/clock', '/diagnostics')
 
 
 class DemoError(FlapperError):
@@ -152,21 +156,12 @@ class Driver:
 
     def wait_ready(self) -> None:
         """Wait for the sim's services and for the recorder's subscriptions to its topics."""
-        node = self.node
         self.spin_until(lambda: self.set_parameters.service_is_ready()
                         and self.pause_client.service_is_ready(), STARTUP_TIMEOUT,
                         'the simulator')
-        self.spin_until(lambda: node.count_subscribers('/joint_states') >= 1
-                        and node.count_subscribers(f'{SIM}/thrust') >= 1
-                        and node.count_subscribers(f'{SIM}/mean_thrust') >= 2,
-                        STARTUP_TIMEOUT, 'the recorder to subscribe')
-        # The graph shows the recorder's subscriptions before DDS has matched them with the
-        # sim's publishers, which on a loaded machine can take longer than the whole run.
-        # The sim publishes its latched ~/parameters at start: once the recorder has it, the
-        # two are matched, and the data topics' history covers anything published before.
-        self.spin_until(
-            lambda: self.children.has_logged('recorder', f'first message on {SIM}/parameters'),
-            STARTUP_TIMEOUT, 'the recorder to receive from the simulator')
+        # The rest is the sim's: it holds time at 0 until the recorder's subscriptions and
+        # this node's ~/mean_thrust are matched (--wait-for, see run()), then runs once
+        # resumed; the recorder gets its latched ~/parameters whenever it matches.
 
     def call(self, client, request, what: str):
         future = client.call_async(request)
@@ -227,7 +222,11 @@ def run(args: argparse.Namespace, work: Path) -> Path:
         kept = '' if args.output else ' (removed at the end: --output DIR keeps the bag)'
         say(f'ROS domain {domain}; recording into {bag}; logs in {work}{kept}')
         children.start('recorder', 'record', '-o', str(bag))
-        children.start('sim', 'sim', '--paused', '--ros-args', '-p',
+        # Held at time 0 until the recorder is matched on every topic it records from the
+        # sim (and this process on ~/mean_thrust, which counts the periods): the bag starts
+        # at the first step, whichever process DDS matches first (the topics are volatile).
+        children.start('sim', 'sim', '--paused', '--wait-for', *WAIT_FOR,
+                       '--wait-timeout', f'{STARTUP_TIMEOUT:g}', '--ros-args', '-p',
                        'real_time_factor:=0.0', '-p', f'stiffness:={stiffnesses[0]!r}')
         driver = Driver(domain, children)
         driver.wait_ready()

@@ -227,11 +227,13 @@ DIAGNOSTICS_PERIOD = 1.0
 # ROS convention for a stream (sensor data, /clock), so a reader that adapts its durability
 # to the publisher's (ros2 topic echo, rosbag2, Foxglove, rqt) gets the present, not a
 # replay of the past.  A reader that must have a run from its first step makes the sim
-# hold time at 0 until it is matched (--wait-for, see StartHold).  The depth is what the
-# writer keeps to resend what a matched reader missed in transit: 1000 messages, 1 s at
-# 1 kHz and 10 s at the default 100 Hz, longer than a reliable reader's repair takes (a
-# heartbeat period or two, under a second) and ten times the outbox of an unpaced burst.
-DATA_QOS = QoSProfile(depth=1000, durability=DurabilityPolicy.VOLATILE)
+# hold time at 0 until it is matched (--wait-for, see start_hold).  The depth is the writer's
+# window for resending to a matched reader that fell behind: 10000 messages, 10 s at 1 kHz,
+# 100 s at the default 100 Hz.  Measured (unpaced at 1 kHz, a Python reader taking one
+# message per executor turn, a loaded 2-core machine): 1000 lost 2419 and 13092 messages in
+# 10 s runs, 10000 none; the sim's resident memory was the same within 4 MB (volatile keeps
+# no history for late joiners; transient local at 10000 had cost 11 MB more).
+DATA_QOS = QoSProfile(depth=10000, durability=DurabilityPolicy.VOLATILE)
 DIAGNOSTICS_QOS = QoSProfile(depth=10, durability=DurabilityPolicy.VOLATILE)
 # ~/parameters is state, not a stream: latched (transient local, depth 1), so a reader that
 # matches later still gets the set in force, and only that.
