@@ -640,12 +640,14 @@ def test_a_file_valid_as_a_whole_loads_in_one_param_load(spawn, probe, tmp_path)
                      results[1].reason)
     assert probe.get('length', 'radius', 'amplitude') == {
         'length': 0.1, 'radius': 0.001, 'amplitude': 0.05}
-    # Invalid as a whole: the parameter that breaks the rule is refused, with the rule.
+    # Invalid as a whole: refused as a whole, the parameter that breaks the rule with it,
+    # the other as refused with that one (test_parameter_batches.py has more).
     path.write_text('/**:\n  ros__parameters:\n    radius: 0.2\n    stiffness: 0.3\n')
     results = load_file(probe, path)
-    assert [r.successful for r in results] == [False, True]
+    assert [r.successful for r in results] == [False, False]
     assert 'radius must be < length' in results[0].reason
-    assert probe.get('radius', 'stiffness') == {'radius': 0.001, 'stiffness': 0.3}
+    assert results[1].reason.startswith('refused with radius: radius must be < length')
+    assert probe.get('radius', 'stiffness') == {'radius': 0.001, 'stiffness': 0.26}
     assert probe.trigger('step').success
 
 

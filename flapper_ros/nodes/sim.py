@@ -158,6 +158,7 @@ from flapper_ros.core import chain_kernels
 from flapper_ros.core.chain import ChainStepper, config_chain
 from flapper_ros.core.jit import compiled
 from flapper_ros.core.medium import Medium
+from flapper_ros.core.parameter_batch import BatchVerdict, judge_batch
 from flapper_ros.core.parameters import (BY_NAME, CONFIG_FIELDS, FlapperConfig, K_MAX,
                                          Parameter as Row, PARAMETERS, rod_config)
 from flapper_ros.core.stepper import SolverError, Stepper, Wrench
@@ -572,9 +573,11 @@ class SimNode(Node):
                  wait_timeout: float = WAIT_TIMEOUT, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, start_parameter_services=False, **kwargs)
         InOrderParameterService(self, self.set_parameters_in_order)
-        # The parameters of a SetParameters request after the one being set (see
-        # set_parameters_in_order); empty outside one.
+        # The parameters of a SetParameters request after the one being set, and the reason
+        # the one being set is refused with its batch, if it is (see
+        # set_parameters_in_order); empty and None outside one.
         self._ahead: list[Parameter] = []
+        self._verdict: str | None = None
         # Made once the parameters are declared; the on-set callback runs before that too.
         self._stepper: AnyStepper
         # A stepper built to validate a change of the chain's shape, for _apply to use.
@@ -686,23 +689,43 @@ class SimNode(Node):
         """
         Set ``parameters`` one by one, as rclpy's SetParameters service does, as one batch.
 
-        Each parameter's own rule is checked alone; the rules between parameters against
-        the values that it and the rest of the batch (those that pass their own rules) lead
-        to.  So a batch valid as a whole is set entirely, one invalid as a whole loses the
-        parameters that break it, and the values in force are valid once the batch is done:
-        they are applied with the parameter that makes them valid (see :meth:`_apply`).
+        Each parameter's own rule is checked alone (a value that breaks it is refused
+        alone); the rules between parameters on the rest together, with the values in force
+        (:func:`~flapper_ros.core.parameter_batch.judge_batch`).  So a batch valid as a whole
+        is set entirely, in any order, and they are applied with the parameter that makes
+        them valid (see :meth:`_apply`); one invalid as a whole is refused, each parameter
+        told whether it broke a rule or was refused with the one that did, and the log says
+        which value to change.
         """
+        verdict = self._judge(parameters)
         results = []
         for k, parameter in enumerate(parameters):
             self._ahead = parameters[k + 1:]
+            self._verdict = verdict.reasons.get(parameter.name)
             try:
                 result = self.set_parameters_atomically([parameter])
             except ParameterNotDeclaredException as err:
                 result = SetParametersResult(successful=False, reason=str(err))
             finally:
-                self._ahead = []
+                self._ahead, self._verdict = [], None
             results.append(result)
+        alone = [f'{p.name}: {r.reason}' for p, r in zip(parameters, results)
+                 if not r.successful and p.name not in verdict.reasons]
+        if verdict.summary or alone:
+            self.get_logger().warning('set_parameters ' + '; '.join(
+                ([verdict.summary] if verdict.summary else []) + [f'refused {a}' for a in alone]))
         return results
+
+    def _judge(self, parameters: list[Parameter]) -> BatchVerdict:
+        """Judge the parameters of a batch that pass their own rules, together."""
+        valid = {}
+        for p in self._coerce(parameters):
+            try:
+                if self.has_parameter(p.name):
+                    valid[p.name] = BY_NAME[p.name].check(p.value)
+            except (KeyError, ValueError):
+                pass  # undeclared or invalid on its own: refused alone
+        return judge_batch(self._values(), valid, SimSettings.from_values)
 
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
         # An array declared by its type is unset for a moment (see declare_double_array).
@@ -711,6 +734,16 @@ class SimNode(Node):
         try:
             for name, value in ours.items():
                 BY_NAME[name].check(value)
+            if self._verdict is not None:
+                # Refused with its batch (see set_parameters_in_order), in its own words.
+                return SetParametersResult(successful=False, reason=self._verdict)
+            if hasattr(self, '_stepper') and len(ours) > 1 and not self._ahead:
+                # SetParametersAtomically: one result for all, so one reason that names
+                # each parameter's part (ros2 param load sends SetParameters instead).
+                verdict = judge_batch(self._values(), ours, SimSettings.from_values)
+                if verdict.summary:
+                    self.get_logger().warning(f'set_parameters_atomically {verdict.summary}')
+                    return SetParametersResult(successful=False, reason=verdict.summary)
             if hasattr(self, '_stepper'):
                 # Declaration checks one parameter at a time; the rules between them follow
                 # in __init__. After it, check them at the values the batch leads to.
