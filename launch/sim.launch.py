@@ -22,11 +22,12 @@ Launch the flapper simulator, ``flapper_sim``, with its parameters from a YAML f
 ``medium``, ``real_time_factor``, ``publish_clock`` and ``links`` override the file's values
 when given; left empty they keep them.  A ``params_file`` that does not exist or cannot be
 read stops the launch with an error naming it.  ``wait_for`` (``sim --wait-for``) holds the
-sim's time at 0 until those topics' subscribers are matched.  ``robot_state_publisher:=true`` also starts
-``robot_state_publisher`` (it must be installed) with ``urdf/flapper.urdf`` rendered for the
-length, radius, amplitude, frame and number of links the sim starts with (the N-link URDF
-of :func:`flapper_ros.core.urdf.flapper_urdf` for ``links`` > 1), so RViz shows the rod or
-chain move.  A change of ``links`` at runtime is not followed by the URDF: relaunch.
+sim's time at 0 until those topics' subscribers are matched.  ``robot_state_publisher:=true``
+also starts ``robot_state_publisher`` (it must be installed) with ``urdf/flapper.urdf``
+rendered for the length, radius, amplitude, frame and number of links the sim starts with
+(the N-link URDF of :func:`flapper_ros.core.urdf.flapper_urdf` for ``links`` > 1), so RViz
+shows the rod or chain move.  A change of ``links`` at runtime is not followed by the URDF:
+relaunch.
 """
 
 from __future__ import annotations

@@ -113,8 +113,8 @@ def ns(stamp) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def test_a_reader_like_ros2_topic_echo_joining_later_sees_the_present(spawn, probe,
-                                                                        rclpy_context):
+def test_a_reader_like_ros2_topic_echo_joining_later_sees_the_present(
+        spawn, probe, rclpy_context):
     # Ten simulated seconds a wall second at 100 Hz: the old history (10000 messages) would
     # still have reached back to t = 0 when the echo joins.
     spawn('sim', '--ros-args', '-p', 'real_time_factor:=10.0')
@@ -199,8 +199,8 @@ def stop(proc) -> int:
 
 
 @pytest.mark.parametrize('order', ['recorder first', 'sim first', 'recorder while held'])
-def test_a_recording_begins_at_step_0_whichever_process_starts_first(spawn, probe,
-                                                                      tmp_path, order):
+def test_a_recording_begins_at_step_0_whichever_process_starts_first(
+        spawn, probe, tmp_path, order):
     bag = tmp_path / 'bag'
     # Two subscribers each: the probe (subscribed to all of them) and the recorder.
     sim_args = ('sim', '--wait-for', *(f'{t}:2' for t in WAIT_FOR[1:]), '--ros-args',

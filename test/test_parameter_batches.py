@@ -74,7 +74,8 @@ def test_a_refused_load_names_the_value_at_fault(spawn, probe, tmp_path, order):
     stroke = reasons['length'].removesuffix(': change length or time_step')
     assert stroke.startswith('time_step must resolve the stroke') and stroke != reasons['length']
     assert reasons['time_step'] == reasons['length']
-    assert reasons['radius'] == reasons['publish_rate'] == f'refused with length and time_step: {stroke}'
+    assert reasons['radius'] == reasons['publish_rate'] == (
+        f'refused with length and time_step: {stroke}')
     results = load_file(probe, write(tmp_path / 'good.yaml', publish_rate=20.0, length=0.01,
                                      radius=0.005, time_step=0.01))
     assert all(r.successful for r in results), results

@@ -69,7 +69,7 @@ def test_a_bad_file_is_an_error_naming_it(tmp_path, content, message):
 def test_a_path_through_a_file_cannot_be_read(tmp_path):
     # Unreadable for any user, root included: a path that runs through a regular file.
     (tmp_path / 'file').write_text('')
-    with pytest.raises(ParamsFileError, match=r"cannot be read: Not a directory"):
+    with pytest.raises(ParamsFileError, match='cannot be read: Not a directory'):
         sim_file_parameters(tmp_path / 'file' / 'params.yaml')
 
 

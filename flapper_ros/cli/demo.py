@@ -19,8 +19,9 @@ The simulator (as fast as it can go) and the recorder run as child processes on 
 of their own, on the loopback only.  The simulator starts paused at ``b = 1`` and the first
 ``K_g`` (1.3, the paper's optimum, by default), its time held at 0 until DDS has matched the
 recorder's subscriptions (``sim --wait-for``: the data topics are volatile, nothing is
-replayed), so the bag starts at the first step; then it runs ``--periods`` actuation periods, then its stiffness is set to the next ``K_g`` (2.6 by default)
-through its parameter service, as ``ros2 param set`` would, and so on.  Then the simulator is
+replayed), so the bag starts at the first step; then it runs ``--periods`` actuation
+periods, then its stiffness is set to the next ``K_g`` (2.6 by default) through its
+parameter service, as ``ros2 param set`` would, and so on.  Then the simulator is
 paused, the recorder is stopped with SIGINT (which finalizes the bag), and the bag is analysed:
 the table shows each segment's mean thrust from the bag next to the model's.
 

@@ -166,10 +166,10 @@ from flapper_ros.core.urdf import DRIVE, hinge_names
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare_double_array,
                                                double_array, InOrderParameterService)
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
-from flapper_ros.nodes.start_hold import (parse_wait_for, StartHold, StartHoldError,
-                                          StartTimeout, WAIT_TIMEOUT)
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
+from flapper_ros.nodes.start_hold import (parse_wait_for, StartHold, StartHoldError,
+                                          StartTimeout, WAIT_TIMEOUT)
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
