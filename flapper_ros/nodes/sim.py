@@ -16,7 +16,9 @@
 The ``sim`` node ``flapper_sim``: the flapper integrated on a timer, published as ROS messages.
 
 Start it with ``ros2 run flapper_ros sim`` or ``flapper sim`` (same arguments, ``--ros-args``
-included; ``--paused`` starts it paused).  The physics is the core's
+included; ``--paused`` starts it paused; ``--wait-for TOPIC[:COUNT] ...`` holds time at 0
+until those topics have their subscribers matched, :mod:`flapper_ros.nodes.start_hold`, so
+a recorder started for it gets the run from its first step).  The physics is the core's
 :class:`~flapper_ros.core.stepper.Stepper` for ``links`` = 1, the paper's rod on one spring,
 and :class:`~flapper_ros.core.chain.ChainStepper` for an N-link chain; this node only paces
 it and publishes its state.
@@ -158,6 +160,7 @@ from flapper_ros.core import chain_kernels
 from flapper_ros.core.chain import ChainStepper, config_chain
 from flapper_ros.core.jit import compiled
 from flapper_ros.core.medium import Medium
+from flapper_ros.core.parameter_batch import BatchVerdict, judge_batch
 from flapper_ros.core.parameters import (BY_NAME, CONFIG_FIELDS, FlapperConfig, K_MAX,
                                          Parameter as Row, PARAMETERS, rod_config)
 from flapper_ros.core.stepper import SolverError, Stepper, Wrench
@@ -168,6 +171,8 @@ from flapper_ros.nodes.run_identity import declare_run_identity
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
+from flapper_ros.nodes.start_hold import (parse_wait_for, StartHold, StartHoldError,
+                                          StartTimeout, WAIT_TIMEOUT)
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -222,16 +227,20 @@ CHECK_EVERY = 16
 MAX_LAG = 1.0
 MARKER_PERIOD = 1.0 / 30.0
 DIAGNOSTICS_PERIOD = 1.0
-# Data topics: transient local, so that a reader that asks for it (the recorder, started
-# before the sim) also gets what was published before DDS matched it, the first messages of
-# a run; volatile readers are matched as before.  Discovery can match one reader a second or
-# more after another (1.5 s measured on a loaded machine), and while the history goes out
-# the writer drops its oldest messages at the publish rate: a history of 1 s at 1 kHz lost
-# messages from the front of what it was sending.  So it holds 10 s at 1 kHz (100 s at the
-# default 100 Hz), a few MB, and takes the bursts of a backlog caught up.
-DATA_QOS = QoSProfile(depth=10000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-DIAGNOSTICS_QOS = QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# ~/parameters is latched: a reader (a recorder) that matches later still gets the set.
+# Data topics (joint_states, ~/thrust, ~/mean_thrust, /clock): reliable and volatile, the
+# ROS convention for a stream (sensor data, /clock), so a reader that adapts its durability
+# to the publisher's (ros2 topic echo, rosbag2, Foxglove, rqt) gets the present, not a
+# replay of the past.  A reader that must have a run from its first step makes the sim
+# hold time at 0 until it is matched (--wait-for, see start_hold).  The depth is the writer's
+# window for resending to a matched reader that fell behind: 10000 messages, 10 s at 1 kHz,
+# 100 s at the default 100 Hz.  Measured (unpaced at 1 kHz, a Python reader taking one
+# message per executor turn, a loaded 2-core machine): 1000 lost 2419 and 13092 messages in
+# 10 s runs, 10000 none; the sim's resident memory was the same within 4 MB (volatile keeps
+# no history for late joiners; transient local at 10000 had cost 11 MB more).
+DATA_QOS = QoSProfile(depth=10000, durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_QOS = QoSProfile(depth=10, durability=DurabilityPolicy.VOLATILE)
+# ~/parameters is state, not a stream: latched (transient local, depth 1), so a reader that
+# matches later still gets the set in force, and only that.
 PARAMETERS_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
@@ -557,14 +566,21 @@ class SimNode(Node):
     The flapper simulator: steps the core's :class:`Stepper` in a thread, and publishes it.
 
     :param paused: start paused (``~/step`` and ``~/pause`` then drive it).
+    :param wait_for: hold time at 0 until these topics have this many subscribers matched
+        (see :mod:`flapper_ros.nodes.start_hold`); ``~/pause`` and the hold both apply.
+    :param wait_timeout: longest hold [wall s]; 0: for ever.
+    :raises StartHoldError: if ``wait_for`` names a topic the node does not publish.
     """
 
-    def __init__(self, *, paused: bool = False, **kwargs: Any) -> None:
+    def __init__(self, *, paused: bool = False, wait_for: dict[str, int] | None = None,
+                 wait_timeout: float = WAIT_TIMEOUT, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, start_parameter_services=False, **kwargs)
         InOrderParameterService(self, self.set_parameters_in_order)
-        # The parameters of a SetParameters request after the one being set (see
-        # set_parameters_in_order); empty outside one.
+        # The parameters of a SetParameters request after the one being set, and the reason
+        # the one being set is refused with its batch, if it is (see
+        # set_parameters_in_order); empty and None outside one.
         self._ahead: list[Parameter] = []
+        self._verdict: str | None = None
         # Made once the parameters are declared; the on-set callback runs before that too.
         self._stepper: AnyStepper
         # A stepper built to validate a change of the chain's shape, for _apply to use.
@@ -634,6 +650,8 @@ class SimNode(Node):
         # Timers run on the steady clock: with use_sim_time they would wait on our own /clock.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._starter = self.create_timer(0.0, self._start_pacing, clock=steady)
+        self._hold = StartHold(self, self._own_publishers, wait_for or {}, wait_timeout,
+                               self._end_hold)
         self._diag_window = (time.monotonic(), 0, 0)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         self._retime()
@@ -676,23 +694,43 @@ class SimNode(Node):
         """
         Set ``parameters`` one by one, as rclpy's SetParameters service does, as one batch.
 
-        Each parameter's own rule is checked alone; the rules between parameters against
-        the values that it and the rest of the batch (those that pass their own rules) lead
-        to.  So a batch valid as a whole is set entirely, one invalid as a whole loses the
-        parameters that break it, and the values in force are valid once the batch is done:
-        they are applied with the parameter that makes them valid (see :meth:`_apply`).
+        Each parameter's own rule is checked alone (a value that breaks it is refused
+        alone); the rules between parameters on the rest together, with the values in force
+        (:func:`~flapper_ros.core.parameter_batch.judge_batch`).  So a batch valid as a whole
+        is set entirely, in any order, and they are applied with the parameter that makes
+        them valid (see :meth:`_apply`); one invalid as a whole is refused, each parameter
+        told whether it broke a rule or was refused with the one that did, and the log says
+        which value to change.
         """
+        verdict = self._judge(parameters)
         results = []
         for k, parameter in enumerate(parameters):
             self._ahead = parameters[k + 1:]
+            self._verdict = verdict.reasons.get(parameter.name)
             try:
                 result = self.set_parameters_atomically([parameter])
             except ParameterNotDeclaredException as err:
                 result = SetParametersResult(successful=False, reason=str(err))
             finally:
-                self._ahead = []
+                self._ahead, self._verdict = [], None
             results.append(result)
+        alone = [f'{p.name}: {r.reason}' for p, r in zip(parameters, results)
+                 if not r.successful and p.name not in verdict.reasons]
+        if verdict.summary or alone:
+            self.get_logger().warning('set_parameters ' + '; '.join(
+                ([verdict.summary] if verdict.summary else []) + [f'refused {a}' for a in alone]))
         return results
+
+    def _judge(self, parameters: list[Parameter]) -> BatchVerdict:
+        """Judge the parameters of a batch that pass their own rules, together."""
+        valid = {}
+        for p in self._coerce(parameters):
+            try:
+                if self.has_parameter(p.name):
+                    valid[p.name] = BY_NAME[p.name].check(p.value)
+            except (KeyError, ValueError):
+                pass  # undeclared or invalid on its own: refused alone
+        return judge_batch(self._values(), valid, SimSettings.from_values)
 
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
         # An array declared by its type is unset for a moment (see declare_double_array).
@@ -701,6 +739,16 @@ class SimNode(Node):
         try:
             for name, value in ours.items():
                 BY_NAME[name].check(value)
+            if self._verdict is not None:
+                # Refused with its batch (see set_parameters_in_order), in its own words.
+                return SetParametersResult(successful=False, reason=self._verdict)
+            if hasattr(self, '_stepper') and len(ours) > 1 and not self._ahead:
+                # SetParametersAtomically: one result for all, so one reason that names
+                # each parameter's part (ros2 param load sends SetParameters instead).
+                verdict = judge_batch(self._values(), ours, SimSettings.from_values)
+                if verdict.summary:
+                    self.get_logger().warning(f'set_parameters_atomically {verdict.summary}')
+                    return SetParametersResult(successful=False, reason=verdict.summary)
             if hasattr(self, '_stepper'):
                 # Declaration checks one parameter at a time; the rules between them follow
                 # in __init__. After it, check them at the values the batch leads to.
@@ -870,7 +918,19 @@ class SimNode(Node):
         self._resume_timer()
 
     def _running(self) -> bool:
-        return not self._paused and self._fault is None
+        return not self._paused and self._fault is None and not self._hold.holding
+
+    def _own_publishers(self) -> dict[str, Publisher]:
+        """Return the node's publishers by topic, for the start hold."""
+        return {p.topic_name: p for p in (
+            self._joint_pub, self._thrust_pub, self._mean_pub, self._clock_pub,
+            self._marker_pub, self._diag_pub, self._parameters_pub) if p is not None}
+
+    @exclusive
+    def _end_hold(self) -> None:
+        # The subscribers waited for are matched: the state at time 0 goes out, then the run.
+        self._publish_state()
+        self._resume_timer()
 
     def _resume_timer(self) -> None:
         settings = self._settings
@@ -1041,6 +1101,8 @@ class SimNode(Node):
                 stamp(ns), stepper.config, chain_points(stepper), wrench)))
 
     def _publish_state(self) -> None:
+        if self._hold.holding:
+            return  # the state at time 0 goes out when the hold ends
         self._queue_state()
         self._flush()
 
@@ -1137,6 +1199,8 @@ class SimNode(Node):
             response.message = f'cannot resume: {self._fault}; call ~/reset'
         else:
             response.message = f"{'paused' if request.data else 'running'} at {self._when()}"
+            if self._hold.holding:
+                response.message += f', held until matched: {self._hold.status()}'
         return response
 
     async def _on_step(self, request: Trigger.Request, response: Trigger.Response):
@@ -1145,6 +1209,10 @@ class SimNode(Node):
         if self._running():
             response.success = False
             response.message = '~/step works only while paused: call ~/pause with true first'
+            return response
+        if self._hold.holding:
+            response.success = False
+            response.message = f'time is held at 0 until matched: {self._hold.status()}'
             return response
         if self._step_job is not None:
             response.success = False
@@ -1213,6 +1281,8 @@ class SimNode(Node):
 
     @exclusive
     def _publish_diagnostics(self) -> None:
+        if self._hold.holding:
+            return  # nothing runs; and a recorder waited for gets the first diagnostics
         wall = time.monotonic()
         wall0, published0, clock0 = self._diag_window
         self._diag_window = (wall, self._published, self._clock_ns)
@@ -1318,12 +1388,30 @@ def _run(argv: list[str] | None) -> int:
         prog='sim', description='Flexible flapper simulator node (parameters: --ros-args -p '
         'NAME:=VALUE or --params-file FILE).')
     parser.add_argument('--paused', action='store_true', help='start paused')
+    parser.add_argument('--wait-for', nargs='+', action='extend', default=[],
+                        metavar='TOPIC[:COUNT]',
+                        help='hold time at 0 until each TOPIC has COUNT (default 1) '
+                             'subscribers matched, e.g. a recorder started to record the run '
+                             'from its first step')
+    parser.add_argument('--wait-timeout', type=float, default=WAIT_TIMEOUT, metavar='SECONDS',
+                        help=f'give up (exit 1) after this long without the matches '
+                             f'(default {WAIT_TIMEOUT:g}; 0: wait for ever)')
     args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    try:
+        wait_for = parse_wait_for(args.wait_for)
+        if not args.wait_timeout >= 0.0:
+            raise StartHoldError(f'--wait-timeout must be >= 0 s, got {args.wait_timeout!r}')
+    except StartHoldError as err:
+        parser.error(str(err))
     rclpy.init(args=argv)
     node = None
     try:
         try:
-            node = SimNode(paused=args.paused)
+            node = SimNode(paused=args.paused, wait_for=wait_for,
+                           wait_timeout=args.wait_timeout)
+        except StartHoldError as err:
+            sys.stderr.write(f'sim: error: {err}\n')
+            return 2
         except (ValueError, ParameterException) as err:
             rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid parameters: {err}')
             return 1
@@ -1333,6 +1421,9 @@ def _run(argv: list[str] | None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
+    except StartTimeout as err:
+        rclpy.logging.get_logger(NODE_NAME).fatal(str(err))
+        return 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
