@@ -13,9 +13,10 @@
 # limitations under the License.
 
 """
-How much the ``recorder`` takes and loses, against a bare subscriber measured in the same run.
+How much the ``recorder`` takes and loses, against a bare subscriber and the bare writer.
 
-Run ``.venv/bin/python bench/bench_recorder.py [--seconds 5] [--rates 1000,2000,...]``.
+Run ``.venv/bin/python bench/bench_recorder.py [--seconds 5] [--rates 1000,2000,...]
+[--unpaced-seconds 20] [--busy 2]``.
 Every case runs the measured process and a publisher as separate processes and reads the
 measured process's CPU from /proc over the publishing window [cores].
 
@@ -31,6 +32,14 @@ measured process's CPU from /proc over the publishing window [cores].
 2. The ``sim`` node publishing at 1 kHz in real time for ``--seconds``: every message of
    both topics recorded?  The sim is paused before the recorder stops, so all it published
    must be in the bag.
+3. The ``sim`` unpaced (``real_time_factor`` 0) at 100 Hz and 1 kHz for
+   ``--unpaced-seconds`` beside the recorder, which it never outruns (flow_control): the
+   messages per second the recorder sustains, nothing lost (counted from the bag; every
+   ``joint_states`` stamp on the grid, none missing), and the real-time factor that gives.
+   ``--busy N`` runs N CPU-bound processes beside them meanwhile.
+4. The same messages (those of the 1 kHz bag) written straight through ``mcap.writer.Writer``
+   in one process, the limit of this stack, and through the bag writer the recorder uses
+   (``BagWriter.write`` one by one and ``write_many`` per batch of 100).
 
 The machine may be shared: each ratio is to the baseline measured right before it.
 """
@@ -244,19 +253,148 @@ def simulator(seconds: float, env, work: Path) -> None:
           f'recorder CPU {cpu:.3f} core while the sim ran')
 
 
+def call_pause(env, paused: bool) -> None:
+    """Pause or resume the sim through its ~/pause service."""
+    subprocess.run([str(BIN / 'python'), '-c', PAUSE, 'pause' if paused else 'run'], env=env,
+                   check=True, capture_output=True, timeout=120)
+
+
+PAUSE = textwrap.dedent("""
+    import sys, rclpy
+    from std_srvs.srv import SetBool
+    rclpy.init()
+    node = rclpy.create_node('bench_pause')
+    client = node.create_client(SetBool, '/flapper_sim/pause')
+    client.wait_for_service(timeout_sec=60)
+    future = client.call_async(SetBool.Request(data=sys.argv[1] == 'pause'))
+    rclpy.spin_until_future_complete(node, future, timeout_sec=60)
+    print(future.result().message)
+    """)
+
+
+def unpaced(rate: float, seconds: float, env, work: Path) -> Path:
+    """Record the unpaced sim at ``rate`` Hz for ``seconds`` of wall time; return the bag."""
+    from flapper_ros.bag.format import read_metadata_yaml
+    from flapper_ros.bag.reader import read_messages
+    name = f'unpaced_{int(rate)}'
+    case = recorder_case(work, env, name)
+    case.wait_ready()
+    with open(work / f'{name}_sim.log', 'w') as handle:
+        sim = subprocess.Popen([str(BIN / 'sim'), '--paused', '--ros-args', '-p',
+                                'real_time_factor:=0.0', '-p', f'publish_rate:={rate}'],
+                               env=env, stdout=handle, stderr=subprocess.STDOUT)
+    try:
+        for topic in ('/joint_states', '/flapper_sim/thrust', '/clock'):
+            wait_line(case.log, f'first message on {topic} ', case.proc, timeout=120)
+        wait_line(work / f'{name}_sim.log', 'is recording', sim, timeout=120)
+        call_pause(env, False)
+        wall0, cpu0 = time.monotonic(), cpu_seconds(case.proc.pid)
+        sim_cpu0 = cpu_seconds(sim.pid)
+        time.sleep(seconds)
+        call_pause(env, True)
+        wall = time.monotonic() - wall0
+        cpu = (cpu_seconds(case.proc.pid) - cpu0) / wall
+        sim_cpu = (cpu_seconds(sim.pid) - sim_cpu0) / wall
+        time.sleep(1.0)
+        received, lost = case.stop()
+    finally:
+        sim.send_signal(signal.SIGINT)
+        sim.wait(timeout=60)
+    bag = work / name
+    metadata = read_metadata_yaml(bag)
+    period = round(1e9 / rate)
+    stamps = []
+    times = []
+    for message in read_messages(bag, ['/joint_states']):
+        stamp = message.message.header.stamp
+        stamps.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
+        times.append(message.log_time)
+    on_grid = stamps == [stamps[0] + i * period for i in range(len(stamps))]
+    data = sum(n for t, n in metadata.message_counts.items() if t in DATA_TOPICS)
+    span = (times[-1] - times[0]) / 1e9
+    simulated = (stamps[-1] - stamps[0]) / 1e9
+    print(f'   {rate:6.0f} Hz: {data} messages of the data topics in {span:.1f} s, '
+          f'{data / span:.0f} msgs/s; {simulated:.1f} s simulated, {simulated / span:.1f}x '
+          f'real time; lost {sum(lost.values())}; joint_states from stamp '
+          f'{stamps[0] / 1e9:g} s on the grid, none missing: {on_grid}; recorder '
+          f'{cpu:.2f} core, sim {sim_cpu:.2f} core (of the {wall:.1f} s run)')
+    return bag
+
+
+def stack_limit(bag: Path) -> None:
+    """Write the bag's messages straight through mcap's Writer, and through BagWriter."""
+    import io
+    from flapper_ros.bag import BagWriter
+    from flapper_ros.bag.format import read_metadata_yaml
+    from flapper_ros.bag.reader import read_messages
+    from mcap.writer import CompressionType, Writer
+    metadata = read_metadata_yaml(bag)
+    messages = [(m.topic, m.data, m.log_time, m.publish_time)
+                for m in read_messages(bag, None, decode=False)]
+    count = len(messages)
+    print(f'4. the {count} messages of {bag.name} written in this process')
+    writer = Writer(io.BytesIO(), chunk_size=768 * 1024, compression=CompressionType.NONE)
+    writer.start(profile='ros2', library='bench')
+    schema = writer.register_schema('x', 'ros2msg', b'')
+    channels = {t.name: writer.register_channel(t.name, 'cdr', schema) for t in metadata.topics}
+    start = time.perf_counter()
+    for topic, data, log_time, publish_time in messages:
+        writer.add_message(channels[topic], log_time, data, publish_time)
+    writer.finish()
+    bare = count / (time.perf_counter() - start)
+    print(f'   mcap.writer.Writer.add_message: {bare:9.0f} msgs/s')
+    for kind in ('write', 'write_many'):
+        target = BagWriter(bag.parent / f'{bag.name}_{kind}', chunk_interval=1.0)
+        target.create()
+        for topic in metadata.topics:
+            target.add_topic(topic)
+        start = time.perf_counter()
+        if kind == 'write':
+            for topic, data, log_time, publish_time in messages:
+                target.write(topic, data, log_time, publish_time)
+        else:
+            for k in range(0, count, 100):
+                batch = messages[k:k + 100]
+                for topic in {m[0] for m in batch}:
+                    target.write_many(topic, [(d, lt, pt) for t, d, lt, pt in batch
+                                              if t == topic])
+        target.close()
+        rate = count / (time.perf_counter() - start)
+        print(f'   BagWriter.{kind + ":":<11} {rate:9.0f} msgs/s, {rate / bare:.2f}x the '
+              'bare Writer')
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=5.0, help='publishing time per case')
     parser.add_argument('--rates', default='1000,2000,3000,4000,6000,8000',
                         help='publisher tick rates to try [1/s], comma-separated')
+    parser.add_argument('--unpaced-seconds', type=float, default=20.0,
+                        help='wall time of each unpaced recording [s]')
+    parser.add_argument('--busy', type=int, default=0,
+                        help='CPU-bound processes beside the unpaced recordings')
+    parser.add_argument('--only-unpaced', action='store_true',
+                        help='run only cases 3 and 4')
     args = parser.parse_args()
     domain, lock = claim_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
     work = Path(tempfile.mkdtemp(prefix='bench_recorder_'))
     try:
-        sweep([float(r) for r in args.rates.split(',')], args.seconds, env, work)
-        simulator(2 * args.seconds, env, work)
+        if not args.only_unpaced:
+            sweep([float(r) for r in args.rates.split(',')], args.seconds, env, work)
+            simulator(2 * args.seconds, env, work)
+        print(f'3. sim unpaced beside the recorder, {args.unpaced_seconds:g} s each, '
+              f'{args.busy} busy processes beside them')
+        busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+                for _ in range(args.busy)]
+        try:
+            bags = [unpaced(rate, args.unpaced_seconds, env, work) for rate in (100.0, 1000.0)]
+        finally:
+            for proc in busy:
+                proc.kill()
+                proc.wait()
+        stack_limit(bags[-1])
     finally:
         shutil.rmtree(work, ignore_errors=True)
         lock.close()

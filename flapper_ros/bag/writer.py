@@ -13,11 +13,13 @@
 # limitations under the License.
 
 """
-Write a bag the way ``ros2 bag record -s mcap`` on Jazzy does, through ``mcap.writer.Writer``.
+Write a bag the way ``ros2 bag record -s mcap`` on Jazzy does, as ``mcap.writer.Writer`` would.
 
 A bag is a directory ``NAME/`` holding ``NAME_0.mcap`` (``NAME_1.mcap`` ... after a split by
 size or duration) and ``metadata.yaml``.  Messages are stored as given: the serialized CDR
-bytes exactly as they came off the wire.
+bytes exactly as they came off the wire.  The files are written by
+:class:`~flapper_ros.bag.mcap_writer.ChunkWriter`, whose output is ``mcap.writer.Writer``'s
+at a fraction of its cost per message.
 """
 
 from __future__ import annotations
@@ -28,15 +30,16 @@ import os
 from pathlib import Path
 import shutil
 import time
-from typing import cast, IO, Mapping
+from typing import cast, IO, Mapping, Sequence
 
 from flapper_ros.bag.definitions import message_definition
 from flapper_ros.bag.format import (BagError, BagMetadata, FileInfo, MESSAGE_ENCODING, PROFILE,
                                     ROSBAG2_RECORD, ROSBAG2_RECORD_KEY, storage_file_name,
                                     TopicInfo, write_metadata_yaml)
+from flapper_ros.bag.mcap_writer import ChunkWriter
 from flapper_ros.bag.repair import repair_file, scan_file
-from mcap.records import Channel, Message, Metadata, Schema
-from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
+from mcap.records import Metadata
+from mcap.writer import CompressionType, LIBRARY_IDENTIFIER
 
 # libmcap's default, which rosbag2 keeps (ROSBAG2_MCAP.md section 2).
 CHUNK_SIZE = 768 * 1024
@@ -118,7 +121,7 @@ class BagWriter:
         self._files: list[FileInfo] = []
         self._records: list[tuple[str, dict[str, str]]] = []
         self._stream: _BagFile | None = None
-        self._writer: Writer | None = None
+        self._writer: ChunkWriter | None = None
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._flushed_size = 0
@@ -129,9 +132,6 @@ class BagWriter:
         # rosbag2 record and the indexes.
         self._tail_size = 0
         self._record_size = 0
-        # What the open file's writer holds in memory, not on disk (its open chunk's records),
-        # in order: after a write error as much of it as fits is still written.
-        self._unwritten: list[Schema | Channel | Message] = []
         # Metadata records whose write failed: written with the repair, if there is room.
         self._unwritten_metadata: list[Metadata] = []
         self._error: OSError | None = None
@@ -139,7 +139,7 @@ class BagWriter:
         self._closed = False
 
     @property
-    def _mcap(self) -> Writer:
+    def _mcap(self) -> ChunkWriter:
         """Return the open file's MCAP writer."""
         if self._writer is None:
             raise BagError(f'bag {self.path} has no open file')
@@ -250,24 +250,93 @@ class BagWriter:
         :raises BagError: if the topic is unknown, or the bag cannot be written (close() then
             leaves a valid bag holding every message that fits).
         """
-        self._check_writable()
+        # The recorder's every message comes here: the checks of _check_writable and the
+        # bookkeeping of _guard are inlined (a call costs about as much as the write itself).
+        if self._finished or self._error is not None or not self._files:
+            self._check_writable()
         channel = self._channels.get(topic)
         if channel is None:
             raise BagError(f'topic {topic} was not added to bag {self.path}')
-        if self._should_split(log_time, len(data)):
+        if (self._max_size or self._max_duration_ns) and self._should_split(
+                log_time, len(data)):
             self._split()
-        self._unwritten.append(Message(channel_id=channel, log_time=log_time, data=data,
-                                       publish_time=publish_time, sequence=0))
-        self._guard(self._mcap.add_message, channel, log_time, data, publish_time)
+        stream = self._file
+        before = stream.tell()
+        try:
+            self._mcap.add_message(channel, log_time, data, publish_time)
+        except OSError as err:
+            raise self._write_failed(before, err) from err
+        if stream.tell() != before:
+            self._chunk_opened = None  # the chunk went out, full
         self._pending += _MESSAGE_OVERHEAD + len(data)
         self._files[-1].add(log_time)
         self._counts[topic] += 1
-        if self._chunk_interval_ns:
-            arrived = time.time_ns() if arrived is None else arrived
-            if self._chunk_opened is None or arrived < self._chunk_opened:
-                self._chunk_opened = arrived
+        interval = self._chunk_interval_ns
+        if interval:
+            opened = self._chunk_opened
+            if arrived is None:
+                arrived = time.time_ns()
+            if opened is None or arrived < opened:
+                self._chunk_opened = opened = arrived
             # A little ahead of time: the next write (or flush_due) may come a bit late.
-            if self._chunk_due(self._chunk_interval_ns // _INTERVAL_MARGIN):
+            if time.time_ns() + interval // _INTERVAL_MARGIN - opened >= interval:
+                self._write_chunk()
+
+    def write_many(self, topic: str, messages: Sequence[tuple[bytes, int, int]], *,
+                   arrived: int | None = None) -> None:
+        """
+        Store messages of one topic, as :meth:`write` would one after the other.
+
+        :param messages: ``(data, log_time, publish_time)`` of each.
+        :param arrived: when the first of them arrived (system clock, ns); default: now.
+        :raises BagError: as :meth:`write` does.
+        """
+        if (self._max_size or self._max_duration_ns or self._finished
+                or self._error is not None or not self._files):
+            # A split may fall between two of them, or the bag cannot take any: one by one.
+            for data, log_time, publish_time in messages:
+                self.write(topic, data, log_time, publish_time, arrived=arrived)
+            return
+        if not messages:
+            return
+        channel = self._channels.get(topic)
+        if channel is None:
+            raise BagError(f'topic {topic} was not added to bag {self.path}')
+        stream = self._file
+        before = stream.tell()
+        add = self._mcap.add_message
+        size = 0
+        first = earliest = latest = messages[0][1]
+        try:
+            for data, log_time, publish_time in messages:
+                add(channel, log_time, data, publish_time)
+                size += len(data)
+                if log_time < earliest:
+                    earliest = log_time
+                elif log_time > latest:
+                    latest = log_time
+        except OSError as err:
+            # The counts are taken from the repaired file (see _recover).
+            raise self._write_failed(before, err) from err
+        if stream.tell() != before:
+            self._chunk_opened = None  # a chunk went out, full
+        count = len(messages)
+        self._pending += _MESSAGE_OVERHEAD * count + size
+        info = self._files[-1]
+        info.add(first)
+        for log_time in {earliest, latest} - {first}:
+            info.add(log_time)
+            count -= 1
+        info.message_count += count - 1
+        self._counts[topic] += len(messages)
+        interval = self._chunk_interval_ns
+        if interval:
+            opened = self._chunk_opened
+            if arrived is None:
+                arrived = time.time_ns()
+            if opened is None or arrived < opened:
+                self._chunk_opened = opened = arrived
+            if time.time_ns() + interval // _INTERVAL_MARGIN - opened >= interval:
                 self._write_chunk()
 
     def flush_due(self, ahead: float = 0.0) -> None:
@@ -291,7 +360,7 @@ class BagWriter:
                     >= self._chunk_interval_ns)
 
     def _write_chunk(self) -> None:
-        # Writer.flush() ends the chunk and writes it with its message indexes; the stream
+        # ChunkWriter.flush() ends the chunk and writes it with its message indexes; the stream
         # is unbuffered, so from here it survives a SIGKILL of this process.
         self._chunk_opened = None
         self._guard(self._mcap.flush)
@@ -350,23 +419,27 @@ class BagWriter:
 
         A failed write is cut back to where the call started (the writer may have got a
         chunk out and not its indexes), so the file ends with complete records and
-        :attr:`_unwritten` is exactly what is not on disk.  A call that wrote something
-        wrote the open chunk too, unless ``keeps_chunk`` (a Metadata record).
+        the writer's open chunk (``ChunkWriter.open_records``) is exactly what is not on
+        disk.  A call that wrote something wrote the open chunk too, unless ``keeps_chunk``
+        (a Metadata record).
         """
         stream = self._file
         before = stream.tell()
         try:
             result = action(*args)
         except OSError as err:
-            stream.cut(before)
-            self._error = err
-            raise BagError(f'cannot write bag file {self.path / self._files[-1].path}: '
-                           f'{err.strerror or err}') from err
+            raise self._write_failed(before, err) from err
         if not keeps_chunk and stream.tell() != before:
             # The open chunk went out (by size, or asked to): a new one starts empty.
-            self._unwritten.clear()
             self._chunk_opened = None
         return result
+
+    def _write_failed(self, before: int, err: OSError) -> BagError:
+        """Cut the open file back to ``before`` bytes; return the error to raise."""
+        self._file.cut(before)
+        self._error = err
+        return BagError(f'cannot write bag file {self.path / self._files[-1].path}: '
+                        f'{err.strerror or err}')
 
     def _should_split(self, log_time: int, size: int) -> bool:
         current = self._files[-1]
@@ -414,12 +487,11 @@ class BagWriter:
     def _open_file(self) -> None:
         self._files.append(FileInfo(path=storage_file_name(self.path.name, len(self._files))))
         self._stream = _BagFile(self.path / self._files[-1].path)
-        # _BagFile is the binary stream Writer writes to (write, tell), not an io class.
-        self._writer = Writer(cast(IO[bytes], self._stream), chunk_size=self._chunk_size,
-                              compression=self._compression)
+        # _BagFile is the binary stream the writer writes to (write, tell), not an io class.
+        self._writer = ChunkWriter(cast(IO[bytes], self._stream), chunk_size=self._chunk_size,
+                                   compression=self._compression)
         self._channels.clear()
         self._schemas.clear()
-        self._unwritten = []
         self._unwritten_metadata = []
         self._tail_size = _TAIL_SIZE
         self._mcap.start(profile=PROFILE, library=LIBRARY)
@@ -458,8 +530,6 @@ class BagWriter:
         schema = self._schemas.get(topic.msgtype)
         if schema is None:
             encoding, text = message_definition(topic.msgtype)
-            self._unwritten.append(Schema(id=len(self._schemas) + 1, name=topic.msgtype,
-                                          encoding=encoding, data=text.encode()))
             schema = self._mcap.register_schema(topic.msgtype, encoding, text.encode())
             self._schemas[topic.msgtype] = schema
             # Once in the open chunk, once in the summary.
@@ -471,9 +541,6 @@ class BagWriter:
                 + sum(8 + len(k) + len(v) for k, v in metadata.items()))
         self._pending += size
         self._tail_size += size
-        self._unwritten.append(Channel(id=len(self._channels) + 1, topic=topic.name,
-                                       message_encoding=MESSAGE_ENCODING, schema_id=schema,
-                                       metadata=metadata))
         self._channels[topic.name] = self._mcap.register_channel(
             topic.name, MESSAGE_ENCODING, schema, metadata)
 
@@ -493,7 +560,8 @@ class BagWriter:
             # Every message of the open chunk that still fits goes in, then the summary.
             repair_file(current, [*self._unwritten_metadata,
                                   Metadata(name=ROSBAG2_RECORD, metadata=self._rosbag2_record())],
-                        unwritten=self._unwritten, compression=self._compression_name)
+                        unwritten=self._mcap.open_records(),
+                        compression=self._compression_name)
         # Count from the files themselves: they hold what fitted.
         self._counts = dict.fromkeys(self._topics, 0)
         for info in self._files:

@@ -53,10 +53,12 @@ import sys
 import time
 from typing import Any, Callable
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from flapper_ros.bag import BagError, BagWriter, TopicInfo
 from flapper_ros.bag.definitions import type_hash
 from flapper_ros.bag.format import PARAMETERS_RECORD
 from flapper_ros.bag.writer import CHUNK_INTERVAL
+from flapper_ros.nodes.flow_control import progress_message, PROGRESS_QOS, PROGRESS_TOPIC
 from flapper_ros.nodes.rclpy_internals import take_raw
 from flapper_ros.nodes.signals import ignore_stop_signals
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
@@ -107,6 +109,8 @@ TAKE_ROUNDS = 10
 # Pause between executor rounds, so that each takes what gathered meanwhile [s]; the queues
 # hold 10 s at 1 kHz, so this costs no message and saves most of the per-round overhead.
 GATHER_TIME = 0.005
+# Longest the progress waits while the queues are not empty [s] (once they are, it goes out).
+PROGRESS_PERIOD = 0.01
 # After a stop request, what was queued before it is taken for at most this long (a full
 # queue on every topic takes a few seconds).
 DRAIN_TIMEOUT = 30.0
@@ -173,7 +177,9 @@ class Recorder(Node):
         self._all = bool(setting('all_topics'))
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self._recording: dict[str, Any] = {}  # topic -> Subscription
-        self._takers: dict[str, tuple[type, Callable[[bytes, dict], None]]] = {}
+        self._takers: dict[str, type] = {}
+        # Topics whose channel is in the bag.
+        self._in_bag: set[str] = set()
         self._ignored: set[str] = set()
         self._sequences: dict[str, int] = {}
         self._first_sequence: dict[str, int] = {}
@@ -184,6 +190,12 @@ class Recorder(Node):
         self._matched_at: dict[str, float] = {}
         self._total = 0
         self._stop_ns: int | None = None
+        # How far each topic is taken, for an unpaced simulator to wait on (flow_control).
+        self._progress = self.create_publisher(DiagnosticStatus, PROGRESS_TOPIC, PROGRESS_QOS)
+        self._reported: list[tuple[str, int]] = []
+        self._reported_at = -1.0
+        # Whether the last round of takes stopped with messages still queued.
+        self._backlog = False
         self.bag = BagWriter(
             bag_path, compression=setting('compression'),
             max_bag_size=int(setting('max_bag_size')),
@@ -226,8 +238,9 @@ class Recorder(Node):
         stop_ns = stop_time()
         while stop_ns is None and self.failed is None and rclpy.ok(context=self.context):
             executor.spin_once(timeout_sec=0.1)
-            # Let messages gather: each round then takes many (see _take_queued).
-            time.sleep(GATHER_TIME)
+            if not self._backlog:
+                # Let messages gather: each round then takes many (see _take_queued).
+                time.sleep(GATHER_TIME)
             stop_ns = stop_time()
         if stop_ns is None:
             return
@@ -311,6 +324,7 @@ class Recorder(Node):
     def _discover(self) -> None:
         """Subscribe to wanted topics that have publishers; ask for the snapshot when due."""
         self._snapshot.poll()
+        self._report_progress(heartbeat=True)
         for topic in sorted(self._durable):
             publishers = self.get_publishers_info_by_topic(topic)
             if any(p.qos_profile.durability == DurabilityPolicy.VOLATILE for p in publishers):
@@ -368,11 +382,12 @@ class Recorder(Node):
         self._lost_gaps.setdefault(topic, 0)
         # rclpy calls a two-argument callback with the message info too; its annotation
         # names only the one-argument form.
-        callback: Callable[..., None] = self._on_message(topic, message_type)
+        callback: Callable[..., None] = self._on_message(topic)
         self._recording[topic] = self.create_subscription(
             message_type, topic, callback, qos, raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=self._on_lost(topic),
                                                        matched=self._on_matched(topic)))
+        self._takers[topic] = message_type
         if qos.reliability == ReliabilityPolicy.BEST_EFFORT:
             self.get_logger().warning(f'{topic} has a best-effort publisher: losses there '
                                       'are not retransmitted')
@@ -401,57 +416,89 @@ class Recorder(Node):
             except BagError as err:
                 self._fail(err)
 
-    def _on_message(self, topic: str, message_type: type) -> Callable[[bytes, dict], None]:
-        write = self.bag.write
-        clock = self.get_clock()
-        added = [False]
+    def _on_message(self, topic: str) -> Callable[[bytes, dict], None]:
+        def on_message(data: bytes, info: dict[str, Any]) -> None:
+            self._record(topic, [(data, info)])
+            self._take_queued()
+            self._report_progress()
 
-        def record(data: bytes, info: dict[str, Any]) -> None:
-            arrived = info.get('received_timestamp') or time.time_ns()
+        return on_message
+
+    def _record(self, topic: str, taken: list[tuple[bytes, dict[str, Any]]]) -> None:
+        """Record messages taken from one topic's queue, in the order they were taken."""
+        now = time.time_ns()
+        if self._stop_ns is not None:
             # Sent after the stop request: not part of this recording.  (A transient-local
             # publisher matched late delivers earlier messages after it: they belong.)
-            sent = info.get('source_timestamp') or arrived
-            if self._stop_ns is not None and sent > self._stop_ns:
+            stop = self._stop_ns
+            taken = [(data, info) for data, info in taken
+                     if (info.get('source_timestamp') or info.get('received_timestamp')
+                         or now) <= stop]
+            if not taken:
                 return
-            self.received[topic] += 1
-            self._total += 1
-            self._check_sequence(topic, info.get('publication_sequence_number'))
-            if self.failed is not None:
+        self.received[topic] += len(taken)
+        self._total += len(taken)
+        self._check_sequences(topic, taken)
+        if self.failed is not None:
+            return
+        if topic not in self._in_bag:
+            # The first message: its publisher is known now, with QoS and type hash.
+            if not self._add_topic(topic):
                 return
-            if not added[0]:
-                # The first message: its publisher is known now, with QoS and type hash.
-                added[0] = self._add_topic(topic)
-                if not added[0]:
-                    return
-            log_time = clock.now().nanoseconds if self._sim_time else arrived
-            try:
-                write(topic, data, log_time, info.get('source_timestamp') or 0,
-                      arrived=arrived)
-            except BagError as err:
-                self._fail(err)
-
-        def on_message(data: bytes, info: dict[str, Any]) -> None:
-            record(data, info)
-            self._take_queued()
-
-        self._takers[topic] = (message_type, record)
-        return on_message
+            self._in_bag.add(topic)
+        if self._sim_time:
+            log_time = self.get_clock().now().nanoseconds
+            messages = [(data, log_time, info.get('source_timestamp') or 0)
+                        for data, info in taken]
+        else:
+            messages = [(data, info.get('received_timestamp') or now,
+                         info.get('source_timestamp') or 0) for data, info in taken]
+        try:
+            self.bag.write_many(topic, messages,
+                                arrived=taken[0][1].get('received_timestamp') or now)
+        except BagError as err:
+            self._fail(err)
 
     def _take_queued(self) -> None:
         """
         Record what is queued on every topic now, without a round of the executor each.
 
         An executor round per message costs several times what recording the message does;
-        this is the executor's own take, on the subscriptions' own handles (:func:`take_raw`).
+        this is the executor's own take, on the subscriptions' own handles (:func:`take_raw`),
+        and each topic's batch is written in one call.
         """
+        self._backlog = False
         for _ in range(TAKE_ROUNDS):
             took = False
-            for topic, (message_type, record) in self._takers.items():
-                for taken in take_raw(self._recording[topic], message_type, TAKE_BATCH):
-                    record(*taken)
+            for topic, message_type in self._takers.items():
+                taken = take_raw(self._recording[topic], message_type, TAKE_BATCH)
+                if taken:
+                    self._record(topic, taken)
                     took = True
             if not took:
                 return
+        self._backlog = True
+
+    def _report_progress(self, heartbeat: bool = False) -> None:
+        """
+        Publish the sequence number last taken per topic, if it moved, on the progress topic.
+
+        Only topics with a lone publisher: then the numbers are that publisher's count of
+        its publishes, which it can compare with its own (flow_control.RecorderGate).
+
+        :param heartbeat: also if it did not move, when last said a second ago or more (from
+            the discovery timer): so a simulator started later hears of this recorder.
+        """
+        now = time.monotonic()
+        if self._backlog and now - self._reported_at < PROGRESS_PERIOD:
+            return  # more to take right away: said when the queues are empty, or soon
+        taken = [(topic, sequence) for topic, sequence in sorted(self._sequences.items())
+                 if topic != PROGRESS_TOPIC
+                 and self._recording[topic].get_publisher_count() == 1]
+        if taken != self._reported or (heartbeat and now - self._reported_at >= 1.0):
+            self._reported, self._reported_at = taken, now
+            self._progress.publish(progress_message(self.get_fully_qualified_name(),
+                                                    self._depth, taken))
 
     def _on_matched(self, topic: str) -> Callable[[Any], None]:
         def on_matched(status: Any) -> None:
@@ -467,21 +514,25 @@ class Recorder(Node):
 
         return on_lost
 
-    def _check_sequence(self, topic: str, sequence: int | None) -> None:
+    def _check_sequences(self, topic: str, taken: list[tuple[bytes, dict[str, Any]]]) -> None:
         """Count a gap in one publisher's sequence numbers as lost messages."""
-        if sequence is None:
-            return
         last = self._sequences.get(topic)
-        self._sequences[topic] = sequence
-        if last is None:
-            self._first_sequence[topic] = sequence
-            self.get_logger().info(f'first message on {topic} (sequence {sequence})')
-        # With several publishers the numbers interleave, so only a lone one is checked.
-        if (last is not None and sequence > last + 1
-                and self._recording[topic].get_publisher_count() == 1):
-            self._lost_gaps[topic] += sequence - last - 1
-            self.get_logger().error(f'{sequence - last - 1} messages lost on {topic} '
-                                    f'(sequence {last} then {sequence})')
+        for _, info in taken:
+            sequence = info.get('publication_sequence_number')
+            if sequence is None:
+                continue
+            if last is None:
+                self._first_sequence[topic] = sequence
+                self.get_logger().info(f'first message on {topic} (sequence {sequence})')
+            # With several publishers the numbers interleave, so only a lone one is checked.
+            elif (sequence > last + 1
+                  and self._recording[topic].get_publisher_count() == 1):
+                self._lost_gaps[topic] += sequence - last - 1
+                self.get_logger().error(f'{sequence - last - 1} messages lost on {topic} '
+                                        f'(sequence {last} then {sequence})')
+            last = sequence
+        if last is not None:
+            self._sequences[topic] = last
 
     def _fail(self, err: BagError) -> None:
         if self.failed is None:

@@ -160,6 +160,7 @@ from flapper_ros.core.parameters import (BY_NAME, CONFIG_FIELDS, FlapperConfig, 
                                          Parameter as Row, PARAMETERS, rod_config)
 from flapper_ros.core.stepper import SolverError, Stepper, Wrench
 from flapper_ros.core.urdf import DRIVE, hinge_names
+from flapper_ros.nodes.flow_control import RecorderGate, WAIT_POLL
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare_double_array,
                                                double_array, InOrderParameterService)
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
@@ -603,6 +604,8 @@ class SimNode(Node):
         self.create_service(Trigger, '~/step', self._on_step,
                             callback_group=ReentrantCallbackGroup())
         self._turns: list[Future] = []
+        # Unpaced, the recorders beside it bound how far ahead it may publish (see _tick).
+        self._gate = RecorderGate(self, self._on_recorder_progress)
         self._wake = self.create_guard_condition(self._on_wake)
         self._step_job: object | None = None
         # Messages of the steps taken, not yet published: (publisher, message) (see _flush).
@@ -834,6 +837,7 @@ class SimNode(Node):
         if wanted and self._clock_pub is None:
             self._clock_pub = self.create_publisher(ClockMsg, '/clock', DATA_QOS)
         elif not wanted and self._clock_pub is not None:
+            self._gate.forget(self._clock_pub)
             self.destroy_publisher(self._clock_pub)
             self._clock_pub = None
 
@@ -841,6 +845,7 @@ class SimNode(Node):
         self._flush()
         if self._clock_pub is not None:
             self._clock_pub.publish(self._messages.clock(self._clock_ns))
+            self._gate.count_one(self._clock_pub)
 
     # Stepping and publishing.
 
@@ -881,6 +886,12 @@ class SimNode(Node):
         pacer = self._pacer
         slipped = pacer.slipped
         due = pacer.due(start)
+        if self._settings.real_time_factor == 0.0:
+            # Unpaced: no further ahead of a recorder than its queues hold (flow_control).
+            due = self._gate.steps(due, self._every - self._index % self._every, self._every)
+            if due == 0:
+                self._rearm(WAIT_POLL)  # or sooner, when the recorder's progress comes
+                return
         if pacer.slipped > slipped:
             self.get_logger().warning(
                 f'cannot keep up with real_time_factor {self._settings.real_time_factor:g}: '
@@ -946,6 +957,12 @@ class SimNode(Node):
         # spun, stays still, and its ticks can be called by hand).
         self.destroy_timer(self._starter)
         self._alarm.start()
+
+    def _on_recorder_progress(self) -> None:
+        # In the executor's thread: a recorder the tick waits for has taken more.
+        with self._alarm.exclusive():
+            if self._running() and self._gate.waiting:
+                self._rearm(0.0)
 
     def _crashed(self, err: BaseException) -> None:
         # In the pacing thread.  A publish fails once a signal has shut the context down:
@@ -1065,9 +1082,11 @@ class SimNode(Node):
         outbox = self._outbox
         if self._batch_clock_ns is not None and self._clock_pub is not None:
             self._clock_pub.publish(self._messages.clock(self._batch_clock_ns))
+            self._gate.count_one(self._clock_pub)
         self._batch_clock_ns = None
         for publisher, message in outbox:
             publisher.publish(message)
+        self._gate.count(outbox)
         outbox.clear()
 
     def _set_fault(self, reason: str) -> None:
