@@ -286,7 +286,10 @@ def unpaced(rate: float, seconds: float, env, work: Path) -> Path:
     try:
         for topic in ('/joint_states', '/flapper_sim/thrust', '/clock'):
             wait_line(case.log, f'first message on {topic} ', case.proc, timeout=120)
-        wait_line(work / f'{name}_sim.log', 'is recording', sim, timeout=120)
+        try:
+            wait_line(work / f'{name}_sim.log', 'is recording', sim, timeout=30)
+        except SystemExit:
+            print('   (the sim never said it waits for the recorder: no flow control)')
         call_pause(env, False)
         wall0, cpu0 = time.monotonic(), cpu_seconds(case.proc.pid)
         sim_cpu0 = cpu_seconds(sim.pid)

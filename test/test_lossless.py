@@ -16,8 +16,8 @@
 Unpaced, the simulator never outruns a recorder; paced, nothing holds it back; none stalls it.
 
 Real processes through DDS: ``sim`` with ``real_time_factor`` 0 beside ``recorder`` (and a
-CPU-bound neighbour), for more messages per topic than the recorder's queue and the sim's
-history hold, so that without flow control the recorder would lose some.  The bag is counted
+CPU-bound neighbour), for many more messages per topic than the recorder's queues hold (made
+small), so that without flow control the recorder would lose some.  The bag is counted
 by every reader there is (mcap's, rosbags', ours: bag_readers.readers_agree), and its
 ``joint_states`` stamps lie on the publishing grid with none missing up to the sim's last
 ``/clock``.  A stand-in recorder (this test's node, on the progress topic) that never takes
@@ -49,9 +49,10 @@ from std_srvs.srv import SetBool
 
 NODE = '/flapper_sim'
 DEADLINE = 240.0
-# The recorder's queues and the sim's history hold 10000 messages per topic: a run of more
-# sets than that outruns a recorder that is not waited for.
-SETS = 12000
+# The recorder's queues, made small (--queue-depth): a run of many more sets than they hold
+# outruns a recorder that is not waited for, at once (the sim's history holds 10000).
+QUEUE = 200
+SETS = 4000
 
 
 class Probe:
@@ -144,7 +145,7 @@ def start_recording(spawn, probe: Probe, bag, rate: float, *recorder_args: str):
 def test_unpaced_recording_beside_a_busy_process_loses_nothing(spawn, probe, tmp_path, rate):
     spawn('python', '-c', 'while True: pass')  # killed by the fixture
     bag = tmp_path / 'bag'
-    recorder, sim = start_recording(spawn, probe, bag, rate)
+    recorder, sim = start_recording(spawn, probe, bag, rate, '--queue-depth', str(QUEUE))
     period = round(1e9 / rate)
     probe.pause(False)
     probe.spin_until(lambda: probe.clock_ns >= SETS * period, f'{SETS} sets of messages')
@@ -164,7 +165,7 @@ def test_unpaced_recording_beside_a_busy_process_loses_nothing(spawn, probe, tmp
         stamps.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
     # Every set from the recorder's first to the sim's last: none missing, none twice.
     assert stamps == list(range(stamps[0], probe.clock_ns + 1, period))
-    assert len(stamps) > 10000  # more than the queues hold
+    assert len(stamps) > 10 * QUEUE  # many times what the queues hold
     assert counts[f'{NODE}/thrust'] == counts['/joint_states']
     sim.send_signal(signal.SIGINT)
     assert sim.wait(timeout=DEADLINE) == 0
