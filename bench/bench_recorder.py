@@ -290,6 +290,7 @@ def unpaced(rate: float, seconds: float, env, work: Path) -> Path:
             wait_line(work / f'{name}_sim.log', 'is recording', sim, timeout=30)
         except SystemExit:
             print('   (the sim never said it waits for the recorder: no flow control)')
+        started_ns = time.time_ns()
         call_pause(env, False)
         wall0, cpu0 = time.monotonic(), cpu_seconds(case.proc.pid)
         sim_cpu0 = cpu_seconds(sim.pid)
@@ -313,14 +314,20 @@ def unpaced(rate: float, seconds: float, env, work: Path) -> Path:
         stamps.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
         times.append(message.log_time)
     on_grid = stamps == [stamps[0] + i * period for i in range(len(stamps))]
+    # What came in while the sim ran (the first message, its state at start, came before).
+    resumed = [t for t in times if t >= started_ns]
     data = sum(n for t, n in metadata.message_counts.items() if t in DATA_TOPICS)
-    span = (times[-1] - times[0]) / 1e9
+    rate_in = data / wall
     simulated = (stamps[-1] - stamps[0]) / 1e9
-    print(f'   {rate:6.0f} Hz: {data} messages of the data topics in {span:.1f} s, '
-          f'{data / span:.0f} msgs/s; {simulated:.1f} s simulated, {simulated / span:.1f}x '
+    print(f'   {rate:6.0f} Hz: {data} messages of the data topics in the {wall:.1f} s run, '
+          f'{rate_in:.0f} msgs/s; {simulated:.1f} s simulated, {simulated / wall:.1f}x '
           f'real time; lost {sum(lost.values())}; joint_states from stamp '
-          f'{stamps[0] / 1e9:g} s on the grid, none missing: {on_grid}; recorder '
-          f'{cpu:.2f} core, sim {sim_cpu:.2f} core (of the {wall:.1f} s run)')
+          f'{stamps[0] / 1e9:g} s on the grid, none missing: {on_grid} '
+          f'({len(resumed)} received during the run)')
+    # On a shared machine each process gets what the load leaves it: the messages per CPU
+    # second are what an idle core would sustain.
+    print(f'            recorder {cpu:.2f} core, {rate_in / max(cpu, 1e-9):.0f} msgs per CPU '
+          f'second; sim {sim_cpu:.2f} core')
     return bag
 
 
@@ -346,7 +353,7 @@ def stack_limit(bag: Path) -> None:
     writer.finish()
     bare = count / (time.perf_counter() - start)
     print(f'   mcap.writer.Writer.add_message: {bare:9.0f} msgs/s')
-    for kind in ('write', 'write_many'):
+    for kind in ('write', 'write_many')[:2 if hasattr(BagWriter, 'write_many') else 1]:
         target = BagWriter(bag.parent / f'{bag.name}_{kind}', chunk_interval=1.0)
         target.create()
         for topic in metadata.topics:
