@@ -700,7 +700,7 @@ def test_a_long_step_call_leaves_the_services_responsive(spawn, probe):
     assert probe.trigger('reset').success
     response = probe.spin_until(stepping.done) and stepping.result()
     assert not response.success
-    assert re.match(r'advanced \d+ of 1000000 steps .*stopped by ~/reset', response.message)
+    assert re.match(r'advanced \d+ of 1000000 steps .*stopped by a reset', response.message)
     # A count spanning several slices runs to the end and answers then.
     assert probe.set_parameter('step_count', 20_000).successful
     response = probe.trigger('step')

@@ -163,6 +163,7 @@ from flapper_ros.core.urdf import DRIVE, hinge_names
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare_double_array,
                                                double_array, InOrderParameterService)
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
+from flapper_ros.nodes.sim_control import serve_simulation_interfaces
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
 from geometry_msgs.msg import WrenchStamped
@@ -635,6 +636,8 @@ class SimNode(Node):
         self._publish_parameters()
         self._publish_state()
         self._log_config()
+        # The simulation_interfaces standard, on ~/pause, ~/step and ~/reset (sim_control.py).
+        self._simulation = serve_simulation_interfaces(self)
 
     # Parameters: integers coerced (pre-set), validated (on-set), applied (post-set).
 
@@ -1135,8 +1138,6 @@ class SimNode(Node):
         return response
 
     async def _on_step(self, request: Trigger.Request, response: Trigger.Response):
-        # A coroutine: between slices of STEP_SLICE wall seconds the executor serves the
-        # parameter services, ~/pause and ~/reset; the response goes out when all are done.
         if self._running():
             response.success = False
             response.message = '~/step works only while paused: call ~/pause with true first'
@@ -1145,14 +1146,36 @@ class SimNode(Node):
             response.success = False
             response.message = 'a ~/step call is still running; wait for its answer'
             return response
-        job = self._step_job = object()
         count = self._settings.step_count
+        done, response.message = await self.step_paused(count)
+        response.success = done == count
+        return response
+
+    async def step_paused(self, count: int, each: Callable[[int], None] | None = None,
+                          cancelled: Callable[[], bool] | None = None) -> tuple[int, str]:
+        """
+        While paused, take ``count`` steps, publishing as running would; (taken, message).
+
+        A coroutine: between slices of STEP_SLICE wall seconds the executor serves the
+        parameter services, ~/pause and ~/reset (which stop it); it returns when all are
+        done.  ``each(taken)`` is called after every step (steps one at a time then), and
+        ``cancelled()`` after every slice, which stops the stepping when true.
+        """
+        job = self._step_job = object()
         done = 0
         interrupted = ''
         try:
             while done < count and self._fault is None:
                 with self._alarm.exclusive():
-                    done += self._take(count - done, time.monotonic() + STEP_SLICE)
+                    deadline = time.monotonic() + STEP_SLICE
+                    if each is None:
+                        done += self._take(count - done, deadline)
+                    while each is not None and done < count and self._fault is None:
+                        done += self._take(1, deadline)
+                        self._flush()
+                        each(done)
+                        if time.monotonic() > deadline:
+                            break
                     self._flush()
                 if done < count and self._fault is None:
                     await self._next_turn()
@@ -1160,18 +1183,20 @@ class SimNode(Node):
                         interrupted = ': stopped, the node was resumed'
                         break
                     if self._step_job is not job:
-                        interrupted = ': stopped by ~/reset'
+                        interrupted = ': stopped by a reset'
+                        break
+                    if cancelled is not None and cancelled():
+                        interrupted = ': cancelled'
                         break
         finally:
             if self._step_job is job:
                 self._step_job = None
         with self._alarm.exclusive():
             self._publish_clock()
-            response.message = f'advanced {done} of {count} steps to {self._when()}{interrupted}'
-        response.success = done == count
+            message = f'advanced {done} of {count} steps to {self._when()}{interrupted}'
         if self._fault is not None:
-            response.message += f': {self._fault}'
-        return response
+            message += f': {self._fault}'
+        return done, message
 
     async def _next_turn(self) -> None:
         """Hand the executor back until it has looked at everything else once."""
