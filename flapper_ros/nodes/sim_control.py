@@ -51,7 +51,12 @@ from typing import Any, TYPE_CHECKING
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
+from rclpy.qos import QoSProfile
 from std_srvs.srv import SetBool, Trigger
+
+# Feedback after every step comes faster than a client in Python takes it: the writer keeps
+# the last 1000 (the standard's default, 10, drops what a slow reader has not acknowledged).
+FEEDBACK_QOS = QoSProfile(depth=1000)
 
 if TYPE_CHECKING:
     from flapper_ros.nodes.sim import SimNode
@@ -101,7 +106,8 @@ class SimulationControl:
         self._action = ActionServer(node, action.SimulateSteps, '~/simulate_steps',
                                     execute_callback=self._execute_steps,
                                     cancel_callback=lambda _goal: CancelResponse.ACCEPT,
-                                    callback_group=stepping)
+                                    callback_group=stepping,
+                                    feedback_pub_qos_profile=FEEDBACK_QOS)
 
     def features(self) -> list[int]:
         """Return what works here, as ``SimulatorFeatures`` values (each tested)."""
@@ -124,9 +130,9 @@ class SimulationControl:
         self._stopped_at = None
         return state.STATE_PAUSED
 
-    def _result(self, result: Any, code: int, message: str = '') -> Any:
+    @staticmethod
+    def _result(result: Any, code: int, message: str = '') -> None:
         result.result, result.error_message = code, message
-        return result
 
     # Services.
 
@@ -147,7 +153,8 @@ class SimulationControl:
         return response
 
     def _on_set_state(self, request: Any, response: Any) -> Any:
-        node, state, srv = self._node, self._msg.SimulationState, self._srv.SetSimulationState
+        node, state = self._node, self._msg.SimulationState
+        srv = self._srv.SetSimulationState.Response  # its own result codes
         result, ok = response.result, self._msg.Result.RESULT_OK
         target = request.state.state
         with node._alarm.exclusive():
@@ -194,24 +201,26 @@ class SimulationControl:
         self._node.context.try_shutdown()
 
     def _on_reset(self, request: Any, response: Any) -> Any:
-        scopes = self._srv.ResetSimulation
+        scopes = self._srv.ResetSimulation.Request
         scope, result = request.scope, response.result
         if scope not in (scopes.SCOPE_DEFAULT, scopes.SCOPE_ALL, scopes.SCOPE_STATE):
             unsupported = [name for name in ('SCOPE_TIME', 'SCOPE_SPAWNED')
                            if scope & getattr(scopes, name)]
-            return self._result(response.result, self._msg.Result.RESULT_FEATURE_UNSUPPORTED,
-                                f'scope {scope} ({", ".join(unsupported) or "unknown bits"}): '
-                                'only SCOPE_STATE, SCOPE_DEFAULT or SCOPE_ALL; /clock never '
-                                'goes back and nothing is spawned here')
+            self._result(result, self._msg.Result.RESULT_FEATURE_UNSUPPORTED,
+                         f'scope {scope} ({", ".join(unsupported) or "unknown bits"}): '
+                         'only SCOPE_STATE, SCOPE_DEFAULT or SCOPE_ALL; /clock never goes back '
+                         'and nothing is spawned here')
+            return response
         node = self._node
         stopped = self.state() == self._msg.SimulationState.STATE_STOPPED
         answer = node._on_reset(Trigger.Request(), Trigger.Response())
         if not answer.success:
-            return self._result(result, self._msg.Result.RESULT_OPERATION_FAILED,
-                                answer.message)
+            self._result(result, self._msg.Result.RESULT_OPERATION_FAILED, answer.message)
+            return response
         if stopped:
             self._stopped_at = node._clock_ns  # still at a reset state
-        return self._result(result, self._msg.Result.RESULT_OK)
+        self._result(result, self._msg.Result.RESULT_OK)
+        return response
 
     def _refusal(self) -> str | None:
         """Return why stepping cannot start now, or None."""
@@ -230,7 +239,8 @@ class SimulationControl:
         failed = self._msg.Result.RESULT_OPERATION_FAILED
         refusal = self._refusal()
         if refusal is not None:
-            return self._result(response.result, failed, refusal)
+            self._result(response.result, failed, refusal)
+            return response
         done, message = await self._node.step_paused(request.steps)
         self._result(response.result, self._msg.Result.RESULT_OK if done == request.steps
                      else failed, '' if done == request.steps else message)
