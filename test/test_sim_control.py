@@ -25,23 +25,22 @@ test here exercises.
 from __future__ import annotations
 
 import re
-import time
 from typing import Any
 
 import pytest
-from rclpy.qos import QoSProfile
-from test_sim_node import FAST, nanoseconds, NODE, Probe, start, when
 
 SimulationState = pytest.importorskip(
     'simulation_interfaces.msg', reason='simulation_interfaces is not importable here '
     '(pip install -r requirements.txt builds it)').SimulationState
 from rclpy.action import ActionClient  # noqa: E402 (after the skip)
 from rclpy.action.client import GoalStatus  # noqa: E402
+from rclpy.qos import QoSProfile  # noqa: E402
 from simulation_interfaces.action import SimulateSteps  # noqa: E402
 from simulation_interfaces.msg import Result, SimulatorFeatures  # noqa: E402
 from simulation_interfaces.srv import (  # noqa: E402
     GetSimulationState, GetSimulatorFeatures, ResetSimulation, SetSimulationState,
     StepSimulation)
+from test_sim_node import FAST, nanoseconds, NODE, Probe, start, when  # noqa: E402
 
 # One message (and /clock) per step of 1 ms: a step shows as one stamp.
 EVERY_STEP = ('-p', 'time_step:=0.001', '-p', 'publish_rate:=1000.0')

@@ -54,12 +54,12 @@ from rclpy.clock import Clock, ClockType
 from rclpy.qos import QoSProfile
 from std_srvs.srv import SetBool, Trigger
 
+if TYPE_CHECKING:
+    from flapper_ros.nodes.sim import SimNode
+
 # Feedback after every step comes faster than a client in Python takes it: the writer keeps
 # the last 1000 (the standard's default, 10, drops what a slow reader has not acknowledged).
 FEEDBACK_QOS = QoSProfile(depth=1000)
-
-if TYPE_CHECKING:
-    from flapper_ros.nodes.sim import SimNode
 
 # After answering QUITTING, the node waits this long [wall s] before it stops, so that the
 # answer leaves before the process does.
