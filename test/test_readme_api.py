@@ -16,13 +16,14 @@
 The README's node API against its sources: the parameter table, and the running node's graph.
 
 The parameters section must be what :func:`markdown_table` renders from the table the node
-declares.  The topics and services sections must list exactly what a running ``sim`` offers
-on the ROS graph, with the same types (the node's standard ``/rosout``,
+declares.  The topics, services and actions sections must list exactly what a running ``sim``
+offers on the ROS graph, with the same types (the node's standard ``/rosout``,
 ``/parameter_events`` and parameter services aside).
 """
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 import re
 
@@ -71,14 +72,28 @@ def test_readme_topics_and_services_are_the_running_nodes(spawn, probe):
     name, namespace = NODE.rsplit('/', 1)[1], '/'
 
     def graph(names_and_types) -> dict[str, str]:
-        return {topic: types[0] for topic, types in names_and_types if topic not in STANDARD}
+        # An action is topics and services under NAME/_action/: the README lists NAME.
+        return {topic: types[0] for topic, types in names_and_types
+                if topic not in STANDARD and '/_action/' not in topic}
+
+    def actions(names_and_types) -> dict[str, str]:
+        return {topic.split('/_action/')[0]: types[0].removesuffix('_FeedbackMessage')
+                for topic, types in names_and_types if topic.endswith('/_action/feedback')}
 
     def offered() -> tuple[dict[str, str], ...]:
-        return (graph(node.get_publisher_names_and_types_by_node(name, namespace)),
+        published = node.get_publisher_names_and_types_by_node(name, namespace)
+        return (graph(published),
                 graph(node.get_subscriber_names_and_types_by_node(name, namespace)),
-                graph(node.get_service_names_and_types_by_node(name, namespace)))
+                graph(node.get_service_names_and_types_by_node(name, namespace)),
+                actions(published))
 
-    documented = (rows('Published topics'), rows('Subscribed topics'), rows('Services'))
+    documented = (rows('Published topics'), rows('Subscribed topics'), rows('Services'),
+                  rows('Actions'))
+    if importlib.util.find_spec('simulation_interfaces') is None:
+        # The node runs without them (and says so); the README still documents them.
+        documented = tuple({n: t for n, t in table.items()
+                            if not t.startswith('simulation_interfaces/')}
+                           for table in documented)
     assert '/joint_states' in documented[0] and f'{NODE}/reset' in documented[2]
     # Discovery fills the graph in over time: wait for it to match, then show any difference.
     try:

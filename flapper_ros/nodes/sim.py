@@ -95,7 +95,9 @@ Services: ``~/reset`` (``std_srvs/Trigger``) puts the flapper back at time 0 and
 resumes (false); ``~/step`` (``std_srvs/Trigger``), while paused, advances ``step_count``
 integration steps (an integer parameter), publishing as running would; it runs in slices of
 at most 0.05 wall s, between which the executor serves everything else (a ``~/reset``
-stops it), and answers when done.
+stops it), and answers when done.  The same, as the ``simulation_interfaces`` standard
+names it (``~/set_simulation_state``, ``~/step_simulation``, ``~/simulate_steps`` ...), is
+:mod:`flapper_ros.nodes.sim_control`.
 
 Time: simulated time advances only in whole steps of ``time_step``, so equal parameters give
 equal published sequences.  ``real_time_factor`` 1 follows the wall clock, >1 runs faster, 0
