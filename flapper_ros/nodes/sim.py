@@ -99,7 +99,9 @@ Services: ``~/reset`` (``std_srvs/Trigger``) puts the flapper back at time 0 and
 resumes (false); ``~/step`` (``std_srvs/Trigger``), while paused, advances ``step_count``
 integration steps (an integer parameter), publishing as running would; it runs in slices of
 at most 0.05 wall s, between which the executor serves everything else (a ``~/reset``
-stops it), and answers when done.
+stops it), and answers when done.  The same, as the ``simulation_interfaces`` standard
+names it (``~/set_simulation_state``, ``~/step_simulation``, ``~/simulate_steps`` ...), is
+:mod:`flapper_ros.nodes.sim_control`.
 
 Time: simulated time advances only in whole steps of ``time_step``, so equal parameters give
 equal published sequences.  ``real_time_factor`` 1 follows the wall clock, >1 runs faster, 0
@@ -170,6 +172,7 @@ from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare
                                                double_array, InOrderParameterService)
 from flapper_ros.nodes.run_identity import declare_run_identity
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
+from flapper_ros.nodes.sim_control import serve_simulation_interfaces
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
 from flapper_ros.nodes.start_hold import (parse_wait_for, StartHold, StartHoldError,
@@ -661,6 +664,8 @@ class SimNode(Node):
         self._publish_parameters()
         self._publish_state()
         self._log_config()
+        # The simulation_interfaces standard, on ~/pause, ~/step and ~/reset (sim_control.py).
+        self._simulation = serve_simulation_interfaces(self)
 
     # Parameters: integers coerced (pre-set), validated (on-set), applied (post-set).
 
@@ -1223,8 +1228,6 @@ class SimNode(Node):
         return response
 
     async def _on_step(self, request: Trigger.Request, response: Trigger.Response):
-        # A coroutine: between slices of STEP_SLICE wall seconds the executor serves the
-        # parameter services, ~/pause and ~/reset; the response goes out when all are done.
         if self._running():
             response.success = False
             response.message = '~/step works only while paused: call ~/pause with true first'
@@ -1237,14 +1240,36 @@ class SimNode(Node):
             response.success = False
             response.message = 'a ~/step call is still running; wait for its answer'
             return response
-        job = self._step_job = object()
         count = self._settings.step_count
+        done, response.message = await self.step_paused(count)
+        response.success = done == count
+        return response
+
+    async def step_paused(self, count: int, each: Callable[[int], None] | None = None,
+                          cancelled: Callable[[], bool] | None = None) -> tuple[int, str]:
+        """
+        While paused, take ``count`` steps, publishing as running would; (taken, message).
+
+        A coroutine: between slices of STEP_SLICE wall seconds the executor serves the
+        parameter services, ~/pause and ~/reset (which stop it); it returns when all are
+        done.  ``each(taken)`` is called after every step (steps one at a time then), and
+        ``cancelled()`` after every slice, which stops the stepping when true.
+        """
+        job = self._step_job = object()
         done = 0
         interrupted = ''
         try:
             while done < count and self._fault is None:
                 with self._alarm.exclusive():
-                    done += self._take(count - done, time.monotonic() + STEP_SLICE)
+                    deadline = time.monotonic() + STEP_SLICE
+                    if each is None:
+                        done += self._take(count - done, deadline)
+                    while each is not None and done < count and self._fault is None:
+                        done += self._take(1, deadline)
+                        self._flush()
+                        each(done)
+                        if time.monotonic() > deadline:
+                            break
                     self._flush()
                 if done < count and self._fault is None:
                     await self._next_turn()
@@ -1252,18 +1277,20 @@ class SimNode(Node):
                         interrupted = ': stopped, the node was resumed'
                         break
                     if self._step_job is not job:
-                        interrupted = ': stopped by ~/reset'
+                        interrupted = ': stopped by a reset'
+                        break
+                    if cancelled is not None and cancelled():
+                        interrupted = ': cancelled'
                         break
         finally:
             if self._step_job is job:
                 self._step_job = None
         with self._alarm.exclusive():
             self._publish_clock()
-            response.message = f'advanced {done} of {count} steps to {self._when()}{interrupted}'
-        response.success = done == count
+            message = f'advanced {done} of {count} steps to {self._when()}{interrupted}'
         if self._fault is not None:
-            response.message += f': {self._fault}'
-        return response
+            message += f': {self._fault}'
+        return done, message
 
     async def _next_turn(self) -> None:
         """Hand the executor back until it has looked at everything else once."""
