@@ -92,6 +92,7 @@ setup(
             'analyze = flapper_ros.cli.analyze:main',
             'replay = flapper_ros.cli.main:replay',
             'optimizer = flapper_ros.cli.main:optimizer',
+            'drive_sine = flapper_ros.cli.main:drive_sine',
         ],
     },
 )

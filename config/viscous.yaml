@@ -20,6 +20,7 @@
     initial_angle: 0.0           # rad, theta at start and on reset
     waveform: sine               # sine | triangle | tanh (tanh(S sin)/tanh(S))
     waveform_shape: 4.0          # S of the tanh waveform (0: the sine); unused otherwise
+    drive_source: waveform       # waveform | command (follow ~/joint_commands)
     links: 1                     # rigid links; N > 1: a chain of N links of L/N
     stiffness_profile: []        # factor of each spring on the uniform one; []: uniform
     time_step: 0.001             # s of simulated time per integration step

@@ -20,7 +20,9 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
 
 - Time is the messages' ``header.stamp`` (the simulation clock), never the receive time.
 - Periods: by default (``periods='auto'``) the actuation periods end where the simulator
-  stamped its ``~/mean_thrust`` messages, i.e. where the actuation phase wraps to 0; without
+  stamped its ``~/mean_thrust`` messages, i.e. where the actuation phase wraps to 0 (with
+  ``drive_source`` command, at the drive's upward zero crossings of ``y``, the cycles of
+  :mod:`flapper_ros.core.commanded`: the analysis is the same, with no model value); without
   that topic, at the upward zero crossings of the hinge angle theta in ``joint_states``
   (``hinge``; of an N-link flapper ``hinge_0``, the angle of the link at the driven end)
   (linear interpolation between samples, armed only once theta went below -10 % of the last
@@ -1194,6 +1196,8 @@ def _check_settling(segment: Segment, settle_tol: float) -> None:
     """Warn if the transient outlasted the model's own settling from rest (plus 2 periods)."""
     if segment.config is None or segment.unexplained or segment.parameters.get('links', 1) > 1:
         return  # the chain's settling from rest is not modelled
+    if segment.parameters.get('drive_source', 'waveform') == 'command':
+        return  # nor a commanded drive's
     straddling = sum(1 for p in segment.periods if p.start < segment.t_start)
     transient = segment.transient - straddling
     settling = _model_settling(segment.config, settle_tol)
@@ -1283,6 +1287,11 @@ def _model(segment: Segment) -> None:
         segment.model_error = f'the parameters do not make a flapper: {err}'
         return
     segment.config = config
+    if segment.parameters.get('drive_source', 'waveform') == 'command':
+        # The drive followed commands: the core's waveform prediction is not for that motion.
+        segment.model_error = ('a commanded drive (drive_source command): the model predicts '
+                               'the waveform run, not the commanded motion')
+        return
     key = (config, links, profile if links > 1 else ())
     if key not in _MODEL_CACHE:
         try:

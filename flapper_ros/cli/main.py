@@ -39,6 +39,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'figures': ('flapper_ros.cli.figures', "regenerate the paper's figures"),
     'sweep': ('flapper_ros.cli.sweep', 'mean thrust over a parameter grid'),
     'optimize': ('flapper_ros.nodes.optimizer', 'tune a parameter online for the most thrust'),
+    'drive-sine': ('flapper_ros.nodes.drive_sine',
+                   'stream a sine drive command to the sim (drive_source command)'),
     'demo': ('flapper_ros.cli.demo', 'simulate, record and analyse in one go'),
     'urdf': ('flapper_ros.core.urdf', 'print the URDF of the flapper (--links N: N links)'),
 }
@@ -57,6 +59,7 @@ EXECUTABLES: dict[str, str] = {
     'recorder': 'flapper_ros.nodes.recorder',
     'replay': 'flapper_ros.nodes.replay',
     'optimizer': 'flapper_ros.nodes.optimizer',
+    'drive_sine': 'flapper_ros.nodes.drive_sine',
 }
 
 
@@ -119,6 +122,11 @@ def replay() -> int | None:
 def optimizer() -> int | None:
     """Run the ``optimizer`` executable."""
     return run_guarded('optimizer', EXECUTABLES['optimizer'], None)
+
+
+def drive_sine() -> int | None:
+    """Run the ``drive_sine`` executable, the example controller."""
+    return run_guarded('drive_sine', EXECUTABLES['drive_sine'], None)
 
 
 if __name__ == '__main__':

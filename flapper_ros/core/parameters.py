@@ -44,6 +44,8 @@ K_MAX = 1e12
 # Most links the sim runs, and the largest factor of a stiffness profile.
 MAX_SIM_LINKS = 50
 PROFILE_MAX = 1e6
+# What moves the driven end: the waveform, or commanded samples.
+DRIVE_SOURCES = ('waveform', 'command')
 
 
 @dataclass(frozen=True)
@@ -200,6 +202,12 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter('stiffness_profile', [], '',
               'Factor of each spring on the uniform one, one per link (spring 0 at the driven '
               'end); empty: uniform.', 0.0, PROFILE_MAX, True, physical=False),
+    # What moves the driven end (flapper_ros.core.commanded for the commands; one link).
+    Parameter('drive_source', 'waveform', '',
+              'What moves the driven end: waveform (amplitude, frequency, waveform) or command '
+              '(the drive joint of sensor_msgs/JointState on ~/joint_commands, within the '
+              'travel +-amplitude and the waveform\'s peak velocity; one link only).',
+              choices=DRIVE_SOURCES, physical=False),
     # Stamps are whole nanoseconds: from 1 us on, rounding each stamp costs < 1e-3 of a step.
     Parameter('time_step', 1e-3, 's', 'Integration step of simulated time.', 1e-6, 1.0,
               physical=False),
@@ -358,7 +366,9 @@ CONFIG_FIELDS: tuple[str, ...] = tuple(p.name for p in PARAMETERS if p.physical)
 # The shape of the chain beside FlapperConfig (flapper_ros.core.chain); with CONFIG_FIELDS,
 # every parameter the motion depends on.
 CHAIN_FIELDS: tuple[str, ...] = ('links', 'stiffness_profile')
-MODEL_FIELDS: tuple[str, ...] = CONFIG_FIELDS + CHAIN_FIELDS
+# And what moves the driven end.
+DRIVE_FIELDS: tuple[str, ...] = ('drive_source',)
+MODEL_FIELDS: tuple[str, ...] = CONFIG_FIELDS + CHAIN_FIELDS + DRIVE_FIELDS
 
 
 def rod_config(config: FlapperConfig, stiffness_profile: tuple[float, ...]) -> FlapperConfig:

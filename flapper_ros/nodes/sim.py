@@ -160,6 +160,7 @@ from typing import Any, Callable, Iterator
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flapper_ros.core import chain_kernels
 from flapper_ros.core.chain import ChainStepper, config_chain
+from flapper_ros.core.commanded import CommandedStepper
 from flapper_ros.core.jit import compiled
 from flapper_ros.core.medium import Medium
 from flapper_ros.core.parameter_batch import BatchVerdict, judge_batch
@@ -167,6 +168,7 @@ from flapper_ros.core.parameters import (BY_NAME, CONFIG_FIELDS, FlapperConfig, 
                                          Parameter as Row, PARAMETERS, rod_config)
 from flapper_ros.core.stepper import SolverError, Stepper, Wrench
 from flapper_ros.core.urdf import DRIVE, hinge_names
+from flapper_ros.nodes.drive_commands import drive_diagnostics, DriveCommands
 from flapper_ros.nodes.flow_control import RecorderGate, WAIT_POLL
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare_double_array,
                                                double_array, InOrderParameterService)
@@ -197,8 +199,9 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
-# The physics the node steps: the one-link core for links = 1, the chain's for more.
-AnyStepper = Stepper | ChainStepper
+# The physics the node steps: the one-link core for links = 1, the chain's for more, the
+# commanded drive's for drive_source command.
+AnyStepper = Stepper | ChainStepper | CommandedStepper
 
 NODE_NAME = 'flapper_sim'
 # Longest a timer tick integrates before it lets the executor serve services [wall s].
@@ -261,6 +264,7 @@ class SimSettings:
     publish_clock: bool
     links: int
     stiffness_profile: tuple[float, ...]
+    drive_source: str
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> SimSettings:
@@ -307,6 +311,9 @@ class SimSettings:
         if links == 1:
             rod_config(config, profile)
             return
+        if self.drive_source == 'command':
+            raise ValueError(f'drive_source command needs links = 1 (the chain core drives '
+                             f'only the sine), got links={links}')
         if config.waveform != 'sine':
             raise ValueError(f'links > 1 needs waveform sine (the chain core drives no other), '
                              f'got links={links} and waveform={config.waveform!r}')
@@ -319,8 +326,8 @@ class SimSettings:
 
     @property
     def model(self) -> tuple[FlapperConfig, int, tuple[float, ...]]:
-        """Return what the stepper integrates: the physics and the chain's shape."""
-        return self.config, self.links, self.stiffness_profile
+        """Return what the stepper integrates: the physics, the chain's shape, the drive."""
+        return self.config, self.links, self.stiffness_profile, self.drive_source
 
     def stepper(self) -> AnyStepper:
         """
@@ -329,7 +336,8 @@ class SimSettings:
         :raises SolverError: if the chain's core finds no state to start from.
         """
         if self.links == 1:
-            return Stepper(rod_config(self.config, self.stiffness_profile))
+            rod = rod_config(self.config, self.stiffness_profile)
+            return CommandedStepper(rod) if self.drive_source == 'command' else Stepper(rod)
         return ChainStepper(self.config, self.links, self.stiffness_profile or None)
 
     def runs_in(self, stepper: AnyStepper) -> bool:
@@ -337,7 +345,9 @@ class SimSettings:
         if isinstance(stepper, ChainStepper):
             return stepper.links == self.links and stepper.config == self.config
         rod = rod_config(self.config, self.stiffness_profile)
-        return self.links == 1 and stepper.config == rod
+        commanded = isinstance(stepper, CommandedStepper)
+        return (self.links == 1 and stepper.config == rod
+                and commanded == (self.drive_source == 'command'))
 
     def reconfigure(self, stepper: AnyStepper) -> None:
         """Put these settings in force in ``stepper``, which has ``links`` links already."""
@@ -619,6 +629,7 @@ class SimNode(Node):
                                                      PARAMETERS_QOS)
         for name in ('amplitude', 'stiffness'):
             self.create_subscription(Float64, f'~/{name}_cmd', self._command(name), 10)
+        self._drive_commands = DriveCommands(self, self._offer_drive)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/pause', self._on_pause)
         # ~/step runs as a coroutine that hands the executor back between slices.  A running
@@ -789,7 +800,8 @@ class SimNode(Node):
         :raises SolverError: if the core finds no state to start that chain from.
         """
         model = settings.model
-        if settings.links == self._settings.links or (
+        if (settings.links, settings.drive_source) == (
+                self._settings.links, self._settings.drive_source) or (
                 self._built is not None and self._built[0] == model):
             return
         stepper = self._new_stepper(settings)
@@ -813,7 +825,7 @@ class SimNode(Node):
         """Put accepted, consistent settings in force from the next step on."""
         old = self._settings
         self._settings = new
-        if new.links != old.links:
+        if (new.links, new.drive_source) != (old.links, old.drive_source):
             self._restart(old.links)
         elif new.model != self._model:
             try:
@@ -841,6 +853,18 @@ class SimNode(Node):
                                           throttle_duration_sec=1.0)
         return on_command
 
+    @exclusive
+    def _offer_drive(self, stamp_ns: int | None, position: float,
+                     velocity: float | None) -> str | None:
+        """Pass a ``~/joint_commands`` sample to a commanded stepper, its stamp in its time."""
+        stepper = self._stepper
+        if not isinstance(stepper, CommandedStepper):
+            return 'drive_source is waveform: set drive_source command to follow commands'
+        # The stepper's time is the clock's since the last reset (or restart).
+        stamp = None if stamp_ns is None else (
+            (stamp_ns - self._clock_ns) / NS_PER_S + stepper.time)
+        return stepper.offer(stamp, position, velocity)
+
     def _restart(self, old_links: int) -> None:
         """
         Start the flapper of a new number of links afresh, as ~/reset does; the clock goes on.
@@ -864,8 +888,9 @@ class SimNode(Node):
         self._index = 0
         self._periods = self._stepper.periods
         self._fault = None  # as after ~/reset
-        self.get_logger().info(f'links {old_links} -> {new.links}: the flapper restarts from '
-                               f'its initial state, {self._when()}')
+        self.get_logger().info(f'links {old_links} -> {new.links}, drive_source '
+                               f'{new.drive_source}: the flapper restarts from its initial '
+                               f'state, {self._when()}')
         self._log_config()
         # Building it may have taken a while: pacing starts again, nothing to catch up.
         self._resume_timer()
@@ -1058,7 +1083,7 @@ class SimNode(Node):
         stepper, every = self._stepper, self._every
         before = stepper.steps
         try:
-            if isinstance(stepper, Stepper):
+            if isinstance(stepper, (Stepper, CommandedStepper)):
                 stepper.advance(self._step_s, min(limit, every - self._index % every))
             else:
                 stepper.step(self._step_s)
@@ -1368,6 +1393,7 @@ class SimNode(Node):
             'steps': stepper.steps,
             'solver iterations': stepper.solver_iterations,
             'solver failures': stepper.failures,
+            **drive_diagnostics(stepper, settings.drive_source, self._drive_commands.malformed),
         }
         self._diag_pub.publish(diagnostics(stamp(self._clock_ns), settings.frame_id,
                                            f'{NODE_NAME}: simulation',
@@ -1395,7 +1421,7 @@ def joint_values(stepper: AnyStepper
     its rate [m/s], and the actuator's force along y [N], which the massless rod or chain
     makes equal and opposite to the medium's ``force_y``.
     """
-    if isinstance(stepper, Stepper):
+    if isinstance(stepper, (Stepper, CommandedStepper)):
         theta, theta_dot, position, velocity, torque, wrench = stepper.sample()
         return [theta, position], [theta_dot, velocity], [torque, -wrench.force_y], wrench
     wrench = stepper.wrench()
