@@ -40,7 +40,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -53,7 +53,8 @@ PARAMETERS: tuple[tuple[str, Any, str, float, float], ...] = (
      0.0, 1e3),
     ('frequency', 1.0, 'Frequency of the sine [Hz].', 1e-6, 1e4),
     ('sample_rate', 200.0, 'Samples per second of simulated time [Hz].', 1.0, 1e5),
-    ('lead', 0.1, 'How far ahead of /clock each sample is sent [s of simulated time].',
+    ('lead', 1.0, 'How far ahead of /clock each sample is sent [s of simulated time]: '
+     'a stall of the controller shorter than this leaves the drive on time.',
      0.0, 10.0),
 )
 
@@ -72,7 +73,10 @@ class DriveSine(Node):
                                ParameterDescriptor(description='Where the commands go.'))
         topic = self.get_parameter('topic').value
         self._pub = self.create_publisher(JointState, topic, QoSProfile(depth=1000))
-        self.create_subscription(Clock, '/clock', self._on_clock, QoSProfile(depth=10))
+        # Transient local: the clock of a sim paused at its start arrives too, so the first
+        # lead's samples are there before it runs.
+        self.create_subscription(Clock, '/clock', self._on_clock, QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self._next: int | None = None      # index of the next sample
         self._t0 = 0.0                     # time of the first sample [s]
         self.sent = 0
@@ -84,9 +88,9 @@ class DriveSine(Node):
     def _on_clock(self, msg: Clock) -> None:
         now = msg.clock.sec + msg.clock.nanosec / NS_PER_S
         rate, lead = self._value('sample_rate'), self._value('lead')
-        if self._next is None or now + lead < self._next / rate - 1.0:
+        if self._next is None or now + lead < self._next / rate - 1.0 - lead:
             # First clock, or the clock went back (a replay looped): start afresh after it.
-            self._next = math.floor((now + lead) * rate) + 1
+            self._next = math.floor(now * rate) + 1
             self._t0 = self._next / rate
         while self._next / rate <= now + lead:
             t = self._next / rate
