@@ -42,9 +42,10 @@ simulated time, with or without a velocity:
   says why): a position or velocity not finite, a position beyond the travel
   ``+-amplitude``, a velocity beyond the velocity limit, a stamp not after the previous
   sample's, or a path to it from the previous sample (still ahead) faster than the velocity
-  limit (by more than :data:`SPEED_SLACK`, the interpolation's overshoot): a jump.  The velocity limit is what a
-  waveform run at this amplitude and frequency reaches, so it keeps every step within the
-  step rule the waveform's time step is validated against.
+  limit (by more than :data:`SPEED_SLACK`, the interpolation's overshoot): a jump.  The
+  velocity limit is what a waveform run at this amplitude and frequency reaches, so it
+  keeps every step within the step rule the waveform's time step is validated against
+  (the driven end moving at most one rod length a step).
 
 Cycles: with no waveform period, a period ends at each upward zero crossing of ``y`` (armed
 once ``y`` went below ``-ARM_FRACTION`` of the amplitude), located on the path and ending a
@@ -204,7 +205,7 @@ class DrivePath:
 
     @property
     def delay(self) -> float:
-        """The delay [s] added to the stream's stamps (late samples), 0 for a punctual one."""
+        """Return the delay [s] added to the stream's stamps (late samples), 0 if punctual."""
         return self._delay
 
     def at(self, t: float) -> tuple[float, float]:
@@ -218,7 +219,7 @@ class DrivePath:
 
     def knots_between(self, t0: float, t1: float) -> list[float]:
         """Return the knot times in ``(t0, t1)`` and the velocity roots in that span."""
-        cuts = []
+        cuts: list[float] = []
         a = self._base
         for b in self._ahead:
             if b.time > t0 and a.time < t1:
@@ -270,7 +271,7 @@ class DrivePath:
         if not math.isfinite(stamped):
             return f'stamp not finite: {stamp!r}'
         if self._stamp is not None and stamped <= self._stamp:
-            return (f'stamp {stamped:.9g} s not after the previous command\'s '
+            return (f'stamp {stamped:.9g} s not after the previous command at '
                     f'{self._stamp:.9g} s')
         if len(self._ahead) >= MAX_KNOTS:
             return f'{MAX_KNOTS} commands ahead of the simulation already'

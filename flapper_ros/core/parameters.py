@@ -206,7 +206,7 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter('drive_source', 'waveform', '',
               'What moves the driven end: waveform (amplitude, frequency, waveform) or command '
               '(the drive joint of sensor_msgs/JointState on ~/joint_commands, within the '
-              'travel +-amplitude and the waveform\'s peak velocity; one link only).',
+              'travel +-amplitude and the peak velocity of the waveform; one link only).',
               choices=DRIVE_SOURCES, physical=False),
     # Stamps are whole nanoseconds: from 1 us on, rounding each stamp costs < 1e-3 of a step.
     Parameter('time_step', 1e-3, 's', 'Integration step of simulated time.', 1e-6, 1.0,

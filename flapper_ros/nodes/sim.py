@@ -325,7 +325,7 @@ class SimSettings:
         config_chain(config, links, profile or None)
 
     @property
-    def model(self) -> tuple[FlapperConfig, int, tuple[float, ...]]:
+    def model(self) -> tuple[FlapperConfig, int, tuple[float, ...], str]:
         """Return what the stepper integrates: the physics, the chain's shape, the drive."""
         return self.config, self.links, self.stiffness_profile, self.drive_source
 
