@@ -53,6 +53,7 @@
   <test_depend>launch_testing</test_depend>
   <test_depend>ros2launch</test_depend>
   <test_depend>urdfdom_py</test_depend>
+  <test_depend>liburdfdom-tools</test_depend>
   <!-- pip-only test extras (requirements-test.txt); their tests skip without them:
        colcon-core, colcon-ros, colcon-python-setup-py (test_package.py),
        dask[distributed] and pyarrow (test_sweep.py). -->

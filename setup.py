@@ -73,6 +73,7 @@ setup(
             'colcon-ros',
             'colcon-python-setup-py',
             'urdfdom-py',
+            'cmeel-urdfdom>=6',
             'dask[distributed]',
             'pyarrow',
         ],

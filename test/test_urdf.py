@@ -25,11 +25,13 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+import shutil
 import subprocess
 import sys
 
+from flapper_ros.core.commanded import drive_limits
 from flapper_ros.core.parameters import BY_NAME, default_values, FlapperConfig, PARAMETERS
-from flapper_ros.core.urdf import flapper_urdf
+from flapper_ros.core.urdf import DENSITY, flapper_urdf, hinge_effort
 from flapper_ros.nodes.sim import SimSettings
 import pytest
 from test_sim_node import FAST, nanoseconds, NODE, Probe, start
@@ -66,10 +68,70 @@ def test_the_urdf_is_one_chain_from_the_sims_frame_to_the_rod(robot):
     assert rod.origin.xyz == [config.length / 2, 0.0, 0.0]
     assert rod.origin.rpy[1] == pytest.approx(math.pi / 2)
     drive = robot.joint_map['drive'].limit
-    amplitude = BY_NAME['amplitude']
-    assert (drive.lower, drive.upper) == (-amplitude.maximum, amplitude.maximum)
+    assert (drive.lower, drive.upper) == (-config.amplitude, config.amplitude)
+    limits = drive_limits(config)
+    assert drive.velocity == pytest.approx(limits.velocity, rel=1e-8)
+    assert drive.effort == pytest.approx(limits.effort, rel=1e-8)
     hinge = robot.joint_map['hinge'].limit
     assert (hinge.lower, hinge.upper) == pytest.approx((-math.pi / 2, math.pi / 2))
+
+
+# urdfdom's check_urdf: requirements-test.txt's cmeel-urdfdom, or ROS's liburdfdom-tools.
+CHECK_URDF = shutil.which('check_urdf') or shutil.which(
+    'check_urdf', path=str(Path(sys.executable).parent))
+
+
+@pytest.mark.skipif(CHECK_URDF is None, reason='check_urdf (urdfdom) is not installed')
+@pytest.mark.parametrize('config, links', [(FlapperConfig(), 1),
+                                           (FlapperConfig(medium='viscous'), 1),
+                                           (FlapperConfig(), 3)])
+def test_check_urdf_accepts_the_description(tmp_path, config, links):
+    path = tmp_path / 'flapper.urdf'
+    path.write_text(flapper_urdf(config, links=links), encoding='utf-8')
+    result = subprocess.run([CHECK_URDF, str(path)], capture_output=True, text=True,
+                            timeout=60)
+    assert result.returncode == 0 and 'Successfully Parsed XML' in result.stdout, (
+        result.stdout + result.stderr)
+    assert 'root Link: flapper_base' in result.stdout
+
+
+@pytest.mark.parametrize('links', [1, 4])
+def test_every_moving_link_has_collision_and_plausible_inertia(links):
+    config = FlapperConfig()
+    robot = URDF.from_xml_string(flapper_urdf(config, links=links))
+    root = robot.get_root()
+    assert robot.link_map[root].inertial is None  # fixed to the world
+    rods = 0.0
+    for name, link in robot.link_map.items():
+        assert link.collision is not None and link.visual is not None, name
+        if name == root:
+            assert link.collision.geometry.size == link.visual.geometry.size
+            continue
+        inertial = link.inertial
+        assert inertial is not None and inertial.mass > 0, name
+        i = inertial.inertia
+        moments = (i.ixx, i.iyy, i.izz)
+        assert min(moments) > 0 and (i.ixy, i.ixz, i.iyz) == (0, 0, 0)
+        # A real body: each principal moment at most the sum of the other two.
+        assert all(2 * m <= sum(moments) * (1 + 1e-9) for m in moments), (name, moments)
+        if name != 'carriage':
+            rods += inertial.mass
+            geometry = link.collision.geometry
+            assert inertial.origin.xyz == pytest.approx([geometry.length / 2, 0, 0])
+    # The whole rod is solid aluminium of the configured length and radius.
+    assert rods == pytest.approx(DENSITY * math.pi * config.radius ** 2 * config.length)
+
+
+def test_the_hinge_effort_is_the_largest_spring_torque_the_medium_holds():
+    config = FlapperConfig()
+    hinge = URDF.from_xml_string(flapper_urdf(config)).joint_map['hinge'].limit
+    assert hinge.effort == pytest.approx(hinge_effort(config), rel=1e-8)
+    # Granular at the defaults: the medium yields first, J_max C_par L^2.
+    weight = config.C_S / config.C_F * math.cos(config.gamma0)
+    assert hinge_effort(config) == pytest.approx(0.5 * (1 + weight) * config.torque_scale)
+    assert hinge_effort(config) < config.stiffness * math.pi / 2
+    viscous = FlapperConfig(medium='viscous')
+    assert hinge_effort(viscous) == pytest.approx(viscous.stiffness * math.pi / 2)
 
 
 def test_rendering_follows_the_parameters():
@@ -78,6 +140,9 @@ def test_rendering_follows_the_parameters():
     assert robot.get_root() == 'rig'
     geometry = robot.link_map['rod'].visual.geometry
     assert (geometry.length, geometry.radius) == (0.3, 0.01)
+    drive = robot.joint_map['drive'].limit
+    assert (drive.lower, drive.upper) == (-0.2, 0.2)
+    assert drive.velocity == pytest.approx(0.2 * config.omega)
 
 
 @pytest.fixture

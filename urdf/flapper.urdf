@@ -3,7 +3,8 @@
      for length 0.1 m, radius 0.005 m, amplitude 0.1 m.  The installed
      urdf/flapper.urdf holds the defaults; sim.launch.py renders it again with the values of
      its params_file and passes that to robot_state_publisher.  Joint positions come from the
-     sim's joint_states: drive = y0 sin(omega t) [m], hinge = theta [rad]. -->
+     sim's joint_states: drive = y0 sin(omega t) or the commanded position [m], hinge = theta
+     [rad].  Inertias: solid aluminium (the model itself is massless). -->
 <robot name="flapper">
   <material name="rail">
     <color rgba="0.5 0.5 0.5 1.0"/>
@@ -24,9 +25,14 @@
       </geometry>
       <material name="rail"/>
     </visual>
+    <collision>
+      <geometry>
+        <box size="0.01 0.22 0.005"/>
+      </geometry>
+    </collision>
   </link>
 
-  <!-- The driven end, moved along y by the actuator. -->
+  <!-- The driven end, moved along y by the actuator; solid aluminium. -->
   <link name="carriage">
     <visual>
       <geometry>
@@ -34,6 +40,16 @@
       </geometry>
       <material name="carriage"/>
     </visual>
+    <collision>
+      <geometry>
+        <box size="0.02 0.02 0.01"/>
+      </geometry>
+    </collision>
+    <inertial>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <mass value="0.0108"/>
+      <inertia ixx="4.5e-07" ixy="0" ixz="0" iyy="4.5e-07" iyz="0" izz="7.2e-07"/>
+    </inertial>
   </link>
 
   <!-- The rigid rod on its torsional spring; a cylinder along x from the hinge. -->
@@ -45,15 +61,27 @@
       </geometry>
       <material name="rod"/>
     </visual>
+    <collision>
+      <origin xyz="0.05 0 0" rpy="0 1.57079633 0"/>
+      <geometry>
+        <cylinder length="0.1" radius="0.005"/>
+      </geometry>
+    </collision>
+    <inertial>
+      <origin xyz="0.05 0 0" rpy="0 0 0"/>
+      <mass value="0.0212057504"/>
+      <inertia ixx="2.6507188e-07" ixy="0" ixz="0" iyy="1.78039946e-05" iyz="0" izz="1.78039946e-05"/>
+    </inertial>
   </link>
 
-  <!-- Effort: the actuator's force along y [N].  Travel: the amplitude's range. -->
+  <!-- Effort: the actuator's force along y [N], at most the medium's largest.  Travel:
+       +-amplitude; velocity: the waveform's peak (a commanded drive is held to both). -->
   <joint name="drive" type="prismatic">
     <parent link="flapper_base"/>
     <child link="carriage"/>
     <axis xyz="0 1 0"/>
-    <limit lower="-1000" upper="1000" effort="1e+09"
-           velocity="1e+09"/>
+    <limit lower="-0.1" upper="0.1"
+           effort="5.53492878" velocity="0.628318531"/>
   </joint>
 
   <!-- Effort: the spring's torque on the rod [N m].  The rod cannot pass |theta| = pi/2. -->
@@ -61,7 +89,7 @@
     <parent link="carriage"/>
     <child link="rod"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1.57079633" upper="1.57079633" effort="1e+09"
+    <limit lower="-1.57079633" upper="1.57079633" effort="0.276746439"
            velocity="1e+09"/>
   </joint>
 </robot>
