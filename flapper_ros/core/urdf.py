@@ -205,7 +205,8 @@ def chain_urdf(config: FlapperConfig, frame_id: str, links: int) -> str:
     ``L / links`` on the revolute joints of :func:`hinge_names`.
 
     ``hinge_0`` keeps the rod's limits ``|theta| < pi/2``; a joint further out turns one
-    link against the one before, by less than a half turn (links do not fold back).
+    link against the one before, by less than a half turn (links do not fold back).  A
+    hinge's effort limit is its uniform spring's torque at that angle, ``N kappa`` times it.
     """
     maximum = BY_NAME['links'].maximum
     if isinstance(links, bool) or not isinstance(links, int) or not (
@@ -224,6 +225,7 @@ def chain_urdf(config: FlapperConfig, frame_id: str, links: int) -> str:
         parts.append(f'  <!-- Link {i} of {links}, a cylinder along x from its joint. -->\n'
                      f'{_cylinder_link(f"link_{i}", length, radius)}\n')
     parts.append(drive)
+    spring = links * config.stiffness  # each spring's, uniform (the profile scales it)
     for i, name in enumerate(hinge_names(links)):
         parent = 'carriage' if i == 0 else f'link_{i - 1}'
         offset = 0.0 if i == 0 else length
@@ -234,7 +236,7 @@ def chain_urdf(config: FlapperConfig, frame_id: str, links: int) -> str:
     <child link="link_{i}"/>
     <origin xyz="{offset:.9g} 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="{-limit:.9g}" upper="{limit:.9g}" effort="{UNBOUNDED:g}"
+    <limit lower="{-limit:.9g}" upper="{limit:.9g}" effort="{spring * limit:.9g}"
            velocity="{UNBOUNDED:g}"/>
   </joint>
 
