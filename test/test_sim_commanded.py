@@ -170,10 +170,16 @@ def test_the_example_controller_paced_in_real_time_matches_the_waveform_run(
     # Cycles of the drive: 8 simulated seconds hold 7 (from its start, at 5 ms).
     probe.spin_until(lambda: probe.latest_stamp() > 8.0, timeout=120.0)
     values = diagnostics_values(probe, after=len(probe.received['/diagnostics']))
-    stop(probe, controller, recorder, sim)
+    # The recorder first: a bag closed while the controller still streams holds no stretch
+    # where the drive ran out of commands.
+    stop(probe, recorder)
+    stop(probe, controller, sim)
     segment = analyze(tmp_path / 'command').segments[0]
     assert segment.model_mean_thrust is None and 'commanded' in segment.model_error
-    periods = [(round(p.start, 3), p.mean_thrust) for p in segment.periods]
+    periods = ' '.join(f'{p.start:.3f}:{p.mean_thrust:.7g}' for p in segment.periods)
     assert len(segment.steady) >= 2, periods
     assert segment.mean_thrust == pytest.approx(waveform, rel=0.01), (
         periods, segment.transient, values)
+    print(f'commanded {segment.mean_thrust!r} N over {len(segment.steady)} steady periods, '
+          f'waveform {waveform!r} N: {segment.mean_thrust / waveform - 1:+.2e}; retimed '
+          f'{values["drive commands late (retimed)"]}, delay {values["drive command delay [s]"]}')
