@@ -31,8 +31,10 @@ import signal
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from flapper_ros.analysis.periods import analyze
-from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.commanded import drive_limits, SPEED_SLACK
+from flapper_ros.core.parameters import default_values, FlapperConfig
 from flapper_ros.core.thrust import steady_mean_thrust
+from flapper_ros.nodes.sim import SimSettings
 import pytest
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
@@ -183,3 +185,45 @@ def test_the_example_controller_paced_in_real_time_matches_the_waveform_run(
     print(f'commanded {segment.mean_thrust!r} N over {len(segment.steady)} steady periods, '
           f'waveform {waveform!r} N: {segment.mean_thrust / waveform - 1:+.2e}; retimed '
           f'{values["drive commands late (retimed)"]}, delay {values["drive command delay [s]"]}')
+
+
+def test_a_chain_takes_no_commands():
+    values = {**default_values(), 'links': 3, 'drive_source': 'command'}
+    with pytest.raises(ValueError, match='drive_source command needs links = 1'):
+        SimSettings.from_values(values)
+
+
+def test_drive_source_switches_at_runtime(spawn, probe):
+    start(spawn, probe, '--ros-args', *FAST)
+    probe.spin_until(lambda: len(probe.means()) >= 2)
+    # The switch restarts the flapper, its drive at rest at 0, in force from the present.
+    clock = probe.change('drive_source', 'command')
+    probe.spin_until(lambda: diagnostics_values(probe)['drive source'] == 'command')
+
+    def after():
+        return [m for m in probe.received['/joint_states']
+                if seconds(m.header.stamp) > clock + 0.05]
+    probe.spin_until(lambda: len(after()) >= 10)
+    for m in after():
+        i = list(m.name).index('drive')
+        assert (m.position[i], m.velocity[i]) == (0.0, 0.0)
+    # One unstamped command, as `ros2 topic pub --once TOPIC sensor_msgs/msg/JointState
+    # "{name: [drive], position: [0.05]}"` sends: reached from rest within the velocity
+    # limit, then held.
+    publisher = probe.node.create_publisher(JointState, TOPIC, QoSProfile(depth=10))
+    probe.spin_until(lambda: publisher.get_subscription_count() > 0)
+    publisher.publish(JointState(name=['drive'], position=[0.05]))
+
+    def drive():
+        return [(m.position[m.name.index('drive')], m.velocity[m.name.index('drive')])
+                for m in probe.received['/joint_states']]
+    probe.spin_until(lambda: drive() and drive()[-1] == (0.05, 0.0))
+    limit = drive_limits(FlapperConfig()).velocity
+    assert max(abs(v) for _, v in drive()) <= limit * (1 + SPEED_SLACK)
+    values = diagnostics_values(probe, after=len(probe.received['/diagnostics']))
+    assert values['drive commands late (retimed)'] == '1'
+    # And back: the waveform drives it again.
+    clock = probe.change('drive_source', 'waveform')
+    probe.spin_until(lambda: len(probe.means(after=clock)) >= 2)
+    assert probe.means(after=clock)[-1] == pytest.approx(
+        steady_mean_thrust(FlapperConfig()), rel=0.05)
