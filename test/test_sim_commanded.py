@@ -169,8 +169,14 @@ def test_the_example_controller_paced_in_real_time_matches_the_waveform_run(
     # The controller sends its first second (its lead) on the paused sim's clock.
     probe.spin_until(lambda: int(diagnostics_values(probe)['drive commands accepted']) >= 200)
     probe.resume()
-    # Cycles of the drive: 8 simulated seconds hold 7 (from its start, at 5 ms).
-    probe.spin_until(lambda: probe.latest_stamp() > 8.0, timeout=120.0)
+    # Until three cycles of the drive in a row agree (to 1e-4): on a machine so loaded that
+    # the controller stalls for longer than its lead, the drive holds and the cycle around
+    # it differs; the analysis takes such a stretch for a transient.
+    def settled():
+        means = probe.means()[1:]  # the first: the transient from rest
+        last = means[-3:]
+        return len(last) == 3 and max(last) - min(last) <= 1e-4 * abs(last[-1])
+    probe.spin_until(settled, timeout=240.0)
     values = diagnostics_values(probe, after=len(probe.received['/diagnostics']))
     # The recorder first: a bag closed while the controller still streams holds no stretch
     # where the drive ran out of commands.
@@ -182,6 +188,12 @@ def test_the_example_controller_paced_in_real_time_matches_the_waveform_run(
     assert len(segment.steady) >= 2, periods
     assert segment.mean_thrust == pytest.approx(waveform, rel=0.01), (
         periods, segment.transient, values)
+    # Without ~/mean_thrust: periods at the drive's own upward zero crossings of y, the
+    # thrust samples averaged over each (the trapezoid rule at 100 Hz, 0.3 % off).
+    by_drive = analyze(tmp_path / 'command', periods='joint', joint='drive').segments[0]
+    assert len(by_drive.steady) >= 2, [p.mean_thrust for p in by_drive.periods]
+    assert by_drive.mean_thrust == pytest.approx(waveform, rel=0.01)
+    print(f'by the drive\'s crossings {by_drive.mean_thrust / waveform - 1:+.2e}')
     print(f'commanded {segment.mean_thrust!r} N over {len(segment.steady)} steady periods, '
           f'waveform {waveform!r} N: {segment.mean_thrust / waveform - 1:+.2e}; retimed '
           f'{values["drive commands late (retimed)"]}, delay {values["drive command delay [s]"]}')
