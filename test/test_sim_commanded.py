@@ -75,8 +75,8 @@ def command(t: float, position: float, velocity: float | None = None) -> JointSt
 def test_a_commanded_sine_gives_the_waveforms_thrust_and_bad_commands_are_refused(
         spawn, probe, medium):
     config = FlapperConfig(medium=medium)
-    start(spawn, probe, '--paused', '--ros-args', *FAST, '-p', 'drive_source:=command',
-          '-p', f'medium:={medium}')
+    sim = start(spawn, probe, '--paused', '--ros-args', *FAST, '-p', 'drive_source:=command',
+                '-p', f'medium:={medium}')
     publisher = probe.node.create_publisher(JointState, TOPIC, QoSProfile(depth=1000))
     probe.spin_until(lambda: publisher.get_subscription_count() > 0)
     a, omega = config.amplitude, config.omega
@@ -101,6 +101,14 @@ def test_a_commanded_sine_gives_the_waveforms_thrust_and_bad_commands_are_refuse
     assert (int(values['drive commands accepted']), int(values['drive commands refused'])) == (
         good, bad), values
     assert 'too fast' in values['drive last refusal']
+    # Logged at most once a wall second: a burst of refusals is one line.
+    for _ in range(50):
+        publisher.publish(command(END + 1.0, math.nan))
+    probe.spin_until(lambda: int(diagnostics_values(probe)['drive commands refused'])
+                     == bad + 50)
+    bad += 50
+    log = sim.log_path.read_text()
+    assert 1 <= log.count('command refused') < 10, log
     probe.resume()
     # Three whole cycles of the drive (from its first upward crossing, at T0) and the
     # stretch after the last command.
@@ -172,6 +180,7 @@ def test_the_example_controller_paced_in_real_time_matches_the_waveform_run(
     # Until three cycles of the drive in a row agree (to 1e-4): on a machine so loaded that
     # the controller stalls for longer than its lead, the drive holds and the cycle around
     # it differs; the analysis takes such a stretch for a transient.
+
     def settled():
         means = probe.means()[1:]  # the first: the transient from rest
         last = means[-3:]
@@ -193,7 +202,7 @@ def test_the_example_controller_paced_in_real_time_matches_the_waveform_run(
     by_drive = analyze(tmp_path / 'command', periods='joint', joint='drive').segments[0]
     assert len(by_drive.steady) >= 2, [p.mean_thrust for p in by_drive.periods]
     assert by_drive.mean_thrust == pytest.approx(waveform, rel=0.01)
-    print(f'by the drive\'s crossings {by_drive.mean_thrust / waveform - 1:+.2e}')
+    print(f'by the crossings of the drive {by_drive.mean_thrust / waveform - 1:+.2e}')
     print(f'commanded {segment.mean_thrust!r} N over {len(segment.steady)} steady periods, '
           f'waveform {waveform!r} N: {segment.mean_thrust / waveform - 1:+.2e}; retimed '
           f'{values["drive commands late (retimed)"]}, delay {values["drive command delay [s]"]}')

@@ -93,6 +93,10 @@ not exact the rate in effect is logged and in the diagnostics.
 
 Command topics (``std_msgs/Float64``) ``~/amplitude_cmd`` and ``~/stiffness_cmd`` set the
 parameter of that name, through the same validation, and show on ``/parameter_events``.
+With ``drive_source`` command, ``~/joint_commands`` (``sensor_msgs/JointState`` of the
+``drive`` joint) drives the driven end instead of the waveform: the core's
+:class:`~flapper_ros.core.commanded.CommandedStepper`, fed by
+:mod:`flapper_ros.nodes.drive_commands`.
 
 Services: ``~/reset`` (``std_srvs/Trigger``) puts the flapper back at time 0 and
 ``initial_angle`` and clears a fault; ``~/pause`` (``std_srvs/SetBool``) pauses (true) or
