@@ -174,8 +174,19 @@ def test_the_example_controller_paced_in_real_time_matches_the_waveform_run(
                            '-p', 'real_time_factor:=1.0')
     controller = spawn('drive_sine', '--ros-args', '-p', 'sample_rate:=200.0')
     wait_log(probe, controller, 'streaming')
-    # The controller sends its first second (its lead) on the paused sim's clock.
-    probe.spin_until(lambda: int(diagnostics_values(probe)['drive commands accepted']) >= 200)
+    # The controller sends its first second (its lead) on the paused sim's clock, which a
+    # step publishes.
+    probe.spin_until(lambda: probe.node.count_subscribers('/clock') >= 2)
+    assert probe.trigger('step').success
+
+    def accepted():
+        if int(diagnostics_values(probe)['drive commands accepted']) >= 200:
+            return True
+        if not probe.node.count_publishers(TOPIC):
+            return False
+        assert probe.trigger('step').success  # a clock the controller may have missed
+        return False
+    probe.spin_until(accepted, timeout=60.0)
     probe.resume()
     # Until three cycles of the drive in a row agree (to 1e-4): on a machine so loaded that
     # the controller stalls for longer than its lead, the drive holds and the cycle around

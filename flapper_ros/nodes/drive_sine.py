@@ -40,7 +40,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -73,10 +73,12 @@ class DriveSine(Node):
                                ParameterDescriptor(description='Where the commands go.'))
         topic = self.get_parameter('topic').value
         self._pub = self.create_publisher(JointState, topic, QoSProfile(depth=1000))
-        # Transient local: the clock of a sim paused at its start arrives too, so the first
-        # lead's samples are there before it runs.
+        # As ROS clock readers take it (rclcpp's ClockQoS): the latest only, best effort and
+        # volatile, which matches every /clock publisher; a lost one is made up by the next.
+        # A sim paused at its start has published no clock yet: after one ~/step it has, and
+        # the first lead's samples go out before it runs.
         self.create_subscription(Clock, '/clock', self._on_clock, QoSProfile(
-            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+            depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
         self._next: int | None = None      # index of the next sample
         self._t0 = 0.0                     # time of the first sample [s]
         self.sent = 0
