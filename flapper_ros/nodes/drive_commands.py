@@ -19,14 +19,22 @@ The convention of ``topic_based_ros2_control`` and Isaac Sim: a ``JointState`` w
 ``name`` lists the joints commanded, ``position`` [m] and, where given, ``velocity`` [m/s]
 in the same order; ``header.stamp`` the simulated time (``/clock``) the drive is to be there
 (zero: on arrival).  Only the ``drive`` joint is read; other names are ignored.  The physics
-of following them is :mod:`flapper_ros.core.commanded`; this module only parses, hands them
-to the node (which converts the stamp into the stepper's time, under its lock) and logs
+of following them is :mod:`flapper_ros.core.commanded`; this module only parses, queues and
+hands them to the node (which converts the stamp into the stepper's time), and logs
 refusals at most once a second.
+
+The commands reach the stepper under the node's lock, which the pacing thread holds while
+it steps: a callback that waited for it would take one command per tick, 50 a second when
+the sim is behind, fewer than a controller sends.  So each is queued, the queue drained at
+once if the lock is free (a paused or idle sim), else by the pacing thread before its next
+steps (:meth:`DriveCommands.drain`).
 """
 
 from __future__ import annotations
 
+from collections import deque
 import math
+import threading
 from typing import Any, Callable
 
 from flapper_ros.core.commanded import CommandedStepper
@@ -53,13 +61,23 @@ class DriveCommands:
     """
     Subscribe to ``~/joint_commands`` for ``node`` and pass each ``drive`` command on.
 
-    :param offer: called with each command (see :data:`Offer`), from the executor's thread.
+    :param offer: called with each command (see :data:`Offer`), with ``lock`` held.
+    :param lock: the node's lock (re-entrant), under which the stepper changes.
     """
 
-    def __init__(self, node: Node, offer: Offer) -> None:
-        self._node, self._offer = node, offer
+    def __init__(self, node: Node, offer: Offer, lock: threading.RLock) -> None:
+        self._node, self._offer, self._lock = node, offer, lock
         self.malformed = 0  # messages with a drive entry but no usable position
+        self._pending: deque[tuple[int | None, float, float | None]] = deque()
         self.subscription = node.create_subscription(JointState, TOPIC, self._on_command, QOS)
+
+    def drain(self) -> None:
+        """Offer every queued command, in order; call with the node's lock held."""
+        pending = self._pending
+        while pending:
+            reason = self._offer(*pending.popleft())
+            if reason is not None:
+                self._refused(reason)
 
     def _on_command(self, msg: JointState) -> None:
         try:
@@ -75,9 +93,12 @@ class DriveCommands:
         if velocity is not None and math.isnan(velocity):
             velocity = None  # NaN marks "not given" in some publishers; refused if inf
         ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        reason = self._offer(ns or None, float(msg.position[index]), velocity)
-        if reason is not None:
-            self._refused(reason)
+        self._pending.append((ns or None, float(msg.position[index]), velocity))
+        if self._lock.acquire(blocking=False):
+            try:
+                self.drain()
+            finally:
+                self._lock.release()
 
     def _refused(self, reason: str) -> None:
         self._node.get_logger().warning(f'{TOPIC[2:]}: command refused: {reason}',

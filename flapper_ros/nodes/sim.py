@@ -633,7 +633,6 @@ class SimNode(Node):
                                                      PARAMETERS_QOS)
         for name in ('amplitude', 'stiffness'):
             self.create_subscription(Float64, f'~/{name}_cmd', self._command(name), 10)
-        self._drive_commands = DriveCommands(self, self._offer_drive)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/pause', self._on_pause)
         # ~/step runs as a coroutine that hands the executor back between slices.  A running
@@ -668,6 +667,7 @@ class SimNode(Node):
         self._lock = threading.RLock()
         self._crash: BaseException | None = None
         self._alarm = PacingThread(self._tick, self._lock, self._crashed)
+        self._drive_commands = DriveCommands(self, self._offer_drive, self._lock)
         # Timers run on the steady clock: with use_sim_time they would wait on our own /clock.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._starter = self.create_timer(0.0, self._start_pacing, clock=steady)
@@ -857,10 +857,9 @@ class SimNode(Node):
                                           throttle_duration_sec=1.0)
         return on_command
 
-    @exclusive
     def _offer_drive(self, stamp_ns: int | None, position: float,
                      velocity: float | None) -> str | None:
-        """Pass a ``~/joint_commands`` sample to a commanded stepper, its stamp in its time."""
+        """Pass a ``~/joint_commands`` sample to a commanded stepper (under the lock)."""
         stepper = self._stepper
         if not isinstance(stepper, CommandedStepper):
             return 'drive_source is waveform: set drive_source command to follow commands'
@@ -1084,6 +1083,7 @@ class SimNode(Node):
         that ends a period, for ``~/mean_thrust``; a chain takes one step a call).  Return
         the steps taken; on a fault (then set) the steps before it count.
         """
+        self._drive_commands.drain()  # the commands that came while the lock was held
         stepper, every = self._stepper, self._every
         before = stepper.steps
         try:
