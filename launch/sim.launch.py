@@ -18,6 +18,7 @@ Launch the flapper simulator, ``flapper_sim``, with its parameters from a YAML f
     ros2 launch flapper_ros sim.launch.py [params_file:=FILE] [medium:=viscous]
         [real_time_factor:=10.0] [publish_clock:=false] [use_sim_time:=true]
         [links:=N] [robot_state_publisher:=true] [wait_for:='/joint_states ...']
+        [wait_for_node:=NODE]
 
 ``medium``, ``real_time_factor``, ``publish_clock`` and ``links`` override the file's values
 when given; left empty they keep them.  A ``params_file`` that does not exist or cannot be
@@ -76,6 +77,9 @@ def arguments() -> list[DeclareLaunchArgument]:
                               description='topics (TOPIC or TOPIC:COUNT, space-separated) '
                                           'whose subscribers the sim waits for, time held at '
                                           '0 (sim --wait-for); empty: start at once'),
+        DeclareLaunchArgument('wait_for_node', default_value='',
+                              description='with wait_for: the node whose subscriptions must '
+                                          'be among those matched (sim --wait-for-node)'),
     ]
 
 
@@ -110,8 +114,11 @@ def nodes(context: LaunchContext) -> list[Node]:
     params_file = argument('params_file')
     file_parameters(params_file)  # a missing or unreadable file stops the launch here
     wait_for = argument('wait_for').split()
+    hold = ['--wait-for', *wait_for] if wait_for else []
+    if wait_for and argument('wait_for_node'):
+        hold += ['--wait-for-node', argument('wait_for_node')]
     started = [Node(package=PACKAGE, executable='sim', output='screen', emulate_tty=True,
-                    arguments=['--wait-for', *wait_for] if wait_for else [],
+                    arguments=hold,
                     parameters=[params_file, overrides, use_sim_time])]
     if with_publisher:
         started.append(Node(package='robot_state_publisher', executable='robot_state_publisher',

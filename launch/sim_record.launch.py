@@ -20,11 +20,12 @@ Launch the simulator and record its topics into a rosbag2 MCAP bag.
 ``bag`` is the bag directory to create (it must not exist; empty: ``flapper_YYYYmmdd_HHMMSS``
 in the current directory); every argument of ``sim.launch.py`` applies to the sim.  The sim
 holds its time at 0 until DDS has matched the recorder's subscriptions to its data topics
-(``wait_for``, :data:`RECORDED`): they are volatile, so a message published before the match
-would never reach the bag; so the bag starts at the first step, whichever process starts
-first.  One
-Ctrl-C stops both: the recorder drains what it received and finalizes the bag, and both exit
-with code 0.  ``flapper analyze DIR`` then gives the period-averaged thrust.
+(``wait_for``, :data:`RECORDED`, and ``wait_for_node``: the recorder's own, whichever other
+readers such as ``robot_state_publisher`` match first): they are volatile, so a message
+published before the match would never reach the bag; so the bag starts at the first step,
+whichever process starts first.  One Ctrl-C stops both: the recorder drains what it
+received and finalizes the bag, and both exit with code 0.  ``flapper analyze DIR`` then
+gives the period-averaged thrust.
 """
 
 from __future__ import annotations
@@ -61,6 +62,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('wait_for', default_value=RECORDED,
                               description='topics whose subscribers the sim waits for, time '
                                           'held at 0 (default: those the recorder records)'),
+        DeclareLaunchArgument('wait_for_node', default_value='flapper_recorder',
+                              description='the node whose subscriptions the sim waits for '
+                                          '(the recorder)'),
         IncludeLaunchDescription(PythonLaunchDescriptionSource(str(SIM_LAUNCH))),
         OpaqueFunction(function=recorder),
     ])

@@ -202,8 +202,9 @@ def stop(proc) -> int:
 def test_a_recording_begins_at_step_0_whichever_process_starts_first(
         spawn, probe, tmp_path, order):
     bag = tmp_path / 'bag'
-    # Two subscribers each: the probe (subscribed to all of them) and the recorder.
-    sim_args = ('sim', '--wait-for', *(f'{t}:2' for t in WAIT_FOR[1:]), '--ros-args',
+    # As sim_record.launch.py starts it: the recorder's subscriptions waited for, which the
+    # probe's (subscribed to all of them, and there first) do not stand in for.
+    sim_args = ('sim', *WAIT_FOR, '--wait-for-node', 'flapper_recorder', '--ros-args',
                 '-p', 'real_time_factor:=5.0')
     if order == 'recorder first':
         recorder = spawn('recorder', '-o', str(bag))
@@ -244,6 +245,23 @@ def test_the_hold_says_what_it_waits_for(spawn, probe):
     assert probe.received['/joint_states'] == [] and probe.received['/clock'] == []
     assert sim.poll() is None  # --wait-timeout 0: for ever
     assert stop(sim) == 0
+
+
+def test_the_hold_waits_for_the_node_named(spawn, probe):
+    sim = spawn('sim', '--wait-for', '/joint_states', '--wait-for-node', 'flapper_recorder',
+                '--wait-timeout', '0', '--ros-args', '-p', 'real_time_factor:=0.0')
+    probe.spin_until(lambda: probe.node.count_publishers('/joint_states'))
+    # The probe is matched, the recorder is not there yet: held, saying so.
+    held = probe.spin_until(lambda: (m := probe.pause(False).message) and (
+        'held until matched: /joint_states 1 of 1 (flapper_recorder among them; not '
+        'subscribed yet to /joint_states)' in m) and m)
+    assert held.startswith('running at t = 0 s'), held
+    assert probe.received['/joint_states'] == []
+    spawn('recorder', '-o', str(Path(sim.log_path).parent / 'bag'))
+    wait_log(probe, sim, r'subscribers matched \(/joint_states [2-9] of [2-9] '
+                         r'\(flapper_recorder among them\)\): starting')
+    probe.spin_until(lambda: probe.received['/joint_states'])
+    assert ns(probe.received['/joint_states'][0].header.stamp) == 0
 
 
 def test_the_hold_gives_up_naming_what_it_waited_for(spawn, probe):

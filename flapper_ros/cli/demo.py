@@ -66,6 +66,7 @@ SEGMENT_TIMEOUT = 300.0
 # The sim's topics the recorder records, with their subscribers (the recorder, and this
 # process on ~/mean_thrust): the sim holds time at 0 until they are matched.
 WAIT_FOR = ('/joint_states', f'{SIM}/thrust', f'{SIM}/mean_thrust:2', '/clock', '/diagnostics')
+RECORDER = 'flapper_recorder'
 
 
 class DemoError(FlapperError):
@@ -227,7 +228,8 @@ def run(args: argparse.Namespace, work: Path) -> Path:
         # sim (and this process on ~/mean_thrust, which counts the periods): the bag starts
         # at the first step, whichever process DDS matches first (the topics are volatile).
         children.start('sim', 'sim', '--paused', '--wait-for', *WAIT_FOR,
-                       '--wait-timeout', f'{STARTUP_TIMEOUT:g}', '--ros-args', '-p',
+                       '--wait-for-node', RECORDER, '--wait-timeout', f'{STARTUP_TIMEOUT:g}',
+                       '--ros-args', '-p',
                        'real_time_factor:=0.0', '-p', f'stiffness:={stiffnesses[0]!r}')
         driver = Driver(domain, children)
         driver.wait_ready()

@@ -587,11 +587,13 @@ class SimNode(Node):
     :param wait_for: hold time at 0 until these topics have this many subscribers matched
         (see :mod:`flapper_ros.nodes.start_hold`); ``~/pause`` and the hold both apply.
     :param wait_timeout: longest hold [wall s]; 0: for ever.
+    :param wait_for_node: the node whose subscriptions must be among those matched.
     :raises StartHoldError: if ``wait_for`` names a topic the node does not publish.
     """
 
     def __init__(self, *, paused: bool = False, wait_for: dict[str, int] | None = None,
-                 wait_timeout: float = WAIT_TIMEOUT, **kwargs: Any) -> None:
+                 wait_timeout: float = WAIT_TIMEOUT, wait_for_node: str | None = None,
+                 **kwargs: Any) -> None:
         super().__init__(NODE_NAME, start_parameter_services=False, **kwargs)
         InOrderParameterService(self, self.set_parameters_in_order)
         # The parameters of a SetParameters request after the one being set, and the reason
@@ -672,7 +674,7 @@ class SimNode(Node):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._starter = self.create_timer(0.0, self._start_pacing, clock=steady)
         self._hold = StartHold(self, self._own_publishers, wait_for or {}, wait_timeout,
-                               self._end_hold)
+                               self._end_hold, wait_for_node)
         self._diag_window = (time.monotonic(), 0, 0)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         self._retime()
@@ -1472,11 +1474,16 @@ def _run(argv: list[str] | None) -> int:
     parser.add_argument('--wait-timeout', type=float, default=WAIT_TIMEOUT, metavar='SECONDS',
                         help=f'give up (exit 1) after this long without the matches '
                              f'(default {WAIT_TIMEOUT:g}; 0: wait for ever)')
+    parser.add_argument('--wait-for-node', metavar='NODE',
+                        help='with --wait-for: the subscriptions of this node (a recorder) '
+                             'must be among those matched, whoever else subscribes')
     args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     try:
         wait_for = parse_wait_for(args.wait_for)
         if not args.wait_timeout >= 0.0:
             raise StartHoldError(f'--wait-timeout must be >= 0 s, got {args.wait_timeout!r}')
+        if args.wait_for_node and not wait_for:
+            raise StartHoldError('--wait-for-node needs --wait-for: the topics to wait on')
     except StartHoldError as err:
         parser.error(str(err))
     rclpy.init(args=argv)
@@ -1484,7 +1491,7 @@ def _run(argv: list[str] | None) -> int:
     try:
         try:
             node = SimNode(paused=args.paused, wait_for=wait_for,
-                           wait_timeout=args.wait_timeout)
+                           wait_timeout=args.wait_timeout, wait_for_node=args.wait_for_node)
         except StartHoldError as err:
             sys.stderr.write(f'sim: error: {err}\n')
             return 2
