@@ -17,9 +17,10 @@ Repeated recordings from the first step: the sim's start hold against slow disco
 
 Run ``.venv/bin/python bench/bench_start_hold.py [--runs 20] [--busy 2] [--seconds 2]``.
 Each run claims a ROS domain, starts ``flapper record`` and ``flapper sim --wait-for`` the
-recorded data topics (alternately which first, the second up to a second later), lets the
-sim run ``--seconds`` of wall time after it reports the matches, pauses... stops both with
-SIGINT, and reads the bag: every data topic's first sequence number must be 1, nothing
+recorded data topics ``--wait-for-node flapper_recorder``, as ``sim_record.launch.py`` does
+(alternately which first, the second up to a second later), lets the sim run ``--seconds``
+of wall time after it reports the matches, stops the sim then the recorder with SIGINT,
+and reads the bag: every data topic's first sequence number must be 1, nothing
 lost, and the first ``/joint_states`` stamped 0.  ``--busy N`` runs N CPU-bound processes
 beside it for the whole loop.  Prints one line per run and the totals; exit 1 if any run
 missed its start.
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 import random
 import signal
@@ -53,11 +55,11 @@ def one_run(work: Path, index: int, sim_first: bool, delay: float, seconds: floa
     domain, lock = claim_domain()
     env = {'ROS_DOMAIN_ID': str(domain), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
            'PYTHONUNBUFFERED': '1'}
-    import os
     env = dict(os.environ, **env)
     bag = work / f'run{index}'
     sim_log, rec_log = work / f'run{index}.sim.log', work / f'run{index}.rec.log'
-    sim_cmd = [FLAPPER, 'sim', '--wait-for', *DATA_TOPICS, '--ros-args',
+    sim_cmd = [FLAPPER, 'sim', '--wait-for', *DATA_TOPICS, '--wait-for-node', 'flapper_recorder',
+               '--ros-args',
                '-p', f'real_time_factor:={real_time_factor!r}']
     rec_cmd = [FLAPPER, 'record', '-o', str(bag)]
     with lock, open(sim_log, 'w') as sim_out, open(rec_log, 'w') as rec_out:

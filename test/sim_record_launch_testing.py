@@ -18,10 +18,10 @@
 The launch runs at ``real_time_factor:=10.0`` as the README shows, with the bag in a fresh
 temporary directory.  Once the test has seen mean thrusts arrive, launch_testing shuts the
 launch down (SIGINT to both nodes); both must exit 0 with no traceback, and the bag must be
-finalized: every reader agrees on its counts, its joint states run without a gap up to the
-last one the test saw, and its drive joint is the actuation ``y0 sin(omega t)`` at every
-stamp.  Run by
-``test/test_launch.py`` with the ``launch_test`` command.
+finalized: every reader agrees on its counts, its joint states run without a gap from t = 0
+(the sim waits for the recorder) up to the last one the test saw, and its drive joint is the
+actuation ``y0 sin(omega t)`` at every stamp.  Run by ``test/test_launch.py`` with the
+``launch_test`` command.
 """
 
 from __future__ import annotations
@@ -103,6 +103,8 @@ class TestSimRecordShutdown(unittest.TestCase):
         # (the sim publishes every 10 ms of its time, however the wall clock went).
         assert stamps[-1] >= last_seen
         assert stamps == list(range(stamps[0], stamps[-1] + 1, 10_000_000))
+        # From the first step: the sim held its time at 0 until the recorder was matched.
+        assert stamps[0] == 0
         for state, ns in zip(states, stamps):
             assert list(state.name) == ['hinge', 'drive']
             t = 1e-9 * ns

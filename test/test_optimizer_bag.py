@@ -66,15 +66,16 @@ class Clock:
         self.node = rclpy.create_node('clock_watcher', context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
-        qos = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        # ~/mean_thrust is a stream (volatile), ~/parameters latched (transient local).
         self.period_ends: list[float] = []
         self.changes: list[float] = []
         self.node.create_subscription(
             WrenchStamped, '/flapper_sim/mean_thrust',
-            lambda m: self.period_ends.append(seconds(m.header.stamp)), qos)
+            lambda m: self.period_ends.append(seconds(m.header.stamp)), QoSProfile(depth=100))
         self.node.create_subscription(
             ParameterEvent, '/flapper_sim/parameters',
-            lambda m: self.changes.append(seconds(m.stamp)), qos)
+            lambda m: self.changes.append(seconds(m.stamp)),
+            QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
     def pause(self, paused: bool) -> None:
         client = self.node.create_client(SetBool, '/flapper_sim/pause')
@@ -115,8 +116,9 @@ def optimisation_bag(spawn, clock, tmp_path) -> tuple[Path, list[float], str]:
     # QoS, so the probes published before the match come with the publisher's history.
     recorder = spawn('recorder', '-o', str(bag), *SIM_TOPICS, '/optimizer/probe')
     wait_log(clock, recorder, 'into ')
-    sim = spawn('sim', '--ros-args', '-p', 'real_time_factor:=0.0',
-                '-p', f'stiffness:={START!r}')
+    # Held at time 0 until the recorder is matched: the bag has the run from its start.
+    sim = spawn('sim', '--wait-for', *SIM_TOPICS[:3], '--wait-for-node', 'flapper_recorder',
+                '--ros-args', '-p', 'real_time_factor:=0.0', '-p', f'stiffness:={START!r}')
     for topic in ('/flapper_sim/parameters', '/flapper_sim/mean_thrust'):
         wait_log(clock, recorder, f'first message on {topic} ')
     # At real_time_factor 0 the search takes a second or less: hold the sim until the recorder
