@@ -1263,10 +1263,6 @@ class SimNode(Node):
             response.success = False
             response.message = '~/step works only while paused: call ~/pause with true first'
             return response
-        if self._hold.holding:
-            response.success = False
-            response.message = f'time is held at 0 until matched: {self._hold.status()}'
-            return response
         if self._step_job is not None:
             response.success = False
             response.message = 'a ~/step call is still running; wait for its answer'
@@ -1284,8 +1280,11 @@ class SimNode(Node):
         A coroutine: between slices of STEP_SLICE wall seconds the executor serves the
         parameter services, ~/pause and ~/reset (which stop it); it returns when all are
         done.  ``each(taken)`` is called after every step (steps one at a time then), and
-        ``cancelled()`` after every slice, which stops the stepping when true.
+        ``cancelled()`` after every slice, which stops the stepping when true.  While the
+        start hold lasts (``--wait-for``) it takes none and says why.
         """
+        if self._hold.holding:
+            return 0, f'time is held at 0 until matched: {self._hold.status()}'
         job = self._step_job = object()
         done = 0
         interrupted = ''
