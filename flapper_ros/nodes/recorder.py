@@ -28,8 +28,9 @@ Nothing lost from the start: a topic whose type is known (the simulator's defaul
 publisher exists, so it records every message published after DDS matched it with the
 publisher; other topics (and ``--all``) are subscribed when discovered.  The simulator's
 data topics are volatile (nothing is replayed to a late reader), so a recording from the
-first step runs the sim with ``--wait-for`` those topics: it holds time at 0 until the
-recorder's subscriptions are matched (``sim_record.launch.py`` and ``flapper demo`` do).  A
+first step runs the sim with ``--wait-for`` those topics ``--wait-for-node
+flapper_recorder``: it holds time at 0 until this node's subscriptions are matched
+(``sim_record.launch.py`` and ``flapper demo`` do).  A
 publisher found already running has sent messages before; the first sequence number seen
 per topic goes into metadata.yaml (``custom_data``: ``flapper_ros.first_sequence``), which
 is not counted as a loss.
