@@ -235,7 +235,9 @@ def mcap_messages(bag: Path) -> Counter:
                 except CRCValidationError:
                     continue
                 for record in records:
-                    if isinstance(record, Message):
+                    # A message of no channel: its channel record was lost with a damaged
+                    # chunk of a file without summary; no reader can place it.
+                    if isinstance(record, Message) and record.channel_id in summary.channels:
                         topic = summary.channels[record.channel_id].topic
                         found[(topic, record.log_time, record.data)] += 1
     return found

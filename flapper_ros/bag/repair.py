@@ -295,7 +295,7 @@ def scan_file(path: Path, *, verify: bool = False) -> McapScan:
         with open_regular(path) as handle:
             scan, damage = _scan_summary(path, handle)
             if scan is None or verify:
-                records = _scan_records(path, handle)
+                records = _scan_records(path, handle, scan)
                 if scan is None:
                     scan = records.to_scan()
                     scan.damage = damage or records.summary_lost()
@@ -337,11 +337,12 @@ def repair_file(path: Path, extra_metadata: Sequence[Metadata] = (),
     try:
         # Unbuffered: a write that fails for want of room leaves nothing pending in a buffer.
         with open_regular(path) as reading:
-            if _scan_summary(path, reading)[0] is not None and not (
-                    verify and _scan_records(path, reading).damaged_records):
+            known = _scan_summary(path, reading)[0]
+            if known is not None and not (
+                    verify and _scan_records(path, reading, known).damaged_records):
                 return scan_file(path)
         with open(path, 'r+b', buffering=0) as handle:
-            records = _scan_records(path, handle)
+            records = _scan_records(path, handle, known)
             unwritten = list(unwritten)
             while True:
                 try:
@@ -393,6 +394,8 @@ class _Part:
     damaged_indexes: bool = False
     # Message indexes rebuilt from the chunk, to write in place of the damaged ones.
     index_rewrite: bytes | None = None
+    # A chunk with a bad CRC whose records do not parse: kept as it is, indexes and all.
+    unreadable: bool = False
 
 
 @dataclass
@@ -409,6 +412,9 @@ class _Records:
     index_repairs: int = 0
     # (offset, end) of stretches that did not parse and were skipped to the next chunk.
     skipped: list[tuple[int, int]] = field(default_factory=list)
+    # The schemas and channels of a good summary (trusted over those a damaged chunk holds).
+    known_schemas: dict[int, Schema] = field(default_factory=dict)
+    known_channels: dict[int, Channel] = field(default_factory=dict)
 
     @property
     def damaged_records(self) -> int:
@@ -452,10 +458,12 @@ class _Records:
             return []
 
     def schemas(self) -> dict[int, Schema]:
-        return {s.id: s for part in self.parts for s in part.schemas}
+        found = {s.id: s for part in self.parts for s in part.schemas}
+        return {**found, **self.known_schemas}
 
     def channels(self) -> dict[int, Channel]:
-        return {c.id: c for part in self.parts for c in part.channels}
+        found = {c.id: c for part in self.parts for c in part.channels}
+        return {**found, **self.known_channels}
 
     def statistics(self, extra_metadata: int = 0) -> Statistics:
         counts: Counter[int] = Counter()
@@ -535,7 +543,7 @@ def _read_records(handle: IO[bytes]) -> Iterator[tuple[int, int, object]]:
             continue
         end, item = record
         yield offset, end, item
-        if isinstance(item, tuple):
+        if isinstance(item, tuple) and item[1] is not None:
             counts = Counter(r.channel_id for _, r in item[1] if isinstance(r, Message))
             indexes_end = end + sum(15 + 16 * n for n in counts.values())
         if isinstance(item, DataEnd):
@@ -576,9 +584,12 @@ def _record_at(handle: IO[bytes], offset: int, size: int) -> tuple[int, object] 
             try:
                 record = (chunk, _chunk_records(chunk))
             except Exception:
-                # A bad CRC: the chunk is kept as it is, if its records still parse (a
-                # reader then reports it); they are not lost by cutting the file here.
-                record = (chunk, _chunk_records(chunk, validate_crc=False))
+                # A bad CRC: the chunk is kept as it is (a reader then reports it), with the
+                # records that still parse, or none: they are not lost by cutting it out.
+                try:
+                    record = (chunk, _chunk_records(chunk, validate_crc=False))
+                except Exception:
+                    record = (chunk, None)
     except Exception:
         return None
     return None if record is None else (end, record)
@@ -662,7 +673,13 @@ def _crc_ok(chunk: Chunk) -> bool:
     return True
 
 
-def _scan_records(path: Path, handle: IO[bytes]) -> _Records:
+def _scan_records(path: Path, handle: IO[bytes], known: McapScan | None = None) -> _Records:
+    """
+    Read the complete records of the data section.
+
+    :param known: what a good summary says: its schemas and channels are kept, as those of
+        a damaged chunk (whose records no longer parse) may be lost with it.
+    """
     handle.seek(0)
     if handle.read(len(MCAP0_MAGIC)) != MCAP0_MAGIC:
         if handle.seek(0, io.SEEK_END) < len(MCAP0_MAGIC):
@@ -676,6 +693,8 @@ def _scan_records(path: Path, handle: IO[bytes]) -> _Records:
         # More follows that parses: not a writer that died in its header, but a damaged one.
         raise BagError(f'{path}: its MCAP header is damaged; it cannot be repaired')
     result = _Records(path=path, header=first[2], header_end=first[1], parts=[])
+    if known is not None:
+        result.known_schemas, result.known_channels = dict(known.schemas), dict(known.channels)
     for offset, end, record in records:
         if isinstance(record, DataEnd):
             result.data_end_seen = True
@@ -710,6 +729,10 @@ def _scan_records(path: Path, handle: IO[bytes]) -> _Records:
                 chunk_length=end - offset, message_index_offsets={}, message_index_length=0,
                 compression=chunk.compression, compressed_size=len(chunk.data),
                 uncompressed_size=chunk.uncompressed_size)
+            if contents is None:
+                # Its records do not parse (and its CRC fails): its indexes on disk stand.
+                part.unreadable = True
+                contents = []
             for position, item in contents:
                 if isinstance(item, Message):
                     indexes.setdefault(item.channel_id, MessageIndex(item.channel_id, []))
@@ -751,6 +774,15 @@ def _check_indexes(result: _Records, part: _Part, *, last: bool) -> None:
     """Compare a chunk's message indexes on disk with its records; plan their rebuilding."""
     assert part.chunk is not None
     chunk_end = part.offset + part.chunk.chunk_length
+    if part.unreadable:
+        # Nothing to check them against: what they say is counted, and they stay.
+        for channel, entries in part.disk_indexes.items():
+            part.counts[channel] += len(entries)
+            times = [t for t, _ in entries]
+            if times:
+                part.start_time = min(part.start_time, *times)
+                part.end_time = max(part.end_time, *times)
+        return
     true = {c: sorted(i.records) for c, i in part.true_indexes.items()}
     if not part.damaged_indexes and true == {c: sorted(r) for c, r in
                                              part.disk_indexes.items()}:
