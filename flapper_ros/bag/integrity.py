@@ -32,7 +32,7 @@ import os
 from pathlib import Path
 import stat
 import struct
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, IO
 import zlib
 
 from flapper_ros.bag.errors import BagError
@@ -118,7 +118,7 @@ def load_yaml(text: str | bytes, what: str, *, limit: int = YAML_LIMIT) -> Any:
         raise BagError(f'{what} is not valid YAML: {reason}') from err
 
 
-def summary_damage(handle: BinaryIO) -> tuple[bool, str, int]:
+def summary_damage(handle: IO[bytes]) -> tuple[bool, str, int]:
     """
     Check an MCAP file's footer and summary before they are trusted.
 

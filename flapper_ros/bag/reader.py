@@ -224,9 +224,10 @@ def _file_messages(file: Path, handle, data_end: int, wanted: set[str] | None, d
                 raise bad from None
             on_bad_chunk(bad)
             continue
-        messages = [] if damaged else _indexed(data, entries, channels)
-        if messages is None:
+        indexed = None if damaged else _indexed(data, entries, channels)
+        if indexed is None and not damaged:
             damaged = 'it points at no message of its channel'
+        messages = indexed or []
         if damaged:
             # The chunk's data is good (its CRC checked): read its messages from it.
             if on_bad_index is not None:

@@ -758,9 +758,9 @@ def _scan_records(path: Path, handle: IO[bytes], known: McapScan | None = None) 
                     create_time=item.create_time, data_size=len(item.data), name=item.name,
                     media_type=item.media_type)
         result.parts.append(part)
-    known = set(result.channels())
+    defined = set(result.channels())
     for number, part in enumerate(result.parts):
-        for channel in [c for c in part.counts if c not in known]:
+        for channel in [c for c in part.counts if c not in defined]:
             # A message of no channel: a flipped bit in a chunk whose CRC then fails (kept for
             # the readers to report).  Neither indexed nor counted: no reader could place it.
             del part.counts[channel]
