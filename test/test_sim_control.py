@@ -150,7 +150,9 @@ def test_features_are_exactly_what_the_tests_exercise(spawn, harness):
 
 def test_every_state_transition(spawn, harness):
     state, already = SimulationState, SetSimulationState.Response.ALREADY_IN_TARGET_STATE
-    proc = start(spawn, harness, '--paused', '--ros-args', *FAST, *EVERY_STEP,
+    # Paced: playing as fast as possible would flood this reader with more than it takes
+    # in the test's deadlines on a busy machine.
+    proc = start(spawn, harness, '--paused', '--ros-args', '-p', 'real_time_factor:=1.0',
                  '-p', 'initial_angle:=0.25', '-p', 'step_count:=1')
     # Started paused: stopped, at its start.
     assert harness.state() == state.STATE_STOPPED

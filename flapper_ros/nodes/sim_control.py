@@ -229,6 +229,8 @@ class SimulationControl:
             return 'quitting'
         if node._running():
             return 'the simulation is not paused: set STATE_PAUSED first'
+        if node._hold.holding:  # --wait-for: no step before the readers are matched
+            return f'time is held at 0 until matched: {node._hold.status()}'
         if node._step_job is not None:
             return 'another step request is still running'
         if node._fault is not None:
