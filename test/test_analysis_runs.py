@@ -43,17 +43,19 @@ B = {'stiffness': 0.052, 'run_id': 'fedcba9876543210', 'run_started': '2026-12-2
 GAP = 2 * NS
 
 
-def parameter_set(stamp: int, values: dict, ids: bool = True) -> tuple:
+def parameter_set(stamp: int, values: dict, ids: bool = True,
+                  received: int | None = None) -> tuple:
+    """Return ``(topic, received ns, set stamped stamp ns)``: received at its stamp if None."""
     full = {row.name: row.default for row in PARAMETERS}
     full.update({k: v for k, v in values.items() if ids or not k.startswith('run_')})
-    return SET, stamp, parameter_event(stamp, NODE, new=full)
+    return SET, stamp if received is None else received, parameter_event(stamp, NODE, new=full)
 
 
 def run(values: dict, periods: int, mean: float, *, ids: bool = True,
         until: float | None = None, events: bool = False, late: float | None = None,
         changes: tuple[tuple[float, dict], ...] = ()) -> list[tuple]:
     """
-    Return one run's messages, stamps from 0: its set at 0, then ``periods`` periods of 1 s.
+    Return one run's ``(topic, received ns, message)``: its set at 0, then periods of 1 s.
 
     :param until: the run is killed at this stamp [s]: nothing after it.
     :param events: its parameters as ``/parameter_events`` (a declaration) instead.
@@ -66,7 +68,8 @@ def run(values: dict, periods: int, mean: float, *, ids: bool = True,
     if not events:
         at = 0 if late is None else next(k for k, (_, ns, _) in enumerate(messages)
                                          if ns > late * NS)
-        messages.insert(at, parameter_set(0, values, ids))
+        messages.insert(at, parameter_set(0, values, ids, None if late is None
+                                          else round(late * NS)))
     for stamp, more in changes:
         at = next(k for k, (_, ns, _) in enumerate(messages) if ns > stamp * NS)
         messages.insert(at, parameter_set(round(stamp * NS), {**values, **more}, ids))
@@ -213,3 +216,13 @@ def test_figures_and_report_of_several_runs(tmp_path):
     assert report._shifts(analysis) == {0: 0.0, 1: pytest.approx(7.3)}
     page = report.html_report(analysis, pngs)
     assert '<th>run</th>' in page and 'runs: 2 runs of the simulator' in page
+
+
+def test_two_sims_at_once_are_a_warning(tmp_path):
+    # The same run id again after the stamps went back (two sims of one name publishing at
+    # once, or a bag out of order): kept apart, and said.
+    messages = restart(run(A, 7, 1.5), run(A, 12, 0.7, late=1.5))
+    analysis = analyze(write_bag(tmp_path / 'bag', messages))
+    assert [r.run_id for r in analysis.runs] == [A['run_id']] * 2
+    assert [s.run for s in analysis.segments] == [0, 1]
+    assert any('has the id of run 0' in w for w in analysis.warnings)

@@ -1041,6 +1041,17 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
             f'{topics.mean_thrust or topics.joint_states}')
     segments: list[Segment] = []
     notes: list[str] = []
+    first_of: dict[str, int] = {}
+    for info in runs.runs[:len(passes)]:
+        if info.run_id is None:
+            continue
+        if info.run_id in first_of:
+            # A sim's stamps went back: two sims of this name at once, or a reordered bag.
+            notes.append(f'{info.label()} has the id of run {first_of[info.run_id]}: the '
+                         "stamps went back within one sim's run (two simulators of this name "
+                         'at once?); analysed apart')
+        else:
+            first_of[info.run_id] = info.index
     for info, each in zip(runs.runs, passes):
         run = each.run
         info.t_start, info.t_end = run.first, run.last

@@ -598,7 +598,7 @@ class SimNode(Node):
             if row.kind is list:
                 declare_double_array(self, row.name, descriptor(row))
         # Which run this is: read-only, in every ~/parameters set and the diagnostics.
-        self._run = declare_run_identity(self)
+        self._identity = declare_run_identity(self)
         # Declaration checked each value on its own; now the rules between them.
         self._settings = SimSettings.from_values(self._values())
         self._stepper = self._new_stepper(self._settings)
@@ -1347,8 +1347,8 @@ class SimNode(Node):
         k_name = Medium(stepper.config.medium).k_name
         mean = stepper.period_mean
         values = {
-            'run id': self._run.run_id,
-            'run started': self._run.started,
+            'run id': self._identity.run_id,
+            'run started': self._identity.started,
             'medium': stepper.config.medium,
             'links': settings.links,
             'stiffness profile': str(list(settings.stiffness_profile) or 'uniform'),
