@@ -37,11 +37,12 @@ import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
-from test_bag_truth import DEADLINE, FLAPPER, NODE, Probe, stamp_ns, wait_log
+from test_bag_truth import DEADLINE, FLAPPER, NODE, Probe, stamp_ns, WAIT_FOR, wait_log
 
 SET = f'{NODE}/parameters'
 MEAN = f'{NODE}/mean_thrust'
-UNPACED = ('--paused', '--ros-args', '-p', 'real_time_factor:=0.0')
+# Each sim holds time at 0 until the recorder and the probe are matched (volatile topics).
+UNPACED = ('--paused', *WAIT_FOR, '--ros-args', '-p', 'real_time_factor:=0.0')
 
 
 @pytest.fixture
@@ -65,7 +66,9 @@ def means(probe: Probe) -> list[float]:
     return [-m.wrench.force.x for m in probe.messages(MEAN)]
 
 
-def step(probe: Probe) -> None:
+def step(probe: Probe, before: int) -> None:
+    """Step the sim once its hold is over: its state at 0 follows ``before`` joint states."""
+    probe.spin_until(lambda: len(probe.payloads['/joint_states']) > before, 'the state at 0')
     assert probe.call(Trigger, f'{NODE}/step', Trigger.Request()).success
 
 
@@ -76,7 +79,7 @@ def test_a_restart_of_the_sim_gives_each_run_its_own_segment(spawn, probe, tmp_p
     wait_log(probe, recorder, 'into ')
     first = spawn('sim', *UNPACED, '-p', 'step_count:=7300')
     probe.spin_until(lambda: run_ids(probe), 'the first run id')
-    step(probe)
+    step(probe, 0)
     probe.spin_until(lambda: len(means(probe)) == 7, "the first run's 7 periods")
     # Killed, the sim takes with it what no reader has matched yet: so first every topic
     # the analysis reads is matched by the recorder (it logs its first message).
@@ -94,7 +97,7 @@ def test_a_restart_of_the_sim_gives_each_run_its_own_segment(spawn, probe, tmp_p
 
     second = spawn('sim', *UNPACED, '-p', 'step_count:=16000', '-p', 'stiffness:=0.052')
     probe.spin_until(lambda: len(run_ids(probe)) == 2, 'a second run id')
-    step(probe)
+    step(probe, 731)
     probe.spin_until(lambda: len(means(probe)) == 7 + 16, "the second run's 16 periods")
     probe.quiet()
     recorder.send_signal(signal.SIGINT)
