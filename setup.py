@@ -28,6 +28,8 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
         ('share/' + package_name + '/urdf', glob('urdf/*.urdf')),
+        ('share/' + package_name + '/foxglove', glob('foxglove/*.json')),
+        ('share/' + package_name + '/rviz', glob('rviz/*.rviz')),
     ],
     python_requires='>=3.11',
     # Loose bounds here so a ROS install's system packages satisfy them; the exact pins a
@@ -45,6 +47,8 @@ setup(
         'rosbags>=0.10',
         'matplotlib>=3.6',
         'tqdm>=4.64',
+        # The live view's Foxglove WebSocket server (flapper_ros/live/server.py).
+        'foxglove-sdk>=0.30',
     ],
     extras_require={
         # The real Jazzy rclpy and message packages as PyPI wheels, for machines with no ROS.
@@ -74,6 +78,7 @@ setup(
             'colcon-python-setup-py',
             'urdfdom-py',
             'cmeel-urdfdom>=6',
+            'websockets',
             'dask[distributed]',
             'pyarrow',
         ],
@@ -94,6 +99,7 @@ setup(
             'replay = flapper_ros.cli.main:replay',
             'optimizer = flapper_ros.cli.main:optimizer',
             'drive_sine = flapper_ros.cli.main:drive_sine',
+            'view = flapper_ros.cli.main:view',
         ],
     },
 )

@@ -19,7 +19,7 @@ Each subcommand lives in its own module with its own argument parser; this file 
 dispatches, importing the module on demand so that ``flapper thrust`` never loads rclpy.  After
 a plain ``pip install .`` (no ROS), the commands that start nodes say in one line how to get
 ROS instead of failing with a traceback; so do the node executables (``sim``, ``recorder``,
-``replay``, ``optimizer``, what ``ros2 run flapper_ros NAME`` starts), whose entry points are
+``replay``, ``optimizer``, ``view``, what ``ros2 run flapper_ros NAME`` starts), whose entry points are
 the functions of that name here.
 """
 
@@ -41,6 +41,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'optimize': ('flapper_ros.nodes.optimizer', 'tune a parameter online for the most thrust'),
     'drive-sine': ('flapper_ros.nodes.drive_sine',
                    'stream a sine drive command to the sim (drive_source command)'),
+    'view': ('flapper_ros.nodes.view', 'serve the running topics to the Foxglove app'),
     'demo': ('flapper_ros.cli.demo', 'simulate, record and analyse in one go'),
     'urdf': ('flapper_ros.core.urdf', 'print the URDF of the flapper (--links N: N links)'),
 }
@@ -60,6 +61,7 @@ EXECUTABLES: dict[str, str] = {
     'replay': 'flapper_ros.nodes.replay',
     'optimizer': 'flapper_ros.nodes.optimizer',
     'drive_sine': 'flapper_ros.nodes.drive_sine',
+    'view': 'flapper_ros.nodes.view',
 }
 
 
@@ -127,6 +129,11 @@ def optimizer() -> int | None:
 def drive_sine() -> int | None:
     """Run the ``drive_sine`` executable, the example controller."""
     return run_guarded('drive_sine', EXECUTABLES['drive_sine'], None)
+
+
+def view() -> int | None:
+    """Run the ``view`` executable (``ros2 run flapper_ros view``)."""
+    return run_guarded('view', EXECUTABLES['view'], None)
 
 
 if __name__ == '__main__':
