@@ -19,6 +19,7 @@ Launch the flapper simulator, ``flapper_sim``, with its parameters from a YAML f
         [real_time_factor:=10.0] [publish_clock:=false] [use_sim_time:=true]
         [links:=N] [robot_state_publisher:=true] [wait_for:='/joint_states ...']
         [wait_for_node:=NODE]
+        [view:=true] [view_port:=8765] [rviz:=true]
 
 ``medium``, ``real_time_factor``, ``publish_clock`` and ``links`` override the file's values
 when given; left empty they keep them.  A ``params_file`` that does not exist or cannot be
@@ -29,6 +30,12 @@ rendered for the length, radius, amplitude, frame and number of links the sim st
 (the N-link URDF of :func:`flapper_ros.core.urdf.flapper_urdf` for ``links`` > 1), so RViz
 shows the rod or chain move.  A change of ``links`` at runtime is not followed by the URDF:
 relaunch.
+
+``view:=true`` also starts ``flapper view`` (:mod:`flapper_ros.nodes.view`), the Foxglove
+WebSocket server, on ``ws://127.0.0.1:view_port``; a port in use stops the view alone (one
+line, exit 1), not the sim.  ``rviz:=true`` starts RViz with ``rviz/flapper.rviz`` and
+``robot_state_publisher`` where both are installed; where RViz is not, it says so in one
+line and the rest starts without it.
 """
 
 from __future__ import annotations
@@ -41,7 +48,7 @@ from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.params_file import sim_file_parameters
 from flapper_ros.core.urdf import flapper_urdf
 from launch import LaunchContext, LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 import yaml
@@ -80,6 +87,14 @@ def arguments() -> list[DeclareLaunchArgument]:
         DeclareLaunchArgument('wait_for_node', default_value='',
                               description='with wait_for: the node whose subscriptions must '
                                           'be among those matched (sim --wait-for-node)'),
+        DeclareLaunchArgument('view', default_value='false',
+                              description='also serve the topics to the Foxglove app '
+                                          '(flapper view)'),
+        DeclareLaunchArgument('view_port', default_value='8765',
+                              description='TCP port of the Foxglove WebSocket server'),
+        DeclareLaunchArgument('rviz', default_value='false',
+                              description='also start RViz with rviz/flapper.rviz (and '
+                                          'robot_state_publisher), where RViz is installed'),
     ]
 
 
@@ -94,12 +109,35 @@ def file_parameters(path: str) -> dict:
     return sim_file_parameters(path)
 
 
-def nodes(context: LaunchContext) -> list[Node]:
-    """Return the sim node, and robot_state_publisher if asked for, as the arguments say."""
+def installed(package: str) -> bool:
+    """Say whether the ament index has ``package``."""
+    try:
+        get_package_prefix(package)
+    except PackageNotFoundError:
+        return False
+    return True
+
+
+def nodes(context: LaunchContext) -> list[Node | LogInfo]:
+    """Return the sim node, and the others asked for, as the arguments say."""
     def argument(name: str) -> str:
         return LaunchConfiguration(name).perform(context)
 
+    with_rviz = bool(yaml.safe_load(argument('rviz') or 'false'))
+    with_view = bool(yaml.safe_load(argument('view') or 'false'))
     with_publisher = yaml.safe_load(argument('robot_state_publisher') or 'false')
+    notes: list[LogInfo] = []
+    if with_rviz and not installed('rviz2'):
+        notes.append(LogInfo(msg='rviz:=true, but RViz is not installed (apt install '
+                                 'ros-jazzy-rviz2): not started; the sim runs without it'))
+        with_rviz = False
+    if with_rviz and not with_publisher:
+        # The robot model needs robot_state_publisher; the markers do not.
+        if installed('robot_state_publisher'):
+            with_publisher = True
+        else:
+            notes.append(LogInfo(msg='rviz:=true without robot_state_publisher (not '
+                                     'installed): RViz shows the markers, not the model'))
     if with_publisher:
         # Before anything starts: found missing only when its turn comes, it would stop the
         # launch with the sim already running.
@@ -125,7 +163,14 @@ def nodes(context: LaunchContext) -> list[Node]:
                             output='screen',
                             parameters=[{'robot_description': robot_description(
                                 params_file, argument('links'))}, use_sim_time]))
-    return started
+    if with_view:
+        started.append(Node(package=PACKAGE, executable='view', output='screen',
+                            emulate_tty=True, arguments=['--port', argument('view_port')]))
+    if with_rviz:
+        config = Path(get_package_share_directory(PACKAGE), 'rviz', 'flapper.rviz')
+        started.append(Node(package='rviz2', executable='rviz2', output='screen',
+                            arguments=['-d', str(config)], parameters=[use_sim_time]))
+    return [*notes, *started]
 
 
 def robot_description(params_file: str, links: str = '') -> str:

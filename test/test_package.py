@@ -158,6 +158,8 @@ def test_wheel_installs_ament_resources_and_commands(wheel):
         f'share/{NAME}/launch/sim.launch.py',
         f'share/{NAME}/launch/sim_record.launch.py',
         f'share/{NAME}/urdf/flapper.urdf',
+        f'share/{NAME}/foxglove/flapper.json',
+        f'share/{NAME}/rviz/flapper.rviz',
     }
     assert expected <= data
     assert 'flapper' in console_scripts(wheel)
@@ -196,7 +198,8 @@ def test_colcon_builds_the_ros_layout(source, wheel, tmp_path):
     assert (prefix / 'share' / NAME / 'package.xml').is_file()
     for config in (ROOT / 'config').glob('*.yaml'):
         assert (prefix / 'share' / NAME / 'config' / config.name).is_file()
-    for installed in ('launch/sim.launch.py', 'launch/sim_record.launch.py', 'urdf/flapper.urdf'):
+    for installed in ('launch/sim.launch.py', 'launch/sim_record.launch.py', 'urdf/flapper.urdf',
+                      'foxglove/flapper.json', 'rviz/flapper.rviz'):
         assert (prefix / 'share' / NAME / installed).is_file(), installed
 
     # What `ros2 run flapper_ros flapper --help` does in a shell that sourced the workspace:

@@ -22,6 +22,7 @@ the client gets must be what rclpy gets, decoded by rosbags from the advertised 
 
 from __future__ import annotations
 
+from pathlib import Path
 import re
 import signal
 import socket
@@ -31,6 +32,7 @@ import time
 from typing import Any, Callable
 
 from executables import executable
+from flapper_ros.live.layout import layout_topics, load_layout
 from foxglove_client import decoder, FoxgloveClient
 import pytest
 from rcl_interfaces.msg import ParameterEvent
@@ -42,6 +44,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 DEADLINE = 120.0
+LAYOUT = Path(__file__).resolve().parents[1] / 'foxglove' / 'flapper.json'
 PARAMETERS = '/flapper_sim/parameters'
 SERVING = re.compile(r'Foxglove WebSocket server on ws://127\.0\.0\.1:(\d+)')
 
@@ -131,6 +134,9 @@ def test_the_client_gets_what_rclpy_gets(spawn, probe, busy):
                      'the sim')
     client = FoxgloveClient(port)
     assert client.wait_for(lambda: client.server_info, 'serverInfo')
+    # Every topic of the shipped layout is on offer.
+    wanted = layout_topics(load_layout(LAYOUT))
+    client.wait_for(lambda: wanted <= set(client.by_topic), f'the advertise of {wanted}')
     client.subscribe(['/joint_states', PARAMETERS])
     probe.spin_until(lambda: client.count('/joint_states') >= 150
                      and client.count(PARAMETERS) >= 1, '150 messages over the WebSocket')
