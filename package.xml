@@ -44,7 +44,9 @@
   <!-- pip-only and without a rosdep key: the mcap reader and writer, `pip install mcap`
        (mcap-ros2-support above depends on it, so its pip install brings it too), and the
        chunk decompressors that bag repair and the reader use directly, `pip install lz4`
-       and `pip install zstandard` (mcap's own dependencies, so they come with it). -->
+       and `pip install zstandard` (mcap's own dependencies, so they come with it); the live
+       view's Foxglove WebSocket server (flapper view), `pip install foxglove-sdk`
+       (module foxglove). -->
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -107,7 +107,7 @@ ROSDEP_KEYS = {
 }
 # Imported, but with no rosdep key (package.xml says so in a comment), or optional extras
 # (setup.py extras_require) imported only where they are asked for.
-NO_KEY = {'mcap', 'lz4', 'zstandard'}
+NO_KEY = {'mcap', 'lz4', 'zstandard', 'foxglove'}
 OPTIONAL = {'pyarrow', 'distributed'}
 
 
