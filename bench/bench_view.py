@@ -19,13 +19,13 @@ Run ``.venv/bin/python bench/bench_view.py [--seconds 10] [--rates 100,1000]``. 
 publishing rate the sim runs in real time (``real_time_factor`` 1) as its own process, twice
 in a row on a private ROS domain:
 
-- without the view: an rclpy subscriber in this process counts ``/joint_states``;
+- without the view: the sim alone, this process reading its ``/diagnostics``;
 - with it: the same, plus ``flapper view`` and a Foxglove WebSocket client (a process of
   its own over foxglove_client.py of the tests) subscribed to every topic, reading it all.
 
-Over a window of ``--seconds`` wall seconds each case measures the messages the subscriber
-got per wall second (the delivered rate), how far the sim's stamps advanced per wall second
-(its real-time factor as delivered), the sim's CPU [cores] and per delivered message and,
+Over a window of ``--seconds`` wall seconds each case takes the sim's own figures: the rate
+it published at [Hz of wall time] and how far its clock advanced per wall second (its
+real-time factor as delivered); and the sim's CPU [cores] and per published message and,
 with the view, the view's and the client's CPU and what the client got.  On a loaded machine
 the view and its client take CPU from the sim as any two more processes would; the CPU per
 message says whether the sim's own work grew.  Printed as ratios with/without; the machine
@@ -39,7 +39,6 @@ import os
 from pathlib import Path
 import re
 import signal
-import struct
 import subprocess
 import sys
 import textwrap
@@ -79,36 +78,46 @@ def cpu_seconds(pid: int) -> float:
 
 
 class Counter:
-    """An rclpy subscriber counting /joint_states and keeping its last stamp, in a thread."""
+    """
+    The sim's own account of its progress: its ``/diagnostics``, taken in a thread.
+
+    Once a wall second the sim reports the rate it achieved [Hz of wall time] and its clock
+    [s of simulated time]: what it published, whoever keeps up with reading it.  (A counting
+    subscriber in Python measures its own speed as much as the sim's on a loaded machine.)
+    """
 
     def __init__(self, domain: int) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile
-        from sensor_msgs.msg import JointState
+        from diagnostic_msgs.msg import DiagnosticArray
 
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain)
         self.node = rclpy.create_node('bench_counter', context=self.context)
-        self.count = 0
-        self.stamp = 0
-        self.node.create_subscription(JointState, '/joint_states', self._take,
-                                      QoSProfile(depth=10000), raw=True)
+        self.reports: list[tuple[float, float, float]] = []  # (wall, clock, achieved rate)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._take,
+                                      QoSProfile(depth=100))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._running = True
         self._thread.start()
 
-    def _take(self, data: bytes) -> None:
-        sec, nanosec = struct.unpack_from('<iI', data, 4)
-        self.count += 1
-        self.stamp = sec * 1_000_000_000 + nanosec
+    def _take(self, message) -> None:
+        for status in message.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if 'clock [s]' in values:
+                self.reports.append((time.monotonic(), float(values['clock [s]']),
+                                     float(values['publish rate achieved [Hz of wall time]'])))
 
     def _spin(self) -> None:
         while self._running:
             self.executor.spin_once(timeout_sec=0.05)
+
+    def since(self, wall: float) -> list[tuple[float, float, float]]:
+        return [r for r in self.reports if r[0] >= wall]
 
     def close(self) -> None:
         import rclpy
@@ -144,7 +153,7 @@ def run(rate: float, seconds: float, with_view: bool, env: dict, domain: int,
     counter = Counter(domain)
     client = view = None
     try:
-        wait(lambda: counter.count > 0, 'the sim')
+        wait(lambda: counter.reports, 'the sim')
         if with_view:
             view_log = logs / f'view-{rate:g}.log'
             view = subprocess.Popen([str(BIN / 'view'), '--port', '0'], env=env,
@@ -158,17 +167,20 @@ def run(rate: float, seconds: float, with_view: bool, env: dict, domain: int,
             started.append(client)
             wait(lambda: 'ready' in client_log.read_text(), 'the client to get data')
         time.sleep(1.0)  # past the start
-        count0, stamp0, cpu0 = counter.count, counter.stamp, cpu_seconds(sim.pid)
+        cpu0 = cpu_seconds(sim.pid)
         view0 = cpu_seconds(view.pid) if view else 0.0
         client0 = cpu_seconds(client.pid) if client else 0.0
         got0 = received(client_log) if client else 0
         wall0 = time.monotonic()
         time.sleep(seconds)
         wall = time.monotonic() - wall0
+        sim_cpu = (cpu_seconds(sim.pid) - cpu0) / wall
+        wait(lambda: len(counter.since(wall0)) >= 3, 'the diagnostics of the window')
+        reports = counter.since(wall0)
         figures = {
-            'rate': (counter.count - count0) / wall,
-            'rtf': (counter.stamp - stamp0) / 1e9 / wall,
-            'sim_cpu': (cpu_seconds(sim.pid) - cpu0) / wall,
+            'rate': sum(r[2] for r in reports) / len(reports),
+            'rtf': (reports[-1][1] - reports[0][1]) / (reports[-1][0] - reports[0][0]),
+            'sim_cpu': sim_cpu,
         }
         if view:
             figures['view_cpu'] = (cpu_seconds(view.pid) - view0) / wall
@@ -204,7 +216,7 @@ def main() -> int:
             without = run(rate, args.seconds, False, env, domain, logs)
             with_view = run(rate, args.seconds, True, env, domain, logs)
             print(f'\npublish_rate {rate:g} Hz (load average {os.getloadavg()[0]:.1f})')
-            print(f'  delivered /joint_states: {without["rate"]:8.1f} /s without the view, '
+            print(f'  published /joint_states: {without["rate"]:8.1f} /s without the view, '
                   f'{with_view["rate"]:8.1f} /s with it: ratio '
                   f'{with_view["rate"] / without["rate"]:.3f}')
             print(f'  delivered real-time factor: {without["rtf"]:.3f} without, '
@@ -213,7 +225,7 @@ def main() -> int:
                   f'{with_view["sim_cpu"]:.3f} with: ratio '
                   f'{with_view["sim_cpu"] / without["sim_cpu"]:.3f}')
             per = [case['sim_cpu'] / case['rate'] * 1e6 for case in (without, with_view)]
-            print(f'  sim CPU per delivered message: {per[0]:.0f} us without, {per[1]:.0f} us '
+            print(f'  sim CPU per published message: {per[0]:.0f} us without, {per[1]:.0f} us '
                   f'with: ratio {per[1] / per[0]:.3f}')
             print(f'  the view: {with_view["view_cpu"]:.3f} cores, its client '
                   f'{with_view["client_cpu"]:.3f} cores and '

@@ -22,7 +22,7 @@ import flapper_ros
 
 # Every module of these subpackages is imported in a fresh interpreter, which must end with
 # no rclpy loaded: the physics, bags, analysis and studies run on a machine without ROS.
-ROS_FREE = ('core', 'bag', 'analysis', 'studies', 'system')
+ROS_FREE = ('core', 'bag', 'analysis', 'studies', 'system', 'live')
 
 
 def _modules(subpackage: str) -> list[str]:

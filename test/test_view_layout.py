@@ -29,7 +29,9 @@ import re
 from flapper_ros.bag.definitions import message_definition
 from flapper_ros.core.urdf import DRIVE, hinge_names
 from flapper_ros.live.layout import layout_topics, load_layout, panel_ids, topic_of_path
+from flapper_ros.live.snapshot import evaluate, rectangles, render
 import pytest
+from synthetic_bags import run_messages, Stretch, T, write_bag
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -124,3 +126,30 @@ def test_the_rviz_configuration_shows_model_markers_and_frames():
     model = displays['rviz_default_plugins/RobotModel']
     assert model['Description Source'] == 'Topic'
     assert model['Description Topic']['Value'] == '/robot_description'
+
+
+def test_the_snapshot_lays_the_panels_out_as_the_layout_tree():
+    boxes = rectangles(load_layout(LAYOUT)['layout'], (0.0, 0.0, 1.0, 1.0))
+    assert sorted(boxes) == sorted(load_layout(LAYOUT)['configById'])
+    # The panels tile the figure: their areas add up to it, none sticks out.
+    assert sum(w * h for _, _, w, h in boxes.values()) == pytest.approx(1.0)
+    assert all(0 <= x and 0 <= y and x + w <= 1 + 1e-12 and y + h <= 1 + 1e-12
+               for x, y, w, h in boxes.values())
+    left, _, width, _ = boxes['3D!flapper']
+    assert (left, width) == (0.0, pytest.approx(0.4))  # splitPercentage 40, first on the left
+
+
+def test_the_snapshot_reads_message_paths_and_draws_a_bag(tmp_path):
+    wrench = T['geometry_msgs/msg/WrenchStamped'](
+        header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=1, nanosec=0),
+                                        frame_id='f'),
+        wrench=T['geometry_msgs/msg/Wrench'](
+            force=T['geometry_msgs/msg/Vector3'](x=-1.5, y=0.0, z=0.0),
+            torque=T['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0)))
+    assert evaluate(wrench, 'wrench.force.x') == -1.5
+    with pytest.raises(AttributeError):
+        evaluate(wrench, 'wrench.x')
+    bag = write_bag(tmp_path / 'bag', run_messages([Stretch(1.0, 3, mean_thrust=0.8)]))
+    out = tmp_path / 'view.png'
+    render(bag, out)
+    assert out.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'

@@ -19,8 +19,8 @@ Each subcommand lives in its own module with its own argument parser; this file 
 dispatches, importing the module on demand so that ``flapper thrust`` never loads rclpy.  After
 a plain ``pip install .`` (no ROS), the commands that start nodes say in one line how to get
 ROS instead of failing with a traceback; so do the node executables (``sim``, ``recorder``,
-``replay``, ``optimizer``, ``view``, what ``ros2 run flapper_ros NAME`` starts), whose entry points are
-the functions of that name here.
+``replay``, ``optimizer``, ``view``, what ``ros2 run flapper_ros NAME`` starts), whose entry
+points are the functions of that name here.
 """
 
 from __future__ import annotations

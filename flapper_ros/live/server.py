@@ -36,6 +36,7 @@ from typing import Any, Callable
 from flapper_ros.core.errors import FlapperError
 from flapper_ros.live.channels import ChannelSpec
 import foxglove
+from foxglove.websocket import ServerListener
 
 DEFAULT_HOST = '127.0.0.1'
 DEFAULT_PORT = 8765
@@ -144,7 +145,7 @@ class LiveServer:
             self.on_demand()
 
 
-class _Listener:
+class _Listener(ServerListener):
     """The SDK's server listener: subscriptions only (the SDK calls it from its own thread)."""
 
     def __init__(self, server: LiveServer) -> None:

@@ -28,7 +28,10 @@ subscribed in ROS only while a client subscribes to it, and kept for :data:`LING
 after the last one leaves, so a client that reconnects over and over does not make DDS
 match and unmatch each time.  The subscriptions take what publishers offer: reliable unless
 one is best effort, volatile (a viewer needs no backlog) except latched topics, whose last
-message (the sim's ``~/parameters``) a late client needs.
+message (the sim's ``~/parameters``) a late client needs.  The node wakes every
+:data:`GATHER_TIME` and forwards all that arrived meanwhile, not once per message: on a
+loaded machine a wake-up per message (4000 a second at the sim's 1 kHz) delayed the sim's
+own.
 
 A port already taken is one line on stderr and exit 1 before anything joins the graph; a
 slow client loses its own oldest messages (see :mod:`flapper_ros.live.server`).  SIGINT or
@@ -49,7 +52,7 @@ from flapper_ros.nodes.rclpy_internals import take_raw
 from flapper_ros.nodes.signals import shut_down
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
 from rclpy.subscription import Subscription
@@ -66,6 +69,10 @@ QUEUE_DEPTH = 1000
 # Publishers this deep or less that are all transient local hold a state, not a stream:
 # subscribed transient local, so a client gets the last one (the sim's ~/parameters).
 LATCHED_DEPTH = 10
+# Pause between executor rounds [s]: what arrived meanwhile is taken in one round, so the
+# view wakes 100 times a second instead of once per message (4000 at the sim's 1 kHz),
+# which on a loaded machine delays the sim's own wake-ups (bench/bench_view.py).
+GATHER_TIME = 0.01
 # Messages taken from one topic in a row, and rounds over all topics, per callback.
 TAKE_BATCH = 100
 TAKE_ROUNDS = 10
@@ -252,7 +259,11 @@ def main(argv: list[str] | None = None) -> int:
         node = ViewNode(server, args.topics, linger=args.linger)
         host = f'[{args.host}]' if ':' in args.host else args.host
         node.get_logger().info(f'Foxglove WebSocket server on ws://{host}:{server.port}')
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+            time.sleep(GATHER_TIME)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
