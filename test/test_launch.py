@@ -179,3 +179,47 @@ def test_a_missing_robot_state_publisher_stops_the_launch_before_the_sim(
     assert done.returncode == 1, done.stdout + done.stderr
     assert 'robot_state_publisher is not installed' in done.stdout + done.stderr
     assert 'process started' not in done.stdout + done.stderr
+
+
+def test_view_true_serves_the_sim_to_a_foxglove_client(ros_env: dict[str, str], tmp_path: Path):
+    """``sim.launch.py view:=true rviz:=true``: the view serves; RViz starts or says why not."""
+    from ament_index_python.packages import get_package_prefix, PackageNotFoundError
+    from foxglove_client import FoxgloveClient
+    import socket
+    import time
+
+    with socket.socket() as probe:  # a port free a moment ago
+        probe.bind(('127.0.0.1', 0))
+        port = probe.getsockname()[1]
+    try:
+        get_package_prefix('rviz2')
+        rviz = True
+    except PackageNotFoundError:
+        rviz = False
+    log_path = tmp_path / 'launch.log'
+    with open(log_path, 'w') as log:
+        launch = subprocess.Popen(
+            [ros2_command(), 'launch', 'flapper_ros', 'sim.launch.py', 'view:=true',
+             f'view_port:={port}', f'rviz:={"false" if rviz else "true"}'],
+            env=ros_env, cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while f'ws://127.0.0.1:{port}' not in log_path.read_text():
+            assert launch.poll() is None and time.monotonic() < deadline, log_path.read_text()
+            time.sleep(0.1)
+        client = FoxgloveClient(port)
+        client.subscribe(['/joint_states'])
+        client.wait_for(lambda: client.count('/joint_states') >= 10, '10 messages')
+        client.close()
+        launch.send_signal(signal.SIGINT)
+        code = launch.wait(timeout=60)
+    finally:
+        if launch.poll() is None:
+            os.killpg(launch.pid, signal.SIGKILL)
+            launch.wait()
+    text = log_path.read_text()
+    assert code == 0, text
+    if not rviz:
+        assert 'rviz:=true, but RViz is not installed' in text, text
+    assert 'Traceback' not in text, text
