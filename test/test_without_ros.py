@@ -89,7 +89,7 @@ def console_script(name: str, *args: str, cwd: Path | None = None
 
 
 @pytest.mark.parametrize('command', [['sim'], ['record', '-o', 'bag'], ['replay', 'bag'],
-                                     ['demo']])
+                                     ['demo'], ['view']])
 def test_node_commands_say_in_one_line_how_to_get_ros(command, tmp_path):
     done = flapper(*command, cwd=tmp_path)
     says_in_one_line_how_to_get_ros(done, f'flapper {command[0]}', tmp_path)
@@ -107,7 +107,7 @@ def says_in_one_line_how_to_get_ros(done: subprocess.CompletedProcess, command: 
 
 
 @pytest.mark.parametrize('command', [['sim'], ['recorder', '-o', 'bag'], ['replay', 'bag'],
-                                     ['optimizer']])
+                                     ['optimizer'], ['view']])
 def test_node_executables_say_in_one_line_how_to_get_ros(command, tmp_path):
     # What `ros2 run flapper_ros NAME` starts, after a plain pip install.
     done = console_script(*command, cwd=tmp_path)
