@@ -474,14 +474,13 @@ def test_a_snapping_chain_stepper_reproduces_the_mean_thrust(K, links):  # noqa:
 
 def test_a_granular_chains_start_orbit_is_found_once():
     # A node resets the same chain again and again: its orbit is solved once, then kept.
-    config = FlapperConfig().with_dimensionless(1.0, 1.3)
+    config = FlapperConfig().with_dimensionless(1.0, 1.3125)  # a chain no other test asks
+    assert not chain.kept_orbit(chain.config_chain(config, 4))
     first = chain.ChainStepper(config, 4)
-    found = chain.start_orbit.cache_info()
+    assert chain.kept_orbit(chain.config_chain(config, 4))
     first.step(1e-3)
     first.reset()
     second = chain.ChainStepper(config, 4)
-    assert chain.start_orbit.cache_info().hits == found.hits + 2
-    assert chain.start_orbit.cache_info().misses == found.misses
     assert first.orbit is second.orbit
     assert np.array_equal(first.link_angles, second.link_angles)
 

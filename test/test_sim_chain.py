@@ -29,12 +29,14 @@ from __future__ import annotations
 import math
 import re
 import signal
+import time
 
 from flapper_ros.analysis.periods import analyze
 from flapper_ros.core.chain import chain_model, config_chain, mean_thrust
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.urdf import flapper_urdf
 import pytest
+from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
 from test_sim_node import CONFIG, FAST, load_file, NODE, Probe, seconds, start, when
 
@@ -300,3 +302,72 @@ def test_one_link_with_a_profile_is_the_rod_on_the_scaled_spring(spawn, probe):
         assert state.effort[0] == pytest.approx(-2 * 0.26 * state.position[0], rel=1e-12)
     expected = steady_mean_thrust(FlapperConfig(stiffness=0.52))
     assert probe.settled_mean(after=2.0) == pytest.approx(expected, rel=1e-3)
+
+
+def soft_granular(amplitude: float, stiffness: float) -> tuple[str, ...]:
+    return ('-p', f'amplitude:={amplitude}', '-p', f'stiffness:={stiffness}')
+
+
+def test_a_soft_chains_links_change_is_answered_within_its_bound(spawn, probe):
+    # Issue 25: at b = 0.5, K_g = 5e-4 the 10-link orbit takes minutes (or never comes); its
+    # search ran in the executor's thread, so nothing else was served and the answer never
+    # came.  It is now found in the background within --orbit-time-limit: the node serves
+    # its other parameter services meanwhile, /joint_states keeps flowing, and the change is
+    # answered, refused with the reason if the orbit was not found in time.
+    limit = 3.0
+    proc = start(spawn, probe, '--orbit-time-limit', str(limit), '--ros-args',
+                 *soft_granular(0.05, 0.0001), '-p', 'real_time_factor:=2.0')
+    client = probe._clients[f'{NODE}/set_parameters']
+    request = Parameter('links', value=10).to_parameter_msg()
+    begun = probe.latest_stamp()
+    future = client.call_async(SetParameters.Request(parameters=[request]))
+    # Served while the orbit is searched for: a read of the parameters, and states stamped
+    # after the request went out.
+    assert probe.get('links') == {'links': 1}
+    probe.spin_until(lambda: future.done() or len(states_named(
+        probe, ['hinge', 'drive'], after=begun)) >= 10)
+    probe.spin_until(future.done, timeout=limit + 60.0)
+    (result,) = future.result().results
+    if not result.successful:
+        assert result.reason == (f'the 10-link orbit at K_g 0.0005 did not converge in '
+                                 f'{limit:g} s of CPU time'), result.reason
+        assert probe.get('links') == {'links': 1}
+        # Refused, the flapper went on with what it had.
+        after = probe.latest_stamp()
+        probe.spin_until(lambda: len(states_named(probe, ['hinge', 'drive'], after=after)) >= 5)
+    # A second request for it, interrupted by SIGINT while the orbit is searched for: the node
+    # stops at once (it calls the search off), well before the search's own limit.
+    future = client.call_async(SetParameters.Request(parameters=[
+        Parameter('links', value=12).to_parameter_msg()]))
+    assert probe.get('links')  # the request is in (the services take one at a time)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=5.0) == 0, proc.log_path.read_text()
+
+
+def test_a_chain_that_cannot_start_in_time_stops_the_node_with_the_reason(spawn, tmp_path):
+    # Issue 25: `-p links:=10 -p amplitude:=0.5 -p stiffness:=0.002` (b = 5, K_g = 0.01)
+    # searched for its orbit at start-up with no bound.
+    proc = spawn('sim', '--orbit-time-limit', '2', '--ros-args', '-p', 'links:=10',
+                 *soft_granular(0.5, 0.002))
+    assert proc.wait(timeout=120.0) == 1
+    log = proc.log_path.read_text()
+    assert 'cannot start the flapper: the 10-link orbit at K_g 0.01 did not converge in 2 s of CPU time' \
+        in log, log
+    assert 'Traceback' not in log
+
+
+def test_sigint_stops_a_node_while_its_chain_orbit_is_searched_for_at_start(spawn):
+    proc = spawn('sim', '--orbit-time-limit', '600', '--ros-args', '-p', 'links:=10',
+                 *soft_granular(0.5, 0.002))
+    wait_for_log(proc, 'searching for the 10-link orbit at K_g 0.01')
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=5.0) == 0, proc.log_path.read_text()
+
+
+def wait_for_log(proc, text: str, timeout: float = 120.0) -> None:
+    """Wait until ``text`` is in the log of ``proc``, which must run meanwhile."""
+    deadline = time.monotonic() + timeout
+    while text not in proc.log_path.read_text():
+        assert proc.poll() is None, proc.log_path.read_text()
+        assert time.monotonic() < deadline, f'no {text!r} in: {proc.log_path.read_text()}'
+        time.sleep(0.05)

@@ -174,3 +174,14 @@ def check_pool_options(args: argparse.Namespace) -> None:
     """
     if args.workers is not None and args.workers < 1:
         raise ConfigurationError(f'--workers must be >= 1, got {args.workers}')
+
+
+def positive_seconds(text: str) -> float:
+    """Parse a time limit: a finite number of seconds > 0 (argparse's usage error otherwise)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number of seconds: {text!r}') from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f'must be finite and > 0 s, got {text!r}')
+    return value

@@ -26,23 +26,31 @@ given, and each row also carries the thrust in newtons.
 module defines it (for one link the paper's ``K_g`` or ``K_v``; an SI ``--stiffness`` is read
 as ``A / L``), and each row carries the sperm number ``Sp`` (viscous ``K^(-1/4)``, its
 granular analogue ``K^(-1/3)``) in place of the rod's amplitude.
+
+Each row may take ``--time-limit`` seconds of CPU time (default :data:`TIME_LIMIT`); one
+that runs out ends the command with exit status 1 and says which point it was.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
+from typing import Iterator
 
 from flapper_ros.cli import options
 from flapper_ros.cli.exits import run_command, SUCCESS
 from flapper_ros.core import chain
-from flapper_ros.core.errors import ConfigurationError
+from flapper_ros.core.errors import ConfigurationError, TimeLimitError
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig
 from flapper_ros.core.stepper import orbit_violation
 from flapper_ros.core.thrust import mean_thrust, SolverError
 
 PROG = 'flapper thrust'
+# CPU seconds a row may take by default: the one-link core takes well under a second, a
+# 10-link granular chain at K = 0.1 about 7 s (rtol 1e-6).
+TIME_LIMIT = 60.0
 
 # option -> FlapperConfig field, for the SI options.
 SI_OPTIONS = {
@@ -57,6 +65,9 @@ def _parser() -> argparse.ArgumentParser:
         description='Mean propulsive force F at periodic steady state (Peng et al., eq. 2.2).')
     options.add_model_options(parser)
     parser.add_argument('--json', action='store_true', help='print a JSON list, one object per K')
+    parser.add_argument('--time-limit', type=options.positive_seconds, default=TIME_LIMIT,
+                        metavar='SECONDS', help='CPU time a row may take before the command '
+                        f'gives up on it (default {TIME_LIMIT:g})')
     si = parser.add_argument_group('SI options (thrust in newtons as well)')
     for option, field in SI_OPTIONS.items():
         p = BY_NAME[field]
@@ -121,8 +132,9 @@ def _rows(args: argparse.Namespace) -> list[dict]:
         return _chain_rows(args, pairs, configs, medium_kw)
     rows = []
     for (b, k), config in zip(pairs, configs):
-        state = mean_thrust(args.medium, b, k, rtol=args.rtol, waveform=args.waveform,
-                            **medium_kw)
+        with _point(args, b, k):
+            state = mean_thrust(args.medium, b, k, rtol=args.rtol, waveform=args.waveform,
+                                time_limit=args.time_limit, **medium_kw)
         violation = orbit_violation(args.medium, b, k, state.mean_thrust,
                                     state.theta_amplitude, args.waveform.peak_velocity)
         if violation is not None:
@@ -154,7 +166,8 @@ def _chain_rows(args: argparse.Namespace, pairs: list[tuple[float, float]],
                                 **medium_kw) for b, k in pairs]
     rows = []
     for model, config in zip(models, configs):
-        state = chain.mean_thrust(model, rtol=args.rtol)
+        with _point(args, model.b, model.K):
+            state = chain.mean_thrust(model, rtol=args.rtol, time_limit=args.time_limit)
         profile = args.stiffness_profile or [1.0] * model.links
         row = {'medium': args.medium, 'links': model.links, 'stiffness_profile': profile,
                'b': model.b, 'K': model.K, 'sperm_number': chain.sperm_number(
@@ -164,6 +177,16 @@ def _chain_rows(args: argparse.Namespace, pairs: list[tuple[float, float]],
         _add_si(row, config)
         rows.append(row)
     return rows
+
+
+@contextlib.contextmanager
+def _point(args: argparse.Namespace, b: float, k: float) -> Iterator[None]:
+    """Name the point, and the option, in a time limit's error."""
+    try:
+        yield
+    except TimeLimitError as err:
+        raise TimeLimitError(f'b = {b:g}, K = {k:g}: {err} (--time-limit '
+                             f'{args.time_limit:g})') from None
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -147,6 +147,10 @@ def steady_angle(K: float, ratio: float = RATIO, gamma0: float = GAMMA0) -> floa
     """Return the stationary angle ``Theta`` of eq. 4.4, unique in ``(0, pi/2)``."""
     if not (math.isfinite(K) and K > 0.0):
         raise ValueError(f'K must be finite and > 0, got {K!r}')
+    if steady_torque_balance(math.pi / 2, K, ratio, gamma0) <= 0.0:
+        # K so small (below about 1e-16) that the root is pi/2 to rounding: cos(pi/2)
+        # rounds to 6e-17, and the sides have one sign on the floats of [0, pi/2].
+        return math.pi / 2
     from scipy.optimize import brentq
 
     return float(brentq(steady_torque_balance, 0.0, math.pi / 2, args=(K, ratio, gamma0),

@@ -53,13 +53,15 @@ from the fold to the end of a branch of balances (:func:`snap`).
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
-import functools
 import math
+import threading
 from typing import NamedTuple, Sequence
 
 from flapper_ros.core import chain_kernels as ck
 from flapper_ros.core.asymptotics import granular_large_k_f1
+from flapper_ros.core.deadline import Deadline, deadline_of
 from flapper_ros.core.dynamics import GranularModel, SolverError, stroke_sign
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.parameters import FlapperConfig
@@ -241,7 +243,8 @@ def _start(model: ChainModel) -> float:
 
 def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: Sequence[float],
               sigma: float, sensitivity: bool = False, warm: Warm | None = None,
-              trace: Trace | None = None, snap_tol: float = SNAP_TOL
+              trace: Trace | None = None, snap_tol: float = SNAP_TOL,
+              deadline: Deadline | None = None
               ) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float], np.ndarray | None,
                          int]:
     """
@@ -253,6 +256,8 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
 
     :param warm: stage rates by step number from an earlier pass over the same steps, as
         Newton's starting point; updated.
+    :param deadline: checked before every step (and within a snap).
+    :raises TimeLimitError: once ``deadline`` has passed.
     :return: ``(x, w, (int F_x dt, int F_y dt, int torque dt), dx/dx_start, iterations)``;
         the torque about the driven end, the integrals by the method's stage weights.
     """
@@ -264,6 +269,8 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
     node = t  # where step k of the grid starts; t is past it after a snap
     last: tuple[float, float, Stages] | None = None  # the last step's start, h, stages
     while k < len(steps):
+        if deadline is not None:
+            deadline.check()
         full = t == node
         h = steps[k] if full else node + steps[k] - t
         guess = warm.get(k) if warm is not None and full else None
@@ -276,7 +283,7 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
             if not model.strokes:
                 raise
             h, (x_new, w, wrench, sens, used, stages), where = snap(
-                model, t, x, w, h, sigma, snap_tol, sensitivity)
+                model, t, x, w, h, sigma, snap_tol, sensitivity, deadline)
             if warm is not None:
                 warm[SNAP_HINT] = (np.array(where), np.zeros(0))
             full = False
@@ -372,7 +379,7 @@ def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float
 
 
 def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, sigma: float,
-         tol: float = SNAP_TOL, sensitivity: bool = False
+         tol: float = SNAP_TOL, sensitivity: bool = False, deadline: Deadline | None = None
          ) -> tuple[float, _StepResult, tuple[float, float]]:
     """
     Resolve a soft granular chain's snap, where a step ``(t, h)`` from ``(x, w)`` failed.
@@ -393,6 +400,7 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
         over it as :func:`_step`'s (the stage rates None), and where the fold and jump were
         (the jump 0 where a short step went on: no fold).
     :raises SolverError: if no step of up to ``MAX_SNAP`` has a balance.
+    :raises TimeLimitError: once ``deadline`` (checked at every trial step) has passed.
     """
     n = x.size
     spent = 0
@@ -401,6 +409,8 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
     last: tuple[float, float, Stages] | None = None
     s = 0.5 * h
     while s > tol:
+        if deadline is not None:
+            deadline.check()
         if last is not None:
             guess = _extrapolated(*last, fold, s)
         trial, used = _radau(model, fold, x_f, s, sigma, sensitivity, guess)
@@ -445,6 +455,8 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
     step = 0.25 * span
     before: tuple[float, Stages] | None = None  # the accepted span and stages before
     while step > tol:
+        if deadline is not None:
+            deadline.check()
         guess = stages
         if before is not None:
             # Newton's start on the secant through the last two solutions of the branch.
@@ -504,7 +516,8 @@ def _start_rates(model: ChainModel, t0: float, x0: np.ndarray, sigma: float = 1.
 
 def half_period(model: ChainModel, x0: Sequence[float] | np.ndarray, steps: Sequence[float],
                 sensitivity: bool = False, warm: Warm | None = None,
-                trace: Trace | None = None, snap_tol: float = SNAP_TOL
+                trace: Trace | None = None, snap_tol: float = SNAP_TOL,
+                deadline: Deadline | None = None
                 ) -> tuple[np.ndarray, float, np.ndarray | None]:
     """
     Integrate half a period (granular: one stroke) from the joint angles ``x0``.
@@ -522,13 +535,14 @@ def half_period(model: ChainModel, x0: Sequence[float] | np.ndarray, steps: Sequ
     if trace is not None:
         trace.append((t0, start.copy()))
     x, _, (fx, _, _), monodromy, _ = integrate(model, t0, start, w0, steps, 1.0, sensitivity,
-                                               warm, trace, snap_tol)
+                                               warm, trace, snap_tol, deadline)
     return x, -fx / math.pi, monodromy
 
 
 def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: Warm,
            trace: Trace, jacobian: np.ndarray | None, xtol: float,
-           snap_tol: float = SNAP_TOL) -> tuple[np.ndarray, float, np.ndarray]:
+           snap_tol: float = SNAP_TOL, deadline: Deadline | None = None
+           ) -> tuple[np.ndarray, float, np.ndarray]:
     """
     Return the fixed point of ``x0 -> -x_end``, F there, and the map's Jacobian estimate.
 
@@ -548,7 +562,7 @@ def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: Warm
         try:
             trace.clear()
             x_end, thrust, _ = half_period(model, x, steps, warm=warm, trace=trace,
-                                           snap_tol=snap_tol)
+                                           snap_tol=snap_tol, deadline=deadline)
         except SolverError:
             if best is None:
                 # From the first guess: back towards the straight chain.
@@ -690,7 +704,8 @@ def _first_guess(model: ChainModel) -> np.ndarray:
     return np.asarray(np.minimum(np.cumsum(bends), 1.2), dtype=float)
 
 
-def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
+def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13, *,
+                time_limit: float | None = None, deadline: Deadline | None = None
                 ) -> ChainSteadyState:
     """
     Return the chain's periodic steady state and its mean propulsive force ``F``.
@@ -709,10 +724,16 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
     0.1 and 0.3, N = 4 to 16: at rtol = 1e-3 and 1e-4 every error within the estimate, the
     largest 0.74 of it.  Some 10-100 times slower than ``K >= 1``.
 
+    :param time_limit: seconds of CPU time allowed (this thread's; None: no limit), checked
+        between the steps (:mod:`flapper_ros.core.deadline`).
+    :param deadline: a :class:`~flapper_ros.core.deadline.Deadline` to keep instead (one a
+        caller can cancel, or shares between computations).
     :raises SolverError: if ``rtol`` is not reached within ``max_steps``, or no orbit found.
+    :raises TimeLimitError: if the time runs out (or the deadline is cancelled) first.
     """
     if not (math.isfinite(rtol) and rtol > 0.0):
         raise ValueError(f'rtol must be finite and > 0, got {rtol!r}')
+    limit = deadline_of(time_limit, deadline)
     n_links = model.links
     if model.b == 0.0:
         return ChainSteadyState(model.medium, model.b, model.K, n_links, 0.0, 0.0, 0,
@@ -727,9 +748,15 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
     warm: Warm = {}
     levels: list[tuple[int, float]] = []
     n = 8
+    if not 8.0 * abs(model.b) <= max_steps:
+        # (A b beyond the floats' range would double n forever.)
+        raise SolverError(f'b = {model.b:g} needs more than {max_steps} steps a half period '
+                          f'(8 |b| to resolve the driven end\'s travel)')
     while n < 8.0 * abs(model.b):
         n *= 2
     while n <= max_steps:
+        if limit is not None:
+            limit.check()
         if model.strokes and n_links > 1:
             # Graded at the fold and the jump's end of the last level's snap, if it had one.
             hint = warm.get(SNAP_HINT)
@@ -741,7 +768,7 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
         warm = {k: v for k, v in warm.items() if k == SNAP_HINT}
         try:
             x0, thrust, jacobian = _orbit(model, steps, x0, warm, trace, jacobian,
-                                          1e-3 * rtol, max(SNAP_RTOL * rtol, 1e-12))
+                                          1e-3 * rtol, max(SNAP_RTOL * rtol, 1e-12), limit)
         except SolverError:
             jacobian = None
             if previous is not None:
@@ -788,15 +815,40 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13
 # SI stepper
 # ---------------------------------------------------------------------------------------
 
-@functools.lru_cache(maxsize=16)
-def start_orbit(model: ChainModel) -> ChainSteadyState:
+# The orbits start_orbit found last, by chain, and the lock of that cache (nodes search
+# orbits in worker threads).
+ORBITS_KEPT = 16
+_orbits: OrderedDict[ChainModel, ChainSteadyState] = OrderedDict()
+_orbits_lock = threading.Lock()
+
+
+def start_orbit(model: ChainModel, *, deadline: Deadline | None = None) -> ChainSteadyState:
     """
     Return ``mean_thrust(model, rtol=1e-3)``, the orbit a granular chain's stepper starts on.
 
-    Kept for the chains last asked for: a soft chain takes seconds (2.4 s at ``K = 0.1``, N =
-    10), and a node resets the same chain again and again (see :meth:`ChainStepper.reset`).
+    Kept for the :data:`ORBITS_KEPT` chains last asked for: a soft chain takes seconds (2.4 s
+    at ``K = 0.1``, N = 10), and a node resets the same chain again and again (see
+    :meth:`ChainStepper.reset`).  So a node finds it first, within ``deadline`` and outside
+    its executor's thread; building the stepper then finds it kept.
+
+    :raises TimeLimitError: if ``deadline`` passes (or is cancelled) first; nothing is kept.
     """
-    return mean_thrust(model, rtol=1e-3)
+    with _orbits_lock:
+        if model in _orbits:
+            _orbits.move_to_end(model)
+            return _orbits[model]
+    found = mean_thrust(model, rtol=1e-3, deadline=deadline)
+    with _orbits_lock:
+        _orbits[model] = found
+        while len(_orbits) > ORBITS_KEPT:
+            _orbits.popitem(last=False)
+    return found
+
+
+def kept_orbit(model: ChainModel) -> bool:
+    """Whether :func:`start_orbit` has the orbit of ``model`` kept (returns at once)."""
+    with _orbits_lock:
+        return model in _orbits
 
 
 class LinkWrench(NamedTuple):

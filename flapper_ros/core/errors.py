@@ -34,3 +34,7 @@ class ConfigurationError(FlapperError, ValueError):
 
 class SolverError(FlapperError, RuntimeError):
     """The torque balance could not be solved; the state is left as it was."""
+
+
+class TimeLimitError(FlapperError):
+    """A computation ran out of its time (or was called off) before it found an answer."""

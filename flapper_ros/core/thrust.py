@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import math
 from typing import Sequence
 
+from flapper_ros.core.deadline import Deadline, deadline_of
 from flapper_ros.core.dynamics import (GranularModel, integrate, Model, Trace, turn_stroke,
                                        ViscousModel, Warm)
 from flapper_ros.core.errors import ConfigurationError, SolverError
@@ -180,7 +181,8 @@ def _orbit_bracket(model: Model) -> tuple[float, float]:
 
 
 def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
-           guess: float | None, trace: Trace, warm: Warm) -> float:
+           guess: float | None, trace: Trace, warm: Warm,
+           deadline: Deadline | None = None) -> float:
     """
     Return the fixed point of ``x0 -> -x_end``; ``trace`` gets the last pass's path.
 
@@ -189,11 +191,13 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
     stroke is autonomous in the driven end's displacement ``y``, so ``dx_end/dx0 =
     G(x_end)/G(x0)``, the ratio of the rates at the two ends); in viscous fluids it starts
     from the linearised map's ``exp(-3 pi K)`` and continues as the secant.  Brent's method
-    is the fallback.
+    is the fallback.  ``deadline`` is checked before every pass.
     """
     lo, hi = bracket
 
     def residual(x: float) -> float:
+        if deadline is not None:
+            deadline.check()
         trace.clear()
         return x + half_period(model, x, steps, forces=False, trace=trace, warm=warm)[0]
 
@@ -201,6 +205,8 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
     slope = 1.0 + math.exp(-3.0 * math.pi * model.K)
     last = None
     for _ in range(30):
+        if deadline is not None:
+            deadline.check()
         trace.clear()
         x_end, _, w0, w1 = half_period(model, x, steps, forces=False, trace=trace, warm=warm)
         f = x + x_end
@@ -238,7 +244,8 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
 def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noqa: N803
                 gamma0: float = GAMMA0, drag_ratio: float = DRAG_RATIO,
                 rtol: float = 1e-6, max_steps: int = 1 << 14,
-                waveform: Waveform = SINE) -> SteadyState:
+                waveform: Waveform = SINE, time_limit: float | None = None,
+                deadline: Deadline | None = None) -> SteadyState:
     """
     Return the periodic steady state and its mean propulsive force ``F``.
 
@@ -249,11 +256,16 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
     :param rtol: accuracy wanted on ``F``, relative to ``|F|`` but at least to
         ``1e-3 J_max`` in granular media and ``1e-9 b^2`` in viscous fluids, so that a
         thrust near 0 (very stiff springs, no drag anisotropy) needs no absurd resolution.
+    :param time_limit: seconds of CPU time allowed (this thread's; None: no limit), checked
+        between passes (:mod:`flapper_ros.core.deadline`).
+    :param deadline: a :class:`~flapper_ros.core.deadline.Deadline` to keep instead.
     :raises ConfigurationError: (a ``ValueError``) for a non-finite or out-of-domain argument.
     :raises SolverError: if the requested accuracy is not reached within ``max_steps``.
+    :raises TimeLimitError: if the time runs out (or the deadline is cancelled) first.
     """
     if not (math.isfinite(rtol) and rtol > 0.0):
         raise ConfigurationError(f'rtol must be finite and > 0, got {rtol!r}')
+    limit = deadline_of(time_limit, deadline)
     model = make_model(medium, b, K, ratio=ratio, gamma0=gamma0, drag_ratio=drag_ratio,
                        waveform=waveform)
     kind = model.kind
@@ -268,14 +280,20 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
     trace: Trace = []
     # Start with steps of at most about one rod length of the driven end's travel.
     n = 8
+    if not 8.0 * abs(b) * waveform.peak_velocity <= max_steps:
+        # (A b beyond the floats' range would double n forever.)
+        raise SolverError(f'b = {b:g} needs more than {max_steps} steps a half period '
+                          f'(8 |b| times the peak speed, to resolve the driven end\'s travel)')
     while n < 8.0 * abs(b) * waveform.peak_velocity:
         n *= 2
     while n <= max_steps:
+        if limit is not None:
+            limit.check()
         # The orbit and its thrust on one grid, graded where the last level found phi = 0.
         steps = uniform_steps(n) if crossing is None else graded_steps(n, crossing)
         warm: Warm = {}
         try:
-            x0 = _orbit(model, steps, bracket, x0, trace, warm)
+            x0 = _orbit(model, steps, bracket, x0, trace, warm, limit)
         except SolverError:
             if previous is not None:
                 raise

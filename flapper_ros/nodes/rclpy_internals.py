@@ -24,18 +24,23 @@ upgrade, recheck each function here against the new rclpy source, then move the 
   parameter-file values before they are declared.
 - :func:`declare_double_array`: ``Node._parameter_overrides`` again, and ``Node._parameters``,
   where a declared parameter's value is kept.
-- :class:`InOrderParameterService`: ``ParameterService._set_parameters_callback``, the
-  ``SetParameters`` service's handler, and ``Node._parameter_service``, where rclpy keeps its
-  parameter services.
+- :class:`InOrderParameterService`: ``ParameterService._set_parameters_callback`` and
+  ``_set_parameters_atomically_callback``, the handlers of the two setting services,
+  ``Node._parameter_service``, where rclpy keeps its parameter services, and a service's
+  ``callback_group`` attribute with ``CallbackGroup.add_entity``, to move the setting
+  services into a callback group of their own.
 - :func:`take_raw`: ``Subscription.handle.take_message``, the C extension's take that the
   executor itself uses.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable, Iterable
+from typing import Any, Awaitable, Callable, Iterable
 
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_service import ParameterService
@@ -123,23 +128,52 @@ class InOrderParameterService(ParameterService):
     returns one result per parameter (``SimNode.set_parameters_in_order``).  The other five
     parameter services are rclpy's.
 
+    Both setting services (``SetParameters``, ``SetParametersAtomically``) may first await
+    ``prepare`` with the request's parameters, a coroutine that does in the background what
+    validating them would take long for (rclpy calls the on-set callbacks synchronously);
+    the handlers are coroutines for that, and may have a callback group of their own, so
+    that the node's other callbacks, the other parameter services among them, are served
+    meanwhile (a coroutine holds its callback group until it returns).
+
     The node must be made with ``start_parameter_services=False``; the service is kept in
     ``Node._parameter_service``, where rclpy keeps the one it would have started.
 
     :param node: the node whose parameter services these are.
     :param set_parameters: sets a request's parameters; one result each, in order.
+    :param prepare: awaited with a request's parameters before they are set.
+    :param callback_group: the group of the two setting services (default: the node's).
     """
 
     def __init__(self, node: Node,
-                 set_parameters: Callable[[list[Parameter]], list[SetParametersResult]]
-                 ) -> None:
+                 set_parameters: Callable[[list[Parameter]], list[SetParametersResult]],
+                 prepare: Callable[[list[Parameter]], Awaitable[None]] | None = None,
+                 callback_group: CallbackGroup | None = None) -> None:
         super().__init__(node)
         self._set_whole = set_parameters
+        self._prepare = prepare
         node._parameter_service = self
+        if callback_group is not None:
+            for service in node.services:
+                if service.srv_type in (SetParameters, SetParametersAtomically):
+                    service.callback_group = callback_group
+                    callback_group.add_entity(service)
 
-    def _set_parameters_callback(self, request: Any, response: Any) -> Any:
+    async def _set_parameters_callback(self, request: Any, response: Any) -> Any:
         parameters = [Parameter.from_parameter_msg(p) for p in request.parameters]
+        if self._prepare is not None:
+            await self._prepare(parameters)
         response.results.extend(self._set_whole(parameters))
+        return response
+
+    async def _set_parameters_atomically_callback(self, request: Any, response: Any) -> Any:
+        parameters = [Parameter.from_parameter_msg(p) for p in request.parameters]
+        if self._prepare is not None:
+            await self._prepare(parameters)
+        node = self._get_node()
+        try:
+            response.result = node.set_parameters_atomically(parameters)
+        except ParameterNotDeclaredException as err:
+            response.result = SetParametersResult(successful=False, reason=str(err))
         return response
 
 

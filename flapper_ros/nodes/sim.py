@@ -159,7 +159,7 @@ from typing import Any, Callable, Iterator
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flapper_ros.core import chain_kernels
-from flapper_ros.core.chain import ChainStepper, config_chain
+from flapper_ros.core.chain import ChainModel, ChainStepper, config_chain
 from flapper_ros.core.jit import compiled
 from flapper_ros.core.medium import Medium
 from flapper_ros.core.parameter_batch import BatchVerdict, judge_batch
@@ -167,6 +167,7 @@ from flapper_ros.core.parameters import (BY_NAME, CONFIG_FIELDS, FlapperConfig, 
                                          Parameter as Row, PARAMETERS, rod_config)
 from flapper_ros.core.stepper import SolverError, Stepper, Wrench
 from flapper_ros.core.urdf import DRIVE, hinge_names
+from flapper_ros.nodes.background import Background
 from flapper_ros.nodes.flow_control import RecorderGate, WAIT_POLL
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare_double_array,
                                                double_array, InOrderParameterService)
@@ -175,6 +176,7 @@ from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.sim_control import serve_simulation_interfaces
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
+from flapper_ros.nodes.sim_orbits import ORBIT_TIME_LIMIT, orbit_chain, Orbits
 from flapper_ros.nodes.start_hold import (parse_wait_for, StartHold, StartHoldError,
                                           StartTimeout, WAIT_TIMEOUT)
 from geometry_msgs.msg import WrenchStamped
@@ -182,7 +184,7 @@ import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterEvent, SetParametersResult)
 import rclpy
-from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException, ParameterNotDeclaredException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -321,6 +323,11 @@ class SimSettings:
     def model(self) -> tuple[FlapperConfig, int, tuple[float, ...]]:
         """Return what the stepper integrates: the physics and the chain's shape."""
         return self.config, self.links, self.stiffness_profile
+
+    @property
+    def orbit_chain(self) -> ChainModel | None:
+        """Return the chain whose periodic orbit the stepper starts on, or None."""
+        return orbit_chain(self.config, self.links, self.stiffness_profile)
 
     def stepper(self) -> AnyStepper:
         """
@@ -573,13 +580,24 @@ class SimNode(Node):
     :param wait_for: hold time at 0 until these topics have this many subscribers matched
         (see :mod:`flapper_ros.nodes.start_hold`); ``~/pause`` and the hold both apply.
     :param wait_timeout: longest hold [wall s]; 0: for ever.
+    :param orbit_time_limit: CPU seconds a chain's start orbit may take to find (see
+        :mod:`flapper_ros.nodes.sim_orbits`).
     :raises StartHoldError: if ``wait_for`` names a topic the node does not publish.
     """
 
     def __init__(self, *, paused: bool = False, wait_for: dict[str, int] | None = None,
-                 wait_timeout: float = WAIT_TIMEOUT, **kwargs: Any) -> None:
+                 wait_timeout: float = WAIT_TIMEOUT, orbit_time_limit: float = ORBIT_TIME_LIMIT,
+                 **kwargs: Any) -> None:
         super().__init__(NODE_NAME, start_parameter_services=False, **kwargs)
-        InOrderParameterService(self, self.set_parameters_in_order)
+        # What changes the settings or the stepper's model (the setting services, ~/reset,
+        # the command topics) is in a group of its own, one at a time; these await the
+        # orbits of chains found in the background, and meanwhile the default group (the
+        # other parameter services, ~/pause, the diagnostics) is served.
+        self._configuring = MutuallyExclusiveCallbackGroup()
+        self._background = Background(self.create_guard_condition(lambda: None))
+        self._orbits = Orbits(self._background, self.get_logger().info, orbit_time_limit)
+        InOrderParameterService(self, self.set_parameters_in_order, self._prepare,
+                                self._configuring)
         # The parameters of a SetParameters request after the one being set, and the reason
         # the one being set is refused with its batch, if it is (see
         # set_parameters_in_order); empty and None outside one.
@@ -601,6 +619,7 @@ class SimNode(Node):
         self._run = declare_run_identity(self)
         # Declaration checked each value on its own; now the rules between them.
         self._settings = SimSettings.from_values(self._values())
+        self._orbits.find_now(self._settings.orbit_chain, self.context)
         self._stepper = self._new_stepper(self._settings)
         self._model = self._settings.model
         self._warm_up()
@@ -618,8 +637,10 @@ class SimNode(Node):
         self._parameters_pub = self.create_publisher(ParameterEvent, '~/parameters',
                                                      PARAMETERS_QOS)
         for name in ('amplitude', 'stiffness'):
-            self.create_subscription(Float64, f'~/{name}_cmd', self._command(name), 10)
-        self.create_service(Trigger, '~/reset', self._on_reset)
+            self.create_subscription(Float64, f'~/{name}_cmd', self._command(name), 10,
+                                     callback_group=self._configuring)
+        self.create_service(Trigger, '~/reset', self._on_reset,
+                            callback_group=self._configuring)
         self.create_service(SetBool, '~/pause', self._on_pause)
         # ~/step runs as a coroutine that hands the executor back between slices.  A running
         # coroutine holds its callback group, so it has a group of its own: the default one
@@ -740,6 +761,28 @@ class SimNode(Node):
                 pass  # undeclared or invalid on its own: refused alone
         return judge_batch(self._values(), valid, SimSettings.from_values)
 
+    async def _prepare(self, parameters: list[Parameter]) -> None:
+        """
+        Find the orbit of a chain that a setting request leads to, in the background.
+
+        Awaited by the setting services before they set ``parameters``: a change of
+        ``links`` builds the new chain's stepper while it is validated (see :meth:`_build`),
+        and its orbit is found here first, within the orbit time limit, while the node
+        serves everything else.
+        """
+        values = self._values()
+        for p in self._coerce(parameters):
+            try:
+                values[p.name] = BY_NAME[p.name].check(p.value)
+            except (KeyError, ValueError):
+                pass  # refused when it is set
+        try:
+            settings = SimSettings.from_values(values)
+        except ValueError:
+            return  # refused when it is set
+        if settings.links != self._settings.links:
+            await self._orbits.prepare(settings.orbit_chain)
+
     def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
         # An array declared by its type is unset for a moment (see declare_double_array).
         ours = {p.name: p.value for p in parameters
@@ -792,6 +835,7 @@ class SimNode(Node):
         if settings.links == self._settings.links or (
                 self._built is not None and self._built[0] == model):
             return
+        self._orbits.check(settings.orbit_chain)  # found by _prepare, or here within its limit
         stepper = self._new_stepper(settings)
         try:
             copy.deepcopy(stepper).step(settings.time_step)  # its kernels load here, too
@@ -1043,7 +1087,8 @@ class SimNode(Node):
             self._wake.trigger()
 
     def destroy_node(self) -> None:
-        """Stop the pacing thread (after the tick in progress), then destroy the node."""
+        """Call off the orbits being found, stop the pacing thread, then destroy the node."""
+        self._background.stop()
         self._alarm.stop()
         super().destroy_node()
 
@@ -1169,17 +1214,22 @@ class SimNode(Node):
 
     # Services.
 
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
+    async def _on_reset(self, request: Trigger.Request, response: Trigger.Response):
         # What takes long is done before taking the lock, so the flapper goes on meanwhile (a
-        # soft chain's orbit takes seconds): a stepper for a change the old one could not take
-        # (see _apply), or a chain's orbit to start on (ChainStepper.reset_orbit, kept).  Only
-        # this thread changes the parameters and the stepper's model.
+        # soft chain's orbit takes seconds), and in the background, within the orbit time
+        # limit, so the executor serves the rest: a chain's orbit to start on (kept), then a
+        # stepper for a change the old one could not take (see _apply).  Only callbacks of
+        # this one group change the parameters and the stepper's model.
         fresh = None
+        settings = self._settings
         try:
-            if self._model != self._settings.model or not self._settings.runs_in(self._stepper):
-                fresh = self._new_stepper(self._settings)
+            if self._model != settings.model or not settings.runs_in(self._stepper):
+                await self._orbits.run(settings.orbit_chain)
+                fresh = self._new_stepper(settings)
             elif isinstance(self._stepper, ChainStepper):
-                self._stepper.reset_orbit()
+                await self._orbits.run(self._stepper.model if self._stepper.model.strokes
+                                       and self._stepper.links > 1 else None)
+                self._stepper.reset_orbit()  # kept: at once
         except SolverError as err:
             return self._refuse_reset(err, response)
         with self._alarm.exclusive():
@@ -1428,6 +1478,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
 
+def _seconds(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f'must be finite and > 0, got {text!r}')
+    return value
+
+
 def _run(argv: list[str] | None) -> int:
     argv = sys.argv if argv is None else ['flapper sim', *argv]
     parser = argparse.ArgumentParser(
@@ -1442,6 +1499,11 @@ def _run(argv: list[str] | None) -> int:
     parser.add_argument('--wait-timeout', type=float, default=WAIT_TIMEOUT, metavar='SECONDS',
                         help=f'give up (exit 1) after this long without the matches '
                              f'(default {WAIT_TIMEOUT:g}; 0: wait for ever)')
+    parser.add_argument('--orbit-time-limit', type=_seconds, default=ORBIT_TIME_LIMIT,
+                        metavar='SECONDS',
+                        help='CPU seconds a granular chain\'s start orbit may take to find, '
+                        f'on a change of links, on ~/reset and at start (default '
+                        f'{ORBIT_TIME_LIMIT:g})')
     args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     try:
         wait_for = parse_wait_for(args.wait_for)
@@ -1454,7 +1516,8 @@ def _run(argv: list[str] | None) -> int:
     try:
         try:
             node = SimNode(paused=args.paused, wait_for=wait_for,
-                           wait_timeout=args.wait_timeout)
+                           wait_timeout=args.wait_timeout,
+                           orbit_time_limit=args.orbit_time_limit)
         except StartHoldError as err:
             sys.stderr.write(f'sim: error: {err}\n')
             return 2

@@ -98,7 +98,11 @@ class SimulationControl:
                 (srv.GetSimulationState, 'get_simulation_state', self._on_get_state),
                 (srv.SetSimulationState, 'set_simulation_state', self._on_set_state),
                 (srv.ResetSimulation, 'reset_simulation', self._on_reset)):
-            node.create_service(kind, f'~/{name}', callback)
+            # A reset awaits the orbit of a granular chain, found in the background: with
+            # ~/reset and the setting services, in the node's group for what reconfigures it.
+            resets = callback in (self._on_set_state, self._on_reset)
+            node.create_service(kind, f'~/{name}', callback,
+                                callback_group=node._configuring if resets else None)
         # Stepping takes turns with the executor, as ~/step: a group of its own (see sim.py).
         stepping = ReentrantCallbackGroup()
         node.create_service(srv.StepSimulation, '~/step_simulation', self._on_step,
@@ -152,7 +156,7 @@ class SimulationControl:
                      f'faulted: {fault}; reset to recover' if fault else '')
         return response
 
-    def _on_set_state(self, request: Any, response: Any) -> Any:
+    async def _on_set_state(self, request: Any, response: Any) -> Any:
         node, state = self._node, self._msg.SimulationState
         srv = self._srv.SetSimulationState.Response  # its own result codes
         result, ok = response.result, self._msg.Result.RESULT_OK
@@ -181,7 +185,7 @@ class SimulationControl:
             self._result(result, ok)
         elif target == state.STATE_STOPPED:
             node._on_pause(SetBool.Request(data=True), SetBool.Response())
-            answer = node._on_reset(Trigger.Request(), Trigger.Response())
+            answer = await node._on_reset(Trigger.Request(), Trigger.Response())
             if answer.success:
                 self._stopped_at = node._clock_ns
                 self._result(result, ok)
@@ -200,7 +204,7 @@ class SimulationControl:
         # Ends the executor's spin in main(), which then shuts the node down and exits 0.
         self._node.context.try_shutdown()
 
-    def _on_reset(self, request: Any, response: Any) -> Any:
+    async def _on_reset(self, request: Any, response: Any) -> Any:
         scopes = self._srv.ResetSimulation.Request
         scope, result = request.scope, response.result
         if scope not in (scopes.SCOPE_DEFAULT, scopes.SCOPE_ALL, scopes.SCOPE_STATE):
@@ -213,7 +217,7 @@ class SimulationControl:
             return response
         node = self._node
         stopped = self.state() == self._msg.SimulationState.STATE_STOPPED
-        answer = node._on_reset(Trigger.Request(), Trigger.Response())
+        answer = await node._on_reset(Trigger.Request(), Trigger.Response())
         if not answer.success:
             self._result(result, self._msg.Result.RESULT_OPERATION_FAILED, answer.message)
             return response
