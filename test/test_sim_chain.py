@@ -233,12 +233,14 @@ def test_a_soft_chains_start_does_not_stop_the_flapper(spawn, probe):
 
     start(spawn, probe, '--ros-args', '-p', f'stiffness:={soft(0.1)}',
           '-p', 'real_time_factor:=5.0')
-    result, during = published_during(lambda: probe.set_parameter('links', 10),
+    # The orbit takes 7 s of CPU time, and a loaded machine stretches that fourfold or more.
+    result, during = published_during(lambda: probe.set_parameter('links', 10, timeout=180.0),
                                       ['hinge', 'drive'])
     assert result.successful, result.reason
     assert len(during) >= 20
     assert probe.set_parameter('stiffness', soft(0.12)).successful
-    response, during = published_during(lambda: probe.trigger('reset'), hinges(10))
+    response, during = published_during(lambda: probe.trigger('reset', timeout=180.0),
+                                        hinges(10))
     assert response.success, response.message
     # Before, the reset held the stepping's lock throughout: 2 states came, against 351 now.
     assert len(during) >= 20
@@ -351,8 +353,8 @@ def test_a_chain_that_cannot_start_in_time_stops_the_node_with_the_reason(spawn,
                  *soft_granular(0.5, 0.002))
     assert proc.wait(timeout=120.0) == 1
     log = proc.log_path.read_text()
-    assert 'cannot start the flapper: the 10-link orbit at K_g 0.01 did not converge in 2 s of CPU time' \
-        in log, log
+    assert ('cannot start the flapper: the 10-link orbit at K_g 0.01 did not converge in 2 s '
+            'of CPU time') in log, log
     assert 'Traceback' not in log
 
 

@@ -751,7 +751,7 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13,
     if not 8.0 * abs(model.b) <= max_steps:
         # (A b beyond the floats' range would double n forever.)
         raise SolverError(f'b = {model.b:g} needs more than {max_steps} steps a half period '
-                          f'(8 |b| to resolve the driven end\'s travel)')
+                          "(8 |b| to resolve the driven end's travel)")
     while n < 8.0 * abs(model.b):
         n *= 2
     while n <= max_steps:

@@ -283,7 +283,7 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
     if not 8.0 * abs(b) * waveform.peak_velocity <= max_steps:
         # (A b beyond the floats' range would double n forever.)
         raise SolverError(f'b = {b:g} needs more than {max_steps} steps a half period '
-                          f'(8 |b| times the peak speed, to resolve the driven end\'s travel)')
+                          "(8 |b| times the peak speed, to resolve the driven end's travel)")
     while n < 8.0 * abs(b) * waveform.peak_velocity:
         n *= 2
     while n <= max_steps:

@@ -84,6 +84,8 @@ class Background:
                 future.set_result(work(deadline))
             except BaseException as err:  # noqa: B902 (handed to whoever awaits the future)
                 future.set_exception(err)
+                if deadline.cancelled:
+                    future.exception()  # taken: the node is stopping, nobody awaits it now
             finally:
                 with self._lock:
                     self._running.pop(threading.current_thread(), None)

@@ -52,7 +52,18 @@ Each probe is logged; the end logs one line and sets the target to the value fou
 ran out first (the JSON then holds the best estimate) or the target refused.  Before it
 exits it waits, up to ``DELIVERY_TIMEOUT``, until every subscriber has the last ``~/best``
 and ``~/probe`` (latched, they would otherwise go with the node).
-Parameters are read-only: they describe one run.  SIGINT and SIGTERM stop it with exit 0.
+
+Nothing waits forever.  The target's parameter services must appear within
+``target_timeout`` seconds, every call to them is made with a deadline and asked again
+(:mod:`flapper_ros.nodes.calls`: they are reads, or set a value), and each probe must be
+measured within ``probe_timeout`` seconds of its change (a paused target, or one that died,
+publishes no more periods).  A failure exits 1; with ``--once`` the JSON line then also
+holds ``"error"``, the reason, and the best estimate so far (``value`` null before the first
+probe).  SIGINT and SIGTERM stop it: with ``--once``, with exit code 130 or 143 and the JSON
+saying ``interrupted by SIGINT`` (or ``SIGTERM``); without, with exit 0, as a node under
+``ros2 launch`` should.  Parameters are read-only: they describe one run; a value out of its
+range, of the wrong type, or a topic name that is not one, is refused in one line with exit
+code 2.
 
 A recorded run (the target's topics and ``~/probe``) analyses into one segment per probe:
 each is a change of the simulator's ``~/parameters``, and ``flapper analyze --plot`` draws
@@ -65,11 +76,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import statistics
 import sys
 import time
+from types import FrameType
 from typing import Any, Callable
 
+from flapper_ros.nodes.calls import CallError, RetryingCall
 from flapper_ros.nodes.signals import shut_down
 from flapper_ros.studies.search import Estimate, OptimumSearch
 from geometry_msgs.msg import WrenchStamped
@@ -80,9 +94,11 @@ from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64
 
 NODE_NAME = 'optimizer'
@@ -92,8 +108,11 @@ NAN = math.nan
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DELIVERY_TIMEOUT = 5.0  # s the result may take to reach the subscribers before exit
 THRUST_QOS = QoSProfile(depth=100)
-# How often the node checks that the target's services have come up [wall s].
+# How often the node checks that the target's services have come up, and on its probe [wall s].
 POLL = 0.2
+# A call to the target's parameter services: its deadline, and when it is asked again [s].
+CALL_DEADLINE = 30.0
+ATTEMPT_TIMEOUT = 5.0
 
 # name -> (default, description, range or None)
 PARAMETERS: dict[str, tuple[Any, str, tuple[float, float] | None]] = {
@@ -112,6 +131,10 @@ PARAMETERS: dict[str, tuple[Any, str, tuple[float, float] | None]] = {
     'average_periods': (2, 'Periods averaged for each probe.', (1, 10_000)),
     'tolerance': (0.01, 'Relative tolerance on the parameter.', (1e-6, 1.0)),
     'max_periods': (80, 'Budget: most periods spent on probes.', (1, 10_000_000)),
+    'target_timeout': (30.0, "Wall seconds to wait for the target's parameter services.",
+                       (0.001, 1e6)),
+    'probe_timeout': (60.0, 'Wall seconds a probe may take, from its change to the last period '
+                      'averaged (a paused or vanished target publishes none).', (0.001, 1e6)),
 }
 
 
@@ -165,6 +188,7 @@ class OptimizerNode(Node):
         self._sign = 1.0 if p['thrust_sign'] > 0 else -1.0
         self._settle, self._average = p['settle_periods'], p['average_periods']
         self._tolerance, self._budget = p['tolerance'], p['max_periods']
+        self._target_timeout, self._probe_timeout = p['target_timeout'], p['probe_timeout']
         self._options = p
         self.once = once
         self.exit_code: int | None = None
@@ -190,8 +214,12 @@ class OptimizerNode(Node):
         self._boundary: int | None = None   # header stamp [ns] of the period it fell in
         self._settling = 0
         self._samples: list[float] = []
+        self._probe_ends: float | None = None  # monotonic time by which the probe must end
+        self._call: RetryingCall | None = None
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._waiting_ends = time.monotonic() + self._target_timeout
         self._startup = self.create_timer(POLL, self._start, clock=steady)
+        self._watchdog = self.create_timer(POLL, self._check_probe, clock=steady)
         self.get_logger().info(
             f'waiting for {self._target} to tune {self._name!r} on {p["thrust_topic"]}')
 
@@ -200,24 +228,38 @@ class OptimizerNode(Node):
     def _start(self) -> None:
         if not (self._describe.service_is_ready() and self._get.service_is_ready()
                 and self._set.service_is_ready()):
+            if time.monotonic() > self._waiting_ends and self.exit_code is None:
+                self._startup.cancel()
+                self._fail(f'cannot tune {self._target}: its parameter services did not '
+                           f'appear within target_timeout = {self._target_timeout:g} s (is '
+                           'the node running, under that name?)')
             return
         self._startup.cancel()
-        future = self._describe.call_async(DescribeParameters.Request(names=[self._name]))
-        future.add_done_callback(self._on_described)
+        self._ask(self._describe, DescribeParameters.Request(names=[self._name]),
+                  self._on_described)
 
-    def _on_described(self, future) -> None:
+    def _ask(self, client, request, then: Callable[[Any], None]) -> None:
+        """Call one of the target's services; ``then(response)``, or fail without one."""
+        def done(response: Any, error: CallError | None) -> None:
+            self._call = None
+            if error is not None:
+                return self._fail(f'cannot tune {self._target}: {error}')
+            then(response)
+        self._call = RetryingCall(self, client, request, done, deadline=CALL_DEADLINE,
+                                  attempt_timeout=ATTEMPT_TIMEOUT, idempotent=True)
+
+    def _on_described(self, response) -> None:
         try:
-            low, high = check_target(self._name, future.result().descriptors)
+            low, high = check_target(self._name, response.descriptors)
         except OptimizerError as err:
             return self._fail(f'cannot tune {self._target}: {err}')
         given = self._options['minimum'], self._options['maximum']
         self._low = given[0] if math.isfinite(given[0]) else low
         self._high = given[1] if math.isfinite(given[1]) else high
-        future = self._get.call_async(GetParameters.Request(names=[self._name]))
-        future.add_done_callback(self._on_current)
+        self._ask(self._get, GetParameters.Request(names=[self._name]), self._on_current)
 
-    def _on_current(self, future) -> None:
-        current = future.result().values[0].double_value
+    def _on_current(self, response) -> None:
+        current = response.values[0].double_value
         initial = self._options['initial']
         initial = initial if math.isfinite(initial) else current
         try:
@@ -252,15 +294,27 @@ class OptimizerNode(Node):
         self._accepted, self._boundary, self._samples = None, None, []
         self._settling = self._settle
         self._probe_pub.publish(Float64(data=self._value))
-        self._request(self._value).add_done_callback(self._on_set)
+        self._probe_ends = time.monotonic() + self._probe_timeout
+        self._request(self._value, self._on_set)
 
-    def _request(self, value: float):
+    def _request(self, value: float, then: Callable[[Any], None]) -> None:
         msg = ParameterMsg(name=self._name, value=ParameterValue(
             type=ParameterType.PARAMETER_DOUBLE, double_value=value))
-        return self._set.call_async(SetParameters.Request(parameters=[msg]))
+        self._ask(self._set, SetParameters.Request(parameters=[msg]), then)
 
-    def _on_set(self, future) -> None:
-        result = future.result().results[0]
+    def _check_probe(self) -> None:
+        if (self._probe_ends is not None and time.monotonic() > self._probe_ends
+                and self.exit_code is None):
+            self._probe_ends = None
+            periods = 'no period' if self._boundary is None else (
+                f'{len(self._samples)} of {self._average} periods averaged')
+            self._fail(f'probe {len(self._started.probes) + 1} ({self._name} = '
+                       f'{self._value:.6g}) not measured within probe_timeout = '
+                       f'{self._probe_timeout:g} s ({periods}): is {self._target} paused, '
+                       f'or gone?')
+
+    def _on_set(self, response) -> None:
+        result = response.results[0]
         if not result.successful:
             return self._fail(f'{self._target} rejected {self._name} = {self._value!r}: '
                               f'{result.reason}')
@@ -296,6 +350,7 @@ class OptimizerNode(Node):
         if len(self._samples) < self._average:
             return
         self._accepted = None
+        self._probe_ends = None
         samples = self._samples
         mean = statistics.fmean(samples)
         spread = statistics.stdev(samples) if len(samples) > 1 else NAN
@@ -310,6 +365,7 @@ class OptimizerNode(Node):
     # --- the end -------------------------------------------------------------------------
 
     def _finish(self, estimate: Estimate, *, converged: bool) -> None:
+        self._probe_ends = None
         self._best_pub.publish(Float64(data=estimate.value))
         self.result = {'parameter': self._name, 'value': estimate.value,
                        'mean_thrust': estimate.mean, 'periods': self._periods}
@@ -321,8 +377,7 @@ class OptimizerNode(Node):
         else:
             self.get_logger().warning(f'not converged within max_periods: {line}')
         self._probe_pub.publish(Float64(data=estimate.value))
-        self._request(estimate.value).add_done_callback(
-            lambda future: self._done(0 if converged else 1))
+        self._request(estimate.value, lambda response: self._done(0 if converged else 1))
 
     def _done(self, code: int) -> None:
         if self.once:
@@ -343,7 +398,22 @@ class OptimizerNode(Node):
 
     def _fail(self, reason: str) -> None:
         self.get_logger().error(reason)
+        self.stop(reason)
         self.exit_code = 1
+
+    def stop(self, reason: str) -> None:
+        """End the search: the result becomes the best estimate so far, with ``reason``."""
+        self._probe_ends = None
+        if self._call is not None:
+            self._call.cancel()
+            self._call = None
+        estimate = None
+        if self._search is not None and self._search.probes:
+            estimate = self._search.estimate
+        self.result = {'parameter': self._name,
+                       'value': None if estimate is None else estimate.value,
+                       'mean_thrust': None if estimate is None else estimate.mean,
+                       'periods': self._periods, 'error': reason}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -355,30 +425,45 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--once', action='store_true',
                         help='exit after the result, printing it as JSON')
     args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
-    rclpy.init(args=argv)
+    # The node's own handlers: it must know which signal stopped it, and finish its line.
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    received: list[int] = []
+
+    def interrupt(signum: int, frame: FrameType | None) -> None:
+        if not received:
+            received.append(signum)
+            raise KeyboardInterrupt
+
+    previous = {n: signal.signal(n, interrupt) for n in (signal.SIGINT, signal.SIGTERM)}
     node = None
+    code = 0
     try:
-        node = OptimizerNode(once=args.once)
+        try:
+            node = OptimizerNode(once=args.once)
+        except (ParameterException, NameValidationException) as err:
+            sys.stderr.write(f'optimizer: error: {err}\n')
+            return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while node.exit_code is None:
             executor.spin_once(timeout_sec=0.1)
+        code = node.exit_code
         if not node.deliver():
             node.get_logger().warning(
                 f'~/best and ~/probe not acknowledged by every subscriber within '
                 f'{DELIVERY_TIMEOUT:g} s; exiting all the same')
-        if node.result is not None and args.once:
-            print(json.dumps(node.result), flush=True)
-        return node.exit_code
     except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    except Exception:
-        # A publish or call that raced with the signal handler's shutdown: a clean stop.
-        if rclpy.ok():
-            raise
-        return 0
+        name = signal.Signals(received[0] if received else signal.SIGINT).name
+        if node is not None:
+            node.stop(f'interrupted by {name}')
+        code = 128 + (received[0] if received else signal.SIGINT) if args.once else 0
     finally:
+        for number in previous:
+            signal.signal(number, signal.SIG_IGN)
+        if node is not None and node.result is not None and args.once:
+            print(json.dumps(node.result), flush=True)
         shut_down(node)
+    return code
 
 
 if __name__ == '__main__':

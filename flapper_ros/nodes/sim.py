@@ -176,7 +176,7 @@ from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.sim_control import serve_simulation_interfaces
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
-from flapper_ros.nodes.sim_orbits import ORBIT_TIME_LIMIT, orbit_chain, Orbits
+from flapper_ros.nodes.sim_orbits import orbit_chain, ORBIT_TIME_LIMIT, Orbits
 from flapper_ros.nodes.start_hold import (parse_wait_for, StartHold, StartHoldError,
                                           StartTimeout, WAIT_TIMEOUT)
 from geometry_msgs.msg import WrenchStamped
@@ -1501,7 +1501,7 @@ def _run(argv: list[str] | None) -> int:
                              f'(default {WAIT_TIMEOUT:g}; 0: wait for ever)')
     parser.add_argument('--orbit-time-limit', type=_seconds, default=ORBIT_TIME_LIMIT,
                         metavar='SECONDS',
-                        help='CPU seconds a granular chain\'s start orbit may take to find, '
+                        help="CPU seconds a granular chain's start orbit may take to find, "
                         f'on a change of links, on ~/reset and at start (default '
                         f'{ORBIT_TIME_LIMIT:g})')
     args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])

@@ -15,14 +15,15 @@
 """
 The periodic orbits the sim's granular chains start on, found within a time limit.
 
-A granular chain of N > 1 links starts on its periodic orbit (:func:`~flapper_ros.core.chain
-.start_orbit`), which takes seconds for a soft chain, and for some (a 10-link chain at ``b =
-0.5``, ``K_g = 5e-4``) more than anyone would wait.  :class:`Orbits` finds it in a worker
-thread (:class:`~flapper_ros.nodes.background.Background`) within :attr:`Orbits.time_limit`
-seconds of CPU time: before a change of ``links`` is validated (:meth:`Orbits.prepare`, awaited by
-the setting services before rclpy's synchronous on-set callback), for ``~/reset``, and while
-the node is built (:meth:`Orbits.find_now`).  An orbit not found in time is refused with the
-reason, ``the 10-link orbit at K_g 0.0005 did not converge in 20 s of CPU time``, and the node goes on
+A granular chain of N > 1 links starts on its periodic orbit
+(:func:`~flapper_ros.core.chain.start_orbit`), which takes seconds for a soft chain, and
+for some (a 10-link chain at ``b = 0.5``, ``K_g = 5e-4``) more than anyone would wait.
+:class:`Orbits` finds it in a worker thread (:class:`~flapper_ros.nodes.background
+.Background`) within :attr:`Orbits.time_limit` seconds of CPU time: before a change of
+``links`` is validated (:meth:`Orbits.prepare`, awaited by the setting services before
+rclpy's synchronous on-set callback), for ``~/reset``, and while the node is built
+(:meth:`Orbits.find_now`).  An orbit not found in time is refused with the reason, ``the
+10-link orbit at K_g 0.0005 did not converge in 20 s of CPU time``, and the node goes on
 with what it had.
 """
 
