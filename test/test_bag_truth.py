@@ -54,6 +54,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from service_calls import call
 from std_srvs.srv import SetBool, Trigger
 
 NODE = '/flapper_sim'
@@ -110,11 +111,7 @@ class Probe:
     def call(self, kind, name: str, request) -> Any:
         if name not in self._clients:
             self._clients[name] = self.node.create_client(kind, name)
-        client = self._clients[name]
-        self.spin_until(client.service_is_ready, f'{name} to be ready')
-        future = client.call_async(request)
-        self.spin_until(future.done, f'{name} to answer')
-        return future.result()
+        return call(self.executor, self._clients[name], request)
 
     def set_parameters(self, **values: Any) -> None:
         request = SetParameters.Request(parameters=[

@@ -44,6 +44,7 @@ from rcl_interfaces.msg import ParameterEvent
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
+from service_calls import call
 from std_srvs.srv import SetBool
 # Waits with any watcher that spins until a condition holds (here the Clock below).
 from test_bag_truth import wait_log
@@ -78,10 +79,8 @@ class Clock:
 
     def pause(self, paused: bool) -> None:
         client = self.node.create_client(SetBool, '/flapper_sim/pause')
-        self.spin_until(client.service_is_ready, 'the pause service')
-        future = client.call_async(SetBool.Request(data=paused))
-        self.spin_until(future.done, 'the pause service to answer')
-        assert future.result().success, future.result().message
+        response = call(self.executor, client, SetBool.Request(data=paused))
+        assert response.success, response.message
         self.node.destroy_client(client)
 
     def spin_until(self, done, what: str) -> None:

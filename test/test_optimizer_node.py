@@ -41,6 +41,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from scipy.optimize import minimize_scalar
+from service_calls import call
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool
 
@@ -83,20 +84,15 @@ class Watcher:
 
     def stiffness(self, target: str) -> float:
         client = self.node.create_client(GetParameters, f'{target}/get_parameters')
-        self.spin_until(client.service_is_ready, 60.0)
-        future = client.call_async(GetParameters.Request(names=['stiffness']))
-        self.spin_until(future.done, 60.0)
-        value = future.result().values[0]
+        value = call(self.executor, client, GetParameters.Request(names=['stiffness'])).values[0]
         assert value.type == ParameterType.PARAMETER_DOUBLE
         return value.double_value
 
     def resume(self, target: str) -> None:
         """Un-pause ``target`` (a sim started with ``--paused``)."""
         client = self.node.create_client(SetBool, f'{target}/pause')
-        self.spin_until(client.service_is_ready, 60.0)
-        future = client.call_async(SetBool.Request(data=False))
-        self.spin_until(future.done, 60.0)
-        assert future.result().success, future.result().message
+        response = call(self.executor, client, SetBool.Request(data=False))
+        assert response.success, response.message
 
     def close(self) -> None:
         self.executor.shutdown()

@@ -41,6 +41,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
+import service_calls
 from std_msgs.msg import Float64
 
 RECHECK = ('flapper_ros/nodes/rclpy_internals.py was written against rclpy {pinned}, and '
@@ -117,11 +118,7 @@ def test_an_empty_double_array_is_declared_as_one(rclpy_context):
 
 
 def call(executor: SingleThreadedExecutor, client, request):
-    assert client.wait_for_service(timeout_sec=10.0)
-    future = client.call_async(request)
-    executor.spin_until_future_complete(future, timeout_sec=10.0)
-    assert future.done(), 'no answer from the service'
-    return future.result()
+    return service_calls.call(executor, client, request)
 
 
 def test_in_order_parameter_service_gets_each_request_whole(rclpy_context):

@@ -46,6 +46,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from service_calls import call as service_call
 from std_srvs.srv import SetBool
 
 PUBLISHER = str(Path(__file__).with_name('topic_publisher.py'))
@@ -347,9 +348,7 @@ def test_records_the_simulator(spawn, probe, tmp_path):
     pause = probe.node.create_client(SetBool, '/flapper_sim/pause')
 
     def call(paused: bool) -> None:
-        future = pause.call_async(SetBool.Request(data=paused))
-        probe.spin_until(future.done, 'the pause service')
-        assert future.result().success
+        assert service_call(probe.executor, pause, SetBool.Request(data=paused)).success
 
     call(False)
     probe.spin_until(lambda: probe.counts['/joint_states'] >= 1500, '1500 joint states')

@@ -242,3 +242,25 @@ def test_analyze_live_stops_recording_on_a_signal_and_analyses(tmp_path, ros_env
     assert err.rstrip().splitlines()[-1].startswith('flapper analyze: error: '), err
     assert not {p for p in recorder if alive(p)}, 'the recorder left running'
     assert (tmp_path / 'live' / 'metadata.yaml').exists()
+
+
+# --- flapper thrust: a signal in compiled code ------------------------------------------------
+
+def cpu_seconds(pid: int) -> float:
+    """Return the CPU time a process has used (user + system) [s]."""
+    text = Path(f'/proc/{pid}/stat').read_text()
+    fields = text[text.rindex(')') + 2:].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+@pytest.mark.parametrize('spent', [2.5, 3.0, 3.5, 4.0, 4.5, 5.0])
+def test_sigint_during_a_chains_computation_exits_130_without_a_traceback(tmp_path, spent):
+    # Issue 25: Ctrl-C during a chain's computation printed "SystemError:
+    # CPUDispatcher(<function chain_radau>) returned a result with an exception set" (5 of 6
+    # tries): the interrupt is raised where a compiled kernel had called back into Python.
+    # A soft chain computes for minutes; the signal comes after `spent` s of CPU, in it.
+    proc = start(tmp_path, 'thrust', '--links', '10', '-b', '5', '-K', '0.01',
+                 '--time-limit', '600')
+    wait_for(lambda: cpu_seconds(proc.pid) >= spent, f'{spent} s of CPU time', proc)
+    assert interrupt(proc, (signal.SIGINT,)) == 128 + signal.SIGINT, stderr_of(proc)
+    assert stderr_of(proc) == 'flapper thrust: interrupted by SIGINT\n'

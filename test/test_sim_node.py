@@ -48,6 +48,7 @@ from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from service_calls import call
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
@@ -115,33 +116,17 @@ class Probe:
                 raise AssertionError(f'timed out after {timeout} s: {done.__qualname__}')
             self.executor.spin_once(timeout_sec=0.05)
 
-    def call(self, kind, name: str, request) -> Any:
+    def call(self, kind, name: str, request, timeout: float = DEADLINE * 2) -> Any:
         if name not in self._clients:
             self._clients[name] = self.node.create_client(kind, name)
-        client = self._clients[name]
-        self.spin_until(lambda: client.service_is_ready())
-        future = client.call_async(request)
-        if kind in (GetParameters, DescribeParameters):
-            # Reads may be asked again: the first contact with a node just started is where
-            # a dropped response (see __init__) is likeliest.
-            deadline = time.monotonic() + DEADLINE
-            while not future.done():
-                try:
-                    self.spin_until(future.done, timeout=DEADLINE / 6)
-                except AssertionError:
-                    if time.monotonic() > deadline:
-                        raise
-                    client.remove_pending_request(future)
-                    future = client.call_async(request)
-            return future.result()
-        self.spin_until(future.done)
-        return future.result()
+        return call(self.executor, self._clients[name], request, timeout=timeout)
 
-    def set_parameter(self, name: str, value: Any):
+    def set_parameter(self, name: str, value: Any, timeout: float = DEADLINE * 2):
         """Set one parameter as ``ros2 param set`` does; return its SetParametersResult."""
         parameter = Parameter(name, value=value).to_parameter_msg()
         request = SetParameters.Request(parameters=[parameter])
-        return self.call(SetParameters, f'{NODE}/set_parameters', request).results[0]
+        return self.call(SetParameters, f'{NODE}/set_parameters', request,
+                         timeout=timeout).results[0]
 
     def get(self, *names: str) -> dict[str, Any]:
         response = self.call(GetParameters, f'{NODE}/get_parameters',
@@ -152,8 +137,8 @@ class Probe:
         return {name: v.tolist() if isinstance(v, double_array) else v
                 for name, v in values.items()}
 
-    def trigger(self, service: str) -> Trigger.Response:
-        return self.call(Trigger, f'{NODE}/{service}', Trigger.Request())
+    def trigger(self, service: str, timeout: float = DEADLINE * 2) -> Trigger.Response:
+        return self.call(Trigger, f'{NODE}/{service}', Trigger.Request(), timeout=timeout)
 
     def pause(self, paused: bool) -> SetBool.Response:
         return self.call(SetBool, f'{NODE}/pause', SetBool.Request(data=paused))

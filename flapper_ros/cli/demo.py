@@ -47,6 +47,7 @@ from flapper_ros.cli import analyze as analysis_cli
 from flapper_ros.cli.exits import FAILURE, run_command, SUCCESS
 from flapper_ros.core.errors import FlapperError
 from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.nodes.calls import call_with_retry, CallError
 from flapper_ros.nodes.domains import claim_domain
 from flapper_ros.system.children import start_child
 from geometry_msgs.msg import WrenchStamped
@@ -165,9 +166,13 @@ class Driver:
         # resumed; the recorder gets its latched ~/parameters whenever it matches.
 
     def call(self, client, request, what: str):
-        future = client.call_async(request)
-        self.spin_until(future.done, STARTUP_TIMEOUT, what)
-        return future.result()
+        # Both of the demo's calls (pause, set a stiffness) may be sent again.
+        try:
+            return call_with_retry(client, request, executor=self.executor,
+                                   deadline=STARTUP_TIMEOUT, idempotent=True,
+                                   check=self.children.check)
+        except CallError as err:
+            raise DemoError(f'{what}: {err}') from None
 
     def pause(self, paused: bool) -> None:
         response = self.call(self.pause_client, SetBool.Request(data=paused), 'pause')

@@ -26,7 +26,10 @@ further signal while that interrupt is on its way out is ignored, so the cleanup
 cut short half way.  An interrupt can also be lost: raised inside a finalizer (``__del__``,
 a weakref callback), it is printed and dropped, and the command would run on; so until the
 interrupt reaches :func:`run_command` it is raised again every half second (SIGALRM), and at
-the latest a command that then returns normally still reports the signal.
+the latest a command that then returns normally still reports the signal.  Raised where
+compiled code had called back into Python (numba's kernels do, to unpickle constants), the
+interrupt comes out as ``SystemError: CPUDispatcher(...) returned a result with an exception
+set``, the interrupt its cause: that is the interrupt too (exit 130, no traceback).
 """
 
 from __future__ import annotations
@@ -100,6 +103,11 @@ def run_command(prog: str, body: Callable[[], int | None]) -> int:
     except KeyboardInterrupt:
         interrupts.done = True
         status = _interrupted(prog, interrupts.received)
+    except SystemError as err:
+        if not interrupted_within(err):
+            raise
+        interrupts.done = True
+        status = _interrupted(prog, interrupts.received)
     except (FlapperError, ValueError, OSError, ArithmeticError) as err:
         # ArithmeticError: valid input the model has no number for (a runtime failure).
         interrupts.done = True
@@ -115,6 +123,18 @@ def run_command(prog: str, body: Callable[[], int | None]) -> int:
         # The interrupt was lost on its way (see above) and the work ran on to its end.
         status = _interrupted(prog, interrupts.received)
     return status
+
+
+def interrupted_within(err: BaseException) -> bool:
+    """Whether ``err`` was caused by a ``KeyboardInterrupt`` (its causes and contexts)."""
+    seen: set[int] = set()
+    cause: BaseException | None = err
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return False
 
 
 def _interrupted(prog: str, signum: int | None) -> int:

@@ -63,6 +63,7 @@ from flapper_ros.bag import BagError, BagWriter, TopicInfo
 from flapper_ros.bag.definitions import type_hash
 from flapper_ros.bag.format import PARAMETERS_RECORD
 from flapper_ros.bag.writer import CHUNK_INTERVAL
+from flapper_ros.nodes.calls import CallError, RetryingCall
 from flapper_ros.nodes.flow_control import progress_message, PROGRESS_QOS, PROGRESS_TOPIC
 from flapper_ros.nodes.rclpy_internals import take_raw
 from flapper_ros.nodes.signals import ignore_stop_signals
@@ -572,27 +573,31 @@ class _ParameterSnapshot:
         if self.done or self._busy or not self._list.service_is_ready():
             return
         self._busy = True
-        self._list.call_async(ListParameters.Request(depth=0)).add_done_callback(self._on_list)
+        # Reads: asked again if a reply is lost; without one, polled again from the start.
+        RetryingCall(self._node, self._list, ListParameters.Request(depth=0), self._on_list)
 
     def report(self) -> None:
         if not self.done:
             self._node.get_logger().warning(
                 f'no parameters of {self.target} in the bag: the node did not answer')
 
-    def _on_list(self, future: Any) -> None:
-        if future.result() is None:
+    def _on_list(self, response: Any, error: CallError | None) -> None:
+        if response is None:
             self._busy = False
+            self._node.get_logger().warning(f'{error}; asking again', throttle_duration_sec=10.0)
             return
-        names = list(future.result().result.names)
+        names = list(response.result.names)
         request = GetParameters.Request(names=names)
-        self._get.call_async(request).add_done_callback(lambda f: self._on_get(names, f))
+        RetryingCall(self._node, self._get, request,
+                     lambda answer, failed: self._on_get(names, answer, failed))
 
-    def _on_get(self, names: list[str], future: Any) -> None:
+    def _on_get(self, names: list[str], response: Any, error: CallError | None) -> None:
         self._busy = False
-        if future.result() is None:
+        if response is None:
+            self._node.get_logger().warning(f'{error}; asking again', throttle_duration_sec=10.0)
             return
         values = {name: parameter_value_to_python(value)
-                  for name, value in zip(names, future.result().values)}
+                  for name, value in zip(names, response.values)}
         params_file = yaml.safe_dump({self.target: {'ros__parameters': values}},
                                      sort_keys=True, default_flow_style=False)
         bag = self._node.bag
