@@ -233,7 +233,8 @@ def test_it_refuses_a_parameter_it_cannot_tune(spawn, watcher, parameter, reason
     code, result, log = run_optimizer(spawn, watcher, 'target_node:=/noisy_target',
                                       f'parameter:={parameter}')
     assert code == 1
-    assert result is None
+    # The JSON line says why, with no estimate (no probe was made).
+    assert reason in result['error'] and result['value'] is None, result
     errors = [line for line in log.splitlines() if '[ERROR]' in line]
     assert len(errors) == 1 and reason in errors[0], log
     assert 'Traceback' not in log
@@ -265,3 +266,79 @@ def test_flapper_optimize_is_the_node(ros_env):
                          env=ros_env, capture_output=True, text=True)
     assert out.returncode == 0
     assert '--once' in out.stdout
+
+
+# --- issue 25: nothing waits forever --------------------------------------------------------
+
+def wait_logged(proc, text: str) -> None:
+    deadline = time.monotonic() + RUN_DEADLINE
+    while text not in proc.log_path.read_text():
+        assert time.monotonic() < deadline and proc.poll() is None, proc.log_path.read_text()
+        time.sleep(0.05)
+
+
+def test_a_target_that_does_not_exist_ends_the_search_with_the_reason(spawn, watcher):
+    code, result, log = run_optimizer(spawn, watcher, 'target_node:=/nobody',
+                                      'target_timeout:=2.0')
+    assert code == 1, log
+    assert result['error'] == ('cannot tune /nobody: its parameter services did not appear '
+                               'within target_timeout = 2 s (is the node running, under that '
+                               'name?)'), result
+    assert result['value'] is None and result['periods'] == 0
+    assert 'Traceback' not in log
+
+
+def test_a_paused_target_ends_the_probe_with_the_reason(spawn, watcher):
+    spawn('sim', '--paused', '--ros-args', '-p', 'real_time_factor:=0.0')
+    code, result, log = run_optimizer(spawn, watcher, 'probe_timeout:=3.0')
+    assert code == 1, log
+    assert result['error'].startswith('probe 1 (stiffness = 0.26) not measured within '
+                                      'probe_timeout = 3 s (no period): is /flapper_sim '
+                                      'paused, or gone?'), result
+    assert 'Traceback' not in log
+
+
+def test_a_target_that_dies_mid_search_ends_it_with_the_reason(spawn, watcher):
+    sim = spawn('sim', '--ros-args', '-p', 'real_time_factor:=1.0')
+    proc = spawn('optimizer', '--once', '--ros-args', '-p', 'probe_timeout:=10.0',
+                 '-p', 'settle_periods:=0', '-p', 'average_periods:=1')
+    wait_logged(proc, 'probe 1:')
+    sim.kill()
+    sim.wait()
+    watcher.spin_until(lambda: proc.poll() is not None)
+    log = proc.log_path.read_text()
+    assert proc.returncode == 1, log
+    result = json.loads([line for line in log.splitlines() if line.startswith('{')][-1])
+    # Lost in a probe (no more periods), or in its change (no answer to set_parameters).
+    assert ('not measured within probe_timeout = 10 s' in result['error']
+            or 'no answer from /flapper_sim/set_parameters' in result['error']), result
+    assert result['value'] is not None  # the estimate of the probes made
+    assert 'Traceback' not in log
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_once_interrupted_exits_128_plus_the_signal_with_the_json(spawn, sig):
+    proc = spawn('optimizer', '--once', '--ros-args', '-p', 'target_node:=/nobody',
+                 '-p', 'target_timeout:=600.0')
+    wait_logged(proc, 'waiting for /nobody')
+    proc.send_signal(sig)
+    assert proc.wait(timeout=60) == 128 + sig
+    log = proc.log_path.read_text()
+    result = json.loads([line for line in log.splitlines() if line.startswith('{')][-1])
+    assert result['error'] == f'interrupted by {signal.Signals(sig).name}', result
+    assert 'Traceback' not in log
+
+
+@pytest.mark.parametrize('option, reason', [
+    ('tolerance:=0.0', 'tolerance'),
+    ('settle_periods:=-1', 'settle_periods'),
+    ('thrust_topic:=bad topic', 'bad topic'),
+    ('target_timeout:=abc', 'target_timeout'),
+])
+def test_an_option_out_of_its_domain_is_one_line_and_exit_2(spawn, option, reason):
+    proc = spawn('optimizer', '--once', '--ros-args', '-p', option)
+    assert proc.wait(timeout=60) == 2
+    log = proc.log_path.read_text()
+    errors = [line for line in log.splitlines() if line.startswith('optimizer: error: ')]
+    assert len(errors) == 1 and reason in errors[0], log
+    assert 'Traceback' not in log

@@ -441,7 +441,10 @@ def main(argv: list[str] | None = None) -> int:
         try:
             node = OptimizerNode(once=args.once)
         except (ParameterException, NameValidationException) as err:
-            sys.stderr.write(f'optimizer: error: {err}\n')
+            # rclpy's name errors span three lines (the name, a caret under the fault).
+            reason = ' '.join(line.strip() for line in str(err).splitlines()
+                              if line.strip().strip('^'))
+            sys.stderr.write(f'optimizer: error: {reason}\n')
             return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)
