@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import time
@@ -157,3 +158,65 @@ def test_a_waveform_with_a_colon_needs_tanh_and_its_shape(capsys, text):
     assert exit_info.value.code == 2
     assert f'a waveform is NAME or tanh:SHAPE (a number after the colon), got {text!r}' in \
         capsys.readouterr().err
+
+
+# --- issue 25: sizes checked before allocating, time limits, one line each ---------------
+
+def usage_error(capsys, main, argv: list[str]) -> str:
+    """Run a command expecting a usage error (exit 2); return its last line of stderr."""
+    with pytest.raises(SystemExit) as exited:
+        main(argv)
+    assert exited.value.code == 2
+    err = capsys.readouterr().err
+    assert 'Traceback' not in err
+    return err.splitlines()[-1]
+
+
+def test_a_range_of_a_billion_values_is_refused_before_it_is_made(capsys):
+    # It asked numpy for 7.45 GiB.
+    line = usage_error(capsys, sweep_cli.main, ['-b', '0.1:1:1000000000', '-K', '1'])
+    assert line == ('flapper sweep: error: argument -b: a range may span at most 1000000 '
+                    "values, got 1000000000 in '0.1:1:1000000000'")
+
+
+def test_a_grid_of_too_many_points_is_refused_before_it_is_made(capsys):
+    argv = ['-b', '0.1:1:1000', '-K', '0.1:1:1000', '--ratio', '1:2:10', '--no-progress']
+    assert sweep_cli.main(argv) == 2
+    assert capsys.readouterr().err == ('flapper sweep: error: a grid may hold at most 1000000 '
+                                       'points, these options span 10000000\n')
+
+
+def test_thrust_of_a_b_beyond_any_resolution_fails_at_once(capsys):
+    # b = 1e308 doubled its step count forever (8 |b| is inf).
+    assert thrust_cli.main(['-b', '1e308', '-K', '1.3']) == 1
+    assert capsys.readouterr().err == (
+        'flapper thrust: error: b = 1e+308 needs more than 16384 steps a half period (8 |b| '
+        "times the peak speed, to resolve the driven end's travel)\n")
+
+
+def test_thrust_of_a_vanishing_stiffness_answers(capsys):
+    # K_g = 1e-300 answered with scipy's "f(a) and f(b) must have different signs".
+    assert thrust_cli.main(['-b', '1', '-K', '1e-300', '--json']) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert abs(row['mean_thrust']) < 1e-6  # a rod on no spring gives no thrust
+
+
+def test_thrust_stops_at_its_time_limit_naming_the_point(capsys):
+    # A 2-link chain at b = 8, K = 0.01 ran for more than 90 s.
+    assert thrust_cli.main(['--links', '2', '-b', '8', '-K', '0.01', '--time-limit', '0.5']) == 1
+    assert capsys.readouterr().err == ('flapper thrust: error: b = 8, K = 0.01: no answer '
+                                       'within 0.5 s of CPU time (--time-limit 0.5)\n')
+
+
+@pytest.mark.parametrize('value', ['0', '-1', 'nan', 'inf', 'x'])
+def test_a_time_limit_must_be_finite_and_positive(capsys, value):
+    line = usage_error(capsys, thrust_cli.main, ['-b', '1', '-K', '1', '--time-limit', value])
+    assert line.startswith('flapper thrust: error: argument --time-limit: ')
+
+
+@pytest.mark.parametrize('domain', ['-1', '233', '300'])
+def test_demo_refuses_a_domain_id_out_of_range(capsys, domain):
+    from flapper_ros.cli import demo
+    line = usage_error(capsys, demo.main, [f'--domain-id={domain}'])
+    assert line == (f'flapper demo: error: --domain-id must be in 0..232 (ROS 2 on Linux), '
+                    f'got {domain}')

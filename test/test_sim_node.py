@@ -866,3 +866,17 @@ def test_the_pacing_thread_is_real_time_only_while_paced_and_keeping_up(rclpy_co
     finally:
         probe.close()
         node.destroy_node()
+
+
+@pytest.mark.parametrize('content', [None, 'garbage: [\n  - :: x\n', '\x00\xff\xfe'])
+def test_a_params_file_missing_or_not_yaml_is_one_line_and_exit_2(spawn, tmp_path, content):
+    # Issue 25: rcl's parse error came out of remove_ros_args as a traceback.
+    path = tmp_path / 'params.yaml'
+    if content is not None:
+        path.write_bytes(content.encode('latin-1'))
+    proc = spawn('sim', '--ros-args', '--params-file', str(path))
+    assert proc.wait(timeout=60) == 2
+    log = proc.log_path.read_text()
+    assert log.startswith(f"sim: error: invalid --ros-args: Failed to parse ROS arguments: "
+                          f"Couldn't parse params file: '--params-file {path}'. Error: "), log
+    assert len(log.splitlines()) == 1 and '/project/src' not in log, log

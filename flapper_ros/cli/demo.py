@@ -193,6 +193,10 @@ class Driver:
                         f'{count} periods of the simulator')
 
 
+# The largest ROS domain id on Linux (the ROS 2 documentation, "The ROS_DOMAIN_ID").
+MAX_DOMAIN_ID = 232
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog='flapper demo', description='Simulate (faster than real time), record, analyse: '
@@ -299,6 +303,11 @@ def main(argv: list[str] | None = None) -> int:
         parser().error(f'--periods must be >= 2, got {args.periods}')
     if any(not k > 0.0 for k in args.kg):
         parser().error('every K_g must be > 0')
+    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        # Fast DDS maps a domain onto UDP ports 7400 + 250 id + ...: beyond 232 they pass
+        # 65535, and the nodes fail with raw DDS errors.
+        parser().error(f'--domain-id must be in 0..{MAX_DOMAIN_ID} (ROS 2 on Linux), got '
+                       f'{args.domain_id}')
     return run_command('flapper demo', lambda: _run(args))
 
 

@@ -38,6 +38,11 @@ import numpy as np
 
 # The accuracy of F asked for by default: that of flapper_ros.core.thrust.mean_thrust.
 RTOL = 1e-6
+# Most values one range may span, and most points a grid may hold: checked before anything
+# is allocated (a range of 1e9 values asked numpy for 7.45 GiB; a point of a sweep is a few
+# hundred bytes and a CSV row, and a million of them are days of computing already).
+MAX_VALUES = 1_000_000
+MAX_POINTS = 1_000_000
 
 
 def values(text: str) -> list[float]:
@@ -54,11 +59,16 @@ def values(text: str) -> list[float]:
             start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
             if count < 1:
                 raise ValueError
+            if count > MAX_VALUES:
+                raise ConfigurationError(f'a range may span at most {MAX_VALUES} values, got '
+                                         f'{count} in {text!r}')
             if len(parts) == 4 and parts[3] == 'log':
                 if not (start > 0.0 and stop > 0.0):
                     raise ValueError
                 return [float(v) for v in np.geomspace(start, stop, count)]
             return [float(v) for v in np.linspace(start, stop, count)]
+    except ConfigurationError:
+        raise
     except ValueError:
         pass
     raise ConfigurationError(
@@ -144,6 +154,7 @@ def model_values(args: argparse.Namespace) -> dict[str, list[Any]]:
 
     :return: ``{'medium': [...], 'b': [...], 'K': [...], 'links': [...], 'ratio': [...],
         'gamma0': [...], 'drag_ratio': [...]}``.
+    :raises ConfigurationError: if the grid would hold more than :data:`MAX_POINTS` points.
     """
     def flat(name: str, default: float | None = None) -> list[Any]:
         given = getattr(args, name)
@@ -152,10 +163,15 @@ def model_values(args: argparse.Namespace) -> dict[str, list[Any]]:
         return [v for part in given for v in part]
 
     media = args.medium if isinstance(args.medium, list) else [args.medium]
-    return {'medium': [Medium(m) for m in media], 'b': flat('b'), 'K': flat('K'),
+    axes = {'medium': [Medium(m) for m in media], 'b': flat('b'), 'K': flat('K'),
             'links': list(args.links), 'ratio': flat('ratio', RATIO),
             'gamma0': flat('gamma0', GAMMA0),
             'drag_ratio': flat('drag_ratio', DRAG_RATIO)}
+    size = math.prod(len(axis) for axis in axes.values())
+    if size > MAX_POINTS:
+        raise ConfigurationError(f'a grid may hold at most {MAX_POINTS} points, these options '
+                                 f'span {size}')
+    return axes
 
 
 def add_pool_options(parser: argparse.ArgumentParser) -> None:

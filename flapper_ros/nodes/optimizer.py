@@ -84,6 +84,7 @@ from types import FrameType
 from typing import Any, Callable
 
 from flapper_ros.nodes.calls import CallError, RetryingCall
+from flapper_ros.nodes.ros_args import own_args, RosArgsError
 from flapper_ros.nodes.signals import shut_down
 from flapper_ros.studies.search import Estimate, OptimumSearch
 from geometry_msgs.msg import WrenchStamped
@@ -424,7 +425,12 @@ def main(argv: list[str] | None = None) -> int:
         'thrust it publishes (parameters: --ros-args -p NAME:=VALUE).')
     parser.add_argument('--once', action='store_true',
                         help='exit after the result, printing it as JSON')
-    args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    try:
+        own = own_args(argv)
+    except RosArgsError as err:
+        sys.stderr.write(f'{parser.prog}: error: {err}\n')
+        return 2
+    args = parser.parse_args(own[1:])
     # The node's own handlers: it must know which signal stopped it, and finish its line.
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     received: list[int] = []

@@ -172,6 +172,7 @@ from flapper_ros.nodes.flow_control import RecorderGate, WAIT_POLL
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare_double_array,
                                                double_array, InOrderParameterService)
 from flapper_ros.nodes.run_identity import declare_run_identity
+from flapper_ros.nodes.ros_args import own_args, RosArgsError
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.sim_control import serve_simulation_interfaces
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
@@ -1504,7 +1505,12 @@ def _run(argv: list[str] | None) -> int:
                         help="CPU seconds a granular chain's start orbit may take to find, "
                         f'on a change of links, on ~/reset and at start (default '
                         f'{ORBIT_TIME_LIMIT:g})')
-    args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    try:
+        own = own_args(argv)
+    except RosArgsError as err:
+        sys.stderr.write(f'{parser.prog}: error: {err}\n')
+        return 2
+    args = parser.parse_args(own[1:])
     try:
         wait_for = parse_wait_for(args.wait_for)
         if not args.wait_timeout >= 0.0:

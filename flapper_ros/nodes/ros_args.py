@@ -1,0 +1,49 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+A node's command line: its own options, and the ``--ros-args`` rcl parses, checked first.
+
+rcl parses ``--ros-args`` (``-p``, ``--params-file``, remappings) in
+``rclpy.utilities.remove_ros_args`` and again in ``rclpy.init``; a file that is missing or
+not YAML made either raise ``RCLInvalidROSArgsError`` (a ``RuntimeError``) with rcl's
+source locations, ``at /project/src/parser.c:271``, as a traceback.  :func:`own_args`
+returns the arguments that are not ROS's, or raises :class:`RosArgsError` in one line.
+"""
+
+from __future__ import annotations
+
+import re
+
+import rclpy
+
+# rcl's error strings end in the C source locations they passed through.
+_LOCATIONS = re.compile(r',? at \S+\.c:\d+')
+
+
+class RosArgsError(ValueError):
+    """The ``--ros-args`` of a command line are not valid; the message says why, in a line."""
+
+
+def own_args(argv: list[str]) -> list[str]:
+    """
+    Return ``argv`` without its ROS arguments (``argv[0]`` kept), as ``remove_ros_args``.
+
+    :raises RosArgsError: if rcl cannot parse them (a parameter file missing or not YAML).
+    """
+    try:
+        return rclpy.utilities.remove_ros_args(argv)
+    except RuntimeError as err:
+        text = _LOCATIONS.sub('', ' '.join(str(err).split()))
+        raise RosArgsError(f'invalid --ros-args: {text}') from None
