@@ -877,6 +877,6 @@ def test_a_params_file_missing_or_not_yaml_is_one_line_and_exit_2(spawn, tmp_pat
     proc = spawn('sim', '--ros-args', '--params-file', str(path))
     assert proc.wait(timeout=60) == 2
     log = proc.log_path.read_text()
-    assert log.startswith(f"sim: error: invalid --ros-args: Failed to parse ROS arguments: "
+    assert log.startswith('sim: error: invalid --ros-args: Failed to parse ROS arguments: '
                           f"Couldn't parse params file: '--params-file {path}'. Error: "), log
     assert len(log.splitlines()) == 1 and '/project/src' not in log, log

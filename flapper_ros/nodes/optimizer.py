@@ -462,10 +462,15 @@ def main(argv: list[str] | None = None) -> int:
                 f'~/best and ~/probe not acknowledged by every subscriber within '
                 f'{DELIVERY_TIMEOUT:g} s; exiting all the same')
     except (KeyboardInterrupt, ExternalShutdownException):
-        name = signal.Signals(received[0] if received else signal.SIGINT).name
+        signum = received[0] if received else signal.SIGINT
+        reason = f'interrupted by {signal.Signals(signum).name}'
         if node is not None:
-            node.stop(f'interrupted by {name}')
-        code = 128 + (received[0] if received else signal.SIGINT) if args.once else 0
+            node.stop(reason)
+        elif args.once:
+            # Before the node was made (or while it was): nothing tuned yet.
+            sys.stdout.write(json.dumps({'parameter': None, 'value': None, 'mean_thrust': None,
+                                         'periods': 0, 'error': reason}) + '\n')
+        code = 128 + signum if args.once else 0
     finally:
         for number in previous:
             signal.signal(number, signal.SIG_IGN)
