@@ -432,7 +432,6 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     args = parser.parse_args(own[1:])
     # The node's own handlers: it must know which signal stopped it, and finish its line.
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     received: list[int] = []
 
     def interrupt(signum: int, frame: FrameType | None) -> None:
@@ -444,6 +443,7 @@ def main(argv: list[str] | None = None) -> int:
     node = None
     code = 0
     try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
         try:
             node = OptimizerNode(once=args.once)
         except (ParameterException, NameValidationException) as err:
