@@ -47,10 +47,11 @@ which goes on, and logged; the stepper of the new N is built while the change is
 so a chain the core cannot start is refused with the core's reason.  A granular chain's
 orbit, which takes seconds for a soft one, is found outside the stepping's lock, on a change
 of ``links`` and on ``~/reset``: the flapper goes on meanwhile.  It is found in a worker
-thread within ``--orbit-time-limit`` seconds of CPU time (:mod:`flapper_ros.nodes.sim_orbits`),
-and refused with the reason past it; the setting services, ``~/reset`` and the command
-topics await it in a callback group of their own, so the executor serves everything else.  With one link a one-element
-profile scales the one spring.
+thread within ``--orbit-time-limit`` seconds of CPU time
+(:mod:`flapper_ros.nodes.sim_orbits`), and refused with the reason past it; the setting
+services, ``~/reset`` and the command topics await it in a callback group of their own, so
+the executor serves everything else.  With one link a one-element profile scales the one
+spring.
 
 Frame ``frame_id`` (default ``flapper_base``): origin at the mean hinge position, x along the
 rod's rest direction, y along the actuation, z = x cross y (REP 103, SI units).
