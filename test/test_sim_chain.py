@@ -226,7 +226,8 @@ def test_a_soft_chains_start_does_not_stop_the_flapper(spawn, probe):
 
     def published_during(call, names: list[str]):
         """Return ``call()`` and the states named ``names`` stamped after it began."""
-        probe.spin_until(lambda: states_named(probe, names))
+        # A probe reading 7 topics at 500 Hz falls seconds behind on a loaded machine.
+        probe.spin_until(lambda: states_named(probe, names), timeout=180.0)
         began = seconds(states_named(probe, names)[-1].header.stamp)
         result = call()
         return result, states_named(probe, names, after=began)
