@@ -47,8 +47,10 @@ from rclpy.task import Future
 
 T = TypeVar('T')
 # How long a stopping node waits for its workers to notice they were called off [s]: each
-# checks its deadline at every step, milliseconds apart.
-STOP_TIMEOUT = 2.0
+# checks its deadline at every step, milliseconds of CPU apart, but a loaded machine may give
+# a thread little of it (measured: more than 2 s at a load average of 20).  A worker still
+# running is a daemon thread, which ends with the process.
+STOP_TIMEOUT = 0.5
 # How often the main thread looks up from a wait (for a signal, or rclpy shut down) [s].
 POLL = 0.05
 

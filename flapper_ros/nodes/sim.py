@@ -175,9 +175,9 @@ from flapper_ros.nodes.background import Background
 from flapper_ros.nodes.flow_control import RecorderGate, WAIT_POLL
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare_double_array,
                                                double_array, InOrderParameterService)
-from flapper_ros.nodes.run_identity import declare_run_identity
 from flapper_ros.nodes.ros_args import own_args, RosArgsError
-from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
+from flapper_ros.nodes.run_identity import declare_run_identity
+from flapper_ros.nodes.signals import exit_at_once, ignore_stop_signals, shut_down
 from flapper_ros.nodes.sim_control import serve_simulation_interfaces
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
@@ -1474,13 +1474,19 @@ def chain_points(stepper: AnyStepper) -> list[tuple[float, float]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the node until SIGINT or SIGTERM (once or repeatedly); exit code 0 for both."""
+    """
+    Run the node until SIGINT or SIGTERM (once or repeatedly); exit code 0 for both.
+
+    The process then ends at once (:func:`~flapper_ros.nodes.signals.exit_at_once`).
+    """
     try:
-        return _run(argv)
+        code = _run(argv)
     except KeyboardInterrupt:
         # A signal after spinning stopped but before _run could ignore further ones.
         ignore_stop_signals()
-        return 0
+        code = 0
+    exit_at_once(code)
+    return code  # not reached
 
 
 def _seconds(text: str) -> float:
