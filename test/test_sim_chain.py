@@ -329,7 +329,9 @@ def test_a_soft_chains_links_change_is_answered_within_its_bound(spawn, probe):
     assert probe.get('links') == {'links': 1}
     probe.spin_until(lambda: future.done() or len(states_named(
         probe, ['hinge', 'drive'], after=begun)) >= 10)
-    probe.spin_until(future.done, timeout=limit + 60.0)
+    # Within `limit` s of CPU time: at a load average of 20 with two busy processes, 3 s of
+    # CPU took 60 s of wall time.
+    probe.spin_until(future.done, timeout=300.0)
     (result,) = future.result().results
     if not result.successful:
         assert result.reason == (f'the 10-link orbit at K_g 0.0005 did not converge in '
