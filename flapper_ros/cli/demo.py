@@ -47,6 +47,7 @@ from flapper_ros.cli import analyze as analysis_cli
 from flapper_ros.cli.exits import FAILURE, run_command, SUCCESS
 from flapper_ros.core.errors import FlapperError
 from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.nodes.calls import call_with_retry, CallError
 from flapper_ros.nodes.domains import claim_domain
 from flapper_ros.system.children import start_child
 from geometry_msgs.msg import WrenchStamped
@@ -166,9 +167,13 @@ class Driver:
         # resumed; the recorder gets its latched ~/parameters whenever it matches.
 
     def call(self, client, request, what: str):
-        future = client.call_async(request)
-        self.spin_until(future.done, STARTUP_TIMEOUT, what)
-        return future.result()
+        # Both of the demo's calls (pause, set a stiffness) may be sent again.
+        try:
+            return call_with_retry(client, request, executor=self.executor,
+                                   deadline=STARTUP_TIMEOUT, idempotent=True,
+                                   check=self.children.check)
+        except CallError as err:
+            raise DemoError(f'{what}: {err}') from None
 
     def pause(self, paused: bool) -> None:
         response = self.call(self.pause_client, SetBool.Request(data=paused), 'pause')
@@ -187,6 +192,10 @@ class Driver:
         target = self.periods + count
         self.spin_until(lambda: self.periods >= target, SEGMENT_TIMEOUT,
                         f'{count} periods of the simulator')
+
+
+# The largest ROS domain id on Linux (the ROS 2 documentation, "The ROS_DOMAIN_ID").
+MAX_DOMAIN_ID = 232
 
 
 def parser() -> argparse.ArgumentParser:
@@ -296,6 +305,11 @@ def main(argv: list[str] | None = None) -> int:
         parser().error(f'--periods must be >= 2, got {args.periods}')
     if any(not k > 0.0 for k in args.kg):
         parser().error('every K_g must be > 0')
+    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        # Fast DDS maps a domain onto UDP ports 7400 + 250 id + ...: beyond 232 they pass
+        # 65535, and the nodes fail with raw DDS errors.
+        parser().error(f'--domain-id must be in 0..{MAX_DOMAIN_ID} (ROS 2 on Linux), got '
+                       f'{args.domain_id}')
     return run_command('flapper demo', lambda: _run(args))
 
 
