@@ -260,9 +260,12 @@ def test_a_chain_bag_is_analysed_against_the_chain_model(spawn, probe, tmp_path)
     bag = tmp_path / 'bag'
     recorder = spawn('recorder', '-o', str(bag))
     logged(probe, recorder, 'into ')
-    sim = start(spawn, probe, '--paused', '--ros-args', '--params-file', str(VISCOUS_FILE),
-                *FAST, '-p', 'links:=3')
-    # As `flapper demo` does: run once the recorder has the paused simulator's first messages.
+    # As `flapper demo` does: the paused simulator holds its first state until the recorder
+    # is matched (the data topics keep no history for late joiners), then runs once the
+    # recorder has its first messages.
+    sim = start(spawn, probe, '--paused', '--wait-for', '/joint_states', '--wait-for-node',
+                'flapper_recorder', '--ros-args', '--params-file', str(VISCOUS_FILE), *FAST,
+                '-p', 'links:=3')
     for topic in (f'{NODE}/parameters', '/joint_states'):
         logged(probe, recorder, f'first message on {topic} ')
     probe.resume()

@@ -144,7 +144,10 @@ def record(spawn, probe: Probe, bag: Path, *sim_args: str):
     """Start the recorder on the sim's topics, then the sim (paused) with ``sim_args``."""
     recorder = spawn('recorder', '-o', str(bag), *SIM_TOPICS)
     wait_log(probe, recorder, 'into ')
-    sim = start(spawn, probe, '--paused', '--ros-args', *sim_args)
+    # The data topics keep no history for late joiners: the paused sim holds its first state
+    # until the recorder is matched, as `flapper demo` does.
+    sim = start(spawn, probe, '--paused', '--wait-for', '/joint_states', '--wait-for-node',
+                'flapper_recorder', '--ros-args', *sim_args)
     for topic in (f'{NODE}/parameters', '/joint_states'):
         wait_log(probe, recorder, f'first message on {topic} ')
     return recorder, sim

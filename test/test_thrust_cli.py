@@ -74,8 +74,9 @@ def test_si_options_give_newtons():
     (['--C-F', '1e-320', '-b', '1', '-K', '1'], 'force scale of the granular model'),
     (['--medium', 'viscous', '--xi-perp', '1e-320', '-b', '1', '-K', '1'],
      'force scale of the viscous model'),
-    # Valid, but no resolution reaches a physical steady state: an error, not a number.
-    (['-b', '1e4', '-K', '1e-3'], 'mean thrust did not reach'),
+    # Valid, but no resolution the solver allows resolves the drive's travel: refused at
+    # once, naming the limit (it used to be refused after trying every resolution).
+    (['-b', '1e4', '-K', '1e-3'], 'needs more than 16384 steps a half period'),
 ])
 def test_bad_input_is_one_line_and_nonzero(args, message):
     result = flapper(*args)

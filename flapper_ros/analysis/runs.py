@@ -114,7 +114,7 @@ class RunSplitter:
     def __init__(self, data: Iterable[str], parameters: str | None, events: str | None,
                  node: str) -> None:
         self._data = set(data)
-        self._parameters = parameters
+        self._parameter_topic = parameters
         self._events = events
         self._node = node
         self.runs = [RunInfo(0)]
@@ -133,7 +133,7 @@ class RunSplitter:
         topic = message.topic
         if topic in self._data:
             return self._on_data(message)
-        if topic == self._parameters and self._ours(message):
+        if topic == self._parameter_topic and self._ours(message):
             return self._on_parameters(message)
         if topic == self._events and self._ours(message) and self._has_data:
             self._held.append((message, None))

@@ -17,7 +17,6 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import sys
 from typing import Any, Callable
@@ -60,28 +59,15 @@ def _drop_ignored_signal(unraisable: Any) -> None:
 _next_hook: Callable[[Any], None] = sys.unraisablehook
 
 
-def exit_at_once(code: int) -> None:
-    """
-    End the process with ``code`` now, its output flushed, without Python's finalization.
-
-    For a node process once rclpy is shut down: finalizing the interpreter (collecting a heap
-    that numba's compiled kernels fill) took 4 s of a stop at a load average of 20 with two
-    busy processes beside it, beyond the 5 s a node may take to stop on SIGINT; and a worker
-    thread still computing (a daemon) ends with it.
-    """
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            pass  # closed, or a broken pipe: nothing more can be said there
-    os._exit(code)
-
-
 def shut_down(node: Node | None) -> None:
     """Destroy ``node`` (if made) and shut rclpy down, ignoring stop signals until exit."""
     ignore_stop_signals()
     if node is not None:
         node.destroy_node()
     rclpy.try_shutdown()
+    # Free the context now, which deletes its DDS participant and tells the others it has
+    # gone: the process may end without finalization (exit_at_once), and a participant that
+    # just vanishes stays in the others' graphs, its node names too, until its lease expires.
+    rclpy.get_default_context().destroy()
     # rclpy's shutdown puts back the handlers it found; keep ignoring until exit.
     ignore_stop_signals()

@@ -183,7 +183,7 @@ from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare
                                                double_array, InOrderParameterService)
 from flapper_ros.nodes.ros_args import own_args, RosArgsError
 from flapper_ros.nodes.run_identity import declare_run_identity
-from flapper_ros.nodes.signals import exit_at_once, ignore_stop_signals, shut_down
+from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.sim_control import serve_simulation_interfaces
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
@@ -1508,7 +1508,9 @@ def main(argv: list[str] | None = None) -> int:
     """
     Run the node until SIGINT or SIGTERM (once or repeatedly); exit code 0 for both.
 
-    The process then ends at once (:func:`~flapper_ros.nodes.signals.exit_at_once`).
+    The process ends through Python's finalization, not at once: only that deletes the DDS
+    participant, which tells the graph the node has gone; after an ``os._exit`` its name
+    stayed in ``ros2 node list`` until its lease expired.
     """
     try:
         code = _run(argv)
@@ -1516,8 +1518,7 @@ def main(argv: list[str] | None = None) -> int:
         # A signal after spinning stopped but before _run could ignore further ones.
         ignore_stop_signals()
         code = 0
-    exit_at_once(code)
-    return code  # not reached
+    return code
 
 
 def _seconds(text: str) -> float:
