@@ -65,9 +65,5 @@ def shut_down(node: Node | None) -> None:
     if node is not None:
         node.destroy_node()
     rclpy.try_shutdown()
-    # Free the context now, which deletes its DDS participant and tells the others it has
-    # gone: the process may end without finalization (exit_at_once), and a participant that
-    # just vanishes stays in the others' graphs, its node names too, until its lease expires.
-    rclpy.get_default_context().destroy()
     # rclpy's shutdown puts back the handlers it found; keep ignoring until exit.
     ignore_stop_signals()
