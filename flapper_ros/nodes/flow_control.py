@@ -187,6 +187,8 @@ class RecorderGate:
             if taken is None:
                 continue
             window = max(1, min(depth, progress.depth or depth) // 2)
+            if taken == 0 and sent > window:
+                continue  # joined a run under way: held once it has taken its first message
             left = taken + window - sent
             room = left if room is None else min(room, left)
         return room

@@ -510,9 +510,11 @@ class Recorder(Node):
         now = time.monotonic()
         if self._backlog and now - self._reported_at < PROGRESS_PERIOD:
             return  # more to take right away: said when the queues are empty, or soon
-        taken = [(topic, sequence) for topic, sequence in sorted(self._sequences.items())
-                 if topic != PROGRESS_TOPIC
-                 and self._recording[topic].get_publisher_count() == 1]
+        # A recorded topic with nothing taken yet says 0: the run's first window holds for it
+        # too, however soon the simulator starts after the match.
+        taken = [(topic, self._sequences.get(topic, 0))
+                 for topic, subscription in sorted(self._recording.items())
+                 if topic != PROGRESS_TOPIC and subscription.get_publisher_count() == 1]
         if taken != self._reported or (heartbeat and now - self._reported_at >= 1.0):
             self._reported, self._reported_at = taken, now
             self._progress.publish(progress_message(self.get_fully_qualified_name(),
