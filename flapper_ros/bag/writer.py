@@ -280,16 +280,8 @@ class BagWriter:
         self._pending += _MESSAGE_OVERHEAD + len(data)
         self._files[-1].add(log_time)
         self._counts[topic] += 1
-        interval = self._chunk_interval_ns
-        if interval:
-            opened = self._chunk_opened
-            if arrived is None:
-                arrived = time.time_ns()
-            if opened is None or arrived < opened:
-                self._chunk_opened = opened = arrived
-            # A little ahead of time: the next write (or flush_due) may come a bit late.
-            if time.time_ns() + interval // _INTERVAL_MARGIN - opened >= interval:
-                self._write_chunk()
+        if self._chunk_interval_ns:
+            self._close_chunk_if_due(arrived)
 
     def write_many(self, topic: str, messages: Sequence[tuple[bytes, int, int]], *,
                    arrived: int | None = None) -> None:
@@ -338,15 +330,20 @@ class BagWriter:
             count -= 1
         info.message_count += count - 1
         self._counts[topic] += len(messages)
+        if self._chunk_interval_ns:
+            self._close_chunk_if_due(arrived)
+
+    def _close_chunk_if_due(self, arrived: int | None) -> None:
+        """Write the open chunk out once it is ``chunk_interval`` old (``arrived``: wall ns)."""
         interval = self._chunk_interval_ns
-        if interval:
-            opened = self._chunk_opened
-            if arrived is None:
-                arrived = time.time_ns()
-            if opened is None or arrived < opened:
-                self._chunk_opened = opened = arrived
-            if time.time_ns() + interval // _INTERVAL_MARGIN - opened >= interval:
-                self._write_chunk()
+        opened = self._chunk_opened
+        if arrived is None:
+            arrived = time.time_ns()
+        if opened is None or arrived < opened:
+            self._chunk_opened = opened = arrived
+        # A little ahead of time: the next write (or flush_due) may come a bit late.
+        if time.time_ns() + interval // _INTERVAL_MARGIN - opened >= interval:
+            self._write_chunk()
 
     def flush_due(self, ahead: float = 0.0) -> None:
         """
