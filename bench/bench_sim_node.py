@@ -142,7 +142,7 @@ BARE_UNPACED = textwrap.dedent("""
     from builtin_interfaces.msg import Time
     from flapper_ros.core.parameters import FlapperConfig
     from flapper_ros.core.stepper import Stepper
-    from flapper_ros.nodes.sim import joint_values
+    from flapper_ros.core.sim_readings import joint_values
     from flapper_ros.nodes.sim_messages import SimMessages
     from geometry_msgs.msg import WrenchStamped
     from rosgraph_msgs.msg import Clock

@@ -31,8 +31,8 @@ import sys
 from typing import Any
 
 from flapper_ros.core.parameters import FlapperConfig, Parameter, PARAMETERS
+from flapper_ros.core.sim_settings import SimSettings
 from flapper_ros.core.stepper import Stepper
-from flapper_ros.nodes.sim import SimSettings
 
 TINY = 5e-324  # the smallest float above 0
 VISCOUS = {'medium': 'viscous', 'drag_ratio': 2.0}

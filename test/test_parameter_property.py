@@ -26,9 +26,9 @@ import math
 import random
 
 from flapper_ros.core.parameters import BY_NAME, CHAIN_FIELDS, FlapperConfig
+from flapper_ros.core.sim_settings import SimSettings
 from flapper_ros.core.stepper import orbit_violation, Stepper, UnphysicalState
 from flapper_ros.core.thrust import mean_thrust
-from flapper_ros.nodes.sim import SimSettings
 from flapper_ros.studies.sweep import core_task, Point
 from parameter_draws import draw_value, run_case
 import pytest

@@ -33,8 +33,8 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from flapper_ros.analysis.periods import analyze
 from flapper_ros.core.commanded import drive_limits, SPEED_SLACK
 from flapper_ros.core.parameters import default_values, FlapperConfig
+from flapper_ros.core.sim_settings import SimSettings
 from flapper_ros.core.thrust import steady_mean_thrust
-from flapper_ros.nodes.sim import SimSettings
 import pytest
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState

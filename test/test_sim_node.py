@@ -36,7 +36,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig, PARAMETERS
 from flapper_ros.core.stepper import SolverError, Stepper
 from flapper_ros.core.thrust import steady_mean_thrust
-from flapper_ros.nodes.sim import Pacer, SimNode
+from flapper_ros.nodes.sim_node import SimNode
+from flapper_ros.nodes.sim_pacing import Pacer
 from geometry_msgs.msg import WrenchStamped
 import pytest
 from rcl_interfaces.msg import ParameterEvent, ParameterType
@@ -495,10 +496,10 @@ class FakeMonotonic:
 def test_pacing_starts_with_the_first_tick_however_late(rclpy_context, monkeypatch):
     # Construction (loading the compiled core) may precede spinning by seconds; none of that
     # counts as simulated time due. Several starts, each first ticked after a slow start.
-    from flapper_ros.nodes import sim
+    from flapper_ros.nodes import sim_node
 
     clock = FakeMonotonic()
-    monkeypatch.setattr(sim, 'time', clock)
+    monkeypatch.setattr(sim_node, 'time', clock)
     for delay in (0.5, 3.0, 30.0):
         node = SimNode(context=rclpy_context,
                        parameter_overrides=[Parameter('real_time_factor', value=10.0)])
@@ -768,10 +769,10 @@ def rearmed_ns(node: SimNode) -> int:
 
 
 def test_each_message_is_published_once_at_its_wall_instant(rclpy_context, monkeypatch):
-    from flapper_ros.nodes import sim
+    from flapper_ros.nodes import sim_node
 
     clock = FakeMonotonic()
-    monkeypatch.setattr(sim, 'time', clock)
+    monkeypatch.setattr(sim_node, 'time', clock)
     node = SimNode(context=rclpy_context, parameter_overrides=[
         Parameter('real_time_factor', value=1.0), Parameter('publish_rate', value=100.0),
         Parameter('time_step', value=0.001)])
@@ -803,10 +804,10 @@ def test_each_message_is_published_once_at_its_wall_instant(rclpy_context, monke
 
 
 def test_messages_due_faster_than_1_khz_go_out_once_a_millisecond(rclpy_context, monkeypatch):
-    from flapper_ros.nodes import sim
+    from flapper_ros.nodes import sim_node
 
     clock = FakeMonotonic()
-    monkeypatch.setattr(sim, 'time', clock)
+    monkeypatch.setattr(sim_node, 'time', clock)
     # 1 kHz of simulated time at rtf 4: 4 kHz of wall time, 4 messages per 1 ms wake.
     node = SimNode(context=rclpy_context, parameter_overrides=[
         Parameter('real_time_factor', value=4.0), Parameter('publish_rate', value=1000.0),

@@ -31,8 +31,8 @@ import sys
 
 from flapper_ros.core.commanded import drive_limits
 from flapper_ros.core.parameters import BY_NAME, default_values, FlapperConfig, PARAMETERS
+from flapper_ros.core.sim_settings import SimSettings
 from flapper_ros.core.urdf import DENSITY, flapper_urdf, hinge_effort
-from flapper_ros.nodes.sim import SimSettings
 import pytest
 from test_sim_node import FAST, nanoseconds, NODE, Probe, start
 

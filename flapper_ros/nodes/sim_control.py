@@ -55,7 +55,7 @@ from rclpy.qos import QoSProfile
 from std_srvs.srv import SetBool, Trigger
 
 if TYPE_CHECKING:
-    from flapper_ros.nodes.sim import SimNode
+    from flapper_ros.nodes.sim_node import SimNode
 
 # Feedback after every step comes faster than a client in Python takes it: the writer keeps
 # the last 1000 (the standard's default, 10, drops what a slow reader has not acknowledged).
@@ -103,7 +103,7 @@ class SimulationControl:
             resets = callback in (self._on_set_state, self._on_reset)
             node.create_service(kind, f'~/{name}', callback,
                                 callback_group=node._configuring if resets else None)
-        # Stepping takes turns with the executor, as ~/step: a group of its own (see sim.py).
+        # Stepping takes turns with the executor, as ~/step: a group of its own (see SimNode).
         stepping = ReentrantCallbackGroup()
         node.create_service(srv.StepSimulation, '~/step_simulation', self._on_step,
                             callback_group=stepping)

@@ -31,25 +31,16 @@ from __future__ import annotations
 
 from typing import Callable
 
-from flapper_ros.core.chain import ChainModel, config_chain, kept_orbit, start_orbit
+from flapper_ros.core.chain import ChainModel, kept_orbit, start_orbit
 from flapper_ros.core.deadline import Deadline
 from flapper_ros.core.errors import SolverError, TimeLimitError
 from flapper_ros.core.medium import Medium
-from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.nodes.background import Background
 from rclpy.context import Context
 
 # CPU seconds a chain's orbit may take to find (`flapper sim --orbit-time-limit`; CPU time,
 # see flapper_ros.core.deadline): 10 links take 1-3 s at K_g = 1.3 and 0.1.
 ORBIT_TIME_LIMIT = 20.0
-
-
-def orbit_chain(config: FlapperConfig, links: int,
-                profile: tuple[float, ...]) -> ChainModel | None:
-    """Return the chain whose orbit a stepper of these settings starts on, or None."""
-    if links == 1 or config.medium != 'granular':
-        return None
-    return config_chain(config, links, profile or None)
 
 
 class Orbits:

@@ -29,7 +29,7 @@ RViz may be matched first): until the graph shows a subscription of ``NAME`` on 
 and the matched count is at least the number of subscriptions the graph shows there.  The
 latched ``~/parameters`` goes out at once, as always.  The count is taken on the publisher's
 side: the first messages reach a reader whose own side of the match comes later through the
-reliable protocol's repair, from the writer's history (:data:`flapper_ros.nodes.sim.DATA_QOS`;
+reliable protocol's repair, from the writer's history (:data:`flapper_ros.nodes.sim_node.DATA_QOS`;
 20 of 20 runs of ``bench/bench_start_hold.py`` started at step 0 with nothing lost).
 
 After ``--wait-timeout`` seconds (default :data:`WAIT_TIMEOUT`; 0 waits for ever) without
