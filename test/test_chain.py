@@ -21,7 +21,8 @@ import os
 import subprocess
 import sys
 
-from flapper_ros.core import chain, chain_kernels as ck, filament, jit
+from flapper_ros.core import chain, filament, jit
+from flapper_ros.core.chain import kernels as ck
 from flapper_ros.core.dynamics import GranularModel, ViscousModel
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.parameters import FlapperConfig

@@ -55,7 +55,7 @@ def compiled_chain_kernels():
     """
     Compile the chain's kernels into numba's disk cache before a node needs them.
 
-    On a fresh checkout (or after chain_kernels.py changed) the first chain a process builds
+    On a fresh checkout (or after chain/kernels.py changed) the first chain a process builds
     compiles them, which takes up to a minute on a loaded machine: a node would answer its
     first ``links`` change only then.  Its processes load the cache in about a second.
     """

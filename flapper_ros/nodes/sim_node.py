@@ -154,8 +154,8 @@ import time
 from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from flapper_ros.core import chain_kernels
 from flapper_ros.core.chain import ChainStepper
+from flapper_ros.core.chain import kernels as chain_kernels
 from flapper_ros.core.commanded import CommandedStepper
 from flapper_ros.core.jit import compiled
 from flapper_ros.core.medium import Medium

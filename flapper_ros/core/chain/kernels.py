@@ -46,19 +46,16 @@ from __future__ import annotations
 
 import math
 
+from flapper_ros.core.dynamics import A11, A12, A21, A22, C1
 from flapper_ros.core.granular import forces_kernel, torque_kernel
 from flapper_ros.core.jit import kernel
+from flapper_ros.core.quadrature import gauss_legendre
 import numpy as np
 
 GRANULAR, VISCOUS = 0, 1
-# Radau IIA, 2 stages (as flapper_ros.core.dynamics).
-C1 = 1.0 / 3.0
-A11, A12, A21, A22 = 5.0 / 12.0, -1.0 / 12.0, 3.0 / 4.0, 1.0 / 4.0
 NEWTON_MAX = 40
 # 5-point Gauss-Legendre rule on [0, 1], for the moments at small |w| (see _link_moments).
-_GAUSS = tuple(zip(*(tuple(float(v) for v in arr) for arr in (
-    (np.polynomial.legendre.leggauss(5)[0] + 1.0) / 2.0,
-    np.polynomial.legendre.leggauss(5)[1] / 2.0))))
+_GAUSS = gauss_legendre(5)
 # Below |w| < 0.02 sqrt(p^2 + m^2) the closed forms cancel; the integrands' poles are then
 # 50 link lengths away and 5 Gauss points are exact to rounding (as in granular.py).
 _SMALL_W2 = 0.02 ** 2

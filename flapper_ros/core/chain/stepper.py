@@ -1,0 +1,323 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The N-link flapper stepped in SI units with fixed steps, for a timer-driven node."""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Sequence
+
+from flapper_ros.core.chain.integration import _start_rates, _step, snap
+from flapper_ros.core.chain.model import ChainModel, config_chain, LinkWrench, totals
+from flapper_ros.core.chain.orbit import ChainSteadyState, start_orbit
+from flapper_ros.core.dynamics import SolverError, stroke_sign
+from flapper_ros.core.errors import ConfigurationError
+from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.stepper import step_pieces, TWO_PI, UnphysicalState, Wrench
+import numpy as np
+
+
+class _Snap(NamedTuple):
+    """A snap of :class:`ChainStepper` in progress (see :meth:`ChainStepper.step`)."""
+
+    start: float  # phase at its start
+    span: float   # its length in phase
+    x0: np.ndarray
+    w0: np.ndarray
+    x1: np.ndarray
+    w1: np.ndarray
+    integrals: np.ndarray  # of the wrench over the whole snap [N s, N s, N m s]
+
+    def at(self, fraction: float) -> tuple[np.ndarray, np.ndarray]:
+        """Angles and rates a ``fraction`` of the way, linearly interpolated."""
+        return (self.x0 + fraction * (self.x1 - self.x0),
+                self.w0 + fraction * (self.w1 - self.w0))
+
+
+class ChainStepper:
+    """
+    Integrate the N-link flapper in SI units with fixed steps, for a timer-driven node.
+
+    As :class:`flapper_ros.core.stepper.Stepper` for one link: steps split at the driven
+    end's turning points and at period ends, the per-period mean wrench, counters (steps,
+    Newton iterations, failures, and the snaps of soft chains, see
+    :meth:`step`), the state bound (:meth:`check_state`).  State per joint (``hinge_0 ...
+    hinge_{N-1}``): angle, rate and spring torque; per link: the medium's wrench.
+    """
+
+    def __init__(self, config: FlapperConfig, links: int = 1,
+                 stiffness_profile: Sequence[float] | None = None) -> None:
+        self.steps = 0
+        self.solver_iterations = 0  # Newton iterations of the steps taken
+        self.failures = 0
+        self.snaps = 0  # snaps begun (see step)
+        self._config = config
+        self._model = config_chain(config, links, stiffness_profile)
+        self.reset()
+
+    # Read-only views of the state: property accessors, the same shape as any class's.
+    @property
+    def config(self) -> FlapperConfig:
+        return self._config
+
+    @property
+    def model(self) -> ChainModel:
+        return self._model
+
+    @property
+    def links(self) -> int:
+        return self._model.links
+
+    def reset(self) -> None:
+        """
+        Return to time 0: phase 0 and a straight chain at ``config.initial_angle``.
+
+        A granular chain of N > 1 links starts on its periodic orbit instead, at the
+        turning point (phase ``3 pi / 2``): a straight chain is either normal to its motion,
+        where the granular torque is flat in every rate and Newton's method cannot start, or
+        bent at joint 0 only, which a stiff spring 0 cannot hold against the medium.  That
+        orbit (:func:`start_orbit`) is found once per chain: a node finds it first, outside
+        the lock its stepping holds, and the reset itself is then quick.
+        """
+        self.time = 0.0
+        self.phase = 0.0
+        self.periods = 0
+        self.period_mean: Wrench | None = None
+        self._sums = np.zeros(3)
+        self._period_time = 0.0
+        self._x = np.full(self.links, self._config.initial_angle)
+        self.orbit = self.reset_orbit()  # the periodic orbit it starts on, or None
+        if self.orbit is not None:
+            self.phase = 1.5 * math.pi
+            self._x = np.array(self.orbit.orbit_start)
+        # The stroke from the turning point on, the orbit's (the driven end moving +y): not
+        # stroke_sign(1.5 pi), as cos(1.5 pi) rounds to -1.8e-16.
+        self._settle(1.0)
+
+    def reset_orbit(self) -> ChainSteadyState | None:
+        """Return the periodic orbit :meth:`reset` starts on (granular, N > 1), or None."""
+        return start_orbit(self._model) if self._model.strokes and self.links > 1 else None
+
+    def _settle(self, sigma: float) -> None:
+        model = self._model
+        self._sigma = sigma if model.strokes else 1.0
+        self._w = _start_rates(model, self.phase, self._x, self._sigma)
+        self._snap: _Snap | None = None
+
+    def reconfigure(self, config: FlapperConfig, links: int | None = None,
+                    stiffness_profile: Sequence[float] | None = None) -> None:
+        """Use ``config`` from the next step on; the link angles are kept if N is."""
+        links = self.links if links is None else links
+        model = config_chain(config, links, stiffness_profile)
+        if links != self.links:
+            self._x = np.full(links, float(np.mean(self._x)))
+        # The stroke goes on (at a turning point stroke_sign could not tell which it is).
+        sigma = self._sigma if self._model.strokes else stroke_sign(self.phase)
+        self._config, self._model = config, model
+        self._settle(sigma)
+
+    # --- state ---------------------------------------------------------------------------
+
+    @property
+    def link_angles(self) -> np.ndarray:
+        """Angle of each link from the rest direction ``e_x`` [rad]."""
+        return self._x.copy()
+
+    @property
+    def joint_angles(self) -> np.ndarray:
+        """Angle at each joint, link ``i`` relative to link ``i - 1`` [rad]."""
+        return np.diff(self._x, prepend=0.0)
+
+    @property
+    def link_rates(self) -> np.ndarray:
+        """Angular velocity of each link [rad/s]."""
+        return self._config.omega * self._model.rate(self.phase) * self._w
+
+    @property
+    def joint_rates(self) -> np.ndarray:
+        """Rate of each joint angle [rad/s]."""
+        return np.diff(self.link_rates, prepend=0.0)
+
+    @property
+    def spring_torques(self) -> np.ndarray:
+        """Torque of each spring on the link after it [N m]."""
+        kappa = np.array(self._model.springs) * self._config.torque_scale
+        return np.asarray(-kappa * self.joint_angles, dtype=float)
+
+    @property
+    def joint_positions(self) -> np.ndarray:
+        """``(N + 1, 2)`` positions of the joints and the tip, from the mean hinge [m]."""
+        length = self._config.length
+        steps = np.column_stack((np.cos(self._x), np.sin(self._x))) * length / self.links
+        points = np.vstack((np.zeros(2), np.cumsum(steps, axis=0)))
+        points[:, 1] += self.hinge_position
+        return points
+
+    @property
+    def hinge_position(self) -> float:
+        """Displacement of the driven end along ``y`` [m]."""
+        return self._config.amplitude * math.sin(self.phase)
+
+    def _links(self) -> np.ndarray:
+        return self._model.balance(self.phase, self._x, self._w, self._sigma)[3]
+
+    def link_wrenches(self) -> list[LinkWrench]:
+        """Return the medium's wrench on every link now (torque about the link's own joint)."""
+        force, torque = self._config.force_scale, self._config.torque_scale
+        return [LinkWrench(float(fx * force), float(fy * force), float(tq * torque))
+                for fx, fy, tq, _, _ in self._links()]
+
+    def wrench(self) -> Wrench:
+        """Return the medium's total force on the chain and its torque about the driven end."""
+        fx, fy, tq = totals(self._links())
+        force = self._config.force_scale
+        return Wrench(float(fx * force), float(fy * force), float(tq * self._config.torque_scale))
+
+    # --- stepping ------------------------------------------------------------------------
+
+    @property
+    def hinge_velocity(self) -> float:
+        """Velocity of the driven end along ``y`` [m/s]."""
+        return self._config.amplitude * self._config.omega * math.cos(self.phase)
+
+    def angle_bound(self) -> float:
+        """
+        Return the largest link angle ``|theta_i|`` [rad] a step may end at.
+
+        Granular: ``pi/2``, as the one-link rod's (:meth:`Stepper.angle_bound`), measured to
+        hold link by link on the orbits of K = 0.1 and 0.3 at N = 4 and 8 (at most 1.52
+        rad; a snap's interpolated states lie between two such).  Viscous: no bound
+        derived, so a loose one: ``2 pi`` plus ``N`` times the one-link band ``b / (2 K)``.
+        """
+        if self._model.strokes:
+            return 0.5 * math.pi + 1e-9
+        return TWO_PI + self.links * 0.5 * abs(self._model.b) / self._model.K
+
+    def check_state(self, x: np.ndarray, w: np.ndarray, sums: np.ndarray) -> None:
+        """Raise :class:`UnphysicalState` if a step ended at a state out of the model."""
+        if not (np.isfinite(x).all() and np.isfinite(w).all() and np.isfinite(sums).all()):
+            raise UnphysicalState(f'the state is not finite: link angles {x.tolist()!r}, '
+                                  f'rates {w.tolist()!r}, period sums {sums.tolist()!r}')
+        bound = self.angle_bound()
+        if float(np.max(np.abs(x))) > bound:
+            raise UnphysicalState(
+                f'a link angle of {float(np.max(np.abs(x))):.6g} rad, beyond the {bound:.6g} '
+                f'rad the model allows (time_step too coarse for b = {self._model.b:.6g}, '
+                f'K = {self._model.K:.6g}?)')
+
+    def _snapped(self, start: float, h: float, x: np.ndarray, w: np.ndarray, sigma: float
+                 ) -> tuple[_Snap, int]:
+        """
+        Resolve a snap where the piece ``(start, h)`` failed, as :func:`snap` does.
+
+        The snap must end short of the next turning point or period end: its sums belong to
+        one stroke and one period.
+        :return: ``(snap, iterations)``.
+        """
+        boundary = next(b for b in (0.5 * math.pi, 1.5 * math.pi, TWO_PI) if b > start)
+        span, (x1, w1, integrals, _, used, _), _ = snap(self._model, start, x, w, h, sigma)
+        if start + span >= boundary:
+            raise SolverError(f'a snap of the chain from phase {start!r} does not end before '
+                              f'phase {boundary!r}')
+        config = self._config
+        scale = np.array([config.force_scale] * 2 + [config.torque_scale]) / config.omega
+        return _Snap(start, span, x, w, x1, w1, np.array(integrals) * scale), used
+
+    def step(self, dt: float) -> None:
+        """
+        Advance ``dt`` seconds.
+
+        A granular step that fails within a stroke (a soft chain snapping near the stroke's
+        start: no balance of the new stroke holds its shape) is taken as :func:`snap`
+        resolves it, on the continuous travel whatever ``dt``; while it lasts, the calls
+        report the state interpolated linearly in phase between its ends, and the period
+        sums take its integrals in proportion.  Steps go on from its end.  :meth:`reset`
+        and :meth:`reconfigure` drop the rest of a snap.
+
+        :raises SolverError: if the balance fails, or (:class:`UnphysicalState`) the step
+            ends out of the model (:meth:`check_state`); the state is then left unchanged.
+        """
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ConfigurationError(f'dt must be finite and > 0, got {dt!r}')
+        config, model = self._config, self._model
+        omega = config.omega
+        scale = np.array([config.force_scale, config.force_scale, config.torque_scale]) / omega
+        phase, x, w, sigma = self.phase, self._x, self._w, self._sigma
+        sums, period_time = self._sums.copy(), self._period_time
+        periods, period_mean = self.periods, self.period_mean
+        snap_ = self._snap
+        iterations, started = 0, 0
+        remaining = omega * dt
+        try:
+            if snap_ is not None:
+                # Within a snap: no boundary falls in it (see _snapped).
+                current, end = snap_, snap_.start + snap_.span
+                h = end - phase
+                if h <= remaining * (1.0 + 1e-9):  # it ends in this call
+                    phase, x, w, snap_ = end, current.x1, current.w1, None
+                    remaining = max(remaining - h, 0.0)
+                else:
+                    h, remaining = remaining, 0.0
+                    phase += h
+                    x, w = current.at((phase - current.start) / current.span)
+                sums += current.integrals * (h / current.span)
+                period_time += h / omega
+            for start, h, phase, boundary in step_pieces(phase, remaining):
+                try:
+                    x, w, integrals, _, used, _ = _step(model, start, x, w, h, sigma, False,
+                                                        None, 0)
+                    sums += integrals * scale
+                except SolverError:
+                    if not model.strokes:
+                        raise
+                    snap_, used = self._snapped(start, h, x, w, sigma)
+                    started += 1
+                    if snap_.span < h:
+                        # It ends within the piece: the rest of the piece from its end.
+                        sums += snap_.integrals
+                        rest = h - snap_.span
+                        x, w, integrals, _, more, _ = _step(model, start + snap_.span, snap_.x1,
+                                                            snap_.w1, rest, sigma, False, None,
+                                                            0)
+                        sums += integrals * scale
+                        used += more
+                        snap_ = None
+                    else:
+                        sums += snap_.integrals * (h / snap_.span)
+                        x, w = snap_.at(h / snap_.span)
+                iterations += used
+                period_time += h / omega
+                if boundary is None:
+                    continue
+                if boundary == TWO_PI:
+                    periods += 1
+                    period_mean = Wrench(*(float(v) / period_time for v in sums))
+                    sums, period_time = np.zeros(3), 0.0
+                if model.strokes and boundary != TWO_PI:
+                    # The driven end turns: the rates jump; solve them for the new stroke.
+                    sigma = -sigma
+                    w = _start_rates(model, phase, x, sigma)
+            self.check_state(x, w, sums)
+        except SolverError:
+            self.failures += 1
+            raise
+        self.phase, self._x, self._w, self._sigma = phase, x, w, sigma
+        self._sums, self._period_time = sums, period_time
+        self.periods, self.period_mean = periods, period_mean
+        self._snap = snap_
+        self.time += dt
+        self.steps += 1
+        self.solver_iterations += iterations
+        self.snaps += started
