@@ -57,15 +57,15 @@ from __future__ import annotations
 
 from collections import deque
 import math
-from typing import NamedTuple
+from typing import Iterator, NamedTuple
 
-from flapper_ros.core.dynamics import (_crossing_forces, _radau_on_angles, A11, A12, A21, A22,
-                                       C1, GranularModel, MAX_HALVINGS, NEWTON_MAX,
-                                       rate_slope, SolverError, turn_stroke)
-from flapper_ros.core.granular import forces_kernel, torque_kernel
-from flapper_ros.core.jit import kernel
+from flapper_ros.core.dynamics import (_crossing_forces, _radau_on_angles, C1, forces_at,
+                                       GranularModel, MAX_HALVINGS, radau_newton, SolverError,
+                                       step_integrals_at, turn_stroke, viscous_rate)
 from flapper_ros.core.parameters import FlapperConfig
-from flapper_ros.core.stepper import UnphysicalState, Wrench
+from flapper_ros.core.stepper import angle_bound_of, rod_points, within_bounds
+from flapper_ros.core.stepping import (FlapperStepper, JointValues, Piece, PieceEnd,
+                                       UnphysicalState, Wrench)
 from flapper_ros.core.thrust import config_model
 
 __all__ = ['ARM_FRACTION', 'CommandedStepper', 'drive_limits', 'DriveLimits', 'DrivePath',
@@ -78,9 +78,6 @@ SPEED_SLACK = 0.05
 ARM_FRACTION = 0.01
 # Rounding allowed on the limits of a sample [relative].
 _ROUNDING = 1e-9
-# Same bounds as the waveform stepper's (Stepper.angle_bound).
-_ANGLE_SLACK = 1e-9
-_OVERSHOOT = 1.2
 # Knots kept ahead of the present; a stream further ahead than this is refused.
 MAX_KNOTS = 100_000
 
@@ -319,67 +316,18 @@ def _approach(start: Knot, position: float, velocity: float | None, duration: fl
     return duration
 
 
-@kernel
-def _newton(granular: bool, K: float, mu2: float, weight: float,  # noqa: N803
-            x0: float, h: float, u1: float, u2: float, w1: float, w2: float
-            ) -> tuple[bool, float, float, float, float, float, int]:
-    """
-    Newton's method for the Radau stage rates with the drive's ``u`` at the two stages.
-
-    As :func:`flapper_ros.core.dynamics._radau_newton`, the drive given as values rather
-    than a waveform; ``(converged, w1, w2, x1, x2, g2, iterations)``.
-    """
-    b1 = h * abs(u1) if granular else h
-    b2 = h * abs(u2) if granular else h
-    tol = 1e-10 * (1.0 + abs(x0))
-    m11 = m12 = m21 = m22 = det = g2 = 0.0
-    for iteration in range(1, NEWTON_MAX + 1):
-        x1 = x0 + A11 * b1 * w1 + A12 * b2 * w2
-        x2 = x0 + A21 * b1 * w1 + A22 * b2 * w2
-        if granular:
-            j1, j1x, j1w = torque_kernel(x1, w1, mu2, weight, True)
-            j2, j2x, j2w = torque_kernel(x2, w2, mu2, weight, True)
-            r1, r1x, r1w = j1 + K * x1, j1x + K, j1w
-            r2, r2x, r2w = j2 + K * x2, j2x + K, j2w
-        else:
-            r1 = w1 / 3.0 + K * x1 + 0.5 * u1 * math.cos(x1)
-            r2 = w2 / 3.0 + K * x2 + 0.5 * u2 * math.cos(x2)
-            r1x, r1w = K - 0.5 * u1 * math.sin(x1), 1.0 / 3.0
-            r2x, r2w = K - 0.5 * u2 * math.sin(x2), 1.0 / 3.0
-        m11, m12 = r1x * A11 * b1 + r1w, r1x * A12 * b2
-        m21, m22 = r2x * A21 * b1, r2x * A22 * b2 + r2w
-        det = m11 * m22 - m12 * m21
-        g2 = rate_slope(r2x, r2w)
-        if not (det != 0.0 and math.isfinite(det)):
-            break
-        d1 = (r1 * m22 - r2 * m12) / det
-        d2 = (r2 * m11 - r1 * m21) / det
-        limit = 4.0 * (1.0 + abs(w1) + abs(w2))
-        scale = limit / max(abs(d1), abs(d2), limit)
-        w1 -= scale * d1
-        w2 -= scale * d2
-        dx = max(abs(b1 * d1), abs(b2 * d2))
-        if not math.isfinite(dx):
-            break
-        if dx <= tol and max(abs(d1), abs(d2)) <= 1e-7 * (1.0 + abs(w1) + abs(w2)):
-            return (True, w1, w2, x0 + A11 * b1 * w1 + A12 * b2 * w2,
-                    x0 + A21 * b1 * w1 + A22 * b2 * w2, g2, iteration)
-    return False, w1, w2, x0, x0, 0.0, NEWTON_MAX
-
-
-class CommandedStepper:
+class CommandedStepper(FlapperStepper):
     """
     Integrate one flapper whose driven end follows :attr:`path`; SI units.
 
-    The interface of :class:`~flapper_ros.core.stepper.Stepper` that the sim uses
-    (:meth:`step`, :meth:`advance`, :meth:`sample`, :attr:`periods`, :attr:`period_mean`
-    ...), and :meth:`offer` for the commands.
+    The stepping interface (:class:`~flapper_ros.core.stepping.FlapperStepper`), and
+    :meth:`offer` for the commands.
     """
 
+    takes_commands = True
+
     def __init__(self, config: FlapperConfig) -> None:
-        self.steps = 0
-        self.solver_iterations = 0
-        self.failures = 0
+        self._start_counters()
         self.path = DrivePath(drive_limits(config))
         self._set_config(config)
         self._dt = 1e-3
@@ -391,16 +339,15 @@ class CommandedStepper:
         self._granular = isinstance(self._model, GranularModel)
         self._limits = drive_limits(config)
         self._unit = config.length * config.omega  # m/s of a dimensionless drive velocity
+        kind, _, _, _, K, mu2, weight, drag_ratio = self._model.force_args  # noqa: N806
+        # The model as forces_at and radau_newton take it (kind, K, mu2, weight, gamma).
+        self._args = kind, K, mu2, weight, drag_ratio
 
     # --- state ---------------------------------------------------------------------------
 
     def reset(self) -> None:
         """Return to time 0, the drive at 0 holding, and ``theta = config.initial_angle``."""
-        self.time = 0.0
-        self.periods = 0
-        self.period_mean: Wrench | None = None
-        self._sums = [0.0, 0.0, 0.0]
-        self._period_time = 0.0
+        self._start_period()
         self._cycle_started = False
         self._armed = False
         self.path.restart(0.0, 0.0)
@@ -416,7 +363,7 @@ class CommandedStepper:
             self._w, used = model.solve(0.0, x, self._w)
             self.solver_iterations += used
         else:
-            self._w = _viscous_rate(model.K, x, u)
+            self._w = viscous_rate(model.K, u, x)
         self._x = x
 
     @property
@@ -481,7 +428,7 @@ class CommandedStepper:
 
     def wrench(self) -> Wrench:
         """Return the medium's force on the rod and its torque about the hinge, now."""
-        fx, fy, tq = self._forces(self._x, self._w, self._u(self.time), self._sigma)
+        fx, fy, tq = forces_at(*self._args, self._u(self.time), self._x, self._w, self._sigma)
         scale = self._config.force_scale
         return Wrench(fx * scale, fy * scale, tq * scale * self._config.length)
 
@@ -490,89 +437,82 @@ class CommandedStepper:
         return (self.theta, self.theta_dot, self.hinge_position, self.hinge_velocity,
                 self.spring_torque, self.wrench())
 
-    def _forces(self, x: float, w: float, u: float, sigma: float
-                ) -> tuple[float, float, float]:
-        """Return the dimensionless wrench at a state (the models' ``forces``)."""
-        c, s = math.cos(x), math.sin(x)
-        model = self._model
-        if isinstance(model, GranularModel):
-            tangential, normal = forces_kernel(x, w, model.medium.mu2, model.medium.weight)
-            return (-(tangential * c - normal * s), -sigma * (tangential * s + normal * c),
-                    sigma * model.K * x)
-        tangential = u * s / model.drag_ratio
-        normal = u * c + 0.5 * w
-        return (-(tangential * c - normal * s), -(tangential * s + normal * c),
-                -(0.5 * u * c + w / 3.0))
+    def joint_values(self) -> JointValues:
+        theta, theta_dot, position, velocity, torque, wrench = self.sample()
+        return JointValues([theta, position], [theta_dot, velocity], [torque, -wrench.force_y],
+                           wrench)
+
+    def chain_points(self) -> list[tuple[float, float]]:
+        return rod_points(self._config.length, self.hinge_position, self.theta)
+
+    def state_text(self) -> str:
+        return f'theta = {self.theta:.9g} rad'
+
+    def finite(self) -> bool:
+        return math.isfinite(self.theta)
 
     # --- stepping ------------------------------------------------------------------------
 
-    def step(self, dt: float) -> None:
+    def _pieces(self, dt: float) -> Iterator[Piece]:
         """
-        Advance ``dt`` seconds along the path.
+        Integrate a step of ``dt`` along the path (see :class:`FlapperStepper`).
 
-        :raises ValueError: if ``dt`` is not finite and > 0.
-        :raises SolverError: as the waveform stepper's; the state is then left unchanged.
+        Cut at the path's knots and velocity roots, and at upward zero crossings of ``y``,
+        where a cycle ends if one began armed.
         """
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
         self._dt = dt
         t0, t1 = self.time, self.time + dt
         path = self.path
         x, w, sigma = self._x, self._w, self._sigma
-        sums, period_time = list(self._sums), self._period_time
-        periods, period_mean = self.periods, self.period_mean
         started, armed = self._cycle_started, self._armed
-        iterations = 0
         arm = -ARM_FRACTION * self._limits.position
         cuts = [*path.knots_between(t0, t1), t1]
         omega, scale = self._config.omega, self._config.force_scale
-        try:
-            a = t0
-            for b in cuts:
-                if b <= a:
+        length = self._config.length
+        a = t0
+        for b in cuts:
+            if b <= a:
+                continue
+            ya, yb = path.at(a)[0], path.at(b)[0]
+            mid_v = path.at(0.5 * (a + b))[1]
+            ends = [b]
+            if mid_v > 0.0 and ya < 0.0 <= yb:
+                ends = [_upward_root(path, a, b), b]
+            for e in ends:
+                if e <= a:
                     continue
-                ya, yb = path.at(a)[0], path.at(b)[0]
-                mid_v = path.at(0.5 * (a + b))[1]
-                ends = [b]
-                if mid_v > 0.0 and ya < 0.0 <= yb:
-                    ends = [_upward_root(path, a, b), b]
-                for e in ends:
-                    if e <= a:
-                        continue
-                    direction = math.copysign(1.0, mid_v) if mid_v != 0.0 else sigma
-                    if self._granular and direction != sigma:
-                        sigma, x, w, used = turn_stroke(self._model, 0.0, x, sigma)
-                        iterations += used
-                    x, w, used, integrals = self._piece(a, e, x, w, sigma)
-                    iterations += used
-                    for k in range(3):
-                        sums[k] += integrals[k] * scale * (self._config.length if k == 2
-                                                           else 1.0) / omega
-                    period_time += e - a
-                    if path.at(e)[0] <= arm:
-                        armed = True
-                    if len(ends) == 2 and e == ends[0]:
-                        # An upward zero crossing of y: a cycle ends if one began armed.
-                        if started and armed:
-                            periods += 1
-                            period_mean = Wrench(*(s / period_time for s in sums))
-                        if armed or not started:
-                            started, armed = True, False
-                            sums, period_time = [0.0, 0.0, 0.0], 0.0
-                    a = e
-            theta_dot = omega * sigma * (abs(self._u(t1)) if self._granular else 1.0) * w
-            self._check_state(self.theta, sigma * x, theta_dot, sums)
-        except SolverError:
-            self.failures += 1
-            raise
-        self._x, self._w, self._sigma = x, w, sigma
-        self._sums, self._period_time = sums, period_time
-        self.periods, self.period_mean = periods, period_mean
-        self._cycle_started, self._armed = started, armed
-        self.time = t1
-        path.advance_to(t1)
-        self.steps += 1
-        self.solver_iterations += iterations
+                direction = math.copysign(1.0, mid_v) if mid_v != 0.0 else sigma
+                if self._granular and direction != sigma:
+                    sigma, x, w, used = turn_stroke(self._model, 0.0, x, sigma)
+                    self._iterations += used
+                x, w, used, integrals = self._piece(a, e, x, w, sigma)
+                self._iterations += used
+                scaled = [integrals[k] * scale * (length if k == 2 else 1.0) / omega
+                          for k in range(3)]
+                if path.at(e)[0] <= arm:
+                    armed = True
+                end = PieceEnd.NONE
+                if len(ends) == 2 and e == ends[0]:
+                    # An upward zero crossing of y: a cycle ends if one began armed.
+                    if started and armed:
+                        end = PieceEnd.PERIOD
+                    elif not started:
+                        end = PieceEnd.RESTART
+                    if armed or not started:
+                        started, armed = True, False
+                yield e - a, scaled, end
+                a = e
+        self._trial = t1, x, w, sigma, started, armed
+
+    def _check_end(self, sums: list[float]) -> None:
+        t1, x, w, sigma, _, _ = self._trial
+        theta_dot = self._config.omega * sigma * (abs(self._u(t1)) if self._granular
+                                                  else 1.0) * w
+        self._check_state(self.theta, sigma * x, theta_dot, sums)
+
+    def _commit(self) -> None:
+        t1, self._x, self._w, self._sigma, self._cycle_started, self._armed = self._trial
+        self.path.advance_to(t1)
 
     def _piece(self, a: float, b: float, x: float, w: float, sigma: float, depth: int = 0
                ) -> tuple[float, float, int, tuple[float, float, float]]:
@@ -582,19 +522,15 @@ class CommandedStepper:
         u1 = self._u(a + C1 * (b - a))
         u2 = self._u(b)
         model = self._model
+        kind, K, mu2, weight, _ = self._args  # noqa: N806
         try:
-            if isinstance(model, GranularModel):
-                medium = model.medium
-                ok, w1, w2, x1, x2, _, used = _newton(True, model.K, medium.mu2, medium.weight,
-                                                      x, h, u1, u2, w, w)
-                if not ok:
-                    step = _radau_on_angles(model, 0.0, x, h, h * abs(u1), h * abs(u2), used)
-                    w1, w2, x1, x2, used = step.w1, step.w2, step.x1, step.x2, step.iterations
-            else:
-                ok, w1, w2, x1, x2, _, used = _newton(False, model.K, 0.0, 0.0, x, h, u1, u2,
-                                                      w, w)
-                if not ok:
-                    raise SolverError(f'implicit step did not converge (h={h!r}, x={x!r})')
+            ok, w1, w2, x1, x2, _, used = radau_newton(kind, K, mu2, weight, x, h, u1, u2, w,
+                                                       w, False)
+            if not ok and isinstance(model, GranularModel):
+                step = _radau_on_angles(model, 0.0, x, h, h * abs(u1), h * abs(u2), used)
+                w1, w2, x1, x2, used = step.w1, step.w2, step.x1, step.x2, step.iterations
+            elif not ok:
+                raise SolverError(f'implicit step did not converge (h={h!r}, x={x!r})')
         except SolverError:
             if depth >= MAX_HALVINGS:
                 raise
@@ -605,43 +541,22 @@ class CommandedStepper:
         if isinstance(model, GranularModel) and x * x2 < 0.0:
             integrals = _crossing_forces(model, 0.0, h, (x, x1, x2), w1, sigma)
         else:
-            f1 = self._forces(x1, w1, u1, sigma)
-            f2 = self._forces(x2, w2, u2, sigma)
-            integrals = (h * (A21 * f1[0] + A22 * f2[0]), h * (A21 * f1[1] + A22 * f2[1]),
-                         h * (A21 * f1[2] + A22 * f2[2]))
+            integrals = step_integrals_at(*self._args, h, u1, x1, w1, u2, x2, w2, sigma)
         return x2, w2, used, integrals
 
     def _check_state(self, theta_before: float, theta: float, theta_dot: float,
                      sums: list[float]) -> None:
         """Raise :class:`UnphysicalState` for a step out of the model's bounds."""
+        u_max = self._limits.velocity * (1.0 + SPEED_SLACK) / self._unit
+        bound = angle_bound_of(self._granular, 0.5 * u_max / self._model.K, theta_before)
+        if within_bounds(theta, theta_dot, sums[0], sums[1], sums[2], bound):
+            return
         if not all(math.isfinite(v) for v in (theta, theta_dot, *sums)):
             raise UnphysicalState(f'the state is not finite: theta = {theta!r} rad, '
                                   f'theta_dot = {theta_dot!r} rad/s')
-        if self._granular:
-            bound = 0.5 * math.pi + _ANGLE_SLACK
-        else:
-            u_max = self._limits.velocity * (1.0 + SPEED_SLACK) / self._unit
-            band = 0.5 * u_max / self._model.K
-            bound = _OVERSHOOT * max(abs(theta_before), band) + _ANGLE_SLACK
-        if abs(theta) > bound:
-            raise UnphysicalState(f'theta = {theta:.6g} rad after a step from '
-                                  f'{theta_before:.6g} rad, beyond the {bound:.6g} rad the '
-                                  'torque balance allows')
-
-    def advance(self, dt: float, count: int) -> int:
-        """Take up to ``count`` steps of ``dt``, stopping after one that ends a cycle."""
-        taken = 0
-        while taken < count:
-            periods = self.periods
-            self.step(dt)
-            taken += 1
-            if self.periods != periods:
-                break
-        return taken
-
-
-def _viscous_rate(K: float, theta: float, u: float) -> float:  # noqa: N803
-    return -3.0 * (K * theta + 0.5 * u * math.cos(theta))
+        raise UnphysicalState(f'theta = {theta:.6g} rad after a step from '
+                              f'{theta_before:.6g} rad, beyond the {bound:.6g} rad the '
+                              'torque balance allows')
 
 
 def _upward_root(path: DrivePath, a: float, b: float) -> float:

@@ -39,7 +39,7 @@ import math
 from typing import ClassVar, Iterable, NamedTuple
 
 from flapper_ros.core.errors import SolverError
-from flapper_ros.core.granular import GranularMedium, torque_kernel
+from flapper_ros.core.granular import forces_kernel, GranularMedium, torque_kernel
 from flapper_ros.core.jit import kernel
 from flapper_ros.core.medium import DRAG_RATIO, Medium
 from flapper_ros.core.quadrature import gauss_legendre
@@ -57,23 +57,50 @@ NEWTON_MAX = 20
 GRANULAR, VISCOUS = 0, 1
 # A model as the compiled kernels take it (see GranularModel.kernel_args).
 KernelArgs = tuple[int, int, float, float, float, float, float]
+# And as stage_forces takes it: kernel_args and the drag ratio (see GranularModel.force_args).
+ForceArgs = tuple[int, int, float, float, float, float, float, float]
+
+
+@kernel
+def drive(wave: int, shape: float, b: float, t: float) -> float:
+    """Return the driven end's velocity ``u = b Y'(t)`` (``b cos t`` for the sine)."""
+    return b * (math.cos(t) if wave == SINE_CODE else drive_velocity(wave, shape, t))
 
 
 @kernel
 def _rate(kind: int, wave: int, shape: float, b: float, t: float) -> float:
-    return abs(b * drive_velocity(wave, shape, t)) if kind == GRANULAR else 1.0
+    return abs(drive(wave, shape, b, t)) if kind == GRANULAR else 1.0
+
+
+@kernel
+def rod_rate(kind: int, wave: int, shape: float, b: float, omega: float, sigma: float,
+             t: float, w: float) -> float:
+    """Return ``dtheta/dt`` [rad/s] of a state ``(t, w)`` of stroke ``sigma`` at ``omega``."""
+    return omega * sigma * _rate(kind, wave, shape, b, t) * w
+
+
+@kernel
+def residual_at(kind: int, K: float, mu2: float, weight: float,  # noqa: N803
+                u: float, x: float, w: float, derivatives: bool) -> tuple[float, float, float]:
+    """
+    Return the DAE's algebraic residual and its derivatives in ``x`` and ``w``.
+
+    ``u``: the drive ``b Y'(t)`` (viscous; the granular balance has no ``t`` in it).
+    """
+    if kind == GRANULAR:
+        value, d_phi, d_w = torque_kernel(x, w, mu2, weight, derivatives)
+        return value + K * x, d_phi + K, d_w
+    half_u = 0.5 * u
+    return w / 3.0 + K * x + half_u * math.cos(x), K - half_u * math.sin(x), 1.0 / 3.0
 
 
 @kernel
 def _residual(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
               mu2: float, weight: float, t: float, x: float, w: float, derivatives: bool
               ) -> tuple[float, float, float]:
-    """Return the DAE's algebraic residual and its derivatives in ``x`` and ``w``."""
-    if kind == GRANULAR:
-        value, d_phi, d_w = torque_kernel(x, w, mu2, weight, derivatives)
-        return value + K * x, d_phi + K, d_w
-    half_bc = 0.5 * b * drive_velocity(wave, shape, t)
-    return w / 3.0 + K * x + half_bc * math.cos(x), K - half_bc * math.sin(x), 1.0 / 3.0
+    """:func:`residual_at` at phase ``t`` of the waveform."""
+    u = drive(wave, shape, b, t) if kind != GRANULAR else 0.0
+    return residual_at(kind, K, mu2, weight, u, x, w, derivatives)
 
 
 @kernel
@@ -85,6 +112,100 @@ def rate_slope(r_x: float, r_w: float) -> float:
     follow: the callers only predict or linearise with it).
     """
     return -r_x / r_w if r_w != 0.0 else 0.0
+
+
+@kernel
+def viscous_rate(K: float, u: float, theta: float) -> float:  # noqa: N803
+    """Return the viscous rod's ``w`` at ``theta`` under the drive ``u`` (eq. 3.1, solved)."""
+    return -3.0 * (K * theta + 0.5 * u * math.cos(theta))
+
+
+@kernel
+def forces_at(kind: int, K: float, mu2: float, weight: float,  # noqa: N803
+              drag_ratio: float, u: float, x: float, w: float, sigma: float
+              ) -> tuple[float, float, float]:
+    """
+    Return the medium's force ``(F_x, F_y)`` on the rod and its torque about the hinge.
+
+    Lab frame, dimensionless; ``u`` the drive ``b Y'(t)`` (viscous only).  Granular (force
+    ``C_par L``, torque ``C_par L^2``): ``x = phi``, ``theta = sigma phi``, and the torque
+    ``-sigma J`` balances the spring's, so at a solved state it is ``K theta``.  Viscous
+    (force ``xi_perp L^2 omega``): from eq. 2.3 with ``u e_y + s w n`` the velocity.
+    """
+    c, s = math.cos(x), math.sin(x)
+    if kind == GRANULAR:
+        tangential, normal = forces_kernel(x, w, mu2, weight)
+        return (-(tangential * c - normal * s), -sigma * (tangential * s + normal * c),
+                sigma * K * x)
+    tangential = u * s / drag_ratio  # int xi_par u.t ds / xi_perp
+    normal = u * c + 0.5 * w  # int u.n ds
+    return (-(tangential * c - normal * s), -(tangential * s + normal * c),
+            -(0.5 * u * c + w / 3.0))
+
+
+@kernel
+def stage_forces(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+                 mu2: float, weight: float, drag_ratio: float, t: float, x: float, w: float,
+                 sigma: float) -> tuple[float, float, float]:
+    """:func:`forces_at` at phase ``t`` of the waveform."""
+    u = drive(wave, shape, b, t) if kind != GRANULAR else 0.0
+    return forces_at(kind, K, mu2, weight, drag_ratio, u, x, w, sigma)
+
+
+@kernel
+def step_integrals_at(kind: int, K: float, mu2: float, weight: float,  # noqa: N803
+                      drag_ratio: float, h: float, u1: float, x1: float, w1: float, u2: float,
+                      x2: float, w2: float, sigma: float) -> tuple[float, float, float]:
+    """
+    Integrate the wrench over a Radau step of ``h`` by the method's own quadrature.
+
+    Weights 3/4, 1/4 at its stages (order 3), ``(u, x, w)`` at each; in units of the phase.
+    """
+    a0, a1, a2 = forces_at(kind, K, mu2, weight, drag_ratio, u1, x1, w1, sigma)
+    e0, e1, e2 = forces_at(kind, K, mu2, weight, drag_ratio, u2, x2, w2, sigma)
+    return h * (A21 * a0 + A22 * e0), h * (A21 * a1 + A22 * e1), h * (A21 * a2 + A22 * e2)
+
+
+@kernel
+def step_integrals(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+                   mu2: float, weight: float, drag_ratio: float, t0: float, h: float,
+                   x1: float, w1: float, x2: float, w2: float, sigma: float
+                   ) -> tuple[float, float, float]:
+    """:func:`step_integrals_at` over the step of ``h`` from phase ``t0`` of the waveform."""
+    granular = kind == GRANULAR
+    u1 = 0.0 if granular else drive(wave, shape, b, t0 + C1 * h)
+    u2 = 0.0 if granular else drive(wave, shape, b, t0 + h)
+    return step_integrals_at(kind, K, mu2, weight, drag_ratio, h, u1, x1, w1, u2, x2, w2,
+                             sigma)
+
+
+@kernel
+def _stage_guess(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+                 t0: float, x0: float, w: float, s: float, hp: float, xa: float, xb: float,
+                 xc: float, g: float) -> float:
+    x = (3.0 * s * (s + 2.0 * hp / 3.0) * xa - 4.5 * s * (s + hp) * xb
+         + 1.5 * (s + hp) * (s + 2.0 * hp / 3.0) * xc) / (hp * hp)
+    if kind == GRANULAR:
+        return w + g * (x - x0)
+    return viscous_rate(K, drive(wave, shape, b, t0 + s), x)
+
+
+@kernel
+def predict(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+            t0: float, x0: float, w: float, h: float, hp: float, xa: float, xb: float,
+            xc: float, g: float) -> tuple[float, float]:
+    """
+    Predict the stage rates of a step of ``h`` from ``(t0, x0, w)``, after a step of ``hp``.
+
+    ``xa, xb, xc``: that step's start, stage-1 and end angles (its nodes lie at ``-hp``,
+    ``-2hp/3`` and 0 before this one's start), ``g`` the slope ``dw/dx`` at its end.  Its
+    collocation quadratic, extrapolated, gives the stage angles to O(h^3); the rates follow
+    from the torque balance linearised at the start (granular: ``w`` is a function of the
+    angle alone) or exactly (viscous: explicit).  A rate-only extrapolation would miss by
+    ``h^2 w''``, large where the balance is stiff.
+    """
+    return (_stage_guess(kind, wave, shape, b, K, t0, x0, w, C1 * h, hp, xa, xb, xc, g),
+            _stage_guess(kind, wave, shape, b, K, t0, x0, w, C2 * h, hp, xa, xb, xc, g))
 
 
 @dataclass(frozen=True)
@@ -179,18 +300,14 @@ class GranularModel:
             w = new
         raise SolverError(f'torque balance did not converge at phi={phi!r}')
 
-    def forces(self, t: float, phi: float, w: float, sigma: float) -> tuple[float, float, float]:
-        """
-        Return the medium's force ``(F_x, F_y)`` on the rod and torque about the hinge.
+    @cached_property
+    def force_args(self) -> ForceArgs:
+        """Return the model as :func:`stage_forces` takes it: ``kernel_args``, drag ratio."""
+        return (*self.kernel_args, 1.0)
 
-        Lab frame, dimensionless (force ``C_par L``, torque ``C_par L^2``); ``theta = sigma phi``.
-        """
-        f = self.medium.forces(phi, w)
-        c, s = math.cos(phi), math.sin(phi)
-        fx = -(f.tangential * c - f.normal * s)
-        fy = -sigma * (f.tangential * s + f.normal * c)
-        # The torque -sigma J balances the spring's: at a solved state it is K theta.
-        return fx, fy, sigma * self.K * phi
+    def forces(self, t: float, phi: float, w: float, sigma: float) -> tuple[float, float, float]:
+        """Return the medium's wrench on the rod (:func:`forces_at`); ``theta = sigma phi``."""
+        return stage_forces(*self.force_args, t, phi, w, sigma)
 
 
 @dataclass(frozen=True)
@@ -212,10 +329,14 @@ class ViscousModel:
     def rate(self, t: float) -> float:
         return 1.0
 
+    @cached_property
+    def force_args(self) -> ForceArgs:
+        return (*self.kernel_args, self.drag_ratio)
+
     def drive(self, t: float) -> float:
         """Return the driven end's velocity ``b Y'(t)`` (``b cos t`` for the sine)."""
         _, wave, shape, b, *_ = self.kernel_args
-        return b * (math.cos(t) if wave == SINE_CODE else drive_velocity(wave, shape, t))
+        return drive(wave, shape, b, t)
 
     def residual(self, t: float, theta: float, w: float, derivatives: bool = True
                  ) -> tuple[float, float, float]:
@@ -225,20 +346,11 @@ class ViscousModel:
         return theta
 
     def solve(self, t: float, theta: float, w: float = 0.0) -> tuple[float, int]:
-        return -3.0 * (self.K * theta + 0.5 * self.drive(t) * math.cos(theta)), 0
+        return viscous_rate(self.K, self.drive(t), theta), 0
 
     def forces(self, t: float, theta: float, w: float, sigma: float) -> tuple[float, float, float]:
-        """
-        Return the fluid's force ``(F_x, F_y)`` on the rod and torque about the hinge.
-
-        Force scale ``xi_perp L^2 omega``; from eq. 2.3 with ``u = b cos t e_y + s w n``.
-        """
-        c, s = math.cos(theta), math.sin(theta)
-        bc = self.drive(t)
-        tangential = bc * s / self.drag_ratio  # int xi_par u.t ds / xi_perp
-        normal = bc * c + 0.5 * w  # int u.n ds
-        return (-(tangential * c - normal * s), -(tangential * s + normal * c),
-                -(0.5 * bc * c + w / 3.0))
+        """Return the fluid's wrench on the rod (:func:`forces_at`)."""
+        return stage_forces(*self.force_args, t, theta, w, sigma)
 
 
 Model = GranularModel | ViscousModel
@@ -279,25 +391,30 @@ def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: floa
 
 
 @kernel
-def _radau_newton(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
-                  mu2: float, weight: float, t0: float, x0: float, h: float, w1: float,
-                  w2: float) -> tuple[bool, float, float, float, float, float, int]:
-    """Newton's method for the Radau stage rates; ``(converged, w1, w2, x1, x2, g2, n)``."""
-    b1 = h * _rate(kind, wave, shape, b, t0 + C1 * h)
-    b2 = h * _rate(kind, wave, shape, b, t0 + C2 * h)
-    t1, t2 = t0 + C1 * h, t0 + C2 * h
+def radau_newton(kind: int, K: float, mu2: float, weight: float,  # noqa: N803
+                 x0: float, h: float, u1: float, u2: float, w1: float, w2: float,
+                 simplified: bool) -> tuple[bool, float, float, float, float, float, int]:
+    """
+    Newton's method for the Radau stage rates; ``(converged, w1, w2, x1, x2, g2, n)``.
+
+    ``u1, u2``: the drive ``b Y'`` at the two stages (a waveform's, or commanded values).
+    ``simplified``: evaluate the Jacobian at the first iterate only, as Hairer's RADAU5
+    does (from predicted rates the later corrections are tiny, and skipping the derivatives
+    halves the work of every further iteration), refreshing it after a damped step or from
+    the third iteration on; otherwise at every iterate.
+    """
+    granular = kind == GRANULAR
+    b1 = h * abs(u1) if granular else h
+    b2 = h * abs(u2) if granular else h
     # Newton converges fast: after a correction of 1e-10 the error left is far below it.
-    # The Jacobian is evaluated at the first iterate only (simplified Newton, as in Hairer's
-    # RADAU5): from the predicted rates the later corrections are tiny, and skipping the
-    # derivatives halves the work of every further iteration.
     tol = 1e-10 * (1.0 + abs(x0))
     m11 = m12 = m21 = m22 = det = g2 = 0.0
     fresh = True
     for iteration in range(1, NEWTON_MAX + 1):
         x1 = x0 + A11 * b1 * w1 + A12 * b2 * w2
         x2 = x0 + A21 * b1 * w1 + A22 * b2 * w2
-        r1, r1x, r1w = _residual(kind, wave, shape, b, K, mu2, weight, t1, x1, w1, fresh)
-        r2, r2x, r2w = _residual(kind, wave, shape, b, K, mu2, weight, t2, x2, w2, fresh)
+        r1, r1x, r1w = residual_at(kind, K, mu2, weight, u1, x1, w1, fresh)
+        r2, r2x, r2w = residual_at(kind, K, mu2, weight, u2, x2, w2, fresh)
         if fresh:
             m11, m12 = r1x * A11 * b1 + r1w, r1x * A12 * b2
             m21, m22 = r2x * A21 * b1, r2x * A22 * b2 + r2w
@@ -311,7 +428,7 @@ def _radau_newton(kind: int, wave: int, shape: float, b: float, K: float,  # noq
         # can overshoot by orders of magnitude: damp it, and refresh the Jacobian.
         limit = 4.0 * (1.0 + abs(w1) + abs(w2))
         scale = limit / max(abs(d1), abs(d2), limit)
-        fresh = scale < 1.0 or iteration >= 3
+        fresh = not simplified or scale < 1.0 or iteration >= 3
         w1 -= scale * d1
         w2 -= scale * d2
         dx = max(abs(b1 * d1), abs(b2 * d2))
@@ -321,6 +438,16 @@ def _radau_newton(kind: int, wave: int, shape: float, b: float, K: float,  # noq
             return (True, w1, w2, x0 + A11 * b1 * w1 + A12 * b2 * w2,
                     x0 + A21 * b1 * w1 + A22 * b2 * w2, g2, iteration)
     return False, w1, w2, x0, x0, 0.0, NEWTON_MAX
+
+
+@kernel
+def _radau_newton(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+                  mu2: float, weight: float, t0: float, x0: float, h: float, w1: float,
+                  w2: float) -> tuple[bool, float, float, float, float, float, int]:
+    """:func:`radau_newton`, simplified, for the step of ``h`` from phase ``t0``."""
+    u1 = drive(wave, shape, b, t0 + C1 * h)
+    u2 = drive(wave, shape, b, t0 + C2 * h)
+    return radau_newton(kind, K, mu2, weight, x0, h, u1, u2, w1, w2, True)
 
 
 def _radau_on_angles(model: GranularModel, t0: float, x0: float, h: float, b1: float,
@@ -393,24 +520,11 @@ History = tuple[float, float, float, float, float, float]
 
 def _predict(model: Model, t0: float, x0: float, w: float, h: float,
              history: History | None) -> tuple[float, float]:
-    """
-    Predict the stage rates of a step of ``h`` from ``(t0, x0, w)``.
-
-    The last step's collocation quadratic, extrapolated, gives the stage angles to O(h^3);
-    the rates follow from the torque balance linearised at the start (granular: ``w`` is a
-    function of the angle alone) or exactly (viscous: explicit).  A rate-only extrapolation
-    would miss by ``h^2 w''``, large where the balance is stiff.
-    """
+    """Predict the stage rates of a step of ``h`` from ``(t0, x0, w)``: :func:`predict`."""
     if history is None:
         return w, w
     hp, xa, xb, xc, g, _ = history
-    guesses = []
-    for c in (C1, C2):
-        s = c * h  # time after the last step's end, whose nodes are -hp, -2hp/3, 0
-        x = (3.0 * s * (s + 2.0 * hp / 3.0) * xa - 4.5 * s * (s + hp) * xb
-             + 1.5 * (s + hp) * (s + 2.0 * hp / 3.0) * xc) / (hp * hp)
-        guesses.append(w + g * (x - x0) if model.strokes else model.solve(t0 + s, x)[0])
-    return guesses[0], guesses[1]
+    return predict(*model.kernel_args[:5], t0, x0, w, h, hp, xa, xb, xc, g)
 
 
 class Pass(NamedTuple):
@@ -449,11 +563,8 @@ def _step(model: Model, t0: float, x0: float, w: float, history: History | None,
     if model.strokes and x0 * x2 < 0.0:
         return Pass(x2, w2, used, _crossing_forces(model, t0, h, (x0, x1, x2), w1, sigma),
                     history)
-    f1 = model.forces(t0 + C1 * h, x1, w1, sigma)
-    f2 = model.forces(t0 + h, x2, w2, sigma)
-    return Pass(x2, w2, used, (h * (A21 * f1[0] + A22 * f2[0]),
-                               h * (A21 * f1[1] + A22 * f2[1]),
-                               h * (A21 * f1[2] + A22 * f2[2])), history)
+    return Pass(x2, w2, used, step_integrals(*model.force_args, t0, h, x1, w1, x2, w2, sigma),
+                history)
 
 
 def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, float],

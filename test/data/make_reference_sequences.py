@@ -15,16 +15,16 @@
 """
 Write the published sequences of the steppers, the reference test_reference_sequences holds.
 
-Run ``.venv/bin/python test/data/make_reference_sequences.py [--commit REV] [--out FILE]``.
+Run ``.venv/bin/python test/data/make_reference_sequences.py [--commit REV] [--out F]``.
 With ``--commit`` the package is taken from that commit (``git archive`` into a temporary
 directory, run there); without it, the one installed.  Every case steps a stepper as a node
-does (``advance`` in calls of a few steps, ``sample`` after each) and records what the node
-publishes (after every tenth call): time, theta, theta_dot, the hinge's position and velocity,
-the wrench, and at the end the last period's mean wrench and the counters.  Floats are written with ``repr``, so
-they read back to the bit.
+does (``advance`` in calls of a few steps, ``sample`` after each; a chain ``step``) and
+records what the node publishes, after every tenth call: time, angles, rates, the hinge's
+position and velocity, the wrench; at the end the last period's mean wrench and the
+counters.  Floats are written with ``repr``, so they read back to the bit.
 
-The cases are :data:`CASES` in test_reference_sequences (imported from here), so the test and
-this script step the same runs.
+test_reference_sequences imports :data:`CASES` and :func:`run_case` from here, so the test
+and this script step the same runs.
 """
 
 from __future__ import annotations
