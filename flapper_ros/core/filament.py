@@ -49,6 +49,7 @@ from __future__ import annotations
 import cmath
 import math
 
+from flapper_ros.core.errors import ConfigurationError
 import numpy as np
 from scipy.integrate import quad
 
@@ -72,9 +73,9 @@ def _basis(K: float, x: float, order: int) -> np.ndarray:  # noqa: N803
 def amplitudes(b: float, K: float, H: float = CLAMPED) -> np.ndarray:  # noqa: N803
     """Solve the boundary conditions for the four amplitudes of ``Y``."""
     if not (math.isfinite(K) and K > 0.0):
-        raise ValueError(f'K must be finite and > 0, got {K!r}')
+        raise ConfigurationError(f'K must be finite and > 0, got {K!r}')
     if not H >= 0.0:
-        raise ValueError(f'H must be >= 0 (inf: clamped), got {H!r}')
+        raise ConfigurationError(f'H must be >= 0 (inf: clamped), got {H!r}')
     rows = [_basis(K, 0.0, 0)]
     if math.isinf(H):
         rows.append(_basis(K, 0.0, 1))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
+from flapper_ros.core.errors import ConfigurationError
 import numpy as np
 
 
@@ -28,8 +29,10 @@ def gauss_legendre(points: int) -> tuple[tuple[float, float], ...]:
 
     Exact for polynomials of degree ``2 points - 1``.  Plain floats in a tuple, which the
     compiled kernels take as a constant.
+
+    :raises ConfigurationError: (a ``ValueError``) unless ``points`` is an integer >= 1.
     """
     if not (isinstance(points, int) and points >= 1):
-        raise ValueError(f'points must be an integer >= 1, got {points!r}')
+        raise ConfigurationError(f'points must be an integer >= 1, got {points!r}')
     nodes, weights = np.polynomial.legendre.leggauss(points)
     return tuple((float((x + 1.0) / 2.0), float(w / 2.0)) for x, w in zip(nodes, weights))
