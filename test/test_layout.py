@@ -14,6 +14,8 @@
 
 """The package's layers: only ``flapper_ros.nodes`` and the commands that start nodes use rclpy."""
 
+import ast
+from pathlib import Path
 import pkgutil
 import subprocess
 import sys
@@ -56,3 +58,45 @@ def test_the_simulator_starts_without_the_scipy_solvers():
             ' if m in sys.modules))\n')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == '[]', out.stdout
+
+
+# The stepper classes: outside the core, callers use the stepping interface they share
+# (flapper_ros.core.stepping.FlapperStepper), never their class.
+STEPPER_CLASSES = {'Stepper', 'ChainStepper', 'CommandedStepper', 'FlapperStepper'}
+
+
+def _isinstance_on_steppers(tree: ast.AST) -> list[int]:
+    """Return the lines of ``isinstance(x, C)`` calls whose classes name a stepper class."""
+    lines = []
+    for node in ast.walk(tree):
+        if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+                and node.func.id == 'isinstance' and len(node.args) == 2):
+            continue
+        classes = node.args[1]
+        names = classes.elts if isinstance(classes, ast.Tuple) else [classes]
+        for name in names:
+            named = name.id if isinstance(name, ast.Name) else (
+                name.attr if isinstance(name, ast.Attribute) else None)
+            if named in STEPPER_CLASSES:
+                lines.append(node.lineno)
+    return lines
+
+
+def test_the_check_for_isinstance_on_steppers_finds_one():
+    found = _isinstance_on_steppers(ast.parse(
+        'if isinstance(s, (Stepper, int)):\n    pass\nok = isinstance(s, float)\n'
+        'bad = isinstance(s, chain.ChainStepper)\n'))
+    assert found == [1, 4]
+
+
+def test_no_module_outside_the_core_branches_on_a_steppers_class():
+    root = Path(flapper_ros.__path__[0])
+    found = {}
+    for path in sorted(root.rglob('*.py')):
+        if path.relative_to(root).parts[0] == 'core':
+            continue
+        lines = _isinstance_on_steppers(ast.parse(path.read_text(), str(path)))
+        if lines:
+            found[str(path.relative_to(root))] = lines
+    assert sum(1 for _ in root.rglob('*.py')) > 20  # the walk found the package
+    assert found == {}, f'isinstance on a stepper class (use the stepping interface): {found}'

@@ -63,9 +63,8 @@ from flapper_ros.core.dynamics import (_crossing_forces, _radau_on_angles, C1, f
                                        GranularModel, MAX_HALVINGS, radau_newton, SolverError,
                                        step_integrals_at, turn_stroke, viscous_rate)
 from flapper_ros.core.parameters import FlapperConfig
-from flapper_ros.core.stepper import angle_bound_of, rod_points, within_bounds
-from flapper_ros.core.stepping import (FlapperStepper, JointValues, Piece, PieceEnd,
-                                       UnphysicalState, Wrench)
+from flapper_ros.core.stepper import angle_bound_of, within_bounds
+from flapper_ros.core.stepping import Piece, PieceEnd, RodStepper, UnphysicalState, Wrench
 from flapper_ros.core.thrust import config_model
 
 __all__ = ['ARM_FRACTION', 'CommandedStepper', 'drive_limits', 'DriveLimits', 'DrivePath',
@@ -316,7 +315,7 @@ def _approach(start: Knot, position: float, velocity: float | None, duration: fl
     return duration
 
 
-class CommandedStepper(FlapperStepper):
+class CommandedStepper(RodStepper):
     """
     Integrate one flapper whose driven end follows :attr:`path`; SI units.
 
@@ -436,20 +435,6 @@ class CommandedStepper(FlapperStepper):
         """Return ``(theta, theta_dot, hinge_position, hinge_velocity, spring_torque, wrench)``."""
         return (self.theta, self.theta_dot, self.hinge_position, self.hinge_velocity,
                 self.spring_torque, self.wrench())
-
-    def joint_values(self) -> JointValues:
-        theta, theta_dot, position, velocity, torque, wrench = self.sample()
-        return JointValues([theta, position], [theta_dot, velocity], [torque, -wrench.force_y],
-                           wrench)
-
-    def chain_points(self) -> list[tuple[float, float]]:
-        return rod_points(self._config.length, self.hinge_position, self.theta)
-
-    def state_text(self) -> str:
-        return f'theta = {self.theta:.9g} rad'
-
-    def finite(self) -> bool:
-        return math.isfinite(self.theta)
 
     # --- stepping ------------------------------------------------------------------------
 

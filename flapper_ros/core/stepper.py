@@ -42,9 +42,8 @@ from flapper_ros.core.dynamics import (_radau_newton, drive, GRANULAR, History, 
                                        step_integrals, stroke_sign, turn_stroke, ViscousModel)
 from flapper_ros.core.jit import kernel
 from flapper_ros.core.parameters import FlapperConfig
-from flapper_ros.core.stepping import (check_step, FlapperStepper, JointValues, next_boundary,
-                                       Piece, PieceEnd, step_pieces, StepPiece, TWO_PI,
-                                       UnphysicalState, Wrench)
+from flapper_ros.core.stepping import (next_boundary, Piece, PieceEnd, RodStepper,
+                                       step_pieces, StepPiece, TWO_PI, UnphysicalState, Wrench)
 from flapper_ros.core.thrust import config_model
 from flapper_ros.core.waveform import SINE, SINE_CODE
 
@@ -203,7 +202,7 @@ def orbit_violation(medium: str, b: float, K: float, mean_thrust: float,  # noqa
     return None
 
 
-class Stepper(FlapperStepper):
+class Stepper(RodStepper):
     """Integrate ``theta(t)`` of one flapper; all quantities SI unless named otherwise."""
 
     def __init__(self, config: FlapperConfig) -> None:
@@ -315,20 +314,6 @@ class Stepper(FlapperStepper):
         return Wrench(*_wrench(*self._constants[:8], config.force_scale, config.length,
                                self.phase, self._x, self._w, self._sigma))
 
-    def joint_values(self) -> JointValues:
-        theta, theta_dot, position, velocity, torque, wrench = self.sample()
-        return JointValues([theta, position], [theta_dot, velocity], [torque, -wrench.force_y],
-                           wrench)
-
-    def chain_points(self) -> list[tuple[float, float]]:
-        return rod_points(self._config.length, self.hinge_position, self.theta)
-
-    def state_text(self) -> str:
-        return f'theta = {self.theta:.9g} rad'
-
-    def finite(self) -> bool:
-        return math.isfinite(self.theta)
-
     # --- bounds ---------------------------------------------------------------------------
 
     def angle_bound(self, theta: float) -> float:
@@ -398,48 +383,25 @@ class Stepper(FlapperStepper):
     def _commit(self) -> None:
         self.phase, self._x, self._w, self._sigma, self._history = self._trial
 
-    def advance(self, dt: float, count: int) -> int:
+    def _plain_run(self, dt: float, count: int) -> int:
         """
-        Take up to ``count`` steps of ``dt``, as many calls of :meth:`step` would.
+        Take up to ``count`` plain steps in one compiled call (:func:`_plain_steps`).
 
-        The same states to the bit, and faster: each run of plain steps (see
-        :func:`_plain_steps`: no turning point, period end or solver trouble) is one
-        compiled call, and :meth:`step` takes the others.  It stops after a step that
-        completes a period, so that a caller sees each :attr:`period_mean` at the step
-        that ends that period.
-
-        :return: the steps taken.
-        :raises ValueError, SolverError: as :meth:`step`; the steps before the failing one
-            are taken (:attr:`steps` counts them).
+        No turning point, period end or solver trouble: the same states to the bit as
+        :meth:`step`, faster; :meth:`advance` takes the others through :meth:`step`.
         """
-        check_step(dt)
-        taken = 0
-        while taken < count:
-            history, sums = self._history or _NO_HISTORY, self._sums
-            (steps, iterations, self.phase, self._x, self._w, *after, s0, s1, s2,
-             self._period_time, self.time) = _plain_steps(
-                *self._constants, dt, count - taken, self.phase, self._x, self._w,
-                self._sigma, self._history is not None, *history, sums[0], sums[1], sums[2],
-                self._period_time, self.time)
-            if steps:
-                self._history = (after[0], after[1], after[2], after[3], after[4], after[5])
-                self._sums = [s0, s1, s2]
-                self.steps += steps
-                self.solver_iterations += iterations
-                taken += steps
-            if taken == count:
-                break
-            periods = self.periods
-            self.step(dt)
-            taken += 1
-            if self.periods != periods:
-                break
-        return taken
-
-
-def rod_points(length: float, hinge_y: float, theta: float) -> list[tuple[float, float]]:
-    """Return the driven end and the tip [m] of a rod at ``theta``, driven end at ``hinge_y``."""
-    return [(0.0, hinge_y), (length * math.cos(theta), hinge_y + length * math.sin(theta))]
+        history, sums = self._history or _NO_HISTORY, self._sums
+        (steps, iterations, self.phase, self._x, self._w, *after, s0, s1, s2,
+         self._period_time, self.time) = _plain_steps(
+            *self._constants, dt, count, self.phase, self._x, self._w,
+            self._sigma, self._history is not None, *history, sums[0], sums[1], sums[2],
+            self._period_time, self.time)
+        if steps:
+            self._history = (after[0], after[1], after[2], after[3], after[4], after[5])
+            self._sums = [s0, s1, s2]
+            self.steps += steps
+            self.solver_iterations += iterations
+        return steps
 
 
 # What _plain_steps takes for "no history" (ignored there).

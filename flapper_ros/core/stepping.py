@@ -39,7 +39,7 @@ from flapper_ros.core.jit import kernel
 from flapper_ros.core.parameters import FlapperConfig
 
 __all__ = ['FlapperStepper', 'JointValues', 'next_boundary', 'Piece', 'PieceEnd',
-           'step_pieces', 'StepPiece', 'TWO_PI', 'UnphysicalState', 'Wrench']
+           'RodStepper', 'step_pieces', 'StepPiece', 'TWO_PI', 'UnphysicalState', 'Wrench']
 
 TWO_PI = 2.0 * math.pi
 
@@ -211,8 +211,8 @@ class FlapperStepper:
                     continue
                 if end is PieceEnd.PERIOD:
                     periods += 1
-                    period_mean = Wrench(s0 / period_time, s1 / period_time,
-                                         s2 / period_time)
+                    period_mean = Wrench(float(s0) / period_time, float(s1) / period_time,
+                                         float(s2) / period_time)
                 s0 = s1 = s2 = period_time = 0.0
             sums = [float(s0), float(s1), float(s2)]
             self._check_end(sums)
@@ -230,21 +230,31 @@ class FlapperStepper:
         """
         Take up to ``count`` steps of ``dt``, as many calls of :meth:`step` would.
 
-        It stops after a step that completes a period, so that a caller sees each
-        :attr:`period_mean` at the step that ends that period.
+        Runs of steps a subclass can take faster go to :meth:`_plain_run` (the one-link
+        stepper's compiled plain steps), the others to :meth:`step`.  It stops after a step
+        that completes a period, so that a caller sees each :attr:`period_mean` at the step
+        that ends that period.
 
         :return: the steps taken.
         :raises ValueError, SolverError: as :meth:`step`; the steps before the failing one
             are taken (:attr:`steps` counts them).
         """
+        check_step(dt)
         taken = 0
         while taken < count:
+            taken += self._plain_run(dt, count - taken)
+            if taken == count:
+                break
             periods = self.periods
             self.step(dt)
             taken += 1
             if self.periods != periods:
                 break
         return taken
+
+    def _plain_run(self, dt: float, count: int) -> int:
+        """Take up to ``count`` steps that end no period, as :meth:`step` would; how many."""
+        return 0
 
     def _pieces(self, dt: float) -> Iterator[Piece]:
         raise NotImplementedError
@@ -304,3 +314,40 @@ class FlapperStepper:
               velocity: float | None = None) -> str | None:
         """Take a drive command; ``None`` if accepted, else why not (see ``takes_commands``)."""
         return 'drive_source is waveform: set drive_source command to follow commands'
+
+
+class RodStepper(FlapperStepper):
+    """
+    A stepper of the paper's one rigid rod: its readings from ``theta`` and :meth:`sample`.
+
+    A subclass supplies :attr:`theta`, :attr:`hinge_position` and :meth:`sample`
+    (``(theta, theta_dot, hinge_position, hinge_velocity, spring_torque, wrench)``).
+    """
+
+    @property
+    def theta(self) -> float:
+        """Rod angle from the rest direction [rad]."""
+        raise NotImplementedError
+
+    @property
+    def hinge_position(self) -> float:
+        """Displacement of the driven end along ``y`` [m]."""
+        raise NotImplementedError
+
+    def sample(self) -> tuple[float, float, float, float, float, Wrench]:
+        raise NotImplementedError
+
+    def joint_values(self) -> JointValues:
+        theta, theta_dot, position, velocity, torque, wrench = self.sample()
+        return JointValues([theta, position], [theta_dot, velocity], [torque, -wrench.force_y],
+                           wrench)
+
+    def chain_points(self) -> list[tuple[float, float]]:
+        length, hinge_y, theta = self.config.length, self.hinge_position, self.theta
+        return [(0.0, hinge_y), (length * math.cos(theta), hinge_y + length * math.sin(theta))]
+
+    def state_text(self) -> str:
+        return f'theta = {self.theta:.9g} rad'
+
+    def finite(self) -> bool:
+        return math.isfinite(self.theta)
