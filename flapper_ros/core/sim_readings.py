@@ -13,20 +13,27 @@
 # limitations under the License.
 
 """
-What the ``sim`` node reads off a stepper of any kind: ``b``, ``K``, the joints, the points.
+What the ``sim`` node reads off a stepper of any kind, through the one stepping interface.
 
-Adapters between the one-link stepper and the chain, which expose their state differently,
-until both offer one stepping interface.
+The one-link steppers implement :class:`~flapper_ros.core.stepping.FlapperStepper`, and these
+functions call its methods.  The chain's stepper does not yet (its package is being reworked
+beside this; the contract is in ``FlapperStepper``): for it, and for the tests' stand-ins
+that wrap a stepper, the functions read the same values off its own attributes.  Callers
+outside the core use these, never the stepper's class.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from flapper_ros.core.chain import ChainStepper
-from flapper_ros.core.commanded import CommandedStepper
 from flapper_ros.core.sim_settings import AnyStepper
-from flapper_ros.core.stepper import Stepper, Wrench
+from flapper_ros.core.stepping import FlapperStepper, JointValues, Wrench
+import numpy as np
+
+__all__ = ['advance', 'chain_points', 'finite', 'joint_values', 'state_text', 'stepper_b',
+           'stepper_K', 'takes_commands', 'warm_up', 'Wrench']
 
 
 def stepper_b(stepper: AnyStepper) -> float:
@@ -39,36 +46,79 @@ def stepper_K(stepper: AnyStepper) -> float:  # noqa: N802 (the paper's name)
     return stepper.model.K if isinstance(stepper, ChainStepper) else stepper.K
 
 
-def joint_values(stepper: AnyStepper
-                 ) -> tuple[list[float], list[float], list[float], Wrench]:
+def joint_values(stepper: AnyStepper) -> JointValues:
     """
     Return the positions, velocities and efforts of ``joint_states`` and the wrench.
 
-    Hinges, then drive.  One link: ``hinge`` is theta [rad], theta dot [rad/s] and the
-    spring's torque on the rod [N m] (one compiled call, :meth:`Stepper.sample`).  A chain:
-    ``hinge_i`` is joint i's angle (link i against link i - 1, link 0 against the rest
-    direction), its rate and its spring's torque on link i.  ``drive``: y0 sin(omega t) [m],
-    its rate [m/s], and the actuator's force along y [N], which the massless rod or chain
-    makes equal and opposite to the medium's ``force_y``.
+    Hinges, then drive (see :meth:`FlapperStepper.joint_values`).  A chain: ``hinge_i`` is
+    joint i's angle (link i against link i - 1, link 0 against the rest direction), its rate
+    and its spring's torque on link i.
     """
-    if isinstance(stepper, (Stepper, CommandedStepper)):
-        theta, theta_dot, position, velocity, torque, wrench = stepper.sample()
-        return [theta, position], [theta_dot, velocity], [torque, -wrench.force_y], wrench
+    if isinstance(stepper, FlapperStepper):
+        return stepper.joint_values()
     wrench = stepper.wrench()
     if isinstance(stepper, ChainStepper):
-        return ([*stepper.joint_angles.tolist(), stepper.hinge_position],
-                [*stepper.joint_rates.tolist(), stepper.hinge_velocity],
-                [*stepper.spring_torques.tolist(), -wrench.force_y], wrench)
+        return JointValues([*stepper.joint_angles.tolist(), stepper.hinge_position],
+                           [*stepper.joint_rates.tolist(), stepper.hinge_velocity],
+                           [*stepper.spring_torques.tolist(), -wrench.force_y], wrench)
     # A stand-in for the one-link stepper (the tests' wrappers): its properties.
-    return ([stepper.theta, stepper.hinge_position],
-            [stepper.theta_dot, stepper.hinge_velocity],
-            [stepper.spring_torque, -wrench.force_y], wrench)
+    rod: Any = stepper
+    return JointValues([rod.theta, rod.hinge_position], [rod.theta_dot, rod.hinge_velocity],
+                       [rod.spring_torque, -wrench.force_y], wrench)
 
 
 def chain_points(stepper: AnyStepper) -> list[tuple[float, float]]:
     """Return the driven end, the joints and the tip [m] in the node's frame."""
+    if isinstance(stepper, FlapperStepper):
+        return stepper.chain_points()
     if isinstance(stepper, ChainStepper):
         return [(float(x), float(y)) for x, y in stepper.joint_positions]
-    length, hinge_y = stepper.config.length, stepper.hinge_position
-    return [(0.0, hinge_y), (length * math.cos(stepper.theta),
-                             hinge_y + length * math.sin(stepper.theta))]
+    rod: Any = stepper
+    length, hinge_y = rod.config.length, rod.hinge_position
+    return [(0.0, hinge_y), (length * math.cos(rod.theta),
+                             hinge_y + length * math.sin(rod.theta))]
+
+
+def state_text(stepper: AnyStepper, exact: bool = False) -> str:
+    """
+    Say where the flapper is, for a log line or a fault.
+
+    The rod's angle (``exact``: as ``repr``, and its rate), or the chain's link angles.
+    """
+    if isinstance(stepper, ChainStepper):
+        return f'link angles {np.round(stepper.link_angles, 6).tolist()} rad'
+    rod: Any = stepper
+    if exact:
+        return f'theta = {rod.theta!r}, theta_dot = {rod.theta_dot!r}'
+    return f'theta = {rod.theta:.9g} rad'
+
+
+def finite(stepper: AnyStepper) -> bool:
+    """Return whether the angles it publishes are all finite, a stand-in's ``theta`` too."""
+    if isinstance(stepper, ChainStepper):
+        return bool(np.isfinite(stepper.link_angles).all())
+    return math.isfinite(stepper.theta)
+
+
+def advance(stepper: AnyStepper, dt: float, count: int) -> None:
+    """
+    Take up to ``count`` steps of ``dt`` in one call (see :meth:`FlapperStepper.advance`).
+
+    A chain (and a stand-in) takes one step a call.
+    """
+    if isinstance(stepper, FlapperStepper):
+        stepper.advance(dt, count)
+    else:
+        stepper.step(dt)
+
+
+def warm_up(stepper: AnyStepper, dt: float) -> None:
+    """Take a step and, where the stepper has them, a run of plain steps: kernels loaded."""
+    stepper.step(dt)
+    if isinstance(stepper, FlapperStepper):
+        stepper.advance(dt, 1)
+
+
+def takes_commands(stepper: AnyStepper) -> bool:
+    """Return whether the driven end follows commands (``~/joint_commands``)."""
+    return bool(getattr(stepper, 'takes_commands', False))

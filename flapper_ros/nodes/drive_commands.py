@@ -37,7 +37,7 @@ import math
 import threading
 from typing import Any, Callable
 
-from flapper_ros.core.commanded import CommandedStepper
+from flapper_ros.core.sim_readings import takes_commands
 from flapper_ros.core.urdf import DRIVE
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -108,7 +108,7 @@ class DriveCommands:
 def drive_diagnostics(stepper: Any, drive_source: str, malformed: int) -> dict[str, Any]:
     """Return the diagnostics values of the drive: its source and, commanded, the counters."""
     values: dict[str, Any] = {'drive source': drive_source}
-    if isinstance(stepper, CommandedStepper):
+    if takes_commands(stepper):
         path = stepper.path
         values.update({
             'drive commands accepted': path.accepted,

@@ -154,16 +154,16 @@ import time
 from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from flapper_ros.core.chain import ChainStepper
 from flapper_ros.core.chain import kernels as chain_kernels
-from flapper_ros.core.commanded import CommandedStepper
 from flapper_ros.core.jit import compiled
 from flapper_ros.core.medium import Medium
 from flapper_ros.core.parameter_batch import BatchVerdict, judge_batch
 from flapper_ros.core.parameters import BY_NAME, Parameter as Row, PARAMETERS
-from flapper_ros.core.sim_readings import chain_points, joint_values, stepper_b, stepper_K
+from flapper_ros.core.sim_readings import (advance, chain_points, finite, joint_values,
+                                           state_text, stepper_b, stepper_K, takes_commands,
+                                           warm_up)
 from flapper_ros.core.sim_settings import AnyStepper, SimSettings
-from flapper_ros.core.stepper import SolverError, Stepper
+from flapper_ros.core.stepper import SolverError
 from flapper_ros.nodes.background import Background
 from flapper_ros.nodes.drive_commands import drive_diagnostics, DriveCommands
 from flapper_ros.nodes.flow_control import RecorderGate, WAIT_POLL
@@ -177,7 +177,6 @@ from flapper_ros.nodes.sim_orbits import ORBIT_TIME_LIMIT, Orbits
 from flapper_ros.nodes.sim_pacing import Pacer, PacingThread
 from flapper_ros.nodes.start_hold import StartHold, WAIT_TIMEOUT
 from geometry_msgs.msg import WrenchStamped
-import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterEvent, SetParametersResult)
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
@@ -383,9 +382,7 @@ class SimNode(Node):
         # scratch copy now, before pacing starts, not in the first paced steps.
         scratch, dt = copy.deepcopy(self._stepper), self._settings.time_step
         try:
-            scratch.step(dt)
-            if isinstance(scratch, Stepper):
-                scratch.advance(dt, 1)
+            warm_up(scratch, dt)
         except SolverError:
             pass  # the real run will meet it and fault with the reason
 
@@ -578,12 +575,13 @@ class SimNode(Node):
                      velocity: float | None) -> str | None:
         """Pass a ``~/joint_commands`` sample to a commanded stepper (under the lock)."""
         stepper = self._stepper
-        if not isinstance(stepper, CommandedStepper):
+        if not takes_commands(stepper):
             return 'drive_source is waveform: set drive_source command to follow commands'
         # The stepper's time is the clock's since the last reset (or restart).
         stamp = None if stamp_ns is None else (
             (stamp_ns - self._clock_ns) / NS_PER_S + stepper.time)
-        return stepper.offer(stamp, position, velocity)
+        commanded: Any = stepper  # takes_commands: a CommandedStepper
+        return commanded.offer(stamp, position, velocity)
 
     def _restart(self, old_links: int) -> None:
         """
@@ -617,10 +615,7 @@ class SimNode(Node):
         self._publish_state()
 
     def _state(self) -> str:
-        stepper = self._stepper
-        if isinstance(stepper, ChainStepper):
-            return f'link angles {np.round(stepper.link_angles, 6).tolist()} rad'
-        return f'theta = {stepper.theta:.9g} rad'
+        return state_text(self._stepper)
 
     def _log_config(self) -> None:
         settings = self._settings
@@ -805,10 +800,7 @@ class SimNode(Node):
         stepper, every = self._stepper, self._every
         before = stepper.steps
         try:
-            if isinstance(stepper, (Stepper, CommandedStepper)):
-                stepper.advance(self._step_s, min(limit, every - self._index % every))
-            else:
-                stepper.step(self._step_s)
+            advance(stepper, self._step_s, min(limit, every - self._index % every))
         except SolverError as err:
             return self._fault_after(stepper.steps - before,
                                      f'solver failed at t = {stepper.time:.9g} s: {err}')
@@ -816,14 +808,9 @@ class SimNode(Node):
         # The steppers refuse a step to a state that is not finite (check_state); this
         # guards the published angle against one that does not, at one multiply.  The step
         # that made it is not counted (nor published).
-        if isinstance(stepper, ChainStepper):
-            if not np.isfinite(stepper.link_angles).all():
-                return self._fault_after(done - 1, f'state is not finite at t = '
-                                         f'{stepper.time:.9g} s: {self._state()}')
-        elif not math.isfinite(stepper.theta):
-            return self._fault_after(done - 1, f'state is not finite at t = {stepper.time:.9g} '
-                                     f's: theta = {stepper.theta!r}, theta_dot = '
-                                     f'{stepper.theta_dot!r}')
+        if not finite(stepper):
+            return self._fault_after(done - 1, f'state is not finite at t = '
+                                     f'{stepper.time:.9g} s: {state_text(stepper, exact=True)}')
         self._count(done)
         outbox = self._outbox
         if self._index % every == 0:
@@ -926,10 +913,10 @@ class SimNode(Node):
             if self._model != settings.model or not settings.runs_in(self._stepper):
                 await self._orbits.run(settings.orbit_chain)
                 fresh = self._new_stepper(settings)
-            elif isinstance(self._stepper, ChainStepper):
-                await self._orbits.run(self._stepper.model if self._stepper.model.strokes
-                                       and self._stepper.links > 1 else None)
-                self._stepper.reset_orbit()  # kept: at once
+            elif self._stepper.links > 1:  # a chain: its orbit to start on
+                chain: Any = self._stepper
+                await self._orbits.run(chain.model if chain.model.strokes else None)
+                chain.reset_orbit()  # kept: at once
         except SolverError as err:
             return self._refuse_reset(err, response)
         with self._alarm.exclusive():
