@@ -472,8 +472,8 @@ class CommandedStepper(RodStepper):
                     self._iterations += used
                 x, w, used, integrals = self._piece(a, e, x, w, sigma)
                 self._iterations += used
-                scaled = [integrals[k] * scale * (length if k == 2 else 1.0) / omega
-                          for k in range(3)]
+                i0, i1, i2 = integrals
+                scaled = (i0 * scale / omega, i1 * scale / omega, i2 * scale * length / omega)
                 if path.at(e)[0] <= arm:
                     armed = True
                 end = PieceEnd.NONE
