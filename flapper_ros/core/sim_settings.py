@@ -153,7 +153,8 @@ class SimSettings:
         if self.links == 1:
             rod = rod_config(self.config, self.stiffness_profile)
             return CommandedStepper(rod) if self.drive_source == 'command' else Stepper(rod)
-        return ChainStepper(self.config, self.links, self.stiffness_profile or None)
+        # Snaps worked out ahead, in a thread of their own: a tick cannot take one (issue 23).
+        return ChainStepper(self.config, self.links, self.stiffness_profile or None, ahead=True)
 
     def runs_in(self, stepper: AnyStepper) -> bool:
         """Whether ``stepper`` has these settings' links and configuration."""

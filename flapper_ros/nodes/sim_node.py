@@ -350,6 +350,7 @@ class SimNode(Node):
         self._index = 0               # steps since the last reset
         self._periods = 0             # stepper.periods already published
         self._published = 0           # joint_states messages, for the achieved rate
+        self._tick_cpu = 0.0          # the pacing thread's longest tick, in its CPU time [s]
         self._paused = paused
         self._fault: str | None = None
         self._pacer = Pacer(MAX_LAG)
@@ -707,8 +708,11 @@ class SimNode(Node):
                 f'cannot keep up with real_time_factor {self._settings.real_time_factor:g}: '
                 f'{pacer.slipped:.3g} s of simulated time given up so far',
                 throttle_duration_sec=5.0)
+        cpu = time.thread_time()
         done = self._take(due, start + TICK_BUDGET)
         self._flush()
+        # Its own CPU time, which a loaded machine does not stretch as it does the wall's.
+        self._tick_cpu = max(self._tick_cpu, time.thread_time() - cpu)
         pacer.took(done)
         if not self._running():
             return
@@ -1104,6 +1108,7 @@ class SimNode(Node):
             'steps': stepper.steps,
             'solver iterations': stepper.solver_iterations,
             'solver failures': stepper.failures,
+            'longest tick CPU [ms]': 1e3 * self._tick_cpu,
             **drive_diagnostics(stepper, settings.drive_source, self._drive_commands.malformed),
         }
         self._diag_pub.publish(diagnostics(stamp(self._clock_ns), settings.frame_id,

@@ -30,6 +30,7 @@ import math
 from typing import Sequence
 
 from flapper_ros.core.chain import kernels as ck
+from flapper_ros.core.chain.ahead import BASELINE
 from flapper_ros.core.chain.model import ChainModel, totals
 from flapper_ros.core.deadline import Deadline
 from flapper_ros.core.dynamics import A21, A22, C1, GranularModel, SolverError
@@ -54,6 +55,9 @@ Trace = list[tuple[float, np.ndarray]]
 _StepResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, Stages | None]
 # One Radau step's, as _StepResult's with its stage rates.
 _RadauStep = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, Stages]
+# Radau steps already tried from one state, by their arguments (see _radau).
+Tried = dict[tuple[float, float, float, bool, bytes, bytes, bytes],
+             tuple[_RadauStep | None, int]]
 
 
 def _start(model: ChainModel) -> float:
@@ -97,14 +101,15 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
         guess = warm.get(k) if warm is not None and full else None
         if guess is None and last is not None:
             guess = _extrapolated(*last, t, h)
+        tried: Tried = {}
         try:
             x_new, w, wrench, sens, used, stages = _step(model, t, x, w, h, sigma,
-                                                         sensitivity, guess, 0)
+                                                         sensitivity, guess, 0, tried)
         except SolverError:
             if not model.strokes:
                 raise
             h, (x_new, w, wrench, sens, used, stages), where = snap(
-                model, t, x, w, h, sigma, snap_tol, sensitivity, deadline)
+                model, t, x, w, h, sigma, snap_tol, sensitivity, deadline, tried)
             if warm is not None:
                 warm[SNAP_HINT] = (np.array(where), np.zeros(0))
             full = False
@@ -145,8 +150,33 @@ def _turning(model: ChainModel, t: float) -> bool:
 
 
 def _radau(model: ChainModel, t0: float, x0: np.ndarray, h: float, sigma: float,
-           sensitivity: bool, guess: Stages) -> tuple[_RadauStep | None, int]:
-    """One Radau step from Newton's start ``guess``: its result (None if none), iterations."""
+           sensitivity: bool, guess: Stages, tried: Tried | None = None
+           ) -> tuple[_RadauStep | None, int]:
+    """
+    One Radau step from Newton's start ``guess``: its result (None if none), iterations.
+
+    :param tried: the steps tried before from the same state, by their arguments; the step
+        is taken from there if it was (the kernel is a function of its arguments alone, so
+        that is the step it would take), and kept there.  A failing step costs 40 Newton
+        iterations, and within one step's failure the same trial recurs: a halved step's
+        first trial is its parent's longer one, the snap's fold search starts with the
+        halved steps' first trials, its short steps try each other's spans (at K = 0.1, N =
+        10 a third of the snap's Radau steps).
+    """
+    key = None
+    if tried is not None and not BASELINE:
+        key = (t0, h, sigma, sensitivity, x0.tobytes(), guess[0].tobytes(), guess[1].tobytes())
+        known = tried.get(key)
+        if known is not None:
+            return known
+    found = _radau_step(model, t0, x0, h, sigma, sensitivity, guess)
+    if key is not None and tried is not None:
+        tried[key] = found
+    return found
+
+
+def _radau_step(model: ChainModel, t0: float, x0: np.ndarray, h: float, sigma: float,
+                sensitivity: bool, guess: Stages) -> tuple[_RadauStep | None, int]:
     kind, mu2, weight, inv_gamma, springs = model.kernel_args
     ok, w1, w2, _, x2, used, links1, links2, sens, _ = ck.chain_radau(
         kind, mu2, weight, inv_gamma, springs, model.b, sigma, t0, h, x0, guess[0], guess[1],
@@ -158,16 +188,19 @@ def _radau(model: ChainModel, t0: float, x0: np.ndarray, h: float, sigma: float,
 
 
 def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float, sigma: float,
-          sensitivity: bool, guess: Stages | None, depth: int) -> _StepResult:
+          sensitivity: bool, guess: Stages | None, depth: int, tried: Tried | None = None
+          ) -> _StepResult:
     """
     One Radau step; on failure other starting points for Newton, then halved.
+
+    :param tried: as :func:`_radau`'s, shared by the trials and halvings.
 
     :return: ``(x, w, wrench integrals, dx/dx0, iterations, stage rates)``; without
         ``sensitivity`` dx/dx0 is the identity (as the kernel's), and the stage rates are
         None for a halved step.
     """
     first = (w0, w0) if guess is None else guess
-    result, used = _radau(model, t0, x0, h, sigma, sensitivity, first)
+    result, used = _radau(model, t0, x0, h, sigma, sensitivity, first, tried)
     if result is None and model.strokes:
         # Granular: where the springs hold nearly all the medium can give (the start of a
         # stroke) Newton's method converges from some points only. Try rest, a slow turn
@@ -178,14 +211,15 @@ def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float
         for trial in trials:
             if trial is None:
                 for factor in (2.0, 4.0):
-                    longer, spent = _radau(model, t0, x0, factor * h, sigma, False, first)
+                    longer, spent = _radau(model, t0, x0, factor * h, sigma, False, first,
+                                           tried)
                     used += spent
                     if longer is not None:
                         trial = longer[5]
                         break
                 else:
                     break
-            result, spent = _radau(model, t0, x0, h, sigma, sensitivity, trial)
+            result, spent = _radau(model, t0, x0, h, sigma, sensitivity, trial, tried)
             used += spent
             if result is not None:
                 break
@@ -193,15 +227,16 @@ def _step(model: ChainModel, t0: float, x0: np.ndarray, w0: np.ndarray, h: float
         return result[:4] + (used, result[5])
     if depth >= MAX_HALVINGS or _turning(model, t0):
         raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r})')
-    xa, wa, fa, sa, ia, _ = _step(model, t0, x0, w0, h / 2, sigma, sensitivity, None, depth + 1)
+    xa, wa, fa, sa, ia, _ = _step(model, t0, x0, w0, h / 2, sigma, sensitivity, None, depth + 1,
+                                  tried)
     xb, wb, fb, sb, ib, _ = _step(model, t0 + h / 2, xa, wa, h / 2, sigma, sensitivity, None,
-                                  depth + 1)
+                                  depth + 1, tried)
     return xb, wb, fa + fb, (sb @ sa if sensitivity else np.eye(x0.size)), used + ia + ib, None
 
 
 def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, sigma: float,
-         tol: float = SNAP_TOL, sensitivity: bool = False, deadline: Deadline | None = None
-         ) -> tuple[float, _StepResult, tuple[float, float]]:
+         tol: float = SNAP_TOL, sensitivity: bool = False, deadline: Deadline | None = None,
+         tried: Tried | None = None) -> tuple[float, _StepResult, tuple[float, float]]:
     """
     Resolve a soft granular chain's snap, where a step ``(t, h)`` from ``(x, w)`` failed.
 
@@ -221,8 +256,11 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
         over it as :func:`_step`'s (the stage rates None), and where the fold and jump were
         (the jump 0 where a short step went on: no fold).
     :raises SolverError: if no step of up to ``MAX_SNAP`` has a balance.
+    :param tried: the Radau steps tried from ``(t, x)`` (by the failed step), as
+        :func:`_radau`'s; the snap's own are kept there too.
     :raises TimeLimitError: once ``deadline`` (checked at every trial step) has passed.
     """
+    tried = {} if tried is None else tried
     n = x.size
     spent = 0
     fold, x_f, w_f, wrench, sens = t, x, w, np.zeros(3), np.eye(n)
@@ -234,7 +272,7 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
             deadline.check()
         if last is not None:
             guess = _extrapolated(*last, fold, s)
-        trial, used = _radau(model, fold, x_f, s, sigma, sensitivity, guess)
+        trial, used = _radau(model, fold, x_f, s, sigma, sensitivity, guess, tried)
         spent += used
         if trial is None:
             s *= 0.5
@@ -252,7 +290,8 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
     for short in (MAX_SNAP / 512.0, MAX_SNAP / 256.0, MAX_SNAP / 128.0, MAX_SNAP / 64.0):
         try:
             x_s, w_s, across, across_sens, used, _ = _step(model, fold, x_f, w_f, short, sigma,
-                                                           sensitivity, None, MAX_HALVINGS)
+                                                           sensitivity, None, MAX_HALVINGS,
+                                                           tried)
         except SolverError:
             continue
         return (fold - t + short,
@@ -267,7 +306,8 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
     # converges, that through 0.196 at 0.155, the thrust 0.4 % apart).
     span = MAX_SNAP
     try:
-        found = _step(model, fold, x_f, w_f, span, sigma, sensitivity, None, MAX_HALVINGS)
+        found = _step(model, fold, x_f, w_f, span, sigma, sensitivity, None, MAX_HALVINGS,
+                      tried)
     except SolverError:
         raise SolverError(f'no balance of the chain within {MAX_SNAP:.3g} rad of a snap '
                           f'(t={fold!r})') from None
@@ -284,7 +324,7 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
             ratio = step / (before[0] - span)
             guess = (stages[0] + ratio * (stages[0] - before[1][0]),
                      stages[1] + ratio * (stages[1] - before[1][1]))
-        trial, used = _radau(model, fold, x_f, span - step, sigma, sensitivity, guess)
+        trial, used = _radau(model, fold, x_f, span - step, sigma, sensitivity, guess, tried)
         spent += used
         if trial is None or used > REGULAR or span - step <= 0.0:
             step *= 0.5

@@ -17,9 +17,10 @@
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from typing import Any, NamedTuple, Sequence
 
-from flapper_ros.core.chain.integration import _start_rates, _step, snap
+from flapper_ros.core.chain.ahead import BASELINE, Forecast, period_steps, snap_key, SnapBook
+from flapper_ros.core.chain.integration import _start_rates, _step, snap, Tried
 from flapper_ros.core.chain.model import ChainModel, config_chain, LinkWrench, totals
 from flapper_ros.core.chain.orbit import ChainSteadyState, start_orbit
 from flapper_ros.core.dynamics import SolverError, stroke_sign
@@ -58,14 +59,33 @@ class ChainStepper:
     """
 
     def __init__(self, config: FlapperConfig, links: int = 1,
-                 stiffness_profile: Sequence[float] | None = None) -> None:
+                 stiffness_profile: Sequence[float] | None = None, *,
+                 ahead: bool = False) -> None:
+        """
+        Build the stepper at its start (see :meth:`reset`).
+
+        :param ahead: work each snap out ahead, in a thread of its own (see
+            :mod:`flapper_ros.core.chain.ahead`), from the first step on; a deep copy does
+            not (it shares the snaps found, though).  ``FLAPPER_CHAIN_BASELINE=1`` in the
+            environment turns this off, for benchmarks against the path without it.
+        """
         self.steps = 0
         self.solver_iterations = 0  # Newton iterations of the steps taken
         self.failures = 0
         self.snaps = 0  # snaps begun (see step)
+        self.snaps_booked = 0  # of them, those found worked out already (see ahead)
         self._config = config
         self._model = config_chain(config, links, stiffness_profile)
+        self._book: SnapBook[tuple[_Snap, int]] = SnapBook()
+        self._ahead = ahead and not BASELINE
+        self._forecast: Forecast | None = None
         self.reset()
+
+    def __getstate__(self) -> dict[str, Any]:
+        # A copy steps on its own, with no forecast of its own (see __init__).
+        state = self.__dict__.copy()
+        state['_ahead'], state['_forecast'] = False, None
+        return state
 
     # Read-only views of the state: property accessors, the same shape as any class's.
     @property
@@ -115,6 +135,9 @@ class ChainStepper:
         self._sigma = sigma if model.strokes else 1.0
         self._w = _start_rates(model, self.phase, self._x, self._sigma)
         self._snap: _Snap | None = None
+        if self._forecast is not None:
+            self._forecast.cancel()
+            self._forecast = None
 
     def reconfigure(self, config: FlapperConfig, links: int | None = None,
                     stiffness_profile: Sequence[float] | None = None) -> None:
@@ -125,6 +148,8 @@ class ChainStepper:
             self._x = np.full(links, float(np.mean(self._x)))
         # The stroke goes on (at a turning point stroke_sign could not tell which it is).
         sigma = self._sigma if self._model.strokes else stroke_sign(self.phase)
+        if (config, model) != (self._config, self._model):
+            self._book = SnapBook()
         self._config, self._model = config, model
         self._settle(sigma)
 
@@ -217,23 +242,46 @@ class ChainStepper:
                 f'rad the model allows (time_step too coarse for b = {self._model.b:.6g}, '
                 f'K = {self._model.K:.6g}?)')
 
-    def _snapped(self, start: float, h: float, x: np.ndarray, w: np.ndarray, sigma: float
-                 ) -> tuple[_Snap, int]:
+    def _snapped(self, start: float, h: float, x: np.ndarray, w: np.ndarray, sigma: float,
+                 tried: Tried) -> tuple[_Snap, int]:
         """
-        Resolve a snap where the piece ``(start, h)`` failed, as :func:`snap` does.
+        Resolve a snap where the piece ``(start, h)`` failed, as :func:`snap` does; book it.
 
         The snap must end short of the next turning point or period end: its sums belong to
         one stroke and one period.
+        :param tried: the Radau steps the failed piece tried (see :func:`snap`).
         :return: ``(snap, iterations)``.
         """
         boundary = next(b for b in (0.5 * math.pi, 1.5 * math.pi, TWO_PI) if b > start)
-        span, (x1, w1, integrals, _, used, _), _ = snap(self._model, start, x, w, h, sigma)
+        span, (x1, w1, integrals, _, used, _), _ = snap(self._model, start, x, w, h, sigma,
+                                                        tried=tried)
         if start + span >= boundary:
             raise SolverError(f'a snap of the chain from phase {start!r} does not end before '
                               f'phase {boundary!r}')
         config = self._config
         scale = np.array([config.force_scale] * 2 + [config.torque_scale]) / config.omega
-        return _Snap(start, span, x, w, x1, w1, np.array(integrals) * scale), used
+        found = _Snap(start, span, x, w, x1, w1, np.array(integrals) * scale), used
+        self._book.add(snap_key(start, h, sigma, x, w), found)
+        return found
+
+    def _look_ahead(self, dt: float) -> None:
+        """Start a forecast of the next snap unless one runs or is still to come."""
+        forecast = self._forecast
+        if forecast is not None and (not forecast.done or forecast.barren or (
+                forecast.due is not None and forecast.due > self.steps)):
+            return
+        self._forecast = Forecast(self, dt, period_steps(self._config.omega, dt))
+
+    def snap_ready(self, timeout: float | None = None) -> bool:
+        """
+        Wait until the forecast of the next snap (see ``ahead``) has ended.
+
+        :return: whether it ended within ``timeout`` [s] with that snap booked.
+        """
+        forecast = self._forecast
+        if forecast is None:
+            return False
+        return forecast.wait(None, timeout) and forecast.due is not None
 
     def step(self, dt: float) -> None:
         """
@@ -244,7 +292,9 @@ class ChainStepper:
         resolves it, on the continuous travel whatever ``dt``; while it lasts, the calls
         report the state interpolated linearly in phase between its ends, and the period
         sums take its integrals in proportion.  Steps go on from its end.  :meth:`reset`
-        and :meth:`reconfigure` drop the rest of a snap.
+        and :meth:`reconfigure` drop the rest of a snap.  A snap this stepper or a copy of
+        it (a forecast, see ``ahead``) resolved before from the same piece and state is taken
+        as it was found, at no cost: it is the same snap.
 
         :raises SolverError: if the balance fails, or (:class:`UnphysicalState`) the step
             ends out of the model (:meth:`check_state`); the state is then left unchanged.
@@ -258,8 +308,17 @@ class ChainStepper:
         sums, period_time = self._sums.copy(), self._period_time
         periods, period_mean = self.periods, self.period_mean
         snap_ = self._snap
-        iterations, started = 0, 0
+        iterations, started, booked = 0, 0, 0
         remaining = omega * dt
+        forecast = self._forecast
+        if forecast is not None and forecast.dt != dt:
+            forecast.cancel()  # of other steps: another path
+            self._forecast = None
+        elif forecast is not None:
+            # Not past the forecast (which falls behind on a machine short of cores): a snap
+            # of this step is then being worked out there already, and is not worked out
+            # twice.  Mostly it is far ahead, and this returns at once.
+            forecast.wait(self.steps + 1)
         try:
             if snap_ is not None:
                 # Within a snap: no boundary falls in it (see _snapped).
@@ -275,14 +334,20 @@ class ChainStepper:
                 sums += current.integrals * (h / current.span)
                 period_time += h / omega
             for start, h, phase, boundary in step_pieces(phase, remaining):
-                try:
-                    x, w, integrals, _, used, _ = _step(model, start, x, w, h, sigma, False,
-                                                        None, 0)
-                    sums += integrals * scale
-                except SolverError:
-                    if not model.strokes:
-                        raise
-                    snap_, used = self._snapped(start, h, x, w, sigma)
+                snapped = self._book.find(start, h, sigma, x, w)
+                booked += snapped is not None
+                if snapped is None:
+                    tried: Tried = {}
+                    try:
+                        x, w, integrals, _, used, _ = _step(model, start, x, w, h, sigma, False,
+                                                            None, 0, tried)
+                        sums += integrals * scale
+                    except SolverError:
+                        if not model.strokes:
+                            raise
+                        snapped = self._snapped(start, h, x, w, sigma, tried)
+                if snapped is not None:
+                    snap_, used = snapped
                     started += 1
                     if snap_.span < h:
                         # It ends within the piece: the rest of the piece from its end.
@@ -321,3 +386,6 @@ class ChainStepper:
         self.steps += 1
         self.solver_iterations += iterations
         self.snaps += started
+        self.snaps_booked += booked
+        if self._ahead:
+            self._look_ahead(dt)

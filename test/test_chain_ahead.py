@@ -1,0 +1,88 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""A soft chain's snaps worked out ahead (issue 23): the same numbers, off the stepping thread."""
+
+import copy
+import time
+
+from flapper_ros.core import chain
+from flapper_ros.core.parameters import FlapperConfig
+import numpy as np
+
+# The issue's soft chain: K_g = 0.1, N = 10, whose every stroke starts with a snap.
+CONFIG = FlapperConfig().with_dimensionless(1.0, 0.1)
+LINKS = 10
+DT = 1e-3
+# A tick's budget at 100 Hz, less than the 50 ms gap the stream may have (issue 23).
+TICK_CPU = 0.05
+
+
+def record(stepper: chain.ChainStepper) -> list[float]:
+    """Return everything a step publishes (the node's state, wrench and mean) and counts."""
+    mean = stepper.period_mean
+    return [stepper.time, stepper.phase, *stepper.link_angles, *stepper.link_rates,
+            *stepper.spring_torques, *stepper.wrench(),
+            *(mean if mean is not None else (np.nan,) * 3), stepper.solver_iterations,
+            stepper.snaps]
+
+
+def test_snaps_worked_out_ahead_give_the_same_stream_and_leave_the_stepping_thread_light():
+    # The stepping thread's own CPU time per step is what a tick of the node spends (the
+    # wall time a loaded machine adds is not the snap's), so it is bounded here rather
+    # than a gap: without the forecast a snap step costs about 0.25 s of this thread's
+    # CPU, four times the bound, on any machine this runs on; with it, a few ms.
+    plain = chain.ChainStepper(CONFIG, LINKS)
+    ahead = chain.ChainStepper(CONFIG, LINKS, ahead=True)
+    copy.deepcopy(ahead).step(DT)  # as the node warms up: a copy steps, no forecast of its own
+    expected, got, costs, plain_costs = [], [], [], []
+    for _ in range(1200):  # 1.2 periods of 1 s: three snaps
+        # As the node's pacing gives it (half a period between snaps), the forecast has
+        # had its time: wait for it on its event, however loaded the machine.
+        ahead.snap_ready(timeout=600.0)
+        start = time.thread_time()
+        ahead.step(DT)
+        costs.append(time.thread_time() - start)
+        start = time.thread_time()
+        plain.step(DT)
+        plain_costs.append(time.thread_time() - start)
+        expected.append(record(plain))
+        got.append(record(ahead))
+    assert plain.snaps == ahead.snaps == 3
+    assert ahead.snaps_booked == 3
+    # Bit for bit: the forecast steps a copy with the same dt, from the same state.
+    assert np.array_equal(np.array(got), np.array(expected), equal_nan=True)
+    assert max(costs) < TICK_CPU, (max(costs), max(plain_costs))
+
+
+def test_a_forecast_does_not_outlive_a_change_and_a_copy_has_none():
+    ahead = chain.ChainStepper(CONFIG, LINKS, ahead=True)
+    ahead.step(DT)
+    forecast = ahead._forecast
+    assert forecast is not None
+    scratch = copy.deepcopy(ahead)
+    assert scratch._forecast is None and not scratch._ahead
+    # A stiffer chain: the forecast of the softer one is called off, and its book is not
+    # this chain's.
+    ahead.reconfigure(CONFIG.with_dimensionless(1.0, 0.3))
+    assert ahead._forecast is None
+    assert forecast.wait(timeout=600.0)
+    plain = chain.ChainStepper(CONFIG.with_dimensionless(1.0, 0.3), LINKS)
+    plain._x, plain.phase, plain._sigma = ahead._x.copy(), ahead.phase, ahead._sigma
+    plain._w = ahead._w.copy()
+    for _ in range(600):
+        ahead.step(DT)
+        plain.step(DT)
+        assert np.array_equal(ahead.link_angles, plain.link_angles)
+    assert ahead.snaps == plain.snaps
