@@ -379,3 +379,27 @@ def wait_for_log(proc, text: str, timeout: float = 120.0) -> None:
         assert proc.poll() is None, proc.log_path.read_text()
         assert time.monotonic() < deadline, f'no {text!r} in: {proc.log_path.read_text()}'
         time.sleep(0.05)
+
+
+def test_a_soft_chain_at_real_time_keeps_its_ticks_short(spawn, probe):
+    # Issue 23: links 10, K_g 0.1 at real_time_factor 1 and 100 Hz stalled about 0.27 s at
+    # every snap (twice a period), so the stream had gaps of 0.4 s.  The snaps are worked
+    # out ahead now (chain.ahead), and no tick of the pacing thread takes 50 ms.  Asserted in
+    # that thread's own CPU time, which the node reports: a tick's wall time on a machine
+    # this loaded is the scheduler's, not the snap's, and a gap asserted in wall time would
+    # fail for the load alone.  A snap taken in the tick costs 0.25 s of CPU, five times the
+    # bound; the ticks of this chain without snaps take about 2 ms.
+    soft = FlapperConfig().with_dimensionless(1.0, 0.1).stiffness
+    start(spawn, probe, '--orbit-time-limit', '600', '--ros-args', '-p', 'links:=10',
+          '-p', f'stiffness:={soft}', '-p', 'real_time_factor:=1.0')
+
+    def after_two_periods():
+        # Four snaps, the first of them at the start (the orbit's turning point).
+        statuses = [{kv.key: kv.value for kv in s.values}
+                    for a in probe.received['/diagnostics'] for s in a.status
+                    if s.name == 'flapper_sim: simulation']
+        return next((v for v in reversed(statuses) if int(v['periods']) >= 2), None)
+    values = probe.spin_until(after_two_periods, timeout=600.0)
+    assert float(values['longest tick CPU [ms]']) < 50.0, values
+    stamps = [seconds(m.header.stamp) for m in states_named(probe, hinges(10))]
+    assert len(stamps) >= 100 and stamps == sorted(stamps)
