@@ -26,6 +26,15 @@ medium and N:
    simulated time it gave up (``slipped``).
 
 The machine may be shared: each figure is for this run only; compare the ratios.
+
+``--soft SECONDS`` instead (issue 23): the soft granular chain, ``links 10``, ``K_g 0.1``, at
+``real_time_factor`` 1 and 100 Hz, for ``SECONDS`` of wall time, once on today's path
+(``FLAPPER_CHAIN_BASELINE=1``: every snap worked out in the tick that meets it) and once with
+the snaps worked out ahead; ``--busy N`` runs N busy processes beside it.  Per run: the gaps
+between the ``/joint_states`` messages as received (the largest, the 99th percentile, and
+how many exceed 50 ms), the simulated time the sim gave up (``slipped``) and its pacing
+thread's longest tick in CPU time, from its own ``/diagnostics``; then each as a ratio of the
+new path to today's.
 """
 
 from __future__ import annotations
@@ -102,10 +111,89 @@ def node_rtf(context, medium: str, links: int, rtf: float, seconds: float, env) 
         node.destroy_node()
 
 
+def soft_run(context, seconds: float, env, baseline: bool) -> dict[str, float]:
+    """Run the soft chain for ``seconds`` of wall time; return its gaps, slip and ticks."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+
+    soft = FlapperConfig().with_dimensionless(1.0, 0.1).stiffness
+    args = [str(BIN / 'sim'), '--orbit-time-limit', '600', '--ros-args', '-p', 'links:=10',
+            '-p', f'stiffness:={soft}', '-p', 'real_time_factor:=1.0',
+            '-p', 'publish_rate:=100.0']
+    if baseline:
+        env = dict(env, FLAPPER_CHAIN_BASELINE='1')
+    node = rclpy.create_node('bench_soft_chain', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    found: list[dict[str, str]] = []
+    arrivals: list[float] = []
+
+    def keep(msg) -> None:
+        for status in msg.status:
+            if status.name == 'flapper_sim: simulation':
+                found.append({kv.key: kv.value for kv in status.values})
+
+    def arrived(msg) -> None:
+        if len(msg.name) == 11:
+            arrivals.append(time.monotonic())
+    node.create_subscription(DiagnosticArray, '/diagnostics', keep, 10)
+    node.create_subscription(JointState, '/joint_states', arrived, 100)
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 600.0
+        while len(arrivals) < 2 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        first = len(arrivals)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        gaps = sorted(b - a for a, b in zip(arrivals[first:], arrivals[first + 1:]))
+        last = found[-1] if found else {}
+        return {
+            'messages': float(len(gaps) + 1),
+            'largest gap [ms]': 1e3 * gaps[-1] if gaps else math.nan,
+            'p99 gap [ms]': 1e3 * gaps[int(0.99 * (len(gaps) - 1))] if gaps else math.nan,
+            'gaps > 50 ms': float(sum(g > 0.05 for g in gaps)),
+            'slipped [s]': float(last.get('slipped [s]', math.nan)),
+            'longest tick CPU [ms]': float(last.get('longest tick CPU [ms]', math.nan)),
+        }
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+        executor.shutdown()
+        node.destroy_node()
+
+
+def soft(context, seconds: float, env, busy: int) -> None:
+    """Print the soft chain's runs, today's path and the new one, and their ratios."""
+    hogs = [subprocess.Popen([sys.executable, '-c', 'while 1: pass']) for _ in range(busy)]
+    try:
+        print(f'soft chain, links 10, K_g 0.1, rtf 1, 100 Hz, {seconds:g} s each, '
+              f'{busy} busy processes beside it', flush=True)
+        runs = {}
+        for name, baseline in (("today's path", True), ('snaps ahead', False)):
+            runs[name] = soft_run(context, seconds, env, baseline)
+            print(f'  {name:13} ' + ', '.join(f'{k} {v:.4g}' for k, v in runs[name].items()),
+                  flush=True)
+        old, new = runs["today's path"], runs['snaps ahead']
+        print('  ratio new / today: ' + ', '.join(
+            f'{k} {new[k] / old[k]:.3g}' if old[k] else f'{k} {new[k]:.3g} / 0'
+            for k in old if k != 'messages'), flush=True)
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=8.0, help='measuring window [s]')
     parser.add_argument('--links', type=int, nargs='+', default=[1, 5, 20])
+    parser.add_argument('--soft', type=float, metavar='SECONDS',
+                        help="the soft chain at rtf 1 for SECONDS a run, against today's path")
+    parser.add_argument('--busy', type=int, default=0, help='busy processes beside --soft')
     args = parser.parse_args()
     import rclpy
     from rclpy.context import Context
@@ -117,6 +205,12 @@ def main() -> int:
         os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         context = Context()
         rclpy.init(context=context, domain_id=domain)
+        if args.soft is not None:
+            try:
+                soft(context, args.soft, env, args.busy)
+            finally:
+                rclpy.try_shutdown(context=context)
+            return 0
         try:
             for medium in ('viscous', 'granular'):
                 base = math.nan
