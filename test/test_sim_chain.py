@@ -390,15 +390,19 @@ def test_a_soft_chain_at_real_time_keeps_its_ticks_short(spawn, probe):
     # fail for the load alone.  A snap taken in the tick costs 0.25 s of CPU, five times the
     # bound; the ticks of this chain without snaps take about 2 ms.
     soft = FlapperConfig().with_dimensionless(1.0, 0.1).stiffness
-    start(spawn, probe, '--orbit-time-limit', '600', '--ros-args', '-p', 'links:=10',
-          '-p', f'stiffness:={soft}', '-p', 'real_time_factor:=1.0')
+    start(spawn, probe, '--orbit-time-limit', '600', '--ros-args', '-p', f'stiffness:={soft}',
+          '-p', 'real_time_factor:=1.0')
+    # The orbit takes seconds of CPU time, and a loaded machine stretches that tenfold.
+    result = probe.set_parameter('links', 10, timeout=600.0)
+    assert result.successful, result.reason
 
     def after_two_periods():
-        # Four snaps, the first of them at the start (the orbit's turning point).
+        # Four snaps, the first of them at the chain's start (its orbit's turning point).
         statuses = [{kv.key: kv.value for kv in s.values}
                     for a in probe.received['/diagnostics'] for s in a.status
                     if s.name == 'flapper_sim: simulation']
-        return next((v for v in reversed(statuses) if int(v['periods']) >= 2), None)
+        return next((v for v in reversed(statuses)
+                     if v['links'] == '10' and int(v['periods']) >= 2), None)
     values = probe.spin_until(after_two_periods, timeout=600.0)
     assert float(values['longest tick CPU [ms]']) < 50.0, values
     stamps = [seconds(m.header.stamp) for m in states_named(probe, hinges(10))]
