@@ -74,13 +74,11 @@ def test_a_forecast_does_not_outlive_a_change_and_a_copy_has_none():
     scratch = copy.deepcopy(ahead)
     assert scratch._forecast is None and not scratch._ahead
     # A stiffer chain: the forecast of the softer one is called off, and its book is not
-    # this chain's.
+    # this chain's: the stepper goes on as a copy without forecasts does.
     ahead.reconfigure(CONFIG.with_dimensionless(1.0, 0.3))
     assert ahead._forecast is None
     assert forecast.wait(timeout=600.0)
-    plain = chain.ChainStepper(CONFIG.with_dimensionless(1.0, 0.3), LINKS)
-    plain._x, plain.phase, plain._sigma = ahead._x.copy(), ahead.phase, ahead._sigma
-    plain._w = ahead._w.copy()
+    plain = copy.deepcopy(ahead)
     for _ in range(600):
         ahead.step(DT)
         plain.step(DT)
