@@ -38,7 +38,8 @@ from flapper_ros.core.urdf import flapper_urdf
 import pytest
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
-from test_sim_node import CONFIG, FAST, load_file, NODE, Probe, seconds, start, when
+from test_sim_node import (CONFIG, diagnostics_values, FAST, load_file, NODE, Probe, seconds,
+                           start, when)
 
 VISCOUS_FILE = CONFIG / 'viscous.yaml'
 VISCOUS = {n: Parameter.from_parameter_msg(m).value for n, m in parameter_dict_from_yaml_file(
@@ -396,14 +397,13 @@ def test_a_soft_chain_at_real_time_keeps_its_ticks_short(spawn, probe):
     result = probe.set_parameter('links', 10, timeout=600.0)
     assert result.successful, result.reason
 
-    def after_two_periods():
-        # Four snaps, the first of them at the chain's start (its orbit's turning point).
-        statuses = [{kv.key: kv.value for kv in s.values}
-                    for a in probe.received['/diagnostics'] for s in a.status
-                    if s.name == 'flapper_sim: simulation']
-        return next((v for v in reversed(statuses)
-                     if v['links'] == '10' and int(v['periods']) >= 2), None)
-    values = probe.spin_until(after_two_periods, timeout=600.0)
+    # Three seconds of the chain's stream at 100 Hz: six snaps, the first at its start (its
+    # orbit's turning point); then the diagnostics published after them.
+    probe.spin_until(lambda: len(states_named(probe, hinges(10))) >= 300, timeout=600.0)
+    seen = len([s for a in probe.received['/diagnostics'] for s in a.status
+                if s.name == 'flapper_sim: simulation'])
+    values = diagnostics_values(probe, after=seen)
+    assert values['links'] == '10'
     assert float(values['longest tick CPU [ms]']) < 50.0, values
     stamps = [seconds(m.header.stamp) for m in states_named(probe, hinges(10))]
-    assert len(stamps) >= 100 and stamps == sorted(stamps)
+    assert stamps == sorted(stamps)
