@@ -38,7 +38,8 @@ from flapper_ros.core.urdf import flapper_urdf
 import pytest
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
-from test_sim_node import CONFIG, FAST, load_file, NODE, Probe, seconds, start, when
+from test_sim_node import (CONFIG, diagnostics_values, FAST, load_file, NODE, Probe, seconds,
+                           start, when)
 
 VISCOUS_FILE = CONFIG / 'viscous.yaml'
 VISCOUS = {n: Parameter.from_parameter_msg(m).value for n, m in parameter_dict_from_yaml_file(
@@ -379,3 +380,30 @@ def wait_for_log(proc, text: str, timeout: float = 120.0) -> None:
         assert proc.poll() is None, proc.log_path.read_text()
         assert time.monotonic() < deadline, f'no {text!r} in: {proc.log_path.read_text()}'
         time.sleep(0.05)
+
+
+def test_a_soft_chain_at_real_time_keeps_its_ticks_short(spawn, probe):
+    # Issue 23: links 10, K_g 0.1 at real_time_factor 1 and 100 Hz stalled about 0.27 s at
+    # every snap (twice a period), so the stream had gaps of 0.4 s.  The snaps are worked
+    # out ahead now (chain.ahead), and no tick of the pacing thread takes 50 ms.  Asserted in
+    # that thread's own CPU time, which the node reports: a tick's wall time on a machine
+    # this loaded is the scheduler's, not the snap's, and a gap asserted in wall time would
+    # fail for the load alone.  A snap taken in the tick costs 0.25 s of CPU, five times the
+    # bound; the ticks of this chain without snaps take about 2 ms.
+    soft = FlapperConfig().with_dimensionless(1.0, 0.1).stiffness
+    start(spawn, probe, '--orbit-time-limit', '600', '--ros-args', '-p', f'stiffness:={soft}',
+          '-p', 'real_time_factor:=1.0')
+    # The orbit takes seconds of CPU time, and a loaded machine stretches that tenfold.
+    result = probe.set_parameter('links', 10, timeout=600.0)
+    assert result.successful, result.reason
+
+    # Three seconds of the chain's stream at 100 Hz: six snaps, the first at its start (its
+    # orbit's turning point); then the diagnostics published after them.
+    probe.spin_until(lambda: len(states_named(probe, hinges(10))) >= 300, timeout=600.0)
+    seen = len([s for a in probe.received['/diagnostics'] for s in a.status
+                if s.name == 'flapper_sim: simulation'])
+    values = diagnostics_values(probe, after=seen)
+    assert values['links'] == '10'
+    assert float(values['longest tick CPU [ms]']) < 50.0, values
+    stamps = [seconds(m.header.stamp) for m in states_named(probe, hinges(10))]
+    assert stamps == sorted(stamps)
