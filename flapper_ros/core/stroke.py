@@ -168,24 +168,33 @@ class _Stroke:
         """Return ``phi`` at distances ``s >= 0`` from the start of the table."""
         return np.asarray(self.phi_of_s(np.minimum(s, self.end)))
 
-    def thrust(self, bs: np.ndarray, waveform: Waveform = SINE
-               ) -> tuple[np.ndarray, np.ndarray]:
+    def starts(self, bs: np.ndarray) -> np.ndarray:
         """
-        Return the mean thrust and the amplitude ``phi(s0)`` of the orbit for each ``b > 0``.
+        Return the distance ``s0`` where each orbit starts, for each ``b > 0``.
 
-        The orbit starts at the distance ``s0`` where ``phi(s0 + 2 b) = -phi(s0)`` (the
-        half-period symmetry), found by bisection (the left side falls strictly with
-        ``s0``); it depends on the path alone, not on the waveform.  Then ``F = -(1/pi) int
-        F_x dt`` over ``t`` in ``[-pi/2, pi/2]`` with ``s = s0 + b (1 + Y(t))`` (``Y = sin``
-        for the sine): Gauss rules between breakpoints at every table node the stroke
-        passes, so that the integrand is smooth between them.
+        Where ``phi(s0 + 2 b) = -phi(s0)`` (the half-period symmetry), found by bisection
+        (the left side falls strictly with ``s0``); it depends on the path alone, not on
+        the waveform, so several waveforms share it (:func:`waveform_thrusts`).
         """
         lo, hi = np.zeros_like(bs), np.full_like(bs, self.s_zero)
         for _ in range(64):
             mid = 0.5 * (lo + hi)
             right = self.angle(mid) + self.angle(mid + 2.0 * bs) > 0.0
             lo, hi = np.where(right, mid, lo), np.where(right, hi, mid)
-        starts = 0.5 * (lo + hi)
+        return 0.5 * (lo + hi)
+
+    def thrust(self, bs: np.ndarray, waveform: Waveform = SINE,
+               starts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return the mean thrust and the amplitude ``phi(s0)`` of the orbit for each ``b > 0``.
+
+        The orbit starts at ``s0`` (:meth:`starts`, or ``starts`` when given).  Then ``F =
+        -(1/pi) int F_x dt`` over ``t`` in ``[-pi/2, pi/2]`` with ``s = s0 + b (1 + Y(t))``
+        (``Y = sin`` for the sine): Gauss rules between breakpoints at every table node the
+        stroke passes, so that the integrand is smooth between them.
+        """
+        if starts is None:
+            starts = self.starts(bs)
         uniform = np.linspace(-0.5 * math.pi, 0.5 * math.pi, 65)
         parts, weights, counts = [], [], []
         for b, s0 in zip(bs, starts):
@@ -272,14 +281,18 @@ def waveform_thrusts(K: float, b: float, waveforms: Sequence[Waveform], *,  # no
     assert isinstance(model, GranularModel)
     floor = thrust_floor(model)
     bs = np.array([float(b)])
+    def thrusts(table: _Stroke) -> np.ndarray:
+        starts = table.starts(bs)  # the orbit is the path's: one for all the waveforms
+        return np.array([table.thrust(bs, w, starts)[0][0] for w in waveforms])
+
     table = _Stroke(model, 32)
-    previous = np.array([table.thrust(bs, w)[0][0] for w in waveforms])
+    previous = thrusts(table)
     while True:
         if 2 * table.n > max_nodes:
             raise SolverError(f'stroke table did not reach rtol={rtol:g} within {max_nodes} '
                               'nodes per piece')
         table = _Stroke(model, 2 * table.n, table)
-        thrust = np.array([table.thrust(bs, w)[0][0] for w in waveforms])
+        thrust = thrusts(table)
         if np.all(np.abs(thrust - previous) <= rtol * np.maximum(np.abs(thrust), floor)):
             return [float(f) for f in thrust]
         previous = thrust
