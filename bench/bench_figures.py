@@ -18,7 +18,11 @@ How fast ``flapper figures`` and a 100 x 100 ``(b, K_g)`` sweep run, against bas
 Run ``python bench/bench_figures.py`` (a few minutes; ``--no-baseline`` skips the slowest
 part).  In one run, on this machine, it prints:
 
-(a) ``flapper figures`` at full size and with ``--quick``: wall time (goal: < 30 s);
+(a) ``flapper figures`` at full size and with ``--quick``, each a process of its own: wall
+    and CPU time (the process and its pool), and as ratios to the same command of the
+    baseline commit (:data:`BASELINE`, today's path before the figures were made faster:
+    ``git archive`` of it into a temporary folder, run there, numba's cache warmed by a
+    first ``--quick`` run); goal: full size in 5 s wall;
 (b) the 100 x 100 grid ``b in geomspace(0.1, 100)``, ``K_g in geomspace(0.05, 20)`` at
     ``rtol = 1e-4`` by :func:`flapper_ros.studies.sweep.sweep` (stroke method, a process pool over
     every core): wall time (goal: < 60 s), and serial, for the pool's speed-up;
@@ -29,8 +33,8 @@ part).  In one run, on this machine, it prints:
 (e) the baseline of the physics issue (``bench/bench_physics.py``: fixed-step RK4,
     ``brentq`` and ``quad``, from the paper alone) on one grid point at 1e-4, its step count
     refined until it meets that, and its time for the grid extrapolated as a ratio to (b);
-(f) with ``--links``: ``flapper figures links`` (chains of N = 1, 2, 5, 20 links), wall time
-    and the granular points without a result (the time limit is CPU time per point).
+(f) with ``--links``: ``flapper figures links`` (chains of N = 1, 2, 5, 20 links) as in (a),
+    against the baseline; goal 15 s wall, every point with a result.
 
 Timings are wall-clock on a machine that may be shared: read the ratios, taken minutes apart.
 """
@@ -41,17 +45,23 @@ import argparse
 import importlib.util
 import os
 from pathlib import Path
+import resource
+import subprocess
+import sys
 import tempfile
 import time
 
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.stroke import stroke_thrust
 from flapper_ros.core.thrust import mean_thrust
-from flapper_ros.studies.figures import make_figures
+from flapper_ros.studies.figure_data import read_csv
 from flapper_ros.studies.sweep import grid, sweep
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+# main before the figures were made faster (issue 23): the baseline of (a) and (f).
+BASELINE = 'af579dc998598163c4291b8506efc94c3432b07e'
+COMMAND = 'import sys; from flapper_ros.cli.main import main; sys.exit(main(sys.argv[1:]))'
 RTOL = 1e-4
 B_AXIS = np.geomspace(0.1, 100.0, 100)
 K_AXIS = np.geomspace(0.05, 20.0, 100)
@@ -64,28 +74,61 @@ def clock(function):
     return time.perf_counter() - start, result
 
 
-def goal(met: bool) -> str:
+def goal_met(met: bool) -> str:
     return 'MET' if met else 'NOT MET'
 
 
-def bench_figures() -> None:
-    print('(a) flapper figures')
-    for quick in (False, True):
-        with tempfile.TemporaryDirectory() as out:
-            seconds, _ = clock(lambda: make_figures(out, quick=quick, progress=False,
-                                                    echo=False))
-        label = '--quick' if quick else 'full size'
-        extra = f'   goal < 30 s: {goal(seconds < 30.0)}' if not quick else ''
-        print(f'    {label:<9}: {seconds:6.1f} s{extra}')
+def run_figures(tree: Path, args: list[str], out: Path) -> tuple[float, float]:
+    """Run ``flapper figures ARGS`` from the package in ``tree``; return wall and CPU [s]."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    subprocess.run([sys.executable, '-c', COMMAND, 'figures', *args, '--out', str(out),
+                    '--no-progress'], env=env, check=True, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def bench_links() -> None:
-    print('(f) flapper figures links')
-    with tempfile.TemporaryDirectory() as out:
-        seconds, keys = clock(lambda: make_figures(out, figures=('links',), progress=False,
-                                                   echo=False))
-    print(f'    {seconds:6.1f} s wall; '
-          f"{keys['links granular points without a result']:.0f} granular points without "
+def baseline_tree(folder: Path) -> Path | None:
+    """Extract :data:`BASELINE`'s package into ``folder``; ``None`` without git history."""
+    try:
+        archive = subprocess.run(['git', '-C', str(HERE), 'archive', BASELINE, 'flapper_ros'],
+                                 check=True, capture_output=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    folder.mkdir()
+    subprocess.run(['tar', '-x', '-C', str(folder)], input=archive, check=True)
+    return folder
+
+
+def compare(label: str, args: list[str], base: Path | None, goal: float | None,
+            work: Path) -> Path:
+    """Time one ``flapper figures`` command here and at the baseline; print the ratios."""
+    out = Path(tempfile.mkdtemp(prefix='bench_figures_', dir=work))
+    wall, cpu = run_figures(HERE.parent, args, out / 'new')
+    line = f'    {label:<13}: {wall:6.1f} s wall, {cpu:6.1f} s CPU'
+    if base is not None:
+        old_wall, old_cpu = run_figures(base, args, out / 'old')
+        line += (f'; baseline {old_wall:6.1f} s wall, {old_cpu:6.1f} s CPU: ratio '
+                 f'{wall / old_wall:.2f} wall, {cpu / old_cpu:.2f} CPU')
+    if goal is not None:
+        line += f'   goal < {goal:g} s: {goal_met(wall < goal)}'
+    print(line)
+    return out / 'new'
+
+
+def bench_figures(base: Path | None, work: Path) -> None:
+    print(f'(a) flapper figures, against {BASELINE[:7]} in the same run')
+    compare('full size', [], base, 5.0, work)
+    compare('--quick', ['--quick'], base, None, work)
+
+
+def bench_links(base: Path | None, work: Path) -> None:
+    print(f'(f) flapper figures links, against {BASELINE[:7]} in the same run')
+    out = compare('links', ['links'], base, 15.0, work)
+    keys = {r['name']: r['value'] for r in read_csv(out / 'links_key_numbers.csv')}
+    print(f"    {keys['links granular points without a result']:.0f} granular points without "
           'a result')
 
 
@@ -96,7 +139,7 @@ def bench_grid() -> float:
     pooled, _ = clock(lambda: sweep(points, rtol=RTOL, method='stroke', progress=False))
     serial, _ = clock(lambda: sweep(points, rtol=RTOL, method='stroke', workers=1,
                                     progress=False))
-    print(f'    {workers} workers: {pooled:6.1f} s   goal < 60 s: {goal(pooled < 60.0)}')
+    print(f'    {workers} workers: {pooled:6.1f} s   goal < 60 s: {goal_met(pooled < 60.0)}')
     print(f'    serial   : {serial:6.1f} s   pool speed-up {serial / pooled:.2f}x '
           f'on {workers} cores')
     return pooled
@@ -157,18 +200,23 @@ def bench_baseline(grid_time: float) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    parser.add_argument('--no-baseline', action='store_true', help='skip (e)')
+    parser.add_argument('--no-baseline', action='store_true',
+                        help='skip (e) and the baseline commit of (a) and (f)')
     parser.add_argument('--links', action='store_true', help='also time (f), minutes')
     args = parser.parse_args()
     start = time.perf_counter()
-    bench_figures()
+    with tempfile.TemporaryDirectory() as folder:
+        base = None if args.no_baseline else baseline_tree(Path(folder) / 'baseline')
+        if base is not None:  # its numba cache is cold: compile once, untimed
+            run_figures(base, ['--quick'], Path(folder) / 'warm')
+        bench_figures(base, Path(folder))
+        if args.links:
+            bench_links(base, Path(folder))
     grid_time = bench_grid()
     bench_core(grid_time)
     bench_accuracy()
     if not args.no_baseline:
         bench_baseline(grid_time)
-    if args.links:
-        bench_links()
     print(f'total {time.perf_counter() - start:.0f} s')
 
 

@@ -299,3 +299,120 @@ def test_bad_figure_name_is_a_usage_error(capsys):
         main(['maps'])
     assert exit_info.value.code == 2
     assert "invalid choice: 'maps'" in capsys.readouterr().err
+
+
+# --- each PNG shows its CSV's numbers; the faster paths give today's numbers -----------------
+
+def _drawn(name, out, keys):
+    """Return the figure ``name`` drawn from the CSV files in ``out``, and its lines."""
+    from flapper_ros.studies import figure_plots
+    from matplotlib.axes import Axes
+
+    fig = figure_plots.figure(name, out, keys)
+    lines = [line for ax in fig.findobj(Axes)  # insets too; the legends' samples not
+             for line in ax.get_lines() if len(line.get_xdata())]
+    return fig, lines
+
+
+def _numbers(out, name, keys):
+    from flapper_ros.studies.figure_plots import DRAWINGS
+
+    values = {0.0, 1.0}  # axhline/axvline span the axes: 0 to 1
+    for table in DRAWINGS[name][1]:
+        for row in read_csv(out / f'{table}.csv'):
+            values.update(v for v in row.values() if isinstance(v, float))
+    return values | set(keys.values())
+
+
+@pytest.mark.parametrize('name', FIGURES)
+def test_every_point_drawn_is_a_number_of_the_figures_csv(run, keys, name):
+    # A PNG is drawn from its CSV files as read back (figure_plots.figure): every abscissa
+    # of every line and marker is one of their numbers, or a key number.
+    from matplotlib import pyplot
+
+    out = run[0]
+    fig, lines = _drawn(name, out, keys)
+    numbers = _numbers(out, name, keys)
+    assert len(lines) >= 3
+    for line in lines:
+        if str(line.get_label()).startswith('paper'):
+            continue  # the paper's value, given in the legend
+        x = np.asarray(line.get_xdata(), dtype=float)
+        assert set(x[np.isfinite(x)].tolist()) <= numbers, (name, line.get_label())
+    pyplot.close(fig)
+
+
+def test_curves_and_optima_drawn_are_the_csvs(run, keys):
+    from matplotlib import pyplot
+
+    out = run[0]
+    # Fig. 3a: the curve is the table, the located maximum the key number.
+    fig, lines = _drawn('fig3_granular', out, keys)
+    table = read_csv(out / 'fig3a_granular_K.csv')
+    curve = next(line for line in lines if str(line.get_label()).startswith('numerical'))
+    assert curve.get_xdata().tolist() == [r['K_g'] for r in table]
+    assert curve.get_ydata().tolist() == [r['F'] for r in table]
+    points = {tuple(line.get_xydata()[0]) for line in lines if len(line.get_xdata()) == 1}
+    assert (keys['granular b=1 optimum K_g'], keys['granular b=1 max F']) in points
+    pyplot.close(fig)
+    # Fig. 7a: a star at each located optimum, on its drawn curve (the grid is dense at
+    # the peaks: a parabola's vertex stands above the chord by less than 2e-3).
+    fig, lines = _drawn('fig7_waveforms', out, keys)
+    optima = read_csv(out / 'fig7_optima.csv')
+    rows = read_csv(out / 'fig7_waveforms.csv')
+    k = np.array([r['K_g'] for r in rows])
+    stars = {tuple(line.get_xydata()[0]) for line in lines if line.get_marker() == '*'}
+    for optimum in optima:
+        assert optimum['located'] == 1
+        star = (optimum['K_g_optimum'], optimum['F_optimum'])
+        assert star in stars
+        f = np.array([r[f"F_{optimum['waveform']}"] for r in rows])
+        drawn = np.interp(math.log(star[0]), np.log(k), f)
+        assert 0.0 <= star[1] / drawn - 1.0 < 2e-3, optimum['waveform']
+        assert star[1] >= f.max()
+    pyplot.close(fig)
+    # Fig. 6: the ridge drawn is fig6_ridge.csv.
+    fig, lines = _drawn('fig6_map', out, keys)
+    ridge_rows = read_csv(out / 'fig6_ridge.csv')
+    drawn = next(line for line in lines if 'ridge' in str(line.get_label()))
+    assert drawn.get_ydata().tolist() == [r['K_g_optimum'] for r in ridge_rows]
+    pyplot.close(fig)
+
+
+def test_every_table_states_its_accuracy(run):
+    # The rtol asked of each F is in its table (--quick: 1e-3 throughout).
+    for name in ('fig2_viscous', 'fig3a_granular_K', 'fig3b_granular_b', 'fig5_large_b',
+                 'fig6_map', 'fig7_waveforms'):
+        assert {r['rtol'] for r in read_csv(run[0] / f'{name}.csv')} == {1e-3}, name
+
+
+def test_waveforms_share_the_orbit_start_with_todays_numbers():
+    # waveform_thrusts finds each table's orbit start once for all the waveforms; each
+    # waveform on its own (stroke_thrust, the start found for it) gives the same F.
+    from flapper_ros.core.stroke import stroke_thrust, waveform_thrusts
+    from flapper_ros.core.waveform import Waveform
+
+    waves = [Waveform(), Waveform('triangle'), Waveform('tanh', 8.0)]
+    for k in (0.1, 1.3, 10.0):
+        together = waveform_thrusts(k, 1.0, waves, rtol=1e-6)
+        for wave, f in zip(waves, together):
+            alone = stroke_thrust(k, [1.0], rtol=1e-6, waveform=wave)[0].mean_thrust
+            assert f == pytest.approx(alone, rel=2e-6), (k, str(wave))
+
+
+def test_links_rtol_is_within_its_stated_accuracy():
+    # The links figure computes at rtol 1e-3 (0.4 px, Sizes); against 1e-5 its chains are
+    # within that, and the error estimate the CSV holds bounds the difference.
+    from flapper_ros.studies.figure_data import Sizes
+
+    rtol = Sizes.of(False).links_rtol
+    k_grid = [0.3, 3.0]
+    rough = links_data(k_grid, (2, 5), small_b=None, rtol=rtol, workers=2)
+    fine = {(r['medium'], r['links'], r['K']): r['F'] for r in
+            links_data(k_grid, (2, 5), small_b=None, rtol=1e-5, workers=2)}
+    for r in rough:
+        if r['K'] not in k_grid:  # the points around each peak depend on the F found
+            continue
+        exact = fine[r['medium'], r['links'], r['K']]
+        assert abs(r['F'] - exact) <= rtol * abs(exact), r
+        assert abs(r['F'] - exact) <= 2.0 * r['error'] + 1e-5 * abs(exact), r

@@ -281,6 +281,7 @@ def waveform_thrusts(K: float, b: float, waveforms: Sequence[Waveform], *,  # no
     assert isinstance(model, GranularModel)
     floor = thrust_floor(model)
     bs = np.array([float(b)])
+
     def thrusts(table: _Stroke) -> np.ndarray:
         starts = table.starts(bs)  # the orbit is the path's: one for all the waveforms
         return np.array([table.thrust(bs, w, starts)[0][0] for w in waveforms])

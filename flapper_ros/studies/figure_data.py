@@ -62,15 +62,19 @@ class Sizes:
 
     Why each ``rtol`` is enough: a curve's axes are about 450 px tall at 150 dpi and span
     about twice the curve's largest ``F``, so an error of ``rtol F`` is ``rtol x 225`` px at
-    most: 0.02 px at ``rtol = 1e-4`` (the curves), 0.2 px at ``1e-3`` (the map, whose
-    colours step by 1/256 of ``F_max``, and fig. 7, whose stroke tables' error is about a
-    tenth of their ``rtol``: the estimate is the difference of two tables converging as
-    ``n^-4``).  The located maxima are key numbers, printed to 6 digits: ``max_rtol``.
+    most: 0.02 to 0.05 px at ``rtol = 1e-4`` (figs. 2, 3, 5 and 7, whose stroke tables cost
+    a quarter more than at ``1e-3``); the map's colours step by 1/256 of ``F_max``, and
+    ``map_rtol = 1e-3`` is a quarter of a step.  The located maxima are key numbers, printed
+    to 6 digits: ``max_rtol``.  The links figure's panels are about 480 px tall for 1.15
+    times the largest ``F``: 0.4 px at ``links_rtol = 1e-3``, where a soft granular chain of
+    20 links costs half its time at ``1e-4`` (and its error estimate, in ``links.csv``, is
+    about a quarter of ``rtol``).
     """
 
     rtol: float
     map_rtol: float
     wave_rtol: float
+    links_rtol: float
     k_points: int  # per decade, fig. 2, 3a, 5
     b_points: int  # fig. 3b
     map_points: int  # each axis of fig. 6
@@ -82,8 +86,8 @@ class Sizes:
     @classmethod
     def of(cls, quick: bool) -> Sizes:
         if quick:
-            return cls(1e-3, 1e-3, 1e-3, 4, 12, 16, 400, 256, 1e-3, 1e-6)
-        return cls(1e-4, 1e-3, 1e-3, 16, 60, 100, 4000, 2048, 1e-4, 1e-7)
+            return cls(1e-3, 1e-3, 1e-3, 1e-3, 4, 12, 16, 400, 256, 1e-3, 1e-6)
+        return cls(1e-4, 1e-3, 1e-4, 1e-3, 16, 60, 100, 4000, 2048, 1e-4, 1e-7)
 
 
 def log_grid(lo: float, hi: float, per_decade: int, anchors: Sequence[float] = ()

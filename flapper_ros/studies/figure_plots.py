@@ -76,9 +76,15 @@ def accuracy_note(fig: Any, ax: Any, rtol: float, f_max: float) -> str:
     lo, hi = ax.get_ylim()
     height = ax.get_position().height * fig.get_size_inches()[1] * SAVE_DPI
     pixels = rtol * abs(f_max) * height / (hi - lo)
-    text = f'F to rtol {rtol:.0e}: at most {pixels:.2g} px here'
-    fig.text(0.003, 0.003, text, fontsize=6, color='0.45', ha='left', va='bottom')
+    text = f'F computed to rtol {rtol:.0e}: at most {pixels:.2g} px on this plot'
+    note(fig, text)
     return text
+
+
+def note(fig: Any, text: str) -> None:
+    """Write ``text`` small at the figure's bottom left, below the axes' labels."""
+    # A figure-level x label: the layout engine makes room for it.
+    fig.supxlabel(text, x=0.005, ha='left', fontsize=6, color='0.45')
 
 
 def draw_viscous(tables: Tables, keys: dict[str, float]) -> Any:
@@ -274,16 +280,15 @@ def draw_map(tables: Tables, keys: dict[str, float]) -> Any:
     ax.legend(loc='upper left', fontsize=8, framealpha=0.85)
     fig.colorbar(mesh, ax=ax, label=GRANULAR_F)
     rtol = max(_column(rows, 'rtol'))
-    fig.text(0.003, 0.003, f'F to rtol {rtol:.0e}: {rtol * 256:.2g} of a colour step at '
-             'F_max', fontsize=6, color='0.45', ha='left', va='bottom')
+    note(fig, f'F computed to rtol {rtol:.0e}: {rtol * 256:.2g} of a colour step at F_max')
     return fig
 
 
 def draw_waveforms(tables: Tables, keys: dict[str, float]) -> Any:
     """Fig. 7: (a) ``F(K_g)`` per drive waveform, optima starred; (b) ``F(S) / F_sine``."""
     plt = pyplot()
-    rows, shapes, optima = (tables[n] for n in ('fig7_waveforms', 'fig7_shapes',
-                                                 'fig7_optima'))
+    rows, shapes = tables['fig7_waveforms'], tables['fig7_shapes']
+    optima = tables['fig7_optima']
     k = _column(rows, 'K_g')
     names = [str(r['waveform']) for r in optima]
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11.0, 4.4), constrained_layout=True)
@@ -368,7 +373,7 @@ def _links_panel(ax: Any, table: list[dict[str, Any]], optima: list[dict[str, An
 
 
 def draw_links(tables: Tables, keys: dict[str, float]) -> Any:
-    """The links figure: chains of ``N`` links in both media, against their limits."""
+    """Draw the links figure: chains of ``N`` links in both media, against their limits."""
     plt = pyplot()
     table, optima, theory = tables['links'], tables['links_optima'], tables['links_filament']
     b = B_PAPER

@@ -57,10 +57,10 @@ from flapper_ros.studies import figure_plots
 from flapper_ros.studies.figure_data import (
     B_PAPER, curve_optimum, FIG3B_K, granular_tables, Grids, INSET_K, KeyNumbers, LARGE_B,
     large_b_tables, locate_maximum, map_tables, periodic_theta, read_csv, ridge, SHAPES,
-    Sizes, steady_keys, Table, THETA_K, theta_from_rest, theta_tables, viscous_tables,
+    Sizes, steady_keys, Table, theta_from_rest, THETA_K, theta_tables, viscous_tables,
     waveform_rows, waveform_tables, write_csv)
 from flapper_ros.studies.links_numbers import (
-    LINKS, links_data, links_k_grid, LINKS_TIME_LIMIT, links_tables, peak_points,
+    LINKS, links_data, links_k_grid, links_tables, LINKS_TIME_LIMIT, peak_points,
     rigid_chain_thrust)
 from flapper_ros.studies.sweep import grid, process_pool, stop_pool, sweep
 from flapper_ros.system.files import make_output_directory
@@ -103,7 +103,7 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
     """Compute the paper's figures (2 to 7), publishing each when its numbers are in."""
     grids = Grids.of(sizes)
     # Longest first: the located maxima and the time series, then the waveforms, then the
-    # sweeps (their tasks queue behind these on the same pool).
+    # sweeps (their tasks queue behind these on the same pool), then the drawings.
     jobs: dict[str, Future] = {
         'max_granular_1': executor.submit(locate_maximum, 'granular', B_PAPER, (0.6, 3.0),
                                           sizes.max_rtol, sizes.xatol),
@@ -125,6 +125,13 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
     steady_keys(common)  # closed forms, drawn in figs. 5 and 6
     publish.keys += common.rows
     publish.common = common.values()
+    # The map first, the longest sweep: the drawings then fill the pool's last seconds.
+    # It is for the eye and the ridge: a looser rtol serves it (see Sizes).
+    map_rows = sweep(grid('granular', grids.b_map, grids.k_map), rtol=sizes.map_rtol,
+                     executor=executor, progress=progress)
+    keys = KeyNumbers(echo=False)
+    publish.publish('fig6_map', map_tables([r for r in map_rows if r['status'] == 'ok'],
+                                           grids, keys), keys)
     points = list(dict.fromkeys(  # figs. 3a, 3b and 5 share some points
         grid('viscous', B_PAPER, sorted(set(grids.k_viscous) | set(grids.k_inset)))
         + grid('granular', (B_PAPER, LARGE_B), grids.k_granular)
@@ -135,6 +142,9 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
     def result(name: str) -> Any:
         return jobs[name].result()
 
+    keys = KeyNumbers(echo=False)
+    publish.publish('fig7_waveforms', waveform_tables(
+        sorted(row for job in waves for row in job.result()), sizes.wave_rtol, keys), keys)
     keys = KeyNumbers(echo=False)
     publish.publish('fig2_viscous', viscous_tables(ok, grids, result('max_viscous_1'), keys),
                     keys)
@@ -149,15 +159,6 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
     keys = KeyNumbers(echo=False)
     publish.publish('fig5_large_b', large_b_tables(ok, grids, result('max_granular_10'),
                                                    keys), keys)
-    # The map is for the eye and the ridge: a looser rtol serves it (see Sizes).
-    map_rows = sweep(grid('granular', grids.b_map, grids.k_map), rtol=sizes.map_rtol,
-                     executor=executor, progress=progress)
-    keys = KeyNumbers(echo=False)
-    publish.publish('fig6_map', map_tables([r for r in map_rows if r['status'] == 'ok'],
-                                           grids, keys), keys)
-    keys = KeyNumbers(echo=False)
-    publish.publish('fig7_waveforms', waveform_tables(
-        sorted(row for job in waves for row in job.result()), sizes.wave_rtol, keys), keys)
     return rows + map_rows
 
 
@@ -207,8 +208,10 @@ def make_figures(out: str | os.PathLike, *, figures: Sequence[str] = ('paper',),
             rows = _paper_figures(sizes, executor, publish, progress)
         if 'links' in figures:
             links_start = time.perf_counter()
-            links = links_data(links_k_grid(2 if quick else 4), chains, rtol=sizes.rtol,
-                               executor=executor, time_limit=time_limit, progress=progress)
+            per_decade = 2 if quick else 4
+            links = links_data(links_k_grid(per_decade), chains, rtol=sizes.links_rtol,
+                               dense=links_k_grid(3 * per_decade), executor=executor,
+                               time_limit=time_limit, progress=progress)
             links_seconds = time.perf_counter() - links_start
             keys = KeyNumbers(echo=False)
             publish.publish('links', links_tables(links, keys), keys)

@@ -42,7 +42,11 @@ LINKS_TIME_LIMIT = 10.0
 LINKS_SMALL_B = 0.1
 # Points added between each curve's best point and each neighbour (:func:`peak_points`).
 PEAK_POINTS = 2
-LINKS_COLUMNS = ('medium', 'links', 'b', 'K', 'F', 'F_rigid', 'F_filament', 'status', 'rtol')
+# Granular chains of more links than this cost seconds per soft point (the orbit search);
+# the others, and every viscous chain, take the denser grid of :func:`links_data` too.
+DENSE_MAX_LINKS = 2
+LINKS_COLUMNS = ('medium', 'links', 'b', 'K', 'F', 'F_rigid', 'F_filament', 'status', 'rtol',
+                 'error')
 
 
 def links_k_grid(per_decade: int) -> list[float]:
@@ -70,7 +74,8 @@ def links_data(k_grid: Sequence[float], links: Sequence[int] = LINKS, b: float =
                rtol: float = 1e-4, executor: Executor | None = None,
                workers: int | None = None, time_limit: float | None = LINKS_TIME_LIMIT,
                small_b: float | None = LINKS_SMALL_B, media: Sequence[str] = LINKS_MEDIA,
-               progress: bool = False) -> list[dict[str, Any]]:
+               dense: Sequence[float] = (), progress: bool = False
+               ) -> list[dict[str, Any]]:
     """
     Return the numbers of the links figure: one row per medium, ``N`` and ``K``.
 
@@ -78,13 +83,23 @@ def links_data(k_grid: Sequence[float], links: Sequence[int] = LINKS, b: float =
     (:func:`rigid_chain_thrust`), ``F_filament`` (viscous: the continuous filament of
     :func:`flapper_ros.core.filament.mean_thrust`, clamped at the driven end, the uniform
     chain's limit as ``N`` grows since its first spring is ``N K``; granular: NaN), the
-    sweep's ``status`` and ``rtol``; viscous rows at ``small_b`` too, where the linear theory
-    holds.  Computed by one :func:`~flapper_ros.studies.sweep.sweep`, then the points of
-    :func:`peak_points`.
+    sweep's ``status``, ``rtol`` and ``error`` (its estimate); viscous rows at ``small_b``
+    too, where the linear theory holds.  ``dense``: more stiffnesses for the curves that are cheap to compute (viscous,
+    and granular up to :data:`DENSE_MAX_LINKS` links).  Computed by one
+    :func:`~flapper_ros.studies.sweep.sweep`, then the points of :func:`peak_points`.
     """
-    points = grid(media, b, k_grid, links=links)
-    if small_b is not None and 'viscous' in media:
-        points += grid('viscous', small_b, k_grid, links=links)
+    cheap = [n for n in links if n <= DENSE_MAX_LINKS]
+    both = sorted(set(k_grid) | set(dense))
+    points = []
+    for medium in media:
+        if medium == 'viscous':
+            amplitudes = [b] + ([small_b] if small_b is not None else [])
+            points += grid(medium, amplitudes, both, links=links)
+        else:
+            points += grid(medium, b, k_grid, links=links)
+            if cheap and dense:
+                points += grid(medium, b, dense, links=cheap)
+    points = list(dict.fromkeys(points))
     rows = sweep(points, rtol=rtol, executor=executor, workers=workers, progress=progress,
                  time_limit=time_limit)
     refined = [point for medium, amplitude, k, n in peak_points(rows)
@@ -96,7 +111,8 @@ def links_data(k_grid: Sequence[float], links: Sequence[int] = LINKS, b: float =
              'F': r['mean_thrust'],
              'F_rigid': rigid_chain_thrust(r['medium'], r['links'], r['b'], r['K']),
              'F_filament': filament.mean_thrust(r['b'], r['K']) if r['medium'] == 'viscous'
-             else math.nan, 'status': r['status'], 'rtol': r['rtol']} for r in rows]
+             else math.nan, 'status': r['status'], 'rtol': r['rtol'], 'error': r['error']}
+            for r in rows]
 
 
 def peak_points(rows: list[dict[str, Any]], per_side: int = PEAK_POINTS
