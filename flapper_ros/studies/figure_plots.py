@@ -99,7 +99,7 @@ def draw_viscous(tables: Tables, keys: dict[str, float]) -> Any:
     ax.semilogx(k, f, '-', color=NUMERICAL, lw=2, label='numerical')
     ax.semilogx(k, large, '--', color=ASYMPTOTIC, lw=1.5,
                 label=r'large $K_v$: $(\gamma-1)b^2/(4\gamma K_v)$')
-    ax.plot(*best, 'o', color='k', ms=4, label='maximum, located')
+    ax.plot(*best, 'o', color='k', ms=4)  # the annotation says what it is
     ax.annotate(f'max $F$ = {best[1]:.4f}\nat $K_v$ = {best[0]:.3f}', best,
                 xytext=(-10, 8), textcoords='offset points', fontsize=8, ha='right')
     ax.set_ylim(0.0, 1.35 * f.max())

@@ -84,9 +84,10 @@ def links_data(k_grid: Sequence[float], links: Sequence[int] = LINKS, b: float =
     :func:`flapper_ros.core.filament.mean_thrust`, clamped at the driven end, the uniform
     chain's limit as ``N`` grows since its first spring is ``N K``; granular: NaN), the
     sweep's ``status``, ``rtol`` and ``error`` (its estimate); viscous rows at ``small_b``
-    too, where the linear theory holds.  ``dense``: more stiffnesses for the curves that are cheap to compute (viscous,
-    and granular up to :data:`DENSE_MAX_LINKS` links).  Computed by one
-    :func:`~flapper_ros.studies.sweep.sweep`, then the points of :func:`peak_points`.
+    too, where the linear theory holds.  ``dense``: more stiffnesses for the curves that
+    are cheap to compute (viscous, and granular up to :data:`DENSE_MAX_LINKS` links).
+    Computed by one :func:`~flapper_ros.studies.sweep.sweep`, then the points of
+    :func:`peak_points`.
     """
     cheap = [n for n in links if n <= DENSE_MAX_LINKS]
     both = sorted(set(k_grid) | set(dense))
