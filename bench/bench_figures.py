@@ -93,8 +93,8 @@ def run_figures(tree: Path, args: list[str], out: Path) -> tuple[float, float]:
 def baseline_tree(folder: Path) -> Path | None:
     """Extract :data:`BASELINE`'s package into ``folder``; ``None`` without git history."""
     try:
-        archive = subprocess.run(['git', '-C', str(HERE), 'archive', BASELINE, 'flapper_ros'],
-                                 check=True, capture_output=True).stdout
+        archive = subprocess.run(['git', '-C', str(HERE.parent), 'archive', BASELINE,
+                                  'flapper_ros'], check=True, capture_output=True).stdout
     except (OSError, subprocess.CalledProcessError):
         return None
     folder.mkdir()

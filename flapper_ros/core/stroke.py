@@ -181,7 +181,7 @@ class _Stroke:
             mid = 0.5 * (lo + hi)
             right = self.angle(mid) + self.angle(mid + 2.0 * bs) > 0.0
             lo, hi = np.where(right, mid, lo), np.where(right, hi, mid)
-        return 0.5 * (lo + hi)
+        return np.asarray(0.5 * (lo + hi))
 
     def thrust(self, bs: np.ndarray, waveform: Waveform = SINE,
                starts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -52,7 +52,7 @@ WAVEFORM_CURVES = (Waveform('sine'), Waveform('triangle'), Waveform('tanh', 2.0)
                    Waveform('tanh', 8.0), Waveform('tanh', SHAPE_MAX))
 SHAPES = (0.0, *(float(s) for s in np.geomspace(0.25, SHAPE_MAX, 24)))
 # Rows of a table: what a CSV holds, one tuple per line.
-Table = tuple[Sequence[str], list[Sequence[Any]]]
+Table = tuple[Sequence[str], Sequence[Sequence[Any]]]
 
 
 @dataclass(frozen=True)
