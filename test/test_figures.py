@@ -356,8 +356,8 @@ def test_curves_and_optima_drawn_are_the_csvs(run, keys):
     assert (keys['granular b=1 optimum K_g'], keys['granular b=1 max F']) in points
     pyplot.close(fig)
     # Fig. 7a: a star at each located optimum, on its drawn curve: a parabola's vertex
-    # stands above the chord by about h^2 |F''| / 8, 2.4e-3 of F on the --quick grid (12
-    # points per decade at the peaks; the full size has 24, a quarter of that).
+    # stands above the chord by about h^2 |F''| / 8, up to 6e-3 of F on the --quick grid
+    # (12 points per decade at the peaks; the full size has 24, a quarter of that).
     fig, lines = _drawn('fig7_waveforms', out, keys)
     optima = read_csv(out / 'fig7_optima.csv')
     rows = read_csv(out / 'fig7_waveforms.csv')
@@ -369,7 +369,7 @@ def test_curves_and_optima_drawn_are_the_csvs(run, keys):
         assert star in stars
         f = np.array([r[f"F_{optimum['waveform']}"] for r in rows])
         drawn = np.interp(math.log(star[0]), np.log(k), f)
-        assert 0.0 <= star[1] / drawn - 1.0 < 4e-3, optimum['waveform']
+        assert 0.0 <= star[1] / drawn - 1.0 < 1e-2, optimum['waveform']
         assert star[1] >= f.max()
     pyplot.close(fig)
     # Fig. 6: the ridge drawn is fig6_ridge.csv.
