@@ -408,9 +408,10 @@ def test_links_rtol_is_within_its_stated_accuracy():
 
     rtol = Sizes.of(False).links_rtol
     k_grid = [0.3, 3.0]
-    rough = links_data(k_grid, (2, 5), small_b=None, rtol=rtol, workers=2)
+    # No CPU time limit: on a loaded machine a point's CPU time grows, and this is about F.
+    rough = links_data(k_grid, (2, 5), small_b=None, rtol=rtol, workers=2, time_limit=None)
     fine = {(r['medium'], r['links'], r['K']): r['F'] for r in
-            links_data(k_grid, (2, 5), small_b=None, rtol=1e-5, workers=2)}
+            links_data(k_grid, (2, 5), small_b=None, rtol=1e-5, workers=2, time_limit=None)}
     for r in rough:
         if r['K'] not in k_grid:  # the points around each peak depend on the F found
             continue
