@@ -27,6 +27,9 @@ from __future__ import annotations
 
 import importlib
 import sys
+from typing import Callable, Sequence
+
+from flapper_ros.cli.startup import few_points, interpreted_kernels
 
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -46,6 +49,10 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'urdf': ('flapper_ros.core.urdf', 'print the URDF of the flapper (--links N: N links)'),
 }
 
+
+# subcommand -> whether its arguments ask for so little work that interpreted kernels start
+# sooner than compiled ones (flapper_ros.cli.startup); the others always compile.
+INTERPRETED_WHEN: dict[str, Callable[[Sequence[str]], bool]] = {'thrust': few_points}
 
 # The ROS 2 Python packages the nodes import (requirements.txt installs them as wheels).
 ROS_MODULES = frozenset({
@@ -83,18 +90,24 @@ def main(argv: list[str] | None = None) -> int:
     if name not in SUBCOMMANDS:
         sys.stderr.write(f'flapper: unknown command {name!r}\n\n{usage()}')
         return 2
-    return run_guarded(f'flapper {name}', SUBCOMMANDS[name][0], rest) or 0
+    chooser = INTERPRETED_WHEN.get(name)
+    return run_guarded(f'flapper {name}', SUBCOMMANDS[name][0], rest,
+                       interpreted=chooser is not None and chooser(rest)) or 0
 
 
-def run_guarded(command: str, module_name: str, argv: list[str] | None) -> int | None:
+def run_guarded(command: str, module_name: str, argv: list[str] | None,
+                interpreted: bool = False) -> int | None:
     """
     Import ``module_name`` and return what its ``main(argv)`` does (``main()`` for None).
 
-    A ROS package missing, at import or while running, is one line on stderr naming
-    ``command`` and how to get ROS, and exit status 1; any other missing module is raised.
+    ``interpreted``: import it with the kernels interpreted, not compiled
+    (:func:`~flapper_ros.cli.startup.interpreted_kernels`).  A ROS package missing, at import
+    or while running, is one line on stderr naming ``command`` and how to get ROS, and exit
+    status 1; any other missing module is raised.
     """
     try:
-        module = importlib.import_module(module_name)
+        with interpreted_kernels(interpreted):
+            module = importlib.import_module(module_name)
         return module.main() if argv is None else module.main(argv)
     except ModuleNotFoundError as err:
         missing = (err.name or '').partition('.')[0]

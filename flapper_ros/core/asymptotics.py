@@ -151,10 +151,18 @@ def steady_angle(K: float, ratio: float = RATIO, gamma0: float = GAMMA0) -> floa
         # K so small (below about 1e-16) that the root is pi/2 to rounding: cos(pi/2)
         # rounds to 6e-17, and the sides have one sign on the floats of [0, pi/2].
         return math.pi / 2
-    from scipy.optimize import brentq
-
-    return float(brentq(steady_torque_balance, 0.0, math.pi / 2, args=(K, ratio, gamma0),
-                        xtol=1e-15, rtol=1e-15))
+    # Bisection to adjacent floats (the side increases strictly): as exact as brentq's
+    # 1e-15, in some 60 halvings, and without importing scipy, which costs a one-point
+    # `flapper thrust` more than the point itself.
+    lo, hi = 0.0, math.pi / 2
+    while True:
+        mid = 0.5 * (lo + hi)
+        if not lo < mid < hi:
+            return mid
+        if steady_torque_balance(mid, K, ratio, gamma0) > 0.0:
+            hi = mid
+        else:
+            lo = mid
 
 
 def steady_thrust(K: float, ratio: float = RATIO, gamma0: float = GAMMA0) -> float:  # noqa: N803
