@@ -37,8 +37,10 @@ from flapper_ros.core.dynamics import (GranularModel, integrate, Model, Trace, t
 from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
+from flapper_ros.core.orbit_pass import compiled_pass
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.waveform import SINE, Waveform
+import numpy as np
 
 __all__ = ['config_model', 'graded_steps', 'half_period', 'make_model', 'march', 'mean_thrust',
            'SolverError', 'steady_mean_thrust', 'SteadyState', 'thrust_floor', 'uniform_steps']
@@ -114,6 +116,53 @@ def half_period(model: Model, x0: float, steps: Sequence[float], forces: bool = 
     return end.x, -end.integrals[0] / math.pi, w0, end.w
 
 
+class _Level:
+    """
+    One grid of steps over half a period, with what repeated passes over it share.
+
+    :meth:`run` is :func:`half_period` with a trace and warm start, by one compiled call
+    (:func:`~flapper_ros.core.orbit_pass.compiled_pass`, the same numbers) where it can, by
+    :func:`half_period` itself where a step needs the Python path's fallbacks.
+    """
+
+    def __init__(self, model: Model, steps: Sequence[float]) -> None:
+        self.model = model
+        self.steps = list(steps)
+        self.array = np.array(self.steps, dtype=float)
+        # Per step: a flag and the stage rates of the last pass (dynamics.Warm as an array).
+        self.warm = np.zeros((len(self.steps), 3))
+        self.trace = np.zeros((len(self.steps), 2))
+        self.t0 = _start(model)
+        self.x0 = 0.0
+        medium = getattr(model, 'medium', None)
+        drag_ratio = getattr(model, 'drag_ratio', 1.0)
+        self.constants = (*model.kernel_args, drag_ratio,
+                          medium.max_torque if medium is not None else 0.0)
+
+    def run(self, x0: float, forces: bool) -> tuple[float, float, float, float]:
+        """Return :func:`half_period`'s ``(x_end, F, w_start, w_end)`` from ``x0``."""
+        self.x0 = x0
+        kept = self.warm.copy()
+        ok, x_end, fx, w0, w1 = compiled_pass(*self.constants, self.t0, x0, self.array,
+                                              forces, self.warm, self.trace)
+        if ok:
+            return x_end, -fx / math.pi, w0, w1
+        # The Python path from the warm start this pass had, which it updates as it goes.
+        self.warm = kept
+        warm: Warm = {k: (float(row[1]), float(row[2]))
+                      for k, row in enumerate(kept) if row[0] != 0.0}
+        trace: Trace = []
+        result = half_period(self.model, x0, self.steps, forces, trace, warm)
+        for k, (w_1, w_2) in warm.items():
+            self.warm[k] = (1.0, w_1, w_2)
+        self.trace[:] = trace[1:]
+        return result
+
+    def path(self) -> list[tuple[float, float]]:
+        """Return the last pass's ``(t, x)``, from its start, as :func:`half_period` traces."""
+        return [(self.t0, self.x0)] + [(t, x) for t, x in self.trace.tolist()]
+
+
 def uniform_steps(n: int) -> list[float]:
     """``n`` equal steps over half a period."""
     return [math.pi / n] * n
@@ -180,11 +229,10 @@ def _orbit_bracket(model: Model) -> tuple[float, float]:
     return 0.0, min(1.01 * theta, 0.5 * (theta + medium.max_torque / model.K))
 
 
-def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
-           guess: float | None, trace: Trace, warm: Warm,
-           deadline: Deadline | None = None) -> float:
+def _orbit(model: Model, level: _Level, bracket: tuple[float, float],
+           guess: float | None, deadline: Deadline | None = None) -> float:
     """
-    Return the fixed point of ``x0 -> -x_end``; ``trace`` gets the last pass's path.
+    Return the fixed point of ``x0 -> -x_end``; ``level`` keeps the last pass's path.
 
     The residual ``x0 + x_end`` increases with slope between 1 and 2.  Newton's method, kept
     inside ``bracket``: in granular media the slope of the map is known in closed form (the
@@ -198,8 +246,7 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
     def residual(x: float) -> float:
         if deadline is not None:
             deadline.check()
-        trace.clear()
-        return x + half_period(model, x, steps, forces=False, trace=trace, warm=warm)[0]
+        return x + level.run(x, forces=False)[0]
 
     x = 0.5 * (lo + hi) if guess is None else guess
     slope = 1.0 + math.exp(-3.0 * math.pi * model.K)
@@ -207,8 +254,7 @@ def _orbit(model: Model, steps: Sequence[float], bracket: tuple[float, float],
     for _ in range(30):
         if deadline is not None:
             deadline.check()
-        trace.clear()
-        x_end, _, w0, w1 = half_period(model, x, steps, forces=False, trace=trace, warm=warm)
+        x_end, _, w0, w1 = level.run(x, forces=False)
         f = x + x_end
         if abs(f) <= 1e-13:
             return x
@@ -277,7 +323,6 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
     change: float | None = None
     x0: float | None = None
     crossing: float | None = None
-    trace: Trace = []
     # Start with steps of at most about one rod length of the driven end's travel.
     n = 8
     if not 8.0 * abs(b) * waveform.peak_velocity <= max_steps:
@@ -291,17 +336,17 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
             limit.check()
         # The orbit and its thrust on one grid, graded where the last level found phi = 0.
         steps = uniform_steps(n) if crossing is None else graded_steps(n, crossing)
-        warm: Warm = {}
+        level = _Level(model, steps)
         try:
-            x0 = _orbit(model, steps, bracket, x0, trace, warm, limit)
+            x0 = _orbit(model, level, bracket, x0, limit)
         except SolverError:
             if previous is not None:
                 raise
             n *= 2  # still too coarse: refine before the first level counts
             continue
         if model.strokes:
-            crossing = _crossing(trace, _start(model))
-        thrust = half_period(model, x0, steps, warm=warm)[1]
+            crossing = _crossing(level.path(), _start(model))
+        thrust = level.run(x0, forces=True)[1]
         if previous is not None:
             # Once the error behaves like C h^p the change falls at least fourfold per level
             # and keeps its sign; then Richardson gives the error left, |change| / (2^p - 1),
@@ -328,9 +373,9 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
 def _amplitude(model: Model, x0: float, n: int) -> float:
     if model.strokes:
         return abs(x0)  # phi falls monotonically from phi_s to -phi_s over the stroke
-    trace: Trace = []
-    half_period(model, x0, uniform_steps(n), forces=False, trace=trace)
-    return max(abs(x0), *(abs(x) for _, x in trace))
+    level = _Level(model, uniform_steps(n))
+    level.run(x0, forces=False)
+    return max(abs(x0), *(abs(x) for _, x in level.path()))
 
 
 def march(model: Model, steps_per_period: int = 256, rtol: float = 1e-9,

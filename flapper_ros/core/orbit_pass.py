@@ -1,0 +1,213 @@
+# Copyright 2026 flapper_ros developers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Half a period of the one-link flapper in one compiled call, for the orbit solve of thrust.
+
+:func:`compiled_pass` is :func:`flapper_ros.core.dynamics.integrate` from
+:func:`flapper_ros.core.thrust.half_period`'s start, ported op for op (``dynamics._predict``,
+``dynamics._step``, ``dynamics._crossing_forces``, ``GranularModel.solve``, ``admissible`` and
+``forces``), so its numbers are the Python path's to the bit (test_thrust compares them).
+It covers the steps whose Radau iteration converges at once; at the first that does not
+(where the Python path halves the step or iterates on the angles) it reports failure, and
+the caller runs the pass in Python instead.  One call in place of a Python loop over steps
+makes a point of :func:`~flapper_ros.core.thrust.mean_thrust` some five times faster.
+
+A change to any of those functions in :mod:`~flapper_ros.core.dynamics` must be made here.
+"""
+
+from __future__ import annotations
+
+import math
+
+from flapper_ros.core.dynamics import _radau_newton, A21, A22, C1, C2, GRANULAR
+from flapper_ros.core.granular import forces_kernel, torque_kernel
+from flapper_ros.core.jit import kernel
+from flapper_ros.core.quadrature import gauss_legendre
+from flapper_ros.core.waveform import drive_velocity, SINE_CODE
+import numpy as np
+
+__all__ = ['compiled_pass']
+
+# dynamics._CROSS: the rule across phi = 0.
+_CROSS = gauss_legendre(10)
+
+
+@kernel
+def _drive(wave: int, shape: float, b: float, t: float) -> float:
+    """``ViscousModel.drive``."""
+    return b * (math.cos(t) if wave == SINE_CODE else drive_velocity(wave, shape, t))
+
+
+@kernel
+def _solve(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+           mu2: float, weight: float, max_torque: float, t: float, x: float, w: float
+           ) -> tuple[bool, float]:
+    """``Model.solve``: ``(solved, w)``; granular: ``GranularModel.solve`` op for op."""
+    if kind != GRANULAR:
+        return True, -3.0 * (K * x + 0.5 * _drive(wave, shape, b, t) * math.cos(x))
+    target = -K * x
+    if not abs(target) < max_torque:
+        return False, w
+    lo, hi = -math.inf, math.inf
+    for _ in range(1, 400):
+        value, _, d_w = torque_kernel(x, w, mu2, weight, True)
+        f = value - target
+        if f == 0.0:
+            return True, w
+        if f > 0.0:
+            hi = w
+        else:
+            lo = w
+        new = w - f / d_w if d_w > 0.0 else math.nan
+        if abs(new - w) <= 1e-12 * (1.0 + abs(w)):
+            return True, new
+        limit = 4.0 * (1.0 + abs(w))
+        if not abs(new - w) <= limit:
+            new = w - math.copysign(limit, f)
+        if not lo < new < hi:
+            if math.isinf(lo):
+                new = hi - 2.0 * (1.0 + abs(hi))
+            elif math.isinf(hi):
+                new = lo + 2.0 * (1.0 + abs(lo))
+            else:
+                new = 0.5 * (lo + hi)
+        if hi - lo <= 1e-15 * (1.0 + abs(w)):
+            return True, new
+        w = new
+    return False, w
+
+
+@kernel
+def _force_x(kind: int, wave: int, shape: float, b: float, drag_ratio: float, t: float,
+             x: float, w: float, mu2: float, weight: float) -> float:
+    """``Model.forces(t, x, w, 1.0)[0]``, op for op."""
+    c, s = math.cos(x), math.sin(x)
+    if kind == GRANULAR:
+        tangential, normal = forces_kernel(x, w, mu2, weight)
+        return -(tangential * c - normal * s)
+    bc = _drive(wave, shape, b, t)
+    tangential = bc * s / drag_ratio
+    normal = bc * c + 0.5 * w
+    return -(tangential * c - normal * s)
+
+
+@kernel
+def _collocation(x0: float, x1: float, x2: float, h: float, tau: float) -> float:
+    """Evaluate the step's quadratic through ``(0, x0), (h/3, x1), (h, x2)`` at ``tau``."""
+    s = tau / h
+    return (x0 * (s - C1) * (s - 1.0) / C1 + x1 * s * (s - 1.0) / (C1 * (C1 - 1.0))
+            + x2 * s * (s - C1) / (1.0 - C1))
+
+
+@kernel
+def _crossing_fx(wave: int, shape: float, b: float, K: float,  # noqa: N803
+                 mu2: float, weight: float, max_torque: float, t0: float, h: float,
+                 x0: float, x1: float, x2: float, w: float) -> tuple[bool, float]:
+    """``dynamics._crossing_forces(...)[0]`` for a granular stroke (sigma 1), op for op."""
+    lo, hi = 0.0, h
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if (_collocation(x0, x1, x2, h, mid) > 0.0) == (x0 > 0.0):
+            lo = mid
+        else:
+            hi = mid
+    root = 0.5 * (lo + hi)
+    limit = max_torque / K * (1.0 - 1e-12)
+    total = 0.0
+    for side in range(2):
+        start, length = (root, -root) if side == 0 else (root, h - root)
+        for eta, rule_weight in _CROSS:
+            tau = start + length * eta * eta
+            t = t0 + tau
+            x = max(-limit, min(limit, _collocation(x0, x1, x2, h, tau)))
+            solved, w = _solve(GRANULAR, 0, 0.0, b, K, mu2, weight, max_torque, t, x, w)
+            if not solved:
+                return False, 0.0
+            scale = rule_weight * 2.0 * abs(length) * eta
+            total += scale * _force_x(GRANULAR, 0, 0.0, b, 1.0, t, x, w, mu2, weight)
+    return True, total
+
+
+@kernel
+def compiled_pass(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+                  mu2: float, weight: float, drag_ratio: float, max_torque: float,
+                  t0: float, x0: float, steps: np.ndarray, forces: bool,
+                  warm: np.ndarray, trace: np.ndarray) -> tuple[bool, float, float, float,
+                                                                float]:
+    """
+    Return ``(ok, x_end, int F_x dt, w_start, w_end)`` of half a period from ``(t0, x0)``.
+
+    ``warm``: ``(len(steps), 3)``, per step a flag and the stage rates of the last pass
+    (``dynamics.Warm``), read and updated; ``trace``: ``(len(steps), 2)``, gets ``(t, x)``
+    after each step.  Not ``ok``: a step needs the Python path's fallbacks (or the balance
+    has no solution); ``warm`` is then partly updated and the caller restores it.
+    """
+    strokes = kind == GRANULAR
+    solved, w = _solve(kind, wave, shape, b, K, mu2, weight, max_torque, t0, x0, 0.0)
+    if not solved:
+        return False, x0, 0.0, 0.0, 0.0
+    w_start = w
+    t, x = t0, x0
+    fx = 0.0
+    have_history = False
+    hp = xa = xb = xc = g = 0.0
+    for k in range(steps.shape[0]):
+        h = steps[k]
+        if warm[k, 0] != 0.0:
+            guess1, guess2 = warm[k, 1], warm[k, 2]
+        elif not have_history:
+            guess1, guess2 = w, w
+        else:
+            # dynamics._predict
+            s = C1 * h
+            xg = (3.0 * s * (s + 2.0 * hp / 3.0) * xa - 4.5 * s * (s + hp) * xb
+                  + 1.5 * (s + hp) * (s + 2.0 * hp / 3.0) * xc) / (hp * hp)
+            if strokes:
+                guess1 = w + g * (xg - x)
+            else:
+                guess1 = _solve(kind, wave, shape, b, K, mu2, weight, max_torque, t + s, xg,
+                                0.0)[1]
+            s = C2 * h
+            xg = (3.0 * s * (s + 2.0 * hp / 3.0) * xa - 4.5 * s * (s + hp) * xb
+                  + 1.5 * (s + hp) * (s + 2.0 * hp / 3.0) * xc) / (hp * hp)
+            if strokes:
+                guess2 = w + g * (xg - x)
+            else:
+                guess2 = _solve(kind, wave, shape, b, K, mu2, weight, max_torque, t + s, xg,
+                                0.0)[1]
+        ok, w1, w2, x1, x2, g2, _ = _radau_newton(
+            kind, wave, shape, b, K, mu2, weight, t, x, h, guess1, guess2)
+        if not ok:
+            return False, x, fx, w_start, w
+        a = 0.0
+        if forces:
+            if strokes and x * x2 < 0.0:
+                crossed, a = _crossing_fx(wave, shape, b, K, mu2, weight, max_torque, t, h,
+                                          x, x1, x2, w1)
+                if not crossed:
+                    return False, x, fx, w_start, w
+            else:
+                f1 = _force_x(kind, wave, shape, b, drag_ratio, t + C1 * h, x1, w1, mu2,
+                              weight)
+                f2 = _force_x(kind, wave, shape, b, drag_ratio, t + h, x2, w2, mu2, weight)
+                a = h * (A21 * f1 + A22 * f2)
+        hp, xa, xb, xc, g = h, x, x1, x2, g2
+        have_history = True
+        x, w = x2, w2
+        warm[k, 0], warm[k, 1], warm[k, 2] = 1.0, w1, w
+        t += h
+        fx = fx + a
+        trace[k, 0], trace[k, 1] = t, x
+    return True, x, fx, w_start, w
