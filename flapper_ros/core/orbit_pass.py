@@ -17,12 +17,14 @@ Half a period of the one-link flapper in one compiled call, for the orbit solve 
 
 :func:`compiled_pass` is :func:`flapper_ros.core.dynamics.integrate` from
 :func:`flapper_ros.core.thrust.half_period`'s start, ported op for op (``dynamics._predict``,
-``dynamics._step``, ``dynamics._crossing_forces``, ``GranularModel.solve``, ``admissible`` and
-``forces``), so its numbers are the Python path's to the bit (test_thrust compares them).
-It covers the steps whose Radau iteration converges at once; at the first that does not
-(where the Python path halves the step or iterates on the angles) it reports failure, and
-the caller runs the pass in Python instead.  One call in place of a Python loop over steps
-makes a point of :func:`~flapper_ros.core.thrust.mean_thrust` some five times faster.
+``dynamics._step``, ``dynamics._radau_on_angles``, ``dynamics._crossing_forces``,
+``GranularModel.solve``, ``admissible`` and ``forces``), so its numbers are the Python
+path's to the bit (test_thrust compares them).  It covers the steps that need no halving; at
+the first that does (neither Newton iteration converges) it reports failure, and the caller
+runs the pass in Python instead.  One call in place of a Python loop over steps makes a
+point of :func:`~flapper_ros.core.thrust.mean_thrust` about six times faster, and
+:func:`crossing_offset` replaces the Python bisection that locates ``phi = 0`` for the
+next level's grid.
 
 A change to any of those functions in :mod:`~flapper_ros.core.dynamics` must be made here.
 """
@@ -31,14 +33,15 @@ from __future__ import annotations
 
 import math
 
-from flapper_ros.core.dynamics import _radau_newton, A21, A22, C1, C2, GRANULAR
+from flapper_ros.core.dynamics import (_radau_newton, _rate, _residual, A11, A12, A21, A22, C1,
+                                       C2, GRANULAR, rate_slope)
 from flapper_ros.core.granular import forces_kernel, torque_kernel
 from flapper_ros.core.jit import kernel
 from flapper_ros.core.quadrature import gauss_legendre
 from flapper_ros.core.waveform import drive_velocity, SINE_CODE
 import numpy as np
 
-__all__ = ['compiled_pass']
+__all__ = ['compiled_pass', 'crossing_offset']
 
 # dynamics._CROSS: the rule across phi = 0.
 _CROSS = gauss_legendre(10)
@@ -141,6 +144,74 @@ def _crossing_fx(wave: int, shape: float, b: float, K: float,  # noqa: N803
 
 
 @kernel
+def _radau_on_angles(wave: int, shape: float, b: float, K: float,  # noqa: N803
+                     mu2: float, weight: float, max_torque: float, t0: float, x0: float,
+                     h: float) -> tuple[bool, float, float, float, float, float]:
+    """``dynamics._radau_on_angles`` (granular), op for op: ``(ok, w1, w2, x1, x2, g2)``."""
+    b1 = h * _rate(GRANULAR, wave, shape, b, t0 + C1 * h)
+    b2 = h * _rate(GRANULAR, wave, shape, b, t0 + C2 * h)
+    limit = max_torque / K * (1.0 - 1e-12)
+    x1 = x2 = max(-limit, min(limit, x0))
+    w1 = w2 = 0.0
+    tol = 1e-13 * (1.0 + abs(x0))
+    for _ in range(60):
+        ok1, w1 = _solve(GRANULAR, wave, shape, b, K, mu2, weight, max_torque, t0, x1, w1)
+        ok2, w2 = _solve(GRANULAR, wave, shape, b, K, mu2, weight, max_torque, t0, x2, w2)
+        if not (ok1 and ok2):
+            break
+        _, r_x, r_w = _residual(GRANULAR, wave, shape, b, K, mu2, weight, t0, x1, w1, True)
+        g1 = rate_slope(r_x, r_w)
+        _, r_x, r_w = _residual(GRANULAR, wave, shape, b, K, mu2, weight, t0, x2, w2, True)
+        g2 = rate_slope(r_x, r_w)
+        f1 = x1 - x0 - (A11 * b1 * w1 + A12 * b2 * w2)
+        f2 = x2 - x0 - (A21 * b1 * w1 + A22 * b2 * w2)
+        m11, m12 = 1.0 - A11 * b1 * g1, -A12 * b2 * g2
+        m21, m22 = -A21 * b1 * g1, 1.0 - A22 * b2 * g2
+        det = m11 * m22 - m12 * m21
+        if not (det != 0.0 and math.isfinite(det)):
+            break
+        d1 = (f1 * m22 - f2 * m12) / det
+        d2 = (f2 * m11 - f1 * m21) / det
+        x1, x2 = max(-limit, min(limit, x1 - d1)), max(-limit, min(limit, x2 - d2))
+        if max(abs(d1), abs(d2)) <= tol:
+            ok1, w1 = _solve(GRANULAR, wave, shape, b, K, mu2, weight, max_torque, t0, x1, w1)
+            ok2, w2 = _solve(GRANULAR, wave, shape, b, K, mu2, weight, max_torque, t0, x2, w2)
+            return ok1 and ok2, w1, w2, x1, x2, g2
+    return False, 0.0, 0.0, x0, x0, 0.0
+
+
+@kernel
+def crossing_offset(path: np.ndarray, t0: float) -> float:
+    """
+    Return the offset from ``t0`` where the traced ``x`` turns negative, or NaN.
+
+    ``path``: ``(t, x)`` rows of a pass from its start.  Bisection on the cubic through the
+    four traced points around the sign change.
+    """
+    for k in range(1, path.shape[0]):
+        if path[k - 1, 1] > 0.0 >= path[k, 1]:
+            first, last = max(0, k - 2), min(path.shape[0], k + 2)
+            lo, hi = path[k - 1, 0], path[k, 0]
+            for _ in range(100):  # bisection on the interpolating polynomial
+                mid = 0.5 * (lo + hi)
+                value = 0.0
+                for i in range(first, last):
+                    t = path[i, 0]
+                    product = 1.0
+                    for j in range(first, last):
+                        u = path[j, 0]
+                        if u != t:
+                            product *= (mid - u) / (t - u)
+                    value += path[i, 1] * product
+                if value > 0.0:
+                    lo = mid
+                else:
+                    hi = mid
+            return 0.5 * (lo + hi) - t0
+    return math.nan
+
+
+@kernel
 def compiled_pass(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
                   mu2: float, weight: float, drag_ratio: float, max_torque: float,
                   t0: float, x0: float, steps: np.ndarray, forces: bool,
@@ -189,6 +260,9 @@ def compiled_pass(kind: int, wave: int, shape: float, b: float, K: float,  # noq
                                 0.0)[1]
         ok, w1, w2, x1, x2, g2, _ = _radau_newton(
             kind, wave, shape, b, K, mu2, weight, t, x, h, guess1, guess2)
+        if not ok and strokes:
+            ok, w1, w2, x1, x2, g2 = _radau_on_angles(wave, shape, b, K, mu2, weight,
+                                                      max_torque, t, x, h)
         if not ok:
             return False, x, fx, w_start, w
         a = 0.0

@@ -37,7 +37,7 @@ from flapper_ros.core.dynamics import (GranularModel, integrate, Model, Trace, t
 from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
-from flapper_ros.core.orbit_pass import compiled_pass
+from flapper_ros.core.orbit_pass import compiled_pass, crossing_offset
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.waveform import SINE, Waveform
 import numpy as np
@@ -192,22 +192,6 @@ def graded_steps(n: int, crossing: float) -> list[float]:
     return [b - a for a, b in zip(nodes, nodes[1:])]
 
 
-def _crossing(trace: list[tuple[float, float]], t0: float) -> float | None:
-    """Return the offset from ``t0`` where the traced ``x`` turns negative (cubic fit)."""
-    for k in range(1, len(trace)):
-        if trace[k - 1][1] > 0.0 >= trace[k][1]:
-            window = trace[max(0, k - 2):k + 2]
-            times = [t for t, _ in window]
-            lo, hi = trace[k - 1][0], trace[k][0]
-            for _ in range(100):  # bisection on the interpolating polynomial
-                mid = 0.5 * (lo + hi)
-                value = sum(x * math.prod((mid - u) / (t - u) for u in times if u != t)
-                            for t, x in window)
-                lo, hi = (mid, hi) if value > 0.0 else (lo, mid)
-            return 0.5 * (lo + hi) - t0
-    return None
-
-
 def thrust_floor(model: Model) -> float:
     """Thrust below which ``rtol`` is taken as absolute: 1e-3 of the medium's capacity."""
     if isinstance(model, GranularModel):
@@ -345,7 +329,8 @@ def mean_thrust(medium: str, b: float, K: float, *, ratio: float = RATIO,  # noq
             n *= 2  # still too coarse: refine before the first level counts
             continue
         if model.strokes:
-            crossing = _crossing(level.path(), _start(model))
+            offset = crossing_offset(np.array(level.path()), _start(model))
+            crossing = None if math.isnan(offset) else float(offset)
         thrust = level.run(x0, forces=True)[1]
         if previous is not None:
             # Once the error behaves like C h^p the change falls at least fourfold per level
