@@ -18,11 +18,13 @@ Start-up of a short command: interpreted kernels when compiling them would cost 
 The kernels (:mod:`flapper_ros.core.jit`) run as numba machine code or, with
 ``FLAPPER_NO_JIT`` set, as the same Python, to the same bits.  Importing numba and loading
 the compiled kernels from its cache takes about 0.5 s of CPU time before the first result;
-the interpreted core computes a one-link point in 10-30 ms.  So a command that computes a
+the interpreted core computes a one-link point in 35 ms at ``rtol 1e-4``, 170 ms at
+``1e-6``.  So a command that computes a
 handful of one-link points starts faster without numba, and one that computes many, or a
 chain (whose kernels are tens of times dearer interpreted), with it.  The choice has to be
 made before the first kernel module is imported, hence from the command line's words,
-before argparse (:func:`few_points`); a wrong guess costs time, never accuracy.
+before argparse (:func:`few_points`); a wrong guess costs time, never accuracy.  At the
+default ``rtol`` (1e-6) up to three points at ``b = 1`` run interpreted, at 1e-4 up to 17.
 """
 
 from __future__ import annotations
@@ -32,41 +34,64 @@ import math
 import os
 from typing import Iterator, Sequence
 
-# One-link points below which the interpreted kernels win (each ~20 ms against ~0.5 s of
-# numba's start-up), and the amplitude beyond which a point takes too many steps for them
-# (the steps per period grow like 8 |b|).
-INTERPRETED_POINTS = 8
-INTERPRETED_MAX_B = 16.0
+# What numba costs before the first result (importing it, loading the kernels from its cache:
+# 0.6-0.7 s of CPU time on this machine), and what an interpreted one-link point costs at
+# rtol 1e-4 (35 ms over K_g in [0.05, 20] at b = 1; the steps grow like rtol^(-1/3) and,
+# beyond a few rod lengths of travel, like |b|).
+NUMBA_START = 0.6
+INTERPRETED_POINT = 0.035
+DEFAULT_RTOL = 1e-6  # options.RTOL, not imported: that module imports the kernels
 NO_JIT = 'FLAPPER_NO_JIT'
 
 
 def _number(text: str) -> float | None:
     try:
-        return float(text)
+        value = float(text)
     except ValueError:
         return None
+    return value if math.isfinite(value) else None
+
+
+def _option(word: str, name: str) -> bool:
+    """Whether ``word`` is ``name`` or an abbreviation argparse would take for it."""
+    word = word.split('=')[0]
+    return len(word) > 3 and name.startswith(word)
 
 
 def few_points(argv: Sequence[str]) -> bool:
     """
-    Whether ``flapper thrust ARGV`` computes few enough one-link points to skip numba.
+    Whether ``flapper thrust ARGV`` costs less interpreted than numba takes to start.
 
-    Conservative: any option that could make a chain (``--links``, ``--stiffness-profile``,
-    or an abbreviation of them), more than :data:`INTERPRETED_POINTS` numbers on the line
-    (each point takes at least one), or a ``-b`` beyond :data:`INTERPRETED_MAX_B` says no.
+    Estimated from the words alone: the points are the numbers after ``-K`` or
+    ``--stiffness`` (one without either), each costing :data:`INTERPRETED_POINT` scaled by
+    ``rtol`` and ``b``.  Any option that could make a chain (``--links``,
+    ``--stiffness-profile``, or an abbreviation of either) means compiled kernels.
     """
-    numbers = [_number(a) for a in argv]
-    if sum(n is not None and math.isfinite(n) for n in numbers) > INTERPRETED_POINTS:
-        return False
+    points, rtol, b = 0, DEFAULT_RTOL, 1.0
+    counting = False
     for k, word in enumerate(argv):
-        if word.startswith('--') and ('--links'.startswith(word.split('=')[0])
-                                      or word.startswith('--stiffness-')):
+        value = _number(word)
+        if value is not None and counting:
+            points += 1
+            continue
+        counting = False
+        if _option(word, '--links') or word.startswith('--stiffness-'):
             return False
-        if word == '-b' and k + 1 < len(argv):
-            b = numbers[k + 1]
-            if b is not None and not abs(b) <= INTERPRETED_MAX_B:
-                return False
-    return True
+        following = _number(word.split('=', 1)[1]) if '=' in word else (
+            _number(argv[k + 1]) if k + 1 < len(argv) else None)
+        if word in ('-K', '--stiffness') or (_option(word, '--stiffness') and '=' not in word):
+            counting = True
+        elif word.startswith('-K') and len(word) > 2 and _number(word[2:]) is not None:
+            points += 1  # -K1.3
+        elif word == '-b' or _option(word, '--rtol'):
+            if following is None or following == 0.0:
+                return False  # argparse will say what is wrong; no guess needed
+            if word == '-b':
+                b = abs(following)
+            else:
+                rtol = abs(following)
+    cost = max(points, 1) * INTERPRETED_POINT * (1e-4 / rtol) ** (1.0 / 3.0) * max(1.0, b / 2.0)
+    return cost <= NUMBA_START
 
 
 @contextlib.contextmanager
