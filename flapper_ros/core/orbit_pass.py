@@ -41,7 +41,7 @@ from flapper_ros.core.quadrature import gauss_legendre
 from flapper_ros.core.waveform import drive_velocity, SINE_CODE
 import numpy as np
 
-__all__ = ['compiled_pass', 'crossing_offset']
+__all__ = ['compiled_pass', 'crossing_offset', 'stroke_nodes']
 
 # dynamics._CROSS: the rule across phi = 0.
 _CROSS = gauss_legendre(10)
@@ -285,3 +285,31 @@ def compiled_pass(kind: int, wave: int, shape: float, b: float, K: float,  # noq
         fx = fx + a
         trace[k, 0], trace[k, 1] = t, x
     return True, x, fx, w_start, w
+
+
+@kernel
+def stroke_nodes(K: float, mu2: float, weight: float, max_torque: float,  # noqa: N803
+                 phis: np.ndarray, guesses: np.ndarray, guessed: bool, w: float
+                 ) -> tuple[bool, np.ndarray]:
+    """
+    ``stroke._Stroke._solve`` op for op: ``W``, ``dW/dphi`` and ``F_x`` at each angle.
+
+    From ``guesses`` if ``guessed``, else from ``w`` extrapolated along the path.  Not
+    ``ok``: a balance has no solution there (the caller's Python path says why).
+    """
+    out = np.empty((3, phis.shape[0]))
+    w_phi = 0.0
+    for i in range(phis.shape[0]):
+        phi = phis[i]
+        if guessed:
+            w = guesses[i]
+        elif i > 0:
+            w += w_phi * (phi - phis[i - 1])
+        solved, w = _solve(GRANULAR, 0, 0.0, 1.0, K, mu2, weight, max_torque, 0.0, phi, w)
+        if not solved:
+            return False, out
+        _, r_x, r_w = _residual(GRANULAR, 0, 0.0, 1.0, K, mu2, weight, 0.0, phi, w, True)
+        w_phi = rate_slope(r_x, r_w)
+        out[0, i], out[1, i] = w, w_phi
+        out[2, i] = _force_x(GRANULAR, 0, 0.0, 1.0, 1.0, 0.0, phi, w, mu2, weight)
+    return True, out

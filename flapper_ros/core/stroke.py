@@ -38,6 +38,7 @@ from flapper_ros.core.asymptotics import steady_angle
 from flapper_ros.core.dynamics import GranularModel
 from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.medium import GAMMA0, Medium, RATIO
+from flapper_ros.core.orbit_pass import stroke_nodes
 from flapper_ros.core.quadrature import gauss_legendre
 from flapper_ros.core.thrust import make_model, SteadyState, thrust_floor
 from flapper_ros.core.waveform import SINE, Waveform
@@ -150,6 +151,15 @@ class _Stroke:
                ) -> np.ndarray:
         """Return ``W``, ``dW/dphi`` and ``F_x`` at each angle, from the torque balance."""
         model = self.model
+        medium = model.medium
+        # Compiled, the same numbers; the Python loop below only to raise its error.
+        ok, nodes = stroke_nodes(model.K, medium.mu2, medium.weight, medium.max_torque,
+                                 np.ascontiguousarray(phis, dtype=float),
+                                 np.zeros(len(phis)) if guesses is None
+                                 else np.ascontiguousarray(guesses, dtype=float),
+                                 guesses is not None, float(w))
+        if ok:
+            return nodes
         out = np.empty((3, len(phis)))
         last, w_phi = None, 0.0
         for i, phi in enumerate(phis):
