@@ -302,16 +302,28 @@ def stroke_task(points: Sequence[Point], rtol: float, time_limit: float | None =
     return [_checked_row(p, rtol, s, 'stroke', seconds) for p, s in zip(points, states)]
 
 
+# Estimated serial work [s] below which a sweep runs in this process: each worker of a pool
+# imports the package and loads the compiled kernels first, some 0.7 s of CPU time.
+POOL_MIN_SECONDS = 1.0
+
+
 def _cost(task: tuple[Callable, tuple[Point, ...]]) -> float:
-    """Guess a task's run time [s], only to start the long ones first."""
+    """Guess a task's run time [s] at rtol 1e-4: to start the long ones first, or no pool."""
     fn, points = task
     if fn is stroke_task:
-        return 0.05 + 2e-4 * len(points)
+        # One table for all the b (10 ms), then each b's orbit and integral.
+        return 0.01 + 5e-4 * len(points)
     p = points[0]
+    if p.links == 1:
+        # One compiled pass per Newton step (core/orbit_pass.py): about 1 ms at b = 1 in
+        # granular media (half that in viscous fluids, no balance to solve), more away from
+        # K ~ 1 (stiff swings, slow orbits) and with |b| (more steps).
+        base = 1e-3 if p.medium == 'granular' else 5e-4
+        return base * (1.0 + abs(math.log10(p.K))) * max(1.0, abs(p.b))
     if p.medium == 'viscous':
         return 0.01 * p.links
-    # Granular points get dearer away from K_g ~ 1 and b ~ 1 (stiffness, small orbits), and
-    # chains by more than their links (Newton on N rates, more steps).
+    # Granular chains get dearer away from K_g ~ 1 and b ~ 1 (stiffness, small orbits), and
+    # by more than their links (Newton on N rates, more steps).
     return 0.04 * p.links ** 1.5 * (1.0 + abs(math.log10(p.K))
                                     + 0.5 * abs(math.log10(abs(p.b) or 1.0)))
 
@@ -498,8 +510,9 @@ def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
     :param method: ``core``, ``stroke`` or ``auto`` (see :func:`plan`).
     :param executor: where the tasks run: any :class:`concurrent.futures.Executor` (a
         process pool, Dask's ``Client.get_executor()``, ...), left running afterwards.
-        Without it, a process pool of ``workers`` processes (default: every core) is
-        started and shut down; ``workers=1`` computes in this process.
+        Without it, a process pool of ``workers`` processes (default: every core, unless
+        the estimated work is below :data:`POOL_MIN_SECONDS`) is started and shut down;
+        ``workers=1`` computes in this process.
     :param output: a ``.csv`` or ``.parquet`` file; rows are written as they arrive, and
         rows already in it (same point and ``rtol``) are returned, not computed again.
     :param progress: show a progress bar (on stderr).
@@ -529,6 +542,9 @@ def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
     tasks = plan(todo, method, chunk)
     results: dict[tuple, dict[str, Any]] = {}
     pool = None
+    if workers is None and sum(_cost(t) * (len(t[1]) if t[0] is core_task else 1)
+                               for t in tasks) < POOL_MIN_SECONDS:
+        workers = 1  # less work than starting a pool's workers costs
     if executor is None and tasks and (workers or os.cpu_count() or 1) > 1:
         # Before the progress bar, whose monitor thread would rule out fork.
         pool = executor = process_pool(min(workers or os.cpu_count() or 1, len(tasks)))
