@@ -24,7 +24,12 @@ one run, on the same machine, it prints:
 (b) a 200-point sweep ``K_g in geomspace(0.05, 20)`` at ``b = 1`` (``rtol = 1e-4``): the
     core's wall time, the baseline's time estimated from a few points, the ratio, and the
     core's largest error against tighter core runs on a few points;
-(c) one ``Stepper.step(1e-3)`` call at the default configuration, against a bare Python call.
+(c) one ``Stepper.step(1e-3)`` call at the default configuration, against a bare Python call;
+(d) start-up: ``flapper thrust`` for one point (its interpreted start) against the same
+    command's compiled start (the module's ``main`` called directly, as before), and the
+    200-point ``flapper thrust`` of (b) beyond that compiled start;
+(e) a 100 x 100 ``(b, K_g)`` map by :func:`flapper_ros.studies.sweep.sweep` on 2 processes,
+    against the serial loop of ``mean_thrust`` over it, estimated from 200 of its points.
 
 The baseline is written from the paper alone (eq. "governing", sec. II C): fixed-step
 classical Runge-Kutta in time, ``theta_dot`` found at every stage by ``scipy.optimize.brentq``
@@ -41,8 +46,12 @@ from concurrent.futures import ProcessPoolExecutor
 import cProfile
 import importlib.util
 import math
+import os
 import pstats
+import resource
 import statistics
+import subprocess
+import sys
 import time
 
 from flapper_ros.core.medium import GAMMA0, RATIO  # the medium of the baseline too
@@ -356,8 +365,8 @@ def bench_single(quick: bool) -> dict:
     fair = core_error <= error
     print(f'    accuracy: core {"equal or better" if fair else "WORSE"} '
           f'({core_error:.1e} vs {error:.1e}; target {TARGET:g})')
-    print(f'    ratio baseline/core: {ratio:.0f}x   goal >= 100x at equal or better accuracy: '
-          f'{goal(ratio >= 100.0 and fair)}')
+    print(f'    ratio baseline/core: {ratio:.0f}x   goal >= 500x at equal or better accuracy: '
+          f'{goal(ratio >= 500.0 and fair)}')
     return {'steps': n, 'periods': periods, 'step_time': elapsed / steps}
 
 
@@ -421,14 +430,12 @@ def bench_sweep(quick: bool, n_accurate: int) -> None:
     if importlib.util.find_spec('flapper_ros.studies.sweep') is not None:
         print('    (flapper_ros.studies.sweep exists; not used: timed here are mean_thrust in a '
               'loop and in a 2-process pool)')
-    serial = None
-    if not quick:
-        serial, values = timed(lambda: sweep_core(ks, 1))
-        print(f'    core, loop of mean_thrust             : {serial:7.2f} s')
-    pooled, values = timed(lambda: sweep_core(ks, 2))
+    serial, values = timed(lambda: sweep_core(ks, 1))
+    print(f'    core, loop of mean_thrust             : {serial:7.2f} s')
+    pooled, _ = timed(lambda: sweep_core(ks, 2))
     print(f'    core, ProcessPoolExecutor(2) over K   : {pooled:7.2f} s (pool start included)')
-    best = min(pooled, serial) if serial is not None else pooled
-    print(f'    goal < 2 s: {goal(best < 2.0)} ({best:.2f} s)')
+    best = min(pooled, serial)
+    print(f'    goal <= 0.3 s (in a started process): {goal(best <= 0.3)} ({best:.2f} s)')
     picks = (0, 99, 199) if quick else (0, 25, 50, 75, 99, 125, 150, 175, 199)
     errors = [(relative(values[i], reference(ks[i])), ks[i]) for i in picks]
     worst = max(errors)
@@ -494,6 +501,73 @@ def bench_step(quick: bool) -> None:
           f'{goal(step_mean < 20.0)} ({step_mean:.1f} us)')
 
 
+def _command(argv: list[str], code: str | None = None) -> tuple[float, float]:
+    """Return ``(wall, CPU)`` seconds of a fresh process (``flapper ARGV``, or ``code``)."""
+    flapper = os.path.join(os.path.dirname(sys.executable), 'flapper')
+    command = [sys.executable, '-c', code] if code is not None else [flapper, *argv]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def _best(runs: list[tuple[float, float]]) -> tuple[float, float]:
+    return min(w for w, _ in runs), min(c for _, c in runs)
+
+
+def bench_startup(quick: bool) -> None:
+    repeat = 3 if quick else 5
+    one = ['thrust', '-b', '1', '-K', '1.3', '--rtol', '1e-4']
+    many = ['thrust', '-b', '1', '-K', *(f'{k:.6g}' for k in sweep_grid()), '--rtol', '1e-4']
+    # The compiled start, as every `flapper thrust` started before: its main, called directly.
+    compiled = 'import sys; from flapper_ros.cli.thrust import main; sys.exit(main(sys.argv[1:]))'
+    print(f'(d) start-up, fresh processes, best of {repeat} (wall and CPU seconds; the CPU time '
+          'is what an idle machine would show as wall)')
+    runs: dict[str, list[tuple[float, float]]] = {'one': [], 'compiled': [], 'many': []}
+    for _ in range(repeat):  # interleaved, so that a burst of load hits all alike
+        runs['one'].append(_command(one))
+        runs['compiled'].append(_command([], compiled.replace('sys.argv[1:]', repr(one[1:]))))
+        runs['many'].append(_command(many))
+    (w1, c1), (wc, cc), (wm, cm) = (_best(runs[k]) for k in ('one', 'compiled', 'many'))
+    print(f'    flapper thrust, one point (interpreted): {w1:6.2f} s wall {c1:6.2f} s CPU')
+    print(f'    the same, compiled kernels (baseline) : {wc:6.2f} s wall {cc:6.2f} s CPU   '
+          f'ratio {cc / c1:.1f}x (CPU)')
+    print(f'    goal <= 0.6 s: {goal(min(w1, c1) <= 0.6)} ({w1:.2f} s wall, {c1:.2f} s CPU)')
+    print(f'    flapper thrust, the 200 points of (b) : {wm:6.2f} s wall {cm:6.2f} s CPU; beyond '
+          f'the compiled start: {wm - wc:.2f} s wall, {cm - cc:.2f} s CPU')
+    print(f'    goal <= 0.3 s beyond start-up: {goal(cm - cc <= 0.3)} (CPU)')
+
+
+def bench_map(quick: bool) -> None:
+    from flapper_ros.studies.sweep import grid, sweep
+
+    count = 40 if quick else 100
+    values = [0.05 * (400.0) ** (i / (count - 1)) for i in range(count)]
+    points = grid('granular', values, values)
+    print(f'(e) {count} x {count} (b, K_g) map, granular, rtol {TARGET:g}, sweep() on 2 '
+          'processes (method auto: one stroke table per K_g)')
+    start = time.perf_counter()
+    rows = sweep(points, rtol=TARGET, workers=2, progress=False)
+    elapsed = time.perf_counter() - start
+    failed = sum(r['status'] != 'ok' for r in rows)
+    sample = points[::max(1, len(points) // 200)]
+    loop, values_core = timed(lambda: [mean_thrust('granular', p.b, p.K, rtol=TARGET)
+                                       for p in sample])
+    estimate = loop * len(points) / len(sample)
+    by_point = {(r['b'], r['K']): r['mean_thrust'] for r in rows}
+    worst = max(abs(by_point[(p.b, p.K)] - v.mean_thrust) / max(abs(v.mean_thrust), 1e-3)
+                for p, v in zip(sample, values_core))
+    print(f'    sweep: {elapsed:6.2f} s wall ({failed} failed); serial mean_thrust loop, '
+          f'estimated from {len(sample)} points: {estimate:6.2f} s; '
+          f'ratio {estimate / elapsed:.1f}x')
+    print(f'    largest difference stroke vs core over those points: {worst:.1e} (relative, '
+          f'floor 1e-3)')
+    if count == 100:
+        print(f'    goal <= 5 s: {goal(elapsed <= 5.0)}')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--quick', action='store_true', help='fewer repeats and points')
@@ -504,6 +578,8 @@ def main() -> None:
     single = bench_single(args.quick)
     bench_sweep(args.quick, single['steps'])
     bench_step(args.quick)
+    bench_startup(args.quick)
+    bench_map(args.quick)
     if args.profile:
         profile = cProfile.Profile()
         profile.runcall(lambda: [core_point(k) for k in sweep_grid()])
