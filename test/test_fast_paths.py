@@ -53,8 +53,8 @@ def _state(medium, b, k, rtol, wave='sine'):
 
 @pytest.mark.parametrize('medium', ['granular', 'viscous'])
 @pytest.mark.parametrize('wave', ['sine', 'triangle', 'tanh:3'])
-def test_compiled_orbit_pass_gives_the_python_paths_numbers_to_the_bit(monkeypatch, medium,
-                                                                        wave):
+def test_compiled_orbit_pass_gives_the_python_paths_numbers_to_the_bit(
+        monkeypatch, medium, wave):
     rtol = 1e-5
     fast = {case: _state(medium, *case, rtol, wave) for case in SPREAD}
     monkeypatch.setattr(thrust, 'compiled_pass', _python_pass)
