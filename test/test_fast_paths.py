@@ -160,3 +160,13 @@ def test_a_small_sweep_runs_in_this_process_and_a_large_one_in_a_pool(monkeypatc
     big = grid('granular', [0.5 + i for i in range(60)], [0.1 * (j + 1) for j in range(40)])
     with pytest.raises(AssertionError, match='pool of'):
         sweep(big, rtol=1e-4, progress=False)
+
+
+def test_flapper_compile_says_so_when_there_is_nothing_to_compile():
+    # The compiling run itself takes a minute of CPU (bench territory); without numba the
+    # command must still succeed and say why it did nothing.
+    env = dict(os.environ, FLAPPER_NO_JIT='1')
+    done = subprocess.run([sys.executable, '-m', 'flapper_ros.cli.main', 'compile'], env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert 'nothing to compile' in done.stdout

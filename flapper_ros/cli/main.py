@@ -47,6 +47,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'view': ('flapper_ros.nodes.view', 'serve the running topics to the Foxglove app'),
     'demo': ('flapper_ros.cli.demo', 'simulate, record and analyse in one go'),
     'urdf': ('flapper_ros.core.urdf', 'print the URDF of the flapper (--links N: N links)'),
+    'compile': ('flapper_ros.cli.compile',
+                "compile the kernels into numba's cache (once after an install)"),
 }
 
 
