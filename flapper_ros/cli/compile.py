@@ -28,8 +28,10 @@ solver), the same calls that would otherwise compile on first use.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import time
+from typing import Any, Callable
 
 from flapper_ros.cli.exits import run_command, SUCCESS
 
@@ -55,8 +57,9 @@ def _workload() -> list[tuple[str, float]]:
         model = chain.chain_model('granular', 1.0, 1.0, 2)
         chain.mean_thrust(model, rtol=1e-3)
 
-    jobs = [(f'stepper {m} {w}', lambda m=m, w=w: stepper(m, w))
-            for m in ('granular', 'viscous') for w in ('sine', 'triangle', 'tanh')]
+    jobs: list[tuple[str, Callable[[], Any]]] = [
+        (f'stepper {m} {w}', functools.partial(stepper, m, w))
+        for m in ('granular', 'viscous') for w in ('sine', 'triangle', 'tanh')]
     jobs += [('mean_thrust granular', lambda: mean_thrust('granular', 1.0, 1.3, rtol=1e-4)),
              ('mean_thrust viscous', lambda: mean_thrust('viscous', 1.0, 1.3, rtol=1e-4)),
              ('stroke_thrust', lambda: stroke_thrust(1.3, [0.5, 1.0], rtol=1e-4)),

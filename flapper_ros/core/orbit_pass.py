@@ -191,7 +191,7 @@ def crossing_offset(path: np.ndarray, t0: float) -> float:
     for k in range(1, path.shape[0]):
         if path[k - 1, 1] > 0.0 >= path[k, 1]:
             first, last = max(0, k - 2), min(path.shape[0], k + 2)
-            lo, hi = path[k - 1, 0], path[k, 0]
+            lo, hi = float(path[k - 1, 0]), float(path[k, 0])
             for _ in range(100):  # bisection on the interpolating polynomial
                 mid = 0.5 * (lo + hi)
                 value = 0.0
