@@ -468,6 +468,20 @@ def _start_worker(parent: int | None) -> None:
     die_with_parent(signal.SIGKILL, parent)
 
 
+def _load_kernels(tasks: Sequence[tuple[Callable, tuple[Point, ...]]]) -> None:
+    """
+    Load the one-link compiled kernels the tasks use here, once, before a pool forks.
+
+    Forked workers inherit them instead of each loading them from numba's cache (some
+    0.4 s of CPU time apiece before its first point); a worker started by a forkserver
+    loads its own, as before.  A coarse point of each method is enough to load them.
+    """
+    if any(fn is stroke_task for fn, _ in tasks):
+        stroke_thrust(1.3, [1.0], rtol=1e-2)
+    if any(fn is core_task and points[0].links == 1 for fn, points in tasks):
+        mean_thrust(Medium.GRANULAR, 1.0, 1.3, rtol=1e-2)
+
+
 def process_pool(workers: int) -> ProcessPoolExecutor:
     """
     Return a process pool of ``workers`` processes, started the safest fast way.
@@ -546,6 +560,7 @@ def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
                                for t in tasks) < POOL_MIN_SECONDS:
         workers = 1  # less work than starting a pool's workers costs
     if executor is None and tasks and (workers or os.cpu_count() or 1) > 1:
+        _load_kernels(tasks)
         # Before the progress bar, whose monitor thread would rule out fork.
         pool = executor = process_pool(min(workers or os.cpu_count() or 1, len(tasks)))
     bar = tqdm(total=len(todo), unit='pt', desc='sweep', disable=not progress, leave=False,
