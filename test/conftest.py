@@ -71,6 +71,23 @@ def rclpy_context(ros_domain):
 
 
 @pytest.fixture
+def probe(request, rclpy_context):
+    """
+    Yield the test module's probe node (probes.py), closed afterwards.
+
+    A module names its kind as ``PROBE``, a callable of the rclpy context (a class of
+    probes.py, or one of its own built on them); without one it is a :class:`probes.SimProbe`.
+    """
+    import probes
+
+    made = getattr(request.module, 'PROBE', probes.SimProbe)(rclpy_context)
+    try:
+        yield made
+    finally:
+        made.close()
+
+
+@pytest.fixture
 def spawn(ros_env, tmp_path):
     """
     Start a command as a child process in this test's ROS domain; every one is reaped.

@@ -36,125 +36,20 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Any, Callable
 
 from bag_readers import readers_agree
-from diagnostic_msgs.msg import DiagnosticArray
 from flapper_ros.analysis.periods import analyze
 from flapper_ros.bag.format import read_metadata_yaml
 from flapper_ros.bag.reader import read_messages
 from flapper_ros.core.parameters import PARAMETERS
-from geometry_msgs.msg import WrenchStamped
+from probes import message_ns, NODE, SIM_TOPICS, truth_probe, WAIT_FOR, wait_log
 import pytest
-from rcl_interfaces.msg import ParameterEvent
-from rcl_interfaces.srv import SetParameters
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
-from service_calls import call
-from std_srvs.srv import SetBool, Trigger
+from std_srvs.srv import Trigger
 
-NODE = '/flapper_sim'
 DEADLINE = 120.0
-# What the simulator publishes, and how the recorder subscribes to it at start (the probe
-# subscribes the same way): transient local where the simulator latches (~/parameters).
-SIM_TOPICS = {
-    '/joint_states': (JointState, False), f'{NODE}/thrust': (WrenchStamped, False),
-    f'{NODE}/mean_thrust': (WrenchStamped, False), f'{NODE}/parameters': (ParameterEvent, True),
-    '/clock': (Clock, False), '/diagnostics': (DiagnosticArray, False)}
-# The sim holds time at 0 until the recorder and the probe are matched on its volatile topics.
-WAIT_FOR = ('--wait-for', *(f'{t}:2' for t, (_, durable) in SIM_TOPICS.items() if not durable))
 FLAPPER = str(Path(sys.executable).with_name('flapper'))
-
-
-class Probe:
-    """An independent subscriber (wire bytes and arrival order) and a client of the sim."""
-
-    def __init__(self, context) -> None:
-        self.node = rclpy.create_node('truth_probe', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self.payloads: dict[str, list[bytes]] = {t: [] for t in SIM_TOPICS}
-        # When DDS delivered each message to this reader (system clock, ns), as the
-        # recorder's log_time is: set on arrival, however late this process takes it.
-        self.received_ns: dict[str, list[int]] = {t: [] for t in SIM_TOPICS}
-        for topic, (kind, durable) in SIM_TOPICS.items():
-            qos = QoSProfile(depth=10000, durability=DurabilityPolicy.TRANSIENT_LOCAL
-                             if durable else DurabilityPolicy.VOLATILE)
-            self.node.create_subscription(kind, topic, self._taker(topic), qos, raw=True)
-        self._clients: dict[str, Any] = {}
-
-    def _taker(self, topic: str) -> Callable[..., None]:
-        def take(data: bytes, info: dict[str, Any]) -> None:
-            self.payloads[topic].append(data)
-            self.received_ns[topic].append(info['received_timestamp'])
-        return take
-
-    @property
-    def counts(self) -> dict[str, int]:
-        return {t: len(p) for t, p in self.payloads.items()}
-
-    def messages(self, topic: str) -> list:
-        from rclpy.serialization import deserialize_message
-        return [deserialize_message(p, SIM_TOPICS[topic][0]) for p in self.payloads[topic]]
-
-    def spin_until(self, done: Callable[[], Any], what: str) -> Any:
-        deadline = time.monotonic() + DEADLINE
-        while not (result := done()):
-            assert time.monotonic() < deadline, f'timed out waiting for {what}'
-            self.executor.spin_once(timeout_sec=0.02)
-        return result
-
-    def call(self, kind, name: str, request) -> Any:
-        if name not in self._clients:
-            self._clients[name] = self.node.create_client(kind, name)
-        return call(self.executor, self._clients[name], request)
-
-    def set_parameters(self, **values: Any) -> None:
-        request = SetParameters.Request(parameters=[
-            Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
-        results = self.call(SetParameters, f'{NODE}/set_parameters', request).results
-        assert all(r.successful for r in results), results
-
-    def pause(self, paused: bool) -> None:
-        assert self.call(SetBool, f'{NODE}/pause', SetBool.Request(data=paused)).success
-
-    def quiet(self, seconds: float = 0.5) -> None:
-        """Spin until nothing new has arrived for ``seconds`` (the sim is paused)."""
-        last = [self.counts, time.monotonic()]
-
-        def still():
-            if self.counts != last[0]:
-                last[:] = [self.counts, time.monotonic()]
-            return time.monotonic() - last[1] > seconds
-        self.spin_until(still, 'the topics to fall quiet')
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    probe = Probe(rclpy_context)
-    yield probe
-    probe.close()
-
-
-def wait_log(probe: Probe, proc, text: str) -> None:
-    def seen():
-        log = proc.log_path.read_text()
-        assert text in log or proc.poll() is None, f'{proc.args} exited:\n{log}'
-        return text in log
-    probe.spin_until(seen, f'{text!r} in {proc.log_path.name}')
-
-
-def stamp_ns(message) -> int:
-    stamp = message.stamp if isinstance(message, ParameterEvent) else message.header.stamp
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
+PROBE = truth_probe
 
 
 def received(recorder) -> dict[str, int]:
@@ -169,7 +64,7 @@ def test_the_simulator_describes_itself(spawn, probe):
     # Latched: a reader that matches after the start still gets the set in force.
     probe.spin_until(lambda: probe.payloads[f'{NODE}/parameters'], 'the parameter set')
     first = probe.messages(f'{NODE}/parameters')[-1]
-    assert first.node == NODE and stamp_ns(first) == 0
+    assert first.node == NODE and message_ns(first) == 0
     values = {p.name: Parameter.from_parameter_msg(p).value for p in first.new_parameters}
     assert {row.name for row in PARAMETERS} <= set(values) and 'use_sim_time' in values
     assert values['step_count'] == 250 and values['stiffness'] == pytest.approx(0.26)
@@ -178,20 +73,20 @@ def test_the_simulator_describes_itself(spawn, probe):
     probe.spin_until(lambda: len(probe.payloads[f'{NODE}/parameters']) >= 2, 'the change')
     changed = probe.messages(f'{NODE}/parameters')[-1]
     # In force from the step after the 250 taken: stamped with that simulated time.
-    assert stamp_ns(changed) == 250 * 1_000_000
+    assert message_ns(changed) == 250 * 1_000_000
     assert {p.name: Parameter.from_parameter_msg(p).value
             for p in changed.new_parameters}['stiffness'] == 0.52
     probe.call(Trigger, f'{NODE}/reset', Trigger.Request())
     probe.spin_until(lambda: len(probe.payloads[f'{NODE}/parameters']) >= 3, 'the reset')
-    assert stamp_ns(probe.messages(f'{NODE}/parameters')[-1]) == 250 * 1_000_000
+    assert message_ns(probe.messages(f'{NODE}/parameters')[-1]) == 250 * 1_000_000
     # /diagnostics: simulated time and the frame.  Once a wall second: the first to arrive
     # may be from before the step (stamped 0); the clock then stays at the step's end (a
     # reset restarts the flapper, not the clock), so one stamped there comes.
 
     def stamped_at_the_step() -> bool:
-        return any(stamp_ns(m) == 250 * 1_000_000 for m in probe.messages('/diagnostics'))
+        return any(message_ns(m) == 250 * 1_000_000 for m in probe.messages('/diagnostics'))
     probe.spin_until(stamped_at_the_step, 'diagnostics stamped at the end of the step')
-    stamps = [stamp_ns(m) for m in probe.messages('/diagnostics')]
+    stamps = [message_ns(m) for m in probe.messages('/diagnostics')]
     assert set(stamps) <= {0, 250 * 1_000_000} and stamps == sorted(stamps)
     assert {m.header.frame_id for m in probe.messages('/diagnostics')} == {'flapper_base'}
     sim.send_signal(signal.SIGINT)
@@ -212,7 +107,7 @@ def test_recorder_started_before_the_sim_misses_nothing(spawn, probe, tmp_path, 
     probe.spin_until(lambda: len(probe.payloads['/joint_states']) >= 300, '3 s of data')
     for topic in SIM_TOPICS:
         wait_log(probe, recorder, f'first message on {topic} ')
-    probe.pause(True)
+    assert probe.pause(True).success
     probe.quiet()
     recorder.send_signal(signal.SIGINT)
     assert recorder.wait(timeout=DEADLINE) == 0, recorder.log_path.read_text()
@@ -234,7 +129,7 @@ def test_recorder_started_before_the_sim_misses_nothing(spawn, probe, tmp_path, 
             assert len(payloads.get(topic, [])) == len(seen), topic
     # From the very first message the simulator published (t = 0, once both matched), with
     # no gap in the 10 ms grid.
-    stamps = [stamp_ns(m.message) for m in read_messages(bag, ['/joint_states'])]
+    stamps = [message_ns(m.message) for m in read_messages(bag, ['/joint_states'])]
     assert stamps[0] == 0
     assert stamps == [i * 10_000_000 for i in range(len(stamps))]
     first = json.loads(read_metadata_yaml(bag).custom_data['flapper_ros.first_sequence'])
@@ -260,9 +155,9 @@ def test_a_change_in_the_first_periods_gives_two_labelled_segments(spawn, probe,
     # second period, long before a snapshot fetched in wall time could see the old value.
     probe.call(Trigger, f'{NODE}/step', Trigger.Request())
     probe.set_parameters(stiffness=0.52)
-    probe.pause(False)
+    assert probe.pause(False).success
     probe.spin_until(lambda: len(probe.payloads[f'{NODE}/mean_thrust']) >= 14, '14 periods')
-    probe.pause(True)
+    assert probe.pause(True).success
     probe.quiet()
     recorder.send_signal(signal.SIGINT)
     assert recorder.wait(timeout=DEADLINE) == 0, recorder.log_path.read_text()
@@ -294,7 +189,7 @@ def test_sigkill_after_15_s_at_100_hz_loses_at_most_a_second(spawn, probe, tmp_p
     assert repair.returncode == 0, repair.stderr
     assert (bag / 'killed_0.mcap.orig').is_file()
     counts = readers_agree(bag)
-    stamps = [stamp_ns(m.message) for m in read_messages(bag, ['/joint_states'])]
+    stamps = [message_ns(m.message) for m in read_messages(bag, ['/joint_states'])]
     # Every message up to 1 s (100 messages) before the kill, from the first one on.
     assert counts['/joint_states'] >= 1400
     assert stamps == [i * 10_000_000 for i in range(len(stamps))]
@@ -323,14 +218,14 @@ def test_sigkill_at_1_khz_loses_at_most_a_second(spawn, probe, tmp_path):
     # Without --wait-for neither reader need start at t = 0 (the topics are volatile); from
     # its first message on the bag has no gap in the 1 ms grid, and is byte for byte what
     # the probe got.
-    stamps = [stamp_ns(m.message) for m in read_messages(bag, ['/joint_states'])]
+    stamps = [message_ns(m.message) for m in read_messages(bag, ['/joint_states'])]
     assert stamps == [stamps[0] + i * 1_000_000 for i in range(len(stamps))]
     first = re.search(r'first message on /joint_states \(sequence (\d+)\)',
                       recorder.log_path.read_text())
     # The recorder's first message is the bag's first: nothing of the start was lost later.
     assert first and stamps[0] == (int(first.group(1)) - 1) * 1_000_000
     # Byte for byte what the probe got (a starved probe may miss some: matched by stamp).
-    seen = {stamp_ns(m): (data, at) for m, data, at in zip(
+    seen = {message_ns(m): (data, at) for m, data, at in zip(
         probe.messages('/joint_states'), probe.payloads['/joint_states'], arrivals)}
     assert all(seen[stamp][0] == data for stamp, data in zip(stamps, recorded)
                if stamp in seen)

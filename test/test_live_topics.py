@@ -27,25 +27,23 @@ Live topics show the present; recordings from the first step lose nothing at the
 
 from __future__ import annotations
 
+from functools import partial
 import json
 from pathlib import Path
 import re
-import signal
 import time
 from typing import Any, Callable
 
 from flapper_ros.bag.format import read_metadata_yaml
 from flapper_ros.bag.reader import read_messages
+from probes import message_ns, nanoseconds, NODE, NodeProbe, SimProbe, stop, wait_log, when
 import pytest
 from rcl_interfaces.msg import ParameterEvent
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from test_sim_node import NODE, Probe, when
 
 DEADLINE = 60.0
 STREAMS = ('/joint_states', f'{NODE}/thrust', f'{NODE}/mean_thrust', '/clock')
@@ -66,13 +64,11 @@ def echo_qos(node, topic: str) -> QoSProfile:
     return qos
 
 
-class Echo:
+class Echo(NodeProbe):
     """A late reader, as ``ros2 topic echo`` is: (stamp [ns], source time [ns]) per message."""
 
     def __init__(self, context, topics: dict[str, type]) -> None:
-        self.node = rclpy.create_node('echo', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+        super().__init__(context, 'echo', deadline=DEADLINE)
         # ros2 topic echo looks at the publishers first: wait until the graph shows them.
         self.spin_until(lambda: all(self.node.get_publishers_info_by_topic(t) for t in topics))
         self.joined_ns = time.time_ns()
@@ -84,33 +80,11 @@ class Echo:
 
     def _keep(self, topic: str) -> Callable[..., None]:
         def keep(message, info) -> None:
-            stamp = message.clock if isinstance(message, Clock) else (
-                message.stamp if isinstance(message, ParameterEvent) else message.header.stamp)
-            self.got[topic].append((stamp.sec * 1_000_000_000 + stamp.nanosec,
-                                    info['source_timestamp'], message))
+            self.got[topic].append((message_ns(message), info['source_timestamp'], message))
         return keep
 
-    def spin_until(self, done: Callable[[], Any], timeout: float = DEADLINE) -> Any:
-        deadline = time.monotonic() + timeout
-        while not (result := done()):
-            assert time.monotonic() < deadline, f'timed out: {done.__qualname__}'
-            self.executor.spin_once(timeout_sec=0.02)
-        return result
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    probe = Probe(rclpy_context)
-    yield probe
-    probe.close()
-
-
-def ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
+PROBE = partial(SimProbe, deadline=DEADLINE)
 
 
 def test_a_reader_like_ros2_topic_echo_joining_later_sees_the_present(
@@ -128,7 +102,7 @@ def test_a_reader_like_ros2_topic_echo_joining_later_sees_the_present(
             # Published after the echo joined, at or after the clock it joined at: the
             # present, not a replay (the old QoS gave t = 0 here first).
             assert source_ns >= echo.joined_ns, topic
-            assert stamp >= ns(present), (topic, stamp, ns(present))
+            assert stamp >= nanoseconds(present), (topic, stamp, nanoseconds(present))
         # Paused at clock C: the next step's message (C + 10 ms at 100 Hz) is the first
         # anything new could be; the echo's next is exactly that, whatever it missed before.
         _, clock = when(probe.pause(True).message)
@@ -185,20 +159,6 @@ def test_latched_topics_hold_the_state_in_force_only(spawn, probe, rclpy_context
         echo.close()
 
 
-def wait_log(probe: Probe, proc, pattern: str) -> None:
-    def seen():
-        log = proc.log_path.read_text()
-        assert re.search(pattern, log) or proc.poll() is None, f'{proc.args} exited:\n{log}'
-        return re.search(pattern, log)
-    probe.spin_until(seen, timeout=DEADLINE)
-
-
-def stop(proc) -> int:
-    proc.send_signal(signal.SIGINT)
-    return proc.wait(timeout=DEADLINE)
-
-
-@pytest.mark.parametrize('order', ['recorder first', 'sim first', 'recorder while held'])
 def test_a_recording_begins_at_step_0_whichever_process_starts_first(
         spawn, probe, tmp_path, order):
     bag = tmp_path / 'bag'
@@ -224,7 +184,7 @@ def test_a_recording_begins_at_step_0_whichever_process_starts_first(
     assert all(first[t] == 1 for t in STREAMS), first
     assert first.get('/diagnostics', 1) == 1, first
     assert set(json.loads(metadata.custom_data['flapper_ros.lost']).values()) == {0}
-    stamps = [ns(m.message.header.stamp) for m in read_messages(bag, ['/joint_states'])]
+    stamps = [nanoseconds(m.message.header.stamp) for m in read_messages(bag, ['/joint_states'])]
     assert stamps == [i * 10_000_000 for i in range(len(stamps))] and len(stamps) > 100
 
 
@@ -261,7 +221,7 @@ def test_the_hold_waits_for_the_node_named(spawn, probe):
     wait_log(probe, sim, r'subscribers matched \(/joint_states [2-9] of [2-9] '
                          r'\(flapper_recorder among them\)\): starting')
     probe.spin_until(lambda: probe.received['/joint_states'])
-    assert ns(probe.received['/joint_states'][0].header.stamp) == 0
+    assert nanoseconds(probe.received['/joint_states'][0].header.stamp) == 0
 
 
 def test_the_hold_gives_up_naming_what_it_waited_for(spawn, probe):

@@ -28,24 +28,17 @@ killed mid-run holds the sim only until then.
 from __future__ import annotations
 
 import json
-import re
 import signal
-import time
-from typing import Any, Callable
 
 from bag_readers import readers_agree
 from diagnostic_msgs.msg import DiagnosticStatus
 from flapper_ros.bag.format import read_metadata_yaml
 from flapper_ros.bag.reader import read_messages
 from flapper_ros.nodes.flow_control import progress_message, PROGRESS_QOS, PROGRESS_TOPIC
+from probes import NodeProbe, wait_log
 import pytest
-from rcl_interfaces.srv import SetParameters
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
-from std_srvs.srv import SetBool
 
 NODE = '/flapper_sim'
 DEADLINE = 240.0
@@ -55,79 +48,26 @@ QUEUE = 200
 SETS = 4000
 
 
-class Probe:
+class Probe(NodeProbe):
     """This test's node: the sim's /clock, its services, and a stand-in recorder's voice."""
 
     def __init__(self, context) -> None:
-        self.node = rclpy.create_node('lossless_probe', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+        super().__init__(context, 'lossless_probe', deadline=DEADLINE)
         self.clock_ns = -1
         self.node.create_subscription(Clock, '/clock', self._on_clock, 10, raw=True)
         self.progress = self.node.create_publisher(DiagnosticStatus, PROGRESS_TOPIC,
                                                    PROGRESS_QOS)
-        self._clients: dict[str, Any] = {}
 
     def _on_clock(self, data: bytes) -> None:
         clock = deserialize_message(data, Clock).clock
         self.clock_ns = max(self.clock_ns, clock.sec * 1_000_000_000 + clock.nanosec)
 
-    def spin_until(self, done: Callable[[], Any], what: str) -> Any:
-        deadline = time.monotonic() + DEADLINE
-        while not (result := done()):
-            assert time.monotonic() < deadline, f'timed out waiting for {what}'
-            self.executor.spin_once(timeout_sec=0.02)
-        return result
-
-    def call(self, kind, name: str, request) -> Any:
-        if name not in self._clients:
-            self._clients[name] = self.node.create_client(kind, name)
-        client = self._clients[name]
-        self.spin_until(client.service_is_ready, f'{name} to be ready')
-        future = client.call_async(request)
-        self.spin_until(future.done, f'{name} to answer')
-        return future.result()
-
-    def pause(self, paused: bool) -> None:
-        assert self.call(SetBool, f'{NODE}/pause', SetBool.Request(data=paused)).success
-
-    def set_parameters(self, **values: Any) -> None:
-        request = SetParameters.Request(parameters=[
-            Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
-        results = self.call(SetParameters, f'{NODE}/set_parameters', request).results
-        assert all(r.successful for r in results), results
-
-    def quiet(self, seconds: float = 0.5) -> None:
-        """Spin until /clock has not moved for ``seconds`` (the sim is paused)."""
-        last = [self.clock_ns, time.monotonic()]
-
-        def still():
-            if self.clock_ns != last[0]:
-                last[:] = [self.clock_ns, time.monotonic()]
-            return time.monotonic() - last[1] > seconds
-        self.spin_until(still, '/clock to stand still')
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
+    def activity(self) -> int:
+        """Return the last /clock [ns]: :meth:`quiet` waits until it stands still."""
+        return self.clock_ns
 
 
-@pytest.fixture
-def probe(rclpy_context):
-    probe = Probe(rclpy_context)
-    yield probe
-    probe.close()
-
-
-def wait_log(probe: Probe, proc, pattern: str) -> re.Match:
-    """Spin the probe until ``proc``'s log matches; fail if ``proc`` exits first."""
-    def seen():
-        match = re.search(pattern, proc.log_path.read_text())
-        assert match or proc.poll() is None, (
-            f'{proc.args[0]} exited with {proc.returncode} before logging {pattern!r}:\n'
-            f'{proc.log_path.read_text()}')
-        return match
-    return probe.spin_until(seen, f'{pattern!r} in {proc.log_path.name}')
+PROBE = Probe
 
 
 def start_recording(spawn, probe: Probe, bag, rate: float, *recorder_args: str):
@@ -147,9 +87,9 @@ def test_unpaced_recording_beside_a_busy_process_loses_nothing(spawn, probe, tmp
     bag = tmp_path / 'bag'
     recorder, sim = start_recording(spawn, probe, bag, rate, '--queue-depth', str(QUEUE))
     period = round(1e9 / rate)
-    probe.pause(False)
+    assert probe.pause(False).success
     probe.spin_until(lambda: probe.clock_ns >= SETS * period, f'{SETS} sets of messages')
-    probe.pause(True)
+    assert probe.pause(True).success
     probe.quiet()
     recorder.send_signal(signal.SIGINT)
     assert recorder.wait(timeout=DEADLINE) == 0, recorder.log_path.read_text()
@@ -182,7 +122,7 @@ def test_a_stalled_recorder_holds_only_the_unpaced_sim_and_not_for_ever(spawn, p
         probe.progress.publish(stalled)
         return 'recorder /stand_in_recorder is recording' in sim.log_path.read_text()
     probe.spin_until(announced, 'the sim to hear the stand-in recorder')
-    probe.pause(False)
+    assert probe.pause(False).success
     # Paced: real time first, whatever the recorder says.
     probe.spin_until(lambda: probe.clock_ns >= 2_000_000_000, '2 s of simulated time')
     probe.set_parameters(real_time_factor=0.0)
@@ -197,7 +137,7 @@ def test_a_stalled_recorder_holds_only_the_unpaced_sim_and_not_for_ever(spawn, p
 
 def test_a_killed_recorder_stalls_the_unpaced_sim_only_for_a_while(spawn, probe, tmp_path):
     recorder, sim = start_recording(spawn, probe, tmp_path / 'bag', 1000.0)
-    probe.pause(False)
+    assert probe.pause(False).success
     probe.spin_until(lambda: probe.clock_ns >= 1_000_000_000, '1 s of simulated time')
     recorder.kill()
     recorder.wait(timeout=DEADLINE)

@@ -39,15 +39,10 @@ from flapper_ros.bag.reader import read_messages
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.thrust import steady_mean_thrust
 from geometry_msgs.msg import WrenchStamped
+from probes import NodeProbe, seconds, wait_log
 import pytest
 from rcl_interfaces.msg import ParameterEvent
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from service_calls import call
-from std_srvs.srv import SetBool
-# Waits with any watcher that spins until a condition holds (here the Clock below).
-from test_bag_truth import wait_log
 
 CONFIG = FlapperConfig()
 START = 0.5 * CONFIG.torque_scale  # K_g = 0.5: the search climbs from the start
@@ -60,13 +55,11 @@ AFTER = 10
 BEFORE = 30
 
 
-class Clock:
+class Clock(NodeProbe):
     """Follows the sim's simulated time through its ``~/mean_thrust`` and ``~/parameters``."""
 
     def __init__(self, context) -> None:
-        self.node = rclpy.create_node('clock_watcher', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+        super().__init__(context, 'clock_watcher', deadline=DEADLINE)
         # ~/mean_thrust is a stream (volatile), ~/parameters latched (transient local).
         self.period_ends: list[float] = []
         self.changes: list[float] = []
@@ -78,65 +71,41 @@ class Clock:
             lambda m: self.changes.append(seconds(m.stamp)),
             QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
-    def pause(self, paused: bool) -> None:
-        client = self.node.create_client(SetBool, '/flapper_sim/pause')
-        response = call(self.executor, client, SetBool.Request(data=paused))
-        assert response.success, response.message
-        self.node.destroy_client(client)
 
-    def spin_until(self, done, what: str) -> None:
-        deadline = time.monotonic() + DEADLINE
-        while not done():
-            assert time.monotonic() < deadline, f'timed out waiting for {what}'
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-
-
-def seconds(stamp) -> float:
-    return stamp.sec + 1e-9 * stamp.nanosec
+PROBE = Clock
 
 
 @pytest.fixture
-def clock(rclpy_context):
-    clock = Clock(rclpy_context)
-    yield clock
-    clock.close()
-
-
-@pytest.fixture
-def optimisation_bag(spawn, clock, tmp_path) -> tuple[Path, list[float], str]:
+def optimisation_bag(spawn, probe, tmp_path) -> tuple[Path, list[float], str]:
     """Record a short optimizer run; return the bag, the probes it holds and the log."""
     assert CONFIG.b == 1.0
     bag = tmp_path / 'search'
     # /optimizer/probe without a type: subscribed once discovered, matching its latched
     # QoS, so the probes published before the match come with the publisher's history.
     recorder = spawn('recorder', '-o', str(bag), *SIM_TOPICS, '/optimizer/probe')
-    wait_log(clock, recorder, 'into ')
+    wait_log(probe, recorder, 'into ')
     # Held at time 0 until the recorder is matched: the bag has the run from its start.
     sim = spawn('sim', '--wait-for', *SIM_TOPICS[:3], '--wait-for-node', 'flapper_recorder',
                 '--ros-args', '-p', 'real_time_factor:=0.0', '-p', f'stiffness:={START!r}')
     for topic in ('/flapper_sim/parameters', '/flapper_sim/mean_thrust'):
-        wait_log(clock, recorder, f'first message on {topic} ')
+        wait_log(probe, recorder, f'first message on {topic} ')
     # At real_time_factor 0 the search takes a second or less: hold the sim until the recorder
     # has the optimizer's first probe, or the optimizer may have exited before the recorder
     # discovered its topic.  Later probes then reach a recorder already matched.
     # Before that, the run from rest settles for the long first segment.
-    clock.spin_until(lambda: clock.period_ends and clock.period_ends[-1] >= BEFORE,
+    probe.spin_until(lambda: probe.period_ends and probe.period_ends[-1] >= BEFORE,
                      f'{BEFORE} periods before the search')
-    clock.pause(True)
+    assert probe.pause(True).success
     # Default initial (the value in force) and a budget of about six probes.
     optimizer = spawn('optimizer', '--once', '--ros-args', '-p', 'max_periods:=24')
-    wait_log(clock, recorder, 'first message on /optimizer/probe ')
-    clock.pause(False)
-    clock.spin_until(lambda: optimizer.poll() is not None, 'the optimizer to finish')
+    wait_log(probe, recorder, 'first message on /optimizer/probe ')
+    assert probe.pause(False).success
+    probe.spin_until(lambda: optimizer.poll() is not None, 'the optimizer to finish')
     log = optimizer.log_path.read_text()
     assert optimizer.returncode in (0, 1) and 'Traceback' not in log, log
     # The last change, and AFTER periods of the value found, in the bag.
-    clock.spin_until(lambda: clock.period_ends and clock.changes
-                     and clock.period_ends[-1] >= clock.changes[-1] + AFTER,
+    probe.spin_until(lambda: probe.period_ends and probe.changes
+                     and probe.period_ends[-1] >= probe.changes[-1] + AFTER,
                      f'{AFTER} periods after the last change')
     recorder.send_signal(signal.SIGINT)
     assert recorder.wait(timeout=DEADLINE) == 0, recorder.log_path.read_text()

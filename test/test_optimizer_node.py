@@ -34,16 +34,13 @@ import time
 
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.thrust import steady_mean_thrust
+from probes import NodeProbe
 import pytest
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from scipy.optimize import minimize_scalar
-from service_calls import call
 from std_msgs.msg import Float64
-from std_srvs.srv import SetBool
 
 NOISY = str(Path(__file__).with_name('noisy_target.py'))
 CONFIG = FlapperConfig()
@@ -61,52 +58,35 @@ def optimum() -> float:
     return math.exp(found.x)
 
 
-class Watcher:
+class Watcher(NodeProbe):
     """Subscribes to the optimizer's ~/best and ~/probe and reads the target's parameter."""
 
     def __init__(self, context) -> None:
-        self.node = rclpy.create_node('watcher', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+        super().__init__(context, 'watcher', deadline=RUN_DEADLINE)
         qos = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.best: list[float] = []
-        self.probe: list[float] = []
+        self.probed: list[float] = []
         self.node.create_subscription(Float64, '/optimizer/best',
                                       lambda m: self.best.append(m.data), qos)
         self.node.create_subscription(Float64, '/optimizer/probe',
-                                      lambda m: self.probe.append(m.data), qos)
-
-    def spin_until(self, done, timeout: float = RUN_DEADLINE):
-        deadline = time.monotonic() + timeout
-        while not done():
-            assert time.monotonic() < deadline, f'timed out: {done}'
-            self.executor.spin_once(timeout_sec=0.05)
+                                      lambda m: self.probed.append(m.data), qos)
 
     def stiffness(self, target: str) -> float:
-        client = self.node.create_client(GetParameters, f'{target}/get_parameters')
-        value = call(self.executor, client, GetParameters.Request(names=['stiffness'])).values[0]
+        value = self.call(GetParameters, f'{target}/get_parameters',
+                          GetParameters.Request(names=['stiffness'])).values[0]
         assert value.type == ParameterType.PARAMETER_DOUBLE
         return value.double_value
 
     def resume(self, target: str) -> None:
         """Un-pause ``target`` (a sim started with ``--paused``)."""
-        client = self.node.create_client(SetBool, f'{target}/pause')
-        response = call(self.executor, client, SetBool.Request(data=False))
+        response = self.pause(False, node=target)
         assert response.success, response.message
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
+
+PROBE = Watcher
 
 
-@pytest.fixture
-def watcher(rclpy_context):
-    watcher = Watcher(rclpy_context)
-    yield watcher
-    watcher.close()
-
-
-def run_optimizer(spawn, watcher: Watcher, *params: str,
+def run_optimizer(spawn, probe: Watcher, *params: str,
                   paused: str | None = None) -> tuple[int, dict | None, str]:
     """
     Run ``optimizer --once`` with ``-p`` ``params``; return (exit code, JSON, log).
@@ -118,9 +98,9 @@ def run_optimizer(spawn, watcher: Watcher, *params: str,
     args = ['--once', '--ros-args'] + [a for p in params for a in ('-p', p)]
     proc = spawn('optimizer', *args)
     if paused is not None:
-        watcher.spin_until(lambda: watcher.probe or proc.poll() is not None)
-        watcher.resume(paused)
-    watcher.spin_until(lambda: proc.poll() is not None)
+        probe.spin_until(lambda: probe.probed or proc.poll() is not None)
+        probe.resume(paused)
+    probe.spin_until(lambda: proc.poll() is not None)
     log = proc.log_path.read_text()
     lines = [line for line in log.splitlines() if line.startswith('{')]
     return proc.returncode, (json.loads(lines[-1]) if lines else None), log
@@ -150,10 +130,10 @@ def assert_each_probe_is_the_cores(log: str) -> None:
 
 
 @pytest.mark.parametrize('start', [0.1, 10.0])
-def test_it_finds_the_cores_optimum_on_the_sim(spawn, watcher, optimum, start):
+def test_it_finds_the_cores_optimum_on_the_sim(spawn, probe, optimum, start):
     spawn('sim', '--paused', '--ros-args', '-p', 'real_time_factor:=0.0',
           '-p', f'stiffness:={start * SCALE!r}')
-    code, result, log = run_optimizer(spawn, watcher, paused='/flapper_sim')
+    code, result, log = run_optimizer(spawn, probe, paused='/flapper_sim')
     # Converged (0) as a rule, in 68 and 64 periods.  Each change's transient depends on the
     # phase it lands at, and one from K_g = 0.25 to 0.62 was still 0.4 % in the periods
     # averaged: once in 34 runs that cost the search a probe beyond the budget of 80 periods
@@ -174,32 +154,34 @@ def test_it_finds_the_cores_optimum_on_the_sim(spawn, watcher, optimum, start):
     # The noise-free sim: each probe's thrust is the core's at its own value.
     assert_each_probe_is_the_cores(log)
     # It leaves the target at the value found, and says so on its topics.
-    assert watcher.stiffness('/flapper_sim') == result['value']
-    watcher.spin_until(lambda: watcher.best and watcher.best[-1] == result['value'], 30.0)
-    watcher.spin_until(lambda: watcher.probe and watcher.probe[-1] == result['value'], 30.0)
+    assert probe.stiffness('/flapper_sim') == result['value']
+    probe.spin_until(lambda: probe.best and probe.best[-1] == result['value'],
+                     timeout=30.0)
+    probe.spin_until(lambda: probe.probed and probe.probed[-1] == result['value'],
+                     timeout=30.0)
     # Every probe logged (to 6 digits) was published on ~/probe.
     for value, _ in found:
-        assert min(abs(p / value - 1.0) for p in watcher.probe) < 1e-5, value
+        assert min(abs(p / value - 1.0) for p in probe.probed) < 1e-5, value
 
 
 @pytest.mark.parametrize('start', [0.1, 10.0])
-def test_within_5_percent_with_1_percent_noise(spawn, watcher, optimum, start):
+def test_within_5_percent_with_1_percent_noise(spawn, probe, optimum, start):
     spawn('python', NOISY, '--noise', '0.01', '--seed', str(int(start * 10)), '--ros-args',
           '-p', f'stiffness:={start * SCALE!r}')
-    code, result, log = run_optimizer(spawn, watcher, 'target_node:=/noisy_target',
+    code, result, log = run_optimizer(spawn, probe, 'target_node:=/noisy_target',
                                       'thrust_topic:=/noisy_target/mean_thrust')
     # Converged (0), or budget spent (1) with the best estimate: both give the JSON.
     assert code in (0, 1), log
     assert ('converged: ' in log) == (code == 0)
     assert result['value'] / SCALE == pytest.approx(optimum, rel=0.05)
     assert result['periods'] <= 80
-    assert watcher.stiffness('/noisy_target') == result['value']
+    assert probe.stiffness('/noisy_target') == result['value']
 
 
-def test_bounds_come_from_the_descriptor_unless_given(spawn, watcher):
+def test_bounds_come_from_the_descriptor_unless_given(spawn, probe):
     spawn('python', NOISY, '--noise', '0.0')
     # The default maximum would be the descriptor's 1e9; K_g = 0.5 keeps the optimum outside.
-    code, result, log = run_optimizer(spawn, watcher, 'target_node:=/noisy_target',
+    code, result, log = run_optimizer(spawn, probe, 'target_node:=/noisy_target',
                                       'thrust_topic:=/noisy_target/mean_thrust',
                                       f'initial:={0.25 * SCALE!r}', f'maximum:={0.5 * SCALE!r}')
     assert code == 0, log
@@ -208,12 +190,12 @@ def test_bounds_come_from_the_descriptor_unless_given(spawn, watcher):
     assert all(value <= 0.5 * SCALE * (1 + 1e-12) for value, _ in probes(log))
 
 
-def test_no_period_of_one_value_is_attributed_to_another(spawn, watcher):
+def test_no_period_of_one_value_is_attributed_to_another(spawn, probe):
     # Bursts: 2.5 periods per tick, so the old value's last periods reach the optimizer
     # after the target has answered the change, and a change lands mid-period.
     spawn('python', NOISY, '--noise', '0.0', '--steps', '2500', '--ros-args',
           '-p', f'stiffness:={0.1 * SCALE!r}')
-    code, result, log = run_optimizer(spawn, watcher, 'target_node:=/noisy_target',
+    code, result, log = run_optimizer(spawn, probe, 'target_node:=/noisy_target',
                                       'thrust_topic:=/noisy_target/mean_thrust',
                                       'max_periods:=40')
     assert result is not None, log
@@ -228,9 +210,9 @@ def test_no_period_of_one_value_is_attributed_to_another(spawn, watcher):
     ('label', "parameter 'label' is not a double"),
     ('count', "parameter 'count' is not a double"),
 ])
-def test_it_refuses_a_parameter_it_cannot_tune(spawn, watcher, parameter, reason):
+def test_it_refuses_a_parameter_it_cannot_tune(spawn, probe, parameter, reason):
     spawn('python', NOISY, '--noise', '0.0')
-    code, result, log = run_optimizer(spawn, watcher, 'target_node:=/noisy_target',
+    code, result, log = run_optimizer(spawn, probe, 'target_node:=/noisy_target',
                                       f'parameter:={parameter}')
     assert code == 1
     # The JSON line says why, with no estimate (no probe was made).
@@ -277,8 +259,8 @@ def wait_logged(proc, text: str) -> None:
         time.sleep(0.05)
 
 
-def test_a_target_that_does_not_exist_ends_the_search_with_the_reason(spawn, watcher):
-    code, result, log = run_optimizer(spawn, watcher, 'target_node:=/nobody',
+def test_a_target_that_does_not_exist_ends_the_search_with_the_reason(spawn, probe):
+    code, result, log = run_optimizer(spawn, probe, 'target_node:=/nobody',
                                       'target_timeout:=2.0')
     assert code == 1, log
     assert result['error'] == ('cannot tune /nobody: its parameter services did not appear '
@@ -288,9 +270,9 @@ def test_a_target_that_does_not_exist_ends_the_search_with_the_reason(spawn, wat
     assert 'Traceback' not in log
 
 
-def test_a_paused_target_ends_the_probe_with_the_reason(spawn, watcher):
+def test_a_paused_target_ends_the_probe_with_the_reason(spawn, probe):
     spawn('sim', '--paused', '--ros-args', '-p', 'real_time_factor:=0.0')
-    code, result, log = run_optimizer(spawn, watcher, 'probe_timeout:=3.0')
+    code, result, log = run_optimizer(spawn, probe, 'probe_timeout:=3.0')
     assert code == 1, log
     assert result['error'].startswith('probe 1 (stiffness = 0.26) not measured within '
                                       'probe_timeout = 3 s (no period): is /flapper_sim '
@@ -298,14 +280,14 @@ def test_a_paused_target_ends_the_probe_with_the_reason(spawn, watcher):
     assert 'Traceback' not in log
 
 
-def test_a_target_that_dies_mid_search_ends_it_with_the_reason(spawn, watcher):
+def test_a_target_that_dies_mid_search_ends_it_with_the_reason(spawn, probe):
     sim = spawn('sim', '--ros-args', '-p', 'real_time_factor:=1.0')
     proc = spawn('optimizer', '--once', '--ros-args', '-p', 'probe_timeout:=10.0',
                  '-p', 'settle_periods:=0', '-p', 'average_periods:=1')
     wait_logged(proc, 'probe 1:')
     sim.kill()
     sim.wait()
-    watcher.spin_until(lambda: proc.poll() is not None)
+    probe.spin_until(lambda: proc.poll() is not None)
     log = proc.log_path.read_text()
     assert proc.returncode == 1, log
     result = json.loads([line for line in log.splitlines() if line.startswith('{')][-1])

@@ -25,20 +25,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from flapper_ros.core.parameter_batch import judge_batch
+from probes import FAST, load_file, NODE, start
 import pytest
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
-from test_sim_node import FAST, load_file, NODE, Probe, start
 
 PUBLISH_RULE = ('publish_rate must be <= 1 / time_step (at most one message per step), got '
                 'publish_rate=100.0 and time_step=0.05')
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    probe = Probe(rclpy_context)
-    yield probe
-    probe.close()
 
 
 def write(path: Path, **values: float) -> Path:

@@ -31,8 +31,8 @@ from flapper_ros.core.stepper import orbit_violation, Stepper, UnphysicalState
 from flapper_ros.core.thrust import mean_thrust
 from flapper_ros.studies.sweep import core_task, Point
 from parameter_draws import draw_value, run_case
+from probes import FAST, NODE, start, when
 import pytest
-from test_sim_node import FAST, NODE, probe, start, when  # noqa: F401 (a fixture)
 
 # Draws in this process; each runs a period, or at most MAX_STEPS steps.
 DRAWS = 400

@@ -28,8 +28,7 @@ from pathlib import Path
 import re
 
 from flapper_ros.core.parameters import identity_table, markdown_table
-import pytest
-from test_sim_node import FAST, NODE, Probe, start
+from probes import FAST, NODE, start
 
 README = Path(__file__).resolve().parents[1] / 'README.md'
 # What every rclpy node has; the README says so in a sentence instead of rows.
@@ -65,13 +64,6 @@ def test_readme_run_identity_is_the_identity_table():
                       flags=re.S)
     assert found, 'the generated table must sit between its two markers'
     assert found[1] == identity_table(), 'regenerate: python -m flapper_ros.core.parameters'
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    probe = Probe(rclpy_context)
-    yield probe
-    probe.close()
 
 
 def test_readme_topics_and_services_are_the_running_nodes(spawn, probe):

@@ -23,6 +23,7 @@ and our reader see it, and the independent subscriber must all agree, payloads b
 
 from __future__ import annotations
 
+from functools import partial
 import json
 import os
 from pathlib import Path
@@ -31,7 +32,6 @@ import resource
 import signal
 import subprocess
 import time
-from typing import Any, Callable
 
 from bag_readers import readers_agree
 from diagnostic_msgs.msg import DiagnosticArray
@@ -40,97 +40,20 @@ from flapper_ros.bag.format import load_qos_profiles, read_metadata_yaml
 from flapper_ros.bag.reader import read_messages, recorded_parameters
 from geometry_msgs.msg import WrenchStamped
 from mcap.reader import make_reader
+from probes import log_match, logged_json, stop, wait_log, WireProbe
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from service_calls import call as service_call
-from std_srvs.srv import SetBool
 
 PUBLISHER = str(Path(__file__).with_name('topic_publisher.py'))
 DATA_TOPICS = {'/joint_states': JointState, '/flapper_sim/thrust': WrenchStamped,
                '/flapper_sim/mean_thrust': WrenchStamped, '/clock': Clock,
                '/diagnostics': DiagnosticArray}
 DEADLINE = 60.0
+PROBE = partial(WireProbe, topics=DATA_TOPICS, deadline=DEADLINE)
 
 
-class Probe:
-    """An independent subscriber: the wire bytes of every message on the given topics."""
-
-    def __init__(self, context, topics: dict[str, type]) -> None:
-        self.node = rclpy.create_node('probe', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self.payloads: dict[str, list[bytes]] = {topic: [] for topic in topics}
-        self.sequences: dict[str, list[int]] = {topic: [] for topic in topics}
-        for topic, message_type in topics.items():
-            self.node.create_subscription(message_type, topic, self._taker(topic),
-                                          QoSProfile(depth=10000), raw=True)
-
-    def _taker(self, topic: str) -> Callable[[bytes, dict], None]:
-        def take(data: bytes, info: dict) -> None:
-            self.payloads[topic].append(data)
-            self.sequences[topic].append(info['publication_sequence_number'])
-        return take
-
-    def gaps(self, topic: str) -> int:
-        """Messages of a lone publisher that this probe missed (by sequence number)."""
-        sequence = self.sequences[topic]
-        return sum(b - a - 1 for a, b in zip(sequence, sequence[1:]) if b > a + 1)
-
-    @property
-    def counts(self) -> dict[str, int]:
-        return {topic: len(p) for topic, p in self.payloads.items()}
-
-    def spin_until(self, done: Callable[[], Any], what: str, timeout: float = DEADLINE) -> Any:
-        deadline = time.monotonic() + timeout
-        while not (result := done()):
-            assert time.monotonic() < deadline, f'timed out waiting for {what}'
-            self.executor.spin_once(timeout_sec=0.05)
-        return result
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    probe = Probe(rclpy_context, DATA_TOPICS)
-    yield probe
-    probe.close()
-
-
-def log_match(proc, pattern: str) -> re.Match | None:
-    return re.search(pattern, proc.log_path.read_text())
-
-
-def wait_log(probe: Probe, proc, pattern: str) -> re.Match:
-    """Spin the probe until ``proc``'s log matches; fail if ``proc`` exits first."""
-    def seen():
-        match = log_match(proc, pattern)
-        assert match or proc.poll() is None, (
-            f'{proc.args[0]} exited with {proc.returncode} before logging {pattern!r}:\n'
-            f'{proc.log_path.read_text()}')
-        return match
-    return probe.spin_until(seen, f'{pattern!r} in {proc.log_path.name}')
-
-
-def logged_json(proc, label: str) -> dict[str, int]:
-    """Parse the last ``label: {json}`` line of a process's log."""
-    found = re.findall(rf'\b{label}: (\{{.*\}})', proc.log_path.read_text())
-    assert found, f'no {label!r} line in the log:\n{proc.log_path.read_text()}'
-    return json.loads(found[-1])
-
-
-def stop(proc, sig: int = signal.SIGINT) -> int:
-    proc.send_signal(sig)
-    return proc.wait(timeout=DEADLINE)
-
-
-def publish(spawn, probe: Probe, *args: str, subscribers: int = 2):
+def publish(spawn, probe: WireProbe, *args: str, subscribers: int = 2):
     """Run the publisher to the end; return it and what it published (probe got all of it)."""
     publisher = spawn('python', PUBLISHER, '--subscribers', str(subscribers), '--hold', *args)
     published = json.loads(wait_log(probe, publisher, r'published: (\{.*\})').group(1))
@@ -146,7 +69,7 @@ def bag_payloads(bag: Path) -> dict[str, list[bytes]]:
     return payloads
 
 
-def check_complete(bag: Path, recorder, probe: Probe, published: dict[str, int]) -> None:
+def check_complete(bag: Path, recorder, probe: WireProbe, published: dict[str, int]) -> None:
     """Check recorder, readers, probe and publisher agree, and payloads are wire bytes."""
     received = logged_json(recorder, 'received')
     assert set(logged_json(recorder, 'lost').values()) == {0}
@@ -345,22 +268,11 @@ def test_records_the_simulator(spawn, probe, tmp_path):
                      'the probe to see the simulator')
     probe.spin_until(lambda: all(probe.node.count_subscribers(t) >= 2 for t in DATA_TOPICS),
                      'the probe to see the recorder')
-    pause = probe.node.create_client(SetBool, '/flapper_sim/pause')
-
-    def call(paused: bool) -> None:
-        assert service_call(probe.executor, pause, SetBool.Request(data=paused)).success
-
-    call(False)
+    assert probe.pause(False).success
     probe.spin_until(lambda: probe.counts['/joint_states'] >= 1500, '1500 joint states')
-    call(True)
+    assert probe.pause(True).success
     # Paused: once the probe has had nothing new for a while, nothing is in flight.
-    last = [probe.counts, time.monotonic()]
-
-    def quiet():
-        if probe.counts != last[0]:
-            last[:] = [probe.counts, time.monotonic()]
-        return time.monotonic() - last[1] > 0.5
-    probe.spin_until(quiet, 'the data topics to fall quiet')
+    probe.quiet()
     assert stop(recorder) == 0
     received = logged_json(recorder, 'received')
     assert set(logged_json(recorder, 'lost').values()) == {0}

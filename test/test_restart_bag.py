@@ -28,31 +28,29 @@ and in its ``~/parameters`` and its diagnostics.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import signal
 import subprocess
+import sys
 
 from flapper_ros.analysis.periods import analyze
 from flapper_ros.analysis.runs import identity
+from probes import message_ns, NODE, truth_probe, WAIT_FOR, wait_log, WireProbe
 import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
-from test_bag_truth import DEADLINE, FLAPPER, NODE, Probe, stamp_ns, WAIT_FOR, wait_log
 
+DEADLINE = 120.0
+FLAPPER = str(Path(sys.executable).with_name('flapper'))
+PROBE = truth_probe
 SET = f'{NODE}/parameters'
 MEAN = f'{NODE}/mean_thrust'
 # Each sim holds time at 0 until the recorder and the probe are matched (volatile topics).
 UNPACED = ('--paused', *WAIT_FOR, '--ros-args', '-p', 'real_time_factor:=0.0')
 
 
-@pytest.fixture
-def probe(rclpy_context):
-    probe = Probe(rclpy_context)
-    yield probe
-    probe.close()
-
-
-def run_ids(probe: Probe) -> list[str]:
+def run_ids(probe: WireProbe) -> list[str]:
     """Return the run ids of the sets the probe received, each once, in order."""
     found: list[str] = []
     for event in probe.messages(SET):
@@ -62,11 +60,11 @@ def run_ids(probe: Probe) -> list[str]:
     return found
 
 
-def means(probe: Probe) -> list[float]:
+def means(probe: WireProbe) -> list[float]:
     return [-m.wrench.force.x for m in probe.messages(MEAN)]
 
 
-def step(probe: Probe, before: int) -> None:
+def step(probe: WireProbe, before: int) -> None:
     """Step the sim once its hold is over: its state at 0 follows ``before`` joint states."""
     probe.spin_until(lambda: len(probe.payloads['/joint_states']) > before, 'the state at 0')
     assert probe.call(Trigger, f'{NODE}/step', Trigger.Request()).success
@@ -92,7 +90,7 @@ def test_a_restart_of_the_sim_gives_each_run_its_own_segment(spawn, probe, tmp_p
     first.send_signal(stop)
     assert first.wait(timeout=DEADLINE) == (0 if stop == signal.SIGINT else -stop)
     first_means = means(probe)
-    last_stamp = max(stamp_ns(m) for m in probe.messages('/joint_states'))
+    last_stamp = max(message_ns(m) for m in probe.messages('/joint_states'))
     assert last_stamp == 7_300_000_000
 
     second = spawn('sim', *UNPACED, '-p', 'step_count:=16000', '-p', 'stiffness:=0.052')

@@ -35,11 +35,11 @@ from flapper_ros.analysis.periods import analyze
 from flapper_ros.core.chain import chain_model, config_chain, mean_thrust
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.urdf import flapper_urdf
+from probes import (CONFIG, diagnostics_values, FAST, load_file, NODE, seconds, SimProbe, start,
+                    when)
 import pytest
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
-from test_sim_node import (CONFIG, diagnostics_values, FAST, load_file, NODE, Probe, seconds,
-                           start, when)
 
 VISCOUS_FILE = CONFIG / 'viscous.yaml'
 VISCOUS = {n: Parameter.from_parameter_msg(m).value for n, m in parameter_dict_from_yaml_file(
@@ -64,19 +64,12 @@ def compiled_chain_kernels():
         mean_thrust(chain_model(medium, 1.0, 1.3, 2), rtol=1e-3)
 
 
-@pytest.fixture
-def probe(rclpy_context):
-    probe = Probe(rclpy_context)
-    yield probe
-    probe.close()
-
-
 def chain_thrust(config: FlapperConfig, links: int, profile=None) -> float:
     """Return the chain core's steady mean thrust F [N] (periodic orbit, not stepping)."""
     return mean_thrust(config_chain(config, links, profile)).mean_thrust * config.force_scale
 
 
-def states_named(probe: Probe, names: list[str], after: float = -1.0) -> list:
+def states_named(probe: SimProbe, names: list[str], after: float = -1.0) -> list:
     return [m for m in probe.received['/joint_states'] if list(m.name) == names
             and m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec > after]
 
@@ -248,7 +241,7 @@ def test_a_soft_chains_start_does_not_stop_the_flapper(spawn, probe):
     assert len(during) >= 20
 
 
-def logged(probe: Probe, proc, text: str) -> None:
+def logged(probe: SimProbe, proc, text: str) -> None:
     """Wait until ``text`` is in the log of ``proc`` (which must still run meanwhile)."""
     def seen():
         log = proc.log_path.read_text()

@@ -35,32 +35,16 @@ from flapper_ros.core.commanded import drive_limits, SPEED_SLACK
 from flapper_ros.core.parameters import default_values, FlapperConfig
 from flapper_ros.core.sim_settings import SimSettings
 from flapper_ros.core.thrust import steady_mean_thrust
+from probes import diagnostics_values, FAST, NODE, RTOL, seconds, SimProbe, start, wait_log
 import pytest
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
-from test_sim_node import diagnostics_values, FAST, NODE, Probe, RTOL, seconds, start
 
 TOPIC = f'{NODE}/joint_commands'
 RATE = 100.0        # samples per simulated second
 T0 = 1.0 / RATE     # the sine starts at the first sample, from 0 rising
 END = 3.5 + T0      # the last sample [s]
 SIM_TOPICS = ['/joint_states', f'{NODE}/thrust', f'{NODE}/mean_thrust', f'{NODE}/parameters']
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    probe = Probe(rclpy_context)
-    yield probe
-    probe.close()
-
-
-def wait_log(probe: Probe, proc, text: str) -> None:
-    """Wait until ``text`` is in the log of ``proc`` (which must not exit first)."""
-    def seen():
-        log = proc.log_path.read_text()
-        assert text in log or proc.poll() is None, f'{proc.args} exited:\n{log}'
-        return text in log
-    probe.spin_until(seen)
 
 
 def command(t: float, position: float, velocity: float | None = None) -> JointState:
@@ -140,7 +124,7 @@ def test_commands_are_ignored_with_a_reason_under_the_waveform(spawn, probe):
     assert diagnostics_values(probe)['drive source'] == 'waveform'
 
 
-def record(spawn, probe: Probe, bag: Path, *sim_args: str):
+def record(spawn, probe: SimProbe, bag: Path, *sim_args: str):
     """Start the recorder on the sim's topics, then the sim (paused) with ``sim_args``."""
     recorder = spawn('recorder', '-o', str(bag), *SIM_TOPICS)
     wait_log(probe, recorder, 'into ')
@@ -153,7 +137,7 @@ def record(spawn, probe: Probe, bag: Path, *sim_args: str):
     return recorder, sim
 
 
-def stop(probe: Probe, *procs) -> None:
+def stop(probe: SimProbe, *procs) -> None:
     for proc in procs:
         proc.send_signal(signal.SIGINT)
     for proc in procs:

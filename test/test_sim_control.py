@@ -27,6 +27,7 @@ from __future__ import annotations
 import re
 from typing import Any
 
+from probes import FAST, nanoseconds, NODE, SimProbe, start, when
 import pytest
 
 SimulationState = pytest.importorskip(
@@ -40,7 +41,6 @@ from simulation_interfaces.msg import Result, SimulatorFeatures  # noqa: E402
 from simulation_interfaces.srv import (  # noqa: E402
     GetSimulationState, GetSimulatorFeatures, ResetSimulation, SetSimulationState,
     StepSimulation)
-from test_sim_node import FAST, nanoseconds, NODE, Probe, start, when  # noqa: E402
 
 # One message (and /clock) per step of 1 ms: a step shows as one stamp.
 EVERY_STEP = ('-p', 'time_step:=0.001', '-p', 'publish_rate:=1000.0')
@@ -58,7 +58,7 @@ EXERCISED = {
 }
 
 
-class Harness(Probe):
+class Harness(SimProbe):
     """The probe, with clients of the standard's services and its action."""
 
     def __init__(self, context) -> None:

@@ -23,189 +23,32 @@ machine needs and never depend on wall-clock rates.
 
 from __future__ import annotations
 
-from array import array as double_array
 import math
 from pathlib import Path
 import re
 import signal
 import sys
 import time
-from typing import Any, Callable
+from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig, PARAMETERS
 from flapper_ros.core.stepper import SolverError, Stepper
 from flapper_ros.core.thrust import steady_mean_thrust
 from flapper_ros.nodes.sim_node import SimNode
 from flapper_ros.nodes.sim_pacing import Pacer
 from geometry_msgs.msg import WrenchStamped
+from probes import (CONFIG, diagnostics_values, FAST, load_file, nanoseconds, NODE, RTOL,
+                    seconds, SimProbe, start, when)
 import pytest
-from rcl_interfaces.msg import ParameterEvent, ParameterType
-from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import DescribeParameters
 from rclpy.parameter import Parameter, parameter_dict_from_yaml_file
-from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from service_calls import call
 from std_msgs.msg import Float64
-from std_srvs.srv import SetBool, Trigger
-from visualization_msgs.msg import Marker, MarkerArray
-
-CONFIG = Path(__file__).resolve().parents[1] / 'config'
-NODE = '/flapper_sim'
-FAST = ('-p', 'real_time_factor:=0.0')
-DEADLINE = 30.0
-# The node steps the core's Radau IIA integrator by 1 ms (1000 steps a period) from rest; the
-# core's steady_mean_thrust solves the periodic state to 1e-8.  Once two successive periods
-# agree to 1e-4 the node's F is within 1e-6 of the core's at the defaults (measured 6e-7),
-# so 1e-3 leaves room for the transient of other configurations without hiding an error.
-RTOL = 1e-3
-
-
-def when(message: str) -> tuple[float, float]:
-    """Return (t, clock) from a service response of the node: '... t = 0.1 s, clock = 2 s'."""
-    found = re.search(r't = (\S+) s, clock = (\S+) s', message)
-    assert found, message
-    return float(found[1]), float(found[2])
-
-
-def seconds(stamp) -> float:
-    return stamp.sec + 1e-9 * stamp.nanosec
-
-
-def nanoseconds(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-class Probe:
-    """A client node in the test process: subscriptions that keep what arrives, and calls."""
-
-    def __init__(self, context) -> None:
-        self.node = rclpy.create_node('probe', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self.received: dict[str, list] = {}
-        qos = QoSProfile(depth=1000)
-        for topic, kind in (('/joint_states', JointState), (f'{NODE}/thrust', WrenchStamped),
-                            (f'{NODE}/mean_thrust', WrenchStamped), ('/clock', Clock),
-                            ('/diagnostics', DiagnosticArray),
-                            (f'{NODE}/markers', MarkerArray),
-                            ('/parameter_events', ParameterEvent)):
-            self.received[topic] = []
-            self.node.create_subscription(kind, topic, self.received[topic].append, qos)
-        # Every client made before the node starts: a server drops a response to a client
-        # whose reply reader it has not matched yet ('failed to send response (timeout)' in
-        # its log), which a client made just before its first call risks under load.
-        self._clients: dict[str, Any] = {
-            name: self.node.create_client(kind, name) for kind, name in (
-                (GetParameters, f'{NODE}/get_parameters'),
-                (SetParameters, f'{NODE}/set_parameters'),
-                (DescribeParameters, f'{NODE}/describe_parameters'),
-                (Trigger, f'{NODE}/reset'), (Trigger, f'{NODE}/step'),
-                (SetBool, f'{NODE}/pause'))}
-
-    def spin_until(self, done: Callable[[], Any], timeout: float = DEADLINE) -> Any:
-        deadline = time.monotonic() + timeout
-        while True:
-            result = done()
-            if result:
-                return result
-            if time.monotonic() > deadline:
-                raise AssertionError(f'timed out after {timeout} s: {done.__qualname__}')
-            self.executor.spin_once(timeout_sec=0.05)
-
-    def call(self, kind, name: str, request, timeout: float = DEADLINE * 2) -> Any:
-        if name not in self._clients:
-            self._clients[name] = self.node.create_client(kind, name)
-        return call(self.executor, self._clients[name], request, timeout=timeout)
-
-    def set_parameter(self, name: str, value: Any, timeout: float = DEADLINE * 2):
-        """Set one parameter as ``ros2 param set`` does; return its SetParametersResult."""
-        parameter = Parameter(name, value=value).to_parameter_msg()
-        request = SetParameters.Request(parameters=[parameter])
-        return self.call(SetParameters, f'{NODE}/set_parameters', request,
-                         timeout=timeout).results[0]
-
-    def get(self, *names: str) -> dict[str, Any]:
-        response = self.call(GetParameters, f'{NODE}/get_parameters',
-                             GetParameters.Request(names=list(names)))
-        values = {name: Parameter.from_parameter_msg(_msg(name, value)).value
-                  for name, value in zip(names, response.values)}
-        # rclpy gives a double array as an array.array: as a list, to compare with one.
-        return {name: v.tolist() if isinstance(v, double_array) else v
-                for name, v in values.items()}
-
-    def trigger(self, service: str, timeout: float = DEADLINE * 2) -> Trigger.Response:
-        return self.call(Trigger, f'{NODE}/{service}', Trigger.Request(), timeout=timeout)
-
-    def pause(self, paused: bool) -> SetBool.Response:
-        return self.call(SetBool, f'{NODE}/pause', SetBool.Request(data=paused))
-
-    def means(self, after: float = -1.0) -> list[float]:
-        """Return the mean thrusts F = -force.x of the periods that ended after ``after``."""
-        return [-m.wrench.force.x for m in self.received[f'{NODE}/mean_thrust']
-                if seconds(m.header.stamp) > after]
-
-    def latest_stamp(self) -> float:
-        clocks = self.received['/clock']
-        return seconds(clocks[-1].clock) if clocks else 0.0
-
-    def resume(self) -> None:
-        """Wait until the node's publishers reach this probe, then un-pause it."""
-        for topic in self.received:
-            self.spin_until(lambda: self.node.count_publishers(topic) > 0)
-        assert self.pause(False).success
-
-    def change(self, name: str, value: Any) -> float:
-        """Set a parameter while paused; return the clock [s] from which it is in force."""
-        _, clock = when(self.pause(True).message)
-        result = self.set_parameter(name, value)
-        assert result.successful, result.reason
-        assert self.pause(False).success
-        return clock
-
-    def settled_mean(self, after: float, rtol: float = 1e-4) -> float:
-        """Wait for two successive periods after ``after`` whose F agree; return the last."""
-        def settled():
-            f = self.means(after)
-            return len(f) >= 2 and abs(f[-1] - f[-2]) <= rtol * abs(f[-1]) and f[-1]
-        return self.spin_until(settled)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-
-
-def _msg(name, value):
-    from rcl_interfaces.msg import Parameter as ParameterMsg
-    return ParameterMsg(name=name, value=value)
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    probe = Probe(rclpy_context)
-    yield probe
-    probe.close()
-
-
-def start(spawn, probe: Probe, *args: str):
-    """Start ``sim`` with ``args`` and wait until its parameter service answers."""
-    proc = spawn('sim', *args)
-    try:
-        probe.get('medium')
-    except AssertionError:
-        raise AssertionError(f'sim did not come up; log: {proc.log_path.read_text()}')
-    # The domain is claimed for this test, but a node left running by a process that died
-    # holding the claim would answer too (seen: replies in another branch's words).
-
-    def names():
-        return [n for n, _ in probe.node.get_node_names_and_namespaces()]
-    probe.spin_until(lambda: NODE[1:] in names())  # the graph may lag the first reply
-    assert names().count(NODE[1:]) == 1, f'another {NODE} in this test domain: {names()}'
-    return proc
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import Marker
 
 
 def test_default_mean_thrust_is_the_cores_and_diagnostics_show_b_and_k(spawn, probe):
@@ -549,7 +392,7 @@ class BrokenCore:
 def test_a_fault_pauses_reports_and_reset_recovers(rclpy_context, how):
     node = SimNode(context=rclpy_context, paused=True,
                    parameter_overrides=[Parameter('real_time_factor', value=0.0)])
-    probe = Probe(rclpy_context)
+    probe = SimProbe(rclpy_context)
     probe.executor.add_node(node)
     try:
         node._stepper = BrokenCore(node._stepper, fail_at=50, how=how)
@@ -579,26 +422,6 @@ def test_a_fault_pauses_reports_and_reset_recovers(rclpy_context, how):
 
 
 # Issue 10: ros2 param load, start-up pacing, shutdown, ~/step slices, rounded rates.
-
-def load_file(probe: Probe, path: Path) -> list:
-    """Send ``path`` as ``ros2 param load`` does: rclpy's client, one SetParameters call."""
-    from rclpy.parameter_client import AsyncParameterClient
-
-    client = AsyncParameterClient(probe.node, NODE)
-    probe.spin_until(lambda: client.services_are_ready())
-    future = client.load_parameter_file(str(path), use_wildcard=True)
-    return probe.spin_until(future.done) and future.result().results
-
-
-def diagnostics_values(probe: Probe, after: int = 0) -> dict[str, str]:
-    """Wait for a diagnostics status of the simulation beyond the first ``after``; return it."""
-    def found():
-        statuses = [s for a in probe.received['/diagnostics'] for s in a.status
-                    if s.name == 'flapper_sim: simulation']
-        return len(statuses) > after and statuses[-1]
-    status = probe.spin_until(found)
-    return {kv.key: kv.value for kv in status.values}
-
 
 def test_a_file_valid_as_a_whole_loads_in_one_param_load(spawn, probe, tmp_path):
     start(spawn, probe, '--paused', '--ros-args', *FAST)
@@ -713,7 +536,7 @@ def test_a_state_beyond_the_models_bounds_faults_and_reset_recovers(rclpy_contex
     # place directly, as a stepper the node could meet): its first step lands at -76 rad.
     node = SimNode(context=rclpy_context, paused=True,
                    parameter_overrides=[Parameter('real_time_factor', value=0.0)])
-    probe = Probe(rclpy_context)
+    probe = SimProbe(rclpy_context)
     probe.executor.add_node(node)
     try:
         node._stepper = Stepper(FlapperConfig(amplitude=1e3, stiffness=2e-4))
@@ -848,7 +671,7 @@ def test_the_pacing_thread_is_real_time_only_while_paced_and_keeping_up(rclpy_co
     # Its policy as the kernel reports it (field 41 of /proc/<tid>/stat).
     node = SimNode(context=rclpy_context, parameter_overrides=[
         Parameter('real_time_factor', value=1.0), Parameter('publish_rate', value=100.0)])
-    probe = Probe(rclpy_context)
+    probe = SimProbe(rclpy_context)
     probe.executor.add_node(node)
     thread = node._alarm._thread
 

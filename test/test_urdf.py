@@ -33,8 +33,8 @@ from flapper_ros.core.commanded import drive_limits
 from flapper_ros.core.parameters import BY_NAME, default_values, FlapperConfig, PARAMETERS
 from flapper_ros.core.sim_settings import SimSettings
 from flapper_ros.core.urdf import DENSITY, flapper_urdf, hinge_effort
+from probes import FAST, nanoseconds, NODE, start
 import pytest
-from test_sim_node import FAST, nanoseconds, NODE, Probe, start
 
 # ROS's urdfdom_py (test_depend), or PyPI's urdfdom-py (requirements-test.txt).
 URDF = pytest.importorskip('urdf_parser_py.urdf', reason='urdf_parser_py is not installed: '
@@ -143,13 +143,6 @@ def test_rendering_follows_the_parameters():
     drive = robot.joint_map['drive'].limit
     assert (drive.lower, drive.upper) == (-0.2, 0.2)
     assert drive.velocity == pytest.approx(0.2 * config.omega)
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    probe = Probe(rclpy_context)
-    yield probe
-    probe.close()
 
 
 def test_every_published_joint_is_in_the_urdf_with_its_type(robot, spawn, probe):

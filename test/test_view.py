@@ -28,16 +28,14 @@ import signal
 import socket
 import struct
 import subprocess
-import time
 from typing import Any, Callable
 
 from executables import executable
 from flapper_ros.live.layout import layout_topics, load_layout
 from foxglove_client import decoder, FoxgloveClient
+from probes import WireProbe
 import pytest
 from rcl_interfaces.msg import ParameterEvent
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -49,19 +47,13 @@ PARAMETERS = '/flapper_sim/parameters'
 SERVING = re.compile(r'Foxglove WebSocket server on ws://127\.0\.0\.1:(\d+)')
 
 
-class Probe:
+class Probe(WireProbe):
     """An rclpy subscriber beside the view: the wire bytes of what DDS delivers to it."""
 
     def __init__(self, context: Any) -> None:
-        self.node = rclpy.create_node('view_probe', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
-        self.payloads: dict[str, list[bytes]] = {'/joint_states': [], PARAMETERS: []}
-        self.node.create_subscription(JointState, '/joint_states', self._taker('/joint_states'),
-                                      QoSProfile(depth=10000), raw=True)
-        self.node.create_subscription(ParameterEvent, PARAMETERS, self._taker(PARAMETERS),
-                                      QoSProfile(depth=1, durability=(
-                                          DurabilityPolicy.TRANSIENT_LOCAL)), raw=True)
+        super().__init__(context, {'/joint_states': JointState, PARAMETERS: (
+            ParameterEvent, QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))},
+            'view_probe', deadline=DEADLINE)
 
     def publish_bulk(self, size: int) -> None:
         """Publish ``/bulk``, a ``std_msgs/String`` of ``size`` bytes, 100 times a second."""
@@ -69,29 +61,11 @@ class Probe:
         message = String(data='x' * size)
         self.node.create_timer(0.01, lambda: publisher.publish(message))
 
-    def _taker(self, topic: str) -> Callable[..., None]:
-        return lambda data: self.payloads[topic].append(data)
-
     def stamps(self) -> list[int]:
         return [cdr_stamp(p) for p in self.payloads['/joint_states']]
 
-    def spin_until(self, done: Callable[[], Any], what: str) -> Any:
-        deadline = time.monotonic() + DEADLINE
-        while not (result := done()):
-            assert time.monotonic() < deadline, f'timed out waiting for {what}'
-            self.executor.spin_once(timeout_sec=0.02)
-        return result
 
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-
-
-@pytest.fixture
-def probe(rclpy_context):
-    made = Probe(rclpy_context)
-    yield made
-    made.close()
+PROBE = Probe
 
 
 def stamp(message: Any) -> int:
