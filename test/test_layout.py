@@ -12,11 +12,17 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The package's layers: only ``flapper_ros.nodes`` and the commands that start nodes use rclpy."""
+"""
+The package's layers and shape.
+
+Only ``flapper_ros.nodes`` and the commands that start nodes use rclpy; no package module is
+over 600 lines without a reason; no test module imports another.
+"""
 
 import ast
 from pathlib import Path
 import pkgutil
+import re
 import subprocess
 import sys
 
@@ -100,3 +106,83 @@ def test_no_module_outside_the_core_branches_on_a_steppers_class():
             found[str(path.relative_to(root))] = lines
     assert sum(1 for _ in root.rglob('*.py')) > 20  # the walk found the package
     assert found == {}, f'isinstance on a stepper class (use the stepping interface): {found}'
+
+
+# --- issue 21: files by concern, tests that share their helpers ------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+TESTS = ROOT / 'test'
+# A package module longer than this holds several concerns, unless its top says why not in a
+# comment line starting '# Size:' (within its first TOP lines, below the licence header).
+MAX_LINES = 600
+TOP = 40
+# The modules over MAX_LINES today that issue 21 is splitting (other branches of this wave).
+# The integrator empties this set as the splits land: the test fails for a module listed
+# here that is no longer oversize (or gone), so the set cannot go stale.
+PENDING_SPLIT = {
+    'flapper_ros/analysis/periods.py',
+    'flapper_ros/bag/repair.py',
+    'flapper_ros/bag/writer.py',
+    'flapper_ros/core/chain.py',
+    'flapper_ros/core/commanded.py',
+    'flapper_ros/nodes/recorder.py',
+    'flapper_ros/nodes/sim.py',
+    'flapper_ros/studies/figures.py',
+}
+
+
+def oversize_modules(root: Path = ROOT) -> dict[str, int]:
+    """Return {path: lines} of the package modules over MAX_LINES with no '# Size:' reason."""
+    found = {}
+    for path in sorted((root / 'flapper_ros').rglob('*.py')):
+        lines = path.read_text().splitlines()
+        reasoned = any(line.startswith('# Size:') for line in lines[:TOP])
+        if len(lines) > MAX_LINES and not reasoned:
+            found[path.relative_to(root).as_posix()] = len(lines)
+    return found
+
+
+def test_no_package_module_is_over_600_lines_without_a_reason():
+    assert len(list((ROOT / 'flapper_ros').rglob('*.py'))) > 50  # the walk found the package
+    oversize = oversize_modules()
+    new = {path: n for path, n in oversize.items() if path not in PENDING_SPLIT}
+    assert not new, (
+        f'modules over {MAX_LINES} lines: split them by concern, or state the reason in a '
+        f"'# Size:' comment at the top: {new}")
+    done = sorted(PENDING_SPLIT - set(oversize))
+    assert not done, f'split (or reasoned) now: remove from PENDING_SPLIT: {done}'
+
+
+def test_the_size_check_counts_lines_and_reads_the_reason_at_the_top(tmp_path):
+    package = tmp_path / 'flapper_ros' / 'sub'
+    package.mkdir(parents=True)
+    body = ['x = 1'] * MAX_LINES
+    (package / 'short.py').write_text('\n'.join(body) + '\n')
+    (package / 'long.py').write_text('\n'.join(body + ['y = 2']) + '\n')
+    (package / 'reasoned.py').write_text('\n'.join(['# Size: one table'] + body) + '\n')
+    (package / 'late.py').write_text('\n'.join(body[:TOP] + ['# Size: too late'] + body))
+    assert oversize_modules(tmp_path) == {
+        'flapper_ros/sub/late.py': MAX_LINES + TOP + 1,
+        'flapper_ros/sub/long.py': MAX_LINES + 1}
+
+
+# An import of a test module, in code or in a script a test runs: 'import test_x', 'from test_x'.
+TEST_IMPORT = re.compile(r'^\s*(?:from|import)\s+(test_\w+)', re.MULTILINE)
+
+
+def test_no_test_module_imports_another():
+    modules = {path.stem for path in TESTS.glob('test_*.py')}
+    assert 'test_layout' in modules
+    found = []
+    for path in sorted(TESTS.glob('*.py')):
+        for match in TEST_IMPORT.finditer(path.read_text()):
+            if match[1] in modules and match[1] != path.stem:
+                found.append(f'{path.name} imports {match[1]}')
+    assert not found, ('a test module is no library: move what is shared to conftest.py or '
+                       f'a helper module (probes.py, ...): {found}')
+
+
+def test_the_import_check_finds_imports_of_test_modules():
+    assert TEST_IMPORT.findall('import os\nfrom test_a import b\n    import test_c\n') == [
+        'test_a', 'test_c']
+    assert TEST_IMPORT.findall('from probes import start\nimport tests_x\n') == []
