@@ -117,3 +117,41 @@ def spawn(ros_env, tmp_path):
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
+
+
+def pytest_addoption(parser):
+    parser.addoption('--write-durations', action='store_true',
+                     help="write this run's test durations into test/durations.json "
+                          '(the order the suite runs in, schedule.py)')
+
+
+def pytest_collection_modifyitems(config, items):
+    """Run the longest tests first on every worker (schedule.py)."""
+    import schedule
+
+    workers = int(getattr(config, 'workerinput', {}).get('workercount', 1))
+    items[:] = schedule.order(items, schedule.load(config), workers)
+
+
+_durations: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report):
+    # Setup, call and teardown: a module fixture's cost is its first test's.
+    _durations[report.nodeid] = _durations.get(report.nodeid, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session):
+    if hasattr(session.config, 'workerinput') or not _durations:
+        return  # the workers' reports reach the controller, which records them once
+    import json
+    import schedule
+
+    if getattr(session.config, 'cache', None) is not None:
+        cached = session.config.cache.get(schedule.CACHE_KEY, {})
+        cached.update({k: round(v, 3) for k, v in _durations.items()})
+        session.config.cache.set(schedule.CACHE_KEY, cached)
+    if session.config.getoption('write_durations'):
+        record = json.loads(schedule.RECORD.read_text()) if schedule.RECORD.exists() else {}
+        record.update({k: round(v, 2) for k, v in _durations.items()})
+        schedule.RECORD.write_text(json.dumps(dict(sorted(record.items())), indent=0) + '\n')
