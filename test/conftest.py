@@ -109,14 +109,16 @@ def spawn(ros_env, tmp_path):
         return proc
 
     yield start
-    for proc in started:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+    # All signalled first, then each waited for: they end side by side, not one by one.
+    left = [proc for proc in started if proc.poll() is None]
+    for proc in left:
+        proc.send_signal(signal.SIGINT)
+    for proc in left:
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 def pytest_addoption(parser):
