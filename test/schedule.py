@@ -35,8 +35,12 @@ from typing import Any
 
 RECORD = Path(__file__).with_name('durations.json')
 CACHE_KEY = 'flapper_ros/durations'
-# A test no record has seen [s]: most new tests start a process or two.
+# A test no record has seen, of a module none has [s]: one that starts processes or a ROS
+# context (its fixtures say so) takes seconds, one that computes tenths as a rule.
 UNKNOWN = 2.0
+UNKNOWN_ROS = 8.0
+UNKNOWN_PLAIN = 0.3
+ROS_FIXTURES = {'spawn', 'ros_env', 'rclpy_context', 'probe'}
 
 
 def load(config: Any) -> dict[str, float]:
@@ -79,7 +83,12 @@ def order(items: list, known: dict[str, float], workers: int) -> list:
         if item.nodeid in known:
             return known[item.nodeid]
         seen = by_module.get(item.nodeid.split('::', 1)[0])
-        return sum(seen) / len(seen) if seen else UNKNOWN
+        if seen:
+            return sum(seen) / len(seen)
+        names = getattr(item, 'fixturenames', None)
+        if names is None:
+            return UNKNOWN
+        return UNKNOWN_ROS if ROS_FIXTURES & set(names) else UNKNOWN_PLAIN
 
     units: dict[str, list] = {}
     for item in items:

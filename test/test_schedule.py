@@ -55,3 +55,10 @@ def test_a_module_with_a_module_fixture_stays_in_one_piece_and_unknowns_take_its
     # module's fixture: a test of its own, of its module's mean (x's 12 s).
     assert ordered == ['test_m.py::a', 'test_m.py::b', 'test_m.py::c', 'test_x.py::x',
                        'test_x.py::y']
+
+
+def test_a_test_of_a_module_never_timed_is_judged_by_its_fixtures():
+    ros, plain = item('test_new.py::ros'), item('test_new.py::plain')
+    ros.fixturenames, plain.fixturenames = ['spawn', 'tmp_path'], ['tmp_path']
+    ordered = schedule.order([plain, ros], {}, workers=1)
+    assert [i.nodeid for i in ordered] == ['test_new.py::ros', 'test_new.py::plain']
