@@ -87,8 +87,9 @@ def test_flake8():
     require('flake8_quotes')
     # In a process of its own: flake8 forks its workers, and forking this one, which may run
     # threads already (loading rclpy starts some), can deadlock (Python 3.12 warns of it).
+    # 10 s of CPU, but over 120 s of wall time at a load of 30 (seen): within pytest's 300 s.
     done = subprocess.run([sys.executable, '-m', 'ament_flake8.main', *source_paths()],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=270)
     assert done.returncode == 0, done.stdout + done.stderr
 
 
