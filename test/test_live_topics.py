@@ -159,6 +159,7 @@ def test_latched_topics_hold_the_state_in_force_only(spawn, probe, rclpy_context
         echo.close()
 
 
+@pytest.mark.parametrize('order', ['recorder first', 'sim first', 'recorder while held'])
 def test_a_recording_begins_at_step_0_whichever_process_starts_first(
         spawn, probe, tmp_path, order):
     bag = tmp_path / 'bag'
