@@ -126,7 +126,7 @@ PENDING_SPLIT = {
     'flapper_ros/core/chain.py',
     'flapper_ros/core/commanded.py',
     'flapper_ros/nodes/recorder.py',
-    'flapper_ros/nodes/sim.py',
+    'flapper_ros/nodes/sim_node.py',  # the node after the first split of nodes/sim.py
     'flapper_ros/studies/figures.py',
 }
 
