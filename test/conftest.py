@@ -71,6 +71,23 @@ def rclpy_context(ros_domain):
 
 
 @pytest.fixture
+def probe(request, rclpy_context):
+    """
+    Yield the test module's probe node (probes.py), closed afterwards.
+
+    A module names its kind as ``PROBE``, a callable of the rclpy context (a class of
+    probes.py, or one of its own built on them); without one it is a :class:`probes.SimProbe`.
+    """
+    import probes
+
+    made = getattr(request.module, 'PROBE', probes.SimProbe)(rclpy_context)
+    try:
+        yield made
+    finally:
+        made.close()
+
+
+@pytest.fixture
 def spawn(ros_env, tmp_path):
     """
     Start a command as a child process in this test's ROS domain; every one is reaped.
@@ -92,11 +109,51 @@ def spawn(ros_env, tmp_path):
         return proc
 
     yield start
-    for proc in started:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+    # All signalled first, then each waited for: they end side by side, not one by one.
+    left = [proc for proc in started if proc.poll() is None]
+    for proc in left:
+        proc.send_signal(signal.SIGINT)
+    for proc in left:
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def pytest_addoption(parser):
+    parser.addoption('--write-durations', action='store_true',
+                     help="write this run's test durations into test/durations.json "
+                          '(the order the suite runs in, schedule.py)')
+
+
+def pytest_collection_modifyitems(config, items):
+    """Run the longest tests first on every worker (schedule.py)."""
+    import schedule
+
+    workers = int(getattr(config, 'workerinput', {}).get('workercount', 1))
+    items[:] = schedule.order(items, schedule.load(config), workers)
+
+
+_durations: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report):
+    # Setup, call and teardown: a module fixture's cost is its first test's.
+    _durations[report.nodeid] = _durations.get(report.nodeid, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session):
+    if hasattr(session.config, 'workerinput') or not _durations:
+        return  # the workers' reports reach the controller, which records them once
+    import json
+    import schedule
+
+    if getattr(session.config, 'cache', None) is not None:
+        cached = session.config.cache.get(schedule.CACHE_KEY, {})
+        cached.update({k: round(v, 3) for k, v in _durations.items()})
+        session.config.cache.set(schedule.CACHE_KEY, cached)
+    if session.config.getoption('write_durations'):
+        record = json.loads(schedule.RECORD.read_text()) if schedule.RECORD.exists() else {}
+        record.update({k: round(v, 2) for k, v in _durations.items()})
+        schedule.RECORD.write_text(json.dumps(dict(sorted(record.items())), indent=0) + '\n')
