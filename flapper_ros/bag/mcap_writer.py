@@ -35,7 +35,7 @@ from __future__ import annotations
 from collections import OrderedDict
 import io
 import struct
-from typing import Any, IO
+from typing import Any, IO, Sequence
 import zlib
 
 from mcap.data_stream import ReadDataStream, RecordBuilder
@@ -151,6 +151,68 @@ class ChunkWriter:
         self._channel_counts[channel_id] = self._channel_counts.get(channel_id, 0) + 1
         if len(chunk) > self._chunk_size:
             self._finish_chunk()
+
+    def add_messages(self, channel_id: int,
+                     messages: Sequence[tuple[bytes, int, int]]) -> tuple[int, int, int]:
+        """
+        Add ``(data, log_time, publish_time)`` messages of one channel, as add_message would.
+
+        The recorder writes each topic's batch here: one call instead of one per message,
+        the chunk's bookkeeping (start and end time, counts) once per batch (or per chunk it
+        fills), the rest in local names.
+
+        :return: the bytes of data added, the earliest and the latest log time.
+        """
+        if not messages:
+            return 0, 0, 0
+        pack = _MESSAGE.pack
+        opcode = int(Opcode.MESSAGE)
+        limit = self._chunk_size
+        chunk = self._chunk
+        index = self._index.setdefault(channel_id, [])
+        total = 0
+        earliest = latest = messages[0][1]
+        low = high = earliest
+        count = 0
+        for data, log_time, publish_time in messages:
+            size = len(data)
+            index.append(log_time)
+            index.append(len(chunk))
+            chunk += pack(opcode, _MESSAGE_FIELDS + size, channel_id, 0, log_time,
+                          publish_time)
+            chunk += data
+            total += size
+            if log_time < low:
+                low = log_time
+            if log_time > high:
+                high = log_time
+            count += 1
+            if len(chunk) > limit:
+                self._count_messages(channel_id, count, low, high)
+                earliest, latest = min(earliest, low), max(latest, high)
+                self._finish_chunk()
+                chunk = self._chunk
+                index = self._index.setdefault(channel_id, [])
+                count = 0
+                # Beyond any time: the next message sets both.
+                low, high = 1 << 64, -1
+        if count:
+            self._count_messages(channel_id, count, low, high)
+            earliest, latest = min(earliest, low), max(latest, high)
+        else:
+            # The last message filled a chunk: no index for the channel in the next (yet).
+            del self._index[channel_id]
+        return total, earliest, latest
+
+    def _count_messages(self, channel_id: int, count: int, low: int, high: int) -> None:
+        """Count ``count`` messages added to the open chunk with log times in [low, high]."""
+        if self._chunk_messages:
+            self._chunk_start = min(self._chunk_start, low)
+            self._chunk_end = max(self._chunk_end, high)
+        else:
+            self._chunk_start, self._chunk_end = low, high
+        self._chunk_messages += count
+        self._channel_counts[channel_id] = self._channel_counts.get(channel_id, 0) + count
 
     def flush(self) -> None:
         """Write the open chunk out (if it holds a message); nothing else is buffered."""

@@ -305,17 +305,11 @@ class BagWriter:
             raise BagError(f'topic {topic} was not added to bag {self.path}')
         stream = self._file
         before = stream.tell()
-        add = self._mcap.add_message
-        size = 0
-        first = earliest = latest = messages[0][1]
+        first = messages[0][1]
         try:
-            for data, log_time, publish_time in messages:
-                add(channel, log_time, data, publish_time)
-                size += len(data)
-                if log_time < earliest:
-                    earliest = log_time
-                elif log_time > latest:
-                    latest = log_time
+            # One call for the batch (ChunkWriter.add_messages): a call per message costs
+            # about as much as adding it.
+            size, earliest, latest = self._mcap.add_messages(channel, messages)
         except OSError as err:
             # The counts are taken from the repaired file (see _recover).
             raise self._write_failed(before, err) from err
