@@ -255,8 +255,12 @@ def simulator(seconds: float, env, work: Path) -> None:
 
 def call_pause(env, paused: bool) -> None:
     """Pause or resume the sim through its ~/pause service."""
-    subprocess.run([str(BIN / 'python'), '-c', PAUSE, 'pause' if paused else 'run'], env=env,
-                   check=True, capture_output=True, timeout=120)
+    done = subprocess.run([str(BIN / 'python'), '-c', PAUSE, 'pause' if paused else 'run'],
+                          env=env, capture_output=True, text=True, timeout=120)
+    # The answer counts: Fast DDS's shared-memory transport at times crashes (SIGBUS) as the
+    # client process exits, after it printed the sim's answer.
+    if 'paused' not in done.stdout and 'running' not in done.stdout:
+        raise SystemExit(f'~/pause gave no answer (exit {done.returncode}): {done.stderr}')
 
 
 PAUSE = textwrap.dedent("""

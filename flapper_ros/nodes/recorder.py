@@ -46,14 +46,15 @@ Little lost on a crash: a chunk is written out before its oldest message has wai
 A write error (disk full) stops the recording, leaves a valid bag holding every message
 received until then that fits (the open chunk is written in smaller pieces into the room
 left) and exits 1.  Bad options are a one-line error (exit 2) before anything is created.
+
+The options and their checks are in :mod:`~flapper_ros.nodes.recorder_options`, the stored
+parameters in :mod:`~flapper_ros.nodes.parameter_snapshot`.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
-from pathlib import Path
 import signal
 import sys
 import time
@@ -62,44 +63,27 @@ from typing import Any, Callable
 from diagnostic_msgs.msg import DiagnosticStatus
 from flapper_ros.bag import BagError, BagWriter, TopicInfo
 from flapper_ros.bag.definitions import type_hash
-from flapper_ros.bag.format import PARAMETERS_RECORD
-from flapper_ros.bag.writer import CHUNK_INTERVAL
-from flapper_ros.nodes.calls import CallError, RetryingCall
 from flapper_ros.nodes.flow_control import progress_message, PROGRESS_QOS, PROGRESS_TOPIC
+from flapper_ros.nodes.parameter_snapshot import ParameterSnapshot
 from flapper_ros.nodes.rclpy_internals import take_raw
+from flapper_ros.nodes.recorder_options import (check_bag_path, check_bytes, check_node,
+                                                check_queue_depth, check_seconds,
+                                                check_topics, KNOWN_TYPES, OptionError,
+                                                PARAMETERS, parse_args, Settings)
 from flapper_ros.nodes.signals import ignore_stop_signals
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 from rcl_interfaces.msg import ParameterDescriptor
-from rcl_interfaces.srv import GetParameters, ListParameters
 import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.logging import get_logger
 from rclpy.node import Node
-from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
-from rclpy.validate_full_topic_name import validate_full_topic_name
-import yaml
 
 NODE_NAME = 'flapper_recorder'
-# The simulator's topics and their types: subscribed at start, before any publisher exists.
-KNOWN_TYPES = {
-    '/joint_states': 'sensor_msgs/msg/JointState',
-    '/flapper_sim/thrust': 'geometry_msgs/msg/WrenchStamped',
-    '/flapper_sim/mean_thrust': 'geometry_msgs/msg/WrenchStamped',
-    '/flapper_sim/parameters': 'rcl_interfaces/msg/ParameterEvent',
-    '/flapper_sim/markers': 'visualization_msgs/msg/MarkerArray',
-    '/clock': 'rosgraph_msgs/msg/Clock',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
-    '/rosout': 'rcl_interfaces/msg/Log',
-}
-DEFAULT_TOPICS = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thrust',
-                  '/flapper_sim/parameters', '/clock', '/diagnostics', '/parameter_events',
-                  '/rosout')
 # Topics the simulator latches (transient local, depth 1: state, not a stream): subscribed so
 # at start, the recorder also gets the value in force when DDS matched it.  A volatile
 # publisher found on one (not the simulator) gets a volatile subscription instead, which
@@ -107,11 +91,6 @@ DEFAULT_TOPICS = ('/joint_states', '/flapper_sim/thrust', '/flapper_sim/mean_thr
 # matched the recorder is not resent, so a recording from the first step starts the sim
 # with ``--wait-for`` (it holds time at 0 until the recorder's subscriptions are matched).
 DURABLE = ('/flapper_sim/parameters',)
-DEFAULT_SNAPSHOT_NODE = '/flapper_sim'
-# 10 s of a 1 kHz topic: the executor may fall behind for a while without a loss.
-DEFAULT_QUEUE_DEPTH = 10000
-# The deepest queue asked of DDS: 1000 s at 1 kHz (DDS takes a depth as a 32-bit integer).
-MAX_QUEUE_DEPTH = 1_000_000
 # How often the ROS graph is searched for the topics to record (rosbag2 uses 100 ms too).
 DISCOVERY_PERIOD = 0.1
 # Messages taken from one topic's queue in a row, and rounds over all topics, per callback:
@@ -134,27 +113,6 @@ MATCH_TIMEOUT = 4.0
 # every 3 s in Fast DDS, and only then resends it (seen: a paused sim's ~/mean_thrust).
 HISTORY_WAIT = 3.5
 
-# (parameter, default, description); every one can also be given as a command-line option.
-PARAMETERS: tuple[tuple[str, Any, str], ...] = (
-    ('output_dir', '.', 'directory in which the bag directory is created'),
-    ('name', '', 'bag name (directory NAME/, files NAME_0.mcap ...); '
-                 'empty: flapper_YYYYmmdd_HHMMSS'),
-    ('topics', list(DEFAULT_TOPICS), 'topics to record'),
-    ('all_topics', False, 'record every topic, including those that appear later'),
-    ('compression', '', "MCAP chunk compression: '' or 'zstd'"),
-    ('max_bag_size', 0, 'split the bag before a file exceeds this many bytes; 0: never'),
-    ('max_bag_duration', 0.0, 'split the bag after this many seconds per file; 0: never'),
-    ('snapshot_node', DEFAULT_SNAPSHOT_NODE,
-     'node whose parameters are stored in the bag; empty: none'),
-    ('queue_depth', DEFAULT_QUEUE_DEPTH, 'subscription queue depth (KEEP_LAST) per topic'),
-    ('chunk_interval', CHUNK_INTERVAL,
-     'longest a message waits in memory before its chunk is written [s]; 0: by size only'),
-)
-
-
-class OptionError(ValueError):
-    """A recorder option is out of range or malformed; nothing has been created."""
-
 
 class Recorder(Node):
     """
@@ -174,7 +132,7 @@ class Recorder(Node):
                 self.destroy_node()
                 raise OptionError(f'parameter {name} must be of type {type(default).__name__}'
                                   f' like its default {default!r}: {err}') from None
-        setting = _Settings(self, options)
+        setting = Settings(self, options)
         # Every option is checked before anything (a subscription, the bag) is created.
         self._wanted = check_topics(setting('topics'))
         self._depth = check_queue_depth(setting('queue_depth'))
@@ -220,7 +178,7 @@ class Recorder(Node):
             max_bag_size=max_bag_size, max_bag_duration=max_bag_duration,
             chunk_interval=chunk_interval)
         self.bag.create()
-        self._snapshot = _ParameterSnapshot(self, snapshot_node)
+        self._snapshot = ParameterSnapshot(self, snapshot_node)
         # Topics of known type now, before any publisher: nothing sent after this is missed.
         for topic, type_name in sorted(self._wanted.items()):
             if type_name is not None:
@@ -422,7 +380,7 @@ class Recorder(Node):
         try:
             self.bag.add_topic(info)
         except BagError as err:
-            self._fail(err)
+            self.fail(err)
             return False
         return True
 
@@ -432,7 +390,7 @@ class Recorder(Node):
                 # Due before the timer's next call: now (and the executor may be late).
                 self.bag.flush_due(ahead=self._flush_period)
             except BagError as err:
-                self._fail(err)
+                self.fail(err)
 
     def _on_message(self, topic: str) -> Callable[[bytes, dict], None]:
         def on_message(data: bytes, info: dict[str, Any]) -> None:
@@ -475,7 +433,7 @@ class Recorder(Node):
             self.bag.write_many(topic, messages,
                                 arrived=taken[0][1].get('received_timestamp') or now)
         except BagError as err:
-            self._fail(err)
+            self.fail(err)
 
     def _take_queued(self) -> None:
         """
@@ -554,208 +512,16 @@ class Recorder(Node):
         if last is not None:
             self._sequences[topic] = last
 
-    def _fail(self, err: BagError) -> None:
+    def fail(self, err: BagError) -> None:
+        """Stop the recording after a write error (the first one is kept and logged)."""
         if self.failed is None:
             self.failed = err
             self.get_logger().error(f'{err}; stopping')
 
 
-class _ParameterSnapshot:
-    """Fetch a node's parameters once it is up, and store them in the bag."""
-
-    def __init__(self, node: Recorder, target: str) -> None:
-        self._node = node
-        self.target = target
-        self.done = not target
-        self._busy = False
-        if target:
-            self._list = node.create_client(ListParameters, f'{target}/list_parameters')
-            self._get = node.create_client(GetParameters, f'{target}/get_parameters')
-
-    def poll(self) -> None:
-        if self.done or self._busy or not self._list.service_is_ready():
-            return
-        self._busy = True
-        # Reads: asked again if a reply is lost; without one, polled again from the start.
-        RetryingCall(self._node, self._list, ListParameters.Request(depth=0), self._on_list)
-
-    def report(self) -> None:
-        if not self.done:
-            self._node.get_logger().warning(
-                f'no parameters of {self.target} in the bag: the node did not answer')
-
-    def _on_list(self, response: Any, error: CallError | None) -> None:
-        if response is None:
-            self._busy = False
-            self._node.get_logger().warning(f'{error}; asking again', throttle_duration_sec=10.0)
-            return
-        names = list(response.result.names)
-        request = GetParameters.Request(names=names)
-        RetryingCall(self._node, self._get, request,
-                     lambda answer, failed: self._on_get(names, answer, failed))
-
-    def _on_get(self, names: list[str], response: Any, error: CallError | None) -> None:
-        self._busy = False
-        if response is None:
-            self._node.get_logger().warning(f'{error}; asking again', throttle_duration_sec=10.0)
-            return
-        values = {name: parameter_value_to_python(value)
-                  for name, value in zip(names, response.values)}
-        params_file = yaml.safe_dump({self.target: {'ros__parameters': values}},
-                                     sort_keys=True, default_flow_style=False)
-        bag = self._node.bag
-        try:
-            bag.add_metadata(PARAMETERS_RECORD, {
-                'node': self.target, 'params_file': params_file,
-                'time_ns': str(time.time_ns())})
-        except BagError as err:
-            self._node._fail(err)
-            return
-        bag.custom_data[PARAMETERS_RECORD] = params_file
-        self.done = True
-        self._node.get_logger().info(f'stored {len(values)} parameters of {self.target}')
-
-
-class _Settings:
-    """An option's value: from the command line if given there, else the ROS parameter."""
-
-    def __init__(self, node: Node, options: argparse.Namespace | None) -> None:
-        self._node = node
-        self._options = vars(options) if options is not None else {}
-
-    def __call__(self, name: str) -> Any:
-        value = self._options.get(name)
-        return value if value is not None else self._node.get_parameter(name).value
-
-
-def check_topics(topics: list[str]) -> dict[str, str | None]:
-    """
-    Return ``{topic: type or None}`` from ``/topic`` or ``/topic:pkg/msg/Type`` entries.
-
-    The simulator's topics have known types.  A relative name is taken from the root.
-
-    :raises OptionError: for a malformed topic or type name.
-    """
-    wanted: dict[str, str | None] = {}
-    for entry in topics:
-        name, _, type_name = str(entry).partition(':')
-        topic = name if name.startswith('/') else '/' + name
-        try:
-            validate_full_topic_name(topic)
-        except Exception as err:
-            # rclpy's reason, without the lines that point at the character.
-            raise OptionError(f'bad topic {entry!r}: {str(err).splitlines()[0]}') from None
-        if type_name and len(type_name.split('/')) != 3:
-            raise OptionError(f'bad topic {entry!r}: the type must be pkg/msg/Type, '
-                              f'got {type_name!r}')
-        wanted[topic] = type_name or KNOWN_TYPES.get(topic)
-    return wanted
-
-
-def check_queue_depth(depth: Any) -> int:
-    """Return ``depth`` if it is an integer in [1, MAX_QUEUE_DEPTH]; else :class:`OptionError`."""
-    if isinstance(depth, bool) or not isinstance(depth, int) or depth < 1:
-        raise OptionError(f'--queue-depth must be an integer >= 1, got {depth!r}')
-    if depth > MAX_QUEUE_DEPTH:
-        raise OptionError(f'--queue-depth must be at most {MAX_QUEUE_DEPTH} (each message of '
-                          f'the queue is kept in memory), got {depth!r}')
-    return depth
-
-
-def check_seconds(option: str, value: Any, zero: str = 'never') -> float:
-    """Return ``value`` if it is a finite number of seconds >= 0; else :class:`OptionError`."""
-    seconds = float(value) if isinstance(value, (int, float)) and not isinstance(
-        value, bool) else math.nan
-    if not (seconds >= 0.0 and math.isfinite(seconds)):
-        raise OptionError(f'{option} must be >= 0 s and finite (0: {zero}), got {value!r}')
-    return seconds
-
-
-def check_bytes(value: Any) -> int:
-    """Return ``value`` if it is an integer number of bytes >= 0; else :class:`OptionError`."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise OptionError(f'--max-bag-size must be an integer >= 0 bytes (0: never), got '
-                          f'{value!r}')
-    return value
-
-
-def check_node(node: str) -> str:
-    """
-    Return the absolute name of the snapshot node (``''``: none).
-
-    :raises OptionError: if it is not a valid node name.
-    """
-    if not node:
-        return ''
-    name = node if node.startswith('/') else '/' + node
-    try:
-        # A fully qualified node name obeys the rules of a topic name.
-        validate_full_topic_name(name)
-    except Exception as err:
-        raise OptionError(f'--snapshot-node {node!r} is not a node name: '
-                          f'{str(err).splitlines()[0]}') from None
-    return name
-
-
-def check_bag_path(output_dir: str, name: str) -> Path:
-    """
-    Return ``output_dir/name``: ``name`` must be one path component inside ``output_dir``.
-
-    :raises OptionError: for a name that is empty, ``.``, ``..`` or holds a ``/``.
-    """
-    if not name or name in ('.', '..') or '/' in name or '\0' in name:
-        raise OptionError(f'--name must be a plain directory name inside --output-dir '
-                          f'(no "/", not "." or ".."), got {name!r}')
-    return Path(output_dir or '.') / name
-
-
 def _recordable(topic: str) -> bool:
     """Tell whether ``--all`` takes a topic: not hidden ones (a part starting with _)."""
     return not any(part.startswith('_') for part in topic.split('/'))
-
-
-def parse_args(argv: list[str]) -> argparse.Namespace:
-    """Command-line options; those not given stay None, so the ROS parameter applies."""
-    parser = argparse.ArgumentParser(
-        prog='recorder', description='Record topics into a rosbag2-compatible MCAP bag.',
-        epilog='Every option is also a ROS parameter (--ros-args -p name:=value).')
-    parser.add_argument('topics', nargs='*', default=None,
-                        help=f'topics to record, each /topic or /topic:pkg/msg/Type '
-                             f'(default: {" ".join(DEFAULT_TOPICS)})')
-    parser.add_argument('-a', '--all', dest='all_topics', action='store_true', default=None,
-                        help='record all topics, also those that appear later')
-    parser.add_argument('-o', '--output', help='bag directory to create (sets --output-dir '
-                                               'and --name); it must not exist')
-    parser.add_argument('--output-dir', help='directory to create the bag in (default: .)')
-    parser.add_argument('--name', help='bag name (default: flapper_YYYYmmdd_HHMMSS)')
-    parser.add_argument('--compression', choices=['none', 'zstd'],
-                        help='MCAP chunk compression (default: none)')
-    parser.add_argument('-b', '--max-bag-size', type=int, metavar='BYTES',
-                        help='split before a file exceeds this size (default: 0, never)')
-    parser.add_argument('-d', '--max-bag-duration', type=float, metavar='SECONDS',
-                        help='split after this long per file (default: 0, never)')
-    parser.add_argument('--snapshot-node', metavar='NODE',
-                        help=f'node whose parameters to store (default: '
-                             f'{DEFAULT_SNAPSHOT_NODE}; "" for none)')
-    parser.add_argument('--queue-depth', type=int, metavar='N',
-                        help=f'subscription depth per topic (default: {DEFAULT_QUEUE_DEPTH})')
-    parser.add_argument('--chunk-interval', type=float, metavar='SECONDS',
-                        help='write a chunk out once its oldest message waited this long '
-                             f'(default: {CHUNK_INTERVAL:g}; 0: by size only)')
-    options = parser.parse_args(argv)
-    if not options.topics:
-        options.topics = None
-    if options.compression == 'none':
-        options.compression = ''
-    if options.output:
-        output = options.output.rstrip('/') or '/'
-        if output == '/' or Path(output).name in ('.', '..'):
-            sys.stderr.write(f'recorder: error: -o {options.output}: -o names the bag '
-                             'directory to create, not an existing directory to record into\n')
-            raise SystemExit(2)
-        options.output_dir, _, options.name = output.rpartition('/')
-        options.output_dir = options.output_dir or ('/' if output.startswith('/') else '.')
-    return options
 
 
 def main(argv: list[str] | None = None) -> int:
