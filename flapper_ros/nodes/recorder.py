@@ -63,13 +63,15 @@ from typing import Any, Callable
 from diagnostic_msgs.msg import DiagnosticStatus
 from flapper_ros.bag import BagError, BagWriter, TopicInfo
 from flapper_ros.bag.definitions import type_hash
+from flapper_ros.nodes.dds_profile import use_reader_profile
 from flapper_ros.nodes.flow_control import progress_message, PROGRESS_QOS, PROGRESS_TOPIC
 from flapper_ros.nodes.parameter_snapshot import ParameterSnapshot
 from flapper_ros.nodes.rclpy_internals import take_raw
 from flapper_ros.nodes.recorder_options import (check_bag_path, check_bytes, check_node,
                                                 check_queue_depth, check_seconds,
-                                                check_topics, KNOWN_TYPES, OptionError,
-                                                PARAMETERS, parse_args, Settings)
+                                                check_topics, KNOWN_TYPES, MAX_QUEUE_DEPTH,
+                                                OptionError, PARAMETERS, parse_args,
+                                                Settings)
 from flapper_ros.nodes.signals import ignore_stop_signals
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 from rcl_interfaces.msg import ParameterDescriptor
@@ -531,6 +533,8 @@ def main(argv: list[str] | None = None) -> int:
     options = parse_args(remove_ros_args(ros_argv)[1:])
     # Our own handlers: a signal must stop the loop so the bag is finalized, not shut the
     # context down under a callback that is writing.
+    # Before the node exists: the queues must hold what --queue-depth says (dds_profile).
+    profile = use_reader_profile(MAX_QUEUE_DEPTH)
     rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
     stop_requested: list[int] = []
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -539,6 +543,9 @@ def main(argv: list[str] | None = None) -> int:
     code = 0
     try:
         node = Recorder(options)
+        if profile is not None:
+            # Read when the node's participant was made: no file is left behind.
+            profile.unlink(missing_ok=True)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         node.spin_until_stopped(executor, lambda: stop_requested[0] if stop_requested else None)
@@ -553,6 +560,8 @@ def main(argv: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if profile is not None:
+            profile.unlink(missing_ok=True)
         if node is not None:
             code = max(code, node.close(), 1 if node.failed else 0)
             node.destroy_node()
