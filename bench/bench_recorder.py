@@ -40,6 +40,9 @@ measured process's CPU from /proc over the publishing window [cores].
 4. The same messages (those of the 1 kHz bag) written straight through ``mcap.writer.Writer``
    in one process, the limit of this stack, and through the bag writer the recorder uses
    (``BagWriter.write`` one by one and ``write_many`` per batch of 100).
+5. Summary: what ``flapper record`` sustained unpaced, nothing lost, against the bare
+   Writer's rate of case 4 (the limit of this stack), per second of wall time and per
+   second of the recorder's CPU (what the load leaves it aside), with the load average.
 
 The machine may be shared: each ratio is to the baseline measured right before it.
 """
@@ -276,8 +279,12 @@ PAUSE = textwrap.dedent("""
     """)
 
 
-def unpaced(rate: float, seconds: float, env, work: Path) -> Path:
-    """Record the unpaced sim at ``rate`` Hz for ``seconds`` of wall time; return the bag."""
+def unpaced(rate: float, seconds: float, env, work: Path) -> tuple[Path, float, float]:
+    """
+    Record the unpaced sim at ``rate`` Hz for ``seconds`` of wall time.
+
+    :return: the bag, the messages per second recorded, and per recorder CPU second.
+    """
     from flapper_ros.bag.format import read_metadata_yaml
     from flapper_ros.bag.reader import read_messages
     name = f'unpaced_{int(rate)}'
@@ -332,10 +339,10 @@ def unpaced(rate: float, seconds: float, env, work: Path) -> Path:
     # second are what an idle core would sustain.
     print(f'            recorder {cpu:.2f} core, {rate_in / max(cpu, 1e-9):.0f} msgs per CPU '
           f'second; sim {sim_cpu:.2f} core')
-    return bag
+    return bag, rate_in, rate_in / max(cpu, 1e-9)
 
 
-def stack_limit(bag: Path) -> None:
+def stack_limit(bag: Path) -> float:
     """Write the bag's messages straight through mcap's Writer, and through BagWriter."""
     import io
     from flapper_ros.bag import BagWriter
@@ -376,6 +383,7 @@ def stack_limit(bag: Path) -> None:
         rate = count / (time.perf_counter() - start)
         print(f'   BagWriter.{kind + ":":<11} {rate:9.0f} msgs/s, {rate / bare:.2f}x the '
               'bare Writer')
+    return bare
 
 
 def main() -> int:
@@ -403,12 +411,18 @@ def main() -> int:
         busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
                 for _ in range(args.busy)]
         try:
-            bags = [unpaced(rate, args.unpaced_seconds, env, work) for rate in (100.0, 1000.0)]
+            runs = [unpaced(rate, args.unpaced_seconds, env, work) for rate in (100.0, 1000.0)]
         finally:
             for proc in busy:
                 proc.kill()
                 proc.wait()
-        stack_limit(bags[-1])
+        bare = stack_limit(runs[-1][0])
+        print('5. flapper record against the limit of the stack, nothing lost (load average '
+              f'{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)')
+        for rate, (_, recorded, per_cpu) in zip((100, 1000), runs):
+            print(f'   {rate:4d} Hz: {recorded:6.0f} msgs/s recorded ({recorded / bare:.2f}x '
+                  f'the bare Writer), {per_cpu:6.0f} per recorder CPU second '
+                  f'({per_cpu / bare:.2f}x)')
     finally:
         shutil.rmtree(work, ignore_errors=True)
         lock.close()
