@@ -315,6 +315,10 @@ def unpaced(rate: float, seconds: float, env, work: Path) -> tuple[Path, float, 
     finally:
         sim.send_signal(signal.SIGINT)
         sim.wait(timeout=60)
+        if case.proc.poll() is None:
+            # The run failed (the sim never started publishing, say): leave no recorder.
+            case.proc.kill()
+            case.proc.wait()
     bag = work / name
     metadata = read_metadata_yaml(bag)
     period = round(1e9 / rate)
