@@ -124,7 +124,6 @@ PENDING_SPLIT = {
     'flapper_ros/bag/repair.py',
     'flapper_ros/bag/writer.py',
     'flapper_ros/core/dynamics.py',  # 637 lines once the kernels moved in (stepper branch)
-    'flapper_ros/nodes/recorder.py',
     'flapper_ros/nodes/sim_node.py',  # the node after the first split of nodes/sim.py
 }
 

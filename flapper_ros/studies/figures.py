@@ -62,8 +62,9 @@ from flapper_ros.studies.figure_data import (
 from flapper_ros.studies.links_numbers import (
     LINKS, links_data, links_k_grid, links_tables, LINKS_TIME_LIMIT, peak_points,
     rigid_chain_thrust)
-from flapper_ros.studies.sweep import grid, process_pool, stop_pool, sweep
+from flapper_ros.studies.sweep import grid, sweep
 from flapper_ros.system.files import make_output_directory
+from flapper_ros.system.pool import process_pool, stop_pool
 
 __all__ = ['curve_optimum', 'FIGURES', 'LINKS', 'links_data', 'LINKS_TIME_LIMIT',
            'make_figures', 'peak_points', 'read_csv', 'ridge', 'rigid_chain_thrust', 'SHAPES']

@@ -33,13 +33,12 @@ granular one-link ``K`` from one tabulated stroke.  A point can be given a limit
 
 from __future__ import annotations
 
-from concurrent.futures import as_completed, Executor, Future, ProcessPoolExecutor
+from concurrent.futures import as_completed, Executor, Future
 import contextlib
 import csv
 from dataclasses import dataclass
 import itertools
 import math
-import multiprocessing
 import operator
 import os
 from pathlib import Path
@@ -56,8 +55,8 @@ from flapper_ros.core.stepper import orbit_violation
 from flapper_ros.core.stroke import stroke_thrust
 from flapper_ros.core.thrust import make_model, mean_thrust, SteadyState
 from flapper_ros.core.waveform import Waveform
-from flapper_ros.system.children import die_with_parent
 from flapper_ros.system.files import check_output, write_output
+from flapper_ros.system.pool import process_pool, stop_pool
 from tqdm import tqdm
 
 METHODS = ('auto', 'core', 'stroke')
@@ -458,16 +457,6 @@ class _Output:
             self.journal.unlink(missing_ok=True)
 
 
-def _start_worker(parent: int | None) -> None:
-    """Prepare a pool worker: it ends with its parent, and leaves Ctrl-C to the parent."""
-    # A terminal's Ctrl-C reaches the whole process group; the parent decides what it means
-    # (stop_pool) and a worker must not print a KeyboardInterrupt traceback meanwhile.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    # A parent killed outright cannot stop its workers; the kernel does it then.
-    die_with_parent(signal.SIGKILL, parent)
-
-
 def _load_kernels(tasks: Sequence[tuple[Callable, tuple[Point, ...]]]) -> None:
     """
     Load the one-link compiled kernels the tasks use here, once, before a pool forks.
@@ -480,37 +469,6 @@ def _load_kernels(tasks: Sequence[tuple[Callable, tuple[Point, ...]]]) -> None:
         stroke_thrust(1.3, [1.0], rtol=1e-2)
     if any(fn is core_task and points[0].links == 1 for fn, points in tasks):
         mean_thrust(Medium.GRANULAR, 1.0, 1.3, rtol=1e-2)
-
-
-def process_pool(workers: int) -> ProcessPoolExecutor:
-    """
-    Return a process pool of ``workers`` processes, started the safest fast way.
-
-    Its workers ignore SIGINT and die with the process that forked them (this one, or the
-    forkserver, which ends with this one); :func:`stop_pool` ends them at once.
-    """
-    # fork is fastest, but forking a process that runs other threads (a progress bar's
-    # monitor, a ROS executor) can deadlock a child; then start workers from a clean server.
-    method = 'fork' if threading.active_count() == 1 and os.name == 'posix' else None
-    if method is None and 'forkserver' in multiprocessing.get_all_start_methods():
-        method = 'forkserver'
-    context = multiprocessing.get_context(method)
-    # Under fork the workers' parent is this process: a worker that finds another parent
-    # was orphaned before it could ask for the parent-death signal.
-    parent = os.getpid() if method == 'fork' else None
-    return ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                               initializer=_start_worker, initargs=(parent,))
-
-
-def stop_pool(pool: ProcessPoolExecutor) -> None:
-    """End a pool's workers now, running tasks and all, and shut it down."""
-    # ProcessPoolExecutor has no public way to end running tasks before Python 3.14
-    # (terminate_workers); its table of worker processes is the one handle on them.
-    workers = getattr(pool, '_processes', None) or {}
-    for process in list(workers.values()):
-        if process.is_alive():
-            process.terminate()
-    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
