@@ -260,8 +260,34 @@ def test_metadata_paths_must_stay_inside_the_bag(bag, tmp_path, path):
         assert status == 1
         assert f"lists the file '{path}', which is not inside the bag directory" in one_error(
             err, prog)
-    status, out, _ = flapper('bag', 'repair', '--check', bag)
-    assert status == 1 and 'not inside the bag directory' in out
+    status, out, err = flapper('bag', 'repair', '--check', bag)
+    # The link beside the bag's file is refused too, before metadata.yaml is looked at.
+    assert status == 1 and 'not inside the bag directory' in out + err
+
+
+@pytest.mark.parametrize('metadata', [True, False])
+def test_a_bag_file_that_links_out_of_the_bag_is_refused(bag, tmp_path, metadata):
+    # A symbolic link named like the bag's own file, to a bag file elsewhere: neither read
+    # nor rebuilt into metadata.yaml, and repair writes nothing through it.
+    outside = tmp_path / 'elsewhere.mcap'
+    shutil.move(file_of(bag), outside)
+    file_of(bag).symlink_to(outside)
+    if not metadata:
+        (bag / 'metadata.yaml').unlink()
+    before = outside.read_bytes()
+    for command, prog in ((['bag', 'info'], 'flapper bag info'),
+                          (['analyze'], 'flapper analyze'),
+                          (['bag', 'repair'], 'flapper bag repair'),
+                          (['bag', 'repair', '--in-place'], 'flapper bag repair')):
+        status, out, err = flapper(*command, bag)
+        assert status == 1, (command, out, err)
+        line = one_error(err, prog)
+        # Without metadata.yaml, bag info says that first.
+        assert 'not inside the bag directory' in line or (
+            command[1:] == ['info'] and 'metadata.yaml does not exist' in line)
+    assert outside.read_bytes() == before
+    assert sorted(p.name for p in bag.iterdir()) == sorted(
+        [file_of(bag).name] + (['metadata.yaml'] if metadata else []))
 
 
 def unfinished(bag: Path) -> bytes:

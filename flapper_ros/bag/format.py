@@ -70,6 +70,8 @@ def storage_files(bag_dir: Path) -> list[Path]:
 
     :param bag_dir: the bag directory.
     :return: the ``NAME_N.mcap`` files, ordered by N; other ``.mcap`` files after them.
+    :raises BagError: for a ``.mcap`` that is a symbolic link leading out of ``bag_dir``: a
+        reader would read, and a repair write, a file that is not the bag's.
     """
     pattern = re.compile(re.escape(bag_dir.name) + r'_(\d+)\.mcap')
 
@@ -77,7 +79,13 @@ def storage_files(bag_dir: Path) -> list[Path]:
         match = pattern.fullmatch(path.name)
         return (int(match.group(1)) if match else NEVER, path.name)
 
-    return sorted((p for p in bag_dir.glob('*.mcap') if p.is_file()), key=order)
+    files = sorted((p for p in bag_dir.glob('*.mcap') if p.is_file()), key=order)
+    base = os.path.realpath(bag_dir)
+    for path in files:
+        if os.path.commonpath([base, os.path.realpath(path)]) != base:
+            raise BagError(f'{path} is a symbolic link to {os.path.realpath(path)}, not '
+                           'inside the bag directory; a bag holds its own files: move it away')
+    return files
 
 
 def qos_profile(*, history: str = 'unknown', depth: int = 0, reliability: str = 'reliable',

@@ -34,6 +34,7 @@ import sys
 from typing import Any
 
 from flapper_ros.core.urdf import DRIVE
+from flapper_ros.nodes.ros_args import own_args, RosArgsError
 from flapper_ros.nodes.signals import shut_down
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 import rclpy
@@ -116,7 +117,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog='drive_sine', description='Stream a sine drive command to the flapper sim '
         '(parameters: --ros-args -p NAME:=VALUE).')
-    parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    try:
+        own = own_args(argv)
+    except RosArgsError as err:
+        sys.stderr.write(f'{parser.prog}: error: {err}\n')
+        return 2
+    parser.parse_args(own[1:])
     rclpy.init(args=argv)
     node = None
     try:

@@ -72,6 +72,7 @@ from flapper_ros.nodes.recorder_options import (check_bag_path, check_bytes, che
                                                 check_topics, KNOWN_TYPES, MAX_QUEUE_DEPTH,
                                                 OptionError, PARAMETERS, parse_args,
                                                 Settings)
+from flapper_ros.nodes.ros_args import own_args, RosArgsError
 from flapper_ros.nodes.signals import ignore_stop_signals
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 from rcl_interfaces.msg import ParameterDescriptor
@@ -79,11 +80,9 @@ import rclpy
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
 
 NODE_NAME = 'flapper_recorder'
 # Topics the simulator latches (transient local, depth 1: state, not a stream): subscribed so
@@ -528,9 +527,16 @@ def _recordable(topic: str) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the recorder until SIGINT or SIGTERM; 0 if the bag holds all it received."""
+    # Started as `flapper record`, the help and the errors say so.
+    prog = 'recorder' if argv is None else 'flapper record'
     argv = sys.argv[1:] if argv is None else list(argv)
     ros_argv = [sys.argv[0] or 'recorder', *argv]
-    options = parse_args(remove_ros_args(ros_argv)[1:])
+    try:
+        own = own_args(ros_argv)
+    except RosArgsError as err:
+        sys.stderr.write(f'{prog}: error: {err}\n')
+        return 2
+    options = parse_args(own[1:], prog)
     # Our own handlers: a signal must stop the loop so the bag is finalized, not shut the
     # context down under a callback that is writing.
     # Before the node exists: the queues must hold what --queue-depth says (dds_profile).
@@ -551,11 +557,11 @@ def main(argv: list[str] | None = None) -> int:
         node.spin_until_stopped(executor, lambda: stop_requested[0] if stop_requested else None)
     except OptionError as err:
         # A usage error: one line, and nothing was created.
-        sys.stderr.write(f'recorder: error: {err}\n')
+        sys.stderr.write(f'{prog}: error: {err}\n')
         code = 2
     except (BagError, ValueError) as err:
         # The bag cannot be created, or an option is out of range: nothing was recorded.
-        get_logger(NODE_NAME).error(str(err))
+        sys.stderr.write(f'{prog}: error: {err}\n')
         code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -169,10 +169,10 @@ def check_bag_path(output_dir: str, name: str) -> Path:
     return Path(output_dir or '.') / name
 
 
-def parse_args(argv: list[str]) -> argparse.Namespace:
+def parse_args(argv: list[str], prog: str = 'recorder') -> argparse.Namespace:
     """Command-line options; those not given stay None, so the ROS parameter applies."""
     parser = argparse.ArgumentParser(
-        prog='recorder', description='Record topics into a rosbag2-compatible MCAP bag.',
+        prog=prog, description='Record topics into a rosbag2-compatible MCAP bag.',
         epilog='Every option is also a ROS parameter (--ros-args -p name:=value).')
     parser.add_argument('topics', nargs='*', default=None,
                         help=f'topics to record, each /topic or /topic:pkg/msg/Type '
@@ -205,7 +205,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     if options.output:
         output = options.output.rstrip('/') or '/'
         if output == '/' or Path(output).name in ('.', '..'):
-            sys.stderr.write(f'recorder: error: -o {options.output}: -o names the bag '
+            sys.stderr.write(f'{prog}: error: -o {options.output}: -o names the bag '
                              'directory to create, not an existing directory to record into\n')
             raise SystemExit(2)
         options.output_dir, _, options.name = output.rpartition('/')

@@ -31,7 +31,9 @@ installed (a topic whose type is not is skipped, with a warning).
 - It prints what it plays (files, topics with type and count, time span) and, at the end,
   one line saying how much it published.
 - Every chunk's CRC is checked as it is read: a corrupt bag stops the replay with exit 1,
-  naming the file and the time span of the bad chunk.
+  naming the file and the time span of the bad chunk.  A bag that cannot be read, before or
+  during the replay, is one line on stderr, ``replay: error: REASON``, as the other bag
+  tools say it; unparsable ``--ros-args`` are one line too, with exit 2.
 - ``--delay S`` waits S wall seconds before the first message; ``--wait-for-subscribers``
   waits until every replayed topic has a matched subscription, so that a recorder started
   before it misses nothing.
@@ -56,6 +58,7 @@ from typing import Any
 from flapper_ros.bag import BagError
 from flapper_ros.bag.reader import bag_files, bag_summary, read_messages
 from flapper_ros.bag.repair import scan_file
+from flapper_ros.nodes.ros_args import own_args, RosArgsError
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.topics import adapted_qos, message_class
 import rclpy
@@ -198,8 +201,8 @@ class ReplayNode(Node):
                 if not self._loop:
                     break
         except BagError as err:
+            # main says it, in the one line every bag tool gives, once the summary is out.
             self.error = str(err)
-            self.get_logger().error(f'replay stopped: {err}')
         except Exception:
             # Publishing fails once a signal has shut the context down: a clean stop.
             if self.context.ok():
@@ -264,9 +267,10 @@ def describe(bag: str | Path, topics: dict[str, Any], clock: str | None) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Replay until the bag is played through, or SIGINT or SIGTERM; ``argv`` excludes argv[0]."""
-    argv = sys.argv if argv is None else ['flapper replay', *argv]
+    prog = 'replay' if argv is None else 'flapper replay'
+    argv = sys.argv if argv is None else [prog, *argv]
     parser = argparse.ArgumentParser(
-        prog='replay', description='Republish the messages of a bag with their original '
+        prog=prog, description='Republish the messages of a bag with their original '
         'timing (no rosbag2 needed).')
     parser.add_argument('bag', help='bag directory or .mcap file')
     parser.add_argument('--rate', type=float, default=1.0,
@@ -280,7 +284,12 @@ def main(argv: list[str] | None = None) -> int:
                         help='wait S seconds before the first message')
     parser.add_argument('--wait-for-subscribers', action='store_true',
                         help='start once every replayed topic has a subscriber')
-    args = parser.parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
+    try:
+        own = own_args(argv)
+    except RosArgsError as err:
+        sys.stderr.write(f'{prog}: error: {err}\n')
+        return 2
+    args = parser.parse_args(own[1:])
     problem = ''
     if not (args.rate > 0.0 and math.isfinite(args.rate)):
         problem = f'--rate must be finite and > 0, got {args.rate!r}'
@@ -301,7 +310,8 @@ def main(argv: list[str] | None = None) -> int:
                               topics=args.topics, delay=args.delay,
                               wait_for_subscribers=args.wait_for_subscribers)
         except BagError as err:
-            rclpy.logging.get_logger(NODE_NAME).fatal(str(err))
+            # A bag that cannot be replayed: one line, as the other bag tools say it (exit 1).
+            sys.stderr.write(f'{prog}: error: {err}\n')
             return 1
         sys.stdout.write(node.plan)
         sys.stdout.flush()
@@ -316,8 +326,10 @@ def main(argv: list[str] | None = None) -> int:
             wall = (time.monotonic() - node.started_wall) if node.started_wall else 0.0
             sys.stdout.write(f'replayed {node.published} messages on '
                              f'{sum(1 for n in node.per_topic.values() if n)} topics in '
-                             f'{wall:.3f} s wall'
-                             + (f'; stopped: {node.error}' if node.error else '') + '\n')
+                             f'{wall:.3f} s wall' + ('; stopped' if node.error else '') + '\n')
+            sys.stdout.flush()
+            if node.error:
+                sys.stderr.write(f'{prog}: error: {node.error}\n')
         shut_down(node)
     return code
 

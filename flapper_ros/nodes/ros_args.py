@@ -24,6 +24,7 @@ returns the arguments that are not ROS's, or raises :class:`RosArgsError` in one
 
 from __future__ import annotations
 
+import ast
 import re
 
 import rclpy
@@ -45,5 +46,13 @@ def own_args(argv: list[str]) -> list[str]:
     try:
         return rclpy.utilities.remove_ros_args(argv)
     except RuntimeError as err:
+        if type(err).__name__ == 'UnknownROSArgsError':
+            # Its text is the Python list of what rcl did not know: name them instead.
+            try:
+                unknown = ' '.join(map(str, ast.literal_eval(str(err))))
+            except (ValueError, SyntaxError, TypeError):
+                unknown = str(err)
+            raise RosArgsError(f'unknown --ros-args: {unknown}') from None
         text = _LOCATIONS.sub('', ' '.join(str(err).split()))
         raise RosArgsError(f'invalid --ros-args: {text}') from None
+
