@@ -299,3 +299,6 @@ def test_replay_stops_at_a_corrupt_chunk_and_names_it(bag, spawn):
     log = replay.log_path.read_text()
     assert 'run_0.mcap: the chunk at byte' in log and 'is corrupt: CRC' in log
     assert 'Traceback' not in log
+    # Said once, as the one-line error every bag tool gives, after the summary line.
+    errors = [line for line in log.splitlines() if 'is corrupt' in line]
+    assert len(errors) == 1 and errors[0].startswith('replay: error: '), log

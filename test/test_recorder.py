@@ -318,6 +318,9 @@ def test_records_the_simulator(spawn, probe, tmp_path):
     (['--queue-depth', '2147483648'], '--queue-depth must be at most 1000000'),
     (['--ros-args', '-p', 'max_bag_size:=abc'], 'parameter max_bag_size must be of type int'),
     (['--ros-args', '-p', 'chunk_interval:=-0.5'], '--chunk-interval must be >= 0 s'),
+    (['--ros-args', '-p', 'x:='], "invalid --ros-args: Failed to parse ROS arguments: "
+                                  "Couldn't parse parameter override rule: '-p x:='"),
+    (['--ros-args', 'garbage'], 'unknown --ros-args: garbage'),
 ])
 def test_bad_options_are_one_line_before_anything_is_created(spawn, tmp_path, args, message):
     out = tmp_path / 'out'

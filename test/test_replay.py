@@ -175,12 +175,15 @@ def test_loop_until_sigterm(bag, spawn, rclpy_context):
 
 
 def test_bad_bag_and_topic(tmp_path, spawn, bag):
+    # One line, as every bag tool says it (not a [FATAL] log line), and exit 1.
     proc = spawn('replay', str(tmp_path / 'nowhere'))
     assert wait_exit(proc) == 1
-    assert 'does not exist' in proc.log_path.read_text()
+    assert proc.log_path.read_text().splitlines() == [
+        f'replay: error: {tmp_path / "nowhere"} does not exist']
     proc = spawn('replay', str(bag), '--topics', '/nothing')
     assert wait_exit(proc) == 1
-    assert 'has no topic /nothing' in proc.log_path.read_text()
+    (line,) = proc.log_path.read_text().splitlines()
+    assert line.startswith('replay: error: ') and 'has no topic /nothing' in line
 
 
 @pytest.mark.parametrize('args, message', [
@@ -189,6 +192,9 @@ def test_bad_bag_and_topic(tmp_path, spawn, bag):
     (['--delay', 'nan'], '--delay must be finite and >= 0 s, got nan'),
     (['--delay', '-1'], '--delay must be finite and >= 0 s, got -1.0'),
     (['--clock', 'inf'], '--clock must be finite and > 0 Hz, got inf'),
+    (['--ros-args', '-p', 'x:='], "invalid --ros-args: Failed to parse ROS arguments: Couldn't "
+                                  "parse parameter override rule: '-p x:='. Error: error not set"),
+    (['--ros-args', 'garbage'], 'unknown --ros-args: garbage'),
 ])
 def test_bad_options_are_one_line_with_status_2(spawn, bag, args, message):
     proc = spawn('replay', str(bag), *args)
