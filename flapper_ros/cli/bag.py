@@ -39,8 +39,12 @@ from flapper_ros.bag.repair import (keep_original, McapScan, metadata_from_scans
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='flapper bag', description=__doc__.strip().split(
-        '\n')[0].strip('`'))
+    parser = argparse.ArgumentParser(
+        prog='flapper bag', description='Inspect a bag (info: what ros2 bag info shows, and '
+        'every chunk checked) or repair one after a crash (finish its files, rebuild '
+        'metadata.yaml).',
+        epilog='exit status: 0 a sound bag (or repaired), 1 a bag that cannot be read or '
+        'needs a repair (the reason in one line), 2 a usage error.')
     commands = parser.add_subparsers(dest='command', required=True)
     info = commands.add_parser('info', help='show files, duration and counts per topic; '
                                             'check the chunk CRCs')

@@ -121,7 +121,8 @@ def _run(args: argparse.Namespace) -> int:
     if stream is not None:
         write_output(stream, _csv(rows))
     ok = [r for r in rows if r['status'] == 'ok']
-    summary = f'{len(rows)} points in {seconds:.2f} s, {len(rows) - len(ok)} failed'
+    summary = (f'{len(rows)} point{"" if len(rows) == 1 else "s"} in {seconds:.2f} s, '
+               f'{len(rows) - len(ok)} failed')
     if ok:
         best = max(ok, key=lambda r: r['mean_thrust'])
         chain = f", {best['links']} links" if best['links'] != 1 else ''

@@ -113,9 +113,10 @@ class DriveSine(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the controller until SIGINT or SIGTERM; exit code 0."""
-    argv = sys.argv if argv is None else ['flapper drive-sine', *argv]
+    prog = 'drive_sine' if argv is None else 'flapper drive-sine'
+    argv = sys.argv if argv is None else [prog, *argv]
     parser = argparse.ArgumentParser(
-        prog='drive_sine', description='Stream a sine drive command to the flapper sim '
+        prog=prog, description='Stream a sine drive command to the flapper sim '
         '(parameters: --ros-args -p NAME:=VALUE).')
     try:
         own = own_args(argv)

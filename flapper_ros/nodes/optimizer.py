@@ -79,6 +79,7 @@ import math
 import signal
 import statistics
 import sys
+import textwrap
 import time
 from types import FrameType
 from typing import Any, Callable
@@ -417,12 +418,29 @@ class OptimizerNode(Node):
                        'periods': self._periods, 'error': reason}
 
 
+def parameters_help() -> str:
+    """Describe the node's parameters for ``--help``: name, default, range and meaning."""
+    lines = ['parameters (--ros-args -p NAME:=VALUE; read-only while it runs):']
+    for name, (default, text, bounds) in PARAMETERS.items():
+        value = f'{default:g}' if isinstance(default, float) else str(default)
+        limits = f', in [{bounds[0]:g}, {bounds[1]:g}]' if bounds is not None else ''
+        lines.append(f'  {name} (default {value}{limits})')
+        lines += textwrap.wrap(text, 76, initial_indent=' ' * 6, subsequent_indent=' ' * 6)
+    lines.append('exit status: 0 converged, 1 failed (budget, timeout; with --once the JSON '
+                 'says why),')
+    lines.append('2 usage error, 130/143 interrupted by SIGINT/SIGTERM with --once.')
+    return '\n'.join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the node until SIGINT or SIGTERM (or the result, with ``--once``)."""
-    argv = sys.argv if argv is None else ['flapper optimize', *argv]
+    prog = 'optimizer' if argv is None else 'flapper optimize'
+    argv = sys.argv if argv is None else [prog, *argv]
     parser = argparse.ArgumentParser(
-        prog='optimizer', description='Tune a double parameter of a node to maximise the '
-        'thrust it publishes (parameters: --ros-args -p NAME:=VALUE).')
+        prog=prog, description=textwrap.fill(
+            'Tune a double parameter of a node to maximise the thrust it publishes, through '
+            "the node's parameter services and its mean-thrust topic.", 79),
+        epilog=parameters_help(), formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--once', action='store_true',
                         help='exit after the result, printing it as JSON')
     try:
@@ -450,7 +468,7 @@ def main(argv: list[str] | None = None) -> int:
             # rclpy's name errors span three lines (the name, a caret under the fault).
             reason = ' '.join(line.strip() for line in str(err).splitlines()
                               if line.strip().strip('^'))
-            sys.stderr.write(f'optimizer: error: {reason}\n')
+            sys.stderr.write(f'{prog}: error: {reason}\n')
             return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)

@@ -63,9 +63,10 @@ def _seconds(text: str) -> float:
 
 
 def _run(argv: list[str] | None) -> int:
-    argv = sys.argv if argv is None else ['flapper sim', *argv]
+    prog = 'sim' if argv is None else 'flapper sim'
+    argv = sys.argv if argv is None else [prog, *argv]
     parser = argparse.ArgumentParser(
-        prog='sim', description='Flexible flapper simulator node (parameters: --ros-args -p '
+        prog=prog, description='Flexible flapper simulator node (parameters: --ros-args -p '
         'NAME:=VALUE or --params-file FILE).')
     parser.add_argument('--paused', action='store_true', help='start paused')
     parser.add_argument('--wait-for', nargs='+', action='extend', default=[],
@@ -106,7 +107,7 @@ def _run(argv: list[str] | None) -> int:
                            wait_timeout=args.wait_timeout, wait_for_node=args.wait_for_node,
                            orbit_time_limit=args.orbit_time_limit)
         except StartHoldError as err:
-            sys.stderr.write(f'sim: error: {err}\n')
+            sys.stderr.write(f'{prog}: error: {err}\n')
             return 2
         except (ValueError, ParameterException) as err:
             rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid parameters: {err}')
