@@ -238,7 +238,8 @@ def test_the_hold_gives_up_naming_what_it_waited_for(spawn, probe):
 @pytest.mark.parametrize('args, message', [
     (['--wait-for', '/nowhere'], 'flapper_sim does not publish /nowhere; it publishes /clock'),
     (['--wait-for', '/joint_states:0'], 'TOPIC:COUNT (COUNT an integer >= 1)'),
-    (['--wait-timeout', '-1'], '--wait-timeout must be >= 0 s'),
+    (['--wait-timeout', '-1'], '--wait-timeout must be finite and >= 0 s'),
+    (['--wait-timeout', 'inf'], '--wait-timeout must be finite and >= 0 s (0: for ever), got inf'),
 ])
 def test_a_bad_wait_for_is_a_usage_error(spawn, args, message):
     sim = spawn('sim', *args)

@@ -93,8 +93,9 @@ def _run(argv: list[str] | None) -> int:
     args = parser.parse_args(own[1:])
     try:
         wait_for = parse_wait_for(args.wait_for)
-        if not args.wait_timeout >= 0.0:
-            raise StartHoldError(f'--wait-timeout must be >= 0 s, got {args.wait_timeout!r}')
+        if not (args.wait_timeout >= 0.0 and math.isfinite(args.wait_timeout)):
+            raise StartHoldError(f'--wait-timeout must be finite and >= 0 s (0: for ever), '
+                                 f'got {args.wait_timeout!r}')
         if args.wait_for_node and not wait_for:
             raise StartHoldError('--wait-for-node needs --wait-for: the topics to wait on')
     except StartHoldError as err:
