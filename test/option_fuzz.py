@@ -129,10 +129,11 @@ COMMANDS = (
         number('--kg', ['1.3', '2.6'], ['0', '-1']),
     ), 'flapper demo'),
     Command('flapper', ('thrust',), (
-        number('-b', ['1', '0.5'], ['0', '-1']),
+        # b = 0 is no motion, F = 0: an answer; an rtol of 2 is loose but taken.
+        number('-b', ['1', '0.5'], ['-1']),
         number('-K', ['1.3', '0.1'], ['0', '-1']),
         integer('--links', ['1', '2'], ['0', '-1', '201']),
-        number('--rtol', ['1e-6', '1e-3'], ['0', '-1', '2']),
+        number('--rtol', ['1e-6', '1e-3'], ['0', '-1']),
         number('--time-limit', ['60', '5'], ['0', '-1']),
     ), 'flapper thrust'),
     Command('flapper', ('sweep', '--no-progress'), (
