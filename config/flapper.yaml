@@ -1,10 +1,14 @@
 # Parameters of the `sim` node (node flapper_sim), one line for each row of the table in
-# flapper_ros/parameters.py, at its default: the flapper at the paper's optimum b = 1,
+# flapper_ros/core/parameters.py, at its default: the flapper at the paper's optimum b = 1,
 # K_g = 1.3 in the loosely packed granular medium (C_S/C_F = 1.82, gamma0 = 13.8 deg).
 # C_S and C_F are illustrative magnitudes: only their ratio changes the dimensionless dynamics.
 #
 #   ros2 run flapper_ros sim --ros-args --params-file \
 #     $(ros2 pkg prefix flapper_ros)/share/flapper_ros/config/flapper.yaml
+#
+# or, after the README's pip install, from the repository's root:
+#
+#   .venv/bin/flapper sim --ros-args --params-file config/flapper.yaml
 #
 # Floats keep their decimal point: a parameter's type is fixed when it is declared.
 /**:
