@@ -51,7 +51,7 @@ class Option:
 
     @property
     def key(self) -> str:
-        """What it sets: ``--max-bag-size`` and ``-p max_bag_size`` set the same."""
+        """Return what it sets: ``--max-bag-size`` and ``-p max_bag_size`` set the same."""
         return self.name.lstrip('-').replace('-', '_')
 
     def args(self, value: str) -> list[str]:
@@ -59,13 +59,13 @@ class Option:
 
 
 def number(name: str, valid: list[str], out: list[str], ros: bool = False) -> Option:
-    """A float option: ``out`` are numbers outside its range."""
+    """Return a float option; ``out`` are numbers outside its range."""
     return Option(name, tuple(valid), tuple(out + (_NOT_ROS_NUMBERS if ros else _NOT_NUMBERS)),
                   ros)
 
 
 def integer(name: str, valid: list[str], out: list[str], ros: bool = False) -> Option:
-    """An integer option: ``out`` are integers outside its range."""
+    """Return an integer option; ``out`` are integers outside its range."""
     return Option(name, tuple(valid),
                   tuple(out + (_NOT_ROS_INTEGERS if ros else _NOT_INTEGERS)), ros)
 
@@ -156,7 +156,7 @@ class Case:
 
     @property
     def statuses(self) -> tuple[int, ...]:
-        """The documented exit statuses: 2, or the node's status for a -p value (and 2)."""
+        """Return the documented exit statuses: 2, or the node's for a -p value (and 2)."""
         return (2, self.command.ros_status) if self.bad.startswith('-p ') else (2,)
 
 

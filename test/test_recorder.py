@@ -318,7 +318,7 @@ def test_records_the_simulator(spawn, probe, tmp_path):
     (['--queue-depth', '2147483648'], '--queue-depth must be at most 1000000'),
     (['--ros-args', '-p', 'max_bag_size:=abc'], 'parameter max_bag_size must be of type int'),
     (['--ros-args', '-p', 'chunk_interval:=-0.5'], '--chunk-interval must be >= 0 s'),
-    (['--ros-args', '-p', 'x:='], "invalid --ros-args: Failed to parse ROS arguments: "
+    (['--ros-args', '-p', 'x:='], 'invalid --ros-args: Failed to parse ROS arguments: '
                                   "Couldn't parse parameter override rule: '-p x:='"),
     (['--ros-args', 'garbage'], 'unknown --ros-args: garbage'),
 ])

@@ -55,4 +55,3 @@ def own_args(argv: list[str]) -> list[str]:
             raise RosArgsError(f'unknown --ros-args: {unknown}') from None
         text = _LOCATIONS.sub('', ' '.join(str(err).split()))
         raise RosArgsError(f'invalid --ros-args: {text}') from None
-
