@@ -86,7 +86,8 @@ def _run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run ``flapper compile``; return the exit status."""
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.strip().splitlines()[0].replace('``', ''))
+    summary = __doc__.strip().splitlines()[0].replace('``', '')  # plain text, no reST
+    parser = argparse.ArgumentParser(prog=PROG, description=summary)
     parser.add_argument('-q', '--quiet', action='store_true', help='print nothing')
     args = parser.parse_args(argv)
     return run_command(PROG, lambda: _run(args))
