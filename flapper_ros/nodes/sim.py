@@ -63,9 +63,10 @@ def _seconds(text: str) -> float:
 
 
 def _run(argv: list[str] | None) -> int:
-    argv = sys.argv if argv is None else ['flapper sim', *argv]
+    prog = 'sim' if argv is None else 'flapper sim'
+    argv = sys.argv if argv is None else [prog, *argv]
     parser = argparse.ArgumentParser(
-        prog='sim', description='Flexible flapper simulator node (parameters: --ros-args -p '
+        prog=prog, description='Flexible flapper simulator node (parameters: --ros-args -p '
         'NAME:=VALUE or --params-file FILE).')
     parser.add_argument('--paused', action='store_true', help='start paused')
     parser.add_argument('--wait-for', nargs='+', action='extend', default=[],
@@ -92,8 +93,9 @@ def _run(argv: list[str] | None) -> int:
     args = parser.parse_args(own[1:])
     try:
         wait_for = parse_wait_for(args.wait_for)
-        if not args.wait_timeout >= 0.0:
-            raise StartHoldError(f'--wait-timeout must be >= 0 s, got {args.wait_timeout!r}')
+        if not (args.wait_timeout >= 0.0 and math.isfinite(args.wait_timeout)):
+            raise StartHoldError(f'--wait-timeout must be finite and >= 0 s (0: for ever), '
+                                 f'got {args.wait_timeout!r}')
         if args.wait_for_node and not wait_for:
             raise StartHoldError('--wait-for-node needs --wait-for: the topics to wait on')
     except StartHoldError as err:
@@ -106,7 +108,7 @@ def _run(argv: list[str] | None) -> int:
                            wait_timeout=args.wait_timeout, wait_for_node=args.wait_for_node,
                            orbit_time_limit=args.orbit_time_limit)
         except StartHoldError as err:
-            sys.stderr.write(f'sim: error: {err}\n')
+            sys.stderr.write(f'{prog}: error: {err}\n')
             return 2
         except (ValueError, ParameterException) as err:
             rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid parameters: {err}')
