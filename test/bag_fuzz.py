@@ -56,7 +56,8 @@ from typing import Any, Callable
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from flapper_ros.analysis.periods import AnalysisError, analyze  # noqa: E402
+from flapper_ros.analysis.errors import AnalysisError  # noqa: E402
+from flapper_ros.analysis.periods import analyze  # noqa: E402
 from flapper_ros.bag import BagWriter, TopicInfo  # noqa: E402
 from flapper_ros.cli.bag import main as bag_main  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402

@@ -19,7 +19,9 @@ from __future__ import annotations
 import math
 import statistics
 
-from flapper_ros.analysis.periods import AnalysisError, analyze, settling_periods
+from flapper_ros.analysis.errors import AnalysisError
+from flapper_ros.analysis.periods import analyze
+from flapper_ros.analysis.segmentation import settling_periods
 from flapper_ros.core import chain
 from flapper_ros.core.parameters import FlapperConfig, PARAMETERS
 from flapper_ros.core.thrust import steady_mean_thrust

@@ -29,7 +29,8 @@ import struct
 import time
 
 from bag_readers import readers_agree
-from flapper_ros.analysis.periods import AnalysisError, analyze
+from flapper_ros.analysis.errors import AnalysisError
+from flapper_ros.analysis.periods import analyze
 from flapper_ros.bag import BagWriter, TopicInfo
 from flapper_ros.bag.format import PARAMETERS_RECORD
 from flapper_ros.bag.reader import _message_index, BadChunk, read_messages

@@ -28,7 +28,8 @@ import io
 import math
 
 from flapper_ros.analysis.convergence import convergence, MARGIN
-from flapper_ros.analysis.periods import analyze, DETAIL_PERIODS
+from flapper_ros.analysis.period_detector import DETAIL_PERIODS
+from flapper_ros.analysis.periods import analyze
 from flapper_ros.analysis.report import (convergence_figure, CUT_FACTOR, html_report,
                                          index_ranges, label_groups, segment_figure)
 from flapper_ros.cli.analyze import main

@@ -38,7 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
-from flapper_ros.analysis.periods import Analysis, Segment
+from flapper_ros.analysis.results import Analysis, Segment
 from flapper_ros.core.errors import FlapperError
 from flapper_ros.core.parameters import FlapperConfig, K_MAX
 from flapper_ros.core.thrust import steady_mean_thrust

@@ -34,7 +34,7 @@ import io
 import math
 
 from flapper_ros.analysis.convergence import Convergence, convergence
-from flapper_ros.analysis.periods import Analysis, Segment
+from flapper_ros.analysis.results import Analysis, Segment
 from matplotlib.figure import Figure
 from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullFormatter
 import numpy as np

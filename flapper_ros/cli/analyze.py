@@ -46,9 +46,10 @@ import sys
 import tempfile
 import time
 
-from flapper_ros.analysis.periods import (Analysis, AnalysisError, analyze, bag_topics,
-                                          find_topics, JOINT, MIN_PERIODS, NODE,
-                                          PERIOD_SOURCES, SETTLE_TOL)
+from flapper_ros.analysis.errors import AnalysisError
+from flapper_ros.analysis.periods import analyze, SETTLE_TOL
+from flapper_ros.analysis.results import Analysis, MIN_PERIODS
+from flapper_ros.analysis.topics import bag_topics, find_topics, JOINT, NODE, PERIOD_SOURCES
 from flapper_ros.cli.exits import run_command
 from flapper_ros.system.children import start_child
 from flapper_ros.system.files import (check_output, make_output_directory, STDOUT,
