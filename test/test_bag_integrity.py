@@ -34,7 +34,8 @@ from flapper_ros.analysis.periods import analyze
 from flapper_ros.bag import BagWriter, TopicInfo
 from flapper_ros.bag.format import PARAMETERS_RECORD
 from flapper_ros.bag.reader import _message_index, BadChunk, read_messages
-from flapper_ros.bag.repair import repair_bag, scan_file
+from flapper_ros.bag.repair import repair_bag
+from flapper_ros.bag.scan import scan_file
 from flapper_ros.cli.analyze import main as analyze_main
 from flapper_ros.cli.bag import main as bag_main
 from mcap.reader import make_reader

@@ -34,7 +34,8 @@ from flapper_ros.bag.definitions import message_definition
 from flapper_ros.bag.format import (dump_qos_profiles, load_qos_profiles, qos_profile,
                                     read_metadata_yaml)
 from flapper_ros.bag.reader import read_messages
-from flapper_ros.bag.repair import repair_bag, scan_file
+from flapper_ros.bag.repair import repair_bag
+from flapper_ros.bag.scan import scan_file
 from flapper_ros.cli.bag import main as bag_main
 from mcap.reader import make_reader
 import numpy as np

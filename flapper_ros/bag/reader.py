@@ -39,7 +39,8 @@ from flapper_ros.bag.format import (BagError, load_qos_profiles, METADATA_FILE,
                                     PARAMETERS_RECORD, read_metadata_yaml, storage_files)
 from flapper_ros.bag.integrity import index_damage, inside, load_yaml, open_regular
 from flapper_ros.bag.integrity import summary_damage
-from flapper_ros.bag.repair import McapScan, scan_file
+from flapper_ros.bag.scan import scan_file
+from flapper_ros.bag.summary import McapScan
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import ChunkIndex, Schema

@@ -37,7 +37,9 @@ from flapper_ros.bag.format import (BagError, BagMetadata, FileInfo, MESSAGE_ENC
                                     ROSBAG2_RECORD, ROSBAG2_RECORD_KEY, storage_file_name,
                                     TopicInfo, write_metadata_yaml)
 from flapper_ros.bag.mcap_writer import ChunkWriter
-from flapper_ros.bag.repair import repair_file, scan_file
+from flapper_ros.bag.repair import repair_file
+from flapper_ros.bag.scan import scan_file
+from flapper_ros.bag.size_budget import MESSAGE_OVERHEAD, RECORD_OVERHEAD, SizeBudget
 from mcap.records import Metadata
 from mcap.writer import CompressionType, LIBRARY_IDENTIFIER
 
@@ -49,23 +51,6 @@ CHUNK_INTERVAL = 1.0
 COMPRESSIONS = {'': CompressionType.NONE, 'none': CompressionType.NONE,
                 'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4}
 LIBRARY = f'{LIBRARY_IDENTIFIER} (flapper_ros)'
-# A Message record is 31 bytes plus its payload, and its MessageIndex entry 16: used to
-# estimate what the open chunk will take on disk.
-_MESSAGE_OVERHEAD = 31 + 16
-# A Schema or Channel record's opcode, lengths and ids, at most.
-_RECORD_OVERHEAD = 32
-# A chunk's ChunkIndex record in the summary: its fixed fields (zstd or lz4 named), then an
-# entry per channel of the file, at most.
-_CHUNK_INDEX_SIZE = 90
-_CHANNEL_ENTRY_SIZE = 10
-# How far a chunk's compression may be worse than the last one's, as the open chunk nears
-# max_bag_size: beyond the room left, the chunk is written out to measure it.
-_RATIO_MARGIN = 1.25
-# The summary's fixed part, roughly: statistics, offsets, footer, the metadata's indexes.
-_TAIL_SIZE = 2048
-# What the rosbag2 record written on close may gain over the one measured before it (the
-# counts' digits, this file's entry).
-_RECORD_GROWTH = 512
 # A chunk is written this fraction of chunk_interval early (1/20: 50 ms of 1 s), as the
 # check that finds it due runs only with the next message or timer.
 _INTERVAL_MARGIN = 20
@@ -124,14 +109,8 @@ class BagWriter:
         self._writer: ChunkWriter | None = None
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
-        self._flushed_size = 0
-        self._pending = 0
-        # Bytes on disk per byte of message records, from the last chunk written.
-        self._ratio = 1.0
-        # What close() will add: the summary repeats schemas and channels, plus the final
-        # rosbag2 record and the indexes.
-        self._tail_size = 0
-        self._record_size = 0
+        # What the open file will take on disk, against max_bag_size.
+        self._budget = SizeBudget(self._max_size)
         # Metadata records whose write failed: written with the repair, if there is room.
         self._unwritten_metadata: list[Metadata] = []
         self._error: OSError | None = None
@@ -229,7 +208,7 @@ class BagWriter:
         self._counts[topic.name] = 0
         self._guard(self._register, topic)
         if self._files:
-            self._record_size = self._closing_record_size()
+            self._budget.closing_record(self._rosbag2_record())
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """Add an MCAP Metadata record; every later split file repeats it."""
@@ -242,7 +221,7 @@ class BagWriter:
         except BagError:
             self._unwritten_metadata.append(Metadata(name=name, metadata=dict(data)))
             raise
-        self._flushed_size = self._file.tell()
+        self._budget.flushed = self._file.tell()
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int = 0, *,
               arrived: int | None = None) -> None:
@@ -277,7 +256,7 @@ class BagWriter:
             raise self._write_failed(before, err) from err
         if stream.tell() != before:
             self._chunk_opened = None  # the chunk went out, full
-        self._pending += _MESSAGE_OVERHEAD + len(data)
+        self._budget.pending += MESSAGE_OVERHEAD + len(data)
         self._files[-1].add(log_time)
         self._counts[topic] += 1
         if self._chunk_interval_ns:
@@ -316,7 +295,7 @@ class BagWriter:
         if stream.tell() != before:
             self._chunk_opened = None  # a chunk went out, full
         count = len(messages)
-        self._pending += _MESSAGE_OVERHEAD * count + size
+        self._budget.pending += MESSAGE_OVERHEAD * count + size
         info = self._files[-1]
         info.add(first)
         for log_time in {earliest, latest} - {first}:
@@ -452,37 +431,24 @@ class BagWriter:
             if max(end, log_time) - min(current.starting_time, log_time) > self._max_duration_ns:
                 return True
         if self._max_size:
+            budget = self._budget
             room = self._room()
-            if self._pending and (self._pending + size) * self._ratio * _RATIO_MARGIN > room:
+            if budget.chunk_uncertain(size, room):
                 # Near the bound the open chunk's compressed size, a guess from the last
                 # chunk's, may be off by more than the room left: write it out, measured, and
                 # go on in a new chunk (each smaller, as the room shrinks).
                 self._write_chunk()
                 room = self._room()
-            return (self._pending + _MESSAGE_OVERHEAD + size) * self._ratio > room
+            return budget.overflows(size, room)
         return False
 
     def _room(self) -> int:
-        """
-        Return the bytes the open chunk may still take on disk before the file is full.
-
-        After a chunk went out, learn its compression ratio first.
-        """
+        """Return the bytes the open chunk may still take on disk before the file is full."""
+        budget = self._budget
         on_disk = self._file.tell()
-        if on_disk != self._flushed_size:
-            # Count as pending only what came after the chunk; the summary gains its index.
-            if self._pending:
-                self._ratio = (on_disk - self._flushed_size) / self._pending
-            self._flushed_size, self._pending = on_disk, 0
-            self._tail_size += _CHUNK_INDEX_SIZE + _CHANNEL_ENTRY_SIZE * len(self._channels)
-            self._record_size = self._closing_record_size()
-        return self._max_size - on_disk - self._tail_size - self._record_size
-
-    def _closing_record_size(self) -> int:
-        """Return about what the rosbag2 record written on close will take, at most."""
-        text = self._rosbag2_record()[ROSBAG2_RECORD_KEY]
-        return (_RECORD_OVERHEAD + len(ROSBAG2_RECORD) + len(ROSBAG2_RECORD_KEY) + len(text)
-                + _RECORD_GROWTH)
+        if budget.chunk_went_out(on_disk, len(self._channels)):
+            budget.closing_record(self._rosbag2_record())
+        return budget.room(on_disk)
 
     def _open_file(self) -> None:
         self._files.append(FileInfo(path=storage_file_name(self.path.name, len(self._files))))
@@ -493,7 +459,7 @@ class BagWriter:
         self._channels.clear()
         self._schemas.clear()
         self._unwritten_metadata = []
-        self._tail_size = _TAIL_SIZE
+        self._budget.open_file()
         self._mcap.start(profile=PROFILE, library=LIBRARY)
         # rosbag2 writes its metadata when a file opens and again when it closes (section 6).
         self._mcap.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
@@ -501,19 +467,17 @@ class BagWriter:
             self._mcap.add_metadata(name, data)
         # Only chunks go to disk from here until close, which is what _should_split measures;
         # the schemas and channels go into the first one.
-        self._flushed_size, self._pending = self._file.tell(), 0
+        self._budget.start_chunks(self._file.tell())
         for topic in self._topics.values():
             self._register(topic)
-        self._record_size = self._closing_record_size()
+        self._budget.closing_record(self._rosbag2_record())
 
     def _close_file(self) -> None:
         self._mcap.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
         before = self._file.tell()
         self._mcap.finish()
-        if self._pending:
-            # The last chunk and the summary, per byte of messages: a cautious ratio for the
-            # next file, which may never fill a chunk before it is split again.
-            self._ratio = (self._file.tell() - before) / self._pending
+        # The last chunk and the summary, per byte of messages: the next file's ratio.
+        self._budget.file_closed(self._file.tell() - before)
         self._file.close()
 
     def _split(self) -> None:
@@ -533,14 +497,11 @@ class BagWriter:
             schema = self._mcap.register_schema(topic.msgtype, encoding, text.encode())
             self._schemas[topic.msgtype] = schema
             # Once in the open chunk, once in the summary.
-            size = _RECORD_OVERHEAD + len(text) + len(topic.msgtype) + len(encoding)
-            self._pending += size
-            self._tail_size += size
+            self._budget.add_record(
+                RECORD_OVERHEAD + len(text) + len(topic.msgtype) + len(encoding))
         metadata = topic.channel_metadata()
-        size = (_RECORD_OVERHEAD + len(topic.name) + len(MESSAGE_ENCODING)
-                + sum(8 + len(k) + len(v) for k, v in metadata.items()))
-        self._pending += size
-        self._tail_size += size
+        self._budget.add_record(RECORD_OVERHEAD + len(topic.name) + len(MESSAGE_ENCODING)
+                                + sum(8 + len(k) + len(v) for k, v in metadata.items()))
         self._channels[topic.name] = self._mcap.register_channel(
             topic.name, MESSAGE_ENCODING, schema, metadata)
 

@@ -34,8 +34,9 @@ import sys
 from flapper_ros.bag.format import (BagError, METADATA_FILE, NEVER, read_metadata_yaml,
                                     storage_files, STORAGE_ID)
 from flapper_ros.bag.reader import (BadChunk, bag_files, read_messages, unfinished_reason)
-from flapper_ros.bag.repair import (keep_original, McapScan, metadata_from_scans, repair_bag,
-                                    repair_file, scan_file)
+from flapper_ros.bag.repair import keep_original, repair_bag, repair_file
+from flapper_ros.bag.scan import scan_file
+from flapper_ros.bag.summary import McapScan, metadata_from_scans
 
 
 def main(argv: list[str] | None = None) -> int:

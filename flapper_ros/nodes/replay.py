@@ -55,7 +55,7 @@ from typing import Any
 
 from flapper_ros.bag import BagError
 from flapper_ros.bag.reader import bag_files, bag_summary, read_messages
-from flapper_ros.bag.repair import scan_file
+from flapper_ros.bag.scan import scan_file
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.topics import adapted_qos, message_class
 import rclpy
