@@ -17,7 +17,7 @@
 from __future__ import annotations
 
 from flapper_ros.analysis.results import Segment
-from flapper_ros.core.errors import FlapperError
+from flapper_ros.core.errors import ConfigurationError, FlapperError
 from flapper_ros.core.parameters import (BY_NAME, CHAIN_FIELDS, CONFIG_FIELDS, FlapperConfig,
                                          rod_config)
 from flapper_ros.core.thrust import steady_mean_thrust
@@ -69,7 +69,8 @@ def model_check(segment: Segment) -> None:
         links, profile = chain['links'], chain['stiffness_profile']
         config = FlapperConfig(**values)
         if profile and len(profile) != links:
-            raise ValueError(f'stiffness_profile has {len(profile)} values for {links} links')
+            raise ConfigurationError(
+                f'stiffness_profile has {len(profile)} values for {links} links')
         if links == 1:
             config = rod_config(config, profile)
     except (KeyError, ValueError) as err:

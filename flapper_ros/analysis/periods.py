@@ -107,6 +107,7 @@ from flapper_ros.analysis.segmentation import segments_of
 from flapper_ros.analysis.topics import bag_topics, find_topics, JOINT, NODE, PERIOD_SOURCES
 from flapper_ros.bag.format import BagError
 from flapper_ros.bag.reader import BadChunk, parameter_snapshots, read_messages
+from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.parameters import BY_NAME, PARAMETERS
 from mcap.exceptions import McapError
 
@@ -137,11 +138,12 @@ def analyze(path: str | Path, *, node: str = NODE, joint: str = JOINT,
         needed.
     """
     if periods not in PERIOD_SOURCES:
-        raise ValueError(f'periods must be one of {", ".join(PERIOD_SOURCES)}, got {periods!r}')
+        raise ConfigurationError(
+            f'periods must be one of {", ".join(PERIOD_SOURCES)}, got {periods!r}')
     if not (math.isfinite(settle_tol) and settle_tol > 0.0):
-        raise ValueError(f'settle_tol must be finite and > 0, got {settle_tol!r}')
+        raise ConfigurationError(f'settle_tol must be finite and > 0, got {settle_tol!r}')
     if min_periods < 1:
-        raise ValueError(f'min_periods must be >= 1, got {min_periods!r}')
+        raise ConfigurationError(f'min_periods must be >= 1, got {min_periods!r}')
     node = node.strip('/')
     summary = bag_topics(path)
     topics = find_topics({t: k for t, (k, _) in summary.items()}, node, periods=periods)

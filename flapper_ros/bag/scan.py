@@ -83,7 +83,7 @@ def scan_file(path: Path, *, verify: bool = False) -> McapScan:
     return scan
 
 
-class NoHeader(Exception):
+class NoHeader(BagError):
     """The file ends before its Header record does."""
 
 

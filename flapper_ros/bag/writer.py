@@ -40,6 +40,7 @@ from flapper_ros.bag.mcap_writer import ChunkWriter
 from flapper_ros.bag.repair import repair_file
 from flapper_ros.bag.scan import scan_file
 from flapper_ros.bag.size_budget import MESSAGE_OVERHEAD, RECORD_OVERHEAD, SizeBudget
+from flapper_ros.core.errors import ConfigurationError
 from mcap.records import Metadata
 from mcap.writer import CompressionType, LIBRARY_IDENTIFIER
 
@@ -81,16 +82,16 @@ class BagWriter:
                  chunk_size: int = CHUNK_SIZE, chunk_interval: float = 0.0,
                  custom_data: Mapping[str, str] | None = None) -> None:
         if compression not in COMPRESSIONS:
-            raise ValueError(f'compression must be one of {sorted(COMPRESSIONS)}, '
-                             f'got {compression!r}')
+            raise ConfigurationError(f'compression must be one of {sorted(COMPRESSIONS)}, '
+                                     f'got {compression!r}')
         if max_bag_size < 0:
-            raise ValueError(f'max_bag_size must be >= 0 bytes, got {max_bag_size}')
+            raise ConfigurationError(f'max_bag_size must be >= 0 bytes, got {max_bag_size}')
         if not max_bag_duration >= 0.0:
-            raise ValueError(f'max_bag_duration must be >= 0 s, got {max_bag_duration}')
+            raise ConfigurationError(f'max_bag_duration must be >= 0 s, got {max_bag_duration}')
         if chunk_size <= 0:
-            raise ValueError(f'chunk_size must be > 0 bytes, got {chunk_size}')
+            raise ConfigurationError(f'chunk_size must be > 0 bytes, got {chunk_size}')
         if not chunk_interval >= 0.0:
-            raise ValueError(f'chunk_interval must be >= 0 s, got {chunk_interval}')
+            raise ConfigurationError(f'chunk_interval must be >= 0 s, got {chunk_interval}')
         self.path = Path(path)
         self.custom_data: dict[str, str] = dict(custom_data or {})
         self._compression = COMPRESSIONS[compression]
@@ -202,8 +203,8 @@ class BagWriter:
         if topic.name in self._topics:
             return
         if topic.serialization_format != MESSAGE_ENCODING:
-            raise ValueError(f'topic {topic.name}: serialization_format must be '
-                             f'{MESSAGE_ENCODING!r}, got {topic.serialization_format!r}')
+            raise ConfigurationError(f'topic {topic.name}: serialization_format must be '
+                                     f'{MESSAGE_ENCODING!r}, got {topic.serialization_format!r}')
         self._topics[topic.name] = topic
         self._counts[topic.name] = 0
         self._guard(self._register, topic)

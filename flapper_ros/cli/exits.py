@@ -48,7 +48,7 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 def status_of(err: BaseException) -> int:
     """Return the exit status for an error that ended a command."""
-    # A ValueError (ConfigurationError among them) means a value given was out of its domain.
+    # A ConfigurationError (a ValueError too) means a value given was out of its domain.
     return USAGE if isinstance(err, ValueError) else FAILURE
 
 
@@ -108,8 +108,8 @@ def run_command(prog: str, body: Callable[[], int | None]) -> int:
             raise
         interrupts.done = True
         status = _interrupted(prog, interrupts.received)
-    except (FlapperError, ValueError, OSError, ArithmeticError) as err:
-        # ArithmeticError: valid input the model has no number for (a runtime failure).
+    except (FlapperError, OSError) as err:
+        # Every error of the package is a FlapperError (test_errors.py); OSError: a file.
         interrupts.done = True
         status = fail(prog, err)
     finally:

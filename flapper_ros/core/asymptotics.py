@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from typing import cast
 
+from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, RATIO
 import numpy as np
 from numpy.typing import ArrayLike
@@ -146,7 +147,7 @@ def steady_torque_balance(theta: float, K: float, ratio: float = RATIO,  # noqa:
 def steady_angle(K: float, ratio: float = RATIO, gamma0: float = GAMMA0) -> float:  # noqa: N803
     """Return the stationary angle ``Theta`` of eq. 4.4, unique in ``(0, pi/2)``."""
     if not (math.isfinite(K) and K > 0.0):
-        raise ValueError(f'K must be finite and > 0, got {K!r}')
+        raise ConfigurationError(f'K must be finite and > 0, got {K!r}')
     if steady_torque_balance(math.pi / 2, K, ratio, gamma0) <= 0.0:
         # K so small (below about 1e-16) that the root is pi/2 to rounding: cos(pi/2)
         # rounds to 6e-17, and the sides have one sign on the floats of [0, pi/2].

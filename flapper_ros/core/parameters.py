@@ -33,6 +33,7 @@ import math
 import sys
 from typing import Any
 
+from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, MEDIA, Medium, RATIO
 from flapper_ros.core.waveform import SHAPE_MAX, Waveform, WAVEFORMS
 
@@ -117,36 +118,37 @@ class Parameter:
         if self.kind is list:
             if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)) and (
                     not hasattr(value, 'tolist')):
-                raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
+                raise ConfigurationError(f'{self.name} must be {self.rule()}, got {value!r}')
             items = list(value)
             for k, item in enumerate(items):
                 if isinstance(item, bool) or not isinstance(item, (int, float)):
-                    raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
+                    raise ConfigurationError(f'{self.name} must be {self.rule()}, got {value!r}')
                 if not self._within(float(item)):
-                    raise ValueError(f'{self.name}[{k}] must be {self._bounds()}, got {item!r} '
-                                     f'(in {list(value)!r})')
+                    raise ConfigurationError(
+                        f'{self.name}[{k}] must be {self._bounds()}, got {item!r} '
+                        f'(in {list(value)!r})')
             return tuple(float(item) for item in items)
         if self.kind is str:
             if not isinstance(value, str) or not value or (
                     self.choices and value not in self.choices):
-                raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
+                raise ConfigurationError(f'{self.name} must be {self.rule()}, got {value!r}')
             return value
         if self.kind is bool:
             # No 0/1 for false/true: ROS keeps BOOL and INTEGER apart, and so does the table.
             if not isinstance(value, bool):
-                raise ValueError(f'{self.name} must be {self.rule()}, got {value!r}')
+                raise ConfigurationError(f'{self.name} must be {self.rule()}, got {value!r}')
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(
+            raise ConfigurationError(
                 f'{self.name} must be a number ({self.rule()}), got {type(value).__name__}')
         if self.kind is int:
             if not isinstance(value, int):
-                raise ValueError(
+                raise ConfigurationError(
                     f'{self.name} must be an integer ({self.rule()}), got {value!r}')
         else:
             value = float(value)
         if not self._within(value):
-            raise ValueError(self.range_error(value))
+            raise ConfigurationError(self.range_error(value))
         return value
 
     def _within(self, value: float) -> bool:
@@ -272,7 +274,7 @@ class FlapperConfig:
         for f in fields(self):
             object.__setattr__(self, f.name, BY_NAME[f.name].check(getattr(self, f.name)))
         if self.radius >= self.length:
-            raise ValueError(
+            raise ConfigurationError(
                 f'radius must be < length (a slender rod), got radius={self.radius!r} '
                 f'and length={self.length!r}')
         self._check_model_domain()
@@ -294,22 +296,26 @@ class FlapperConfig:
         for name, value, unit in (('force scale', scale, 'N'),
                                   ('torque scale', scale * self.length, 'N*m')):
             if not (math.isfinite(value) and value >= tiny):
-                raise ValueError(f'the {name} of the {self.medium} model is {value!r} {unit}, '
-                                 f'outside the normal floats: change {uses}')
+                raise ConfigurationError(
+                    f'the {name} of the {self.medium} model is {value!r} {unit}, '
+                    f'outside the normal floats: change {uses}')
         k_name = Medium(self.medium).k_name
         stiffness = self.stiffness / (scale * self.length)
         if not (math.isfinite(stiffness) and stiffness >= tiny):
-            raise ValueError(f'{k_name} = stiffness / torque scale is {stiffness!r}, outside '
-                             f'the normal floats: change stiffness or {uses}')
+            raise ConfigurationError(
+                f'{k_name} = stiffness / torque scale is {stiffness!r}, outside '
+                f'the normal floats: change stiffness or {uses}')
         if stiffness > K_MAX:
-            raise ValueError(f'{k_name} = stiffness / torque scale must be <= {K_MAX:g} (a '
-                             f'rigid rod beyond), got {stiffness:.6g}: change stiffness or '
-                             f'{uses}')
+            raise ConfigurationError(
+                f'{k_name} = stiffness / torque scale must be <= {K_MAX:g} (a '
+                f'rigid rod beyond), got {stiffness:.6g}: change stiffness or '
+                f'{uses}')
         if not math.isfinite(self.amplitude / self.length):
-            raise ValueError('b = amplitude / length is not finite: change amplitude or length')
+            raise ConfigurationError(
+                'b = amplitude / length is not finite: change amplitude or length')
         if granular and not math.isfinite(self.C_S / self.C_F):
-            raise ValueError(f'C_S / C_F is not finite ({self.C_S!r} / {self.C_F!r}): '
-                             'change C_S or C_F')
+            raise ConfigurationError(f'C_S / C_F is not finite ({self.C_S!r} / {self.C_F!r}): '
+                                     'change C_S or C_F')
 
     def replace(self, **changes: Any) -> FlapperConfig:
         """Return a validated copy with ``changes`` applied."""
@@ -383,8 +389,8 @@ def rod_config(config: FlapperConfig, stiffness_profile: tuple[float, ...]) -> F
     try:
         return config.replace(stiffness=stiffness)
     except ValueError as err:
-        raise ValueError(f'stiffness * stiffness_profile[0] = {stiffness:g} N*m/rad: '
-                         f'{err}') from None
+        raise ConfigurationError(f'stiffness * stiffness_profile[0] = {stiffness:g} N*m/rad: '
+                                 f'{err}') from None
 
 
 def default_values() -> dict[str, Any]:

@@ -34,6 +34,7 @@ from typing import Any
 
 from flapper_ros.core.chain import ChainModel, ChainStepper, config_chain
 from flapper_ros.core.commanded import CommandedStepper
+from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.medium import Medium
 from flapper_ros.core.parameters import BY_NAME, CONFIG_FIELDS, FlapperConfig, K_MAX, rod_config
 from flapper_ros.core.stepper import Stepper
@@ -88,22 +89,22 @@ class SimSettings:
         settings = cls(config, *(checked[f.name] for f in fields(cls) if f.name != 'config'))
         dt = settings.time_step
         if settings.publish_rate * dt > 1.0 + 1e-9:
-            raise ValueError(
+            raise ConfigurationError(
                 'publish_rate must be <= 1 / time_step (at most one message per step), got '
                 f'publish_rate={settings.publish_rate!r} and time_step={dt!r}')
         if config.frequency * dt > 1.0 / MIN_STEPS_PER_PERIOD:
-            raise ValueError(
+            raise ConfigurationError(
                 f'time_step must resolve the period: at most 1 / ({MIN_STEPS_PER_PERIOD} '
                 f'frequency) = {1.0 / (MIN_STEPS_PER_PERIOD * config.frequency):.6g} s, got '
                 f'time_step={dt!r} and frequency={config.frequency!r}')
         if config.frequency * dt < 1.0 / MAX_STEPS_PER_PERIOD:
-            raise ValueError(
+            raise ConfigurationError(
                 f'time_step must be >= period / {MAX_STEPS_PER_PERIOD:g} (the phase must '
                 f'advance), i.e. >= {1.0 / (MAX_STEPS_PER_PERIOD * config.frequency):.6g} s, '
                 f'got time_step={dt!r} and frequency={config.frequency!r}')
         travel = config.b * config.omega * dt
         if not travel <= MAX_TRAVEL_PER_STEP:
-            raise ValueError(
+            raise ConfigurationError(
                 'time_step must resolve the stroke: the driven end may move at most '
                 f'{MAX_TRAVEL_PER_STEP:g} rod length per step, i.e. time_step <= '
                 f'length / (2 pi frequency amplitude) = '
@@ -115,23 +116,25 @@ class SimSettings:
     def _check_chain(self) -> None:
         config, links, profile = self.config, self.links, self.stiffness_profile
         if profile and len(profile) != links:
-            raise ValueError(
+            raise ConfigurationError(
                 f'stiffness_profile needs one factor per link, {links} for links = {links} '
                 f'(or none: uniform springs), got {len(profile)}: {list(profile)!r}')
         if links == 1:
             rod_config(config, profile)
             return
         if self.drive_source == 'command':
-            raise ValueError(f'drive_source command needs links = 1 (the chain core drives '
-                             f'only the sine), got links={links}')
+            raise ConfigurationError(
+                f'drive_source command needs links = 1 (the chain core drives '
+                f'only the sine), got links={links}')
         if config.waveform != 'sine':
-            raise ValueError(f'links > 1 needs waveform sine (the chain core drives no other), '
-                             f'got links={links} and waveform={config.waveform!r}')
+            raise ConfigurationError(
+                f'links > 1 needs waveform sine (the chain core drives no other), '
+                f'got links={links} and waveform={config.waveform!r}')
         stiffest = config.K * links * max(profile, default=1.0)
         if stiffest > K_MAX:
             k_name = Medium(config.medium).k_name
-            raise ValueError(f'the stiffest joint, links * {k_name} * stiffness_profile = '
-                             f'{stiffest:.6g}, must be <= {K_MAX:g}')
+            raise ConfigurationError(f'the stiffest joint, links * {k_name} * stiffness_profile = '
+                                     f'{stiffest:.6g}, must be <= {K_MAX:g}')
         config_chain(config, links, profile or None)
 
     @property

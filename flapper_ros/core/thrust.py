@@ -376,7 +376,8 @@ def march(model: Model, steps_per_period: int = 256, rtol: float = 1e-9,
     :raises SolverError: if it has not settled after ``max_periods``.
     """
     if steps_per_period % 4:
-        raise ValueError(f'steps_per_period must be a multiple of 4, got {steps_per_period}')
+        raise ConfigurationError(
+            f'steps_per_period must be a multiple of 4, got {steps_per_period}')
     quarter = [math.pi / 2 / (steps_per_period // 4)] * (steps_per_period // 4)
     floor = thrust_floor(model)
     sign_b = 1.0 if model.b >= 0.0 else -1.0

@@ -36,6 +36,7 @@ import math
 import sys
 
 from flapper_ros.core.commanded import drive_limits
+from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig
 
 DRIVE, HINGE = 'drive', 'hinge'
@@ -211,7 +212,7 @@ def chain_urdf(config: FlapperConfig, frame_id: str, links: int) -> str:
     maximum = BY_NAME['links'].maximum
     if isinstance(links, bool) or not isinstance(links, int) or not (
             1 <= links <= (maximum or links)):
-        raise ValueError(f'links must be an integer in [1, {maximum:g}], got {links!r}')
+        raise ConfigurationError(f'links must be an integer in [1, {maximum:g}], got {links!r}')
     # The rail, the carriage and the drive are the one-link flapper's, cut from its text.
     rigid = flapper_urdf(config, frame_id)
     head = rigid[:rigid.index('  <!-- The rigid rod')]

@@ -29,18 +29,20 @@ from pathlib import Path
 import re
 from typing import Any
 
+from flapper_ros.core.errors import ConfigurationError
+
 # A message path starts with its topic, up to the first '.', '[' or '{' (a ROS topic name
 # holds none of them).
 _TOPIC_OF_PATH = re.compile(r'^(/[^.\[{]*)')
 
 
 def load_layout(path: str | Path) -> dict[str, Any]:
-    """Read a layout file; raise ValueError if it is not one (JSON with both parts)."""
+    """Read a layout file; raise ConfigurationError if it is not one (JSON with both parts)."""
     with open(path, encoding='utf-8') as handle:
         layout = json.load(handle)
     if not isinstance(layout, dict) or not isinstance(layout.get('configById'), dict) \
             or 'layout' not in layout:
-        raise ValueError(f'{path}: not a Foxglove layout (configById and layout expected)')
+        raise ConfigurationError(f'{path}: not a Foxglove layout (configById and layout expected)')
     return layout
 
 
@@ -57,7 +59,7 @@ def topic_of_path(message_path: str) -> str:
     """Return the topic of a Foxglove message path: ``/a/b`` of ``/a/b.c[0]``."""
     found = _TOPIC_OF_PATH.match(message_path)
     if found is None:
-        raise ValueError(f'not a message path: {message_path!r}')
+        raise ConfigurationError(f'not a message path: {message_path!r}')
     return found.group(1)
 
 

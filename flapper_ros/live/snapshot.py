@@ -38,6 +38,7 @@ import sys
 from typing import Any
 
 from flapper_ros.bag.reader import BagMessage, read_messages
+from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.live.layout import layout_topics, load_layout, topic_of_path
 
 _STEP = re.compile(r'([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)')
@@ -50,7 +51,7 @@ def evaluate(message: Any, path: str) -> Any:
     for step in path.split('.'):
         found = _STEP.fullmatch(step)
         if found is None:
-            raise ValueError(f'message path step not supported here: {step!r}')
+            raise ConfigurationError(f'message path step not supported here: {step!r}')
         value = getattr(value, found.group(1))
         for index in re.findall(r'\[(\d+)\]', found.group(2)):
             value = value[int(index)]

@@ -37,6 +37,7 @@ from __future__ import annotations
 import time
 from typing import Any, Callable
 
+from flapper_ros.core.errors import ConfigurationError, FlapperError
 from rclpy.client import Client
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import Executor
@@ -50,7 +51,7 @@ ATTEMPT_TIMEOUT = 5.0
 POLL = 0.05
 
 
-class CallError(Exception):
+class CallError(FlapperError):
     """A service call got no answer within its deadline; the message says what happened."""
 
 
@@ -73,8 +74,8 @@ class _Attempts:
                  attempt_timeout: float, idempotent: bool,
                  answered: Callable[[], None] | None = None) -> None:
         if not deadline > 0.0 or not attempt_timeout > 0.0:
-            raise ValueError(f'deadline and attempt_timeout must be > 0, got {deadline!r} and '
-                             f'{attempt_timeout!r}')
+            raise ConfigurationError(f'deadline and attempt_timeout must be > 0, got '
+                                     f'{deadline!r} and {attempt_timeout!r}')
         self.client, self.request = client, request
         self.deadline, self.attempt_timeout = deadline, attempt_timeout
         self.idempotent = idempotent

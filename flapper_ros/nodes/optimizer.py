@@ -83,6 +83,7 @@ import time
 from types import FrameType
 from typing import Any, Callable
 
+from flapper_ros.core.errors import FlapperError
 from flapper_ros.nodes.calls import CallError, RetryingCall
 from flapper_ros.nodes.ros_args import own_args, RosArgsError
 from flapper_ros.nodes.signals import shut_down
@@ -139,7 +140,7 @@ PARAMETERS: dict[str, tuple[Any, str, tuple[float, float] | None]] = {
 }
 
 
-class OptimizerError(Exception):
+class OptimizerError(FlapperError):
     """A target that cannot be tuned, or a failure while tuning it."""
 
 

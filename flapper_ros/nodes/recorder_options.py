@@ -30,6 +30,7 @@ import sys
 from typing import Any
 
 from flapper_ros.bag.writer import CHUNK_INTERVAL
+from flapper_ros.core.errors import ConfigurationError
 from rclpy.node import Node
 from rclpy.validate_full_topic_name import validate_full_topic_name
 
@@ -72,7 +73,7 @@ PARAMETERS: tuple[tuple[str, Any, str], ...] = (
 )
 
 
-class OptionError(ValueError):
+class OptionError(ConfigurationError):
     """A recorder option is out of range or malformed; nothing has been created."""
 
 

@@ -56,6 +56,7 @@ from typing import Any
 from flapper_ros.bag import BagError
 from flapper_ros.bag.reader import bag_files, bag_summary, read_messages
 from flapper_ros.bag.scan import scan_file
+from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.topics import adapted_qos, message_class
 import rclpy
@@ -122,7 +123,7 @@ class ReplayNode(Node):
                  delay: float = 0.0, wait_for_subscribers: bool = False) -> None:
         super().__init__(NODE_NAME)
         if not (rate > 0.0 and rate < float('inf')):
-            raise ValueError(f'rate must be finite and > 0, got {rate!r}')
+            raise ConfigurationError(f'rate must be finite and > 0, got {rate!r}')
         self._bag = bag
         self._rate = rate
         self._loop = loop

@@ -26,13 +26,14 @@ from __future__ import annotations
 
 import re
 
+from flapper_ros.core.errors import ConfigurationError
 import rclpy
 
 # rcl's error strings end in the C source locations they passed through.
 _LOCATIONS = re.compile(r',? at \S+\.c:\d+')
 
 
-class RosArgsError(ValueError):
+class RosArgsError(ConfigurationError):
     """The ``--ros-args`` of a command line are not valid; the message says why, in a line."""
 
 

@@ -42,6 +42,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
+from flapper_ros.core.errors import ConfigurationError, FlapperError
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.publisher import Publisher
@@ -52,11 +53,11 @@ WAIT_TIMEOUT = 60.0
 POLL = 0.02
 
 
-class StartHoldError(ValueError):
+class StartHoldError(ConfigurationError):
     """A ``--wait-for`` entry is malformed or names a topic the sim does not publish."""
 
 
-class StartTimeout(RuntimeError):
+class StartTimeout(FlapperError, RuntimeError):
     """The subscribers waited for were not matched in time; the message says which."""
 
 

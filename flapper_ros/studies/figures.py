@@ -53,6 +53,7 @@ import sys
 import time
 from typing import Any, Callable, Sequence
 
+from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.studies import figure_plots
 from flapper_ros.studies.figure_data import (
     B_PAPER, curve_optimum, FIG3B_K, granular_tables, Grids, INSET_K, KeyNumbers, LARGE_B,
@@ -192,7 +193,8 @@ def make_figures(out: str | os.PathLike, *, figures: Sequence[str] = ('paper',),
     """
     unknown = set(figures) - set(FIGURES)
     if unknown or not figures:
-        raise ValueError(f'figures must be some of {", ".join(FIGURES)}, got {list(figures)}')
+        raise ConfigurationError(
+            f'figures must be some of {", ".join(FIGURES)}, got {list(figures)}')
     sizes = Sizes.of(quick)
     out = make_output_directory(out)  # its parent must exist
     start = time.perf_counter()

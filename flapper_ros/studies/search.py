@@ -57,6 +57,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
+from flapper_ros.core.errors import ConfigurationError
 import numpy as np
 
 # Shrink factor of the half-width per bracketed round; growth of the bracketing step.
@@ -106,14 +107,14 @@ class OptimumSearch:
     def __init__(self, initial: float, *, minimum: float = -math.inf,
                  maximum: float = math.inf, tolerance: float = 0.01, step: float = 0.0) -> None:
         if math.isnan(minimum) or math.isnan(maximum) or not minimum < maximum:
-            raise ValueError(f'minimum must be < maximum, got {minimum!r} and {maximum!r}')
+            raise ConfigurationError(f'minimum must be < maximum, got {minimum!r} and {maximum!r}')
         if not (math.isfinite(initial) and minimum <= initial <= maximum):
-            raise ValueError(
+            raise ConfigurationError(
                 f'initial must be finite and within [{minimum!r}, {maximum!r}], got {initial!r}')
         if not (math.isfinite(tolerance) and tolerance > 0.0):
-            raise ValueError(f'tolerance must be finite and > 0, got {tolerance!r}')
+            raise ConfigurationError(f'tolerance must be finite and > 0, got {tolerance!r}')
         if not (math.isfinite(step) and step >= 0.0):
-            raise ValueError(f'step must be finite and >= 0, got {step!r}')
+            raise ConfigurationError(f'step must be finite and >= 0, got {step!r}')
         self.log_scale = minimum >= 0.0 and initial > 0.0
         if self.log_scale:
             self._low = math.log(minimum) if minimum > 0.0 else -math.inf
@@ -182,9 +183,9 @@ class OptimumSearch:
         :raises ValueError: if ``mean`` is not finite or ``periods`` < 1.
         """
         if not math.isfinite(mean):
-            raise ValueError(f'mean must be finite, got {mean!r}')
+            raise ConfigurationError(f'mean must be finite, got {mean!r}')
         if periods < 1:
-            raise ValueError(f'periods must be >= 1, got {periods!r}')
+            raise ConfigurationError(f'periods must be >= 1, got {periods!r}')
         u = self._to_u(value)
         self.probes.append(Probe(value, mean, periods, spread))
         self._u.append(u)

@@ -338,17 +338,18 @@ def plan(points: Sequence[Point], method: str = 'auto', chunk: int = 1
     rest, and every chain, to :func:`core_task` in ``chunk``-point tasks.
     """
     if method not in METHODS:
-        raise ValueError(f'method must be one of {", ".join(METHODS)}, got {method!r}')
+        raise ConfigurationError(f'method must be one of {", ".join(METHODS)}, got {method!r}')
     if not (isinstance(chunk, int) and chunk >= 1):
-        raise ValueError(f'chunk must be an integer >= 1, got {chunk!r}')
+        raise ConfigurationError(f'chunk must be an integer >= 1, got {chunk!r}')
     groups: dict[tuple, list[Point]] = {}
     singles: list[Point] = []
     for p in points:
         if p.medium == 'granular' and p.links == 1 and method != 'core':
             groups.setdefault((p.K, p.ratio, p.gamma0, p.waveform), []).append(p)
         elif method == 'stroke':
-            raise ValueError('method stroke applies to granular media and one link only, got '
-                             f'a {p.links}-link {Medium.of(p.medium).value} point')
+            raise ConfigurationError(
+                'method stroke applies to granular media and one link only, got '
+                f'a {p.links}-link {Medium.of(p.medium).value} point')
         else:
             singles.append(p)
     tasks: list[tuple[Callable, tuple[Point, ...]]] = []
@@ -385,14 +386,14 @@ class _Output:
         self.path = Path(path)
         suffix = self.path.suffix.lower()
         if suffix not in ('.csv', '.parquet'):
-            raise ValueError(f'output must end in .csv or .parquet, got {str(path)!r}')
+            raise ConfigurationError(f'output must end in .csv or .parquet, got {str(path)!r}')
         self.parquet = suffix == '.parquet'
         if self.parquet:
             try:
                 import pyarrow  # noqa: F401
             except ImportError as err:
-                raise ValueError('Parquet output needs pyarrow: pip install '
-                                 "'flapper_ros[parquet]', or write .csv") from err
+                raise ConfigurationError('Parquet output needs pyarrow: pip install '
+                                         "'flapper_ros[parquet]', or write .csv") from err
         self.journal = self.path.with_name(self.path.name + '.partial.csv') if self.parquet \
             else self.path
         self._file: TextIO | None = None
@@ -409,8 +410,8 @@ class _Output:
                 reader = csv.reader(f)
                 header = next(reader, None)
                 if header is not None and tuple(header) != COLUMNS:
-                    raise ValueError(f'output {str(self.journal)!r} has columns {header}, '
-                                     f'expected {list(COLUMNS)}')
+                    raise ConfigurationError(f'output {str(self.journal)!r} has columns {header}, '
+                                             f'expected {list(COLUMNS)}')
                 for values in reader:
                     if len(values) == len(COLUMNS):  # a line cut short by a kill is dropped
                         rows.append({c: _parse(c, v) for c, v in zip(COLUMNS, values)})
@@ -496,15 +497,15 @@ def sweep(points: Sequence[Point], *, rtol: float = 1e-4, method: str = 'auto',
     :raises ValueError: for a bad argument; nothing is computed then.
     """
     if not (isinstance(rtol, float) and math.isfinite(rtol) and rtol > 0.0):
-        raise ValueError(f'rtol must be a finite float > 0, got {rtol!r}')
+        raise ConfigurationError(f'rtol must be a finite float > 0, got {rtol!r}')
     if workers is not None and not (isinstance(workers, int) and workers >= 1):
-        raise ValueError(f'workers must be an integer >= 1, got {workers!r}')
+        raise ConfigurationError(f'workers must be an integer >= 1, got {workers!r}')
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0.0):
-        raise ValueError(f'time_limit must be finite and > 0, got {time_limit!r}')
+        raise ConfigurationError(f'time_limit must be finite and > 0, got {time_limit!r}')
     points = list(points)
     for p in points:
         if not isinstance(p, Point):
-            raise ValueError(f'points must be Point objects, got {type(p).__name__}')
+            raise ConfigurationError(f'points must be Point objects, got {type(p).__name__}')
     out = _Output(output) if output is not None else None
     done: dict[tuple, dict[str, Any]] = {}
     if out is not None:
