@@ -30,6 +30,7 @@ from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
 from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.params_file import ParamsFileError
 from flapper_ros.core.thrust import mean_thrust
 import pytest
 
@@ -64,7 +65,9 @@ def test_medium_is_a_string_enum_with_its_flags():
 
 
 @pytest.mark.parametrize('error,status', [
-    (ConfigurationError('bad value'), 2), (ValueError('bad value'), 2),
+    # A ValueError of the package's (ParamsFileError's ancestry): a bare one is a bug now
+    # (test_errors.py).
+    (ConfigurationError('bad value'), 2), (ParamsFileError('bad value'), 2),
     (SolverError('no balance'), 1), (OSError(28, 'No space left on device', 'out.csv'), 1),
 ])
 def test_usage_errors_exit_2_and_failures_1_in_one_line(capsys, error, status):

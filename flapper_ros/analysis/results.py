@@ -66,14 +66,14 @@ class Period:
 
 
 @dataclass
-class Trace:
+class SignalSamples:
     """Raw samples ``(t [s], value)`` of one signal, for the figures."""
 
     t: np.ndarray
     value: np.ndarray
 
     @classmethod
-    def of(cls, samples: Iterable[tuple[float, float]], start: float, end: float) -> Trace:
+    def of(cls, samples: Iterable[tuple[float, float]], start: float, end: float) -> SignalSamples:
         kept = [(t, v) for t, v in samples if start <= t <= end]
         array = np.array(kept, dtype=float).reshape(-1, 2)
         return cls(array[:, 0], array[:, 1])
@@ -101,8 +101,8 @@ class Segment:
     config: FlapperConfig | None = None
     model_mean_thrust: float | None = None
     model_error: str | None = None
-    theta: Trace | None = None
-    thrust: Trace | None = None
+    theta: SignalSamples | None = None
+    thrust: SignalSamples | None = None
     # What the analysis found suspect in this segment (see :mod:`flapper_ros.analysis.periods`).
     warnings: list[str] = field(default_factory=list)
 

@@ -27,7 +27,7 @@ from typing import Any
 
 from flapper_ros.analysis.model_check import check_settling, model_check
 from flapper_ros.analysis.period_detector import PeriodDetector
-from flapper_ros.analysis.results import NOISE_SIGMAS, Period, Segment, Trace
+from flapper_ros.analysis.results import NOISE_SIGMAS, Period, Segment, SignalSamples
 
 
 def segments_of(run: PeriodDetector, settle_tol: float, min_periods: int) -> list[Segment]:
@@ -46,8 +46,9 @@ def segments_of(run: PeriodDetector, settle_tol: float, min_periods: int) -> lis
         segments[sum(1 for t in starts if period.end >= t)].periods.append(period)
     result = []
     for segment, (theta, thrust) in zip(segments, run.details):
-        segment.theta = Trace.of(theta, segment.t_start, segment.t_end) if theta else None
-        segment.thrust = Trace.of(thrust, segment.t_start, segment.t_end) if thrust else None
+        span = (segment.t_start, segment.t_end)
+        segment.theta = SignalSamples.of(theta, *span) if theta else None
+        segment.thrust = SignalSamples.of(thrust, *span) if thrust else None
         model_check(segment)
         result.extend(_split_unexplained(segment, settle_tol))
     for index, segment in enumerate(result):

@@ -48,7 +48,7 @@ NODE_NAME = 'drive_sine'
 NS_PER_S = 1_000_000_000
 
 # name, default, description, minimum, maximum
-PARAMETERS: tuple[tuple[str, Any, str, float, float], ...] = (
+DRIVE_SINE_PARAMETERS: tuple[tuple[str, Any, str, float, float], ...] = (
     ('amplitude', 0.1, 'Amplitude of the sine [m] (the sim refuses more than its own).',
      0.0, 1e3),
     ('frequency', 1.0, 'Frequency of the sine [Hz].', 1e-6, 1e4),
@@ -65,7 +65,7 @@ class DriveSine(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME, parameter_overrides=[
             Parameter('use_sim_time', Parameter.Type.BOOL, True)])
-        for name, default, text, low, high in PARAMETERS:
+        for name, default, text, low, high in DRIVE_SINE_PARAMETERS:
             self.declare_parameter(name, default, ParameterDescriptor(
                 description=text, floating_point_range=[FloatingPointRange(
                     from_value=low, to_value=high, step=0.0)]))

@@ -117,7 +117,7 @@ CALL_DEADLINE = 30.0
 ATTEMPT_TIMEOUT = 5.0
 
 # name -> (default, description, range or None)
-PARAMETERS: dict[str, tuple[Any, str, tuple[float, float] | None]] = {
+OPTIMIZER_PARAMETERS: dict[str, tuple[Any, str, tuple[float, float] | None]] = {
     'target_node': ('/flapper_sim', 'Node whose parameter is tuned.', None),
     'parameter': ('stiffness', 'Name of the double parameter tuned.', None),
     'thrust_topic': ('/flapper_sim/mean_thrust',
@@ -146,7 +146,7 @@ class OptimizerError(FlapperError):
 
 def descriptor(name: str) -> ParameterDescriptor:
     """Build the read-only ``ParameterDescriptor`` of one of the node's parameters."""
-    default, text, bounds = PARAMETERS[name]
+    default, text, bounds = OPTIMIZER_PARAMETERS[name]
     desc = ParameterDescriptor(description=text, read_only=True)
     if bounds is not None and isinstance(default, float):
         desc.floating_point_range = [FloatingPointRange(
@@ -184,8 +184,9 @@ class OptimizerNode(Node):
 
     def __init__(self, *, once: bool = False, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self.declare_parameters('', [(n, PARAMETERS[n][0], descriptor(n)) for n in PARAMETERS])
-        p = {n: self.get_parameter(n).value for n in PARAMETERS}
+        self.declare_parameters('', [(n, OPTIMIZER_PARAMETERS[n][0], descriptor(n))
+                                     for n in OPTIMIZER_PARAMETERS])
+        p = {n: self.get_parameter(n).value for n in OPTIMIZER_PARAMETERS}
         self._target, self._name = p['target_node'].rstrip('/'), p['parameter']
         self._sign = 1.0 if p['thrust_sign'] > 0 else -1.0
         self._settle, self._average = p['settle_periods'], p['average_periods']

@@ -70,7 +70,7 @@ from flapper_ros.nodes.rclpy_internals import take_raw
 from flapper_ros.nodes.recorder_options import (check_bag_path, check_bytes, check_node,
                                                 check_queue_depth, check_seconds,
                                                 check_topics, KNOWN_TYPES, MAX_QUEUE_DEPTH,
-                                                OptionError, PARAMETERS, parse_args,
+                                                OptionError, parse_args, RECORDER_PARAMETERS,
                                                 Settings)
 from flapper_ros.nodes.signals import ignore_stop_signals
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
@@ -125,7 +125,7 @@ class Recorder(Node):
 
     def __init__(self, options: argparse.Namespace | None = None, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        for name, default, description in PARAMETERS:
+        for name, default, description in RECORDER_PARAMETERS:
             try:
                 self.declare_parameter(name, default, ParameterDescriptor(
                     description=description, read_only=True))

@@ -56,7 +56,7 @@ DEFAULT_QUEUE_DEPTH = 10000
 MAX_QUEUE_DEPTH = 1_000_000
 
 # (parameter, default, description); every one can also be given as a command-line option.
-PARAMETERS: tuple[tuple[str, Any, str], ...] = (
+RECORDER_PARAMETERS: tuple[tuple[str, Any, str], ...] = (
     ('output_dir', '.', 'directory in which the bag directory is created'),
     ('name', '', 'bag name (directory NAME/, files NAME_0.mcap ...); '
                  'empty: flapper_YYYYmmdd_HHMMSS'),
