@@ -120,11 +120,7 @@ TOP = 40
 # The integrator empties this set as the splits land: the test fails for a module listed
 # here that is no longer oversize (or gone), so the set cannot go stale.
 PENDING_SPLIT = {
-    'flapper_ros/analysis/periods.py',
-    'flapper_ros/bag/repair.py',
-    'flapper_ros/bag/writer.py',
     'flapper_ros/core/dynamics.py',  # 637 lines once the kernels moved in (stepper branch)
-    'flapper_ros/nodes/sim_node.py',  # the node after the first split of nodes/sim.py
 }
 
 

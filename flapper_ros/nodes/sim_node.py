@@ -12,6 +12,9 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
+# Size: one node class, whose parameter callbacks, stepping and services share its state
+# under one lock; its ROS-free parts, pacing and command line are modules of their own.
+
 """
 The ``sim`` node ``flapper_sim``: the flapper integrated on a timer, published as ROS messages.
 
