@@ -335,6 +335,10 @@ class FakeMonotonic:
     def monotonic(self) -> float:
         return self.now
 
+    def thread_time(self) -> float:
+        # The node also measures each tick's CPU time; that clock is not faked.
+        return time.thread_time()
+
 
 def test_pacing_starts_with_the_first_tick_however_late(rclpy_context, monkeypatch):
     # Construction (loading the compiled core) may precede spinning by seconds; none of that

@@ -30,6 +30,7 @@ import sys
 from typing import Any
 
 from flapper_ros.bag.writer import CHUNK_INTERVAL
+from flapper_ros.core.errors import ConfigurationError
 from rclpy.node import Node
 from rclpy.validate_full_topic_name import validate_full_topic_name
 
@@ -55,7 +56,7 @@ DEFAULT_QUEUE_DEPTH = 10000
 MAX_QUEUE_DEPTH = 1_000_000
 
 # (parameter, default, description); every one can also be given as a command-line option.
-PARAMETERS: tuple[tuple[str, Any, str], ...] = (
+RECORDER_PARAMETERS: tuple[tuple[str, Any, str], ...] = (
     ('output_dir', '.', 'directory in which the bag directory is created'),
     ('name', '', 'bag name (directory NAME/, files NAME_0.mcap ...); '
                  'empty: flapper_YYYYmmdd_HHMMSS'),
@@ -72,7 +73,7 @@ PARAMETERS: tuple[tuple[str, Any, str], ...] = (
 )
 
 
-class OptionError(ValueError):
+class OptionError(ConfigurationError):
     """A recorder option is out of range or malformed; nothing has been created."""
 
 
