@@ -423,7 +423,7 @@ class OptimizerNode(Node):
 def parameters_help() -> str:
     """Describe the node's parameters for ``--help``: name, default, range and meaning."""
     lines = ['parameters (--ros-args -p NAME:=VALUE; read-only while it runs):']
-    for name, (default, text, bounds) in PARAMETERS.items():
+    for name, (default, text, bounds) in OPTIMIZER_PARAMETERS.items():
         value = f'{default:g}' if isinstance(default, float) else str(default)
         limits = f', in [{bounds[0]:g}, {bounds[1]:g}]' if bounds is not None else ''
         lines.append(f'  {name} (default {value}{limits})')
