@@ -26,7 +26,7 @@ import subprocess
 
 from executables import executable
 from flapper_ros.cli.main import EXECUTABLES, SUBCOMMANDS
-from flapper_ros.nodes.optimizer import PARAMETERS
+from flapper_ros.nodes.optimizer import OPTIMIZER_PARAMETERS
 import pytest
 
 DEADLINE = 120.0  # s; generous: the machine is shared
@@ -57,7 +57,7 @@ def test_each_executable_helps_under_its_own_name(name, ros_env):
 def test_optimize_help_lists_every_parameter_with_its_default(ros_env):
     done = run(executable('flapper'), 'optimize', '--help', env=ros_env)
     assert done.returncode == 0
-    for name, (default, _, bounds) in PARAMETERS.items():
+    for name, (default, _, bounds) in OPTIMIZER_PARAMETERS.items():
         line = next((line for line in done.stdout.splitlines()
                      if line.startswith(f'  {name} (default ')), None)
         assert line is not None, f'{name} missing from:\n{done.stdout}'
