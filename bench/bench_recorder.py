@@ -291,7 +291,11 @@ def unpaced(rate: float, seconds: float, env, work: Path) -> tuple[Path, float, 
     case = recorder_case(work, env, name)
     case.wait_ready()
     with open(work / f'{name}_sim.log', 'w') as handle:
-        sim = subprocess.Popen([str(BIN / 'sim'), '--paused', '--ros-args', '-p',
+        # The hold makes the first state wait for the recorder's readers: a paused sim
+        # publishes it once, and a reader matched a moment later would never see it.
+        sim = subprocess.Popen([str(BIN / 'sim'), '--paused', '--wait-for', '/joint_states',
+                                '/flapper_sim/thrust', '/clock', '--wait-for-node',
+                                'flapper_recorder', '--ros-args', '-p',
                                 'real_time_factor:=0.0', '-p', f'publish_rate:={rate}'],
                                env=env, stdout=handle, stderr=subprocess.STDOUT)
     try:
