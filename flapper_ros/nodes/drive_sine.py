@@ -34,7 +34,7 @@ import sys
 from typing import Any
 
 from flapper_ros.core.urdf import DRIVE
-from flapper_ros.nodes.ros_args import own_args, RosArgsError
+from flapper_ros.nodes.ros_args import own_args_or_exit
 from flapper_ros.nodes.signals import shut_down
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 import rclpy
@@ -118,11 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog=prog, description='Stream a sine drive command to the flapper sim '
         '(parameters: --ros-args -p NAME:=VALUE).')
-    try:
-        own = own_args(argv)
-    except RosArgsError as err:
-        sys.stderr.write(f'{parser.prog}: error: {err}\n')
-        return 2
+    own = own_args_or_exit(argv, parser.prog)
     parser.parse_args(own[1:])
     rclpy.init(args=argv)
     node = None

@@ -86,7 +86,7 @@ from typing import Any, Callable
 
 from flapper_ros.core.errors import FlapperError
 from flapper_ros.nodes.calls import CallError, RetryingCall
-from flapper_ros.nodes.ros_args import own_args, RosArgsError
+from flapper_ros.nodes.ros_args import own_args_or_exit
 from flapper_ros.nodes.signals import shut_down
 from flapper_ros.studies.search import Estimate, OptimumSearch
 from geometry_msgs.msg import WrenchStamped
@@ -445,11 +445,7 @@ def main(argv: list[str] | None = None) -> int:
         epilog=parameters_help(), formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--once', action='store_true',
                         help='exit after the result, printing it as JSON')
-    try:
-        own = own_args(argv)
-    except RosArgsError as err:
-        sys.stderr.write(f'{parser.prog}: error: {err}\n')
-        return 2
+    own = own_args_or_exit(argv, parser.prog)
     args = parser.parse_args(own[1:])
     # The node's own handlers: it must know which signal stopped it, and finish its line.
     received: list[int] = []

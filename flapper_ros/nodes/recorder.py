@@ -72,7 +72,7 @@ from flapper_ros.nodes.recorder_options import (check_bag_path, check_bytes, che
                                                 check_topics, KNOWN_TYPES, MAX_QUEUE_DEPTH,
                                                 OptionError, parse_args, RECORDER_PARAMETERS,
                                                 Settings)
-from flapper_ros.nodes.ros_args import own_args, RosArgsError
+from flapper_ros.nodes.ros_args import own_args_or_exit
 from flapper_ros.nodes.signals import ignore_stop_signals
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 from rcl_interfaces.msg import ParameterDescriptor
@@ -531,11 +531,7 @@ def main(argv: list[str] | None = None) -> int:
     prog = 'recorder' if argv is None else 'flapper record'
     argv = sys.argv[1:] if argv is None else list(argv)
     ros_argv = [sys.argv[0] or 'recorder', *argv]
-    try:
-        own = own_args(ros_argv)
-    except RosArgsError as err:
-        sys.stderr.write(f'{prog}: error: {err}\n')
-        return 2
+    own = own_args_or_exit(ros_argv, prog)
     options = parse_args(own[1:], prog)
     # Our own handlers: a signal must stop the loop so the bag is finalized, not shut the
     # context down under a callback that is writing.

@@ -59,7 +59,7 @@ from flapper_ros.bag import BagError
 from flapper_ros.bag.reader import bag_files, bag_summary, read_messages
 from flapper_ros.bag.scan import scan_file
 from flapper_ros.core.errors import ConfigurationError
-from flapper_ros.nodes.ros_args import own_args, RosArgsError
+from flapper_ros.nodes.ros_args import own_args_or_exit
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.topics import adapted_qos, message_class
 import rclpy
@@ -285,11 +285,7 @@ def main(argv: list[str] | None = None) -> int:
                         help='wait S seconds before the first message')
     parser.add_argument('--wait-for-subscribers', action='store_true',
                         help='start once every replayed topic has a subscriber')
-    try:
-        own = own_args(argv)
-    except RosArgsError as err:
-        sys.stderr.write(f'{prog}: error: {err}\n')
-        return 2
+    own = own_args_or_exit(argv, prog)
     args = parser.parse_args(own[1:])
     problem = ''
     if not (args.rate > 0.0 and math.isfinite(args.rate)):

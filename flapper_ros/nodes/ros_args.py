@@ -19,13 +19,15 @@ rcl parses ``--ros-args`` (``-p``, ``--params-file``, remappings) in
 ``rclpy.utilities.remove_ros_args`` and again in ``rclpy.init``; a file that is missing or
 not YAML made either raise ``RCLInvalidROSArgsError`` (a ``RuntimeError``) with rcl's
 source locations, ``at /project/src/parser.c:271``, as a traceback.  :func:`own_args`
-returns the arguments that are not ROS's, or raises :class:`RosArgsError` in one line.
+returns the arguments that are not ROS's, or raises :class:`RosArgsError` in one line;
+:func:`own_args_or_exit` says that line and exits 2, as argparse does for its own options.
 """
 
 from __future__ import annotations
 
 import ast
 import re
+import sys
 
 from flapper_ros.core.errors import ConfigurationError
 import rclpy
@@ -56,3 +58,12 @@ def own_args(argv: list[str]) -> list[str]:
             raise RosArgsError(f'unknown --ros-args: {unknown}') from None
         text = _LOCATIONS.sub('', ' '.join(str(err).split()))
         raise RosArgsError(f'invalid --ros-args: {text}') from None
+
+
+def own_args_or_exit(argv: list[str], prog: str) -> list[str]:
+    """Return :func:`own_args`; on a :class:`RosArgsError`, say ``PROG: error: ...``, exit 2."""
+    try:
+        return own_args(argv)
+    except RosArgsError as err:
+        sys.stderr.write(f'{prog}: error: {err}\n')
+        raise SystemExit(2) from None

@@ -27,7 +27,7 @@ import math
 import sys
 
 from flapper_ros.core.stepper import SolverError
-from flapper_ros.nodes.ros_args import own_args, RosArgsError
+from flapper_ros.nodes.ros_args import own_args_or_exit
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.sim_node import NODE_NAME, SimNode
 from flapper_ros.nodes.sim_orbits import ORBIT_TIME_LIMIT
@@ -85,11 +85,7 @@ def _run(argv: list[str] | None) -> int:
                         help="CPU seconds a granular chain's start orbit may take to find, "
                         f'on a change of links, on ~/reset and at start (default '
                         f'{ORBIT_TIME_LIMIT:g})')
-    try:
-        own = own_args(argv)
-    except RosArgsError as err:
-        sys.stderr.write(f'{parser.prog}: error: {err}\n')
-        return 2
+    own = own_args_or_exit(argv, parser.prog)
     args = parser.parse_args(own[1:])
     try:
         wait_for = parse_wait_for(args.wait_for)

@@ -49,7 +49,7 @@ from flapper_ros.live.channels import channel_spec
 from flapper_ros.live.server import DEFAULT_BACKLOG, DEFAULT_HOST, DEFAULT_PORT
 from flapper_ros.live.server import LiveServer, ViewError
 from flapper_ros.nodes.rclpy_internals import take_raw
-from flapper_ros.nodes.ros_args import own_args, RosArgsError
+from flapper_ros.nodes.ros_args import own_args_or_exit
 from flapper_ros.nodes.signals import shut_down
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 import rclpy
@@ -247,11 +247,7 @@ def parse_arguments(argv: list[str]) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     """Serve until SIGINT or SIGTERM; ``argv`` excludes argv[0]."""
     argv = sys.argv if argv is None else ['flapper view', *argv]
-    try:
-        own = own_args(argv)
-    except RosArgsError as err:
-        sys.stderr.write(f'flapper view: error: {err}\n')
-        return 2
+    own = own_args_or_exit(argv, 'flapper view')
     args = parse_arguments(own[1:])
     try:
         # Bound before joining the graph: a port in use leaves ROS untouched.
