@@ -16,7 +16,7 @@
 Speed of the N-link mean thrust against a naive RK4 + root-finding baseline (issue 14).
 
 Run ``python bench/bench_chain.py`` (a few minutes on a loaded machine).  For each case
-(medium, N) it prints the core's :func:`flapper_ros.core.chain.mean_thrust` time at ``rtol =
+(medium, N) it prints the core's :func:`flapper_ros.core.chain.chain_mean_thrust` time at ``rtol =
 1e-4`` (issue 14's targets: N = 10 under 0.2 s, N = 50 under 5 s), and the baseline's time,
 measured per RK4 step and multiplied by the steps it needs, a lower bound:
 
@@ -152,15 +152,15 @@ def main() -> None:
              for medium, K in (('viscous', 0.3), ('granular', 1.3))]  # noqa: N806
     if not args.quick:
         cases += [('viscous', 1.0, 0.01, 50), ('granular', 1.0, 10.0, 50)]
-    chain.mean_thrust(chain.chain_model('viscous', 1.0, 0.3, 2), rtol=RTOL)  # compile
-    chain.mean_thrust(chain.chain_model('granular', 1.0, 1.3, 2), rtol=RTOL)
+    chain.chain_mean_thrust(chain.chain_model('viscous', 1.0, 0.3, 2), rtol=RTOL)  # compile
+    chain.chain_mean_thrust(chain.chain_model('granular', 1.0, 1.3, 2), rtol=RTOL)
     print(f'{"medium":9} {"b":>4} {"K":>5} {"N":>3} {"F":>10} {"core s":>8} '
           f'{"baseline s":>11} {"steps/T":>8} {"periods":>7} {"ratio":>8}')
     for medium, b, K, links in cases:  # noqa: N806
         model = chain.chain_model(medium, b, K, links)
         begin = time.perf_counter()
         try:
-            state = chain.mean_thrust(model, rtol=RTOL)
+            state = chain.chain_mean_thrust(model, rtol=RTOL)
         except chain.SolverError as error:
             print(f'{medium:9} {b:4g} {K:5g} {links:3d}  core failed: {error}')
             continue

@@ -196,5 +196,5 @@ def test_a_parameter_set_logged_after_the_first_data_still_labels_the_run(tmp_pa
     assert segment.t_start == 0.0
     assert (segment.parameters['links'], segment.parameters['stiffness_profile']) == (
         3, [1.0, 2.0, 3.0])
-    assert segment.model_mean_thrust == pytest.approx(chain.mean_thrust(chain.config_chain(
+    assert segment.model_mean_thrust == pytest.approx(chain.chain_mean_thrust(chain.config_chain(
         segment.config, 3, (1.0, 2.0, 3.0))).mean_thrust * segment.config.force_scale)

@@ -97,7 +97,7 @@ def test_balance_along_the_granular_orbit_is_exact_and_matches_quadrature():
     # sub-chain holds to rounding, and the closed-form link forces are the paper's force
     # density integrated by adaptive quadrature.
     model = chain.chain_model('granular', 1.0, 3.0, 4)
-    state = chain.mean_thrust(model, rtol=1e-4)
+    state = chain.chain_mean_thrust(model, rtol=1e-4)
     steps = uniform_steps(32)
     trace, warm = [], {}
     chain.half_period(model, state.orbit_start, steps, warm=warm, trace=trace)
@@ -128,7 +128,7 @@ def test_one_link_trajectory_equals_the_core():
 def test_one_link_mean_thrust_equals_the_core(medium, K, rtol):  # noqa: N803
     # Granular thrust differs per grid only where phi crosses 0 (the core's own quadrature
     # there); the converged values agree within the chain's error estimate, ~1e-8 relative.
-    state = chain.mean_thrust(chain.chain_model(medium, 1.0, K), rtol=rtol)
+    state = chain.chain_mean_thrust(chain.chain_model(medium, 1.0, K), rtol=rtol)
     core = mean_thrust(medium, 1.0, K, rtol=1e-11).mean_thrust
     assert state.mean_thrust == pytest.approx(core, abs=2.0 * state.error + 1e-11)
     assert state.error <= rtol * core
@@ -152,12 +152,12 @@ def test_one_link_stepper_equals_the_core_stepper(config):
 
 def test_filament_closed_form_equals_quadrature_and_rigid_limit():
     for K, H in ((0.05, filament.CLAMPED), (0.05, filament.HINGED), (0.02, 3.0)):  # noqa: N806
-        assert filament.mean_thrust(0.1, K, H) == pytest.approx(
-            filament.mean_thrust_by_quadrature(0.1, K, H), rel=1e-10)
+        assert filament.linear_thrust(0.1, K, H) == pytest.approx(
+            filament.linear_thrust_by_quadrature(0.1, K, H), rel=1e-10)
     # A stiff filament on a spring K_h is the paper's rod: its small-b thrust, from the
     # viscous core itself, and the optimum K_h = 1/3.
     for k_h in (0.1, 1.0 / 3.0, 1.0):
-        rigid = filament.mean_thrust(0.01, 1e6, k_h / 1e6)
+        rigid = filament.linear_thrust(0.01, 1e6, k_h / 1e6)
         assert rigid == pytest.approx(filament.rigid_hinged_thrust(0.01, k_h), rel=1e-6)
         assert rigid == pytest.approx(mean_thrust('viscous', 0.01, k_h, rtol=1e-9).mean_thrust,
                                       rel=2e-4)
@@ -168,7 +168,7 @@ B_SMALL, K_FILAMENT = 1e-3, 0.05
 
 def _viscous_thrust(links, profile=None, K=K_FILAMENT, rtol=1e-7):  # noqa: N803
     model = chain.chain_model('viscous', B_SMALL, K, links, profile)
-    return chain.mean_thrust(model, rtol=rtol).mean_thrust
+    return chain.chain_mean_thrust(model, rtol=rtol).mean_thrust
 
 
 def test_uniform_viscous_chain_tends_to_the_clamped_filament_at_first_order():
@@ -176,12 +176,12 @@ def test_uniform_viscous_chain_tends_to_the_clamped_filament_at_first_order():
     # filament on a base spring H = 2N: first order towards the clamped end, second order
     # towards H = 2N. Measured (b = 1e-3, Sp = 2.11): -0.0998, -0.0486 against the clamped
     # theory, -3.6e-3, -7.4e-4 against H = 2N.
-    clamped = filament.mean_thrust(B_SMALL, K_FILAMENT)
+    clamped = filament.linear_thrust(B_SMALL, K_FILAMENT)
     errors, spring_errors = [], []
     for n in (8, 16):
         f = _viscous_thrust(n)
         errors.append(f / clamped - 1.0)
-        spring_errors.append(f / filament.mean_thrust(B_SMALL, K_FILAMENT, 2.0 * n) - 1.0)
+        spring_errors.append(f / filament.linear_thrust(B_SMALL, K_FILAMENT, 2.0 * n) - 1.0)
     assert 0.9 < math.log2(errors[0] / errors[1]) < 1.1
     assert math.log2(spring_errors[0] / spring_errors[1]) > 1.9
     assert abs(spring_errors[1]) < 1e-3
@@ -189,7 +189,7 @@ def test_uniform_viscous_chain_tends_to_the_clamped_filament_at_first_order():
 
 def test_viscous_chain_with_a_half_link_base_spring_converges_at_second_order():
     # Spring 0 doubled (2 A N / L, the stiffness of half a link): second order to clamped.
-    clamped = filament.mean_thrust(B_SMALL, K_FILAMENT)
+    clamped = filament.linear_thrust(B_SMALL, K_FILAMENT)
     e8, e16 = (_viscous_thrust(n, [2.0] + [1.0] * (n - 1)) / clamped - 1.0 for n in (8, 16))
     assert math.log2(e8 / e16) > 1.8
     assert abs(e16) < 1e-3
@@ -197,7 +197,7 @@ def test_viscous_chain_with_a_half_link_base_spring_converges_at_second_order():
 
 def test_hinged_chain_tends_to_the_hinged_filament():
     # A free first joint (spring 0 = 0): the hinged filament, y_xx(0) = 0.
-    hinged = filament.mean_thrust(B_SMALL, K_FILAMENT, filament.HINGED)
+    hinged = filament.linear_thrust(B_SMALL, K_FILAMENT, filament.HINGED)
     e8, e16 = (_viscous_thrust(n, [0.0] + [1.0] * (n - 1)) / hinged - 1.0 for n in (8, 16))
     assert abs(e16) < abs(e8) / 3.0
     assert abs(e16) < 5e-3
@@ -205,7 +205,7 @@ def test_hinged_chain_tends_to_the_hinged_filament():
 
 def test_thrust_maximum_over_sperm_number_is_where_the_theory_puts_it():
     def theory(sp):
-        return -filament.mean_thrust(B_SMALL, sp ** -4.0)
+        return -filament.linear_thrust(B_SMALL, sp ** -4.0)
 
     best = minimize_scalar(theory, bounds=(1.0, 5.0), method='bounded',
                            options={'xatol': 1e-6})
@@ -222,7 +222,7 @@ def test_thrust_maximum_over_sperm_number_is_where_the_theory_puts_it():
 def test_granular_chain_converges_in_n():
     # K = 3, b = 1: successive N agree at a measured order ~1.1 (as the viscous chain's
     # first order, from spring 0 standing for half a link).
-    thrusts = [chain.mean_thrust(chain.chain_model('granular', 1.0, 3.0, n), rtol=1e-5)
+    thrusts = [chain.chain_mean_thrust(chain.chain_model('granular', 1.0, 3.0, n), rtol=1e-5)
                .mean_thrust for n in (2, 4, 8)]
     d1, d2 = thrusts[0] - thrusts[1], thrusts[1] - thrusts[2]
     assert d1 > d2 > 0.0
@@ -232,7 +232,7 @@ def test_granular_chain_converges_in_n():
 def test_stiff_granular_chain_tends_to_the_weakly_flexible_asymptote():
     # The paper's large-K_g limit link by link: F ~ c_N F1 / K, c_N = mean (1 - j/N)^3;
     # approached like K^(-1/2), as for one link (the swing after each turning point).
-    ratios = [chain.mean_thrust(chain.chain_model('granular', 1.0, K, 2), rtol=1e-5)
+    ratios = [chain.chain_mean_thrust(chain.chain_model('granular', 1.0, K, 2), rtol=1e-5)
               .mean_thrust / chain.large_stiffness_thrust(2, K) for K in (10.0, 30.0)]
     assert 1.0 - ratios[1] < (1.0 - ratios[0]) / 1.4
     assert 0.0 < 1.0 - ratios[1] < 0.08
@@ -247,7 +247,7 @@ def test_viscous_stepper_mean_force_tends_to_the_mean_thrust():
     stepper = chain.ChainStepper(config, 4)
     for _ in range(12000):
         stepper.step(1e-3)
-    expected = chain.mean_thrust(chain.config_chain(config, 4), rtol=1e-8).mean_thrust
+    expected = chain.chain_mean_thrust(chain.config_chain(config, 4), rtol=1e-8).mean_thrust
     assert -stepper.period_mean.force_x / config.force_scale == pytest.approx(expected,
                                                                               rel=1e-4)
     assert stepper.joint_positions.shape == (5, 2)
@@ -276,7 +276,7 @@ def test_granular_stepper_runs_on_the_periodic_orbit():
     assert stepper.phase == pytest.approx(1.5 * math.pi)
     for _ in range(1130):
         stepper.step(2e-3)
-    expected = chain.mean_thrust(chain.config_chain(config, 4), rtol=1e-6).mean_thrust
+    expected = chain.chain_mean_thrust(chain.config_chain(config, 4), rtol=1e-6).mean_thrust
     assert stepper.periods == 3  # the first ends a quarter period after the start
     assert -stepper.period_mean.force_x / config.force_scale == pytest.approx(expected,
                                                                               rel=1e-3)
@@ -289,7 +289,7 @@ from flapper_ros.core import chain, jit
 m = chain.chain_model('granular', 1.0, 3.0, 3)
 r, rx, rw, _ = m.balance(0.0, [0.3, 0.5, 0.6], [-2.0, 0.5, 0.1], jacobian=True)
 print(json.dumps({'jit': jit.ENABLED, 'balance': [r.tolist(), rx.tolist(), rw.tolist()],
-    'viscous': chain.mean_thrust(chain.chain_model('viscous', 1.0, 0.3, 3),
+    'viscous': chain.chain_mean_thrust(chain.chain_model('viscous', 1.0, 0.3, 3),
                                  rtol=1e-4).mean_thrust}))
 """
 
@@ -307,8 +307,8 @@ def test_chain_kernels_without_numba_give_the_same_numbers():
     compiled = model.balance(0.0, [0.3, 0.5, 0.6], [-2.0, 0.5, 0.1], jacobian=True)[:3]
     for mine, theirs in zip(compiled, python['balance']):
         assert mine == pytest.approx(np.array(theirs), rel=1e-12, abs=1e-14)
-    assert chain.mean_thrust(chain.chain_model('viscous', 1.0, 0.3, 3), rtol=1e-4).mean_thrust \
-        == pytest.approx(python['viscous'], rel=1e-10)
+    viscous = chain.chain_mean_thrust(chain.chain_model('viscous', 1.0, 0.3, 3), rtol=1e-4)
+    assert viscous.mean_thrust == pytest.approx(python['viscous'], rel=1e-10)
 
 
 # The orbit search over a grid that covers last week's failures (granular K = 1.3 at N = 16
@@ -326,7 +326,7 @@ def test_orbit_search_converges_over_links_and_stiffness(medium):
         if kind != medium:
             continue
         model = chain.chain_model(medium, 1.0, K, n)
-        state = chain.mean_thrust(model, rtol=1e-3)
+        state = chain.chain_mean_thrust(model, rtol=1e-3)
         assert 0.0 < state.mean_thrust < 1.0, (n, K)
         assert state.error <= 1e-3 * state.mean_thrust, (n, K)
         # The start is a fixed point of the half-period map on a grid of the level's
@@ -347,7 +347,7 @@ def test_stepper_from_the_orbit_start_reproduces_the_mean_thrust(medium, links, 
     for _ in range(round(6.0 * math.pi / config.omega / 2e-3)):
         stepper.step(2e-3)
     assert stepper.periods >= 2
-    expected = chain.mean_thrust(chain.config_chain(config, links), rtol=1e-5).mean_thrust
+    expected = chain.chain_mean_thrust(chain.config_chain(config, links), rtol=1e-5).mean_thrust
     assert -stepper.period_mean.force_x / config.force_scale == pytest.approx(expected,
                                                                               rel=2e-3)
 
@@ -394,7 +394,7 @@ SOFT = [(0.1, 4), (0.3, 4), (0.1, 8), (0.3, 8)]
 @functools.lru_cache
 def soft_mean_thrust(K: float, links: int, rtol: float) -> chain.ChainSteadyState:  # noqa: N803
     # Several tests ask for the same soft chains, each some seconds of snaps.
-    return chain.mean_thrust(chain.chain_model('granular', 1.0, K, links), rtol=rtol)
+    return chain.chain_mean_thrust(chain.chain_model('granular', 1.0, K, links), rtol=rtol)
 
 
 @pytest.mark.parametrize('rtol', [1e-3, 1e-4])
@@ -443,7 +443,7 @@ def test_the_snap_does_not_depend_on_the_grid():
     # (from its own orbit start): the snap ends at the same phase from the turning point.
     config = FlapperConfig().with_dimensionless(1.0, 0.1)
     model = chain.config_chain(config, 8)
-    x0 = np.array(chain.mean_thrust(model, rtol=1e-3).orbit_start)
+    x0 = np.array(chain.chain_mean_thrust(model, rtol=1e-3).orbit_start)
     ends = []
     for steps in (chain.start_steps(32), chain.start_steps(128)):
         warm: dict = {}

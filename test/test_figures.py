@@ -217,13 +217,13 @@ def test_chain_tends_to_the_filament_theory_at_small_amplitude():
     small = {(r['links'], r['K']): r for r in table if r['b'] == 0.1}
     assert {r['status'] for r in table} == {'ok'}
     for k in (0.1, 1.0):
-        errors = [abs(small[n, k]['F'] / filament.mean_thrust(0.1, k) - 1.0)
+        errors = [abs(small[n, k]['F'] / filament.linear_thrust(0.1, k) - 1.0)
                   for n in (10, 20, 40)]
         assert errors[2] < 0.06, k
         if k == 1.0:  # away from the sign change of the error near the optimum
             assert errors[0] / errors[1] == pytest.approx(2.0, rel=0.15)
             assert errors[1] / errors[2] == pytest.approx(2.0, rel=0.15)
-        assert small[40, k]['F_filament'] == filament.mean_thrust(0.1, k)
+        assert small[40, k]['F_filament'] == filament.linear_thrust(0.1, k)
 
 
 def test_every_chain_tends_to_its_rigid_limit_at_large_stiffness():
@@ -258,9 +258,9 @@ def test_links_figure_is_drawn_with_its_numbers(tmp_path, capsys):
     assert 0.9 < keys['links granular N=1 optimum K'] < 1.8
     assert keys['links granular N=1 max F'] == pytest.approx(0.85, abs=0.06)
     k_f, f_f = keys['links viscous filament optimum K'], keys['links viscous filament max F']
-    assert filament.mean_thrust(1.0, k_f) == pytest.approx(f_f, rel=1e-12)
+    assert filament.linear_thrust(1.0, k_f) == pytest.approx(f_f, rel=1e-12)
     for factor in (0.9, 1.1):
-        assert filament.mean_thrust(1.0, k_f * factor) < f_f
+        assert filament.linear_thrust(1.0, k_f * factor) < f_f
     failed = [r for r in table if r['status'] != 'ok']
     assert keys['links granular points without a result'] == len(failed)
     assert all(math.isnan(r['F']) for r in failed)

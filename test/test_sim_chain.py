@@ -19,7 +19,7 @@ As test_sim_node.py: the installed executable in its own process, driven through
 parameter services.  The joints published are checked against the spring law (effort =
 ``-N p_i stiffness`` times the joint angle) and the geometry (links of ``L/N``), the mean
 thrust against the chain core's periodic steady state (:func:`flapper_ros.core.chain.
-mean_thrust`, computed independently of the stepping), and a recorded bag against the
+chain_mean_thrust`, computed independently of the stepping), and a recorded bag against the
 analysis.  Chains run in the viscous fluid of ``config/viscous.yaml`` (K_v = 1/3, flexible)
 unless said otherwise.
 """
@@ -32,7 +32,7 @@ import signal
 import time
 
 from flapper_ros.analysis.periods import analyze
-from flapper_ros.core.chain import chain_model, config_chain, mean_thrust
+from flapper_ros.core.chain import chain_mean_thrust, chain_model, config_chain
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.urdf import flapper_urdf
 from probes import (CONFIG, diagnostics_values, FAST, load_file, NODE, seconds, SimProbe, start,
@@ -61,12 +61,12 @@ def compiled_chain_kernels():
     first ``links`` change only then.  Its processes load the cache in about a second.
     """
     for medium in ('granular', 'viscous'):
-        mean_thrust(chain_model(medium, 1.0, 1.3, 2), rtol=1e-3)
+        chain_mean_thrust(chain_model(medium, 1.0, 1.3, 2), rtol=1e-3)
 
 
 def chain_thrust(config: FlapperConfig, links: int, profile=None) -> float:
     """Return the chain core's steady mean thrust F [N] (periodic orbit, not stepping)."""
-    return mean_thrust(config_chain(config, links, profile)).mean_thrust * config.force_scale
+    return chain_mean_thrust(config_chain(config, links, profile)).mean_thrust * config.force_scale
 
 
 def states_named(probe: SimProbe, names: list[str], after: float = -1.0) -> list:

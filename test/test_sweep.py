@@ -308,9 +308,9 @@ def test_a_sweep_over_links_gives_the_cores_numbers(tmp_path):
             if row['status'] != 'ok':  # a known limit of the granular orbit search
                 assert row['status'].startswith('failed: SolverError: ')
                 with pytest.raises(SolverError):
-                    chain.mean_thrust(model, rtol=1e-4)
+                    chain.chain_mean_thrust(model, rtol=1e-4)
                 continue
-            direct = chain.mean_thrust(model, rtol=1e-4).mean_thrust
+            direct = chain.chain_mean_thrust(model, rtol=1e-4).mean_thrust
             assert math.isnan(row['theta_amplitude'])
         assert row['status'] == 'ok' and row['mean_thrust'] == direct
     assert sum(r['status'] == 'ok' for r in rows) >= 10

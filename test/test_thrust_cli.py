@@ -106,7 +106,7 @@ def test_links_n_is_the_chain_core(medium, links, k, profile):
     result = flapper(*args, '--json')
     assert result.returncode == 0, result.stderr
     (row,) = json.loads(result.stdout)
-    state = chain.mean_thrust(chain.chain_model(medium, 1.0, k, links, profile))
+    state = chain.chain_mean_thrust(chain.chain_model(medium, 1.0, k, links, profile))
     assert row['mean_thrust'] == state.mean_thrust and row['error_estimate'] == state.error
     assert row['orbit_start'] == list(state.orbit_start)
     assert row['links'] == links and row['stiffness_profile'] == (profile or [1.0] * links)

@@ -43,7 +43,7 @@ from std_msgs.msg import String
 
 DEADLINE = 120.0
 LAYOUT = Path(__file__).resolve().parents[1] / 'foxglove' / 'flapper.json'
-PARAMETERS = '/flapper_sim/parameters'
+PARAMETERS_TOPIC = '/flapper_sim/parameters'
 SERVING = re.compile(r'Foxglove WebSocket server on ws://127\.0\.0\.1:(\d+)')
 
 
@@ -51,7 +51,7 @@ class Probe(WireProbe):
     """An rclpy subscriber beside the view: the wire bytes of what DDS delivers to it."""
 
     def __init__(self, context: Any) -> None:
-        super().__init__(context, {'/joint_states': JointState, PARAMETERS: (
+        super().__init__(context, {'/joint_states': JointState, PARAMETERS_TOPIC: (
             ParameterEvent, QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))},
             'view_probe', deadline=DEADLINE)
 
@@ -104,16 +104,16 @@ def test_the_client_gets_what_rclpy_gets(spawn, probe, busy):
             spawn('python3', '-c', 'while True: pass')
     spawn('sim')
     view, port = start_view(spawn, probe)
-    probe.spin_until(lambda: probe.payloads['/joint_states'] and probe.payloads[PARAMETERS],
+    probe.spin_until(lambda: probe.payloads['/joint_states'] and probe.payloads[PARAMETERS_TOPIC],
                      'the sim')
     client = FoxgloveClient(port)
     assert client.wait_for(lambda: client.server_info, 'serverInfo')
     # Every topic of the shipped layout is on offer.
     wanted = layout_topics(load_layout(LAYOUT))
     client.wait_for(lambda: wanted <= set(client.by_topic), f'the advertise of {wanted}')
-    client.subscribe(['/joint_states', PARAMETERS])
+    client.subscribe(['/joint_states', PARAMETERS_TOPIC])
     probe.spin_until(lambda: client.count('/joint_states') >= 150
-                     and client.count(PARAMETERS) >= 1, '150 messages over the WebSocket')
+                     and client.count(PARAMETERS_TOPIC) >= 1, '150 messages over the WebSocket')
     client.close()
     forwarded = client.messages('/joint_states')
     decode = decoder(client.by_topic['/joint_states'])
@@ -139,8 +139,9 @@ def test_the_client_gets_what_rclpy_gets(spawn, probe, busy):
     # The log time of a message is when it arrived, a wall clock time in ns.
     assert all(r.log_time > 1_600_000_000 * 10**9 for r in forwarded)
     # The latched parameters: the set in force, as rclpy has it.
-    event = decoder(client.by_topic[PARAMETERS])(client.messages(PARAMETERS)[-1].payload)
-    truth = deserialize_message(probe.payloads[PARAMETERS][-1], ParameterEvent)
+    latest = client.messages(PARAMETERS_TOPIC)[-1].payload
+    event = decoder(client.by_topic[PARAMETERS_TOPIC])(latest)
+    truth = deserialize_message(probe.payloads[PARAMETERS_TOPIC][-1], ParameterEvent)
     values = {p.name: p.value.double_value for p in event.new_parameters}
     assert values == {p.name: p.value.double_value for p in truth.new_parameters}
     assert values['stiffness'] == 0.26

@@ -96,7 +96,7 @@ def _predict(config: FlapperConfig, links: int, profile: tuple[float, ...]) -> f
     """Return the model's steady mean thrust [N]: the rod's, or the chain's for N > 1."""
     if links == 1:
         return steady_mean_thrust(config)
-    from flapper_ros.core.chain import config_chain, mean_thrust
+    from flapper_ros.core.chain import chain_mean_thrust, config_chain
 
     model = config_chain(config, links, profile or None)
-    return mean_thrust(model).mean_thrust * config.force_scale
+    return chain_mean_thrust(model).mean_thrust * config.force_scale

@@ -74,7 +74,7 @@ Period-averaged thrust from a recorded run, compared with the model; no rclpy.
   steady period, and their mean, is within the tolerance of the steady value.  A segment
   with fewer than ``min_periods`` steady periods is reported as not settled.
 - Model: :func:`flapper_ros.core.thrust.steady_mean_thrust` for the parameters in force, or
-  for ``links`` > 1 the chain's :func:`flapper_ros.core.chain.mean_thrust` (whose settling
+  for ``links`` > 1 the chain's :func:`flapper_ros.core.chain.chain_mean_thrust` (whose settling
   from rest is not modelled: no transient warning then).
 
 Memory does not grow with the number of messages: what is kept is one small record per

@@ -55,7 +55,7 @@ def _workload() -> list[tuple[str, float]]:
 
     def chain_run() -> None:
         model = chain.chain_model('granular', 1.0, 1.0, 2)
-        chain.mean_thrust(model, rtol=1e-3)
+        chain.chain_mean_thrust(model, rtol=1e-3)
 
     jobs: list[tuple[str, Callable[[], Any]]] = [
         (f'stepper {m} {w}', functools.partial(stepper, m, w))

@@ -157,7 +157,7 @@ def _add_si(row: dict, config: FlapperConfig | None) -> None:
 
 def _chain_rows(args: argparse.Namespace, pairs: list[tuple[float, float]],
                 configs: list[FlapperConfig | None], medium_kw: dict) -> list[dict]:
-    """Return the rows of a chain (:func:`flapper_ros.core.chain.mean_thrust`)."""
+    """Return the rows of a chain (:func:`flapper_ros.core.chain.chain_mean_thrust`)."""
     if str(args.waveform) != 'sine':
         raise ConfigurationError(
             f'a chain (--links > 1) has the sine drive only, got --waveform {args.waveform}')
@@ -167,7 +167,7 @@ def _chain_rows(args: argparse.Namespace, pairs: list[tuple[float, float]],
     rows = []
     for model, config in zip(models, configs):
         with _point(args, model.b, model.K):
-            state = chain.mean_thrust(model, rtol=args.rtol, time_limit=args.time_limit)
+            state = chain.chain_mean_thrust(model, rtol=args.rtol, time_limit=args.time_limit)
         profile = args.stiffness_profile or [1.0] * model.links
         row = {'medium': args.medium, 'links': model.links, 'stiffness_profile': profile,
                'b': model.b, 'K': model.K, 'sperm_number': chain.sperm_number(

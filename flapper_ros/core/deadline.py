@@ -16,7 +16,7 @@
 Time limits of long computations, checked between the solver's steps.
 
 The solvers of the mean thrust (:func:`flapper_ros.core.thrust.mean_thrust`,
-:func:`flapper_ros.core.chain.mean_thrust`) loop over levels, orbit iterations and steps in
+:func:`flapper_ros.core.chain.chain_mean_thrust`) loop over levels, orbit iterations and steps in
 Python, around compiled kernels that each take at most milliseconds.  They call
 :meth:`Deadline.check` in those loops, which raises :class:`TimeLimitError` once the time is
 spent or the deadline was cancelled (a node shutting down calls off what it started in its

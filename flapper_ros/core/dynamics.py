@@ -510,7 +510,7 @@ Integrals = tuple[float, float, float]
 
 
 # The (t, x) after each step of a pass, and the stage rates of a pass by step number.
-Trace = list[tuple[float, float]]
+RodTrace = list[tuple[float, float]]
 Warm = dict[int, tuple[float, float]]
 
 # What a step leaves for predicting the next: its size, start, stage-1 and end angles,
@@ -608,7 +608,7 @@ def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, 
 
 
 def integrate(model: Model, t: float, x: float, w: float, steps: Iterable[float], sigma: float,
-              forces: bool = True, trace: Trace | None = None, history: History | None = None,
+              forces: bool = True, trace: RodTrace | None = None, history: History | None = None,
               warm: Warm | None = None) -> Pass:
     """
     Take Radau steps of the given sizes from ``(t, x, w)`` within one stroke.

@@ -39,7 +39,7 @@ of motion and the free end's conditions that integral is a boundary term at the 
 
     F = -(1 - 1/gamma) (K / 2) [Re(Y'''(0) conj(Y'(0))) - |Y''(0)|^2 / 2],
 
-the closed form used here (:func:`mean_thrust`); :func:`mean_thrust_by_quadrature` integrates
+the closed form used here (:func:`linear_thrust`); :func:`linear_thrust_by_quadrature` integrates
 ``<y_t y_x>`` along the filament instead, as a check.  Scale: ``xi_perp L^2 omega``, the viscous
 one-link core's; ``F`` is of order ``b^2``.
 """
@@ -94,8 +94,8 @@ def shape(x: np.ndarray, b: float, K: float, H: float = CLAMPED,  # noqa: N803
     return np.array([_basis(K, float(xi), order) @ c for xi in np.atleast_1d(x)])
 
 
-def mean_thrust(b: float, K: float, H: float = CLAMPED,  # noqa: N803
-                drag_ratio: float = 2.0) -> float:
+def linear_thrust(b: float, K: float, H: float = CLAMPED,  # noqa: N803
+                  drag_ratio: float = 2.0) -> float:
     """Return the filament's mean propulsive force, in closed form (module docstring)."""
     c = amplitudes(b, K, H)
     y1, y2, y3 = (_basis(K, 0.0, k) @ c for k in (1, 2, 3))
@@ -103,8 +103,8 @@ def mean_thrust(b: float, K: float, H: float = CLAMPED,  # noqa: N803
     return float(-(1.0 - 1.0 / drag_ratio) * 0.5 * K * bracket)
 
 
-def mean_thrust_by_quadrature(b: float, K: float, H: float = CLAMPED,  # noqa: N803
-                              drag_ratio: float = 2.0) -> float:
+def linear_thrust_by_quadrature(b: float, K: float, H: float = CLAMPED,  # noqa: N803
+                                drag_ratio: float = 2.0) -> float:
     """``-(1 - 1/gamma) int_0^1 <y_t y_x> dx`` by adaptive quadrature: a check."""
     c = amplitudes(b, K, H)
 

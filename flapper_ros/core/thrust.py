@@ -32,7 +32,7 @@ import math
 from typing import Sequence
 
 from flapper_ros.core.deadline import Deadline, deadline_of
-from flapper_ros.core.dynamics import (GranularModel, integrate, Model, Trace, turn_stroke,
+from flapper_ros.core.dynamics import (GranularModel, integrate, Model, RodTrace, turn_stroke,
                                        ViscousModel, Warm)
 from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.granular import GranularMedium
@@ -98,7 +98,7 @@ def _start(model: Model) -> float:
 
 
 def half_period(model: Model, x0: float, steps: Sequence[float], forces: bool = True,
-                trace: Trace | None = None, warm: Warm | None = None
+                trace: RodTrace | None = None, warm: Warm | None = None
                 ) -> tuple[float, float, float, float]:
     """
     Integrate half a period from ``x0`` with the given step sizes.
@@ -151,7 +151,7 @@ class _Level:
         self.warm = kept
         warm: Warm = {k: (float(row[1]), float(row[2]))
                       for k, row in enumerate(kept) if row[0] != 0.0}
-        trace: Trace = []
+        trace: RodTrace = []
         result = half_period(self.model, x0, self.steps, forces, trace, warm)
         for k, (w_1, w_2) in warm.items():
             self.warm[k] = (1.0, w_1, w_2)

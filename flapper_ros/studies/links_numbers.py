@@ -81,7 +81,7 @@ def links_data(k_grid: Sequence[float], links: Sequence[int] = LINKS, b: float =
 
     Each row: ``medium, links, b, K, F`` (NaN where the point failed), ``F_rigid``
     (:func:`rigid_chain_thrust`), ``F_filament`` (viscous: the continuous filament of
-    :func:`flapper_ros.core.filament.mean_thrust`, clamped at the driven end, the uniform
+    :func:`flapper_ros.core.filament.linear_thrust`, clamped at the driven end, the uniform
     chain's limit as ``N`` grows since its first spring is ``N K``; granular: NaN), the
     sweep's ``status``, ``rtol`` and ``error`` (its estimate); viscous rows at ``small_b``
     too, where the linear theory holds.  ``dense``: more stiffnesses for the curves that
@@ -111,7 +111,7 @@ def links_data(k_grid: Sequence[float], links: Sequence[int] = LINKS, b: float =
     return [{'medium': str(r['medium']), 'links': r['links'], 'b': r['b'], 'K': r['K'],
              'F': r['mean_thrust'],
              'F_rigid': rigid_chain_thrust(r['medium'], r['links'], r['b'], r['K']),
-             'F_filament': filament.mean_thrust(r['b'], r['K']) if r['medium'] == 'viscous'
+             'F_filament': filament.linear_thrust(r['b'], r['K']) if r['medium'] == 'viscous'
              else math.nan, 'status': r['status'], 'rtol': r['rtol'], 'error': r['error']}
             for r in rows]
 
@@ -146,7 +146,7 @@ def peak_points(rows: list[dict[str, Any]], per_side: int = PEAK_POINTS
 
 def filament_optimum(b: float = B_PAPER) -> tuple[float, float]:
     """Return ``(K*, F*)``, the maximum of the filament theory's ``F(K)``."""
-    result = minimize_scalar(lambda x: -filament.mean_thrust(b, math.exp(x)),
+    result = minimize_scalar(lambda x: -filament.linear_thrust(b, math.exp(x)),
                              bounds=(math.log(1e-3), math.log(10.0)), method='bounded',
                              options={'xatol': 1e-8})
     return math.exp(result.x), -result.fun
@@ -215,6 +215,6 @@ def links_tables(table: list[dict[str, Any]], keys: KeyNumbers) -> dict[str, Tab
         'links_optima': (('medium', 'links', 'K_optimum', 'F_optimum', 'located'),
                          optimum_rows),
         'links_filament': (('b', 'K', 'F_filament'), [
-            (amplitude, x, filament.mean_thrust(amplitude, x))
+            (amplitude, x, filament.linear_thrust(amplitude, x))
             for amplitude in amplitudes for x in fine]),
     }

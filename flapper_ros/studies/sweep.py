@@ -24,11 +24,11 @@ appended to a CSV file (or journalled and written as Parquet) as they arrive, an
 started again on the same file computes only the points it lacks.
 
 Two methods: ``core`` is :func:`flapper_ros.core.thrust.mean_thrust`, one point at a time
-(for a chain of ``links > 1``, :func:`flapper_ros.core.chain.mean_thrust`, method ``chain`` in
-the rows); ``stroke`` is :func:`flapper_ros.core.stroke.stroke_thrust`, all the ``b`` of a
-granular one-link ``K`` from one tabulated stroke.  A point can be given a limit of CPU time
-(:func:`cpu_time_limit`), past which it is recorded as failed.  The command line is
-:mod:`flapper_ros.cli.sweep`.
+(for a chain of ``links > 1``, :func:`flapper_ros.core.chain.chain_mean_thrust`, method
+``chain`` in the rows); ``stroke`` is :func:`flapper_ros.core.stroke.stroke_thrust`, all the
+``b`` of a granular one-link ``K`` from one tabulated stroke.  A point can be given a limit
+of CPU time (:func:`cpu_time_limit`), past which it is recorded as failed.  The command line
+is :mod:`flapper_ros.cli.sweep`.
 """
 
 from __future__ import annotations
@@ -251,7 +251,7 @@ def core_task(points: Sequence[Point], rtol: float, time_limit: float | None = N
     """
     Compute each point with :func:`~flapper_ros.core.thrust.mean_thrust`; one row each.
 
-    A chain (``links > 1``) with :func:`flapper_ros.core.chain.mean_thrust`, method
+    A chain (``links > 1``) with :func:`flapper_ros.core.chain.chain_mean_thrust`, method
     ``chain``.  ``time_limit``: CPU seconds per point (:func:`cpu_time_limit`).
     """
     rows = []
@@ -264,7 +264,7 @@ def core_task(points: Sequence[Point], rtol: float, time_limit: float | None = N
                     state = mean_thrust(point.medium, point.b, point.K, rtol=rtol,
                                         waveform=point.drive, **point.coefficients)
                 else:
-                    links = chain.mean_thrust(point.chain(), rtol=rtol)
+                    links = chain.chain_mean_thrust(point.chain(), rtol=rtol)
         except (FlapperError, ValueError, ArithmeticError) as err:
             # The point was validated when made, so any of these is the solver failing on
             # it (scipy's root finders raise ValueError, numpy ArithmeticError) or its time

@@ -27,24 +27,24 @@ By concern:
 - :mod:`~flapper_ros.core.chain.stepper`: :class:`ChainStepper`, fixed steps in SI units.
 
 The names callers use are all here, so ``from flapper_ros.core.chain import ...`` and
-``chain.mean_thrust`` read as before the split.
+``chain.ChainStepper`` read as before the split.
 """
 
 from flapper_ros.core.chain.grids import crossing_steps, snap_steps, start_steps
-from flapper_ros.core.chain.integration import (half_period, integrate, MAX_HALVINGS, MAX_SNAP,
-                                                REGULAR, snap, SNAP_HINT, SNAP_TOL, Stages,
-                                                Trace, Warm)
+from flapper_ros.core.chain.integration import (ChainTrace, half_period, integrate, MAX_HALVINGS,
+                                                MAX_SNAP, REGULAR, snap, SNAP_HINT, SNAP_TOL,
+                                                Stages, Warm)
 from flapper_ros.core.chain.model import (chain_model, ChainModel, config_chain, KernelArgs,
                                           large_stiffness_thrust, LinkWrench, MAX_LINKS,
                                           sperm_number)
-from flapper_ros.core.chain.orbit import (ChainSteadyState, kept_orbit, mean_thrust,
+from flapper_ros.core.chain.orbit import (chain_mean_thrust, ChainSteadyState, kept_orbit,
                                           ORBITS_KEPT, SNAP_RTOL, start_orbit)
 from flapper_ros.core.chain.stepper import ChainStepper
 from flapper_ros.core.dynamics import SolverError
 
-__all__ = ['ChainModel', 'ChainSteadyState', 'ChainStepper', 'KernelArgs', 'LinkWrench',
-           'MAX_HALVINGS', 'MAX_LINKS', 'MAX_SNAP', 'ORBITS_KEPT', 'REGULAR', 'SNAP_HINT',
-           'SNAP_RTOL', 'SNAP_TOL', 'SolverError', 'Stages', 'Trace', 'Warm', 'chain_model',
-           'config_chain', 'crossing_steps', 'half_period', 'integrate', 'kept_orbit',
-           'large_stiffness_thrust', 'mean_thrust', 'snap', 'snap_steps', 'sperm_number',
+__all__ = ['chain_mean_thrust', 'ChainModel', 'ChainSteadyState', 'ChainStepper', 'ChainTrace',
+           'KernelArgs', 'LinkWrench', 'MAX_HALVINGS', 'MAX_LINKS', 'MAX_SNAP', 'ORBITS_KEPT',
+           'REGULAR', 'SNAP_HINT', 'SNAP_RTOL', 'SNAP_TOL', 'SolverError', 'Stages', 'Warm',
+           'chain_model', 'config_chain', 'crossing_steps', 'half_period', 'integrate',
+           'kept_orbit', 'large_stiffness_thrust', 'snap', 'snap_steps', 'sperm_number',
            'start_orbit', 'start_steps']

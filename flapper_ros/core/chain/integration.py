@@ -50,7 +50,7 @@ Stages = tuple[np.ndarray, np.ndarray]
 Warm = dict[int, Stages]
 SNAP_HINT = -1
 # ``(t, link angles)`` after each step of a pass.
-Trace = list[tuple[float, np.ndarray]]
+ChainTrace = list[tuple[float, np.ndarray]]
 # One step of :func:`_step`: x, w, wrench integrals, dx/dx0, iterations, stage rates.
 _StepResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, Stages | None]
 # One Radau step's, as _StepResult's with its stage rates.
@@ -68,7 +68,7 @@ def _start(model: ChainModel) -> float:
 
 def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: Sequence[float],
               sigma: float, sensitivity: bool = False, warm: Warm | None = None,
-              trace: Trace | None = None, snap_tol: float = SNAP_TOL,
+              trace: ChainTrace | None = None, snap_tol: float = SNAP_TOL,
               deadline: Deadline | None = None
               ) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float], np.ndarray | None,
                          int]:
@@ -372,7 +372,7 @@ def _start_rates(model: ChainModel, t0: float, x0: np.ndarray, sigma: float = 1.
 
 def half_period(model: ChainModel, x0: Sequence[float] | np.ndarray, steps: Sequence[float],
                 sensitivity: bool = False, warm: Warm | None = None,
-                trace: Trace | None = None, snap_tol: float = SNAP_TOL,
+                trace: ChainTrace | None = None, snap_tol: float = SNAP_TOL,
                 deadline: Deadline | None = None
                 ) -> tuple[np.ndarray, float, np.ndarray | None]:
     """

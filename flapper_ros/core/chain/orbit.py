@@ -32,8 +32,8 @@ from typing import Sequence
 
 from flapper_ros.core.chain import kernels as ck
 from flapper_ros.core.chain.grids import crossing_steps, snap_steps, start_steps
-from flapper_ros.core.chain.integration import (_start, half_period, SNAP_HINT, SNAP_TOL, Trace,
-                                                Warm)
+from flapper_ros.core.chain.integration import (_start, ChainTrace, half_period, SNAP_HINT,
+                                                SNAP_TOL, Warm)
 from flapper_ros.core.chain.model import ChainModel
 from flapper_ros.core.deadline import Deadline, deadline_of
 from flapper_ros.core.dynamics import SolverError
@@ -41,14 +41,14 @@ from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.thrust import uniform_steps
 import numpy as np
 
-# mean_thrust finds a snap's ends to this times rtol: F's error from the jump's end is
+# chain_mean_thrust finds a snap's ends to this times rtol: F's error from the jump's end is
 # about 0.15 tol relative (K = 0.3, N = 8; 0.03 tol at K = 0.1, N = 10), a bias that no
 # refinement of the steps shows.
 SNAP_RTOL = 1e-2
 
 
 def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: Warm,
-           trace: Trace, jacobian: np.ndarray | None, xtol: float,
+           trace: ChainTrace, jacobian: np.ndarray | None, xtol: float,
            snap_tol: float = SNAP_TOL, deadline: Deadline | None = None
            ) -> tuple[np.ndarray, float, np.ndarray]:
     """
@@ -122,7 +122,7 @@ def _floor(model: ChainModel) -> float:
     return 1e-3 * model.b * model.b / 8.0
 
 
-def _crossing(trace: Trace, t0: float) -> float | None:
+def _crossing(trace: ChainTrace, t0: float) -> float | None:
     """Offset from ``t0`` where link 0's angle turns negative (linear interpolation)."""
     for (ta, xa), (tb, xb) in zip(trace, trace[1:]):
         if xa[0] > 0.0 >= xb[0]:
@@ -148,9 +148,9 @@ def _first_guess(model: ChainModel) -> np.ndarray:
     return np.asarray(np.minimum(np.cumsum(bends), 1.2), dtype=float)
 
 
-def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13, *,
-                time_limit: float | None = None, deadline: Deadline | None = None
-                ) -> ChainSteadyState:
+def chain_mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13, *,
+                      time_limit: float | None = None, deadline: Deadline | None = None
+                      ) -> ChainSteadyState:
     """
     Return the chain's periodic steady state and its mean propulsive force ``F``.
 
@@ -188,7 +188,7 @@ def mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 << 13,
     change: float | None = None
     crossing: float | None = None
     jacobian: np.ndarray | None = None
-    trace: Trace = []
+    trace: ChainTrace = []
     warm: Warm = {}
     levels: list[tuple[int, float]] = []
     n = 8
@@ -268,7 +268,7 @@ _orbits_lock = threading.Lock()
 
 def start_orbit(model: ChainModel, *, deadline: Deadline | None = None) -> ChainSteadyState:
     """
-    Return ``mean_thrust(model, rtol=1e-3)``, the orbit a granular chain's stepper starts on.
+    Return ``chain_mean_thrust(model, rtol=1e-3)``: the orbit a granular chain's stepper starts on.
 
     Kept for the :data:`ORBITS_KEPT` chains last asked for: a soft chain takes seconds (2.4 s
     at ``K = 0.1``, N = 10), and a node resets the same chain again and again (see
@@ -281,7 +281,7 @@ def start_orbit(model: ChainModel, *, deadline: Deadline | None = None) -> Chain
         if model in _orbits:
             _orbits.move_to_end(model)
             return _orbits[model]
-    found = mean_thrust(model, rtol=1e-3, deadline=deadline)
+    found = chain_mean_thrust(model, rtol=1e-3, deadline=deadline)
     with _orbits_lock:
         _orbits[model] = found
         while len(_orbits) > ORBITS_KEPT:
