@@ -30,6 +30,8 @@ import random
 import re
 import subprocess
 
+from flapper_ros.core.parameters import MAX_LINKS
+
 # Values no number option takes; and no integer option.  Not '--': `--rate=--` is an empty
 # list to Python 3.11's argparse, whatever the option's type (a quirk no user meets).
 _NOT_NUMBERS = ['', 'abc', 'nan', 'inf', '-inf', '1e999', '0x10', '1,5', ' ', '\u00e9']
@@ -111,7 +113,7 @@ COMMANDS = (
                ('bad topic', '/a//b', '1x', '/x/'), ros=True),
     ), 'optimizer'),
     Command('sim', (), (
-        integer('links', ['1', '3'], ['0', '-1', '51', '1000'], ros=True),
+        integer('links', ['1', '3'], ['0', '-1', str(MAX_LINKS + 1), '1000'], ros=True),
         number('stiffness', ['0.26', '1.0'], ['0.0', '-1.0', '1e10'], ros=True),
         number('amplitude', ['0.1', '0.05'], ['0.0', '-0.1', '1001.0'], ros=True),
         number('frequency', ['1.0', '2.0'], ['0.0', '-1.0', '20000.0'], ros=True),
@@ -132,14 +134,14 @@ COMMANDS = (
         # b = 0 is no motion, F = 0: an answer; an rtol of 2 is loose but taken.
         number('-b', ['1', '0.5'], ['-1']),
         number('-K', ['1.3', '0.1'], ['0', '-1']),
-        integer('--links', ['1', '2'], ['0', '-1', '201']),
+        integer('--links', ['1', '2'], ['0', '-1', str(MAX_LINKS + 1)]),
         number('--rtol', ['1e-6', '1e-3'], ['0', '-1']),
         number('--time-limit', ['60', '5'], ['0', '-1']),
     ), 'flapper thrust'),
     Command('flapper', ('sweep', '--no-progress'), (
         number('-b', ['1', '0.5'], ['0', '-1']),
         number('-K', ['1.3', '0.1'], ['0', '-1']),
-        integer('--links', ['1', '2'], ['0', '-1', '201']),
+        integer('--links', ['1', '2'], ['0', '-1', str(MAX_LINKS + 1)]),
         integer('--workers', ['1', '2'], ['0', '-1']),
         number('--time-limit', ['60', '5'], ['0', '-1']),
     ), 'flapper sweep'),

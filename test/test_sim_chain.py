@@ -33,7 +33,7 @@ import time
 
 from flapper_ros.analysis.periods import analyze
 from flapper_ros.core.chain import chain_mean_thrust, chain_model, config_chain
-from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.parameters import FlapperConfig, MAX_LINKS
 from flapper_ros.core.urdf import flapper_urdf
 from probes import (CONFIG, diagnostics_values, FAST, load_file, NODE, seconds, SimProbe, start,
                     when)
@@ -144,8 +144,9 @@ def test_a_profile_gives_the_cores_thrust_for_it(spawn, probe):
 
 
 REJECTED = [
-    ('links', 0, r'^Parameter links out of range\. Min: 1, Max: 50, value: 0$'),
-    ('links', 51, r'^Parameter links out of range\. Min: 1, Max: 50, value: 51$'),
+    ('links', 0, rf'^Parameter links out of range\. Min: 1, Max: {MAX_LINKS}, value: 0$'),
+    ('links', MAX_LINKS + 1,
+     rf'^Parameter links out of range\. Min: 1, Max: {MAX_LINKS}, value: {MAX_LINKS + 1}$'),
     ('links', 2.0, 'Wrong parameter type'),
     ('stiffness_profile', [1.0, 2.0], r'stiffness_profile needs one factor per link, 3 for '
                                       r'links = 3 .*got 2'),

@@ -24,6 +24,7 @@ from flapper_ros.cli.options import values
 from flapper_ros.cli.sweep import main
 from flapper_ros.core import asymptotics
 from flapper_ros.core.dynamics import SolverError
+from flapper_ros.core.parameters import MAX_LINKS
 from flapper_ros.core.stroke import stroke_thrust
 from flapper_ros.core.thrust import mean_thrust
 from flapper_ros.studies import sweep as sweep_module
@@ -326,7 +327,7 @@ def test_cli_sweeps_links_and_writes_them(tmp_path, capsys):
     assert sorted((r['links'], r['method']) for r in rows) == [('1', 'core'), ('4', 'chain')]
     assert main(['-b', '1', '-K', '1', '--links', '0', '--no-progress']) == 2
     assert capsys.readouterr().err == ('flapper sweep: error: links must be an integer in '
-                                       '[1, 200], got 0\n')
+                                       f'[1, {MAX_LINKS}], got 0\n')
 
 
 @pytest.mark.parametrize('kwargs, message', [

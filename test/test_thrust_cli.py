@@ -19,6 +19,7 @@ import subprocess
 
 from executables import executable
 from flapper_ros.core import chain
+from flapper_ros.core.parameters import MAX_LINKS
 from flapper_ros.core.thrust import mean_thrust
 import pytest
 
@@ -117,8 +118,9 @@ def test_links_n_is_the_chain_core(medium, links, k, profile):
 
 
 @pytest.mark.parametrize('args,message', [
-    (['--links', '0'], 'links must be an integer in [1, 200], got 0'),
-    (['--links', '201'], 'links must be an integer in [1, 200], got 201'),
+    (['--links', '0'], f'links must be an integer in [1, {MAX_LINKS}], got 0'),
+    (['--links', str(MAX_LINKS + 1)],
+     f'links must be an integer in [1, {MAX_LINKS}], got {MAX_LINKS + 1}'),
     (['--links', '3', '--stiffness-profile', '1,1'], 'stiffness_profile needs 3 values, got 2'),
     (['--links', '2', '--stiffness-profile', '1,-1'], 'stiffness_profile must be finite and > 0'),
     (['--links', '2', '--stiffness-profile', '0,1'], 'spring 0 may be 0 in a viscous fluid'),

@@ -30,7 +30,8 @@ import subprocess
 import sys
 
 from flapper_ros.core.commanded import drive_limits
-from flapper_ros.core.parameters import BY_NAME, default_values, FlapperConfig, PARAMETERS
+from flapper_ros.core.parameters import (BY_NAME, default_values, FlapperConfig, MAX_LINKS,
+                                         PARAMETERS)
 from flapper_ros.core.sim_settings import SimSettings
 from flapper_ros.core.urdf import DENSITY, flapper_urdf, hinge_effort
 from probes import FAST, nanoseconds, NODE, start
@@ -227,8 +228,8 @@ def test_flapper_urdf_links_prints_it():
     assert done.stdout == flapper_urdf(links=3)
     done = subprocess.run([FLAPPER, 'urdf'], capture_output=True, text=True, timeout=120)
     assert done.stdout == URDF_FILE.read_text(encoding='utf-8')
-    done = subprocess.run([FLAPPER, 'urdf', '--links', '51'], capture_output=True, text=True,
-                          timeout=120)
+    done = subprocess.run([FLAPPER, 'urdf', '--links', str(MAX_LINKS + 1)], capture_output=True,
+                          text=True, timeout=120)
     assert done.returncode == 2
-    assert 'links must be an integer in [1, 50], got 51' in done.stderr
+    assert f'links must be an integer in [1, {MAX_LINKS}], got {MAX_LINKS + 1}' in done.stderr
     assert 'Traceback' not in done.stderr

@@ -30,9 +30,9 @@ import argparse
 import math
 from typing import Any
 
-from flapper_ros.core.chain import MAX_LINKS
 from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, MEDIA, Medium, RATIO
+from flapper_ros.core.parameters import MAX_LINKS
 from flapper_ros.core.waveform import Waveform, WAVEFORMS
 import numpy as np
 

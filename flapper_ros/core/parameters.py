@@ -42,8 +42,13 @@ _C_F = 2000.0
 # Largest dimensionless stiffness accepted: the rod then turns by less than 1e-12 rad, a
 # rigid rod; the core runs far beyond (to K ~ 1e80) but nothing is gained there.
 K_MAX = 1e12
-# Most links the sim runs, and the largest factor of a stiffness profile.
-MAX_SIM_LINKS = 50
+# Most links of a chain, for every user of the chain (the core, the CLI, the sim's
+# parameter, the URDF): at N links the chain's discrete bending changes its thrust by
+# about 2/N ((1 + 1/N)^2 - 1 at large K, docs/model.md), 1 % at 200, as near the
+# continuous filament as the figures read; the continuum itself is core/filament.py.
+# Each Newton step solves a dense N x N system, so the cost grows as N^3 beyond.
+MAX_LINKS = 200
+# The largest factor of a stiffness profile.
 PROFILE_MAX = 1e6
 # What moves the driven end: the waveform, or commanded samples.
 DRIVE_SOURCES = ('waveform', 'command')
@@ -199,7 +204,7 @@ PARAMETERS: tuple[Parameter, ...] = (
               'of length L/N on N springs, spring 0 at the driven end, spring i of '
               'N * stiffness * stiffness_profile[i] (stiffness is then A / L of the filament '
               'of bending stiffness A); sine waveform only.',
-              1, MAX_SIM_LINKS, physical=False),
+              1, MAX_LINKS, physical=False),
     # A list, as ROS and YAML give arrays (check() returns a tuple, hashable).
     Parameter('stiffness_profile', [], '',
               'Factor of each spring on the uniform one, one per link (spring 0 at the driven '

@@ -37,7 +37,7 @@ import sys
 
 from flapper_ros.core.commanded import drive_limits
 from flapper_ros.core.errors import ConfigurationError
-from flapper_ros.core.parameters import BY_NAME, FlapperConfig
+from flapper_ros.core.parameters import BY_NAME, FlapperConfig, MAX_LINKS
 
 DRIVE, HINGE = 'drive', 'hinge'
 # The URDF type of each joint the sim publishes in joint_states.
@@ -209,10 +209,8 @@ def chain_urdf(config: FlapperConfig, frame_id: str, links: int) -> str:
     link against the one before, by less than a half turn (links do not fold back).  A
     hinge's effort limit is its uniform spring's torque at that angle, ``N kappa`` times it.
     """
-    maximum = BY_NAME['links'].maximum
-    if isinstance(links, bool) or not isinstance(links, int) or not (
-            1 <= links <= (maximum or links)):
-        raise ConfigurationError(f'links must be an integer in [1, {maximum:g}], got {links!r}')
+    if isinstance(links, bool) or not isinstance(links, int) or not 1 <= links <= MAX_LINKS:
+        raise ConfigurationError(f'links must be an integer in [1, {MAX_LINKS}], got {links!r}')
     # The rail, the carriage and the drive are the one-link flapper's, cut from its text.
     rigid = flapper_urdf(config, frame_id)
     head = rigid[:rigid.index('  <!-- The rigid rod')]
@@ -251,7 +249,7 @@ def main(argv: list[str] | None = None) -> int:
         prog='flapper urdf', description='Print the URDF of the flapper (the default '
         'parameters) for robot_state_publisher; urdf/flapper.urdf is the one-link one.')
     parser.add_argument('--links', type=int, default=1,
-                        help=f'number of links, 1 to {BY_NAME["links"].maximum:g} (default 1)')
+                        help=f'number of links, 1 to {MAX_LINKS} (default 1)')
     args = parser.parse_args(argv)
     try:
         text = flapper_urdf(links=args.links)

@@ -46,7 +46,7 @@ A change is applied from the next step on, phase-continuously.  An integer is ac
 a floating-point parameter.  The derived ``b`` and ``K`` are in the diagnostics and logged
 on every change.
 
-The chain: ``links`` (1 to 50) and ``stiffness_profile`` (empty, or one factor > 0 per link;
+The chain: ``links`` (1 to 200) and ``stiffness_profile`` (empty, or one factor > 0 per link;
 spring i is ``N * stiffness * stiffness_profile[i]``, see :mod:`flapper_ros.core.chain`), the
 sine drive only.  A change of ``stiffness_profile`` (or of any physical parameter) keeps the
 chain's angles and phase.  A change of ``links`` cannot (a state of N links is no state of

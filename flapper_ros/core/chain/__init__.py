@@ -35,12 +35,12 @@ from flapper_ros.core.chain.integration import (ChainTrace, half_period, integra
                                                 MAX_SNAP, REGULAR, snap, SNAP_HINT, SNAP_TOL,
                                                 Stages, Warm)
 from flapper_ros.core.chain.model import (chain_model, ChainModel, config_chain, KernelArgs,
-                                          large_stiffness_thrust, LinkWrench, MAX_LINKS,
-                                          sperm_number)
+                                          large_stiffness_thrust, LinkWrench, sperm_number)
 from flapper_ros.core.chain.orbit import (chain_mean_thrust, ChainSteadyState, kept_orbit,
                                           ORBITS_KEPT, SNAP_RTOL, start_orbit)
 from flapper_ros.core.chain.stepper import ChainStepper
 from flapper_ros.core.dynamics import SolverError
+from flapper_ros.core.parameters import MAX_LINKS
 
 __all__ = ['chain_mean_thrust', 'ChainModel', 'ChainSteadyState', 'ChainStepper', 'ChainTrace',
            'KernelArgs', 'LinkWrench', 'MAX_HALVINGS', 'MAX_LINKS', 'MAX_SNAP', 'ORBITS_KEPT',

@@ -51,11 +51,9 @@ from flapper_ros.core.dynamics import SolverError
 from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
-from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.parameters import FlapperConfig, MAX_LINKS
 from flapper_ros.core.thrust import make_model
 import numpy as np
-
-MAX_LINKS = 200
 
 # The model as the kernels take it: kind, sin^2 gamma0, weight, 1/gamma, springs.
 KernelArgs = tuple[int, float, float, float, np.ndarray]
