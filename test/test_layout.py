@@ -119,9 +119,7 @@ TOP = 40
 # The modules over MAX_LINES today that issue 21 is splitting (other branches of this wave).
 # The integrator empties this set as the splits land: the test fails for a module listed
 # here that is no longer oversize (or gone), so the set cannot go stale.
-PENDING_SPLIT = {
-    'flapper_ros/core/dynamics.py',  # 637 lines once the kernels moved in (stepper branch)
-}
+PENDING_SPLIT: set[str] = set()
 
 
 def oversize_modules(root: Path = ROOT) -> dict[str, int]:

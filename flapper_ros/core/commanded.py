@@ -59,10 +59,11 @@ from collections import deque
 import math
 from typing import Iterator, NamedTuple
 
-from flapper_ros.core.dynamics import (_crossing_forces, _radau_on_angles, C1, forces_at,
-                                       GranularModel, MAX_HALVINGS, radau_newton, SolverError,
-                                       step_integrals_at, turn_stroke, viscous_rate)
+from flapper_ros.core.dynamics import _radau_on_angles, GranularModel, SolverError, turn_stroke
 from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.rod_integration import _crossing_forces, MAX_HALVINGS
+from flapper_ros.core.rod_kernels import (C1, forces_at, radau_newton, step_integrals_at,
+                                          viscous_rate)
 from flapper_ros.core.stepper import angle_bound_of, within_bounds
 from flapper_ros.core.stepping import Piece, PieceEnd, RodStepper, UnphysicalState, Wrench
 from flapper_ros.core.thrust import config_model

@@ -33,11 +33,11 @@ from __future__ import annotations
 
 import math
 
-from flapper_ros.core.dynamics import (_radau_newton, _rate, _residual, A11, A12, A21, A22, C1,
-                                       C2, GRANULAR, rate_slope)
 from flapper_ros.core.granular import forces_kernel, torque_kernel
 from flapper_ros.core.jit import kernel
 from flapper_ros.core.quadrature import gauss_legendre
+from flapper_ros.core.rod_kernels import (_radau_newton, _rate, _residual, A11, A12, A21, A22,
+                                          C1, C2, GRANULAR, rate_slope)
 from flapper_ros.core.waveform import drive_velocity, SINE_CODE
 import numpy as np
 

@@ -27,7 +27,7 @@ actuation stays continuous in phase when amplitude or frequency change.
 ``Stepper.advance(dt, count)`` takes the steps that reach no boundary and need no fallback in
 one compiled call (:func:`_plain_steps`), the others through ``step``, and ``Stepper.sample()``
 reads the published state in one.  Both are compositions of the kernels the Python path calls
-(:mod:`flapper_ros.core.dynamics`: ``predict``, ``radau_newton``, ``step_integrals``,
+(:mod:`flapper_ros.core.rod_kernels`: ``predict``, ``radau_newton``, ``step_integrals``,
 ``stage_forces``, ``rod_rate``; here ``add_integrals`` and ``angle_bound_of``): one copy of
 the arithmetic, so the two paths give the same numbers to the bit.
 """
@@ -37,11 +37,12 @@ from __future__ import annotations
 import math
 from typing import Iterator
 
-from flapper_ros.core.dynamics import (_radau_newton, drive, GRANULAR, History, integrate,
-                                       predict, rod_rate, SolverError, stage_forces,
-                                       step_integrals, stroke_sign, turn_stroke, ViscousModel)
+from flapper_ros.core.dynamics import SolverError, stroke_sign, turn_stroke, ViscousModel
 from flapper_ros.core.jit import kernel
 from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.rod_integration import History, integrate
+from flapper_ros.core.rod_kernels import (_radau_newton, drive, GRANULAR, predict, rod_rate,
+                                          stage_forces, step_integrals)
 from flapper_ros.core.stepping import (next_boundary, Piece, PieceEnd, RodStepper,
                                        step_pieces, StepPiece, TWO_PI, UnphysicalState, Wrench)
 from flapper_ros.core.thrust import config_model
@@ -164,7 +165,7 @@ def _plain_steps(kind: int, wave: int, shape: float, b: float, K: float,  # noqa
             break
         fx, fy, tq = step_integrals(kind, wave, shape, b, K, mu2, weight, drag_ratio, t0, h,
                                     x1, w1, x2, w2, sigma)
-        # dynamics.integrate adds each step's integrals to zeros.
+        # rod_integration.integrate adds each step's integrals to zeros.
         n0, n1, n2 = add_integrals(s0, s1, s2, 0.0 + fx, 0.0 + fy, 0.0 + tq, force_scale,
                                    torque_scale, omega)
         end = t0 + h

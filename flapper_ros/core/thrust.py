@@ -32,13 +32,13 @@ import math
 from typing import Sequence
 
 from flapper_ros.core.deadline import Deadline, deadline_of
-from flapper_ros.core.dynamics import (GranularModel, integrate, Model, RodTrace, turn_stroke,
-                                       ViscousModel, Warm)
+from flapper_ros.core.dynamics import GranularModel, Model, turn_stroke, ViscousModel
 from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
 from flapper_ros.core.orbit_pass import compiled_pass, crossing_offset
 from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.rod_integration import integrate, RodTrace, Warm
 from flapper_ros.core.waveform import SINE, Waveform
 import numpy as np
 
@@ -103,7 +103,8 @@ def half_period(model: Model, x0: float, steps: Sequence[float], forces: bool = 
     """
     Integrate half a period from ``x0`` with the given step sizes.
 
-    ``warm``: see :func:`~flapper_ros.core.dynamics.integrate`; for repeated passes on one grid.
+    ``warm``: see :func:`~flapper_ros.core.rod_integration.integrate`; for repeated passes on
+    one grid.
 
     :return: ``(x_end, F, w_start, w_end)``, where ``F = -(1/pi) int F_x dt`` over that half
         period (0 without ``forces``), which at the periodic orbit is the mean thrust.
@@ -129,7 +130,7 @@ class _Level:
         self.model = model
         self.steps = list(steps)
         self.array = np.array(self.steps, dtype=float)
-        # Per step: a flag and the stage rates of the last pass (dynamics.Warm as an array).
+        # Per step: a flag and the stage rates of the last pass (rod_integration.Warm as an array).
         self.warm = np.zeros((len(self.steps), 3))
         self.trace = np.zeros((len(self.steps), 2))
         self.t0 = _start(model)

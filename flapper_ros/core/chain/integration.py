@@ -33,8 +33,9 @@ from flapper_ros.core.chain import kernels as ck
 from flapper_ros.core.chain.ahead import BASELINE
 from flapper_ros.core.chain.model import ChainModel, totals
 from flapper_ros.core.deadline import Deadline
-from flapper_ros.core.dynamics import A21, A22, C1, GranularModel, SolverError
+from flapper_ros.core.dynamics import GranularModel, SolverError
 from flapper_ros.core.granular import GranularMedium
+from flapper_ros.core.rod_kernels import A21, A22, C1
 import numpy as np
 
 MAX_HALVINGS = 6

@@ -46,10 +46,10 @@ from __future__ import annotations
 
 import math
 
-from flapper_ros.core.dynamics import A11, A12, A21, A22, C1
 from flapper_ros.core.granular import forces_kernel, torque_kernel
 from flapper_ros.core.jit import kernel
 from flapper_ros.core.quadrature import gauss_legendre
+from flapper_ros.core.rod_kernels import A11, A12, A21, A22, C1
 import numpy as np
 
 GRANULAR, VISCOUS = 0, 1
