@@ -32,13 +32,13 @@ import math
 from typing import Sequence
 
 from flapper_ros.core.deadline import Deadline, deadline_of
-from flapper_ros.core.dynamics import (GranularModel, integrate, Model, Trace, turn_stroke,
-                                       ViscousModel, Warm)
+from flapper_ros.core.dynamics import GranularModel, Model, turn_stroke, ViscousModel
 from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, Medium, RATIO
 from flapper_ros.core.orbit_pass import compiled_pass, crossing_offset
 from flapper_ros.core.parameters import FlapperConfig
+from flapper_ros.core.rod_integration import integrate, RodTrace, Warm
 from flapper_ros.core.waveform import SINE, Waveform
 import numpy as np
 
@@ -98,12 +98,13 @@ def _start(model: Model) -> float:
 
 
 def half_period(model: Model, x0: float, steps: Sequence[float], forces: bool = True,
-                trace: Trace | None = None, warm: Warm | None = None
+                trace: RodTrace | None = None, warm: Warm | None = None
                 ) -> tuple[float, float, float, float]:
     """
     Integrate half a period from ``x0`` with the given step sizes.
 
-    ``warm``: see :func:`~flapper_ros.core.dynamics.integrate`; for repeated passes on one grid.
+    ``warm``: see :func:`~flapper_ros.core.rod_integration.integrate`; for repeated passes on
+    one grid.
 
     :return: ``(x_end, F, w_start, w_end)``, where ``F = -(1/pi) int F_x dt`` over that half
         period (0 without ``forces``), which at the periodic orbit is the mean thrust.
@@ -129,7 +130,7 @@ class _Level:
         self.model = model
         self.steps = list(steps)
         self.array = np.array(self.steps, dtype=float)
-        # Per step: a flag and the stage rates of the last pass (dynamics.Warm as an array).
+        # Per step: a flag and the stage rates of the last pass (rod_integration.Warm as an array).
         self.warm = np.zeros((len(self.steps), 3))
         self.trace = np.zeros((len(self.steps), 2))
         self.t0 = _start(model)
@@ -151,7 +152,7 @@ class _Level:
         self.warm = kept
         warm: Warm = {k: (float(row[1]), float(row[2]))
                       for k, row in enumerate(kept) if row[0] != 0.0}
-        trace: Trace = []
+        trace: RodTrace = []
         result = half_period(self.model, x0, self.steps, forces, trace, warm)
         for k, (w_1, w_2) in warm.items():
             self.warm[k] = (1.0, w_1, w_2)
