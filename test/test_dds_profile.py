@@ -14,12 +14,15 @@
 
 
 """
-The recorder's Fast DDS profile: a reader queue holds its depth, not Fast DDS's 5000.
+The Fast DDS profiles: a reader queue holds its depth, not Fast DDS's 5000; a writer's does.
 
 Real DDS: this test's publisher sends 7000 ``/clock`` messages, each acknowledged, to a
 reader in another process that made its node after ``use_reader_profile`` (as the
 recorder does) with a queue of 10000 and takes nothing until all are sent; then it finds
-all 7000 queued.  Fast DDS's default limit would keep 5000 and refuse the rest.
+all 7000 queued.  Fast DDS's default limit would keep 5000 and refuse the rest.  A writer
+needs no profile for that: one in another process, transient local with a history of
+10000 (the sim's data topics' depth, twice the flow control's window), publishes 7000
+before any reader, and a reader that joins later gets all 7000, the oldest first.
 """
 
 from __future__ import annotations
@@ -87,6 +90,57 @@ def test_a_reader_queue_holds_more_than_5000(rclpy_context, ros_env):
             reader.wait()
 
 
+WRITER = textwrap.dedent("""
+    import sys
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from rosgraph_msgs.msg import Clock
+    rclpy.init()
+    node = rclpy.create_node('profile_writer')
+    publisher = node.create_publisher(Clock, '/clock', QoSProfile(
+        depth=10000, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    for i in range(int(sys.argv[1])):
+        message = Clock()
+        message.clock.nanosec = i
+        publisher.publish(message)
+    print('sent', flush=True)
+    sys.stdin.readline()
+    """)
+
+
+def test_a_writer_history_holds_its_depth_without_a_profile(rclpy_context, ros_env):
+    import rclpy
+    from rclpy.qos import DurabilityPolicy
+    from flapper_ros.nodes.rclpy_internals import take_raw
+    from rclpy.serialization import deserialize_message
+    env = {k: v for k, v in ros_env.items() if k not in dds_profile.PROFILE_VARIABLES}
+    writer = subprocess.Popen([sys.executable, '-c', WRITER, str(SENT)], env=env, text=True,
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    try:
+        assert writer.stdout.readline().strip() == 'sent'
+        node = rclpy.create_node('profile_late_reader', context=rclpy_context)
+        # Taken as they come, so this reader's own queue (5000 here) never fills.
+        subscription = node.create_subscription(
+            Clock, '/clock', lambda data: None,
+            QoSProfile(depth=10000, durability=DurabilityPolicy.TRANSIENT_LOCAL), raw=True)
+        stamps: list[int] = []
+        deadline = time.monotonic() + DEADLINE
+        while len(stamps) < SENT and time.monotonic() < deadline:
+            taken = take_raw(subscription, Clock, 1000)
+            stamps.extend(deserialize_message(data, Clock).clock.nanosec for data, _ in taken)
+            if not taken:
+                time.sleep(0.01)
+        # The oldest first: the writer's history kept them all.
+        assert stamps == list(range(SENT))
+        writer.stdin.write('done\n')
+        writer.stdin.flush()
+        assert writer.wait(timeout=DEADLINE) == 0
+    finally:
+        if writer.poll() is None:
+            writer.kill()
+            writer.wait()
+
+
 def test_a_users_profile_or_another_middleware_is_left_alone(monkeypatch, tmp_path):
     monkeypatch.setenv('FASTRTPS_DEFAULT_PROFILES_FILE', str(tmp_path / 'mine.xml'))
     assert dds_profile.use_reader_profile(10) is None
@@ -98,5 +152,12 @@ def test_a_users_profile_or_another_middleware_is_left_alone(monkeypatch, tmp_pa
     try:
         assert path is not None and path.read_text() == dds_profile.reader_profile(1234)
         assert '<max_samples>1234</max_samples>' in path.read_text()
+    finally:
+        path.unlink()
+    monkeypatch.delenv('FASTRTPS_DEFAULT_PROFILES_FILE')
+    path = dds_profile.use_writer_profile()
+    try:
+        assert path is not None and path.read_text() == dds_profile.writer_profile()
+        assert '<nackSupressionDuration>' in path.read_text()
     finally:
         path.unlink()

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-The recorder's own Fast DDS profile: a reader queue holds as many messages as its depth.
+Fast DDS profiles of our own: the recorder's readers keep their depth; the sim's writers.
 
 rmw_fastrtps sets a reader's history depth from the ROS QoS but leaves Fast DDS's resource
 limits at their defaults, and those keep at most 5000 messages per reader
@@ -27,8 +27,17 @@ keep-last writer whose own history moves on meanwhile loses the refused messages
 So before its node exists, the recorder points Fast DDS (``FASTRTPS_DEFAULT_PROFILES_FILE``)
 at a profile of its own whose default reader may keep as many messages as the deepest
 queue it accepts; the depth itself (keep last) still bounds each queue, and memory is taken
-per message received, not up front.  A profile the user set is left alone.  Other
-processes (the simulator) are not affected.
+per message received, not up front.  A profile the user set is left alone.
+
+The simulator gets one of its own for its writers (:func:`use_writer_profile`): a reliable
+writer restarts a timer, its "NACK suppression", with every message it sends
+(``ReaderProxy::from_unsent_to_status``), and Fast DDS's default of 0 s makes that timer
+fire at once, so each message woke DDS's event thread, a context switch per message
+(measured unpaced at 1 kHz beside the recorder: that thread at 7-10 ms of CPU per
+simulated second, 1.3 ms with a suppression of 10 ms).  The suppression only makes the
+writer ignore a reader's request to resend a message within 10 ms of sending it, while
+that message is still on its way.  A writer's history needs no profile: it holds its
+depth (test_dds_profile).
 """
 
 from __future__ import annotations
@@ -56,9 +65,32 @@ PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
+# The simulator's writers: a NACK suppression of 10 ms (see the module's docstring) [ns].
+WRITER_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <data_writer profile_name="flapper_sim_writer" is_default_profile="true">
+      <times>
+        <nackSupressionDuration>
+          <sec>0</sec>
+          <nanosec>{suppression_ns}</nanosec>
+        </nackSupressionDuration>
+      </times>
+    </data_writer>
+  </profiles>
+</dds>
+"""
+NACK_SUPPRESSION_NS = 10_000_000
+
+
 def reader_profile(samples: int) -> str:
     """Return a Fast DDS XML profile whose default reader keeps up to ``samples`` messages."""
     return PROFILE.format(samples=int(samples))
+
+
+def writer_profile() -> str:
+    """Return the Fast DDS XML profile of the simulator's writers."""
+    return WRITER_PROFILE.format(suppression_ns=NACK_SUPPRESSION_NS)
 
 
 def use_reader_profile(samples: int) -> Path | None:
@@ -70,13 +102,26 @@ def use_reader_profile(samples: int) -> Path | None:
 
     :return: the profile file written (remove it once the node exists), or None.
     """
+    return _use_profile(reader_profile(samples))
+
+
+def use_writer_profile() -> Path | None:
+    """
+    Give this process's Fast DDS writers the simulator's profile (:func:`writer_profile`).
+
+    As :func:`use_reader_profile`: before the first node, and not over the user's profile.
+    """
+    return _use_profile(writer_profile())
+
+
+def _use_profile(text: str) -> Path | None:
     if any(os.environ.get(name) for name in PROFILE_VARIABLES):
         return None
     rmw = os.environ.get('RMW_IMPLEMENTATION', '')
     if rmw and not rmw.startswith('rmw_fastrtps'):
         return None
-    handle, name = tempfile.mkstemp(prefix='flapper_recorder_', suffix='.xml')
+    handle, name = tempfile.mkstemp(prefix='flapper_dds_', suffix='.xml')
     with os.fdopen(handle, 'w') as file:
-        file.write(reader_profile(samples))
+        file.write(text)
     os.environ[PROFILE_VARIABLES[0]] = name
     return Path(name)

@@ -27,6 +27,7 @@ import math
 import sys
 
 from flapper_ros.core.stepper import SolverError
+from flapper_ros.nodes.dds_profile import use_writer_profile
 from flapper_ros.nodes.ros_args import own_args_or_exit
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.sim_node import NODE_NAME, SimNode
@@ -96,6 +97,8 @@ def _run(argv: list[str] | None) -> int:
             raise StartHoldError('--wait-for-node needs --wait-for: the topics to wait on')
     except StartHoldError as err:
         parser.error(str(err))
+    # Before the node exists: its writers' NACK suppression (dds_profile).
+    profile = use_writer_profile()
     rclpy.init(args=argv)
     node = None
     try:
@@ -112,6 +115,9 @@ def _run(argv: list[str] | None) -> int:
         except SolverError as err:
             rclpy.logging.get_logger(NODE_NAME).fatal(f'cannot start the flapper: {err}')
             return 1
+        finally:
+            if profile is not None:
+                profile.unlink(missing_ok=True)  # read when the node's participant was made
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
