@@ -101,8 +101,13 @@ TAKE_ROUNDS = 10
 # Pause between executor rounds, so that each takes what gathered meanwhile [s]; the queues
 # hold 10 s at 1 kHz, so this costs no message and saves most of the per-round overhead.
 GATHER_TIME = 0.005
-# Longest the progress waits while the queues are not empty [s] (once they are, it goes out).
-PROGRESS_PERIOD = 0.01
+# Least time between two progress reports while messages come [s], unless a topic has
+# moved a quarter of the queue since the last; the discovery timer says the rest.  Each
+# report wakes the simulator's executor, about a millisecond of its CPU on this machine:
+# a report whenever the queues were empty (50-65 a second beside the unpaced sim) cost it
+# a fifth of its CPU.  A simulator waits only once a whole window (half a queue) is
+# unreported, so a report every quarter queue never holds it back.
+PROGRESS_PERIOD = 0.1
 # After a stop request, what was queued before it is taken for at most this long (a full
 # queue on every topic takes a few seconds).
 DRAIN_TIMEOUT = 30.0
@@ -171,6 +176,7 @@ class Recorder(Node):
         # How far each topic is taken, for an unpaced simulator to wait on (flow_control).
         self._progress = self.create_publisher(DiagnosticStatus, PROGRESS_TOPIC, PROGRESS_QOS)
         self._reported: list[tuple[str, int]] = []
+        self._reported_by_topic: dict[str, int] = {}
         self._reported_at = -1.0
         # Whether the last round of takes stopped with messages still queued.
         self._backlog = False
@@ -456,6 +462,13 @@ class Recorder(Node):
                 return
         self._backlog = True
 
+    def _moved(self) -> bool:
+        """Return whether a topic moved a quarter of the queue since the last report."""
+        quarter = max(1, self._depth // 4)
+        reported = self._reported_by_topic
+        return any(sequence - reported.get(topic, 0) >= quarter
+                   for topic, sequence in self._sequences.items())
+
     def _report_progress(self, heartbeat: bool = False) -> None:
         """
         Publish the sequence number last taken per topic, if it moved, on the progress topic.
@@ -467,8 +480,8 @@ class Recorder(Node):
             the discovery timer): so a simulator started later hears of this recorder.
         """
         now = time.monotonic()
-        if self._backlog and now - self._reported_at < PROGRESS_PERIOD:
-            return  # more to take right away: said when the queues are empty, or soon
+        if not heartbeat and now - self._reported_at < PROGRESS_PERIOD and not self._moved():
+            return  # said soon, by this or the discovery timer
         # A recorded topic with nothing taken yet says 0: the run's first window holds for it
         # too, however soon the simulator starts after the match.
         taken = [(topic, self._sequences.get(topic, 0))
@@ -476,6 +489,7 @@ class Recorder(Node):
                  if topic != PROGRESS_TOPIC and subscription.get_publisher_count() == 1]
         if taken != self._reported or (heartbeat and now - self._reported_at >= 1.0):
             self._reported, self._reported_at = taken, now
+            self._reported_by_topic = dict(taken)
             self._progress.publish(progress_message(self.get_fully_qualified_name(),
                                                     self._depth, taken))
 
