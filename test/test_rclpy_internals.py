@@ -31,7 +31,7 @@ import xml.etree.ElementTree as ElementTree
 
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides,
                                                declare_double_array, InOrderParameterService,
-                                               RCLPY_VERSION, take_raw)
+                                               raw_publisher, RCLPY_VERSION, take_raw)
 import pytest
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rcl_interfaces.srv import GetParameters, SetParameters
@@ -186,9 +186,35 @@ def test_take_raw_takes_what_is_queued_up_to_the_limit(rclpy_context):
         node.destroy_node()
 
 
+def test_raw_publisher_publishes_serialised_messages(rclpy_context):
+    from rclpy.serialization import serialize_message
+    node = Node('internals_publish', context=rclpy_context)
+    try:
+        qos = QoSProfile(depth=100)
+        subscription = node.create_subscription(Float64, '/internals_publish', lambda _: None,
+                                                qos, raw=True)
+        publisher = node.create_publisher(Float64, '/internals_publish', qos)
+        deadline = time.monotonic() + 10.0
+        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        publish = raw_publisher(publisher)
+        values = [float(k) for k in range(5)]
+        for value in values:
+            publish(serialize_message(Float64(data=value)))
+        taken: list[tuple[bytes, dict]] = []
+        while len(taken) < len(values) and time.monotonic() < deadline:
+            batch = take_raw(subscription, Float64, 10)
+            taken.extend(batch)
+            if not batch:
+                time.sleep(0.01)
+        assert [deserialize_message(data, Float64).data for data, _ in taken] == values
+    finally:
+        node.destroy_node()
+
+
 # The private names of rclpy the internals touch, and its C extension.
 PRIVATE = re.compile(r'\b(_parameter_overrides|_set_parameters_callback|_parameter_service|'
-                     r'take_message|_parameters|_rclpy|_get_node)\b')
+                     r'take_message|publish_raw|_parameters|_rclpy|_get_node)\b')
 
 
 def test_no_other_module_touches_these_privates():

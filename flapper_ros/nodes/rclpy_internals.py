@@ -31,6 +31,8 @@ upgrade, recheck each function here against the new rclpy source, then move the 
   services into a callback group of their own.
 - :func:`take_raw`: ``Subscription.handle.take_message``, the C extension's take that the
   executor itself uses.
+- :func:`raw_publisher`: ``Publisher.handle.publish_raw``, the C extension's publish of a
+  serialised message that ``Publisher.publish`` calls.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from rclpy.exceptions import ParameterNotDeclaredException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_service import ParameterService
+from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 
 # The version of rclpy (its own distribution, ``importlib.metadata.version('rclpy')``, the
@@ -202,3 +205,16 @@ def take_raw(subscription: Subscription, message_type: Any,
                 break
             taken.append(message)
     return taken
+
+
+def raw_publisher(publisher: Publisher) -> Callable[[bytes], None]:
+    """
+    Return the function that publishes a serialised message on ``publisher``, as it does.
+
+    ``Publisher.publish(data)`` with ``bytes`` calls ``publish_raw`` on the publisher's C
+    handle (``rclpy._rclpy_pybind11.Publisher``, not public API) inside the handle's
+    context and after two type checks, which cost more than the C call itself without a
+    reader (1.1 us against 2.3-2.9 us a message here).  The caller must not use it once
+    the publisher is destroyed (the sim destroys one only under the lock it publishes in).
+    """
+    return publisher.handle.publish_raw

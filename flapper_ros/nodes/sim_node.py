@@ -171,7 +171,8 @@ from flapper_ros.nodes.background import Background
 from flapper_ros.nodes.drive_commands import drive_diagnostics, DriveCommands
 from flapper_ros.nodes.flow_control import RecorderGate, WAIT_POLL
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare_double_array,
-                                               double_array, InOrderParameterService)
+                                               double_array, InOrderParameterService,
+                                               raw_publisher)
 from flapper_ros.nodes.run_identity import declare_run_identity
 from flapper_ros.nodes.sim_control import serve_simulation_interfaces
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
@@ -344,6 +345,8 @@ class SimNode(Node):
         self._step_job: object | None = None
         # Messages of the steps taken, not yet published: (publisher, message) (see _flush).
         self._outbox: list[tuple[Publisher, Any]] = []
+        # Each publisher's C publish of serialised messages (see _flush).
+        self._raw: dict[Publisher, Callable[[bytes], None]] = {}
         # Unpaced, the stamp of the newest set of messages in the outbox, whose /clock goes
         # out first when it is published (see _flush); None when there is none.
         self._batch_clock_ns: int | None = None
@@ -640,6 +643,7 @@ class SimNode(Node):
             self._clock_pub = self.create_publisher(ClockMsg, '/clock', DATA_QOS)
         elif not wanted and self._clock_pub is not None:
             self._gate.forget(self._clock_pub)
+            self._raw.pop(self._clock_pub, None)
             self.destroy_publisher(self._clock_pub)
             self._clock_pub = None
 
@@ -895,8 +899,15 @@ class SimNode(Node):
             self._clock_pub.publish(self._messages.clock(self._batch_clock_ns))
             self._gate.count_one(self._clock_pub)
         self._batch_clock_ns = None
+        raw = self._raw
         for publisher, message in outbox:
-            publisher.publish(message)
+            if type(message) is bytes:
+                publish = raw.get(publisher)
+                if publish is None:
+                    publish = raw[publisher] = raw_publisher(publisher)
+                publish(message)  # the serialised message, as publisher.publish would
+            else:
+                publisher.publish(message)
         self._gate.count(outbox)
         outbox.clear()
 
