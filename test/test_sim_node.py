@@ -343,10 +343,10 @@ class FakeMonotonic:
 def test_pacing_starts_with_the_first_tick_however_late(rclpy_context, monkeypatch):
     # Construction (loading the compiled core) may precede spinning by seconds; none of that
     # counts as simulated time due. Several starts, each first ticked after a slow start.
-    from flapper_ros.nodes import sim_node
+    from flapper_ros.nodes import sim_stepping
 
     clock = FakeMonotonic()
-    monkeypatch.setattr(sim_node, 'time', clock)
+    monkeypatch.setattr(sim_stepping, 'time', clock)
     for delay in (0.5, 3.0, 30.0):
         node = SimNode(context=rclpy_context,
                        parameter_overrides=[Parameter('real_time_factor', value=10.0)])
@@ -596,10 +596,10 @@ def rearmed_ns(node: SimNode) -> int:
 
 
 def test_each_message_is_published_once_at_its_wall_instant(rclpy_context, monkeypatch):
-    from flapper_ros.nodes import sim_node
+    from flapper_ros.nodes import sim_stepping
 
     clock = FakeMonotonic()
-    monkeypatch.setattr(sim_node, 'time', clock)
+    monkeypatch.setattr(sim_stepping, 'time', clock)
     node = SimNode(context=rclpy_context, parameter_overrides=[
         Parameter('real_time_factor', value=1.0), Parameter('publish_rate', value=100.0),
         Parameter('time_step', value=0.001)])
@@ -631,10 +631,10 @@ def test_each_message_is_published_once_at_its_wall_instant(rclpy_context, monke
 
 
 def test_messages_due_faster_than_1_khz_go_out_once_a_millisecond(rclpy_context, monkeypatch):
-    from flapper_ros.nodes import sim_node
+    from flapper_ros.nodes import sim_stepping
 
     clock = FakeMonotonic()
-    monkeypatch.setattr(sim_node, 'time', clock)
+    monkeypatch.setattr(sim_stepping, 'time', clock)
     # 1 kHz of simulated time at rtf 4: 4 kHz of wall time, 4 messages per 1 ms wake.
     node = SimNode(context=rclpy_context, parameter_overrides=[
         Parameter('real_time_factor', value=4.0), Parameter('publish_rate', value=1000.0),
