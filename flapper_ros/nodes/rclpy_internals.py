@@ -216,5 +216,8 @@ def raw_publisher(publisher: Publisher) -> Callable[[bytes], None]:
     context and after two type checks, which cost more than the C call itself without a
     reader (1.1 us against 2.3-2.9 us a message here).  The caller must not use it once
     the publisher is destroyed (the sim destroys one only under the lock it publishes in).
+    Anything else that publishes (a test's stand-in) gives its own ``publish``.
     """
-    return publisher.handle.publish_raw
+    if isinstance(publisher, Publisher):
+        return publisher.handle.publish_raw
+    return publisher.publish
