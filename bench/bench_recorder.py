@@ -16,7 +16,8 @@
 How much the ``recorder`` takes and loses, against a bare subscriber and the bare writer.
 
 Run ``.venv/bin/python bench/bench_recorder.py [--seconds 5] [--rates 1000,2000,...]
-[--unpaced-seconds 20] [--busy 2]``.
+[--unpaced-seconds 20] [--busy 2]``, or ``... --blast 20000,40000,60000,0 [--seconds 10]``
+for case 6 alone.
 Every case runs the measured process and a publisher as separate processes and reads the
 measured process's CPU from /proc over the publishing window [cores].
 
@@ -43,6 +44,17 @@ measured process's CPU from /proc over the publishing window [cores].
 5. Summary: what ``flapper record`` sustained unpaced, nothing lost, against the bare
    Writer's rate of case 4 (the limit of this stack), per second of wall time and per
    second of the recorder's CPU (what the load leaves it aside), with the load average.
+6. ``--blast RATES``: what the recorder sustains when the sim is not the limit.
+   ``--publishers`` bare publisher processes (default 2, each on topics of its own: one
+   ``/joint_states`` and ``~/thrust``, the other ``/clock`` and ``~/mean_thrust``) publish
+   the sim's messages, serialised beforehand (:class:`SimMessages`, a ring of 1000), through
+   the C publish, at each total rate of ``RATES`` [msgs/s; 0: as fast as they can] for
+   ``--seconds``, held back by the sim's own flow control (:class:`RecorderGate`: never a
+   window ahead of the recorder's progress), so nothing may be lost; the recorder's CPU and
+   the publishers' over the window, what it recorded and lost, and the ratio to the bare
+   Writer writing the same messages (case 4, on the fastest run's bag).  When the
+   publishers reach less than asked, the row says whether they waited for the recorder
+   (then it is the limit) or not (then they are).
 
 The machine may be shared: each ratio is to the baseline measured right before it.
 """
@@ -108,6 +120,77 @@ BASELINE = textwrap.dedent("""
         executor.spin_once(timeout_sec=0.1)
     print('received: ' + json.dumps(received), flush=True)
     print('lost: ' + json.dumps(lost), flush=True)
+    """)
+
+
+BLAST = textwrap.dedent("""
+    import json, sys, threading, time
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.qos import QoSProfile
+    from flapper_ros.core.stepping import Wrench
+    from flapper_ros.nodes.flow_control import RecorderGate
+    from flapper_ros.nodes.rclpy_internals import raw_publisher
+    from flapper_ros.nodes.sim_messages import SimMessages
+    from geometry_msgs.msg import WrenchStamped
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    name, rate, seconds = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+    topics = sys.argv[4].split(',')
+    RING = 1000
+    messages = SimMessages('flapper_base')
+    make = {'/joint_states': (JointState, lambda k: messages.joints(
+                k * 1000000, ('hinge', 'drive'), [1e-3 * k, 0.0], [0.5, 0.1], [0.2, -0.3])),
+            '/flapper_sim/thrust': (WrenchStamped, lambda k: messages.wrench(
+                k * 1000000, Wrench(1e-3 * k, 0.5, 0.25))),
+            '/flapper_sim/mean_thrust': (WrenchStamped, lambda k: messages.wrench(
+                k * 1000000, Wrench(-1e-3 * k, 0.5, 0.25))),
+            '/clock': (Clock, lambda k: messages.clock(k * 1000000))}
+    rclpy.init()
+    node = rclpy.create_node(name)
+    gate = RecorderGate(node, lambda: None)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    def spin():
+        try:
+            executor.spin()
+        except (ExternalShutdownException, rclpy.executors.ShutdownException):
+            pass
+    threading.Thread(target=spin, daemon=True).start()
+    qos = QoSProfile(depth=10000)
+    publishers = [node.create_publisher(make[t][0], t, qos) for t in topics]
+    rings = [[make[t][1](k) for k in range(RING)] for t in topics]
+    publish = [raw_publisher(p) for p in publishers]
+    while any(p.get_subscription_count() < 1 for p in publishers) or (
+            gate.steps(sys.maxsize, 1, 1) == sys.maxsize):
+        time.sleep(0.01)  # matched, and the recorder's first progress heard
+    print('publishing', flush=True)
+    sets_per_s = rate / len(topics)
+    sent = waits = 0
+    start = time.monotonic()
+    end = start + seconds
+    while True:
+        now = time.monotonic()
+        if now >= end:
+            break
+        due = int((now - start) * sets_per_s) - sent if rate > 0 else 100
+        allowed = gate.steps(max(due, 0), 1, 1) if due > 0 else 0
+        if allowed == 0:
+            waits += due > 0
+            time.sleep(0.0002)
+            continue
+        for k in range(sent, sent + allowed):
+            i = k % RING
+            for send, ring in zip(publish, rings):
+                send(ring[i])
+        gate.count([(p, None) for p in publishers for _ in range(allowed)])
+        sent += allowed
+    elapsed = time.monotonic() - start
+    acked = all(p.wait_for_all_acked(Duration(seconds=60)) for p in publishers)
+    print('done: ' + json.dumps({'published': {t: sent for t in topics}, 'elapsed': elapsed,
+                                 'waits': waits, 'acked': acked}), flush=True)
+    rclpy.try_shutdown()
     """)
 
 
@@ -345,8 +428,10 @@ def unpaced(rate: float, seconds: float, env, work: Path) -> tuple[Path, float, 
           f'({len(resumed)} received during the run)')
     # On a shared machine each process gets what the load leaves it: the messages per CPU
     # second are what an idle core would sustain.
+    # And per simulated second: what a run costs whatever the load made of the wall's.
     print(f'            recorder {cpu:.2f} core, {rate_in / max(cpu, 1e-9):.0f} msgs per CPU '
-          f'second; sim {sim_cpu:.2f} core')
+          f'second, {1e3 * cpu * wall / simulated:.1f} ms per simulated second; sim '
+          f'{sim_cpu:.2f} core, {1e3 * sim_cpu * wall / simulated:.1f} ms per simulated second')
     return bag, rate_in, rate_in / max(cpu, 1e-9)
 
 
@@ -394,6 +479,81 @@ def stack_limit(bag: Path) -> float:
     return bare
 
 
+BLAST_TOPICS = ('/joint_states,/flapper_sim/thrust', '/clock,/flapper_sim/mean_thrust')
+
+
+def blast(rate: float, publishers: int, seconds: float, env, work: Path) -> dict:
+    """Feed the recorder from bare publishers at ``rate`` msgs/s in all, flow-controlled."""
+    name = f'blast_{int(rate)}'
+    case = Case([str(BIN / 'recorder'), '-o', str(work / name), '/joint_states',
+                 '/flapper_sim/thrust', '/clock', '/flapper_sim/mean_thrust'],
+                work / f'{name}.log', env, r'recording .* into')
+    case.wait_ready()
+    procs, logs = [], []
+    try:
+        for k in range(publishers):
+            logs.append(work / f'{name}_pub{k}.log')
+            with open(logs[-1], 'w') as handle:
+                procs.append(subprocess.Popen(
+                    [sys.executable, '-c', BLAST, f'bench_blast_{k}', str(rate / publishers),
+                     str(seconds), BLAST_TOPICS[k % len(BLAST_TOPICS)]],
+                    env=env, stdout=handle, stderr=subprocess.STDOUT))
+        for proc, log in zip(procs, logs):
+            wait_line(log, r'^publishing$', proc, timeout=120)
+        cpu0, wall0 = cpu_seconds(case.proc.pid), time.monotonic()
+        pub0 = [cpu_seconds(p.pid) for p in procs]
+        done = [json.loads(wait_line(log, r'done: (\{.*\})', proc, timeout=seconds * 10 + 120)
+                           .group(1)) for proc, log in zip(procs, logs)]
+        wall = time.monotonic() - wall0
+        cpu = (cpu_seconds(case.proc.pid) - cpu0) / wall
+        pub_cpu = sum(cpu_seconds(p.pid) - c for p, c in zip(procs, pub0)) / wall
+        for proc in procs:
+            proc.wait(timeout=60)
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    received, lost = case.stop()
+    published = {t: n for d in done for t, n in d['published'].items()}
+    elapsed = max(d['elapsed'] for d in done)
+    total = sum(published.values())
+    return {'bag': work / name, 'published': total, 'rate': total / elapsed,
+            'recorded': sum(received.get(t, 0) for t in published) / elapsed,
+            'lost': sum(lost.values()),
+            'missed': sum(n - received.get(t, 0) for t, n in published.items()),
+            'cpu': cpu, 'pub_cpu': pub_cpu, 'waits': sum(d['waits'] for d in done)}
+
+
+def blasts(rates: list[float], publishers: int, seconds: float, env, work: Path) -> None:
+    print(f'6. {publishers} bare publishers, flow-controlled, into the recorder, '
+          f'{seconds:g} s per rate')
+    print(f'   {"asked":>7} {"reached":>8} {"recorded":>9} {"lost":>5} {"missed":>6} | '
+          f'{"recorder CPU":>12} {"msgs/CPU s":>10} | {"publishers CPU":>14} {"waited":>6}')
+    runs = []
+    for rate in rates:
+        run = blast(rate, publishers, seconds, env, work)
+        runs.append(run)
+        asked = f'{rate:7.0f}' if rate > 0 else '    max'
+        print(f'   {asked} {run["rate"]:8.0f} {run["recorded"]:9.0f} {run["lost"]:5d} '
+              f'{run["missed"]:6d} | {run["cpu"]:12.2f} '
+              f'{run["recorded"] / max(run["cpu"], 1e-9):10.0f} | {run["pub_cpu"]:14.2f} '
+              f'{"yes" if run["waits"] else "no":>6}')
+    clean = [r for r in runs if r['lost'] == 0 and r['missed'] == 0]
+    if not clean:
+        print('   the recorder lost messages at every rate tried')
+        return
+    best = max(clean, key=lambda r: r['recorded'])
+    bare = stack_limit(best['bag'])
+    print(f'   highest rate recorded with nothing lost: {best["recorded"]:.0f} msgs/s '
+          f'({best["recorded"] / bare:.2f}x the bare Writer), recorder at {best["cpu"]:.2f} '
+          f'core, {best["recorded"] / max(best["cpu"], 1e-9):.0f} msgs per CPU second '
+          f'({best["recorded"] / max(best["cpu"], 1e-9) / bare:.2f}x); load average '
+          f'{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores')
+    for run in runs:
+        shutil.rmtree(run['bag'], ignore_errors=True)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=5.0, help='publishing time per case')
@@ -405,12 +565,21 @@ def main() -> int:
                         help='CPU-bound processes beside the unpaced recordings')
     parser.add_argument('--only-unpaced', action='store_true',
                         help='run only cases 3 and 4')
+    parser.add_argument('--blast', metavar='RATES',
+                        help='run only case 6 at these total rates [msgs/s, 0: as fast as '
+                             'the publishers can], comma-separated, e.g. 20000,40000,60000,0')
+    parser.add_argument('--publishers', type=int, default=2,
+                        help='bare publisher processes in case 6 (1 or 2)')
     args = parser.parse_args()
     domain, lock = claim_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
     work = Path(tempfile.mkdtemp(prefix='bench_recorder_'))
     try:
+        if args.blast:
+            blasts([float(r) for r in args.blast.split(',')], args.publishers, args.seconds,
+                   env, work)
+            return 0
         if not args.only_unpaced:
             sweep([float(r) for r in args.rates.split(',')], args.seconds, env, work)
             simulator(2 * args.seconds, env, work)
