@@ -37,7 +37,9 @@ measured process's CPU from /proc over the publishing window [cores].
    ``--unpaced-seconds`` beside the recorder, which it never outruns (flow_control): the
    messages per second the recorder sustains, nothing lost (counted from the bag; every
    ``joint_states`` stamp on the grid, none missing), and the real-time factor that gives.
-   ``--busy N`` runs N CPU-bound processes beside them meanwhile.
+   ``--busy N`` runs N CPU-bound processes beside them meanwhile.  ``--against CHECKOUT``
+   runs each rate a second time with the sim and the recorder of another checkout (the
+   code before a change), for a before-and-after measured in one run.
 4. The same messages (those of the 1 kHz bag) written straight through ``mcap.writer.Writer``
    in one process, the limit of this stack, and through the bag writer the recorder uses
    (``BagWriter.write`` one by one and ``write_many`` per batch of 100).
@@ -130,7 +132,7 @@ BLAST = textwrap.dedent("""
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.qos import QoSProfile
     from flapper_ros.core.stepping import Wrench
-    from flapper_ros.nodes.flow_control import RecorderGate
+    from flapper_ros.nodes.flow_control import PROGRESS_TOPIC, RecorderGate
     from flapper_ros.nodes.rclpy_internals import raw_publisher
     from flapper_ros.nodes.sim_messages import SimMessages
     from geometry_msgs.msg import WrenchStamped
@@ -157,14 +159,16 @@ BLAST = textwrap.dedent("""
             executor.spin()
         except (ExternalShutdownException, rclpy.executors.ShutdownException):
             pass
-    threading.Thread(target=spin, daemon=True).start()
+    spinner = threading.Thread(target=spin)
+    spinner.start()
     qos = QoSProfile(depth=10000)
     publishers = [node.create_publisher(make[t][0], t, qos) for t in topics]
     rings = [[make[t][1](k) for k in range(RING)] for t in topics]
     publish = [raw_publisher(p) for p in publishers]
     while any(p.get_subscription_count() < 1 for p in publishers) or (
-            gate.steps(sys.maxsize, 1, 1) == sys.maxsize):
-        time.sleep(0.01)  # matched, and the recorder's first progress heard
+            node.count_publishers(PROGRESS_TOPIC) < 1):
+        time.sleep(0.01)
+    time.sleep(0.5)  # the recorder's progress heard: it says it every 0.1 s
     print('publishing', flush=True)
     sets_per_s = rate / len(topics)
     sent = waits = 0
@@ -191,6 +195,8 @@ BLAST = textwrap.dedent("""
     print('done: ' + json.dumps({'published': {t: sent for t in topics}, 'elapsed': elapsed,
                                  'waits': waits, 'acked': acked}), flush=True)
     rclpy.try_shutdown()
+    spinner.join()
+    node.destroy_node()
     """)
 
 
@@ -257,9 +263,28 @@ def run_publisher(case: Case, rate: float, seconds: float, env, work: Path) -> d
             'rate': total / elapsed, 'cpu': cpu, 'tick_rate': int(rate * seconds) / elapsed}
 
 
-def recorder_case(work: Path, env, name: str) -> Case:
-    return Case([str(BIN / 'recorder'), '-o', str(work / name)], work / f'{name}.log', env,
-                r'recording .* into')
+def command(name: str, root: Path | None = None) -> list[str]:
+    """
+    Return the command of the executable ``name`` (``sim``, ``recorder``), or from ``root``.
+
+    ``root``: another checkout of flapper_ros (``--against``), whose package is imported in
+    place of the installed (editable) one, for a before-and-after in one run.
+    """
+    if root is None:
+        return [str(BIN / name)]
+    return [sys.executable, '-c', textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(root)!r})
+        sys.meta_path[:] = [f for f in sys.meta_path if 'editable' not in repr(f)]
+        sys.argv[0] = {name!r}
+        from flapper_ros.nodes.{name} import main
+        sys.exit(main())
+        """)]
+
+
+def recorder_case(work: Path, env, name: str, root: Path | None = None) -> Case:
+    return Case([*command('recorder', root), '-o', str(work / name)], work / f'{name}.log',
+                env, r'recording .* into')
 
 
 def sweep(rates: list[float], seconds: float, env, work: Path) -> None:
@@ -362,21 +387,25 @@ PAUSE = textwrap.dedent("""
     """)
 
 
-def unpaced(rate: float, seconds: float, env, work: Path) -> tuple[Path, float, float]:
+def unpaced(rate: float, seconds: float, env, work: Path,
+            root: Path | None = None) -> tuple[Path, float, float]:
     """
     Record the unpaced sim at ``rate`` Hz for ``seconds`` of wall time.
 
+    :param root: run the sim and the recorder of this checkout instead (``--against``).
     :return: the bag, the messages per second recorded, and per recorder CPU second.
     """
     from flapper_ros.bag.format import read_metadata_yaml
     from flapper_ros.bag.reader import read_messages
-    name = f'unpaced_{int(rate)}'
-    case = recorder_case(work, env, name)
+    name = f'unpaced_{int(rate)}' + ('' if root is None else '_against')
+    if root is not None:
+        print(f'   {root}:')
+    case = recorder_case(work, env, name, root)
     case.wait_ready()
     with open(work / f'{name}_sim.log', 'w') as handle:
         # The hold makes the first state wait for the recorder's readers: a paused sim
         # publishes it once, and a reader matched a moment later would never see it.
-        sim = subprocess.Popen([str(BIN / 'sim'), '--paused', '--wait-for', '/joint_states',
+        sim = subprocess.Popen([*command('sim', root), '--paused', '--wait-for', '/joint_states',
                                 '/flapper_sim/thrust', '/clock', '--wait-for-node',
                                 'flapper_recorder', '--ros-args', '-p',
                                 'real_time_factor:=0.0', '-p', f'publish_rate:={rate}'],
@@ -499,7 +528,7 @@ def blast(rate: float, publishers: int, seconds: float, env, work: Path) -> dict
                      str(seconds), BLAST_TOPICS[k % len(BLAST_TOPICS)]],
                     env=env, stdout=handle, stderr=subprocess.STDOUT))
         for proc, log in zip(procs, logs):
-            wait_line(log, r'^publishing$', proc, timeout=120)
+            wait_line(log, r'(?m)^publishing$', proc, timeout=120)
         cpu0, wall0 = cpu_seconds(case.proc.pid), time.monotonic()
         pub0 = [cpu_seconds(p.pid) for p in procs]
         done = [json.loads(wait_line(log, r'done: (\{.*\})', proc, timeout=seconds * 10 + 120)
@@ -568,6 +597,10 @@ def main() -> int:
     parser.add_argument('--blast', metavar='RATES',
                         help='run only case 6 at these total rates [msgs/s, 0: as fast as '
                              'the publishers can], comma-separated, e.g. 20000,40000,60000,0')
+    parser.add_argument('--against', type=Path, metavar='CHECKOUT',
+                        help='case 3 also with the sim and recorder of another checkout of '
+                             'flapper_ros (e.g. `git worktree add /tmp/before main`), '
+                             'each rate run after this one: before and after in one run')
     parser.add_argument('--publishers', type=int, default=2,
                         help='bare publisher processes in case 6 (1 or 2)')
     args = parser.parse_args()
@@ -588,7 +621,11 @@ def main() -> int:
         busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
                 for _ in range(args.busy)]
         try:
-            runs = [unpaced(rate, args.unpaced_seconds, env, work) for rate in (100.0, 1000.0)]
+            runs = []
+            for rate in (100.0, 1000.0):
+                runs.append(unpaced(rate, args.unpaced_seconds, env, work))
+                if args.against:
+                    unpaced(rate, args.unpaced_seconds, env, work, args.against)
         finally:
             for proc in busy:
                 proc.kill()
