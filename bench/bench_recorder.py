@@ -538,12 +538,13 @@ def blast(rate: float, publishers: int, seconds: float, env, work: Path) -> dict
         pub_cpu = sum(cpu_seconds(p.pid) - c for p, c in zip(procs, pub0)) / wall
         for proc in procs:
             proc.wait(timeout=60)
+        received, lost = case.stop()
     finally:
-        for proc in procs:
+        # A run that failed (a publisher that never started, say) leaves no process behind.
+        for proc in [*procs, case.proc]:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
-    received, lost = case.stop()
     published = {t: n for d in done for t, n in d['published'].items()}
     elapsed = max(d['elapsed'] for d in done)
     total = sum(published.values())
