@@ -37,16 +37,14 @@ from typing import Callable, Sequence
 from flapper_ros.core.asymptotics import steady_angle
 from flapper_ros.core.dynamics import GranularModel
 from flapper_ros.core.errors import ConfigurationError, SolverError
+from flapper_ros.core.jit import kernel
 from flapper_ros.core.medium import GAMMA0, Medium, RATIO
 from flapper_ros.core.orbit_pass import stroke_nodes
 from flapper_ros.core.quadrature import gauss_legendre
 from flapper_ros.core.thrust import make_model, SteadyState, thrust_floor
-from flapper_ros.core.waveform import SINE, Waveform
+from flapper_ros.core.waveform import SINE, SINE_CODE, TANH_CODE, TRIANGLE_CODE, Waveform
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline, CubicSpline, PPoly
 
-# The rule on [0, 1] between the breakpoints of a stroke's thrust integral (_Stroke.thrust).
-_GAUSS_X, _GAUSS_W = (np.array(column) for column in zip(*gauss_legendre(4)))
 # A piece's map: phi(x) and its first two derivatives, at the nodes x.
 _Map = tuple[np.ndarray, np.ndarray, np.ndarray]
 
@@ -82,6 +80,9 @@ class _Stroke:
     DELTA = 0.05  # where the last piece starts: phi = -(1 - DELTA) Theta
 
     def __init__(self, model: GranularModel, n: int, previous: _Stroke | None = None) -> None:
+        # Imported here: a sweep without stroke tables need not pay for scipy.interpolate.
+        from scipy.interpolate import CubicHermiteSpline, CubicSpline
+
         self.model = model
         self.n = n
         theta = steady_angle(model.K, model.medium.ratio, model.medium.gamma0)
@@ -115,10 +116,11 @@ class _Stroke:
             phi_c.append(CubicHermiteSpline(s, phi, big_w).c)
             fx_c.append(CubicSpline(s, fx).c)
             breaks.append(s[1:])
-        # One piecewise cubic over the whole table for each, so one call evaluates it.
+        # One piecewise cubic over the whole table for each (scipy's PPoly layout: its
+        # coefficients by descending power, one column per piece), for the kernels below.
         self.breaks = np.concatenate(breaks)
-        self.phi_of_s = PPoly(np.concatenate(phi_c, axis=1), self.breaks, extrapolate=False)
-        self.fx_of_s = PPoly(np.concatenate(fx_c, axis=1), self.breaks, extrapolate=False)
+        self.phi_c = np.ascontiguousarray(np.concatenate(phi_c, axis=1))
+        self.fx_c = np.ascontiguousarray(np.concatenate(fx_c, axis=1))
         self.end = float(self.breaks[-1])
         self.s_zero = float(self.breaks[2 * n])  # where phi = 0, the second piece's end
 
@@ -176,7 +178,7 @@ class _Stroke:
 
     def angle(self, s: np.ndarray) -> np.ndarray:
         """Return ``phi`` at distances ``s >= 0`` from the start of the table."""
-        return np.asarray(self.phi_of_s(np.minimum(s, self.end)))
+        return cubic_values(self.phi_c, self.breaks, np.ascontiguousarray(s, dtype=float))
 
     def starts(self, bs: np.ndarray) -> np.ndarray:
         """
@@ -186,12 +188,8 @@ class _Stroke:
         (the left side falls strictly with ``s0``); it depends on the path alone, not on
         the waveform, so several waveforms share it (:func:`waveform_thrusts`).
         """
-        lo, hi = np.zeros_like(bs), np.full_like(bs, self.s_zero)
-        for _ in range(64):
-            mid = 0.5 * (lo + hi)
-            right = self.angle(mid) + self.angle(mid + 2.0 * bs) > 0.0
-            lo, hi = np.where(right, mid, lo), np.where(right, hi, mid)
-        return np.asarray(0.5 * (lo + hi))
+        return orbit_starts(self.phi_c, self.breaks, self.s_zero,
+                            np.ascontiguousarray(bs, dtype=float))
 
     def thrust(self, bs: np.ndarray, waveform: Waveform = SINE,
                starts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -201,25 +199,154 @@ class _Stroke:
         The orbit starts at ``s0`` (:meth:`starts`, or ``starts`` when given).  Then ``F =
         -(1/pi) int F_x dt`` over ``t`` in ``[-pi/2, pi/2]`` with ``s = s0 + b (1 + Y(t))``
         (``Y = sin`` for the sine): Gauss rules between breakpoints at every table node the
-        stroke passes, so that the integrand is smooth between them.
+        stroke passes, so that the integrand is smooth between them (:func:`stroke_sums`).
         """
         if starts is None:
             starts = self.starts(bs)
-        uniform = np.linspace(-0.5 * math.pi, 0.5 * math.pi, 65)
-        parts, weights, counts = [], [], []
-        for b, s0 in zip(bs, starts):
-            passed = self.breaks[(self.breaks > s0) & (self.breaks < s0 + 2.0 * b)]
-            t = np.unique(np.concatenate(
-                (uniform, waveform.phase_of((passed - s0) / b - 1.0))))
-            width = np.diff(t)[:, None]
-            nodes = t[:-1, None] + width * _GAUSS_X
-            parts.append((s0 + b * (1.0 + waveform.position(nodes))).ravel())
-            weights.append((width * _GAUSS_W).ravel())
-            counts.append(nodes.size)
-        fx = self.fx_of_s(np.minimum(np.concatenate(parts), self.end))
-        sums = np.add.reduceat(np.concatenate(weights) * fx,
-                               np.concatenate(([0], np.cumsum(counts)[:-1])))
+        sums = stroke_sums(self.fx_c, self.breaks, np.ascontiguousarray(bs, dtype=float),
+                           np.ascontiguousarray(starts, dtype=float), *waveform.kernel_args)
         return -sums / math.pi, self.angle(starts)
+
+
+@kernel
+def _position(wave: int, shape: float, t: float) -> float:
+    """``Waveform.position`` of one phase."""
+    if wave == SINE_CODE or (wave == TANH_CODE and shape == 0.0):
+        return math.sin(t)
+    if wave == TRIANGLE_CODE:
+        return 2.0 / math.pi * math.asin(max(-1.0, min(1.0, math.sin(t))))
+    return math.tanh(shape * math.sin(t)) / math.tanh(shape)
+
+
+@kernel
+def _phase(wave: int, shape: float, u: float) -> float:
+    """``Waveform.phase_of`` one position."""
+    u = max(-1.0, min(1.0, u))
+    if wave == SINE_CODE or (wave == TANH_CODE and shape == 0.0):
+        return math.asin(u)
+    if wave == TRIANGLE_CODE:
+        return 0.5 * math.pi * u
+    v = u * math.tanh(shape)
+    # u = +-1 at a shape where tanh rounds to 1: arctanh is infinite, the phase +-pi/2.
+    inner = math.copysign(math.inf, v) if abs(v) >= 1.0 else math.atanh(v) / shape
+    return math.asin(max(-1.0, min(1.0, inner)))
+
+
+@kernel
+def _piece(breaks: np.ndarray, s: float, k: int) -> int:
+    """
+    Return the piece ``i`` of a piecewise cubic with ``breaks[i] <= s < breaks[i + 1]``.
+
+    From the guess ``k`` forward (the callers mostly ask in increasing ``s``), else by
+    bisection; the last piece for ``s`` at or past the end (as ``scipy``'s ``PPoly``).
+    """
+    last = breaks.shape[0] - 2
+    if k < 0 or k > last or s < breaks[k]:
+        lo, hi = 0, last + 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if breaks[mid] <= s:
+                lo = mid
+            else:
+                hi = mid
+        return lo
+    while k < last and breaks[k + 1] <= s:
+        k += 1
+    return k
+
+
+@kernel
+def _cubic(c: np.ndarray, breaks: np.ndarray, k: int, s: float) -> float:
+    """Evaluate piece ``k`` of the piecewise cubic ``(c, breaks)`` (``PPoly`` layout) at ``s``."""
+    d = s - breaks[k]
+    return ((c[0, k] * d + c[1, k]) * d + c[2, k]) * d + c[3, k]
+
+
+@kernel
+def cubic_values(c: np.ndarray, breaks: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Evaluate the piecewise cubic ``(c, breaks)`` at each ``s >= 0``, constant past its end."""
+    end = breaks[-1]
+    out = np.empty(s.shape[0])
+    for j in range(s.shape[0]):
+        x = min(s[j], end)
+        out[j] = _cubic(c, breaks, _piece(breaks, x, -1), x)
+    return out
+
+
+@kernel
+def orbit_starts(phi_c: np.ndarray, breaks: np.ndarray, s_zero: float,
+                 bs: np.ndarray) -> np.ndarray:
+    """
+    Return each orbit's start ``s0`` in ``[0, s_zero]``: ``phi(s0) + phi(s0 + 2 b) = 0``.
+
+    64 bisections of the table's ``phi(s)`` (``phi_c`` on ``breaks``, constant past its end).
+    """
+    end = breaks[-1]
+    out = np.empty(bs.shape[0])
+    for j in range(bs.shape[0]):
+        lo, hi = 0.0, s_zero
+        for _ in range(64):
+            mid = 0.5 * (lo + hi)
+            a = min(mid, end)
+            z = min(mid + 2.0 * bs[j], end)
+            total = (_cubic(phi_c, breaks, _piece(breaks, a, -1), a)
+                     + _cubic(phi_c, breaks, _piece(breaks, z, -1), z))
+            if total > 0.0:
+                lo = mid
+            else:
+                hi = mid
+        out[j] = 0.5 * (lo + hi)
+    return out
+
+
+# The rule on [0, 1] between the breakpoints of a stroke's thrust integral (stroke_sums).
+_GAUSS = gauss_legendre(4)
+# The phases every stroke's integral has breakpoints at, beside those of the table's nodes.
+_UNIFORM = np.linspace(-0.5 * math.pi, 0.5 * math.pi, 65)
+
+
+@kernel
+def stroke_sums(fx_c: np.ndarray, breaks: np.ndarray, bs: np.ndarray, starts: np.ndarray,
+                wave: int, shape: float) -> np.ndarray:
+    """
+    Return ``int F_x(s0 + b (1 + Y(t))) dt`` over the rising stroke, for each ``(b, s0)``.
+
+    ``F_x(s)``: the piecewise cubic ``(fx_c, breaks)``, constant past its end.  The phases
+    of 65 equal steps and of every table node the stroke passes (those in ``(s0, s0 + 2b)``)
+    split the stroke; a 4-point Gauss rule integrates between them.
+    """
+    end = breaks[-1]
+    out = np.empty(bs.shape[0])
+    for j in range(bs.shape[0]):
+        b, s0 = bs[j], starts[j]
+        node = np.searchsorted(breaks, s0, side='right')  # the first node past s0
+        stop = np.searchsorted(breaks, s0 + 2.0 * b, side='left')
+        u = 0
+        k = -1
+        total = 0.0
+        ta = -math.inf
+        while u < _UNIFORM.shape[0] or node < stop:
+            # The next phase in increasing order, of the uniform ones or the nodes'.
+            tn = _phase(wave, shape, (breaks[node] - s0) / b - 1.0) if node < stop else math.inf
+            if u < _UNIFORM.shape[0] and _UNIFORM[u] <= tn:
+                tb = _UNIFORM[u]
+                u += 1
+                if tb == tn:
+                    node += 1
+            else:
+                tb = tn
+                node += 1
+            if tb <= ta:
+                continue  # equal phases: no interval
+            if ta > -math.inf:
+                width = tb - ta
+                for eta, weight in _GAUSS:
+                    s = min(s0 + b * (1.0 + _position(wave, shape, ta + width * eta)), end)
+                    k = _piece(breaks, s, k)
+                    total += width * weight * _cubic(fx_c, breaks, k, s)
+            ta = tb
+        out[j] = total
+    return out
 
 
 def stroke_thrust(K: float, bs: Sequence[float], *, ratio: float = RATIO,  # noqa: N803
