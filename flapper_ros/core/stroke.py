@@ -258,8 +258,9 @@ def _piece(breaks: np.ndarray, s: float, k: int) -> int:
 @kernel
 def _cubic(c: np.ndarray, breaks: np.ndarray, k: int, s: float) -> float:
     """Evaluate piece ``k`` of the piecewise cubic ``(c, breaks)`` (``PPoly`` layout) at ``s``."""
-    d = s - breaks[k]
-    return ((c[0, k] * d + c[1, k]) * d + c[2, k]) * d + c[3, k]
+    d: float = s - breaks[k]
+    value: float = ((c[0, k] * d + c[1, k]) * d + c[2, k]) * d + c[3, k]
+    return value
 
 
 @kernel
