@@ -42,8 +42,9 @@ from flapper_ros.core.errors import SolverError
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.medium import DRAG_RATIO, Medium
 from flapper_ros.core.rod_kernels import (_radau_newton, _rate, _residual, A11, A12, A21, A22,
-                                          C1, C2, drive, ForceArgs, GRANULAR, KernelArgs,
-                                          rate_slope, stage_forces, VISCOUS, viscous_rate)
+                                          balance_rate, C1, C2, drive, ForceArgs, GRANULAR,
+                                          KernelArgs, NO_BALANCE, rate_slope, SOLVED,
+                                          stage_forces, VISCOUS, viscous_rate)
 from flapper_ros.core.waveform import SINE, Waveform
 
 __all__ = ['GranularModel', 'Model', 'radau_step', 'RadauStep', 'SolverError', 'stroke_sign',
@@ -100,46 +101,19 @@ class GranularModel:
         """
         Return the unique ``w`` with ``J(phi, w) = -K phi`` and the iterations used.
 
-        Newton's method from ``w``, keeping the bracket that every evaluation narrows (``J``
-        increases with ``w``): a step that leaves it bisects, or, while the bracket is still
-        open on one side, doubles the distance towards that side.
+        Newton's method from ``w`` (:func:`balance_rate`).
+
+        :raises SolverError: where the medium cannot hold the spring, or it does not converge.
         """
-        target = -self.K * phi
-        if not abs(target) < self.medium.max_torque:
+        medium = self.medium
+        status, w, iterations = balance_rate(self.K, medium.mu2, medium.weight,
+                                             medium.max_torque, phi, w)
+        if status == NO_BALANCE:
             raise SolverError(
-                f'no torque balance: spring torque {abs(target):.6g} exceeds what the medium '
-                f'can hold, {self.medium.max_torque:.6g}')
-        torque = self.medium.torque
-        lo, hi = -math.inf, math.inf
-        for iterations in range(1, 400):
-            j = torque(phi, w)
-            f = j.value - target
-            if f == 0.0:
-                return w, iterations
-            if f > 0.0:
-                hi = w
-            else:
-                lo = w
-            new = w - f / j.d_w if j.d_w > 0.0 else math.nan
-            # Newton's error after a 1e-12 correction is ~1e-24: done. (Tested before the
-            # bracket: at the root the step rounds to nothing and would look like leaving it.)
-            if abs(new - w) <= 1e-12 * (1.0 + abs(w)):
-                return new, iterations
-            # J is flat where the rod turns about a point near its tip or the hinge: a
-            # Newton step there can be astronomically long. Go at most a few units at a time.
-            limit = 4.0 * (1.0 + abs(w))
-            if not abs(new - w) <= limit:
-                new = w - math.copysign(limit, f)
-            if not lo < new < hi:
-                if math.isinf(lo):
-                    new = hi - 2.0 * (1.0 + abs(hi))
-                elif math.isinf(hi):
-                    new = lo + 2.0 * (1.0 + abs(lo))
-                else:
-                    new = 0.5 * (lo + hi)
-            if hi - lo <= 1e-15 * (1.0 + abs(w)):
-                return new, iterations
-            w = new
+                f'no torque balance: spring torque {abs(self.K * phi):.6g} exceeds what the '
+                f'medium can hold, {medium.max_torque:.6g}')
+        if status == SOLVED:
+            return w, iterations
         raise SolverError(f'torque balance did not converge at phi={phi!r}')
 
     @cached_property

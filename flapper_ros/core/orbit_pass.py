@@ -15,95 +15,55 @@
 """
 Half a period of the one-link flapper in one compiled call, for the orbit solve of thrust.
 
-:func:`compiled_pass` is :func:`flapper_ros.core.dynamics.integrate` from
-:func:`flapper_ros.core.thrust.half_period`'s start, ported op for op (``dynamics._predict``,
-``dynamics._step``, ``dynamics._radau_on_angles``, ``dynamics._crossing_forces``,
-``GranularModel.solve``, ``admissible`` and ``forces``), so its numbers are the Python
-path's to the bit (test_thrust compares them).  It covers the steps that need no halving; at
+:func:`compiled_pass` is :func:`flapper_ros.core.rod_integration.integrate` from
+:func:`flapper_ros.core.thrust.half_period`'s start in one kernel: it calls the rod's own
+kernels (:mod:`~flapper_ros.core.rod_kernels`: ``predict``, ``radau_newton``,
+``balance_rate``, ``stage_forces``) and ports op for op the Python loop around them
+(``rod_integration._step`` and ``_crossing_forces``, ``dynamics._radau_on_angles``,
+``admissible``), so its numbers are the Python path's to the bit (test_fast_paths compares
+them).  It covers the steps that need no halving; at
 the first that does (neither Newton iteration converges) it reports failure, and the caller
 runs the pass in Python instead.  One call in place of a Python loop over steps makes a
 point of :func:`~flapper_ros.core.thrust.mean_thrust` about six times faster, and
 :func:`crossing_offset` replaces the Python bisection that locates ``phi = 0`` for the
 next level's grid.
 
-A change to any of those functions in :mod:`~flapper_ros.core.dynamics` must be made here.
+A change to those ported Python functions must be made here too.
 """
 
 from __future__ import annotations
 
 import math
 
-from flapper_ros.core.granular import forces_kernel, torque_kernel
 from flapper_ros.core.jit import kernel
 from flapper_ros.core.quadrature import gauss_legendre
 from flapper_ros.core.rod_kernels import (_radau_newton, _rate, _residual, A11, A12, A21, A22,
-                                          C1, C2, GRANULAR, rate_slope)
-from flapper_ros.core.waveform import drive_velocity, SINE_CODE
+                                          balance_rate, C1, C2, drive, GRANULAR, predict,
+                                          rate_slope, SOLVED, stage_forces, viscous_rate)
 import numpy as np
 
 __all__ = ['compiled_pass', 'crossing_offset', 'stroke_nodes']
 
-# dynamics._CROSS: the rule across phi = 0.
+# rod_integration._CROSS: the rule across phi = 0.
 _CROSS = gauss_legendre(10)
-
-
-@kernel
-def _drive(wave: int, shape: float, b: float, t: float) -> float:
-    """``ViscousModel.drive``."""
-    return b * (math.cos(t) if wave == SINE_CODE else drive_velocity(wave, shape, t))
 
 
 @kernel
 def _solve(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
            mu2: float, weight: float, max_torque: float, t: float, x: float, w: float
            ) -> tuple[bool, float]:
-    """``Model.solve``: ``(solved, w)``; granular: ``GranularModel.solve`` op for op."""
+    """``Model.solve``: ``(solved, w)``; granular: :func:`~rod_kernels.balance_rate`."""
     if kind != GRANULAR:
-        return True, -3.0 * (K * x + 0.5 * _drive(wave, shape, b, t) * math.cos(x))
-    target = -K * x
-    if not abs(target) < max_torque:
-        return False, w
-    lo, hi = -math.inf, math.inf
-    for _ in range(1, 400):
-        value, _, d_w = torque_kernel(x, w, mu2, weight, True)
-        f = value - target
-        if f == 0.0:
-            return True, w
-        if f > 0.0:
-            hi = w
-        else:
-            lo = w
-        new = w - f / d_w if d_w > 0.0 else math.nan
-        if abs(new - w) <= 1e-12 * (1.0 + abs(w)):
-            return True, new
-        limit = 4.0 * (1.0 + abs(w))
-        if not abs(new - w) <= limit:
-            new = w - math.copysign(limit, f)
-        if not lo < new < hi:
-            if math.isinf(lo):
-                new = hi - 2.0 * (1.0 + abs(hi))
-            elif math.isinf(hi):
-                new = lo + 2.0 * (1.0 + abs(lo))
-            else:
-                new = 0.5 * (lo + hi)
-        if hi - lo <= 1e-15 * (1.0 + abs(w)):
-            return True, new
-        w = new
-    return False, w
+        return True, viscous_rate(K, drive(wave, shape, b, t), x)
+    status, w, _ = balance_rate(K, mu2, weight, max_torque, x, w)
+    return status == SOLVED, w
 
 
 @kernel
 def _force_x(kind: int, wave: int, shape: float, b: float, drag_ratio: float, t: float,
              x: float, w: float, mu2: float, weight: float) -> float:
-    """``Model.forces(t, x, w, 1.0)[0]``, op for op."""
-    c, s = math.cos(x), math.sin(x)
-    if kind == GRANULAR:
-        tangential, normal = forces_kernel(x, w, mu2, weight)
-        return -(tangential * c - normal * s)
-    bc = _drive(wave, shape, b, t)
-    tangential = bc * s / drag_ratio
-    normal = bc * c + 0.5 * w
-    return -(tangential * c - normal * s)
+    """``Model.forces(t, x, w, 1.0)[0]``."""
+    return stage_forces(kind, wave, shape, b, 0.0, mu2, weight, drag_ratio, t, x, w, 1.0)[0]
 
 
 @kernel
@@ -118,7 +78,7 @@ def _collocation(x0: float, x1: float, x2: float, h: float, tau: float) -> float
 def _crossing_fx(wave: int, shape: float, b: float, K: float,  # noqa: N803
                  mu2: float, weight: float, max_torque: float, t0: float, h: float,
                  x0: float, x1: float, x2: float, w: float) -> tuple[bool, float]:
-    """``dynamics._crossing_forces(...)[0]`` for a granular stroke (sigma 1), op for op."""
+    """``rod_integration._crossing_forces(...)[0]`` for a granular stroke (sigma 1), op for op."""
     lo, hi = 0.0, h
     for _ in range(100):
         mid = 0.5 * (lo + hi)
@@ -221,7 +181,7 @@ def compiled_pass(kind: int, wave: int, shape: float, b: float, K: float,  # noq
     Return ``(ok, x_end, int F_x dt, w_start, w_end)`` of half a period from ``(t0, x0)``.
 
     ``warm``: ``(len(steps), 3)``, per step a flag and the stage rates of the last pass
-    (``dynamics.Warm``), read and updated; ``trace``: ``(len(steps), 2)``, gets ``(t, x)``
+    (``rod_integration.Warm``), read and updated; ``trace``: ``(len(steps), 2)``, gets ``(t, x)``
     after each step.  Not ``ok``: a step needs the Python path's fallbacks (or the balance
     has no solution); ``warm`` is then partly updated and the caller restores it.
     """
@@ -241,23 +201,7 @@ def compiled_pass(kind: int, wave: int, shape: float, b: float, K: float,  # noq
         elif not have_history:
             guess1, guess2 = w, w
         else:
-            # dynamics._predict
-            s = C1 * h
-            xg = (3.0 * s * (s + 2.0 * hp / 3.0) * xa - 4.5 * s * (s + hp) * xb
-                  + 1.5 * (s + hp) * (s + 2.0 * hp / 3.0) * xc) / (hp * hp)
-            if strokes:
-                guess1 = w + g * (xg - x)
-            else:
-                guess1 = _solve(kind, wave, shape, b, K, mu2, weight, max_torque, t + s, xg,
-                                0.0)[1]
-            s = C2 * h
-            xg = (3.0 * s * (s + 2.0 * hp / 3.0) * xa - 4.5 * s * (s + hp) * xb
-                  + 1.5 * (s + hp) * (s + 2.0 * hp / 3.0) * xc) / (hp * hp)
-            if strokes:
-                guess2 = w + g * (xg - x)
-            else:
-                guess2 = _solve(kind, wave, shape, b, K, mu2, weight, max_torque, t + s, xg,
-                                0.0)[1]
+            guess1, guess2 = predict(kind, wave, shape, b, K, t, x, w, h, hp, xa, xb, xc, g)
         ok, w1, w2, x1, x2, g2, _ = _radau_newton(
             kind, wave, shape, b, K, mu2, weight, t, x, h, guess1, guess2)
         if not ok and strokes:

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-The compiled arithmetic of the one-link flapper: its forces, drive, predictor and Newton step.
+The compiled arithmetic of the one-link flapper: its forces, drive, predictor and Newton steps.
 
 The only copy of these formulas (issue 21): :mod:`flapper_ros.core.dynamics`' models and
 :mod:`flapper_ros.core.rod_integration` call them, and so do the compiled steppers
@@ -249,3 +249,56 @@ def _radau_newton(kind: int, wave: int, shape: float, b: float, K: float,  # noq
     u1 = drive(wave, shape, b, t0 + C1 * h)
     u2 = drive(wave, shape, b, t0 + C2 * h)
     return radau_newton(kind, K, mu2, weight, x0, h, u1, u2, w1, w2, True)
+
+
+# balance_rate's outcomes.
+SOLVED, NO_BALANCE, NOT_CONVERGED = 0, 1, 2
+
+
+@kernel
+def balance_rate(K: float, mu2: float, weight: float, max_torque: float,  # noqa: N803
+                 phi: float, w: float) -> tuple[int, float, int]:
+    """
+    Return ``(status, w, iterations)``: the unique ``w`` with ``J(phi, w) = -K phi``.
+
+    :meth:`GranularModel.solve <flapper_ros.core.dynamics.GranularModel.solve>`, which the
+    orbit pass calls too.  Newton's method from ``w``, keeping the bracket that every
+    evaluation narrows (``J`` increases with ``w``): a step that leaves it bisects, or,
+    while the bracket is still open on one side, doubles the distance towards that side.
+    ``status``: :data:`SOLVED`, :data:`NO_BALANCE` (the spring's torque is beyond what the
+    medium can hold) or :data:`NOT_CONVERGED`.
+    """
+    target = -K * phi
+    if not abs(target) < max_torque:
+        return NO_BALANCE, w, 0
+    lo, hi = -math.inf, math.inf
+    for iterations in range(1, 400):
+        value, _, d_w = torque_kernel(phi, w, mu2, weight, True)
+        f = value - target
+        if f == 0.0:
+            return SOLVED, w, iterations
+        if f > 0.0:
+            hi = w
+        else:
+            lo = w
+        new = w - f / d_w if d_w > 0.0 else math.nan
+        # Newton's error after a 1e-12 correction is ~1e-24: done. (Tested before the
+        # bracket: at the root the step rounds to nothing and would look like leaving it.)
+        if abs(new - w) <= 1e-12 * (1.0 + abs(w)):
+            return SOLVED, new, iterations
+        # J is flat where the rod turns about a point near its tip or the hinge: a Newton
+        # step there can be astronomically long. Go at most a few units at a time.
+        limit = 4.0 * (1.0 + abs(w))
+        if not abs(new - w) <= limit:
+            new = w - math.copysign(limit, f)
+        if not lo < new < hi:
+            if math.isinf(lo):
+                new = hi - 2.0 * (1.0 + abs(hi))
+            elif math.isinf(hi):
+                new = lo + 2.0 * (1.0 + abs(lo))
+            else:
+                new = 0.5 * (lo + hi)
+        if hi - lo <= 1e-15 * (1.0 + abs(w)):
+            return SOLVED, new, iterations
+        w = new
+    return NOT_CONVERGED, w, 399
