@@ -180,8 +180,11 @@ def test_waveform_figure_against_direct_integration(run, keys):
             direct = mean_thrust('granular', 1.0, row['K_g'], rtol=1e-6, waveform=wave)
             assert row[f'F_{name}'] == pytest.approx(direct.mean_thrust, rel=1e-3), name
     for row in table:
-        drawn = [v for k, v in row.items() if k.startswith('F_') and k != 'F_best']
+        drawn = [v for k, v in row.items() if k.startswith('F_') and k not in ('F_best',
+                                                                               'F_square')]
         assert row['F_best'] >= max(drawn) - 1e-9
+        # The square wave bounds the tanh family, which tends to it as S grows.
+        assert row['F_square'] > row['F_best']
     assert keys['waveform sine: max F (b=1)'] == pytest.approx(0.854, abs=2e-3)
 
 

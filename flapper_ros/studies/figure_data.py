@@ -113,10 +113,10 @@ class Grids:
 
     @classmethod
     def of(cls, sizes: Sizes) -> Grids:
-        # Three times denser around the peaks (K_g 0.4 to 5), so that no maximum is angular.
-        per_decade = max(4, sizes.k_points // 2)
+        # Denser around the peaks (K_g 0.4 to 5), so that no maximum is angular.
+        per_decade = max(4, sizes.k_points)
         k_waves = sorted(set(log_grid(0.05, 20.0, per_decade, INSET_K))
-                         | set(log_grid(0.4, 5.0, 3 * per_decade)))
+                         | set(log_grid(0.4, 5.0, max(12, 2 * per_decade))))
         # Evenly spaced, and denser at small b where F(b) rises steeply for stiff springs.
         b_fig3 = sorted({float(v) for v in np.linspace(0.0, 10.0, sizes.b_points + 1)[1:]}
                         | {float(v) for v in np.geomspace(0.01, 1.0, sizes.b_points // 3)})
@@ -178,15 +178,32 @@ def locate_maximum(medium: str, b: float, bounds: tuple[float, float], rtol: flo
     return math.exp(result.x), -result.fun
 
 
+def square_wave_thrust(K: float, b: float, rtol: float) -> float:  # noqa: N803
+    """
+    Return the granular ``F`` of the square wave, the tanh family's limit as ``S`` grows.
+
+    The driven end rests at one end of its stroke and then at the other, half a period
+    each, on the orbit every waveform shares: ``F`` is the mean of the thrust densities
+    ``-F_x`` at its two ends, ``phi = +-phi0`` (the orbit's amplitude from
+    :func:`mean_thrust`).
+    """
+    model = make_model('granular', b, K)
+    phi0 = mean_thrust('granular', b, K, rtol=rtol).theta_amplitude
+    return 0.5 * sum(-model.forces(0.0, phi, model.solve(0.0, phi)[0], 1.0)[0]
+                     for phi in (phi0, -phi0))
+
+
 def waveform_rows(k_grid: Sequence[float], rtol: float) -> list[tuple[float, ...]]:
     """
     Return the granular thrust at ``b = 1`` per ``K_g`` for the waveforms of fig. 7.
 
     One row per ``K_g``: ``K_g``, the thrust of each of :data:`WAVEFORM_CURVES`, then of each
-    tanh shape in :data:`SHAPES`; one stroke table per ``K_g`` (a task for the pool).
+    tanh shape in :data:`SHAPES`, then the square wave's (:func:`square_wave_thrust`); one
+    stroke table per ``K_g`` (a task for the pool).
     """
     waves = list(WAVEFORM_CURVES) + [Waveform('tanh', s) for s in SHAPES]
-    return [(k, *waveform_thrusts(k, B_PAPER, waves, rtol=rtol)) for k in k_grid]
+    return [(k, *waveform_thrusts(k, B_PAPER, waves, rtol=rtol),
+             square_wave_thrust(k, B_PAPER, 0.1 * rtol)) for k in k_grid]
 
 
 # --- tables --------------------------------------------------------------------------------
@@ -423,12 +440,13 @@ def waveform_tables(rows: list[tuple[float, ...]], rtol: float, keys: KeyNumbers
     Fig. 7: ``F(K_g)`` per waveform with each curve's located optimum, and ``F(S)``.
 
     ``best_at_range_end``: the largest ``F`` of the shapes is at ``S = SHAPE_MAX``, so it is
-    a bound, not an optimum.
+    not an optimum; ``F_square`` is the bound it tends to as ``S`` grows, the square wave's.
     """
     data = np.array(rows)
     k = data[:, 0]
     curves = data[:, 1:1 + len(WAVEFORM_CURVES)]
-    shapes = data[:, 1 + len(WAVEFORM_CURVES):]
+    shapes = data[:, 1 + len(WAVEFORM_CURVES):-1]
+    square = data[:, -1]
     best = np.argmax(shapes, axis=1)
     best_shape = np.array(SHAPES)[best]
     best_f = shapes[np.arange(len(k)), best]
@@ -445,15 +463,18 @@ def waveform_tables(rows: list[tuple[float, ...]], rtol: float, keys: KeyNumbers
     keys.add(f'best tanh shape at K_g={k[i]:.3g}', best_shape[i], '',
              f'F = {best_f[i]:.4f}, {best_f[i] / sine[i]:.3f} x sine'
              + ('; the range end: F still rising' if best[i] == len(SHAPES) - 1 else ''))
+    keys.add(f'square wave / sine at K_g={k[i]:.3g}', square[i] / sine[i], '',
+             'the bound of the tanh shapes as S grows')
     keys.add('best tanh shape, smallest over K_g', float(best_shape.min()), '',
              f'at K_g = {k[int(np.argmin(best_shape))]:.3g}; {SHAPE_MAX:g} = the range end')
     keys.add('triangle beats sine from K_g', float(k[np.argmax(curves[:, 1] > sine)])
              if np.any(curves[:, 1] > sine) else math.nan)
     return {
         'fig7_waveforms': (('K_g', *(f'F_{n}' for n in names), 'best_tanh_shape', 'F_best',
-                            'best_at_range_end', 'rtol'),
-                           [(kk, *c, bs, bf, int(bs == SHAPE_MAX), rtol)
-                            for kk, c, bs, bf in zip(k, curves, best_shape, best_f)]),
+                            'best_at_range_end', 'F_square', 'rtol'),
+                           [(kk, *c, bs, bf, int(bs == SHAPE_MAX), sq, rtol)
+                            for kk, c, bs, bf, sq in zip(k, curves, best_shape, best_f,
+                                                         square)]),
         'fig7_shapes': (('K_g', 'S', 'F'), [(kk, s, f) for kk, row in zip(k, shapes)
                                             for s, f in zip(SHAPES, row)]),
         'fig7_optima': (('waveform', 'K_g_optimum', 'F_optimum', 'located'), optima),

@@ -100,8 +100,11 @@ def draw_viscous(tables: Tables, keys: dict[str, float]) -> Any:
     ax.semilogx(k, large, '--', color=ASYMPTOTIC, lw=1.5,
                 label=r'large $K_v$: $(\gamma-1)b^2/(4\gamma K_v)$')
     ax.plot(*best, 'o', color='k', ms=4)  # the annotation says what it is
+    # Under the peak, inside the hump: above it is the legend.
     ax.annotate(f'max $F$ = {best[1]:.4f}\nat $K_v$ = {best[0]:.3f}', best,
-                xytext=(-10, 8), textcoords='offset points', fontsize=8, ha='right')
+                xytext=(best[0], 0.4 * best[1]), textcoords='data', fontsize=8,
+                ha='center', va='top', arrowprops={'arrowstyle': '-', 'color': '0.4',
+                                                   'lw': 0.6, 'shrinkB': 3})
     ax.set_ylim(0.0, 1.35 * f.max())
     ax.set_xlim(k[0], k[-1])
     ax.set_xlabel(r'dimensionless spring constant $K_v = \kappa/(\xi_\perp L^3\omega)$')
@@ -116,7 +119,9 @@ def draw_viscous(tables: Tables, keys: dict[str, float]) -> Any:
     inset.plot(ki, _column(small, 'F_small_K'), '--', color=ASYMPTOTIC, lw=1.5,
                label=r'small $K_v$: $O(K_v)$')
     inset.set_xlim(0.0, ki[-1])
-    inset.set_ylim(0.0, None)
+    # Headroom for the legend above the lines.
+    inset.set_ylim(0.0, 1.7 * max(_column(small, 'F_small_K').max(),
+                                  _column(small, 'F_numerical').max()))
     inset.set_title(r'inset: small $K_v$', fontsize=8, pad=2)
     inset.set_xlabel('$K_v$', fontsize=8, labelpad=1)
     inset.set_ylabel('$F$', fontsize=8, labelpad=1)
@@ -150,14 +155,17 @@ def draw_granular(tables: Tables, keys: dict[str, float]) -> Any:
                  r'$F(K_g)$; insets: $\theta(t)$ over a period')
     for i, (kk, label) in enumerate(zip(INSET_K, ('i', 'ii', 'iii'))):
         rows = [r for r in insets if r['K_g'] == kk]
-        inset = ax.inset_axes((0.04 + 0.33 * i, 0.62, 0.27, 0.3))
-        inset.plot(_column(rows, 't'), _column(rows, 'theta'), '-', color=NUMERICAL, lw=1.2)
+        theta = _column(rows, 'theta')
+        # Narrow enough that each inset's tick labels clear its left neighbour's frame.
+        inset = ax.inset_axes((0.075 + 0.325 * i, 0.62, 0.235, 0.3))
+        inset.plot(_column(rows, 't'), theta, '-', color=NUMERICAL, lw=1.2)
         inset.axhline(0.0, color='0.7', lw=0.5)
         inset.set_xlim(0.0, 2.0 * math.pi)
         inset.set_xticks((0.0, math.pi, 2.0 * math.pi), ('0', r'$\pi$', r'$2\pi$'))
-        # Three y ticks at most: the insets stand side by side, and more labels run into
-        # the neighbour's axis.
-        inset.yaxis.set_major_locator(plt.MaxNLocator(3, symmetric=True))
+        # Ticks at 0 and the amplitude only, to two digits: the insets stand side by side.
+        top = float(f'{np.abs(theta).max():.2g}')
+        inset.set_yticks((-top, 0.0, top), (f'{-top:g}', '0', f'{top:g}'))
+        inset.set_ylim(-1.25 * top, 1.25 * top)
         inset.tick_params(labelsize=7, pad=1)
         inset.set_title(f'({label}) $K_g$ = {kk:g}', fontsize=8, pad=2)
         inset.set_xlabel(r'$\omega t$', fontsize=7, labelpad=0)
@@ -208,9 +216,13 @@ def draw_theta(tables: Tables, keys: dict[str, float]) -> Any:
         ax.set_xlabel(r'dimensionless time $\omega t$')
         ax.set_ylabel(r'rod angle $\theta$ [rad]')
         ax.set_title(f'{title}, $b$ = {B_PAPER:g}')
-        ax.legend(loc='upper right', fontsize=8)
-        ax.set_ylim(1.45 * min(th.min(), asym.min()), 1.45 * max(th.max(), asym.max()))
+        # One row above the curves: at the right the granular plateau runs to the edge.
+        ax.legend(loc='upper center', fontsize=8, ncol=2)
+        ax.set_ylim(1.45 * min(th.min(), asym.min()), 1.6 * max(th.max(), asym.max()))
     fig.suptitle(r'Fig. 4: $\theta(t)$, numerical against the large-$K$ asymptote')
+    t = _column([r for r in rows if r['medium'] == 'granular'], 't')
+    note(fig, 'theta(t) by the stepper of the sim (Radau IIA, order 3), '
+              f'{round(2.0 * math.pi / (t[1] - t[0]))} steps a period')
     return fig
 
 
@@ -307,22 +319,29 @@ def draw_waveforms(tables: Tables, keys: dict[str, float]) -> Any:
     ax.legend(fontsize=8, title=r'$y = b\,Y(t)$; tanh:S = $\tanh(S\sin t)/\tanh S$',
               title_fontsize=7)
     sine = _column(rows, 'F_sine')
+    square = _column(rows, 'F_square')
     at_end = _column(rows, 'best_at_range_end').astype(bool)
     shown = sorted({int(np.argmin(np.abs(np.log(k / target)))) for target in INSET_K})
     for i in shown:
         curve = sorted((r for r in shapes if r['K_g'] == k[i]), key=lambda r: r['S'])
         line, = bx.plot(_column(curve, 'S'), _column(curve, 'F') / sine[i],
                         label=f'$K_g$ = {k[i]:.3g}')
-        # A maximum at the range's end is no optimum: F(S) is still rising there.
+        # A maximum at the range's end is no optimum: F(S) is still rising there, towards
+        # the square wave's F (dotted, right of the legend).
         bx.plot([rows[i]['best_tanh_shape']], [rows[i]['F_best'] / sine[i]],
                 '>' if at_end[i] else '*', color=line.get_color(),
-                ms=8 if at_end[i] else 10, clip_on=False)
+                ms=7 if at_end[i] else 10, clip_on=False, zorder=5)
+        s = _column(curve, 'S')
+        bx.plot([s[s >= 3.0][0], SHAPE_MAX], [square[i] / sine[i]] * 2, ':',
+                color=line.get_color(), lw=0.9)
     if np.any(at_end[shown]):
         bx.plot([], [], '>', color='0.4', ms=7,
                 label=f'largest F at the range end, S = {SHAPE_MAX:g}:\n'
                       'still rising, no optimum inside')
     if not np.all(at_end[shown]):
         bx.plot([], [], '*', color='0.4', ms=9, label='the best shape $S^*$')
+    bx.plot([], [], ':', color='0.4', lw=0.9,
+            label=r'$S\to\infty$, the square wave: the bound')
     bx.axhline(1.0, color='k', lw=0.6)
     bx.set_xscale('symlog', linthresh=0.25)
     bx.set_xlim(0.0, 1.25 * SHAPE_MAX)  # room for the markers at the range's end

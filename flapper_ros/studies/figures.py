@@ -104,8 +104,10 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
                    progress: bool) -> list[dict[str, Any]]:
     """Compute the paper's figures (2 to 7), publishing each when its numbers are in."""
     grids = Grids.of(sizes)
-    # Longest first: the located maxima and the time series, then the waveforms, then the
-    # sweeps (their tasks queue behind these on the same pool), then the drawings.
+    # The pool runs its tasks in order: first what figs. 2 to 5 need (the located maxima, the
+    # time series, then their thrust points), so that those four are drawn while the
+    # waveforms and the map compute; the map's tasks last, with the drawings of figs. 6 and
+    # 7 filling the pool's last second on both workers.
     jobs: dict[str, Future] = {
         'max_granular_1': executor.submit(locate_maximum, 'granular', B_PAPER, (0.6, 3.0),
                                           sizes.max_rtol, sizes.xatol),
@@ -121,19 +123,10 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
     for k in INSET_K:
         jobs[f'inset_{k:g}'] = executor.submit(periodic_theta, k, B_PAPER, 1e-6,
                                                sizes.inset_steps)
-    waves = [executor.submit(waveform_rows, grids.k_waves[i::WAVE_TASKS], sizes.wave_rtol)
-             for i in range(WAVE_TASKS)]
     common = KeyNumbers(echo=False)
     steady_keys(common)  # closed forms, drawn in figs. 5 and 6
     publish.keys += common.rows
     publish.common = common.values()
-    # The map first, the longest sweep: the drawings then fill the pool's last seconds.
-    # It is for the eye and the ridge: a looser rtol serves it (see Sizes).
-    map_rows = sweep(grid('granular', grids.b_map, grids.k_map), rtol=sizes.map_rtol,
-                     executor=executor, progress=progress)
-    keys = KeyNumbers(echo=False)
-    publish.publish('fig6_map', map_tables([r for r in map_rows if r['status'] == 'ok'],
-                                           grids, keys), keys)
     points = list(dict.fromkeys(  # figs. 3a, 3b and 5 share some points
         grid('viscous', B_PAPER, sorted(set(grids.k_viscous) | set(grids.k_inset)))
         + grid('granular', (B_PAPER, LARGE_B), grids.k_granular)
@@ -144,9 +137,6 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
     def result(name: str) -> Any:
         return jobs[name].result()
 
-    keys = KeyNumbers(echo=False)
-    publish.publish('fig7_waveforms', waveform_tables(
-        sorted(row for job in waves for row in job.result()), sizes.wave_rtol, keys), keys)
     keys = KeyNumbers(echo=False)
     publish.publish('fig2_viscous', viscous_tables(ok, grids, result('max_viscous_1'), keys),
                     keys)
@@ -161,6 +151,17 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
     keys = KeyNumbers(echo=False)
     publish.publish('fig5_large_b', large_b_tables(ok, grids, result('max_granular_10'),
                                                    keys), keys)
+    waves = [executor.submit(waveform_rows, grids.k_waves[i::WAVE_TASKS], sizes.wave_rtol)
+             for i in range(WAVE_TASKS)]
+    # The map is for the eye and the ridge: a looser rtol serves it (see Sizes).
+    map_rows = sweep(grid('granular', grids.b_map, grids.k_map), rtol=sizes.map_rtol,
+                     executor=executor, progress=progress)
+    keys = KeyNumbers(echo=False)
+    publish.publish('fig6_map', map_tables([r for r in map_rows if r['status'] == 'ok'],
+                                           grids, keys), keys)
+    keys = KeyNumbers(echo=False)
+    publish.publish('fig7_waveforms', waveform_tables(
+        sorted(row for job in waves for row in job.result()), sizes.wave_rtol, keys), keys)
     return rows + map_rows
 
 
