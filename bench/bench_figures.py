@@ -20,9 +20,9 @@ part).  In one run, on this machine, it prints:
 
 (a) ``flapper figures`` at full size and with ``--quick``, each a process of its own: wall
     and CPU time (the process and its pool), and as ratios to the same command of the
-    baseline commit (:data:`BASELINE`, today's path before the figures were made faster:
+    baseline commit (``--baseline``, by default :data:`BASELINE`, main before this wave:
     ``git archive`` of it into a temporary folder, run there, numba's cache warmed by a
-    first ``--quick`` run); goal: full size in 5 s wall;
+    first ``--quick`` run); goal: full size in 5 s wall on 2 cores;
 (b) the 100 x 100 grid ``b in geomspace(0.1, 100)``, ``K_g in geomspace(0.05, 20)`` at
     ``rtol = 1e-4`` by :func:`flapper_ros.studies.sweep.sweep` (stroke method, a process pool over
     every core): wall time (goal: < 60 s), and serial, for the pool's speed-up;
@@ -59,8 +59,9 @@ from flapper_ros.studies.sweep import grid, sweep
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-# main before the figures were made faster (issue 23): the baseline of (a) and (f).
-BASELINE = 'af579dc998598163c4291b8506efc94c3432b07e'
+# main before wave 5 of issue 23 (the figures in 8.4 s idle): the default baseline of (a)
+# and (f); af579dc998598163c4291b8506efc94c3432b07e is main before wave 4 (14.7 s).
+BASELINE = 'bedb9da2c428df3c2da51c97d8f3cfffe6d5570c'
 COMMAND = 'import sys; from flapper_ros.cli.main import main; sys.exit(main(sys.argv[1:]))'
 RTOL = 1e-4
 B_AXIS = np.geomspace(0.1, 100.0, 100)
@@ -90,10 +91,10 @@ def run_figures(tree: Path, args: list[str], out: Path) -> tuple[float, float]:
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def baseline_tree(folder: Path) -> Path | None:
-    """Extract :data:`BASELINE`'s package into ``folder``; ``None`` without git history."""
+def baseline_tree(folder: Path, commit: str = BASELINE) -> Path | None:
+    """Extract ``commit``'s package into ``folder``; ``None`` without git history."""
     try:
-        archive = subprocess.run(['git', '-C', str(HERE.parent), 'archive', BASELINE,
+        archive = subprocess.run(['git', '-C', str(HERE.parent), 'archive', commit,
                                   'flapper_ros'], check=True, capture_output=True).stdout
     except (OSError, subprocess.CalledProcessError):
         return None
@@ -118,14 +119,15 @@ def compare(label: str, args: list[str], base: Path | None, goal: float | None,
     return out / 'new'
 
 
-def bench_figures(base: Path | None, work: Path) -> None:
-    print(f'(a) flapper figures, against {BASELINE[:7]} in the same run')
+def bench_figures(base: Path | None, work: Path, commit: str) -> None:
+    print(f'(a) flapper figures, against {commit[:7]} in the same run (load average '
+          f'{os.getloadavg()[0]:.1f})')
     compare('full size', [], base, 5.0, work)
     compare('--quick', ['--quick'], base, None, work)
 
 
-def bench_links(base: Path | None, work: Path) -> None:
-    print(f'(f) flapper figures links, against {BASELINE[:7]} in the same run')
+def bench_links(base: Path | None, work: Path, commit: str) -> None:
+    print(f'(f) flapper figures links, against {commit[:7]} in the same run')
     out = compare('links', ['links'], base, 15.0, work)
     keys = {r['name']: r['value'] for r in read_csv(out / 'links_key_numbers.csv')}
     print(f"    {keys['links granular points without a result']:.0f} granular points without "
@@ -203,15 +205,22 @@ def main() -> None:
     parser.add_argument('--no-baseline', action='store_true',
                         help='skip (e) and the baseline commit of (a) and (f)')
     parser.add_argument('--links', action='store_true', help='also time (f), minutes')
+    parser.add_argument('--baseline', metavar='COMMIT', default=BASELINE,
+                        help=f'the baseline commit of (a) and (f) (default {BASELINE[:7]})')
+    parser.add_argument('--only-figures', action='store_true', help='only (a), and (f)')
     args = parser.parse_args()
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as folder:
-        base = None if args.no_baseline else baseline_tree(Path(folder) / 'baseline')
+        base = None if args.no_baseline else baseline_tree(Path(folder) / 'baseline',
+                                                           args.baseline)
         if base is not None:  # its numba cache is cold: compile once, untimed
             run_figures(base, ['--quick'], Path(folder) / 'warm')
-        bench_figures(base, Path(folder))
+        bench_figures(base, Path(folder), args.baseline)
         if args.links:
-            bench_links(base, Path(folder))
+            bench_links(base, Path(folder), args.baseline)
+    if args.only_figures:
+        print(f'total {time.perf_counter() - start:.0f} s')
+        return
     grid_time = bench_grid()
     bench_core(grid_time)
     bench_accuracy()

@@ -25,9 +25,10 @@ one run, on the same machine, it prints:
     core's wall time, the baseline's time estimated from a few points, the ratio, and the
     core's largest error against tighter core runs on a few points;
 (c) one ``Stepper.step(1e-3)`` call at the default configuration, against a bare Python call;
-(d) start-up: ``flapper thrust`` for one point (its interpreted start) against the same
-    command's compiled start (the module's ``main`` called directly, as before), and the
-    200-point ``flapper thrust`` of (b) beyond that compiled start;
+(d) start-up and sweeps, each a fresh process: ``flapper thrust`` for one point (the
+    start-up), the 200-point ``flapper thrust`` of (b) and the same points by ``flapper
+    sweep``, each beyond that start-up, and the 100 x 100 ``flapper sweep`` map; beside each,
+    the same command of the baseline commit (``--baseline``) as a ratio;
 (e) a 100 x 100 ``(b, K_g)`` map by :func:`flapper_ros.studies.sweep.sweep` on 2 processes,
     against the serial loop of ``mean_thrust`` over it, estimated from 200 of its points.
 
@@ -52,6 +53,7 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 
 from flapper_ros.core.medium import GAMMA0, RATIO  # the medium of the baseline too
@@ -66,6 +68,8 @@ K_SINGLE = 1.3
 TARGET = 1e-4  # relative accuracy asked of F in (a) and (b)
 TIGHT = 1e-9  # rtol of the core's reference runs
 SWEEP = (0.05, 20.0, 200)
+# main before wave 5 of issue 23: the baseline of (d).
+BASELINE = 'bedb9da2c428df3c2da51c97d8f3cfffe6d5570c'
 # Real-axis stability limit of classical RK4: |h lambda| <= 2.785.
 RK4_STABILITY = 2.785
 
@@ -504,13 +508,23 @@ def bench_step(quick: bool) -> None:
           f'{goal(step_mean < 20.0)} ({step_mean:.1f} us)')
 
 
-def _command(argv: list[str], code: str | None = None) -> tuple[float, float]:
-    """Return ``(wall, CPU)`` seconds of a fresh process (``flapper ARGV``, or ``code``)."""
+def _command(argv: list[str], code: str | None = None, tree: str | None = None
+             ) -> tuple[float, float]:
+    """
+    Return ``(wall, CPU)`` seconds of a fresh process: ``flapper ARGV``, or ``code``.
+
+    ``tree``: run the package found there instead (``flapper`` through ``python -c``).
+    """
     flapper = os.path.join(os.path.dirname(sys.executable), 'flapper')
-    command = [sys.executable, '-c', code] if code is not None else [flapper, *argv]
+    env = None
+    if tree is not None:
+        env = dict(os.environ, PYTHONPATH=tree)
+        code = code or ('import sys; from flapper_ros.cli.main import main; '
+                        'sys.exit(main(sys.argv[1:]))')
+    command = [sys.executable, '-c', code, *argv] if code is not None else [flapper, *argv]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, env=env)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -520,27 +534,67 @@ def _best(runs: list[tuple[float, float]]) -> tuple[float, float]:
     return min(w for w, _ in runs), min(c for _, c in runs)
 
 
-def bench_startup(quick: bool) -> None:
+def _baseline_tree(commit: str, folder: str) -> str | None:
+    """Extract ``commit``'s package into ``folder``, its numba cache warmed; None if no git."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        archive = subprocess.run(['git', '-C', root, 'archive', commit, 'flapper_ros'],
+                                 check=True, capture_output=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    subprocess.run(['tar', '-x', '-C', folder], input=archive, check=True)
+    for argv in (['thrust', '-b', '1', '-K', *(['1.3'] * 30), '--rtol', '1e-2'],
+                 ['sweep', '-b', '1', '2', '3', '4', '-K', '1.3', '--rtol', '1e-2',
+                  '--workers', '1', '--no-progress']):
+        _command(argv, tree=folder)  # compiles once, untimed
+    return folder
+
+
+# The commands of issue 23's start-up and sweep figures.
+ONE = ['thrust', '-b', '1', '-K', '1.3', '--rtol', '1e-4']
+MAP = ['sweep', '-b', '0.05:20:100:log', '-K', '0.05:20:100:log', '--rtol', '1e-4',
+       '--no-progress', '--out', '-']
+
+
+def bench_startup(quick: bool, baseline: str | None) -> None:
     repeat = 3 if quick else 5
-    one = ['thrust', '-b', '1', '-K', '1.3', '--rtol', '1e-4']
     many = ['thrust', '-b', '1', '-K', *(f'{k:.6g}' for k in sweep_grid()), '--rtol', '1e-4']
-    # The compiled start, as every `flapper thrust` started before: its main, called directly.
-    compiled = 'import sys; from flapper_ros.cli.thrust import main; sys.exit(main(sys.argv[1:]))'
-    print(f'(d) start-up, fresh processes, best of {repeat} (wall and CPU seconds; the CPU time '
-          'is what an idle machine would show as wall)')
-    runs: dict[str, list[tuple[float, float]]] = {'one': [], 'compiled': [], 'many': []}
-    for _ in range(repeat):  # interleaved, so that a burst of load hits all alike
-        runs['one'].append(_command(one))
-        runs['compiled'].append(_command([], compiled.replace('sys.argv[1:]', repr(one[1:]))))
-        runs['many'].append(_command(many))
-    (w1, c1), (wc, cc), (wm, cm) = (_best(runs[k]) for k in ('one', 'compiled', 'many'))
-    print(f'    flapper thrust, one point (interpreted): {w1:6.2f} s wall {c1:6.2f} s CPU')
-    print(f'    the same, compiled kernels (baseline) : {wc:6.2f} s wall {cc:6.2f} s CPU   '
-          f'ratio {cc / c1:.1f}x (CPU)')
+    swept = ['sweep', '-b', '1', '-K', '0.05:20:200:log', '--rtol', '1e-4', '--no-progress',
+             '--out', '-']
+    commands = {'one': ONE, 'many': many, 'swept': swept, 'map': MAP}
+    print(f'(d) start-up and sweeps, fresh processes, best of {repeat} (wall and CPU seconds '
+          f'of the process and its workers; load average {os.getloadavg()[0]:.1f})')
+    with tempfile.TemporaryDirectory() as folder:
+        tree = _baseline_tree(baseline, folder) if baseline else None
+        runs: dict[str, list[tuple[float, float]]] = {k: [] for k in commands}
+        old: dict[str, list[tuple[float, float]]] = {k: [] for k in commands}
+        for _ in range(repeat):  # interleaved, so that a burst of load hits all alike
+            for name, argv in commands.items():
+                runs[name].append(_command(argv))
+                if tree is not None:
+                    old[name].append(_command(argv, tree=tree))
+    best = {k: _best(v) for k, v in runs.items()}
+    before = {k: _best(v) for k, v in old.items() if v}
+    (w1, c1) = best['one']
+
+    def line(name: str, label: str) -> None:
+        wall, cpu = best[name]
+        text = f'    {label:<44}: {wall:6.2f} s wall {cpu:6.2f} s CPU'
+        if name in before:
+            ow, oc = before[name]
+            text += f'; {baseline[:7]}: {ow:6.2f} s wall, ratio {wall / ow:.2f} wall'
+        print(text)
+
+    line('one', 'flapper thrust, one point (the start-up)')
     print(f'    goal <= 0.6 s: {goal(min(w1, c1) <= 0.6)} ({w1:.2f} s wall, {c1:.2f} s CPU)')
-    print(f'    flapper thrust, the 200 points of (b) : {wm:6.2f} s wall {cm:6.2f} s CPU; beyond '
-          f'the compiled start: {wm - wc:.2f} s wall, {cm - cc:.2f} s CPU')
-    print(f'    goal <= 0.3 s beyond start-up: {goal(cm - cc <= 0.3)} (CPU)')
+    for name, label in (('many', 'flapper thrust, the 200 points of (b)'),
+                        ('swept', 'flapper sweep -b 1 -K 0.05:20:200:log')):
+        line(name, label)
+        wall, cpu = best[name]
+        print(f'      beyond the start-up: {wall - w1:.2f} s wall, {cpu - c1:.2f} s CPU; '
+              f'goal <= 0.3 s: {goal(min(wall - w1, cpu - c1) <= 0.3)}')
+    line('map', 'flapper sweep, 100 x 100 (b, K_g) map')
+    print(f'      goal <= 5 s wall on 2 cores: {goal(best["map"][0] <= 5.0)}')
 
 
 def bench_map(quick: bool) -> None:
@@ -576,12 +630,20 @@ def main() -> None:
     parser.add_argument('--quick', action='store_true', help='fewer repeats and points')
     parser.add_argument('--profile', action='store_true',
                         help='also print a cProfile of the core sweep (serial)')
+    parser.add_argument('--baseline', metavar='COMMIT', default=BASELINE,
+                        help='commit whose (d) commands are timed beside, as ratios '
+                             f"(default {BASELINE[:7]}, main before issue 23's wave 5; '' none)")
+    parser.add_argument('--only-startup', action='store_true', help='only (d)')
     args = parser.parse_args()
     start = time.perf_counter()
+    if args.only_startup:
+        bench_startup(args.quick, args.baseline or None)
+        print(f'total {time.perf_counter() - start:.0f} s')
+        return
     single = bench_single(args.quick)
     bench_sweep(args.quick, single['steps'])
     bench_step(args.quick)
-    bench_startup(args.quick)
+    bench_startup(args.quick, args.baseline or None)
     bench_map(args.quick)
     if args.profile:
         profile = cProfile.Profile()

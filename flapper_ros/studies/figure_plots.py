@@ -58,7 +58,8 @@ def pyplot() -> Any:
 def save_png(fig: Any, path: Path) -> None:
     """Write a figure whole (see :func:`~flapper_ros.system.files.write_output`)."""
     data = io.BytesIO()
-    fig.savefig(data, format='png')
+    # zlib's fastest level: a tenth of a second less per figure, files 3 % larger.
+    fig.savefig(data, format='png', pil_kwargs={'compress_level': 1})
     write_output(path, data.getvalue())
 
 
