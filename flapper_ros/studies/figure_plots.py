@@ -55,6 +55,16 @@ def pyplot() -> Any:
     return plt
 
 
+def warm() -> None:
+    """Import matplotlib and load its fonts and math parser (one small figure, not saved)."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(1.0, 1.0), constrained_layout=True)
+    ax.semilogx([0.1, 10.0], [0.0, 1.0])
+    ax.set_xlabel(r'$K_g$')
+    fig.canvas.draw()
+    plt.close(fig)
+
+
 def save_png(fig: Any, path: Path) -> None:
     """Write a figure whole (see :func:`~flapper_ros.system.files.write_output`)."""
     data = io.BytesIO()

@@ -54,6 +54,8 @@ import time
 from typing import Any, Callable, Sequence
 
 from flapper_ros.core.errors import ConfigurationError
+from flapper_ros.core.stroke import stroke_thrust
+from flapper_ros.core.thrust import mean_thrust
 from flapper_ros.studies import figure_plots
 from flapper_ros.studies.figure_data import (
     B_PAPER, curve_optimum, FIG3B_K, granular_tables, Grids, INSET_K, KeyNumbers, LARGE_B,
@@ -165,6 +167,20 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
     return rows + map_rows
 
 
+def _preload() -> None:
+    """
+    Load here, before the pool forks, what every worker would load for itself.
+
+    The one-link kernels from numba's cache (its compiler's set-up, some 0.4 s of CPU
+    time, with them) and matplotlib with its fonts: the forked workers inherit them, a
+    second or two of CPU time saved on each.
+    """
+    mean_thrust('granular', 1.0, 1.3, rtol=1e-2)
+    mean_thrust('viscous', 1.0, 1.0, rtol=1e-2)
+    stroke_thrust(1.3, [1.0], rtol=1e-2)
+    figure_plots.warm()
+
+
 def _warn_failed(rows: list[dict[str, Any]]) -> None:
     failed = [r for r in rows if r['status'] != 'ok']
     if failed:
@@ -201,6 +217,8 @@ def make_figures(out: str | os.PathLike, *, figures: Sequence[str] = ('paper',),
     start = time.perf_counter()
     pool = None
     if executor is None:
+        if 'paper' in figures:
+            _preload()
         pool = executor = process_pool(workers or os.cpu_count() or 1)
     # Drawing takes a second per figure: draw them beside the computations too, if the pool
     # is ours (another executor's workers may not share this file system).
