@@ -583,7 +583,8 @@ def bench_startup(quick: bool, baseline: str | None) -> None:
         text = f'    {label:<44}: {wall:6.2f} s wall {cpu:6.2f} s CPU'
         if name in before:
             ow, oc = before[name]
-            text += f'; {baseline[:7]}: {ow:6.2f} s wall, ratio {wall / ow:.2f} wall'
+            text += (f'; {baseline[:7]}: {ow:6.2f} s wall {oc:6.2f} s CPU, ratio '
+                     f'{wall / ow:.2f} wall {cpu / oc:.2f} CPU')
         print(text)
 
     line('one', 'flapper thrust, one point (the start-up)')
