@@ -54,6 +54,8 @@ import time
 from typing import Any, Callable, Sequence
 
 from flapper_ros.core.errors import ConfigurationError
+from flapper_ros.core.stroke import stroke_thrust
+from flapper_ros.core.thrust import mean_thrust
 from flapper_ros.studies import figure_plots
 from flapper_ros.studies.figure_data import (
     B_PAPER, curve_optimum, FIG3B_K, granular_tables, Grids, INSET_K, KeyNumbers, LARGE_B,
@@ -104,8 +106,10 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
                    progress: bool) -> list[dict[str, Any]]:
     """Compute the paper's figures (2 to 7), publishing each when its numbers are in."""
     grids = Grids.of(sizes)
-    # Longest first: the located maxima and the time series, then the waveforms, then the
-    # sweeps (their tasks queue behind these on the same pool), then the drawings.
+    # The pool runs its tasks in order: first what figs. 2 to 5 need (the located maxima, the
+    # time series, then their thrust points), so that those four are drawn while the
+    # waveforms and the map compute; the map's tasks last, with the drawings of figs. 6 and
+    # 7 filling the pool's last second on both workers.
     jobs: dict[str, Future] = {
         'max_granular_1': executor.submit(locate_maximum, 'granular', B_PAPER, (0.6, 3.0),
                                           sizes.max_rtol, sizes.xatol),
@@ -121,19 +125,10 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
     for k in INSET_K:
         jobs[f'inset_{k:g}'] = executor.submit(periodic_theta, k, B_PAPER, 1e-6,
                                                sizes.inset_steps)
-    waves = [executor.submit(waveform_rows, grids.k_waves[i::WAVE_TASKS], sizes.wave_rtol)
-             for i in range(WAVE_TASKS)]
     common = KeyNumbers(echo=False)
     steady_keys(common)  # closed forms, drawn in figs. 5 and 6
     publish.keys += common.rows
     publish.common = common.values()
-    # The map first, the longest sweep: the drawings then fill the pool's last seconds.
-    # It is for the eye and the ridge: a looser rtol serves it (see Sizes).
-    map_rows = sweep(grid('granular', grids.b_map, grids.k_map), rtol=sizes.map_rtol,
-                     executor=executor, progress=progress)
-    keys = KeyNumbers(echo=False)
-    publish.publish('fig6_map', map_tables([r for r in map_rows if r['status'] == 'ok'],
-                                           grids, keys), keys)
     points = list(dict.fromkeys(  # figs. 3a, 3b and 5 share some points
         grid('viscous', B_PAPER, sorted(set(grids.k_viscous) | set(grids.k_inset)))
         + grid('granular', (B_PAPER, LARGE_B), grids.k_granular)
@@ -144,9 +139,6 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
     def result(name: str) -> Any:
         return jobs[name].result()
 
-    keys = KeyNumbers(echo=False)
-    publish.publish('fig7_waveforms', waveform_tables(
-        sorted(row for job in waves for row in job.result()), sizes.wave_rtol, keys), keys)
     keys = KeyNumbers(echo=False)
     publish.publish('fig2_viscous', viscous_tables(ok, grids, result('max_viscous_1'), keys),
                     keys)
@@ -161,7 +153,32 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
     keys = KeyNumbers(echo=False)
     publish.publish('fig5_large_b', large_b_tables(ok, grids, result('max_granular_10'),
                                                    keys), keys)
+    waves = [executor.submit(waveform_rows, grids.k_waves[i::WAVE_TASKS], sizes.wave_rtol)
+             for i in range(WAVE_TASKS)]
+    # The map is for the eye and the ridge: a looser rtol serves it (see Sizes).
+    map_rows = sweep(grid('granular', grids.b_map, grids.k_map), rtol=sizes.map_rtol,
+                     executor=executor, progress=progress)
+    keys = KeyNumbers(echo=False)
+    publish.publish('fig6_map', map_tables([r for r in map_rows if r['status'] == 'ok'],
+                                           grids, keys), keys)
+    keys = KeyNumbers(echo=False)
+    publish.publish('fig7_waveforms', waveform_tables(
+        sorted(row for job in waves for row in job.result()), sizes.wave_rtol, keys), keys)
     return rows + map_rows
+
+
+def _preload() -> None:
+    """
+    Load here, before the pool forks, what every worker would load for itself.
+
+    The one-link kernels from numba's cache (its compiler's set-up, some 0.4 s of CPU
+    time, with them) and matplotlib with its fonts: the forked workers inherit them, a
+    second or two of CPU time saved on each.
+    """
+    mean_thrust('granular', 1.0, 1.3, rtol=1e-2)
+    mean_thrust('viscous', 1.0, 1.0, rtol=1e-2)
+    stroke_thrust(1.3, [1.0], rtol=1e-2)
+    figure_plots.warm()
 
 
 def _warn_failed(rows: list[dict[str, Any]]) -> None:
@@ -200,6 +217,8 @@ def make_figures(out: str | os.PathLike, *, figures: Sequence[str] = ('paper',),
     start = time.perf_counter()
     pool = None
     if executor is None:
+        if 'paper' in figures:
+            _preload()
         pool = executor = process_pool(workers or os.cpu_count() or 1)
     # Drawing takes a second per figure: draw them beside the computations too, if the pool
     # is ours (another executor's workers may not share this file system).
