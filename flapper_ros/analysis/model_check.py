@@ -17,9 +17,8 @@
 from __future__ import annotations
 
 from flapper_ros.analysis.results import Segment
-from flapper_ros.core.errors import ConfigurationError, FlapperError
-from flapper_ros.core.parameters import (BY_NAME, CHAIN_FIELDS, CONFIG_FIELDS, FlapperConfig,
-                                         rod_config)
+from flapper_ros.core.errors import FlapperError
+from flapper_ros.core.parameters import BY_NAME, CHAIN_FIELDS, CONFIG_FIELDS, FlapperConfig
 from flapper_ros.core.thrust import steady_mean_thrust
 
 
@@ -61,18 +60,13 @@ _MODEL_CACHE: dict[tuple[FlapperConfig, int, tuple[float, ...]], float] = {}
 def model_check(segment: Segment) -> None:
     """Set the segment's configuration and the core's prediction for it."""
     try:
-        values = {name: BY_NAME[name].check(segment.parameters[name])
-                  for name in CONFIG_FIELDS}
-        # A bag from before the chain has neither: one link.
-        chain = {name: BY_NAME[name].check(segment.parameters.get(name, BY_NAME[name].default))
-                 for name in CHAIN_FIELDS}
-        links, profile = chain['links'], chain['stiffness_profile']
-        config = FlapperConfig(**values)
-        if profile and len(profile) != links:
-            raise ConfigurationError(
-                f'stiffness_profile has {len(profile)} values for {links} links')
+        # A bag from before the chain has neither links nor a profile: one link.
+        config = FlapperConfig(**{name: segment.parameters[name] if name not in CHAIN_FIELDS
+                                  else segment.parameters.get(name, BY_NAME[name].default)
+                                  for name in CONFIG_FIELDS})
+        links, profile = config.links, config.stiffness_profile
         if links == 1:
-            config = rod_config(config, profile)
+            config = config.rod
     except (KeyError, ValueError) as err:
         segment.model_error = f'the parameters do not make a flapper: {err}'
         return

@@ -28,10 +28,12 @@ the flapper at ``b = 1``, ``K_g = 1.3``, the paper's optimum.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import asdict, dataclass, fields, replace
 import math
 import sys
-from typing import Any
+import threading
+from typing import Any, Callable, Generic, Hashable, TypeVar
 
 from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.medium import DRAG_RATIO, GAMMA0, MEDIA, Medium, RATIO
@@ -67,8 +69,8 @@ class Parameter:
     min_exclusive: bool = False
     max_exclusive: bool = False
     choices: tuple[str, ...] = ()
-    # Physical parameters go into FlapperConfig; the chain's (CHAIN_FIELDS) and the node's
-    # clock and presentation stay outside it.
+    # Physical parameters (the chain's shape among them) go into FlapperConfig; the drive's
+    # source, the node's clock and presentation stay outside it.
     physical: bool = True
     # Set by the node itself and never changed (RUN_IDENTITY); the rest can be set.
     read_only: bool = False
@@ -204,11 +206,11 @@ PARAMETERS: tuple[Parameter, ...] = (
               'of length L/N on N springs, spring 0 at the driven end, spring i of '
               'N * stiffness * stiffness_profile[i] (stiffness is then A / L of the filament '
               'of bending stiffness A); sine waveform only.',
-              1, MAX_LINKS, physical=False),
+              1, MAX_LINKS),
     # A list, as ROS and YAML give arrays (check() returns a tuple, hashable).
     Parameter('stiffness_profile', [], '',
               'Factor of each spring on the uniform one, one per link (spring 0 at the driven '
-              'end); empty: uniform.', 0.0, PROFILE_MAX, True, physical=False),
+              'end); empty: uniform.', 0.0, PROFILE_MAX, True),
     # What moves the driven end (flapper_ros.core.commanded for the commands; one link).
     Parameter('drive_source', 'waveform', '',
               'What moves the driven end: waveform (amplitude, frequency, waveform) or command '
@@ -235,6 +237,67 @@ PARAMETERS: tuple[Parameter, ...] = (
 
 BY_NAME: dict[str, Parameter] = {p.name: p for p in PARAMETERS}
 
+T = TypeVar('T')
+
+
+class Outcomes(Generic[T]):
+    """
+    The outcomes of a pure check by its arguments' key, value or ``ValueError``, the last kept.
+
+    A value set with ``ros2 param set`` passes five places that need it checked (the setting
+    service's look-ahead, the batch's verdict, rclpy's on-set callback, the settings it
+    leads to, and those put in force after it is set): each asks here, and the check runs
+    at the first only, and the configuration is built once (issue 21).
+    """
+
+    def __init__(self, size: int) -> None:
+        self._kept: OrderedDict[Hashable, tuple[bool, Any]] = OrderedDict()
+        self._size = size
+        self._lock = threading.Lock()
+
+    def get(self, key: Hashable, check: Callable[[], T]) -> T:
+        """Return ``check()``'s value, or raise its ``ValueError``, from the first time."""
+        outcome: tuple[bool, Any] | None
+        with self._lock:
+            outcome = self._kept.get(key)
+            if outcome is not None:
+                self._kept.move_to_end(key)
+        if outcome is None:
+            try:
+                outcome = (True, check())
+            except ValueError as err:
+                outcome = (False, err)
+            with self._lock:
+                self._kept[key] = outcome
+                while len(self._kept) > self._size:
+                    self._kept.popitem(last=False)
+        value: Any = outcome[1]
+        if not outcome[0]:
+            raise value.with_traceback(None)
+        result: T = value
+        return result
+
+
+def value_key(value: Any) -> tuple[type, str]:
+    """Return a key that tells values apart as a check does: ``True`` from 1, -0.0 from 0.0."""
+    return type(value), repr(value)
+
+
+# Every value of every parameter in force, and as many on their way in.
+_CHECKED: Outcomes[Any] = Outcomes(4 * len(PARAMETERS))
+
+
+def checked(name: str, value: Any) -> Any:
+    """
+    Return ``BY_NAME[name].check(value)``, checked the first time only (see :class:`Outcomes`).
+
+    :raises KeyError: for a name not in the table.
+    :raises ConfigurationError: (a ``ValueError``) as :meth:`Parameter.check`.
+    """
+    row = BY_NAME[name]
+    return _CHECKED.get((name, *value_key(value)), lambda: row.check(value))
+
+
 # What tells one run of the sim (one start of the node) from another: read-only parameters
 # the node declares at start, outside PARAMETERS (nothing to configure, no default), which
 # ~/parameters carries with every set and the diagnostics show.
@@ -257,9 +320,13 @@ class FlapperConfig:
     The physical parameters of a flapper, in SI units, validated on construction.
 
     The dimensionless numbers of the paper follow from them: :attr:`b` and :attr:`K`
-    (``K_g`` in a granular medium, ``K_v`` in a viscous fluid).
+    (``K_g`` in a granular medium, ``K_v`` in a viscous fluid).  ``links`` and
+    ``stiffness_profile`` are the chain's shape (:mod:`flapper_ros.core.chain`; ``stiffness``
+    is then ``A / L`` of the filament); one link with a profile is the rod of :attr:`rod`.
     """
 
+    # One line a field, typed for mypy: the table cannot declare them (a dataclass made
+    # from it would not type-check), so the same shape repeats, each default the table's.
     medium: str = BY_NAME['medium'].default
     amplitude: float = BY_NAME['amplitude'].default
     frequency: float = BY_NAME['frequency'].default
@@ -274,15 +341,61 @@ class FlapperConfig:
     initial_angle: float = BY_NAME['initial_angle'].default
     waveform: str = BY_NAME['waveform'].default
     waveform_shape: float = BY_NAME['waveform_shape'].default
+    links: int = BY_NAME['links'].default
+    stiffness_profile: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            object.__setattr__(self, f.name, BY_NAME[f.name].check(getattr(self, f.name)))
+            object.__setattr__(self, f.name, checked(f.name, getattr(self, f.name)))
         if self.radius >= self.length:
             raise ConfigurationError(
                 f'radius must be < length (a slender rod), got radius={self.radius!r} '
                 f'and length={self.length!r}')
         self._check_model_domain()
+        self._check_chain()
+
+    def _check_chain(self) -> None:
+        """Check the chain's shape against the rest, and build :attr:`rod` once."""
+        links, profile = self.links, self.stiffness_profile
+        if profile and len(profile) != links:
+            raise ConfigurationError(
+                f'stiffness_profile needs one factor per link, {links} for links = {links} '
+                f'(or none: uniform springs), got {len(profile)}: {list(profile)!r}')
+        if links == 1:
+            # Not a field: derived, so equality and hashing stay the fields'.
+            object.__setattr__(self, '_rod', self._scaled_rod() if profile else self)
+            return
+        if self.waveform != 'sine':
+            raise ConfigurationError(
+                f'links > 1 needs waveform sine (the chain core drives no other), '
+                f'got links={links} and waveform={self.waveform!r}')
+        stiffest = self.K * links * max(profile, default=1.0)
+        if stiffest > K_MAX:
+            k_name = Medium(self.medium).k_name
+            raise ConfigurationError(f'the stiffest joint, links * {k_name} * stiffness_profile = '
+                                     f'{stiffest:.6g}, must be <= {K_MAX:g}')
+
+    def _scaled_rod(self) -> FlapperConfig:
+        stiffness = self.stiffness * self.stiffness_profile[0]
+        try:
+            return replace(self, stiffness=stiffness, stiffness_profile=())
+        except ValueError as err:
+            raise ConfigurationError(f'stiffness * stiffness_profile[0] = {stiffness:g} '
+                                     f'N*m/rad: {err}') from None
+
+    @property
+    def rod(self) -> FlapperConfig:
+        """
+        Return the one-link flapper with its spring scaled by the profile, if it has one.
+
+        Built and validated once, on construction; a chain (``links > 1``) has none.
+
+        :raises ConfigurationError: for a chain.
+        """
+        if self.links != 1:
+            raise ConfigurationError(f'a chain of {self.links} links is no one-link rod')
+        rod: FlapperConfig = self.__dict__['_rod']
+        return rod
 
     def _check_model_domain(self) -> None:
         """
@@ -374,28 +487,11 @@ class FlapperConfig:
 
 # The fields of FlapperConfig: the physical rows of the table, in its order.
 CONFIG_FIELDS: tuple[str, ...] = tuple(p.name for p in PARAMETERS if p.physical)
-# The shape of the chain beside FlapperConfig (flapper_ros.core.chain); with CONFIG_FIELDS,
-# every parameter the motion depends on.
+# Among them, the chain's shape (flapper_ros.core.chain), absent from bags before the chain.
 CHAIN_FIELDS: tuple[str, ...] = ('links', 'stiffness_profile')
-# And what moves the driven end.
+# With what moves the driven end, every parameter the motion depends on.
 DRIVE_FIELDS: tuple[str, ...] = ('drive_source',)
-MODEL_FIELDS: tuple[str, ...] = CONFIG_FIELDS + CHAIN_FIELDS + DRIVE_FIELDS
-
-
-def rod_config(config: FlapperConfig, stiffness_profile: tuple[float, ...]) -> FlapperConfig:
-    """
-    Return the one-link flapper of ``config`` with its spring scaled by the profile, if any.
-
-    :raises ValueError: if the scaled stiffness leaves the table's or the model's range.
-    """
-    if not stiffness_profile:
-        return config
-    stiffness = config.stiffness * stiffness_profile[0]
-    try:
-        return config.replace(stiffness=stiffness)
-    except ValueError as err:
-        raise ConfigurationError(f'stiffness * stiffness_profile[0] = {stiffness:g} N*m/rad: '
-                                 f'{err}') from None
+MODEL_FIELDS: tuple[str, ...] = CONFIG_FIELDS + DRIVE_FIELDS
 
 
 def default_values() -> dict[str, Any]:

@@ -20,7 +20,8 @@ The simulator's settings, ROS-free: its parameters checked together, and its ste
 the rules between them: the clock's (``publish_rate * time_step <= 1``, at least
 :data:`MIN_STEPS_PER_PERIOD` and at most :data:`MAX_STEPS_PER_PERIOD` steps per period, the
 driven end moving at most :data:`MAX_TRAVEL_PER_STEP` rod lengths per step) and the
-chain's.  :meth:`SimSettings.stepper` builds the core's stepper those settings integrate:
+drive's (the chain's shape is :class:`~flapper_ros.core.parameters.FlapperConfig`'s, checked
+there).  :meth:`SimSettings.stepper` builds the core's stepper those settings integrate:
 the one-link :class:`~flapper_ros.core.stepper.Stepper`, the commanded drive's
 :class:`~flapper_ros.core.commanded.CommandedStepper`, or the N-link
 :class:`~flapper_ros.core.chain.ChainStepper`.  The node (:mod:`flapper_ros.nodes.sim_node`)
@@ -29,20 +30,23 @@ only paces it and publishes its state.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from flapper_ros.core.chain import ChainModel, ChainStepper, config_chain
 from flapper_ros.core.commanded import CommandedStepper
 from flapper_ros.core.errors import ConfigurationError
-from flapper_ros.core.medium import Medium
-from flapper_ros.core.parameters import BY_NAME, CONFIG_FIELDS, FlapperConfig, K_MAX, rod_config
+from flapper_ros.core.parameters import (checked, CONFIG_FIELDS, FlapperConfig, Outcomes,
+                                         value_key)
 from flapper_ros.core.stepper import Stepper
 from flapper_ros.core.urdf import DRIVE, hinge_names
 
 # The physics the node steps: the one-link core for links = 1, the chain's for more, the
 # commanded drive's for drive_source command.
 AnyStepper = Stepper | ChainStepper | CommandedStepper
+
+# The settings of the last value sets asked for (from_values).
+_SETTINGS: Outcomes[SimSettings] = Outcomes(16)
 
 # time_step must resolve the actuation: at least this many steps per period, and the driven
 # end moving at most this many rod lengths per step (beyond a few, Newton's method on the
@@ -52,14 +56,6 @@ MAX_TRAVEL_PER_STEP = 1.0
 # And at most this many steps per period: the phase, a float below 2 pi, must advance by
 # many of its rounding units each step.
 MAX_STEPS_PER_PERIOD = 1e9
-
-
-def orbit_chain(config: FlapperConfig, links: int,
-                profile: tuple[float, ...]) -> ChainModel | None:
-    """Return the chain whose orbit a stepper of these settings starts on, or None."""
-    if links == 1 or config.medium != 'granular':
-        return None
-    return config_chain(config, links, profile or None)
 
 
 @dataclass(frozen=True)
@@ -73,21 +69,31 @@ class SimSettings:
     frame_id: str
     step_count: int
     publish_clock: bool
-    links: int
-    stiffness_profile: tuple[float, ...]
     drive_source: str
+    # The chain whose periodic orbit the stepper starts on (a granular chain), or None.
+    orbit_chain: ChainModel | None = field(default=None, compare=False)
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> SimSettings:
         """
         Validate parameter values by name against the table and the cross-field rules.
 
+        The same values give the same settings, built and checked the first time only
+        (:class:`~flapper_ros.core.parameters.Outcomes`).
+
         :raises ValueError: naming the parameter and the rule it breaks.
         """
-        checked = {name: BY_NAME[name].check(value) for name, value in values.items()}
-        config = FlapperConfig(**{name: checked[name] for name in CONFIG_FIELDS})
-        settings = cls(config, *(checked[f.name] for f in fields(cls) if f.name != 'config'))
-        dt = settings.time_step
+        key = tuple((name, *value_key(value)) for name, value in values.items())
+        return _SETTINGS.get(key, lambda: cls._checked(values))
+
+    @classmethod
+    def _checked(cls, values: dict[str, Any]) -> SimSettings:
+        # Each value on its own first, in the order given (FlapperConfig asks again: kept).
+        own = {name: checked(name, value) for name, value in values.items()}
+        config = FlapperConfig(**{name: own[name] for name in CONFIG_FIELDS})
+        dt = own['time_step']
+        settings = cls(config, *(own[f.name] for f in fields(cls)
+                                 if f.name not in ('config', 'orbit_chain')))
         if settings.publish_rate * dt > 1.0 + 1e-9:
             raise ConfigurationError(
                 'publish_rate must be <= 1 / time_step (at most one message per step), got '
@@ -110,42 +116,29 @@ class SimSettings:
                 f'length / (2 pi frequency amplitude) = '
                 f'{MAX_TRAVEL_PER_STEP / (config.b * config.omega):.6g} s, got '
                 f'time_step={dt!r} ({travel:.3g} rod lengths per step)')
-        settings._check_chain()
-        return settings
-
-    def _check_chain(self) -> None:
-        config, links, profile = self.config, self.links, self.stiffness_profile
-        if profile and len(profile) != links:
-            raise ConfigurationError(
-                f'stiffness_profile needs one factor per link, {links} for links = {links} '
-                f'(or none: uniform springs), got {len(profile)}: {list(profile)!r}')
-        if links == 1:
-            rod_config(config, profile)
-            return
-        if self.drive_source == 'command':
+        if config.links == 1:
+            return settings
+        if settings.drive_source == 'command':
             raise ConfigurationError(
                 f'drive_source command needs links = 1 (the chain core drives '
-                f'only the sine), got links={links}')
-        if config.waveform != 'sine':
-            raise ConfigurationError(
-                f'links > 1 needs waveform sine (the chain core drives no other), '
-                f'got links={links} and waveform={config.waveform!r}')
-        stiffest = config.K * links * max(profile, default=1.0)
-        if stiffest > K_MAX:
-            k_name = Medium(config.medium).k_name
-            raise ConfigurationError(f'the stiffest joint, links * {k_name} * stiffness_profile = '
-                                     f'{stiffest:.6g}, must be <= {K_MAX:g}')
-        config_chain(config, links, profile or None)
+                f'only the sine), got links={config.links}')
+        chain = config_chain(config, config.links, config.stiffness_profile or None)
+        if config.medium == 'granular':
+            object.__setattr__(settings, 'orbit_chain', chain)
+        return settings
 
     @property
-    def model(self) -> tuple[FlapperConfig, int, tuple[float, ...], str]:
-        """Return what the stepper integrates: the physics, the chain's shape, the drive."""
-        return self.config, self.links, self.stiffness_profile, self.drive_source
+    def links(self) -> int:
+        return self.config.links
 
     @property
-    def orbit_chain(self) -> ChainModel | None:
-        """Return the chain whose periodic orbit the stepper starts on, or None."""
-        return orbit_chain(self.config, self.links, self.stiffness_profile)
+    def stiffness_profile(self) -> tuple[float, ...]:
+        return self.config.stiffness_profile
+
+    @property
+    def model(self) -> tuple[FlapperConfig, str]:
+        """Return what the stepper integrates: the physics (the chain's shape in it), the drive."""
+        return self.config, self.drive_source
 
     def stepper(self) -> AnyStepper:
         """
@@ -153,19 +146,19 @@ class SimSettings:
 
         :raises SolverError: if the chain's core finds no state to start from.
         """
-        if self.links == 1:
-            rod = rod_config(self.config, self.stiffness_profile)
-            return CommandedStepper(rod) if self.drive_source == 'command' else Stepper(rod)
+        config = self.config
+        if config.links == 1:
+            return CommandedStepper(config.rod) if self.drive_source == 'command' else (
+                Stepper(config.rod))
         # Snaps worked out ahead, in a thread of their own: a tick cannot take one (issue 23).
-        return ChainStepper(self.config, self.links, self.stiffness_profile or None, ahead=True)
+        return ChainStepper(config, config.links, config.stiffness_profile or None, ahead=True)
 
     def runs_in(self, stepper: AnyStepper) -> bool:
         """Whether ``stepper`` has these settings' links and configuration."""
         if isinstance(stepper, ChainStepper):
             return stepper.links == self.links and stepper.config == self.config
-        rod = rod_config(self.config, self.stiffness_profile)
         commanded = isinstance(stepper, CommandedStepper)
-        return (self.links == 1 and stepper.config == rod
+        return (self.links == 1 and stepper.config == self.config.rod
                 and commanded == (self.drive_source == 'command'))
 
     def reconfigure(self, stepper: AnyStepper) -> None:
@@ -173,7 +166,7 @@ class SimSettings:
         if isinstance(stepper, ChainStepper):
             stepper.reconfigure(self.config, stiffness_profile=self.stiffness_profile or None)
         else:
-            stepper.reconfigure(rod_config(self.config, self.stiffness_profile))
+            stepper.reconfigure(self.config.rod)
 
     @property
     def joint_names(self) -> tuple[str, ...]:

@@ -32,7 +32,7 @@ from typing import Any
 from flapper_ros.core.chain import kernels as chain_kernels
 from flapper_ros.core.jit import compiled
 from flapper_ros.core.parameter_batch import BatchVerdict, judge_batch
-from flapper_ros.core.parameters import BY_NAME, Parameter as Row, PARAMETERS
+from flapper_ros.core.parameters import BY_NAME, checked, Parameter as Row, PARAMETERS
 from flapper_ros.core.sim_readings import takes_commands, warm_up
 from flapper_ros.core.sim_settings import AnyStepper, SimSettings
 from flapper_ros.core.stepper import SolverError
@@ -129,7 +129,7 @@ class SimParameters(SimStepping):
         for p in self._coerce(parameters):
             try:
                 if self.has_parameter(p.name):
-                    valid[p.name] = BY_NAME[p.name].check(p.value)
+                    valid[p.name] = checked(p.name, p.value)
             except (KeyError, ValueError):
                 pass  # undeclared or invalid on its own: refused alone
         return judge_batch(self._values(), valid, SimSettings.from_values)
@@ -146,7 +146,7 @@ class SimParameters(SimStepping):
         values = self._values()
         for p in self._coerce(parameters):
             try:
-                values[p.name] = BY_NAME[p.name].check(p.value)
+                values[p.name] = checked(p.name, p.value)
             except (KeyError, ValueError):
                 pass  # refused when it is set
         try:
@@ -162,7 +162,7 @@ class SimParameters(SimStepping):
                 if p.name in BY_NAME and p.type_ != Parameter.Type.NOT_SET}
         try:
             for name, value in ours.items():
-                BY_NAME[name].check(value)
+                checked(name, value)
             if self._verdict is not None:
                 # Refused with its batch (see set_parameters_in_order), in its own words.
                 return SetParametersResult(successful=False, reason=self._verdict)
@@ -179,7 +179,7 @@ class SimParameters(SimStepping):
                 ahead = {}
                 for p in self._coerce(self._ahead):
                     try:
-                        ahead[p.name] = BY_NAME[p.name].check(p.value)
+                        ahead[p.name] = checked(p.name, p.value)
                     except (KeyError, ValueError):
                         pass  # undeclared or invalid on its own: it will be refused
                 self._build(SimSettings.from_values({**self._values(), **ours, **ahead}))
