@@ -366,10 +366,6 @@ class CommandedStepper(RodStepper):
             self._w = viscous_rate(model.K, u, x)
         self._x = x
 
-    @property
-    def config(self) -> FlapperConfig:
-        return self._config
-
     def reconfigure(self, config: FlapperConfig) -> None:
         """Use ``config`` from the next step on, keeping the angle, the path and the sums."""
         theta, previous = self.theta, self._config
@@ -385,14 +381,6 @@ class CommandedStepper(RodStepper):
               velocity: float | None = None) -> str | None:
         """Take a drive command (see :class:`DrivePath`); ``None`` if accepted, else why not."""
         return self.path.offer(stamp, position, velocity, self._dt)
-
-    @property
-    def b(self) -> float:
-        return self._config.b
-
-    @property
-    def K(self) -> float:  # noqa: N802 (the paper's name)
-        return self._config.K
 
     @property
     def limits(self) -> DriveLimits:

@@ -231,10 +231,6 @@ class Stepper(RodStepper):
         self._x = x
         self._history: History | None = None
 
-    @property
-    def config(self) -> FlapperConfig:
-        return self._config
-
     def reconfigure(self, config: FlapperConfig) -> None:
         """Use ``config`` from the next step on, keeping phase, angle and period sums."""
         model = config_model(config)
@@ -256,14 +252,6 @@ class Stepper(RodStepper):
             band = 0.0
         return (*model.force_args, band, config.omega, config.force_scale,
                 config.force_scale * config.length)
-
-    @property
-    def b(self) -> float:
-        return self._model.b
-
-    @property
-    def K(self) -> float:  # noqa: N802 (the paper's name)
-        return self._model.K
 
     @property
     def theta(self) -> float:

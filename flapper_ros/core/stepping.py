@@ -266,6 +266,8 @@ class FlapperStepper:
         raise NotImplementedError
 
     # --- what a node reads ---------------------------------------------------------------
+    # One stub per member of the interface, each raising NotImplementedError (a subclass
+    # supplies it): the same shape, repeated by design (what `duplicates` pairs here).
 
     @property
     def config(self) -> FlapperConfig:
@@ -320,9 +322,26 @@ class RodStepper(FlapperStepper):
     """
     A stepper of the paper's one rigid rod: its readings from ``theta`` and :meth:`sample`.
 
-    A subclass supplies :attr:`theta`, :attr:`hinge_position` and :meth:`sample`
-    (``(theta, theta_dot, hinge_position, hinge_velocity, spring_torque, wrench)``).
+    A subclass keeps its configuration in ``_config`` and supplies :attr:`theta`,
+    :attr:`hinge_position` and :meth:`sample` (``(theta, theta_dot, hinge_position,
+    hinge_velocity, spring_torque, wrench)``).
     """
+
+    _config: FlapperConfig
+
+    # Read from the rod's configuration (ChainStepper's from its chain model: the same
+    # shape, other sources).
+    @property
+    def config(self) -> FlapperConfig:
+        return self._config
+
+    @property
+    def b(self) -> float:
+        return self._config.b
+
+    @property
+    def K(self) -> float:  # noqa: N802 (the paper's name)
+        return self._config.K
 
     @property
     def theta(self) -> float:
