@@ -68,15 +68,16 @@ def test_the_simulator_starts_without_the_scipy_solvers():
 
 # The stepper classes: outside the core, callers use the stepping interface they share
 # (flapper_ros.core.stepping.FlapperStepper), never their class.
-STEPPER_CLASSES = {'Stepper', 'ChainStepper', 'CommandedStepper', 'FlapperStepper'}
+STEPPER_CLASSES = {'Stepper', 'ChainStepper', 'CommandedStepper', 'FlapperStepper',
+                   'RodStepper'}
 
 
 def _isinstance_on_steppers(tree: ast.AST) -> list[int]:
-    """Return the lines of ``isinstance(x, C)`` calls whose classes name a stepper class."""
+    """Return the lines of ``isinstance``/``issubclass`` calls that name a stepper class."""
     lines = []
     for node in ast.walk(tree):
         if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
-                and node.func.id == 'isinstance' and len(node.args) == 2):
+                and node.func.id in ('isinstance', 'issubclass') and len(node.args) == 2):
             continue
         classes = node.args[1]
         names = classes.elts if isinstance(classes, ast.Tuple) else [classes]
@@ -91,8 +92,8 @@ def _isinstance_on_steppers(tree: ast.AST) -> list[int]:
 def test_the_check_for_isinstance_on_steppers_finds_one():
     found = _isinstance_on_steppers(ast.parse(
         'if isinstance(s, (Stepper, int)):\n    pass\nok = isinstance(s, float)\n'
-        'bad = isinstance(s, chain.ChainStepper)\n'))
-    assert found == [1, 4]
+        'bad = isinstance(s, chain.ChainStepper)\nrod = issubclass(t, RodStepper)\n'))
+    assert found == [1, 4, 5]
 
 
 def test_no_module_outside_the_core_branches_on_a_steppers_class():
@@ -158,7 +159,7 @@ def test_the_size_check_counts_lines_and_reads_the_reason_at_the_top(tmp_path):
 
 
 # An import of a test module, in code or in a script a test runs: 'import test_x', 'from test_x'.
-TEST_IMPORT = re.compile(r'^\s*(?:from|import)\s+(test_\w+)', re.MULTILINE)
+TEST_IMPORT = re.compile(r'^\s*(?:from|import)\s+(?:test\.)?(test_\w+)', re.MULTILINE)
 
 
 def test_no_test_module_imports_another():
@@ -177,3 +178,4 @@ def test_the_import_check_finds_imports_of_test_modules():
     assert TEST_IMPORT.findall('import os\nfrom test_a import b\n    import test_c\n') == [
         'test_a', 'test_c']
     assert TEST_IMPORT.findall('from probes import start\nimport tests_x\n') == []
+    assert TEST_IMPORT.findall('from test.test_d import e\n') == ['test_d']

@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The type check: mypy over the whole package, strict for the core (see pyproject.toml)."""
+"""The type check: mypy over the whole package, strict for core/ and system/ (pyproject.toml)."""
 
 from __future__ import annotations
 
@@ -36,16 +36,18 @@ def test_the_core_is_checked_strictly(tmp_path):
     # The same configuration must reject an untyped function in the core and accept it
     # elsewhere: proof that the strict section applies, and only there.
     core = tmp_path / 'flapper_ros' / 'core'
+    system = tmp_path / 'flapper_ros' / 'system'
     other = tmp_path / 'flapper_ros' / 'studies'
-    for package in (tmp_path / 'flapper_ros', core, other):
+    for package in (tmp_path / 'flapper_ros', core, system, other):
         package.mkdir(exist_ok=True)
         (package / '__init__.py').write_text('')
-    for package in (core, other):
+    for package in (core, system, other):
         (package / 'loose.py').write_text('def double(x):\n    return 2 * x\n')
     done = subprocess.run(
         [sys.executable, '-m', 'mypy', '--config-file', str(ROOT / 'pyproject.toml'),
          '--cache-dir', str(tmp_path / 'cache'), 'flapper_ros'],
         cwd=tmp_path, capture_output=True, text=True, timeout=600)
-    assert 'flapper_ros/core/loose.py:1: error: Function is missing a type annotation' \
-        in done.stdout, done.stdout
+    for strict in ('core', 'system'):
+        assert f'flapper_ros/{strict}/loose.py:1: error: Function is missing a type annotation' \
+            in done.stdout, done.stdout
     assert 'studies/loose.py' not in done.stdout, done.stdout

@@ -61,7 +61,7 @@ def die_with_parent(signum: int = signal.SIGKILL, parent: int | None = None) -> 
 
 
 def start_child(command: Sequence[str], *, death_signal: int = signal.SIGINT,
-                **popen: Any) -> subprocess.Popen:
+                **popen: Any) -> subprocess.Popen[Any]:
     """
     Start ``command`` as a child that receives ``death_signal`` when this process ends.
 
