@@ -267,15 +267,22 @@ class Outcomes(Generic[T]):
                 outcome = (True, check())
             except ValueError as err:
                 outcome = (False, err)
-            with self._lock:
-                self._kept[key] = outcome
-                while len(self._kept) > self._size:
-                    self._kept.popitem(last=False)
+            self._keep(key, outcome)
         value: Any = outcome[1]
         if not outcome[0]:
             raise value.with_traceback(None)
         result: T = value
         return result
+
+    def keep(self, key: Hashable, value: T) -> None:
+        """Keep ``value`` as the outcome of the check of ``key`` (known without running it)."""
+        self._keep(key, (True, value))
+
+    def _keep(self, key: Hashable, outcome: tuple[bool, Any]) -> None:
+        with self._lock:
+            self._kept[key] = outcome
+            while len(self._kept) > self._size:
+                self._kept.popitem(last=False)
 
 
 def value_key(value: Any) -> tuple[type, str]:
@@ -295,7 +302,11 @@ def checked(name: str, value: Any) -> Any:
     :raises ConfigurationError: (a ``ValueError``) as :meth:`Parameter.check`.
     """
     row = BY_NAME[name]
-    return _CHECKED.get((name, *value_key(value)), lambda: row.check(value))
+    result = _CHECKED.get((name, *value_key(value)), lambda: row.check(value))
+    # A checked value checks as itself (a list comes back a tuple, 2 as 2.0): kept as well,
+    # so that FlapperConfig, given the checked value, does not check it again.
+    _CHECKED.keep((name, *value_key(result)), result)
+    return result
 
 
 # What tells one run of the sim (one start of the node) from another: read-only parameters
