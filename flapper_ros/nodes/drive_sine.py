@@ -35,10 +35,10 @@ from typing import Any
 
 from flapper_ros.core.urdf import DRIVE
 from flapper_ros.nodes.ros_args import own_args_or_exit
-from flapper_ros.nodes.signals import shut_down
+from flapper_ros.nodes.signals import shut_down, spin_until_stopped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -113,6 +113,8 @@ class DriveSine(Node):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the controller until SIGINT or SIGTERM; exit code 0."""
+    # Named as it was started (drive_sine, or flapper drive-sine), as every node's main: two
+    # lines of the same shape in each, too short to be worth a helper.
     prog = 'drive_sine' if argv is None else 'flapper drive-sine'
     argv = sys.argv if argv is None else [prog, *argv]
     parser = argparse.ArgumentParser(
@@ -122,16 +124,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.parse_args(own[1:])
     rclpy.init(args=argv)
     node = None
+    # As every node's main ends (sim's the same lines): a signal while the node is made, and
+    # shut_down whatever happened; each main makes its node, and maps its errors, its way.
     try:
         node = DriveSine()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
+        spin_until_stopped(node)
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
+        pass  # while the node was being made
     finally:
         shut_down(node)
     return 0

@@ -22,6 +22,7 @@ import sys
 from typing import Any, Callable
 
 import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -57,6 +58,24 @@ def _drop_ignored_signal(unraisable: Any) -> None:
 
 
 _next_hook: Callable[[Any], None] = sys.unraisablehook
+
+
+def spin_until_stopped(node: Node) -> None:
+    """
+    Spin ``node`` on a single-threaded executor until SIGINT, SIGTERM or rclpy's shutdown.
+
+    Each is a clean stop; so is an error raised once rclpy is shut down (a publish that raced
+    with the signal handler's shutdown fails).  Any other error is raised.
+    """
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:
+        if rclpy.ok():
+            raise
 
 
 def shut_down(node: Node | None) -> None:

@@ -29,14 +29,14 @@ import sys
 from flapper_ros.core.stepper import SolverError
 from flapper_ros.nodes.dds_profile import use_writer_profile
 from flapper_ros.nodes.ros_args import own_args_or_exit
-from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
+from flapper_ros.nodes.signals import ignore_stop_signals, shut_down, spin_until_stopped
 from flapper_ros.nodes.sim_node import NODE_NAME, SimNode
 from flapper_ros.nodes.sim_orbits import ORBIT_TIME_LIMIT
 from flapper_ros.nodes.start_hold import (parse_wait_for, StartHoldError, StartTimeout,
                                           WAIT_TIMEOUT)
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,18 +118,12 @@ def _run(argv: list[str] | None) -> int:
         finally:
             if profile is not None:
                 profile.unlink(missing_ok=True)  # read when the node's participant was made
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
+        spin_until_stopped(node)
     except StartTimeout as err:
         rclpy.logging.get_logger(NODE_NAME).fatal(str(err))
         return 1
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        # A publish that raced with the signal handler's shutdown fails; that is a clean stop.
-        if rclpy.ok():
-            raise
+        pass  # while the node was being made
     finally:
         shut_down(node)
     return 0
