@@ -553,6 +553,10 @@ def _baseline_tree(commit: str, folder: str) -> str | None:
 
 # The commands of issue 23's start-up and sweep figures.
 ONE = ['thrust', '-b', '1', '-K', '1.3', '--rtol', '1e-4']
+# The same point on the compiled kernels (``--links`` always takes them): the start-up that a
+# many-point command pays too, importing numba and loading its cache, and issue 23's meaning
+# of "start-up" (its one point then ran compiled).
+ONE_COMPILED = [*ONE, '--links', '1']
 MAP = ['sweep', '-b', '0.05:20:100:log', '-K', '0.05:20:100:log', '--rtol', '1e-4',
        '--no-progress', '--out', '-']
 
@@ -562,7 +566,8 @@ def bench_startup(quick: bool, baseline: str | None) -> None:
     many = ['thrust', '-b', '1', '-K', *(f'{k:.6g}' for k in sweep_grid()), '--rtol', '1e-4']
     swept = ['sweep', '-b', '1', '-K', '0.05:20:200:log', '--rtol', '1e-4', '--no-progress',
              '--out', '-']
-    commands = {'one': ONE, 'many': many, 'swept': swept, 'map': MAP}
+    commands = {'one': ONE, 'one_compiled': ONE_COMPILED, 'many': many, 'swept': swept,
+                'map': MAP}
     print(f'(d) start-up and sweeps, fresh processes, best of {repeat} (wall and CPU seconds '
           f'of the process and its workers; load average {os.getloadavg()[0]:.1f})')
     with tempfile.TemporaryDirectory() as folder:
@@ -589,12 +594,16 @@ def bench_startup(quick: bool, baseline: str | None) -> None:
 
     line('one', 'flapper thrust, one point (the start-up)')
     print(f'    goal <= 0.6 s: {goal(min(w1, c1) <= 0.6)} ({w1:.2f} s wall, {c1:.2f} s CPU)')
+    line('one_compiled', 'the same point on the compiled kernels')
+    (wj, cj) = best['one_compiled']
     for name, label in (('many', 'flapper thrust, the 200 points of (b)'),
                         ('swept', 'flapper sweep -b 1 -K 0.05:20:200:log')):
         line(name, label)
         wall, cpu = best[name]
-        print(f'      beyond the start-up: {wall - w1:.2f} s wall, {cpu - c1:.2f} s CPU; '
-              f'goal <= 0.3 s: {goal(min(wall - w1, cpu - c1) <= 0.3)}')
+        print(f'      beyond the interpreted one point: {wall - w1:.2f} s wall, '
+              f'{cpu - c1:.2f} s CPU')
+        print(f'      beyond the compiled one point (numba started): {wall - wj:.2f} s wall, '
+              f'{cpu - cj:.2f} s CPU; goal <= 0.3 s: {goal(min(wall - wj, cpu - cj) <= 0.3)}')
     line('map', 'flapper sweep, 100 x 100 (b, K_g) map')
     print(f'      goal <= 5 s wall on 2 cores: {goal(best["map"][0] <= 5.0)}')
 
