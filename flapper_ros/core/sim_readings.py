@@ -15,11 +15,10 @@
 """
 What the ``sim`` node reads off a stepper of any kind, through the one stepping interface.
 
-The one-link steppers implement :class:`~flapper_ros.core.stepping.FlapperStepper`, and these
-functions call its methods.  The chain's stepper does not yet (its package is being reworked
-beside this; the contract is in ``FlapperStepper``): for it, and for the tests' stand-ins
-that wrap a stepper, the functions read the same values off its own attributes.  Callers
-outside the core use these, never the stepper's class.
+Every stepper (the rod's, the commanded one, the chain's) implements
+:class:`~flapper_ros.core.stepping.FlapperStepper`, and these functions call its methods; for
+the tests' stand-ins that wrap a one-link stepper they read the same values off its own
+attributes.  Callers outside the core use these, never the stepper's class.
 """
 
 from __future__ import annotations
@@ -27,10 +26,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from flapper_ros.core.chain import ChainStepper
 from flapper_ros.core.sim_settings import AnyStepper
 from flapper_ros.core.stepping import FlapperStepper, JointValues, Wrench
-import numpy as np
 
 __all__ = ['advance', 'chain_points', 'finite', 'joint_values', 'state_text', 'stepper_b',
            'stepper_K', 'takes_commands', 'warm_up', 'Wrench']
@@ -38,12 +35,12 @@ __all__ = ['advance', 'chain_points', 'finite', 'joint_values', 'state_text', 's
 
 def stepper_b(stepper: AnyStepper) -> float:
     """Return the dimensionless amplitude: a chain's is its model's."""
-    return stepper.model.b if isinstance(stepper, ChainStepper) else stepper.b
+    return stepper.b
 
 
 def stepper_K(stepper: AnyStepper) -> float:  # noqa: N802 (the paper's name)
     """Return the dimensionless stiffness: a chain's is the filament's (``config.K``)."""
-    return stepper.model.K if isinstance(stepper, ChainStepper) else stepper.K
+    return stepper.K
 
 
 def joint_values(stepper: AnyStepper) -> JointValues:
@@ -57,10 +54,6 @@ def joint_values(stepper: AnyStepper) -> JointValues:
     if isinstance(stepper, FlapperStepper):
         return stepper.joint_values()
     wrench = stepper.wrench()
-    if isinstance(stepper, ChainStepper):
-        return JointValues([*stepper.joint_angles.tolist(), stepper.hinge_position],
-                           [*stepper.joint_rates.tolist(), stepper.hinge_velocity],
-                           [*stepper.spring_torques.tolist(), -wrench.force_y], wrench)
     # A stand-in for the one-link stepper (the tests' wrappers): its properties.
     rod: Any = stepper
     return JointValues([rod.theta, rod.hinge_position], [rod.theta_dot, rod.hinge_velocity],
@@ -71,8 +64,6 @@ def chain_points(stepper: AnyStepper) -> list[tuple[float, float]]:
     """Return the driven end, the joints and the tip [m] in the node's frame."""
     if isinstance(stepper, FlapperStepper):
         return stepper.chain_points()
-    if isinstance(stepper, ChainStepper):
-        return [(float(x), float(y)) for x, y in stepper.joint_positions]
     rod: Any = stepper
     length, hinge_y = rod.config.length, rod.hinge_position
     return [(0.0, hinge_y), (length * math.cos(rod.theta),
@@ -85,18 +76,18 @@ def state_text(stepper: AnyStepper, exact: bool = False) -> str:
 
     The rod's angle (``exact``: as ``repr``, and its rate), or the chain's link angles.
     """
-    if isinstance(stepper, ChainStepper):
-        return f'link angles {np.round(stepper.link_angles, 6).tolist()} rad'
     rod: Any = stepper
-    if exact:
+    if exact and stepper.links == 1:
         return f'theta = {rod.theta!r}, theta_dot = {rod.theta_dot!r}'
+    if isinstance(stepper, FlapperStepper):
+        return stepper.state_text()
     return f'theta = {rod.theta:.9g} rad'
 
 
 def finite(stepper: AnyStepper) -> bool:
     """Return whether the angles it publishes are all finite, a stand-in's ``theta`` too."""
-    if isinstance(stepper, ChainStepper):
-        return bool(np.isfinite(stepper.link_angles).all())
+    if isinstance(stepper, FlapperStepper):
+        return stepper.finite()
     return math.isfinite(stepper.theta)
 
 
@@ -104,7 +95,8 @@ def advance(stepper: AnyStepper, dt: float, count: int) -> None:
     """
     Take up to ``count`` steps of ``dt`` in one call (see :meth:`FlapperStepper.advance`).
 
-    A chain (and a stand-in) takes one step a call.
+    A chain takes its steps one :meth:`~FlapperStepper.step` at a time (it has no plain
+    runs), to the same states and messages as one call each; a stand-in takes one step.
     """
     if isinstance(stepper, FlapperStepper):
         stepper.advance(dt, count)

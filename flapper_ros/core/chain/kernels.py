@@ -392,6 +392,11 @@ def chain_solve(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
         if size <= 1e-13 * (1.0 + np.max(np.abs(w))):
             return True, w - delta, iteration
         scale = 1.0
+        # A backtracking line search as chain_radau's, not shared with it: the residual
+        # differs (one balance here, the two stages' there; a kernel taking the residual as
+        # an argument compiles once per function and is not inlined), and so does the test
+        # (plain decrease here, Armijo's there): one test for both would change which
+        # iterates they accept, and so the numbers test_reference_sequences.py holds.
         for _ in range(20):
             trial = w - scale * delta
             r_new, _, rw_new, _ = chain_balance(kind, mu2, weight, inv_gamma, springs, v0,
@@ -506,6 +511,7 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
                 fresh = True
                 continue
         if not chord:
+            # The line search of chain_solve, on the stages' residual (see there why twice).
             norm = np.sqrt(np.sum(r * r))
             for _ in range(40):
                 t1w, t2w = w1 - scale * delta[:n], w2 - scale * delta[n:]

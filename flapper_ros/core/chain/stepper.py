@@ -17,16 +17,16 @@
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple, Sequence
+from typing import Any, Iterator, NamedTuple, Sequence
 
 from flapper_ros.core.chain.ahead import BASELINE, Forecast, period_steps, snap_key, SnapBook
 from flapper_ros.core.chain.integration import _start_rates, _step, snap, Tried
 from flapper_ros.core.chain.model import ChainModel, config_chain, LinkWrench, totals
 from flapper_ros.core.chain.orbit import ChainSteadyState, start_orbit
 from flapper_ros.core.dynamics import SolverError, stroke_sign
-from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.parameters import FlapperConfig
-from flapper_ros.core.stepper import step_pieces, TWO_PI, UnphysicalState, Wrench
+from flapper_ros.core.stepping import (FlapperStepper, JointValues, Piece, PieceEnd, step_pieces,
+                                       TWO_PI, UnphysicalState, Wrench)
 import numpy as np
 
 
@@ -47,14 +47,14 @@ class _Snap(NamedTuple):
                 self.w0 + fraction * (self.w1 - self.w0))
 
 
-class ChainStepper:
+class ChainStepper(FlapperStepper):
     """
     Integrate the N-link flapper in SI units with fixed steps, for a timer-driven node.
 
-    As :class:`flapper_ros.core.stepper.Stepper` for one link: steps split at the driven
-    end's turning points and at period ends, the per-period mean wrench, counters (steps,
-    Newton iterations, failures, and the snaps of soft chains, see
-    :meth:`step`), the state bound (:meth:`check_state`).  State per joint (``hinge_0 ...
+    A :class:`~flapper_ros.core.stepping.FlapperStepper`, as the one-link stepper: the base
+    holds the period loop (the per-period mean wrench, the counters), this class the pieces
+    of a step (:meth:`_pieces`: Radau steps, and the snaps of soft chains, see
+    :meth:`step`) and the state bound (:meth:`check_state`).  State per joint (``hinge_0 ...
     hinge_{N-1}``): angle, rate and spring torque; per link: the medium's wrench.
     """
 
@@ -69,9 +69,7 @@ class ChainStepper:
             not (it shares the snaps found, though).  ``FLAPPER_CHAIN_BASELINE=1`` in the
             environment turns this off, for benchmarks against the path without it.
         """
-        self.steps = 0
-        self.solver_iterations = 0  # Newton iterations of the steps taken
-        self.failures = 0
+        self._start_counters()
         self.snaps = 0  # snaps begun (see step)
         self.snaps_booked = 0  # of them, those found worked out already (see ahead)
         self._config = config
@@ -100,6 +98,30 @@ class ChainStepper:
     def links(self) -> int:
         return self._model.links
 
+    @property
+    def b(self) -> float:
+        return self._model.b
+
+    @property
+    def K(self) -> float:  # noqa: N802 (the paper's name)
+        return self._model.K
+
+    def joint_values(self) -> JointValues:
+        """Hinge ``i``: joint i's angle, rate and spring torque on link i; then the drive."""
+        wrench = self.wrench()
+        return JointValues([*self.joint_angles.tolist(), self.hinge_position],
+                           [*self.joint_rates.tolist(), self.hinge_velocity],
+                           [*self.spring_torques.tolist(), -wrench.force_y], wrench)
+
+    def chain_points(self) -> list[tuple[float, float]]:
+        return [(float(x), float(y)) for x, y in self.joint_positions]
+
+    def state_text(self) -> str:
+        return f'link angles {np.round(self.link_angles, 6).tolist()} rad'
+
+    def finite(self) -> bool:
+        return bool(np.isfinite(self.link_angles).all())
+
     def reset(self) -> None:
         """
         Return to time 0: phase 0 and a straight chain at ``config.initial_angle``.
@@ -111,12 +133,8 @@ class ChainStepper:
         orbit (:func:`start_orbit`) is found once per chain: a node finds it first, outside
         the lock its stepping holds, and the reset itself is then quick.
         """
-        self.time = 0.0
+        self._start_period()
         self.phase = 0.0
-        self.periods = 0
-        self.period_mean: Wrench | None = None
-        self._sums = np.zeros(3)
-        self._period_time = 0.0
         self._x = np.full(self.links, self._config.initial_angle)
         self.orbit = self.reset_orbit()  # the periodic orbit it starts on, or None
         if self.orbit is not None:
@@ -299,17 +317,12 @@ class ChainStepper:
         :raises SolverError: if the balance fails, or (:class:`UnphysicalState`) the step
             ends out of the model (:meth:`check_state`); the state is then left unchanged.
         """
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ConfigurationError(f'dt must be finite and > 0, got {dt!r}')
-        config, model = self._config, self._model
-        omega = config.omega
-        scale = np.array([config.force_scale, config.force_scale, config.torque_scale]) / omega
-        phase, x, w, sigma = self.phase, self._x, self._w, self._sigma
-        sums, period_time = self._sums.copy(), self._period_time
-        periods, period_mean = self.periods, self.period_mean
-        snap_ = self._snap
-        iterations, started, booked = 0, 0, 0
-        remaining = omega * dt
+        super().step(dt)
+        if self._ahead:
+            self._look_ahead(dt)
+
+    def _pieces(self, dt: float) -> Iterator[Piece]:
+        """Integrate one step of ``dt`` piece by piece (see :meth:`step`), into the trial."""
         forecast = self._forecast
         if forecast is not None and forecast.dt != dt:
             forecast.cancel()  # of other steps: another path
@@ -319,73 +332,68 @@ class ChainStepper:
             # of this step is then being worked out there already, and is not worked out
             # twice.  Mostly it is far ahead, and this returns at once.
             forecast.wait(self.steps + 1)
-        try:
-            if snap_ is not None:
-                # Within a snap: no boundary falls in it (see _snapped).
-                current, end = snap_, snap_.start + snap_.span
-                h = end - phase
-                if h <= remaining * (1.0 + 1e-9):  # it ends in this call
-                    phase, x, w, snap_ = end, current.x1, current.w1, None
-                    remaining = max(remaining - h, 0.0)
+        config, model = self._config, self._model
+        omega = config.omega
+        scale = np.array([config.force_scale, config.force_scale, config.torque_scale]) / omega
+        phase, x, w, sigma = self.phase, self._x, self._w, self._sigma
+        snap_ = self._snap
+        started, booked = 0, 0
+        remaining = omega * dt
+        if snap_ is not None:
+            # Within a snap: no boundary falls in it (see _snapped).
+            current, end = snap_, snap_.start + snap_.span
+            h = end - phase
+            if h <= remaining * (1.0 + 1e-9):  # it ends in this call
+                phase, x, w, snap_ = end, current.x1, current.w1, None
+                remaining = max(remaining - h, 0.0)
+            else:
+                h, remaining = remaining, 0.0
+                phase += h
+                x, w = current.at((phase - current.start) / current.span)
+            yield h / omega, current.integrals * (h / current.span), PieceEnd.NONE
+        for start, h, phase, boundary in step_pieces(phase, remaining):
+            snapped = self._book.find(start, h, sigma, x, w)
+            booked += snapped is not None
+            if snapped is None:
+                tried: Tried = {}
+                try:
+                    x, w, integrals, _, used, _ = _step(model, start, x, w, h, sigma, False,
+                                                        None, 0, tried)
+                    piece = integrals * scale
+                except SolverError:
+                    if not model.strokes:
+                        raise
+                    snapped = self._snapped(start, h, x, w, sigma, tried)
+            if snapped is not None:
+                snap_, used = snapped
+                started += 1
+                if snap_.span < h:
+                    # It ends within the piece: the rest of the piece from its end (its
+                    # integrals added after the snap's, as one piece of no duration).
+                    yield 0.0, snap_.integrals, PieceEnd.NONE
+                    rest = h - snap_.span
+                    x, w, integrals, _, more, _ = _step(model, start + snap_.span, snap_.x1,
+                                                        snap_.w1, rest, sigma, False, None, 0)
+                    piece = integrals * scale
+                    used += more
+                    snap_ = None
                 else:
-                    h, remaining = remaining, 0.0
-                    phase += h
-                    x, w = current.at((phase - current.start) / current.span)
-                sums += current.integrals * (h / current.span)
-                period_time += h / omega
-            for start, h, phase, boundary in step_pieces(phase, remaining):
-                snapped = self._book.find(start, h, sigma, x, w)
-                booked += snapped is not None
-                if snapped is None:
-                    tried: Tried = {}
-                    try:
-                        x, w, integrals, _, used, _ = _step(model, start, x, w, h, sigma, False,
-                                                            None, 0, tried)
-                        sums += integrals * scale
-                    except SolverError:
-                        if not model.strokes:
-                            raise
-                        snapped = self._snapped(start, h, x, w, sigma, tried)
-                if snapped is not None:
-                    snap_, used = snapped
-                    started += 1
-                    if snap_.span < h:
-                        # It ends within the piece: the rest of the piece from its end.
-                        sums += snap_.integrals
-                        rest = h - snap_.span
-                        x, w, integrals, _, more, _ = _step(model, start + snap_.span, snap_.x1,
-                                                            snap_.w1, rest, sigma, False, None,
-                                                            0)
-                        sums += integrals * scale
-                        used += more
-                        snap_ = None
-                    else:
-                        sums += snap_.integrals * (h / snap_.span)
-                        x, w = snap_.at(h / snap_.span)
-                iterations += used
-                period_time += h / omega
-                if boundary is None:
-                    continue
-                if boundary == TWO_PI:
-                    periods += 1
-                    period_mean = Wrench(*(float(v) / period_time for v in sums))
-                    sums, period_time = np.zeros(3), 0.0
-                if model.strokes and boundary != TWO_PI:
-                    # The driven end turns: the rates jump; solve them for the new stroke.
-                    sigma = -sigma
-                    w = _start_rates(model, phase, x, sigma)
-            self.check_state(x, w, sums)
-        except SolverError:
-            self.failures += 1
-            raise
-        self.phase, self._x, self._w, self._sigma = phase, x, w, sigma
-        self._sums, self._period_time = sums, period_time
-        self.periods, self.period_mean = periods, period_mean
-        self._snap = snap_
-        self.time += dt
-        self.steps += 1
-        self.solver_iterations += iterations
+                    piece = snap_.integrals * (h / snap_.span)
+                    x, w = snap_.at(h / snap_.span)
+            self._iterations += used
+            yield h / omega, piece, PieceEnd.PERIOD if boundary == TWO_PI else PieceEnd.NONE
+            if model.strokes and boundary is not None and boundary != TWO_PI:
+                # The driven end turns: the rates jump; solve them for the new stroke.
+                sigma = -sigma
+                w = _start_rates(model, phase, x, sigma)
+        self._trial = (phase, x, w, sigma, snap_, started, booked)
+
+    def _check_end(self, sums: list[float]) -> None:
+        phase, x, w = self._trial[:3]
+        self.check_state(x, w, np.asarray(sums))
+
+    def _commit(self) -> None:
+        phase, x, w, sigma, snap_, started, booked = self._trial
+        self.phase, self._x, self._w, self._sigma, self._snap = phase, x, w, sigma, snap_
         self.snaps += started
         self.snaps_booked += booked
-        if self._ahead:
-            self._look_ahead(dt)
