@@ -105,10 +105,11 @@ def advance(stepper: AnyStepper, dt: float, count: int) -> None:
 
 
 def warm_up(stepper: AnyStepper, dt: float) -> None:
-    """Take a step and, where the stepper has them, a run of plain steps: kernels loaded."""
-    stepper.step(dt)
+    """Step a scratch copy so the stepper starts at full speed (:meth:`FlapperStepper.warm_up`)."""
     if isinstance(stepper, FlapperStepper):
-        stepper.advance(dt, 1)
+        stepper.warm_up(dt)
+    else:
+        stepper.step(dt)
 
 
 def takes_commands(stepper: AnyStepper) -> bool:

@@ -252,6 +252,17 @@ class FlapperStepper:
                 break
         return taken
 
+    def warm_up(self, dt: float) -> None:
+        """
+        Step a scratch copy (this one) so that the stepper it copies starts at full speed.
+
+        The base: a step and a run of plain steps, which load the compiled kernels.  A
+        subclass may do more that the copied stepper then finds done (a chain: its first
+        snap, see :meth:`flapper_ros.core.chain.ChainStepper.warm_up`).
+        """
+        self.step(dt)
+        self.advance(dt, 1)
+
     def _plain_run(self, dt: float, count: int) -> int:
         """Take up to ``count`` steps that end no period, as :meth:`step` would; how many."""
         return 0

@@ -212,7 +212,8 @@ class SimParameters(SimStepping):
         self._orbits.check(settings.orbit_chain)  # found by _prepare, or here within its limit
         stepper = self._new_stepper(settings)
         try:
-            copy.deepcopy(stepper).step(settings.time_step)  # its kernels load here, too
+            # Its kernels load here, too, and a soft chain's first snap is worked out.
+            warm_up(copy.deepcopy(stepper), settings.time_step)
         except SolverError as err:
             raise SolverError(f'links = {settings.links} cannot start: {err}') from None
         self._built = (model, stepper)

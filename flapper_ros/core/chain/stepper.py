@@ -301,6 +301,25 @@ class ChainStepper(FlapperStepper):
             return False
         return forecast.wait(None, timeout) and forecast.due is not None
 
+    def warm_up(self, dt: float) -> None:
+        """
+        Step this scratch copy to its first snap, which the stepper it copies then finds done.
+
+        A granular chain starts on its orbit at the turning point, and its first snap comes
+        a few steps later: too soon for a forecast (see ``ahead``) to work it out ahead, so
+        it would cost the first ticks its 0.2 s.  A deep copy shares the stepper's book of
+        snaps (:class:`~flapper_ros.core.chain.ahead.SnapBook`): stepped here with the same
+        ``dt``, from the same state, it books that snap, bit for bit the one the stepper
+        meets.  At most a quarter period's steps (the snaps come 0.01 to 0.03 rad after
+        the turn, see ``docs/model.md``), for a granular chain only.
+        """
+        super().warm_up(dt)
+        if not self._model.strokes or self.links == 1:
+            return
+        snaps, last = self.snaps, self.steps + period_steps(self._config.omega, dt) // 4
+        while self.snaps == snaps and self.steps < last:
+            self.step(dt)
+
     def step(self, dt: float) -> None:
         """
         Advance ``dt`` seconds.
