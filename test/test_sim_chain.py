@@ -27,6 +27,8 @@ unless said otherwise.
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 import re
 import signal
 import time
@@ -339,12 +341,42 @@ def test_a_soft_chains_links_change_is_answered_within_its_bound(spawn, probe):
         after = probe.latest_stamp()
         probe.spin_until(lambda: len(states_named(probe, ['hinge', 'drive'], after=after)) >= 5)
     # A second request for it, interrupted by SIGINT while the orbit is searched for: the node
-    # stops at once (it calls the search off), well before the search's own limit.
+    # stops at once (it calls the search off), well before the search's own limit.  Judged
+    # by the CPU time the node spends from the signal to its exit, not by the wall time it
+    # takes: two busy processes beside it stretched a 5 s wait past its end.
     future = client.call_async(SetParameters.Request(parameters=[
         Parameter('links', value=12).to_parameter_msg()]))
-    assert probe.get('links')  # the request is in (the services take one at a time)
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=5.0) == 0, proc.log_path.read_text()
+    wait_for_log(proc, 'searching for the 12-link orbit')
+    code, cpu = stop_and_measure(proc, signal.SIGINT)
+    assert code == 0, proc.log_path.read_text()
+    assert cpu < 0.5 * limit, (cpu, proc.log_path.read_text())
+    assert 'did not converge in' not in proc.log_path.read_text().split('12-link')[-1]
+
+
+def cpu_seconds(pid: int) -> float:
+    """Return the CPU time [s] process ``pid`` has used so far (user and system)."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def stop_and_measure(proc, sig: int, timeout: float = 300.0) -> tuple[int, float]:
+    """
+    Send ``sig`` to ``proc`` and reap it: its exit code, and the CPU time [s] it spent after.
+
+    The CPU time at the exit comes from the kernel's account of the reaped child
+    (``wait4``), so the teardown is counted whatever the load.
+    """
+    before = cpu_seconds(proc.pid)
+    proc.send_signal(sig)
+    deadline = time.monotonic() + timeout
+    while True:
+        pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
+        if pid:
+            break
+        assert time.monotonic() < deadline, f'no exit within {timeout} s after signal {sig}'
+        time.sleep(0.05)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return proc.returncode, usage.ru_utime + usage.ru_stime - before
 
 
 def test_a_chain_that_cannot_start_in_time_stops_the_node_with_the_reason(spawn, tmp_path):
