@@ -367,6 +367,7 @@ def convergence_figure(search: Convergence) -> Figure:
                     label=f'best measured: {search.stiffness[best]:.4g} N·m/rad, '
                           f'{search.mean_thrust[best]:.5g} N')
     thrust.set_ylabel('mean thrust $-F_x$ [N]', color=STEADY)
+    thrust.margins(y=0.12)  # the best segment's star clear of the frame
     thrust.ticklabel_format(axis='y', useOffset=False)
     _log_ticks(top.yaxis, search.stiffness)
     handles = [h for ax in (top, thrust) for h in ax.get_legend_handles_labels()[0]]
@@ -379,13 +380,18 @@ def convergence_figure(search: Convergence) -> Figure:
                 label='measured segment means (numbered in time order)')
     # One label for the segments whose points overlap, a probe of the value in force
     # (which comes back through the search's logarithm) among them.
+    # A group's label is centred above the group (the best one's star among them), on a
+    # pale box so that the optimum's dashed line does not run through it.
     for indices in label_groups(search.stiffness, search.mean_thrust):
-        first = indices[0]
-        bottom.annotate(index_ranges(indices),
-                        (search.stiffness[first], search.mean_thrust[first]),
-                        xytext=(7, 5) if len(indices) == 1 else (0, 12),
+        group = np.asarray(indices)
+        where = (float(np.exp(np.mean(np.log(search.stiffness[group])))),
+                 float(np.max(search.mean_thrust[group])))
+        bottom.annotate(index_ranges(indices), where,
+                        xytext=(7, 5) if len(indices) == 1 else (0, 14),
                         textcoords='offset points', fontsize='x-small',
-                        ha='left' if len(indices) == 1 else 'center', color=STEADY, zorder=5)
+                        ha='left' if len(indices) == 1 else 'center', color=STEADY, zorder=5,
+                        bbox={'boxstyle': 'round,pad=0.15', 'facecolor': 'white',
+                              'edgecolor': 'none', 'alpha': 0.8})
     if best is not None:
         bottom.plot(search.stiffness[best], search.mean_thrust[best], '*', color='gold',
                     markeredgecolor='k', markersize=15, linestyle='none', label='best measured')
@@ -394,7 +400,7 @@ def convergence_figure(search: Convergence) -> Figure:
         bottom.plot(*optimum, 'D', color=MODEL, markersize=7, linestyle='none',
                     label=f"model's optimum: {k_name} = {optimum[0] / scale:.4g}, "
                           f'F = {optimum[1]:.5g} N')
-    bottom.margins(y=0.12)  # room above the peak for its label
+    bottom.margins(y=0.18)  # room above the peak for its label
     bottom.set_xscale('log')
     _log_ticks(bottom.xaxis, search.curve_stiffness)
     bottom.set_xlabel('stiffness [N·m/rad] (log scale)')
