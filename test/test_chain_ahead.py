@@ -84,3 +84,25 @@ def test_a_forecast_does_not_outlive_a_change_and_a_copy_has_none():
         plain.step(DT)
         assert np.array_equal(ahead.link_angles, plain.link_angles)
     assert ahead.snaps == plain.snaps
+
+
+def test_a_scratch_copy_warmed_up_books_the_first_snap():
+    # The chain starts on its orbit at the turning point and snaps in its third step: too
+    # soon for a forecast to get ahead.  The node warms up a scratch copy (which shares the
+    # book) before pacing starts, and the stepper then takes that snap as booked, in a few
+    # ms of its thread's CPU time (0.25 s without, see the test above).
+    ahead = chain.ChainStepper(CONFIG, LINKS, ahead=True)
+    plain = chain.ChainStepper(CONFIG, LINKS)
+    scratch = copy.deepcopy(ahead)
+    scratch.warm_up(DT)
+    assert scratch.snaps == 1
+    costs = []
+    while plain.snaps == 0:
+        start = time.thread_time()
+        ahead.step(DT)
+        costs.append(time.thread_time() - start)
+        plain.step(DT)
+        assert np.array_equal(record(ahead), record(plain), equal_nan=True)
+    assert len(costs) < 10  # it is the chain's first snap
+    assert ahead.snaps == ahead.snaps_booked == 1
+    assert max(costs) < TICK_CPU, costs

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import enum
 import math
-from typing import Iterator, NamedTuple, Sequence
+from typing import Iterable, Iterator, NamedTuple
 
 from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.jit import kernel
@@ -137,7 +137,7 @@ class PieceEnd(enum.Enum):
 # What FlapperStepper._pieces yields for one piece of a step (a plain tuple: it is made
 # millions of times): its duration [s], the integrals of the wrench over it [N s, N s,
 # N m s], and what its end means for the period.
-Piece = tuple[float, Sequence[float], PieceEnd]
+Piece = tuple[float, Iterable[float], PieceEnd]
 
 
 def check_step(dt: float) -> None:
