@@ -106,3 +106,20 @@ def test_a_scratch_copy_warmed_up_books_the_first_snap():
     assert len(costs) < 10  # it is the chain's first snap
     assert ahead.snaps == ahead.snaps_booked == 1
     assert max(costs) < TICK_CPU, costs
+
+
+def test_advance_takes_the_steps_that_step_takes():
+    # The node calls advance(dt, steps to the next message): a chain takes them one step()
+    # at a time, stopping after a step that ends a period, so the stream it publishes (the
+    # state at each message, each period's mean at the step that ends it) is step()'s.
+    stepped = chain.ChainStepper(CONFIG, LINKS)
+    advanced = chain.ChainStepper(CONFIG, LINKS)
+    periods = 0
+    while stepped.steps < 1200:  # 1.2 periods: three snaps, a period's end
+        taken = advanced.advance(DT, 10)
+        for _ in range(taken):
+            stepped.step(DT)
+        assert taken == 10 or advanced.periods > periods
+        periods = advanced.periods
+        assert np.array_equal(record(advanced), record(stepped), equal_nan=True)
+    assert stepped.snaps == 3 and stepped.periods == 1
