@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import enum
 import math
-from typing import Iterator, NamedTuple, Sequence
+from typing import Iterable, Iterator, NamedTuple
 
 from flapper_ros.core.errors import ConfigurationError, SolverError
 from flapper_ros.core.jit import kernel
@@ -137,7 +137,7 @@ class PieceEnd(enum.Enum):
 # What FlapperStepper._pieces yields for one piece of a step (a plain tuple: it is made
 # millions of times): its duration [s], the integrals of the wrench over it [N s, N s,
 # N m s], and what its end means for the period.
-Piece = tuple[float, Sequence[float], PieceEnd]
+Piece = tuple[float, Iterable[float], PieceEnd]
 
 
 def check_step(dt: float) -> None:
@@ -251,6 +251,17 @@ class FlapperStepper:
             if self.periods != periods:
                 break
         return taken
+
+    def warm_up(self, dt: float) -> None:
+        """
+        Step a scratch copy (this one) so that the stepper it copies starts at full speed.
+
+        The base: a step and a run of plain steps, which load the compiled kernels.  A
+        subclass may do more that the copied stepper then finds done (a chain: its first
+        snap, see :meth:`flapper_ros.core.chain.ChainStepper.warm_up`).
+        """
+        self.step(dt)
+        self.advance(dt, 1)
 
     def _plain_run(self, dt: float, count: int) -> int:
         """Take up to ``count`` steps that end no period, as :meth:`step` would; how many."""
