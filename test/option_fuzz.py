@@ -15,31 +15,32 @@
 """
 Seeded random command lines for every command and node, each with one value out of its domain.
 
-A case is an executable, its arguments and what it must do: exit with the documented status
-(2 for a usage error; 1 where the node documents an invalid start parameter as a runtime
-failure, the sim), with one error line on stderr (after argparse's usage block, if any) and
-no traceback.  Every other option of the case gets a value drawn from its valid ones, so
-the error is the drawn value's alone.  Used by ``test_option_fuzz`` (a few seeds) and
-``bench/fuzz_options.py`` (as many as fit in its time).
+A case is an executable, its arguments and what it must do: exit with the documented status,
+2 for a usage error (an option's value or a start parameter's), with one error line on
+stderr (after argparse's usage block, if any) and no traceback.  Every other option of the
+case gets a value drawn from its valid ones, so the error is the drawn value's alone.  Used
+by ``test_option_fuzz`` (a few seeds) and ``bench/fuzz_options.py`` (as many as fit in its
+time).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 import random
-import re
 import subprocess
 
 from flapper_ros.core.parameters import MAX_LINKS
 
-# Values no number option takes; and no integer option.  Not '--': `--rate=--` is an empty
-# list to Python 3.11's argparse, whatever the option's type (a quirk no user meets).
-_NOT_NUMBERS = ['', 'abc', 'nan', 'inf', '-inf', '1e999', '0x10', '1,5', ' ', '\u00e9']
-_NOT_INTEGERS = ['', 'abc', '1.5', '1e3', 'nan', '0x10', ' ', '\u00e9']
+# Values no number option takes; and no integer option.  '--': Python 3.11's argparse made
+# `--rate=--` an empty list, whatever the option's type (cli.exits.literal_double_dash).
+_NOT_NUMBERS = ['', 'abc', 'nan', 'inf', '-inf', '1e999', '0x10', '1,5', ' ', '\u00e9', '--',
+                '-', '-x', '--rate']
+_NOT_INTEGERS = ['', 'abc', '1.5', '1e3', 'nan', '0x10', ' ', '\u00e9', '--', '-', '-x']
 # rcl reads a -p value as YAML: these are no number of any range, or not YAML at all.
 _NOT_ROS_NUMBERS = ['abc', '.nan', '.inf', '-.inf', '1e999', '[1, 2]', 'true', "'1.0'",
-                    '{a: 1}', '']
-_NOT_ROS_INTEGERS = ['abc', '1.5', '.nan', '[1]', 'true', "'1'", '99999999999999999999', '']
+                    '{a: 1}', '', '--']
+_NOT_ROS_INTEGERS = ['abc', '1.5', '.nan', '[1]', 'true', "'1'", '99999999999999999999', '',
+                     '--']
 
 
 @dataclass(frozen=True)
@@ -80,7 +81,6 @@ class Command:
     fixed: tuple[str, ...]
     options: tuple[Option, ...]
     prog: str
-    ros_status: int = 2  # the status of a -p value out of its domain
 
 
 COMMANDS = (
@@ -89,8 +89,8 @@ COMMANDS = (
         number('--max-bag-duration', ['0', '2.5'], ['-1', '-0.5']),
         integer('--queue-depth', ['1', '100'], ['0', '-5', '2147483648', '1000001']),
         number('--chunk-interval', ['0', '0.5'], ['-1']),
-        Option('--compression', ('none', 'zstd'), ('lz4', '', 'ZSTD')),
-        Option('--snapshot-node', ('/flapper_sim', ''), ('bad name!', '/a//b', '1abc')),
+        Option('--compression', ('none', 'zstd'), ('lz4', '', 'ZSTD', '--')),
+        Option('--snapshot-node', ('/flapper_sim', ''), ('bad name!', '/a//b', '1abc', '--')),
         integer('max_bag_size', ['0', '1000'], ['-5'], ros=True),
         number('max_bag_duration', ['0.0', '1.5'], ['-1.0'], ros=True),
         integer('queue_depth', ['10', '1000'], ['0', '-1', '2147483648'], ros=True),
@@ -124,15 +124,16 @@ COMMANDS = (
         Option('waveform', ('sine',), ('square', 'tanh:', '3'), ros=True),
         number('--orbit-time-limit', ['20', '5'], ['0', '-1']),
         number('--wait-timeout', ['60', '0'], ['-1']),
-    ), 'sim', ros_status=1),
+    ), 'sim'),
     Command('flapper', ('demo',), (
         integer('--domain-id', ['7', '0'], ['-1', '233', '300']),
         integer('--periods', ['8', '4'], ['1', '0', '-2']),
         number('--kg', ['1.3', '2.6'], ['0', '-1']),
     ), 'flapper demo'),
     Command('flapper', ('thrust',), (
-        # b = 0 is no motion, F = 0: an answer; an rtol of 2 is loose but taken.
-        number('-b', ['1', '0.5'], ['-1']),
+        # b = 0 is no motion, F = 0: an answer, and b < 0 the mirror image of -b; an rtol of 2
+        # is loose but taken.
+        number('-b', ['1', '0.5', '-1'], []),
         number('-K', ['1.3', '0.1'], ['0', '-1']),
         integer('--links', ['1', '2'], ['0', '-1', str(MAX_LINKS + 1)]),
         number('--rtol', ['1e-6', '1e-3'], ['0', '-1']),
@@ -155,11 +156,6 @@ class Case:
     command: Command
     args: tuple[str, ...]
     bad: str  # the option given the bad value, and the value
-
-    @property
-    def statuses(self) -> tuple[int, ...]:
-        """Return the documented exit statuses: 2, or the node's for a -p value (and 2)."""
-        return (2, self.command.ros_status) if self.bad.startswith('-p ') else (2,)
 
 
 def draw(rng: random.Random, command: Command | None = None) -> Case:
@@ -194,19 +190,11 @@ def error_line(stderr: str) -> str:
     return lines[0]
 
 
-_LOG_LINE = re.compile(r'^\[(FATAL|ERROR)\] \[[\d.]+\] \[\w+\]: ')
-
-
 def check(case: Case, status: int, stderr: str) -> None:
     """Assert that a case's run ended as documented: its status, one line, no traceback."""
     assert 'Traceback' not in stderr, stderr
-    assert status in case.statuses, f'{case.bad}: exit {status}\n{stderr}'
-    line = error_line(stderr)
-    if status == 2:
-        assert line.startswith(f'{case.command.prog}: error: '), line
-    else:
-        # The sim's start parameters: its one [FATAL] line says which and why.
-        assert _LOG_LINE.match(line) and 'invalid parameters: ' in line, line
+    assert status == 2, f'{case.bad}: exit {status}\n{stderr}'
+    assert error_line(stderr).startswith(f'{case.command.prog}: error: '), stderr
 
 
 def run(case: Case, executable: str, out: str, env: dict[str, str],

@@ -28,6 +28,7 @@ import random
 import subprocess
 
 from executables import executable
+from flapper_ros.cli import main
 import option_fuzz
 import pytest
 
@@ -68,3 +69,46 @@ def test_the_draws_cover_every_option_and_keep_the_bad_value_last():
     expected = {(c.prog, ' '.join(o.args('')).split('=')[0].split(':=')[0])
                 for c in option_fuzz.COMMANDS for o in c.options}
     assert expected <= seen, expected - seen
+
+
+# Each command's parser, one of its options given `--` as its value: Python 3.11's argparse
+# made that value an empty list, whatever the option's type, and the command traced back on
+# it (`replay --rate=--`: TypeError).  Parsing fails before any node or work starts: in-process.
+@pytest.mark.parametrize('argv', [
+    ('thrust', '-b=--', '-K', '1'), ('thrust', '-b', '1', '-K=--'),
+    ('thrust', '-b', '1', '-K', '1', '--links=--'), ('sweep', '-b=--', '-K', '1'),
+    ('figures', '--workers=--'), ('analyze', 'bag', '--settle-tol=--'), ('urdf', '--links=--'),
+    ('record', '--max-bag-size=--'), ('record', '--compression=--'),
+    ('replay', 'bag', '--rate=--'), ('replay', 'bag', '--delay=--'),
+    ('replay', 'bag', '--clock=--'), ('sim', '--orbit-time-limit=--'), ('demo', '--kg=--'),
+    ('view', '--port=--'), ('view', '--topics=--'), ('view', '--linger=--')],
+    ids=' '.join)
+def test_an_option_given_double_dash_is_one_usage_line(argv, capsys):
+    try:
+        status = main.main(list(argv))
+    except SystemExit as exited:
+        status = exited.code
+    err = capsys.readouterr().err
+    assert status == 2, err
+    line = option_fuzz.error_line(err)
+    assert line.startswith(f'flapper {argv[0]}: error: ') and "'--'" in line, line
+
+
+# A parameter every node declares, of the wrong type: rclpy refuses it as the node is made,
+# which traced back in the recorder, replay, view and drive_sine (its own `amplitude`; its
+# use_sim_time is fixed).  Processes: the refusal happens in rclpy, past the parsing.
+@pytest.mark.parametrize('command, args', [
+    ('sim', ()), ('recorder', ('-o', '{out}/bag')), ('replay', ('{out}/bag',)),
+    ('optimizer', ('--once',)), ('view', ()), ('drive_sine', ())], ids=lambda x: x or '-')
+def test_a_start_parameter_rclpy_refuses_is_one_usage_line(command, args, ros_env, tmp_path):
+    parameter = 'amplitude' if command == 'drive_sine' else 'use_sim_time'
+    done = subprocess.run(
+        [executable(command), *(a.replace('{out}', str(tmp_path)) for a in args),
+         '--ros-args', '-p', f'{parameter}:=abc'],
+        capture_output=True, text=True, env=ros_env, timeout=DEADLINE, stdin=subprocess.DEVNULL)
+    assert done.returncode == 2, done.stderr
+    assert 'Traceback' not in done.stderr, done.stderr
+    line = option_fuzz.error_line(done.stderr)
+    prog = 'flapper view' if command == 'view' else command  # view names itself so
+    assert line.startswith(f'{prog}: error: ') and f"parameter '{parameter}'" in line, line
+    assert list(tmp_path.iterdir()) == [], 'a refused start created something'

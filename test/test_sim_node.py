@@ -300,10 +300,16 @@ def test_integer_start_parameters_are_taken_as_floats(spawn, probe):
     assert all(type(v) is float for v in values.values())  # DOUBLE, as declared
 
 
-def test_invalid_start_parameters_exit_with_the_reason(spawn):
-    proc = spawn('sim', '--ros-args', '-p', 'length:=0.004', '-p', 'radius:=0.004')
-    assert proc.wait(timeout=30) == 1
-    assert 'radius must be < length' in proc.log_path.read_text()
+@pytest.mark.parametrize('parameters, reason', [
+    (('length:=0.004', 'radius:=0.004'), 'radius must be < length'),
+    (('links:=abc',), "Trying to set parameter 'links' to 'abc' of type 'STRING'")])
+def test_invalid_start_parameters_exit_2_with_the_reason(spawn, parameters, reason):
+    # A usage error (issue 25): one line, exit 2, as a bad option of any node.
+    proc = spawn('sim', '--ros-args', *(a for p in parameters for a in ('-p', p)))
+    assert proc.wait(timeout=60) == 2
+    log = proc.log_path.read_text()
+    assert log.startswith(f'sim: error: invalid parameters: {reason}'), log
+    assert len(log.splitlines()) == 1, log
 
 
 # In the test process: the node's pacing, and its faults, which need a broken core to provoke.

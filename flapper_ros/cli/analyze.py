@@ -50,7 +50,7 @@ from flapper_ros.analysis.errors import AnalysisError
 from flapper_ros.analysis.periods import analyze, SETTLE_TOL
 from flapper_ros.analysis.results import Analysis, MIN_PERIODS
 from flapper_ros.analysis.topics import bag_topics, find_topics, JOINT, NODE, PERIOD_SOURCES
-from flapper_ros.cli.exits import run_command
+from flapper_ros.cli.exits import literal_double_dash, run_command
 from flapper_ros.system.children import start_child
 from flapper_ros.system.files import (check_output, make_output_directory, STDOUT,
                                       write_output)
@@ -189,6 +189,7 @@ def record_live(bag: Path, node: str, duration: float | None) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    literal_double_dash()  # run as the `analyze` executable too, not only by cli.main
     args = parser().parse_args(argv)
     if args.csv == STDOUT and args.json == STDOUT:
         parser().error('--csv and --json cannot both go to stdout; give one a FILE')

@@ -30,10 +30,14 @@ the latest a command that then returns normally still reports the signal.  Raise
 compiled code had called back into Python (numba's kernels do, to unpickle constants), the
 interrupt comes out as ``SystemError: CPUDispatcher(...) returned a result with an exception
 set``, the interrupt its cause: that is the interrupt too (exit 130, no traceback).
+
+:func:`literal_double_dash` makes every parser of the process take ``--option=--`` as the
+value ``--``, as argparse does from gh-109475 on; the entry points install it.
 """
 
 from __future__ import annotations
 
+import argparse
 import signal
 import sys
 import threading
@@ -44,6 +48,36 @@ from flapper_ros.core.errors import FlapperError
 
 SUCCESS, FAILURE, USAGE = 0, 1, 2
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def literal_double_dash() -> None:
+    """
+    Make argparse give ``--option=--`` (``-o--``) the value ``--``, once per process.
+
+    Python 3.11.7's argparse strips that ``--`` as if it ended the options and hands the
+    option an empty list, whatever its type: ``--rate=--`` made ``rate`` ``[]``, and the
+    command traced back on it (``TypeError``).  Taken as the value it is, it gets the
+    option's own one-line usage error (``invalid float value: '--'``), exit 2.  An option of
+    one value can only get ``['--']`` from ``=--``; one of an optional value (``--clock``)
+    gets it from ``--clock --`` too, which is then refused as well; ``*`` options keep
+    taking a ``--`` after them as the end of the options.
+    """
+    original = argparse.ArgumentParser._get_values
+    if getattr(original, 'literal_double_dash', False):
+        return
+
+    def get_values(parser: argparse.ArgumentParser, action: argparse.Action,
+                   arg_strings: list[str]) -> Any:
+        if (action.option_strings and arg_strings == ['--']
+                and action.nargs not in (argparse.ZERO_OR_MORE, argparse.PARSER,
+                                         argparse.REMAINDER)):
+            value = parser._get_value(action, '--')
+            parser._check_value(action, value)
+            return value if action.nargs in (None, argparse.OPTIONAL) else [value]
+        return original(parser, action, arg_strings)
+
+    setattr(get_values, 'literal_double_dash', True)
+    setattr(argparse.ArgumentParser, '_get_values', get_values)
 
 
 def status_of(err: BaseException) -> int:

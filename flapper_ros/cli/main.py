@@ -29,6 +29,7 @@ import importlib
 import sys
 from typing import Callable, Sequence
 
+from flapper_ros.cli.exits import literal_double_dash
 from flapper_ros.cli.startup import few_points, interpreted_kernels
 
 # subcommand -> (module, one-line help)
@@ -107,6 +108,7 @@ def run_guarded(command: str, module_name: str, argv: list[str] | None,
     or while running, is one line on stderr naming ``command`` and how to get ROS, and exit
     status 1; any other missing module is raised.
     """
+    literal_double_dash()
     try:
         with interpreted_kernels(interpreted):
             module = importlib.import_module(module_name)

@@ -34,7 +34,7 @@ import sys
 from typing import Any
 
 from flapper_ros.core.urdf import DRIVE
-from flapper_ros.nodes.ros_args import own_args_or_exit
+from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
 from flapper_ros.nodes.signals import shut_down, spin_until_stopped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 import rclpy
@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
     # As every node's main ends (sim's the same lines): a signal while the node is made, and
     # shut_down whatever happened; each main makes its node, and maps its errors, its way.
     try:
-        node = DriveSine()
+        node = node_or_exit(DriveSine, prog)
         spin_until_stopped(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # while the node was being made

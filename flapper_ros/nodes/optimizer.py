@@ -86,7 +86,7 @@ from typing import Any, Callable
 
 from flapper_ros.core.errors import FlapperError
 from flapper_ros.nodes.calls import CallError, RetryingCall
-from flapper_ros.nodes.ros_args import own_args_or_exit
+from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
 from flapper_ros.nodes.signals import shut_down
 from flapper_ros.studies.search import Estimate, OptimumSearch
 from geometry_msgs.msg import WrenchStamped
@@ -97,7 +97,6 @@ from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -460,14 +459,7 @@ def main(argv: list[str] | None = None) -> int:
     code = 0
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-        try:
-            node = OptimizerNode(once=args.once)
-        except (ParameterException, NameValidationException) as err:
-            # rclpy's name errors span three lines (the name, a caret under the fault).
-            reason = ' '.join(line.strip() for line in str(err).splitlines()
-                              if line.strip().strip('^'))
-            sys.stderr.write(f'{prog}: error: {reason}\n')
-            return 2
+        node = node_or_exit(lambda: OptimizerNode(once=args.once), prog)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while node.exit_code is None:

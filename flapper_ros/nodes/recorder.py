@@ -72,7 +72,7 @@ from flapper_ros.nodes.recorder_options import (check_bag_path, check_bytes, che
                                                 check_topics, KNOWN_TYPES, MAX_QUEUE_DEPTH,
                                                 OptionError, parse_args, RECORDER_PARAMETERS,
                                                 Settings)
-from flapper_ros.nodes.ros_args import own_args_or_exit
+from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
 from flapper_ros.nodes.signals import ignore_stop_signals
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 from rcl_interfaces.msg import ParameterDescriptor
@@ -558,7 +558,7 @@ def main(argv: list[str] | None = None) -> int:
     node = None
     code = 0
     try:
-        node = Recorder(options)
+        node = node_or_exit(lambda: Recorder(options), prog)
         if profile is not None:
             # Read when the node's participant was made: no file is left behind.
             profile.unlink(missing_ok=True)

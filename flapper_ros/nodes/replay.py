@@ -59,7 +59,7 @@ from flapper_ros.bag import BagError
 from flapper_ros.bag.reader import bag_files, bag_summary, read_messages
 from flapper_ros.bag.scan import scan_file
 from flapper_ros.core.errors import ConfigurationError
-from flapper_ros.nodes.ros_args import own_args_or_exit
+from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
 from flapper_ros.nodes.topics import adapted_qos, message_class
 import rclpy
@@ -303,9 +303,10 @@ def main(argv: list[str] | None = None) -> int:
     code = 0
     try:
         try:
-            node = ReplayNode(args.bag, rate=args.rate, loop=args.loop, clock_rate=args.clock,
-                              topics=args.topics, delay=args.delay,
-                              wait_for_subscribers=args.wait_for_subscribers)
+            node = node_or_exit(lambda: ReplayNode(
+                args.bag, rate=args.rate, loop=args.loop, clock_rate=args.clock,
+                topics=args.topics, delay=args.delay,
+                wait_for_subscribers=args.wait_for_subscribers), prog)
         except BagError as err:
             # A bag that cannot be replayed: one line, as the other bag tools say it (exit 1).
             sys.stderr.write(f'{prog}: error: {err}\n')

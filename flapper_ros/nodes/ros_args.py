@@ -21,6 +21,9 @@ not YAML made either raise ``RCLInvalidROSArgsError`` (a ``RuntimeError``) with 
 source locations, ``at /project/src/parser.c:271``, as a traceback.  :func:`own_args`
 returns the arguments that are not ROS's, or raises :class:`RosArgsError` in one line;
 :func:`own_args_or_exit` says that line and exits 2, as argparse does for its own options.
+Parameters rcl parsed but the node refuses when it is made (``-p use_sim_time:=abc``, which
+every node declares, or a value out of a declared range) are usage errors too:
+:func:`node_or_exit` makes the node or says why not in one line and exits 2.
 """
 
 from __future__ import annotations
@@ -28,9 +31,15 @@ from __future__ import annotations
 import ast
 import re
 import sys
+from typing import Callable, TypeVar
 
 from flapper_ros.core.errors import ConfigurationError
 import rclpy
+from rclpy.exceptions import NameValidationException, ParameterException
+
+N = TypeVar('N')
+# What rclpy raises, making a node, for a parameter override or a name it cannot take.
+REFUSED: tuple[type[BaseException], ...] = (ParameterException, NameValidationException)
 
 # rcl's error strings end in the C source locations they passed through.
 _LOCATIONS = re.compile(r',? at \S+\.c:\d+')
@@ -66,4 +75,24 @@ def own_args_or_exit(argv: list[str], prog: str) -> list[str]:
         return own_args(argv)
     except RosArgsError as err:
         sys.stderr.write(f'{prog}: error: {err}\n')
+        raise SystemExit(2) from None
+
+
+def one_line(err: BaseException) -> str:
+    """Return ``err``'s text in one line (rclpy's name errors add the name, a caret under it)."""
+    return ' '.join(line.strip() for line in str(err).splitlines()
+                    if line.strip().strip('^'))
+
+
+def node_or_exit(make: Callable[[], N], prog: str,
+                 refused: tuple[type[BaseException], ...] = ()) -> N:
+    """
+    Return ``make()``, the node; if it refuses its start parameters, say why and exit 2.
+
+    :param refused: more exception types that mean a start parameter out of its domain.
+    """
+    try:
+        return make()
+    except REFUSED + refused as err:
+        sys.stderr.write(f'{prog}: error: {one_line(err)}\n')
         raise SystemExit(2) from None

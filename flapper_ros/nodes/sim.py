@@ -28,14 +28,13 @@ import sys
 
 from flapper_ros.core.stepper import SolverError
 from flapper_ros.nodes.dds_profile import use_writer_profile
-from flapper_ros.nodes.ros_args import own_args_or_exit
+from flapper_ros.nodes.ros_args import one_line, own_args_or_exit, REFUSED
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down, spin_until_stopped
 from flapper_ros.nodes.sim_node import NODE_NAME, SimNode
 from flapper_ros.nodes.sim_orbits import ORBIT_TIME_LIMIT
 from flapper_ros.nodes.start_hold import (parse_wait_for, StartHoldError, StartTimeout,
                                           WAIT_TIMEOUT)
 import rclpy
-from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 
 
@@ -109,9 +108,10 @@ def _run(argv: list[str] | None) -> int:
         except StartHoldError as err:
             sys.stderr.write(f'{prog}: error: {err}\n')
             return 2
-        except (ValueError, ParameterException) as err:
-            rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid parameters: {err}')
-            return 1
+        except REFUSED + (ValueError,) as err:
+            # Start parameters out of their domain are a usage error, as a bad option is.
+            sys.stderr.write(f'{prog}: error: invalid parameters: {one_line(err)}\n')
+            return 2
         except SolverError as err:
             rclpy.logging.get_logger(NODE_NAME).fatal(f'cannot start the flapper: {err}')
             return 1

@@ -49,7 +49,7 @@ from flapper_ros.live.channels import channel_spec
 from flapper_ros.live.server import DEFAULT_BACKLOG, DEFAULT_HOST, DEFAULT_PORT
 from flapper_ros.live.server import LiveServer, ViewError
 from flapper_ros.nodes.rclpy_internals import take_raw
-from flapper_ros.nodes.ros_args import own_args_or_exit
+from flapper_ros.nodes.ros_args import node_or_exit, one_line, own_args_or_exit
 from flapper_ros.nodes.signals import shut_down
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 import rclpy
@@ -240,7 +240,7 @@ def parse_arguments(argv: list[str]) -> argparse.Namespace:
         try:
             validate_full_topic_name(topic)
         except Exception as err:
-            parser.error(f'--topics: {topic!r} is not a full topic name ({err})')
+            parser.error(f'--topics: {topic!r} is not a full topic name ({one_line(err)})')
     return args
 
 
@@ -258,7 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init(args=argv)
     node = None
     try:
-        node = ViewNode(server, args.topics, linger=args.linger)
+        node = node_or_exit(lambda: ViewNode(server, args.topics, linger=args.linger),
+                            'flapper view')
         host = f'[{args.host}]' if ':' in args.host else args.host
         node.get_logger().info(f'Foxglove WebSocket server on ws://{host}:{server.port}')
         executor = SingleThreadedExecutor()
