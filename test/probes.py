@@ -21,6 +21,7 @@ The tests' own ROS nodes (probes) and the waits they share: one copy for every t
   with DDS's arrival time and publication sequence number.
 - :class:`SimProbe`: a client of the ``sim`` node as ``ros2 param``/``service``/``topic`` are.
 - :func:`start`, :func:`wait_log`, :func:`stop`: start the sim, wait on a process's log, stop.
+- :func:`wait_recorded`: wait until a recorder has taken what was published (before a stop).
 
 The ``probe`` fixture (conftest.py) makes the module's ``PROBE`` (a SimProbe by default).
 """
@@ -35,7 +36,8 @@ import signal
 import time
 from typing import Any, Callable
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from flapper_ros.nodes.flow_control import PROGRESS_QOS, PROGRESS_TOPIC
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterEvent
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
@@ -66,7 +68,10 @@ SIM_TOPICS = {
 # The sim holds time at 0 until the recorder and the probe are matched on its volatile topics.
 WAIT_FOR = ('--wait-for', *(f'{t}:2' for t, (_, durable) in SIM_TOPICS.items() if not durable))
 # How long a process may take to end once signalled [s].
-STOP_DEADLINE = 60.0
+STOP_DEADLINE = 120.0
+# How long a recorder may take to catch up with what was published [s]: under load it takes
+# its backlog at its own pace; only a recorder that stopped taking fails the wait.
+RECORD_DEADLINE = 240.0
 
 
 def nanoseconds(stamp) -> int:
@@ -361,3 +366,30 @@ def stop(proc, sig: int = signal.SIGINT, timeout: float = STOP_DEADLINE) -> int:
     """Signal ``proc`` and return its exit code."""
     proc.send_signal(sig)
     return proc.wait(timeout=timeout)
+
+
+def wait_recorded(probe: NodeProbe, published: dict[str, int],
+                  timeout: float = RECORD_DEADLINE) -> None:
+    """
+    Spin ``probe`` until a recorder says it has taken every message of ``published``.
+
+    ``published`` maps topics to the messages their lone publishers sent, numbered 1..N by
+    DDS; the recorder says the last number it took of each on its progress topic, whenever
+    it changes and once a second.  A recorder stopped then has nothing left to drain: its
+    drain after a stop is bounded (recorder.DRAIN_TIMEOUT), and a loaded machine can leave it
+    a backlog far longer than that, which the stop would then cut short.
+    """
+    taken: dict[str, int] | None = getattr(probe, 'recorder_taken', None)
+    if taken is None:
+        taken = probe.recorder_taken = {}
+
+        def on_progress(status: DiagnosticStatus) -> None:
+            taken.update((kv.key, int(kv.value)) for kv in status.values
+                         if kv.key.startswith('/'))
+        probe.node.create_subscription(DiagnosticStatus, PROGRESS_TOPIC, on_progress,
+                                       PROGRESS_QOS)
+    try:
+        probe.spin_until(lambda: all(taken.get(t, 0) >= n for t, n in published.items()),
+                         f'the recorder to take {published}', timeout=timeout)
+    except AssertionError as err:
+        raise AssertionError(f'{err}; it said it took {taken}') from None

@@ -40,7 +40,7 @@ from flapper_ros.bag.format import load_qos_profiles, read_metadata_yaml
 from flapper_ros.bag.reader import read_messages, recorded_parameters
 from geometry_msgs.msg import WrenchStamped
 from mcap.reader import make_reader
-from probes import log_match, logged_json, stop, wait_log, WireProbe
+from probes import log_match, logged_json, stop, wait_log, wait_recorded, WireProbe
 import pytest
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -87,6 +87,7 @@ def test_records_every_message_byte_for_byte(spawn, probe, tmp_path):
     recorder = spawn('recorder', '-o', str(bag))
     publisher, published = publish(spawn, probe, '--rate', '500', '--count', '500')
     wait_log(probe, recorder, r'stored \d+ parameters of /flapper_sim')
+    wait_recorded(probe, published)
     hashes = {t: str(probe.node.get_publishers_info_by_topic(t)[0].topic_type_hash)
               for t in DATA_TOPICS}
     assert stop(recorder) == 0
@@ -130,6 +131,7 @@ def test_split_zstd_bag_and_sigterm(spawn, probe, tmp_path):
     recorder = spawn('recorder', '-o', str(bag), '--compression', 'zstd', '-b', str(limit))
     publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '1500',
                                    '--joints', '20')
+    wait_recorded(probe, published)
     assert stop(recorder, signal.SIGTERM) == 0
     check_complete(bag, recorder, probe, published)
     files = [bag / f.path for f in read_metadata_yaml(bag).files]
@@ -151,6 +153,7 @@ def test_all_topics_split_by_duration_set_by_parameters(spawn, probe, tmp_path):
                      '-p', 'name:=timed')
     wait_log(probe, recorder, r'recording /rosout')
     publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '1000')
+    wait_recorded(probe, published)
     assert stop(recorder) == 0
     bag = tmp_path / 'timed'
     check_complete(bag, recorder, probe, published)
@@ -273,6 +276,7 @@ def test_records_the_simulator(spawn, probe, tmp_path):
     assert probe.pause(True).success
     # Paused: once the probe has had nothing new for a while, nothing is in flight.
     probe.quiet()
+    wait_recorded(probe, {t: probe.sequences[t][-1] for t in DATA_TOPICS if probe.sequences[t]})
     assert stop(recorder) == 0
     received = logged_json(recorder, 'received')
     assert set(logged_json(recorder, 'lost').values()) == {0}
