@@ -65,8 +65,9 @@ def test_table_json_csv_plots_and_report(bag, tmp_path, capsys):
 
 
 def test_installed_executable(bag):
+    # Generous: on a fresh clone under load this process may compile the model's kernels.
     done = subprocess.run([executable('analyze'), str(bag), '--json'], capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=240)
     assert done.returncode == 0, done.stderr
     assert len(json.loads(done.stdout)['segments']) == 2
 
