@@ -48,10 +48,16 @@ import tempfile
 
 PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
-PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
+# A Fast DDS profiles document holding one default profile (a data_reader or data_writer).
+PROFILES = """<?xml version="1.0" encoding="UTF-8"?>
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
-    <data_reader profile_name="flapper_recorder_reader" is_default_profile="true">
+{body}
+  </profiles>
+</dds>
+"""
+
+READER = """    <data_reader profile_name="flapper_recorder_reader" is_default_profile="true">
       <topic>
         <resourceLimitsQos>
           <max_samples>{samples}</max_samples>
@@ -59,38 +65,28 @@ PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
           <max_samples_per_instance>{samples}</max_samples_per_instance>
         </resourceLimitsQos>
       </topic>
-    </data_reader>
-  </profiles>
-</dds>
-"""
-
+    </data_reader>"""
 
 # The simulator's writers: a NACK suppression of 10 ms (see the module's docstring) [ns].
-WRITER_PROFILE = """<?xml version="1.0" encoding="UTF-8"?>
-<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <profiles>
-    <data_writer profile_name="flapper_sim_writer" is_default_profile="true">
+WRITER = """    <data_writer profile_name="flapper_sim_writer" is_default_profile="true">
       <times>
         <nackSupressionDuration>
           <sec>0</sec>
           <nanosec>{suppression_ns}</nanosec>
         </nackSupressionDuration>
       </times>
-    </data_writer>
-  </profiles>
-</dds>
-"""
+    </data_writer>"""
 NACK_SUPPRESSION_NS = 10_000_000
 
 
 def reader_profile(samples: int) -> str:
     """Return a Fast DDS XML profile whose default reader keeps up to ``samples`` messages."""
-    return PROFILE.format(samples=int(samples))
+    return PROFILES.format(body=READER.format(samples=int(samples)))
 
 
 def writer_profile() -> str:
     """Return the Fast DDS XML profile of the simulator's writers."""
-    return WRITER_PROFILE.format(suppression_ns=NACK_SUPPRESSION_NS)
+    return PROFILES.format(body=WRITER.format(suppression_ns=NACK_SUPPRESSION_NS))
 
 
 def use_reader_profile(samples: int) -> Path | None:
