@@ -15,10 +15,13 @@
 """
 Bag tools never hang, never trace back and never mislabel damage (issue 25, items 4-6, 10).
 
-Each case runs the installed ``flapper`` as a process, with a deadline: a FIFO named like a
-bag file, a huge or non-map metadata.yaml, an alias bomb, a flipped bit in the summary, a
-message index or chunk with a damaged length, a file path outside the bag, a repair killed
-while it keeps its backup, and outputs into missing directories.  Each must give its exit
+Each case runs a ``flapper`` command on a damaged bag: a FIFO named like a bag file, a huge
+or non-map metadata.yaml, an alias bomb, a flipped bit in the summary, a message index or
+chunk with a damaged length, a file path outside the bag, a repair killed while it keeps its
+backup, and outputs into missing directories.  The cases that could hang (FIFOs, a huge
+metadata.yaml) run the installed command as a process with a deadline, as do a killed
+repair and the replays; the others run its ``main`` in this process (a process each cost a
+second of start-up, most of this file's time).  Each must give its exit
 status (1 for a bag that cannot be read, 0 once repaired) and a one-line reason, never a
 traceback; a repair rebuilds what the data still holds, as mcap's and rosbags' readers
 agree.  Last, the seeded fuzz run of ``bag_fuzz`` (random damage of bytes and metadata).
@@ -26,6 +29,8 @@ agree.  Last, the seeded fuzz run of ``bag_fuzz`` (random damage of bytes and me
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import os
 from pathlib import Path
@@ -40,17 +45,32 @@ import time
 from bag_fuzz import make_base, NAME
 from bag_readers import readers_agree
 from executables import executable
+from flapper_ros.cli import main
 from mcap.reader import make_reader
 import pytest
 
 DEADLINE = 120.0  # s; a hang is a failure, however loaded the machine
 
 
-def flapper(*args: str, cwd: Path | None = None) -> tuple[int, str, str]:
-    """Run ``flapper ARGS``; return (status, stdout, stderr); fail on a hang or traceback."""
+def flapper(*args: str, process: bool = False) -> tuple[int, str, str]:
+    """
+    Run ``flapper ARGS``; return (status, stdout, stderr); fail on a hang or traceback.
+
+    :param process: run the installed command, with a deadline (a case that could hang);
+        else its ``main`` here, where an error it lets out fails the test as it raises.
+    """
+    if not process:
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                status = main.main([str(a) for a in args])
+            except SystemExit as exited:  # argparse's usage errors
+                status = exited.code
+        assert 'Traceback' not in err.getvalue(), err.getvalue()
+        return status, out.getvalue(), err.getvalue()
     try:
         done = subprocess.run([executable('flapper'), *map(str, args)], capture_output=True,
-                              text=True, timeout=DEADLINE, cwd=cwd)
+                              text=True, timeout=DEADLINE)
     except subprocess.TimeoutExpired:
         pytest.fail(f'flapper {" ".join(map(str, args))} hung for {DEADLINE} s')
     assert 'Traceback' not in done.stderr, done.stderr
@@ -94,7 +114,7 @@ def test_a_fifo_named_like_a_bag_file_is_refused_not_waited_on(bag, base, tmp_pa
     os.mkfifo(fifo)
     for command in (['bag', 'info'], ['bag', 'repair', '--check'], ['bag', 'repair'],
                     ['analyze']):
-        status, _, err = flapper(*command, fifo)
+        status, _, err = flapper(*command, fifo, process=True)
         assert status == 1
         assert 'is neither a bag directory nor a regular file' in one_error(
             err, f'flapper {command[0]}' if command[0] == 'analyze' else
@@ -106,10 +126,10 @@ def test_a_fifo_named_like_a_bag_file_is_refused_not_waited_on(bag, base, tmp_pa
                                                      f'path: {NAME}_1.mcap'))
     for command, prog in ((['bag', 'info'], 'flapper bag info'),
                           (['analyze'], 'flapper analyze')):
-        status, _, err = flapper(*command, bag)
+        status, _, err = flapper(*command, bag, process=True)
         assert status == 1
         assert 'is not a regular file (a FIFO)' in one_error(err, prog)
-    status, out, _ = flapper('bag', 'repair', '--check', bag)
+    status, out, _ = flapper('bag', 'repair', '--check', bag, process=True)
     assert status == 1 and 'not a regular file; a repair rebuilds it' in out
     the_readers_agree_after_repair(bag, base)
     assert (bag / f'{NAME}_1.mcap').is_fifo()  # not touched
@@ -118,10 +138,10 @@ def test_a_fifo_named_like_a_bag_file_is_refused_not_waited_on(bag, base, tmp_pa
 def test_metadata_yaml_as_a_fifo_is_refused(bag):
     (bag / 'metadata.yaml').unlink()
     os.mkfifo(bag / 'metadata.yaml')
-    status, _, err = flapper('bag', 'info', bag)
+    status, _, err = flapper('bag', 'info', bag, process=True)
     assert status == 1
     assert 'metadata.yaml is not a regular file (a FIFO)' in one_error(err, 'flapper bag info')
-    status, _, err = flapper('bag', 'repair', bag)
+    status, _, err = flapper('bag', 'repair', bag, process=True)
     assert status == 1 and 'is not a regular file' in one_error(err, 'flapper bag repair')
 
 
@@ -129,10 +149,10 @@ def test_a_huge_metadata_yaml_is_refused_before_it_is_read(bag, base):
     (bag / 'metadata.yaml').write_text('x: "' + 'a' * 20_000_000 + '"\n')
     for command, prog in ((['bag', 'info'], 'flapper bag info'),
                           (['analyze'], 'flapper analyze')):
-        status, _, err = flapper(*command, bag)
+        status, _, err = flapper(*command, bag, process=True)
         assert status == 1
         assert 'more than bag metadata may be (1048576 bytes)' in one_error(err, prog)
-    status, out, _ = flapper('bag', 'repair', '--check', bag)
+    status, out, _ = flapper('bag', 'repair', '--check', bag, process=True)
     assert status == 1 and 'a repair rebuilds it' in out
     the_readers_agree_after_repair(bag, base)
 
