@@ -41,10 +41,10 @@ from typing import ClassVar, NamedTuple
 from flapper_ros.core.errors import SolverError
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.medium import DRAG_RATIO, Medium
-from flapper_ros.core.rod_kernels import (_radau_newton, _rate, _residual, A11, A12, A21, A22,
-                                          balance_rate, C1, C2, drive, ForceArgs, GRANULAR,
-                                          KernelArgs, NO_BALANCE, rate_slope, SOLVED,
-                                          stage_forces, VISCOUS, viscous_rate)
+from flapper_ros.core.rod_kernels import (_rate, _residual, admissible, balance_rate, drive,
+                                          ForceArgs, GRANULAR, KernelArgs, NO_BALANCE,
+                                          radau_on_angles, rate_slope, rod_step, SOLVED,
+                                          stage_forces, STEP_FAILED, VISCOUS, viscous_rate)
 from flapper_ros.core.waveform import SINE, Waveform
 
 __all__ = ['GranularModel', 'Model', 'radau_step', 'RadauStep', 'SolverError', 'stroke_sign',
@@ -88,14 +88,8 @@ class GranularModel:
         return rate_slope(r_phi, r_w)
 
     def admissible(self, phi: float) -> float:
-        """
-        Return ``phi`` limited to the angles the medium can hold against the spring.
-
-        The granular torque is bounded by ``J_max``; a spring torque beyond it turns the rod
-        instantly (friction has no rate) until the two balance, which is this projection.
-        """
-        limit = self.medium.max_torque / self.K * (1.0 - 1e-12)
-        return max(-limit, min(limit, phi))
+        """Return ``phi`` limited to the angles the medium can hold (:func:`admissible`)."""
+        return admissible(self.K, self.medium.max_torque, phi)
 
     def solve(self, t: float, phi: float, w: float = 0.0) -> tuple[float, int]:
         """
@@ -108,13 +102,22 @@ class GranularModel:
         medium = self.medium
         status, w, iterations = balance_rate(self.K, medium.mu2, medium.weight,
                                              medium.max_torque, phi, w)
-        if status == NO_BALANCE:
-            raise SolverError(
-                f'no torque balance: spring torque {abs(self.K * phi):.6g} exceeds what the '
-                f'medium can hold, {medium.max_torque:.6g}')
         if status == SOLVED:
             return w, iterations
-        raise SolverError(f'torque balance did not converge at phi={phi!r}')
+        raise self.balance_error(status, phi)
+
+    def balance_error(self, status: int, phi: float) -> SolverError:
+        """Return the error of :func:`balance_rate`'s failure ``status`` at ``phi``."""
+        if status == NO_BALANCE:
+            return SolverError(
+                f'no torque balance: spring torque {abs(self.K * phi):.6g} exceeds what the '
+                f'medium can hold, {self.medium.max_torque:.6g}')
+        return SolverError(f'torque balance did not converge at phi={phi!r}')
+
+    @cached_property
+    def max_torque(self) -> float:
+        """Return the medium's ``J_max``, as the step kernels take it."""
+        return self.medium.max_torque
 
     @cached_property
     def force_args(self) -> ForceArgs:
@@ -161,6 +164,8 @@ class ViscousModel:
     def admissible(self, theta: float) -> float:
         return theta
 
+    max_torque: ClassVar[float] = 0.0  # the step kernels' argument, unused by this medium
+
     def solve(self, t: float, theta: float, w: float = 0.0) -> tuple[float, int]:
         return viscous_rate(self.K, self.drive(t), theta), 0
 
@@ -186,52 +191,40 @@ class RadauStep(NamedTuple):
 def radau_step(model: Model, t0: float, x0: float, h: float, w1: float, w2: float
                ) -> RadauStep:
     """
-    Advance ``x`` from ``t0`` by ``h`` with one 2-stage Radau IIA step.
+    Advance ``x`` from ``t0`` by ``h`` with one 2-stage Radau IIA step (:func:`rod_step`).
 
-    Newton's method on the stage rates ``w1, w2`` first (compiled, :func:`_radau_newton`);
-    where that fails (a rate far from its guess where ``J`` is flat, as when the spring nearly
-    overcomes the medium), Newton's method on the stage angles, each rate then solved exactly
-    by :meth:`GranularModel.solve`.
+    Newton's method on the stage rates first; where that fails (a rate far from its guess
+    where ``J`` is flat, as when the spring nearly overcomes the medium), Newton's method on
+    the stage angles, each rate then solved exactly as :meth:`GranularModel.solve` does.
 
     :param w1: guess for the rate variable at the first stage (``t0 + h/3``).
     :param w2: guess at the second stage (``t0 + h``).
     :raises SolverError: if neither iteration converges.
     """
-    ok, w1, w2, x1, x2, g2, used = _radau_newton(*model.kernel_args, t0, x0, h, w1, w2)
-    if ok:
-        return RadauStep(w1, w2, x1, x2, g2, used)
-    if not isinstance(model, GranularModel):
-        raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r}, x={x0!r})')
-    b1, b2 = h * model.rate(t0 + C1 * h), h * model.rate(t0 + C2 * h)
-    return _radau_on_angles(model, t0, x0, h, b1, b2, used)
+    status, w1, w2, x1, x2, g2, used, phi = rod_step(*model.kernel_args, model.max_torque, t0,
+                                                     x0, h, w1, w2)
+    if status != SOLVED:
+        raise step_error(model, status, phi, t0, h, x0)
+    return RadauStep(w1, w2, x1, x2, g2, used)
+
+
+def step_error(model: Model, status: int, phi: float, t0: float, h: float, x0: float
+               ) -> SolverError:
+    """Return the error of a step kernel's failure ``status`` (``phi``: where, if a balance)."""
+    if status == STEP_FAILED or not isinstance(model, GranularModel):
+        return SolverError(f'implicit step did not converge (t={t0!r}, h={h!r}, x={x0!r})')
+    return model.balance_error(status, phi)
 
 
 def _radau_on_angles(model: GranularModel, t0: float, x0: float, h: float, b1: float,
                      b2: float, used: int) -> RadauStep:
-    """Take the Radau step by Newton's method on the stage angles (robust, slower)."""
-    x1 = x2 = model.admissible(x0)
-    w1 = w2 = 0.0
-    tol = 1e-13 * (1.0 + abs(x0))
-    for _ in range(60):
-        w1, n1 = model.solve(t0, x1, w1)
-        w2, n2 = model.solve(t0, x2, w2)
-        used += 1 + n1 + n2
-        g1, g2 = model.slope(t0, x1, w1), model.slope(t0, x2, w2)
-        f1 = x1 - x0 - (A11 * b1 * w1 + A12 * b2 * w2)
-        f2 = x2 - x0 - (A21 * b1 * w1 + A22 * b2 * w2)
-        m11, m12 = 1.0 - A11 * b1 * g1, -A12 * b2 * g2
-        m21, m22 = -A21 * b1 * g1, 1.0 - A22 * b2 * g2
-        det = m11 * m22 - m12 * m21
-        if not (det != 0.0 and math.isfinite(det)):
-            break
-        d1 = (f1 * m22 - f2 * m12) / det
-        d2 = (f2 * m11 - f1 * m21) / det
-        x1, x2 = model.admissible(x1 - d1), model.admissible(x2 - d2)
-        if max(abs(d1), abs(d2)) <= tol:
-            w1, n1 = model.solve(t0, x1, w1)
-            w2, n2 = model.solve(t0, x2, w2)
-            return RadauStep(w1, w2, x1, x2, g2, used + n1 + n2)
-    raise SolverError(f'implicit step did not converge (t={t0!r}, h={h!r}, x={x0!r})')
+    """Take the Radau step by Newton's method on the stage angles (:func:`radau_on_angles`)."""
+    medium = model.medium
+    status, w1, w2, x1, x2, g2, used, phi = radau_on_angles(
+        model.K, medium.mu2, medium.weight, medium.max_torque, x0, b1, b2, used)
+    if status != SOLVED:
+        raise step_error(model, status, phi, t0, h, x0)
+    return RadauStep(w1, w2, x1, x2, g2, used)
 
 
 def stroke_sign(t: float) -> float:

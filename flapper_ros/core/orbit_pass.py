@@ -16,19 +16,17 @@
 Half a period of the one-link flapper in one compiled call, for the orbit solve of thrust.
 
 :func:`compiled_pass` is :func:`flapper_ros.core.rod_integration.integrate` from
-:func:`flapper_ros.core.thrust.half_period`'s start in one kernel: it calls the rod's own
-kernels (:mod:`~flapper_ros.core.rod_kernels`: ``predict``, ``radau_newton``,
-``balance_rate``, ``stage_forces``) and ports op for op the Python loop around them
-(``rod_integration._step`` and ``_crossing_forces``, ``dynamics._radau_on_angles``,
-``admissible``), so its numbers are the Python path's to the bit (test_fast_paths compares
-them).  It covers the steps that need no halving; at
-the first that does (neither Newton iteration converges) it reports failure, and the caller
+:func:`flapper_ros.core.thrust.half_period`'s start in one kernel: the loop over steps
+around the kernels the Python path calls too (:mod:`~flapper_ros.core.rod_kernels`:
+``predict``, ``rod_step``, ``step_wrench``), so its numbers are the Python path's to the
+bit (test_fast_paths compares them).  It covers the steps that need no halving; at the
+first that does (neither Newton iteration converges) it reports failure, and the caller
 runs the pass in Python instead.  One call in place of a Python loop over steps makes a
 point of :func:`~flapper_ros.core.thrust.mean_thrust` about six times faster, and
 :func:`crossing_offset` replaces the Python bisection that locates ``phi = 0`` for the
 next level's grid.
 
-A change to those ported Python functions must be made here too.
+A change to ``integrate``'s loop (warm starts, prediction, sums) must be made here too.
 """
 
 from __future__ import annotations
@@ -36,16 +34,12 @@ from __future__ import annotations
 import math
 
 from flapper_ros.core.jit import kernel
-from flapper_ros.core.quadrature import gauss_legendre
-from flapper_ros.core.rod_kernels import (_radau_newton, _rate, _residual, A11, A12, A21, A22,
-                                          balance_rate, C1, C2, drive, GRANULAR, predict,
-                                          rate_slope, SOLVED, stage_forces, viscous_rate)
+from flapper_ros.core.rod_kernels import (_residual, balance_rate, drive, GRANULAR, predict,
+                                          rate_slope, rod_step, SOLVED, stage_forces,
+                                          step_wrench, viscous_rate)
 import numpy as np
 
 __all__ = ['compiled_pass', 'crossing_offset', 'stroke_nodes']
-
-# rod_integration._CROSS: the rule across phi = 0.
-_CROSS = gauss_legendre(10)
 
 
 @kernel
@@ -64,80 +58,6 @@ def _force_x(kind: int, wave: int, shape: float, b: float, drag_ratio: float, t:
              x: float, w: float, mu2: float, weight: float) -> float:
     """``Model.forces(t, x, w, 1.0)[0]``."""
     return stage_forces(kind, wave, shape, b, 0.0, mu2, weight, drag_ratio, t, x, w, 1.0)[0]
-
-
-@kernel
-def _collocation(x0: float, x1: float, x2: float, h: float, tau: float) -> float:
-    """Evaluate the step's quadratic through ``(0, x0), (h/3, x1), (h, x2)`` at ``tau``."""
-    s = tau / h
-    return (x0 * (s - C1) * (s - 1.0) / C1 + x1 * s * (s - 1.0) / (C1 * (C1 - 1.0))
-            + x2 * s * (s - C1) / (1.0 - C1))
-
-
-@kernel
-def _crossing_fx(wave: int, shape: float, b: float, K: float,  # noqa: N803
-                 mu2: float, weight: float, max_torque: float, t0: float, h: float,
-                 x0: float, x1: float, x2: float, w: float) -> tuple[bool, float]:
-    """``rod_integration._crossing_forces(...)[0]`` for a granular stroke (sigma 1), op for op."""
-    lo, hi = 0.0, h
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        if (_collocation(x0, x1, x2, h, mid) > 0.0) == (x0 > 0.0):
-            lo = mid
-        else:
-            hi = mid
-    root = 0.5 * (lo + hi)
-    limit = max_torque / K * (1.0 - 1e-12)
-    total = 0.0
-    for side in range(2):
-        start, length = (root, -root) if side == 0 else (root, h - root)
-        for eta, rule_weight in _CROSS:
-            tau = start + length * eta * eta
-            t = t0 + tau
-            x = max(-limit, min(limit, _collocation(x0, x1, x2, h, tau)))
-            solved, w = _solve(GRANULAR, 0, 0.0, b, K, mu2, weight, max_torque, t, x, w)
-            if not solved:
-                return False, 0.0
-            scale = rule_weight * 2.0 * abs(length) * eta
-            total += scale * _force_x(GRANULAR, 0, 0.0, b, 1.0, t, x, w, mu2, weight)
-    return True, total
-
-
-@kernel
-def _radau_on_angles(wave: int, shape: float, b: float, K: float,  # noqa: N803
-                     mu2: float, weight: float, max_torque: float, t0: float, x0: float,
-                     h: float) -> tuple[bool, float, float, float, float, float]:
-    """``dynamics._radau_on_angles`` (granular), op for op: ``(ok, w1, w2, x1, x2, g2)``."""
-    b1 = h * _rate(GRANULAR, wave, shape, b, t0 + C1 * h)
-    b2 = h * _rate(GRANULAR, wave, shape, b, t0 + C2 * h)
-    limit = max_torque / K * (1.0 - 1e-12)
-    x1 = x2 = max(-limit, min(limit, x0))
-    w1 = w2 = 0.0
-    tol = 1e-13 * (1.0 + abs(x0))
-    for _ in range(60):
-        ok1, w1 = _solve(GRANULAR, wave, shape, b, K, mu2, weight, max_torque, t0, x1, w1)
-        ok2, w2 = _solve(GRANULAR, wave, shape, b, K, mu2, weight, max_torque, t0, x2, w2)
-        if not (ok1 and ok2):
-            break
-        _, r_x, r_w = _residual(GRANULAR, wave, shape, b, K, mu2, weight, t0, x1, w1, True)
-        g1 = rate_slope(r_x, r_w)
-        _, r_x, r_w = _residual(GRANULAR, wave, shape, b, K, mu2, weight, t0, x2, w2, True)
-        g2 = rate_slope(r_x, r_w)
-        f1 = x1 - x0 - (A11 * b1 * w1 + A12 * b2 * w2)
-        f2 = x2 - x0 - (A21 * b1 * w1 + A22 * b2 * w2)
-        m11, m12 = 1.0 - A11 * b1 * g1, -A12 * b2 * g2
-        m21, m22 = -A21 * b1 * g1, 1.0 - A22 * b2 * g2
-        det = m11 * m22 - m12 * m21
-        if not (det != 0.0 and math.isfinite(det)):
-            break
-        d1 = (f1 * m22 - f2 * m12) / det
-        d2 = (f2 * m11 - f1 * m21) / det
-        x1, x2 = max(-limit, min(limit, x1 - d1)), max(-limit, min(limit, x2 - d2))
-        if max(abs(d1), abs(d2)) <= tol:
-            ok1, w1 = _solve(GRANULAR, wave, shape, b, K, mu2, weight, max_torque, t0, x1, w1)
-            ok2, w2 = _solve(GRANULAR, wave, shape, b, K, mu2, weight, max_torque, t0, x2, w2)
-            return ok1 and ok2, w1, w2, x1, x2, g2
-    return False, 0.0, 0.0, x0, x0, 0.0
 
 
 @kernel
@@ -185,7 +105,6 @@ def compiled_pass(kind: int, wave: int, shape: float, b: float, K: float,  # noq
     after each step.  Not ``ok``: a step needs the Python path's fallbacks (or the balance
     has no solution); ``warm`` is then partly updated and the caller restores it.
     """
-    strokes = kind == GRANULAR
     solved, w = _solve(kind, wave, shape, b, K, mu2, weight, max_torque, t0, x0, 0.0)
     if not solved:
         return False, x0, 0.0, 0.0, 0.0
@@ -202,25 +121,16 @@ def compiled_pass(kind: int, wave: int, shape: float, b: float, K: float,  # noq
             guess1, guess2 = w, w
         else:
             guess1, guess2 = predict(kind, wave, shape, b, K, t, x, w, h, hp, xa, xb, xc, g)
-        ok, w1, w2, x1, x2, g2, _ = _radau_newton(
-            kind, wave, shape, b, K, mu2, weight, t, x, h, guess1, guess2)
-        if not ok and strokes:
-            ok, w1, w2, x1, x2, g2 = _radau_on_angles(wave, shape, b, K, mu2, weight,
-                                                      max_torque, t, x, h)
-        if not ok:
+        status, w1, w2, x1, x2, g2, _, _ = rod_step(kind, wave, shape, b, K, mu2, weight,
+                                                    max_torque, t, x, h, guess1, guess2)
+        if status != SOLVED:
             return False, x, fx, w_start, w
         a = 0.0
         if forces:
-            if strokes and x * x2 < 0.0:
-                crossed, a = _crossing_fx(wave, shape, b, K, mu2, weight, max_torque, t, h,
-                                          x, x1, x2, w1)
-                if not crossed:
-                    return False, x, fx, w_start, w
-            else:
-                f1 = _force_x(kind, wave, shape, b, drag_ratio, t + C1 * h, x1, w1, mu2,
-                              weight)
-                f2 = _force_x(kind, wave, shape, b, drag_ratio, t + h, x2, w2, mu2, weight)
-                a = h * (A21 * f1 + A22 * f2)
+            status, a, _, _, _ = step_wrench(kind, wave, shape, b, K, mu2, weight, drag_ratio,
+                                             max_torque, t, h, x, x1, w1, x2, w2, 1.0)
+            if status != SOLVED:
+                return False, x, fx, w_start, w
         hp, xa, xb, xc, g = h, x, x1, x2, g2
         have_history = True
         x, w = x2, w2

@@ -18,25 +18,23 @@ Passes of Radau steps of the one-link flapper within one stroke, with the wrench
 :func:`integrate` takes steps of given sizes from a state, each predicted from the one
 before (:func:`~flapper_ros.core.rod_kernels.predict`), solved by
 :func:`~flapper_ros.core.dynamics.radau_step` and halved on failure; the wrench is
-integrated by the method's quadrature, or across ``phi = 0`` by :func:`_crossing_forces`.
+integrated by :func:`~flapper_ros.core.rod_kernels.step_wrench`: the method's quadrature, or
+across ``phi = 0`` :func:`~flapper_ros.core.rod_kernels.crossing_forces`.
 """
 
 from __future__ import annotations
 
 from typing import Iterable, NamedTuple
 
-from flapper_ros.core.dynamics import Model, radau_step
+from flapper_ros.core.dynamics import GranularModel, Model, radau_step, step_error
 from flapper_ros.core.errors import SolverError
-from flapper_ros.core.quadrature import gauss_legendre
-from flapper_ros.core.rod_kernels import C1, predict, step_integrals
+from flapper_ros.core.rod_kernels import crossing_forces, predict, SOLVED, step_wrench
 
 __all__ = ['integrate', 'Pass']
 
 
 # Halvings of a step whose Newton iteration fails before giving up.
 MAX_HALVINGS = 10
-# Gauss-Legendre rule on [0, 1] for the force integral across phi = 0 (see _crossing_forces).
-_CROSS = gauss_legendre(10)
 
 # The wrench integrated over time: (int F_x dt, int F_y dt, int torque dt).
 Integrals = tuple[float, float, float]
@@ -93,51 +91,22 @@ def _step(model: Model, t0: float, x0: float, w: float, history: History | None,
     history = (h, x0, x1, x2, g2, w1)
     if not forces:
         return Pass(x2, w2, used, (0.0, 0.0, 0.0), history)
-    if model.strokes and x0 * x2 < 0.0:
-        return Pass(x2, w2, used, _crossing_forces(model, t0, h, (x0, x1, x2), w1, sigma),
-                    history)
-    return Pass(x2, w2, used, step_integrals(*model.force_args, t0, h, x1, w1, x2, w2, sigma),
-                history)
+    status, f_x, f_y, torque, phi = step_wrench(*model.force_args, model.max_torque, t0, h, x0,
+                                                x1, w1, x2, w2, sigma)
+    if status != SOLVED:
+        raise step_error(model, status, phi, t0, h, x0)
+    return Pass(x2, w2, used, (f_x, f_y, torque), history)
 
 
-def _crossing_forces(model: Model, t0: float, h: float, xs: tuple[float, float, float],
-                     w: float, sigma: float) -> Integrals:
-    """
-    Integrate the wrench over a step in which ``phi`` passes through 0.
-
-    There the tangential granular force behaves like ``phi log|phi|`` (the point of zero
-    velocity sweeps a rod parallel to the motion), which would cut the method's quadrature
-    to order 2.  Instead: locate the crossing on the step's collocation polynomial (order 3
-    accurate), and on each side substitute ``tau = tau* (1 - eta^2)``, which leaves a smooth
-    enough integrand for a 10-point Gauss rule.
-    """
-    x0, x1, x2 = xs
-
-    def u(tau: float) -> float:  # quadratic through (0, x0), (h/3, x1), (h, x2)
-        s = tau / h
-        return (x0 * (s - C1) * (s - 1.0) / C1 + x1 * s * (s - 1.0) / (C1 * (C1 - 1.0))
-                + x2 * s * (s - C1) / (1.0 - C1))
-
-    lo, hi = 0.0, h
-    for _ in range(100):  # bisection: u changes sign once on the step
-        mid = 0.5 * (lo + hi)
-        if (u(mid) > 0.0) == (x0 > 0.0):
-            lo = mid
-        else:
-            hi = mid
-    root = 0.5 * (lo + hi)
-    total = [0.0, 0.0, 0.0]
-    for start, length in ((root, -root), (root, h - root)):
-        for eta, weight in _CROSS:
-            tau = start + length * eta * eta
-            t = t0 + tau
-            # Where the rod swings across within one step the quadratic can overshoot.
-            x = model.admissible(u(tau))
-            w, _ = model.solve(t, x, w)
-            scale = weight * 2.0 * abs(length) * eta
-            for k, f in enumerate(model.forces(t, x, w, sigma)):
-                total[k] += scale * f
-    return total[0], total[1], total[2]
+def _crossing_forces(model: GranularModel, t0: float, h: float,
+                     xs: tuple[float, float, float], w: float, sigma: float) -> Integrals:
+    """Integrate the wrench over a step in which ``phi`` passes through 0: :func:`crossing_forces`."""
+    medium = model.medium
+    status, f_x, f_y, torque, phi = crossing_forces(model.K, medium.mu2, medium.weight,
+                                                    medium.max_torque, h, *xs, w, sigma)
+    if status != SOLVED:
+        raise model.balance_error(status, phi)
+    return f_x, f_y, torque
 
 
 def integrate(model: Model, t: float, x: float, w: float, steps: Iterable[float], sigma: float,

@@ -29,6 +29,7 @@ import math
 
 from flapper_ros.core.granular import forces_kernel, torque_kernel
 from flapper_ros.core.jit import kernel
+from flapper_ros.core.quadrature import gauss_legendre
 from flapper_ros.core.waveform import drive_velocity, SINE_CODE
 
 # Radau IIA, 2 stages: nodes c, matrix A; the weights are A's last row (stiffly accurate).
@@ -302,3 +303,156 @@ def balance_rate(K: float, mu2: float, weight: float, max_torque: float,  # noqa
             return SOLVED, new, iterations
         w = new
     return NOT_CONVERGED, w, 399
+
+
+# Outcome of the step kernels besides balance_rate's: the step's own iteration failed.
+STEP_FAILED = 3
+# Gauss-Legendre rule on [0, 1] for the wrench's integral across phi = 0 (crossing_forces).
+_CROSS = gauss_legendre(10)
+
+
+@kernel
+def admissible(K: float, max_torque: float, phi: float) -> float:  # noqa: N803
+    """
+    Return ``phi`` limited to the angles the granular medium can hold against the spring.
+
+    The granular torque is bounded by ``J_max``; a spring torque beyond it turns the rod
+    instantly (friction has no rate) until the two balance, which is this projection.
+    """
+    limit = max_torque / K * (1.0 - 1e-12)
+    return max(-limit, min(limit, phi))
+
+
+@kernel
+def radau_on_angles(K: float, mu2: float, weight: float, max_torque: float,  # noqa: N803
+                    x0: float, b1: float, b2: float, used: int
+                    ) -> tuple[int, float, float, float, float, float, int, float]:
+    """
+    Take a granular Radau step by Newton's method on the stage angles (robust, slower).
+
+    ``b1, b2``: ``h |u|`` at the two stages; each stage's rate is solved exactly by
+    :func:`balance_rate`.  Return ``(status, w1, w2, x1, x2, g2, used, phi)``: ``used``
+    counts on from the argument; ``phi`` is where a balance failed (status
+    :data:`NO_BALANCE` or :data:`NOT_CONVERGED`), or :data:`STEP_FAILED`.
+    """
+    x1 = x2 = admissible(K, max_torque, x0)
+    w1 = w2 = 0.0
+    tol = 1e-13 * (1.0 + abs(x0))
+    for _ in range(60):
+        status, w1, n1 = balance_rate(K, mu2, weight, max_torque, x1, w1)
+        if status != SOLVED:
+            return status, w1, w2, x1, x2, 0.0, used, x1
+        status, w2, n2 = balance_rate(K, mu2, weight, max_torque, x2, w2)
+        if status != SOLVED:
+            return status, w1, w2, x1, x2, 0.0, used, x2
+        used += 1 + n1 + n2
+        _, r_x, r_w = residual_at(GRANULAR, K, mu2, weight, 0.0, x1, w1, True)
+        g1 = rate_slope(r_x, r_w)
+        _, r_x, r_w = residual_at(GRANULAR, K, mu2, weight, 0.0, x2, w2, True)
+        g2 = rate_slope(r_x, r_w)
+        f1 = x1 - x0 - (A11 * b1 * w1 + A12 * b2 * w2)
+        f2 = x2 - x0 - (A21 * b1 * w1 + A22 * b2 * w2)
+        m11, m12 = 1.0 - A11 * b1 * g1, -A12 * b2 * g2
+        m21, m22 = -A21 * b1 * g1, 1.0 - A22 * b2 * g2
+        det = m11 * m22 - m12 * m21
+        if not (det != 0.0 and math.isfinite(det)):
+            break
+        d1 = (f1 * m22 - f2 * m12) / det
+        d2 = (f2 * m11 - f1 * m21) / det
+        x1, x2 = admissible(K, max_torque, x1 - d1), admissible(K, max_torque, x2 - d2)
+        if max(abs(d1), abs(d2)) <= tol:
+            status, w1, n1 = balance_rate(K, mu2, weight, max_torque, x1, w1)
+            if status != SOLVED:
+                return status, w1, w2, x1, x2, 0.0, used, x1
+            status, w2, n2 = balance_rate(K, mu2, weight, max_torque, x2, w2)
+            if status != SOLVED:
+                return status, w1, w2, x1, x2, 0.0, used, x2
+            return SOLVED, w1, w2, x1, x2, g2, used + n1 + n2, 0.0
+    return STEP_FAILED, w1, w2, x1, x2, 0.0, used, x0
+
+
+@kernel
+def rod_step(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+             mu2: float, weight: float, max_torque: float, t0: float, x0: float, h: float,
+             w1: float, w2: float) -> tuple[int, float, float, float, float, float, int, float]:
+    """
+    One 2-stage Radau IIA step of ``h`` from ``(t0, x0)``, Newton's method from ``w1, w2``.
+
+    On the stage rates first (:func:`_radau_newton`); where that fails (a rate far from its
+    guess where ``J`` is flat), granular, on the stage angles (:func:`radau_on_angles`).
+    Return :func:`radau_on_angles`' ``(status, w1, w2, x1, x2, g2, used, phi)``.
+    """
+    ok, w1, w2, x1, x2, g2, used = _radau_newton(kind, wave, shape, b, K, mu2, weight, t0, x0,
+                                                 h, w1, w2)
+    if ok:
+        return SOLVED, w1, w2, x1, x2, g2, used, 0.0
+    if kind != GRANULAR:
+        return STEP_FAILED, w1, w2, x1, x2, g2, used, x0
+    b1 = h * _rate(kind, wave, shape, b, t0 + C1 * h)
+    b2 = h * _rate(kind, wave, shape, b, t0 + C2 * h)
+    return radau_on_angles(K, mu2, weight, max_torque, x0, b1, b2, used)
+
+
+@kernel
+def collocation(x0: float, x1: float, x2: float, h: float, tau: float) -> float:
+    """Evaluate a step's quadratic through ``(0, x0), (h/3, x1), (h, x2)`` at ``tau``."""
+    s = tau / h
+    return (x0 * (s - C1) * (s - 1.0) / C1 + x1 * s * (s - 1.0) / (C1 * (C1 - 1.0))
+            + x2 * s * (s - C1) / (1.0 - C1))
+
+
+@kernel
+def crossing_forces(K: float, mu2: float, weight: float, max_torque: float,  # noqa: N803
+                    h: float, x0: float, x1: float, x2: float, w: float, sigma: float
+                    ) -> tuple[int, float, float, float, float]:
+    """
+    Integrate the granular wrench over a step in which ``phi`` passes through 0.
+
+    There the tangential force behaves like ``phi log|phi|`` (the point of zero velocity
+    sweeps a rod parallel to the motion), which would cut the method's quadrature to order
+    2.  Instead: locate the crossing on the step's collocation polynomial (order 3
+    accurate), and on each side substitute ``tau = tau* (1 - eta^2)``, which leaves a smooth
+    enough integrand for a 10-point Gauss rule.  Return ``(status, int F_x, int F_y,
+    int torque, phi)``, ``phi`` where a balance failed (see :func:`radau_on_angles`).
+    """
+    lo, hi = 0.0, h
+    for _ in range(100):  # bisection: the quadratic changes sign once on the step
+        mid = 0.5 * (lo + hi)
+        if (collocation(x0, x1, x2, h, mid) > 0.0) == (x0 > 0.0):
+            lo = mid
+        else:
+            hi = mid
+    root = 0.5 * (lo + hi)
+    f_x = f_y = torque = 0.0
+    for side in range(2):
+        start, length = (root, -root) if side == 0 else (root, h - root)
+        for eta, rule_weight in _CROSS:
+            tau = start + length * eta * eta
+            # Where the rod swings across within one step the quadratic can overshoot.
+            x = admissible(K, max_torque, collocation(x0, x1, x2, h, tau))
+            status, w, _ = balance_rate(K, mu2, weight, max_torque, x, w)
+            if status != SOLVED:
+                return status, f_x, f_y, torque, x
+            scale = rule_weight * 2.0 * abs(length) * eta
+            a, b, c = forces_at(GRANULAR, K, mu2, weight, 1.0, 0.0, x, w, sigma)
+            f_x += scale * a
+            f_y += scale * b
+            torque += scale * c
+    return SOLVED, f_x, f_y, torque, 0.0
+
+
+@kernel
+def step_wrench(kind: int, wave: int, shape: float, b: float, K: float,  # noqa: N803
+                mu2: float, weight: float, drag_ratio: float, max_torque: float, t0: float,
+                h: float, x0: float, x1: float, w1: float, x2: float, w2: float, sigma: float
+                ) -> tuple[int, float, float, float, float]:
+    """
+    Integrate the wrench over a solved step: :func:`crossing_forces` or :func:`step_integrals`.
+
+    Return :func:`crossing_forces`' ``(status, int F_x, int F_y, int torque, phi)``.
+    """
+    if kind == GRANULAR and x0 * x2 < 0.0:
+        return crossing_forces(K, mu2, weight, max_torque, h, x0, x1, x2, w1, sigma)
+    f_x, f_y, torque = step_integrals(kind, wave, shape, b, K, mu2, weight, drag_ratio, t0, h,
+                                      x1, w1, x2, w2, sigma)
+    return SOLVED, f_x, f_y, torque, 0.0
