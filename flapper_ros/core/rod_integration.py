@@ -100,7 +100,7 @@ def _step(model: Model, t0: float, x0: float, w: float, history: History | None,
 
 def _crossing_forces(model: GranularModel, t0: float, h: float,
                      xs: tuple[float, float, float], w: float, sigma: float) -> Integrals:
-    """Integrate the wrench over a step in which ``phi`` passes through 0: :func:`crossing_forces`."""
+    """Integrate the wrench over a step in which ``phi`` crosses 0: :func:`crossing_forces`."""
     medium = model.medium
     status, f_x, f_y, torque, phi = crossing_forces(model.K, medium.mu2, medium.weight,
                                                     medium.max_torque, h, *xs, w, sigma)

@@ -324,6 +324,18 @@ def admissible(K: float, max_torque: float, phi: float) -> float:  # noqa: N803
 
 
 @kernel
+def _stage_rates(K: float, mu2: float, weight: float, max_torque: float,  # noqa: N803
+                 x1: float, w1: float, x2: float, w2: float
+                 ) -> tuple[int, float, float, int, float]:
+    """Solve both stages' balances from ``w1, w2``: ``(status, w1, w2, iterations, phi)``."""
+    status, w1, n1 = balance_rate(K, mu2, weight, max_torque, x1, w1)
+    if status != SOLVED:
+        return status, w1, w2, n1, x1
+    status, w2, n2 = balance_rate(K, mu2, weight, max_torque, x2, w2)
+    return status, w1, w2, n1 + n2, x2
+
+
+@kernel
 def radau_on_angles(K: float, mu2: float, weight: float, max_torque: float,  # noqa: N803
                     x0: float, b1: float, b2: float, used: int
                     ) -> tuple[int, float, float, float, float, float, int, float]:
@@ -339,13 +351,10 @@ def radau_on_angles(K: float, mu2: float, weight: float, max_torque: float,  # n
     w1 = w2 = 0.0
     tol = 1e-13 * (1.0 + abs(x0))
     for _ in range(60):
-        status, w1, n1 = balance_rate(K, mu2, weight, max_torque, x1, w1)
+        status, w1, w2, n, phi = _stage_rates(K, mu2, weight, max_torque, x1, w1, x2, w2)
         if status != SOLVED:
-            return status, w1, w2, x1, x2, 0.0, used, x1
-        status, w2, n2 = balance_rate(K, mu2, weight, max_torque, x2, w2)
-        if status != SOLVED:
-            return status, w1, w2, x1, x2, 0.0, used, x2
-        used += 1 + n1 + n2
+            return status, w1, w2, x1, x2, 0.0, used, phi
+        used += 1 + n
         _, r_x, r_w = residual_at(GRANULAR, K, mu2, weight, 0.0, x1, w1, True)
         g1 = rate_slope(r_x, r_w)
         _, r_x, r_w = residual_at(GRANULAR, K, mu2, weight, 0.0, x2, w2, True)
@@ -361,13 +370,10 @@ def radau_on_angles(K: float, mu2: float, weight: float, max_torque: float,  # n
         d2 = (f2 * m11 - f1 * m21) / det
         x1, x2 = admissible(K, max_torque, x1 - d1), admissible(K, max_torque, x2 - d2)
         if max(abs(d1), abs(d2)) <= tol:
-            status, w1, n1 = balance_rate(K, mu2, weight, max_torque, x1, w1)
+            status, w1, w2, n, phi = _stage_rates(K, mu2, weight, max_torque, x1, w1, x2, w2)
             if status != SOLVED:
-                return status, w1, w2, x1, x2, 0.0, used, x1
-            status, w2, n2 = balance_rate(K, mu2, weight, max_torque, x2, w2)
-            if status != SOLVED:
-                return status, w1, w2, x1, x2, 0.0, used, x2
-            return SOLVED, w1, w2, x1, x2, g2, used + n1 + n2, 0.0
+                return status, w1, w2, x1, x2, 0.0, used, phi
+            return SOLVED, w1, w2, x1, x2, g2, used + n, 0.0
     return STEP_FAILED, w1, w2, x1, x2, 0.0, used, x0
 
 
