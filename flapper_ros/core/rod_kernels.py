@@ -13,11 +13,13 @@
 # limitations under the License.
 
 """
-The compiled arithmetic of the one-link flapper: its forces, drive, predictor and Newton steps.
+The compiled arithmetic of the one-link flapper: forces, drive, predictor, Radau steps, wrench.
 
 The only copy of these formulas (issue 21): :mod:`flapper_ros.core.dynamics`' models and
 :mod:`flapper_ros.core.rod_integration` call them, and so do the compiled steppers
-(:mod:`flapper_ros.core.stepper`, :mod:`flapper_ros.core.commanded`) and the orbit pass.
+(:mod:`flapper_ros.core.stepper`, :mod:`flapper_ros.core.commanded`) and the orbit pass
+(:mod:`flapper_ros.core.orbit_pass`), whose loop calls :func:`rod_step` and
+:func:`step_wrench` as ``rod_integration`` does.
 A model enters as its ``kernel_args`` (see :class:`~flapper_ros.core.dynamics.GranularModel`):
 kind, waveform code and shape, ``b``, ``K``, ``sin^2 gamma0``, weight.  The 2-stage Radau IIA
 tableau is here, once, for the chain's kernels as well.
