@@ -31,6 +31,7 @@ from flapper_ros.core.thrust import mean_thrust
 from flapper_ros.core.waveform import Waveform
 from flapper_ros.studies import sweep as sweep_module
 from flapper_ros.studies.sweep import grid, sweep
+import numpy as np
 import pytest
 from scipy.optimize import brentq
 
@@ -80,17 +81,39 @@ def test_the_compiled_pass_declines_where_a_step_needs_halving_and_python_takes_
     assert {k: tuple(row[1:]) for k, row in enumerate(level.warm.tolist()) if row[0]} == warm
 
 
-def test_compiled_stroke_tables_give_the_python_loops_numbers_to_the_bit(monkeypatch):
-    bs = [0.01, 0.5, 2.0, 30.0]
-    cases = [(k, w) for k in (0.05, 1.3, 20.0) for w in ('sine', 'triangle')]
+STROKE_TABLES = """
+from flapper_ros.core.stroke import stroke_thrust
+from flapper_ros.core.waveform import Waveform
+for k in (0.05, 1.3, 20.0):
+    for wave in ('sine', 'triangle'):
+        for s in stroke_thrust(k, [0.01, 0.5, 2.0, 30.0], rtol=1e-6,
+                               waveform=Waveform.parse(wave)):
+            print(repr((s.mean_thrust, s.theta_amplitude, s.error)))
+"""
 
-    def run():
-        return {case: [(s.mean_thrust, s.theta_amplitude, s.error) for s in stroke_thrust(
-            case[0], bs, rtol=1e-6, waveform=Waveform.parse(case[1]))] for case in cases}
 
-    fast = run()
-    monkeypatch.setattr(stroke, 'stroke_nodes', lambda *args: (False, None))
-    assert run() == fast
+def test_compiled_stroke_tables_give_the_interpreted_kernels_numbers_to_the_bit():
+    # The stroke table's nodes are one kernel: machine code and its Python agree bit for bit.
+    runs = []
+    for no_jit in (False, True):
+        env = {k: v for k, v in os.environ.items() if k != 'FLAPPER_NO_JIT'}
+        if no_jit:
+            env['FLAPPER_NO_JIT'] = '1'
+        done = subprocess.run([sys.executable, '-c', STROKE_TABLES], env=env,
+                              capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr
+        runs.append(done.stdout)
+    assert runs[0] == runs[1]
+    assert len(runs[0].splitlines()) == 24
+
+
+def test_a_stroke_node_without_a_balance_says_where():
+    # Beyond the stationary angle the spring's torque exceeds what the medium can hold.
+    model = thrust.make_model('granular', 1.0, 1.3)
+    table = stroke._Stroke.__new__(stroke._Stroke)
+    table.model = model
+    with pytest.raises(thrust.SolverError):
+        table._solve(np.array([0.1, 0.2, 3.0]), None)
 
 
 def test_stroke_and_compiled_core_agree_at_their_stated_accuracy_across_b_and_k():

@@ -144,12 +144,13 @@ def compiled_pass(kind: int, wave: int, shape: float, b: float, K: float,  # noq
 @kernel
 def stroke_nodes(K: float, mu2: float, weight: float, max_torque: float,  # noqa: N803
                  phis: np.ndarray, guesses: np.ndarray, guessed: bool, w: float
-                 ) -> tuple[bool, np.ndarray]:
+                 ) -> tuple[bool, np.ndarray, float, float]:
     """
-    ``stroke._Stroke._solve`` op for op: ``W``, ``dW/dphi`` and ``F_x`` at each angle.
+    Return the stroke table's nodes: ``(ok, nodes, phi, w)``, nodes ``W``, ``dW/dphi``, ``F_x``.
 
     From ``guesses`` if ``guessed``, else from ``w`` extrapolated along the path.  Not
-    ``ok``: a balance has no solution there (the caller's Python path says why).
+    ``ok``: the balance has no solution at ``phi`` from the guess ``w`` (the caller asks
+    ``GranularModel.solve`` there, once, for the reason).
     """
     out = np.empty((3, phis.shape[0]))
     w_phi = 0.0
@@ -159,11 +160,12 @@ def stroke_nodes(K: float, mu2: float, weight: float, max_torque: float,  # noqa
             w = guesses[i]
         elif i > 0:
             w += w_phi * (phi - phis[i - 1])
+        guess = w
         solved, w = _solve(GRANULAR, 0, 0.0, 1.0, K, mu2, weight, max_torque, 0.0, phi, w)
         if not solved:
-            return False, out
+            return False, out, phi, guess
         _, r_x, r_w = _residual(GRANULAR, 0, 0.0, 1.0, K, mu2, weight, 0.0, phi, w, True)
         w_phi = rate_slope(r_x, r_w)
         out[0, i], out[1, i] = w, w_phi
         out[2, i] = _force_x(GRANULAR, 0, 0.0, 1.0, 1.0, 0.0, phi, w, mu2, weight)
-    return True, out
+    return True, out, 0.0, 0.0

@@ -154,27 +154,17 @@ class _Stroke:
         """Return ``W``, ``dW/dphi`` and ``F_x`` at each angle, from the torque balance."""
         model = self.model
         medium = model.medium
-        # Compiled, the same numbers; the Python loop below only to raise its error.
-        ok, nodes = stroke_nodes(model.K, medium.mu2, medium.weight, medium.max_torque,
-                                 np.ascontiguousarray(phis, dtype=float),
-                                 np.zeros(len(phis)) if guesses is None
-                                 else np.ascontiguousarray(guesses, dtype=float),
-                                 guesses is not None, float(w))
-        if ok:
-            return nodes
-        out = np.empty((3, len(phis)))
-        last, w_phi = None, 0.0
-        for i, phi in enumerate(phis):
-            phi = float(phi)
-            if guesses is not None:
-                w = float(guesses[i])
-            elif last is not None:
-                w += w_phi * (phi - last)  # along the path: extrapolate from the last node
-            w, w_phi = rotation_rate(model, phi, w)
-            out[0, i], out[1, i] = w, w_phi
-            out[2, i] = model.forces(0.0, phi, w, 1.0)[0]
-            last = phi
-        return out
+        ok, nodes, phi, w = stroke_nodes(
+            model.K, medium.mu2, medium.weight, medium.max_torque,
+            np.ascontiguousarray(phis, dtype=float),
+            np.zeros(len(phis)) if guesses is None
+            else np.ascontiguousarray(guesses, dtype=float),
+            guesses is not None, float(w))
+        if not ok:
+            phi, w = float(phi), float(w)
+            rotation_rate(model, phi, w)  # the same balance, which raises saying why
+            raise SolverError(f'the torque balance has no solution at phi={phi!r}')
+        return nodes
 
     def angle(self, s: np.ndarray) -> np.ndarray:
         """Return ``phi`` at distances ``s >= 0`` from the start of the table."""
