@@ -58,8 +58,9 @@ VISCOUS = Path(__file__).resolve().parents[1] / 'config' / 'viscous.yaml'
 
 def step_cost(medium: str, links: int, seconds: float) -> float:
     """Return the CPU time of one 1 ms step [us], stepping for about ``seconds``."""
-    config = FlapperConfig(medium=medium, stiffness=0.26 if medium == 'granular' else 4.19e-3)
-    stepper = Stepper(config) if links == 1 else ChainStepper(config, links)
+    config = FlapperConfig(medium=medium, stiffness=0.26 if medium == 'granular' else 4.19e-3,
+                           links=links)
+    stepper = Stepper(config) if links == 1 else ChainStepper(config)
     stepper.step(1e-3)
     start, steps = time.process_time(), 0
     while time.process_time() - start < seconds:

@@ -196,5 +196,6 @@ def test_a_parameter_set_logged_after_the_first_data_still_labels_the_run(tmp_pa
     assert segment.t_start == 0.0
     assert (segment.parameters['links'], segment.parameters['stiffness_profile']) == (
         3, [1.0, 2.0, 3.0])
+    shape = segment.config.replace(links=3, stiffness_profile=(1.0, 2.0, 3.0))
     assert segment.model_mean_thrust == pytest.approx(chain.chain_mean_thrust(chain.config_chain(
-        segment.config, 3, (1.0, 2.0, 3.0))).mean_thrust * segment.config.force_scale)
+        shape)).mean_thrust * segment.config.force_scale)

@@ -138,7 +138,7 @@ def test_one_link_mean_thrust_equals_the_core(medium, K, rtol):  # noqa: N803
                                     FlapperConfig(medium='viscous', stiffness=0.005)],
                          ids=['granular', 'viscous'])
 def test_one_link_stepper_equals_the_core_stepper(config):
-    core, mine = Stepper(config), chain.ChainStepper(config, 1)
+    core, mine = Stepper(config), chain.ChainStepper(config)
     for _ in range(1300):
         core.step(1e-3)
         mine.step(1e-3)
@@ -243,11 +243,11 @@ def test_stiff_granular_chain_tends_to_the_weakly_flexible_asymptote():
 
 
 def test_viscous_stepper_mean_force_tends_to_the_mean_thrust():
-    config = FlapperConfig(medium='viscous', stiffness=0.005, amplitude=0.05)
-    stepper = chain.ChainStepper(config, 4)
+    config = FlapperConfig(medium='viscous', stiffness=0.005, amplitude=0.05, links=4)
+    stepper = chain.ChainStepper(config)
     for _ in range(12000):
         stepper.step(1e-3)
-    expected = chain.chain_mean_thrust(chain.config_chain(config, 4), rtol=1e-8).mean_thrust
+    expected = chain.chain_mean_thrust(chain.config_chain(config), rtol=1e-8).mean_thrust
     assert -stepper.period_mean.force_x / config.force_scale == pytest.approx(expected,
                                                                               rel=1e-4)
     assert stepper.joint_positions.shape == (5, 2)
@@ -271,12 +271,12 @@ def test_bad_arguments_are_refused():
 def test_granular_stepper_runs_on_the_periodic_orbit():
     # N > 1 granular starts on the orbit at the turning point: its period means are the
     # chain's mean thrust (measured 4e-6 relative at 1000 steps per period).
-    config = FlapperConfig().with_dimensionless(1.0, 3.0)
-    stepper = chain.ChainStepper(config, 4)
+    config = FlapperConfig(links=4).with_dimensionless(1.0, 3.0)
+    stepper = chain.ChainStepper(config)
     assert stepper.phase == pytest.approx(1.5 * math.pi)
     for _ in range(1130):
         stepper.step(2e-3)
-    expected = chain.chain_mean_thrust(chain.config_chain(config, 4), rtol=1e-6).mean_thrust
+    expected = chain.chain_mean_thrust(chain.config_chain(config), rtol=1e-6).mean_thrust
     assert stepper.periods == 3  # the first ends a quarter period after the start
     assert -stepper.period_mean.force_x / config.force_scale == pytest.approx(expected,
                                                                               rel=1e-3)
@@ -342,12 +342,12 @@ def test_orbit_search_converges_over_links_and_stiffness(medium):
                                               ('viscous', 20, 0.1)])
 def test_stepper_from_the_orbit_start_reproduces_the_mean_thrust(medium, links, K):  # noqa: N803
     # Fixed steps in time (no grading, no orbit search): three periods' mean force.
-    config = FlapperConfig(medium=medium).with_dimensionless(1.0, K)
-    stepper = chain.ChainStepper(config, links)
+    config = FlapperConfig(medium=medium, links=links).with_dimensionless(1.0, K)
+    stepper = chain.ChainStepper(config)
     for _ in range(round(6.0 * math.pi / config.omega / 2e-3)):
         stepper.step(2e-3)
     assert stepper.periods >= 2
-    expected = chain.chain_mean_thrust(chain.config_chain(config, links), rtol=1e-5).mean_thrust
+    expected = chain.chain_mean_thrust(chain.config_chain(config), rtol=1e-5).mean_thrust
     assert -stepper.period_mean.force_x / config.force_scale == pytest.approx(expected,
                                                                               rel=2e-3)
 
@@ -366,8 +366,8 @@ def test_a_snapping_chain_steps_deterministically_through_its_snap():
     # K = 0.1, N = 4 starts at the turning point in a shape no balance of the new stroke
     # holds after a short travel: one Radau step of 1 ms fails there, and the stepper
     # takes the snap (chain.snap) over the calls it spans.
-    config = FlapperConfig().with_dimensionless(1.0, 0.1)
-    first, second = chain.ChainStepper(config, 4), chain.ChainStepper(config, 4)
+    config = FlapperConfig(links=4).with_dimensionless(1.0, 0.1)
+    first, second = chain.ChainStepper(config), chain.ChainStepper(config)
     start = first.link_angles
     with pytest.raises(chain.SolverError):
         chain.integrate(first.model, first.phase, start, first._w, (config.omega * 1e-3,), 1.0)
@@ -441,8 +441,8 @@ def test_a_snapping_chains_levels_converge_at_an_order():
 def test_the_snap_does_not_depend_on_the_grid():
     # The same stroke on grids of 64 and 256 steps, and in the stepper at two time steps
     # (from its own orbit start): the snap ends at the same phase from the turning point.
-    config = FlapperConfig().with_dimensionless(1.0, 0.1)
-    model = chain.config_chain(config, 8)
+    config = FlapperConfig(links=8).with_dimensionless(1.0, 0.1)
+    model = chain.config_chain(config)
     x0 = np.array(chain.chain_mean_thrust(model, rtol=1e-3).orbit_start)
     ends = []
     for steps in (chain.start_steps(32), chain.start_steps(128)):
@@ -451,7 +451,7 @@ def test_the_snap_does_not_depend_on_the_grid():
         fold, jump = warm[chain.SNAP_HINT][0]
         ends.append(fold + jump + math.pi / 2)
     for dt in (1e-3, 7e-4):
-        stepper = chain.ChainStepper(config, 8)
+        stepper = chain.ChainStepper(config)
         while stepper._snap is None:
             stepper.step(dt)
         ends.append(stepper._snap.start + stepper._snap.span - 1.5 * math.pi)
@@ -465,8 +465,8 @@ def test_a_snapping_chain_stepper_reproduces_the_mean_thrust(K, links):  # noqa:
     # continuous travel, not on the step grid): the second period's mean within a few
     # rtol of mean_thrust's at rtol = 1e-4 (measured: 4e-6 relative at K = 0.1, N = 8; on a
     # grid tied snap they differed by 8e-3).
-    config = FlapperConfig().with_dimensionless(1.0, K)
-    stepper = chain.ChainStepper(config, links)
+    config = FlapperConfig(links=links).with_dimensionless(1.0, K)
+    stepper = chain.ChainStepper(config)
     means = period_means(stepper, 2)
     assert stepper.snaps >= 2
     expected = soft_mean_thrust(K, links, 1e-4)
@@ -475,27 +475,28 @@ def test_a_snapping_chain_stepper_reproduces_the_mean_thrust(K, links):  # noqa:
 
 def test_a_granular_chains_start_orbit_is_found_once():
     # A node resets the same chain again and again: its orbit is solved once, then kept.
-    config = FlapperConfig().with_dimensionless(1.0, 1.3125)  # a chain no other test asks
-    assert not chain.kept_orbit(chain.config_chain(config, 4))
-    first = chain.ChainStepper(config, 4)
-    assert chain.kept_orbit(chain.config_chain(config, 4))
+    # A chain no other test asks.
+    config = FlapperConfig(links=4).with_dimensionless(1.0, 1.3125)
+    assert not chain.kept_orbit(chain.config_chain(config))
+    first = chain.ChainStepper(config)
+    assert chain.kept_orbit(chain.config_chain(config))
     first.step(1e-3)
     first.reset()
-    second = chain.ChainStepper(config, 4)
+    second = chain.ChainStepper(config)
     assert first.orbit is second.orbit
     assert np.array_equal(first.link_angles, second.link_angles)
 
 
 def test_a_stiff_chain_takes_no_merged_step():
-    config = FlapperConfig().with_dimensionless(1.0, 1.3)
-    stepper = chain.ChainStepper(config, 8)
+    config = FlapperConfig(links=8).with_dimensionless(1.0, 1.3)
+    stepper = chain.ChainStepper(config)
     period_means(stepper, 2)
     assert stepper.snaps == 0 and stepper._snap is None
 
 
 def test_a_state_out_of_the_model_is_refused():
-    config = FlapperConfig().with_dimensionless(1.0, 1.3)
-    stepper = chain.ChainStepper(config, 3)
+    config = FlapperConfig(links=3).with_dimensionless(1.0, 1.3)
+    stepper = chain.ChainStepper(config)
     x, w, sums = stepper.link_angles, np.zeros(3), np.zeros(3)
     stepper.check_state(x, w, sums)
     for bad in (np.array([0.1, math.nan, 0.2]), np.array([0.1, 0.2, 1.6])):

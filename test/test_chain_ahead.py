@@ -22,8 +22,8 @@ from flapper_ros.core.parameters import FlapperConfig
 import numpy as np
 
 # The issue's soft chain: K_g = 0.1, N = 10, whose every stroke starts with a snap.
-CONFIG = FlapperConfig().with_dimensionless(1.0, 0.1)
 LINKS = 10
+CONFIG = FlapperConfig(links=LINKS).with_dimensionless(1.0, 0.1)
 DT = 1e-3
 # A tick's budget at 100 Hz, less than the 50 ms gap the stream may have (issue 23).
 TICK_CPU = 0.05
@@ -43,8 +43,8 @@ def test_snaps_worked_out_ahead_give_the_same_stream_and_leave_the_stepping_thre
     # wall time a loaded machine adds is not the snap's), so it is bounded here rather
     # than a gap: without the forecast a snap step costs about 0.25 s of this thread's
     # CPU, four times the bound, on any machine this runs on; with it, a few ms.
-    plain = chain.ChainStepper(CONFIG, LINKS)
-    ahead = chain.ChainStepper(CONFIG, LINKS, ahead=True)
+    plain = chain.ChainStepper(CONFIG)
+    ahead = chain.ChainStepper(CONFIG, ahead=True)
     copy.deepcopy(ahead).step(DT)  # as the node warms up: a copy steps, no forecast of its own
     expected, got, costs, plain_costs = [], [], [], []
     for _ in range(1200):  # 1.2 periods of 1 s: three snaps
@@ -67,7 +67,7 @@ def test_snaps_worked_out_ahead_give_the_same_stream_and_leave_the_stepping_thre
 
 
 def test_a_forecast_does_not_outlive_a_change_and_a_copy_has_none():
-    ahead = chain.ChainStepper(CONFIG, LINKS, ahead=True)
+    ahead = chain.ChainStepper(CONFIG, ahead=True)
     ahead.step(DT)
     forecast = ahead._forecast
     assert forecast is not None
@@ -91,8 +91,8 @@ def test_a_scratch_copy_warmed_up_books_the_first_snap():
     # soon for a forecast to get ahead.  The node warms up a scratch copy (which shares the
     # book) before pacing starts, and the stepper then takes that snap as booked, in a few
     # ms of its thread's CPU time (0.25 s without, see the test above).
-    ahead = chain.ChainStepper(CONFIG, LINKS, ahead=True)
-    plain = chain.ChainStepper(CONFIG, LINKS)
+    ahead = chain.ChainStepper(CONFIG, ahead=True)
+    plain = chain.ChainStepper(CONFIG)
     scratch = copy.deepcopy(ahead)
     scratch.warm_up(DT)
     assert scratch.snaps == 1
@@ -112,8 +112,8 @@ def test_advance_takes_the_steps_that_step_takes():
     # The node calls advance(dt, steps to the next message): a chain takes them one step()
     # at a time, stopping after a step that ends a period, so the stream it publishes (the
     # state at each message, each period's mean at the step that ends it) is step()'s.
-    stepped = chain.ChainStepper(CONFIG, LINKS)
-    advanced = chain.ChainStepper(CONFIG, LINKS)
+    stepped = chain.ChainStepper(CONFIG)
+    advanced = chain.ChainStepper(CONFIG)
     periods = 0
     while stepped.steps < 1200:  # 1.2 periods: three snaps, a period's end
         taken = advanced.advance(DT, 10)

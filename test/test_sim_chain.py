@@ -66,9 +66,10 @@ def compiled_chain_kernels():
         chain_mean_thrust(chain_model(medium, 1.0, 1.3, 2), rtol=1e-3)
 
 
-def chain_thrust(config: FlapperConfig, links: int, profile=None) -> float:
+def chain_thrust(config: FlapperConfig, links: int, profile: tuple[float, ...] = ()) -> float:
     """Return the chain core's steady mean thrust F [N] (periodic orbit, not stepping)."""
-    return chain_mean_thrust(config_chain(config, links, profile)).mean_thrust * config.force_scale
+    chain = config_chain(config.replace(links=links, stiffness_profile=profile))
+    return chain_mean_thrust(chain).mean_thrust * config.force_scale
 
 
 def states_named(probe: SimProbe, names: list[str], after: float = -1.0) -> list:

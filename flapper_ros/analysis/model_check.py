@@ -54,7 +54,7 @@ def _model_settling(config: FlapperConfig, settle_tol: float) -> int | None:
     return _SETTLING_CACHE[key]
 
 
-_MODEL_CACHE: dict[tuple[FlapperConfig, int, tuple[float, ...]], float] = {}
+_MODEL_CACHE: dict[FlapperConfig, float] = {}
 
 
 def model_check(segment: Segment) -> None:
@@ -64,8 +64,7 @@ def model_check(segment: Segment) -> None:
         config = FlapperConfig(**{name: segment.parameters[name] if name not in CHAIN_FIELDS
                                   else segment.parameters.get(name, BY_NAME[name].default)
                                   for name in CONFIG_FIELDS})
-        links, profile = config.links, config.stiffness_profile
-        if links == 1:
+        if config.links == 1:
             config = config.rod
     except (KeyError, ValueError) as err:
         segment.model_error = f'the parameters do not make a flapper: {err}'
@@ -76,21 +75,20 @@ def model_check(segment: Segment) -> None:
         segment.model_error = ('a commanded drive (drive_source command): the model predicts '
                                'the waveform run, not the commanded motion')
         return
-    key = (config, links, profile if links > 1 else ())
-    if key not in _MODEL_CACHE:
+    if config not in _MODEL_CACHE:
         try:
-            _MODEL_CACHE[key] = _predict(config, links, profile)
+            _MODEL_CACHE[config] = _predict(config)
         except (FlapperError, ValueError) as err:  # ValueError: scipy's root finders
             segment.model_error = f'the model has no periodic steady state: {err}'
             return
-    segment.model_mean_thrust = _MODEL_CACHE[key]
+    segment.model_mean_thrust = _MODEL_CACHE[config]
 
 
-def _predict(config: FlapperConfig, links: int, profile: tuple[float, ...]) -> float:
+def _predict(config: FlapperConfig) -> float:
     """Return the model's steady mean thrust [N]: the rod's, or the chain's for N > 1."""
-    if links == 1:
+    if config.links == 1:
         return steady_mean_thrust(config)
     from flapper_ros.core.chain import chain_mean_thrust, config_chain
 
-    model = config_chain(config, links, profile or None)
+    model = config_chain(config)
     return chain_mean_thrust(model).mean_thrust * config.force_scale

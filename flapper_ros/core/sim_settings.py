@@ -122,7 +122,7 @@ class SimSettings:
             raise ConfigurationError(
                 f'drive_source command needs links = 1 (the chain core drives '
                 f'only the sine), got links={config.links}')
-        chain = config_chain(config, config.links, config.stiffness_profile or None)
+        chain = config_chain(config)
         if config.medium == 'granular':
             object.__setattr__(settings, 'orbit_chain', chain)
         return settings
@@ -151,7 +151,7 @@ class SimSettings:
             return CommandedStepper(config.rod) if self.drive_source == 'command' else (
                 Stepper(config.rod))
         # Snaps worked out ahead, in a thread of their own: a tick cannot take one (issue 23).
-        return ChainStepper(config, config.links, config.stiffness_profile or None, ahead=True)
+        return ChainStepper(config, ahead=True)
 
     def runs_in(self, stepper: AnyStepper) -> bool:
         """Whether ``stepper`` has these settings' links and configuration."""
@@ -164,7 +164,7 @@ class SimSettings:
     def reconfigure(self, stepper: AnyStepper) -> None:
         """Put these settings in force in ``stepper``, which has ``links`` links already."""
         if isinstance(stepper, ChainStepper):
-            stepper.reconfigure(self.config, stiffness_profile=self.stiffness_profile or None)
+            stepper.reconfigure(self.config)
         else:
             stepper.reconfigure(self.config.rod)
 

@@ -63,7 +63,7 @@ def run_case(kind: str, fields: dict[str, Any], links: int, dt: float, calls: in
              per_call: int) -> dict[str, Any]:
     """Step one case and return what it published (see the module docstring)."""
     from flapper_ros.core.parameters import FlapperConfig
-    config = FlapperConfig(**fields)
+    config = FlapperConfig(**fields, links=links)
     stepper: Any
     if kind == 'waveform':
         from flapper_ros.core.stepper import Stepper
@@ -73,7 +73,7 @@ def run_case(kind: str, fields: dict[str, Any], links: int, dt: float, calls: in
         stepper = CommandedStepper(config)
     else:
         from flapper_ros.core.chain import ChainStepper
-        stepper = ChainStepper(config, links)
+        stepper = ChainStepper(config)
     rate, k = 200.0, 1  # a commanded sine as drive_sine sends it: 200 Hz, with velocities
     a, omega = config.amplitude, config.omega
     rows = []

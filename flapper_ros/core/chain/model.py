@@ -156,15 +156,16 @@ def chain_model(medium: str, b: float, K: float, links: int = 1,  # noqa: N803
     return ChainModel(medium, b, K, springs, ratio, gamma0, drag_ratio)
 
 
-def config_chain(config: FlapperConfig, links: int = 1,
-                 stiffness_profile: Sequence[float] | None = None) -> ChainModel:
+def config_chain(config: FlapperConfig) -> ChainModel:
     """
-    Return the dimensionless chain of an SI configuration.
+    Return the dimensionless chain of an SI configuration, its shape ``config``'s.
 
     ``config.stiffness`` is read as ``A / L`` (the one spring of the paper's flapper), so
-    ``config.K`` is the filament's ``K`` and joint ``i`` has ``kappa_i = N p_i stiffness``.
+    ``config.K`` is the filament's ``K`` and joint ``i`` of ``N = config.links`` has
+    ``kappa_i = N p_i stiffness`` (``p = config.stiffness_profile``, uniform if empty).
     """
-    return chain_model(config.medium, config.b, config.K, links, stiffness_profile,
+    return chain_model(config.medium, config.b, config.K, config.links,
+                       config.stiffness_profile or None,
                        ratio=config.C_S / config.C_F, gamma0=config.gamma0,
                        drag_ratio=config.drag_ratio)
 

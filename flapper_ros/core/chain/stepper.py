@@ -17,7 +17,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any, Iterator, NamedTuple, Sequence
+from typing import Any, Iterator, NamedTuple
 
 from flapper_ros.core.chain.ahead import BASELINE, Forecast, period_steps, snap_key, SnapBook
 from flapper_ros.core.chain.integration import _start_rates, _step, snap, Tried
@@ -58,11 +58,9 @@ class ChainStepper(FlapperStepper):
     hinge_{N-1}``): angle, rate and spring torque; per link: the medium's wrench.
     """
 
-    def __init__(self, config: FlapperConfig, links: int = 1,
-                 stiffness_profile: Sequence[float] | None = None, *,
-                 ahead: bool = False) -> None:
+    def __init__(self, config: FlapperConfig, *, ahead: bool = False) -> None:
         """
-        Build the stepper at its start (see :meth:`reset`).
+        Build the stepper at its start (see :meth:`reset`), its chain ``config``'s shape.
 
         :param ahead: work each snap out ahead, in a thread of its own (see
             :mod:`flapper_ros.core.chain.ahead`), from the first step on; a deep copy does
@@ -73,7 +71,7 @@ class ChainStepper(FlapperStepper):
         self.snaps = 0  # snaps begun (see step)
         self.snaps_booked = 0  # of them, those found worked out already (see ahead)
         self._config = config
-        self._model = config_chain(config, links, stiffness_profile)
+        self._model = config_chain(config)
         self._book: SnapBook[tuple[_Snap, int]] = SnapBook()
         self._ahead = ahead and not BASELINE
         self._forecast: Forecast | None = None
@@ -157,13 +155,11 @@ class ChainStepper(FlapperStepper):
             self._forecast.cancel()
             self._forecast = None
 
-    def reconfigure(self, config: FlapperConfig, links: int | None = None,
-                    stiffness_profile: Sequence[float] | None = None) -> None:
-        """Use ``config`` from the next step on; the link angles are kept if N is."""
-        links = self.links if links is None else links
-        model = config_chain(config, links, stiffness_profile)
-        if links != self.links:
-            self._x = np.full(links, float(np.mean(self._x)))
+    def reconfigure(self, config: FlapperConfig) -> None:
+        """Use ``config``, its chain shape too, from the next step on; angles kept if N is."""
+        model = config_chain(config)
+        if model.links != self.links:
+            self._x = np.full(model.links, float(np.mean(self._x)))
         # The stroke goes on (at a turning point stroke_sign could not tell which it is).
         sigma = self._sigma if self._model.strokes else stroke_sign(self.phase)
         if (config, model) != (self._config, self._model):
