@@ -181,6 +181,72 @@ def test_split_by_size_with_zstd(tmp_path):
     assert [m.data for m in read_messages(bag, decode=False)] == payloads
 
 
+def rosbag2_record_sizes(files: list[Path]) -> list[int]:
+    """Return the size of each file's last rosbag2 record's text."""
+    sizes = []
+    for file in files:
+        with open(file, 'rb') as handle:
+            records = [m for m in make_reader(handle).iter_metadata() if m.name == 'rosbag2']
+        sizes.append(len(records[-1].metadata['serialized_metadata']))
+    return sizes
+
+
+def test_many_small_splits_stay_under_the_limit(tmp_path):
+    # Each file's rosbag2 record listed every earlier file: ~375 bytes more per split, until
+    # the record alone outgrew the limit and every message started a new, oversized file.
+    bag = tmp_path / 'small'
+    limit = 20_000
+    write_bag(bag, 16000, compression='zstd', max_bag_size=limit)
+    files = [bag / f.path for f in read_metadata_yaml(bag).files]
+    sizes = [f.stat().st_size for f in files]
+    assert len(files) >= 40 and max(sizes) <= limit, sizes
+    # Files hold many messages each, to the end, and their records do not grow.
+    assert min(f.message_count for f in read_metadata_yaml(bag).files[:-1]) > 100
+    records = rosbag2_record_sizes(files)
+    assert max(records) - min(records) < 100, records
+    assert readers_agree(bag) == {'/joint_states': 16000}
+
+
+def test_custom_data_changed_mid_file_is_counted_against_the_limit(tmp_path):
+    # The closing rosbag2 record holds custom_data: set after the record was measured (the
+    # recorder's parameter snapshot), it made the file close over the limit.
+    bag = tmp_path / 'custom'
+    limit = 60_000
+    payloads = [joint_state(i, 8) for i in range(3000)]
+    with BagWriter(bag, compression='zstd', max_bag_size=limit) as writer:
+        writer.add_topic(topic())
+        for i, data in enumerate(payloads):
+            if i % 500 == 250:
+                writer.custom_data[f'note_{i}'] = 'x' * 3000
+            writer.write('/joint_states', data, 1_000_000_000 + i, 999_000_000 + i)
+    files = [bag / f.path for f in read_metadata_yaml(bag).files]
+    sizes = [f.stat().st_size for f in files]
+    assert len(files) >= 3 and max(sizes) <= limit, sizes
+    assert [m.data for m in read_messages(bag, decode=False)] == payloads
+
+
+def test_data_that_compresses_worse_than_before_stays_under_the_limit(tmp_path):
+    # The open chunk's size was guessed from the last chunk's compression ratio: data that
+    # compresses worse than what came before (or a small last chunk) closed files over it.
+    bag = tmp_path / 'mixed'
+    limit = 100_000
+    rng = np.random.default_rng(7)
+    payloads = [bytes(2000) if i % 400 < 300 else rng.bytes(2000) for i in range(2000)]
+    with BagWriter(bag, compression='zstd', max_bag_size=limit) as writer:
+        writer.add_topic(topic('/data', 'std_msgs/msg/ByteMultiArray'))
+        for i, data in enumerate(payloads):
+            writer.write('/data', data, 1_000_000_000 + i, 999_000_000 + i)
+    files = [bag / f.path for f in read_metadata_yaml(bag).files]
+    sizes = [f.stat().st_size for f in files]
+    assert len(files) >= 5 and max(sizes) <= limit, sizes
+    assert [m.data for m in read_messages(bag, decode=False)] == payloads
+
+
+def test_a_size_limit_below_one_files_fixed_part_is_refused():
+    with pytest.raises(ValueError, match='max_bag_size must be 0 .never. or at least'):
+        BagWriter('x', max_bag_size=1000)
+
+
 def test_split_by_duration(tmp_path):
     bag = tmp_path / 'timed'
     write_bag(bag, 1000, step_ns=10_000_000, max_bag_duration=2.0)

@@ -17,32 +17,48 @@ What a bag file being written will take on disk, against ``max_bag_size``.
 
 :class:`~flapper_ros.bag.writer.BagWriter` splits a bag before a file would exceed the
 bound.  The open chunk stays in memory, compressed only when it goes out, so its size on
-disk is estimated: the records it holds, times the compression ratio of the last chunk
-written.  What closing the file adds (the summary repeats the schemas and channels, a
-chunk index per chunk, the final rosbag2 record) is counted as the file grows.
+disk is bounded, not guessed: what zstd or lz4 make of its records at worst (a little more
+than the records themselves), with the chunk's own fields, message index headers and its
+entry in the summary.  A message whose worst case does not fit has the chunk written out,
+measured, first; if it still does not fit, the file is split.  (A guess from the last
+chunk's compression ratio let a small last chunk, which compresses worse, close files up to
+500 bytes over the bound.)  What closing the file adds (the summary repeats the schemas and channels, a
+chunk index per chunk, an index entry per metadata record, the final rosbag2 record) is
+counted as the file grows; the rosbag2 record is measured again whenever what it says other
+than its counts changes (a topic, ``custom_data``), and its counts may gain at most
+:data:`_DIGITS` digits each.  So a file exceeds ``max_bag_size`` only when one message, with
+the file's fixed part (header, schemas, channels, records, summary), does.
 """
 
 from __future__ import annotations
 
 from flapper_ros.bag.format import ROSBAG2_RECORD, ROSBAG2_RECORD_KEY
 
-# A Message record is 31 bytes plus its payload, and its MessageIndex entry 16: used to
-# estimate what the open chunk will take on disk.
+# A Message record is 31 bytes plus its payload, and its MessageIndex entry 16.
 MESSAGE_OVERHEAD = 31 + 16
+# A Chunk record's fields (its compression named), and per channel in it a MessageIndex's.
+_CHUNK_FIELDS = 64
+_MESSAGE_INDEX_HEADER = 15
+# zstd and lz4 grow data they cannot compress by at most about 1/255 of it plus a frame:
+# ZSTD_compressBound is n + n/256 + 64 below 128 kB, LZ4F's bound n + n/255 + 35 or so.
+_EXPANSION = 128
+_FRAME = 128
 # A Schema or Channel record's opcode, lengths and ids, at most.
 RECORD_OVERHEAD = 32
 # A chunk's ChunkIndex record in the summary: its fixed fields (zstd or lz4 named), then an
 # entry per channel of the file, at most.
 _CHUNK_INDEX_SIZE = 90
 _CHANNEL_ENTRY_SIZE = 10
-# How far a chunk's compression may be worse than the last one's, as the open chunk nears
-# max_bag_size: beyond the room left, the chunk is written out to measure it.
-_RATIO_MARGIN = 1.25
-# The summary's fixed part, roughly: statistics, offsets, footer, the metadata's indexes.
-_TAIL_SIZE = 2048
-# What the rosbag2 record written on close may gain over the one measured before it (the
-# counts' digits, this file's entry).
-_RECORD_GROWTH = 512
+# The summary's fixed part, at most: data end, statistics, summary offsets, footer; plus an
+# entry per channel in the statistics and a MetadataIndex per metadata record (name apart).
+_TAIL_SIZE = 1024
+_STATISTICS_ENTRY_SIZE = 10
+METADATA_INDEX_SIZE = 40
+# The counts and times the rosbag2 record holds grow as messages come, by at most this many
+# digits each (int64): the file's and the bag's message count, start and duration, and a
+# count per topic.
+_DIGITS = 20
+_RECORD_NUMBERS = 6
 
 
 class SizeBudget:
@@ -59,8 +75,6 @@ class SizeBudget:
         # Bytes on disk when the open chunk started.
         self.flushed = 0
         self.pending = 0
-        # Bytes on disk per byte of message records, from the last chunk written.
-        self.ratio = 1.0
         # What close() will add: the summary repeats schemas and channels, plus the final
         # rosbag2 record and the indexes.
         self.tail = 0
@@ -79,23 +93,37 @@ class SizeBudget:
         self.pending += size
         self.tail += size
 
-    def closing_record(self, rosbag2_record: dict[str, str]) -> None:
-        """Count about what the rosbag2 record written on close will take, at most."""
+    def add_metadata_index(self, name: str) -> None:
+        """Count the summary's index entry of a metadata record named ``name``."""
+        self.tail += METADATA_INDEX_SIZE + len(name)
+
+    def add_channel(self) -> None:
+        """Count a channel's entry in the summary's statistics."""
+        self.tail += _STATISTICS_ENTRY_SIZE
+
+    def closing_record(self, rosbag2_record: dict[str, str], topics: int) -> None:
+        """
+        Count what the rosbag2 record written on close will take, at most.
+
+        :param rosbag2_record: the record as it would be written now.
+        :param topics: the topics it counts messages of; each count may grow by
+            :data:`_DIGITS` digits, as may the file's and the bag's numbers.
+        """
         text = rosbag2_record[ROSBAG2_RECORD_KEY]
-        self.record = (RECORD_OVERHEAD + len(ROSBAG2_RECORD) + len(ROSBAG2_RECORD_KEY)
-                       + len(text) + _RECORD_GROWTH)
+        self.record = (RECORD_OVERHEAD + METADATA_INDEX_SIZE + 2 * len(ROSBAG2_RECORD)
+                       + len(ROSBAG2_RECORD_KEY) + len(text.encode())
+                       + _DIGITS * (topics + _RECORD_NUMBERS))
 
     def chunk_went_out(self, on_disk: int, channels: int) -> bool:
         """
-        Tell whether a chunk went out since the last look; if so, learn its compression ratio.
+        Tell whether a chunk went out since the last look; if so, count its index.
 
-        The writer then counts its closing record again (:meth:`closing_record`).
+        The writer then counts its closing record again (:meth:`closing_record`): its
+        counts moved.
         """
         if on_disk == self.flushed:
             return False
         # Count as pending only what came after the chunk; the summary gains its index.
-        if self.pending:
-            self.ratio = (on_disk - self.flushed) / self.pending
         self.flushed, self.pending = on_disk, 0
         self.tail += _CHUNK_INDEX_SIZE + _CHANNEL_ENTRY_SIZE * channels
         return True
@@ -104,19 +132,14 @@ class SizeBudget:
         """Return the bytes the open chunk may still take on disk before the file is full."""
         return self.max_size - on_disk - self.tail - self.record
 
-    def chunk_uncertain(self, size: int, room: int) -> bool:
-        """Tell whether the open chunk's guessed size may be off by more than ``room``."""
-        return bool(self.pending) and (self.pending + size) * self.ratio * _RATIO_MARGIN > room
-
-    def overflows(self, size: int, room: int) -> bool:
-        """Tell whether a message of ``size`` bytes would not fit in ``room``."""
-        return (self.pending + MESSAGE_OVERHEAD + size) * self.ratio > room
-
-    def file_closed(self, written: int) -> None:
+    def overflows(self, size: int, room: int, channels: int) -> bool:
         """
-        Take the ratio of the last chunk and the summary, ``written`` bytes, per byte pending.
+        Tell whether the open chunk with a message of ``size`` bytes might not fit ``room``.
 
-        A cautious ratio for the next file, which may never fill a chunk before it is split.
+        At worst: compression that gains nothing, the chunk's fields, a message index per
+        channel and the chunk's index in the summary.
         """
-        if self.pending:
-            self.ratio = written / self.pending
+        data = self.pending + MESSAGE_OVERHEAD + size
+        worst = (data + data // _EXPANSION + _FRAME + _CHUNK_FIELDS + _CHUNK_INDEX_SIZE
+                 + (_MESSAGE_INDEX_HEADER + _CHANNEL_ENTRY_SIZE) * channels)
+        return worst > room

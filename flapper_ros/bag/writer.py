@@ -52,6 +52,10 @@ CHUNK_INTERVAL = 1.0
 COMPRESSIONS = {'': CompressionType.NONE, 'none': CompressionType.NONE,
                 'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4}
 LIBRARY = f'{LIBRARY_IDENTIFIER} (flapper_ros)'
+# The least max_bag_size (but 0): a file's fixed part, header, schemas, channels, metadata
+# records and summary, takes a few kB for the simulator's topics, and each file holds one
+# message at least, so a smaller bound could only be exceeded by every file.
+MIN_BAG_SIZE = 16 * 1024
 # A chunk is written this fraction of chunk_interval early (1/20: 50 ms of 1 s), as the
 # check that finds it due runs only with the next message or timer.
 _INTERVAL_MARGIN = 20
@@ -64,9 +68,12 @@ class BagWriter:
     :param path: the bag directory to create; it must not exist.
     :param compression: MCAP chunk compression, ``''`` (none, the rosbag2 default), ``'zstd'``
         or ``'lz4'``.
-    :param max_bag_size: start a new file before one would exceed this many bytes (0: never).
-        The open chunk's compressed size is estimated from the last chunk's; near the bound
-        the chunk is written out, measured, so compression cannot push a file over it.
+    :param max_bag_size: start a new file before one would exceed this many bytes (0: never;
+        else at least :data:`MIN_BAG_SIZE`).  The open chunk's compressed size is estimated
+        from the last chunk's; near the bound the chunk is written out, measured, so
+        compression cannot push a file over it.  A file exceeds it only when one message with
+        the file's fixed part (header, schemas, channels, records, summary) does: each file
+        holds a message at least.
     :param max_bag_duration: start a new file before a message would make the file span more
         than this many seconds of receive time (0: never).
     :param chunk_size: uncompressed bytes per MCAP chunk.
@@ -86,6 +93,10 @@ class BagWriter:
                                      f'got {compression!r}')
         if max_bag_size < 0:
             raise ConfigurationError(f'max_bag_size must be >= 0 bytes, got {max_bag_size}')
+        if 0 < max_bag_size < MIN_BAG_SIZE:
+            raise ConfigurationError(f'max_bag_size must be 0 (never) or at least '
+                                     f'{MIN_BAG_SIZE} bytes (a file\'s header, schemas and '
+                                     f'records take a few kB), got {max_bag_size}')
         if not max_bag_duration >= 0.0:
             raise ConfigurationError(f'max_bag_duration must be >= 0 s, got {max_bag_duration}')
         if chunk_size <= 0:
@@ -112,6 +123,8 @@ class BagWriter:
         self._schemas: dict[str, int] = {}
         # What the open file will take on disk, against max_bag_size.
         self._budget = SizeBudget(self._max_size)
+        # custom_data as the closing record was last measured with.
+        self._measured_custom: dict[str, str] = {}
         # Metadata records whose write failed: written with the repair, if there is room.
         self._unwritten_metadata: list[Metadata] = []
         self._error: OSError | None = None
@@ -209,7 +222,7 @@ class BagWriter:
         self._counts[topic.name] = 0
         self._guard(self._register, topic)
         if self._files:
-            self._budget.closing_record(self._rosbag2_record())
+            self._measure_record()
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """Add an MCAP Metadata record; every later split file repeats it."""
@@ -223,6 +236,7 @@ class BagWriter:
             self._unwritten_metadata.append(Metadata(name=name, metadata=dict(data)))
             raise
         self._budget.flushed = self._file.tell()
+        self._budget.add_metadata_index(name)
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int = 0, *,
               arrived: int | None = None) -> None:
@@ -433,23 +447,32 @@ class BagWriter:
                 return True
         if self._max_size:
             budget = self._budget
-            room = self._room()
-            if budget.chunk_uncertain(size, room):
-                # Near the bound the open chunk's compressed size, a guess from the last
-                # chunk's, may be off by more than the room left: write it out, measured, and
-                # go on in a new chunk (each smaller, as the room shrinks).
+            channels = len(self._channels)
+            if not budget.overflows(size, self._room(), channels):
+                return False
+            if budget.pending:
+                # The open chunk with the message might not fit, compressed as it goes out:
+                # write it out, measured (it fits: it did with the last message), and look
+                # again with an empty one.
                 self._write_chunk()
-                room = self._room()
-            return budget.overflows(size, room)
+            return budget.overflows(size, self._room(), channels)
         return False
 
     def _room(self) -> int:
         """Return the bytes the open chunk may still take on disk before the file is full."""
         budget = self._budget
         on_disk = self._file.tell()
-        if budget.chunk_went_out(on_disk, len(self._channels)):
-            budget.closing_record(self._rosbag2_record())
+        if (budget.chunk_went_out(on_disk, len(self._channels))
+                or self.custom_data != self._measured_custom):
+            # The record's counts moved, or what else it says changed (custom_data holds
+            # what the caller likes, a parameter file say): measure it again.
+            self._measure_record()
         return budget.room(on_disk)
+
+    def _measure_record(self) -> None:
+        """Count what the open file's closing rosbag2 record will take (SizeBudget)."""
+        self._measured_custom = dict(self.custom_data)
+        self._budget.closing_record(self._rosbag2_record(), len(self._topics))
 
     def _open_file(self) -> None:
         self._files.append(FileInfo(path=storage_file_name(self.path.name, len(self._files))))
@@ -464,21 +487,20 @@ class BagWriter:
         self._mcap.start(profile=PROFILE, library=LIBRARY)
         # rosbag2 writes its metadata when a file opens and again when it closes (section 6).
         self._mcap.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
+        self._budget.add_metadata_index(ROSBAG2_RECORD)
         for name, data in self._records:
             self._mcap.add_metadata(name, data)
+            self._budget.add_metadata_index(name)
         # Only chunks go to disk from here until close, which is what _should_split measures;
         # the schemas and channels go into the first one.
         self._budget.start_chunks(self._file.tell())
         for topic in self._topics.values():
             self._register(topic)
-        self._budget.closing_record(self._rosbag2_record())
+        self._measure_record()
 
     def _close_file(self) -> None:
         self._mcap.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
-        before = self._file.tell()
         self._mcap.finish()
-        # The last chunk and the summary, per byte of messages: the next file's ratio.
-        self._budget.file_closed(self._file.tell() - before)
         self._file.close()
 
     def _split(self) -> None:
@@ -501,13 +523,26 @@ class BagWriter:
             self._budget.add_record(
                 RECORD_OVERHEAD + len(text) + len(topic.msgtype) + len(encoding))
         metadata = topic.channel_metadata()
+        self._budget.add_channel()
         self._budget.add_record(RECORD_OVERHEAD + len(topic.name) + len(MESSAGE_ENCODING)
                                 + sum(8 + len(k) + len(v) for k, v in metadata.items()))
         self._channels[topic.name] = self._mcap.register_channel(
             topic.name, MESSAGE_ENCODING, schema, metadata)
 
     def _rosbag2_record(self) -> dict[str, str]:
-        return {ROSBAG2_RECORD_KEY: self.metadata.to_record_yaml()}
+        """
+        Return the open file's rosbag2 record: the bag so far, with this file as its only one.
+
+        rosbag2's reader takes a file's record as that file's metadata (ROSBAG2_MCAP.md
+        section 6), and repair lists the files from the files themselves.  Listing every
+        earlier file, as rosbag2's writer does, the record grew by about 375 bytes a split
+        until it alone outgrew ``max_bag_size``, and then every message started a new file.
+        """
+        metadata = BagMetadata(topics=list(self._topics.values()),
+                               message_counts=dict(self._counts),
+                               files=[FileInfo(**vars(self._files[-1]))],
+                               custom_data=dict(self.custom_data))
+        return {ROSBAG2_RECORD_KEY: metadata.to_record_yaml()}
 
     def _recover(self) -> None:
         """After a write error: make the open file valid and count what the files hold."""
