@@ -146,6 +146,43 @@ def test_split_zstd_bag_and_sigterm(spawn, probe, tmp_path):
     stop(publisher)
 
 
+def test_a_small_size_limit_splits_into_full_files_and_stops(spawn, probe, tmp_path):
+    # Each file's rosbag2 record listed every earlier file and grew with each split, until it
+    # alone outgrew the limit: then every message started a new file (over 500 files in 10
+    # minutes, and the recorder, busy, did not stop on SIGINT).
+    bag = tmp_path / 'small'
+    limit = 30_000
+    recorder = spawn('recorder', '-o', str(bag), '--compression', 'zstd', '-b', str(limit))
+    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '600',
+                                   '--joints', '20')
+    wait_recorded(probe, published)
+    assert stop(recorder) == 0
+    check_complete(bag, recorder, probe, published)
+    metadata = read_metadata_yaml(bag)
+    sizes = [(bag / f.path).stat().st_size for f in metadata.files]
+    assert len(sizes) >= 3 and max(sizes) <= limit, sizes
+    # Every file but the last holds many messages, to the end of the recording.
+    assert min(f.message_count for f in metadata.files[:-1]) >= 20, metadata.files
+    stop(publisher)
+
+
+def test_a_stop_with_a_backlog_records_everything_acknowledged(spawn, probe, tmp_path):
+    # Stopped as soon as the publisher's last message is acknowledged, the recorder (slowed
+    # by zstd and a split every few hundred messages) still has much of it queued: the drain
+    # must take it all.  It stopped after three executor rounds that took nothing, with
+    # messages still queued, and reported nothing lost.
+    bag = tmp_path / 'backlog'
+    recorder = spawn('recorder', '-o', str(bag), '--compression', 'zstd', '-b', '100000')
+    publisher, published = publish(spawn, probe, '--rate', '20000', '--count', '1500',
+                                   '--joints', '20')
+    assert log_match(publisher, r'acked: true')
+    assert stop(recorder) == 0
+    check_complete(bag, recorder, probe, published)
+    log = recorder.log_path.read_text()
+    assert 'stopping anyway' not in log and 'Traceback' not in log
+    stop(publisher)
+
+
 def test_all_topics_split_by_duration_set_by_parameters(spawn, probe, tmp_path):
     # Options as ROS parameters; the publisher's topics appear after the recorder started.
     recorder = spawn('recorder', '--ros-args', '-p', 'all_topics:=true',
@@ -317,6 +354,8 @@ def test_records_the_simulator(spawn, probe, tmp_path):
     (['--chunk-interval', '-1'], '--chunk-interval must be >= 0 s'),
     (['--chunk-interval', 'inf'], '--chunk-interval must be >= 0 s and finite'),
     (['-b', '-5'], '--max-bag-size must be an integer >= 0 bytes (0: never), got -5'),
+    (['-b', '1000'], '--max-bag-size must be 0 (never) or at least 16384 bytes'),
+    (['--ros-args', '-p', 'max_bag_size:=1'], '--max-bag-size must be 0 (never) or at least'),
     (['-d', 'nan'], '--max-bag-duration must be >= 0 s and finite (0: never), got nan'),
     (['-d', 'inf'], '--max-bag-duration must be >= 0 s and finite (0: never), got inf'),
     (['--queue-depth', '2147483648'], '--queue-depth must be at most 1000000'),

@@ -117,9 +117,6 @@ class SizeBudget:
     def chunk_went_out(self, on_disk: int, channels: int) -> bool:
         """
         Tell whether a chunk went out since the last look; if so, count its index.
-
-        The writer then counts its closing record again (:meth:`closing_record`): its
-        counts moved.
         """
         if on_disk == self.flushed:
             return False
@@ -132,6 +129,17 @@ class SizeBudget:
         """Return the bytes the open chunk may still take on disk before the file is full."""
         return self.max_size - on_disk - self.tail - self.record
 
+    def metadata_size(self, name: str, data: dict[str, str]) -> int:
+        """Return what a metadata record takes, at most: on disk, and its summary index."""
+        return (RECORD_OVERHEAD + METADATA_INDEX_SIZE + 2 * len(name)
+                + sum(8 + len(k.encode()) + len(v.encode()) for k, v in data.items()))
+
+    def overflow_margin(self, channels: int) -> int:
+        """Return the room the open chunk may need at worst beyond its records' bytes."""
+        data = self.pending
+        return (data + data // _EXPANSION + _FRAME + _CHUNK_FIELDS + _CHUNK_INDEX_SIZE
+                + (_MESSAGE_INDEX_HEADER + _CHANNEL_ENTRY_SIZE) * channels)
+
     def overflows(self, size: int, room: int, channels: int) -> bool:
         """
         Tell whether the open chunk with a message of ``size`` bytes might not fit ``room``.
@@ -139,7 +147,5 @@ class SizeBudget:
         At worst: compression that gains nothing, the chunk's fields, a message index per
         channel and the chunk's index in the summary.
         """
-        data = self.pending + MESSAGE_OVERHEAD + size
-        worst = (data + data // _EXPANSION + _FRAME + _CHUNK_FIELDS + _CHUNK_INDEX_SIZE
-                 + (_MESSAGE_INDEX_HEADER + _CHANNEL_ENTRY_SIZE) * channels)
-        return worst > room
+        data = MESSAGE_OVERHEAD + size
+        return self.overflow_margin(channels) + data + data // _EXPANSION + 1 > room

@@ -124,7 +124,9 @@ class BagWriter:
         # What the open file will take on disk, against max_bag_size.
         self._budget = SizeBudget(self._max_size)
         # custom_data as the closing record was last measured with.
-        self._measured_custom: dict[str, str] = {}
+        self._seen_custom: dict[str, str] = {}
+        # custom_data as the open file's closing rosbag2 record will say it.
+        self._record_custom: dict[str, str] = {}
         # Metadata records whose write failed: written with the repair, if there is room.
         self._unwritten_metadata: list[Metadata] = []
         self._error: OSError | None = None
@@ -218,6 +220,13 @@ class BagWriter:
         if topic.serialization_format != MESSAGE_ENCODING:
             raise ConfigurationError(f'topic {topic.name}: serialization_format must be '
                                      f'{MESSAGE_ENCODING!r}, got {topic.serialization_format!r}')
+        if self._max_size and self._files[-1].message_count:
+            # Its schema and channel go in the open chunk and the summary, its entry in the
+            # rosbag2 record: in the next file if they might not fit in this one.
+            text = message_definition(topic.msgtype)[1]
+            cost = 3 * (len(text) + len(topic.msgtype) + len(str(topic.to_dict())) + 256)
+            if self._room() < cost + self._budget.overflow_margin(len(self._channels)):
+                self._split()
         self._topics[topic.name] = topic
         self._counts[topic.name] = 0
         self._guard(self._register, topic)
@@ -228,6 +237,11 @@ class BagWriter:
         """Add an MCAP Metadata record; every later split file repeats it."""
         self._check_writable()
         record = (name, dict(data))
+        if self._max_size and self._files[-1].message_count and self._room() < (
+                self._budget.metadata_size(name, record[1])
+                + self._budget.overflow_margin(len(self._channels))):
+            # Written at once, outside the open chunk: in the next file if not in this one.
+            self._split()
         self._records.append(record)
         try:
             # Written outside the open chunk, which stays in memory.
@@ -462,17 +476,32 @@ class BagWriter:
         """Return the bytes the open chunk may still take on disk before the file is full."""
         budget = self._budget
         on_disk = self._file.tell()
-        if (budget.chunk_went_out(on_disk, len(self._channels))
-                or self.custom_data != self._measured_custom):
-            # The record's counts moved, or what else it says changed (custom_data holds
-            # what the caller likes, a parameter file say): measure it again.
-            self._measure_record()
+        budget.chunk_went_out(on_disk, len(self._channels))
+        if self.custom_data != self._seen_custom:
+            # What the record says besides its counts changed (custom_data holds what the
+            # caller likes, a parameter file say): measure it again.  (Its counts' growth is
+            # bounded in the budget: a YAML dump per chunk cost more than the chunk.)
+            self._measure_record(adopt=False)
+            on_disk = self._file.tell()
         return budget.room(on_disk)
 
-    def _measure_record(self) -> None:
-        """Count what the open file's closing rosbag2 record will take (SizeBudget)."""
-        self._measured_custom = dict(self.custom_data)
-        self._budget.closing_record(self._rosbag2_record(), len(self._topics))
+    def _measure_record(self, adopt: bool = True) -> None:
+        """
+        Count what the open file's closing rosbag2 record will take (SizeBudget).
+
+        :param adopt: take the present custom_data into it even if it no longer fits; else
+            a file holding messages keeps what it had, and the next file says the new.
+        """
+        budget = self._budget
+        self._seen_custom = dict(self.custom_data)
+        measured = budget.record
+        budget.closing_record(self._rosbag2_record(self._seen_custom), len(self._topics))
+        if (adopt or not self._files[-1].message_count
+                or budget.room(self._file.tell()) >= budget.overflow_margin(
+                    len(self._channels))):
+            self._record_custom = self._seen_custom
+        else:
+            budget.record = measured
 
     def _open_file(self) -> None:
         self._files.append(FileInfo(path=storage_file_name(self.path.name, len(self._files))))
@@ -499,7 +528,8 @@ class BagWriter:
         self._measure_record()
 
     def _close_file(self) -> None:
-        self._mcap.add_metadata(ROSBAG2_RECORD, self._rosbag2_record())
+        self._mcap.add_metadata(ROSBAG2_RECORD, self._rosbag2_record(
+            self._record_custom if self._max_size else None))
         self._mcap.finish()
         self._file.close()
 
@@ -529,7 +559,7 @@ class BagWriter:
         self._channels[topic.name] = self._mcap.register_channel(
             topic.name, MESSAGE_ENCODING, schema, metadata)
 
-    def _rosbag2_record(self) -> dict[str, str]:
+    def _rosbag2_record(self, custom_data: dict[str, str] | None = None) -> dict[str, str]:
         """
         Return the open file's rosbag2 record: the bag so far, with this file as its only one.
 
@@ -541,7 +571,8 @@ class BagWriter:
         metadata = BagMetadata(topics=list(self._topics.values()),
                                message_counts=dict(self._counts),
                                files=[FileInfo(**vars(self._files[-1]))],
-                               custom_data=dict(self.custom_data))
+                               custom_data=dict(self.custom_data if custom_data is None
+                                                else custom_data))
         return {ROSBAG2_RECORD_KEY: metadata.to_record_yaml()}
 
     def _recover(self) -> None:

@@ -156,6 +156,10 @@ class Recorder(Node):
         self._lost_gaps: dict[str, int] = {}
         # Received, but not in the bag: lost with a write error, or arrived after it.
         self._unwritten: dict[str, int] = {}
+        # Queued before the stop, but left there by the drain's deadline.
+        self._cut: dict[str, int] = {}
+        # Whether a stop was asked for (set by spin_until_stopped): takes end at it.
+        self._stop_time: Callable[[], int | None] = lambda: None
         self.failed: BagError | None = None
         self._all = bool(setting('all_topics'))
         self._sim_time = bool(self.get_parameter('use_sim_time').value)
@@ -208,7 +212,7 @@ class Recorder(Node):
     def lost(self) -> dict[str, int]:
         """Return the messages lost per topic: not received, or received but not written."""
         return {topic: max(self._lost_events[topic], gaps) + self._unwritten.get(topic, 0)
-                for topic, gaps in self._lost_gaps.items()}
+                + self._cut.get(topic, 0) for topic, gaps in self._lost_gaps.items()}
 
     def spin_until_stopped(self, executor: SingleThreadedExecutor,
                            stop_time: Callable[[], int | None]) -> None:
@@ -218,6 +222,7 @@ class Recorder(Node):
         Then keep taking what is still queued from before that time (system clock, ns), so
         the bag holds every message that had arrived when the stop was asked for.
         """
+        self._stop_time = stop_time
         stop_ns = stop_time()
         while stop_ns is None and self.failed is None and rclpy.ok(context=self.context):
             executor.spin_once(timeout_sec=0.1)
@@ -229,15 +234,23 @@ class Recorder(Node):
             return
         self._stop_ns = stop_ns
         deadline = time.monotonic() + DRAIN_TIMEOUT
-        idle = 0
-        # A spin may run a timer or only later messages: stop after a few that took nothing.
         matched_by = time.monotonic() + MATCH_TIMEOUT
+        # Take until a pass over every reader finds nothing sent before the stop: each
+        # queue is then empty up to the stop (a publisher's messages come in order).  An
+        # executor round in between runs the events (message_lost, matched) and lets a
+        # late match deliver.  Counting empty executor rounds instead ended the drain with
+        # messages queued: a round can run a timer, or a subscription whose messages a
+        # callback's take_raw already took.
+        empty = 0
         while self.failed is None:
             if time.monotonic() > deadline:
-                self.get_logger().warning(f'still taking queued messages after '
-                                          f'{DRAIN_TIMEOUT} s; stopping anyway')
+                self._cut_short()
                 break
-            if idle >= 3:
+            if self._take_all(deadline):
+                empty = 0
+                continue
+            empty += 1
+            if empty >= 2:
                 # A publisher the graph shows but DDS has not matched yet still owes us what
                 # it sent before the stop (transient local): wait for it, a little.
                 unmatched = self._unmatched()
@@ -248,10 +261,50 @@ class Recorder(Node):
                             'publishers of ' + ', '.join(unmatched) + ' were not matched '
                             f'within {MATCH_TIMEOUT} s of the stop; what they sent is missing')
                     break
-                idle = 0
-            before = self._total
             executor.spin_once(timeout_sec=0.01)
-            idle = idle + 1 if self._total == before else 0
+
+    def _take_all(self, deadline: float) -> bool:
+        """
+        Take every topic's queue until empty, or sent after the stop, or ``deadline``.
+
+        :return: whether a message sent before the stop was taken.
+        """
+        kept = False
+        for topic, message_type in list(self._takers.items()):
+            while time.monotonic() <= deadline and self.failed is None:
+                taken = take_raw(self._recording[topic], message_type, TAKE_BATCH)
+                if not taken:
+                    break
+                recorded = self._record(topic, taken)
+                kept = kept or recorded > 0
+                if recorded < len(taken) or len(taken) < TAKE_BATCH:
+                    # Empty (take found nothing), or past the stop: what follows is later.
+                    break
+        return kept
+
+    def _cut_short(self) -> None:
+        """
+        Count what the drain deadline left queued, sent before the stop, as lost.
+
+        Taking without writing is quick; this is bounded too.
+        """
+        stop = self._stop_ns or 0
+        cut: dict[str, int] = {}
+        until = time.monotonic() + MATCH_TIMEOUT
+        for topic, message_type in list(self._takers.items()):
+            while time.monotonic() <= until:
+                taken = take_raw(self._recording[topic], message_type, TAKE_BATCH)
+                before = sum(1 for _, info in taken if _sent_at(info, stop) <= stop)
+                if before:
+                    cut[topic] = cut.get(topic, 0) + before
+                if len(taken) < TAKE_BATCH or before < len(taken):
+                    break
+        for topic, count in cut.items():
+            self._cut[topic] = self._cut.get(topic, 0) + count
+        self.get_logger().warning(
+            f'still taking queued messages after {DRAIN_TIMEOUT} s; stopping anyway: '
+            f'{sum(cut.values())} messages sent before the stop were not recorded (counted '
+            'as lost)' + (f': {json.dumps(cut, sort_keys=True)}' if cut else ''))
 
     def _history_due(self) -> bool:
         """Say whether a transient-local publisher matched too lately to have sent its history."""
@@ -407,27 +460,29 @@ class Recorder(Node):
 
         return on_message
 
-    def _record(self, topic: str, taken: list[tuple[bytes, dict[str, Any]]]) -> None:
-        """Record messages taken from one topic's queue, in the order they were taken."""
+    def _record(self, topic: str, taken: list[tuple[bytes, dict[str, Any]]]) -> int:
+        """
+        Record messages taken from one topic's queue, in the order they were taken.
+
+        :return: how many belong to the recording (after a stop: those sent before it).
+        """
         now = time.time_ns()
         if self._stop_ns is not None:
             # Sent after the stop request: not part of this recording.  (A transient-local
             # publisher matched late delivers earlier messages after it: they belong.)
             stop = self._stop_ns
-            taken = [(data, info) for data, info in taken
-                     if (info.get('source_timestamp') or info.get('received_timestamp')
-                         or now) <= stop]
+            taken = [(data, info) for data, info in taken if _sent_at(info, now) <= stop]
             if not taken:
-                return
+                return 0
         self.received[topic] += len(taken)
         self._total += len(taken)
         self._check_sequences(topic, taken)
         if self.failed is not None:
-            return
+            return len(taken)
         if topic not in self._in_bag:
             # The first message: its publisher is known now, with QoS and type hash.
             if not self._add_topic(topic):
-                return
+                return len(taken)
             self._in_bag.add(topic)
         if self._sim_time:
             log_time = self.get_clock().now().nanoseconds
@@ -441,6 +496,7 @@ class Recorder(Node):
                                 arrived=taken[0][1].get('received_timestamp') or now)
         except BagError as err:
             self.fail(err)
+        return len(taken)
 
     def _take_queued(self) -> None:
         """
@@ -454,6 +510,10 @@ class Recorder(Node):
         for _ in range(TAKE_ROUNDS):
             took = False
             for topic, message_type in self._takers.items():
+                if self._stop_ns is None and self._stop_time() is not None:
+                    # A stop was asked for: the drain takes the rest, within its deadline
+                    # (a batch can take long: with a small max_bag_size, a file each).
+                    return
                 taken = take_raw(self._recording[topic], message_type, TAKE_BATCH)
                 if taken:
                     self._record(topic, taken)
@@ -532,6 +592,11 @@ class Recorder(Node):
         if self.failed is None:
             self.failed = err
             self.get_logger().error(f'{err}; stopping')
+
+
+def _sent_at(info: dict[str, Any], default: int) -> int:
+    """Return when a message was sent (its source timestamp, else its receive time) [ns]."""
+    return info.get('source_timestamp') or info.get('received_timestamp') or default
 
 
 def _recordable(topic: str) -> bool:

@@ -29,7 +29,7 @@ from pathlib import Path
 import sys
 from typing import Any
 
-from flapper_ros.bag.writer import CHUNK_INTERVAL
+from flapper_ros.bag.writer import CHUNK_INTERVAL, MIN_BAG_SIZE
 from flapper_ros.core.errors import ConfigurationError
 from rclpy.node import Node
 from rclpy.validate_full_topic_name import validate_full_topic_name
@@ -133,10 +133,14 @@ def check_seconds(option: str, value: Any, zero: str = 'never') -> float:
 
 
 def check_bytes(value: Any) -> int:
-    """Return ``value`` if it is an integer number of bytes >= 0; else :class:`OptionError`."""
+    """Return ``value`` if it is 0 or a number of bytes >= MIN_BAG_SIZE; else OptionError."""
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
         raise OptionError(f'--max-bag-size must be an integer >= 0 bytes (0: never), got '
                           f'{value!r}')
+    if 0 < value < MIN_BAG_SIZE:
+        raise OptionError(f'--max-bag-size must be 0 (never) or at least {MIN_BAG_SIZE} '
+                          f"bytes (a file's header, schemas and records take a few kB), got "
+                          f'{value}')
     return value
 
 
