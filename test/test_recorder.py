@@ -161,8 +161,10 @@ def test_a_small_size_limit_splits_into_full_files_and_stops(spawn, probe, tmp_p
     metadata = read_metadata_yaml(bag)
     sizes = [(bag / f.path).stat().st_size for f in metadata.files]
     assert len(sizes) >= 3 and max(sizes) <= limit, sizes
-    # Every file but the last holds many messages, to the end of the recording.
-    assert min(f.message_count for f in metadata.files[:-1]) >= 20, metadata.files
+    # A file of these topics takes about 27 kB before its first message (schemas, records
+    # twice): a few messages each, but every file holds some, to the end of the recording.
+    counts = [f.message_count for f in metadata.files]
+    assert min(counts) >= 1 and len(counts) <= sum(counts) / 2, counts
     stop(publisher)
 
 

@@ -17,17 +17,17 @@ What a bag file being written will take on disk, against ``max_bag_size``.
 
 :class:`~flapper_ros.bag.writer.BagWriter` splits a bag before a file would exceed the
 bound.  The open chunk stays in memory, compressed only when it goes out, so its size on
-disk is bounded, not guessed: what zstd or lz4 make of its records at worst (a little more
-than the records themselves), with the chunk's own fields, message index headers and its
-entry in the summary.  A message whose worst case does not fit has the chunk written out,
-measured, first; if it still does not fit, the file is split.  (A guess from the last
-chunk's compression ratio let a small last chunk, which compresses worse, close files up to
-500 bytes over the bound.)  What closing the file adds (the summary repeats the schemas and channels, a
-chunk index per chunk, an index entry per metadata record, the final rosbag2 record) is
-counted as the file grows; the rosbag2 record is measured again whenever what it says other
-than its counts changes (a topic, ``custom_data``), and its counts may gain at most
-:data:`_DIGITS` digits each.  So a file exceeds ``max_bag_size`` only when one message, with
-the file's fixed part (header, schemas, channels, records, summary), does.
+disk is bounded, not guessed: its records as zstd or lz4 leave them at worst (a little more
+than they are), the chunk's fields, its message index headers and its summary entry.  A
+message whose worst case does not fit has the chunk written out, measured, first; if it
+still does not fit, the file is split.  (A guess from the last chunk's compression ratio
+closed files up to 500 bytes over the bound, a small last chunk compressing worse.)  What
+closing the file adds (the summary repeats the schemas and channels, a chunk index per
+chunk, an index entry per metadata record, the final rosbag2 record) is counted as the file
+grows; the rosbag2 record is measured again whenever what it says besides its counts
+changes (a topic, ``custom_data``), and its counts may gain :data:`_DIGITS` digits each at
+most.  So a file exceeds ``max_bag_size`` only when one message, with the file's fixed part
+(header, schemas, channels, records, summary), does.
 """
 
 from __future__ import annotations
@@ -115,9 +115,7 @@ class SizeBudget:
                        + _DIGITS * (topics + _RECORD_NUMBERS))
 
     def chunk_went_out(self, on_disk: int, channels: int) -> bool:
-        """
-        Tell whether a chunk went out since the last look; if so, count its index.
-        """
+        """Tell whether a chunk went out since the last look; if so, count its index."""
         if on_disk == self.flushed:
             return False
         # Count as pending only what came after the chunk; the summary gains its index.

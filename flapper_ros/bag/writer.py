@@ -12,6 +12,9 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
+# Size: one class, the bag being written: its splits, its size budget's bookkeeping and its
+# recovery after a write error share the open file's state (SizeBudget holds the arithmetic).
+
 """
 Write a bag the way ``ros2 bag record -s mcap`` on Jazzy does, as ``mcap.writer.Writer`` would.
 
@@ -95,7 +98,7 @@ class BagWriter:
             raise ConfigurationError(f'max_bag_size must be >= 0 bytes, got {max_bag_size}')
         if 0 < max_bag_size < MIN_BAG_SIZE:
             raise ConfigurationError(f'max_bag_size must be 0 (never) or at least '
-                                     f'{MIN_BAG_SIZE} bytes (a file\'s header, schemas and '
+                                     f"{MIN_BAG_SIZE} bytes (a file's header, schemas and "
                                      f'records take a few kB), got {max_bag_size}')
         if not max_bag_duration >= 0.0:
             raise ConfigurationError(f'max_bag_duration must be >= 0 s, got {max_bag_duration}')
@@ -387,6 +390,11 @@ class BagWriter:
             if self._error is None:
                 with contextlib.suppress(BagError):
                     self._guard(self._close_file)
+                if self._error is None and len(self._files) > 1 and not (
+                        self._files[-1].message_count):
+                    # Started for a topic that then sent nothing (split first, as it might
+                    # not fit): no file of no message; metadata.yaml still lists the topic.
+                    (self.path / self._files.pop().path).unlink(missing_ok=True)
             if self._error is not None:
                 self._recover()
         return self.metadata

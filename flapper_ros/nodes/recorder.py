@@ -12,6 +12,9 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
+# Size: one node, whose subscriptions, takes, drain after a stop, loss counts and progress
+# reports share its queues' state (the options and the snapshot are their own modules).
+
 """
 The ``recorder`` node: topics into a rosbag2-compatible MCAP bag, nothing lost.
 
