@@ -121,7 +121,8 @@ def run_guarded(command: str, module_name: str, argv: list[str] | None,
         return 1
 
 
-# The node executables: main() reads sys.argv as a console script's own main does.
+# The node executables: main() reads sys.argv as a console script's own main does.  One
+# function each, the same three lines, because a console_scripts entry point names a function.
 
 def sim() -> int | None:
     """Run the ``sim`` executable (``ros2 run flapper_ros sim``)."""
