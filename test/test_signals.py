@@ -31,6 +31,7 @@ from pathlib import Path
 import re
 import signal
 import subprocess
+import sys
 import time
 from typing import Callable
 
@@ -251,6 +252,30 @@ def cpu_seconds(pid: int) -> float:
     text = Path(f'/proc/{pid}/stat').read_text()
     fields = text[text.rindex(')') + 2:].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+HALF_MADE = """
+import sys
+import llvmlite.binding.ffi as ffi
+from flapper_ros.cli.exits import run_command
+
+
+def body():
+    half = ffi.ObjectRef.__new__(ffi.ObjectRef)  # as a signal in its __init__ leaves it
+    raise KeyboardInterrupt
+
+
+sys.exit(run_command('probe', body))
+"""
+
+
+def test_an_interrupt_in_numbas_compiler_exits_without_its_objects_teardown_traceback():
+    # Seen on a fresh clone (cold cache): SIGINT while numba compiled the chain's kernels
+    # left an llvmlite ObjectRef half made, whose __del__ printed "Exception ignored in"
+    # and a traceback after the one line.
+    done = subprocess.run([sys.executable, '-c', HALF_MADE], capture_output=True, text=True,
+                          timeout=120)
+    assert (done.returncode, done.stderr) == (130, 'probe: interrupted by SIGINT\n')
 
 
 @pytest.mark.parametrize('spent', [2.5, 3.0, 3.5, 4.0, 4.5, 5.0])

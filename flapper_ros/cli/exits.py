@@ -171,7 +171,18 @@ def interrupted_within(err: BaseException) -> bool:
     return False
 
 
+def _quiet_teardown(unraisable: Any) -> None:
+    """Drop what compiler objects cut short by the interrupt say as they are freed."""
+    # A signal in numba's compiler can leave llvmlite objects half made (an ObjectRef
+    # without its handle), whose __del__ then fails as the process exits: "Exception
+    # ignored in ... ObjectRef.__del__" and a traceback after our one line.  Noise, not news.
+    module = getattr(unraisable.object, '__module__', None) or ''
+    if not module.startswith(('llvmlite', 'numba')):
+        sys.__unraisablehook__(unraisable)
+
+
 def _interrupted(prog: str, signum: int | None) -> int:
     signum = signum or signal.SIGINT
+    sys.unraisablehook = _quiet_teardown
     sys.stderr.write(f'{prog}: interrupted by {signal.Signals(signum).name}\n')
     return 128 + signum
