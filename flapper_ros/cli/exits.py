@@ -171,6 +171,9 @@ def interrupted_within(err: BaseException) -> bool:
     return False
 
 
+_next_hook: Callable[[Any], None] = sys.unraisablehook
+
+
 def _quiet_teardown(unraisable: Any) -> None:
     """Drop what compiler objects cut short by the interrupt say as they are freed."""
     # A signal in numba's compiler can leave llvmlite objects half made (an ObjectRef
@@ -178,11 +181,14 @@ def _quiet_teardown(unraisable: Any) -> None:
     # ignored in ... ObjectRef.__del__" and a traceback after our one line.  Noise, not news.
     module = getattr(unraisable.object, '__module__', None) or ''
     if not module.startswith(('llvmlite', 'numba')):
-        sys.__unraisablehook__(unraisable)
+        _next_hook(unraisable)
 
 
 def _interrupted(prog: str, signum: int | None) -> int:
     signum = signum or signal.SIGINT
-    sys.unraisablehook = _quiet_teardown
+    if sys.unraisablehook is not _quiet_teardown:  # chained, as nodes/signals.py's hook is
+        global _next_hook
+        _next_hook = sys.unraisablehook
+        sys.unraisablehook = _quiet_teardown
     sys.stderr.write(f'{prog}: interrupted by {signal.Signals(signum).name}\n')
     return 128 + signum
