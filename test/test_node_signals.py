@@ -13,10 +13,17 @@
 # limitations under the License.
 
 
-"""The nodes' way out: stop signals ignored, and Python's report of one that raced it dropped."""
+"""
+The nodes' way out.
+
+Stop signals ignored, Python's report of one that raced it dropped, and an executor that
+leaves its finalizer nothing to do.
+"""
 
 import subprocess
 import sys
+
+from flapper_ros.nodes.signals import executor_for
 
 # In a child: ignoring SIGINT sets the process-wide disposition, which pytest must keep.
 CHILD = """
@@ -48,3 +55,21 @@ def test_stop_signals_are_ignored_and_only_their_race_report_is_dropped():
     assert done.returncode == 0, done.stderr
     assert 'ignored due to race condition' not in done.stderr
     assert 'some other failure' in done.stderr
+
+
+def test_a_spun_executor_is_shut_down_so_its_finalizer_order_cannot_matter(rclpy_context):
+    from rclpy.node import Node
+
+    node = Node('signals_executor', context=rclpy_context)
+    try:
+        with executor_for(node) as executor:
+            executor.spin_once(timeout_sec=0.0)
+        # The cyclic collector may finalize the SIGINT guard condition before the executor
+        # (a sim exiting on QUITTING printed the InvalidHandle traceback this caused).  Here
+        # that order is forced: without the shutdown, the executor's __del__ raises.
+        guard = executor._sigint_gc
+        if guard is not None:
+            guard.__del__()
+        executor.__del__()
+    finally:
+        node.destroy_node()

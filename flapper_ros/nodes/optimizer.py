@@ -87,7 +87,7 @@ from typing import Any, Callable
 from flapper_ros.core.errors import FlapperError
 from flapper_ros.nodes.calls import CallError, RetryingCall
 from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
-from flapper_ros.nodes.signals import shut_down
+from flapper_ros.nodes.signals import executor_for, shut_down
 from flapper_ros.studies.search import Estimate, OptimumSearch
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -97,7 +97,7 @@ from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.signals import SignalHandlerOptions
@@ -460,10 +460,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
         node = node_or_exit(lambda: OptimizerNode(once=args.once), prog)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while node.exit_code is None:
-            executor.spin_once(timeout_sec=0.1)
+        with executor_for(node) as executor:
+            while node.exit_code is None:
+                executor.spin_once(timeout_sec=0.1)
         code = node.exit_code
         if not node.deliver():
             node.get_logger().warning(

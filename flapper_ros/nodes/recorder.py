@@ -76,7 +76,7 @@ from flapper_ros.nodes.recorder_options import (check_bag_path, check_bytes, che
                                                 OptionError, parse_args, RECORDER_PARAMETERS,
                                                 Settings)
 from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
-from flapper_ros.nodes.signals import ignore_stop_signals
+from flapper_ros.nodes.signals import executor_for, ignore_stop_signals
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
@@ -630,9 +630,9 @@ def main(argv: list[str] | None = None) -> int:
         if profile is not None:
             # Read when the node's participant was made: no file is left behind.
             profile.unlink(missing_ok=True)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        node.spin_until_stopped(executor, lambda: stop_requested[0] if stop_requested else None)
+        with executor_for(node) as executor:
+            node.spin_until_stopped(
+                executor, lambda: stop_requested[0] if stop_requested else None)
     except OptionError as err:
         # A usage error: one line, and nothing was created.
         sys.stderr.write(f'{prog}: error: {err}\n')

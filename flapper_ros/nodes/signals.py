@@ -17,9 +17,10 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 import signal
 import sys
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -60,6 +61,21 @@ def _drop_ignored_signal(unraisable: Any) -> None:
 _next_hook: Callable[[Any], None] = sys.unraisablehook
 
 
+@contextmanager
+def executor_for(node: Node) -> Iterator[SingleThreadedExecutor]:
+    """Yield a single-threaded executor spinning ``node``; shut it down on the way out."""
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        yield executor
+    finally:
+        # An executor that has spun is in a reference cycle (its callback generator), so the
+        # cyclic collector frees it, in any order with its SIGINT guard condition: if that
+        # went first, Executor.__del__ destroys it again and prints an InvalidHandle
+        # traceback as the process exits.  Once shut down, __del__ has nothing to destroy.
+        executor.shutdown()
+
+
 def spin_until_stopped(node: Node) -> None:
     """
     Spin ``node`` on a single-threaded executor until SIGINT, SIGTERM or rclpy's shutdown.
@@ -67,15 +83,14 @@ def spin_until_stopped(node: Node) -> None:
     Each is a clean stop; so is an error raised once rclpy is shut down (a publish that raced
     with the signal handler's shutdown fails).  Any other error is raised.
     """
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
+    with executor_for(node) as executor:
+        try:
+            executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except Exception:
+            if rclpy.ok():
+                raise
 
 
 def shut_down(node: Node | None) -> None:
