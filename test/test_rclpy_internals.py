@@ -27,6 +27,7 @@ from pathlib import Path
 import re
 import sys
 import time
+from typing import Any
 import xml.etree.ElementTree as ElementTree
 
 from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides,
@@ -156,26 +157,38 @@ def test_in_order_parameter_service_gets_each_request_whole(rclpy_context):
         node.destroy_node()
 
 
+def _raw_pair(node: Node, topic: str) -> tuple[Any, Any, float]:
+    """Return a raw subscription and a publisher on ``topic``, matched, and a deadline."""
+    qos = QoSProfile(depth=100)
+    subscription = node.create_subscription(Float64, topic, lambda _: None, qos, raw=True)
+    publisher = node.create_publisher(Float64, topic, qos)
+    deadline = time.monotonic() + 10.0
+    while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return subscription, publisher, deadline
+
+
+def _take(subscription: Any, count: int, limit: int,
+          deadline: float) -> list[tuple[bytes, dict]]:
+    """Take ``count`` messages with :func:`take_raw`, at most ``limit`` a call."""
+    taken: list[tuple[bytes, dict]] = []
+    while len(taken) < count and time.monotonic() < deadline:
+        batch = take_raw(subscription, Float64, limit)
+        assert len(batch) <= limit
+        taken.extend(batch)
+        if not batch:
+            time.sleep(0.01)
+    return taken
+
+
 def test_take_raw_takes_what_is_queued_up_to_the_limit(rclpy_context):
     node = Node('internals_take', context=rclpy_context)
     try:
-        qos = QoSProfile(depth=100)
-        subscription = node.create_subscription(Float64, '/internals_take', lambda _: None,
-                                                qos, raw=True)
-        publisher = node.create_publisher(Float64, '/internals_take', qos)
-        deadline = time.monotonic() + 10.0
-        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        subscription, publisher, deadline = _raw_pair(node, '/internals_take')
         values = [float(k) for k in range(7)]
         for value in values:
             publisher.publish(Float64(data=value))
-        taken: list[tuple[bytes, dict]] = []
-        while len(taken) < len(values) and time.monotonic() < deadline:
-            batch = take_raw(subscription, Float64, 3)
-            assert len(batch) <= 3
-            taken.extend(batch)
-            if not batch:
-                time.sleep(0.01)
+        taken = _take(subscription, len(values), 3, deadline)
         assert [deserialize_message(data, Float64).data for data, _ in taken] == values
         for _, info in taken:
             # What the recorder reads from the info.
@@ -190,23 +203,12 @@ def test_raw_publisher_publishes_serialised_messages(rclpy_context):
     from rclpy.serialization import serialize_message
     node = Node('internals_publish', context=rclpy_context)
     try:
-        qos = QoSProfile(depth=100)
-        subscription = node.create_subscription(Float64, '/internals_publish', lambda _: None,
-                                                qos, raw=True)
-        publisher = node.create_publisher(Float64, '/internals_publish', qos)
-        deadline = time.monotonic() + 10.0
-        while publisher.get_subscription_count() == 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        subscription, publisher, deadline = _raw_pair(node, '/internals_publish')
         publish = raw_publisher(publisher)
         values = [float(k) for k in range(5)]
         for value in values:
             publish(serialize_message(Float64(data=value)))
-        taken: list[tuple[bytes, dict]] = []
-        while len(taken) < len(values) and time.monotonic() < deadline:
-            batch = take_raw(subscription, Float64, 10)
-            taken.extend(batch)
-            if not batch:
-                time.sleep(0.01)
+        taken = _take(subscription, len(values), 10, deadline)
         assert [deserialize_message(data, Float64).data for data, _ in taken] == values
     finally:
         node.destroy_node()
