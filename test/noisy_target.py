@@ -33,11 +33,11 @@ import sys
 
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig
 from flapper_ros.core.stepper import Stepper
+from flapper_ros.nodes.signals import shut_down, spin_until_stopped
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
@@ -108,23 +108,13 @@ def main() -> int:
     parser.add_argument('--steps', type=int, default=100, help='1 ms steps per tick')
     args = parser.parse_args(rclpy.utilities.remove_ros_args(sys.argv)[1:])
     rclpy.init(args=sys.argv)
-    # The shutdown skeleton of every node's main (flapper_ros/nodes/sim.py's too), written
-    # out: a test's stand-in node should not depend on the package it tests.
+    # The nodes' own way out (a SIGINT, or the optimizer's test shutting it down).
     node = None
     try:
         node = NoisyTarget(args.noise, args.seed, args.steps)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
+        spin_until_stopped(node)
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down(node)
     return 0
 
 
