@@ -167,12 +167,14 @@ class FlapperStepper:
     - ``_check_end(sums)``: raise :class:`UnphysicalState` if the trial state (and the
       period's integrals ``sums`` so far) is out of the model;
     - ``_commit()``: make the trial state the state;
-    - the accessors below that raise ``NotImplementedError``, and ``reset``,
+    - ``_config``, the accessors below that raise ``NotImplementedError``, and ``reset``,
       ``reconfigure``, ``sample``, ``wrench``.
     """
 
     # Whether the driven end follows commands (:meth:`offer`) rather than a waveform.
     takes_commands = False
+    # The configuration in force, set by the subclass (a chain's model is made from it).
+    _config: FlapperConfig
 
     def _start_counters(self) -> None:
         self.steps = 0
@@ -283,17 +285,17 @@ class FlapperStepper:
     @property
     def config(self) -> FlapperConfig:
         """Return the SI configuration in force."""
-        raise NotImplementedError
+        return self._config
 
     @property
     def b(self) -> float:
         """Return the dimensionless amplitude ``b`` of the driven end."""
-        raise NotImplementedError
+        return self._config.b
 
     @property
     def K(self) -> float:  # noqa: N802 (the paper's name)
         """Return the dimensionless stiffness (a chain's: the filament's, ``config.K``)."""
-        raise NotImplementedError
+        return self._config.K
 
     @property
     def links(self) -> int:
@@ -333,26 +335,9 @@ class RodStepper(FlapperStepper):
     """
     A stepper of the paper's one rigid rod: its readings from ``theta`` and :meth:`sample`.
 
-    A subclass keeps its configuration in ``_config`` and supplies :attr:`theta`,
-    :attr:`hinge_position` and :meth:`sample` (``(theta, theta_dot, hinge_position,
-    hinge_velocity, spring_torque, wrench)``).
+    A subclass supplies :attr:`theta`, :attr:`hinge_position` and :meth:`sample`
+    (``(theta, theta_dot, hinge_position, hinge_velocity, spring_torque, wrench)``).
     """
-
-    _config: FlapperConfig
-
-    # Read from the rod's configuration (ChainStepper's from its chain model: the same
-    # shape, other sources).
-    @property
-    def config(self) -> FlapperConfig:
-        return self._config
-
-    @property
-    def b(self) -> float:
-        return self._config.b
-
-    @property
-    def K(self) -> float:  # noqa: N802 (the paper's name)
-        return self._config.K
 
     @property
     def theta(self) -> float:

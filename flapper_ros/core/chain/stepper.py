@@ -83,11 +83,6 @@ class ChainStepper(FlapperStepper):
         state['_ahead'], state['_forecast'] = False, None
         return state
 
-    # Read-only views of the state: property accessors, the same shape as any class's.
-    @property
-    def config(self) -> FlapperConfig:
-        return self._config
-
     @property
     def model(self) -> ChainModel:
         return self._model
@@ -95,14 +90,6 @@ class ChainStepper(FlapperStepper):
     @property
     def links(self) -> int:
         return self._model.links
-
-    @property
-    def b(self) -> float:
-        return self._model.b
-
-    @property
-    def K(self) -> float:  # noqa: N802 (the paper's name)
-        return self._model.K
 
     def joint_values(self) -> JointValues:
         """Hinge ``i``: joint i's angle, rate and spring torque on link i; then the drive."""
