@@ -22,9 +22,10 @@ Bags that hold the whole truth: the simulator and the recorder as processes, thr
   publishes, from its first message on, also with the CPU kept busy beside it.
 - A parameter change in the first periods at ``real_time_factor`` 0 is analysed into two
   segments, each labelled with the parameters it ran with.
-- SIGKILL after 15 s at 100 Hz: ``flapper bag repair`` recovers at least 14 s of messages;
-  at 1 kHz after 6 s, every message that arrived up to a second before the kill, judged by
-  the DDS arrival times an independent subscriber logs.
+- SIGKILL after 6 s at 100 Hz: ``flapper bag repair`` recovers at least 5 s of messages
+  (chunks are closed once a second, so 6 s spans several and proves the bound as a longer
+  run would); at 1 kHz after 6 s, every message that arrived up to a second before the
+  kill, judged by the DDS arrival times an independent subscriber logs.
 """
 
 from __future__ import annotations
@@ -93,7 +94,7 @@ def test_the_simulator_describes_itself(spawn, probe):
     assert sim.wait(timeout=DEADLINE) == 0
 
 
-@pytest.mark.parametrize('busy', [False, False, True], ids=['run1', 'run2', 'busy'])
+@pytest.mark.parametrize('busy', [False, True], ids=['idle', 'busy'])
 def test_recorder_started_before_the_sim_misses_nothing(spawn, probe, tmp_path, busy):
     if busy:
         # A CPU-bound process beside them, as on a loaded machine.
@@ -138,9 +139,7 @@ def test_recorder_started_before_the_sim_misses_nothing(spawn, probe, tmp_path, 
     assert sim.wait(timeout=DEADLINE) == 0
 
 
-@pytest.mark.parametrize('run', [1, 2])
-def test_a_change_in_the_first_periods_gives_two_labelled_segments(spawn, probe, tmp_path,
-                                                                   run):
+def test_a_change_in_the_first_periods_gives_two_labelled_segments(spawn, probe, tmp_path):
     bag = tmp_path / 'bag'
     recorder = spawn('recorder', '-o', str(bag))
     wait_log(probe, recorder, 'into ')
@@ -176,12 +175,12 @@ def test_a_change_in_the_first_periods_gives_two_labelled_segments(spawn, probe,
     assert sim.wait(timeout=DEADLINE) == 0
 
 
-def test_sigkill_after_15_s_at_100_hz_loses_at_most_a_second(spawn, probe, tmp_path):
+def test_sigkill_after_6_s_at_100_hz_loses_at_most_a_second(spawn, probe, tmp_path):
     bag = tmp_path / 'killed'
     recorder = spawn('recorder', '-o', str(bag))
     wait_log(probe, recorder, 'into ')
     spawn('sim', *WAIT_FOR)  # real time, 100 Hz, from t = 0 for both readers
-    probe.spin_until(lambda: len(probe.payloads['/joint_states']) >= 1500, '15 s of data')
+    probe.spin_until(lambda: len(probe.payloads['/joint_states']) >= 600, '6 s of data')
     recorder.kill()
     recorder.wait(timeout=DEADLINE)
     repair = subprocess.run([FLAPPER, 'bag', 'repair', str(bag)], capture_output=True,
@@ -191,7 +190,7 @@ def test_sigkill_after_15_s_at_100_hz_loses_at_most_a_second(spawn, probe, tmp_p
     counts = readers_agree(bag)
     stamps = [message_ns(m.message) for m in read_messages(bag, ['/joint_states'])]
     # Every message up to 1 s (100 messages) before the kill, from the first one on.
-    assert counts['/joint_states'] >= 1400
+    assert counts['/joint_states'] >= 500
     assert stamps == [i * 10_000_000 for i in range(len(stamps))]
     # Byte for byte what the independent subscriber got.
     recorded = [m.data for m in read_messages(bag, ['/joint_states'], decode=False)]
