@@ -125,25 +125,28 @@ def test_records_every_message_byte_for_byte(spawn, probe, tmp_path):
     stop(publisher)
 
 
-def test_split_zstd_bag_and_sigterm(spawn, probe, tmp_path):
-    bag = tmp_path / 'packed'
-    limit = 100_000
+def record_split(spawn, probe: WireProbe, bag: Path, limit: int, count: int,
+                 sig: int) -> list[Path]:
+    """Record ``count`` ticks of 20 joints, zstd, split at ``limit`` bytes; return the files."""
     recorder = spawn('recorder', '-o', str(bag), '--compression', 'zstd', '-b', str(limit))
-    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '1500',
+    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', str(count),
                                    '--joints', '20')
     wait_recorded(probe, published)
-    assert stop(recorder, signal.SIGTERM) == 0
+    assert stop(recorder, sig) == 0
     check_complete(bag, recorder, probe, published)
+    stop(publisher)
     files = [bag / f.path for f in read_metadata_yaml(bag).files]
-    assert len(files) >= 3
     # Whenever the chunks are written (by size, by chunk_interval, under load or not).
     sizes = [f.stat().st_size for f in files]
-    assert max(sizes) <= limit, sizes
-    for file in files:
+    assert len(files) >= 3 and max(sizes) <= limit, sizes
+    return files
+
+
+def test_split_zstd_bag_and_sigterm(spawn, probe, tmp_path):
+    for file in record_split(spawn, probe, tmp_path / 'packed', 100_000, 1500, signal.SIGTERM):
         with open(file, 'rb') as handle:
             chunks = make_reader(handle).get_summary().chunk_indexes
         assert {c.compression for c in chunks} <= {'zstd'}
-    stop(publisher)
 
 
 def test_a_small_size_limit_splits_into_full_files_and_stops(spawn, probe, tmp_path):
@@ -151,21 +154,11 @@ def test_a_small_size_limit_splits_into_full_files_and_stops(spawn, probe, tmp_p
     # alone outgrew the limit: then every message started a new file (over 500 files in 10
     # minutes, and the recorder, busy, did not stop on SIGINT).
     bag = tmp_path / 'small'
-    limit = 30_000
-    recorder = spawn('recorder', '-o', str(bag), '--compression', 'zstd', '-b', str(limit))
-    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '600',
-                                   '--joints', '20')
-    wait_recorded(probe, published)
-    assert stop(recorder) == 0
-    check_complete(bag, recorder, probe, published)
-    metadata = read_metadata_yaml(bag)
-    sizes = [(bag / f.path).stat().st_size for f in metadata.files]
-    assert len(sizes) >= 3 and max(sizes) <= limit, sizes
+    record_split(spawn, probe, bag, 30_000, 600, signal.SIGINT)
     # A file of these topics takes about 27 kB before its first message (schemas, records
     # twice): a few messages each, but every file holds some, to the end of the recording.
-    counts = [f.message_count for f in metadata.files]
+    counts = [f.message_count for f in read_metadata_yaml(bag).files]
     assert min(counts) >= 1 and len(counts) <= sum(counts) / 2, counts
-    stop(publisher)
 
 
 def test_a_stop_with_a_backlog_records_everything_acknowledged(spawn, probe, tmp_path):
@@ -378,33 +371,32 @@ def test_bad_options_are_one_line_before_anything_is_created(spawn, tmp_path, ar
     assert list(out.iterdir()) == [] and not (tmp_path / 'escape').exists()
 
 
-@pytest.mark.parametrize('signals', [
-    [signal.SIGINT], [signal.SIGINT, signal.SIGINT], [signal.SIGTERM],
-    [signal.SIGTERM, signal.SIGINT, signal.SIGTERM]])
-def test_signals_once_or_more_finalize_the_bag(spawn, probe, tmp_path, signals):
-    bag = tmp_path / 'bag'
-    recorder = spawn('recorder', '-o', str(bag))
-    wait_log(probe, recorder, 'into ')
-    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '300')
-    for number in signals:
-        # Back to back, as a user's repeated Ctrl-C, or a supervisor's SIGTERM after it.
-        recorder.send_signal(number)
-    assert recorder.wait(timeout=DEADLINE) == 0
-    log = recorder.log_path.read_text()
-    assert 'Traceback' not in log and 'wrote ' in log
-    assert readers_agree(bag)['/joint_states'] == published['/joint_states']
-    stop(publisher)
+# How each recorder of test_signals_once_or_more_finalize_the_bag is stopped: back to back, as
+# a user's repeated Ctrl-C, or a supervisor's SIGTERM after it; None: SIGINT every 5 ms until
+# it has exited, as ros2 launch does after a terminal's Ctrl-C reached the whole process group
+# (more SIGINTs while the bag is finalized and while Python exits, where a default handler
+# put back would end the process with -2, "process has died").
+STOPS = {'int': [signal.SIGINT], 'int-int': [signal.SIGINT, signal.SIGINT],
+         'term': [signal.SIGTERM], 'term-int-term': [signal.SIGTERM, signal.SIGINT,
+                                                     signal.SIGTERM],
+         'int-until-exit': None}
 
 
-def test_signals_repeated_until_exit_finalize_the_bag(spawn, probe, tmp_path):
-    # As ros2 launch does after a terminal's Ctrl-C reached the whole process group: more
-    # SIGINTs while the bag is finalized and while Python exits (where a default handler put
-    # back would end the process with -2, "process has died").
-    bag = tmp_path / 'bag'
-    recorder = spawn('recorder', '-o', str(bag))
-    wait_log(probe, recorder, 'into ')
-    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '300')
-    recorder.send_signal(signal.SIGINT)
+def test_signals_once_or_more_finalize_the_bag(spawn, probe, tmp_path):
+    # One publisher for a recorder per way of stopping it (each its own node and bag): the
+    # recorders see the same messages, and each must finalize its bag with all of them.
+    recorders = {}
+    for name in STOPS:
+        recorders[name] = spawn('recorder', '-o', str(tmp_path / name), '--ros-args',
+                                '-r', f'__node:=recorder_{name.replace("-", "_")}')
+    for recorder in recorders.values():
+        wait_log(probe, recorder, 'into ')
+    publisher, published = publish(spawn, probe, '--rate', '1000', '--count', '300',
+                                   subscribers=1 + len(recorders))
+    for name, signals in STOPS.items():
+        for number in signals or [signal.SIGINT]:
+            recorders[name].send_signal(number)
+    recorder = recorders['int-until-exit']
     deadline = time.monotonic() + DEADLINE
     while recorder.poll() is None and time.monotonic() < deadline:
         time.sleep(0.005)
@@ -412,10 +404,11 @@ def test_signals_repeated_until_exit_finalize_the_bag(spawn, probe, tmp_path):
             recorder.send_signal(signal.SIGINT)
         except ProcessLookupError:
             break
-    assert recorder.wait(timeout=DEADLINE) == 0
-    log = recorder.log_path.read_text()
-    assert 'Traceback' not in log and 'wrote ' in log
-    assert readers_agree(bag)['/joint_states'] == published['/joint_states']
+    for name, recorder in recorders.items():
+        assert recorder.wait(timeout=DEADLINE) == 0, name
+        log = recorder.log_path.read_text()
+        assert 'Traceback' not in log and 'wrote ' in log, name
+        assert readers_agree(tmp_path / name)['/joint_states'] == published['/joint_states']
     stop(publisher)
 
 
