@@ -204,22 +204,31 @@ def test_no_period_of_one_value_is_attributed_to_another(spawn, probe):
     assert_each_probe_is_the_cores(log)
 
 
-@pytest.mark.parametrize('parameter, reason', [
-    ('missing', "parameter 'missing' does not exist"),
-    ('length', "parameter 'length' is read-only"),
-    ('label', "parameter 'label' is not a double"),
-    ('count', "parameter 'count' is not a double"),
-])
-def test_it_refuses_a_parameter_it_cannot_tune(spawn, probe, parameter, reason):
+REFUSED = {
+    'missing': "parameter 'missing' does not exist",
+    'length': "parameter 'length' is read-only",
+    'label': "parameter 'label' is not a double",
+    'count': "parameter 'count' is not a double",
+}
+
+
+def test_it_refuses_a_parameter_it_cannot_tune(spawn, probe):
+    # One target for an optimizer per parameter, side by side: each refuses before a probe.
     spawn('python', NOISY, '--noise', '0.0')
-    code, result, log = run_optimizer(spawn, probe, 'target_node:=/noisy_target',
-                                      f'parameter:={parameter}')
-    assert code == 1
-    # The JSON line says why, with no estimate (no probe was made).
-    assert reason in result['error'] and result['value'] is None, result
-    errors = [line for line in log.splitlines() if '[ERROR]' in line]
-    assert len(errors) == 1 and reason in errors[0], log
-    assert 'Traceback' not in log
+    runs = {parameter: spawn('optimizer', '--once', '--ros-args',
+                             '-p', 'target_node:=/noisy_target', '-p', f'parameter:={parameter}')
+            for parameter in REFUSED}
+    for parameter, reason in REFUSED.items():
+        proc = runs[parameter]
+        probe.spin_until(lambda: proc.poll() is not None)
+        assert proc.returncode == 1, parameter
+        log = proc.log_path.read_text()
+        # The JSON line says why, with no estimate (no probe was made).
+        result = json.loads([line for line in log.splitlines() if line.startswith('{')][-1])
+        assert reason in result['error'] and result['value'] is None, result
+        errors = [line for line in log.splitlines() if '[ERROR]' in line]
+        assert len(errors) == 1 and reason in errors[0], log
+        assert 'Traceback' not in log
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
@@ -281,8 +290,11 @@ def test_a_paused_target_ends_the_probe_with_the_reason(spawn, probe):
 
 
 def test_a_target_that_dies_mid_search_ends_it_with_the_reason(spawn, probe):
-    sim = spawn('sim', '--ros-args', '-p', 'real_time_factor:=1.0')
-    proc = spawn('optimizer', '--once', '--ros-args', '-p', 'probe_timeout:=10.0',
+    # Paced, so that the search is still going when it is killed: a probe takes a period or
+    # two (0.5 s each at twice real time); after the kill none comes, and the search ends
+    # once probe_timeout has passed.
+    sim = spawn('sim', '--ros-args', '-p', 'real_time_factor:=2.0')
+    proc = spawn('optimizer', '--once', '--ros-args', '-p', 'probe_timeout:=5.0',
                  '-p', 'settle_periods:=0', '-p', 'average_periods:=1')
     wait_logged(proc, 'probe 1:')
     sim.kill()
@@ -292,7 +304,7 @@ def test_a_target_that_dies_mid_search_ends_it_with_the_reason(spawn, probe):
     assert proc.returncode == 1, log
     result = json.loads([line for line in log.splitlines() if line.startswith('{')][-1])
     # Lost in a probe (no more periods), or in its change (no answer to set_parameters).
-    assert ('not measured within probe_timeout = 10 s' in result['error']
+    assert ('not measured within probe_timeout = 5 s' in result['error']
             or 'no answer from /flapper_sim/set_parameters' in result['error']), result
     assert result['value'] is not None  # the estimate of the probes made
     assert 'Traceback' not in log
