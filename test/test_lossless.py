@@ -45,7 +45,8 @@ DEADLINE = 240.0
 # The recorder's queues, made small (--queue-depth): a run of many more sets than they hold
 # outruns a recorder that is not waited for, at once (the sim's history holds 10000).
 QUEUE = 200
-SETS = 4000
+# Sets of messages a run publishes: more than 10 queues full (checked), with room to spare.
+SETS = 2500
 
 
 class Probe(NodeProbe):
