@@ -57,7 +57,7 @@ _StepResult = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, Stages 
 # One Radau step's, as _StepResult's with its stage rates.
 _RadauStep = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int, Stages]
 # Radau steps already tried from one state, by their arguments (see _radau).
-Tried = dict[tuple[float, float, float, bool, bytes, bytes, bytes],
+Tried = dict[tuple[float, float, float, bool, bytes, bytes, bytes, int],
              tuple[_RadauStep | None, int]]
 
 
@@ -151,8 +151,8 @@ def _turning(model: ChainModel, t: float) -> bool:
 
 
 def _radau(model: ChainModel, t0: float, x0: np.ndarray, h: float, sigma: float,
-           sensitivity: bool, guess: Stages, tried: Tried | None = None
-           ) -> tuple[_RadauStep | None, int]:
+           sensitivity: bool, guess: Stages, tried: Tried | None = None,
+           newton_max: int = ck.NEWTON_MAX) -> tuple[_RadauStep | None, int]:
     """
     One Radau step from Newton's start ``guess``: its result (None if none), iterations.
 
@@ -166,22 +166,24 @@ def _radau(model: ChainModel, t0: float, x0: np.ndarray, h: float, sigma: float,
     """
     key = None
     if tried is not None and not BASELINE:
-        key = (t0, h, sigma, sensitivity, x0.tobytes(), guess[0].tobytes(), guess[1].tobytes())
+        key = (t0, h, sigma, sensitivity, x0.tobytes(), guess[0].tobytes(), guess[1].tobytes(),
+               newton_max)
         known = tried.get(key)
         if known is not None:
             return known
-    found = _radau_step(model, t0, x0, h, sigma, sensitivity, guess)
+    found = _radau_step(model, t0, x0, h, sigma, sensitivity, guess, newton_max)
     if key is not None and tried is not None:
         tried[key] = found
     return found
 
 
 def _radau_step(model: ChainModel, t0: float, x0: np.ndarray, h: float, sigma: float,
-                sensitivity: bool, guess: Stages) -> tuple[_RadauStep | None, int]:
+                sensitivity: bool, guess: Stages, newton_max: int = ck.NEWTON_MAX
+                ) -> tuple[_RadauStep | None, int]:
     kind, mu2, weight, inv_gamma, springs = model.kernel_args
     ok, w1, w2, _, x2, used, links1, links2, sens, _ = ck.chain_radau(
         kind, mu2, weight, inv_gamma, springs, model.b, sigma, t0, h, x0, guess[0], guess[1],
-        sensitivity)
+        sensitivity, newton_max)
     if not ok:
         return None, used
     wrench = h * (A21 * totals(links1) + A22 * totals(links2))
@@ -325,7 +327,11 @@ def snap(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, h: float, si
             ratio = step / (before[0] - span)
             guess = (stages[0] + ratio * (stages[0] - before[1][0]),
                      stages[1] + ratio * (stages[1] - before[1][1]))
-        trial, used = _radau(model, fold, x_f, span - step, sigma, sensitivity, guess, tried)
+        # A trial of more than REGULAR iterations is refused: Newton's method stops after one
+        # more (a trial without a balance took NEWTON_MAX, 40: at N = 20 a tenth of the
+        # orbit search's time), which refuses the same trials.
+        trial, used = _radau(model, fold, x_f, span - step, sigma, sensitivity, guess, tried,
+                             REGULAR + 1)
         spent += used
         if trial is None or used > REGULAR or span - step <= 0.0:
             step *= 0.5

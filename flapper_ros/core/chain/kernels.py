@@ -454,11 +454,14 @@ def _stage_residual(kind: int, mu2: float, weight: float, inv_gamma: float,
 @kernel
 def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs: np.ndarray,
                 b: float, sigma: float, t0: float, h: float, x0: np.ndarray, w1: np.ndarray,
-                w2: np.ndarray, sensitivity: bool
+                w2: np.ndarray, sensitivity: bool, newton_max: int = NEWTON_MAX
                 ) -> tuple[bool, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int,
                            np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """
     One 2-stage Radau IIA step of the chain's DAE ``theta' = rate(t) w``, ``R = 0``.
+
+    At most ``newton_max`` Newton iterations (a caller that takes no step of more can say
+    so: a step that finds no balance costs all of them).
 
     Newton's method on the 2N stage rates.  First simplified: the exact Jacobian of the
     first iterate, refreshed from the third iteration on, as the one-link core.  Where that
@@ -487,7 +490,7 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
     identity = np.eye(n)
     x1, x2, r, rx1, rw1, rx2, rw2, links1, links2 = _stage_residual(
         kind, mu2, weight, inv_gamma, springs, v1, v2, x0, b1, b2, w1, w2, True)
-    for iteration in range(1, NEWTON_MAX + 1):
+    for iteration in range(1, newton_max + 1):
         if fresh:
             m = _stage_jacobian(rx1, rw1, rx2, rw2, b1, b2)
             if not np.all(np.isfinite(m)):
@@ -550,4 +553,4 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
                 sens = identity + A21 * b1 * dw[:n, :] + A22 * b2 * dw[n:, :]
             return True, w1, w2, x1, x2, iteration, links1, links2, sens, r[n:]
     empty = np.zeros((n, 5))
-    return False, w1, w2, x0, x0, NEWTON_MAX, empty, empty, identity, np.zeros(n)
+    return False, w1, w2, x0, x0, newton_max, empty, empty, identity, np.zeros(n)

@@ -45,6 +45,12 @@ import numpy as np
 # about 0.15 tol relative (K = 0.3, N = 8; 0.03 tol at K = 0.1, N = 10), a bias that no
 # refinement of the steps shows.
 SNAP_RTOL = 1e-2
+# The orbit's residual |x0 + x_end| is driven below this times rtol (relative to 1 + |x0|),
+# granular and viscous: a granular chain relaxes within a stroke, and at 1e-2 rtol (1e-3
+# before) its F moved by at most 0.008 rtol (the links figure's 152 granular points at rtol
+# 1e-3), while a snapping chain's later levels take a pass or two less (0.5 s each at N =
+# 20); viscous F moved by up to 0.12 rtol at 1e-2, and its passes are cheap.
+ORBIT_XTOL = (1e-2, 1e-3)
 
 
 def _orbit(model: ChainModel, steps: Sequence[float], x0: np.ndarray, warm: Warm,
@@ -183,6 +189,7 @@ def chain_mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 
         return ChainSteadyState(model.medium, model.b, model.K, n_links, 0.0, 0.0, 0,
                                 (0.0,) * n_links)
     floor = _floor(model)
+    xtol = ORBIT_XTOL[0] if model.strokes else ORBIT_XTOL[1]
     x0 = _first_guess(model)
     previous: float | None = None
     change: float | None = None
@@ -212,7 +219,7 @@ def chain_mean_thrust(model: ChainModel, rtol: float = 1e-6, max_steps: int = 1 
         warm = {k: v for k, v in warm.items() if k == SNAP_HINT}
         try:
             x0, thrust, jacobian = _orbit(model, steps, x0, warm, trace, jacobian,
-                                          1e-3 * rtol, max(SNAP_RTOL * rtol, 1e-12), limit)
+                                          xtol * rtol, max(SNAP_RTOL * rtol, 1e-12), limit)
         except SolverError:
             jacobian = None
             if previous is not None:
