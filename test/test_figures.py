@@ -421,3 +421,23 @@ def test_links_rtol_is_within_its_stated_accuracy():
         exact = fine[r['medium'], r['links'], r['K']]
         assert abs(r['F'] - exact) <= rtol * abs(exact), r
         assert abs(r['F'] - exact) <= 2.0 * r['error'] + 1e-5 * abs(exact), r
+
+
+def test_links_on_a_pool_refine_each_dear_curve_as_its_points_come_in():
+    # On an executor the dear curves (granular, N > 2) and the rest are swept side by side,
+    # each curve's peak refined as soon as its own points are in: the rows are the same, in
+    # the same order, as one sweep after another in this process.
+    from flapper_ros.system.pool import process_pool
+
+    args = ([0.5, 1.0, 2.0], (1, 5))
+    kwargs = {'small_b': None, 'rtol': 1e-3, 'time_limit': None, 'dense': [0.7]}
+    alone = links_data(*args, workers=1, **kwargs)
+    pool = process_pool(2)
+    try:
+        pooled = links_data(*args, executor=pool, **kwargs)
+    finally:
+        pool.shutdown(wait=True)
+    assert len(alone) > 3 * 5  # both media, both N, the peaks' points
+    assert [(r['medium'], r['links'], r['b'], r['K']) for r in pooled] == [
+        (r['medium'], r['links'], r['b'], r['K']) for r in alone]
+    assert [r['F'] for r in pooled] == [r['F'] for r in alone]

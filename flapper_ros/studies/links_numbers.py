@@ -24,13 +24,14 @@ drawn by :func:`flapper_ros.studies.figure_plots.draw_links`.
 
 from __future__ import annotations
 
-from concurrent.futures import Executor
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 import math
-from typing import Any, Sequence
+import threading
+from typing import Any, Callable, Sequence
 
 from flapper_ros.core import asymptotics, chain, filament
 from flapper_ros.studies.figure_data import B_PAPER, curve_optimum, KeyNumbers, log_grid, Table
-from flapper_ros.studies.sweep import grid, sweep
+from flapper_ros.studies.sweep import grid, KEY_COLUMNS, plan, Point, sweep
 import numpy as np
 from scipy.optimize import minimize_scalar
 
@@ -86,8 +87,9 @@ def links_data(k_grid: Sequence[float], links: Sequence[int] = LINKS, b: float =
     sweep's ``status``, ``rtol`` and ``error`` (its estimate); viscous rows at ``small_b``
     too, where the linear theory holds.  ``dense``: more stiffnesses for the curves that
     are cheap to compute (viscous, and granular up to :data:`DENSE_MAX_LINKS` links).
-    Computed by one :func:`~flapper_ros.studies.sweep.sweep`, then the points of
-    :func:`peak_points`.
+    Computed by :func:`~flapper_ros.studies.sweep.sweep`, then the points of
+    :func:`peak_points`; on an ``executor``, each dear curve (granular, more than
+    :data:`DENSE_MAX_LINKS` links) and its peak's points as soon as its own are in.
     """
     cheap = [n for n in links if n <= DENSE_MAX_LINKS]
     both = sorted(set(k_grid) | set(dense))
@@ -101,19 +103,100 @@ def links_data(k_grid: Sequence[float], links: Sequence[int] = LINKS, b: float =
             if cheap and dense:
                 points += grid(medium, b, dense, links=cheap)
     points = list(dict.fromkeys(points))
-    rows = sweep(points, rtol=rtol, executor=executor, workers=workers, progress=progress,
-                 time_limit=time_limit)
-    refined = [point for medium, amplitude, k, n in peak_points(rows)
-               for point in grid(medium, amplitude, [k], links=(n,))]
-    if refined:
-        rows += sweep(refined, rtol=rtol, executor=executor, workers=workers,
-                      progress=progress, time_limit=time_limit)
+
+    def curve_rows(group: list[Point], first: Executor | None = executor,
+                   sent: threading.Event | None = None) -> list[dict[str, Any]]:
+        # A group's points (sent to ``first``), then those that resolve its curves' maxima;
+        # ``sent`` is set once those are sent too (or none are to be).
+        try:
+            found = sweep(group, rtol=rtol, executor=first, workers=workers,
+                          progress=progress, time_limit=time_limit)
+            refined = [point for medium, amplitude, k, n in peak_points(found)
+                       for point in grid(medium, amplitude, [k], links=(n,))]
+            if not refined:
+                return found
+            then = executor if sent is None or executor is None else _Counted(
+                executor, len(plan(list(dict.fromkeys(refined)))), sent)
+            return found + sweep(refined, rtol=rtol, executor=then, workers=workers,
+                                 progress=progress, time_limit=time_limit)
+        finally:
+            if sent is not None:
+                sent.set()
+
+    groups = _groups(points)
+    if executor is None or len(groups) == 1:
+        found = [row for group in groups for row in curve_rows(group)]
+    else:
+        # Each dear curve (the first groups) alone, its maxima refined as soon as its own
+        # points are in; the rest once those are sent. The pool runs its tasks in the order
+        # sent: the dear points first, the cheap ones last, where they fill both workers.
+        # One sweep after another left a worker idle at each end.
+        dear = [threading.Event() for _ in groups[:-1]]
+        # A process pool forks its workers at its first task: here, not in a thread.
+        executor.submit(int).result()
+        threads = ThreadPoolExecutor(len(groups))
+        try:
+            jobs: list[Future] = []
+            for i, group in enumerate(groups):
+                if i == len(groups) - 1:
+                    jobs.append(threads.submit(_when_set, dear, curve_rows, group))
+                    break
+                counted = _Counted(executor, len(plan(list(dict.fromkeys(group)))))
+                jobs.append(threads.submit(curve_rows, group, counted, dear[i]))
+                while not counted.all_sent.wait(0.05) and not jobs[-1].done():
+                    pass
+            found = [row for job in jobs for row in job.result()]
+        finally:
+            # Interrupted: not waiting here, so that the caller can stop the pool, which
+            # ends the threads' sweeps too.
+            threads.shutdown(wait=False, cancel_futures=True)
+    by_key = {tuple(r[c] for c in KEY_COLUMNS): r for r in found}
+    rows = [by_key[p.key(rtol)] for p in points]
+    # In the order of one sweep and its refinement (the tables do not depend on it).
+    rows += [by_key[point.key(rtol)] for medium, amplitude, k, n in peak_points(rows)
+             for point in grid(medium, amplitude, [k], links=(n,))]
     return [{'medium': str(r['medium']), 'links': r['links'], 'b': r['b'], 'K': r['K'],
              'F': r['mean_thrust'],
              'F_rigid': rigid_chain_thrust(r['medium'], r['links'], r['b'], r['K']),
              'F_filament': filament.linear_thrust(r['b'], r['K']) if r['medium'] == 'viscous'
              else math.nan, 'status': r['status'], 'rtol': r['rtol'], 'error': r['error']}
             for r in rows]
+
+
+def _groups(points: list[Point]) -> list[list[Point]]:
+    """Split the points: each dear curve alone (granular, many links), dearest first; the rest."""
+    dear: dict[int, list[Point]] = {}
+    rest = []
+    for p in points:
+        if p.medium == 'granular' and p.links > DENSE_MAX_LINKS:
+            dear.setdefault(p.links, []).append(p)
+        else:
+            rest.append(p)
+    return [dear[n] for n in sorted(dear, reverse=True)] + ([rest] if rest else [])
+
+
+def _when_set(events: list[threading.Event], fn: Callable[..., Any], *args: Any) -> Any:
+    """Return ``fn(*args)`` once every one of ``events`` is set."""
+    for event in events:
+        event.wait()
+    return fn(*args)
+
+
+class _Counted(Executor):
+    """An executor's ``submit``, with an event set once the first ``tasks`` have been sent."""
+
+    def __init__(self, executor: Executor, tasks: int,
+                 all_sent: threading.Event | None = None) -> None:
+        self.executor = executor
+        self.tasks = tasks
+        self.all_sent = threading.Event() if all_sent is None else all_sent
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future:
+        future = self.executor.submit(fn, *args, **kwargs)
+        self.tasks -= 1
+        if self.tasks <= 0:
+            self.all_sent.set()
+        return future
 
 
 def peak_points(rows: list[dict[str, Any]], per_side: int = PEAK_POINTS
