@@ -59,9 +59,10 @@ from flapper_ros.studies.sweep import grid, sweep
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-# main before wave 5 of issue 23 (the figures in 8.4 s idle): the default baseline of (a)
-# and (f); af579dc998598163c4291b8506efc94c3432b07e is main before wave 4 (14.7 s).
-BASELINE = 'bedb9da2c428df3c2da51c97d8f3cfffe6d5570c'
+# main before wave 6 of issue 23 (the figures in 6.3-7.4 s idle, links 23 s): the default
+# baseline of (a) and (f); bedb9da2c428df3c2da51c97d8f3cfffe6d5570c is main before wave 5
+# (8.4 s), af579dc998598163c4291b8506efc94c3432b07e before wave 4 (14.7 s).
+BASELINE = '7756239119c59e3007edc104d8f108f60025cf81'
 COMMAND = 'import sys; from flapper_ros.cli.main import main; sys.exit(main(sys.argv[1:]))'
 RTOL = 1e-4
 B_AXIS = np.geomspace(0.1, 100.0, 100)
@@ -104,31 +105,32 @@ def baseline_tree(folder: Path, commit: str = BASELINE) -> Path | None:
 
 
 def compare(label: str, args: list[str], base: Path | None, goal: float | None,
-            work: Path) -> Path:
-    """Time one ``flapper figures`` command here and at the baseline; print the ratios."""
+            work: Path, repeat: int = 1) -> Path:
+    """Time a ``flapper figures`` command here and at the baseline in turn; print the ratios."""
     out = Path(tempfile.mkdtemp(prefix='bench_figures_', dir=work))
-    wall, cpu = run_figures(HERE.parent, args, out / 'new')
-    line = f'    {label:<13}: {wall:6.1f} s wall, {cpu:6.1f} s CPU'
-    if base is not None:
-        old_wall, old_cpu = run_figures(base, args, out / 'old')
-        line += (f'; baseline {old_wall:6.1f} s wall, {old_cpu:6.1f} s CPU: ratio '
-                 f'{wall / old_wall:.2f} wall, {cpu / old_cpu:.2f} CPU')
-    if goal is not None:
-        line += f'   goal < {goal:g} s: {goal_met(wall < goal)}'
-    print(line)
+    for _ in range(repeat):
+        wall, cpu = run_figures(HERE.parent, args, out / 'new')
+        line = f'    {label:<13}: {wall:6.1f} s wall, {cpu:6.1f} s CPU'
+        if base is not None:
+            old_wall, old_cpu = run_figures(base, args, out / 'old')
+            line += (f'; baseline {old_wall:6.1f} s wall, {old_cpu:6.1f} s CPU: ratio '
+                     f'{wall / old_wall:.2f} wall, {cpu / old_cpu:.2f} CPU')
+        if goal is not None:
+            line += f'   goal < {goal:g} s: {goal_met(wall < goal)}'
+        print(f'{line} (load {os.getloadavg()[0]:.1f})')
     return out / 'new'
 
 
-def bench_figures(base: Path | None, work: Path, commit: str) -> None:
+def bench_figures(base: Path | None, work: Path, commit: str, repeat: int = 1) -> None:
     print(f'(a) flapper figures, against {commit[:7]} in the same run (load average '
           f'{os.getloadavg()[0]:.1f})')
-    compare('full size', [], base, 5.0, work)
-    compare('--quick', ['--quick'], base, None, work)
+    compare('full size', [], base, 5.0, work, repeat)
+    compare('--quick', ['--quick'], base, None, work, repeat)
 
 
-def bench_links(base: Path | None, work: Path, commit: str) -> None:
+def bench_links(base: Path | None, work: Path, commit: str, repeat: int = 1) -> None:
     print(f'(f) flapper figures links, against {commit[:7]} in the same run')
-    out = compare('links', ['links'], base, 15.0, work)
+    out = compare('links', ['links'], base, 15.0, work, repeat)
     keys = {r['name']: r['value'] for r in read_csv(out / 'links_key_numbers.csv')}
     print(f"    {keys['links granular points without a result']:.0f} granular points without "
           'a result')
@@ -208,17 +210,25 @@ def main() -> None:
     parser.add_argument('--baseline', metavar='COMMIT', default=BASELINE,
                         help=f'the baseline commit of (a) and (f) (default {BASELINE[:7]})')
     parser.add_argument('--only-figures', action='store_true', help='only (a), and (f)')
+    parser.add_argument('--only-links', action='store_true', help='only (f)')
+    parser.add_argument('--repeat', type=int, default=1, metavar='N',
+                        help='time (a) and (f) N times, this tree and the baseline in turn')
     args = parser.parse_args()
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as folder:
         base = None if args.no_baseline else baseline_tree(Path(folder) / 'baseline',
                                                            args.baseline)
-        if base is not None:  # its numba cache is cold: compile once, untimed
-            run_figures(base, ['--quick'], Path(folder) / 'warm')
-        bench_figures(base, Path(folder), args.baseline)
-        if args.links:
-            bench_links(base, Path(folder), args.baseline)
-    if args.only_figures:
+        links = args.links or args.only_links
+        for tree in (HERE.parent, base):  # a cold numba cache: compile once, untimed
+            if tree is not None:
+                run_figures(tree, ['--quick'], Path(folder) / 'warm')
+                if links:  # the chains' kernels too
+                    run_figures(tree, ['links', '--quick'], Path(folder) / 'warm')
+        if not args.only_links:
+            bench_figures(base, Path(folder), args.baseline, args.repeat)
+        if links:
+            bench_links(base, Path(folder), args.baseline, args.repeat)
+    if args.only_figures or args.only_links:
         print(f'total {time.perf_counter() - start:.0f} s')
         return
     grid_time = bench_grid()
