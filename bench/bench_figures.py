@@ -42,7 +42,9 @@ Timings are wall-clock on a machine that may be shared: read the ratios, taken m
 from __future__ import annotations
 
 import argparse
+from concurrent.futures import Executor
 import importlib.util
+import json
 import os
 from pathlib import Path
 import resource
@@ -136,6 +138,66 @@ def bench_links(base: Path | None, work: Path, commit: str, repeat: int = 1) -> 
           'a result')
 
 
+class _Timed(Executor):
+    """A pool whose tasks append ``[pid, name, start, end, CPU]`` to a file as they end."""
+
+    def __init__(self, pool: Executor, log: Path) -> None:
+        self.pool, self.log = pool, log
+
+    def submit(self, fn, /, *args, **kwargs):
+        return self.pool.submit(_timed_task, self.log, fn, args)
+
+    def shutdown(self, *args, **kwargs):
+        return self.pool.shutdown(*args, **kwargs)
+
+
+def _task_name(fn, args) -> str:
+    name = getattr(fn, '__name__', str(fn))
+    if name in ('core_task', 'stroke_task'):
+        p = args[0][0]
+        return f'{name} {p.medium.value} N={p.links} K={p.K:.3g} ({len(args[0])} points)'
+    return f'{name} {args[0]}' if name == 'draw' else name
+
+
+def _timed_task(log: Path, fn, args):
+    start, cpu = time.time(), time.process_time()
+    result = fn(*args)
+    with open(log, 'a') as f:
+        f.write(json.dumps([os.getpid(), _task_name(fn, args), start, time.time(),
+                            time.process_time() - cpu]) + '\n')
+    return result
+
+
+def timeline(figures: str, work: Path) -> None:
+    """Run ``flapper figures`` here, in this process; print each task on its worker."""
+    from flapper_ros.studies import figures as driver
+    from flapper_ros.system import pool
+
+    log = work / 'timeline.jsonl'
+    driver.process_pool = lambda n: _Timed(pool.process_pool(n), log)
+    driver.stop_pool = lambda timed: pool.stop_pool(timed.pool)
+    start = time.time()
+    driver.make_figures(work / 'timeline', figures=(figures,), progress=False, echo=False)
+    wall = time.time() - start
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    workers = resource.getrusage(resource.RUSAGE_CHILDREN)
+    rows = sorted((json.loads(line) for line in log.read_text().splitlines()),
+                  key=lambda r: r[2])
+    pids = sorted({r[0] for r in rows})
+    print(f'flapper figures {figures}: {wall:.2f} s wall; CPU: this process '
+          f'{own.ru_utime + own.ru_stime:.2f} s, workers '
+          f'{workers.ru_utime + workers.ru_stime:.2f} s; first task at {rows[0][2] - start:.2f} s'
+          f' (load {os.getloadavg()[0]:.1f})')
+    for i, pid in enumerate(pids):
+        mine = [r for r in rows if r[0] == pid]
+        print(f'  worker {i}: tasks {sum(r[4] for r in mine):.2f} s CPU, last ends at '
+              f'{mine[-1][3] - start:.2f} s')
+    for pid, name, begin, end, cpu in rows:
+        if cpu >= 0.1:
+            print(f'  {pids.index(pid)} {begin - start:7.2f} {end - start:7.2f} s, '
+                  f'{cpu:5.2f} s CPU  {name}')
+
+
 def bench_grid() -> float:
     points = grid('granular', B_AXIS, K_AXIS)
     workers = os.cpu_count() or 1
@@ -211,10 +273,17 @@ def main() -> None:
                         help=f'the baseline commit of (a) and (f) (default {BASELINE[:7]})')
     parser.add_argument('--only-figures', action='store_true', help='only (a), and (f)')
     parser.add_argument('--only-links', action='store_true', help='only (f)')
+    parser.add_argument('--timeline', choices=('paper', 'links'),
+                        help='only: the tasks of flapper figures [links] on their workers, '
+                             'with their CPU times (tasks of 0.1 s or more listed)')
     parser.add_argument('--repeat', type=int, default=1, metavar='N',
                         help='time (a) and (f) N times, this tree and the baseline in turn')
     args = parser.parse_args()
     start = time.perf_counter()
+    if args.timeline:
+        with tempfile.TemporaryDirectory() as folder:
+            timeline(args.timeline, Path(folder))
+        return
     with tempfile.TemporaryDirectory() as folder:
         base = None if args.no_baseline else baseline_tree(Path(folder) / 'baseline',
                                                            args.baseline)
