@@ -43,9 +43,10 @@ from flapper_ros.analysis.periods import analyze
 from flapper_ros.bag.format import read_metadata_yaml
 from flapper_ros.bag.reader import read_messages
 from flapper_ros.core.parameters import PARAMETERS
-from probes import message_ns, NODE, SIM_TOPICS, truth_probe, WAIT_FOR, wait_log
+from probes import message_ns, NODE, SIM_TOPICS, truth_probe, WAIT_FOR, wait_log, WireProbe
 import pytest
 from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 DEADLINE = 120.0
@@ -197,12 +198,39 @@ def test_sigkill_after_6_s_at_100_hz_loses_at_most_a_second(spawn, probe, tmp_pa
     assert recorded == probe.payloads['/joint_states'][:len(recorded)]
 
 
-def test_sigkill_at_1_khz_loses_at_most_a_second(spawn, probe, tmp_path):
+@pytest.fixture
+def joint_probe(rclpy_context):
+    """
+    Yield a truth probe of ``/joint_states`` alone, all the test compares.
+
+    At 1 kHz the truth probe's three streams (``/joint_states``, ``~/thrust``, ``/clock``)
+    were 3000 executor turns a second in this Python process: at a load average of 20 it
+    took the 6000th ``/joint_states`` message when the sim had published 20 000 to 31 000,
+    and the test took 180 to 350 s (issue 25).
+    """
+    made = WireProbe(rclpy_context, {'/joint_states': JointState}, 'joint_probe',
+                     deadline=120.0)
+    yield made
+    made.close()
+
+
+# Under load the 6 s of data can take minutes (below); the rest takes seconds.
+@pytest.mark.timeout(600)
+def test_sigkill_at_1_khz_loses_at_most_a_second(spawn, joint_probe, tmp_path):
+    probe = joint_probe
     bag = tmp_path / 'killed'
     recorder = spawn('recorder', '-o', str(bag))
     wait_log(probe, recorder, 'into ')
     spawn('sim', '--ros-args', '-p', 'publish_rate:=1000.0')
-    probe.spin_until(lambda: len(probe.payloads['/joint_states']) >= 6000, '6 s of data')
+    # Paced, the sim gives up simulated time that a loaded machine leaves it no CPU for: at
+    # a load average of 19 (two busy processes beside it) it published 50 to 60 messages a
+    # wall second, and the 6 s of data took 110 s, past a fixed 120 s budget once (issue 25).
+    # So the wait fails only if the data stop coming.
+    got = probe.payloads['/joint_states']
+    while len(got) < 6000:
+        before = len(got)
+        probe.spin_until(lambda: len(got) > before, f'more than {before} of the 6 s of data',
+                         timeout=60.0)
     killed = time.time_ns()
     recorder.kill()
     recorder.wait(timeout=DEADLINE)
