@@ -38,6 +38,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from executables import executable
 from flapper_ros.bag.format import load_qos_profiles, read_metadata_yaml
 from flapper_ros.bag.reader import read_messages, recorded_parameters
+from flapper_ros.nodes.recorder_options import MIN_BAG_SIZE
 from geometry_msgs.msg import WrenchStamped
 from mcap.reader import make_reader
 from probes import log_match, logged_json, stop, wait_log, wait_recorded, WireProbe
@@ -154,11 +155,12 @@ def test_a_small_size_limit_splits_into_full_files_and_stops(spawn, probe, tmp_p
     # alone outgrew the limit: then every message started a new file (over 500 files in 10
     # minutes, and the recorder, busy, did not stop on SIGINT).
     bag = tmp_path / 'small'
-    record_split(spawn, probe, bag, 30_000, 600, signal.SIGINT)
+    record_split(spawn, probe, bag, MIN_BAG_SIZE, 1500, signal.SIGINT)
     # A file of these topics takes about 27 kB before its first message (schemas, records
-    # twice): a few messages each, but every file holds some, to the end of the recording.
+    # twice); at the least limit every file but the last holds tens of messages (at 30 kB,
+    # allowed before, a few: 518 files of 600 ticks under load, 300 s of splitting).
     counts = [f.message_count for f in read_metadata_yaml(bag).files]
-    assert min(counts) >= 1 and len(counts) <= sum(counts) / 2, counts
+    assert min(counts) >= 1 and min(counts[:-1]) >= 30, counts
 
 
 def test_a_stop_with_a_backlog_records_everything_acknowledged(spawn, probe, tmp_path):
@@ -349,7 +351,9 @@ def test_records_the_simulator(spawn, probe, tmp_path):
     (['--chunk-interval', '-1'], '--chunk-interval must be >= 0 s'),
     (['--chunk-interval', 'inf'], '--chunk-interval must be >= 0 s and finite'),
     (['-b', '-5'], '--max-bag-size must be an integer >= 0 bytes (0: never), got -5'),
-    (['-b', '1000'], '--max-bag-size must be 0 (never) or at least 16384 bytes'),
+    (['-b', '1000'], '--max-bag-size must be 0 (never) or at least 65536 bytes'),
+    # Below a file's fixed part and as many bytes of messages (every file held one message).
+    (['-b', '30000'], "at least 65536 bytes (a file of the simulator's topics takes up to 49 kB"),
     (['--ros-args', '-p', 'max_bag_size:=1'], '--max-bag-size must be 0 (never) or at least'),
     (['-d', 'nan'], '--max-bag-duration must be >= 0 s and finite (0: never), got nan'),
     (['-d', 'inf'], '--max-bag-duration must be >= 0 s and finite (0: never), got inf'),

@@ -56,8 +56,9 @@ COMPRESSIONS = {'': CompressionType.NONE, 'none': CompressionType.NONE,
                 'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4}
 LIBRARY = f'{LIBRARY_IDENTIFIER} (flapper_ros)'
 # The least max_bag_size (but 0): a file's fixed part, header, schemas, channels, metadata
-# records and summary, takes a few kB for the simulator's topics, and each file holds one
-# message at least, so a smaller bound could only be exceeded by every file.
+# records and summary, takes a few kB for one topic, and each file holds one message at
+# least, so a smaller bound could only be exceeded by every file.  For the simulator's topics
+# it is about 36 kB: the recorder asks for more (recorder_options.MIN_BAG_SIZE).
 MIN_BAG_SIZE = 16 * 1024
 # A chunk is written this fraction of chunk_interval early (1/20: 50 ms of 1 s), as the
 # check that finds it due runs only with the next message or timer.
@@ -98,8 +99,9 @@ class BagWriter:
             raise ConfigurationError(f'max_bag_size must be >= 0 bytes, got {max_bag_size}')
         if 0 < max_bag_size < MIN_BAG_SIZE:
             raise ConfigurationError(f'max_bag_size must be 0 (never) or at least '
-                                     f"{MIN_BAG_SIZE} bytes (a file's header, schemas and "
-                                     f'records take a few kB), got {max_bag_size}')
+                                     f"{MIN_BAG_SIZE} bytes (a file's header, schemas, "
+                                     f'channels and records: a few kB for one topic), got '
+                                     f'{max_bag_size}')
         if not max_bag_duration >= 0.0:
             raise ConfigurationError(f'max_bag_duration must be >= 0 s, got {max_bag_duration}')
         if chunk_size <= 0:

@@ -29,7 +29,7 @@ from pathlib import Path
 import sys
 from typing import Any
 
-from flapper_ros.bag.writer import CHUNK_INTERVAL, MIN_BAG_SIZE
+from flapper_ros.bag.writer import CHUNK_INTERVAL
 from flapper_ros.core.errors import ConfigurationError
 from rclpy.node import Node
 from rclpy.validate_full_topic_name import validate_full_topic_name
@@ -54,6 +54,15 @@ DEFAULT_SNAPSHOT_NODE = '/flapper_sim'
 DEFAULT_QUEUE_DEPTH = 10000
 # The deepest queue asked of DDS: 1000 s at 1 kHz (DDS takes a depth as a 32-bit integer).
 MAX_QUEUE_DEPTH = 1_000_000
+# A file of the sim's topics takes 36 to 49 kB before its first message: each schema and
+# channel twice (the data and the summary), the metadata records and the summary (measured
+# beside `flapper sim`: 35 833 bytes for a file of one message on six of its topics, 50 489
+# for one of 8 messages on all eight default topics).  With the writer's least max_bag_size
+# (16 KiB) every file held one message, and the recorder, splitting all the time, lost 198
+# of 602 messages in 10 s at 100 Hz.  At 64 KiB every file holds 130 to 210 of them, none
+# lost (39 files in 10 s).
+MIN_BAG_SIZE = 64 * 1024
+FILE_OVERHEAD = "a file of the simulator's topics takes up to 49 kB before its first message"
 
 # (parameter, default, description); every one can also be given as a command-line option.
 RECORDER_PARAMETERS: tuple[tuple[str, Any, str], ...] = (
@@ -139,8 +148,7 @@ def check_bytes(value: Any) -> int:
                           f'{value!r}')
     if 0 < value < MIN_BAG_SIZE:
         raise OptionError(f'--max-bag-size must be 0 (never) or at least {MIN_BAG_SIZE} '
-                          f"bytes (a file's header, schemas and records take a few kB), got "
-                          f'{value}')
+                          f'bytes ({FILE_OVERHEAD}), got {value}')
     return value
 
 
@@ -191,7 +199,8 @@ def parse_args(argv: list[str], prog: str = 'recorder') -> argparse.Namespace:
     parser.add_argument('--compression', choices=['none', 'zstd'],
                         help='MCAP chunk compression (default: none)')
     parser.add_argument('-b', '--max-bag-size', type=int, metavar='BYTES',
-                        help='split before a file exceeds this size (default: 0, never)')
+                        help='split before a file exceeds this size (default: 0, never); '
+                             f'at least {MIN_BAG_SIZE}: {FILE_OVERHEAD}')
     parser.add_argument('-d', '--max-bag-duration', type=float, metavar='SECONDS',
                         help='split after this long per file (default: 0, never)')
     parser.add_argument('--snapshot-node', metavar='NODE',
