@@ -404,3 +404,29 @@ def test_the_seeded_fuzz_run_finds_nothing(tmp_path):
     assert result['cases'] == 25
     kinds = {name.split(':')[0] for name in result['outcomes']}
     assert kinds == {'flip', 'summary_flip', 'truncate', 'length', 'metadata'}
+
+
+# The Header record after the magic: opcode, length (8 bytes), then the profile's length (4)
+# and 'ros2', the library's length (4) and the library.
+HEADER_LENGTHS = {'profile': 17, 'library': 25}
+
+
+# Flips that make a length longer (4 -> 5 or 20, 31 -> 63, 2**24 + 31 or 2**31 + 31); one
+# that makes it shorter leaves a header every reader reads.
+@pytest.mark.parametrize('string, bit', [('profile', 0), ('profile', 4), ('library', 5),
+                                         ('library', 24), ('library', 31)])
+def test_a_flipped_bit_in_a_header_strings_length_is_repaired(bag, base, string, bit):
+    # Found by bench/fuzz_bags.py (seed 2506, a flip at byte 28): the scan read the header
+    # by its record's length, mcap's reader by the string's, on into the chunks; the repair
+    # said it had finished the file, and bag info still failed (UnicodeDecodeError).
+    file = file_of(bag)
+    data = bytearray(file.read_bytes())
+    offset = HEADER_LENGTHS[string] + bit // 8
+    data[offset] ^= 1 << bit % 8
+    file.write_bytes(bytes(data))
+    status, _, err = flapper('bag', 'info', bag)
+    assert status == 1 and 'is damaged' in one_error(err, 'flapper bag info')
+    the_readers_agree_after_repair(bag, base)
+    with open(file, 'rb') as handle:
+        assert make_reader(handle).get_header().profile == 'ros2'
+    assert file.with_name(file.name + '.orig').read_bytes() == bytes(data)

@@ -49,8 +49,9 @@ from flapper_ros.bag.summary import (McapScan, metadata_from_scans, previous_met
                                      read_summary)
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, McapRecord, Message,
-                          MessageIndex, Metadata, MetadataIndex, Schema, SummaryOffset)
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, McapRecord,
+                          Message, MessageIndex, Metadata, MetadataIndex, Schema,
+                          SummaryOffset)
 from mcap.writer import MCAP0_MAGIC, Writer
 
 
@@ -202,6 +203,7 @@ def repair_file(path: Path, extra_metadata: Sequence[Metadata] = (),
                 return scan_file(path)
         with open(path, 'r+b', buffering=0) as handle:
             records = scan_records(path, handle, known)
+            _rewrite_header(path, handle, records)
             unwritten = list(unwritten)
             while True:
                 try:
@@ -222,6 +224,45 @@ def repair_file(path: Path, extra_metadata: Sequence[Metadata] = (),
     except OSError as err:
         raise BagError(f'cannot repair {path}: {err.strerror or err}') from err
     return scan_file(path)
+
+
+def _header_fills(body: bytes) -> bool:
+    """Return whether a Header record's body is its two strings exactly, valid UTF-8."""
+    at = 0
+    for _ in range(2):
+        if at + 4 > len(body):
+            return False
+        size, = struct.unpack_from('<I', body, at)
+        try:
+            body[at + 4:at + 4 + size].decode('utf-8')
+        except UnicodeDecodeError:
+            return False
+        at += 4 + size
+    return at == len(body)
+
+
+def _rewrite_header(path: Path, handle: IO[bytes], records: DataSection) -> None:
+    """
+    Write the Header record anew, in its place and length, if its strings do not fill it.
+
+    A flipped bit in a string's length: the scan reads the record by its own length, but a
+    reader that follows the string's (``bag info``, rosbag2) reads on into the chunks, and
+    the file stayed unreadable after a repair that said it had finished it.
+    """
+    start = len(MCAP0_MAGIC)
+    handle.seek(start + 9)
+    body = handle.read(records.header_end - start - 9)
+    if _header_fills(body):
+        return
+    room = len(body) - 8 - len(PROFILE)
+    if room < 0:
+        raise BagError(f'{path}: its MCAP header is damaged; it cannot be repaired')
+    # The library as the scan read it, in ASCII, cut or padded to the record's length.
+    library = records.header.library.encode('ascii', 'replace')[:room].ljust(room)
+    handle.seek(start + 9)
+    handle.write(struct.pack('<I', len(PROFILE)) + PROFILE.encode() +
+                 struct.pack('<I', room) + library)
+    records.header = Header(profile=PROFILE, library=library.decode('ascii'))
 
 
 def _append_unwritten(handle: IO[bytes], records: DataSection,
