@@ -26,12 +26,11 @@ import argparse
 import math
 import sys
 
-from flapper_ros.core.stepper import SolverError
+from flapper_ros.core import jit
+from flapper_ros.core.errors import SolverError
 from flapper_ros.nodes.dds_profile import use_writer_profile
 from flapper_ros.nodes.ros_args import one_line, own_args_or_exit, REFUSED
 from flapper_ros.nodes.signals import ignore_stop_signals, shut_down, spin_until_stopped
-from flapper_ros.nodes.sim_node import NODE_NAME, SimNode
-from flapper_ros.nodes.sim_orbits import ORBIT_TIME_LIMIT
 from flapper_ros.nodes.start_hold import (parse_wait_for, StartHoldError, StartTimeout,
                                           WAIT_TIMEOUT)
 import rclpy
@@ -63,6 +62,12 @@ def _seconds(text: str) -> float:
 
 
 def _run(argv: list[str] | None) -> int:
+    # The kernels start interpreted and compiled ones take their place once numba has them
+    # (flapper_ros.nodes.sim_kernels): so the core is imported here, after deferring them.
+    jit.defer()
+    from flapper_ros.nodes.sim_node import NODE_NAME, SimNode
+    from flapper_ros.nodes.sim_orbits import ORBIT_TIME_LIMIT
+
     prog = 'sim' if argv is None else 'flapper sim'
     argv = sys.argv if argv is None else [prog, *argv]
     parser = argparse.ArgumentParser(

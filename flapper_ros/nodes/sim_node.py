@@ -165,6 +165,7 @@ from flapper_ros.nodes.rclpy_internals import (coerce_integer_overrides, declare
                                                InOrderParameterService)
 from flapper_ros.nodes.run_identity import declare_run_identity
 from flapper_ros.nodes.sim_control import serve_simulation_interfaces
+from flapper_ros.nodes.sim_kernels import SimKernels
 from flapper_ros.nodes.sim_messages import SimMessages
 from flapper_ros.nodes.sim_orbits import ORBIT_TIME_LIMIT, Orbits
 from flapper_ros.nodes.sim_pacing import Pacer, PacingThread
@@ -292,6 +293,8 @@ class SimNode(SimServices):
         # the first turn of the executor that spins the node; everything they share with
         # the executor's callbacks is under this lock.
         self._lock = threading.RLock()
+        # Deferred kernels (flapper sim): the compiled ones take their place when ready.
+        self._kernels = SimKernels(self._lock, self.get_logger().info)
         self._crash = None
         self._alarm = PacingThread(self._tick, self._lock, self._crashed)
         self._drive_commands = DriveCommands(self, self._offer_drive, self._lock)
@@ -308,6 +311,7 @@ class SimNode(SimServices):
         self._log_config()
         # The simulation_interfaces standard, on ~/pause, ~/step and ~/reset (sim_control.py).
         self._simulation = serve_simulation_interfaces(self)
+        self._kernels.start()
 
     def _own_publishers(self) -> dict[str, Publisher]:
         """Return the node's publishers by topic, for the start hold."""
@@ -322,7 +326,8 @@ class SimNode(SimServices):
         self._resume_timer()
 
     def destroy_node(self) -> None:
-        """Call off the orbits being found, stop the pacing thread, then destroy the node."""
+        """Call off the orbits being found, stop the pacing and kernel threads, then destroy."""
         self._background.stop()
         self._alarm.stop()
+        self._kernels.stop()
         super().destroy_node()

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from typing import Callable
 
+from flapper_ros.core import jit
 from flapper_ros.core.chain import ChainModel, kept_orbit, start_orbit
 from flapper_ros.core.deadline import Deadline
 from flapper_ros.core.errors import SolverError, TimeLimitError
@@ -68,6 +69,7 @@ class Orbits:
         """
         self._log(f'searching for {self._name(model)} to start on (at most '
                   f'{self.time_limit:g} s)')
+        jit.compile_now()  # a chain interpreted is tens of times slower (sim_kernels.py)
         try:
             start_orbit(model, deadline=deadline)
         except TimeLimitError:

@@ -29,8 +29,8 @@ from __future__ import annotations
 import copy
 from typing import Any
 
+from flapper_ros.core import jit
 from flapper_ros.core.chain import kernels as chain_kernels
-from flapper_ros.core.jit import compiled
 from flapper_ros.core.parameter_batch import BatchVerdict, judge_batch
 from flapper_ros.core.parameters import BY_NAME, checked, Parameter as Row, PARAMETERS
 from flapper_ros.core.sim_readings import takes_commands, warm_up
@@ -189,7 +189,9 @@ class SimParameters(SimStepping):
 
     def _new_stepper(self, settings: SimSettings) -> AnyStepper:
         """Return ``settings.stepper()``, first saying so if a chain's kernels must load."""
-        if settings.links > 1 and not compiled(chain_kernels.chain_radau):
+        if settings.links > 1:
+            jit.compile_now()  # a chain interpreted is tens of times slower (sim_kernels.py)
+        if settings.links > 1 and not jit.compiled(chain_kernels.chain_radau):
             # A minute or more with no sign of life otherwise (numba's cache is cold).
             self.get_logger().info(
                 'loading the chain kernels: the first chain after an install compiles them '

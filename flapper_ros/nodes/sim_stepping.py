@@ -45,6 +45,7 @@ from flapper_ros.nodes.drive_commands import drive_diagnostics, DriveCommands
 from flapper_ros.nodes.flow_control import RecorderGate, WAIT_POLL
 from flapper_ros.nodes.rclpy_internals import raw_publisher
 from flapper_ros.nodes.run_identity import RunIdentity
+from flapper_ros.nodes.sim_kernels import SimKernels
 from flapper_ros.nodes.sim_messages import (diagnostics, NS_PER_S, parameter_set, SimMessages,
                                             stamp)
 from flapper_ros.nodes.sim_orbits import Orbits
@@ -153,6 +154,7 @@ class SimStepping(Node):
     _last_marker: float
     _crash: BaseException | None
     _alarm: PacingThread
+    _kernels: SimKernels
     _drive_commands: DriveCommands
     _hold: StartHold
     _starter: Timer
@@ -497,6 +499,7 @@ class SimStepping(Node):
             'solver iterations': stepper.solver_iterations,
             'solver failures': stepper.failures,
             'longest tick CPU [ms]': 1e3 * self._tick_cpu,
+            'kernels': self._kernels.state,
             **drive_diagnostics(stepper, settings.drive_source, self._drive_commands.malformed),
         }
         self._diag_pub.publish(diagnostics(stamp(self._clock_ns), settings.frame_id,
