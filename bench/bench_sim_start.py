@@ -17,7 +17,8 @@ The first message of a fresh ``flapper sim``, cold and warm numba cache, against
 
 Run ``.venv/bin/python bench/bench_sim_start.py [--repeat 3] [--baseline COMMIT]`` (issue
 23: the first message within 5 s on a cold cache, idle machine).  The baseline commit's
-package is extracted by ``git archive`` and run from there (``PYTHONPATH``), beside this
+package is extracted by ``git archive`` and run from there (``PYTHONPATH`` and the working
+directory, which ``python -c`` puts first on its path), beside this
 tree's, in the same run, alternately.  Each start: a subscriber to ``/joint_states``
 (reliable) is made first, then ``flapper sim`` with the defaults is spawned; the time to the
 first message is taken, with the CPU time the sim process had used by then (``/proc``; a
@@ -39,6 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import uuid
 
 from flapper_ros.nodes.domains import claim_domain
 import rclpy
@@ -67,23 +69,26 @@ def cpu_of(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICKS
 
 
-def first_message(node, got: list, tree: str, cache: str, env: dict) -> tuple[float, float]:
+def first_message(node, got: dict, tree: str, cache: str, env: dict) -> tuple[float, float]:
     """Spawn ``flapper sim`` of ``tree`` with ``cache``; return (wall, CPU) to its first message."""
+    # Its own frame: a message of an earlier run, or of another sim in this domain, is not it.
+    frame = f'bench_{uuid.uuid4().hex[:12]}'
     got.clear()
     env = dict(env, PYTHONPATH=tree, NUMBA_CACHE_DIR=cache)
     start = time.monotonic()
-    proc = subprocess.Popen([sys.executable, '-c', SIM, 'sim'], env=env,
+    proc = subprocess.Popen([sys.executable, '-c', SIM, 'sim', '--ros-args', '-p',
+                             f'frame_id:={frame}'], env=env, cwd=tree,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        while not got and time.monotonic() - start < 300.0:
+        while frame not in got and time.monotonic() - start < 300.0:
             rclpy.spin_once(node, timeout_sec=0.01)
         cpu = cpu_of(proc.pid)
     finally:
         proc.terminate()
         proc.wait()
-    if not got:
+    if frame not in got:
         raise RuntimeError(f'no message from the sim of {tree} in 300 s')
-    return got[0] - start, cpu
+    return got[frame] - start, cpu
 
 
 def thrust_point(tree: str, cache: str) -> tuple[float, float]:
@@ -92,7 +97,7 @@ def thrust_point(tree: str, cache: str) -> tuple[float, float]:
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run([sys.executable, '-c', SIM, 'thrust', '-b', '1', '-K', '1.3', '--rtol',
-                    '1e-4'], env=env, check=True, stdout=subprocess.DEVNULL)
+                    '1e-4'], env=env, cwd=tree, check=True, stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
@@ -120,12 +125,15 @@ def main() -> int:
     warm = {}
     for name, tree in trees.items():
         warm[name] = str(work / f'warm-{len(warm)}')
-        subprocess.run([sys.executable, '-c', WARM], check=True,
+        subprocess.run([sys.executable, '-c', WARM], check=True, cwd=tree,
                        env=dict(os.environ, PYTHONPATH=tree, NUMBA_CACHE_DIR=warm[name]))
     rclpy.init()
     node = rclpy.create_node('bench_sim_start')
-    got: list[float] = []
-    node.create_subscription(JointState, '/joint_states', lambda m: got.append(time.monotonic()),
+    got: dict[str, float] = {}  # frame_id -> when its first message came
+
+    def take(message: JointState) -> None:
+        got.setdefault(message.header.frame_id, time.monotonic())
+    node.create_subscription(JointState, '/joint_states', take,
                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
     print(f'load before: {os.getloadavg()[0]:.1f} {os.getloadavg()[1]:.1f} '
           f'{os.getloadavg()[2]:.1f} (1, 5, 15 min)')
