@@ -32,7 +32,7 @@ from flapper_ros.core import jit, stepper as stepper_module
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.sim_readings import joint_values
 from flapper_ros.core.stepper import Stepper
-from probes import diagnostics_values, FAST, nanoseconds, wait_log
+from probes import diagnostics_values, FAST, log_match, nanoseconds, wait_log
 import pytest
 
 CORE = Path(stepper_module.__file__).resolve().parent
@@ -67,7 +67,9 @@ def test_a_cold_cache_steps_interpreted_then_compiled_to_the_same_bits(
     proc = spawn('sim', '--ros-args', *FAST, env=env)
     wait_log(probe, proc, 'compiling them in a child process')
     first = diagnostics_values(probe)  # a wall second in: the child takes seconds
-    wait_log(probe, proc, 'steps on the compiled kernels from now on')
+    # The child compiles the stepper's kernels: seconds of CPU, ten times that under load.
+    probe.spin_until(lambda: log_match(proc, 'steps on the compiled kernels from now on'),
+                     'the compiled kernels', timeout=600.0)
     after = len(probe.received['/diagnostics'])
 
     def compiled_for_a_while():
