@@ -70,7 +70,7 @@ def cpu_of(pid: int) -> float:
 
 
 def first_message(node, got: dict, tree: str, cache: str, env: dict) -> tuple[float, float]:
-    """Spawn ``flapper sim`` of ``tree`` with ``cache``; return (wall, CPU) to its first message."""
+    """Spawn ``flapper sim`` of ``tree`` on ``cache``; return (wall, CPU) to its first message."""
     # Its own frame: a message of an earlier run, or of another sim in this domain, is not it.
     frame = f'bench_{uuid.uuid4().hex[:12]}'
     got.clear()
