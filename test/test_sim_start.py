@@ -32,7 +32,7 @@ from flapper_ros.core import jit, stepper as stepper_module
 from flapper_ros.core.parameters import FlapperConfig
 from flapper_ros.core.sim_readings import joint_values
 from flapper_ros.core.stepper import Stepper
-from probes import diagnostics_values, FAST, log_match, nanoseconds, wait_log
+from probes import diagnostics_values, FAST, log_match, nanoseconds
 import pytest
 
 CORE = Path(stepper_module.__file__).resolve().parent
@@ -59,17 +59,30 @@ def _cache_without_the_stepper(tmp_path: Path) -> Path:
     return cache
 
 
+def _statuses(probe) -> list[tuple[str, str]]:
+    """Return the (clock, kernels) of every diagnostics status of the simulation received."""
+    found = []
+    for array in probe.received['/diagnostics']:
+        for status in array.status:
+            if status.name == 'flapper_sim: simulation':
+                values = {kv.key: kv.value for kv in status.values}
+                found.append((values['clock [s]'], values['kernels']))
+    return found
+
+
 @pytest.mark.skipif(not jit.ENABLED, reason='numba not installed or disabled')
 def test_a_cold_cache_steps_interpreted_then_compiled_to_the_same_bits(
         spawn, probe, ros_env, tmp_path):
     cache = _cache_without_the_stepper(tmp_path)
     env = dict(ros_env, NUMBA_CACHE_DIR=str(cache))
     proc = spawn('sim', '--ros-args', *FAST, env=env)
-    wait_log(probe, proc, 'compiling them in a child process')
-    first = diagnostics_values(probe)  # a wall second in: the child takes seconds
-    # The child compiles the stepper's kernels: seconds of CPU, ten times that under load.
-    probe.spin_until(lambda: log_match(proc, 'steps on the compiled kernels from now on'),
-                     'the compiled kernels', timeout=600.0)
+    # Importing numba, loading the cache, then the child compiling the stepper's kernels:
+    # seconds of CPU time, ten times that in wall time on a loaded machine.
+    for line in ('compiling them in a child process',
+                 'steps on the compiled kernels from now on'):
+        probe.spin_until(lambda: log_match(proc, line) or proc.poll() is not None, line,
+                         timeout=600.0)
+        assert proc.poll() is None, proc.log_path.read_text()
     after = len(probe.received['/diagnostics'])
 
     def compiled_for_a_while():
@@ -85,8 +98,9 @@ def test_a_cold_cache_steps_interpreted_then_compiled_to_the_same_bits(
     # Every state received, interpreted and compiled, is the core's at its step, to the bit.
     states = sorted(probe.received['/joint_states'], key=lambda m: nanoseconds(m.header.stamp))
     stamps = [nanoseconds(m.header.stamp) for m in states]
-    assert first['kernels'].startswith('interpreted'), first
-    assert 0 < stamps[0] <= 1e9 * float(first['clock [s]']) < stamps[-1], (first, stamps[0])
+    interpreted = [1e9 * float(clock) for clock, kernels in _statuses(probe)
+                   if kernels.startswith('interpreted')]
+    assert interpreted and any(0 < s <= max(interpreted) for s in stamps), interpreted
     reference, index = Stepper(FlapperConfig()), 0
     for message, stamp in zip(states, stamps):
         steps = stamp // 1_000_000

@@ -189,7 +189,13 @@ def _cached_signatures(dispatcher: Any) -> list[Any]:
 
 
 def compile_now() -> None:
-    """Put compiling dispatchers in place of the deferred kernels now (as if not deferred)."""
+    """
+    Put the deferred kernels' dispatchers in place now (as if not deferred).
+
+    What numba's cache holds is loaded first, here: else a kernel another thread calls next
+    (the sim's one-link stepper, at its next tick) would load it in that call.  The rest
+    compile on first call.
+    """
     with _lock:
         if deferred():
-            prepare(load=False).install()
+            prepare().install()
