@@ -91,9 +91,11 @@ Publications (every stamp is simulated time, the time on ``/clock``):
   chain's joints) and an arrow for the medium's force, at most 30 per wall second (they
   are for the eye, not for the record).
 - ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``), once per wall second: achieved
-  publishing rate and real-time factor, lag, solver counters, ``links``, the profile, ``b``
-  and ``K`` (a chain's: the filament's, ``config.K``), the run's id and start; stamped with
-  simulated time, in ``frame_id``.
+  publishing rate and real-time factor, lag, solver counters, ``kernels`` (``compiled``, or
+  ``interpreted`` while the compiled ones load or compile:
+  :mod:`~flapper_ros.nodes.sim_kernels`), ``links``, the profile, ``b`` and ``K`` (a
+  chain's: the filament's, ``config.K``), the run's id and start; stamped with simulated
+  time, in ``frame_id``.
 - ``~/parameters`` (``rcl_interfaces/ParameterEvent``, latched: transient local, depth 1):
   every parameter in ``new_parameters``, stamped with the simulated time from which that set
   applies; at start, after every accepted change and after ``~/reset``.  A recording that
