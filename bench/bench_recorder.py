@@ -132,6 +132,7 @@ BLAST = textwrap.dedent("""
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.qos import QoSProfile
     from flapper_ros.core.stepping import Wrench
+    from flapper_ros.nodes.dds_profile import use_writer_profile
     from flapper_ros.nodes.flow_control import PROGRESS_TOPIC, RecorderGate
     from flapper_ros.nodes.rclpy_internals import raw_publisher
     from flapper_ros.nodes.sim_messages import SimMessages
@@ -149,8 +150,12 @@ BLAST = textwrap.dedent("""
             '/flapper_sim/mean_thrust': (WrenchStamped, lambda k: messages.wrench(
                 k * 1000000, Wrench(-1e-3 * k, 0.5, 0.25))),
             '/clock': (Clock, lambda k: messages.clock(k * 1000000))}
+    # The sim's own writer profile (nodes/sim.py): these publishers stand in for it.
+    profile = use_writer_profile()
     rclpy.init()
     node = rclpy.create_node(name)
+    if profile is not None:
+        profile.unlink(missing_ok=True)
     gate = RecorderGate(node, lambda: None)
     executor = SingleThreadedExecutor()
     executor.add_node(node)

@@ -33,6 +33,7 @@ import textwrap
 import time
 
 from flapper_ros.nodes import dds_profile
+import pytest
 from rclpy.duration import Duration
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
@@ -161,3 +162,33 @@ def test_a_users_profile_or_another_middleware_is_left_alone(monkeypatch, tmp_pa
         assert '<nackSupressionDuration>' in path.read_text()
     finally:
         path.unlink()
+
+
+SEGMENT = textwrap.dedent("""
+    import sys
+    from flapper_ros.nodes import dds_profile
+    profile = getattr(dds_profile, sys.argv[1])(*map(int, sys.argv[2:]))
+    import rclpy
+    rclpy.init()
+    node = rclpy.create_node('profile_segment')
+    profile.unlink()
+    # The shared-memory segments this process made (Fast DDS names them fastrtps_<id>).
+    sizes = set()
+    for line in open('/proc/self/maps'):
+        start_end, *_, path = line.split()
+        if path.startswith('/dev/shm/fastrtps_') and 'port' not in path:
+            start, end = (int(x, 16) for x in start_end.split('-'))
+            sizes.add(end - start)
+    print(max(sizes), flush=True)
+    """)
+
+
+@pytest.mark.parametrize('call', [('use_reader_profile', '10000'), ('use_writer_profile',)])
+def test_the_participant_gets_a_shared_memory_segment_for_bursts(call, ros_env):
+    # Fast DDS's default segment (512 kB, 512 messages) drops the messages of a burst beyond
+    # it, and the reliable protocol's resends made the recorder's throughput collapse.
+    env = {k: v for k, v in ros_env.items() if k not in dds_profile.PROFILE_VARIABLES}
+    done = subprocess.run([sys.executable, '-c', SEGMENT, *call], env=env, text=True,
+                          capture_output=True, timeout=DEADLINE)
+    assert done.returncode == 0, done.stderr
+    assert int(done.stdout.split()[-1]) >= dds_profile.SHM_SEGMENT

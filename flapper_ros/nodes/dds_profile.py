@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-Fast DDS profiles of our own: the recorder's readers keep their depth; the sim's writers.
+Fast DDS profiles of our own: the recorder's readers keep their depth, the sim's writers, bursts.
 
 rmw_fastrtps sets a reader's history depth from the ROS QoS but leaves Fast DDS's resource
 limits at their defaults, and those keep at most 5000 messages per reader
@@ -38,6 +38,24 @@ simulated second, 1.3 ms with a suppression of 10 ms).  The suppression only mak
 writer ignore a reader's request to resend a message within 10 ms of sending it, while
 that message is still on its way.  A writer's history needs no profile: it holds its
 depth (test_dds_profile).
+
+Both profiles also give the participant a shared-memory transport of its own
+(:data:`TRANSPORTS`), for the bursts flow control lets through (up to a window, half a
+queue, per topic).  Fast DDS's shared-memory transport drops a message, as a lossy network
+would, when the reader's port already holds ``port_queue_capacity`` descriptors not yet
+processed ("Port ... full. Buffer dropped", ``SharedMemTransport::push_discard``), and when
+the writer's segment has no free buffer (``Segment::recover_buffers`` then invalidates the
+oldest one still queued); each participant's segment holds at most that capacity's number
+of buffers, and the default capacity is 512 messages in a 512 kB segment.  The reliable
+protocol then repairs every drop by a NACK and a resend, so nothing is lost, but the
+repairs cost both sides more than the messages did and hold delivery up: measured here, a
+writer sending 10 bursts of 5000 as fast as it could reached the reader at 1 400-7 000
+msgs/s, 0.7-1.5 s late (median), with the reader's CPU at 17-28k messages a second; with a
+port and segment for 16 384 messages, 19 000-42 000 msgs/s, 5-11 ms late, 110k messages a
+CPU second.  That was the recorder's throughput collapsing whenever its publishers could
+send faster than it took (``bench_recorder.py --blast``).  The UDPv4 transport beside it is
+Fast DDS's default (the built-in transports are both of them; naming one's own replaces
+both).
 """
 
 from __future__ import annotations
@@ -48,14 +66,46 @@ import tempfile
 
 PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 
-# A Fast DDS profiles document holding one default profile (a data_reader or data_writer).
+# A Fast DDS profiles document holding the participant's transports and one default endpoint
+# profile (a data_reader or data_writer).
 PROFILES = """<?xml version="1.0" encoding="UTF-8"?>
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
+{transports}
 {body}
   </profiles>
 </dds>
 """
+
+# Messages the shared-memory transport can hold in flight, per reader's port and per
+# writer's segment: more than every window of flow control on a port at once (four topics
+# at 5000 is 20 000, but the reader's DDS thread empties the port as they come).
+SHM_MESSAGES = 16384
+# The writer's segment then holds that many of the simulator's messages (about 250 bytes
+# each with their RTPS headers) [bytes].
+SHM_SEGMENT = 4 * 1024 * 1024
+# The default participant: UDPv4 as Fast DDS's built-in, shared memory with room for bursts.
+TRANSPORTS = """    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>flapper_shm</transport_id>
+        <type>SHM</type>
+        <segment_size>{segment}</segment_size>
+        <port_queue_capacity>{messages}</port_queue_capacity>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>flapper_udp</transport_id>
+        <type>UDPv4</type>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="flapper_participant" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>flapper_shm</transport_id>
+          <transport_id>flapper_udp</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>"""
 
 READER = """    <data_reader profile_name="flapper_recorder_reader" is_default_profile="true">
       <topic>
@@ -81,12 +131,17 @@ NACK_SUPPRESSION_NS = 10_000_000
 
 def reader_profile(samples: int) -> str:
     """Return a Fast DDS XML profile whose default reader keeps up to ``samples`` messages."""
-    return PROFILES.format(body=READER.format(samples=int(samples)))
+    return PROFILES.format(transports=_transports(), body=READER.format(samples=int(samples)))
 
 
 def writer_profile() -> str:
     """Return the Fast DDS XML profile of the simulator's writers."""
-    return PROFILES.format(body=WRITER.format(suppression_ns=NACK_SUPPRESSION_NS))
+    return PROFILES.format(transports=_transports(),
+                           body=WRITER.format(suppression_ns=NACK_SUPPRESSION_NS))
+
+
+def _transports() -> str:
+    return TRANSPORTS.format(segment=SHM_SEGMENT, messages=SHM_MESSAGES)
 
 
 def use_reader_profile(samples: int) -> Path | None:
