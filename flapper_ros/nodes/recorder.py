@@ -111,6 +111,9 @@ GATHER_TIME = 0.005
 # a fifth of its CPU.  A simulator waits only once a whole window (half a queue) is
 # unreported, so a report every quarter queue never holds it back.
 PROGRESS_PERIOD = 0.1
+# Longest the executor waits for a round while messages come [s]: the discovery timer's
+# period is 0.1 s, the chunk timer's a quarter of --chunk-interval.
+EXECUTOR_PERIOD = 0.05
 # After a stop request, what was queued before it is taken for at most this long (a full
 # queue on every topic takes a few seconds).
 DRAIN_TIMEOUT = 30.0
@@ -227,8 +230,17 @@ class Recorder(Node):
         """
         self._stop_time = stop_time
         stop_ns = stop_time()
+        spun_at = time.monotonic()
         while stop_ns is None and self.failed is None and rclpy.ok(context=self.context):
-            executor.spin_once(timeout_sec=0.1)
+            # While messages come, take them directly and give the executor (timers, events,
+            # services) a round only every EXECUTOR_PERIOD: a round costs about 0.4 ms of CPU
+            # here, more than a gathered batch of messages does.  With nothing queued, wait
+            # in the executor for the next message (or timer).
+            if not self._take_queued() or time.monotonic() - spun_at >= EXECUTOR_PERIOD:
+                executor.spin_once(timeout_sec=0.1)
+                spun_at = time.monotonic()
+            else:
+                self._report_progress()
             if not self._backlog:
                 # Let messages gather: each round then takes many (see _take_queued).
                 time.sleep(GATHER_TIME)
@@ -501,29 +513,34 @@ class Recorder(Node):
             self.fail(err)
         return len(taken)
 
-    def _take_queued(self) -> None:
+    def _take_queued(self) -> bool:
         """
         Record what is queued on every topic now, without a round of the executor each.
 
         An executor round per message costs several times what recording the message does;
         this is the executor's own take, on the subscriptions' own handles (:func:`take_raw`),
         and each topic's batch is written in one call.
+
+        :return: whether a message was taken.
         """
         self._backlog = False
+        any_taken = False
         for _ in range(TAKE_ROUNDS):
             took = False
             for topic, message_type in self._takers.items():
                 if self._stop_ns is None and self._stop_time() is not None:
                     # A stop was asked for: the drain takes the rest, within its deadline
                     # (a batch can take long: with a small max_bag_size, a file each).
-                    return
+                    return any_taken
                 taken = take_raw(self._recording[topic], message_type, TAKE_BATCH)
                 if taken:
                     self._record(topic, taken)
                     took = True
             if not took:
-                return
+                return any_taken
+            any_taken = True
         self._backlog = True
+        return any_taken
 
     def _moved(self) -> bool:
         """Return whether a topic moved a quarter of the queue since the last report."""
