@@ -76,7 +76,7 @@ import tempfile
 import textwrap
 import time
 
-from flapper_ros.nodes.domains import claim_domain
+from bench_dds_burst import claim_clean_domain
 
 BIN = Path(sys.executable).parent
 PUBLISHER = Path(__file__).resolve().parents[1] / 'test' / 'topic_publisher.py'
@@ -610,7 +610,8 @@ def main() -> int:
     parser.add_argument('--publishers', type=int, default=2,
                         help='bare publisher processes in case 6 (1 or 2)')
     args = parser.parse_args()
-    domain, lock = claim_domain()
+    # A domain no killed process left a shared-memory port in (bench_dds_burst.stale_ports).
+    domain, lock = claim_clean_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
     work = Path(tempfile.mkdtemp(prefix='bench_recorder_'))
