@@ -167,17 +167,21 @@ def soft_run(context, seconds: float, env, baseline: bool) -> dict[str, float]:
         node.destroy_node()
 
 
-def soft(context, seconds: float, env, busy: int) -> None:
+def soft(context, seconds: float, env, busy: int, only_new: bool = False) -> None:
     """Print the soft chain's runs, today's path and the new one, and their ratios."""
     hogs = [subprocess.Popen([sys.executable, '-c', 'while 1: pass']) for _ in range(busy)]
     try:
         print(f'soft chain, links 10, K_g 0.1, rtf 1, 100 Hz, {seconds:g} s each, '
               f'{busy} busy processes beside it', flush=True)
         runs = {}
-        for name, baseline in (("today's path", True), ('snaps ahead', False)):
+        paths = (('snaps ahead', False),) if only_new else (
+            ("today's path", True), ('snaps ahead', False))
+        for name, baseline in paths:
             runs[name] = soft_run(context, seconds, env, baseline)
             print(f'  {name:13} ' + ', '.join(f'{k} {v:.4g}' for k, v in runs[name].items()),
                   flush=True)
+        if only_new:
+            return
         old, new = runs["today's path"], runs['snaps ahead']
         print('  ratio new / today: ' + ', '.join(
             f'{k} {new[k] / old[k]:.3g}' if old[k] else f'{k} {new[k]:.3g} / 0'
@@ -195,6 +199,8 @@ def main() -> int:
     parser.add_argument('--soft', type=float, metavar='SECONDS',
                         help="the soft chain at rtf 1 for SECONDS a run, against today's path")
     parser.add_argument('--busy', type=int, default=0, help='busy processes beside --soft')
+    parser.add_argument('--only-new', action='store_true',
+                        help="--soft without today's path beside it (the issue's 10-minute run)")
     args = parser.parse_args()
     import rclpy
     from rclpy.context import Context
@@ -208,7 +214,7 @@ def main() -> int:
         rclpy.init(context=context, domain_id=domain)
         if args.soft is not None:
             try:
-                soft(context, args.soft, env, args.busy)
+                soft(context, args.soft, env, args.busy, args.only_new)
             finally:
                 rclpy.try_shutdown(context=context)
             return 0
