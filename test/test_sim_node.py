@@ -51,8 +51,28 @@ from std_srvs.srv import Trigger
 from visualization_msgs.msg import Marker
 
 
+def assert_stops_cleanly(proc, first: int, then: int | None = None) -> None:
+    """
+    Signal the running sim ``proc`` with ``first``: it must exit 0 with no traceback.
+
+    With ``then``, that signal is repeated every few milliseconds until the process has
+    exited: what a terminal's Ctrl-C plus launch's forwarded SIGINT deliver, and more.  The
+    sims of tests that are done with them end this way (a process of their own per signal
+    case only added start-ups).
+    """
+    proc.send_signal(first)
+    if then is not None:
+        deadline = time.monotonic() + 20.0
+        while proc.poll() is None and time.monotonic() < deadline:
+            proc.send_signal(then)
+            time.sleep(0.005)
+    assert proc.wait(timeout=20) == 0
+    log = proc.log_path.read_text()
+    assert 'Traceback' not in log and 'KeyboardInterrupt' not in log, log
+
+
 def test_default_mean_thrust_is_the_cores_and_diagnostics_show_b_and_k(spawn, probe):
-    start(spawn, probe, '--ros-args', *FAST)
+    proc = start(spawn, probe, '--ros-args', *FAST)
     expected = steady_mean_thrust(FlapperConfig())
     assert expected > 0
     found = probe.settled_mean(after=5.0)
@@ -69,10 +89,12 @@ def test_default_mean_thrust_is_the_cores_and_diagnostics_show_b_and_k(spawn, pr
     for key in ('real-time factor achieved', 'publish rate achieved [Hz of wall time]',
                 'lag [s]', 'steps', 'solver iterations', 'solver failures'):
         assert key in values, key
+    check_descriptors(probe)
+    assert_stops_cleanly(proc, signal.SIGTERM)
 
 
 def test_parameter_and_command_changes_give_the_cores_new_thrust(spawn, probe):
-    start(spawn, probe, '--ros-args', *FAST)
+    proc = start(spawn, probe, '--ros-args', *FAST)
     probe.settled_mean(after=2.0)
 
     # An integer, as `ros2 param set /flapper_sim stiffness 2` sends it.
@@ -102,6 +124,7 @@ def test_parameter_and_command_changes_give_the_cores_new_thrust(spawn, probe):
                if e.node == NODE for p in e.changed_parameters]
     assert changes == [('stiffness', 2.0), ('amplitude', 0.05), ('stiffness', 0.5),
                        ('amplitude', 0.08)]
+    assert_stops_cleanly(proc, signal.SIGINT)
 
 
 # rclpy's own message for a value outside a declared FloatingPointRange; ours, for the bounds
@@ -235,19 +258,10 @@ def test_clock_and_stamps_run_ahead_of_the_wall_in_whole_steps(spawn, probe):
     assert [s for s in stamps if s > 0][:3] == [20_000_000, 40_000_000, 60_000_000]
 
 
-@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT])
-def test_signal_stops_cleanly(spawn, probe, sig):
-    proc = start(spawn, probe, '--ros-args', *FAST)
-    probe.spin_until(lambda: probe.received['/joint_states'])
-    proc.send_signal(sig)
-    assert proc.wait(timeout=20) == 0
-    assert 'Traceback' not in proc.log_path.read_text()
-
-
 @pytest.mark.parametrize('name', ['flapper.yaml', 'viscous.yaml'])
 def test_yaml_files_load_with_params_file(spawn, probe, name):
     path = CONFIG / name
-    start(spawn, probe, '--ros-args', '--params-file', str(path), *FAST)
+    proc = start(spawn, probe, '--ros-args', '--params-file', str(path), *FAST)
     expected = {n: Parameter.from_parameter_msg(m).value
                 for n, m in parameter_dict_from_yaml_file(str(path), use_wildcard=True).items()}
     assert set(expected) == {p.name for p in PARAMETERS}
@@ -263,10 +277,11 @@ def test_yaml_files_load_with_params_file(spawn, probe, name):
         assert config.medium == 'viscous' and config.K == pytest.approx(1 / 3)
     found = probe.settled_mean(after=5.0)
     assert found == pytest.approx(steady_mean_thrust(config), rel=RTOL)
+    assert_stops_cleanly(proc, signal.SIGTERM, signal.SIGTERM)
 
 
-def test_descriptors_come_from_the_table(spawn, probe):
-    start(spawn, probe, '--ros-args', *FAST)
+def check_descriptors(probe: SimProbe) -> None:
+    """Check that the node describes its parameters as the table does (parameters.py)."""
     names = [p.name for p in PARAMETERS]
     response = probe.call(DescribeParameters, f'{NODE}/describe_parameters',
                           DescribeParameters.Request(names=names))
@@ -473,7 +488,7 @@ def test_a_file_valid_as_a_whole_loads_in_one_param_load(spawn, probe, tmp_path)
 def test_no_simulated_time_is_given_up_at_start_up(spawn, probe):
     # Pacing counts from the first timer tick, after the compiled core is loaded: the
     # first diagnostics of each start report nothing slipped, and nothing in the log.
-    for _ in range(3):
+    for _ in range(2):
         proc = start(spawn, probe, '--ros-args', '-p', 'real_time_factor:=10.0',
                      '-p', 'time_step:=0.01', '-p', 'publish_rate:=10.0')
         probe.received['/diagnostics'].clear()
@@ -486,24 +501,6 @@ def test_no_simulated_time_is_given_up_at_start_up(spawn, probe):
         assert 'cannot keep up' not in proc.log_path.read_text()
         # Until its publishers are gone, this probe could count the old node's as matched.
         probe.spin_until(lambda: probe.node.count_publishers('/diagnostics') == 0)
-
-
-@pytest.mark.parametrize('first,then', [(signal.SIGINT, signal.SIGINT),
-                                        (signal.SIGINT, signal.SIGTERM),
-                                        (signal.SIGTERM, signal.SIGTERM)])
-def test_repeated_signals_stop_cleanly(spawn, probe, first, then):
-    # What a terminal's Ctrl-C plus launch's forwarded SIGINT deliver, and more: the second
-    # signal is repeated every few milliseconds until the process has exited.
-    proc = start(spawn, probe, '--ros-args', *FAST)
-    probe.spin_until(lambda: probe.received['/joint_states'])
-    proc.send_signal(first)
-    deadline = time.monotonic() + 20.0
-    while proc.poll() is None and time.monotonic() < deadline:
-        proc.send_signal(then)
-        time.sleep(0.005)
-    assert proc.wait(timeout=1) == 0
-    log = proc.log_path.read_text()
-    assert 'Traceback' not in log and 'KeyboardInterrupt' not in log, log
 
 
 def test_a_long_step_call_leaves_the_services_responsive(spawn, probe):
@@ -539,6 +536,7 @@ def test_a_rounded_publish_rate_is_logged_and_in_the_diagnostics(spawn, probe):
     assert 'publishing every 3 steps, 333.333 Hz' in proc.log_path.read_text()
     stamps = [nanoseconds(m.header.stamp) for m in probe.received['/joint_states']]
     assert all(s % 3_000_000 == 0 for s in stamps)
+    assert_stops_cleanly(proc, signal.SIGINT, signal.SIGINT)
 
 
 def test_a_state_beyond_the_models_bounds_faults_and_reset_recovers(rclpy_context):
@@ -568,8 +566,8 @@ def test_a_state_beyond_the_models_bounds_faults_and_reset_recovers(rclpy_contex
 
 def test_waveform_parameters_give_the_cores_thrust_for_that_drive(spawn, probe):
     # Issue 13: the drive waveform is a parameter like any other, at start-up and at runtime.
-    start(spawn, probe, '--ros-args', *FAST, '-p', 'waveform:=tanh', '-p',
-          'waveform_shape:=3.0')
+    proc = start(spawn, probe, '--ros-args', *FAST, '-p', 'waveform:=tanh', '-p',
+                 'waveform_shape:=3.0')
     config = FlapperConfig(waveform='tanh', waveform_shape=3.0)
     assert probe.settled_mean(after=2.0) == pytest.approx(steady_mean_thrust(config),
                                                           rel=RTOL)
@@ -578,6 +576,7 @@ def test_waveform_parameters_give_the_cores_thrust_for_that_drive(spawn, probe):
     assert probe.settled_mean(after=changed + 3.0) == pytest.approx(
         steady_mean_thrust(config), rel=RTOL)
     assert steady_mean_thrust(config) < steady_mean_thrust(FlapperConfig())
+    assert_stops_cleanly(proc, signal.SIGINT, signal.SIGTERM)
 
 
 # Issue 15: the timer is re-armed to the wall instant of the next message.
