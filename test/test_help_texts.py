@@ -17,14 +17,19 @@ The ``--help`` of every ``flapper`` command, from the installed command (issue 2
 
 Each names itself as it was started (``usage: flapper record``, not ``usage: recorder``),
 shows no reST markup, and the optimizer's lists the parameters it takes.  The sweep's last
-line counts in the right number.
+line counts in the right number.  The executables, whose name is the one they were started
+by, and ``flapper bag``, run as the installed commands; the subcommands' help runs through
+``flapper``'s ``main`` in this process (a process each only added a second of imports).
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
 import subprocess
 
 from executables import executable
+from flapper_ros.cli import main
 from flapper_ros.cli.main import EXECUTABLES, SUBCOMMANDS
 from flapper_ros.nodes.optimizer import OPTIMIZER_PARAMETERS
 import pytest
@@ -36,9 +41,21 @@ def run(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([*args], capture_output=True, text=True, timeout=DEADLINE, env=env)
 
 
+def helped(*argv: str) -> subprocess.CompletedProcess:
+    """Run ``flapper ARGV`` (a --help) through ``main`` here; return it as :func:`run` does."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            status = main.main(list(argv))
+        except SystemExit as exited:  # argparse's --help
+            status = exited.code
+    return subprocess.CompletedProcess(['flapper', *argv], status or 0, out.getvalue(),
+                                       err.getvalue())
+
+
 @pytest.mark.parametrize('command', sorted(SUBCOMMANDS))
-def test_every_command_helps_under_its_own_name(command, ros_env):
-    done = run(executable('flapper'), command, '--help', env=ros_env)
+def test_every_command_helps_under_its_own_name(command):
+    done = helped(command, '--help')
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith(f'usage: flapper {command} '), done.stdout
     assert '``' not in done.stdout and ':func:' not in done.stdout
@@ -54,8 +71,8 @@ def test_each_executable_helps_under_its_own_name(name, ros_env):
     assert usage.startswith((f'usage: {name} ', 'usage: flapper view ')), usage
 
 
-def test_optimize_help_lists_every_parameter_with_its_default(ros_env):
-    done = run(executable('flapper'), 'optimize', '--help', env=ros_env)
+def test_optimize_help_lists_every_parameter_with_its_default():
+    done = helped('optimize', '--help')
     assert done.returncode == 0
     for name, (default, _, bounds) in OPTIMIZER_PARAMETERS.items():
         line = next((line for line in done.stdout.splitlines()
