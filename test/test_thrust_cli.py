@@ -12,12 +12,21 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``flapper thrust`` as a user runs it: the installed command, its output and its errors."""
+"""
+``flapper thrust`` as a user runs it: the installed command, its output and its errors.
 
+The outputs checked against the core come from the installed command; the usage errors and
+the comparison of ``--links 1`` with the rod's output run its ``main`` in this process (they
+cannot hang, and a process each only added a second of imports).
+"""
+
+import contextlib
+import io
 import json
 import subprocess
 
 from executables import executable
+from flapper_ros.cli import main
 from flapper_ros.core import chain
 from flapper_ros.core.parameters import MAX_LINKS
 from flapper_ros.core.thrust import mean_thrust
@@ -26,9 +35,19 @@ import pytest
 FLAPPER = executable('flapper')
 
 
-def flapper(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([FLAPPER, 'thrust', *args], capture_output=True, text=True,
-                          timeout=120)
+def flapper(*args: str, process: bool = True) -> subprocess.CompletedProcess:
+    """Run ``flapper thrust ARGS``: the installed command, or its ``main`` here."""
+    if process:
+        return subprocess.run([FLAPPER, 'thrust', *args], capture_output=True, text=True,
+                              timeout=120)
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            status = main.main(['thrust', *args])
+        except SystemExit as exited:  # argparse's usage errors
+            status = exited.code
+    return subprocess.CompletedProcess(['flapper', 'thrust', *args], status or 0,
+                                       out.getvalue(), err.getvalue())
 
 
 def test_json_has_one_object_per_k_with_the_core_numbers():
@@ -80,7 +99,7 @@ def test_si_options_give_newtons():
     (['-b', '1e4', '-K', '1e-3'], 'needs more than 16384 steps a half period'),
 ])
 def test_bad_input_is_one_line_and_nonzero(args, message):
-    result = flapper(*args)
+    result = flapper(*args, process=False)
     assert result.returncode != 0
     assert message in result.stderr
     assert 'Traceback' not in result.stderr
@@ -92,9 +111,9 @@ def test_bad_input_is_one_line_and_nonzero(args, message):
 def test_links_1_is_todays_output_exactly():
     for args in (['-b', '1', '-K', '1.3', '0.5'], ['--medium', 'viscous', '-b', '1', '-K', '2']):
         for extra in ([], ['--json']):
-            today = flapper(*args, *extra)
+            today = flapper(*args, *extra, process=False)
             assert today.returncode == 0, today.stderr
-            assert flapper(*args, *extra, '--links', '1').stdout == today.stdout
+            assert flapper(*args, *extra, '--links', '1', process=False).stdout == today.stdout
 
 
 @pytest.mark.parametrize('medium,links,k,profile', [
@@ -127,7 +146,7 @@ def test_links_n_is_the_chain_core(medium, links, k, profile):
     (['--links', '2', '--waveform', 'triangle'], 'a chain (--links > 1) has the sine drive only'),
 ])
 def test_bad_chains_are_one_line_usage_errors(args, message):
-    result = flapper('-b', '1', '-K', '1', *args)
+    result = flapper('-b', '1', '-K', '1', *args, process=False)
     assert result.returncode == 2
     assert result.stderr == f'flapper thrust: error: {result.stderr.split(": error: ")[1]}'
     assert message in result.stderr and len(result.stderr.splitlines()) == 1
