@@ -163,6 +163,7 @@ REJECTED = [
 
 
 def test_bad_chain_values_are_refused_and_the_sim_goes_on(spawn, probe, tmp_path):
+    urdf = pytest.importorskip('urdf_parser_py.urdf')
     start(spawn, probe, '--ros-args', '--params-file', str(VISCOUS_FILE), *FAST,
           '-p', 'links:=3')
     probe.spin_until(lambda: states_named(probe, hinges(3)))
@@ -185,7 +186,12 @@ def test_bad_chain_values_are_refused_and_the_sim_goes_on(spawn, probe, tmp_path
     assert probe.get('links', 'stiffness_profile') == {
         'links': 4, 'stiffness_profile': [1.0, 1.5, 2.0, 2.5]}
     clock = probe.latest_stamp()
-    probe.spin_until(lambda: states_named(probe, hinges(4), after=clock + 1.0))
+    (state, *_) = probe.spin_until(lambda: states_named(probe, hinges(4), after=clock + 1.0))
+    # The chain's URDF has the joints the sim publishes.
+    robot = urdf.URDF.from_xml_string(flapper_urdf(VISCOUS_CONFIG, links=4))
+    moving = {j.name: j.type for j in robot.joints if j.type != 'fixed'}
+    assert set(moving) == set(state.name)
+    assert {moving[name] for name in state.name if name != 'drive'} == {'revolute'}
     # A file wrong as a whole: the profile that breaks the rule is refused, with the rule.
     path.write_text('/**:\n  ros__parameters:\n    links: 2\n'
                     '    stiffness_profile: [1.0, 1.0, 1.0]\n')
@@ -284,17 +290,6 @@ def test_a_chain_bag_is_analysed_against_the_chain_model(spawn, probe, tmp_path)
     assert not analysis.warnings
     sim.send_signal(signal.SIGINT)
     assert sim.wait(timeout=60) == 0
-
-
-def test_the_chain_urdf_has_the_joints_the_sim_publishes(spawn, probe):
-    urdf = pytest.importorskip('urdf_parser_py.urdf')
-    start(spawn, probe, '--ros-args', '--params-file', str(VISCOUS_FILE), *FAST,
-          '-p', 'links:=4')
-    (state, *_) = probe.spin_until(lambda: states_named(probe, hinges(4)))
-    robot = urdf.URDF.from_xml_string(flapper_urdf(VISCOUS_CONFIG, links=4))
-    moving = {j.name: j.type for j in robot.joints if j.type != 'fixed'}
-    assert set(moving) == set(state.name)
-    assert {moving[name] for name in state.name if name != 'drive'} == {'revolute'}
 
 
 def test_one_link_with_a_profile_is_the_rod_on_the_scaled_spring(spawn, probe):
