@@ -124,7 +124,8 @@ def spawn(ros_env, tmp_path):
 def pytest_addoption(parser):
     parser.addoption('--write-durations', action='store_true',
                      help="write this run's test durations into test/durations.json "
-                          '(the order the suite runs in, schedule.py)')
+                          '(the order the suite runs in, schedule.py); the modules run '
+                          'replace their entries')
 
 
 def pytest_collection_modifyitems(config, items):
@@ -155,5 +156,8 @@ def pytest_sessionfinish(session):
         session.config.cache.set(schedule.CACHE_KEY, cached)
     if session.config.getoption('write_durations'):
         record = json.loads(schedule.RECORD.read_text()) if schedule.RECORD.exists() else {}
+        # A module that ran replaces its entries: tests removed or renamed since go.
+        ran = {nodeid.split('::', 1)[0] for nodeid in _durations}
+        record = {k: v for k, v in record.items() if k.split('::', 1)[0] not in ran}
         record.update({k: round(v, 2) for k, v in _durations.items()})
         schedule.RECORD.write_text(json.dumps(dict(sorted(record.items())), indent=0) + '\n')
