@@ -144,7 +144,7 @@ def pytest_runtest_logreport(report):
     _durations[report.nodeid] = _durations.get(report.nodeid, 0.0) + report.duration
 
 
-def pytest_sessionfinish(session):
+def pytest_sessionfinish(session, exitstatus):
     if hasattr(session.config, 'workerinput') or not _durations:
         return  # the workers' reports reach the controller, which records them once
     import json
@@ -156,8 +156,10 @@ def pytest_sessionfinish(session):
         session.config.cache.set(schedule.CACHE_KEY, cached)
     if session.config.getoption('write_durations'):
         record = json.loads(schedule.RECORD.read_text()) if schedule.RECORD.exists() else {}
-        # A module that ran replaces its entries: tests removed or renamed since go.
-        ran = {nodeid.split('::', 1)[0] for nodeid in _durations}
-        record = {k: v for k, v in record.items() if k.split('::', 1)[0] not in ran}
+        if exitstatus in (pytest.ExitCode.OK, pytest.ExitCode.TESTS_FAILED):
+            # A module that ran to the end replaces its entries: tests removed or renamed
+            # since go.  (An interrupted run only adds what it measured.)
+            ran = {nodeid.split('::', 1)[0] for nodeid in _durations}
+            record = {k: v for k, v in record.items() if k.split('::', 1)[0] not in ran}
         record.update({k: round(v, 2) for k, v in _durations.items()})
         schedule.RECORD.write_text(json.dumps(dict(sorted(record.items())), indent=0) + '\n')
