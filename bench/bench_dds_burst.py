@@ -144,16 +144,7 @@ def main() -> int:
     parser.add_argument('--size', type=int, default=5000)
     parser.add_argument('--pairs', type=int, default=2)
     args = parser.parse_args()
-    held = []
-    domain, lock = claim_domain()
-    while stale_ports(domain) and len(held) < 50:
-        held.append(lock)
-        domain, lock = claim_domain()
-    for other in held:
-        other.close()
-    if stale_ports(domain):
-        print(f'warning: domain {domain} has port files left by killed processes: '
-              f'{", ".join(p.name for p in stale_ports(domain))}; their capacity holds')
+    domain, lock = claim_clean_domain()
     env = {k: v for k, v in os.environ.items() if k not in dds_profile.PROFILE_VARIABLES}
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     # The same profiles without their transports: Fast DDS's built-in ones.
