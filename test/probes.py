@@ -311,12 +311,18 @@ def start(spawn, probe: SimProbe, *args: str):
     except AssertionError:
         raise AssertionError(f'sim did not come up; log: {proc.log_path.read_text()}')
     # The domain is claimed for this test, but a node left running by a process that died
-    # holding the claim would answer too (seen: replies in another branch's words).
+    # holding the claim would answer too (seen: replies in another branch's words). The
+    # graph lags both ways: the new node may be listed after its first reply, and one this
+    # test stopped a moment ago (a SIGKILL says no goodbye) until its lease ends. Wait for
+    # exactly one before calling the domain shared.
 
     def names():
         return [n for n, _ in probe.node.get_node_names_and_namespaces()]
-    probe.spin_until(lambda: NODE[1:] in names())  # the graph may lag the first reply
-    assert names().count(NODE[1:]) == 1, f'another {NODE} in this test domain: {names()}'
+    try:
+        # Fast DDS's default lease is 20 s: wait well beyond it.
+        probe.spin_until(lambda: names().count(NODE[1:]) == 1, timeout=max(probe.deadline, 60.0))
+    except AssertionError:
+        raise AssertionError(f'another {NODE} in this test domain: {names()}') from None
     return proc
 
 

@@ -391,8 +391,11 @@ def test_sigint_stops_a_node_while_its_chain_orbit_is_searched_for_at_start(spaw
     proc = spawn('sim', '--orbit-time-limit', '600', '--ros-args', '-p', 'links:=10',
                  *soft_granular(0.5, 0.002))
     wait_for_log(proc, 'searching for the 10-link orbit at K_g 0.01')
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=5.0) == 0, proc.log_path.read_text()
+    # Judged by the CPU time from the signal to the exit (a search that went on would spend
+    # up to 600 s), not by wall time, which two busy processes beside it stretch.
+    code, cpu = stop_and_measure(proc, signal.SIGINT)
+    assert code == 0, proc.log_path.read_text()
+    assert cpu < 5.0, (cpu, proc.log_path.read_text())
 
 
 def wait_for_log(proc, text: str, timeout: float = 120.0) -> None:

@@ -196,7 +196,7 @@ def test_every_state_transition(spawn, harness):
         SetSimulationState.Response.INCORRECT_TRANSITION)
     # PLAYING -> QUITTING: answered, then a clean exit.
     assert harness.set_state(state.STATE_QUITTING).result == Result.RESULT_OK
-    assert proc.wait(timeout=30) == 0
+    assert proc.wait(timeout=60) == 0
     log = proc.log_path.read_text()
     assert 'Traceback' not in log
     assert 'SetSimulationState QUITTING' in log

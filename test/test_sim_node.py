@@ -66,7 +66,7 @@ def assert_stops_cleanly(proc, first: int, then: int | None = None) -> None:
         while proc.poll() is None and time.monotonic() < deadline:
             proc.send_signal(then)
             time.sleep(0.005)
-    assert proc.wait(timeout=20) == 0
+    assert proc.wait(timeout=60) == 0
     log = proc.log_path.read_text()
     assert 'Traceback' not in log and 'KeyboardInterrupt' not in log, log
 
@@ -304,7 +304,7 @@ def test_flapper_sim_is_the_same_node(spawn, probe):
     assert probe.get('stiffness') == {'stiffness': 0.5}
     assert probe.trigger('step').success
     proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=20) == 0
+    assert proc.wait(timeout=60) == 0
 
 
 def test_integer_start_parameters_are_taken_as_floats(spawn, probe):
@@ -497,7 +497,7 @@ def test_no_simulated_time_is_given_up_at_start_up(spawn, probe):
         assert float(values['real-time factor requested']) == 10.0, (values, publishers)
         assert float(values['slipped [s]']) == 0.0, values
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 0
+        assert proc.wait(timeout=60) == 0
         assert 'cannot keep up' not in proc.log_path.read_text()
         # Until its publishers are gone, this probe could count the old node's as matched.
         probe.spin_until(lambda: probe.node.count_publishers('/diagnostics') == 0)

@@ -238,10 +238,16 @@ def test_clients_that_come_and_go_leave_the_view_serving(spawn, probe):
     last.close()
     stamps = [stamp_of(r) for r in last.messages('/joint_states')]
     assert contiguous(stamps, 10_000_000)
-    # One ROS subscription for all those clients (kept for the next one, not remade).
-    mine = [e for e in probe.node.get_subscriptions_info_by_topic('/joint_states')
-            if e.node_name == 'flapper_view']
-    assert len(mine) == 1
+    # One ROS subscription for all those clients (kept for the next one, not remade). The
+    # probe's graph learns which node owns an endpoint from a discovery message of its own,
+    # which may come late on a loaded machine: wait for it, then the log says it was one.
+
+    def mine() -> list[Any]:
+        return [e for e in probe.node.get_subscriptions_info_by_topic('/joint_states')
+                if e.node_name == 'flapper_view']
+
+    probe.spin_until(mine, "the view's subscription in the graph")
+    assert len(mine()) == 1
     assert view.poll() is None
     view.send_signal(signal.SIGINT)
     assert view.wait(timeout=DEADLINE) == 0, view.log_path.read_text()
