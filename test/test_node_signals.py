@@ -16,14 +16,15 @@
 """
 The nodes' way out.
 
-Stop signals ignored, Python's report of one that raced it dropped, and an executor that
-leaves its finalizer nothing to do.
+Stop signals ignored, Python's report of one that raced it dropped, an executor that leaves
+its finalizer nothing to do, and an error of a context just shut down taken as the stop.
 """
 
 import subprocess
 import sys
 
-from flapper_ros.nodes.signals import executor_for
+from flapper_ros.nodes.signals import executor_for, stopped_cleanly
+import pytest
 
 # In a child: ignoring SIGINT sets the process-wide disposition, which pytest must keep.
 CHILD = """
@@ -73,3 +74,21 @@ def test_a_spun_executor_is_shut_down_so_its_finalizer_order_cannot_matter(rclpy
         executor.__del__()
     finally:
         node.destroy_node()
+
+
+def test_spin_once_on_a_context_just_shut_down_is_a_clean_stop(rclpy_context):
+    # rclpy's SIGINT handler shuts the context down at any moment: the view's loop called
+    # spin_once just after rclpy.ok() had said yes, whose timer could not be made on the dead
+    # context (RCLError), and the view printed the traceback and exited 1 (issue 25's runs).
+    from rclpy.node import Node
+
+    node = Node('signals_spin_once', context=rclpy_context)
+    with executor_for(node) as executor:
+        with pytest.raises(RuntimeError, match='a fault'):
+            with stopped_cleanly(rclpy_context):  # rclpy is up: a fault is not a stop
+                raise RuntimeError('a fault while rclpy is up')
+        rclpy_context.try_shutdown()
+        with pytest.raises(Exception, match='context is not valid'):
+            executor.spin_once(timeout_sec=0.1)  # what the view met
+        with stopped_cleanly(rclpy_context):
+            executor.spin_once(timeout_sec=0.1)

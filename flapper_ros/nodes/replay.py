@@ -60,7 +60,7 @@ from flapper_ros.bag.reader import bag_files, bag_summary, read_messages
 from flapper_ros.bag.scan import scan_file
 from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
-from flapper_ros.nodes.signals import ignore_stop_signals, shut_down
+from flapper_ros.nodes.signals import ignore_stop_signals, shut_down, stopped_cleanly
 from flapper_ros.nodes.topics import adapted_qos, message_class
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -313,8 +313,9 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         sys.stdout.write(node.plan)
         sys.stdout.flush()
-        while rclpy.ok() and not node.finished.is_set():
-            rclpy.spin_once(node, timeout_sec=NAP)
+        with stopped_cleanly():
+            while rclpy.ok() and not node.finished.is_set():
+                rclpy.spin_once(node, timeout_sec=NAP)
         code = 1 if node.error else 0
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

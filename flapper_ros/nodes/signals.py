@@ -23,6 +23,7 @@ import sys
 from typing import Any, Callable, Iterator
 
 import rclpy
+from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -83,14 +84,28 @@ def spin_until_stopped(node: Node) -> None:
     Each is a clean stop; so is an error raised once rclpy is shut down (a publish that raced
     with the signal handler's shutdown fails).  Any other error is raised.
     """
-    with executor_for(node) as executor:
-        try:
-            executor.spin()
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        except Exception:
-            if rclpy.ok():
-                raise
+    with executor_for(node) as executor, stopped_cleanly():
+        executor.spin()
+
+
+@contextmanager
+def stopped_cleanly(context: Context | None = None) -> Iterator[None]:
+    """
+    End the block quietly at SIGINT, SIGTERM or rclpy's shutdown; raise any other error.
+
+    rclpy's signal handler shuts the context down at any moment, so an error raised once it
+    is down is a stop too: a publish that raced with it, or ``spin_once`` called just after
+    ``rclpy.ok()`` said yes, whose timer cannot be made on the dead context (``RCLError``).
+
+    :param context: the nodes' context; default rclpy's.
+    """
+    try:
+        yield
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:
+        if rclpy.ok(context=context):
+            raise
 
 
 def shut_down(node: Node | None) -> None:

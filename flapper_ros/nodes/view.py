@@ -50,7 +50,7 @@ from flapper_ros.live.server import DEFAULT_BACKLOG, DEFAULT_HOST, DEFAULT_PORT
 from flapper_ros.live.server import LiveServer, ViewError
 from flapper_ros.nodes.rclpy_internals import take_raw
 from flapper_ros.nodes.ros_args import node_or_exit, one_line, own_args_or_exit
-from flapper_ros.nodes.signals import executor_for, shut_down
+from flapper_ros.nodes.signals import executor_for, shut_down, stopped_cleanly
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -262,12 +262,12 @@ def main(argv: list[str] | None = None) -> int:
                             'flapper view')
         host = f'[{args.host}]' if ':' in args.host else args.host
         node.get_logger().info(f'Foxglove WebSocket server on ws://{host}:{server.port}')
-        with executor_for(node) as executor:
+        with executor_for(node) as executor, stopped_cleanly():
             while rclpy.ok():
                 executor.spin_once(timeout_sec=0.1)
                 time.sleep(GATHER_TIME)
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        pass  # while the node was being made
     finally:
         if node is not None:
             # Not logged: a SIGINT has shut the context down, and /rosout with it.
