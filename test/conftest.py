@@ -53,6 +53,9 @@ def ros_env(ros_domain) -> dict[str, str]:
     env['ROS_DOMAIN_ID'] = str(ros_domain)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
+    # A child that crashes (SIGSEGV, SIGABRT) writes each of its threads' Python stacks into
+    # its log, which a failing test's report shows (pytest_runtest_makereport).
+    env['PYTHONFAULTHANDLER'] = '1'
     return env
 
 
@@ -88,15 +91,16 @@ def probe(request, rclpy_context):
 
 
 @pytest.fixture
-def spawn(ros_env, tmp_path):
+def spawn(request, ros_env, tmp_path):
     """
     Start a command as a child process in this test's ROS domain; every one is reaped.
 
     ``spawn('sim', '--ros-args', '-p', 'x:=1')`` runs the installed executable ``sim`` (found
     as ``ros2 run`` or a shell would, see executables.py); its stdout and stderr go to a log
-    file in ``tmp_path``, named on failure.
+    file in ``tmp_path``; a failing test's report ends with each log's last lines.
     """
     started: list[subprocess.Popen] = []
+    request.node.stash[SPAWNED] = started
 
     def start(executable: str, *args: str, env: dict | None = None,
               **popen) -> subprocess.Popen:
@@ -119,6 +123,23 @@ def spawn(ros_env, tmp_path):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+SPAWNED = pytest.StashKey[list]()
+# How much of each child's log a failing test's report shows [lines].
+LOG_TAIL = 60
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Add the last lines of each child's log, and how it ended, to a failed test's report."""
+    report = yield
+    if report.when == 'call' and report.failed:
+        for proc in item.stash.get(SPAWNED, []):
+            lines = proc.log_path.read_text(errors='replace').splitlines()[-LOG_TAIL:]
+            report.sections.append(
+                (f'{proc.log_path.name} (exit code {proc.poll()})', '\n'.join(lines)))
+    return report
 
 
 def pytest_addoption(parser):

@@ -33,7 +33,7 @@ import sys
 
 from flapper_ros.core.parameters import BY_NAME, FlapperConfig
 from flapper_ros.core.stepper import Stepper
-from flapper_ros.nodes.signals import shut_down, spin_until_stopped
+from flapper_ros.nodes.signals import init_rclpy, shut_down, spin_until_stopped
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
@@ -107,7 +107,7 @@ def main() -> int:
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--steps', type=int, default=100, help='1 ms steps per tick')
     args = parser.parse_args(rclpy.utilities.remove_ros_args(sys.argv)[1:])
-    rclpy.init(args=sys.argv)
+    init_rclpy(sys.argv)
     # The nodes' own way out (a SIGINT, or the optimizer's test shutting it down).
     node = None
     try:

@@ -17,13 +17,13 @@
 The nodes' way out.
 
 Stop signals ignored, Python's report of one that raced it dropped, an executor that leaves
-its finalizer nothing to do, and an error of a context just shut down taken as the stop.
+its finalizer nothing to do, and a SIGINT that tears a node down in order.
 """
 
 import subprocess
 import sys
 
-from flapper_ros.nodes.signals import executor_for, stopped_cleanly
+from flapper_ros.nodes.signals import executor_for
 import pytest
 
 # In a child: ignoring SIGINT sets the process-wide disposition, which pytest must keep.
@@ -76,19 +76,60 @@ def test_a_spun_executor_is_shut_down_so_its_finalizer_order_cannot_matter(rclpy
         node.destroy_node()
 
 
-def test_spin_once_on_a_context_just_shut_down_is_a_clean_stop(rclpy_context):
-    # rclpy's SIGINT handler shuts the context down at any moment: the view's loop called
-    # spin_once just after rclpy.ok() had said yes, whose timer could not be made on the dead
-    # context (RCLError), and the view printed the traceback and exited 1 (issue 25's runs).
-    from rclpy.node import Node
+# In a child: a node's main, sent a real SIGINT at the moment asked for, saying whether its
+# context was still up when its node was destroyed (Node.destroy_node, after its subclass's).
+SIGINT_AT = """
+import os
+import signal
+import sys
 
-    node = Node('signals_spin_once', context=rclpy_context)
-    with executor_for(node) as executor:
-        with pytest.raises(RuntimeError, match='a fault'):
-            with stopped_cleanly(rclpy_context):  # rclpy is up: a fault is not a stop
-                raise RuntimeError('a fault while rclpy is up')
-        rclpy_context.try_shutdown()
-        with pytest.raises(Exception, match='context is not valid'):
-            executor.spin_once(timeout_sec=0.1)  # what the view met
-        with stopped_cleanly(rclpy_context):
-            executor.spin_once(timeout_sec=0.1)
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+destroy = Node.destroy_node
+
+
+def destroy_node(self):
+    print('context up when the node was destroyed:', rclpy.ok(context=self.context), flush=True)
+    destroy(self)
+
+
+def signal_at(cls, name, call):
+    method = getattr(cls, name)
+    calls = []
+
+    def signalled(*args, **kwargs):
+        calls.append(None)
+        if len(calls) == call:
+            os.kill(os.getpid(), signal.SIGINT)
+        return method(*args, **kwargs)
+    setattr(cls, name, signalled)
+
+
+Node.destroy_node = destroy_node
+signal_at({where})
+from flapper_ros.nodes import {module}
+sys.exit({module}.main({args!r}))
+"""
+MOMENTS = {
+    # As its base class starts: before any of its entities, timers and threads exist.
+    'while the node is made': 'Node, "__init__", 1',
+    'while it spins': 'SingleThreadedExecutor, "spin_once", 20',
+}
+
+
+@pytest.mark.parametrize('moment', MOMENTS)
+@pytest.mark.parametrize('module, args', [('sim', []), ('drive_sine', []),
+                                          ('view', ['--port', '0'])])
+def test_a_sigint_destroys_the_node_before_its_context_is_shut_down(
+        ros_env, module, args, moment):
+    # rclpy's SIGINT handler shut the context down from its own thread the moment the signal
+    # came, under a live node: a sim stopped while its node was made exited 1 with an
+    # RCLError traceback (issue 25's fault run), and two sims stopped in CI crashed (-11).
+    script = SIGINT_AT.format(module=module, args=args, where=MOMENTS[moment])
+    child = subprocess.run([sys.executable, '-c', script], env=ros_env, capture_output=True,
+                           text=True, timeout=120)
+    assert child.returncode == 0, child.stderr
+    assert 'Traceback' not in child.stderr
+    assert 'context up when the node was destroyed: True' in child.stdout, child.stderr

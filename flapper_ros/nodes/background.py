@@ -40,6 +40,7 @@ import threading
 from typing import Callable, TypeVar
 
 from flapper_ros.core.deadline import Deadline
+from flapper_ros.nodes.signals import stop_requested
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
 from rclpy.guard_condition import GuardCondition
@@ -117,13 +118,16 @@ class Background:
         """
         Run ``work(deadline)`` in a worker thread and wait for it in this one.
 
-        A ``KeyboardInterrupt`` meanwhile (SIGINT) calls the work off and is raised again,
-        as is an :class:`ExternalShutdownException` if rclpy shuts ``context`` down (SIGTERM).
+        A stop signal meanwhile (:func:`~flapper_ros.nodes.signals.stop_requested`) calls
+        the work off and raises ``KeyboardInterrupt``; rclpy shutting ``context`` down calls
+        it off and raises :class:`ExternalShutdownException`.
         """
         finished = threading.Event()
         future = self.start(work, seconds, finished.set)
         try:
             while not finished.wait(POLL):
+                if stop_requested():
+                    raise KeyboardInterrupt
                 if not context.ok():
                     raise ExternalShutdownException()
         except BaseException:

@@ -35,10 +35,8 @@ from typing import Any
 
 from flapper_ros.core.urdf import DRIVE
 from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
-from flapper_ros.nodes.signals import shut_down, spin_until_stopped
+from flapper_ros.nodes.signals import init_rclpy, shut_down, spin_until_stopped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -122,15 +120,13 @@ def main(argv: list[str] | None = None) -> int:
         '(parameters: --ros-args -p NAME:=VALUE).')
     own = own_args_or_exit(argv, parser.prog)
     parser.parse_args(own[1:])
-    rclpy.init(args=argv)
+    init_rclpy(argv)
     node = None
-    # As every node's main ends (sim's the same lines): a signal while the node is made, and
-    # shut_down whatever happened; each main makes its node, and maps its errors, its way.
+    # As every node's main ends (sim's the same lines): shut_down whatever happened; each
+    # main makes its node, and maps its errors, its way.
     try:
         node = node_or_exit(DriveSine, prog)
         spin_until_stopped(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # while the node was being made
     finally:
         shut_down(node)
     return 0

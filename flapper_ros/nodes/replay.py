@@ -60,10 +60,10 @@ from flapper_ros.bag.reader import bag_files, bag_summary, read_messages
 from flapper_ros.bag.scan import scan_file
 from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
-from flapper_ros.nodes.signals import ignore_stop_signals, shut_down, stopped_cleanly
+from flapper_ros.nodes.signals import (ignore_stop_signals, init_rclpy, shut_down,
+                                       stop_requested)
 from flapper_ros.nodes.topics import adapted_qos, message_class
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
@@ -298,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
         # One line, as every command's usage errors (exit 2).
         sys.stderr.write(f'{parser.prog}: error: {problem}\n')
         return 2
-    rclpy.init(args=argv)
+    init_rclpy(argv)
     node = None
     code = 0
     try:
@@ -313,12 +313,9 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         sys.stdout.write(node.plan)
         sys.stdout.flush()
-        with stopped_cleanly():
-            while rclpy.ok() and not node.finished.is_set():
-                rclpy.spin_once(node, timeout_sec=NAP)
+        while not stop_requested() and not node.finished.is_set():
+            rclpy.spin_once(node, timeout_sec=NAP)
         code = 1 if node.error else 0
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
     finally:
         ignore_stop_signals()
         if node is not None:

@@ -13,21 +13,58 @@
 # limitations under the License.
 
 
-"""How the nodes stop: once a node is stopping, further SIGINT and SIGTERM are ignored."""
+"""
+How the nodes stop: a stop signal asks the main loop to end, which then tears down in order.
+
+rclpy's own signal handlers are not installed (:func:`init_rclpy`).  Theirs shut the context
+down from a thread of their own the moment SIGINT arrives, while the node is live: while its
+pacing thread publishes, while the executor's guard conditions are being destroyed, while
+the node is still being made.  Each such race ended a stopped process as a traceback (exit
+1) or a crash (exit -11) on a loaded machine.  Here SIGINT and SIGTERM only record the
+request (:func:`stop_requested`); the main thread's loop sees it within :data:`POLL` and
+stops the node's threads, destroys the node, then shuts the context down.  Once stopping,
+further stop signals are ignored.
+"""
 
 from __future__ import annotations
 
 from contextlib import contextmanager
 import signal
 import sys
+from types import FrameType
 from typing import Any, Callable, Iterator
 
 import rclpy
-from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+# How often a main loop looks up from the executor for a stop signal [s]: the executor's
+# wait is in C, where Python's handler cannot run until it returns.
+POLL = 0.1
+# The stop signals received, in order (set by the handler that init_rclpy installs).
+_received: list[int] = []
+
+
+def init_rclpy(args: list[str] | None) -> None:
+    """
+    Initialise rclpy without its signal handlers; a stop signal is recorded from now on.
+
+    :param args: the command line, ``--ros-args`` and all (as ``rclpy.init`` takes it).
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for number in STOP_SIGNALS:
+        signal.signal(number, _record)
+
+
+def _record(number: int, frame: FrameType | None) -> None:
+    _received.append(number)
+
+
+def stop_requested() -> bool:
+    """Whether SIGINT or SIGTERM arrived since :func:`init_rclpy`."""
+    return bool(_received)
 
 
 def ignore_stop_signals() -> None:
@@ -78,34 +115,13 @@ def executor_for(node: Node) -> Iterator[SingleThreadedExecutor]:
 
 
 def spin_until_stopped(node: Node) -> None:
-    """
-    Spin ``node`` on a single-threaded executor until SIGINT, SIGTERM or rclpy's shutdown.
-
-    Each is a clean stop; so is an error raised once rclpy is shut down (a publish that raced
-    with the signal handler's shutdown fails).  Any other error is raised.
-    """
-    with executor_for(node) as executor, stopped_cleanly():
-        executor.spin()
-
-
-@contextmanager
-def stopped_cleanly(context: Context | None = None) -> Iterator[None]:
-    """
-    End the block quietly at SIGINT, SIGTERM or rclpy's shutdown; raise any other error.
-
-    rclpy's signal handler shuts the context down at any moment, so an error raised once it
-    is down is a stop too: a publish that raced with it, or ``spin_once`` called just after
-    ``rclpy.ok()`` said yes, whose timer cannot be made on the dead context (``RCLError``).
-
-    :param context: the nodes' context; default rclpy's.
-    """
-    try:
-        yield
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok(context=context):
-            raise
+    """Spin ``node`` on a single-threaded executor until a stop signal or rclpy's shutdown."""
+    with executor_for(node) as executor:
+        try:
+            while not stop_requested() and rclpy.ok(context=node.context):
+                executor.spin_once(timeout_sec=POLL)
+        except ExternalShutdownException:
+            pass  # rclpy shut down, by a callback or whoever made the context
 
 
 def shut_down(node: Node | None) -> None:

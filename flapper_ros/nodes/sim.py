@@ -30,11 +30,11 @@ from flapper_ros.core import jit
 from flapper_ros.core.errors import SolverError
 from flapper_ros.nodes.dds_profile import use_writer_profile
 from flapper_ros.nodes.ros_args import one_line, own_args_or_exit, REFUSED
-from flapper_ros.nodes.signals import ignore_stop_signals, shut_down, spin_until_stopped
+from flapper_ros.nodes.signals import (ignore_stop_signals, init_rclpy, shut_down,
+                                       spin_until_stopped)
 from flapper_ros.nodes.start_hold import (parse_wait_for, StartHoldError, StartTimeout,
                                           WAIT_TIMEOUT)
 import rclpy
-from rclpy.executors import ExternalShutdownException
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         code = _run(argv)
     except KeyboardInterrupt:
-        # A signal after spinning stopped but before _run could ignore further ones.
+        # A signal before the node's own handling of them (init_rclpy), as Python starts.
         ignore_stop_signals()
         code = 0
     return code
@@ -103,7 +103,7 @@ def _run(argv: list[str] | None) -> int:
         parser.error(str(err))
     # Before the node exists: its writers' NACK suppression (dds_profile).
     profile = use_writer_profile()
-    rclpy.init(args=argv)
+    init_rclpy(argv)
     node = None
     try:
         try:
@@ -127,8 +127,8 @@ def _run(argv: list[str] | None) -> int:
     except StartTimeout as err:
         rclpy.logging.get_logger(NODE_NAME).fatal(str(err))
         return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # while the node was being made
+    except KeyboardInterrupt:
+        pass  # a stop signal while a chain's start orbit was searched for (Background.wait)
     finally:
         shut_down(node)
     return 0

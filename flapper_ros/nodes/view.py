@@ -50,10 +50,9 @@ from flapper_ros.live.server import DEFAULT_BACKLOG, DEFAULT_HOST, DEFAULT_PORT
 from flapper_ros.live.server import LiveServer, ViewError
 from flapper_ros.nodes.rclpy_internals import take_raw
 from flapper_ros.nodes.ros_args import node_or_exit, one_line, own_args_or_exit
-from flapper_ros.nodes.signals import executor_for, shut_down, stopped_cleanly
+from flapper_ros.nodes.signals import (executor_for, init_rclpy, POLL, shut_down,
+                                       stop_requested)
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
 from rclpy.subscription import Subscription
@@ -255,22 +254,20 @@ def main(argv: list[str] | None = None) -> int:
     except ViewError as err:
         sys.stderr.write(f'flapper view: {err}\n')
         return 1
-    rclpy.init(args=argv)
+    init_rclpy(argv)
     node = None
     try:
         node = node_or_exit(lambda: ViewNode(server, args.topics, linger=args.linger),
                             'flapper view')
         host = f'[{args.host}]' if ':' in args.host else args.host
         node.get_logger().info(f'Foxglove WebSocket server on ws://{host}:{server.port}')
-        with executor_for(node) as executor, stopped_cleanly():
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
+        with executor_for(node) as executor:
+            while not stop_requested():
+                executor.spin_once(timeout_sec=POLL)
                 time.sleep(GATHER_TIME)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # while the node was being made
     finally:
         if node is not None:
-            # Not logged: a SIGINT has shut the context down, and /rosout with it.
+            # Printed, not logged: the summary of the whole run, after its last message.
             sys.stdout.write('forwarded: ' + ', '.join(
                 f'{topic} {count}' for topic, count in sorted(node.forwarded.items())) + '\n')
         server.stop()
