@@ -123,3 +123,32 @@ def test_advance_takes_the_steps_that_step_takes():
         periods = advanced.periods
         assert np.array_equal(record(advanced), record(stepped), equal_nan=True)
     assert stepped.snaps == 3 and stepped.periods == 1
+
+
+def test_a_forecast_goes_from_snap_to_snap_up_to_a_period_ahead(monkeypatch):
+    # A forecast that ended at each snap began the next only when the stepper got there,
+    # half a period before that snap: a margin a snap's 0.25 s of CPU nearly fills, so a
+    # loaded moment made the stepper wait (gaps of 0.28 s in 10 minutes at rtf 1).  It goes
+    # on now, booking snap after snap, until it is a period ahead of the stepper.
+    monkeypatch.setattr(chain.ahead, 'IDLE_END', 1.0)
+    ahead = chain.ChainStepper(CONFIG, ahead=True)
+    plain = chain.ChainStepper(CONFIG)
+    ahead.step(DT)
+    plain.step(DT)
+    forecast = ahead._forecast
+    period = chain.ahead.period_steps(CONFIG.omega, DT)
+    # The stepper stands still: the copy meets the snaps of two strokes and stops a
+    # period beyond the stepper's step.
+    assert forecast.wait(ahead.steps + period, timeout=600.0)
+    assert forecast.taken == ahead.steps + period
+    assert forecast._copy.snaps == 2
+    # A stepper that stands still longer than IDLE_END ends its forecast (not barren: a
+    # paused node's), and its next step makes a new one, which finds the snaps booked.
+    assert forecast.wait(timeout=600.0) and forecast.done and not forecast.barren
+    assert forecast.taken == ahead.steps + period  # it never went further
+    for _ in range(period):
+        ahead.step(DT)
+        plain.step(DT)
+        assert np.array_equal(record(ahead), record(plain), equal_nan=True)
+    assert ahead._forecast is not forecast
+    assert ahead.snaps == ahead.snaps_booked == plain.snaps == 2

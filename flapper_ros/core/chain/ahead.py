@@ -19,8 +19,8 @@ A snap (:func:`~flapper_ros.core.chain.integration.snap`) is hundreds of trial R
 most of them failing; at ``K_g = 0.1``, N = 10 it costs about 0.2 s of CPU, twice a period,
 which a stepper paced at 100 Hz cannot take within a tick.  The stepping is deterministic,
 so a copy of the stepper stepped with the same ``dt`` meets the same snap from bit-for-bit
-the same state: :class:`Forecast` steps such a copy, in a thread, up to its next snap, and
-the snap it resolves goes into the :class:`SnapBook` the stepper and its copies share.  The
+the same state: :class:`Forecast` steps such a copy, in a thread, up to a period ahead,
+and the snaps it resolves go into the :class:`SnapBook` the stepper and its copies share.  The
 stepper, meeting the snap, takes it from the book: the same numbers, found earlier.  The
 kernels release the GIL (:mod:`flapper_ros.core.jit`), so the thread runs on another core.
 """
@@ -44,6 +44,7 @@ T = TypeVar('T')
 # and span of the piece that failed, the stroke, and the angles and rates it started from.
 SnapKey = tuple[float, float, float, bytes, bytes]
 BOOK_SIZE = 8  # snaps kept: a period has two, and a reset starts on the first again
+IDLE_END = 10.0  # s a forecast waits for a stepper that does not move, then ends
 
 
 def snap_key(start: float, h: float, sigma: float, x: np.ndarray, w: np.ndarray) -> SnapKey:
@@ -95,13 +96,17 @@ class Stepping(Protocol):
 
 class Forecast:
     """
-    Step a copy of a stepper in a thread of its own, with ``dt``, to its next snap.
+    Step a copy of a stepper in a thread of its own, with ``dt``, up to a period ahead of it.
 
-    It ends after the step that met a snap (:attr:`due`: that step's number, the book holds
-    the snap), after ``period`` steps without one (:attr:`barren`), at a failure (barren
-    too: the stepper will meet it), or when cancelled.  The stepper waits for the copy
-    where it would overtake it (:meth:`wait`): the snap is then still worked out in the
-    thread, never in both.
+    The copy goes from snap to snap, booking each: the stepper finds the next one done
+    as long as the copy keeps its lead, which a snap met half a period after the last one
+    (as a soft chain's strokes give) leaves it, however the snaps' costs fall.  It stays
+    within ``period`` steps of the stepper's (:meth:`follow`), and ends after ``period``
+    steps without a snap (:attr:`barren`), at a failure (barren too: the stepper will meet
+    it), when cancelled, or when the stepper has not moved for :data:`IDLE_END` s (a
+    paused node; it is then made anew).  The stepper waits for the copy where it would
+    overtake it (:meth:`wait`): the snap is then still worked out in the thread, never in
+    both.
 
     :param stepper: the stepper, copied (with :func:`copy.deepcopy`, which shares its book).
     :param period: the steps of one period of the drive.
@@ -113,7 +118,8 @@ class Forecast:
         self._period = period
         self._done = threading.Condition()
         self.taken = self._copy.steps  # the steps the copy has taken
-        self.due: int | None = None
+        self._followed = self.taken  # the steps the stepper has taken
+        self.due: int | None = None  # the step of the last snap the copy met
         self.done = False
         self.barren = False
         self._cancelled = False
@@ -124,27 +130,41 @@ class Forecast:
     def _run(self) -> None:
         stepper = self._copy
         snaps, last = stepper.snaps, stepper.steps + self._period
-        due: int | None = None
+        idle = False
         try:
-            while not self._cancelled and stepper.steps < last:
+            while stepper.steps < last:
+                with self._done:
+                    idle = not self._done.wait_for(self._may_step, IDLE_END)
+                    if idle or self._cancelled:
+                        break
                 stepper.step(self.dt)
                 with self._done:
                     self.taken = stepper.steps
+                    if stepper.snaps != snaps:
+                        snaps, self.due = stepper.snaps, stepper.steps
+                        last = stepper.steps + self._period
                     self._done.notify_all()
-                if stepper.snaps != snaps:
-                    due = stepper.steps
-                    break
         except Exception:  # noqa: B902 (any failure: the stepper meets it itself)
-            due = None
+            pass
         with self._done:
-            self.due = due
-            self.barren = due is None and not self._cancelled
+            self.barren = not idle and not self._cancelled
             self.done = True
+            self._done.notify_all()
+
+    def _may_step(self) -> bool:
+        return self._cancelled or self.taken < self._followed + self._period
+
+    def follow(self, steps: int) -> None:
+        """Say that the stepper has taken ``steps`` steps: the copy may go a period beyond."""
+        with self._done:
+            self._followed = steps
             self._done.notify_all()
 
     def cancel(self) -> None:
         """Stop after the step being taken; nothing more is booked."""
-        self._cancelled = True
+        with self._done:
+            self._cancelled = True
+            self._done.notify_all()
 
     def wait(self, step: int | None = None, timeout: float | None = None) -> bool:
         """
@@ -156,6 +176,18 @@ class Forecast:
             return self.done or (step is not None and self.taken >= step)
         with self._done:
             return self._done.wait_for(over, timeout)
+
+    def booked_beyond(self, step: int, timeout: float | None = None) -> bool:
+        """
+        Wait until the copy has met a snap after step number ``step``, or has ended.
+
+        :return: whether it met one within ``timeout`` [s].
+        """
+        def over() -> bool:
+            return self.done or (self.due is not None and self.due > step)
+        with self._done:
+            self._done.wait_for(over, timeout)
+            return self.due is not None and self.due > step
 
 
 def period_steps(omega: float, dt: float) -> int:

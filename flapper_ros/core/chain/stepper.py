@@ -266,23 +266,21 @@ class ChainStepper(FlapperStepper):
         return found
 
     def _look_ahead(self, dt: float) -> None:
-        """Start a forecast of the next snap unless one runs or is still to come."""
+        """Keep a forecast of the snaps ahead running, unless the last one found none."""
         forecast = self._forecast
-        if forecast is not None and (not forecast.done or forecast.barren or (
-                forecast.due is not None and forecast.due > self.steps)):
-            return
-        self._forecast = Forecast(self, dt, period_steps(self._config.omega, dt))
+        if forecast is not None and not forecast.done:
+            forecast.follow(self.steps)
+        elif forecast is None or not forecast.barren:
+            self._forecast = Forecast(self, dt, period_steps(self._config.omega, dt))
 
     def snap_ready(self, timeout: float | None = None) -> bool:
         """
-        Wait until the forecast of the next snap (see ``ahead``) has ended.
+        Wait until the forecast (see ``ahead``) has booked a snap beyond this step, or ended.
 
-        :return: whether it ended within ``timeout`` [s] with that snap booked.
+        :return: whether it booked one within ``timeout`` [s].
         """
         forecast = self._forecast
-        if forecast is None:
-            return False
-        return forecast.wait(None, timeout) and forecast.due is not None
+        return forecast is not None and forecast.booked_beyond(self.steps, timeout)
 
     def warm_up(self, dt: float) -> None:
         """
