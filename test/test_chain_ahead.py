@@ -152,3 +152,16 @@ def test_a_forecast_goes_from_snap_to_snap_up_to_a_period_ahead(monkeypatch):
         assert np.array_equal(record(ahead), record(plain), equal_nan=True)
     assert ahead._forecast is not forecast
     assert ahead.snaps == ahead.snaps_booked == plain.snaps == 2
+
+
+def test_a_closed_stepper_leaves_no_forecast_running():
+    # The sim closes its stepper as it stops, and one it replaces: a forecast thread still
+    # in the compiled kernels as the process exits can crash it.
+    ahead = chain.ChainStepper(CONFIG, ahead=True)
+    ahead.step(DT)
+    forecast = ahead._forecast
+    assert forecast is not None and forecast._thread.is_alive()
+    ahead.close()
+    assert not forecast._thread.is_alive()
+    assert ahead._forecast is None
+    ahead.close()  # twice: nothing left to stop

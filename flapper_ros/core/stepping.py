@@ -265,6 +265,9 @@ class FlapperStepper:
         self.step(dt)
         self.advance(dt, 1)
 
+    def close(self) -> None:
+        """End the work the stepper does in threads of its own, and wait for it (none here)."""
+
     def _plain_run(self, dt: float, count: int) -> int:
         """Take up to ``count`` steps that end no period, as :meth:`step` would; how many."""
         return 0

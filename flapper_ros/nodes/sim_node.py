@@ -328,8 +328,9 @@ class SimNode(SimServices):
         self._resume_timer()
 
     def destroy_node(self) -> None:
-        """Call off the orbits being found, stop the pacing and kernel threads, then destroy."""
+        """Call off the orbits being found, stop the threads of the node and its stepper."""
         self._background.stop()
         self._alarm.stop()
+        self._stepper.close()
         self._kernels.stop()
         super().destroy_node()

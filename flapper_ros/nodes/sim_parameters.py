@@ -292,7 +292,8 @@ class SimParameters(SimStepping):
         except SolverError as err:
             self._set_fault(f'links = {new.links} cannot start: {err}')
             return
-        self._stepper, self._model = stepper, new.model
+        retired, self._stepper, self._model = self._stepper, stepper, new.model
+        retired.close()
         self._joint_names = new.joint_names
         self._index = 0
         self._periods = self._stepper.periods

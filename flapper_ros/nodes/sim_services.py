@@ -60,7 +60,8 @@ class SimServices(SimParameters):
             return self._refuse_reset(err, response)
         with self._alarm.exclusive():
             if fresh is not None:
-                self._stepper, self._model = fresh, self._settings.model
+                retired, self._stepper, self._model = self._stepper, fresh, self._settings.model
+                retired.close()
                 self._log_config()
             else:
                 try:

@@ -166,6 +166,11 @@ class Forecast:
             self._cancelled = True
             self._done.notify_all()
 
+    def stop(self) -> None:
+        """Cancel, and wait for the thread to end: it finishes the step it is taking."""
+        self.cancel()
+        self._thread.join()
+
     def wait(self, step: int | None = None, timeout: float | None = None) -> bool:
         """
         Wait until the copy has taken step number ``step`` (None: until the forecast ends).

@@ -273,6 +273,16 @@ class ChainStepper(FlapperStepper):
         elif forecast is None or not forecast.barren:
             self._forecast = Forecast(self, dt, period_steps(self._config.omega, dt))
 
+    def close(self) -> None:
+        """
+        Stop the forecast, waiting for the step its thread is taking.
+
+        A daemon thread still in the compiled kernels as the process exits can crash it.
+        """
+        if self._forecast is not None:
+            self._forecast.stop()
+            self._forecast = None
+
     def snap_ready(self, timeout: float | None = None) -> bool:
         """
         Wait until the forecast (see ``ahead``) has booked a snap beyond this step, or ended.
