@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sys
 import time
 
 from flapper_ros.cli import sweep as sweep_cli
@@ -126,6 +127,33 @@ def test_a_lost_interrupt_is_raised_again(own_signals, capsys):
     assert run_command('flapper test', body) == 128 + signal.SIGTERM
     assert finished == []
     assert capsys.readouterr().err == 'flapper test: interrupted by SIGTERM\n'
+
+
+class _Finalized:
+    def __del__(self) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(60)  # the handler raises in here: out of a finalizer, it is unraisable
+
+
+def test_an_interrupt_lost_in_a_finalizer_is_not_reported_as_a_traceback(
+        own_signals, capsys, monkeypatch):
+    # A fresh-clone run: Ctrl-C during `flapper thrust --links 10` printed "Exception
+    # ignored in: <function ObjectRef.__del__>" and the KeyboardInterrupt's traceback, raised
+    # in an llvmlite finalizer, before "interrupted by SIGINT".
+    reported = []
+    monkeypatch.setattr(sys, 'unraisablehook', reported.append)
+
+    def body() -> int:
+        _Finalized()  # freed at once: the interrupt is raised in its __del__, and lost
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # the retry must end this
+            time.sleep(0.01)
+        return 0
+
+    assert run_command('flapper test', body) == 128 + signal.SIGTERM
+    assert reported == []
+    assert capsys.readouterr().err == 'flapper test: interrupted by SIGTERM\n'
+    assert sys.unraisablehook == reported.append  # given back
 
 
 def test_an_interrupted_command_that_still_finishes_reports_the_signal(own_signals, capsys):

@@ -24,7 +24,8 @@ SIGINT and SIGTERM both interrupt the command, as a ``KeyboardInterrupt``, so th
 ``finally`` blocks on the way out stop child processes and remove temporary files.  A
 further signal while that interrupt is on its way out is ignored, so the cleanup cannot be
 cut short half way.  An interrupt can also be lost: raised inside a finalizer (``__del__``,
-a weakref callback), it is printed and dropped, and the command would run on; so until the
+a weakref callback), it is dropped (Python's report of it too), and the command would run
+on; so until the
 interrupt reaches :func:`run_command` it is raised again every half second (SIGALRM), and at
 the latest a command that then returns normally still reports the signal.  Raised where
 compiled code had called back into Python (numba's kernels do, to unpickle constants), the
@@ -132,6 +133,15 @@ def run_command(prog: str, body: Callable[[], int | None]) -> int:
     if handlers:
         previous = {signum: signal.signal(signum, interrupts)
                     for signum in (*SIGNALS, signal.SIGALRM)}
+    next_hook = sys.unraisablehook
+
+    def drop_lost_interrupt(unraisable: Any) -> None:
+        # An interrupt raised in a finalizer is lost, and raised again (RETRY): Python's
+        # report of it, a traceback on stderr, is not the command's to print.
+        if not (isinstance(unraisable.exc_value, KeyboardInterrupt)
+                and interrupts.received is not None):
+            next_hook(unraisable)
+    sys.unraisablehook = drop_lost_interrupt
     try:
         status = body() or SUCCESS
     except KeyboardInterrupt:
@@ -148,6 +158,7 @@ def run_command(prog: str, body: Callable[[], int | None]) -> int:
         status = fail(prog, err)
     finally:
         interrupts.done = True  # first: no signal may raise in here
+        sys.unraisablehook = next_hook
         if handlers:
             signal.setitimer(signal.ITIMER_REAL, 0.0)
             for signum, handler in previous.items():
