@@ -50,8 +50,12 @@ def pyplot() -> Any:
     matplotlib.use('Agg')  # files only, no display
     import matplotlib.pyplot as plt
 
+    # A fixed title height: matplotlib's automatic one looks for top tick labels, which none
+    # of these axes has, at every layout and draw (a tenth of the drawing time).
     plt.rcParams.update({'font.size': 10, 'axes.titlesize': 10, 'legend.fontsize': 9,
-                         'savefig.dpi': SAVE_DPI})
+                         'savefig.dpi': SAVE_DPI, 'axes.titley': 1.0,
+                         # so that save_png's set_layout_engine(None) leaves none
+                         'figure.autolayout': False, 'figure.constrained_layout.use': False})
     return plt
 
 
@@ -68,8 +72,16 @@ def warm() -> None:
 def save_png(fig: Any, path: Path) -> None:
     """Write a figure whole (see :func:`~flapper_ros.system.files.write_output`)."""
     data = io.BytesIO()
+    engine = fig.get_layout_engine()
+    if engine is not None:
+        # Lay out once at the saved resolution and save without the engine: with one,
+        # savefig draws the whole figure an extra time (rendering off) only to lay it out,
+        # a quarter of the drawing time, for the same pixels.
+        fig.set_dpi(SAVE_DPI)
+        engine.execute(fig)
+        fig.set_layout_engine(None)
     # zlib's fastest level: a tenth of a second less per figure, files 3 % larger.
-    fig.savefig(data, format='png', pil_kwargs={'compress_level': 1})
+    fig.savefig(data, format='png', dpi=SAVE_DPI, pil_kwargs={'compress_level': 1})
     write_output(path, data.getvalue())
 
 
