@@ -23,21 +23,23 @@ and our reader see it, and the independent subscriber must all agree, payloads b
 
 from __future__ import annotations
 
-from functools import partial
 import json
 import os
 from pathlib import Path
 import re
 import resource
+import shutil
 import signal
 import subprocess
+import tempfile
 import time
 
 from bag_readers import readers_agree
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from executables import executable
 from flapper_ros.bag.format import load_qos_profiles, read_metadata_yaml
 from flapper_ros.bag.reader import read_messages, recorded_parameters
+from flapper_ros.nodes.flow_control import parse_progress, PROGRESS_QOS, PROGRESS_TOPIC
 from flapper_ros.nodes.recorder_options import MIN_BAG_SIZE
 from geometry_msgs.msg import WrenchStamped
 from mcap.reader import make_reader
@@ -51,13 +53,45 @@ DATA_TOPICS = {'/joint_states': JointState, '/flapper_sim/thrust': WrenchStamped
                '/flapper_sim/mean_thrust': WrenchStamped, '/clock': Clock,
                '/diagnostics': DiagnosticArray}
 DEADLINE = 60.0
-PROBE = partial(WireProbe, topics=DATA_TOPICS, deadline=DEADLINE)
 
 
-def publish(spawn, probe: WireProbe, *args: str, subscribers: int = 2):
+class RecorderProbe(WireProbe):
+    """A wire probe that also hears which topics each recorder's subscriptions have matched."""
+
+    def __init__(self, context) -> None:
+        super().__init__(context, DATA_TOPICS, deadline=DEADLINE)
+        self.matched: dict[str, set[str]] = {}
+        self.node.create_subscription(DiagnosticStatus, PROGRESS_TOPIC, self._progress,
+                                      PROGRESS_QOS)
+
+    def _progress(self, message: DiagnosticStatus) -> None:
+        self.matched[message.name] = set(parse_progress(message)[1])
+
+    def readers_matched(self, recorders: int) -> bool:
+        """Whether this probe's and ``recorders`` recorders' subscriptions all have a publisher."""
+        mine = all(s.get_publisher_count() >= 1 for s in self.node.subscriptions
+                   if s.topic_name in DATA_TOPICS)
+        return mine and sum(set(DATA_TOPICS) <= t for t in self.matched.values()) >= recorders
+
+
+PROBE = RecorderProbe
+
+
+def publish(spawn, probe: RecorderProbe, *args: str, subscribers: int = 2):
     """Run the publisher to the end; return it and what it published (probe got all of it)."""
-    publisher = spawn('python', PUBLISHER, '--subscribers', str(subscribers), '--hold', *args)
+    # The publisher sees each subscription match before that subscription may see it: what
+    # it sent in between is lost to it (5 of 1500 on /clock once, under load).  So it starts
+    # only when every subscriber has matched it too: this probe and each recorder (progress).
+    folder = Path(tempfile.mkdtemp(prefix='publisher-'))
+    go = folder / 'go'
+    publisher = spawn('python', PUBLISHER, '--subscribers', str(subscribers), '--hold',
+                      '--go', str(go), *args)
+    wait_log(probe, publisher, r'(?m)^matched$')
+    probe.spin_until(lambda: probe.readers_matched(subscribers - 1),
+                     'every subscriber to match the publisher')
+    go.touch()
     published = json.loads(wait_log(probe, publisher, r'published: (\{.*\})').group(1))
+    shutil.rmtree(folder)
     if subscribers > 1:
         probe.spin_until(lambda: probe.counts == published, 'the probe to get everything')
     return publisher, published

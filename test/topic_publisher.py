@@ -18,7 +18,9 @@ A stand-in for the simulator's topics, run as its own process by the recorder te
 Node ``flapper_sim`` with a few parameters publishes, per tick at ``--rate`` Hz for
 ``--count`` ticks: ``/joint_states`` and ``/flapper_sim/thrust`` every tick, ``/clock`` every
 tick, ``/flapper_sim/mean_thrust`` every 10th, ``/diagnostics`` every 100th.  It waits until
-every publisher has ``--subscribers`` matched subscriptions, waits for every message to be
+every publisher has ``--subscribers`` matched subscriptions (and, with ``--go FILE``, until that
+file exists: the test's word that every subscription has matched its publisher too, which DDS
+may learn later than the publisher learns of the subscription), waits for every message to be
 acknowledged at the end, prints ``elapsed: SECONDS`` (of publishing) and ``published: {json
 counts}`` and, with ``--hold``, keeps serving its parameters until SIGINT.
 """
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -49,6 +52,7 @@ def main() -> int:
     parser.add_argument('--joints', type=int, default=1, help='joints per JointState')
     parser.add_argument('--depth', type=int, default=1000, help='publisher queue depth')
     parser.add_argument('--hold', action='store_true', help='stay up until SIGINT')
+    parser.add_argument('--go', metavar='FILE', help='after the match, wait for FILE to exist')
     parser.add_argument('--ack-timeout', type=float, default=10.0,
                         help='how long to wait for every subscriber to acknowledge [s]')
     args = parser.parse_args()
@@ -76,6 +80,12 @@ def main() -> int:
     while any(p.get_subscription_count() < args.subscribers for p in publishers.values()):
         if time.monotonic() > deadline:
             print('timed out waiting for subscribers', flush=True)
+            return 2
+        time.sleep(0.01)
+    print('matched', flush=True)
+    while args.go and not os.path.exists(args.go):
+        if time.monotonic() > deadline:
+            print(f'timed out waiting for {args.go}', flush=True)
             return 2
         time.sleep(0.01)
 
