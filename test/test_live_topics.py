@@ -34,11 +34,14 @@ import re
 import time
 from typing import Any, Callable
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from flapper_ros.bag.format import read_metadata_yaml
 from flapper_ros.bag.reader import read_messages
+from flapper_ros.nodes.flow_control import progress_message, PROGRESS_QOS, PROGRESS_TOPIC
 from probes import message_ns, nanoseconds, NODE, NodeProbe, SimProbe, stop, wait_log, when
 import pytest
 from rcl_interfaces.msg import ParameterEvent
+import rclpy
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
                        ReliabilityPolicy)
@@ -223,6 +226,36 @@ def test_the_hold_waits_for_the_node_named(spawn, probe):
                          r'\(flapper_recorder among them\)\): starting')
     probe.spin_until(lambda: probe.received['/joint_states'])
     assert nanoseconds(probe.received['/joint_states'][0].header.stamp) == 0
+
+
+def test_the_hold_waits_for_the_recorders_word_that_it_has_matched(spawn, probe):
+    # DDS matches the sim's publisher and a recorder's subscription on each side in its own
+    # time; the sim's count sees only its own.  A flapper recorder says which topics its
+    # subscriptions have matched (its progress): the hold waits for that word too.
+    recorder = rclpy.create_node('fake_recorder', context=probe.node.context)
+    probe.executor.add_node(recorder)
+    taken: list[tuple[str, int]] = []
+    subscription = recorder.create_subscription(JointState, '/joint_states', lambda m: None,
+                                                QoSProfile(depth=10))
+    progress = recorder.create_publisher(DiagnosticStatus, PROGRESS_TOPIC, PROGRESS_QOS)
+    recorder.create_timer(0.05, lambda: progress.publish(
+        progress_message(recorder.get_fully_qualified_name(), 10, taken)))
+    sim = spawn('sim', '--wait-for', '/joint_states', '--wait-for-node', 'fake_recorder',
+                '--wait-timeout', '0', '--ros-args', '-p', 'real_time_factor:=0.0')
+    probe.spin_until(lambda: subscription.get_publisher_count() == 1)
+    held = probe.spin_until(lambda: (m := probe.pause(False).message) and (
+        'held until matched: /joint_states 2 of 2 (fake_recorder among them; has not said '
+        'it matched /joint_states)' in m) and m)
+    assert held.startswith('running at t = 0 s'), held
+    assert probe.received['/joint_states'] == []
+    taken.append(('/joint_states', 0))
+    wait_log(probe, sim, r'subscribers matched \(/joint_states 2 of 2 '
+                         r'\(fake_recorder among them\)\): starting')
+    probe.spin_until(lambda: probe.received['/joint_states'])
+    assert nanoseconds(probe.received['/joint_states'][0].header.stamp) == 0
+    assert stop(sim) == 0
+    probe.executor.remove_node(recorder)
+    recorder.destroy_node()
 
 
 def test_the_hold_gives_up_naming_what_it_waited_for(spawn, probe):

@@ -120,6 +120,14 @@ class RecorderGate:
         self._subscription = node.create_subscription(
             DiagnosticStatus, PROGRESS_TOPIC, self._on_progress, PROGRESS_QOS)
 
+    def reported(self, name: str) -> set[str] | None:
+        """Return the topics recorder ``name`` last said it has matched; None: it said nothing."""
+        progress = self._recorders.get(name)
+        if progress is not None:
+            return set(progress.taken)
+        dropped = self._dropped.get(name)
+        return None if dropped is None else set(dropped)
+
     @property
     def waiting(self) -> bool:
         """Say whether the simulator is waiting for a recorder."""

@@ -304,7 +304,7 @@ class SimNode(SimServices):
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._starter = self.create_timer(0.0, self._start_pacing, clock=steady)
         self._hold = StartHold(self, self._own_publishers, wait_for or {}, wait_timeout,
-                               self._end_hold, wait_for_node)
+                               self._end_hold, wait_for_node, self._gate.reported)
         self._diag_window = (time.monotonic(), 0, 0)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=steady)
         self._retime()

@@ -28,9 +28,14 @@ node's in particular (a recorder's, where other readers such as ``robot_state_pu
 RViz may be matched first): until the graph shows a subscription of ``NAME`` on each topic
 and the matched count is at least the number of subscriptions the graph shows there.  The
 latched ``~/parameters`` goes out at once, as always.  The count is taken on the publisher's
-side: the first messages reach a reader whose own side of the match comes later through the
-reliable protocol's repair, from the writer's history (:data:`flapper_ros.nodes.sim_node.DATA_QOS`;
-20 of 20 runs of ``bench/bench_start_hold.py`` started at step 0 with nothing lost).
+side, and DDS may match the reader's side later: the reliable protocol's repair usually
+brings it the first messages from the writer's history (20 of 20 runs of
+``bench/bench_start_hold.py`` started at step 0 with nothing lost), but not always (a
+recorder under load once lost the first 5 of a 1 kHz stream).  So when the node waited for
+is a flapper recorder (it publishes on :data:`~flapper_ros.nodes.flow_control.PROGRESS_TOPIC`),
+the hold also waits until its progress lists the topic, which it does once its own
+subscription has matched this publisher (a topic with other publishers too excepted: the
+recorder lists only a lone publisher's).
 
 After ``--wait-timeout`` seconds (default :data:`WAIT_TIMEOUT`; 0 waits for ever) without
 the matches, :class:`StartTimeout` says which topics it waited for and how many of their
@@ -43,6 +48,7 @@ import time
 from typing import Callable
 
 from flapper_ros.core.errors import ConfigurationError, FlapperError
+from flapper_ros.nodes.flow_control import PROGRESS_TOPIC
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.publisher import Publisher
@@ -88,13 +94,18 @@ class StartHold:
     :param release: called once, in the executor's thread, when every count is reached.
     :param subscriber: the name of a node whose subscriptions must be among those matched;
         None: any.
+    :param reported: returns the topics a recorder (by full name) last said it has matched,
+        None if it said nothing yet (``RecorderGate.reported`` of
+        :mod:`~flapper_ros.nodes.flow_control`).
     :raises StartHoldError: if a wanted topic is not one of ``publishers()``.
     """
 
     def __init__(self, node: Node, publishers: Callable[[], dict[str, Publisher]],
                  wanted: dict[str, int], timeout: float, release: Callable[[], None],
-                 subscriber: str | None = None) -> None:
+                 subscriber: str | None = None,
+                 reported: Callable[[str], set[str] | None] | None = None) -> None:
         self._node, self._publishers, self._release = node, publishers, release
+        self._reported = reported
         self._timeout = timeout
         self._subscriber = subscriber.lstrip('/') if subscriber else None
         offered = publishers()
@@ -120,15 +131,21 @@ class StartHold:
                          for topic in sorted(self.wanted))
         if self._subscriber is not None:
             missing = [t for t in sorted(self.wanted) if not self._subscribed(t)]
+            unsaid = [t for t in sorted(self.wanted)
+                      if t not in missing and not self._reader_matched(t)]
             text += f' ({self._subscriber} among them' + (
-                f'; not subscribed yet to {", ".join(missing)})' if missing else ')')
+                f'; not subscribed yet to {", ".join(missing)}' if missing else '') + (
+                f'; has not said it matched {", ".join(unsaid)}' if unsaid else '') + ')'
         return text
 
     def _subscribed(self, topic: str) -> bool:
         """Whether the graph shows a subscription of the node waited for on ``topic``."""
+        return self._among(self._node.get_subscriptions_info_by_topic(topic))
+
+    def _among(self, endpoints: list) -> bool:
+        """Whether the node waited for owns one of ``endpoints`` (the graph's infos)."""
         return any(f'{info.node_namespace.rstrip("/")}/{info.node_name}'.lstrip('/')
-                   == self._subscriber
-                   for info in self._node.get_subscriptions_info_by_topic(topic))
+                   == self._subscriber for info in endpoints)
 
     def _needed(self, topic: str) -> int:
         """Return the matches ``topic`` needs: its count, or all the graph shows if more."""
@@ -137,8 +154,18 @@ class StartHold:
             return count
         return max(count, len(self._node.get_subscriptions_info_by_topic(topic)))
 
+    def _reader_matched(self, topic: str) -> bool:
+        """Whether the recorder waited for says it has matched ``topic`` (true if it cannot)."""
+        if self._reported is None or self._node.count_publishers(topic) != 1:
+            return True
+        topics = self._reported(f'/{self._subscriber}')
+        if topics is not None:
+            return topic in topics
+        return not self._among(self._node.get_publishers_info_by_topic(PROGRESS_TOPIC))
+
     def _ready(self, topic: str, publisher: Publisher | None) -> bool:
-        if self._subscriber is not None and not self._subscribed(topic):
+        if self._subscriber is not None and not (self._subscribed(topic)
+                                                 and self._reader_matched(topic)):
             return False
         return _matched(publisher) >= self._needed(topic)
 
