@@ -82,14 +82,16 @@ def test_the_simulator_describes_itself(spawn, probe):
     probe.spin_until(lambda: len(probe.payloads[f'{NODE}/parameters']) >= 3, 'the reset')
     assert message_ns(probe.messages(f'{NODE}/parameters')[-1]) == 250 * 1_000_000
     # /diagnostics: simulated time and the frame.  Once a wall second: the first to arrive
-    # may be from before the step (stamped 0); the clock then stays at the step's end (a
-    # reset restarts the flapper, not the clock), so one stamped there comes.
+    # may be from before the step (stamped 0), or from within it (~/step hands the executor
+    # back between slices; under load a slice ended at 220 ms); the clock then stays at the
+    # step's end (a reset restarts the flapper, not the clock), so one stamped there comes.
 
     def stamped_at_the_step() -> bool:
         return any(message_ns(m) == 250 * 1_000_000 for m in probe.messages('/diagnostics'))
     probe.spin_until(stamped_at_the_step, 'diagnostics stamped at the end of the step')
     stamps = [message_ns(m) for m in probe.messages('/diagnostics')]
-    assert set(stamps) <= {0, 250 * 1_000_000} and stamps == sorted(stamps)
+    # Each at a whole step of the step's 250, in order.
+    assert set(stamps) <= {i * 1_000_000 for i in range(251)} and stamps == sorted(stamps)
     assert {m.header.frame_id for m in probe.messages('/diagnostics')} == {'flapper_base'}
     sim.send_signal(signal.SIGINT)
     assert sim.wait(timeout=DEADLINE) == 0
