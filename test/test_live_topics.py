@@ -242,7 +242,9 @@ def test_the_hold_waits_for_the_recorders_word_that_it_has_matched(spawn, probe)
         progress_message(recorder.get_fully_qualified_name(), 10, taken)))
     sim = spawn('sim', '--wait-for', '/joint_states', '--wait-for-node', 'fake_recorder',
                 '--wait-timeout', '0', '--ros-args', '-p', 'real_time_factor:=0.0')
-    probe.spin_until(lambda: subscription.get_publisher_count() == 1)
+    # Both readers matched on their own side too: what the sim sends first reaches them.
+    probe.spin_until(lambda: all(s.get_publisher_count() == 1 for s in (
+        subscription, *probe.node.subscriptions) if s.topic_name == '/joint_states'))
     held = probe.spin_until(lambda: (m := probe.pause(False).message) and (
         'held until matched: /joint_states 2 of 2 (fake_recorder among them; has not said '
         'it matched /joint_states)' in m) and m)
