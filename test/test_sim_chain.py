@@ -429,6 +429,8 @@ def test_a_soft_chain_at_real_time_keeps_its_ticks_short(spawn, probe):
                 if s.name == 'flapper_sim: simulation'])
     values = diagnostics_values(probe, after=seen)
     assert values['links'] == '10'
-    assert float(values['longest tick CPU [ms]']) < 50.0, values
+    assert float(values['longest tick CPU [ms]']) < 50.0, {
+        k: values[k] for k in ('kernels', 'longest tick CPU [ms]', 'steps', 'lag [s]',
+                               'slipped [s]', 'solver failures')}
     stamps = [seconds(m.header.stamp) for m in states_named(probe, hinges(10))]
     assert stamps == sorted(stamps)

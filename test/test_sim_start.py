@@ -21,6 +21,7 @@ The sim starts on the Python kernels and swaps in the compiled ones once numba h
 
 from __future__ import annotations
 
+import copy
 import hashlib
 from pathlib import Path
 import shutil
@@ -30,8 +31,10 @@ import sys
 from flapper_ros.cli.compile import _sim_workload
 from flapper_ros.core import jit, stepper as stepper_module
 from flapper_ros.core.parameters import FlapperConfig
-from flapper_ros.core.sim_readings import joint_values
+from flapper_ros.core.sim_readings import advance, joint_values, warm_up
+from flapper_ros.core.sim_settings import SimSettings
 from flapper_ros.core.stepper import Stepper
+from flapper_ros.nodes.sim_parameters import PARAMETERS
 from probes import diagnostics_values, FAST, log_match, nanoseconds
 import pytest
 
@@ -57,6 +60,26 @@ def _cache_without_the_stepper(tmp_path: Path) -> Path:
         if path.suffix in ('.nbi', '.nbc') and not path.name.startswith('stepper.'):
             shutil.copy2(path, target / path.name)
     return cache
+
+
+def _with_the_chains(cache: Path) -> None:
+    """Add this tree's cache of the chain's kernels to ``cache``, compiling them if need be."""
+    settings = SimSettings.from_values({**{row.name: row.default for row in PARAMETERS},
+                                        'links': 2})
+    chain = settings.stepper()  # its orbit: the chain's solver
+    try:
+        warm_up(copy.deepcopy(chain), settings.time_step)
+        for _ in range(200):
+            advance(chain, settings.time_step, 1)
+            joint_values(chain)
+    finally:
+        chain.close()
+    source = CORE / 'chain' / '__pycache__'
+    target = cache / _numba_subpath(CORE / 'chain')
+    target.mkdir(parents=True)
+    for path in source.iterdir():
+        if path.suffix in ('.nbi', '.nbc'):
+            shutil.copy2(path, target / path.name)
 
 
 def _statuses(probe) -> list[tuple[str, str]]:
@@ -133,3 +156,37 @@ def test_deferred_kernels_are_python_until_installed_then_compiled():
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == 'ok', out.stderr
+
+
+@pytest.mark.skipif(not jit.ENABLED, reason='numba not installed or disabled')
+def test_a_chain_asked_for_while_the_kernels_compile_waits_for_them(
+        spawn, probe, ros_env, tmp_path):
+    # A links change while the child compiles the stepper's kernels (the cache lacks only
+    # those): the chain's search put every kernel's dispatcher in place at once, and the
+    # one-link stepper, still running, then compiled its kernels in its ticks, seconds of
+    # the pacing thread's CPU (3 to 4 s measured, with the stream stalled).  It waits for
+    # the sim's own kernels now, and the chain starts after them.
+    cache = _cache_without_the_stepper(tmp_path)
+    _with_the_chains(cache)
+    env = dict(ros_env, NUMBA_CACHE_DIR=str(cache))
+    proc = spawn('sim', '--ros-args', '-p', 'real_time_factor:=1.0', env=env)
+    probe.spin_until(lambda: log_match(proc, 'compiling them in a child process')
+                     or proc.poll() is not None, timeout=600.0)
+    assert proc.poll() is None, proc.log_path.read_text()
+    result = probe.set_parameter('links', 2, timeout=600.0)
+    assert result.successful, result.reason
+    log = proc.log_path.read_text()
+    swapped = log.find('steps on the compiled kernels from now on')
+    changed = log.find('links 1 -> 2')
+    assert 0 <= swapped < changed, log
+    after = len(probe.received['/diagnostics'])
+
+    def on_the_chain():
+        values = diagnostics_values(probe, after)
+        return values['links'] == '2' and values
+    values = probe.spin_until(on_the_chain, timeout=600.0)
+    # The pacing thread's own CPU time (see test_sim_chain): a tick that compiled the
+    # stepper's kernels took 1.3 s of it with two busy processes beside; the longest tick
+    # here, interpreted or compiled, one link or two, takes about 5 ms.
+    assert float(values['longest tick CPU [ms]']) < 100.0, {
+        k: values[k] for k in ('kernels', 'longest tick CPU [ms]', 'steps', 'lag [s]')}

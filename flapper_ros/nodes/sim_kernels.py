@@ -28,7 +28,10 @@ take the interpreted ones' place (:meth:`flapper_ros.core.jit.Swap.install`).  B
 same numbers (to the bit on this machine, ``test_jit.py``), so the published sequence does
 not depend on when that happens; only the CPU time per step does.  A chain's kernels are
 tens of times dearer interpreted: a chain's stepper is built on
-compiling ones (:func:`flapper_ros.core.jit.compile_now`), as without this.
+compiling ones (:func:`flapper_ros.core.jit.compile_now`), as without this, once these are in
+place (:meth:`SimKernels.wait`).  Earlier, every kernel's dispatcher would take its place at
+once, and the one-link stepper still running would compile its own, uncached, in its ticks:
+a second of the pacing thread's CPU, the stream stalled meanwhile.
 """
 
 from __future__ import annotations
@@ -78,6 +81,18 @@ class SimKernels:
         if jit.deferred():
             self._thread = threading.Thread(target=self._run, name='sim kernels', daemon=True)
             self._thread.start()
+
+    def wait(self, called_off: Callable[[], bool]) -> None:
+        """
+        Wait until the compiled kernels are in place, or will not be (started or not).
+
+        A chain's kernels must not be put in place before these: a one-link stepper would
+        then compile these, uncached, in its ticks (:func:`flapper_ros.core.jit.compile_now`
+        binds every kernel).  ``called_off``: checked every :data:`POLL` s, ends the wait.
+        """
+        thread = self._thread
+        while thread is not None and thread.is_alive() and not called_off():
+            thread.join(POLL)
 
     def stop(self) -> None:
         """Stop the child compiling, if any, and wait for the thread."""

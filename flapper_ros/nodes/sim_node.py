@@ -217,7 +217,14 @@ class SimNode(SimServices):
         # other parameter services, ~/pause, the diagnostics) is served.
         self._configuring = MutuallyExclusiveCallbackGroup()
         self._background = Background(self.create_guard_condition(lambda: None))
-        self._orbits = Orbits(self._background, self.get_logger().info, orbit_time_limit)
+        # The stepping and publishing run in a thread of their own (see PacingThread), from
+        # the first turn of the executor that spins the node; everything they share with
+        # the executor's callbacks is under this lock.
+        self._lock = threading.RLock()
+        # Deferred kernels (flapper sim): the compiled ones take their place when ready.
+        self._kernels = SimKernels(self._lock, self.get_logger().info)
+        self._orbits = Orbits(self._background, self.get_logger().info, orbit_time_limit,
+                              lambda deadline: self._kernels.wait(lambda: deadline.cancelled))
         InOrderParameterService(self, self.set_parameters_in_order, self._prepare,
                                 self._configuring)
         # The parameters of a SetParameters request after the one being set, and the reason
@@ -291,12 +298,6 @@ class SimNode(SimServices):
         self._fault = None
         self._pacer = Pacer(MAX_LAG)
         self._last_marker = -math.inf
-        # The stepping and publishing run in a thread of their own (see PacingThread), from
-        # the first turn of the executor that spins the node; everything they share with
-        # the executor's callbacks is under this lock.
-        self._lock = threading.RLock()
-        # Deferred kernels (flapper sim): the compiled ones take their place when ready.
-        self._kernels = SimKernels(self._lock, self.get_logger().info)
         self._crash = None
         self._alarm = PacingThread(self._tick, self._lock, self._crashed)
         self._drive_commands = DriveCommands(self, self._offer_drive, self._lock)

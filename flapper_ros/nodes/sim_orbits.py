@@ -51,13 +51,17 @@ class Orbits:
     :param background: the node's worker threads.
     :param log: logs a line (each search is logged as it starts).
     :param time_limit: the CPU time each orbit may take [s].
+    :param kernels_ready: waits until the sim's own compiled kernels are in place (or will
+        not be), or the deadline it is given is cancelled; called before a search.
     """
 
     def __init__(self, background: Background, log: Callable[[str], None],
-                 time_limit: float = ORBIT_TIME_LIMIT) -> None:
+                 time_limit: float = ORBIT_TIME_LIMIT,
+                 kernels_ready: Callable[[Deadline], None] = lambda deadline: None) -> None:
         self.time_limit = time_limit
         self._background = background
         self._log = log
+        self._kernels_ready = kernels_ready
         # The chains whose orbit the last preparation could not find, with the reason.
         self._refused: dict[ChainModel, str] = {}
 
@@ -69,7 +73,10 @@ class Orbits:
         """
         self._log(f'searching for {self._name(model)} to start on (at most '
                   f'{self.time_limit:g} s)')
-        jit.compile_now()  # a chain interpreted is tens of times slower (sim_kernels.py)
+        # A chain interpreted is tens of times slower (sim_kernels.py): its kernels are
+        # compiled, after the sim's own (the CPU time waiting for those is not the search's).
+        self._kernels_ready(deadline)
+        jit.compile_now()
         try:
             start_orbit(model, deadline=deadline)
         except TimeLimitError:

@@ -190,7 +190,10 @@ class SimParameters(SimStepping):
     def _new_stepper(self, settings: SimSettings) -> AnyStepper:
         """Return ``settings.stepper()``, first saying so if a chain's kernels must load."""
         if settings.links > 1:
-            jit.compile_now()  # a chain interpreted is tens of times slower (sim_kernels.py)
+            # A chain interpreted is tens of times slower (sim_kernels.py): compiled, after
+            # the sim's own kernels (mostly in place already: its orbit's search waited).
+            self._kernels.wait(lambda: False)
+            jit.compile_now()
         if settings.links > 1 and not jit.compiled(chain_kernels.chain_radau):
             # A minute or more with no sign of life otherwise (numba's cache is cold).
             self.get_logger().info(
