@@ -27,6 +27,7 @@ import math
 from flapper_ros.cli.figures import main
 from flapper_ros.cli.main import main as flapper
 from flapper_ros.core import asymptotics, filament
+from flapper_ros.studies.figure_data import Sizes, theta_from_rest
 from flapper_ros.studies.figures import curve_optimum, links_data, read_csv, ridge, SHAPES
 import numpy as np
 import pytest
@@ -116,6 +117,17 @@ def test_theta_time_series_against_leading_order(run, keys):
     rows = read_csv(run[0] / 'fig4_theta.csv')
     assert {r['medium'] for r in rows} == {'granular', 'viscous'}
     assert all(r['theta_numerical'] == 0.0 for r in rows if r['t'] == 0.0)
+
+
+def test_fig4_steps_resolve_theta_to_a_tenth_of_a_pixel():
+    # Full size draws theta(t) at Sizes' steps a period: within 1e-4 rad of four times as
+    # many (the figure's axis spans 0.42 rad in about 400 px: 0.1 px).
+    steps = Sizes.of(False).theta_steps
+    for medium in ('granular', 'viscous'):
+        t, theta = theta_from_rest(medium, 1.0, 10.0, 2.0, steps)
+        t_fine, theta_fine = theta_from_rest(medium, 1.0, 10.0, 2.0, 4 * steps)
+        assert t == pytest.approx(t_fine[::4], abs=1e-9)
+        assert np.max(np.abs(theta - theta_fine[::4])) < 1e-4
 
 
 def test_b_10_lies_below_but_close_to_the_steady_limit(run):

@@ -68,7 +68,8 @@ class Sizes:
     to 6 digits: ``max_rtol``.  The links figure's panels are about 480 px tall for 1.15
     times the largest ``F``: 0.4 px at ``links_rtol = 1e-3``, where a soft granular chain of
     20 links costs half its time at ``1e-4`` (and its error estimate, in ``links.csv``, is
-    about a quarter of ``rtol``).
+    about a quarter of ``rtol``).  Fig. 4's ``theta(t)`` at 1000 steps a period is within
+    8e-5 rad of 4000 steps (granular; viscous 2e-6): 0.1 px on its 0.42 rad of axis.
     """
 
     rtol: float
@@ -87,7 +88,7 @@ class Sizes:
     def of(cls, quick: bool) -> Sizes:
         if quick:
             return cls(1e-3, 1e-3, 1e-3, 1e-3, 4, 12, 16, 400, 256, 1e-3, 1e-6)
-        return cls(1e-4, 1e-3, 1e-4, 1e-3, 16, 60, 100, 4000, 2048, 1e-4, 1e-7)
+        return cls(1e-4, 1e-3, 1e-4, 1e-3, 16, 60, 100, 1000, 2048, 1e-4, 1e-7)
 
 
 def log_grid(lo: float, hi: float, per_decade: int, anchors: Sequence[float] = ()
