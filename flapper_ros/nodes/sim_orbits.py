@@ -76,8 +76,10 @@ class Orbits:
         # A chain interpreted is tens of times slower (sim_kernels.py): its kernels are
         # compiled, after the sim's own (the CPU time waiting for those is not the search's).
         self._kernels_ready(deadline)
-        jit.compile_now()
         try:
+            if deadline.cancelled:
+                raise TimeLimitError('called off while waiting for the kernels')
+            jit.compile_now()
             start_orbit(model, deadline=deadline)
         except TimeLimitError:
             if deadline.cancelled:

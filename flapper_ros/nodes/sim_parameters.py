@@ -192,7 +192,7 @@ class SimParameters(SimStepping):
         if settings.links > 1:
             # A chain interpreted is tens of times slower (sim_kernels.py): compiled, after
             # the sim's own kernels (mostly in place already: its orbit's search waited).
-            self._kernels.wait(lambda: False)
+            self._kernels.wait(lambda: not self.context.ok())
             jit.compile_now()
         if settings.links > 1 and not jit.compiled(chain_kernels.chain_radau):
             # A minute or more with no sign of life otherwise (numba's cache is cold).
