@@ -187,12 +187,18 @@ class SimParameters(SimStepping):
             return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
 
-    def _new_stepper(self, settings: SimSettings) -> AnyStepper:
-        """Return ``settings.stepper()``, first saying so if a chain's kernels must load."""
+    def _new_stepper(self, settings: SimSettings, locked: bool = False) -> AnyStepper:
+        """
+        Return ``settings.stepper()``, first saying so if a chain's kernels must load.
+
+        :param locked: the caller holds the node's lock, which the kernels thread needs to
+            put the sim's kernels in place: they are not waited for then (see below).
+        """
         if settings.links > 1:
             # A chain interpreted is tens of times slower (sim_kernels.py): compiled, after
             # the sim's own kernels (mostly in place already: its orbit's search waited).
-            self._kernels.wait(lambda: not self.context.ok())
+            if not locked:
+                self._kernels.wait(lambda: not self.context.ok())
             jit.compile_now()
         if settings.links > 1 and not jit.compiled(chain_kernels.chain_radau):
             # A minute or more with no sign of life otherwise (numba's cache is cold).
@@ -291,7 +297,7 @@ class SimParameters(SimStepping):
             # Built when validated; not if the request goes on to change more (its links
             # are applied first, with the profile in force until the rest applies).
             stepper = built[1] if built is not None and built[0] == new.model else (
-                self._new_stepper(new))
+                self._new_stepper(new, locked=True))  # in _apply
         except SolverError as err:
             self._set_fault(f'links = {new.links} cannot start: {err}')
             return
