@@ -323,6 +323,25 @@ def test_once_interrupted_exits_128_plus_the_signal_with_the_json(spawn, sig):
     assert 'Traceback' not in log
 
 
+@pytest.mark.parametrize('delay', [0.0, 0.005, 0.01, 0.02, 0.04])
+def test_a_signal_as_it_starts_to_spin_exits_cleanly(spawn, delay):
+    # The node logs its wait last in its constructor; the executor is made right after.  A
+    # signal that raised there left it half made, and its __del__ traced back at exit.
+    proc = spawn('optimizer', '--once', '--ros-args', '-p', 'target_node:=/nobody',
+                 '-p', 'target_timeout:=600.0')
+    deadline = time.monotonic() + RUN_DEADLINE
+    while 'waiting for /nobody' not in proc.log_path.read_text():
+        assert time.monotonic() < deadline and proc.poll() is None, proc.log_path.read_text()
+        time.sleep(0.001)
+    time.sleep(delay)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    log = proc.log_path.read_text()
+    result = json.loads([line for line in log.splitlines() if line.startswith('{')][-1])
+    assert result['error'] == 'interrupted by SIGTERM', result
+    assert 'Traceback' not in log and 'Exception ignored' not in log, log
+
+
 @pytest.mark.parametrize('option, reason', [
     ('tolerance:=0.0', 'tolerance'),
     ('settle_periods:=-1', 'settle_periods'),

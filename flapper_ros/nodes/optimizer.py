@@ -81,26 +81,25 @@ import statistics
 import sys
 import textwrap
 import time
-from types import FrameType
 from typing import Any, Callable
 
 from flapper_ros.core.errors import FlapperError
+from flapper_ros.nodes import signals
 from flapper_ros.nodes.calls import CallError, RetryingCall
 from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
-from flapper_ros.nodes.signals import executor_for, shut_down
+from flapper_ros.nodes.signals import (executor_for, first_stop_signal, init_rclpy, shut_down,
+                                       stop_requested)
 from flapper_ros.studies.search import Estimate, OptimumSearch
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, ParameterValue)
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64
 
 NODE_NAME = 'optimizer'
@@ -446,43 +445,32 @@ def main(argv: list[str] | None = None) -> int:
                         help='exit after the result, printing it as JSON')
     own = own_args_or_exit(argv, parser.prog)
     args = parser.parse_args(own[1:])
-    # The node's own handlers: it must know which signal stopped it, and finish its line.
-    received: list[int] = []
-
-    def interrupt(signum: int, frame: FrameType | None) -> None:
-        if not received:
-            received.append(signum)
-            raise KeyboardInterrupt
-
-    previous = {n: signal.signal(n, interrupt) for n in (signal.SIGINT, signal.SIGTERM)}
+    # Stop signals are only recorded (init_rclpy): one that raised where it arrived could
+    # leave an rclpy object half made, whose __del__ then prints a traceback at exit.
     node = None
-    code = 0
     try:
-        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        init_rclpy(argv)
         node = node_or_exit(lambda: OptimizerNode(once=args.once), prog)
-        with executor_for(node) as executor:
-            while node.exit_code is None:
-                executor.spin_once(timeout_sec=0.1)
-        code = node.exit_code
-        if not node.deliver():
-            node.get_logger().warning(
-                f'~/best and ~/probe not acknowledged by every subscriber within '
-                f'{DELIVERY_TIMEOUT:g} s; exiting all the same')
-    except (KeyboardInterrupt, ExternalShutdownException):
-        signum = received[0] if received else signal.SIGINT
-        reason = f'interrupted by {signal.Signals(signum).name}'
-        if node is not None:
-            node.stop(reason)
-        elif args.once:
-            # Before the node was made (or while it was): nothing tuned yet.
-            sys.stdout.write(json.dumps({'parameter': None, 'value': None, 'mean_thrust': None,
-                                         'periods': 0, 'error': reason}) + '\n')
-        code = 128 + signum if args.once else 0
-    finally:
-        for number in previous:
-            signal.signal(number, signal.SIG_IGN)
-        if node is not None and node.result is not None and args.once:
+        try:
+            with executor_for(node) as executor:
+                while node.exit_code is None and not stop_requested():
+                    executor.spin_once(timeout_sec=signals.POLL)
+            signum = first_stop_signal()
+        except ExternalShutdownException:
+            signum = signal.SIGINT  # rclpy shut down from outside, as by its SIGINT handler
+        if signum is None:
+            assert node.exit_code is not None  # what ended the loop
+            code = node.exit_code
+            if not node.deliver():
+                node.get_logger().warning(
+                    f'~/best and ~/probe not acknowledged by every subscriber within '
+                    f'{DELIVERY_TIMEOUT:g} s; exiting all the same')
+        else:
+            node.stop(f'interrupted by {signal.Signals(signum).name}')
+            code = 128 + signum if args.once else 0
+        if node.result is not None and args.once:
             print(json.dumps(node.result), flush=True)
+    finally:
         shut_down(node)
     return code
 

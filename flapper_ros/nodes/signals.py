@@ -67,6 +67,11 @@ def stop_requested() -> bool:
     return bool(_received)
 
 
+def first_stop_signal() -> int | None:
+    """Return the first of SIGINT and SIGTERM to arrive since :func:`init_rclpy`, if any."""
+    return _received[0] if _received else None
+
+
 def ignore_stop_signals() -> None:
     """
     Ignore SIGINT and SIGTERM from here until the process exits.
