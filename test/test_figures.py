@@ -23,10 +23,12 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import subprocess
+import sys
 
 from flapper_ros.cli.figures import main
 from flapper_ros.cli.main import main as flapper
-from flapper_ros.core import asymptotics, filament
+from flapper_ros.core import asymptotics, filament, jit
 from flapper_ros.studies.figure_data import Sizes, theta_from_rest
 from flapper_ros.studies.figures import curve_optimum, links_data, read_csv, ridge, SHAPES
 import numpy as np
@@ -297,6 +299,22 @@ def test_links_figure_is_drawn_with_its_numbers(tmp_path, capsys):
             assert np.diff(np.log10(k[j - 1:j + 2])).max() < 0.5 / 3 + 1e-9, (medium, n)
             drawn = np.interp(math.log(k_star), np.log(k), f)
             assert abs(f_star / drawn - 1.0) < 0.02, (medium, n)
+
+
+@pytest.mark.skipif(not jit.ENABLED, reason='numba is not installed or FLAPPER_NO_JIT is set')
+def test_the_links_figure_loads_the_chain_kernels_before_its_pool_forks():
+    # Loaded (on a cold cache: compiled, half a minute) in each worker instead, they counted
+    # against a point's CPU time limit: a fresh install's first points of N = 20 were gaps.
+    script = ('from flapper_ros.core import jit\n'
+              'from flapper_ros.core.chain import kernels\n'
+              'from flapper_ros.studies import figures\n'
+              'names = ("chain_radau", "chain_solve")\n'
+              'before = [jit.compiled(getattr(kernels, n)) for n in names]\n'
+              "figures._preload(('links',))\n"
+              'print(before, [jit.compiled(getattr(kernels, n)) for n in names])\n')
+    done = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True,
+                          timeout=600, check=True)
+    assert done.stdout.split('\n')[-2] == '[False, False] [True, True]', done.stdout
 
 
 def test_curve_optimum_takes_a_parabola_or_the_point_beside_a_gap():

@@ -53,6 +53,7 @@ import sys
 import time
 from typing import Any, Callable, Sequence
 
+from flapper_ros.core.chain import chain_mean_thrust, chain_model
 from flapper_ros.core.errors import ConfigurationError
 from flapper_ros.core.stroke import stroke_thrust
 from flapper_ros.core.thrust import mean_thrust
@@ -63,8 +64,8 @@ from flapper_ros.studies.figure_data import (
     Sizes, steady_keys, Table, theta_from_rest, THETA_K, theta_tables, viscous_tables,
     waveform_rows, waveform_tables, write_csv)
 from flapper_ros.studies.links_numbers import (
-    LINKS, links_data, links_k_grid, links_tables, LINKS_TIME_LIMIT, peak_points,
-    rigid_chain_thrust)
+    LINKS, links_data, links_k_grid, LINKS_MEDIA, links_tables, LINKS_TIME_LIMIT,
+    peak_points, rigid_chain_thrust)
 from flapper_ros.studies.sweep import grid, sweep
 from flapper_ros.system.files import make_output_directory
 from flapper_ros.system.pool import process_pool, stop_pool
@@ -167,18 +168,24 @@ def _paper_figures(sizes: Sizes, executor: Executor, publish: _Publisher,
     return rows + map_rows
 
 
-def _preload() -> None:
+def _preload(figures: Sequence[str]) -> None:
     """
     Load here, before the pool forks, what every worker would load for itself.
 
     The one-link kernels from numba's cache (its compiler's set-up, some 0.4 s of CPU
     time, with them) and matplotlib with its fonts: the forked workers inherit them, a
-    second or two of CPU time saved on each.
+    second or two of CPU time saved on each.  For ``links``, the chain's kernels too: on a
+    cold cache, compiling them (half a minute) inside a point would count against that
+    point's time limit and leave it a gap.
     """
     mean_thrust('granular', 1.0, 1.3, rtol=1e-2)
-    mean_thrust('viscous', 1.0, 1.0, rtol=1e-2)
-    stroke_thrust(1.3, [1.0], rtol=1e-2)
-    figure_plots.warm()
+    mean_thrust('viscous', 1.0, 1.3, rtol=1e-2)
+    if 'links' in figures:
+        for medium in LINKS_MEDIA:
+            chain_mean_thrust(chain_model(medium, 1.0, 1.0, 2), rtol=1e-2)
+    if 'paper' in figures:
+        stroke_thrust(1.3, [1.0], rtol=1e-2)
+        figure_plots.warm()
 
 
 def _warn_failed(rows: list[dict[str, Any]]) -> None:
@@ -217,8 +224,7 @@ def make_figures(out: str | os.PathLike, *, figures: Sequence[str] = ('paper',),
     start = time.perf_counter()
     pool = None
     if executor is None:
-        if 'paper' in figures:
-            _preload()
+        _preload(figures)
         pool = executor = process_pool(workers or os.cpu_count() or 1)
     # Drawing takes a second per figure: draw them beside the computations too, if the pool
     # is ours (another executor's workers may not share this file system).
