@@ -28,7 +28,6 @@ import os
 from pathlib import Path
 import re
 import resource
-import shutil
 import signal
 import subprocess
 import tempfile
@@ -82,16 +81,15 @@ def publish(spawn, probe: RecorderProbe, *args: str, subscribers: int = 2):
     # The publisher sees each subscription match before that subscription may see it: what
     # it sent in between is lost to it (5 of 1500 on /clock once, under load).  So it starts
     # only when every subscriber has matched it too: this probe and each recorder (progress).
-    folder = Path(tempfile.mkdtemp(prefix='publisher-'))
-    go = folder / 'go'
-    publisher = spawn('python', PUBLISHER, '--subscribers', str(subscribers), '--hold',
-                      '--go', str(go), *args)
-    wait_log(probe, publisher, r'(?m)^matched$')
-    probe.spin_until(lambda: probe.readers_matched(subscribers - 1),
-                     'every subscriber to match the publisher')
-    go.touch()
-    published = json.loads(wait_log(probe, publisher, r'published: (\{.*\})').group(1))
-    shutil.rmtree(folder)
+    with tempfile.TemporaryDirectory(prefix='publisher-') as folder:
+        go = Path(folder) / 'go'
+        publisher = spawn('python', PUBLISHER, '--subscribers', str(subscribers), '--hold',
+                          '--go', str(go), *args)
+        wait_log(probe, publisher, r'(?m)^matched$')
+        probe.spin_until(lambda: probe.readers_matched(subscribers - 1),
+                         'every subscriber to match the publisher')
+        go.touch()
+        published = json.loads(wait_log(probe, publisher, r'published: (\{.*\})').group(1))
     if subscribers > 1:
         probe.spin_until(lambda: probe.counts == published, 'the probe to get everything')
     return publisher, published
