@@ -256,12 +256,12 @@ def cpu_seconds(pid: int) -> float:
 
 HALF_MADE = """
 import sys
-import llvmlite.binding.ffi as ffi
 from flapper_ros.cli.exits import run_command
+from {module} import {name}
 
 
 def body():
-    half = ffi.ObjectRef.__new__(ffi.ObjectRef)  # as a signal in its __init__ leaves it
+    half = {name}.__new__({name})  # as a signal in its __init__ leaves it
     raise KeyboardInterrupt
 
 
@@ -269,12 +269,17 @@ sys.exit(run_command('probe', body))
 """
 
 
-def test_an_interrupt_in_numbas_compiler_exits_without_its_objects_teardown_traceback():
-    # Seen on a fresh clone (cold cache): SIGINT while numba compiled the chain's kernels
-    # left an llvmlite ObjectRef half made, whose __del__ printed "Exception ignored in"
-    # and a traceback after the one line.
-    done = subprocess.run([sys.executable, '-c', HALF_MADE], capture_output=True, text=True,
-                          timeout=120)
+@pytest.mark.parametrize('module, name', [
+    # Seen on a fresh clone (cold cache): SIGINT while numba compiled the chain's kernels.
+    ('llvmlite.binding.ffi', 'ObjectRef'),
+    # flapper demo interrupted as it makes its executor (the optimizer node's CI failure).
+    ('rclpy.executors', 'SingleThreadedExecutor'),
+])
+def test_an_interrupt_exits_without_a_half_made_objects_teardown_traceback(module, name):
+    # Its __del__ then fails as the process exits: "Exception ignored in" and a traceback
+    # after the one line.
+    done = subprocess.run([sys.executable, '-c', HALF_MADE.format(module=module, name=name)],
+                          capture_output=True, text=True, timeout=120)
     assert (done.returncode, done.stderr) == (130, 'probe: interrupted by SIGINT\n')
 
 

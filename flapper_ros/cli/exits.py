@@ -186,12 +186,13 @@ _next_hook: Callable[[Any], None] = sys.unraisablehook
 
 
 def _quiet_teardown(unraisable: Any) -> None:
-    """Drop what compiler objects cut short by the interrupt say as they are freed."""
+    """Drop what objects cut short by the interrupt say as they are freed."""
     # A signal in numba's compiler can leave llvmlite objects half made (an ObjectRef
-    # without its handle), whose __del__ then fails as the process exits: "Exception
-    # ignored in ... ObjectRef.__del__" and a traceback after our one line.  Noise, not news.
+    # without its handle), one in flapper demo's start an rclpy executor (no _sigint_gc):
+    # their __del__ then fails as the process exits, "Exception ignored in ...__del__" and a
+    # traceback after our one line.  Noise, not news.
     module = getattr(unraisable.object, '__module__', None) or ''
-    if not module.startswith(('llvmlite', 'numba')):
+    if not module.startswith(('llvmlite', 'numba', 'rclpy')):
         _next_hook(unraisable)
 
 
