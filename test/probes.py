@@ -43,6 +43,7 @@ from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterEvent
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import NodeNameNonExistentError
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosgraph_msgs.msg import Clock
@@ -129,6 +130,20 @@ class NodeProbe:
                                      f'{what or getattr(done, "__qualname__", done)}')
             self.executor.spin_once(timeout_sec=self.poll)
         return result
+
+    def endpoints(self, kind: str, name: str, namespace: str = '/'
+                  ) -> list[tuple[str, list[str]]]:
+        """
+        Return node ``name``'s ``kind`` (publisher, subscriber, service) names and types.
+
+        Empty until discovery knows the node by name, which can come after its services
+        answer: rclpy raises ``NodeNameNonExistentError`` until then.
+        """
+        by_node = getattr(self.node, f'get_{kind}_names_and_types_by_node')
+        try:
+            return by_node(name, namespace)
+        except NodeNameNonExistentError:
+            return []
 
     def client(self, kind, name: str):
         """Return this probe's client of service ``name``, made once."""

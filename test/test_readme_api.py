@@ -68,7 +68,6 @@ def test_readme_run_identity_is_the_identity_table():
 
 def test_readme_topics_and_services_are_the_running_nodes(spawn, probe):
     start(spawn, probe, '--paused', '--ros-args', *FAST)
-    node = probe.node
     name, namespace = NODE.rsplit('/', 1)[1], '/'
 
     def graph(names_and_types) -> dict[str, str]:
@@ -81,11 +80,9 @@ def test_readme_topics_and_services_are_the_running_nodes(spawn, probe):
                 for topic, types in names_and_types if topic.endswith('/_action/feedback')}
 
     def offered() -> tuple[dict[str, str], ...]:
-        published = node.get_publisher_names_and_types_by_node(name, namespace)
-        return (graph(published),
-                graph(node.get_subscriber_names_and_types_by_node(name, namespace)),
-                graph(node.get_service_names_and_types_by_node(name, namespace)),
-                actions(published))
+        published = probe.endpoints('publisher', name, namespace)
+        return (graph(published), graph(probe.endpoints('subscriber', name, namespace)),
+                graph(probe.endpoints('service', name, namespace)), actions(published))
 
     documented = (rows('Published topics'), rows('Subscribed topics'), rows('Services'),
                   rows('Actions'))

@@ -300,8 +300,7 @@ def test_without_the_interfaces_the_node_runs_and_says_so_once(spawn, ros_env, t
     assert harness.trigger('step').success
 
     def services() -> list[str]:
-        return [name for name, _ in harness.node.get_service_names_and_types_by_node(
-            NODE[1:], '/')]
+        return [name for name, _ in harness.endpoints('service', NODE[1:])]
     harness.spin_until(lambda: f'{NODE}/step' in services())
     assert not [name for name in services() if 'simulation' in name]
     log = proc.log_path.read_text()
