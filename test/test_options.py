@@ -16,9 +16,11 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import signal
+import subprocess
 import sys
 import time
 
@@ -127,6 +129,31 @@ def test_a_lost_interrupt_is_raised_again(own_signals, capsys):
     assert run_command('flapper test', body) == 128 + signal.SIGTERM
     assert finished == []
     assert capsys.readouterr().err == 'flapper test: interrupted by SIGTERM\n'
+
+
+# `flapper urdf` as the console script runs it (sys.argv), then the heap's freeze count.
+WHOLE_PROCESS = ('import gc, sys\n{first}\nfrom flapper_ros.cli.main import main\n'
+                 "sys.argv = ['flapper', 'urdf']\nstatus = main()\n"
+                 'sys.stderr.write(f"{{status}} {{gc.get_freeze_count()}}")')
+
+
+@pytest.mark.parametrize('first, frozen', [('', True), ('import rclpy', False)])
+def test_the_console_command_leaves_its_heap_to_the_exit_unless_rclpy_is_loaded(
+        first, frozen):
+    # Frozen, the interpreter's last collections skip it (0.4 to 1.4 s of flapper figures'
+    # exit); rclpy's handles are left to them.
+    done = subprocess.run([sys.executable, '-c', WHOLE_PROCESS.format(first=first)],
+                          capture_output=True, text=True, timeout=120)
+    status, count = done.stderr.split()
+    assert status == '0' and '<robot' in done.stdout, done.stderr
+    assert (int(count) > 0) == frozen, done.stderr
+
+
+def test_a_command_called_as_a_function_leaves_the_heap_alone(capsys):
+    before = gc.get_freeze_count()
+    assert flapper(['urdf']) == 0
+    assert '<robot' in capsys.readouterr().out
+    assert gc.get_freeze_count() == before
 
 
 class _Finalized:

@@ -19,6 +19,9 @@ from __future__ import annotations
 from concurrent.futures import ThreadPoolExecutor
 import csv
 import math
+import subprocess
+import sys
+import textwrap
 
 from flapper_ros.cli.options import values
 from flapper_ros.cli.sweep import main
@@ -161,6 +164,30 @@ def test_process_pool_gives_the_serial_results(tmp_path):
     assert [(r['medium'], r['b'], r['K']) for r in pooled] == [
         (p.medium, p.b, p.K) for p in points]
     assert all(r['status'] == 'ok' and r['method'] == 'core' for r in pooled)
+
+
+# In a process of its own: this one runs threads (xdist's), so its pools use forkserver.
+FORKED_POOL = textwrap.dedent("""
+    import gc
+    from flapper_ros.system.pool import process_pool
+    pool = process_pool(2)
+    frozen = gc.get_freeze_count()
+    in_worker = pool.submit(gc.get_freeze_count).result(timeout=120)
+    method = pool._mp_context.get_start_method()
+    pool.shutdown()
+    print(method, frozen, in_worker, gc.get_freeze_count())
+    """)
+
+
+def test_a_forked_pool_keeps_the_heap_it_shares_frozen_until_shut_down():
+    done = subprocess.run([sys.executable, '-c', FORKED_POOL], capture_output=True,
+                          text=True, timeout=240)
+    assert done.returncode == 0, done.stderr
+    method, frozen, in_worker, after = done.stdout.split()
+    # The workers' collector leaves the inherited heap alone, and so does this process's
+    # while they run; afterwards it is this process's to collect again.
+    assert method == 'fork' and int(frozen) > 0, done.stdout
+    assert int(in_worker) > int(frozen) // 2 and after == '0', done.stdout
 
 
 class CountingExecutor(ThreadPoolExecutor):

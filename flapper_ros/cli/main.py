@@ -25,6 +25,7 @@ points are the functions of that name here.
 
 from __future__ import annotations
 
+import gc
 import importlib
 import sys
 from typing import Callable, Sequence
@@ -85,6 +86,8 @@ def usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``flapper COMMAND ARGS``: ``argv``, or the process's arguments for None."""
+    whole_process = argv is None
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv or argv[0] in ('-h', '--help'):
         sys.stdout.write(usage())
@@ -94,8 +97,27 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f'flapper: unknown command {name!r}\n\n{usage()}')
         return 2
     chooser = INTERPRETED_WHEN.get(name)
-    return run_guarded(f'flapper {name}', SUBCOMMANDS[name][0], rest,
-                       interpreted=chooser is not None and chooser(rest)) or 0
+    status = run_guarded(f'flapper {name}', SUBCOMMANDS[name][0], rest,
+                         interpreted=chooser is not None and chooser(rest)) or 0
+    if whole_process:
+        skip_final_collections()
+    return status
+
+
+def skip_final_collections() -> None:
+    """
+    Freeze the heap for the process's exit, unless rclpy is loaded.
+
+    The interpreter's last collections walk every object left, numba's, scipy's and
+    matplotlib's among them: 0.4 to 1.4 s after flapper figures had written its last file
+    (0.3 s after importing matplotlib alone).  By then a command has closed its files and
+    shut its pools down; what the collector would still free, the process's end frees.
+    Left as it is with rclpy loaded: its handles hold the DDS participant and its
+    shared-memory files, released as Python frees them, and a frozen one in a cycle would
+    not be.
+    """
+    if 'rclpy' not in sys.modules:
+        gc.freeze()
 
 
 def run_guarded(command: str, module_name: str, argv: list[str] | None,

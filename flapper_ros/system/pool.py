@@ -22,6 +22,7 @@ The sweeps and the figures use it.
 from __future__ import annotations
 
 from concurrent.futures import ProcessPoolExecutor
+import gc
 import multiprocessing
 import os
 import signal
@@ -40,12 +41,25 @@ def _start_worker(parent: int | None) -> None:
     die_with_parent(signal.SIGKILL, parent)
 
 
+class _Pool(ProcessPoolExecutor):
+    """A process pool that keeps the heap its forked workers share frozen until shut down."""
+
+    frozen = False
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        super().shutdown(wait=wait, cancel_futures=cancel_futures)
+        if self.frozen:
+            self.frozen = False
+            gc.unfreeze()  # what became garbage meanwhile is collected again
+
+
 def process_pool(workers: int) -> ProcessPoolExecutor:
     """
     Return a process pool of ``workers`` processes, started the safest fast way.
 
     Its workers ignore SIGINT and die with the process that forked them (this one, or the
-    forkserver, which ends with this one); :func:`stop_pool` ends them at once.
+    forkserver, which ends with this one); :func:`stop_pool` ends them at once.  Under fork,
+    the objects alive now are frozen (:func:`gc.freeze`) until the pool is shut down.
     """
     # fork is fastest, but forking a process that runs other threads (a progress bar's
     # monitor, a ROS executor) can deadlock a child; then start workers from a clean server.
@@ -56,8 +70,17 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     # Under fork the workers' parent is this process: a worker that finds another parent
     # was orphaned before it could ask for the parent-death signal.
     parent = os.getpid() if method == 'fork' else None
-    return ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                               initializer=_start_worker, initargs=(parent,))
+    pool = _Pool(max_workers=workers, mp_context=context, initializer=_start_worker,
+                 initargs=(parent,))
+    if method == 'fork':
+        # Python's advice for fork without exec: the collector, in the workers and here, then
+        # leaves alone the heap they share (numba's, scipy's and matplotlib's objects, the
+        # most of it).  It walked that heap at every full collection, and so wrote to every
+        # page of it, which each worker then copied: flapper figures took 0.4 to 0.8 s
+        # longer here.
+        gc.freeze()
+        pool.frozen = True
+    return pool
 
 
 def stop_pool(pool: ProcessPoolExecutor) -> None:
