@@ -261,11 +261,11 @@ def test_flapper_optimize_is_the_node(ros_env):
 
 # --- issue 25: nothing waits forever --------------------------------------------------------
 
-def wait_logged(proc, text: str) -> None:
+def wait_logged(proc, text: str, poll: float = 0.05) -> None:
     deadline = time.monotonic() + RUN_DEADLINE
     while text not in proc.log_path.read_text():
         assert time.monotonic() < deadline and proc.poll() is None, proc.log_path.read_text()
-        time.sleep(0.05)
+        time.sleep(poll)
 
 
 def test_a_target_that_does_not_exist_ends_the_search_with_the_reason(spawn, probe):
@@ -329,10 +329,7 @@ def test_a_signal_as_it_starts_to_spin_exits_cleanly(spawn, delay):
     # signal that raised there left it half made, and its __del__ traced back at exit.
     proc = spawn('optimizer', '--once', '--ros-args', '-p', 'target_node:=/nobody',
                  '-p', 'target_timeout:=600.0')
-    deadline = time.monotonic() + RUN_DEADLINE
-    while 'waiting for /nobody' not in proc.log_path.read_text():
-        assert time.monotonic() < deadline and proc.poll() is None, proc.log_path.read_text()
-        time.sleep(0.001)
+    wait_logged(proc, 'waiting for /nobody', poll=0.001)
     time.sleep(delay)
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=60) == 128 + signal.SIGTERM

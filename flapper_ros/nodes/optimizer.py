@@ -84,11 +84,10 @@ import time
 from typing import Any, Callable
 
 from flapper_ros.core.errors import FlapperError
-from flapper_ros.nodes import signals
 from flapper_ros.nodes.calls import CallError, RetryingCall
 from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
-from flapper_ros.nodes.signals import (executor_for, first_stop_signal, init_rclpy, shut_down,
-                                       stop_requested)
+from flapper_ros.nodes.signals import (first_stop_signal, init_rclpy, shut_down,
+                                       spin_until_stopped)
 from flapper_ros.studies.search import Estimate, OptimumSearch
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -97,7 +96,6 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import Float64
@@ -451,12 +449,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         init_rclpy(argv)
         node = node_or_exit(lambda: OptimizerNode(once=args.once), prog)
-        try:
-            with executor_for(node) as executor:
-                while node.exit_code is None and not stop_requested():
-                    executor.spin_once(timeout_sec=signals.POLL)
-            signum = first_stop_signal()
-        except ExternalShutdownException:
+        spin_until_stopped(node, done=lambda: node.exit_code is not None)
+        signum = first_stop_signal()
+        if signum is None and node.exit_code is None:
             signum = signal.SIGINT  # rclpy shut down from outside, as by its SIGINT handler
         if signum is None:
             assert node.exit_code is not None  # what ended the loop

@@ -58,7 +58,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import time
 from typing import Any, Callable
@@ -76,7 +75,8 @@ from flapper_ros.nodes.recorder_options import (check_bag_path, check_bytes, che
                                                 OptionError, parse_args, RECORDER_PARAMETERS,
                                                 Settings)
 from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
-from flapper_ros.nodes.signals import executor_for, ignore_stop_signals
+from flapper_ros.nodes.signals import (executor_for, first_stop_time, ignore_stop_signals,
+                                       init_rclpy)
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
@@ -85,7 +85,6 @@ from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 NODE_NAME = 'flapper_recorder'
 # Topics the simulator latches (transient local, depth 1: state, not a stream): subscribed so
@@ -632,24 +631,21 @@ def main(argv: list[str] | None = None) -> int:
     ros_argv = [sys.argv[0] or 'recorder', *argv]
     own = own_args_or_exit(ros_argv, prog)
     options = parse_args(own[1:], prog)
-    # Our own handlers: a signal must stop the loop so the bag is finalized, not shut the
-    # context down under a callback that is writing.
     # Before the node exists: the queues must hold what --queue-depth says (dds_profile).
     profile = use_reader_profile(MAX_QUEUE_DEPTH)
-    rclpy.init(args=ros_argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop_requested: list[int] = []
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda number, frame: stop_requested.append(time.time_ns()))
     node = None
     code = 0
     try:
+        # A stop signal only records when it came (init_rclpy): the loop then finalizes the
+        # bag with all that arrived before it, rather than the context shutting down under a
+        # callback that is writing.
+        init_rclpy(ros_argv)
         node = node_or_exit(lambda: Recorder(options), prog)
         if profile is not None:
             # Read when the node's participant was made: no file is left behind.
             profile.unlink(missing_ok=True)
         with executor_for(node) as executor:
-            node.spin_until_stopped(
-                executor, lambda: stop_requested[0] if stop_requested else None)
+            node.spin_until_stopped(executor, first_stop_time)
     except OptionError as err:
         # A usage error: one line, and nothing was created.
         sys.stderr.write(f'{prog}: error: {err}\n')

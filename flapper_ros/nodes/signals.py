@@ -31,6 +31,7 @@ from __future__ import annotations
 from contextlib import contextmanager
 import signal
 import sys
+import time
 from types import FrameType
 from typing import Any, Callable, Iterator
 
@@ -43,8 +44,9 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 # How often a main loop looks up from the executor for a stop signal [s]: the executor's
 # wait is in C, where Python's handler cannot run until it returns.
 POLL = 0.1
-# The stop signals received, in order (set by the handler that init_rclpy installs).
-_received: list[int] = []
+# The stop signals received, in order, each with when it came (system clock, ns): set by
+# the handler that init_rclpy installs.
+_received: list[tuple[int, int]] = []
 
 
 def init_rclpy(args: list[str] | None) -> None:
@@ -59,7 +61,7 @@ def init_rclpy(args: list[str] | None) -> None:
 
 
 def _record(number: int, frame: FrameType | None) -> None:
-    _received.append(number)
+    _received.append((number, time.time_ns()))
 
 
 def stop_requested() -> bool:
@@ -69,7 +71,12 @@ def stop_requested() -> bool:
 
 def first_stop_signal() -> int | None:
     """Return the first of SIGINT and SIGTERM to arrive since :func:`init_rclpy`, if any."""
-    return _received[0] if _received else None
+    return _received[0][0] if _received else None
+
+
+def first_stop_time() -> int | None:
+    """Return when the first stop signal arrived (system clock, ns), if one did."""
+    return _received[0][1] if _received else None
 
 
 def ignore_stop_signals() -> None:
@@ -119,11 +126,15 @@ def executor_for(node: Node) -> Iterator[SingleThreadedExecutor]:
         executor.shutdown()
 
 
-def spin_until_stopped(node: Node) -> None:
-    """Spin ``node`` on a single-threaded executor until a stop signal or rclpy's shutdown."""
+def spin_until_stopped(node: Node, done: Callable[[], bool] = lambda: False) -> None:
+    """
+    Spin ``node`` on a single-threaded executor until a stop signal or rclpy's shutdown.
+
+    :param done: also stop once this returns true (asked after every round).
+    """
     with executor_for(node) as executor:
         try:
-            while not stop_requested() and rclpy.ok(context=node.context):
+            while not (stop_requested() or done()) and rclpy.ok(context=node.context):
                 executor.spin_once(timeout_sec=POLL)
         except ExternalShutdownException:
             pass  # rclpy shut down, by a callback or whoever made the context
