@@ -78,7 +78,7 @@ def test_a_spun_executor_is_shut_down_so_its_finalizer_order_cannot_matter(rclpy
 
 # In a child: a node's main, sent a real SIGINT at the moment asked for, saying whether its
 # context was still up when its node was destroyed (Node.destroy_node, after its subclass's).
-SIGINT_AT = """
+SIGNAL_AT = """
 import os
 import signal
 import sys
@@ -108,9 +108,22 @@ def signal_at(cls, name, call):
 
 
 Node.destroy_node = destroy_node
+"""
+SIGINT_AT = SIGNAL_AT + """
 signal_at({where})
 from flapper_ros.nodes import {module}
 sys.exit({module}.main({args!r}))
+"""
+# The executable as ros2 run starts it (flapper_ros.cli.main's function of that name), and
+# what it leaves to the interpreter's exit.
+EXECUTABLE_EXIT = SIGNAL_AT + """
+import gc
+signal_at(SingleThreadedExecutor, "spin_once", 20)
+from flapper_ros.cli import main
+from flapper_ros.nodes import signals
+sys.argv = [{module!r}, *{args!r}]
+status = getattr(main, {module!r})()
+print('status', status, 'released', signals.rclpy_released(), 'frozen', gc.get_freeze_count() > 0)
 """
 MOMENTS = {
     # As its base class starts: before any of its entities, timers and threads exist.
@@ -133,3 +146,19 @@ def test_a_sigint_destroys_the_node_before_its_context_is_shut_down(
     assert child.returncode == 0, child.stderr
     assert 'Traceback' not in child.stderr
     assert 'context up when the node was destroyed: True' in child.stdout, child.stderr
+
+
+@pytest.mark.parametrize('module, args', [('sim', []), ('recorder', ['-o', 'bag']),
+                                          ('view', ['--port', '0'])])
+def test_a_stopped_node_destroys_its_context_and_leaves_its_heap_to_the_exit(
+        ros_env, tmp_path, module, args):
+    # The interpreter's last collections walked numba's and scipy's objects: 0.8 of the 1.0 s
+    # a stopped sim took to exit.  The heap is frozen for them only once the context is
+    # destroyed, its DDS participant with it (a frozen handle in a cycle would keep it).
+    child = subprocess.run([sys.executable, '-c', EXECUTABLE_EXIT.format(module=module,
+                                                                         args=args)],
+                           env=ros_env, cwd=tmp_path, capture_output=True, text=True,
+                           timeout=120)
+    assert child.returncode == 0, child.stderr
+    assert 'status 0 released True frozen True' in child.stdout, child.stderr
+    assert 'Traceback' not in child.stderr

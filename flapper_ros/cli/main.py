@@ -97,44 +97,52 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f'flapper: unknown command {name!r}\n\n{usage()}')
         return 2
     chooser = INTERPRETED_WHEN.get(name)
-    status = run_guarded(f'flapper {name}', SUBCOMMANDS[name][0], rest,
-                         interpreted=chooser is not None and chooser(rest)) or 0
-    if whole_process:
-        skip_final_collections()
-    return status
+    return run_guarded(f'flapper {name}', SUBCOMMANDS[name][0], rest,
+                       interpreted=chooser is not None and chooser(rest),
+                       whole_process=whole_process) or 0
 
 
 def skip_final_collections() -> None:
     """
-    Freeze the heap for the process's exit, unless rclpy is loaded.
+    Freeze the heap for the process's exit, unless rclpy is loaded and still holds DDS.
 
     The interpreter's last collections walk every object left, numba's, scipy's and
     matplotlib's among them: 0.4 to 1.4 s after flapper figures had written its last file
-    (0.3 s after importing matplotlib alone).  By then a command has closed its files and
-    shut its pools down; what the collector would still free, the process's end frees.
-    Left as it is with rclpy loaded: its handles hold the DDS participant and its
-    shared-memory files, released as Python frees them, and a frozen one in a cycle would
-    not be.
+    (0.3 s after importing matplotlib alone), 0.8 s after a sim had stopped.  By then a
+    command has closed its files and shut its pools down; what the collector would still
+    free, the process's end frees.  With rclpy loaded, only once each context the node made
+    is destroyed (:func:`~flapper_ros.nodes.signals.rclpy_released`), and after one
+    collection of our own: a context holds its DDS participant and shared-memory files
+    until the last of its handles is freed, and a frozen handle in a cycle would never be.
     """
-    if 'rclpy' not in sys.modules:
-        gc.freeze()
+    if 'rclpy' in sys.modules:
+        signals = sys.modules.get('flapper_ros.nodes.signals')
+        if signals is None or not signals.rclpy_released():
+            return
+        gc.collect()
+    gc.freeze()
 
 
 def run_guarded(command: str, module_name: str, argv: list[str] | None,
-                interpreted: bool = False) -> int | None:
+                interpreted: bool = False, whole_process: bool = False) -> int | None:
     """
     Import ``module_name`` and return what its ``main(argv)`` does (``main()`` for None).
 
     ``interpreted``: import it with the kernels interpreted, not compiled
-    (:func:`~flapper_ros.cli.startup.interpreted_kernels`).  A ROS package missing, at import
-    or while running, is one line on stderr naming ``command`` and how to get ROS, and exit
-    status 1; any other missing module is raised.
+    (:func:`~flapper_ros.cli.startup.interpreted_kernels`).  ``whole_process``: the process
+    ends when this returns (:func:`skip_final_collections`; always so for ``argv`` None, a
+    node executable).  A ROS package missing, at import or while running, is one line on
+    stderr naming ``command`` and how to get ROS, and exit status 1; any other missing
+    module is raised.
     """
     literal_double_dash()
     try:
         with interpreted_kernels(interpreted):
             module = importlib.import_module(module_name)
-        return module.main() if argv is None else module.main(argv)
+        status = module.main() if argv is None else module.main(argv)
+        if whole_process or argv is None:
+            skip_final_collections()
+        return status
     except ModuleNotFoundError as err:
         missing = (err.name or '').partition('.')[0]
         if missing not in ROS_MODULES:

@@ -75,8 +75,7 @@ from flapper_ros.nodes.recorder_options import (check_bag_path, check_bytes, che
                                                 OptionError, parse_args, RECORDER_PARAMETERS,
                                                 Settings)
 from flapper_ros.nodes.ros_args import node_or_exit, own_args_or_exit
-from flapper_ros.nodes.signals import (executor_for, first_stop_time, ignore_stop_signals,
-                                       init_rclpy)
+from flapper_ros.nodes.signals import executor_for, first_stop_time, init_rclpy, shut_down
 from flapper_ros.nodes.topics import adapted_qos, message_class, offered_qos
 from rcl_interfaces.msg import ParameterDescriptor
 import rclpy
@@ -661,11 +660,9 @@ def main(argv: list[str] | None = None) -> int:
             profile.unlink(missing_ok=True)
         if node is not None:
             code = max(code, node.close(), 1 if node.failed else 0)
-            node.destroy_node()
-        rclpy.try_shutdown()
         # The bag is finalized: a further signal (launch forwards one) must not kill the
         # process as Python finalizes.
-        ignore_stop_signals()
+        shut_down(node)
     return code
 
 

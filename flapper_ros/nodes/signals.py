@@ -36,6 +36,8 @@ from types import FrameType
 from typing import Any, Callable, Iterator
 
 import rclpy
+from rclpy.context import Context
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -47,6 +49,8 @@ POLL = 0.1
 # The stop signals received, in order, each with when it came (system clock, ns): set by
 # the handler that init_rclpy installs.
 _received: list[tuple[int, int]] = []
+# The contexts init_rclpy initialised; shut_down destroys them.
+_contexts: list[Context] = []
 
 
 def init_rclpy(args: list[str] | None) -> None:
@@ -56,6 +60,7 @@ def init_rclpy(args: list[str] | None) -> None:
     :param args: the command line, ``--ros-args`` and all (as ``rclpy.init`` takes it).
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    _contexts.append(rclpy.get_default_context())
     for number in STOP_SIGNALS:
         signal.signal(number, _record)
 
@@ -141,10 +146,34 @@ def spin_until_stopped(node: Node, done: Callable[[], bool] = lambda: False) -> 
 
 
 def shut_down(node: Node | None) -> None:
-    """Destroy ``node`` (if made) and shut rclpy down, ignoring stop signals until exit."""
+    """
+    Destroy ``node`` (if made), shut rclpy down and destroy its context.
+
+    Stop signals are ignored from here until the process exits.  Destroying the context
+    deletes its DDS participant (once nothing else holds it), which tells the other
+    participants that it has gone; otherwise that waits for the collector to free it.
+    """
     ignore_stop_signals()
     if node is not None:
         node.destroy_node()
     rclpy.try_shutdown()
+    for context in _contexts:
+        context.destroy()
     # rclpy's shutdown puts back the handlers it found; keep ignoring until exit.
     ignore_stop_signals()
+
+
+def rclpy_released() -> bool:
+    """Whether :func:`init_rclpy` initialised a context and every one it did is destroyed."""
+    return bool(_contexts) and not any(map(_usable, _contexts))
+
+
+def _usable(context: Context) -> bool:
+    handle = context.handle
+    if handle is None:
+        return False
+    try:
+        with handle:
+            return True
+    except InvalidHandle:
+        return False

@@ -41,9 +41,10 @@ def main(argv: list[str] | None = None) -> int:
     """
     Run the node until SIGINT or SIGTERM (once or repeatedly); exit code 0 for both.
 
-    The process ends through Python's finalization, not at once: only that deletes the DDS
-    participant, which tells the graph the node has gone; after an ``os._exit`` its name
-    stayed in ``ros2 node list`` until its lease expired.
+    The process ends through Python's finalization, not at once: the DDS participant must be
+    deleted (:func:`~flapper_ros.nodes.signals.shut_down`), which tells the graph the node
+    has gone; after an ``os._exit`` its name stayed in ``ros2 node list`` until its lease
+    expired.
     """
     try:
         code = _run(argv)
