@@ -59,8 +59,41 @@ def ros_env(ros_domain) -> dict[str, str]:
     return env
 
 
+@pytest.fixture(scope='session')
+def participant_profile() -> None:
+    """
+    Load the package's DDS participant profile into this process, once (dds_profile).
+
+    Its participants announce themselves every 0.5 s, not every 3 s: a node started after
+    the test's probe, which missed the probe's first answer, waited for the next one, 3 s
+    late (3 or 6 starts in 10 of a sim).  Fast DDS reads the profile as the process makes
+    its first participant, so a context of its own makes one here; the variable is gone
+    again before a test starts a child, which chooses its own.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from flapper_ros.nodes import dds_profile
+    from flapper_ros.nodes.domains import claim_domain
+
+    path = dds_profile.use_participant_profile()
+    if path is None:
+        return  # a profile of the user's, or another middleware
+    try:
+        domain, lock = claim_domain()
+        with lock:
+            context = Context()
+            rclpy.init(context=context, domain_id=domain)
+            try:
+                rclpy.create_node('profile_loader', context=context).destroy_node()
+            finally:
+                rclpy.try_shutdown(context=context)
+    finally:
+        os.environ.pop(dds_profile.PROFILE_VARIABLES[0], None)
+        path.unlink(missing_ok=True)
+
+
 @pytest.fixture
-def rclpy_context(ros_domain):
+def rclpy_context(ros_domain, participant_profile):
     """Yield an initialised rclpy context on this test's domain; shut it down afterwards."""
     import rclpy
     from rclpy.context import Context

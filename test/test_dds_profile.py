@@ -162,6 +162,13 @@ def test_a_users_profile_or_another_middleware_is_left_alone(monkeypatch, tmp_pa
         assert '<nackSupressionDuration>' in path.read_text()
     finally:
         path.unlink()
+    monkeypatch.delenv('FASTRTPS_DEFAULT_PROFILES_FILE')
+    path = dds_profile.use_participant_profile()
+    try:
+        assert path is not None and path.read_text() == dds_profile.participant_profile()
+        assert f'<nanosec>{dds_profile.ANNOUNCEMENT_NS}</nanosec>' in path.read_text()
+    finally:
+        path.unlink()
 
 
 SEGMENT = textwrap.dedent("""
@@ -183,7 +190,8 @@ SEGMENT = textwrap.dedent("""
     """)
 
 
-@pytest.mark.parametrize('call', [('use_reader_profile', '10000'), ('use_writer_profile',)])
+@pytest.mark.parametrize('call', [('use_reader_profile', '10000'), ('use_writer_profile',),
+                                  ('use_participant_profile',)])
 def test_the_participant_gets_a_shared_memory_segment_for_bursts(call, ros_env):
     # Fast DDS's default segment (512 kB, 512 messages) drops the messages of a burst beyond
     # it, and the reliable protocol's resends made the recorder's throughput collapse.
@@ -192,3 +200,4 @@ def test_the_participant_gets_a_shared_memory_segment_for_bursts(call, ros_env):
                           capture_output=True, timeout=DEADLINE)
     assert done.returncode == 0, done.stderr
     assert int(done.stdout.split()[-1]) >= dds_profile.SHM_SEGMENT
+    assert 'Error' not in done.stderr  # Fast DDS's XML parser took all of it

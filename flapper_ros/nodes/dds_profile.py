@@ -56,6 +56,16 @@ CPU second.  That was the recorder's throughput collapsing whenever its publishe
 send faster than it took (``bench_recorder.py --blast``).  The UDPv4 transport beside it is
 Fast DDS's default (the built-in transports are both of them; naming one's own replaces
 both).
+
+The participant also announces itself every 0.5 s (:data:`ANNOUNCEMENT_NS`), not Fast DDS's
+3 s.  A participant that joins after another, as a sim started after a recorder, or a
+``ros2 topic echo`` after a sim, announces itself five times in its first half second, and
+the other answers at once; but here that answer was often lost (UDP alone too), and the
+newcomer then learnt of the other only from its next periodic announcement.  Measured with
+a sim started beside a subscriber's process: its first message came 3.6 s after the start
+in 12 of 30 starts, against 0.4-0.9 s in the others; with the subscriber's participant on
+this profile, in none of 30, the late ones at 1.1-1.2 s.  An announcement is one small
+datagram to each known participant.
 """
 
 from __future__ import annotations
@@ -99,6 +109,14 @@ TRANSPORTS = """    <transport_descriptors>
     </transport_descriptors>
     <participant profile_name="flapper_participant" is_default_profile="true">
       <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseAnnouncement>
+              <sec>0</sec>
+              <nanosec>{announcement_ns}</nanosec>
+            </leaseAnnouncement>
+          </discovery_config>
+        </builtin>
         <userTransports>
           <transport_id>flapper_shm</transport_id>
           <transport_id>flapper_udp</transport_id>
@@ -127,6 +145,8 @@ WRITER = """    <data_writer profile_name="flapper_sim_writer" is_default_profil
       </times>
     </data_writer>"""
 NACK_SUPPRESSION_NS = 10_000_000
+# The participant's announcement period, Fast DDS's 3 s otherwise (see the module's text).
+ANNOUNCEMENT_NS = 500_000_000
 
 
 def reader_profile(samples: int) -> str:
@@ -141,7 +161,22 @@ def writer_profile() -> str:
 
 
 def _transports() -> str:
-    return TRANSPORTS.format(segment=SHM_SEGMENT, messages=SHM_MESSAGES)
+    return TRANSPORTS.format(segment=SHM_SEGMENT, messages=SHM_MESSAGES,
+                             announcement_ns=ANNOUNCEMENT_NS)
+
+
+def participant_profile() -> str:
+    """Return the Fast DDS XML profile of the participant alone (transports, announcements)."""
+    return PROFILES.format(transports=_transports(), body='')
+
+
+def use_participant_profile() -> Path | None:
+    """
+    Give this process's Fast DDS participant the profile of :func:`participant_profile`.
+
+    As :func:`use_reader_profile`: before the first node, and not over the user's profile.
+    """
+    return _use_profile(participant_profile())
 
 
 def use_reader_profile(samples: int) -> Path | None:
