@@ -63,9 +63,10 @@ The participant also announces itself every 0.5 s (:data:`ANNOUNCEMENT_NS`), not
 the other answers at once; but here that answer was often lost (UDP alone too), and the
 newcomer then learnt of the other only from its next periodic announcement.  Measured with
 a sim started beside a subscriber's process: its first message came 3.6 s after the start
-in 12 of 30 starts, against 0.4-0.9 s in the others; with the subscriber's participant on
-this profile, in none of 30, the late ones at 1.1-1.2 s.  An announcement is one small
-datagram to each known participant.
+in 12 of 30 starts (each subscriber a fresh process) and in 4 of 32 (one process,
+``bench/bench_discovery.py``), against 0.4-0.9 s in the others; with the subscriber's
+participant on this profile, in none of 62, the late ones at 1.1-1.7 s.  An announcement
+is one small datagram to each known participant.
 """
 
 from __future__ import annotations
