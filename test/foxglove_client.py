@@ -36,6 +36,9 @@ from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
 SUBPROTOCOL = 'foxglove.sdk.v1'
+# How the server's error status begins when it refuses a subscription to a channel it does
+# not know (yet).
+REFUSED = 'Unknown channel ID: '
 MESSAGE_DATA = 1
 
 
@@ -75,6 +78,7 @@ class FoxgloveClient:
         self.by_topic: dict[str, dict[str, Any]] = {}
         self.received: list[Received] = []
         self._subscriptions: dict[int, str] = {}  # subscription id -> topic
+        self.refused: list[int] = []  # channels whose subscription the server refused
         self._reading = threading.Event()
         self._reading.set()
         self.closed = threading.Event()
@@ -100,8 +104,18 @@ class FoxgloveClient:
             self.closed.set()
 
     def _control(self, message: dict[str, Any]) -> None:
+        again = []
         with self.lock:
-            if message['op'] == 'serverInfo':
+            if message['op'] == 'status' and str(message.get('message')).startswith(REFUSED):
+                # foxglove-sdk sends an advertisement before it enters the channel in this
+                # client's map (connected_client.rs, advertise_channels), and refuses a
+                # subscription that comes in between: ask again, as a careful client would.
+                channel_id = int(message['message'][len(REFUSED):])
+                self.refused.append(channel_id)
+                topic = self.channels.get(channel_id, {}).get('topic')
+                again = [{'id': subscription, 'channelId': channel_id}
+                         for subscription, name in self._subscriptions.items() if name == topic]
+            elif message['op'] == 'serverInfo':
                 self.server_info = message
             elif message['op'] == 'advertise':
                 for channel in message['channels']:
@@ -112,6 +126,8 @@ class FoxgloveClient:
                     channel = self.channels.pop(channel_id, None)
                     if channel is not None:
                         self.by_topic.pop(channel['topic'], None)
+        if again:
+            self.ws.send(json.dumps({'op': 'subscribe', 'subscriptions': again}))
 
     def wait_for(self, condition: Callable[[], Any], what: str, timeout: float = 120.0) -> Any:
         """Wait until ``condition()`` is true (polled), or fail naming ``what``."""
