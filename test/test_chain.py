@@ -22,7 +22,7 @@ import subprocess
 import sys
 
 from flapper_ros.core import chain, filament, jit
-from flapper_ros.core.chain import kernels as ck
+from flapper_ros.core.chain import integration, kernels as ck
 from flapper_ros.core.dynamics import GranularModel, ViscousModel
 from flapper_ros.core.granular import GranularMedium
 from flapper_ros.core.parameters import FlapperConfig
@@ -457,6 +457,35 @@ def test_the_snap_does_not_depend_on_the_grid():
         ends.append(stepper._snap.start + stepper._snap.span - 1.5 * math.pi)
     assert 0.1 < ends[0] < chain.MAX_SNAP
     assert ends == pytest.approx([ends[0]] * 4, abs=1e-4)
+
+
+def test_a_pass_that_knows_where_it_snapped_goes_to_the_fold_search_at_once(monkeypatch):
+    # K = 0.3, N = 4, 64 steps a stroke from the orbit's start: a pass given the last pass's
+    # fold (as each pass of chain_mean_thrust after the first is) does not halve the step that
+    # holds it, which cannot get across a fold, but searches for the fold at once: the same
+    # stroke to the bit, for a third fewer Newton iterations (measured: 2228 against 3339).
+    model = chain.chain_model('granular', 1.0, 0.3, 4)
+    x0 = np.array(soft_mean_thrust(0.3, 4, 1e-3).orbit_start)
+    steps = chain.start_steps(64)
+    warm: dict = {}
+    chain.half_period(model, x0, steps, warm=warm)
+    iterations = [0]
+    radau_step = integration._radau_step
+
+    def counted(*args, **kwargs):
+        found, used = radau_step(*args, **kwargs)
+        iterations[0] += used
+        return found, used
+
+    monkeypatch.setattr(integration, '_radau_step', counted)
+    passes = []
+    for start in ({}, {chain.SNAP_HINT: warm[chain.SNAP_HINT]}):
+        iterations[0] = 0
+        x_end, thrust, _ = chain.half_period(model, x0, steps, warm=start)
+        passes.append((x_end, thrust, iterations[0]))
+    (x_cold, f_cold, cold), (x_hinted, f_hinted, hinted) = passes
+    assert np.array_equal(x_cold, x_hinted) and f_cold == f_hinted
+    assert hinted < 0.8 * cold
 
 
 @pytest.mark.parametrize('K, links', SOFT)

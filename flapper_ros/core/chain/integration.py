@@ -103,9 +103,15 @@ def integrate(model: ChainModel, t: float, x: np.ndarray, w: np.ndarray, steps: 
         if guess is None and last is not None:
             guess = _extrapolated(*last, t, h)
         tried: Tried = {}
+        # Halving a step that holds the fold cannot get across it, and costs as much as the
+        # snap's own fold search: in a step at whose start or end, or within which, the last
+        # pass snapped (steps are graded to end at its fold), the fold search starts at once.
+        hint = warm.get(SNAP_HINT) if warm is not None else None
+        near = hint is not None and t - 1e-9 * h <= hint[0][0] <= t + h * (1.0 + 1e-9)
+        depth = MAX_HALVINGS if near else 0
         try:
             x_new, w, wrench, sens, used, stages = _step(model, t, x, w, h, sigma,
-                                                         sensitivity, guess, 0, tried)
+                                                         sensitivity, guess, depth, tried)
         except SolverError:
             if not model.strokes:
                 raise
