@@ -54,6 +54,14 @@ import numpy as np
 
 GRANULAR, VISCOUS = 0, 1
 NEWTON_MAX = 40
+# Trial lengths of chain_radau's line search, halved from the Newton step: 1 to 2^-14.  A step
+# with no balance (a chain past its fold) descends on |R| to a minimum above 0 with ever
+# shorter steps, and with 40 trials its last iterations cost 20-40 residuals each: 90 % of the
+# links figure's CPU time.  Of the 12 337 steps of its granular 5- and 20-link curves that
+# converge, 5 ever took a step below 2^-14 (2^-10: 32 of them, and an N = 2 point then
+# crawled through its stroke); at 15 trials the curves take half the time, and 6 of the
+# figure's 508 points moved, by at most 1.5e-8 relative.
+LINE_SEARCH_TRIALS = 15
 # 5-point Gauss-Legendre rule on [0, 1], for the moments at small |w| (see _link_moments).
 _GAUSS = gauss_legendre(5)
 # Below |w| < 0.02 sqrt(p^2 + m^2) the closed forms cancel; the integrands' poles are then
@@ -469,7 +477,8 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
     step can be astronomically long), Newton's method with the exact Jacobian at every
     iterate and a backtracking line search on ``|R|``, which finds the step's solution from
     any start that is not at a stationary point of ``|R|`` (e.g. a chain whose base spring
-    holds nearly all the medium can give, at a stroke's start).
+    holds nearly all the medium can give, at a stroke's start), and gives up where the
+    descent needs steps below ``2^-14`` of Newton's (:data:`LINE_SEARCH_TRIALS`).
 
     :return: ``(converged, w1, w2, x1, x2, iterations, links1, links2, dx2/dx0, r2)``: stage
         rates and angles (the second stage is the step's end), the links' wrenches at both
@@ -514,9 +523,10 @@ def chain_radau(kind: int, mu2: float, weight: float, inv_gamma: float, springs:
                 fresh = True
                 continue
         if not chord:
-            # The line search of chain_solve, on the stages' residual (see there why twice).
+            # The line search of chain_solve, on the stages' residual (see there why twice),
+            # of LINE_SEARCH_TRIALS trials.
             norm = np.sqrt(np.sum(r * r))
-            for _ in range(40):
+            for _ in range(LINE_SEARCH_TRIALS):
                 t1w, t2w = w1 - scale * delta[:n], w2 - scale * delta[n:]
                 trial = _stage_residual(kind, mu2, weight, inv_gamma, springs, v1, v2, x0, b1,
                                         b2, t1w, t2w, False)[2]
