@@ -87,8 +87,11 @@ def run_figures(tree: Path, args: list[str], out: Path) -> tuple[float, float]:
     env = dict(os.environ, PYTHONPATH=str(tree))
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
+    # In tree: ``python -c`` puts the working directory first on its path, before PYTHONPATH
+    # (from the repository's root, the baseline ran this tree's package).
     subprocess.run([sys.executable, '-c', COMMAND, 'figures', *args, '--out', str(out),
-                    '--no-progress'], env=env, check=True, stdout=subprocess.DEVNULL)
+                    '--no-progress'], env=env, cwd=tree, check=True,
+                   stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)

@@ -524,8 +524,9 @@ def _command(argv: list[str], code: str | None = None, tree: str | None = None
     command = [sys.executable, '-c', code, *argv] if code is not None else [flapper, *argv]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
+    # In tree: ``python -c`` puts the working directory first on its path, before PYTHONPATH.
     subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                   env=env)
+                   env=env, cwd=tree)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
