@@ -43,9 +43,11 @@ LINKS_TIME_LIMIT = 10.0
 LINKS_SMALL_B = 0.1
 # Points added between each curve's best point and each neighbour (:func:`peak_points`).
 PEAK_POINTS = 2
-# Granular chains of more links than this cost seconds per soft point (the orbit search);
-# the others, and every viscous chain, take the denser grid of :func:`links_data` too.
-DENSE_MAX_LINKS = 2
+# Granular chains of more links than this cost about a second per soft point (the orbit
+# search; N = 20: 17 s of CPU for the denser grid below K = 0.6, which would take the figure
+# past 15 s); the others (N = 5: 0.1-0.3 s), and every viscous chain, take the denser grid of
+# :func:`links_data` too.
+DENSE_MAX_LINKS = 5
 LINKS_COLUMNS = ('medium', 'links', 'b', 'K', 'F', 'F_rigid', 'F_filament', 'status', 'rtol',
                  'error')
 
